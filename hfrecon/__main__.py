@@ -1,0 +1,3 @@
+from hfrecon.cli import main
+
+main()

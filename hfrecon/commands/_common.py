@@ -1,0 +1,40 @@
+"""What every command shares: consoles, the pipeline/--set options, and the results table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+console = Console()
+err_console = Console(stderr=True)
+
+PipelineOpt = typer.Option(
+    None,
+    "--pipeline",
+    "-p",
+    help="Pipeline TOML file(s) applied over the defaults, in order (repeatable).",
+    exists=False,
+)
+SetOpt = typer.Option(
+    None, "--set", "-s", help="Override one value: section.key=value (repeatable)."
+)
+
+
+def resolve_config(pipeline: list[Path] | None, overrides: list[str] | None):
+    """Defaults + pipeline files + --set overrides -> PipelineConfig."""
+    from hfrecon.config import load_config
+
+    return load_config(list(pipeline or []), list(overrides or []))
+
+
+def results_table(title: str, rows: list[tuple[str, str]]) -> Table:
+    """The one two-column results table every command prints at its end."""
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_column(style="bold cyan")
+    table.add_column()
+    for key, value in rows:
+        table.add_row(key, value)
+    return table

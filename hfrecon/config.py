@@ -1,0 +1,241 @@
+"""The one configuration tree of a reconstruction run. Every default lives here, with a description;
+`pipelines/*.toml` files and `--set section.key=value` overrides change it, in that order."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, Literal
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from hfrecon.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+Vec3 = tuple[float, float, float]
+
+
+class Section(BaseModel):
+    """A config section: unknown keys are errors, so a typo never passes silently."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class InputConfig(Section):
+    points_topic: str | None = Field(
+        None, description="Point-cloud topic; None picks the only one."
+    )
+    pose_topic: str | None = Field(
+        None, description="PoseStamped/Odometry/PoseInFrame topic; None uses /tf when present."
+    )
+    fixed_frame: str | None = Field(
+        None, description="World frame of the TF tree; None picks its root (e.g. map)."
+    )
+    max_pose_gap_s: float = Field(
+        1.0, gt=0, description="Longest gap between pose samples that is interpolated across."
+    )
+
+
+class TargetConfig(Section):
+    center: Vec3 = Field((0.0, 0.0, 0.0), description="Target box centre in the world frame, m.")
+    rpy_deg: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="Target orientation, roll/pitch/yaw in degrees (x fwd, z up)."
+    )
+    size: Vec3 = Field(
+        (10.0, 10.0, 4.0), description="Target box full extent along target x, y, z, m."
+    )
+    symmetry_normal: Vec3 = Field(
+        (0.0, 1.0, 0.0),
+        description="Normal of the target's mirror plane in the target frame (aircraft: y, port).",
+    )
+    symmetry_offset: float = Field(
+        0.0, description="Signed offset of the mirror plane along its normal, m (target frame)."
+    )
+
+
+class WorkspaceConfig(Section):
+    resolution: float = Field(0.1, gt=0, description="Cell size of the output grids, m.")
+    margin: float = Field(0.5, ge=0, description="Margin added around the target box, m.")
+    scene_padding: float = Field(
+        2.0, ge=0, description="How far beyond the target box the seen scene is mapped, m."
+    )
+    min_range: float = Field(0.5, ge=0, description="Hits closer to the sensor are dropped, m.")
+    max_range: float = Field(40.0, gt=0, description="Hits farther from the sensor are dropped, m.")
+
+
+class HilbertConfig(Section):
+    length_scale: Vec3 = Field(
+        (0.15, 0.15, 0.15), description="Diagonal of the RBF length-scale matrix L, m."
+    )
+    length_scale_full: list[list[float]] | None = Field(
+        None, description="Full 3x3 length-scale matrix L; overrides length_scale when given."
+    )
+    neighbours: int = Field(8, ge=1, description="k nearest anchors that contribute to a feature.")
+    neighbour_search: Literal["hash", "kdtree"] = Field(
+        "hash", description="Anchor look-up: lattice hash (O(1)) or KD-tree."
+    )
+    anchor_spacing: float = Field(
+        0.1, gt=0, description="Anchors closer than this are merged, m (tied to the length scale)."
+    )
+    free_per_metre: float = Field(2.0, ge=0, description="Free samples per metre of ray.")
+    free_per_ray: int = Field(0, ge=0, description="Free samples per ray; used when > 0.")
+    free_margin: float = Field(0.3, ge=0, description="Free samples stop this short of the hit, m.")
+    learning_rate: float = Field(0.5, gt=0, description="SGD learning rate eta.")
+    preconditioner: Literal["identity", "adagrad"] = Field(
+        "identity", description="Preconditioner A_i of the SGD step (the seed uses identity)."
+    )
+    regulariser: Literal["l2", "elastic_net"] = Field("l2", description="Weight penalty.")
+    reg_lambda: float = Field(1e-4, ge=0, description="Regularisation constant lambda.")
+    l1_ratio: float = Field(0.5, ge=0, le=1, description="Elastic-net share of the L1 term.")
+    epochs: int = Field(1, ge=1, description="Passes over each frame's dataset.")
+    minibatch: int = Field(1024, ge=1, description="SGD minibatch size.")
+
+
+class PriorConfig(Section):
+    enabled: bool = Field(True, description="Run the flow shape prior inside the target box.")
+    weights: str = Field(
+        "default", description="Prior weights file; 'default' is the aircraft prior shipped."
+    )
+    min_points: int = Field(
+        200, ge=1, description="Measured target points needed before the prior first runs."
+    )
+    regrow_fraction: float = Field(
+        0.25, ge=0, description="Run again when the target cloud grew by this share since."
+    )
+    encoder_points: int = Field(2048, ge=16, description="Points fed to the encoder (subsampled).")
+    mirror_input: bool = Field(
+        False, description="Feed the encoder the measured points plus their mirror image."
+    )
+    num_samples: int = Field(4096, ge=1, description="Completion samples decoded from the flow.")
+    temperature: float = Field(1.0, gt=0, description="Std of the Gaussian decoded samples.")
+    mass: float = Field(
+        0.9, gt=0, lt=1, description="Share of the shape's probability mass that P_g >= 0.5 holds."
+    )
+    atol: float = Field(1e-5, gt=0, description="ODE solver absolute tolerance.")
+    rtol: float = Field(1e-5, gt=0, description="ODE solver relative tolerance.")
+    chunk: int = Field(8192, ge=1, description="Query points per solver call.")
+
+
+class MirrorConfig(Section):
+    enabled: bool = Field(False, description="Add the mirror expert P_m(x) = P_h(M x).")
+
+
+class FusionConfig(Section):
+    rule: str = Field("product", description="Fusion rule (see hfrecon.fusion.RULES).")
+    experts: list[str] = Field(
+        ["hilbert", "prior"], description="Experts fused inside the target box."
+    )
+
+
+class MeshConfig(Section):
+    level: float = Field(0.5, gt=0, lt=1, description="Marching-cubes iso level on P(occupied).")
+    min_component_faces: int = Field(
+        20, ge=0, description="Connected components with fewer faces are removed."
+    )
+    smooth_iterations: int = Field(0, ge=0, description="Taubin smoothing iterations.")
+    decimate_faces: int = Field(0, ge=0, description="Decimate to this many faces; 0 keeps all.")
+
+
+class OutputConfig(Section):
+    name: str | None = Field(None, description="Output file stem; None uses the log's name.")
+    every: int = Field(1, ge=1, description="Write grids and meshes to the sinks every N frames.")
+    rerun: bool = Field(True, description="Write the Rerun recording (.rrd).")
+    mcap: bool = Field(True, description="Write the Foxglove-viewable MCAP.")
+    display_threshold: float = Field(
+        0.5, ge=0, le=1, description="Cells at or above this probability are shown as voxels."
+    )
+
+
+class PipelineConfig(Section):
+    """Everything a `hfrecon process` run depends on."""
+
+    seed: int = Field(0, description="Seed of every random choice (same seed, same output).")
+    max_frames: int | None = Field(None, ge=1, description="Stop after this many frames.")
+    input: InputConfig = InputConfig()
+    target: TargetConfig = TargetConfig()
+    workspace: WorkspaceConfig = WorkspaceConfig()
+    hilbert: HilbertConfig = HilbertConfig()
+    prior: PriorConfig = PriorConfig()
+    mirror: MirrorConfig = MirrorConfig()
+    fusion: FusionConfig = FusionConfig()
+    meshing: MeshConfig = MeshConfig()
+    output: OutputConfig = OutputConfig()
+
+
+def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _parse_override(item: str) -> dict[str, Any]:
+    """'a.b.c=value' -> {'a': {'b': {'c': value}}}; the value is read as TOML, else as a string."""
+    key, sep, raw = item.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set {item!r}: expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    node: dict[str, Any] = {}
+    parts = key.strip().split(".")
+    cur = node
+    for p in parts[:-1]:
+        cur[p] = {}
+        cur = cur[p]
+    cur[parts[-1]] = value
+    return node
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Read a TOML file, turning every failure into a one-line ConfigError."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such pipeline file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+
+
+def load_config(
+    pipelines: list[Path] | None = None, overrides: list[str] | None = None
+) -> PipelineConfig:
+    """Defaults, then each pipeline file in order, then each --set override."""
+    data: dict[str, Any] = {}
+    for path in pipelines or []:
+        data = _deep_merge(data, read_toml(path))
+    for item in overrides or []:
+        data = _deep_merge(data, _parse_override(item))
+    try:
+        return PipelineConfig.model_validate(data)
+    except ValidationError as e:
+        first = e.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise ConfigError(f"config {where}: {first['msg']} ({len(e.errors())} error(s))") from None
+
+
+def to_toml(config: BaseModel) -> str:
+    """The resolved config as TOML (None values are left out, as TOML has no null)."""
+    return tomli_w.dumps(config.model_dump(mode="json", exclude_none=True))
+
+
+def describe_fields(model: BaseModel, prefix: str = "") -> list[tuple[str, str]]:
+    """(dotted key, 'description (default: value)') for every leaf field, for `config show`."""
+    rows: list[tuple[str, str]] = []
+    for name, info in type(model).model_fields.items():
+        value = getattr(model, name)
+        key = f"{prefix}{name}"
+        if isinstance(value, BaseModel):
+            rows += describe_fields(value, key + ".")
+        else:
+            rows.append((key, f"{info.description or ''} (= {value!r})"))
+    return rows
