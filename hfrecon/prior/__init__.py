@@ -1,0 +1,14 @@
+"""PointFlow-compatible shape prior: `ShapePrior` (world-frame API), model, loader, density."""
+
+from __future__ import annotations
+
+__all__ = ["ShapePrior"]
+
+
+def __getattr__(name: str):
+    # lazy, so `import hfrecon.prior.pointflow` (training code) does not pull in the whole prior
+    if name == "ShapePrior":
+        from hfrecon.prior.shape_prior import ShapePrior
+
+        return ShapePrior
+    raise AttributeError(f"module 'hfrecon.prior' has no attribute {name!r}")
