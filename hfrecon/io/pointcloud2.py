@@ -1,0 +1,132 @@
+"""Packed point buffers -> (N, 3) float64 xyz, vectorised with numpy structured views.
+
+Decodes ROS 2 `sensor_msgs/msg/PointCloud2` (CDR) with any field layout: padded point_step,
+organised clouds with row padding, big-endian data, integer/float32/float64 coordinates. The
+same core unpacks Foxglove `PointCloud` data. Non-finite values are returned as they are; the
+frame source drops and counts them."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hfrecon.errors import InputError
+from hfrecon.io.cdr import CdrReader
+
+# sensor_msgs/PointField datatype codes -> numpy base type
+ROS_DATATYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class CloudMsg:
+    """A decoded cloud: header stamp, frame and (N, 3) float64 points (may hold NaN/inf)."""
+
+    stamp_ns: int
+    frame_id: str
+    points: np.ndarray
+
+
+def unpack_xyz(
+    data: bytes | memoryview,
+    xyz: Sequence[tuple[int, str] | None],
+    point_step: int,
+    width: int,
+    height: int = 1,
+    row_step: int | None = None,
+    big_endian: bool = False,
+) -> np.ndarray:
+    """View a packed buffer as (height, width) records and return (N, 3) float64 xyz.
+
+    xyz: for x, y, z the (byte offset, numpy base type such as "f4"), or None for an axis that is
+    absent (filled with 0). Each record is point_step bytes, each row row_step bytes."""
+    n = width * height
+    if n == 0:
+        return np.empty((0, 3))
+    if point_step <= 0:
+        raise InputError(f"point cloud has point_step {point_step}; it must be positive")
+    min_row = width * point_step
+    if row_step is None or (height == 1 and row_step < min_row):
+        row_step = min_row  # some writers leave row_step 0 for unorganised clouds
+    if row_step < min_row:
+        raise InputError(f"point cloud row_step {row_step} < width*point_step {min_row}")
+    need = (height - 1) * row_step + min_row
+    if len(data) < need:
+        raise InputError(f"point cloud data holds {len(data)} bytes; its layout needs {need}")
+    bo = ">" if big_endian else "<"
+    present = [(a, f) for a, f in zip(AXES, xyz, strict=True) if f is not None]
+    for axis, (off, typ) in present:
+        if off < 0 or off + np.dtype(typ).itemsize > point_step:
+            raise InputError(
+                f"field {axis} at offset {off} ({typ}) overruns point_step {point_step}"
+            )
+    out_shape = (height, width)
+    strides = (row_step, point_step)
+    if _is_contiguous_triplet(xyz):
+        off, typ = xyz[0]
+        dt = np.dtype(
+            {
+                "names": ["xyz"],
+                "formats": [(bo + typ, (3,))],
+                "offsets": [off],
+                "itemsize": point_step,
+            }
+        )
+        rec = np.ndarray(out_shape, dt, buffer=data, strides=strides)
+        return np.asarray(rec["xyz"], dtype=np.float64).reshape(n, 3)
+    names = [a for a, _ in present]
+    dt = np.dtype(
+        {
+            "names": names,
+            "formats": [bo + t for _, (_, t) in present],
+            "offsets": [o for _, (o, _) in present],
+            "itemsize": point_step,
+        }
+    )
+    rec = np.ndarray(out_shape, dt, buffer=data, strides=strides)
+    out = np.zeros((n, 3))
+    for axis in names:
+        out[:, AXES.index(axis)] = rec[axis].ravel()
+    return out
+
+
+def _is_contiguous_triplet(xyz: Sequence[tuple[int, str] | None]) -> bool:
+    if any(f is None for f in xyz):
+        return False
+    (ox, tx), (oy, ty), (oz, tz) = xyz
+    size = np.dtype(tx).itemsize
+    return tx == ty == tz and oy == ox + size and oz == ox + 2 * size
+
+
+def decode_pointcloud2(buf: bytes | memoryview) -> CloudMsg:
+    """Decode one CDR-encoded sensor_msgs/msg/PointCloud2 into a CloudMsg."""
+    r = CdrReader(buf)
+    stamp_ns, frame_id = r.header()
+    height = r.u32()
+    width = r.u32()
+    fields: dict[str, tuple[int, int]] = {}
+    for _ in range(r.u32()):
+        name = r.string()
+        offset = r.u32()
+        datatype = r.u8()
+        r.u32()  # count: only the first element of a multi-count field is a coordinate
+        fields.setdefault(name, (offset, datatype))
+    big_endian = bool(r.u8())
+    point_step = r.u32()
+    row_step = r.u32()
+    data = r.byte_seq()
+    xyz = []
+    for axis in AXES:
+        if axis not in fields:
+            raise InputError(
+                f"PointCloud2 in frame {frame_id!r} has no {axis!r} field (fields: "
+                f"{', '.join(fields) or 'none'})"
+            )
+        offset, datatype = fields[axis]
+        if datatype not in ROS_DATATYPES:
+            raise InputError(f"PointCloud2 field {axis!r} has unknown datatype {datatype}")
+        xyz.append((offset, ROS_DATATYPES[datatype]))
+    points = unpack_xyz(data, xyz, point_step, width, height, row_step, big_endian)
+    return CloudMsg(stamp_ns, frame_id, points)

@@ -1,0 +1,226 @@
+"""A transform buffer: static and dynamic edges of a frame tree, looked up at a stamp.
+
+`T_a_b` maps points in frame b into frame a. Each child frame has one parent. A dynamic edge is
+interpolated between the two samples that bracket the stamp (linear translation, slerp
+rotation) when they lie at most `max_gap_ns` apart; `prune` bounds the history, so memory does
+not grow with the length of the log."""
+
+from __future__ import annotations
+
+import bisect
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StampedTransform:
+    """One edge sample: T_parent_child at stamp_ns (translation (3,), rotation xyzw (4,))."""
+
+    stamp_ns: int
+    parent: str
+    child: str
+    translation: np.ndarray
+    rotation: np.ndarray
+
+
+class Status(enum.Enum):
+    """Whether a lookup can be answered now, may be answered later, or never."""
+
+    READY = "ready"
+    WAIT = "wait"  # the stamp is past the newest sample of some edge (or a frame is unknown yet)
+    NEVER = "never"  # before the history, or across a gap longer than max_gap
+
+
+def normalise_quat(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w); an all-zero one (an unset message field) is identity."""
+    q = np.asarray(q, dtype=np.float64)
+    n = float(np.linalg.norm(q))
+    if not np.isfinite(n) or n < 1e-12:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    return q / n
+
+
+def quat_matrix(q: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
+    """Spherical linear interpolation between unit quaternions, u in [0, 1], shortest arc."""
+    dot = float(np.dot(q0, q1))
+    if dot < 0.0:  # q and -q are the same rotation: take the short way round
+        q1, dot = -q1, -dot
+    if dot > 0.9995:  # nearly parallel: lerp is exact to rounding and avoids 0/0
+        q = q0 + u * (q1 - q0)
+        return q / np.linalg.norm(q)
+    theta = np.arccos(dot)
+    s = np.sin(theta)
+    return (np.sin((1 - u) * theta) * q0 + np.sin(u * theta) * q1) / s
+
+
+def _matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = quat_matrix(q)
+    T[:3, 3] = t
+    return T
+
+
+@dataclass
+class _Edge:
+    parent: str
+    static: bool
+    stamps: list[int] = field(default_factory=list)
+    translations: list[np.ndarray] = field(default_factory=list)
+    rotations: list[np.ndarray] = field(default_factory=list)
+
+    def insert(self, stamp: int, t: np.ndarray, q: np.ndarray) -> None:
+        if self.static:
+            self.stamps, self.translations, self.rotations = [stamp], [t], [q]
+            return
+        if not self.stamps or stamp > self.stamps[-1]:
+            self.stamps.append(stamp)
+            self.translations.append(t)
+            self.rotations.append(q)
+            return
+        i = bisect.bisect_left(self.stamps, stamp)
+        if i < len(self.stamps) and self.stamps[i] == stamp:  # a re-sent sample replaces
+            self.translations[i], self.rotations[i] = t, q
+            return
+        self.stamps.insert(i, stamp)
+        self.translations.insert(i, t)
+        self.rotations.insert(i, q)
+
+    def status(self, stamp: int, max_gap: int) -> Status:
+        if self.static:
+            return Status.READY
+        if not self.stamps or stamp > self.stamps[-1]:
+            return Status.WAIT
+        i = bisect.bisect_left(self.stamps, stamp)
+        if self.stamps[i] == stamp:
+            return Status.READY
+        if i == 0 or self.stamps[i] - self.stamps[i - 1] > max_gap:
+            return Status.NEVER
+        return Status.READY
+
+    def at(self, stamp: int) -> np.ndarray:
+        if self.static:
+            return _matrix(self.translations[0], self.rotations[0])
+        i = bisect.bisect_left(self.stamps, stamp)
+        if self.stamps[i] == stamp:
+            return _matrix(self.translations[i], self.rotations[i])
+        s0, s1 = self.stamps[i - 1], self.stamps[i]
+        u = (stamp - s0) / (s1 - s0)
+        t = (1 - u) * self.translations[i - 1] + u * self.translations[i]
+        return _matrix(t, slerp(self.rotations[i - 1], self.rotations[i], u))
+
+    def prune(self, horizon: int) -> None:
+        # keep the newest sample at or before the horizon: it brackets stamps just after it
+        i = bisect.bisect_right(self.stamps, horizon) - 1
+        if i > 0:
+            del self.stamps[:i], self.translations[:i], self.rotations[:i]
+
+
+class TransformBuffer:
+    """A frame tree of static and time-stamped dynamic edges."""
+
+    def __init__(self, max_gap_ns: int = 1_000_000_000):
+        self.max_gap_ns = int(max_gap_ns)
+        self._edges: dict[str, _Edge] = {}  # child -> edge to its parent
+
+    def add(self, tf: StampedTransform, static: bool = False) -> None:
+        """Insert one sample (a static one replaces the edge's single value)."""
+        t = np.asarray(tf.translation, dtype=np.float64)
+        q = normalise_quat(tf.rotation)
+        edge = self._edges.get(tf.child)
+        if edge is None or edge.parent != tf.parent or edge.static != static:
+            edge = self._edges[tf.child] = _Edge(tf.parent, static)  # re-parented: new history
+        edge.insert(int(tf.stamp_ns), t, q)
+
+    def parent(self, frame: str) -> str | None:
+        """The frame's parent, or None for a root or an unknown frame."""
+        edge = self._edges.get(frame)
+        return edge.parent if edge else None
+
+    def path_to_root(self, frame: str) -> list[str]:
+        """[frame, parent, grandparent, ..., root]."""
+        path = [frame]
+        while (p := self.parent(path[-1])) is not None and p not in path:
+            path.append(p)
+        return path
+
+    def root(self, frame: str) -> str:
+        """The root of the tree that holds frame."""
+        return self.path_to_root(frame)[-1]
+
+    def static_root(self, frame: str) -> str:
+        """The highest frame reached from frame through static edges only (the rigid body)."""
+        while (e := self._edges.get(frame)) is not None and e.static:
+            frame = e.parent
+        return frame
+
+    def has_dynamic_edge(self, path: list[str]) -> bool:
+        """Whether any edge along a path_to_root() result is dynamic."""
+        return any(not self._edges[c].static for c in path[:-1])
+
+    def edges(self) -> list[tuple[str, str, bool]]:
+        """All edges as (parent, child, static), sorted."""
+        return sorted((e.parent, c, e.static) for c, e in self._edges.items())
+
+    def _chain(self, target: str, source: str) -> tuple[list[str], list[str]] | None:
+        up_s = self.path_to_root(source)
+        up_t = self.path_to_root(target)
+        common = next((f for f in up_s if f in set(up_t)), None)
+        if common is None:
+            return None
+        return up_s[: up_s.index(common)], up_t[: up_t.index(common)]
+
+    def status(self, target: str, source: str, stamp_ns: int) -> Status:
+        """Whether lookup(target, source, stamp_ns) can be answered."""
+        chain = self._chain(target, source)
+        if chain is None:
+            return Status.WAIT
+        worst = Status.READY
+        for child in chain[0] + chain[1]:
+            s = self._edges[child].status(stamp_ns, self.max_gap_ns)
+            if s is Status.NEVER:
+                return s
+            if s is Status.WAIT:
+                worst = s
+        return worst
+
+    def lookup(self, target: str, source: str, stamp_ns: int) -> np.ndarray:
+        """T_target_source (4, 4) at stamp_ns; call status() first, it must be READY."""
+        chain = self._chain(target, source)
+        if chain is None:
+            raise KeyError(f"no transform chain from {source!r} to {target!r}")
+        up_s, up_t = chain
+        T_common_source = np.eye(4)
+        for child in reversed(up_s):
+            T_common_source = T_common_source @ self._edges[child].at(stamp_ns)
+        T_common_target = np.eye(4)
+        for child in reversed(up_t):
+            T_common_target = T_common_target @ self._edges[child].at(stamp_ns)
+        R, t = T_common_target[:3, :3], T_common_target[:3, 3]
+        T_target_common = np.eye(4)
+        T_target_common[:3, :3] = R.T
+        T_target_common[:3, 3] = -R.T @ t
+        return T_target_common @ T_common_source
+
+    def prune(self, horizon_ns: int) -> None:
+        """Forget dynamic samples no lookup at or after horizon_ns needs."""
+        for edge in self._edges.values():
+            if not edge.static:
+                edge.prune(int(horizon_ns))
+
+    def num_samples(self) -> int:
+        """Total samples held (for memory checks)."""
+        return sum(len(e.stamps) for e in self._edges.values())
