@@ -1,0 +1,77 @@
+"""Fusion of occupancy experts (seed section 3.3). A rule maps named expert probabilities of the
+same cells to one fused probability; inside the target box the configured experts are fused,
+outside it the Hilbert map stands alone (the prior knows nothing about the rest of the scene)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from hfrecon.errors import ConfigError
+
+EXPERTS = ("hilbert", "prior", "mirror")
+_EPS = 1e-12
+
+Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
+
+
+def product(experts: dict[str, np.ndarray]) -> np.ndarray:
+    """The seed's Hadamard product: P(o=1) = prod_i P_i(x) (joint of conditionally independent
+    occupancy events, seed eq. in 3.3)."""
+    out = None
+    for p in experts.values():
+        out = p.astype(np.float64) if out is None else out * p
+    return out
+
+
+def poe(experts: dict[str, np.ndarray]) -> np.ndarray:
+    """Normalised product of experts: prod p_i / (prod p_i + prod (1 - p_i)), i.e. the sum of
+    the experts' log-odds; an expert at 0.5 (unknown) leaves the others unchanged."""
+    occ = None
+    free = None
+    for p in experts.values():
+        p = np.clip(p.astype(np.float64), _EPS, 1.0 - _EPS)
+        occ = p if occ is None else occ * p
+        free = 1.0 - p if free is None else free * (1.0 - p)
+    return occ / (occ + free)
+
+
+RULES: dict[str, Rule] = {"product": product, "poe": poe}
+
+
+def get_rule(name: str) -> Rule:
+    """The fusion rule called `name`; ConfigError listing the valid names otherwise."""
+    try:
+        return RULES[name]
+    except KeyError:
+        raise ConfigError(
+            f"fusion.rule {name!r} is unknown; valid rules: {', '.join(sorted(RULES))}"
+        ) from None
+
+
+def check_experts(names: list[str]) -> list[str]:
+    """Validate `fusion.experts`: known names, no duplicates, at least one."""
+    if not names:
+        raise ConfigError(f"fusion.experts is empty; choose from {', '.join(EXPERTS)}")
+    bad = [n for n in names if n not in EXPERTS]
+    if bad:
+        raise ConfigError(
+            f"fusion.experts: unknown expert(s) {', '.join(bad)}; valid: {', '.join(EXPERTS)}"
+        )
+    if len(set(names)) != len(names):
+        raise ConfigError(f"fusion.experts lists an expert twice: {names}")
+    return list(names)
+
+
+def fuse(
+    grids: dict[str, np.ndarray], target_mask: np.ndarray, rule: Rule, experts: list[str]
+) -> np.ndarray:
+    """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
+    `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
+    not run yet) are left out rather than guessed."""
+    fused = grids["hilbert"].astype(np.float32, copy=True)
+    present = {name: grids[name][target_mask] for name in experts if name in grids}
+    if present:
+        fused[target_mask] = rule(present).astype(np.float32)
+    return np.clip(fused, 0.0, 1.0)

@@ -1,0 +1,49 @@
+"""What the viewer sinks share: which cells to show, their colours, vertex normals."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hfrecon.types import GridSpec, Mesh
+
+# a perceptual blue -> green -> yellow ramp (viridis-like control points), RGB 0..255
+_RAMP = np.array(
+    [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], np.float64
+)
+
+
+def colours(p: np.ndarray) -> np.ndarray:
+    """(N,) probabilities in [0, 1] -> (N, 3) uint8 RGB on the ramp."""
+    x = np.clip(np.asarray(p, np.float64), 0.0, 1.0) * (len(_RAMP) - 1)
+    i = np.minimum(x.astype(int), len(_RAMP) - 2)
+    f = (x - i)[:, None]
+    return np.rint(_RAMP[i] * (1 - f) + _RAMP[i + 1] * f).astype(np.uint8)
+
+
+class CellPicker:
+    """Cells of a grid above a threshold, with the grid centres cached per GridSpec."""
+
+    def __init__(self, threshold: float) -> None:
+        self.threshold = float(threshold)
+        self._key = None
+        self._centres = np.zeros((0, 3), np.float32)
+
+    def __call__(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+        """(centres (K, 3) float32, probabilities (K,) float32) of cells above the threshold."""
+        key = (tuple(np.asarray(spec.origin).round(9)), spec.shape, spec.resolution)
+        if key != self._key:
+            self._key, self._centres = key, spec.centres().astype(np.float32)
+        flat = np.asarray(grid, np.float32).ravel()
+        sel = flat > self.threshold
+        return self._centres[sel], flat[sel]
+
+
+def vertex_normals(mesh: Mesh) -> np.ndarray:
+    """Area-weighted unit vertex normals, (V, 3) float32."""
+    v, f = mesh.vertices, mesh.faces
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(out, f[:, k], n)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return (out / np.where(norm > 0, norm, 1.0)).astype(np.float32)

@@ -1,0 +1,188 @@
+"""The Foxglove-viewable MCAP (`<stem>.mcap`), written with the foxglove SDK (protobuf schemas):
+
+- `/tf` FrameTransforms: world -> sonar at each cloud's stamp (the input poses);
+- `/hfrecon/measurements` PointCloud: this frame's cropped points in the world frame;
+- `/hfrecon/occupancy/fused` PointCloud with x, y, z, probability (cells above the threshold);
+- `/hfrecon/completion` PointCloud: the prior's completed shape;
+- `/hfrecon/mesh` SceneUpdate: the fused mesh as a TriangleListPrimitive;
+- `/hfrecon/target` SceneUpdate: the a-priori target box."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import foxglove
+import numpy as np
+from foxglove.channels import FrameTransformsChannel, PointCloudChannel, SceneUpdateChannel
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    FrameTransform,
+    FrameTransforms,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    PointCloud,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    Timestamp,
+    TriangleListPrimitive,
+    Vector3,
+)
+from scipy.spatial.transform import Rotation
+
+from hfrecon.geometry import TargetFrame
+from hfrecon.io.atomic import begin_partial, commit_partial, discard_partial
+from hfrecon.io.display import CellPicker
+from hfrecon.types import FrameResult, Mesh
+
+TOPICS = {
+    "tf": "/tf",
+    "measurements": "/hfrecon/measurements",
+    "fused": "/hfrecon/occupancy/fused",
+    "completion": "/hfrecon/completion",
+    "mesh": "/hfrecon/mesh",
+    "target": "/hfrecon/target",
+}
+_F32 = PackedElementFieldNumericType.Float32
+
+
+def _stamp(ns: int) -> Timestamp:
+    return Timestamp(sec=int(ns // 1_000_000_000), nsec=int(ns % 1_000_000_000))
+
+
+def _parts(T: np.ndarray) -> tuple[Vector3, Quaternion]:
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    t = T[:3, 3]
+    return (
+        Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+        Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
+    )
+
+
+def _pose(T: np.ndarray) -> Pose:
+    position, orientation = _parts(T)
+    return Pose(position=position, orientation=orientation)
+
+
+def point_cloud(ns: int, frame_id: str, xyz: np.ndarray, extra: dict | None = None) -> PointCloud:
+    """A foxglove PointCloud of float32 x, y, z and any extra per-point float fields."""
+    cols = [np.asarray(xyz, np.float32).reshape(-1, 3)]
+    names = ["x", "y", "z"]
+    for name, values in (extra or {}).items():
+        cols.append(np.asarray(values, np.float32).reshape(-1, 1))
+        names.append(name)
+    data = np.ascontiguousarray(np.concatenate(cols, axis=1), dtype="<f4")
+    return PointCloud(
+        timestamp=_stamp(ns),
+        frame_id=frame_id,
+        pose=_pose(np.eye(4)),
+        point_stride=4 * len(names),
+        fields=[PackedElementField(name=n, offset=4 * i, type=_F32) for i, n in enumerate(names)],
+        data=data.tobytes(),
+    )
+
+
+def mesh_entity(ns: int, frame_id: str, mesh: Mesh) -> SceneEntity:
+    """The mesh as one indexed TriangleListPrimitive."""
+    tri = TriangleListPrimitive(
+        pose=_pose(np.eye(4)),
+        points=[Point3(x=x, y=y, z=z) for x, y, z in mesh.vertices.tolist()],
+        color=Color(r=0.7, g=0.78, b=0.86, a=1.0),
+        indices=mesh.faces.ravel().tolist(),
+    )
+    return SceneEntity(timestamp=_stamp(ns), frame_id=frame_id, id="fused", triangles=[tri])
+
+
+class McapSink:
+    """Streams the MCAP into `<path>.partial` and renames it to `path` in `finish`."""
+
+    def __init__(
+        self,
+        path: Path,
+        target: TargetFrame,
+        *,
+        display_threshold: float = 0.5,
+        world_frame: str = "map",
+        sensor_frame: str = "sonar",
+    ) -> None:
+        self.path = Path(path)
+        self.world, self.sensor = world_frame, sensor_frame
+        self.target = target
+        self.pick = CellPicker(display_threshold)
+        self.ctx = foxglove.Context()
+        self.writer = foxglove.open_mcap(
+            begin_partial(self.path), allow_overwrite=True, context=self.ctx
+        )
+        ctx = self.ctx
+        self.tf = FrameTransformsChannel(TOPICS["tf"], context=ctx)
+        self.clouds = {
+            k: PointCloudChannel(TOPICS[k], context=ctx)
+            for k in ("measurements", "fused", "completion")
+        }
+        self.scenes = {k: SceneUpdateChannel(TOPICS[k], context=ctx) for k in ("mesh", "target")}
+        self._target_logged = False
+
+    def write(self, result: FrameResult) -> None:
+        """Log the pose and this frame's points; grids, completion and mesh on output frames."""
+        ns = int(result.frame.stamp_ns)
+        if not self._target_logged:
+            self._log_target(ns)
+        translation, rotation = _parts(result.frame.T_world_sensor)
+        ft = FrameTransform(
+            timestamp=_stamp(ns),
+            parent_frame_id=self.world,
+            child_frame_id=self.sensor,
+            translation=translation,
+            rotation=rotation,
+        )
+        self.tf.log(FrameTransforms(transforms=[ft]), log_time=ns)
+        self.clouds["measurements"].log(
+            point_cloud(ns, self.world, result.points_world), log_time=ns
+        )
+        if result.grids is not None:
+            self._log_outputs(result, ns)
+
+    def _log_target(self, ns: int) -> None:
+        cube = CubePrimitive(
+            pose=_pose(self.target.T_world_target),
+            size=Vector3(
+                x=float(self.target.size[0]),
+                y=float(self.target.size[1]),
+                z=float(self.target.size[2]),
+            ),
+            color=Color(r=1.0, g=0.55, b=0.0, a=0.15),
+        )
+        entity = SceneEntity(timestamp=_stamp(ns), frame_id=self.world, id="target", cubes=[cube])
+        self.scenes["target"].log(SceneUpdate(entities=[entity]), log_time=ns)
+        self._target_logged = True
+
+    def _log_outputs(self, result: FrameResult, ns: int) -> None:
+        centres, p = self.pick(result.grids["fused"], result.grid)
+        self.clouds["fused"].log(
+            point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
+        )
+        if result.completion_world is not None:
+            self.clouds["completion"].log(
+                point_cloud(ns, self.world, result.completion_world), log_time=ns
+            )
+        if result.mesh is not None:
+            entity = mesh_entity(ns, self.world, result.mesh)
+            self.scenes["mesh"].log(SceneUpdate(entities=[entity]), log_time=ns)
+
+    def finish(self, final: FrameResult) -> None:
+        """Log the final outputs at the last stamp, close the file and rename it."""
+        self._log_outputs(final, int(final.frame.stamp_ns))
+        self.writer.close()
+        commit_partial(self.path)
+
+    def abort(self) -> None:
+        """Close the writer and remove the partial file."""
+        try:
+            self.writer.close()
+        except Exception:  # noqa: BLE001 - abort must not mask the original error
+            pass
+        finally:
+            discard_partial(self.path)

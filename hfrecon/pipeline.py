@@ -1,0 +1,352 @@
+"""The frame loop: crop each cloud, update the Hilbert map, re-run the shape prior when the
+measured target cloud has grown enough, fuse (seed section 3.3) and mesh on output frames, and
+hand every result to the sinks. `run()` reads like the table of contents of a reconstruction."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Iterable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hfrecon import fusion
+from hfrecon.errors import InputError
+from hfrecon.geometry import TargetFrame
+from hfrecon.meshing import Mesher
+from hfrecon.types import Frame, FrameResult, GridSpec
+from hfrecon.workspace import VoxelCloud, Workspace
+
+UNKNOWN = 0.5  # an expert's value where it knows nothing
+
+
+@dataclass(frozen=True)
+class PriorSchedule:
+    """When and how the shape prior runs (from PriorConfig)."""
+
+    min_points: int = 200
+    regrow_fraction: float = 0.25
+    encoder_points: int = 2048
+    num_samples: int = 4096
+    temperature: float = 1.0
+    mirror_input: bool = False
+
+    def due(self, n_now: int, n_last: int | None) -> bool:
+        """True when the target cloud is big enough and grew enough since the last run."""
+        if n_now < self.min_points:
+            return False
+        return n_last is None or n_now >= n_last * (1.0 + self.regrow_fraction) and n_now > n_last
+
+
+@dataclass
+class PriorState:
+    """The prior's latest answer, reused between runs."""
+
+    latent: np.ndarray
+    grid: np.ndarray  # (target_spec.shape) float32 P_g on the target sub-grid
+    completion_world: np.ndarray  # (M, 3)
+    n_points: int  # target voxels it was run on
+    runs: int
+
+
+@dataclass
+class Timer:
+    """Per-stage seconds of one step, added into a run total."""
+
+    totals: dict[str, float]
+    step: dict[str, float] = field(default_factory=dict)
+
+    @contextmanager
+    def __call__(self, stage: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            dt = time.perf_counter() - t0
+            self.step[stage] = self.step.get(stage, 0.0) + dt
+            self.totals[stage] = self.totals.get(stage, 0.0) + dt
+
+
+@dataclass
+class RunReport:
+    """What a run did: counts, per-stage seconds, wall time and the real-time factor."""
+
+    frames: int
+    first_stamp_ns: int | None
+    last_stamp_ns: int | None
+    log_duration_s: float
+    wall_s: float
+    timings_s: dict[str, float]
+    counts: dict[str, int]
+    source_stats: dict
+
+    @property
+    def real_time_factor(self) -> float:
+        """Log duration / wall time (> 1: faster than the sonar recorded it)."""
+        return self.log_duration_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+class ReconPipeline:
+    """Hilbert map everywhere in the workspace, shape prior in the target box, fused per frame."""
+
+    def __init__(
+        self,
+        *,
+        workspace: Workspace,
+        hilbert,
+        prior=None,
+        schedule: PriorSchedule | None = None,
+        rule: str = "product",
+        experts: Iterable[str] = ("hilbert", "prior"),
+        mesher: Mesher | None = None,
+        mirror_fn: Callable | None = None,
+        symmetry: tuple[np.ndarray, float] = (np.array([0.0, 1.0, 0.0]), 0.0),
+        min_range: float = 0.5,
+        max_range: float = 40.0,
+        every: int = 1,
+        seed: int = 0,
+    ) -> None:
+        self.workspace = workspace
+        self.target: TargetFrame = workspace.target
+        self.hilbert = hilbert
+        self.prior = prior
+        self.schedule = schedule or PriorSchedule()
+        self.rule_name = rule
+        self.rule = fusion.get_rule(rule)
+        self.experts = fusion.check_experts(list(experts))
+        self.mesher = mesher or Mesher()
+        self.mirror_fn = mirror_fn
+        self.symmetry = (np.asarray(symmetry[0], float), float(symmetry[1]))
+        self.min_range, self.max_range = float(min_range), float(max_range)
+        self.every = int(every)
+        self.seed = int(seed)
+        self.timings_s: dict[str, float] = {}
+        self.counts = dict(frames=0, points_in=0, points_kept=0, output_frames=0, prior_runs=0)
+        self.scene = VoxelCloud(workspace.resolution)  # what the sonar has seen, for display
+        self.target_cloud = VoxelCloud(0.5 * workspace.resolution)  # what the prior encodes
+        self.prior_state: PriorState | None = None
+        self._last: FrameResult | None = None
+
+    @classmethod
+    def from_config(cls, cfg, *, hilbert=None, prior=None, mirror_fn=None) -> ReconPipeline:
+        """Build every stage from a PipelineConfig; `hilbert`/`prior`/`mirror_fn` replace the
+        configured ones (tests, notebooks)."""
+        target = TargetFrame.from_pose(cfg.target.center, cfg.target.rpy_deg, cfg.target.size)
+        experts = fusion.check_experts(list(cfg.fusion.experts))
+        fusion.get_rule(cfg.fusion.rule)  # fail before anything heavy loads
+        if hilbert is None:
+            from hfrecon.mapping.hilbert import HilbertMap
+
+            hilbert = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+        if prior is None and cfg.prior.enabled and "prior" in experts:
+            from hfrecon.prior import ShapePrior
+
+            prior = ShapePrior.from_config(cfg.prior)
+        if mirror_fn is None and ("mirror" in experts or cfg.mirror.enabled):
+            from hfrecon.mirror import mirror_grid as mirror_fn
+        p = cfg.prior
+        return cls(
+            workspace=Workspace.from_config(target, cfg.workspace),
+            hilbert=hilbert,
+            prior=prior if cfg.prior.enabled else None,
+            schedule=PriorSchedule(
+                p.min_points,
+                p.regrow_fraction,
+                p.encoder_points,
+                p.num_samples,
+                p.temperature,
+                p.mirror_input,
+            ),
+            rule=cfg.fusion.rule,
+            experts=experts,
+            mesher=Mesher.from_config(cfg.meshing),
+            mirror_fn=mirror_fn,
+            symmetry=(np.asarray(cfg.target.symmetry_normal), cfg.target.symmetry_offset),
+            min_range=cfg.workspace.min_range,
+            max_range=cfg.workspace.max_range,
+            every=cfg.output.every,
+            seed=cfg.seed,
+        )
+
+    # --- one frame ---------------------------------------------------------------------------
+
+    def step(self, frame: Frame) -> FrameResult:
+        """Process one frame; grids, mesh and completion are filled on every `every`-th frame."""
+        index = self.counts["frames"]
+        t = Timer(self.timings_s)
+        with t("crop"):
+            pts = self._crop(frame)
+        with t("hilbert_update"):
+            if len(pts):
+                self.hilbert.update(np.asarray(frame.origin_world, float), pts)
+        with t("accumulate"):
+            self.workspace.observe(pts)
+            self.scene.add(pts)
+            self.target_cloud.add(pts[self.target.inside(pts, self.workspace.margin)])
+        prior_ran = self._maybe_run_prior(t, final=False)
+        result = FrameResult(index, frame, pts, t.step, prior_ran=prior_ran)
+        if index % self.every == 0:
+            self._fill_outputs(result, t)
+        self.counts["frames"] += 1
+        self._last = result
+        return result
+
+    def finish(self) -> FrameResult:
+        """The final result: the prior re-run on everything measured, all grids and the mesh."""
+        if self._last is None:
+            raise InputError("no frames to process: the log yielded no usable point clouds")
+        t = Timer(self.timings_s)
+        prior_ran = self._maybe_run_prior(t, final=True)
+        last = self._last
+        result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
+        self._fill_outputs(result, t)
+        return result
+
+    def _crop(self, frame: Frame) -> np.ndarray:
+        """World points within the range limits and the workspace bounds, (N, 3)."""
+        pts = np.asarray(frame.points, float)
+        self.counts["points_in"] += len(pts)
+        rng = np.linalg.norm(pts, axis=1)
+        keep = (rng >= self.min_range) & (rng <= self.max_range)
+        world = frame.points_world()[keep]
+        world = world[self.workspace.inside(world)]
+        self.counts["points_kept"] += len(world)
+        return world
+
+    # --- the prior ---------------------------------------------------------------------------
+
+    def _maybe_run_prior(self, t: Timer, *, final: bool) -> bool:
+        if self.prior is None:
+            return False
+        n = len(self.target_cloud)
+        last = self.prior_state.n_points if self.prior_state else None
+        due = self.schedule.due(n, last)
+        if final:  # at the end: whatever grew since the last run, once there is enough
+            due = n >= self.schedule.min_points and (last is None or n > last)
+        if not due:
+            return False
+        runs = self.prior_state.runs if self.prior_state else 0
+        rng = np.random.default_rng([self.seed, runs])
+        pts = self.target_cloud.points()
+        if len(pts) > self.schedule.encoder_points:
+            pts = pts[np.sort(rng.choice(len(pts), self.schedule.encoder_points, replace=False))]
+        if self.schedule.mirror_input:
+            pts = np.concatenate([pts, self._reflect(pts)])
+        with t("prior_encode"):
+            latent = np.asarray(self.prior.encode(pts, self.target))
+        with t("prior_grid"):
+            grid = self.prior.occupancy_grid(latent, self.workspace.target_spec(), self.target)
+        with t("prior_sample"):
+            completion = self.prior.sample(
+                latent,
+                self.schedule.num_samples,
+                self.target,
+                seed=self.seed + runs,
+                temperature=self.schedule.temperature,
+            )
+        self.prior_state = PriorState(
+            latent, np.asarray(grid, np.float32), np.asarray(completion, float), n, runs + 1
+        )
+        self.counts["prior_runs"] += 1
+        return True
+
+    def _reflect(self, points_world: np.ndarray) -> np.ndarray:
+        from hfrecon.geometry import transform_points
+        from hfrecon.mirror import reflection
+
+        M = reflection(self.target, self.symmetry[0], self.symmetry[1])
+        return transform_points(M, points_world)
+
+    # --- grids, fusion, mesh -----------------------------------------------------------------
+
+    def _fill_outputs(self, result: FrameResult, t: Timer) -> None:
+        spec = self.workspace.spec()
+        grids, known = self._expert_grids(spec, t)
+        with t("fusion"):
+            mask = self.workspace.target_mask(spec)
+            experts = [e for e in self.experts if e in known]
+            grids["fused"] = fusion.fuse(grids, mask, self.rule, experts)
+        with t("meshing"):
+            mesh = self.mesher(grids["fused"], spec)
+        result.grids, result.grid, result.mesh = grids, spec, mesh
+        if self.prior_state is not None:
+            result.completion_world = self.prior_state.completion_world
+        self.counts["output_frames"] += 1
+
+    def _expert_grids(self, spec: GridSpec, t: Timer) -> tuple[dict[str, np.ndarray], set]:
+        """Every expert's (nx, ny, nz) float32 grid over `spec`, and the names of those that
+        carry information (a prior that has not run yet is all UNKNOWN and is not fused)."""
+        sl = self.workspace.target_slices(spec)
+        with t("hilbert_query"):
+            grids = {"hilbert": np.asarray(self.hilbert.query_grid(spec), np.float32)}
+        known = {"hilbert"}
+        prior = np.full(spec.shape, UNKNOWN, np.float32)
+        if self.prior_state is not None:
+            prior[:] = 0.0  # the target lies in its a-priori box, so not outside it
+            prior[sl] = self.prior_state.grid
+            known.add("prior")
+        grids["prior"] = prior
+        if self.mirror_fn is not None:
+            with t("mirror"):
+                tspec = self.workspace.target_spec()
+                mirror = np.full(spec.shape, UNKNOWN, np.float32)
+                mirror[sl] = self.mirror_fn(self.hilbert, tspec, self.target, *self.symmetry)
+            grids["mirror"] = mirror
+            known.add("mirror")
+        return grids, known
+
+    # --- the loop ----------------------------------------------------------------------------
+
+    def run(
+        self,
+        source: Iterable[Frame],
+        sinks,
+        *,
+        max_frames: int | None = None,
+        on_frame: Callable[[FrameResult], None] | None = None,
+        log_duration_s: float | None = None,
+    ) -> RunReport:
+        """Process `source` frame by frame into `sinks`, then the final result; on any error or
+        interrupt the sinks are aborted (no partial outputs remain)."""
+        t0 = time.perf_counter()
+        first = last = None
+        try:
+            for frame in source:
+                if max_frames is not None and self.counts["frames"] >= max_frames:
+                    break
+                result = self.step(frame)
+                first = frame.stamp_ns if first is None else first
+                last = frame.stamp_ns
+                self._timed_sinks(sinks, "write", result)
+                if on_frame is not None:
+                    on_frame(result)
+            final = self.finish()
+            self._timed_sinks(sinks, "finish", final)
+        except BaseException:
+            sinks.abort()
+            raise
+        wall = time.perf_counter() - t0
+        span = (last - first) * 1e-9 if first is not None else 0.0
+        stats = getattr(source, "stats", None)
+        return RunReport(
+            frames=self.counts["frames"],
+            first_stamp_ns=first,
+            last_stamp_ns=last,
+            log_duration_s=span if log_duration_s is None else float(log_duration_s),
+            wall_s=wall,
+            timings_s=dict(self.timings_s),
+            counts=self.counts
+            | dict(
+                target_points=len(self.target_cloud),
+                scene_points=len(self.scene),
+                anchors=int(getattr(self.hilbert, "num_anchors", 0)),
+            ),
+            source_stats=dataclasses.asdict(stats) if dataclasses.is_dataclass(stats) else {},
+        )
+
+    def _timed_sinks(self, sinks, method: str, result: FrameResult) -> None:
+        t0 = time.perf_counter()
+        getattr(sinks, method)(result)
+        self.timings_s["sinks"] = self.timings_s.get("sinks", 0.0) + time.perf_counter() - t0

@@ -1,0 +1,136 @@
+"""The workspace of a run: the a-priori target box grown by a margin, plus the part of the scene
+seen around it, at most `scene_padding` beyond. All grids share one lattice anchored at the
+target box, so the target sub-grid (where the prior lives) keeps its cells while the seen scene,
+and with it the workspace grid, grows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hfrecon.geometry import TargetFrame
+from hfrecon.types import GridSpec
+
+
+@dataclass
+class Workspace:
+    """World-axis-aligned lattice around `target`; `observe` grows the seen part."""
+
+    target: TargetFrame
+    resolution: float
+    margin: float
+    scene_padding: float
+    _lo: np.ndarray = field(init=False, repr=False)  # world corner of lattice cell (0, 0, 0)
+    _n_target: np.ndarray = field(init=False, repr=False)  # cells of the target AABB per axis
+    _pad: int = field(init=False, repr=False)
+    _seen: tuple[np.ndarray, np.ndarray] | None = field(init=False, default=None, repr=False)
+    _mask_cache: dict = field(init=False, default_factory=dict, repr=False)
+
+    @classmethod
+    def from_config(cls, target: TargetFrame, cfg) -> Workspace:
+        """Build from a WorkspaceConfig."""
+        return cls(target, cfg.resolution, cfg.margin, cfg.scene_padding)
+
+    def __post_init__(self) -> None:
+        corners = self.target.corners_world()
+        centre = corners.mean(axis=0)
+        half = 0.5 * (corners.max(axis=0) - corners.min(axis=0)) + self.margin
+        self._n_target = np.maximum(np.ceil(2 * half / self.resolution - 1e-9).astype(int), 1)
+        # centre the target cells on the box so a symmetric target gives a symmetric lattice
+        self._lo = centre - 0.5 * self._n_target * self.resolution
+        self._pad = int(np.ceil(self.scene_padding / self.resolution - 1e-9))
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World (lower, upper) corners of the largest workspace (target AABB + padding)."""
+        lo = self._lo - self._pad * self.resolution
+        hi = self._lo + (self._n_target + self._pad) * self.resolution
+        return lo, hi
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Mask of the (N, 3) world points inside the largest workspace."""
+        lo, hi = self.bounds
+        return np.all((points >= lo) & (points < hi), axis=1)
+
+    def observe(self, points: np.ndarray) -> None:
+        """Grow the seen part by the lattice cells of (N, 3) world points inside `bounds`."""
+        if len(points) == 0:
+            return
+        idx = np.floor((points - self._lo) / self.resolution).astype(np.int64)
+        lo = np.maximum(idx.min(axis=0), -self._pad)
+        hi = np.minimum(idx.max(axis=0) + 1, self._n_target + self._pad)
+        if self._seen is not None:
+            lo, hi = np.minimum(lo, self._seen[0]), np.maximum(hi, self._seen[1])
+        self._seen = (lo, hi)
+
+    def _range(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.zeros(3, np.int64), self._n_target.astype(np.int64)
+        if self._seen is not None:
+            lo, hi = np.minimum(lo, self._seen[0]), np.maximum(hi, self._seen[1])
+        return lo, hi
+
+    def _spec(self, lo: np.ndarray, hi: np.ndarray) -> GridSpec:
+        origin = self._lo + (lo + 0.5) * self.resolution
+        return GridSpec(origin, float(self.resolution), tuple(int(n) for n in hi - lo))
+
+    def spec(self) -> GridSpec:
+        """The workspace grid now: the target cells plus the seen scene cells."""
+        return self._spec(*self._range())
+
+    def target_spec(self) -> GridSpec:
+        """The grid of the target box's axis-aligned bounds (grown by the margin)."""
+        return self._spec(np.zeros(3, np.int64), self._n_target.astype(np.int64))
+
+    def target_slices(self, spec: GridSpec) -> tuple[slice, slice, slice]:
+        """Where `target_spec()` sits inside `spec` (a grid from `spec()`)."""
+        start = np.rint((self._lo + 0.5 * self.resolution - spec.origin) / self.resolution)
+        start = start.astype(int)
+        return tuple(slice(s, s + n) for s, n in zip(start, self._n_target, strict=True))
+
+    def target_mask(self, spec: GridSpec) -> np.ndarray:
+        """(nx, ny, nz) bool: cells of `spec` whose centres lie in the target box + margin."""
+        key = (tuple(np.round(spec.origin, 9)), spec.shape)
+        if key not in self._mask_cache:
+            mask = np.zeros(spec.shape, bool)
+            tspec = self.target_spec()
+            inside = self.target.inside(tspec.centres(), self.margin).reshape(tspec.shape)
+            mask[self.target_slices(spec)] = inside
+            self._mask_cache = {key: mask}  # one spec at a time: the grid only grows
+        return self._mask_cache[key]
+
+
+class VoxelCloud:
+    """An accumulated point cloud that keeps the first point seen in each voxel, so its size
+    grows with the surface seen, not with the number of frames (deterministic: arrival order)."""
+
+    def __init__(self, voxel: float) -> None:
+        self.voxel = float(voxel)
+        self._keys = np.zeros(0, np.int64)  # sorted
+        self._chunks: list[np.ndarray] = []
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def add(self, points: np.ndarray) -> np.ndarray:
+        """Add (N, 3) points; returns the ones that fell in new voxels."""
+        if len(points) == 0:
+            return points[:0]
+        ijk = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)
+        keys = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+        uniq, first = np.unique(keys, return_index=True)
+        new = ~np.isin(uniq, self._keys, assume_unique=True)
+        if not new.any():
+            return points[:0]
+        fresh = points[np.sort(first[new])]
+        self._keys = np.union1d(self._keys, uniq[new])
+        self._chunks.append(fresh)
+        self._n += len(fresh)
+        return fresh
+
+    def points(self) -> np.ndarray:
+        """All kept points, (M, 3) float64, in arrival order."""
+        if len(self._chunks) > 1:
+            self._chunks = [np.concatenate(self._chunks)]
+        return self._chunks[0] if self._chunks else np.zeros((0, 3))

@@ -1,0 +1,194 @@
+import numpy as np
+import pytest
+from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+
+from hfrecon.config import load_config
+from hfrecon.errors import ConfigError, InputError
+from hfrecon.geometry import TargetFrame
+from hfrecon.io.sinks import CompositeSink, NullSink
+from hfrecon.pipeline import PriorSchedule, ReconPipeline
+from hfrecon.types import Frame
+from hfrecon.workspace import VoxelCloud, Workspace
+
+TARGET = ["target.center=[0, 0, 0]", "target.size=[2.0, 2.0, 2.0]"]
+SMALL = TARGET + [
+    "workspace.resolution=0.2",
+    "workspace.margin=0.2",
+    "workspace.scene_padding=1.0",
+    "prior.min_points=50",
+    "meshing.min_component_faces=0",
+]
+
+
+def _pipe(*extra, prior=True):
+    cfg = load_config(overrides=SMALL + list(extra))
+    fake = FakePrior() if prior else None
+    return ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=fake), fake
+
+
+def test_workspace_lattice_keeps_the_target_cells_while_growing():
+    ws = Workspace(TargetFrame.from_pose((1, 2, 3), (0, 0, 30), (4, 2, 1)), 0.25, 0.5, 2.0)
+    tspec = ws.target_spec()
+    assert ws.spec().shape == tspec.shape  # nothing seen yet
+    np.testing.assert_array_equal(ws.spec().origin, tspec.origin)
+    ws.observe(np.array([[1.0, 2.0, -10.0], [30.0, 2.0, 3.0]]))  # far points clip to padding
+    spec = ws.spec()
+    lo, hi = ws.bounds
+    np.testing.assert_allclose(spec.lower[2], lo[2])
+    np.testing.assert_allclose(spec.upper[0], hi[0])
+    sl = ws.target_slices(spec)
+    corner = spec.origin + spec.resolution * np.array([s.start for s in sl])
+    np.testing.assert_allclose(corner, tspec.origin)
+    mask = ws.target_mask(spec)
+    assert mask.shape == spec.shape and mask[sl].any() and not np.delete(mask, sl[2], 2).any()
+    c = spec.centres()[mask.ravel()]
+    assert np.all(ws.target.inside(c, 0.5))
+
+
+def test_voxel_cloud_keeps_one_point_per_voxel_in_arrival_order():
+    vc = VoxelCloud(1.0)
+    fresh = vc.add(np.array([[0.5, 0.5, 0.5], [0.2, 0.1, 0.9], [1.5, 0.0, 0.0]]))
+    np.testing.assert_array_equal(fresh, [[0.5, 0.5, 0.5], [1.5, 0.0, 0.0]])
+    assert len(vc.add(np.array([[0.9, 0.9, 0.9], [-0.5, 0, 0]]))) == 1
+    assert len(vc) == 3
+    np.testing.assert_array_equal(vc.points()[-1], [-0.5, 0, 0])
+
+
+def test_prior_schedule():
+    s = PriorSchedule(min_points=100, regrow_fraction=0.5)
+    assert not s.due(99, None)
+    assert s.due(100, None)
+    assert not s.due(149, 100)
+    assert s.due(150, 100)
+    assert not PriorSchedule(min_points=1, regrow_fraction=0.0).due(10, 10)
+
+
+def test_step_crops_updates_and_outputs_on_the_cadence():
+    pipe, prior = _pipe("output.every=4", "workspace.max_range=6.3")
+    frames = side_pass(9)
+    results = [pipe.step(f) for f in frames]
+    assert [r.grids is not None for r in results] == [i % 4 == 0 for i in range(9)]
+    for f, r in zip(frames, results, strict=True):
+        assert np.all(np.linalg.norm(r.points_world - f.origin_world, axis=1) <= 6.3)
+        assert np.all(pipe.workspace.inside(r.points_world))
+    assert pipe.hilbert.updates == 9
+    assert pipe.counts["points_kept"] < pipe.counts["points_in"]
+    r = results[8]
+    assert set(r.grids) == {"hilbert", "prior", "fused"}
+    assert {g.shape for g in r.grids.values()} == {r.grid.shape}
+    assert len(r.mesh.faces) > 0 and r.completion_world.shape == (4096, 3)
+
+
+def test_prior_runs_on_regrowth_and_at_the_end():
+    pipe, prior = _pipe("prior.regrow_fraction=1.0")
+    ran = [pipe.step(f).prior_ran for f in side_pass(12)]
+    n_runs = sum(ran)
+    assert ran[0] and 1 < n_runs < 12  # first once >= min_points, then on doubling only
+    assert prior.encodes == n_runs == pipe.prior_state.runs
+    grew = len(pipe.target_cloud) > pipe.prior_state.n_points
+    assert pipe.finish().prior_ran == grew
+    assert pipe.prior_state.n_points == len(pipe.target_cloud)
+
+
+def test_fused_is_the_product_in_the_box_and_hilbert_outside():
+    pipe, _ = _pipe()
+    for f in side_pass(6):
+        pipe.step(f)
+    final = pipe.finish()
+    g = final.grids
+    mask = pipe.workspace.target_mask(final.grid)
+    assert 0 < mask.sum() < mask.size
+    np.testing.assert_allclose(g["fused"][mask], g["hilbert"][mask] * g["prior"][mask], rtol=1e-6)
+    np.testing.assert_array_equal(g["fused"][~mask], g["hilbert"][~mask])
+    assert np.all(g["prior"][~mask] <= 0.1)
+
+
+def test_poe_rule_and_prior_before_its_first_run_is_left_out():
+    pipe, _ = _pipe("fusion.rule=poe", "prior.min_points=100000")
+    r = pipe.step(side_pass(1)[0])
+    assert pipe.prior_state is None
+    np.testing.assert_array_equal(r.grids["prior"], 0.5)
+    np.testing.assert_array_equal(r.grids["fused"], r.grids["hilbert"])
+
+
+def test_mirror_expert_joins_when_listed():
+    calls = []
+
+    def fake_mirror(hilbert, spec, target, normal, offset):
+        calls.append((spec.shape, tuple(normal), offset))
+        return np.full(spec.shape, 0.5, np.float32)
+
+    cfg = load_config(overrides=SMALL + ['fusion.experts=["hilbert", "prior", "mirror"]'])
+    pipe = ReconPipeline.from_config(
+        cfg, hilbert=FakeHilbert(), prior=FakePrior(), mirror_fn=fake_mirror
+    )
+    r = pipe.step(side_pass(1)[0])
+    assert calls == [(pipe.workspace.target_spec().shape, (0.0, 1.0, 0.0), 0.0)]
+    mask = pipe.workspace.target_mask(r.grid)
+    want = r.grids["hilbert"] * r.grids["prior"] * 0.5
+    np.testing.assert_allclose(r.grids["fused"][mask], want[mask], rtol=1e-6)
+
+
+def test_unknown_rule_fails_before_loading_anything():
+    with pytest.raises(ConfigError, match="valid rules"):
+        ReconPipeline.from_config(load_config(overrides=["fusion.rule=max"]))
+
+
+def test_same_input_gives_identical_grids():
+    outs = []
+    for _ in range(2):
+        pipe, _ = _pipe()
+        for f in side_pass(5):
+            pipe.step(f)
+        outs.append(pipe.finish().grids)
+    for k in outs[0]:
+        np.testing.assert_array_equal(outs[0][k], outs[1][k])
+
+
+class _Recorder(NullSink):
+    def __init__(self, fail_at=None):
+        self.written, self.finished, self.aborted, self.fail_at = [], None, False, fail_at
+
+    def write(self, result):
+        if result.index == self.fail_at:
+            raise KeyboardInterrupt
+        self.written.append(result.index)
+
+    def finish(self, final):
+        self.finished = final
+
+    def abort(self):
+        self.aborted = True
+
+
+def test_run_feeds_every_sink_then_the_final_result():
+    pipe, _ = _pipe("output.every=3")
+    rec = _Recorder()
+    sinks = CompositeSink({"rec": rec, "null": NullSink()})
+    report = pipe.run(side_pass(7), sinks, max_frames=5)
+    assert rec.written == [0, 1, 2, 3, 4] and report.frames == 5
+    assert rec.finished.grids is not None and not rec.aborted
+    assert report.log_duration_s == pytest.approx(0.4)
+    assert report.real_time_factor > 0 and "hilbert_update" in report.timings_s
+    assert set(sinks.timings_s) == {"rec", "null"}
+
+
+def test_interrupted_run_aborts_the_sinks():
+    pipe, _ = _pipe()
+    rec = _Recorder(fail_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        pipe.run(side_pass(5), rec)
+    assert rec.aborted and rec.finished is None
+
+
+def test_empty_log_is_an_input_error():
+    pipe, _ = _pipe()
+    with pytest.raises(InputError, match="no frames"):
+        pipe.run([], NullSink())
+
+
+def test_frame_with_no_points_in_range_is_fine():
+    pipe, _ = _pipe()
+    f = side_pass(1)[0]
+    r = pipe.step(Frame(f.stamp_ns, f.T_world_sensor, np.zeros((0, 3))))
+    assert r.points_world.shape == (0, 3) and r.grids is not None

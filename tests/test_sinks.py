@@ -1,0 +1,171 @@
+import os
+import signal
+
+import numpy as np
+import pytest
+from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+
+from hfrecon.config import load_config
+from hfrecon.io import atomic
+from hfrecon.io.display import colours
+from hfrecon.io.sinks import CompositeSink, GridFileSink
+from hfrecon.pipeline import ReconPipeline
+
+CFG = [
+    "target.size=[2.0, 2.0, 2.0]",
+    "workspace.resolution=0.2",
+    "workspace.scene_padding=1.0",
+    "prior.min_points=50",
+    "output.every=2",
+]
+N = 5
+
+
+def _results():
+    pipe = ReconPipeline.from_config(
+        load_config(overrides=CFG), hilbert=FakeHilbert(), prior=FakePrior()
+    )
+    return pipe, [pipe.step(f) for f in side_pass(N)]
+
+
+def _rrd_entities_and_frames(path):
+    from rerun.chunk import RrdReader
+
+    ents, frames = set(), set()
+    for chunk in RrdReader(path).store().stream().to_chunks():
+        ents.add(chunk.entity_path)
+        if "frame" in chunk.timeline_names:
+            frames.update(chunk.to_record_batch().column("frame").to_pylist())
+    return ents, frames
+
+
+def test_rerun_sink_writes_the_entity_tree(tmp_path):
+    from hfrecon.io.rerun_sink import RerunSink
+
+    pipe, results = _results()
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(path, pipe.target, resolution=0.2, display_threshold=0.5)
+    for r in results:
+        sink.write(r)
+    assert not path.exists() and atomic.partial_path(path).exists()
+    sink.finish(pipe.finish())
+    assert os.listdir(tmp_path) == ["run.rrd"]
+    ents, frames = _rrd_entities_and_frames(path)
+    want = {
+        "/world",
+        "/world/target",
+        "/world/sonar",
+        "/world/measurements/frame",
+        "/world/measurements/accumulated",
+        "/world/occupancy/hilbert",
+        "/world/occupancy/prior",
+        "/world/occupancy/fused",
+        "/world/completion",
+        "/world/mesh/fused",
+        "/timings/hilbert_update",
+        "/timings/crop",
+    }
+    assert want <= ents
+    assert frames == set(range(N))
+
+
+def test_rerun_sink_abort_removes_the_partial(tmp_path):
+    from hfrecon.io.rerun_sink import RerunSink
+
+    pipe, results = _results()
+    sink = RerunSink(tmp_path / "a.rrd", pipe.target, resolution=0.2)
+    sink.write(results[0])
+    sink.abort()
+    assert os.listdir(tmp_path) == []
+
+
+def _read_mcap(path):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    topics = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, _, msg in reader.iter_decoded_messages():
+            topics.setdefault(channel.topic, []).append((schema.name, msg))
+    return topics
+
+
+def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
+    from hfrecon.io.mcap_sink import TOPICS, McapSink
+
+    pipe, results = _results()
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, pipe.target, display_threshold=0.5, world_frame="map")
+    for r in results:
+        sink.write(r)
+    assert not path.exists()
+    final = pipe.finish()
+    sink.finish(final)
+    assert os.listdir(tmp_path) == ["run.mcap"]
+    topics = _read_mcap(path)
+    assert set(topics) == set(TOPICS.values())
+    tf = topics["/tf"]
+    assert len(tf) == N and tf[0][0] == "foxglove.FrameTransforms"
+    t0 = tf[0][1].transforms[0]
+    assert (t0.parent_frame_id, t0.child_frame_id) == ("map", "sonar")
+    np.testing.assert_allclose(
+        [t0.translation.x, t0.translation.y, t0.translation.z], results[0].frame.origin_world
+    )
+    name, cloud = topics["/hfrecon/occupancy/fused"][-1]
+    assert name == "foxglove.PointCloud"
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "probability"]
+    data = np.frombuffer(cloud.data, "<f4").reshape(-1, 4)
+    assert np.all(data[:, 3] > 0.5) and np.all(data[:, 3] <= 1.0)
+    n_out = len(range(0, N, 2)) + 1
+    assert len(topics["/hfrecon/mesh"]) == n_out
+    tri = topics["/hfrecon/mesh"][-1][1].entities[0].triangles[0]
+    assert len(tri.indices) == 3 * len(final.mesh.faces)
+    assert len(tri.points) == len(final.mesh.vertices)
+
+
+def test_grid_file_sink_npz_contents(tmp_path):
+    pipe, results = _results()
+    sink = CompositeSink(
+        {"files": GridFileSink(tmp_path / "a.npz", tmp_path / "a.ply", pipe.workspace)}
+    )
+    for r in results:
+        sink.write(r)
+    final = pipe.finish()
+    sink.finish(final)
+    assert sorted(os.listdir(tmp_path)) == ["a.npz", "a.ply"]
+    z = np.load(tmp_path / "a.npz")
+    shape = tuple(z["shape"])
+    assert shape == final.grid.shape
+    for k in ("hilbert", "prior", "fused"):
+        assert z[k].shape == shape and z[k].dtype == np.float32
+        assert z[k].min() >= 0 and z[k].max() <= 1
+    assert z["target_mask"].dtype == bool and z["target_mask"].shape == shape
+    np.testing.assert_array_equal(z["origin"], final.grid.origin)
+    np.testing.assert_array_equal(z["target_size"], [2.0, 2.0, 2.0])
+
+
+def test_atomic_writes_leave_no_partial(tmp_path):
+    atomic.write_json(tmp_path / "a.json", {"x": np.float32(1.5), "y": np.arange(2)})
+    atomic.write_npz(tmp_path / "b.npz", {"g": np.ones(3)})
+    assert sorted(os.listdir(tmp_path)) == ["a.json", "b.npz"]
+    assert (tmp_path / "a.json").read_text().count("1.5") == 1
+
+
+def test_interrupt_removes_registered_partials(tmp_path):
+    kept = tmp_path / "done.txt"
+    atomic.write_text(kept, "complete")
+    stream = atomic.begin_partial(tmp_path / "x.rrd")
+    stream.write_bytes(b"half")
+    with pytest.raises(atomic.Terminated), atomic.interrupts_remove_partials():
+        os.kill(os.getpid(), signal.SIGTERM)
+    assert os.listdir(tmp_path) == ["done.txt"]
+    assert signal.getsignal(signal.SIGTERM) is not None
+
+
+def test_colours_ramp_ends():
+    c = colours(np.array([0.0, 1.0, 0.5]))
+    assert c.dtype == np.uint8
+    np.testing.assert_array_equal(c[0], [68, 1, 84])
+    np.testing.assert_array_equal(c[1], [253, 231, 37])
+    np.testing.assert_array_equal(c[2], [33, 145, 140])
