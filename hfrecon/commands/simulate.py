@@ -1,9 +1,130 @@
-"""`hfrecon simulate` (being built; see the issue that owns it)."""
+"""`hfrecon simulate`: a forward-looking-sonar dive past a target mesh, written as a ROS 2 MCAP with
+its ground truth (`.truth.npz`) and a-priori target preset (`.target.toml`). One option per field
+of `hfrecon.sim.params.SimParams`, generated from it so the defaults live in one place."""
 
 from __future__ import annotations
 
+import inspect
+import shlex
+from pathlib import Path
+from typing import Literal, Optional, get_args, get_origin
+
 import typer
+
+from hfrecon.sim.params import SimParams
+
+
+def _option_type(annotation):
+    """typer cannot take Literal or `X | None`: map them to str / Optional[X]."""
+    args = [a for a in get_args(annotation) if a is not type(None)]
+    if get_origin(annotation) is Literal:
+        return str
+    if type(None) in get_args(annotation):
+        inner = args[0]
+        return Optional[str] if get_origin(inner) is Literal else Optional[inner]  # noqa: UP045
+    return annotation
+
+
+def _sim_parameters() -> list[inspect.Parameter]:
+    params = []
+    for name, info in SimParams.model_fields.items():
+        flag = "--" + name.replace("_", "-")
+        default = info.default
+        annotation = _option_type(info.annotation)
+        if annotation is bool:
+            flag = f"{flag}/--no-{name.replace('_', '-')}"
+        help_text = info.description or ""
+        if get_origin(info.annotation) is Literal:
+            help_text += f" One of: {', '.join(get_args(info.annotation))}."
+        option = typer.Option(default, flag, help=help_text, show_default=True)
+        params.append(
+            inspect.Parameter(
+                name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation
+            )
+        )
+    return params
+
+
+def simulate(**kwargs) -> None:
+    """Simulate a sonar dive past TARGET_MESH (.ac, .obj, .ply, .stl, ...) and write OUT
+    (.mcap) plus OUT's .truth.npz and .target.toml beside it."""
+    from hfrecon.commands._common import console, results_table
+    from hfrecon.errors import ConfigError
+    from hfrecon.sim import simulate_dive
+
+    mesh, out, force = kwargs.pop("target_mesh"), kwargs.pop("out"), kwargs.pop("force")
+    attribution = kwargs.pop("attribution")
+    try:
+        params = SimParams.model_validate(kwargs)
+    except Exception as e:  # pydantic ValidationError: one line
+        first = e.errors()[0] if hasattr(e, "errors") else {"loc": ("?",), "msg": str(e)}
+        where = ".".join(str(x) for x in first["loc"])
+        raise ConfigError(f"--{where.replace('_', '-')}: {first['msg']}") from None
+    command = _command_line(mesh, out, params)
+    s = simulate_dive(mesh, params, out, force=force, command=command, attribution=attribution)
+    rows = [
+        ("log", str(s.mcap)),
+        ("truth", str(s.truth)),
+        ("target preset", str(s.target_toml)),
+        ("frames", f"{s.frames} ({s.duration_s:.1f} s at {params.rate:g} Hz)"),
+        ("points", f"{s.points} ({s.target_points} on the target, {s.outliers} outliers)"),
+        ("surface seen", f"{s.seen_fraction:.1%} (radius {params.seen_radius:g} m)"),
+    ]
+    console.print(results_table("simulated dive", rows))
+
+
+def _command_line(mesh: Path, out: Path, params: SimParams) -> str:
+    """The `hfrecon simulate` command that reproduces this run (non-default options only)."""
+    words = ["hfrecon", "simulate", str(mesh), "--out", str(out)]
+    defaults = SimParams()
+    for name in SimParams.model_fields:
+        value, default = getattr(params, name), getattr(defaults, name)
+        if value == default:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            words.append(flag if value else f"--no-{name.replace('_', '-')}")
+        elif isinstance(value, tuple):
+            words += [flag, *(f"{v:g}" for v in value)]
+        else:
+            words += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    return shlex.join(words)
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's command(s) to the app."""
+    head = [
+        inspect.Parameter(
+            "target_mesh",
+            inspect.Parameter.POSITIONAL_OR_KEYWORD,
+            default=typer.Argument(..., help="Target mesh file (.ac, or anything trimesh reads)."),
+            annotation=Path,
+        ),
+        inspect.Parameter(
+            "out",
+            inspect.Parameter.KEYWORD_ONLY,
+            default=typer.Option(..., "--out", "-o", help="Output log (.mcap)."),
+            annotation=Path,
+        ),
+        inspect.Parameter(
+            "force",
+            inspect.Parameter.KEYWORD_ONLY,
+            default=typer.Option(False, "--force", help="Overwrite existing outputs."),
+            annotation=bool,
+        ),
+        inspect.Parameter(
+            "attribution",
+            inspect.Parameter.KEYWORD_ONLY,
+            default=typer.Option(
+                None,
+                "--attribution",
+                help="Licence/author line stored with the log; "
+                "FlightGear meshes get theirs automatically.",
+            ),
+            annotation=Optional[str],  # noqa: UP045
+        ),
+    ]
+    params = head + _sim_parameters()
+    simulate.__signature__ = inspect.Signature(params)
+    simulate.__annotations__ = {p.name: p.annotation for p in params}
+    app.command("simulate")(simulate)

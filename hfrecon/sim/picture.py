@@ -1,0 +1,108 @@
+"""A picture of a simulated dive (PNG): the whole scene from above with the track, and the target
+region from above and from the side, points coloured by time over the true mesh's outline.
+
+    python3 -m hfrecon.sim.picture dive.mcap [dive.png]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from hfrecon.sim.truth import load_truth
+from hfrecon.sim.writer import POINTS_TOPIC
+
+
+def read_clouds(path: str | Path) -> list[tuple[int, np.ndarray]]:
+    """(stamp_ns, (N, 3) float64 sonar-frame points) of every /sonar/points message."""
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    out = []
+    with open(path, "rb") as fh:
+        for _, _, message in make_reader(fh).iter_messages(topics=[POINTS_TOPIC]):
+            msg = ts.deserialize_cdr(message.data, "sensor_msgs/msg/PointCloud2")
+            rec = np.frombuffer(msg.data.tobytes(), "<f4").reshape(-1, msg.point_step // 4)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            out.append((stamp, rec[:, :3].astype(np.float64)))
+    return out
+
+
+def world_points(mcap_path: Path, truth: dict) -> tuple[np.ndarray, np.ndarray]:
+    """All returns in the world frame with the logged poses, (N, 3), and their time (N,) in s."""
+    stamps = truth["stamps_ns"]
+    pts, times = [], []
+    for stamp, p in read_clouds(mcap_path):
+        k = int(np.searchsorted(stamps, stamp))
+        T = truth["T_world_base_logged"][k] @ truth["T_base_sensor"]
+        pts.append(p @ T[:3, :3].T + T[:3, 3])
+        times.append(np.full(len(p), (stamp - stamps[0]) * 1e-9))
+    return np.concatenate(pts), np.concatenate(times)
+
+
+def _outline(ax, v2: np.ndarray, faces: np.ndarray) -> None:
+    from matplotlib.collections import LineCollection
+
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    ax.add_collection(LineCollection(v2[e], colors="0.35", linewidths=0.25, alpha=0.5))
+
+
+def draw(mcap_path: str | Path, png_path: str | Path, title: str | None = None) -> None:
+    """Render the three views of a dive into a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hfrecon.geometry import TargetFrame
+
+    mcap_path = Path(mcap_path)
+    stem = mcap_path.name.removesuffix(".mcap")
+    truth = load_truth(mcap_path.with_name(stem + ".truth.npz"))
+    pts, t = world_points(mcap_path, truth)
+    target = TargetFrame(truth["T_world_target"], truth["target_size"])
+    near = target.inside(pts, margin=1.0)
+    tv, tf = truth["target_vertices"], truth["target_faces"]
+    track = truth["T_world_base_true"][:, :3, 3]
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), gridspec_kw={"width_ratios": [1.1, 1, 1]})
+    rng = np.random.default_rng(0)
+    sub = rng.random(len(pts)) < min(1.0, 40000 / max(1, len(pts)))
+    ax = axes[0]
+    ax.scatter(pts[sub, 0], pts[sub, 1], c=t[sub], s=0.3, cmap="viridis", rasterized=True)
+    ax.plot(track[:, 0], track[:, 1], "r-", lw=1.2, label="vehicle track")
+    ax.plot(*track[0, :2], "r>", ms=7)
+    _outline(ax, tv[:, :2], tf)
+    ax.set_title("scene from above (all returns)")
+    ax.legend(loc="upper right", fontsize=8)
+    for ax, (i, j), name in (
+        (axes[1], (0, 1), "target from above"),
+        (axes[2], (0, 2), "target from the side"),
+    ):
+        _outline(ax, tv[:, [i, j]], tf)
+        sc = ax.scatter(
+            pts[near, i], pts[near, j], c=t[near], s=0.6, cmap="viridis", rasterized=True
+        )
+        ax.set_title(f"{name} ({int(near.sum())} returns within 1 m of the box)")
+        lo, hi = tv.min(0) - 1.5, tv.max(0) + 1.5
+        ax.set_xlim(lo[i], hi[i])
+        ax.set_ylim(lo[j], hi[j])
+    for ax, labels in zip(axes, (("x", "y"), ("x", "y"), ("x", "z")), strict=True):
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"{labels[0]} (m)")
+        ax.set_ylabel(f"{labels[1]} (m)")
+    fig.colorbar(sc, ax=axes, label="time (s)", shrink=0.8)
+    seen = truth["seen"].mean()
+    fig.suptitle(title or f"{stem}: {len(pts)} returns, {seen:.0%} of the true surface seen")
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    if not args:
+        raise SystemExit(__doc__)
+    draw(args[0], args[1] if len(args) > 1 else Path(args[0]).with_suffix(".png"))

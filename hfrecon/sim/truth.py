@@ -1,0 +1,76 @@
+"""Ground truth of a simulated dive: dense area-weighted samples of the true target surface with
+normals, and which of them some noise-free target hit came within `seen_radius` of (`seen`).
+
+File `<stem>.truth.npz` (all world frame, metres):
+  target_vertices (V,3) float64, target_faces (F,3) int64, seabed_vertices, seabed_faces,
+  surface_points (M,3) float32, surface_normals (M,3) float32 (outward where the mesh is
+  consistently wound), seen (M,) bool, seen_radius float, T_world_target (4,4),
+  target_size (3,), T_base_sensor (4,4), stamps_ns (K,) int64 (one per sonar frame),
+  T_world_base_true (K,4,4), T_world_base_logged (K,4,4), meta (JSON string)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from hfrecon.errors import OutputError
+from hfrecon.types import Mesh
+
+
+def sample_surface(
+    mesh: Mesh, rng: np.random.Generator, *, density: float = 40.0, count: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted uniform samples of a mesh surface: points (M, 3) and face normals (M, 3);
+    M = count, or round(density * area)."""
+    tri = mesh.vertices[mesh.faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(cross, axis=1)
+    keep = area2 > 0
+    tri, cross, area2 = tri[keep], cross[keep], area2[keep]
+    m = count if count is not None else max(1, int(round(density * area2.sum() / 2)))
+    face = rng.choice(len(tri), size=m, p=area2 / area2.sum())
+    u, v = rng.random(m), rng.random(m)
+    flip = u + v > 1  # fold the unit square onto the triangle
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[face]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return pts, cross[face] / area2[face, None]
+
+
+class SeenTracker:
+    """Marks surface samples within `radius` of any hit (fed frame by frame)."""
+
+    def __init__(self, surface_points: np.ndarray, radius: float):
+        self.tree = cKDTree(surface_points)
+        self.radius = radius
+        self.seen = np.zeros(len(surface_points), bool)
+
+    def add(self, hits_world: np.ndarray) -> None:
+        """Mark the samples near these (K, 3) noise-free hits."""
+        if len(hits_world) == 0:
+            return
+        d, _ = cKDTree(hits_world).query(
+            self.tree.data, distance_upper_bound=self.radius * (1 + 1e-12)
+        )
+        self.seen |= d <= self.radius
+
+
+def save_npz_atomic(path: str | Path, **arrays) -> None:
+    """np.savez_compressed to a temporary file in the same folder, then rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write ({e.strerror})") from None
+
+
+def load_truth(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a truth file into a dict of arrays (meta stays a JSON string)."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
