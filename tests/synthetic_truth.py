@@ -34,9 +34,9 @@ def grid_spec() -> GridSpec:
     return GridSpec(lower + RES / 2, RES, shape)
 
 
-def truth_arrays(n: int = 20000, seed: int = 0) -> dict[str, np.ndarray]:
+def truth_arrays(n: int = 20000, seed: int = 0, mesh=None) -> dict[str, np.ndarray]:
     """The truth.npz contents for the box target (seabed: a plane just under the box)."""
-    mesh = box_mesh()
+    mesh = box_mesh() if mesh is None else mesh
     pts, face = trimesh.sample.sample_surface_even(mesh, n, seed=seed)
     normals = mesh.face_normals[face]
     seen = pts[:, 1] < CENTRE[1] - 1e-9
@@ -61,12 +61,12 @@ def solid_grid(spec: GridSpec, centre=CENTRE, size=SIZE, inside=0.9, outside=0.1
     return np.where(ins, inside, outside).astype(np.float32).reshape(spec.shape)
 
 
-def band_grid(spec: GridSpec, inside=0.9, outside=0.1) -> np.ndarray:
+def band_grid(spec: GridSpec, inside=0.9, outside=0.1, mesh=None) -> np.ndarray:
     """P = inside within one cell of the true surface, outside elsewhere (a perfect shell)."""
     from hfrecon.evaluation import MeshDistance
     from hfrecon.types import Mesh
 
-    m = box_mesh()
+    m = box_mesh() if mesh is None else mesh
     d = MeshDistance(Mesh(m.vertices, m.faces))(spec.centres())
     return np.where(d <= spec.resolution, inside, outside).astype(np.float32).reshape(spec.shape)
 
@@ -93,3 +93,24 @@ def write_run(folder: Path, grids: dict[str, np.ndarray], stem: str = "synth",
     if truth:
         np.savez(log.with_name(log.name.rsplit(".", 1)[0] + ".truth.npz"), **truth_arrays())
     return folder
+
+
+def asymmetric_mesh() -> trimesh.Trimesh:
+    """The box plus a 0.6 x 0.3 x 0.3 m block on its seen (-y) side only: not mirror-symmetric."""
+    block = trimesh.creation.box(extents=(0.6, 0.3, 0.3))
+    block.apply_translation(CENTRE + np.array([0.3, -0.65, 0.0]))
+    return trimesh.util.concatenate([box_mesh(), block])
+
+
+class GridMap:
+    """A Hilbert-map stand-in: trilinear look-up in a grid, exactly 0.5 outside it."""
+
+    def __init__(self, spec: GridSpec, grid: np.ndarray):
+        from scipy.interpolate import RegularGridInterpolator
+
+        axes = [spec.origin[a] + spec.resolution * np.arange(spec.shape[a]) for a in range(3)]
+        self._f = RegularGridInterpolator(axes, grid, bounds_error=False, fill_value=0.5)
+
+    def query(self, points: np.ndarray) -> np.ndarray:
+        """(M, 3) world points -> (M,) P in [0, 1]."""
+        return self._f(points).astype(np.float64)

@@ -1,0 +1,77 @@
+"""The mirror expert (issue 9): P_m(x) = P_h(M x), with M the reflection across the target's plane
+of symmetry. The plane is known a priori from the target pose: in the target frame it is
+{x : n . x = d} for a normal n and offset d (config `target.symmetry_normal`,
+`target.symmetry_offset`; aircraft default n = +y (port), d = 0: the plane through the box centre
+that holds the nose, the fin and the fuselage axis).
+
+In the target frame the reflection is the Householder map x -> (I - 2 n n^T) x + 2 d n; in the
+world frame M = T_world_target . M_target . T_target_world. M is its own inverse (M M = I), so a
+cell on the unseen side takes the Hilbert map's value at its mirror image on the seen side, and
+where the mirror image is unknown too (0.5), P_m stays 0.5 (no information)."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from hfrecon.errors import ConfigError
+from hfrecon.geometry import TargetFrame, invert, transform_points
+from hfrecon.types import GridSpec
+
+QUERY_CHUNK = 262_144  # cells per Hilbert-map query: bounds the feature matrix's memory
+
+
+class OccupancyQuery(Protocol):
+    """Anything with the Hilbert map's `query(points (M, 3)) -> (M,)` in [0, 1]."""
+
+    def query(self, points: np.ndarray) -> np.ndarray: ...
+
+
+def unit_normal(normal) -> np.ndarray:
+    """The plane normal as a unit (3,) vector; a zero or non-finite normal is a ConfigError."""
+    n = np.asarray(normal, dtype=np.float64).reshape(3)
+    norm = float(np.linalg.norm(n))
+    if not np.isfinite(norm) or norm < 1e-9:
+        raise ConfigError(f"target.symmetry_normal {tuple(n)}: must be a non-zero finite vector")
+    return n / norm
+
+
+def reflection_target(normal, offset: float) -> np.ndarray:
+    """(4, 4) reflection across {x : n . x = offset} in the target frame (det of R = -1)."""
+    n = unit_normal(normal)
+    M = np.eye(4)
+    M[:3, :3] -= 2.0 * np.outer(n, n)
+    M[:3, 3] = 2.0 * float(offset) * n
+    return M
+
+
+def reflection(target: TargetFrame, normal, offset: float) -> np.ndarray:
+    """(4, 4) world transform M mirroring world points across the target's symmetry plane."""
+    T = np.asarray(target.T_world_target, np.float64)
+    return T @ reflection_target(normal, offset) @ invert(T)
+
+
+def mirror_points(M: np.ndarray, points_world: np.ndarray) -> np.ndarray:
+    """Mirror images (N, 3) of world points under M."""
+    return transform_points(M, np.asarray(points_world, np.float64))
+
+
+def mirror_grid(
+    hilbert_map: OccupancyQuery, spec: GridSpec, target: TargetFrame, normal, offset: float
+) -> np.ndarray:
+    """(nx, ny, nz) float32: the Hilbert map queried at the mirror image of every cell centre."""
+    M = reflection(target, normal, offset)
+    centres = spec.centres()
+    out = np.empty(len(centres), np.float32)
+    for start in range(0, len(centres), QUERY_CHUNK):
+        part = mirror_points(M, centres[start : start + QUERY_CHUNK])
+        out[start : start + QUERY_CHUNK] = np.asarray(hilbert_map.query(part), np.float32)
+    return out.reshape(spec.shape)
+
+
+def mirror_grid_from_config(hilbert_map: OccupancyQuery, spec: GridSpec, cfg) -> np.ndarray:
+    """`mirror_grid` with the target pose and plane of a PipelineConfig."""
+    t = cfg.target
+    target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
+    return mirror_grid(hilbert_map, spec, target, t.symmetry_normal, t.symmetry_offset)

@@ -1,0 +1,144 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from synthetic_truth import (
+    CENTRE,
+    SIZE,
+    GridMap,
+    asymmetric_mesh,
+    band_grid,
+    box_mesh,
+    grid_spec,
+    target_mask,
+    truth_arrays,
+)  # fmt: skip
+
+from hfrecon import evaluation as E
+from hfrecon import mirror
+from hfrecon.config import load_config
+from hfrecon.errors import ConfigError
+from hfrecon.geometry import TargetFrame, transform_points
+from hfrecon.types import GridSpec, Mesh
+
+# Robustness margin (issue 9): a wrong plane or an asymmetric target may cost at most this much
+# surface F-score against the Hilbert map alone.
+MARGIN_F = 0.02
+
+
+def test_reflection_flips_target_y_and_is_an_involution():
+    target = TargetFrame.from_pose((10.0, -4.0, 2.0), (0.0, 0.0, 90.0), (12.0, 10.0, 4.0))
+    M = mirror.reflection(target, (0.0, 1.0, 0.0), 0.0)
+    p_t = np.array([[1.0, 2.0, 3.0], [-4.0, 0.0, 0.5]])
+    got = target.to_target(transform_points(M, target.to_world(p_t)))
+    np.testing.assert_allclose(got, [[1.0, -2.0, 3.0], [-4.0, 0.0, 0.5]], atol=1e-12)
+    np.testing.assert_allclose(M @ M, np.eye(4), atol=1e-12)
+    assert np.linalg.det(M[:3, :3]) == pytest.approx(-1.0)
+
+
+def test_reflection_offset_and_unnormalised_normal():
+    target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (10.0, 10.0, 4.0))
+    M = mirror.reflection(target, (0.0, 2.0, 0.0), 0.5)  # plane y = 0.5
+    np.testing.assert_allclose(transform_points(M, np.array([[3.0, 0.0, 1.0]])), [[3.0, 1.0, 1.0]])
+    M = mirror.reflection(target, (1.0, 1.0, 0.0), 0.0)  # plane x = -y swaps and negates x, y
+    np.testing.assert_allclose(
+        transform_points(M, np.array([[1.0, 0.0, 0.0]])), [[0.0, -1.0, 0.0]], atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("normal", [(0.0, 0.0, 0.0), (np.nan, 1.0, 0.0)])
+def test_bad_normal_is_a_config_error(normal):
+    target = TargetFrame.from_pose((0, 0, 0), (0, 0, 0), (1, 1, 1))
+    with pytest.raises(ConfigError, match="symmetry_normal"):
+        mirror.reflection(target, normal, 0.0)
+
+
+class _Logistic:
+    """P(x) = sigmoid(y - 1): a map whose mirror image is known in closed form."""
+
+    def query(self, points):
+        return 1.0 / (1.0 + np.exp(-(points[:, 1] - 1.0)))
+
+
+def test_mirror_grid_is_the_map_at_the_mirror_image(monkeypatch):
+    spec = GridSpec(np.array([-1.0, -2.0, 0.0]), 0.5, (5, 9, 3))
+    target = TargetFrame.from_pose((0.0, 0.5, 0.0), (0.0, 0.0, 0.0), (4.0, 4.0, 2.0))
+    monkeypatch.setattr(mirror, "QUERY_CHUNK", 7)  # several chunks, ragged last one
+    g = mirror.mirror_grid(_Logistic(), spec, target, (0.0, 1.0, 0.0), 0.0)
+    y = spec.centres()[:, 1].reshape(spec.shape)
+    expect = 1.0 / (1.0 + np.exp(-((1.0 - y) - 1.0)))  # mirror of y about y = 0.5 is 1 - y
+    assert g.dtype == np.float32 and g.shape == spec.shape
+    np.testing.assert_allclose(g, expect, rtol=1e-6)
+
+
+def test_mirror_grid_from_config_uses_the_target_pose():
+    cfg = load_config(overrides=["target.center=[0, 0.5, 0]", "target.symmetry_offset=0.25"])
+    spec = GridSpec(np.array([0.0, 0.0, 0.0]), 1.0, (1, 3, 1))
+    g = mirror.mirror_grid_from_config(_Logistic(), spec, cfg)
+    y = np.array([0.0, 1.0, 2.0])
+    np.testing.assert_allclose(g.ravel(), 1 / (1 + np.exp(-((1.5 - y) - 1.0))), rtol=1e-6)
+
+
+# --- robustness on the synthetic side pass (the -y half of the target is seen) -----------------
+
+
+def _fuse(hilbert, mirrored):
+    """Hilbert + mirror through the fusion registry's normalised product of experts."""
+    try:
+        from hfrecon.fusion import RULES
+    except ImportError:  # fusion not merged yet: the same rule, a log-odds sum
+        lo = np.log(np.clip(hilbert, 1e-6, 1 - 1e-6) / np.clip(1 - hilbert, 1e-6, 1))
+        lm = np.log(np.clip(mirrored, 1e-6, 1 - 1e-6) / np.clip(1 - mirrored, 1e-6, 1))
+        return (1 / (1 + np.exp(-(lo + lm)))).astype(np.float32)
+    return np.asarray(RULES["poe"]({"hilbert": hilbert, "mirror": mirrored}), np.float32)
+
+
+def _side_pass(mesh):
+    spec = grid_spec()
+    a = truth_arrays(mesh=mesh)
+    truth = E.Truth(
+        Mesh(a["target_vertices"], a["target_faces"]),
+        Mesh(a["seabed_vertices"], a["seabed_faces"]),
+        a["surface_points"], a["seen"], a["T_world_target"], a["target_size"],
+    )  # fmt: skip
+    hilbert = band_grid(spec, mesh=mesh)
+    hilbert[spec.centres()[:, 1].reshape(spec.shape) > CENTRE[1]] = 0.5  # never seen: unknown
+    return spec, E.TruthIndex.build(truth), hilbert
+
+
+def _surface(grid, spec, index):
+    mesh = E.extract_surface(grid, spec, target_mask(spec))
+    return E.surface_metrics(mesh, index, tau=0.1, spacing=0.05)
+
+
+def _mirror_fused(spec, hilbert, normal=(0.0, 1.0, 0.0), offset=0.0):
+    target = TargetFrame.from_pose(CENTRE, (0.0, 0.0, 0.0), SIZE)
+    return _fuse(hilbert, mirror.mirror_grid(GridMap(spec, hilbert), spec, target, normal, offset))
+
+
+def test_mirror_completes_the_unseen_side_of_a_symmetric_target():
+    spec, index, hilbert = _side_pass(box_mesh())
+    h = _surface(hilbert, spec, index)
+    m = _surface(_mirror_fused(spec, hilbert), spec, index)
+    assert h["unseen"]["recall"] < 0.25 and m["unseen"]["recall"] > 0.85
+    assert m["fscore"] > h["fscore"] + 0.1
+    # the seen side is untouched but for the strip at the plane, where both halves now meet
+    assert m["seen"]["recall"] >= h["seen"]["recall"] - 0.01
+
+
+@pytest.mark.parametrize(
+    "case, normal, offset",
+    [
+        ("asymmetric", (0.0, 1.0, 0.0), 0.0),
+        ("tilted 5 deg", tuple(Rotation.from_euler("z", 5, degrees=True).apply([0, 1, 0])), 0.0),
+        ("tilted 5 deg about x", tuple(Rotation.from_euler("x", 5, degrees=True).apply([0, 1, 0])),
+         0.0),
+        ("offset 0.2 m", (0.0, 1.0, 0.0), 0.2),
+    ],
+)  # fmt: skip
+def test_wrong_plane_or_asymmetric_target_costs_at_most_the_margin(case, normal, offset):
+    mesh = asymmetric_mesh() if case == "asymmetric" else box_mesh()
+    spec, index, hilbert = _side_pass(mesh)
+    h = _surface(hilbert, spec, index)
+    m = _surface(_mirror_fused(spec, hilbert, normal, offset), spec, index)
+    assert m["fscore"] >= h["fscore"] - MARGIN_F, case
+    assert m["seen"]["recall"] >= h["seen"]["recall"] - MARGIN_F, case
