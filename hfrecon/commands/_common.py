@@ -38,3 +38,15 @@ def results_table(title: str, rows: list[tuple[str, str]]) -> Table:
     for key, value in rows:
         table.add_row(key, value)
     return table
+
+
+# Input-source options shared by the commands that read a log (`info`, `process`).
+PointsTopicOpt = typer.Option(
+    None, "--points-topic", help="Point-cloud topic (when the log has several)."
+)
+PoseTopicOpt = typer.Option(
+    None, "--pose-topic", help="PoseStamped/Odometry/PoseInFrame topic instead of /tf."
+)
+FixedFrameOpt = typer.Option(
+    None, "--fixed-frame", help="World frame of the TF tree (default: its root)."
+)

@@ -95,8 +95,8 @@ class FrameSource:
         self.max_gap_ns = int(max_pose_gap_s * 1e9)
         self.stats = SourceStats()
         self._codecs = {t: codec_for(self.log.topics[t].schema) for t in self.choice.topics}
-        self.sensor_frame, statics = self._peek()
-        self._body = self._body_frame(statics)
+        self.sensor_frame: str | None = None  # the first cloud's frame
+        self._body = self._body_frame() if self.choice.pose_mode == "topic" else None
         c = self.choice
         self._moving = c.pose_mode == "topic" or any(t not in c.static_topics for t in c.tf_topics)
 
@@ -142,9 +142,10 @@ class FrameSource:
             statics.extend(decoded)
         return None, statics
 
-    def _body_frame(self, statics: list[StampedTransform]) -> str | None:
+    def _body_frame(self) -> str | None:
         """The rigid body a pose topic describes: the top of the sensor's static chain."""
-        if self.choice.pose_mode != "topic" or self.sensor_frame is None:
+        self.sensor_frame, statics = self._peek()
+        if self.sensor_frame is None:
             return None
         buf = TransformBuffer()
         for tf in statics:
@@ -209,6 +210,8 @@ class FrameSource:
     def _push(self, cloud: CloudMsg, seq: int) -> None:
         st = self.stats
         st.clouds += 1
+        if self.sensor_frame is None:
+            self.sensor_frame = cloud.frame_id
         stamp = cloud.stamp_ns
         if stamp in self._pending_stamps or stamp == self._last_out:
             st.duplicate_stamps += 1
@@ -220,9 +223,12 @@ class FrameSource:
                 return
         self._max_in = stamp if self._max_in is None else max(self._max_in, stamp)
         points = cloud.points
-        finite = np.isfinite(points)
-        if not finite.all():
-            keep = finite.all(axis=1)
+        # one reduction first: a sum is finite when every value is (overflow only costs the
+        # exact check below), and it is ~3x cheaper than a full isfinite mask
+        if (
+            not np.isfinite(np.add.reduce(points, axis=None))
+            and not (keep := np.isfinite(points).all(axis=1)).all()
+        ):
             st.nonfinite_points += int(len(points) - keep.sum())
             st.nonfinite_clouds += 1
             points = points[keep]

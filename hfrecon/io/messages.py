@@ -32,10 +32,9 @@ class Codec:
 # ---- ROS 2 (CDR) ----
 
 
-def _ros_pose(r: CdrReader) -> tuple[np.ndarray, np.ndarray]:
-    t = np.array(r.f64s(3))
-    q = np.array(r.f64s(4))
-    return t, q
+def _ros_pose(r: CdrReader) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    v = r.f64s(7)  # position xyz, orientation xyzw
+    return v[:3], v[3:]
 
 
 def decode_tf_message(buf) -> list[StampedTransform]:
@@ -45,8 +44,8 @@ def decode_tf_message(buf) -> list[StampedTransform]:
     for _ in range(r.u32()):
         stamp, parent = r.header()
         child = r.string()
-        t, q = _ros_pose(r)
-        out.append(StampedTransform(stamp, parent, child, t, q))
+        v = r.f64s(7)  # translation xyz, rotation xyzw
+        out.append(StampedTransform(stamp, parent, child, v[:3], v[3:]))
     return out
 
 

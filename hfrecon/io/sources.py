@@ -107,7 +107,7 @@ def choose_sources(
         _check_encoding(t)
         return SourceChoice(cloud.topic, "topic", t.topic, static, static, "--pose-topic")
     if dynamic:
-        why = "TF tree" + (f" (preferred over {_listing(poses)})" if poses else "")
+        why = f"preferred over {_listing(poses)}" if poses else "the log's TF tree"
         return SourceChoice(cloud.topic, "tf", None, all_tf, static, why)
     if len(poses) > 1:
         raise AmbiguousSourceError(

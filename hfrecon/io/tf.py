@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import bisect
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,13 +17,14 @@ import numpy as np
 
 @dataclass(frozen=True)
 class StampedTransform:
-    """One edge sample: T_parent_child at stamp_ns (translation (3,), rotation xyzw (4,))."""
+    """One edge sample: T_parent_child at stamp_ns (translation (3,), rotation xyzw (4,), as
+    tuples or arrays of floats)."""
 
     stamp_ns: int
     parent: str
     child: str
-    translation: np.ndarray
-    rotation: np.ndarray
+    translation: tuple[float, ...] | np.ndarray
+    rotation: tuple[float, ...] | np.ndarray
 
 
 class Status(enum.Enum):
@@ -33,45 +35,52 @@ class Status(enum.Enum):
     NEVER = "never"  # before the history, or across a gap longer than max_gap
 
 
-def normalise_quat(q: np.ndarray) -> np.ndarray:
+def normalise_quat(q) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w); an all-zero one (an unset message field) is identity."""
-    q = np.asarray(q, dtype=np.float64)
-    n = float(np.linalg.norm(q))
-    if not np.isfinite(n) or n < 1e-12:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    return q / n
+    x, y, z, w = (float(v) for v in q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or n < 1e-12:
+        return (0.0, 0.0, 0.0, 1.0)
+    return (x / n, y / n, z / n, w / n)
 
 
-def quat_matrix(q: np.ndarray) -> np.ndarray:
+def quat_matrix(q) -> np.ndarray:
     """(3, 3) rotation of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(_rot_rows(*(float(v) for v in q)))
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
+def _rot_rows(x: float, y: float, z: float, w: float) -> list[list[float]]:
+    # plain floats: numpy scalar arithmetic costs ~10x more for a handful of products
+    return [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+
+
+def slerp(q0, q1, u: float) -> tuple[float, float, float, float]:
     """Spherical linear interpolation between unit quaternions, u in [0, 1], shortest arc."""
-    dot = float(np.dot(q0, q1))
+    q0 = [float(v) for v in q0]
+    q1 = [float(v) for v in q1]
+    dot = sum(a * b for a, b in zip(q0, q1, strict=True))
     if dot < 0.0:  # q and -q are the same rotation: take the short way round
-        q1, dot = -q1, -dot
-    if dot > 0.9995:  # nearly parallel: lerp is exact to rounding and avoids 0/0
-        q = q0 + u * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(dot)
-    s = np.sin(theta)
-    return (np.sin((1 - u) * theta) * q0 + np.sin(u * theta) * q1) / s
+        q1, dot = [-v for v in q1], -dot
+    if dot > 0.9995:  # nearly parallel: normalised lerp is exact to rounding, avoids 0/0
+        q = [a + u * (b - a) for a, b in zip(q0, q1, strict=True)]
+    else:
+        theta = math.acos(dot)
+        s = math.sin(theta)
+        a, b = math.sin((1 - u) * theta) / s, math.sin(u * theta) / s
+        q = [a * p + b * r for p, r in zip(q0, q1, strict=True)]
+    n = math.sqrt(sum(v * v for v in q))
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def _matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = quat_matrix(q)
-    T[:3, 3] = t
-    return T
+def _matrix(t, q) -> np.ndarray:
+    r = _rot_rows(*q)
+    return np.array(
+        [r[0] + [float(t[0])], r[1] + [float(t[1])], r[2] + [float(t[2])], [0.0, 0.0, 0.0, 1.0]]
+    )
 
 
 @dataclass
@@ -79,10 +88,10 @@ class _Edge:
     parent: str
     static: bool
     stamps: list[int] = field(default_factory=list)
-    translations: list[np.ndarray] = field(default_factory=list)
-    rotations: list[np.ndarray] = field(default_factory=list)
+    translations: list[tuple[float, ...]] = field(default_factory=list)
+    rotations: list[tuple[float, ...]] = field(default_factory=list)
 
-    def insert(self, stamp: int, t: np.ndarray, q: np.ndarray) -> None:
+    def insert(self, stamp: int, t: tuple[float, ...], q: tuple[float, ...]) -> None:
         if self.static:
             self.stamps, self.translations, self.rotations = [stamp], [t], [q]
             return
@@ -119,7 +128,8 @@ class _Edge:
             return _matrix(self.translations[i], self.rotations[i])
         s0, s1 = self.stamps[i - 1], self.stamps[i]
         u = (stamp - s0) / (s1 - s0)
-        t = (1 - u) * self.translations[i - 1] + u * self.translations[i]
+        ta, tb = self.translations[i - 1], self.translations[i]
+        t = [a + u * (b - a) for a, b in zip(ta, tb, strict=True)]
         return _matrix(t, slerp(self.rotations[i - 1], self.rotations[i], u))
 
     def prune(self, horizon: int) -> None:
@@ -138,7 +148,7 @@ class TransformBuffer:
 
     def add(self, tf: StampedTransform, static: bool = False) -> None:
         """Insert one sample (a static one replaces the edge's single value)."""
-        t = np.asarray(tf.translation, dtype=np.float64)
+        t = tuple(float(v) for v in tf.translation)
         q = normalise_quat(tf.rotation)
         edge = self._edges.get(tf.child)
         if edge is None or edge.parent != tf.parent or edge.static != static:
