@@ -27,9 +27,10 @@ from hfrecon.sim.truth import SeenTracker, sample_surface, save_npz_atomic
 from hfrecon.sim.writer import DiveWriter
 from hfrecon.types import Mesh
 
+# what the package's copyright file says (no model there names an author of its own)
 FG_ATTRIBUTION = (
-    "FlightGear AI aircraft data, GPL-2.0-or-later, Debian package flightgear-data-ai "
-    "1:2020.3.16+dfsg-1"
+    "FlightGear AI aircraft data (Debian package flightgear-data-ai 1:2020.3.16+dfsg-1), "
+    "Copyright 1999-2017 Curtis L. Olson and the FlightGear team, GPL-2.0-or-later"
 )
 
 

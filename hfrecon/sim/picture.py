@@ -43,6 +43,17 @@ def world_points(mcap_path: Path, truth: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(pts), np.concatenate(times)
 
 
+def _on_seabed(pts: np.ndarray, truth: dict, clearance: float) -> np.ndarray:
+    """Points within `clearance` of the seabed height below them (nearest seabed vertex)."""
+    bed = truth["seabed_vertices"]
+    if len(bed) == 0:
+        return np.zeros(len(pts), bool)
+    from scipy.spatial import cKDTree
+
+    _, i = cKDTree(bed[:, :2]).query(pts[:, :2])
+    return pts[:, 2] < bed[i, 2] + clearance
+
+
 def _outline(ax, v2: np.ndarray, faces: np.ndarray) -> None:
     from matplotlib.collections import LineCollection
 
@@ -65,39 +76,48 @@ def draw(mcap_path: str | Path, png_path: str | Path, title: str | None = None) 
     truth = load_truth(mcap_path.with_name(stem + ".truth.npz"))
     pts, t = world_points(mcap_path, truth)
     target = TargetFrame(truth["T_world_target"], truth["target_size"])
-    near = target.inside(pts, margin=1.0)
+    near = target.inside(pts, margin=1.0) & ~_on_seabed(pts, truth, 0.5)
     tv, tf = truth["target_vertices"], truth["target_faces"]
     track = truth["T_world_base_true"][:, :3, 3]
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), gridspec_kw={"width_ratios": [1.1, 1, 1]})
+    span = np.ptp(pts[:, :2], axis=0)
+    fig = plt.figure(layout="constrained")
+    if span[0] > 2 * span[1]:  # a long, narrow scene: the overview gets a row of its own
+        fig.set_size_inches(13, 10.5)
+        grid = fig.add_gridspec(2, 2)
+        overview = fig.add_subplot(grid[0, :])
+        top, side = fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
+    else:
+        fig.set_size_inches(18, 6.5)
+        overview, top, side = (fig.add_subplot(1, 3, k) for k in (1, 2, 3))
     rng = np.random.default_rng(0)
-    sub = rng.random(len(pts)) < min(1.0, 40000 / max(1, len(pts)))
-    ax = axes[0]
-    ax.scatter(pts[sub, 0], pts[sub, 1], c=t[sub], s=0.3, cmap="viridis", rasterized=True)
-    ax.plot(track[:, 0], track[:, 1], "r-", lw=1.2, label="vehicle track")
-    ax.plot(*track[0, :2], "r>", ms=7)
-    _outline(ax, tv[:, :2], tf)
-    ax.set_title("scene from above (all returns)")
-    ax.legend(loc="upper right", fontsize=8)
-    for ax, (i, j), name in (
-        (axes[1], (0, 1), "target from above"),
-        (axes[2], (0, 2), "target from the side"),
-    ):
+    sub = rng.random(len(pts)) < min(1.0, 60000 / max(1, len(pts)))
+    overview.scatter(pts[sub, 0], pts[sub, 1], c=t[sub], s=0.2, cmap="viridis", rasterized=True)
+    overview.plot(track[:, 0], track[:, 1], "r-", lw=1.2, label="vehicle track (true)")
+    overview.plot(*track[0, :2], "r>", ms=8, label="start")
+    _outline(overview, tv[:, :2], tf)
+    overview.set_title("scene from above: all returns (subsampled), seabed included")
+    overview.legend(loc="upper right", fontsize=8)
+    views = ((top, (0, 1), "target from above"), (side, (0, 2), "target from the side (+y)"))
+    for ax, (i, j), name in views:
         _outline(ax, tv[:, [i, j]], tf)
+        # draw the points nearest the viewer last, so the seen side is on top
+        order = np.argsort(pts[near, 3 - i - j])
+        p_near, t_near = pts[near][order], t[near][order]
         sc = ax.scatter(
-            pts[near, i], pts[near, j], c=t[near], s=0.6, cmap="viridis", rasterized=True
+            p_near[:, i], p_near[:, j], c=t_near, s=0.5, cmap="viridis", rasterized=True
         )
-        ax.set_title(f"{name} ({int(near.sum())} returns within 1 m of the box)")
+        ax.set_title(f"{name}: {int(near.sum())} returns near the target, seabed hidden")
         lo, hi = tv.min(0) - 1.5, tv.max(0) + 1.5
         ax.set_xlim(lo[i], hi[i])
         ax.set_ylim(lo[j], hi[j])
-    for ax, labels in zip(axes, (("x", "y"), ("x", "y"), ("x", "z")), strict=True):
+    for ax, labels in zip((overview, top, side), ("xy", "xy", "xz"), strict=True):
         ax.set_aspect("equal")
         ax.set_xlabel(f"{labels[0]} (m)")
         ax.set_ylabel(f"{labels[1]} (m)")
-    fig.colorbar(sc, ax=axes, label="time (s)", shrink=0.8)
+    fig.colorbar(sc, ax=[overview, top, side], label="time (s)", shrink=0.6)
     seen = truth["seen"].mean()
     fig.suptitle(title or f"{stem}: {len(pts)} returns, {seen:.0%} of the true surface seen")
-    fig.savefig(png_path, dpi=110)
+    fig.savefig(png_path, dpi=90)
     plt.close(fig)
 
 
