@@ -41,7 +41,11 @@ def run(argv: list[str] | None = None) -> int:
     from hfrecon.commands._common import err_console
 
     try:
-        app(args=argv, prog_name="hfrecon", standalone_mode=False)
+        code = app(args=argv, prog_name="hfrecon", standalone_mode=False)
+        if isinstance(code, int) and code:  # typer returns Exit codes here (Ctrl-C -> 130)
+            if code == 130:
+                err_console.print("[bold red]interrupted[/]")
+            return code
     except HfreconError as e:
         err_console.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
         return 1

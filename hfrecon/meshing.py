@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import open3d as o3d
+from skimage.measure import marching_cubes as _skimage_marching_cubes
 
 from hfrecon.io.atomic import write_bytes
 from hfrecon.types import GridSpec, Mesh
@@ -47,12 +49,10 @@ class Mesher:
 
 def marching_cubes(grid: np.ndarray, spec: GridSpec, level: float) -> Mesh:
     """Raw iso-surface of `grid` at `level`, vertices in world metres; empty when not crossed."""
-    from skimage.measure import marching_cubes as _mc
-
     grid = np.asarray(grid, dtype=np.float32)
     if min(grid.shape) < 2 or not (grid.min() < level < grid.max()):
         return empty_mesh()
-    verts, faces, _, _ = _mc(grid, level=level, spacing=(spec.resolution,) * 3)
+    verts, faces, _, _ = _skimage_marching_cubes(grid, level=level, spacing=(spec.resolution,) * 3)
     verts = verts.astype(np.float64) + np.asarray(spec.origin, np.float64)
     # scikit-image winds triangles towards rising values; flip so normals face free space
     return Mesh(verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64))
@@ -61,8 +61,6 @@ def marching_cubes(grid: np.ndarray, spec: GridSpec, level: float) -> Mesh:
 def clean(mesh: Mesh, min_component_faces: int, smooth_iterations: int, decimate: int) -> Mesh:
     """Merge duplicates, drop degenerate triangles and components with fewer than
     `min_component_faces` faces, then optionally Taubin-smooth and decimate."""
-    import open3d as o3d
-
     m = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)
     )

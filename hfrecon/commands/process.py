@@ -84,8 +84,8 @@ def _run(log: Path, out: Path | None, cfg, *, force: bool):
     pipe = ReconPipeline.from_config(cfg)  # loads the prior before any file is created
     stem = cfg.output.name or log.stem
     paths = RunPaths(make_run_folder(out, stem, force=force), stem)
-    write_text(paths.config, to_toml(cfg))
     with interrupts_remove_partials():
+        write_text(paths.config, to_toml(cfg))
         sinks = _sinks(cfg, paths, pipe, world_frame=cfg.input.fixed_frame or "map")
         with _progress(source) as on_frame:
             report = pipe.run(
@@ -194,10 +194,15 @@ class _progress:
         self.progress.__exit__(*exc)
 
 
+_SKIP_COUNTS = ("skipped", "empty", "nonfinite", "duplicate", "dropped", "malformed", "out_of")
+
+
 def _rows(summary: dict, paths) -> list[tuple[str, str]]:
     counts, timings = summary["counts"], summary["timings_s"]
     src = summary["input"]["source"]
-    skipped = {k: v for k, v in src.items() if k != "frames" and isinstance(v, int) and v}
+    skipped = {k: v for k, v in src.items() if k.startswith(_SKIP_COUNTS) and v}
+    if src.get("warnings"):
+        skipped["warnings"] = len(src["warnings"])
     rows = [
         ("run folder", str(paths.folder)),
         ("frames", f"{counts['frames']} processed, {counts['output_frames']} with grids"),

@@ -1,0 +1,208 @@
+"""End-to-end `hfrecon process` runs on a tiny log with the ci preset."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from mcap_factory import write_ros2_log
+from pipeline_fakes import side_pass
+
+from hfrecon.cli import run
+from hfrecon.io.run_folder import RunPaths, make_run_folder
+
+ROOT = Path(__file__).parents[1]
+CI = ROOT / "pipelines" / "ci.toml"
+TINY = ROOT / "sample_logs" / "tiny.mcap"
+WEIGHTS = ROOT / "hfrecon" / "prior" / "weights" / "aircraft.pt"
+
+
+def _synthetic_log(path: Path, n: int) -> tuple[Path, list[str]]:
+    frames = side_pass(n, 400)
+    poses = [(f.stamp_ns, f.T_world_sensor) for f in frames]
+    poses = [
+        (frames[0].stamp_ns - 10**8, poses[0][1]),
+        *poses,
+        (frames[-1].stamp_ns + 10**8, poses[-1][1]),
+    ]
+    write_ros2_log(path, [(f.stamp_ns, f.points) for f in frames], poses)
+    preset = path.with_suffix(".target.toml")
+    preset.write_text("[target]\ncenter = [0.0, 0.0, 0.0]\nsize = [2.5, 2.5, 2.5]\n")
+    return path, ["-p", str(preset)]
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    """(log path, preset args): the committed tiny sample log, else a synthetic side pass."""
+    if TINY.exists():
+        return TINY, ["-p", str(TINY.with_suffix(".target.toml"))]
+    return _synthetic_log(tmp_path_factory.mktemp("log") / "tiny.mcap", 12)
+
+
+def _args(log, out, *extra):
+    path, preset = log
+    prior = [] if WEIGHTS.exists() else ["--set", "prior.enabled=false"]
+    return ["process", str(path), "--out", str(out), *preset, "-p", str(CI), *prior, *extra]
+
+
+@pytest.fixture(scope="module")
+def first_run(log, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run1")
+    assert run(_args(log, out)) == 0
+    return RunPaths(out, log[0].stem)
+
+
+def test_run_folder_holds_every_output(first_run):
+    names = sorted(p.name for p in first_run.folder.iterdir())
+    stem = first_run.stem
+    want = [
+        f"{stem}{s}"
+        for s in (".config.toml", ".fused.npz", ".fused.ply", ".mcap", ".rrd", ".summary.json")
+    ]
+    assert names == sorted(want)
+
+
+def test_summary(first_run, log):
+    s = json.loads(first_run.summary.read_text())
+    assert s["input"]["log"] == str(log[0].resolve())
+    assert s["config"]["workspace"]["resolution"] == 0.25
+    assert s["counts"]["frames"] == s["input"]["source"]["frames"] > 0
+    assert s["real_time_factor"] > 0 and s["timings_s"]["hilbert_update"] > 0
+    assert {"hfrecon", "torch", "rerun-sdk", "open3d"} <= set(s["versions"])
+    assert first_run.config.read_text().count("resolution = 0.25") == 1
+
+
+def test_npz_grids(first_run):
+    z = np.load(first_run.npz)
+    shape = tuple(int(n) for n in z["shape"])
+    for key in ("hilbert", "prior", "fused"):
+        assert z[key].shape == shape and z[key].dtype == np.float32
+        assert 0.0 <= z[key].min() and z[key].max() <= 1.0
+    assert z["target_mask"].shape == shape and 0 < z["target_mask"].sum() < z["target_mask"].size
+    assert float(z["resolution"]) == 0.25
+    assert z["T_world_target"].shape == (4, 4) and z["target_size"].shape == (3,)
+    assert (z["fused"] > 0.5).any()
+
+
+def test_mesh_is_non_empty_and_inside_the_workspace(first_run):
+    z = np.load(first_run.npz)
+    mesh = trimesh.load(first_run.ply, process=False)
+    assert len(mesh.faces) > 0
+    lo = z["origin"] - 0.5 * z["resolution"]
+    hi = z["origin"] + (z["shape"] - 0.5) * z["resolution"]
+    assert np.all(mesh.vertices >= lo - 1e-6) and np.all(mesh.vertices <= hi + 1e-6)
+
+
+def test_rrd_has_the_entities_and_one_frame_per_processed_frame(first_run):
+    from rerun.chunk import RrdReader
+
+    n = json.loads(first_run.summary.read_text())["counts"]["frames"]
+    ents, frames = set(), set()
+    for chunk in RrdReader(first_run.rrd).store().stream().to_chunks():
+        ents.add(chunk.entity_path)
+        if "frame" in chunk.timeline_names:
+            frames.update(chunk.to_record_batch().column("frame").to_pylist())
+    for e in (
+        "world",
+        "world/sonar",
+        "world/measurements/frame",
+        "world/measurements/accumulated",
+        "world/occupancy/hilbert",
+        "world/occupancy/fused",
+        "world/mesh/fused",
+        "timings/hilbert_update",
+    ):
+        assert "/" + e in ents
+    assert frames == set(range(n))
+
+
+def test_mcap_has_the_topics_and_decodes(first_run):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    from hfrecon.io.mcap_sink import TOPICS
+
+    counts = {}
+    with open(first_run.mcap, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, _, msg in reader.iter_decoded_messages():
+            assert schema.name.startswith("foxglove.") and msg is not None
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    n = json.loads(first_run.summary.read_text())["counts"]["frames"]
+    assert counts["/tf"] == counts["/hfrecon/measurements"] == n
+    assert counts["/hfrecon/occupancy/fused"] >= 2 and counts["/hfrecon/mesh"] >= 2
+    assert set(counts) <= set(TOPICS.values())
+
+
+def test_same_input_twice_gives_identical_grids(first_run, log, tmp_path):
+    assert run(_args(log, tmp_path / "again", "--no-rerun", "--no-mcap")) == 0
+    a, b = np.load(first_run.npz), np.load(tmp_path / "again" / first_run.npz.name)
+    for key in ("hilbert", "prior", "fused", "target_mask", "origin", "shape"):
+        np.testing.assert_array_equal(a[key], b[key])
+    assert not (tmp_path / "again" / first_run.rrd.name).exists()
+
+
+def test_existing_non_empty_out_is_refused(first_run, log, capsys):
+    assert run(_args(log, first_run.folder)) == 1
+    assert "not empty" in capsys.readouterr().err
+
+
+def test_missing_log_is_one_line(tmp_path, capsys):
+    assert run(["process", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o")]) == 1
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_default_folder_is_new_per_run(tmp_path, monkeypatch):
+    import datetime
+
+    monkeypatch.chdir(tmp_path)
+    now = datetime.datetime(2026, 1, 2, 3, 4, 5)
+    a = make_run_folder(None, "dive", now=now)
+    (a / "x").write_text("taken")
+    b = make_run_folder(None, "dive", now=now)
+    assert a == Path("runs/dive-20260102-030405") and b == Path("runs/dive-20260102-030405-2")
+
+
+def _interrupted(log, tmp_path, sig):
+    """Start a slow run in a subprocess, send `sig` once its streams are open; the folder."""
+    path, preset = _synthetic_log(tmp_path / "long.mcap", 400)
+    out = tmp_path / "out"
+    args = _args((path, preset), out, "--every", "1", "--set", "workspace.resolution=0.1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hfrecon", *args],
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        cwd=tmp_path,
+        # a shell's background job inherits SIGINT ignored; Ctrl-C must reach this run
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 60
+    while not list(out.glob("*.rrd.partial")) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        time.sleep(0.05)
+    time.sleep(1.0)  # mid-run
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    return out, proc.returncode
+
+
+def test_ctrl_c_leaves_only_complete_files(log, tmp_path):
+    out, code = _interrupted(log, tmp_path, signal.SIGINT)
+    assert code == 130
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["long.config.toml"]  # complete; the streams and grids were never finished
+
+
+def test_sigkill_leaves_only_partial_files_besides_complete_ones(log, tmp_path):
+    out, code = _interrupted(log, tmp_path, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    finals = [p.name for p in out.iterdir() if not p.name.endswith(".partial")]
+    assert finals == ["long.config.toml"]
+    assert {p.name for p in out.glob("*.partial")} <= {"long.rrd.partial", "long.mcap.partial"}
