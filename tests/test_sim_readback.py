@@ -36,6 +36,10 @@ def test_open_frames_reads_logged_poses_and_points(tmp_path):
         logged = truth["T_world_base_logged"][k] @ truth["T_base_sensor"]
         np.testing.assert_allclose(f.T_world_sensor, logged, atol=1e-9)
         np.testing.assert_array_equal(f.points, clouds[k][1])
+    # /odom carries the same navigation solution as /tf
+    via_odom = list(mcap_source.open_frames(s.mcap, pose_topic="/odom"))
+    for f, g in zip(frames, via_odom, strict=True):
+        np.testing.assert_allclose(g.T_world_sensor, f.T_world_sensor, atol=1e-9)
     # the logged poses really differ from the true ones (drift), and the reader follows the log
     true_last = truth["T_world_base_true"][-1] @ truth["T_base_sensor"]
     assert np.linalg.norm(frames[-1].T_world_sensor[:3, 3] - true_last[:3, 3]) > 1e-3
