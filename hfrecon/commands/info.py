@@ -42,13 +42,15 @@ def register(app: typer.Typer) -> None:
 
 
 def _topics_table(s):
+    from rich import box
     from rich.table import Table
 
     from hfrecon.io.log_info import rate_hz
 
-    t = Table(title="topics", title_justify="left")
-    for col in ("topic", "schema", "encoding", "messages", "rate Hz", "span s"):
-        right = col in ("messages", "rate Hz", "span s")
+    # a light box keeps full schema names on an 80-column terminal
+    t = Table(title="topics", title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("topic", "schema", "encoding", "msgs", "Hz", "span s"):
+        right = col in ("msgs", "Hz", "span s")
         t.add_column(col, justify="right" if right else "left", overflow="fold")
     for i in s.topics:
         rate = rate_hz(i)

@@ -40,7 +40,10 @@ def is_static_topic(topic: str) -> bool:
 
 
 def _listing(topics: list[TopicInfo]) -> str:
-    return ", ".join(f"{t.topic} ({t.schema})" for t in topics) or "none"
+    return (
+        ", ".join(f"{t.topic} ({t.schema})" for t in sorted(topics, key=lambda t: t.topic))
+        or "none"
+    )
 
 
 def _of_kind(topics: dict[str, TopicInfo], kind: str) -> list[TopicInfo]:

@@ -65,13 +65,16 @@ def slerp(q0, q1, u: float) -> tuple[float, float, float, float]:
     dot = sum(a * b for a, b in zip(q0, q1, strict=True))
     if dot < 0.0:  # q and -q are the same rotation: take the short way round
         q1, dot = [-v for v in q1], -dot
-    if dot > 0.9995:  # nearly parallel: normalised lerp is exact to rounding, avoids 0/0
+    # angle between the unit 4-vectors, stable at every size (acos(dot) is not near 0)
+    d = math.sqrt(sum((a - b) ** 2 for a, b in zip(q0, q1, strict=True)))
+    p = math.sqrt(sum((a + b) ** 2 for a, b in zip(q0, q1, strict=True)))
+    theta = 2.0 * math.atan2(d, p)
+    if theta < 1e-9:  # identical to rounding: any blend is the same rotation
         q = [a + u * (b - a) for a, b in zip(q0, q1, strict=True)]
     else:
-        theta = math.acos(dot)
         s = math.sin(theta)
         a, b = math.sin((1 - u) * theta) / s, math.sin(u * theta) / s
-        q = [a * p + b * r for p, r in zip(q0, q1, strict=True)]
+        q = [a * p_ + b * r for p_, r in zip(q0, q1, strict=True)]
     n = math.sqrt(sum(v * v for v in q))
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
@@ -124,6 +127,8 @@ class _Edge:
         if self.static:
             return _matrix(self.translations[0], self.rotations[0])
         i = bisect.bisect_left(self.stamps, stamp)
+        if i == len(self.stamps) or (i == 0 and self.stamps[0] != stamp):
+            raise KeyError(f"stamp {stamp} is outside the history of the edge to {self.parent}")
         if self.stamps[i] == stamp:
             return _matrix(self.translations[i], self.rotations[i])
         s0, s1 = self.stamps[i - 1], self.stamps[i]
