@@ -12,7 +12,15 @@ def test_default_toml_states_exactly_the_defaults():
     assert load_config([PIPELINES / "default.toml"]) == PipelineConfig()
 
 
-@pytest.mark.parametrize("path", sorted(PIPELINES.glob("*.toml")), ids=lambda p: p.name)
+# training recipes (a [train] table) are read by `hfrecon prior train`, not by the pipeline
+PRESETS = [p for p in sorted(PIPELINES.glob("*.toml")) if "train" not in read_toml(p)]
+
+
+def test_presets_are_found():
+    assert {"default.toml", "hilbert-only.toml"} <= {p.name for p in PRESETS}
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
 def test_every_preset_validates(path):
     load_config([PIPELINES / "default.toml", path])
 
