@@ -337,3 +337,18 @@ def test_memory_is_bounded_on_a_long_log(tmp_path):
         peak = max(peak, src._buf.num_samples())
     assert src.stats.frames == 30
     assert peak < 250  # ~1 s of history, not 3000 samples
+
+
+def test_damaged_middle_of_an_indexed_file_is_no_traceback(tmp_path):
+    path = dive(tmp_path / "d.mcap", "tf", chunk_size=1500, compression="none")
+    data = bytearray(path.read_bytes())
+    mid = len(data) // 3
+    data[mid : mid + 64] = b"\xff" * 64  # garbage over a record header inside a chunk
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    src = open_frames(bad)
+    frames = list(src)
+    assert len(frames) < 5
+    st = src.stats
+    assert st.truncated or st.malformed_messages or st.skipped_no_pose
+    assert all("\n" not in w for w in st.warnings)

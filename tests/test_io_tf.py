@@ -117,7 +117,7 @@ def test_prune_bounds_history_and_keeps_answers():
     b = TransformBuffer(max_gap_ns=S)
     dt = S // 100
     for k in range(10_000):
-        b.add(tf(k * dt, "map", "base_link", make_T(np.eye(3), [k * 0.01, 0, 0])))
+        b.add(StampedTransform(k * dt, "map", "base_link", (k * 0.01, 0.0, 0.0), (0, 0, 0, 1)))
     stamp = 9_990 * dt + dt // 2
     before = b.lookup("map", "base_link", stamp)
     b.prune(9_990 * dt + 1)

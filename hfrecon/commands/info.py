@@ -79,12 +79,17 @@ def _tf_table(s):
 
 
 def _rows(s) -> list[tuple[str, str]]:
+    from datetime import datetime, timezone
+
     start = "-" if s.start_ns is None else f"{s.start_ns / 1e9:.3f}"
     end = "-" if s.end_ns is None else f"{s.end_ns / 1e9:.3f}"
     rows = [
         ("file", f"{s.path} ({s.size / 2**20:.1f} MiB)"),
         ("time span", f"{start} .. {end} s ({s.duration_s:.2f} s)"),
     ]
+    if s.start_ns is not None:
+        utc = datetime.fromtimestamp(s.start_ns / 1e9, tz=timezone.utc)
+        rows.append(("starts at", utc.strftime("%Y-%m-%d %H:%M:%S UTC")))
     c = s.choice
     if c is None:
         rows.append(("sources", f"[red]{s.choice_error}[/]"))

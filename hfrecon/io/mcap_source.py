@@ -189,7 +189,8 @@ class FrameSource:
                     ),
                     False,
                 )
-            yield from self._release(final=False)
+            if self._pending:
+                yield from self._release(final=False)
             if seq % PRUNE_EVERY == 0:
                 self._prune()
         yield from self._release(final=True)

@@ -150,6 +150,7 @@ class TransformBuffer:
     def __init__(self, max_gap_ns: int = 1_000_000_000):
         self.max_gap_ns = int(max_gap_ns)
         self._edges: dict[str, _Edge] = {}  # child -> edge to its parent
+        self._paths: dict[str, list[str]] = {}  # path_to_root cache, cleared when edges change
 
     def add(self, tf: StampedTransform, static: bool = False) -> None:
         """Insert one sample (a static one replaces the edge's single value)."""
@@ -158,6 +159,7 @@ class TransformBuffer:
         edge = self._edges.get(tf.child)
         if edge is None or edge.parent != tf.parent or edge.static != static:
             edge = self._edges[tf.child] = _Edge(tf.parent, static)  # re-parented: new history
+            self._paths.clear()
         edge.insert(int(tf.stamp_ns), t, q)
 
     def parent(self, frame: str) -> str | None:
@@ -167,9 +169,13 @@ class TransformBuffer:
 
     def path_to_root(self, frame: str) -> list[str]:
         """[frame, parent, grandparent, ..., root]."""
+        cached = self._paths.get(frame)
+        if cached is not None:
+            return cached
         path = [frame]
         while (p := self.parent(path[-1])) is not None and p not in path:
             path.append(p)
+        self._paths[frame] = path
         return path
 
     def root(self, frame: str) -> str:
