@@ -19,7 +19,7 @@ import numpy as np
 
 from hfrecon.errors import InputError
 from hfrecon.io.mcap_log import McapLog
-from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
+from hfrecon.io.messages import CLOUD, TF, codec_for
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sources import SourceChoice, choose_sources
 from hfrecon.io.tf import StampedTransform, Status, TransformBuffer
@@ -72,9 +72,6 @@ class SourceStats:
         if self.truncated:
             w.append(self.truncated)
         self.warnings = self.warnings[:1] + w if self.warnings else w
-
-
-POSE_BODY = "base_link"
 
 
 class FrameSource:
@@ -171,30 +168,28 @@ class FrameSource:
             except (InputError, ValueError, TypeError) as e:
                 self._malformed(channel.topic, e)
                 continue
-            if codec.kind == CLOUD:
-                self._push(decoded, seq)
-            elif codec.kind == TF:
-                static = self.choice.is_static(channel.topic)
-                for tf in decoded:
-                    self._add_pose(tf, static)
-            elif codec.kind == POSE:
-                child = decoded.child or self._body or decoded.parent + "/pose"
-                self._add_pose(
-                    StampedTransform(
-                        decoded.stamp_ns,
-                        decoded.parent,
-                        child,
-                        decoded.translation,
-                        decoded.rotation,
-                    ),
-                    False,
-                )
+            self._handle(codec.kind, channel.topic, decoded, seq)
             if self._pending:
                 yield from self._release(final=False)
             if seq % PRUNE_EVERY == 0:
                 self._prune()
         yield from self._release(final=True)
         self._finish()
+
+    def _handle(self, kind: str, topic: str, decoded, seq: int) -> None:
+        """Route one decoded message: clouds to the look-ahead heap, poses to the buffer."""
+        if kind == CLOUD:
+            self._push(decoded, seq)
+        elif kind == TF:
+            static = self.choice.is_static(topic)
+            for tf in decoded:
+                self._add_pose(tf, static)
+        else:  # a pose topic: the pose of the body carrying the sensor (or of child_frame_id)
+            child = decoded.child or self._body or decoded.parent + "/pose"
+            tf = StampedTransform(
+                decoded.stamp_ns, decoded.parent, child, decoded.translation, decoded.rotation
+            )
+            self._add_pose(tf, False)
 
     def _malformed(self, topic: str, e: Exception) -> None:
         self.stats.malformed_messages += 1
