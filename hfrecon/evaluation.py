@@ -554,12 +554,19 @@ def evaluate_grids(
 
 
 def add_octomap(run: RunGrids, frames: Iterable[Frame], cfg) -> None:
-    """Build the OctoMap baseline on the same frames and resolution; unknown cells = 0.5."""
-    from hfrecon.mapping import octomap_baseline
+    """Build the OctoMap baseline on the same frames (same range limits) and resolution;
+    never-observed cells are 0.5."""
+    from hfrecon.mapping.octomap_baseline import octomap_grid
 
-    run.grids["octomap"] = np.asarray(
-        octomap_baseline.grid_from_frames(frames, run.spec, cfg), np.float32
-    )
+    lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
+
+    def cropped():
+        for f in frames:
+            r = np.linalg.norm(f.points, axis=1)
+            yield Frame(f.stamp_ns, f.T_world_sensor, f.points[(r >= lo) & (r <= hi)])
+
+    grid = octomap_grid(cropped(), run.spec, run.spec.resolution)
+    run.grids["octomap"] = np.asarray(grid, np.float32)
 
 
 def evaluate_run(
@@ -700,3 +707,25 @@ def write_outputs(ev: Evaluation, out_dir: Path | None = None, plots: bool = Tru
 
         paths += evaluation_plots.write_plots(ev, out_dir)
     return paths
+
+
+# --- quality floors (CI gates) --------------------------------------------------------------
+
+
+def check_floors(
+    reports: dict[str, dict[str, Any]], floors: dict[str, Any]
+) -> list[tuple[str, Any, str, bool]]:
+    """Compare reports (run name -> eval report) with a floors table.
+
+    `floors` is `{run: {"min": {"method.dotted.key": floor}, "max": {...: ceiling}}}` (the
+    layout of `tests/quality_floors.toml`); returns (run.key, measured, bound text, passed) rows.
+    A run or value that is missing fails: a gate that cannot be measured must not pass."""
+    rows = []
+    for run, bounds in floors.items():
+        report = reports.get(run)
+        for kind, sign in (("min", ">="), ("max", "<=")):
+            for key, bound in bounds.get(kind, {}).items():
+                value = lookup(report, f"methods.{key}") if report else None
+                ok = value is not None and (value >= bound if kind == "min" else value <= bound)
+                rows.append((f"{run}.{key}", value, f"{sign} {bound}", bool(ok)))
+    return rows

@@ -67,7 +67,7 @@ def _slice_points(points: np.ndarray, axis: int, value: float, half: float) -> n
 
 def slices_figure(ev: Evaluation) -> bytes:
     """Per method: a horizontal slice and a cross-section through the target centre, with the
-    true surface samples near each slice drawn in (dark = seen, red = unseen)."""
+    true surface samples near each slice drawn in (white = seen, red = unseen)."""
     plt = _pyplot()
     spec, run = ev.run.spec, ev.run
     names = [k for k, m in ev.report["methods"].items() if "skipped" not in m]
@@ -87,9 +87,9 @@ def slices_figure(ev: Evaluation) -> bytes:
                       extent=(lo[a], hi[a], lo[b], hi[b]))  # fmt: skip
             value = spec.origin[axis] + idx[axis] * spec.resolution
             near = _slice_points(pts, axis, value, 0.5 * spec.resolution)
-            for flag, colour in ((True, "k"), (False, "r")):
+            for flag, colour in ((True, "w"), (False, "r")):
                 sel = near & (seen == flag)
-                ax.scatter(pts[sel, a], pts[sel, b], s=0.5, c=colour, linewidths=0)
+                ax.scatter(pts[sel, a], pts[sel, b], s=1.5, c=colour, linewidths=0)
             ax.set_title(f"{ev.report['methods'][name]['label']}  {label}={value:.2f}", fontsize=8)
             ax.tick_params(labelsize=6)
     return _figure_bytes(fig)

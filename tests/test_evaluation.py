@@ -203,3 +203,22 @@ def test_lookup_dotted_paths():
     r = {"methods": {"fused": {"surface": {"fscore": 0.5}}}}
     assert E.lookup(r, "methods.fused.surface.fscore") == 0.5
     assert E.lookup(r, "methods.prior.surface.fscore") is None
+
+
+def test_check_floors_fails_below_floor_above_ceiling_and_when_missing():
+    report = {"methods": {"fused": {"surface": {"fscore": 0.6}, "occluded": {"fp_rate": 0.2}}}}
+    floors = {
+        "side-pass": {
+            "min": {"fused.surface.fscore": 0.5, "fused.occupancy.roc_auc": 0.5},
+            "max": {"fused.occluded.fp_rate": 0.1},
+        },
+        "orbit": {"min": {"fused.surface.fscore": 0.1}},
+    }
+    rows = {r[0]: r for r in E.check_floors({"side-pass": report}, floors)}
+    assert rows["side-pass.fused.surface.fscore"][3] is True
+    assert rows["side-pass.fused.occupancy.roc_auc"][3] is False  # not measured
+    assert rows["side-pass.fused.occluded.fp_rate"][3] is False  # 0.2 > 0.1
+    assert rows["orbit.fused.surface.fscore"][3] is False  # run missing
+    assert E.check_floors(
+        {"side-pass": report}, {"side-pass": {"min": {"fused.surface.fscore": 0.6}}}
+    )[0][3]
