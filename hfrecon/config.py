@@ -119,6 +119,18 @@ class PriorConfig(Section):
     atol: float = Field(1e-5, gt=0, description="ODE solver absolute tolerance.")
     rtol: float = Field(1e-5, gt=0, description="ODE solver relative tolerance.")
     chunk: int = Field(8192, ge=1, description="Query points per solver call.")
+    dtype: Literal["float32", "float64"] = Field(
+        "float32", description="Float type of the flow at run time (float64 for conformance)."
+    )
+    occupancy_tol: float = Field(
+        1e-3, gt=0, description="ODE atol = rtol for P_g (its error stays far below 0.01)."
+    )
+    calibration_samples: int = Field(
+        2048, ge=16, description="Decoded samples that calibrate the density -> P_g map per latent."
+    )
+    grid_eps: float = Field(
+        0.005, gt=0, lt=0.5, description="P_g below which a grid's unevaluated rim stops growing."
+    )
 
 
 class MirrorConfig(Section):
