@@ -6,7 +6,8 @@ at 5x the cloud rate and /tf_static, then times in the same process
   hfrecon: open_frames(path) iterated: decoding, non-finite filtering, pose interpolation.
 The issue requires hfrecon <= 2x the bare time (ratio printed last).
 
-    python3 scripts/bench_reader.py [--clouds 100] [--points 50000] [--repeat 3]
+    python3 scripts/bench_reader.py [--clouds 100] [--points 50000] [--repeat 5]
+        [--compression zstd|lz4|none] [--log existing.mcap]
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from mcap_factory import write_ros2_log  # noqa: E402
 from hfrecon.io.mcap_source import open_frames  # noqa: E402
 
 
-def make_log(path: Path, clouds: int, points: int) -> None:
+def make_log(path: Path, clouds: int, points: int, compression: str = "zstd") -> None:
     """A 10 Hz dive with poses at 50 Hz."""
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(points, 3)) * 10
@@ -37,7 +38,9 @@ def make_log(path: Path, clouds: int, points: int) -> None:
         T = np.eye(4)
         T[:3, 3] = [0.02 * k, 0.0, -5.0]
         poses.append((t0 + k * dt // 5, T))
-    write_ros2_log(path, cloud_list, poses, pose_source="tf", layout="xyzi")
+    write_ros2_log(
+        path, cloud_list, poses, pose_source="tf", layout="xyzi", compression=compression
+    )
 
 
 def time_bare(path: Path) -> tuple[float, int]:
@@ -63,10 +66,13 @@ def main() -> None:
     ap.add_argument("--clouds", type=int, default=100)
     ap.add_argument("--points", type=int, default=50_000)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    ap.add_argument("--log", type=Path, help="Time an existing log instead of writing one.")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "bench.mcap"
-        make_log(path, args.clouds, args.points)
+        path = args.log or Path(d) / "bench.mcap"
+        if args.log is None:
+            make_log(path, args.clouds, args.points, args.compression)
         mb = path.stat().st_size / 2**20
         bares, runs = [], []
         for _ in range(args.repeat):  # interleaved, best of each: the machine may be shared
@@ -75,8 +81,9 @@ def main() -> None:
         bare = min(bares)
         ours = min(r[0] for r in runs)
         frames = runs[0][1]
-    print(f"log: {args.clouds} clouds x {args.points} points, {mb:.1f} MiB")
-    print(f"bare mcap iteration : {bare:.3f} s  {args.clouds / bare:8.1f} clouds/s")
+    what = args.log or f"{args.clouds} clouds x {args.points} points, {args.compression}"
+    print(f"log: {what}, {mb:.1f} MiB")
+    print(f"bare mcap iteration : {bare:.3f} s  {frames / bare:8.1f} clouds/s")
     print(f"hfrecon open_frames : {ours:.3f} s  {frames / ours:8.1f} frames/s ({frames} frames)")
     print(f"ratio hfrecon / bare: {ours / bare:.2f}x (required <= 2.00x)")
 

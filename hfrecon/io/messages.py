@@ -13,7 +13,7 @@ import numpy as np
 
 from hfrecon.errors import InputError
 from hfrecon.io import protobuf as pb
-from hfrecon.io.cdr import CdrReader
+from hfrecon.io.cdr import CUT_OFF, CdrReader, cut_off
 from hfrecon.io.pointcloud2 import AXES, CloudMsg, decode_pointcloud2, unpack_xyz
 from hfrecon.io.tf import StampedTransform, normalise_quat, quat_matrix
 
@@ -41,28 +41,37 @@ def decode_tf_message(buf) -> list[StampedTransform]:
     """tf2_msgs/msg/TFMessage -> its transforms."""
     r = CdrReader(buf)
     out = []
-    for _ in range(r.u32()):
-        stamp, parent = r.header()
-        child = r.string()
-        v = r.f64s(7)  # translation xyz, rotation xyzw
-        out.append(StampedTransform(stamp, parent, child, v[:3], v[3:]))
+    try:
+        for _ in range(r.u32()):
+            stamp, parent = r.header()
+            child = r.string()
+            v = r.f64s(7)  # translation xyz, rotation xyzw
+            out.append(StampedTransform(stamp, parent, child, v[:3], v[3:]))
+    except CUT_OFF as e:
+        raise cut_off("TFMessage", e) from None
     return out
 
 
 def decode_pose_stamped(buf) -> StampedTransform:
     """geometry_msgs/msg/PoseStamped (or PoseWithCovarianceStamped: covariance follows)."""
     r = CdrReader(buf)
-    stamp, frame = r.header()
-    t, q = _ros_pose(r)
+    try:
+        stamp, frame = r.header()
+        t, q = _ros_pose(r)
+    except CUT_OFF as e:
+        raise cut_off("PoseStamped", e) from None
     return StampedTransform(stamp, frame, "", t, q)
 
 
 def decode_odometry(buf) -> StampedTransform:
     """nav_msgs/msg/Odometry -> pose of child_frame_id in header.frame_id."""
     r = CdrReader(buf)
-    stamp, frame = r.header()
-    child = r.string()
-    t, q = _ros_pose(r)
+    try:
+        stamp, frame = r.header()
+        child = r.string()
+        t, q = _ros_pose(r)
+    except CUT_OFF as e:
+        raise cut_off("Odometry", e) from None
     return StampedTransform(stamp, frame, child, t, q)
 
 

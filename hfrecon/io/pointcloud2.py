@@ -7,13 +7,14 @@ frame source drops and counts them."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from hfrecon.errors import InputError
-from hfrecon.io.cdr import CdrReader
+from hfrecon.io.cdr import CUT_OFF, CdrReader, cut_off
 
 # sensor_msgs/PointField datatype codes -> numpy base type
 ROS_DATATYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -27,6 +28,23 @@ class CloudMsg:
     stamp_ns: int
     frame_id: str
     points: np.ndarray
+
+
+@functools.lru_cache(maxsize=64)
+def _record_dtype(fields: tuple[tuple[str, str, int], ...], itemsize: int) -> np.dtype:
+    """Structured dtype of the xyz fields; a log repeats one layout, so build it once."""
+    for name, typ, off in fields:
+        if off < 0 or off + np.dtype(typ).itemsize > itemsize:
+            raise InputError(f"field {name} at offset {off} ({typ}) overruns point_step {itemsize}")
+    names, formats, offsets = zip(*fields, strict=True)
+    return np.dtype(
+        {
+            "names": list(names),
+            "formats": list(formats),
+            "offsets": list(offsets),
+            "itemsize": itemsize,
+        }
+    )
 
 
 def unpack_xyz(
@@ -56,21 +74,9 @@ def unpack_xyz(
     if len(data) < need:
         raise InputError(f"point cloud data holds {len(data)} bytes; its layout needs {need}")
     bo = ">" if big_endian else "<"
-    present = [(a, f) for a, f in zip(AXES, xyz, strict=True) if f is not None]
-    for axis, (off, typ) in present:
-        if off < 0 or off + np.dtype(typ).itemsize > point_step:
-            raise InputError(
-                f"field {axis} at offset {off} ({typ}) overruns point_step {point_step}"
-            )
-    names = [a for a, _ in present]
-    dt = np.dtype(
-        {
-            "names": names,
-            "formats": [bo + t for _, (_, t) in present],
-            "offsets": [o for _, (o, _) in present],
-            "itemsize": point_step,
-        }
-    )
+    present = tuple((a, bo + f[1], f[0]) for a, f in zip(AXES, xyz, strict=True) if f is not None)
+    dt = _record_dtype(present, point_step)
+    names = dt.names
     rec = np.ndarray((height, width), dt, buffer=data, strides=(row_step, point_step))
     # one strided column copy per axis: long inner loops, ~10x faster than casting (N, 3) views
     out = np.zeros((height, width, 3)) if len(names) < 3 else np.empty((height, width, 3))
@@ -82,20 +88,23 @@ def unpack_xyz(
 def decode_pointcloud2(buf: bytes | memoryview) -> CloudMsg:
     """Decode one CDR-encoded sensor_msgs/msg/PointCloud2 into a CloudMsg."""
     r = CdrReader(buf)
-    stamp_ns, frame_id = r.header()
-    height = r.u32()
-    width = r.u32()
-    fields: dict[str, tuple[int, int]] = {}
-    for _ in range(r.u32()):
-        name = r.string()
-        offset = r.u32()
-        datatype = r.u8()
-        r.u32()  # count: only the first element of a multi-count field is a coordinate
-        fields.setdefault(name, (offset, datatype))
-    big_endian = bool(r.u8())
-    point_step = r.u32()
-    row_step = r.u32()
-    data = r.byte_seq()
+    try:
+        stamp_ns, frame_id = r.header()
+        height = r.u32()
+        width = r.u32()
+        fields: dict[str, tuple[int, int]] = {}
+        for _ in range(r.u32()):
+            name = r.string()
+            offset = r.u32()
+            datatype = r.u8()
+            r.u32()  # count: only the first element of a multi-count field is a coordinate
+            fields.setdefault(name, (offset, datatype))
+        big_endian = bool(r.u8())
+        point_step = r.u32()
+        row_step = r.u32()
+        data = r.byte_seq()
+    except CUT_OFF as e:
+        raise cut_off("PointCloud2", e) from None
     xyz = []
     for axis in AXES:
         if axis not in fields:

@@ -151,6 +151,7 @@ class TransformBuffer:
         self.max_gap_ns = int(max_gap_ns)
         self._edges: dict[str, _Edge] = {}  # child -> edge to its parent
         self._paths: dict[str, list[str]] = {}  # path_to_root cache, cleared when edges change
+        self._chains: dict[tuple[str, str], tuple[list[str], list[str]] | None] = {}
 
     def add(self, tf: StampedTransform, static: bool = False) -> None:
         """Insert one sample (a static one replaces the edge's single value)."""
@@ -160,6 +161,7 @@ class TransformBuffer:
         if edge is None or edge.parent != tf.parent or edge.static != static:
             edge = self._edges[tf.child] = _Edge(tf.parent, static)  # re-parented: new history
             self._paths.clear()
+            self._chains.clear()
         edge.insert(int(tf.stamp_ns), t, q)
 
     def parent(self, frame: str) -> str | None:
@@ -197,12 +199,19 @@ class TransformBuffer:
         return sorted((e.parent, c, e.static) for c, e in self._edges.items())
 
     def _chain(self, target: str, source: str) -> tuple[list[str], list[str]] | None:
+        """Children along source -> common ancestor and target -> common ancestor (cached)."""
+        key = (target, source)
+        if key in self._chains:
+            return self._chains[key]
         up_s = self.path_to_root(source)
         up_t = self.path_to_root(target)
-        common = next((f for f in up_s if f in set(up_t)), None)
-        if common is None:
-            return None
-        return up_s[: up_s.index(common)], up_t[: up_t.index(common)]
+        on_t = set(up_t)
+        common = next((f for f in up_s if f in on_t), None)
+        chain = None
+        if common is not None:
+            chain = up_s[: up_s.index(common)], up_t[: up_t.index(common)]
+        self._chains[key] = chain
+        return chain
 
     def status(self, target: str, source: str, stamp_ns: int) -> Status:
         """Whether lookup(target, source, stamp_ns) can be answered."""
@@ -224,17 +233,23 @@ class TransformBuffer:
         if chain is None:
             raise KeyError(f"no transform chain from {source!r} to {target!r}")
         up_s, up_t = chain
-        T_common_source = np.eye(4)
-        for child in reversed(up_s):
-            T_common_source = T_common_source @ self._edges[child].at(stamp_ns)
-        T_common_target = np.eye(4)
-        for child in reversed(up_t):
-            T_common_target = T_common_target @ self._edges[child].at(stamp_ns)
+        T_common_source = self._compose(up_s, stamp_ns)
+        if not up_t:
+            return T_common_source
+        T_common_target = self._compose(up_t, stamp_ns)
         R, t = T_common_target[:3, :3], T_common_target[:3, 3]
         T_target_common = np.eye(4)
         T_target_common[:3, :3] = R.T
         T_target_common[:3, 3] = -R.T @ t
         return T_target_common @ T_common_source
+
+    def _compose(self, children: list[str], stamp_ns: int) -> np.ndarray:
+        """T_top_bottom along children (bottom first) of one path."""
+        T = None
+        for child in reversed(children):
+            M = self._edges[child].at(stamp_ns)
+            T = M if T is None else T @ M
+        return np.eye(4) if T is None else T
 
     def prune(self, horizon_ns: int) -> None:
         """Forget dynamic samples no lookup at or after horizon_ns needs."""
