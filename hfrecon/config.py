@@ -70,10 +70,10 @@ class WorkspaceConfig(Section):
 
 class HilbertConfig(Section):
     length_scale: Vec3 = Field(
-        (0.15, 0.15, 0.15), description="Diagonal of the RBF length-scale matrix L, m."
+        (0.15, 0.15, 0.15), description="RBF length scales l, m; L = diag(l^2)."
     )
     length_scale_full: list[list[float]] | None = Field(
-        None, description="Full 3x3 length-scale matrix L; overrides length_scale when given."
+        None, description="Full 3x3 length-scale matrix L, m^2; overrides length_scale if given."
     )
     neighbours: int = Field(8, ge=1, description="k nearest anchors that contribute to a feature.")
     neighbour_search: Literal["hash", "kdtree"] = Field(
@@ -82,9 +82,18 @@ class HilbertConfig(Section):
     anchor_spacing: float = Field(
         0.1, gt=0, description="Anchors closer than this are merged, m (tied to the length scale)."
     )
-    free_per_metre: float = Field(2.0, ge=0, description="Free samples per metre of ray.")
+    free_per_metre: float = Field(1.0, ge=0, description="Free samples per metre of ray.")
     free_per_ray: int = Field(0, ge=0, description="Free samples per ray; used when > 0.")
-    free_margin: float = Field(0.3, ge=0, description="Free samples stop this short of the hit, m.")
+    free_margin: float = Field(1.0, ge=0, description="Free samples stop this short of the hit, m.")
+    free_window: float = Field(
+        3.0, ge=0, description="Free samples only this far before the stop, m; 0 = whole ray."
+    )
+    sparse_free_anchors: bool = Field(
+        True, description="Free samples add an anchor only where none is in the 27 cells around."
+    )
+    feature_norm: Literal["none", "sum"] = Field(
+        "none", description="Feature normalisation: none, or divide by the kernel sum when > 1."
+    )
     learning_rate: float = Field(0.5, gt=0, description="SGD learning rate eta.")
     preconditioner: Literal["identity", "adagrad"] = Field(
         "identity", description="Preconditioner A_i of the SGD step (the seed uses identity)."

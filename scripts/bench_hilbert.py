@@ -1,0 +1,184 @@
+"""Benchmark: hfrecon's Hilbert map against OctoMap on the same frames, in one process.
+
+Frames: `sample_logs/side_pass.mcap` (+ `side_pass.truth.npz`) when present and readable,
+otherwise a synthetic side pass of the same size (FLS 130 x 20 deg, 128 x 24 beams, ~200 frames
+at 5 Hz, ray cast with open3d against an aircraft-sized shape of boxes on a flat seabed).
+Prints update throughput (input points/s), query throughput (points/s; OctoMap `getLabels`),
+occupancy ROC-AUC against the true surface band (cells within one cell of the true surface are
+occupied) on the target box + margin, the ratios, core count and versions. Numba JIT compile time
+is excluded (a warm-up map is built and queried before any timing).
+
+    nice python3 scripts/bench_hilbert.py [--frames 200] [--set hilbert.key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hfrecon.config import load_config
+from hfrecon.geometry import make_T, rpy_matrix
+from hfrecon.mapping import HilbertMap
+from hfrecon.mapping.octomap_baseline import octomap_tree, tree_to_grid
+from hfrecon.types import GridSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "sample_logs" / "side_pass.mcap"
+
+# aircraft-sized shape: (centre xyz, size xyz) boxes, metres; seabed at z = 0
+BOXES = [
+    ((0.0, 0.0, 1.3), (12.0, 1.6, 1.6)),  # fuselage
+    ((0.5, 0.0, 1.3), (2.5, 12.0, 0.3)),  # wings
+    ((-5.4, 0.0, 2.7), (1.2, 0.2, 1.6)),  # fin
+    ((-5.4, 0.0, 1.6), (1.0, 4.0, 0.15)),  # tailplane
+]
+TARGET_CENTRE = np.array([0.0, 0.0, 1.75])
+TARGET_SIZE = np.array([12.0, 12.0, 3.5])
+
+
+def _scene():
+    """open3d RaycastingScene of the boxes and a 200 m seabed; returns (scene, target-only)."""
+    import open3d as o3d
+
+    def box(c, s):
+        m = o3d.geometry.TriangleMesh.create_box(*s)
+        m.translate(np.asarray(c) - np.asarray(s) / 2)
+        return o3d.t.geometry.TriangleMesh.from_legacy(m)
+
+    scene, target = o3d.t.geometry.RaycastingScene(), o3d.t.geometry.RaycastingScene()
+    for c, s in BOXES:
+        scene.add_triangles(box(c, s))
+        target.add_triangles(box(c, s))
+    scene.add_triangles(box((0.0, 0.0, -0.05), (200.0, 200.0, 0.1)))
+    return scene, target
+
+
+def synthetic_frames(n_frames: int, seed: int = 0):
+    """A side pass: FLS looking to port, pitched down 20 deg, passing 10 m abeam at 4.5 m."""
+    import open3d as o3d
+
+    scene, _ = _scene()
+    rng = np.random.default_rng(seed)
+    az = np.radians(np.linspace(-65, 65, 128))
+    el = np.radians(np.linspace(-10, 10, 24))
+    A, E = np.meshgrid(az, el, indexing="ij")
+    dirs_s = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    frames = []
+    for x in np.linspace(-25.0, 25.0, n_frames):
+        T = make_T(rpy_matrix(np.array([0.0, 20.0, 90.0])), np.array([x, -10.0, 4.5]))
+        o, d = T[:3, 3], dirs_s @ T[:3, :3].T
+        rays = np.concatenate([np.broadcast_to(o, d.shape), d], 1).astype(np.float32)
+        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+        ok = t < 30.0
+        r = t[ok] + rng.normal(0.0, 0.02, ok.sum())
+        frames.append((o.copy(), o + d[ok] * r[:, None]))
+    return frames
+
+
+def truth_band(spec: GridSpec) -> np.ndarray:
+    """Cells within one cell of the true surface (target and seabed), (nx,ny,nz) bool."""
+    import open3d as o3d
+
+    _, target = _scene()
+    c = spec.centres()
+    d_t = target.compute_distance(o3d.core.Tensor(c.astype(np.float32))).numpy()
+    d_seabed = np.abs(c[:, 2])
+    return (np.minimum(d_t, d_seabed) <= spec.resolution).reshape(spec.shape)
+
+
+def target_grid(resolution: float, margin: float = 0.5) -> GridSpec:
+    lo = TARGET_CENTRE - TARGET_SIZE / 2 - margin
+    shape = tuple(int(v) for v in np.ceil((TARGET_SIZE + 2 * margin) / resolution))
+    return GridSpec(origin=lo + resolution / 2, resolution=resolution, shape=shape)
+
+
+def _auc(band: np.ndarray, p: np.ndarray) -> float:
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(band.ravel(), p.ravel()))
+
+
+def _warm_up(cfg) -> None:
+    """Compile every numba kernel once, so no timing below includes JIT compilation."""
+    hm = HilbertMap.from_config(cfg, seed=0)
+    rng = np.random.default_rng(1)
+    hm.update(np.zeros(3), rng.normal(size=(200, 3)) + 5.0)
+    hm.query(rng.normal(size=(100, 3)) + 5.0)
+
+
+def _versions() -> str:
+    import numba
+    import open3d
+
+    try:
+        from importlib.metadata import version
+
+        octo = version("octomap-python")
+    except Exception:  # noqa: BLE001 - a version string is only informative
+        octo = "?"
+    return (
+        f"python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__},"
+        f" octomap-python {octo}, open3d {open3d.__version__}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--skip-octomap", action="store_true", help="Hilbert map only (tuning).")
+    args = ap.parse_args()
+    cfg = load_config(overrides=args.overrides)
+    res = cfg.workspace.resolution
+
+    frames = synthetic_frames(args.frames)
+    source = f"synthetic side pass ({len(frames)} frames)"
+    spec = target_grid(res)
+    band = truth_band(spec)
+    n_in = sum(len(p) for _, p in frames)
+    print(f"frames: {source}; {n_in} points, {n_in / len(frames):.0f} per frame")
+    print(f"grid: {spec.shape} at {res} m, {band.sum()} surface-band cells")
+
+    _warm_up(cfg.hilbert)
+    hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    t0 = time.perf_counter()
+    for o, p in frames:
+        hm.update(o, p)
+    t_h = time.perf_counter() - t0
+    q = spec.centres()
+    t0 = time.perf_counter()
+    p_h = hm.query(q)
+    tq_h = time.perf_counter() - t0
+    auc_h = _auc(band, p_h)
+    print(
+        f"hilbert: update {n_in / t_h:,.0f} pts/s ({1e3 * t_h / len(frames):.1f} ms/frame), "
+        f"query {len(q) / tq_h:,.0f} pts/s, AUC {auc_h:.4f}, {hm.num_anchors} anchors, "
+        f"{hm.nbytes / 2**20:.1f} MiB"
+    )
+    if args.skip_octomap:
+        return
+    t0 = time.perf_counter()
+    tree = octomap_tree(frames, res)
+    t_o = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tree.getLabels(q)
+    tq_o = time.perf_counter() - t0
+    auc_o = _auc(band, tree_to_grid(tree, spec))
+    print(
+        f"octomap: update {n_in / t_o:,.0f} pts/s ({1e3 * t_o / len(frames):.1f} ms/frame), "
+        f"getLabels {len(q) / tq_o:,.0f} pts/s, AUC {auc_o:.4f}"
+    )
+    print(
+        f"ratios hilbert/octomap: update {t_o / t_h:.2f}x (need >= 5), "
+        f"query {tq_o / tq_h:.2f}x (need >= 1); AUC {auc_h:.4f} vs {auc_o:.4f}"
+    )
+    print(f"cores: {os.cpu_count()}; {_versions()}; JIT compile time excluded (warm-up first)")
+
+
+if __name__ == "__main__":
+    main()
