@@ -105,11 +105,18 @@ def test_hpr_and_side_pass_see_the_port_side():
     mesh = _sphere()
     x = sample_surface(mesh, 3000, np.random.default_rng(1))
     vp = partial.side_pass_viewpoints()
-    assert np.all(vp[:, 1] == 1.0) and np.all(vp[:, 2] == 0.5)
+    assert np.all(vp[:, 1] == 0.6) and np.all(vp[:, 2] == 0.15)
     ray = partial.RayVisibility(mesh).visible(x, vp)
     hpr = partial.visible_hpr(x, vp)
     assert (ray == hpr).mean() > 0.95
-    assert x[ray, 1].min() > -0.3 * 0.5 and (x[ray, 1] > 0).mean() > 0.8
+    # convex: seen exactly where the surface faces a viewpoint (the band allows for facets)
+    normal = x / np.linalg.norm(x, axis=1, keepdims=True)
+    to_v = vp[None] - x[:, None]
+    facing = np.max(
+        np.einsum("nd,nkd->nk", normal, to_v / np.linalg.norm(to_v, axis=2)[..., None]), 1
+    )
+    assert ray[facing > 0.06].all() and not ray[facing < -0.06].any()
+    assert (x[ray, 1] > 0).mean() > 0.65 and ray[np.argmax(x[:, 1])]
     assert ray[np.argmax(x[:, 1])] and not ray[np.argmin(x[:, 1])]
 
 

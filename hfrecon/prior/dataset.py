@@ -27,7 +27,7 @@ from hfrecon.errors import InputError
 from hfrecon.types import Mesh
 
 MESH_SUFFIXES = (".ac", ".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 
 
 @dataclass

@@ -13,8 +13,10 @@ import numpy as np
 
 from hfrecon.types import Mesh
 
-# The evaluation "half view": a side pass to port (+y) and above, along the whole length.
-SIDE_PASS = {"side": 1.0, "offset": 1.0, "height": 0.5, "half_length": 0.6, "n": 7}
+# The evaluation "half view": a side pass to port (+y), a little above the target, along more
+# than its whole length; the geometry of `hfrecon simulate --trajectory side-pass` in target
+# lengths (15 m target, 9 m standoff, 4 m altitude over a seabed the target rests on).
+SIDE_PASS = {"side": 1.0, "offset": 0.6, "height": 0.15, "half_length": 1.0, "n": 9}
 
 
 def pass_viewpoints(
