@@ -131,3 +131,11 @@ def test_reparenting_starts_a_new_history():
     b.add(tf(0, "odom", "base_link", np.eye(4)))
     b.add(tf(S, "map", "base_link", np.eye(4)))
     assert b.parent("base_link") == "map" and b.num_samples() == 1
+
+
+def test_returned_matrices_are_not_shared_with_the_buffer():
+    b = TransformBuffer()
+    b.add(tf(0, "base_link", "sonar_link", rand_T(5)), static=True)
+    T = b.lookup("base_link", "sonar_link", 0)
+    T[:] = 0.0
+    np.testing.assert_allclose(b.lookup("base_link", "sonar_link", 0), rand_T(5), atol=1e-12)

@@ -93,10 +93,12 @@ class _Edge:
     stamps: list[int] = field(default_factory=list)
     translations: list[tuple[float, ...]] = field(default_factory=list)
     rotations: list[tuple[float, ...]] = field(default_factory=list)
+    matrix: np.ndarray | None = None  # a static edge's T_parent_child, built once
 
     def insert(self, stamp: int, t: tuple[float, ...], q: tuple[float, ...]) -> None:
         if self.static:
             self.stamps, self.translations, self.rotations = [stamp], [t], [q]
+            self.matrix = _matrix(t, q)
             return
         if not self.stamps or stamp > self.stamps[-1]:
             self.stamps.append(stamp)
@@ -125,7 +127,7 @@ class _Edge:
 
     def at(self, stamp: int) -> np.ndarray:
         if self.static:
-            return _matrix(self.translations[0], self.rotations[0])
+            return self.matrix
         i = bisect.bisect_left(self.stamps, stamp)
         if i == len(self.stamps) or (i == 0 and self.stamps[0] != stamp):
             raise KeyError(f"stamp {stamp} is outside the history of the edge to {self.parent}")
@@ -249,7 +251,9 @@ class TransformBuffer:
         for child in reversed(children):
             M = self._edges[child].at(stamp_ns)
             T = M if T is None else T @ M
-        return np.eye(4) if T is None else T
+        if T is None:
+            return np.eye(4)
+        return T.copy() if len(children) == 1 else T  # never hand out a cached static matrix
 
     def prune(self, horizon_ns: int) -> None:
         """Forget dynamic samples no lookup at or after horizon_ns needs."""
