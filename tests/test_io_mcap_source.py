@@ -352,3 +352,17 @@ def test_damaged_middle_of_an_indexed_file_is_no_traceback(tmp_path):
     st = src.stats
     assert st.truncated or st.malformed_messages or st.skipped_no_pose
     assert all("\n" not in w for w in st.warnings)
+
+
+def test_pose_topic_and_fixed_frame_flags(tmp_path):
+    path = dive(tmp_path / "d.mcap", "tf+odom")
+    assert open_frames(path, pose_topic="/tf").choice.pose_mode == "tf"
+    via_odom = open_frames(path, pose_topic="/odom")
+    assert via_odom.choice.pose_mode == "topic" and via_odom.choice.pose_topic == "/odom"
+    check_frames(list(via_odom))
+    with pytest.raises(InputError, match="--pose-topic /nope.*candidates: /odom"):
+        open_frames(path, pose_topic="/nope")
+    with pytest.raises(InputError, match="no transform to 'world'|no transform to world"):
+        list(open_frames(path, fixed_frame="world"))
+    base = list(open_frames(path, fixed_frame="base_link"))
+    np.testing.assert_allclose(base[0].T_world_sensor, T_BS, atol=1e-12)
