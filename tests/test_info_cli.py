@@ -53,6 +53,8 @@ def test_info_shows_ambiguity_and_a_flag_resolves_it(tmp_path, capsys):
     assert run(["info", str(path), "--points-topic", "/b/points"]) == 0
     out = capsys.readouterr().out
     assert "/b/points" in out and "several" not in out
+    assert run(["info", str(path), "--points-topic", "/nope"]) == 1
+    assert "not a point-cloud topic" in capsys.readouterr().err
 
 
 def test_info_bad_files_exit_1_with_one_line(tmp_path, capsys):

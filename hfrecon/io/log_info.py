@@ -55,8 +55,10 @@ def summarise_log(
     log = McapLog(path)
     try:
         choice, choice_error = choose_sources(log.topics, points_topic, pose_topic), None
-    except InputError as e:  # info still reports what is there
-        choice, choice_error = None, str(e)
+    except InputError as e:
+        if points_topic or pose_topic:  # a flag that does not fit the log is the user's error
+            raise
+        choice, choice_error = None, str(e)  # ambiguous or missing: info still shows the log
     counts = {t: TopicInfo(i.topic, i.schema, i.schema_encoding, i.message_encoding, 0)
               for t, i in log.topics.items()}  # fmt: skip
     edges: dict[str, tuple[str, bool]] = {}
