@@ -1,6 +1,6 @@
 """Surface extraction: marching cubes on an occupancy grid at an iso level (scikit-image), in
-world coordinates, cleaned with open3d (duplicates, degenerate and small components removed,
-optional Taubin smoothing and quadric decimation), and a binary PLY writer."""
+world coordinates; cleaned (degenerate triangles and small components removed, optional open3d
+Taubin smoothing and quadric decimation); and a binary PLY writer."""
 
 from __future__ import annotations
 
@@ -59,21 +59,47 @@ def marching_cubes(grid: np.ndarray, spec: GridSpec, level: float) -> Mesh:
 
 
 def clean(mesh: Mesh, min_component_faces: int, smooth_iterations: int, decimate: int) -> Mesh:
-    """Merge duplicates, drop degenerate triangles and components with fewer than
-    `min_component_faces` faces, then optionally Taubin-smooth and decimate."""
+    """Drop triangles with a repeated vertex and components of fewer than `min_component_faces`
+    faces (scipy connected components: open3d's clustering is ~10x slower on survey-sized
+    meshes), then optionally Taubin-smooth and quadric-decimate with open3d."""
+    v, f = mesh.vertices, mesh.faces
+    # zero-area triangles stay: marching cubes' slivers keep the surface closed
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    if min_component_faces > 0 and len(f):
+        f = f[_component_sizes(len(v), f) >= min_component_faces]
+    mesh = _compact(v, f)
+    if (smooth_iterations > 0 or decimate > 0) and len(mesh.faces):
+        mesh = _open3d_smooth_decimate(mesh, smooth_iterations, decimate)
+    return mesh
+
+
+def _component_sizes(n_vertices: int, faces: np.ndarray) -> np.ndarray:
+    """For each face, the number of faces in its edge-connected component."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows = np.concatenate([faces[:, 0], faces[:, 1]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2]])
+    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), (n_vertices, n_vertices))
+    _, labels = connected_components(graph, directed=False)
+    face_label = labels[faces[:, 0]]
+    return np.bincount(face_label)[face_label]
+
+
+def _compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
+    """Drop unreferenced vertices and renumber the faces."""
+    used = np.zeros(len(vertices), bool)
+    used[faces.ravel()] = True
+    new_index = np.cumsum(used) - 1
+    return Mesh(vertices[used], new_index[faces].astype(np.int64))
+
+
+def _open3d_smooth_decimate(mesh: Mesh, smooth_iterations: int, decimate: int) -> Mesh:
     m = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)
+        o3d.utility.Vector3dVector(np.ascontiguousarray(mesh.vertices, np.float64)),
+        o3d.utility.Vector3iVector(np.ascontiguousarray(mesh.faces, np.int32)),
     )
-    m.remove_duplicated_vertices()
-    m.remove_degenerate_triangles()
-    m.remove_duplicated_triangles()
-    if min_component_faces > 0 and len(m.triangles):
-        labels, counts, _ = m.cluster_connected_triangles()
-        counts = np.asarray(counts)
-        small = counts[np.asarray(labels)] < min_component_faces
-        m.remove_triangles_by_mask(small)
-    m.remove_unreferenced_vertices()
-    if smooth_iterations > 0 and len(m.triangles):
+    if smooth_iterations > 0:
         m = m.filter_smooth_taubin(number_of_iterations=smooth_iterations)
     if decimate > 0 and len(m.triangles) > decimate:
         m = m.simplify_quadric_decimation(target_number_of_triangles=decimate)

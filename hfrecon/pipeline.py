@@ -128,6 +128,8 @@ class ReconPipeline:
         self.target_cloud = VoxelCloud(0.5 * workspace.resolution)  # what the prior encodes
         self.prior_state: PriorState | None = None
         self._last: FrameResult | None = None
+        self._updates = 0  # Hilbert updates so far: grids are recomputed only after a change
+        self._outputs: tuple | None = None  # (key, grids, mesh) of the last output frame
 
     @classmethod
     def from_config(cls, cfg, *, hilbert=None, prior=None, mirror_fn=None) -> ReconPipeline:
@@ -173,7 +175,8 @@ class ReconPipeline:
     # --- one frame ---------------------------------------------------------------------------
 
     def step(self, frame: Frame) -> FrameResult:
-        """Process one frame; grids, mesh and completion are filled on every `every`-th frame."""
+        """Process one frame; on every `every`-th frame the prior re-runs if the target cloud
+        regrew, and the grids, mesh and completion are filled."""
         index = self.counts["frames"]
         t = Timer(self.timings_s)
         with t("crop"):
@@ -181,13 +184,16 @@ class ReconPipeline:
         with t("hilbert_update"):
             if len(pts):
                 self.hilbert.update(np.asarray(frame.origin_world, float), pts)
+                self._updates += 1
         with t("accumulate"):
             self.workspace.observe(pts)
             self.scene.add(pts)
             self.target_cloud.add(pts[self.target.inside(pts, self.workspace.margin)])
-        prior_ran = self._maybe_run_prior(t, final=False)
+        output = index % self.every == 0
+        # P_g is only read on output frames, so regrowth is only checked there
+        prior_ran = self._maybe_run_prior(t, final=False) if output else False
         result = FrameResult(index, frame, pts, t.step, prior_ran=prior_ran)
-        if index % self.every == 0:
+        if output:
             self._fill_outputs(result, t)
         self.counts["frames"] += 1
         self._last = result
@@ -263,13 +269,19 @@ class ReconPipeline:
 
     def _fill_outputs(self, result: FrameResult, t: Timer) -> None:
         spec = self.workspace.spec()
-        grids, known = self._expert_grids(spec, t)
-        with t("fusion"):
-            mask = self.workspace.target_mask(spec)
-            experts = [e for e in self.experts if e in known]
-            grids["fused"] = fusion.fuse(grids, mask, self.rule, experts)
-        with t("meshing"):
-            mesh = self.mesher(grids["fused"], spec)
+        runs = self.prior_state.runs if self.prior_state else 0
+        key = (self._updates, runs, spec.shape, tuple(spec.origin))
+        if self._outputs is not None and self._outputs[0] == key:
+            grids, mesh = self._outputs[1:]  # nothing changed since the last output frame
+        else:
+            grids, known = self._expert_grids(spec, t)
+            with t("fusion"):
+                mask = self.workspace.target_mask(spec)
+                experts = [e for e in self.experts if e in known]
+                grids["fused"] = fusion.fuse(grids, mask, self.rule, experts)
+            with t("meshing"):
+                mesh = self.mesher(grids["fused"], spec)
+            self._outputs = (key, grids, mesh)
         result.grids, result.grid, result.mesh = grids, spec, mesh
         if self.prior_state is not None:
             result.completion_world = self.prior_state.completion_world

@@ -106,7 +106,7 @@ class VoxelCloud:
 
     def __init__(self, voxel: float) -> None:
         self.voxel = float(voxel)
-        self._keys = np.zeros(0, np.int64)  # sorted
+        self._keys: set[int] = set()
         self._chunks: list[np.ndarray] = []
         self._n = 0
 
@@ -120,11 +120,12 @@ class VoxelCloud:
         ijk = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)
         keys = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
         uniq, first = np.unique(keys, return_index=True)
-        new = ~np.isin(uniq, self._keys, assume_unique=True)
+        # a hash set: O(points of this frame), however much was seen before
+        new = np.fromiter((k not in self._keys for k in uniq.tolist()), bool, len(uniq))
         if not new.any():
             return points[:0]
+        self._keys.update(uniq[new].tolist())
         fresh = points[np.sort(first[new])]
-        self._keys = np.union1d(self._keys, uniq[new])
         self._chunks.append(fresh)
         self._n += len(fresh)
         return fresh

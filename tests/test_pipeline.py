@@ -192,3 +192,13 @@ def test_frame_with_no_points_in_range_is_fine():
     f = side_pass(1)[0]
     r = pipe.step(Frame(f.stamp_ns, f.T_world_sensor, np.zeros((0, 3))))
     assert r.points_world.shape == (0, 3) and r.grids is not None
+
+
+def test_final_result_reuses_the_grids_when_nothing_changed():
+    pipe, prior = _pipe("output.every=1")
+    for f in side_pass(4):
+        last = pipe.step(f)
+    grids_before = prior.grids
+    final = pipe.finish()
+    assert not final.prior_ran and prior.grids == grids_before  # prior ran on frame 3 already
+    assert final.grids is last.grids and final.mesh is last.mesh

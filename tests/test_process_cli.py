@@ -136,7 +136,7 @@ def test_mcap_has_the_topics_and_decodes(first_run):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     n = json.loads(first_run.summary.read_text())["counts"]["frames"]
     assert counts["/tf"] == counts["/hfrecon/measurements"] == n
-    assert counts["/hfrecon/occupancy/fused"] >= 2 and counts["/hfrecon/mesh"] >= 2
+    assert counts["/hfrecon/occupancy/fused"] >= 2 and counts["/hfrecon/mesh"] == 1
     assert set(counts) <= set(TOPICS.values())
 
 

@@ -117,8 +117,8 @@ def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
     assert [f.name for f in cloud.fields] == ["x", "y", "z", "probability"]
     data = np.frombuffer(cloud.data, "<f4").reshape(-1, 4)
     assert np.all(data[:, 3] > 0.5) and np.all(data[:, 3] <= 1.0)
-    n_out = len(range(0, N, 2)) + 1
-    assert len(topics["/hfrecon/mesh"]) == n_out
+    assert len(topics["/hfrecon/occupancy/fused"]) == len(range(0, N, 2)) + 1
+    assert len(topics["/hfrecon/mesh"]) == 1  # the final mesh only
     tri = topics["/hfrecon/mesh"][-1][1].entities[0].triangles[0]
     assert len(tri.indices) == 3 * len(final.mesh.faces)
     assert len(tri.points) == len(final.mesh.vertices)

@@ -42,8 +42,9 @@ def vertex_normals(mesh: Mesh) -> np.ndarray:
     """Area-weighted unit vertex normals, (V, 3) float32."""
     v, f = mesh.vertices, mesh.faces
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    out = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(out, f[:, k], n)
+    idx = f.ravel()  # each face's normal goes to its three corners
+    out = np.stack(
+        [np.bincount(idx, np.repeat(n[:, d], 3), minlength=len(v)) for d in range(3)], axis=1
+    )
     norm = np.linalg.norm(out, axis=1, keepdims=True)
     return (out / np.where(norm > 0, norm, 1.0)).astype(np.float32)

@@ -4,7 +4,7 @@
 - `/hfrecon/measurements` PointCloud: this frame's cropped points in the world frame;
 - `/hfrecon/occupancy/fused` PointCloud with x, y, z, probability (cells above the threshold);
 - `/hfrecon/completion` PointCloud: the prior's completed shape;
-- `/hfrecon/mesh` SceneUpdate: the fused mesh as a TriangleListPrimitive;
+- `/hfrecon/mesh` SceneUpdate: the final fused mesh as a TriangleListPrimitive;
 - `/hfrecon/target` SceneUpdate: the a-priori target box."""
 
 from __future__ import annotations
@@ -168,13 +168,14 @@ class McapSink:
             self.clouds["completion"].log(
                 point_cloud(ns, self.world, result.completion_world), log_time=ns
             )
-        if result.mesh is not None:
-            entity = mesh_entity(ns, self.world, result.mesh)
-            self.scenes["mesh"].log(SceneUpdate(entities=[entity]), log_time=ns)
 
     def finish(self, final: FrameResult) -> None:
-        """Log the final outputs at the last stamp, close the file and rename it."""
-        self._log_outputs(final, int(final.frame.stamp_ns))
+        """Log the final outputs and the mesh at the last stamp, close the file, rename it."""
+        ns = int(final.frame.stamp_ns)
+        self._log_outputs(final, ns)
+        if final.mesh is not None:  # once: a survey mesh is ~10 MB of SceneUpdate per copy
+            entity = mesh_entity(ns, self.world, final.mesh)
+            self.scenes["mesh"].log(SceneUpdate(entities=[entity]), log_time=ns)
         self.writer.close()
         commit_partial(self.path)
 

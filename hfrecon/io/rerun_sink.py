@@ -94,11 +94,13 @@ class RerunSink:
         if result.grids is not None:
             self._log_outputs(result)
 
-    def _log_outputs(self, result: FrameResult) -> None:
+    def _log_outputs(self, result: FrameResult, final: bool = False) -> None:
         acc = self.accumulated.points().astype(np.float32)
         self.rec.log("world/measurements/accumulated", rr.Points3D(acc, radii=0.02))
         radius = 0.4 * self.resolution
         for layer in OCCUPANCY_LAYERS:
+            if layer == "prior" and not (result.prior_ran or final):
+                continue  # reused between prior runs: the viewer keeps showing the last one
             if layer in result.grids:
                 centres, p = self.pick(result.grids[layer], result.grid)
                 self.rec.log(
@@ -122,7 +124,7 @@ class RerunSink:
     def finish(self, final: FrameResult) -> None:
         """Log the final grids at the last frame, close the file and rename it."""
         self._set_time(final)
-        self._log_outputs(final)
+        self._log_outputs(final, final=True)
         self.rec.flush()
         self.rec.disconnect()
         commit_partial(self.path)
