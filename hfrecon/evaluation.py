@@ -10,9 +10,12 @@ What is measured, for every grid of a run (Hilbert-only, prior-only, fused, mirr
   the iso level is taken just above 0.5) inside the target box, sampled uniformly by area.
   Accuracy = distance of predicted points to the true mesh; completeness = distance of the true
   surface samples to the predicted mesh. Precision / recall are the shares within `threshold_m`
-  (default max(0.1 m, one cell)), F-score their harmonic mean, Chamfer the mean of the two mean
-  distances. Each is split into the seen and unseen parts of the true surface (truth `seen`
-  flags; a predicted point belongs to the part of its nearest true surface sample). Predicted
+  (default THRESHOLD_CELLS = 3 cells, 0.3 m at 0.1 m: the sample logs' sonar spreads a surface
+  over +-0.2-0.3 m, 1 deg elevation noise at 10-15 m range plus 0.2-0.35 m navigation drift, so
+  0.1 m would score noise, not method), F-score their harmonic mean, Chamfer the mean of the two
+  mean distances; the overall F-score is also given at FSCORE_AT_M (0.1, 0.2, 0.3, 0.5 m).
+  Each is split into the seen and unseen parts of the true surface (truth `seen` flags; a
+  predicted point belongs to the part of its nearest true surface sample). Predicted
   points on the seabed (nearer the seabed than the target, and within the threshold of it) are
   left out.
 - Occluded false positives: the *observed* cells are those a logged sensor ray crossed on its way
@@ -37,7 +40,8 @@ from hfrecon.errors import InputError
 from hfrecon.types import Frame, GridSpec, Mesh
 
 REPORT_FORMAT = "hfrecon-eval/1"
-THRESHOLD_M = 0.1  # F-score distance: the issue's 0.1 m, never below one cell
+THRESHOLD_CELLS = 3.0  # headline F-score distance, in cells (see the module docstring)
+FSCORE_AT_M = (0.1, 0.2, 0.3, 0.5)  # extra overall F-score thresholds reported, m
 BAND_CELLS = 1.0  # true surface band half-width, in cells
 LEVEL = 0.5  # iso level / occupancy decision; values equal to it (unknown) count as free
 UNKNOWN_EPS = 1e-6  # |P - 0.5| below this is "unknown" in the Hilbert-map fallback
@@ -197,15 +201,20 @@ def surface_band(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(occupied, ignored) cell masks over the grid: true target band, and seabed-only band."""
     band = band_cells * spec.resolution
-    idx = np.flatnonzero(mask.ravel())
-    centres = spec.centres()[idx]
-    d_target = MeshDistance(truth.target)(centres)
-    d_seabed = MeshDistance(truth.seabed)(centres)
-    occ = np.zeros(mask.size, bool)
-    ign = np.zeros(mask.size, bool)
-    occ[idx] = d_target <= band
-    ign[idx] = (d_seabed <= band) & ~occ[idx]
+    centres = spec.centres()
+    occ = mask.ravel() & _near_box(centres, truth.target.vertices, band)
+    occ[occ] = MeshDistance(truth.target)(centres[occ]) <= band
+    ign = mask.ravel() & ~occ & _near_box(centres, truth.seabed.vertices, band)
+    ign[ign] = MeshDistance(truth.seabed)(centres[ign]) <= band
     return occ.reshape(mask.shape), ign.reshape(mask.shape)
+
+
+def _near_box(points: np.ndarray, vertices: np.ndarray, pad: float) -> np.ndarray:
+    """Points inside the vertices' bounding box grown by `pad` (a cheap distance pre-filter)."""
+    if len(vertices) == 0:
+        return np.zeros(len(points), bool)
+    lo, hi = vertices.min(axis=0) - pad, vertices.max(axis=0) + pad
+    return np.all((points >= lo) & (points <= hi), axis=1)
 
 
 # --- occupancy ------------------------------------------------------------------------------
@@ -342,6 +351,7 @@ def surface_metrics(mesh: Mesh, index: TruthIndex, tau: float, spacing: float) -
     else:
         pred_seen = np.zeros(0, bool)
     out = _prf(acc_d, comp_d, tau)
+    out["fscore_at"] = {f"{t:g}": _prf(acc_d, comp_d, t)["fscore"] for t in FSCORE_AT_M}
     out["seen"] = _prf(acc_d[pred_seen], comp_d[truth.seen], tau)
     out["unseen"] = _prf(acc_d[~pred_seen], comp_d[~truth.seen], tau)
     out["mesh_faces"] = int(len(mesh.faces))
@@ -498,7 +508,7 @@ def evaluate_grids(
 ) -> Evaluation:
     """Score every grid of `run` against `truth`; `observed` None -> the Hilbert-map fallback."""
     spec, mask = run.spec, run.target_mask
-    tau = float(threshold_m) if threshold_m else max(THRESHOLD_M, spec.resolution)
+    tau = float(threshold_m) if threshold_m else THRESHOLD_CELLS * spec.resolution
     occupied, ignored = surface_band(truth, spec, mask, band_cells)
     observed_from = "rays"
     if observed is None:
@@ -528,7 +538,7 @@ def evaluate_grids(
         methods[name] = {
             "label": METHOD_LABELS[name],
             "occupancy": occ,
-            "surface": surface_metrics(mesh, index, tau, spacing=0.5 * spec.resolution),
+            "surface": surface_metrics(mesh, index, tau, spacing=spec.resolution),
             "occluded": occluded_false_positives(
                 grid, occluded, occupied, ignored, spec.resolution, level
             ),

@@ -69,7 +69,7 @@ def register(app: typer.Typer) -> None:
         octomap: bool = typer.Option(False, "--octomap", help="Also score the OctoMap baseline."),
         out: Path = typer.Option(None, "--out", "-o", help="Write reports here (default: run)."),
         threshold: float = typer.Option(
-            None, "--threshold", help="F-score distance in m (default max(0.1, one cell))."
+            None, "--threshold", help="F-score distance in m (default 3 cells)."
         ),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG plots."),
     ) -> None:
