@@ -164,11 +164,13 @@ class MeshConfig(Section):
 
 class OutputConfig(Section):
     name: str | None = Field(None, description="Output file stem; None uses the log's name.")
-    every: int = Field(1, ge=1, description="Write grids and meshes to the sinks every N frames.")
+    every: int = Field(
+        50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."
+    )
     rerun: bool = Field(True, description="Write the Rerun recording (.rrd).")
     mcap: bool = Field(True, description="Write the Foxglove-viewable MCAP.")
     display_threshold: float = Field(
-        0.5, ge=0, le=1, description="Cells at or above this probability are shown as voxels."
+        0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )
 
 

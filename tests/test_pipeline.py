@@ -80,7 +80,7 @@ def test_step_crops_updates_and_outputs_on_the_cadence():
 
 
 def test_prior_runs_on_regrowth_and_at_the_end():
-    pipe, prior = _pipe("prior.regrow_fraction=1.0")
+    pipe, prior = _pipe("prior.regrow_fraction=1.0", "output.every=1")
     ran = [pipe.step(f).prior_ran for f in side_pass(12)]
     n_runs = sum(ran)
     assert ran[0] and 1 < n_runs < 12  # first once >= min_points, then on doubling only
@@ -104,7 +104,7 @@ def test_fused_is_the_product_in_the_box_and_hilbert_outside():
 
 
 def test_poe_rule_and_prior_before_its_first_run_is_left_out():
-    pipe, _ = _pipe("fusion.rule=poe", "prior.min_points=100000")
+    pipe, _ = _pipe("fusion.rule=poe", "prior.min_points=100000", "output.every=1")
     r = pipe.step(side_pass(1)[0])
     assert pipe.prior_state is None
     np.testing.assert_array_equal(r.grids["prior"], 0.5)
