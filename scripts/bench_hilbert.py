@@ -1,8 +1,10 @@
 """Benchmark: hfrecon's Hilbert map against OctoMap on the same frames, in one process.
 
-Frames: `sample_logs/side_pass.mcap` (+ `side_pass.truth.npz`) when present and readable,
-otherwise a synthetic side pass of the same size (FLS 130 x 20 deg, 128 x 24 beams, ~200 frames
-at 5 Hz, ray cast with open3d against an aircraft-sized shape of boxes on a flat seabed).
+Frames: `sample_logs/side_pass.mcap` (+ `side_pass.truth.npz`) when present, cropped as the
+pipeline crops them and scored on the target box as `hfrecon evaluate` scores it; with
+`--synthetic` (or without the log) a synthetic side pass of the same size (FLS 130 x 20 deg,
+128 x 24 beams, ~200 frames at 5 Hz, ray cast with open3d against an aircraft-sized shape
+of boxes on a flat seabed).
 Prints update throughput (input points/s), query throughput (points/s; OctoMap `getLabels`),
 occupancy ROC-AUC against the true surface band (cells within one cell of the true surface are
 occupied) on the target box + margin, the ratios, core count and versions. Numba JIT compile time
@@ -97,6 +99,35 @@ def target_grid(resolution: float, margin: float = 0.5) -> GridSpec:
     return GridSpec(origin=lo + resolution / 2, resolution=resolution, shape=shape)
 
 
+def log_frames(cfg):
+    """The side-pass sample log's frames, cropped as the pipeline crops them (range limits,
+    workspace bounds), its target-box grid, and (occupied, ignored) cell labels from the
+    truth: occupied = within one cell of the true target surface, seabed-only band ignored,
+    exactly as `hfrecon evaluate` labels cells."""
+    from hfrecon.evaluation import Truth, surface_band
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.io.mcap_source import open_frames
+    from hfrecon.workspace import Workspace
+
+    cfg = load_config([SAMPLE.with_suffix(".target.toml")], [])
+    t = cfg.target
+    target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
+    ws = Workspace.from_config(target, cfg.workspace)
+    w = cfg.workspace
+    frames = []
+    for f in open_frames(SAMPLE):
+        r = np.linalg.norm(f.points, axis=1)
+        pts = f.points_world()[(r >= w.min_range) & (r <= w.max_range)]
+        frames.append((np.array(f.origin_world), pts[ws.inside(pts)]))
+    corners = target.corners_world()
+    lo, hi = corners.min(axis=0) - w.margin, corners.max(axis=0) + w.margin
+    shape = tuple(int(v) for v in np.ceil((hi - lo) / w.resolution))
+    spec = GridSpec(origin=lo + w.resolution / 2, resolution=w.resolution, shape=shape)
+    mask = target.inside(spec.centres()).reshape(spec.shape)
+    occ, ign = surface_band(Truth.load(SAMPLE.with_name("side_pass.truth.npz")), spec, mask)
+    return frames, spec, occ, mask & ~ign
+
+
 def _auc(band: np.ndarray, p: np.ndarray) -> float:
     from sklearn.metrics import roc_auc_score
 
@@ -129,20 +160,29 @@ def _versions() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--frames", type=int, default=251, help="First N frames (synthetic: N).")
+    ap.add_argument("--synthetic", action="store_true", help="The synthetic scene, not the log.")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--skip-octomap", action="store_true", help="Hilbert map only (tuning).")
     args = ap.parse_args()
     cfg = load_config(overrides=args.overrides)
     res = cfg.workspace.resolution
 
-    frames = synthetic_frames(args.frames)
-    source = f"synthetic side pass ({len(frames)} frames)"
-    spec = target_grid(res)
-    band = truth_band(spec)
+    if SAMPLE.exists() and not args.synthetic:
+        frames, spec, band, keep = log_frames(cfg)
+        frames = frames[: args.frames]
+        source = f"{SAMPLE.relative_to(ROOT)} ({len(frames)} frames, cropped to the workspace)"
+    else:
+        frames = synthetic_frames(args.frames)
+        source = f"synthetic side pass ({len(frames)} frames)"
+        spec = target_grid(res)
+        band = truth_band(spec)
+        keep = np.ones(spec.shape, bool)
     n_in = sum(len(p) for _, p in frames)
     print(f"frames: {source}; {n_in} points, {n_in / len(frames):.0f} per frame")
-    print(f"grid: {spec.shape} at {res} m, {band.sum()} surface-band cells")
+    print(
+        f"grid: {spec.shape} at {res} m; {keep.sum()} cells scored, {band[keep].sum()} in the band"
+    )
 
     _warm_up(cfg.hilbert)
     hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
@@ -154,7 +194,7 @@ def main() -> None:
     t0 = time.perf_counter()
     p_h = hm.query(q)
     tq_h = time.perf_counter() - t0
-    auc_h = _auc(band, p_h)
+    auc_h = _auc(band[keep], p_h.reshape(spec.shape)[keep])
     print(
         f"hilbert: update {n_in / t_h:,.0f} pts/s ({1e3 * t_h / len(frames):.1f} ms/frame), "
         f"query {len(q) / tq_h:,.0f} pts/s, AUC {auc_h:.4f}, {hm.num_anchors} anchors, "
@@ -168,7 +208,7 @@ def main() -> None:
     t0 = time.perf_counter()
     tree.getLabels(q)
     tq_o = time.perf_counter() - t0
-    auc_o = _auc(band, tree_to_grid(tree, spec))
+    auc_o = _auc(band[keep], tree_to_grid(tree, spec)[keep])
     print(
         f"octomap: update {n_in / t_o:,.0f} pts/s ({1e3 * t_o / len(frames):.1f} ms/frame), "
         f"getLabels {len(q) / tq_o:,.0f} pts/s, AUC {auc_o:.4f}"

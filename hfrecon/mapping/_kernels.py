@@ -189,8 +189,9 @@ def _finish(top_v, m, norm):
 def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
     """Top-K anchors of x from the 27 cells around it.
 
-    The 27 cells span at most 2x2x2 blocks; `cache` (11,) int64 holds the lower block corner of
-    the last point (3) and those 8 block ids, so coherent points skip the hash entirely.
+    The 27 cells span at most 2x2x2 blocks; `cache` (12,) int64 holds the lower block corner of
+    the last point (3), those 8 block ids and whether any exists, so coherent points skip the
+    hash entirely and points in unexplored space return at once.
     """
     cx0 = np.int64(np.floor(x[0] / s))
     cy0 = np.int64(np.floor(x[1] / s))
@@ -207,7 +208,13 @@ def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
                         (bx + ix) << BLOCK_BITS, (by + iy) << BLOCK_BITS, (bz + iz) << BLOCK_BITS
                     )
                     cache[3 + 4 * ix + 2 * iy + iz] = _find_block(keys, vals, key)
+        cache[11] = 0
+        for j in range(3, 11):
+            if cache[j] >= 0:
+                cache[11] = 1
     m = 0
+    if cache[11] == 0:  # no block around: unexplored space, nothing to look at
+        return m
     for dx in range(-1, 2):
         cx = cx0 + dx
         ix = (cx >> BLOCK_BITS) - bx
@@ -230,7 +237,7 @@ def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
 
 def new_cache() -> np.ndarray:
     """A fresh block cache for _hash_neighbours (an impossible corner, so it fills first)."""
-    c = np.full(11, -1, dtype=np.int64)
+    c = np.full(12, -1, dtype=np.int64)
     c[:3] = np.iinfo(np.int64).min
     return c
 
