@@ -206,19 +206,28 @@ def test_lookup_dotted_paths():
 
 
 def test_check_floors_fails_below_floor_above_ceiling_and_when_missing():
-    report = {"methods": {"fused": {"surface": {"fscore": 0.6}, "occluded": {"fp_rate": 0.2}}}}
+    report = {"methods": {"fused": {"surface": {"fscore": 0.6}, "occluded": {"fp_rate": 0.2}},
+                          "hilbert": {"surface": {"fscore": 0.6}}}}  # fmt: skip
     floors = {
         "side-pass": {
             "min": {"fused.surface.fscore": 0.5, "fused.occupancy.roc_auc": 0.5},
             "max": {"fused.occluded.fp_rate": 0.1},
+            "above": {"fused.surface.fscore": "hilbert.surface.fscore"},
+            "log": "side_pass",
         },
         "orbit": {"min": {"fused.surface.fscore": 0.1}},
     }
-    rows = {r[0]: r for r in E.check_floors({"side-pass": report}, floors)}
-    assert rows["side-pass.fused.surface.fscore"][3] is True
-    assert rows["side-pass.fused.occupancy.roc_auc"][3] is False  # not measured
-    assert rows["side-pass.fused.occluded.fp_rate"][3] is False  # 0.2 > 0.1
-    assert rows["orbit.fused.surface.fscore"][3] is False  # run missing
+    rows = {(r[0], r[2].split()[0]): r for r in E.check_floors({"side-pass": report}, floors)}
+    assert rows[("side-pass.fused.surface.fscore", ">=")][3] is True
+    assert rows[("side-pass.fused.occupancy.roc_auc", ">=")][3] is False  # not measured
+    assert rows[("side-pass.fused.occluded.fp_rate", "<=")][3] is False  # 0.2 > 0.1
+    assert rows[("orbit.fused.surface.fscore", ">=")][3] is False  # run missing
+    assert len(rows) == 5 and rows[("side-pass.fused.surface.fscore", ">")][3] is False  # equal
+    assert "hilbert.surface.fscore" in rows[("side-pass.fused.surface.fscore", ">")][2]
+    better = {"methods": {**report["methods"], "hilbert": {"surface": {"fscore": 0.5}}}}
+    above = {"s": {"above": {"fused.surface.fscore": "hilbert.surface.fscore"}}}
+    assert E.check_floors({"s": better}, above)[0][3] is True
+    assert E.check_floors({"s": report}, above)[0][3] is False  # equal is not better
     assert E.check_floors(
         {"side-pass": report}, {"side-pass": {"min": {"fused.surface.fscore": 0.6}}}
     )[0][3]
