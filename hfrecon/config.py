@@ -75,7 +75,9 @@ class HilbertConfig(Section):
     length_scale_full: list[list[float]] | None = Field(
         None, description="Full 3x3 length-scale matrix L, m^2; overrides length_scale if given."
     )
-    neighbours: int = Field(8, ge=1, description="k nearest anchors that contribute to a feature.")
+    neighbours: int = Field(
+        27, ge=1, description="k nearest anchors that contribute; >= 27 = all within reach."
+    )
     neighbour_search: Literal["hash", "kdtree"] = Field(
         "hash", description="Anchor look-up: lattice hash (O(1)) or KD-tree."
     )

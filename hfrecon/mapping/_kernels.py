@@ -130,6 +130,19 @@ def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells
 
 
 @njit(cache=True, inline="always")
+def _quad_d(d0, d1, d2, M, cutoff2):
+    """d^T M d for an offset d, or -1 beyond the (Euclidean) cut-off radius."""
+    if d0 * d0 + d1 * d1 + d2 * d2 > cutoff2:
+        return -1.0
+    return (
+        M[0, 0] * d0 * d0
+        + M[1, 1] * d1 * d1
+        + M[2, 2] * d2 * d2
+        + 2.0 * (M[0, 1] * d0 * d1 + M[0, 2] * d0 * d2 + M[1, 2] * d1 * d2)
+    )
+
+
+@njit(cache=True, inline="always")
 def _quad(x, cx, cy, cz, s, M, cutoff2):
     """d^T M d for the anchor of cell c, or -1 beyond the (Euclidean) cut-off radius."""
     d0 = x[0] - (cx + 0.5) * s
@@ -383,3 +396,48 @@ def sgd(idx, val, y, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, min
                 w[a] = wa
                 grad[a] = 0.0
                 mark[a] = False
+
+
+@njit(cache=True)
+def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm):
+    """P(occupied) on a regular grid by splatting each anchor's w k(x, t) onto the cells in reach.
+
+    Equals the per-point query (up to summation order) when every anchor in reach contributes
+    (k >= 27), and visits only cells near anchors, so unexplored space costs nothing.
+    """
+    num = np.zeros((shape[0], shape[1], shape[2]))
+    den = np.zeros((shape[0], shape[1], shape[2]))
+    cutoff = np.sqrt(cutoff2)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for a in range(n):
+        for ax in range(3):
+            c = (anchor_cells[a, ax] + 0.5) * s
+            lo[ax] = max(0, np.int64(np.ceil((c - cutoff - origin[ax]) / res)) - 1)
+            hi[ax] = min(shape[ax] - 1, np.int64(np.floor((c + cutoff - origin[ax]) / res)) + 1)
+        for i in range(lo[0], hi[0] + 1):
+            x0 = origin[0] + res * i
+            for j in range(lo[1], hi[1] + 1):
+                x1 = origin[1] + res * j
+                for k in range(lo[2], hi[2] + 1):
+                    x2 = origin[2] + res * k
+                    q = _quad_d(
+                        x0 - (anchor_cells[a, 0] + 0.5) * s,
+                        x1 - (anchor_cells[a, 1] + 0.5) * s,
+                        x2 - (anchor_cells[a, 2] + 0.5) * s,
+                        M,
+                        cutoff2,
+                    )
+                    if q >= 0.0:
+                        kv = np.exp(-0.5 * q)
+                        num[i, j, k] += w[a] * kv
+                        den[i, j, k] += kv
+    out = np.empty((shape[0], shape[1], shape[2]), dtype=np.float32)
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            for k in range(shape[2]):
+                z = num[i, j, k]
+                if norm == 1 and den[i, j, k] > 1.0:
+                    z /= den[i, j, k]
+                out[i, j, k] = 1.0 / (1.0 + np.exp(-z))
+    return out

@@ -299,8 +299,27 @@ class HilbertMap:
         return out
 
     def query_grid(self, spec: GridSpec) -> np.ndarray:
-        """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32."""
-        return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
+        """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32.
+
+        With neighbours >= 27 every anchor in reach contributes, so the grid is filled by
+        splatting anchors (cost ~ anchors, not cells); otherwise cell by cell via `query`.
+        """
+        if self.params.neighbours < 27:
+            return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
+        st = self._store
+        self._fit_arrays()
+        return K.splat_grid(
+            st.cells,
+            st.size,
+            st.spacing,
+            self._w,
+            self._M,
+            st.cutoff**2,
+            np.asarray(spec.origin, dtype=np.float64),
+            float(spec.resolution),
+            np.asarray(spec.shape, dtype=np.int64),
+            self._norm,
+        )
 
     # -- persistence ---------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
