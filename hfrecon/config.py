@@ -142,6 +142,9 @@ class PriorConfig(Section):
     grid_eps: float = Field(
         0.005, gt=0, lt=0.5, description="P_g below which a grid's unevaluated rim stops growing."
     )
+    threads: int = Field(
+        1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
+    )
 
 
 class MirrorConfig(Section):

@@ -42,7 +42,7 @@ def test_encoder_mean_matches(ref):
 
 def test_end_times_read_from_weights(ref):
     model, f = ref
-    T = [float(c.end_time) for c in model.point_cnf.cnfs()]
+    T = [c.end_time.item() for c in model.point_cnf.cnfs()]
     np.testing.assert_allclose(T, f["T_end_point_cnf"], rtol=1e-12)
 
 
@@ -82,6 +82,9 @@ def test_decode_matches_reference_and_round_trips(ref):
         np.testing.assert_allclose(w_back.numpy(), w, atol=1e-6)
         lp_fwd = D.log_density(model, z, x, atol=1e-8, rtol=1e-8).numpy()
         np.testing.assert_allclose(lp_fwd, lpx.numpy(), atol=1e-5)
+        y, _ = D.flow_to_gaussian(model, z, f["q"][b], atol=1e-8, rtol=1e-8)
+        q_back, _ = D.decode(model, z, y, atol=1e-8, rtol=1e-8)  # inverse(forward(q)) == q
+        np.testing.assert_allclose(q_back.numpy(), f["q"][b], atol=1e-6)
 
 
 def test_exact_trace_equals_autograd_jacobian(ref):

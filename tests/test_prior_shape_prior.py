@@ -157,3 +157,13 @@ def test_from_config_float32(weights, latent):
 def test_missing_weights_are_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="no such weights file"):
         ShapePrior.load(tmp_path / "nope.pt")
+
+
+def test_threads_are_restored(weights, latent):
+    prior = ShapePrior.load(weights, dtype="float64", calibration_samples=64, threads=1)
+    torch.set_num_threads(2)
+    try:
+        prior.log_density(latent, np.zeros((4, 3)), TARGET_A)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)

@@ -11,6 +11,7 @@ Occupancy P_g uses `calibration.OccupancyCalibration` (per latent, from the mode
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from pathlib import Path
@@ -41,6 +42,23 @@ def _points(points, what: str) -> np.ndarray:
     return p
 
 
+def _with_threads(method):
+    """Run a ShapePrior method with `self.threads` torch threads (0: leave torch's setting)."""
+
+    @functools.wraps(method)
+    def run(self, *args, **kw):
+        if self.threads <= 0:
+            return method(self, *args, **kw)
+        before = torch.get_num_threads()
+        torch.set_num_threads(self.threads)
+        try:
+            return method(self, *args, **kw)
+        finally:
+            torch.set_num_threads(before)
+
+    return run
+
+
 class ShapePrior:
     """Encode a measured cloud, then density, samples and occupancy of the completed shape."""
 
@@ -57,6 +75,7 @@ class ShapePrior:
         calibration_samples: int = 2048,
         calibration_seed: int = 0,
         grid_eps: float = 0.005,
+        threads: int = 0,
         card: dict | None = None,
     ):
         self.model = model.eval()
@@ -64,7 +83,7 @@ class ShapePrior:
         self.atol, self.rtol, self.chunk = atol, rtol, int(chunk)
         self.mass, self.occupancy_tol = mass, occupancy_tol
         self.calibration_samples, self.calibration_seed = calibration_samples, calibration_seed
-        self.grid_eps = grid_eps
+        self.grid_eps, self.threads = grid_eps, int(threads)
         self.card = dict(card or {})
         self.last_grid_stats: dict = {}
         self._cal_cache: OrderedDict[bytes, tuple] = OrderedDict()
@@ -106,6 +125,7 @@ class ShapePrior:
             occupancy_tol=cfg.occupancy_tol,
             calibration_samples=cfg.calibration_samples,
             grid_eps=cfg.grid_eps,
+            threads=cfg.threads,
         )
 
     # ---- frames ---------------------------------------------------------------------------------
@@ -124,6 +144,7 @@ class ShapePrior:
         return 3.0 * math.log(float(target.size[0]) * self.std)
 
     # ---- the contract ---------------------------------------------------------------------------
+    @_with_threads
     def encode(self, points_world: np.ndarray, target: TargetFrame) -> np.ndarray:
         """Measured points (N, 3) world -> latent (zdim,) float64 (the encoder's mean)."""
         p = _points(points_world, "points to encode")
@@ -143,11 +164,13 @@ class ShapePrior:
         lp = D.log_density(self.model, z, x_model, atol=atol, rtol=rtol, chunk=self.chunk)
         return lp.double().numpy()
 
+    @_with_threads
     def log_density(self, latent, points_world: np.ndarray, target: TargetFrame) -> np.ndarray:
         """Metric log-density (M,) of world points under the completed shape, in log(1/m^3)."""
         x = self.to_model(_points(points_world, "query points"), target)
         return self._model_logp(self._latent(latent), x) - self.log_scale(target)
 
+    @_with_threads
     def sample(
         self, latent, n: int, target: TargetFrame, *, seed: int = 0, temperature: float = 1.0
     ) -> np.ndarray:
@@ -158,6 +181,7 @@ class ShapePrior:
         )
         return self.to_world(x.double().numpy(), target)
 
+    @_with_threads
     def calibration(self, latent) -> tuple[OccupancyCalibration, np.ndarray]:
         """(calibration, its samples (n, 3) in model coordinates) for a latent; cached."""
         z = self._latent(latent)
@@ -165,7 +189,9 @@ class ShapePrior:
         if key not in self._cal_cache:
             rng = np.random.default_rng(self.calibration_seed)
             w = rng.standard_normal((self.calibration_samples, 3))
-            x, lp = D.decode(self.model, z, w, atol=self.atol, rtol=self.rtol, chunk=self.chunk)
+            # at the P_g tolerance: the level's error is then as small as P_g's own
+            tol = self.occupancy_tol
+            x, lp = D.decode(self.model, z, w, atol=tol, rtol=tol, chunk=self.chunk)
             x = x.double().numpy()
             self._cal_cache[key] = (calibrate(lp.double().numpy(), self.mass), x, cKDTree(x))
             while len(self._cal_cache) > 4:
@@ -173,12 +199,14 @@ class ShapePrior:
         cal, x, _ = self._cal_cache[key]
         return cal, x
 
+    @_with_threads
     def occupancy(self, latent, points_world: np.ndarray, target: TargetFrame) -> np.ndarray:
         """P_g (M,) in [0, 1] at world points: calibrated, monotone in the density."""
         cal, _ = self.calibration(latent)
         x = self.to_model(_points(points_world, "query points"), target)
         return cal(self._model_logp(self._latent(latent), x, self.occupancy_tol))
 
+    @_with_threads
     def occupancy_grid(
         self, latent, spec: GridSpec, target: TargetFrame, *, dense: bool = False
     ) -> np.ndarray:
