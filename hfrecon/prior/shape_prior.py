@@ -71,7 +71,7 @@ class ShapePrior:
         rtol: float = 1e-5,
         chunk: int = 8192,
         mass: float = 0.9,
-        occupancy_tol: float = 1e-3,
+        occupancy_tol: float = 3e-4,
         calibration_samples: int = 2048,
         calibration_seed: int = 0,
         grid_eps: float = 0.005,
@@ -232,6 +232,8 @@ class ShapePrior:
         grid_eps. It could still be above grid_eps only inside a separate high-density pocket that
         holds not one of the n samples: such a pocket holds a share of the mass below about 3/n
         (with 95% confidence) and is not part of the predicted shape. Unevaluated cells get 0.
+        Against dense evaluation a cell then differs by < grid_eps (skipped) or by the solver's
+        batch-to-batch difference at occupancy_tol (evaluated; ~1e-3 at 3e-4): < 0.01 in all.
         """
         spacing = float(np.median(tree.query(tree.data, k=2)[0][:, 1]))
         r0 = max(3.0 * spacing, 2.0 * math.sqrt(3.0) * h_model)
