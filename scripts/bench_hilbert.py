@@ -5,7 +5,8 @@ pipeline crops them and scored on the target box as `hfrecon evaluate` scores it
 `--synthetic` (or without the log) a synthetic side pass of the same size (FLS 130 x 20 deg,
 128 x 24 beams, ~200 frames at 5 Hz, ray cast with open3d against an aircraft-sized shape
 of boxes on a flat seabed).
-Prints update throughput (input points/s), query throughput (points/s; OctoMap `getLabels`),
+Prints update throughput (input points/s), query throughput (points/s; OctoMap `getLabels`;
+Hilbert `query` on the cell centres and `query_grid` on the grid), wall and process-CPU time,
 occupancy ROC-AUC against the true surface band (cells within one cell of the true surface are
 occupied) on the target box + margin, the ratios, core count and versions. Numba JIT compile time
 is excluded (a warm-up map is built and queried before any timing).
@@ -134,12 +135,24 @@ def _auc(band: np.ndarray, p: np.ndarray) -> float:
     return float(roc_auc_score(band.ravel(), p.ravel()))
 
 
+def _timed(fn) -> tuple[float, float]:
+    """(wall, process CPU) seconds of fn(); CPU time is what counts on a shared machine."""
+    w, c = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w, time.process_time() - c
+
+
+def _rate(n: int, t: tuple[float, float]) -> str:
+    return f"{n / t[0]:,.0f} (cpu {n / t[1]:,.0f})"
+
+
 def _warm_up(cfg) -> None:
     """Compile every numba kernel once, so no timing below includes JIT compilation."""
     hm = HilbertMap.from_config(cfg, seed=0)
     rng = np.random.default_rng(1)
     hm.update(np.zeros(3), rng.normal(size=(200, 3)) + 5.0)
     hm.query(rng.normal(size=(100, 3)) + 5.0)
+    hm.query_grid(GridSpec(origin=np.full(3, 4.0), resolution=0.1, shape=(5, 5, 5)))
 
 
 def _versions() -> str:
@@ -186,37 +199,38 @@ def main() -> None:
 
     _warm_up(cfg.hilbert)
     hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
-    t0 = time.perf_counter()
-    for o, p in frames:
-        hm.update(o, p)
-    t_h = time.perf_counter() - t0
+    u_h = _timed(lambda: [hm.update(o, p) for o, p in frames])
     q = spec.centres()
-    t0 = time.perf_counter()
-    p_h = hm.query(q)
-    tq_h = time.perf_counter() - t0
-    auc_h = _auc(band[keep], p_h.reshape(spec.shape)[keep])
+    q_h = min((_timed(lambda: hm.query(q)) for _ in range(3)), key=lambda t: t[0])
+    g_h = min((_timed(lambda: hm.query_grid(spec)) for _ in range(3)), key=lambda t: t[0])
+    p_h = hm.query_grid(spec)
+    auc_h = _auc(band[keep], p_h[keep])
     print(
-        f"hilbert: update {n_in / t_h:,.0f} pts/s ({1e3 * t_h / len(frames):.1f} ms/frame), "
-        f"query {len(q) / tq_h:,.0f} pts/s, AUC {auc_h:.4f}, {hm.num_anchors} anchors, "
-        f"{hm.nbytes / 2**20:.1f} MiB"
+        f"hilbert: update {_rate(n_in, u_h)} input pts/s"
+        f" ({1e3 * u_h[0] / len(frames):.1f} ms/frame),"
+        f" query {_rate(len(q), q_h)} pts/s, query_grid {_rate(len(q), g_h)} cells/s,"
+        f" AUC {auc_h:.4f}, {hm.num_anchors} anchors, {hm.nbytes / 2**20:.1f} MiB"
     )
     if args.skip_octomap:
         return
-    t0 = time.perf_counter()
-    tree = octomap_tree(frames, res)
-    t_o = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    tree.getLabels(q)
-    tq_o = time.perf_counter() - t0
+    box = {}
+    u_o = _timed(lambda: box.setdefault("tree", octomap_tree(frames, res)))
+    tree = box["tree"]
+    q_o = min((_timed(lambda: tree.getLabels(q)) for _ in range(3)), key=lambda t: t[0])
     auc_o = _auc(band[keep], tree_to_grid(tree, spec)[keep])
     print(
-        f"octomap: update {n_in / t_o:,.0f} pts/s ({1e3 * t_o / len(frames):.1f} ms/frame), "
-        f"getLabels {len(q) / tq_o:,.0f} pts/s, AUC {auc_o:.4f}"
+        f"octomap: update {_rate(n_in, u_o)} input pts/s"
+        f" ({1e3 * u_o[0] / len(frames):.1f} ms/frame),"
+        f" getLabels {_rate(len(q), q_o)} pts/s, AUC {auc_o:.4f}"
     )
     print(
-        f"ratios hilbert/octomap: update {t_o / t_h:.2f}x (need >= 5), "
-        f"query {tq_o / tq_h:.2f}x (need >= 1); AUC {auc_h:.4f} vs {auc_o:.4f}"
+        f"ratios hilbert/octomap (wall | cpu): update {u_o[0] / u_h[0]:.1f}x | "
+        f"{u_o[1] / u_h[1]:.1f}x (need >= 5); query {q_o[0] / q_h[0]:.2f}x | "
+        f"{q_o[1] / q_h[1]:.2f}x, query_grid {q_o[0] / g_h[0]:.1f}x (need >= 1); "
+        f"AUC {auc_h:.4f} vs {auc_o:.4f}"
     )
+    omp = os.environ.get("OMP_NUM_THREADS", "unset")
+    print(f"OMP_NUM_THREADS={omp} (OctoMap's insertPointCloud uses OpenMP)")
     print(f"cores: {os.cpu_count()}; {_versions()}; JIT compile time excluded (warm-up first)")
 
 

@@ -19,6 +19,17 @@ MAX_CELL = (KEY_OFFSET << BLOCK_BITS) - 2  # |cell index| bound that still packs
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
+_NO_CORNER = np.iinfo(np.int64).min
+
+
+@njit(cache=True)
+def new_cache():
+    """A fresh block cache (an impossible corner, so the first point fills it)."""
+    c = np.full(12, -1, dtype=np.int64)
+    c[0] = c[1] = c[2] = _NO_CORNER
+    return c
+
+
 @njit(cache=True, inline="always")
 def _block_key(cx, cy, cz):
     bx = (cx >> BLOCK_BITS) + KEY_OFFSET
@@ -99,13 +110,21 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
 
 
 @njit(cache=True)
-def _any_anchor_near(cx, cy, cz, keys, vals, blocks):
-    """True when one of the 27 cells around cell c holds an anchor."""
+def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
+    """True when one of the 27 cells around cell c0 holds an anchor (block cache as below)."""
+    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
+    if cache[11] == 0:
+        return False
     for dx in range(-1, 2):
+        cx = cx0 + dx
+        ix = (cx >> BLOCK_BITS) - bx
         for dy in range(-1, 2):
+            cy = cy0 + dy
+            iy = (cy >> BLOCK_BITS) - by
             for dz in range(-1, 2):
-                b = _find_block(keys, vals, _block_key(cx + dx, cy + dy, cz + dz))
-                if b >= 0 and blocks[b, _local(cx + dx, cy + dy, cz + dz)] >= 0:
+                cz = cz0 + dz
+                b = cache[3 + 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)]
+                if b >= 0 and blocks[b, _local(cx, cy, cz)] >= 0:
                     return True
     return False
 
@@ -118,14 +137,18 @@ def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells
     the explored volume / 8..27 (a point is never more than one empty cell from an anchor).
     """
     n = cells.shape[0]
+    cache = new_cache()
     for i in range(start, n):
-        if _any_anchor_near(cells[i, 0], cells[i, 1], cells[i, 2], keys, vals, blocks):
+        if _any_anchor_near(cells[i, 0], cells[i, 1], cells[i, 2], keys, vals, blocks, cache):
             continue
+        before = n_blocks
         stop, n_blocks, n_anchors = insert_cells(
             cells[i : i + 1], 0, keys, vals, blocks, n_blocks, anchor_cells, n_anchors
         )
         if stop == 0:
             return i, n_blocks, n_anchors
+        if n_blocks != before:  # a new block: the cached "no block here" entries are stale
+            cache[0] = _NO_CORNER
     return n, n_blocks, n_anchors
 
 
@@ -199,16 +222,8 @@ def _finish(top_v, m, norm):
 
 
 @njit(cache=True, inline="always")
-def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
-    """Top-K anchors of x from the 27 cells around it.
-
-    The 27 cells span at most 2x2x2 blocks; `cache` (12,) int64 holds the lower block corner of
-    the last point (3), those 8 block ids and whether any exists, so coherent points skip the
-    hash entirely and points in unexplored space return at once.
-    """
-    cx0 = np.int64(np.floor(x[0] / s))
-    cy0 = np.int64(np.floor(x[1] / s))
-    cz0 = np.int64(np.floor(x[2] / s))
+def _fill_cache(cache, cx0, cy0, cz0, keys, vals):
+    """Point the block cache at the (up to) 2x2x2 blocks around cell c0; returns their corner."""
     bx = (cx0 - 1) >> BLOCK_BITS
     by = (cy0 - 1) >> BLOCK_BITS
     bz = (cz0 - 1) >> BLOCK_BITS
@@ -225,6 +240,21 @@ def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
         for j in range(3, 11):
             if cache[j] >= 0:
                 cache[11] = 1
+    return bx, by, bz
+
+
+@njit(cache=True, inline="always")
+def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
+    """Top-K anchors of x from the 27 cells around it.
+
+    The 27 cells span at most 2x2x2 blocks; `cache` (12,) int64 holds the lower block corner of
+    the last point (3), those 8 block ids and whether any exists, so coherent points skip the
+    hash entirely and points in unexplored space return at once.
+    """
+    cx0 = np.int64(np.floor(x[0] / s))
+    cy0 = np.int64(np.floor(x[1] / s))
+    cz0 = np.int64(np.floor(x[2] / s))
+    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
     m = 0
     if cache[11] == 0:  # no block around: unexplored space, nothing to look at
         return m
@@ -248,16 +278,6 @@ def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
     return m
 
 
-def new_cache() -> np.ndarray:
-    """A fresh block cache for _hash_neighbours (an impossible corner, so it fills first)."""
-    c = np.full(12, -1, dtype=np.int64)
-    c[:3] = np.iinfo(np.int64).min
-    return c
-
-
-_CACHE0 = new_cache()
-
-
 @njit(cache=True)
 def features_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks):
     """Sparse features of X (n,3): anchor ids (n,K) int32 (-1 pads) and values (n,K)."""
@@ -266,7 +286,7 @@ def features_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks):
     val = np.zeros((n, K), dtype=np.float64)
     top_v = np.empty(K, dtype=np.float64)
     top_i = np.empty(K, dtype=np.int32)
-    cache = _CACHE0.copy()
+    cache = new_cache()
     for i in range(n):
         m = _hash_neighbours(X[i], s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache)
         _finish(top_v, m, norm)
@@ -283,7 +303,7 @@ def query_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks, w):
     out = np.empty(n, dtype=np.float64)
     top_v = np.empty(K, dtype=np.float64)
     top_i = np.empty(K, dtype=np.int32)
-    cache = _CACHE0.copy()
+    cache = new_cache()
     for i in range(n):
         m = _hash_neighbours(X[i], s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache)
         _finish(top_v, m, norm)
