@@ -149,12 +149,24 @@ class PriorConfig(Section):
 
 class MirrorConfig(Section):
     enabled: bool = Field(False, description="Add the mirror expert P_m(x) = P_h(M x).")
+    seabed_clearance: float | None = Field(
+        0.4,
+        ge=0,
+        description="Cells this close above the seabed (or mirrored from there) are not mirrored, "
+        "m; None mirrors everything.",
+    )
 
 
 class FusionConfig(Section):
     rule: str = Field("product", description="Fusion rule (see hfrecon.fusion.RULES).")
     experts: list[str] = Field(
         ["hilbert", "prior"], description="Experts fused inside the target box."
+    )
+    prior_resolution: float = Field(
+        0.4,
+        gt=0,
+        description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
+        "the flow costs ~1 ms a cell.",
     )
 
 

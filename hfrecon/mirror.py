@@ -58,20 +58,74 @@ def mirror_points(M: np.ndarray, points_world: np.ndarray) -> np.ndarray:
 
 
 def mirror_grid(
-    hilbert_map: OccupancyQuery, spec: GridSpec, target: TargetFrame, normal, offset: float
+    hilbert_map: OccupancyQuery,
+    spec: GridSpec,
+    target: TargetFrame,
+    normal,
+    offset: float,
+    *,
+    seabed_clearance: float | None = None,
 ) -> np.ndarray:
-    """(nx, ny, nz) float32: the Hilbert map queried at the mirror image of every cell centre."""
+    """(nx, ny, nz) float32: the Hilbert map queried at the mirror image of every cell centre.
+
+    With `seabed_clearance` (m), cells whose centre or mirror image lies less than that above the
+    seabed (estimated from the Hilbert map around the target box) stay 0.5: the seabed is not
+    part of the symmetric target, and a plane that is not vertical (a rolled wreck) would
+    reflect it into a phantom sheet through the box."""
     M = reflection(target, normal, offset)
     centres = spec.centres()
+    floor = None
+    if seabed_clearance is not None:
+        seabed = seabed_height(hilbert_map, target, spec.resolution)
+        floor = None if seabed is None else seabed + float(seabed_clearance)
     out = np.empty(len(centres), np.float32)
     for start in range(0, len(centres), QUERY_CHUNK):
-        part = mirror_points(M, centres[start : start + QUERY_CHUNK])
-        out[start : start + QUERY_CHUNK] = np.asarray(hilbert_map.query(part), np.float32)
+        part = centres[start : start + QUERY_CHUNK]
+        source = mirror_points(M, part)
+        p = np.asarray(hilbert_map.query(source), np.float32)
+        if floor is not None:
+            p[(part[:, 2] < floor) | (source[:, 2] < floor)] = 0.5
+        out[start : start + QUERY_CHUNK] = p
     return out.reshape(spec.shape)
+
+
+def seabed_height(
+    hilbert_map: OccupancyQuery, target: TargetFrame, resolution: float, min_columns: int = 8
+) -> float | None:
+    """World z of the seabed around the target box: per column on rings 0.5-1.5 m outside the
+    box, the height of the Hilbert map's most occupied cell (if > 0.6); the median over columns.
+    None when fewer than `min_columns` columns saw the seabed."""
+    half = 0.5 * np.asarray(target.size, float)
+    ring = []
+    for d in (0.5, 1.0, 1.5):
+        hx, hy = half[0] + d, half[1] + d
+        xs = np.arange(-hx, hx + 1e-9, 0.5)
+        ys = np.arange(-hy, hy + 1e-9, 0.5)
+        ring += [(x, s * hy) for x in xs for s in (-1, 1)]
+        ring += [(s * hx, y) for y in ys for s in (-1, 1)]
+    xy = target.to_world(np.column_stack([np.asarray(ring), np.zeros(len(ring))]))[:, :2]
+    corners_z = target.corners_world()[:, 2]
+    zs = np.arange(corners_z.min() - 1.5, target.T_world_target[2, 3], 0.5 * resolution)
+    pts = np.column_stack([np.repeat(xy, len(zs), axis=0), np.tile(zs, len(xy))])
+    p = np.asarray(hilbert_map.query(pts), float).reshape(len(xy), len(zs))
+    seen = p.max(axis=1) > 0.6
+    if int(seen.sum()) < min_columns:
+        return None
+    return float(np.median(zs[np.argmax(p[seen], axis=1)]))
+
+
+def mirror_fn_from_config(mirror_cfg):
+    """The pipeline's mirror expert: `mirror_grid` with the config's seabed clearance."""
+    from functools import partial
+
+    return partial(mirror_grid, seabed_clearance=mirror_cfg.seabed_clearance)
 
 
 def mirror_grid_from_config(hilbert_map: OccupancyQuery, spec: GridSpec, cfg) -> np.ndarray:
     """`mirror_grid` with the target pose and plane of a PipelineConfig."""
     t = cfg.target
     target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
-    return mirror_grid(hilbert_map, spec, target, t.symmetry_normal, t.symmetry_offset)
+    return mirror_grid(
+        hilbert_map, spec, target, t.symmetry_normal, t.symmetry_offset,
+        seabed_clearance=cfg.mirror.seabed_clearance,
+    )  # fmt: skip

@@ -17,7 +17,7 @@ from hfrecon.errors import InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
 from hfrecon.types import Frame, FrameResult, GridSpec
-from hfrecon.workspace import VoxelCloud, Workspace
+from hfrecon.workspace import VoxelCloud, Workspace, coarse_spec, upsample
 
 UNKNOWN = 0.5  # an expert's value where it knows nothing
 
@@ -32,6 +32,7 @@ class PriorSchedule:
     num_samples: int = 4096
     temperature: float = 1.0
     mirror_input: bool = False
+    grid_resolution: float = 0.4  # P_g is evaluated this coarse, then interpolated
 
     def due(self, n_now: int, n_last: int | None) -> bool:
         """True when the target cloud is big enough and grew enough since the last run."""
@@ -147,7 +148,9 @@ class ReconPipeline:
 
             prior = ShapePrior.from_config(cfg.prior)
         if mirror_fn is None and ("mirror" in experts or cfg.mirror.enabled):
-            from hfrecon.mirror import mirror_grid as mirror_fn
+            from hfrecon.mirror import mirror_fn_from_config
+
+            mirror_fn = mirror_fn_from_config(cfg.mirror)
         p = cfg.prior
         return cls(
             workspace=Workspace.from_config(target, cfg.workspace),
@@ -160,6 +163,7 @@ class ReconPipeline:
                 p.num_samples,
                 p.temperature,
                 p.mirror_input,
+                cfg.fusion.prior_resolution,
             ),
             rule=cfg.fusion.rule,
             experts=experts,
@@ -243,7 +247,9 @@ class ReconPipeline:
         with t("prior_encode"):
             latent = np.asarray(self.prior.encode(pts, self.target))
         with t("prior_grid"):
-            grid = self.prior.occupancy_grid(latent, self.workspace.target_spec(), self.target)
+            tspec = self.workspace.target_spec()
+            cspec = coarse_spec(tspec, self.schedule.grid_resolution)
+            grid = upsample(self.prior.occupancy_grid(latent, cspec, self.target), cspec, tspec)
         with t("prior_sample"):
             completion = self.prior.sample(
                 latent,

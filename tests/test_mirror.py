@@ -142,3 +142,29 @@ def test_wrong_plane_or_asymmetric_target_costs_at_most_the_margin(case, normal,
     m = _surface(_mirror_fused(spec, hilbert, normal, offset), spec, index)
     assert m["fscore"] >= h["fscore"] - MARGIN_F, case
     assert m["seen"]["recall"] >= h["seen"]["recall"] - MARGIN_F, case
+
+
+class _Seabed:
+    """A Hilbert-map stand-in that saw only a flat seabed at z = 0.3 (0.5 far below/above)."""
+
+    def query(self, points):
+        return 0.5 + 0.45 * np.exp(-((points[:, 2] - 0.3) ** 2) / 0.02)
+
+
+def test_seabed_height_from_the_map_around_the_box():
+    target = TargetFrame.from_pose((2.0, 1.0, 1.5), (0.0, 0.0, 30.0), (6.0, 4.0, 2.0))
+    assert mirror.seabed_height(_Seabed(), target, 0.1) == pytest.approx(0.3, abs=0.05)
+    unknown = type("U", (), {"query": lambda self, p: np.full(len(p), 0.5)})()
+    assert mirror.seabed_height(unknown, target, 0.1) is None
+
+
+def test_seabed_clearance_removes_the_phantom_seabed_of_a_rolled_target():
+    target = TargetFrame.from_pose((0.0, 0.0, 1.3), (10.0, 0.0, 0.0), (6.0, 4.0, 2.0))
+    spec = GridSpec(np.array([-3.0, -2.0, 0.3]), 0.1, (61, 41, 21))
+    z = spec.centres()[:, 2].reshape(spec.shape)
+    plain = mirror.mirror_grid(_Seabed(), spec, target, (0, 1, 0), 0.0)
+    # the plane is rolled 10 deg: the seabed's mirror image is a sheet tilted 20 deg
+    assert plain[z > 0.8].max() > 0.9
+    clipped = mirror.mirror_grid(_Seabed(), spec, target, (0, 1, 0), 0.0, seabed_clearance=0.4)
+    assert clipped.max() < 0.501  # only the fake map's Gaussian tail is left
+    assert np.all(clipped[z < 0.7] == 0.5)
