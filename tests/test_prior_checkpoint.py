@@ -120,6 +120,9 @@ def test_hfrecon_weights_round_trip(tmp_path):
     w = load_prior_weights(tmp_path / "w.pt", dtype=torch.float64)
     assert w["model"].config() == model.config() and w["card"] == {"name": "test"}
     assert float(w["model"].point_cnf.cnfs()[0].end_time) == pytest.approx(1.0)
+    inferred = load_pointflow_checkpoint(tmp_path / "w.pt").config()  # from keys alone
+    keys = ("zdim", "dims", "num_blocks", "batch_norm", "deterministic_encoder", "train_T")
+    assert {k: inferred[k] for k in keys} == {k: model.config()[k] for k in keys}
     np.testing.assert_allclose(w["normalisation"][1], [0.1, 0, 0])
     bad = {**norm, "R_model_target": (2 * np.eye(3)).tolist()}
     with pytest.raises(CheckpointError, match="not a rotation"):

@@ -48,7 +48,9 @@ def read_weights_file(path: str | Path) -> object:
 
 def extract_state_dict(obj: object, source: str = "checkpoint") -> dict[str, torch.Tensor]:
     """The model state dict inside a loaded checkpoint, with `.module.` infixes removed."""
-    if isinstance(obj, dict) and isinstance(obj.get("model"), dict):
+    if isinstance(obj, dict) and "format" in obj and isinstance(obj.get("state_dict"), dict):
+        obj = obj["state_dict"]  # an hfrecon weights file ('model' is its config there)
+    elif isinstance(obj, dict) and isinstance(obj.get("model"), dict):
         obj = obj["model"]
     elif isinstance(obj, dict) and isinstance(obj.get("state_dict"), dict):
         obj = obj["state_dict"]
