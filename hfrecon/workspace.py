@@ -135,3 +135,28 @@ class VoxelCloud:
         if len(self._chunks) > 1:
             self._chunks = [np.concatenate(self._chunks)]
         return self._chunks[0] if self._chunks else np.zeros((0, 3))
+
+
+def coarse_spec(spec: GridSpec, resolution: float) -> GridSpec:
+    """A grid of cell size >= `resolution` whose centres span `spec`'s (first centre shared,
+    last one at or beyond), for evaluating an expensive, smooth expert sparsely."""
+    step = max(float(resolution), spec.resolution)
+    extent = (np.asarray(spec.shape) - 1) * spec.resolution
+    n = np.ceil(extent / step - 1e-9).astype(int) + 1  # last centre at or beyond spec's
+    return GridSpec(np.asarray(spec.origin, float), step, tuple(int(k) for k in n))
+
+
+def upsample(grid: np.ndarray, coarse: GridSpec, fine: GridSpec) -> np.ndarray:
+    """Trilinear interpolation of `grid` on `coarse` at the cell centres of `fine`, float32."""
+    from scipy.ndimage import map_coordinates
+
+    if coarse.resolution == fine.resolution and coarse.shape == fine.shape:
+        return np.asarray(grid, np.float32)
+    axes = [
+        (fine.origin[a] - coarse.origin[a] + fine.resolution * np.arange(fine.shape[a]))
+        / coarse.resolution
+        for a in range(3)
+    ]
+    coords = np.meshgrid(*axes, indexing="ij")
+    out = map_coordinates(np.asarray(grid, np.float32), coords, order=1, mode="nearest")
+    return out.astype(np.float32)

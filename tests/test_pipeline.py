@@ -202,3 +202,30 @@ def test_final_result_reuses_the_grids_when_nothing_changed():
     final = pipe.finish()
     assert not final.prior_ran and prior.grids == grids_before  # prior ran on frame 3 already
     assert final.grids is last.grids and final.mesh is last.mesh
+
+
+def test_coarse_prior_grid_is_interpolated_exactly_for_linear_fields():
+    from hfrecon.types import GridSpec
+    from hfrecon.workspace import coarse_spec, upsample
+
+    fine = GridSpec(np.array([1.0, 2.0, 3.0]), 0.1, (11, 7, 1))
+    coarse = coarse_spec(fine, 0.4)
+    assert coarse.shape == (4, 3, 1) and coarse.resolution == 0.4
+    assert np.all(coarse.upper >= fine.upper - 0.4)
+    field = np.array([1.0, 2.0, 3.0])
+    up = upsample((coarse.centres() @ field).reshape(coarse.shape), coarse, fine)
+    np.testing.assert_allclose(up, (fine.centres() @ field).reshape(fine.shape), atol=1e-5)
+    assert coarse_spec(fine, 0.05).resolution == 0.1  # never finer than the grid
+
+
+def test_prior_is_evaluated_on_the_coarse_grid():
+    pipe, prior = _pipe("fusion.prior_resolution=0.6", "output.every=1")
+    shapes = []
+    orig = prior.occupancy_grid
+    prior.occupancy_grid = lambda z, spec, tg: shapes.append(spec.shape) or orig(z, spec, tg)
+    r = pipe.step(side_pass(1)[0])
+    tspec = pipe.workspace.target_spec()
+    assert r.prior_ran and shapes == [
+        tuple(int(np.ceil((n - 1) / 3 - 1e-9)) + 1 for n in tspec.shape)
+    ]
+    assert pipe.prior_state.grid.shape == tspec.shape

@@ -6,7 +6,16 @@ from pathlib import Path
 
 import typer
 
-from hfrecon.commands._common import PipelineOpt, SetOpt, console, resolve_config, results_table
+from hfrecon.commands._common import (
+    FixedFrameOpt,
+    PipelineOpt,
+    PointsTopicOpt,
+    PoseTopicOpt,
+    SetOpt,
+    console,
+    resolve_config,
+    results_table,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -26,15 +35,9 @@ def register(app: typer.Typer) -> None:
         every: int | None = typer.Option(
             None, "--every", min=1, help="Write grids and meshes every N frames."
         ),
-        points_topic: str | None = typer.Option(
-            None, "--points-topic", help="Point-cloud topic (when the log has several)."
-        ),
-        pose_topic: str | None = typer.Option(
-            None, "--pose-topic", help="Pose topic (PoseStamped/Odometry) instead of /tf."
-        ),
-        fixed_frame: str | None = typer.Option(
-            None, "--fixed-frame", help="World frame of the TF tree (default: its root)."
-        ),
+        points_topic: str | None = PointsTopicOpt,
+        pose_topic: str | None = PoseTopicOpt,
+        fixed_frame: str | None = FixedFrameOpt,
         no_rerun: bool = typer.Option(False, "--no-rerun", help="Do not write the .rrd."),
         no_mcap: bool = typer.Option(False, "--no-mcap", help="Do not write the .mcap."),
         force: bool = typer.Option(False, "--force", help="Allow a non-empty --out folder."),
