@@ -168,12 +168,6 @@ class FusionConfig(Section):
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
         "the flow costs ~1 ms a cell.",
     )
-    prior_resolution: float = Field(
-        0.4,
-        gt=0,
-        description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
-        "the flow costs ~1 ms a cell.",
-    )
 
 
 class MeshConfig(Section):
