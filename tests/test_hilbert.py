@@ -4,7 +4,7 @@ from sklearn.metrics import roc_auc_score
 
 from hfrecon.config import HilbertConfig
 from hfrecon.errors import ConfigError, InputError
-from hfrecon.mapping import HilbertMap, Params
+from hfrecon.mapping import HilbertMap, Params, UpdateStats
 from hfrecon.mapping.anchors import REACH
 from hfrecon.types import GridSpec
 
@@ -251,9 +251,16 @@ def test_bad_input_and_bad_parameters():
         hm.update(np.zeros(3), np.zeros((4, 2)))
     with pytest.raises(InputError, match="shape"):
         hm.query(np.zeros(3))
+    with pytest.raises(InputError, match="origin_world"):
+        hm.update(np.zeros(2), np.ones((1, 3)))
+    with pytest.raises(InputError, match="origin_world"):
+        hm.update([0.0, np.inf, 0.0], np.ones((1, 3)))
     with pytest.raises(ConfigError, match="positive definite"):
         HilbertMap(P(length_scale_full=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]))
     assert hm.num_anchors == 0 and hm.frames == 0
+    # an empty frame is a frame: nothing learned, the count (and the seed stream) moves on
+    assert hm.update(np.zeros(3), np.zeros((0, 3))) == UpdateStats(0, 0, 0)
+    assert hm.frames == 1 and hm.num_anchors == 0
 
 
 def test_from_config_unpacks_the_hilbert_section():

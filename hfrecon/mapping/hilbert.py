@@ -190,7 +190,10 @@ class HilbertMap:
     # -- data ----------------------------------------------------------------------------
     def dataset(self, origin_world: Any, points_world: Any, frame_index: int):
         """One frame's training set: X (n,3) and labels y (n,) (hits 1, then free samples 0)."""
-        o = _as_points(np.reshape(np.asarray(origin_world, dtype=np.float64), (1, 3)), "origin")
+        o = np.asarray(origin_world, dtype=np.float64)
+        if o.shape != (3,):
+            raise InputError(f"origin_world: expected shape (3,), got {o.shape}")
+        o = _as_points(o[None], "origin_world")
         P = _as_points(points_world, "points_world")
         limit = (K.MAX_CELL - 2) * self.params.anchor_spacing
         if np.abs(P).max(initial=0.0) > limit or np.abs(o).max() > limit:
