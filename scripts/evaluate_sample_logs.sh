@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Regenerate docs/evaluation/: every sample log processed with each fusion preset and scored by
+# `hfrecon evaluate` (JSON, Markdown tables, PNG plots). One command:
+#   scripts/evaluate_sample_logs.sh [OUT_DIR]      (default docs/evaluation; ~15 min on 2 cores)
+#   LOGS="side_pass" PRESETS="default mirror" scripts/evaluate_sample_logs.sh
+# Presets: default = Hilbert x prior (seed's product), prior-poe = Hilbert + prior (normalised
+# product of experts), mirror = Hilbert + mirror, mirror-prior = all three.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export MPLBACKEND=Agg
+out=${1:-docs/evaluation}
+logs=${LOGS:-side_pass orbit tiny}
+presets=${PRESETS:-default prior-poe mirror mirror-prior}
+mkdir -p "$out"
+for log in $logs; do
+  for preset in $presets; do
+    run="$out/$log-$preset"
+    python3 -m hfrecon process "sample_logs/$log.mcap" --pipeline pipelines/default.toml \
+      --pipeline "sample_logs/$log.target.toml" --pipeline "pipelines/$preset.toml" \
+      --no-rerun --no-mcap --every 1000000 --out "$run" --force >/dev/null
+    python3 -m hfrecon evaluate "$run" >/dev/null
+    # keep the reports and plots, not the grids (tens of MB)
+    rm -f "$run"/*.fused.npz "$run"/*.fused.ply
+    echo "evaluated $log with $preset"
+  done
+done
+python3 - "$out" <<'PY'
+import json, sys
+from pathlib import Path
+from hfrecon.evaluation import markdown_table
+out = Path(sys.argv[1])
+lines = ["# Evaluation of the sample logs", "",
+         "Regenerate: `scripts/evaluate_sample_logs.sh`. One block per log and preset; the",
+         "Hilbert-only row is the same map in every preset of a log.", ""]
+for path in sorted(out.glob("*/*.eval.json")):
+    report = json.loads(path.read_text())
+    s = report["settings"]
+    lines += [f"## {path.parent.name}", "",
+              f"F-score at {s['threshold_m']:.2f} m; observed cells from {s['observed_from']}.",
+              "", markdown_table(report), "",
+              f"![ROC]({path.parent.name}/{path.name[:-len('.eval.json')]}.roc.png) "
+              f"![F-score]({path.parent.name}/{path.name[:-len('.eval.json')]}.fscore.png)", ""]
+(out / "README.md").write_text("\n".join(lines))
+print(f"wrote {out / 'README.md'}")
+PY
