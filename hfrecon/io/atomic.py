@@ -11,6 +11,7 @@ import json
 import os
 import signal
 import threading
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -95,10 +96,14 @@ def write_json(path: Path, obj: Any) -> None:
     write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
 
 
-def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write a compressed .npz atomically (built in memory, then one write)."""
+def write_npz(path: Path, arrays: dict[str, np.ndarray], compresslevel: int = 1) -> None:
+    """Write a deflated .npz atomically (built in memory, then one write). Level 1: survey
+    grids are mostly 0.5 and compress ~10x at a third of the default level's time."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
     write_bytes(path, buf.getvalue())
 
 
