@@ -74,6 +74,8 @@ def _apply_flags(cfg, max_frames, every, points_topic, pose_topic, fixed_frame, 
 
 def _run(log: Path, out: Path | None, cfg, *, force: bool):
     """Build the source, pipeline and sinks, run them under the progress bar, write the summary."""
+    import time
+
     from hfrecon.config import to_toml
     from hfrecon.errors import InputError
     from hfrecon.io.atomic import interrupts_remove_partials, write_text
@@ -81,6 +83,7 @@ def _run(log: Path, out: Path | None, cfg, *, force: bool):
     from hfrecon.io.run_folder import RunPaths, make_run_folder, write_summary
     from hfrecon.pipeline import ReconPipeline
 
+    t0 = time.perf_counter()
     if not log.is_file():
         raise InputError(f"{log}: no such file")
     source = FrameSource.from_config(log, cfg.input)
@@ -90,6 +93,7 @@ def _run(log: Path, out: Path | None, cfg, *, force: bool):
     with interrupts_remove_partials():
         write_text(paths.config, to_toml(cfg))
         sinks = _sinks(cfg, paths, pipe, world_frame=cfg.input.fixed_frame or "map")
+        setup_s = time.perf_counter() - t0  # reading the log's index, loading the prior
         with _progress(source) as on_frame:
             report = pipe.run(
                 source,
@@ -100,7 +104,13 @@ def _run(log: Path, out: Path | None, cfg, *, force: bool):
             )
         outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
         summary = write_summary(
-            paths, log=log, cfg=cfg, report=report, sink_timings=sinks.timings_s, outputs=outputs
+            paths,
+            log=log,
+            cfg=cfg,
+            report=report,
+            sink_timings=sinks.timings_s,
+            outputs=outputs,
+            setup_s=setup_s,
         )
     return summary, paths
 
@@ -214,7 +224,7 @@ def _rows(summary: dict, paths) -> list[tuple[str, str]]:
         ("target cloud", f"{counts['target_points']} voxels, prior ran {counts['prior_runs']}x"),
         ("hilbert anchors", str(counts["anchors"])),
         ("log duration", f"{summary['input']['duration_s']:.1f} s"),
-        ("wall time", f"{summary['wall_s']:.1f} s"),
+        ("wall time", f"{summary['wall_s']:.1f} s (+ {summary['setup_s']:.1f} s set-up)"),
         ("real-time factor", f"{summary['real_time_factor']:.2f}"),
         ("time per stage", ", ".join(f"{k} {v:.2f}s" for k, v in _top(timings))),
     ]

@@ -102,7 +102,9 @@ def versions() -> dict[str, str]:
     return out
 
 
-def write_summary(paths: RunPaths, *, log: Path, cfg, report, sink_timings: dict, outputs) -> dict:
+def write_summary(
+    paths: RunPaths, *, log: Path, cfg, report, sink_timings: dict, outputs, setup_s: float = 0.0
+) -> dict:
     """Write `<stem>.summary.json` (atomically) and return what it holds."""
     summary = {
         "input": {
@@ -116,8 +118,9 @@ def write_summary(paths: RunPaths, *, log: Path, cfg, report, sink_timings: dict
         "counts": report.counts,
         "timings_s": {k: round(v, 6) for k, v in report.timings_s.items()},
         "sink_timings_s": {k: round(v, 6) for k, v in sink_timings.items()},
+        "setup_s": round(setup_s, 6),
         "wall_s": round(report.wall_s, 6),
-        "real_time_factor": round(report.real_time_factor, 4),
+        "real_time_factor": round(report.real_time_factor, 4),  # log duration / wall_s
         "outputs": {k: str(v) for k, v in outputs.items()},
         "versions": versions(),
     }
