@@ -173,7 +173,10 @@ def _interrupted(log, tmp_path, sig):
     """Start a slow run in a subprocess, send `sig` once its streams are open; the folder."""
     path, preset = _synthetic_log(tmp_path / "long.mcap", 400)
     out = tmp_path / "out"
-    args = _args((path, preset), out, "--every", "1", "--set", "workspace.resolution=0.1")
+    args = [
+        *_args((path, preset), out, "--every", "1", "--set", "workspace.resolution=0.1"),
+        *("--set", "prior.enabled=false"),  # about files, not the prior: start fast
+    ]
     proc = subprocess.Popen(
         [sys.executable, "-m", "hfrecon", *args],
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
