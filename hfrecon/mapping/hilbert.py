@@ -1,9 +1,10 @@
 """Incremental sparse Hilbert map (seed section 3.1): P_h(x) = sigmoid(w . phi(x)).
 
 Per frame, the dataset is the hits (label 1) and free points sampled along each ray from the
-sensor origin to `free_margin` short of the hit (label 0). Every data point merges into the
-lattice anchor of its cell (spacing `anchor_spacing`), so anchors sit where data is and memory
-grows with the explored volume. phi(x) holds the RBF kernel k(x, t) = exp(-1/2 d^T L^-1 d) of
+sensor origin to `free_margin` short of the hit (label 0). Anchors sit on a lattice of spacing
+`anchor_spacing`: a hit creates the anchor of its cell, a free sample creates one only where no
+anchor is in the 27 cells around it (`sparse_free_anchors`), so anchors sit where data is and
+memory grows with the explored volume. phi(x) holds the RBF kernel k(x, t) = exp(-1/2 d^T L^-1 d) of
 the k nearest anchors t within 1.5 spacings of x; the weights are learned online by SGD on the
 regularised logistic NLL. There is no global bias: new anchors start at w = 0 and a point with
 no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
