@@ -134,7 +134,7 @@ class PriorConfig(Section):
         "float32", description="Float type of the flow at run time (float64 for conformance)."
     )
     occupancy_tol: float = Field(
-        3e-4, gt=0, description="ODE atol = rtol for P_g (measured P_g error < 1e-3)."
+        3e-4, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 1e-3)."
     )
     calibration_samples: int = Field(
         2048, ge=16, description="Decoded samples that calibrate the density -> P_g map per latent."

@@ -81,9 +81,14 @@ def aircraft_points(n: int) -> np.ndarray:
         return np.random.default_rng(0).normal(0, 1.0, (n, 3)) * [3.0, 2.0, 0.6]
 
 
+CPU: dict[str, float] = {}  # process CPU seconds of the last timed call (load-insensitive)
+
+
 def timed(fn):
-    t = time.perf_counter()
+    """(fn(), wall seconds); the CPU seconds go to CPU['last']."""
+    t, c = time.perf_counter(), time.process_time()
     out = fn()
+    CPU["last"] = time.process_time() - c
     return out, time.perf_counter() - t
 
 
@@ -94,22 +99,26 @@ def bench_grid(prior, z, n: int, dense: bool) -> dict:
     spec = box_grid(TARGET, n)
     g_sparse, t_sparse = timed(lambda: prior.occupancy_grid(z, spec, TARGET))
     out = dict(n=n, t_cal=t_cal, t_sparse=t_sparse, stats=dict(prior.last_grid_stats), g=g_sparse)
+    out["c_sparse"] = CPU["last"]
     if dense:
         g_dense, t_dense = timed(lambda: prior.occupancy_grid(z, spec, TARGET, dense=True))
         out.update(t_dense=t_dense, max_diff=float(np.abs(g_sparse - g_dense).max()))
+        out["c_dense"] = CPU["last"]
     return out
 
 
 def report_grid(label: str, r: dict) -> None:
     s = r["stats"]
     line = (
-        f"{label}: {r['n']}^3 sparse {r['t_sparse']:.1f} s (+ calibration {r['t_cal']:.1f} s), "
+        f"{label}: {r['n']}^3 sparse {r['t_sparse']:.1f} s wall / {r['c_sparse']:.1f} s CPU "
+        f"(+ calibration {r['t_cal']:.1f} s), "
         f"evaluated {s['evaluated']}/{s['cells']} cells ({100 * s['evaluated'] / s['cells']:.1f}%)"
         f" in {s['rounds']} rounds, P_g>0.5 cells {int((r['g'] > 0.5).sum())}"
     )
     if "t_dense" in r:
         line += (
-            f"; dense {r['t_dense']:.1f} s -> speed-up x{r['t_dense'] / r['t_sparse']:.2f}, "
+            f"; dense {r['t_dense']:.1f} s wall / {r['c_dense']:.1f} s CPU -> speed-up "
+            f"x{r['t_dense'] / r['t_sparse']:.2f} wall, x{r['c_dense'] / r['c_sparse']:.2f} CPU, "
             f"max |P_sparse - P_dense| = {r['max_diff']:.2e}"
         )
     print(line, flush=True)
