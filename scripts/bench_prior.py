@@ -190,7 +190,7 @@ def main() -> None:
         if kind != "small":  # dense at 64^3 is too slow here: compare on a coarser grid
             report_grid(f"{kind} float32", bench_grid(prior, z, 20 if args.quick else 24, True))
         print("P_g error vs solver tolerance (float32):")
-        tolerance_sweep(prior, z, (1e-2, 3e-3, 1e-3, 1e-4), 512 if args.quick else 2048)
+        tolerance_sweep(prior, z, (1e-2, 3e-3, 1e-3, 3e-4, 1e-4), 512 if args.quick else 2048)
         print("dtype:")
         dtype_compare(
             kind, tmp, lambda p, k=kind: latent_for(p, k), weights, 1024 if args.quick else 4096
