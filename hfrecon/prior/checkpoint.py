@@ -7,6 +7,9 @@ ONLY with `torch.load(path, map_location='cpu', weights_only=True)`, so a file t
 pickled Python object is refused instead of executed. The architecture is inferred from key names
 and shapes (zdim, point-CNF dims and blocks, batch norm, encoder heads, latent flow) and checked
 against the model it builds; anything that does not fit is one CheckpointError naming the keys.
+A checkpoint trained with a fixed T (PointFlow's train_T off) stores no `sqrt_end_time`, so T
+cannot be read from it: such a model gets PointFlow's default T = 0.5 (hfrecon weights files
+carry the config, T included, and are unaffected).
 """
 
 from __future__ import annotations
