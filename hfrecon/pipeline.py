@@ -79,6 +79,7 @@ class RunReport:
     last_stamp_ns: int | None
     log_duration_s: float
     wall_s: float
+    cpu_s: float  # CPU seconds of this process in the loop (all threads): load-independent
     timings_s: dict[str, float]
     counts: dict[str, int]
     source_stats: dict
@@ -87,6 +88,11 @@ class RunReport:
     def real_time_factor(self) -> float:
         """Log duration / wall time (> 1: faster than the sonar recorded it)."""
         return self.log_duration_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+    @property
+    def cpu_real_time_factor(self) -> float:
+        """Log duration / CPU time: the real-time factor on an otherwise idle machine."""
+        return self.log_duration_s / self.cpu_s if self.cpu_s > 0 else float("inf")
 
 
 class ReconPipeline:
@@ -328,7 +334,7 @@ class ReconPipeline:
     ) -> RunReport:
         """Process `source` frame by frame into `sinks`, then the final result; on any error or
         interrupt the sinks are aborted (no partial outputs remain)."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         first = last = None
         try:
             for frame in source:
@@ -345,7 +351,7 @@ class ReconPipeline:
         except BaseException:
             sinks.abort()
             raise
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         span = (last - first) * 1e-9 if first is not None else 0.0
         stats = getattr(source, "stats", None)
         return RunReport(
@@ -354,6 +360,7 @@ class ReconPipeline:
             last_stamp_ns=last,
             log_duration_s=span if log_duration_s is None else float(log_duration_s),
             wall_s=wall,
+            cpu_s=cpu,
             timings_s=dict(self.timings_s),
             counts=self.counts
             | dict(

@@ -73,7 +73,8 @@ def test_summary(first_run, log):
     assert s["input"]["log"] == str(log[0].resolve())
     assert s["config"]["workspace"]["resolution"] == 0.25
     assert s["counts"]["frames"] == s["input"]["source"]["frames"] > 0
-    assert s["real_time_factor"] > 0 and s["timings_s"]["hilbert_update"] > 0
+    assert s["real_time_factor"] > 0 and s["cpu_real_time_factor"] > 0
+    assert s["timings_s"]["hilbert_update"] > 0
     assert {"hfrecon", "torch", "rerun-sdk", "open3d"} <= set(s["versions"])
     assert first_run.config.read_text().count("resolution = 0.25") == 1
 

@@ -225,7 +225,11 @@ def _rows(summary: dict, paths) -> list[tuple[str, str]]:
         ("hilbert anchors", str(counts["anchors"])),
         ("log duration", f"{summary['input']['duration_s']:.1f} s"),
         ("wall time", f"{summary['wall_s']:.1f} s (+ {summary['setup_s']:.1f} s set-up)"),
-        ("real-time factor", f"{summary['real_time_factor']:.2f}"),
+        (
+            "real-time factor",
+            f"{summary['real_time_factor']:.2f} (log / wall; "
+            f"{summary['cpu_real_time_factor']:.2f} log / CPU {summary['cpu_s']:.1f} s)",
+        ),
         ("time per stage", ", ".join(f"{k} {v:.2f}s" for k, v in _top(timings))),
     ]
     rows += [(name, path) for name, path in summary["outputs"].items()]

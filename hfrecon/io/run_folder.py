@@ -121,6 +121,8 @@ def write_summary(
         "setup_s": round(setup_s, 6),
         "wall_s": round(report.wall_s, 6),
         "real_time_factor": round(report.real_time_factor, 4),  # log duration / wall_s
+        "cpu_s": round(report.cpu_s, 6),
+        "cpu_real_time_factor": round(report.cpu_real_time_factor, 4),  # log duration / cpu_s
         "outputs": {k: str(v) for k, v in outputs.items()},
         "versions": versions(),
     }
