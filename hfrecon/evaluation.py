@@ -6,8 +6,9 @@ What is measured, for every grid of a run (Hilbert-only, prior-only, fused, mirr
   centre lies within `band_cells` cells (default 1) of the true target surface (exact
   point-to-mesh distance), *free* otherwise; cells near the seabed but not near the target are
   left out (they are truly occupied, but not by the target, and no expert is asked about them).
-- Surface: the marching-cubes surface of the grid at `level` (unknown = 0.5 is *not* occupied:
-  the iso level is taken just above 0.5) inside the target box, sampled uniformly by area.
+- Surface: the marching-cubes surface of the grid at `level` (the run's `meshing.level`, so the
+  mesh scored is the mesh the pipeline makes; unknown = 0.5 is *not* occupied: the iso level is
+  taken just above it) inside the target box, sampled uniformly by area.
   Accuracy = distance of predicted points to the true mesh; completeness = distance of the true
   surface samples to the predicted mesh. Precision / recall are the shares within `threshold_m`
   (default THRESHOLD_CELLS = 3 cells, 0.3 m at 0.1 m: the sample logs' sonar spreads a surface
@@ -43,7 +44,7 @@ REPORT_FORMAT = "hfrecon-eval/1"
 THRESHOLD_CELLS = 3.0  # headline F-score distance, in cells (see the module docstring)
 FSCORE_AT_M = (0.1, 0.2, 0.3, 0.5)  # extra overall F-score thresholds reported, m
 BAND_CELLS = 1.0  # true surface band half-width, in cells
-LEVEL = 0.5  # iso level / occupancy decision; values equal to it (unknown) count as free
+LEVEL = 0.5  # iso level when the run's config names none; values equal to it count as free
 UNKNOWN_EPS = 1e-6  # |P - 0.5| below this is "unknown" in the Hilbert-map fallback
 METHOD_ORDER = ("hilbert", "prior", "mirror", "fused", "octomap")
 METHOD_LABELS = {
@@ -585,8 +586,10 @@ def evaluate_run(
     *,
     octomap: bool = False,
     threshold_m: float | None = None,
+    level: float | None = None,
 ) -> Evaluation:
-    """Load a run folder and its truth, ray-cast the log for the observed cells, score all."""
+    """Load a run folder and its truth, ray-cast the log for the observed cells, score all
+    (surfaces and occupied cells at `level`, default the run's `meshing.level`)."""
     run = load_run(run_dir)
     truth = Truth.load(Path(truth_path) if truth_path else default_truth_path(run))
     cfg = run_config(run)
@@ -602,7 +605,8 @@ def evaluate_run(
             add_octomap(run, _limited(log_frames(log, cfg), cfg.max_frames), cfg)
     elif octomap:
         raise InputError(f"--octomap needs the run's log, but {log} is not there")
-    ev = evaluate_grids(run, truth, observed=observed, threshold_m=threshold_m)
+    level = float(level) if level is not None else float(cfg.meshing.level)
+    ev = evaluate_grids(run, truth, observed=observed, threshold_m=threshold_m, level=level)
     ev.report["run"]["truth"] = str(truth_path or default_truth_path(run))
     return ev
 
@@ -675,7 +679,7 @@ def report_markdown(report: dict[str, Any]) -> str:
         f"# Evaluation of `{report['run']['stem']}`",
         "",
         f"F-score threshold {s['threshold_m']:.3f} m; surface band +-{s['band_m']:.3f} m; "
-        f"iso level {s['level']} (0.5 = unknown counts as free); observed cells from "
+        f"iso level {s['level']} (0.5 = unknown is never occupied); observed cells from "
         f"{s['observed_from']}; {c['occluded_cells']} of {c['target_cells']} target cells "
         f"occluded; {c['seen_points']} of {c['surface_points']} true surface samples seen.",
         "",

@@ -15,8 +15,10 @@ mkdir -p "$out"
 for log in $logs; do
   for preset in $presets; do
     run="$out/$log-$preset"
-    python3 -m hfrecon process "sample_logs/$log.mcap" --pipeline pipelines/default.toml \
-      --pipeline "sample_logs/$log.target.toml" --pipeline "pipelines/$preset.toml" \
+    args=(--pipeline pipelines/default.toml --pipeline "sample_logs/$log.target.toml")
+    # default.toml restates every default, the target too: it must not come after the target
+    if [ "$preset" != default ]; then args+=(--pipeline "pipelines/$preset.toml"); fi
+    python3 -m hfrecon process "sample_logs/$log.mcap" "${args[@]}" \
       --no-rerun --no-mcap --every 1000000 --out "$run" --force >/dev/null
     python3 -m hfrecon evaluate "$run" >/dev/null
     # keep the reports and plots, not the grids (tens of MB)

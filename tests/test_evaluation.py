@@ -231,3 +231,15 @@ def test_check_floors_fails_below_floor_above_ceiling_and_when_missing():
     assert E.check_floors(
         {"side-pass": report}, {"side-pass": {"min": {"fused.surface.fscore": 0.6}}}
     )[0][3]
+
+
+def test_surfaces_are_scored_at_the_runs_meshing_level(tmp_path):
+    d = _synth_run(tmp_path)
+    summary = json.loads((d / "synth.summary.json").read_text())
+    summary["config"] = {"meshing": {"level": 0.85}}
+    (d / "synth.summary.json").write_text(json.dumps(summary))
+    ev = E.evaluate_run(d)
+    assert ev.report["settings"]["level"] == 0.85
+    # the solid prior grid is 0.9 inside: still a surface at 0.85; the 0.8 Hilbert cells are not
+    assert ev.report["methods"]["prior"]["surface"]["fscore"] > 0.99
+    assert E.evaluate_run(d, level=0.95).report["methods"]["prior"]["surface"]["mesh_faces"] == 0

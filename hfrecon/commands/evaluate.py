@@ -71,6 +71,9 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(
             None, "--threshold", help="F-score distance in m (default 3 cells)."
         ),
+        level: float = typer.Option(
+            None, "--level", help="Iso level of the surfaces (default: the run's meshing.level)."
+        ),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG plots."),
     ) -> None:
         """Score occupancy (ROC-AUC, F1), surface (Chamfer, F-score seen/unseen) and occluded
@@ -85,7 +88,7 @@ def register(app: typer.Typer) -> None:
         for run_dir in runs:
             ev = evaluation.evaluate_run(
                 run_dir, _truth_for(run_dir, truth), octomap=octomap,
-                threshold_m=threshold,
+                threshold_m=threshold, level=level,
             )  # fmt: skip
             target = (out / run_dir.name if several else out) if out else None
             written = evaluation.write_outputs(ev, target, plots=plots)
