@@ -343,7 +343,8 @@ def surface_metrics(mesh: Mesh, index: TruthIndex, tau: float, spacing: float) -
     pred = sample_surface(mesh, spacing)
     acc_d = index.target_dist(pred)
     if len(pred) and len(truth.seabed.faces):
-        on_seabed = (index.seabed_dist(pred) <= tau) & (index.seabed_dist(pred) < acc_d)
+        d_seabed = index.seabed_dist(pred)
+        on_seabed = (d_seabed <= tau) & (d_seabed < acc_d)
         pred, acc_d = pred[~on_seabed], acc_d[~on_seabed]
     comp_d = MeshDistance(mesh)(truth.surface_points)
     if len(pred):
