@@ -163,10 +163,10 @@ class FusionConfig(Section):
         ["hilbert", "prior"], description="Experts fused inside the target box."
     )
     prior_resolution: float = Field(
-        0.4,
+        0.8,
         gt=0,
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
-        "the flow costs ~1 ms a cell.",
+        "the flow costs ~2.5 ms a cell.",
     )
 
 
