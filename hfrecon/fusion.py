@@ -70,8 +70,8 @@ def fuse(
     """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
     not run yet) are left out rather than guessed."""
-    fused = grids["hilbert"].astype(np.float32, copy=True)
+    fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
     present = {name: grids[name][target_mask] for name in experts if name in grids}
     if present:
-        fused[target_mask] = rule(present).astype(np.float32)
-    return np.clip(fused, 0.0, 1.0)
+        fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
+    return fused
