@@ -37,7 +37,21 @@ def poe(experts: dict[str, np.ndarray]) -> np.ndarray:
     return occ / (occ + free)
 
 
-RULES: dict[str, Rule] = {"product": product, "poe": poe}
+def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
+    """Observations first, the shape prior as a mask (issue 9): the observation experts (Hilbert
+    map, mirror expert; 0.5 = no information) are combined by `poe`, so the mirror can fill the
+    unseen side, and the result is multiplied by the prior's P_g as in the seed's product, which
+    removes what lies outside the predicted shape. Without a mirror it is the seed's product,
+    without a prior `poe`. Best F-score and ROC-AUC on both sample logs (see issue-9 note)."""
+    observed = {k: v for k, v in experts.items() if k != "prior"}
+    out = poe(observed) if observed else None
+    if "prior" in experts:
+        p = experts["prior"].astype(np.float64)
+        out = p if out is None else out * p
+    return out
+
+
+RULES: dict[str, Rule] = {"product": product, "poe": poe, "poe_x_prior": poe_x_prior}
 
 
 def get_rule(name: str) -> Rule:

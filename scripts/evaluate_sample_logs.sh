@@ -3,7 +3,7 @@
 # `hfrecon evaluate` (JSON, Markdown tables, PNG plots). One command:
 #   scripts/evaluate_sample_logs.sh [OUT_DIR]      (default docs/evaluation; ~15 min on 2 cores)
 #   LOGS="side_pass" PRESETS="default mirror" scripts/evaluate_sample_logs.sh
-# Presets: default = Hilbert x prior (seed's product), prior-poe = Hilbert + prior (normalised
+# The default preset's run also scores the OctoMap baseline. Presets: default = Hilbert x prior (seed's product), prior-poe = Hilbert + prior (normalised
 # product of experts), mirror = Hilbert + mirror, mirror-prior = all three.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,7 +20,9 @@ for log in $logs; do
     if [ "$preset" != default ]; then args+=(--pipeline "pipelines/$preset.toml"); fi
     python3 -m hfrecon process "sample_logs/$log.mcap" "${args[@]}" \
       --no-rerun --no-mcap --every 1000000 --out "$run" --force >/dev/null
-    python3 -m hfrecon evaluate "$run" >/dev/null
+    # the OctoMap baseline once per log (it does not depend on the preset)
+    octo=(); if [ "$preset" = default ]; then octo=(--octomap); fi
+    python3 -m hfrecon evaluate "$run" "${octo[@]}" >/dev/null
     # keep the reports and plots, not the grids (tens of MB)
     rm -f "$run"/*.fused.npz "$run"/*.fused.ply
     echo "evaluated $log with $preset"

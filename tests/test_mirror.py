@@ -168,3 +168,20 @@ def test_seabed_clearance_removes_the_phantom_seabed_of_a_rolled_target():
     clipped = mirror.mirror_grid(_Seabed(), spec, target, (0, 1, 0), 0.0, seabed_clearance=0.4)
     assert clipped.max() < 0.501  # only the fake map's Gaussian tail is left
     assert np.all(clipped[z < 0.7] == 0.5)
+
+
+def test_poe_x_prior_rule_combines_observations_then_masks_with_the_prior():
+    from hfrecon.fusion import RULES, poe, product
+
+    h = np.array([0.5, 0.9, 0.2, 0.5])
+    m = np.array([0.8, 0.5, 0.8, 0.5])
+    g = np.array([0.5, 0.5, 1.0, 0.2])
+    rule = RULES["poe_x_prior"]
+    got = rule({"hilbert": h, "mirror": m, "prior": g})
+    lo = np.log(h / (1 - h)) + np.log(m / (1 - m))
+    np.testing.assert_allclose(got, g / (1 + np.exp(-lo)), rtol=1e-9)
+    np.testing.assert_allclose(got[0], 0.4)  # unknown Hilbert: the mirror's 0.8, times P_g 0.5
+    hp = {"hilbert": h, "prior": g}
+    np.testing.assert_allclose(rule(hp), product(hp))  # no mirror: the seed's product
+    hm = {"hilbert": h, "mirror": m}
+    np.testing.assert_allclose(rule(hm), poe(hm))  # no prior: poe
