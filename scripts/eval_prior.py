@@ -11,8 +11,10 @@ shape, conditioned on the half view; next to it a Gaussian KDE of the half view 
 bandwidth chosen on `train`. Completion: Chamfer and F / precision / recall at 0.01 and 0.02 of
 the bbox diagonal against the full shape, for the partial input, partial + mirror, the prior's
 decoded samples, and partial + prior samples where the input has none (farther than 0.02 diag
-from every input point). Recall on the UNSEEN truth points, split into wing-like (|y| > 0.08)
-and body (|y| <= 0.08) parts and by side, says where the mirror or the prior wins.
+from every input point; from the first 1024 and from all `--samples` samples; "dense": only
+samples in the denser half by their own log-density). Recall on the UNSEEN truth points,
+split into wing-like (|y| > 0.08) and body (|y| <= 0.08) parts and by side, says where the
+mirror or the prior wins.
 """
 
 from __future__ import annotations
@@ -56,9 +58,10 @@ def nll_unit(model, norm, z, q_unit):
 
 
 def samples_unit(model, norm, z, n, temperature, seed=0):
-    """n decoded samples (dopri5) in the unit frame."""
+    """n decoded samples (dopri5) in the unit frame and their model log-density (n,)."""
     w = temperature * torch.randn((n, 3), generator=torch.Generator().manual_seed(seed))
-    return norm.to_unit(decode(model, z, w)[0].double().numpy())
+    x, lp = decode(model, z, w)
+    return norm.to_unit(x.double().numpy()), lp.double().numpy()
 
 
 def unseen_recall(pred, truth, seen, thr):
@@ -82,7 +85,13 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=8192)
     ap.add_argument("--temperatures", default="1.0,0.8")
     ap.add_argument("--out", default="work/prior/eval.json")
+    ap.add_argument("--only", default="", help="Comma-separated val indices (a shard).")
+    ap.add_argument("--merge", nargs="*", default=None, help="Merge shard JSONs and print.")
     args = ap.parse_args()
+    if args.merge:
+        parts = [json.loads(Path(f).read_text()) for f in args.merge]
+        result = {**parts[0], "per_shape": [r for p in parts for r in p["per_shape"]]}
+        return summarise(result, args.out)
     torch.set_num_threads(1)
     t0 = time.time()
     model, norm, blob = load_weights(args.weights)
@@ -99,7 +108,7 @@ def main() -> None:
 
     # KDE bandwidth on train: half view -> full-shape subsample
     pairs = []
-    for s in range(len(train)):
+    for s in range(0, len(train), 3):  # every third train shape: the bandwidth is smooth in h
         q = train.points[s, rng.choice(train.points.shape[1], args.nll_points, replace=False)]
         pairs.append((train.points[s, train.views[s, 0]].astype(np.float64), q.astype(np.float64)))
     cands = np.geomspace(0.002, 0.08, 12)
@@ -107,7 +116,8 @@ def main() -> None:
 
     temps = [float(t) for t in args.temperatures.split(",")]
     rows = []
-    for s in range(len(val)):
+    only = [int(i) for i in args.only.split(",")] if args.only else range(len(val))
+    for s in only:
         truth = val.points[s].astype(np.float64)
         seen = val.views[s, 0]
         part = truth[seen]
@@ -122,9 +132,6 @@ def main() -> None:
             "seen_share": float(seen.mean()),
             "nll_prior_half": nll_unit(model, norm, z, q),
             "nll_prior_full_input": nll_unit(model, norm, z_full, q),
-            "nll_prior_half_2048pts": nll_unit(
-                model, norm, encode(model, norm, part, 2048, mirror), q
-            ),
             "nll_prior_half_nomirror": nll_unit(
                 model, norm, encode(model, norm, part, enc_n, False), q
             ),
@@ -133,10 +140,14 @@ def main() -> None:
         }
         cands_pred = {"partial": part, "partial+mirror": np.concatenate([part, mirror_y(part)])}
         for T in temps:
-            x = samples_unit(model, norm, z, args.samples, T)
-            fill = x[nn_dist(x, part) > 0.02 * diag]
+            x, lp = samples_unit(model, norm, z, args.samples, T)
             cands_pred[f"prior@T{T:g}"] = x
-            cands_pred[f"partial+prior@T{T:g}"] = np.concatenate([part, fill])
+            for n in sorted({1024, args.samples}):
+                xs, far = x[:n], nn_dist(x[:n], part) > 0.02 * diag
+                cands_pred[f"partial+prior@T{T:g}/n{n}"] = np.concatenate([part, xs[far]])
+                # only the denser half of the samples: the prior's confident parts
+                dense = far & (lp[:n] >= np.median(lp[:n]))
+                cands_pred[f"partial+prior@T{T:g}/n{n}/dense"] = np.concatenate([part, xs[dense]])
         for name, pred in cands_pred.items():
             for k, v in completion_scores(pred, truth).items():
                 row[f"{name}/{k}"] = v
@@ -147,50 +158,55 @@ def main() -> None:
             f"{row['name']}: nll prior {row['nll_prior_half']:.3f} kde {row['nll_kde_half']:.3f}"
             f"  F@0.02 partial {row['partial/f@0.02']:.3f} mirror "
             f"{row['partial+mirror/f@0.02']:.3f} prior {row[f'prior@T{temps[0]:g}/f@0.02']:.3f}"
-            f" partial+prior {row[f'partial+prior@T{temps[0]:g}/f@0.02']:.3f}",
+            f" partial+prior {row[f'partial+prior@T{temps[0]:g}/n1024/f@0.02']:.3f}",
             flush=True,
         )
-    keys = [k for k in rows[0] if k != "name"]
-    mean = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
     result = {
         "weights": args.weights,
         "kde_bandwidth": h,
         "kde_bandwidth_scores": h_scores,
         "nll_points_per_shape": args.nll_points,
         "samples": args.samples,
-        "mean": mean,
         "per_shape": rows,
         "wall_s": time.time() - t0,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1))
+    summarise(result, args.out)
+
+
+def summarise(result: dict, out: str) -> None:
+    """Mean over shapes, written to `out` (JSON) and printed as the model card's table."""
+    rows, h = result["per_shape"], result["kde_bandwidth"]
+    keys = [k for k in rows[0] if k != "name"]
+    mean = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
+    result["mean"] = mean
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(result, indent=1))
     print(f"\nval mean over {len(rows)} shapes (unit-length frame; KDE bandwidth {h:.4f}):")
     print(
         f"  NLL/point: prior|half {mean['nll_prior_half']:.3f}  prior|full "
         f"{mean['nll_prior_full_input']:.3f}  prior|other shape "
         f"{mean['nll_prior_other_shape']:.3f}  KDE(half) {mean['nll_kde_half']:.3f}"
     )
+    if "nll_prior_half_nomirror" in mean:
+        print(f"  half without mirror {mean['nll_prior_half_nomirror']:.3f}")
     print(
-        f"  encoder input variants: half with 2048 points {mean['nll_prior_half_2048pts']:.3f}"
-        f", half without mirror {mean['nll_prior_half_nomirror']:.3f}"
-    )
-    print(
-        f"  {'input':<22}{'CD':>8}{'F@.01':>8}{'F@.02':>8}{'P@.02':>8}{'R@.02':>8}"
+        f"  {'input':<34}{'CD':>8}{'F@.01':>8}{'F@.02':>8}{'P@.02':>8}{'R@.02':>8}"
         f"{'Ru wingS':>9}{'Ru wingP':>9}{'Ru body':>9}"
     )
-    for name in cands_pred:
+    names = sorted(
+        {k.split("/chamfer")[0] for k in keys if k.endswith("/chamfer")}, key=lambda n: (len(n), n)
+    )
+    for name in names:
 
         def g(k, name=name):
             return mean[f"{name}/{k}"]
 
         print(
-            f"  {name:<22}{g('chamfer'):8.4f}{g('f@0.01'):8.3f}{g('f@0.02'):8.3f}"
+            f"  {name:<34}{g('chamfer'):8.4f}{g('f@0.01'):8.3f}{g('f@0.02'):8.3f}"
             f"{g('precision@0.02'):8.3f}{g('recall@0.02'):8.3f}"
             f"{g('recall@0.02/unseen_wing_starboard'):9.3f}"
             f"{g('recall@0.02/unseen_wing_port'):9.3f}{g('recall@0.02/unseen_body'):9.3f}"
         )
-    print(f"  ({time.time() - t0:.0f} s)")
 
 
 if __name__ == "__main__":
