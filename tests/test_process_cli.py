@@ -210,3 +210,14 @@ def test_sigkill_leaves_only_partial_files_besides_complete_ones(log, tmp_path):
     finals = [p.name for p in out.iterdir() if not p.name.endswith(".partial")]
     assert finals == ["long.config.toml"]
     assert {p.name for p in out.glob("*.partial")} <= {"long.rrd.partial", "long.mcap.partial"}
+
+
+def test_max_frames_and_every_flags(log, tmp_path):
+    out = tmp_path / "short"
+    args = _args(log, out, "--max-frames", "7", "--every", "3", "--no-rerun", "--no-mcap")
+    assert run([*args, "--set", "prior.enabled=false"]) == 0
+    s = json.loads((out / f"{log[0].stem}.summary.json").read_text())
+    assert s["counts"]["frames"] == 7 and s["config"]["max_frames"] == 7
+    assert s["counts"]["output_frames"] == 4  # frames 0, 3, 6 and the final result
+    assert s["input"]["duration_s"] == pytest.approx(6 * 0.2, abs=1e-6)  # 5 Hz: 7 frames' span
+    assert sorted(s["outputs"]) == ["config", "npz", "ply"]
