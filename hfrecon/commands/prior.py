@@ -184,7 +184,9 @@ def complete_cmd(
         None, "--length", help="Target length in metres (default: x extent of truth or cloud)."
     ),
     n: int = typer.Option(8192, "-n", "--samples", min=1, help="Completion samples."),
-    temperature: float = typer.Option(1.0, "--temperature", min=1e-6, help="Sample std."),
+    temperature: float = typer.Option(
+        0.8, "--temperature", min=1e-6, help="Sample std (0.8 measured sharper than 1)."
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of the samples."),
 ) -> None:
     """Complete a partial cloud with the shape prior; writes the cloud and a PNG.
