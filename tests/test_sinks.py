@@ -67,6 +67,13 @@ def test_rerun_sink_writes_the_entity_tree(tmp_path):
     }
     assert want <= ents
     assert frames == set(range(N))
+    from rerun.chunk import RrdReader
+
+    blueprint = RrdReader(path).blueprints()
+    assert len(blueprint) == 1  # the default layout travels with the recording
+    lines = str(RrdReader(path).store(store=blueprint[0]).summary()).splitlines()
+    views = [ln.split()[0] for ln in lines if ln.startswith("/view/") and "ViewContents" not in ln]
+    assert len(views) == 2  # the 3D view and the timings time series
 
 
 def test_rerun_sink_abort_removes_the_partial(tmp_path):
