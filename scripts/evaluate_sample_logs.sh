@@ -23,8 +23,10 @@ for log in $logs; do
     # the OctoMap baseline once per log (it does not depend on the preset)
     octo=(); if [ "$preset" = default ]; then octo=(--octomap); fi
     python3 -m hfrecon evaluate "$run" "${octo[@]}" >/dev/null
-    # keep the reports and plots, not the grids (tens of MB)
-    rm -f "$run"/*.fused.npz "$run"/*.fused.ply
+    # keep the reports and plots, not the grids (tens of MB) nor machine-specific summaries;
+    # the slices only for the default and the hybrid preset (~0.3 MB each)
+    rm -f "$run"/*.fused.npz "$run"/*.fused.ply "$run"/*.summary.json "$run"/*.config.toml
+    case "$preset" in default | hybrid) ;; *) rm -f "$run"/*.slices.png ;; esac
     echo "evaluated $log with $preset"
   done
 done
@@ -36,7 +38,18 @@ out = Path(sys.argv[1])
 lines = ["# Evaluation of the sample logs", "",
          "Regenerate: `scripts/evaluate_sample_logs.sh`. One block per log and preset; the",
          "Hilbert-only row is the same map in every preset of a log.", ""]
-for path in sorted(out.glob("*/*.eval.json")):
+reports = sorted(out.glob("*/*.eval.json"))
+lines += ["| run | fused F | F seen | F unseen | recall seen | recall unseen | ROC-AUC | "
+          "occluded FP |", "|---|---|---|---|---|---|---|---|"]
+for path in reports:
+    m = json.loads(path.read_text())["methods"]["fused"]
+    s = m["surface"]
+    cells = [s["fscore"], s["seen"]["fscore"], s["unseen"]["fscore"], s["seen"]["recall"],
+             s["unseen"]["recall"], m["occupancy"]["roc_auc"]]
+    lines.append(f"| {path.parent.name} | " + " | ".join(f"{v:.3f}" for v in cells)
+                 + f" | {m['occluded']['fp_cells']} |")
+lines.append("")
+for path in reports:
     report = json.loads(path.read_text())
     s = report["settings"]
     lines += [f"## {path.parent.name}", "",
@@ -44,6 +57,9 @@ for path in sorted(out.glob("*/*.eval.json")):
               "", markdown_table(report), "",
               f"![ROC]({path.parent.name}/{path.name[:-len('.eval.json')]}.roc.png) "
               f"![F-score]({path.parent.name}/{path.name[:-len('.eval.json')]}.fscore.png)", ""]
+    slices = path.with_name(path.name[: -len(".eval.json")] + ".slices.png")
+    if slices.exists():
+        lines += [f"![slices]({path.parent.name}/{slices.name})", ""]
 (out / "README.md").write_text("\n".join(lines))
 print(f"wrote {out / 'README.md'}")
 PY
