@@ -243,3 +243,13 @@ def test_surfaces_are_scored_at_the_runs_meshing_level(tmp_path):
     # the solid prior grid is 0.9 inside: still a surface at 0.85; the 0.8 Hilbert cells are not
     assert ev.report["methods"]["prior"]["surface"]["fscore"] > 0.99
     assert E.evaluate_run(d, level=0.95).report["methods"]["prior"]["surface"]["mesh_faces"] == 0
+
+
+def test_cli_folder_keys_runs_by_folder_when_stems_repeat(tmp_path, capsys):
+    spec = grid_spec()
+    for name in ("default", "mirror"):  # one log, two presets: same stem, two folders
+        write_run(tmp_path / "runs" / name, {"hilbert": solid_grid(spec)}, stem="side_pass")
+    assert run(["evaluate", str(tmp_path / "runs"), "--no-plots"]) == 0
+    combined = json.loads((tmp_path / "runs" / "evaluation.json").read_text())
+    assert set(combined) == {"default", "mirror"}
+    assert "default" in capsys.readouterr().out

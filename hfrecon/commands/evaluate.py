@@ -92,7 +92,7 @@ def register(app: typer.Typer) -> None:
             )  # fmt: skip
             target = (out / run_dir.name if several else out) if out else None
             written = evaluation.write_outputs(ev, target, plots=plots)
-            results.append((ev.run.stem, ev.report))
+            results.append((run_dir.name, ev.report))  # folder names stay unique
             if not several:
                 console.print(f"wrote {', '.join(str(p) for p in written)}", highlight=False)
         _print_table(results, several)
