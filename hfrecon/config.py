@@ -116,28 +116,28 @@ class PriorConfig(Section):
         200, ge=1, description="Measured target points needed before the prior first runs."
     )
     regrow_fraction: float = Field(
-        0.25, ge=0, description="Run again when the target cloud grew by this share since."
+        3.0, ge=0, description="Run again when the target cloud grew by this share since."
     )
     encoder_points: int = Field(2048, ge=16, description="Points fed to the encoder (subsampled).")
     mirror_input: bool = Field(
         False, description="Feed the encoder the measured points plus their mirror image."
     )
-    num_samples: int = Field(4096, ge=1, description="Completion samples decoded from the flow.")
-    temperature: float = Field(1.0, gt=0, description="Std of the Gaussian decoded samples.")
+    num_samples: int = Field(512, ge=1, description="Completion samples decoded from the flow.")
+    temperature: float = Field(0.8, gt=0, description="Std of the Gaussian decoded samples.")
     mass: float = Field(
         0.9, gt=0, lt=1, description="Share of the shape's probability mass that P_g >= 0.5 holds."
     )
-    atol: float = Field(1e-5, gt=0, description="ODE solver absolute tolerance.")
-    rtol: float = Field(1e-5, gt=0, description="ODE solver relative tolerance.")
+    atol: float = Field(1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
+    rtol: float = Field(1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
     chunk: int = Field(8192, ge=1, description="Query points per solver call.")
     dtype: Literal["float32", "float64"] = Field(
         "float32", description="Float type of the flow at run time (float64 for conformance)."
     )
     occupancy_tol: float = Field(
-        3e-4, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 1e-3)."
+        1e-3, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 5e-3)."
     )
     calibration_samples: int = Field(
-        2048, ge=16, description="Decoded samples that calibrate the density -> P_g map per latent."
+        512, ge=16, description="Decoded samples that calibrate the density -> P_g map per latent."
     )
     grid_eps: float = Field(
         0.005, gt=0, lt=0.5, description="P_g below which a grid's unevaluated rim stops growing."
@@ -148,7 +148,7 @@ class PriorConfig(Section):
 
 
 class MirrorConfig(Section):
-    enabled: bool = Field(False, description="Add the mirror expert P_m(x) = P_h(M x).")
+    enabled: bool = Field(True, description="Add the mirror expert P_m(x) = P_h(M x).")
     seabed_clearance: float | None = Field(
         0.4,
         ge=0,
@@ -158,12 +158,12 @@ class MirrorConfig(Section):
 
 
 class FusionConfig(Section):
-    rule: str = Field("product", description="Fusion rule (see hfrecon.fusion.RULES).")
+    rule: str = Field("poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES).")
     experts: list[str] = Field(
-        ["hilbert", "prior"], description="Experts fused inside the target box."
+        ["hilbert", "prior", "mirror"], description="Experts fused inside the target box."
     )
     prior_resolution: float = Field(
-        0.8,
+        1.0,
         gt=0,
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
         "the flow costs ~2.5 ms a cell.",

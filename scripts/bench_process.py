@@ -1,7 +1,7 @@
 """Benchmark `hfrecon process` (issue 6): real-time factor and per-stage seconds of pipelines on a
 sample log, every run in this process (so the ratios hold while the machine's load moves).
 
-    nice python3 scripts/bench_process.py    # side pass: hilbert-only, realtime, default
+    nice python3 scripts/bench_process.py    # side pass: hilbert-only, seed, default
     nice python3 scripts/bench_process.py --log sample_logs/tiny.mcap --presets hilbert-only default
     nice python3 scripts/bench_process.py --no-sinks           # the pipeline alone, no .rrd/.mcap
 
@@ -58,7 +58,7 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
-    ap.add_argument("--presets", nargs="+", default=["hilbert-only", "realtime", "default"])
+    ap.add_argument("--presets", nargs="+", default=["hilbert-only", "seed", "default"])
     ap.add_argument("--no-sinks", action="store_true", help="NullSink instead of rrd/mcap/npz.")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:

@@ -3,14 +3,15 @@
 # `hfrecon evaluate` (JSON, Markdown tables, PNG plots). One command:
 #   scripts/evaluate_sample_logs.sh [OUT_DIR]      (default docs/evaluation; ~15 min on 2 cores)
 #   LOGS="side_pass" PRESETS="default mirror" scripts/evaluate_sample_logs.sh
-# The default preset's run also scores the OctoMap baseline. Presets: default = Hilbert x prior (seed's product), prior-poe = Hilbert + prior (normalised
-# product of experts), mirror = Hilbert + mirror, mirror-prior = all three.
+# The default preset's run also scores the OctoMap baseline. Presets: default = all three experts
+# (poe_x_prior), seed = Hilbert x prior (the seed's product), prior-poe = Hilbert + prior (normalised
+# product of experts), mirror = Hilbert + mirror, mirror-prior = all three by plain poe.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MPLBACKEND=Agg
 out=${1:-docs/evaluation}
 logs=${LOGS:-side_pass orbit tiny}
-presets=${PRESETS:-default prior-poe mirror mirror-prior}
+presets=${PRESETS:-default seed prior-poe mirror mirror-prior}
 mkdir -p "$out"
 for log in $logs; do
   for preset in $presets; do
@@ -24,9 +25,9 @@ for log in $logs; do
     octo=(); if [ "$preset" = default ]; then octo=(--octomap); fi
     python3 -m hfrecon evaluate "$run" "${octo[@]}" >/dev/null
     # keep the reports and plots, not the grids (tens of MB) nor machine-specific summaries;
-    # the slices only for the default and the hybrid preset (~0.3 MB each)
+    # the slices only for the default and the seed preset (~0.3 MB each)
     rm -f "$run"/*.fused.npz "$run"/*.fused.ply "$run"/*.summary.json "$run"/*.config.toml
-    case "$preset" in default | hybrid) ;; *) rm -f "$run"/*.slices.png ;; esac
+    case "$preset" in default | seed) ;; *) rm -f "$run"/*.slices.png ;; esac
     echo "evaluated $log with $preset"
   done
 done

@@ -17,6 +17,10 @@ SMALL = TARGET + [
     "workspace.scene_padding=1.0",
     "prior.min_points=50",
     "meshing.min_component_faces=0",
+    # the seed's fusion, so the expected grids are exact products (the default adds the mirror)
+    "mirror.enabled=false",
+    "fusion.rule=product",
+    'fusion.experts=["hilbert", "prior"]',
 ]
 
 
@@ -76,7 +80,8 @@ def test_step_crops_updates_and_outputs_on_the_cadence():
     r = results[8]
     assert set(r.grids) == {"hilbert", "prior", "fused"}
     assert {g.shape for g in r.grids.values()} == {r.grid.shape}
-    assert len(r.mesh.faces) > 0 and r.completion_world.shape == (4096, 3)
+    n = pipe.schedule.num_samples
+    assert len(r.mesh.faces) > 0 and r.completion_world.shape == (n, 3)
 
 
 def test_prior_runs_on_regrowth_and_at_the_end():
@@ -195,7 +200,7 @@ def test_frame_with_no_points_in_range_is_fine():
 
 
 def test_final_result_reuses_the_grids_when_nothing_changed():
-    pipe, prior = _pipe("output.every=1")
+    pipe, prior = _pipe("output.every=1", "prior.regrow_fraction=0.25")
     for f in side_pass(4):
         last = pipe.step(f)
     grids_before = prior.grids

@@ -146,7 +146,8 @@ def test_encode_is_frame_invariant(prior):
 
 
 def test_from_config_float32(weights, latent):
-    prior = ShapePrior.from_config(PriorConfig(weights=str(weights), calibration_samples=256))
+    cfg = PriorConfig(weights=str(weights), calibration_samples=256, atol=1e-5, rtol=1e-5)
+    prior = ShapePrior.from_config(cfg)
     assert next(prior.model.parameters()).dtype == torch.float32
     pts = np.random.default_rng(0).normal(0, 0.4, (20, 3))
     ref = ShapePrior.load(weights, dtype="float64").log_density(latent, pts, TARGET_A)

@@ -127,7 +127,7 @@ def test_mcap_has_the_topics_and_decodes(first_run):
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
-    from hfrecon.io.mcap_sink import TOPICS
+    from hfrecon.io.mcap_sink import OCCUPANCY_TOPIC, TOPICS
 
     counts = {}
     with open(first_run.mcap, "rb") as f:
@@ -138,7 +138,9 @@ def test_mcap_has_the_topics_and_decodes(first_run):
     n = json.loads(first_run.summary.read_text())["counts"]["frames"]
     assert counts["/tf"] == counts["/hfrecon/measurements"] == n
     assert counts["/hfrecon/occupancy/fused"] >= 2 and counts["/hfrecon/mesh"] == 1
-    assert set(counts) <= set(TOPICS.values())
+    grids = {OCCUPANCY_TOPIC.format(g) for g in ("hilbert", "prior", "mirror", "fused")}
+    assert set(counts) <= set(TOPICS.values()) | grids
+    assert counts[OCCUPANCY_TOPIC.format("mirror")] >= 2  # the default fuses the mirror expert
 
 
 def test_same_input_twice_gives_identical_grids(first_run, log, tmp_path):

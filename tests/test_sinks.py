@@ -99,7 +99,7 @@ def _read_mcap(path):
 
 
 def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
-    from hfrecon.io.mcap_sink import TOPICS, McapSink
+    from hfrecon.io.mcap_sink import OCCUPANCY_TOPIC, TOPICS, McapSink
 
     pipe, results = _results()
     path = tmp_path / "run.mcap"
@@ -111,7 +111,9 @@ def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
     sink.finish(final)
     assert os.listdir(tmp_path) == ["run.mcap"]
     topics = _read_mcap(path)
-    assert set(topics) == set(TOPICS.values())
+    grids = {OCCUPANCY_TOPIC.format(name) for name in final.grids}
+    assert "/hfrecon/occupancy/fused" in grids
+    assert set(topics) == set(TOPICS.values()) | grids
     tf = topics["/tf"]
     assert len(tf) == N and tf[0][0] == "foxglove.FrameTransforms"
     t0 = tf[0][1].transforms[0]

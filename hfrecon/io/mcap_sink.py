@@ -2,7 +2,8 @@
 
 - `/tf` FrameTransforms: world -> sonar at each cloud's stamp (the input poses);
 - `/hfrecon/measurements` PointCloud: this frame's cropped points in the world frame;
-- `/hfrecon/occupancy/fused` PointCloud with x, y, z, probability (cells above the threshold);
+- `/hfrecon/occupancy/{hilbert,prior,mirror,fused}` PointCloud with x, y, z, probability (cells
+  above the threshold), one topic per expert grid the run has;
 - `/hfrecon/completion` PointCloud: the prior's completed shape;
 - `/hfrecon/mesh` SceneUpdate: the final fused mesh as a TriangleListPrimitive;
 - `/hfrecon/target` SceneUpdate: the a-priori target box."""
@@ -41,11 +42,11 @@ from hfrecon.types import FrameResult, Mesh
 TOPICS = {
     "tf": "/tf",
     "measurements": "/hfrecon/measurements",
-    "fused": "/hfrecon/occupancy/fused",
     "completion": "/hfrecon/completion",
     "mesh": "/hfrecon/mesh",
     "target": "/hfrecon/target",
 }
+OCCUPANCY_TOPIC = "/hfrecon/occupancy/{}"
 _F32 = PackedElementFieldNumericType.Float32
 
 
@@ -119,9 +120,9 @@ class McapSink:
         ctx = self.ctx
         self.tf = FrameTransformsChannel(TOPICS["tf"], context=ctx)
         self.clouds = {
-            k: PointCloudChannel(TOPICS[k], context=ctx)
-            for k in ("measurements", "fused", "completion")
+            k: PointCloudChannel(TOPICS[k], context=ctx) for k in ("measurements", "completion")
         }
+        self.grids: dict[str, PointCloudChannel] = {}  # one per expert grid, made on first use
         self.scenes = {k: SceneUpdateChannel(TOPICS[k], context=ctx) for k in ("mesh", "target")}
         self._target_logged = False
 
@@ -160,10 +161,13 @@ class McapSink:
         self._target_logged = True
 
     def _log_outputs(self, result: FrameResult, ns: int) -> None:
-        centres, p = self.pick(result.grids["fused"], result.grid)
-        self.clouds["fused"].log(
-            point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
-        )
+        for name, grid in result.grids.items():
+            if name not in self.grids:
+                self.grids[name] = PointCloudChannel(OCCUPANCY_TOPIC.format(name), context=self.ctx)
+            centres, p = self.pick(grid, result.grid)
+            self.grids[name].log(
+                point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
+            )
         if result.completion_world is not None:
             self.clouds["completion"].log(
                 point_cloud(ns, self.world, result.completion_world), log_time=ns
