@@ -171,7 +171,7 @@ class FusionConfig(Section):
 
 
 class MeshConfig(Section):
-    level: float = Field(0.5, gt=0, lt=1, description="Marching-cubes iso level on P(occupied).")
+    level: float = Field(0.6, gt=0, lt=1, description="Marching-cubes iso level on P(occupied).")
     min_component_faces: int = Field(
         20, ge=0, description="Connected components with fewer faces are removed."
     )
