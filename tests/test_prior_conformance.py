@@ -12,13 +12,7 @@ from hfrecon.prior.pointflow import PointFlowModel
 DATA = Path(__file__).parent / "data" / "pointflow"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    # tiny nets: a second thread only adds contention on the shared 2-core CI machine
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 MODELS = {"pf_small": 1, "pf_small_nb2": 2}

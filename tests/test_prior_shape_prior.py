@@ -23,12 +23,7 @@ TARGET_A = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (10.0, 8.0, 4
 TARGET_B = TargetFrame.from_pose((3.0, -2.0, 5.0), (10.0, -5.0, 40.0), (20.0, 16.0, 8.0))
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
