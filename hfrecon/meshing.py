@@ -11,6 +11,7 @@ import numpy as np
 import open3d as o3d
 from skimage.measure import marching_cubes as _skimage_marching_cubes
 
+from hfrecon.config import MeshConfig
 from hfrecon.io.atomic import write_bytes
 from hfrecon.types import GridSpec, Mesh
 
@@ -24,10 +25,11 @@ def empty_mesh() -> Mesh:
 class Mesher:
     """Marching cubes at `level` plus open3d cleaning; `from_config(cfg.meshing)` builds it."""
 
-    level: float = 0.5
-    min_component_faces: int = 20
-    smooth_iterations: int = 0
-    decimate_faces: int = 0
+    # defaults come from the config tree, the one place they live
+    level: float = MeshConfig.model_fields["level"].default
+    min_component_faces: int = MeshConfig.model_fields["min_component_faces"].default
+    smooth_iterations: int = MeshConfig.model_fields["smooth_iterations"].default
+    decimate_faces: int = MeshConfig.model_fields["decimate_faces"].default
 
     @classmethod
     def from_config(cls, cfg) -> Mesher:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hfrecon import fusion
+from hfrecon.config import FusionConfig, PriorConfig
 from hfrecon.errors import InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
@@ -26,13 +27,15 @@ UNKNOWN = 0.5  # an expert's value where it knows nothing
 class PriorSchedule:
     """When and how the shape prior runs (from PriorConfig)."""
 
-    min_points: int = 200
-    regrow_fraction: float = 0.25
-    encoder_points: int = 2048
-    num_samples: int = 4096
-    temperature: float = 1.0
-    mirror_input: bool = False
-    grid_resolution: float = 0.4  # P_g is evaluated this coarse, then interpolated
+    # defaults come from the config tree, the one place they live
+    min_points: int = PriorConfig.model_fields["min_points"].default
+    regrow_fraction: float = PriorConfig.model_fields["regrow_fraction"].default
+    encoder_points: int = PriorConfig.model_fields["encoder_points"].default
+    num_samples: int = PriorConfig.model_fields["num_samples"].default
+    temperature: float = PriorConfig.model_fields["temperature"].default
+    mirror_input: bool = PriorConfig.model_fields["mirror_input"].default
+    # P_g is evaluated this coarse, then interpolated
+    grid_resolution: float = FusionConfig.model_fields["prior_resolution"].default
 
     def due(self, n_now: int, n_last: int | None) -> bool:
         """True when the target cloud is big enough and grew enough since the last run."""

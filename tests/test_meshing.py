@@ -15,7 +15,7 @@ def _ball_grid(origin=(-1.0, -1.0, -1.0), res=0.05, n=41, r=0.5):
 
 def test_sphere_mesh_is_closed_outward_and_in_world_coordinates():
     grid, spec, centre = _ball_grid(origin=(10.0, -4.0, 2.0))
-    mesh = Mesher(min_component_faces=20)(grid, spec)
+    mesh = Mesher(level=0.5, min_component_faces=20)(grid, spec)  # the ball has P = 0.5 at r
     radii = np.linalg.norm(mesh.vertices - centre, axis=1)
     assert radii.min() > 0.47 and radii.max() < 0.53
     tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)

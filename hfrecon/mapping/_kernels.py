@@ -168,17 +168,7 @@ def _quad_d(d0, d1, d2, M, cutoff2):
 @njit(cache=True, inline="always")
 def _quad(x, cx, cy, cz, s, M, cutoff2):
     """d^T M d for the anchor of cell c, or -1 beyond the (Euclidean) cut-off radius."""
-    d0 = x[0] - (cx + 0.5) * s
-    d1 = x[1] - (cy + 0.5) * s
-    d2 = x[2] - (cz + 0.5) * s
-    if d0 * d0 + d1 * d1 + d2 * d2 > cutoff2:
-        return -1.0
-    return (
-        M[0, 0] * d0 * d0
-        + M[1, 1] * d1 * d1
-        + M[2, 2] * d2 * d2
-        + 2.0 * (M[0, 1] * d0 * d1 + M[0, 2] * d0 * d2 + M[1, 2] * d1 * d2)
-    )
+    return _quad_d(x[0] - (cx + 0.5) * s, x[1] - (cy + 0.5) * s, x[2] - (cz + 0.5) * s, M, cutoff2)
 
 
 @njit(cache=True, inline="always")
