@@ -6,8 +6,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
+from hfrecon.errors import InputError
 from hfrecon.geometry import invert, make_T
-from hfrecon.io.tf import StampedTransform, Status, TransformBuffer, quat_matrix, slerp
+from hfrecon.io.tf import (
+    StampedTransform,
+    Status,
+    TfCycleError,
+    TransformBuffer,
+    quat_matrix,
+    slerp,
+)
 
 S = 1_000_000_000
 
@@ -99,11 +107,57 @@ def test_out_of_order_and_repeated_samples():
     np.testing.assert_allclose(b.lookup("map", "base_link", 3 * S // 2)[:3, 3], [1.5, 0, 0])
 
 
-def test_zero_quaternion_is_identity_and_quaternions_are_normalised():
+def test_quaternions_are_normalised_and_non_poses_are_refused():
     b = TransformBuffer()
-    b.add(StampedTransform(0, "a", "b", (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 0.0)), static=True)
-    b.add(StampedTransform(0, "b", "c", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0)), static=True)
+    assert b.add(StampedTransform(0, "a", "b", (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 3.0)), static=True)
+    assert b.add(StampedTransform(0, "b", "c", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0)), static=True)
     np.testing.assert_array_equal(b.lookup("a", "c", 123), make_T(np.eye(3), [1, 2, 3]))
+    nan, inf = float("nan"), float("inf")
+    for t, q in [
+        ((nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+        ((0.0, inf, 0.0), (0.0, 0.0, 0.0, 1.0)),
+        ((0.0, 0.0, 0.0), (nan, 0.0, 0.0, 1.0)),
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)),  # zero norm: no rotation at all
+        ((0.0, 0.0, 0.0), (1e300, 1e300, 0.0, 0.0)),  # its norm overflows
+    ]:
+        assert not b.add(StampedTransform(5, "c", "d", t, q))
+        assert not b.add(StampedTransform(5, "a", "b", t, q), static=True)
+    assert b.parent("d") is None  # nothing of a refused sample is kept
+    np.testing.assert_array_equal(b.lookup("a", "c", 123), make_T(np.eye(3), [1, 2, 3]))
+
+
+@pytest.mark.parametrize(
+    "edges, cycle",
+    [
+        ([("map", "odom"), ("odom", "base_link"), ("base_link", "map")],
+         "map -> odom -> base_link -> map"),
+        ([("map", "base_link"), ("base_link", "map")], "map -> base_link -> map"),
+        ([("a", "a")], "a -> a"),
+        # re-parenting base_link under its own child
+        ([("map", "base_link"), ("base_link", "sonar"), ("sonar", "base_link")],
+         "base_link -> sonar -> base_link"),
+    ],
+)  # fmt: skip
+def test_an_edge_that_closes_a_cycle_is_named(edges, cycle):
+    b = TransformBuffer()
+    for parent, child in edges[:-1]:
+        b.add(tf(0, parent, child, np.eye(4)))
+    with pytest.raises(TfCycleError, match=f"^TF cycle: {cycle}$") as e:
+        b.add(tf(0, *edges[-1], np.eye(4)))
+    assert e.value.cycle == cycle.split(" -> ")
+    assert isinstance(e.value, InputError)
+
+
+def test_world_frame_rules():
+    b = TransformBuffer()
+    b.add(tf(0, "base_link", "sonar", np.eye(4)), static=True)
+    assert b.world_frame("sonar", moving=True) is None  # the vehicle: its /tf is not there yet
+    assert b.world_frame("sonar", moving=False) == "base_link"
+    assert b.world_frame("map", moving=True) is None  # unknown frame
+    b.add(tf(0, "map", "base_link", np.eye(4)))
+    assert b.world_frame("sonar", moving=True) == "map"
+    assert b.world_frame("map", moving=True) == "map"  # a cloud in the world itself
+    assert b.world_frame("base_link", moving=True) == "map"
 
 
 def test_static_edges_answer_any_stamp_and_static_root():

@@ -1,4 +1,4 @@
-"""`hfrecon info LOG.mcap`: topics, time span, detected sources and the TF tree of a log."""
+"""`hfrecon info LOG`: topics, time span, detected sources and the TF tree of a log."""
 
 from __future__ import annotations
 
@@ -21,7 +21,9 @@ def register(app: typer.Typer) -> None:
 
     @app.command("info")
     def info(
-        log: Path = typer.Argument(..., help="Log (MCAP) to describe."),
+        log: Path = typer.Argument(
+            ..., help="Log to describe: .mcap, ROS 2 bag folder (metadata.yaml) or ROS 1 .bag."
+        ),
         points_topic: str | None = PointsTopicOpt,
         pose_topic: str | None = PoseTopicOpt,
         fixed_frame: str | None = FixedFrameOpt,
@@ -103,6 +105,9 @@ def _rows(s) -> list[tuple[str, str]]:
         ("points source", c.points_topic),
         ("sensor frame", s.sensor_frame or "-"),
         ("pose source", pose),
-        ("fixed frame", s.fixed_frame or "- (no transform reaches the sensor frame)"),
+        (
+            "fixed frame",
+            s.fixed_frame or f"- ({s.cycle or 'no transform reaches the sensor frame'})",
+        ),
     ]
     return rows

@@ -47,10 +47,6 @@ class CdrReader:
         self.bo = "<" if buf[1] == 1 else ">"
         self._u32, self._stamp, self._d3, self._d7 = _STRUCTS[self.bo]
 
-    def align(self, n: int) -> None:
-        """Skip padding so the next value starts at a multiple of n (relative to the payload)."""
-        self.pos += (4 - self.pos) % n
-
     def u8(self) -> int:
         """One uint8/bool."""
         v = self.buf[self.pos]

@@ -7,9 +7,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hfrecon.errors import InputError
-from hfrecon.io.mcap_log import McapLog, Stop, TopicInfo
+from hfrecon.io.mcap_log import Stop, TopicInfo, open_log
 from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
 from hfrecon.io.sources import SourceChoice, choose_sources, is_static_topic
+from hfrecon.io.tf import StampedTransform, TfCycleError, TransformBuffer
 
 
 @dataclass
@@ -28,6 +29,7 @@ class LogSummary:
     fixed_frame: str | None
     stop: Stop | None
     notes: list[str] = field(default_factory=list)
+    cycle: str | None = None  # the TF cycle that makes the log unusable, named
 
     @property
     def duration_s(self) -> float:
@@ -51,8 +53,9 @@ def summarise_log(
     pose_topic: str | None = None,
     fixed_frame: str | None = None,
 ) -> LogSummary:
-    """Scan the whole log once: per-topic counts and spans, TF edges, first cloud frame."""
-    log = McapLog(path)
+    """Scan the whole log once: per-topic counts and spans, TF edges, first cloud frame, and
+    the fixed frame `process` would pick (the same rule on the same tree: `world_frame`)."""
+    log = open_log(path)
     try:
         choice, choice_error = choose_sources(log.topics, points_topic, pose_topic), None
     except InputError as e:
@@ -61,51 +64,91 @@ def summarise_log(
         choice, choice_error = None, str(e)  # ambiguous or missing: info still shows the log
     counts = {t: TopicInfo(i.topic, i.schema, i.schema_encoding, i.message_encoding, 0)
               for t, i in log.topics.items()}  # fmt: skip
-    edges: dict[str, tuple[str, bool]] = {}
-    sensor_frame = pose_frame = None
+    codecs = {t: codec_for(i.schema, i.message_encoding) for t, i in log.topics.items()}
+    tree = _Tree(choice)
     notes: list[str] = []
-    for schema, channel, msg in log.messages(None):
-        info = counts[channel.topic]
+    for topic, t, data in log.messages(None):
+        info = counts[topic]
         info.count += 1
-        t = msg.log_time
         info.first_ns = t if info.first_ns is None else min(info.first_ns, t)
         info.last_ns = t if info.last_ns is None else max(info.last_ns, t)
-        codec = codec_for(schema.name) if schema else None
-        if codec is None or codec.encoding != channel.message_encoding:
+        codec = codecs[topic]
+        if codec is None or codec.encoding != info.message_encoding:
             continue
-        chosen = choice is None or channel.topic in choice.topics
         try:
-            if codec.kind == TF:
-                for tf in codec.decode(msg.data):
-                    edges[tf.child] = (tf.parent, is_static_topic(channel.topic))
-            elif codec.kind == CLOUD and sensor_frame is None and chosen:
-                sensor_frame = codec.decode(msg.data).frame_id
-            elif codec.kind == POSE and pose_frame is None and chosen:
-                pose_frame = codec.decode(msg.data).parent
+            tree.message(codec.kind, topic, codec.decode(data))
         except (InputError, ValueError) as e:
-            notes.append(f"malformed message on {channel.topic}: {e}")
-    tf_edges = sorted((p, c, s) for c, (p, s) in edges.items())
-    if fixed_frame is None and choice is not None and sensor_frame is not None:
-        fixed_frame = _root(edges, pose_frame if choice.pose_mode == "topic" else sensor_frame)
+            notes.append(f"malformed message on {topic}: {e}")
+    if tree.cycle:
+        notes.insert(0, tree.cycle)
+    if tree.bad_poses:
+        notes.append(f"{tree.bad_poses} pose sample(s) with NaN/inf values or a zero quaternion")
+    if log.bad_chunks:
+        notes.append(f"{log.bad_chunks} damaged MCAP chunk(s) skipped ({log.bad_chunk_reason})")
+    if fixed_frame is None and choice is not None and not tree.cycle:
+        fixed_frame = tree.fixed_frame()
     return LogSummary(
         path=log.path,
         size=log.size,
         topics=sorted(counts.values(), key=lambda i: i.topic),
         start_ns=log.start_ns,
         end_ns=log.end_ns,
-        tf_edges=tf_edges,
+        tf_edges=sorted((p, c, s) for c, (p, s) in tree.edges.items()),
         choice=choice,
         choice_error=choice_error,
-        sensor_frame=sensor_frame,
+        sensor_frame=tree.sensor_frame,
         fixed_frame=fixed_frame,
         stop=log.stop,
         notes=notes[:5],
+        cycle=tree.cycle,
     )
 
 
-def _root(edges: dict[str, tuple[str, bool]], frame: str | None) -> str | None:
-    seen = set()
-    while frame in edges and frame not in seen:
-        seen.add(frame)
-        frame = edges[frame][0]
-    return frame
+class _Tree:
+    """The frame tree as the frame source builds it, message by message (edges, poses of a pose
+    topic, the first cloud's frame), and the world frame at the first cloud that reaches one."""
+
+    def __init__(self, choice: SourceChoice | None):
+        self.choice = choice
+        self.buf = TransformBuffer()
+        self.edges: dict[str, tuple[str, bool]] = {}  # every TF edge seen, for the table
+        self.sensor_frame: str | None = None
+        self.world: str | None = None
+        self.cycle: str | None = None
+        self.bad_poses = 0
+
+    def message(self, kind: str, topic: str, decoded) -> None:
+        c = self.choice
+        chosen = c is None or topic in c.topics
+        if kind == TF:
+            for tf in decoded:
+                self.edges[tf.child] = (tf.parent, is_static_topic(topic))
+                if chosen and c is not None:
+                    self._add(tf, c.is_static(topic), topic)
+        elif kind == CLOUD and chosen and c is not None:
+            if self.sensor_frame is None:
+                self.sensor_frame = decoded.frame_id
+            if self.world is None and self.cycle is None:
+                self.world = self.buf.world_frame(decoded.frame_id, c.moving)
+        elif kind == POSE and chosen and c is not None and self.sensor_frame is not None:
+            body = self.buf.static_root(self.sensor_frame)
+            child = decoded.child or body
+            tf = StampedTransform(
+                decoded.stamp_ns, decoded.parent, child, decoded.translation, decoded.rotation
+            )
+            self._add(tf, False, topic)
+
+    def _add(self, tf: StampedTransform, static: bool, topic: str) -> None:
+        if self.cycle is not None:
+            return
+        try:
+            if not self.buf.add(tf, static=static):
+                self.bad_poses += 1
+        except TfCycleError as e:
+            self.cycle = f"{e} (edge {tf.parent} -> {tf.child} on {topic})"
+
+    def fixed_frame(self) -> str | None:
+        """The world of the first cloud that reached one; else what the whole tree gives."""
+        if self.world is None and self.sensor_frame is not None and self.choice is not None:
+            return self.buf.world_frame(self.sensor_frame, self.choice.moving)
+        return self.world

@@ -2,19 +2,26 @@
 
 An intact file is read through its summary (indexed, log-time order). A file without a summary,
 or whose end is cut off, is scanned linearly once at open; iteration then reads what is intact
-and records where it stopped (`stopped_at`) instead of raising."""
+and records where it stopped (`stop`) instead of raising. Every chunk's CRC is checked: a chunk
+that fails it (or does not decompress) is skipped and counted in `bad_chunks`, never used.
+`open_log` opens any log hfrecon reads (MCAP, ROS 2 bag folder, ROS 1 .bag) as a `Log`."""
 
 from __future__ import annotations
 
+import heapq
 import logging
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from hfrecon.errors import InputError
 
 log = logging.getLogger(__name__)
 MAGIC = b"\x89MCAP0\r\n"
+ROS1_MAGIC = b"#ROSBAG V2.0"
+LOGS = "an .mcap log, a ROS 2 bag folder (metadata.yaml) or a ROS 1 .bag"
+Message = tuple[str, int, bytes | memoryview]  # (topic, log time ns, payload)
 
 
 @dataclass
@@ -34,7 +41,7 @@ class TopicInfo:
 class Stop:
     """Where a damaged file stopped being readable."""
 
-    offset: int
+    offset: int | None  # None: a bag, whose reader does not say where
     size: int
     last_log_ns: int | None
     reason: str
@@ -42,10 +49,53 @@ class Stop:
     def describe(self) -> str:
         """One line: byte offset, file size and last intact log time."""
         t = "no message" if self.last_log_ns is None else f"log time {self.last_log_ns / 1e9:.3f} s"
+        if self.offset is None:
+            return f"bag damaged or truncated: reading stopped (last intact {t}; {self.reason})"
         return (
             f"MCAP damaged or truncated: stopped at byte {self.offset} of {self.size} "
             f"(last intact {t}; {self.reason})"
         )
+
+
+class Log(Protocol):
+    """What the frame source and `info` read: topics, span, damage and messages in log order."""
+
+    path: Path
+    size: int
+    topics: dict[str, TopicInfo]
+    start_ns: int | None
+    end_ns: int | None
+    stop: Stop | None
+    bad_chunks: int  # chunks skipped in the last pass (damaged: CRC, compression)
+    bad_chunk_reason: str | None
+
+    @property
+    def duration_s(self) -> float: ...
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[Message]: ...
+
+
+def open_log(path: str | Path) -> Log:
+    """Open an MCAP file, a ROS 2 bag folder or a ROS 1 bag; InputError for anything else."""
+    path = Path(path)
+    if path.is_dir() or path.name == "metadata.yaml":
+        folder = path if path.is_dir() else path.parent
+        if not (folder / "metadata.yaml").is_file():
+            raise InputError(f"{path}: is a folder without metadata.yaml, not a log; pass {LOGS}")
+        from hfrecon.io.bag_log import BagLog
+
+        return BagLog(folder)
+    if not path.exists():
+        raise InputError(f"{path}: no such file; pass {LOGS}")
+    if not path.is_file():
+        raise InputError(f"{path}: not a regular file; pass {LOGS}")
+    with open(path, "rb") as f:
+        head = f.read(len(ROS1_MAGIC))
+    if head.startswith(ROS1_MAGIC):
+        from hfrecon.io.bag_log import BagLog
+
+        return BagLog(path)
+    return McapLog(path)
 
 
 def _damage(e: Exception) -> str:
@@ -64,12 +114,17 @@ class McapLog:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         if not self.path.is_file():
-            raise InputError(f"{self.path}: no such file; pass an .mcap log")
+            raise InputError(f"{self.path}: no such file; pass {LOGS}")
         self.size = self.path.stat().st_size
         with open(self.path, "rb") as f:
             head = f.read(len(MAGIC))
         if head != MAGIC:
-            raise InputError(f"{self.path}: not an MCAP file (bad magic bytes); pass an .mcap log")
+            raise InputError(
+                f"{self.path}: not an MCAP file or ROS bag (bad magic bytes); pass {LOGS}"
+            )
+        self.bad_chunks = 0  # chunks skipped: CRC mismatch or undecodable
+        self.bad_chunk_reason: str | None = None  # the first one's
+        self._summary = None
         self.topics: dict[str, TopicInfo] = {}
         self.start_ns: int | None = None
         self.end_ns: int | None = None
@@ -94,6 +149,7 @@ class McapLog:
             return False
         if summary is None or not summary.chunk_indexes or summary.statistics is None:
             return False
+        self._summary = summary
         stats = summary.statistics
         for cid, ch in summary.channels.items():
             schema = summary.schemas.get(ch.schema_id)
@@ -113,7 +169,7 @@ class McapLog:
         return True
 
     def _scan(self) -> None:
-        for _schema, channel, msg in self._linear(None):
+        for _schema, channel, msg in self._records(None):
             info = self.topics.get(channel.topic)
             if info is None:
                 info = self.topics[channel.topic] = TopicInfo(
@@ -132,45 +188,93 @@ class McapLog:
 
     # ---- reading ----
 
-    def _linear(self, topics: list[str] | None) -> Iterator:
-        from mcap.reader import NonSeekingReader
+    def _bad_chunk(self, offset: int, e: Exception) -> None:
+        self.bad_chunks += 1
+        if self.bad_chunk_reason is None:
+            self.bad_chunk_reason = f"chunk at byte {offset}: {_damage(e)}"
 
+    def _records(self, topics: list[str] | None) -> Iterator:
+        """(schema, channel, message) in file order, read linearly; chunks CRC-checked."""
+        from mcap.reader import breakup_chunk
+        from mcap.records import Channel, Chunk, Schema
+        from mcap.records import Message as McapMessage
+        from mcap.stream_reader import StreamReader
+
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
         last = None
+        self.bad_chunks, self.bad_chunk_reason = 0, None  # counted once per pass
         with open(self.path, "rb") as f:
-            it = NonSeekingReader(f).iter_messages(topics=topics, log_time_order=False)
+            records = StreamReader(f, emit_chunks=True).records
             while True:
                 good = f.tell()
                 try:
-                    item = next(it)
+                    rec = next(records)
                 except StopIteration:
                     return
                 except Exception as e:  # damage: keep what was read, say where it stopped
                     self.stop = Stop(good, self.size, last, _damage(e))
                     return
-                last = item[2].log_time
-                yield item
+                inner = [rec]
+                if isinstance(rec, Chunk):
+                    try:
+                        inner = breakup_chunk(rec, validate_crc=True)
+                    except Exception as e:  # a CRC mismatch or a chunk that does not inflate
+                        self._bad_chunk(good, e)
+                        continue
+                for r in inner:
+                    if isinstance(r, Schema):
+                        schemas[r.id] = r
+                    elif isinstance(r, Channel):
+                        channels[r.id] = r
+                    elif isinstance(r, McapMessage) and (ch := channels.get(r.channel_id)):
+                        if topics is None or ch.topic in topics:
+                            last = r.log_time
+                            yield schemas.get(ch.schema_id), ch, r
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator:
-        """(schema, channel, message) of the given topics; log-time order when indexed."""
-        topics = None if topics is None else list(topics)
-        if not self.indexed:
-            yield from self._linear(topics)
-            return
-        from mcap.reader import SeekingReader
+    def _indexed(self, topics: list[str] | None) -> Iterator[Message]:
+        """Messages in log-time order through the chunk index (ties: file position, as mcap's
+        own reader orders them); a chunk that fails its CRC is skipped, the others are read."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.reader import breakup_chunk
+        from mcap.records import Chunk
+        from mcap.records import Message as McapMessage
 
-        last = None
+        summary = self._summary
+        names = {cid: ch.topic for cid, ch in summary.channels.items()}
+        wanted = set(names) if topics is None else {c for c, t in names.items() if t in topics}
+        heap: list[tuple] = []
+        for ci in summary.chunk_indexes:
+            offsets = ci.message_index_offsets
+            if not offsets or wanted.intersection(offsets):
+                heap.append((ci.message_start_time, ci.chunk_start_offset, -1, ci))
+        heapq.heapify(heap)
         with open(self.path, "rb") as f:
-            it = SeekingReader(f).iter_messages(topics=topics, log_time_order=True)
-            while True:
+            while heap:
+                t, offset, i, item = heapq.heappop(heap)
+                if i >= 0:
+                    yield item
+                    continue
                 try:
-                    item = next(it)
-                except StopIteration:
-                    return
-                except Exception as e:  # a damaged chunk in an indexed file
-                    self.stop = Stop(f.tell(), self.size, last, _damage(e))
-                    return
-                last = item[2].log_time
-                yield item
+                    f.seek(offset + 1 + 8)  # past the chunk record's opcode and length
+                    records = breakup_chunk(Chunk.read(ReadDataStream(f)), validate_crc=True)
+                except Exception as e:  # CRC mismatch, bad compression, cut-off record
+                    self._bad_chunk(offset, e)
+                    continue
+                for k, r in enumerate(records):
+                    if isinstance(r, McapMessage) and r.channel_id in wanted:
+                        msg = (names[r.channel_id], r.log_time, r.data)
+                        heapq.heappush(heap, (r.log_time, offset, k, msg))
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[Message]:
+        """(topic, log time ns, payload) of the given topics; log-time order when indexed."""
+        topics = None if topics is None else list(topics)
+        if self.indexed:
+            self.bad_chunks, self.bad_chunk_reason = 0, None  # counted once per pass
+            yield from self._indexed(topics)
+            return
+        for _schema, channel, msg in self._records(topics):
+            yield channel.topic, msg.log_time, msg.data
 
     @property
     def duration_s(self) -> float:

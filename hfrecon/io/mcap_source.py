@@ -1,10 +1,13 @@
-"""The frame source: an MCAP log -> `Frame(stamp_ns, T_world_sensor, points)` in stamp order.
+"""The frame source: a log -> `Frame(stamp_ns, T_world_sensor, points)` in stamp order.
+
+A log is an MCAP file, a ROS 2 bag folder or a ROS 1 .bag (`open_log`); all are read the same.
 
 Streaming: messages are read in log-time order; TF and pose messages fill a bounded transform
 buffer, clouds wait in a small look-ahead heap until the poses that bracket their stamp have
 arrived, then leave in stamp order. Per-message problems (empty clouds, non-finite points,
-duplicate or out-of-order stamps, clouds outside the pose history, malformed messages) are
-counted in `stats` and summarised in `stats.warnings`; problems with the log as a whole raise
+duplicate or out-of-order stamps, clouds outside the pose history, malformed messages,
+non-finite poses, damaged chunks, clouds thinned to `max_points`) are counted in `stats` and
+summarised in `stats.warnings`; problems with the log as a whole (a TF cycle included) raise
 InputError."""
 
 from __future__ import annotations
@@ -18,16 +21,19 @@ from pathlib import Path
 import numpy as np
 
 from hfrecon.errors import InputError
-from hfrecon.io.mcap_log import McapLog
+from hfrecon.io.mcap_log import open_log
 from hfrecon.io.messages import CLOUD, TF, codec_for
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sources import SourceChoice, choose_sources
-from hfrecon.io.tf import StampedTransform, Status, TransformBuffer
+from hfrecon.io.tf import StampedTransform, Status, TfCycleError, TransformBuffer
 from hfrecon.types import Frame
 
 log = logging.getLogger(__name__)
 MAX_PENDING = 32  # clouds waiting for a pose; bounds memory when poses stop arriving
 PRUNE_EVERY = 64  # messages between TF history prunes
+# coordinates beyond this are no measurement (1e6 km); they are dropped with the non-finite ones
+# so that no square or product downstream overflows
+MAX_ABS_COORD = 1e9
 
 
 @dataclass
@@ -39,14 +45,20 @@ class SourceStats:
     pose_messages: int = 0
     skipped_no_pose: int = 0  # clouds outside the pose history (or never connected)
     empty_clouds: int = 0  # clouds with no (finite) point
-    nonfinite_points: int = 0  # points dropped for NaN/inf coordinates
+    nonfinite_points: int = 0  # points dropped for NaN/inf (or beyond MAX_ABS_COORD) coordinates
     nonfinite_clouds: int = 0
+    nonfinite_poses: int = 0  # TF/pose samples dropped: NaN/inf or a zero-norm quaternion
+    thinned_clouds: int = 0  # clouds over max_points, thinned evenly to it
+    thinned_points: int = 0  # points those clouds lost
+    bad_chunks: int = 0  # MCAP chunks skipped: CRC mismatch or undecodable
     duplicate_stamps: int = 0  # clouds dropped: same stamp as an earlier cloud
     out_of_order_stamps: int = 0  # clouds that arrived after a later-stamped one
     dropped_late: int = 0  # out-of-order clouds that came too late to be put back in order
     malformed_messages: int = 0
     truncated: str | None = None  # where a damaged file stopped
     warnings: list[str] = field(default_factory=list)
+    bad_chunk_reason: str | None = None
+    first_bad_pose: str | None = None
 
     def summarise(self) -> None:
         """Turn the counts into one warning line each."""
@@ -69,6 +81,20 @@ class SourceStats:
             w.append(f"{self.skipped_no_pose} cloud(s) outside the pose history skipped")
         if self.malformed_messages:
             w.append(f"{self.malformed_messages} malformed message(s) skipped")
+        if self.nonfinite_poses:
+            w.append(
+                f"{self.nonfinite_poses} pose sample(s) with NaN/inf values or a zero quaternion "
+                f"dropped (first: {self.first_bad_pose})"
+            )
+        if self.thinned_clouds:
+            w.append(
+                f"{self.thinned_clouds} cloud(s) over input.max_points thinned evenly "
+                f"({self.thinned_points} point(s) left out)"
+            )
+        if self.bad_chunks:
+            w.append(
+                f"{self.bad_chunks} damaged MCAP chunk(s) skipped (first: {self.bad_chunk_reason})"
+            )
         if self.truncated:
             w.append(self.truncated)
         self.warnings = self.warnings[:1] + w if self.warnings else w
@@ -85,17 +111,21 @@ class FrameSource:
         pose_topic: str | None = None,
         fixed_frame: str | None = None,
         max_pose_gap_s: float = 1.0,
+        max_points: int | None = None,
     ):
-        self.log = McapLog(path)
+        self.log = open_log(path)
         self.choice: SourceChoice = choose_sources(self.log.topics, points_topic, pose_topic)
         self.fixed_frame = fixed_frame  # None: the root of the TF tree, fixed at the first frame
         self.max_gap_ns = int(max_pose_gap_s * 1e9)
+        self.max_points = max_points  # None: no cap
         self.stats = SourceStats()
-        self._codecs = {t: codec_for(self.log.topics[t].schema) for t in self.choice.topics}
+        topics = self.log.topics
+        self._codecs = {
+            t: codec_for(topics[t].schema, topics[t].message_encoding) for t in self.choice.topics
+        }
         self.sensor_frame: str | None = None  # the first cloud's frame
         self._body = self._body_frame() if self.choice.pose_mode == "topic" else None
-        c = self.choice
-        self._moving = c.pose_mode == "topic" or any(t not in c.static_topics for t in c.tf_topics)
+        self._moving = self.choice.moving
 
     @classmethod
     def from_config(cls, path: str | Path, cfg) -> FrameSource:
@@ -106,6 +136,7 @@ class FrameSource:
             pose_topic=cfg.pose_topic,
             fixed_frame=cfg.fixed_frame,
             max_pose_gap_s=cfg.max_pose_gap_s,
+            max_points=cfg.max_points,
         )
 
     @property
@@ -129,12 +160,12 @@ class FrameSource:
         """The first cloud's frame and the static transforms logged before it."""
         statics: list[StampedTransform] = []
         topics = [self.choice.points_topic, *self.choice.static_topics]
-        for _s, channel, msg in self.log.messages(topics):
+        for topic, _t, data in self.log.messages(topics):
             try:
-                decoded = self._codecs[channel.topic].decode(msg.data)
+                decoded = self._codecs[topic].decode(data)
             except (InputError, ValueError):
                 continue
-            if channel.topic == self.choice.points_topic:
+            if topic == self.choice.points_topic:
                 return decoded.frame_id, statics
             statics.extend(decoded)
         return None, statics
@@ -146,7 +177,10 @@ class FrameSource:
             return None
         buf = TransformBuffer()
         for tf in statics:
-            buf.add(tf, static=True)
+            try:
+                buf.add(tf, static=True)
+            except TfCycleError:
+                break  # the stream raises it, with where it was found
         return buf.static_root(self.sensor_frame)
 
     # ---- streaming ----
@@ -160,15 +194,15 @@ class FrameSource:
         self._max_in: int | None = None
         self._newest_pose: int | None = None
         seq = 0
-        for _s, channel, msg in self.log.messages(self.choice.topics):
+        for topic, _t, data in self.log.messages(self.choice.topics):
             seq += 1
-            codec = self._codecs[channel.topic]
+            codec = self._codecs[topic]
             try:
-                decoded = codec.decode(msg.data)
+                decoded = codec.decode(data)
             except (InputError, ValueError, TypeError) as e:
-                self._malformed(channel.topic, e)
+                self._malformed(topic, e)
                 continue
-            self._handle(codec.kind, channel.topic, decoded, seq)
+            self._handle(codec.kind, topic, decoded, seq)
             if self._pending:
                 yield from self._release(final=False)
             if seq % PRUNE_EVERY == 0:
@@ -183,22 +217,35 @@ class FrameSource:
         elif kind == TF:
             static = self.choice.is_static(topic)
             for tf in decoded:
-                self._add_pose(tf, static)
+                self._add_pose(tf, static, topic)
         else:  # a pose topic: the pose of the body carrying the sensor (or of child_frame_id)
             child = decoded.child or self._body or decoded.parent + "/pose"
             tf = StampedTransform(
                 decoded.stamp_ns, decoded.parent, child, decoded.translation, decoded.rotation
             )
-            self._add_pose(tf, False)
+            self._add_pose(tf, False, topic)
 
     def _malformed(self, topic: str, e: Exception) -> None:
         self.stats.malformed_messages += 1
         if self.stats.malformed_messages == 1:
             self.stats.warnings.append(f"first malformed message on {topic}: {e}")
 
-    def _add_pose(self, tf: StampedTransform, static: bool) -> None:
-        self.stats.pose_messages += 1
-        self._buf.add(tf, static=static)
+    def _add_pose(self, tf: StampedTransform, static: bool, topic: str) -> None:
+        st = self.stats
+        st.pose_messages += 1
+        try:
+            ok = self._buf.add(tf, static=static)
+        except TfCycleError as e:
+            why = (
+                f" (edge {tf.parent} -> {tf.child} on {topic} at {tf.stamp_ns / 1e9:.3f} s); a "
+                "frame tree cannot hold a cycle and which edge is wrong cannot be told from the log"
+            )
+            raise TfCycleError(e.cycle, f"{self.log.path.name}: ", why) from None
+        if not ok:
+            st.nonfinite_poses += 1
+            if st.first_bad_pose is None:
+                st.first_bad_pose = f"{tf.parent} -> {tf.child or '(pose)'} on {topic}"
+            return
         if not static:
             s = tf.stamp_ns
             self._newest_pose = s if self._newest_pose is None else max(self._newest_pose, s)
@@ -218,19 +265,16 @@ class FrameSource:
                 st.dropped_late += 1
                 return
         self._max_in = stamp if self._max_in is None else max(self._max_in, stamp)
-        points = cloud.points
-        # one reduction first: a sum is finite when every value is (overflow only costs the
-        # exact check below), and it is ~3x cheaper than a full isfinite mask
-        if (
-            not np.isfinite(np.add.reduce(points, axis=None))
-            and not (keep := np.isfinite(points).all(axis=1)).all()
-        ):
-            st.nonfinite_points += int(len(points) - keep.sum())
-            st.nonfinite_clouds += 1
-            points = points[keep]
+        points = _usable(cloud.points, st)
         if len(points) == 0:
             st.empty_clouds += 1
             return
+        if self.max_points is not None and len(points) > self.max_points:
+            # evenly spaced, in the cloud's own order: beams and ranges keep their pattern
+            keep = (np.arange(self.max_points) * len(points)) // self.max_points
+            st.thinned_clouds += 1
+            st.thinned_points += len(points) - self.max_points
+            points = points[keep]
         heapq.heappush(self._pending, (stamp, seq, CloudMsg(stamp, cloud.frame_id, points)))
         self._pending_stamps.add(stamp)
 
@@ -238,14 +282,7 @@ class FrameSource:
         """The fixed frame for a lookup, or None while the tree does not reach a world yet."""
         if self.fixed_frame is not None:
             return self.fixed_frame
-        path = self._buf.path_to_root(frame)
-        if len(path) == 1:  # not connected to anything yet
-            return None
-        # the world lies above a moving edge: a root reached through static edges only is the
-        # vehicle itself, whose /tf or pose topic has not arrived yet
-        if self._moving and not self._buf.has_dynamic_edge(path):
-            return None
-        return path[-1]
+        return self._buf.world_frame(frame, self._moving)
 
     def _release(self, final: bool) -> Iterator[Frame]:
         while self._pending:
@@ -283,6 +320,7 @@ class FrameSource:
         st = self.stats
         if self.log.stop is not None:
             st.truncated = self.log.stop.describe()
+        st.bad_chunks, st.bad_chunk_reason = self.log.bad_chunks, self.log.bad_chunk_reason
         st.summarise()
         for w in st.warnings:
             log.warning("%s: %s", self.log.path.name, w)
@@ -298,6 +336,21 @@ class FrameSource:
         return ", ".join(f"{p}->{c}" for p, c, _ in self._buf.edges()) or "none"
 
 
+def _usable(points: np.ndarray, st: SourceStats) -> np.ndarray:
+    """The points with finite coordinates within MAX_ABS_COORD; the others counted."""
+    # two reductions first: min and max inside the bounds say every value is finite and sane,
+    # ~3x cheaper than a full mask (NaN fails the comparison and takes the exact path)
+    if len(points) == 0:
+        return points
+    with np.errstate(invalid="ignore"):
+        if points.min() >= -MAX_ABS_COORD and points.max() <= MAX_ABS_COORD:
+            return points
+        keep = (np.abs(points) <= MAX_ABS_COORD).all(axis=1)  # NaN compares False: dropped
+    st.nonfinite_points += int(len(points) - keep.sum())
+    st.nonfinite_clouds += 1
+    return points[keep]
+
+
 def open_frames(
     path: str | Path,
     *,
@@ -305,12 +358,14 @@ def open_frames(
     pose_topic: str | None = None,
     fixed_frame: str | None = None,
     max_pose_gap_s: float = 1.0,
+    max_points: int | None = None,
 ) -> FrameSource:
-    """Open an MCAP log as a stream of Frames (see FrameSource)."""
+    """Open a log (MCAP, ROS 2 bag folder, ROS 1 .bag) as a stream of Frames (see FrameSource)."""
     return FrameSource(
         path,
         points_topic=points_topic,
         pose_topic=pose_topic,
         fixed_frame=fixed_frame,
         max_pose_gap_s=max_pose_gap_s,
+        max_points=max_points,
     )

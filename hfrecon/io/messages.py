@@ -2,10 +2,12 @@
 
 Each decoder turns one message's bytes into a `CloudMsg` (clouds), a list of
 `StampedTransform` (TF topics) or one `StampedTransform` whose child is left empty (pose
-topics: the pose of the body that carries the sensor in the message's frame)."""
+topics: the pose of the body that carries the sensor in the message's frame). ROS 1 messages
+(bags, or MCAP with the ros1 encoding) are deserialised by rosbags and read from its objects."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -14,7 +16,13 @@ import numpy as np
 from hfrecon.errors import InputError
 from hfrecon.io import protobuf as pb
 from hfrecon.io.cdr import CUT_OFF, CdrReader, cut_off
-from hfrecon.io.pointcloud2 import AXES, CloudMsg, decode_pointcloud2, unpack_xyz
+from hfrecon.io.pointcloud2 import (
+    AXES,
+    CloudMsg,
+    cloud_from_layout,
+    decode_pointcloud2,
+    unpack_xyz,
+)
 from hfrecon.io.tf import StampedTransform, normalise_quat, quat_matrix
 
 CLOUD, TF, POSE = "cloud", "tf", "pose"
@@ -25,7 +33,7 @@ class Codec:
     """How one schema is decoded: its kind, its wire encoding and the decoder."""
 
     kind: str
-    encoding: str  # the MCAP message encoding it needs: "cdr" or "protobuf"
+    encoding: str  # the message encoding it needs: "cdr", "protobuf" or "ros1"
     decode: Callable
 
 
@@ -88,20 +96,24 @@ def _fox_stamp(f) -> int:
     return pb.get_varint(ts, 1) * 1_000_000_000 + pb.get_varint(ts, 2)
 
 
-def _fox_vec(f, num: int, n: int) -> np.ndarray | None:
+_ORIGIN = (0.0, 0.0, 0.0)
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def _fox_vec(f, num: int, absent: tuple[float, ...]) -> tuple[float, ...]:
+    """A Vector3/Quaternion sub-message; an absent one is the origin/identity (an unset field),
+    a present one is taken as it is (a zero quaternion there is refused downstream)."""
     m = pb.get_message(f, num)
     if m is None:
-        return None
-    return np.array([pb.get_double(m, i) for i in range(1, n + 1)])
+        return absent
+    return tuple(pb.get_double(m, i) for i in range(1, len(absent) + 1))
 
 
-def _fox_pose(f) -> tuple[np.ndarray, np.ndarray]:
+def _fox_pose(f) -> tuple[tuple[float, ...], tuple[float, ...]]:
     pose = pb.get_message(f, 3)
     if pose is None:
-        return np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
-    t = _fox_vec(pose, 1, 3)
-    q = _fox_vec(pose, 2, 4)
-    return (np.zeros(3) if t is None else t), normalise_quat(np.zeros(4) if q is None else q)
+        return _ORIGIN, _IDENTITY
+    return _fox_vec(pose, 1, _ORIGIN), _fox_vec(pose, 2, _IDENTITY)
 
 
 def decode_fox_pointcloud(buf) -> CloudMsg:
@@ -130,20 +142,21 @@ def decode_fox_pointcloud(buf) -> CloudMsg:
     n = len(data) // stride if stride > 0 else 0
     points = unpack_xyz(data, xyz, stride, n) if n else np.empty((0, 3))
     t, q = _fox_pose(f)
-    if n and (np.any(t) or q[3] != 1.0):
-        points = points @ quat_matrix(q).T + t
+    if n and (any(t) or q != _IDENTITY):
+        unit = normalise_quat(q)
+        if unit is None or not np.isfinite(t).all():
+            raise InputError(f"foxglove.PointCloud pose is no pose (position {t}, rotation {q})")
+        points = points @ quat_matrix(unit).T + t
     return CloudMsg(_fox_stamp(f), frame, points)
 
 
 def _fox_transform(f) -> StampedTransform:
-    t = _fox_vec(f, 4, 3)
-    q = _fox_vec(f, 5, 4)
     return StampedTransform(
         _fox_stamp(f),
         pb.get_string(f, 2),
         pb.get_string(f, 3),
-        np.zeros(3) if t is None else t,
-        np.zeros(4) if q is None else q,
+        _fox_vec(f, 4, _ORIGIN),
+        _fox_vec(f, 5, _IDENTITY),
     )
 
 
@@ -164,6 +177,97 @@ def decode_fox_pose_in_frame(buf) -> StampedTransform:
     return StampedTransform(_fox_stamp(f), pb.get_string(f, 2), "", t, q)
 
 
+# ---- ROS 1 (rosbags objects) ----
+
+TF_MSG_ROS1 = "geometry_msgs/TransformStamped[] transforms"  # tf2_msgs/TFMessage.msg
+
+
+@functools.cache
+def _ros1_store():
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    if "tf2_msgs/msg/TFMessage" not in store.types:  # rosbags' noetic store leaves it out
+        store.register(get_types_from_msg(TF_MSG_ROS1, "tf2_msgs/msg/TFMessage"))
+    return store
+
+
+def _ros1(typename: str, read: Callable) -> Callable:
+    """A decoder: ROS 1 bytes -> rosbags object -> read(object)."""
+
+    def decode(buf):
+        try:
+            msg = _ros1_store().deserialize_ros1(bytes(buf), typename)
+        except Exception as e:  # rosbags raises struct, index and its own errors on bad bytes
+            raise InputError(f"{typename} message does not deserialise ({e})"[:200]) from None
+        return read(msg)
+
+    return decode
+
+
+def _obj_stamp(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _obj_pose(p) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    o = p.orientation
+    return (p.position.x, p.position.y, p.position.z), (o.x, o.y, o.z, o.w)
+
+
+def _obj_cloud(m) -> CloudMsg:
+    fields: dict[str, tuple[int, int]] = {}
+    for f in m.fields:
+        fields.setdefault(f.name, (int(f.offset), int(f.datatype)))
+    return cloud_from_layout(
+        _obj_stamp(m.header),
+        m.header.frame_id,
+        int(m.height),
+        int(m.width),
+        fields,
+        bool(m.is_bigendian),
+        int(m.point_step),
+        int(m.row_step),
+        memoryview(m.data),
+    )
+
+
+def _obj_tf(m) -> list[StampedTransform]:
+    out = []
+    for ts in m.transforms:
+        t, r = ts.transform.translation, ts.transform.rotation
+        out.append(
+            StampedTransform(
+                _obj_stamp(ts.header),
+                ts.header.frame_id,
+                ts.child_frame_id,
+                (t.x, t.y, t.z),
+                (r.x, r.y, r.z, r.w),
+            )
+        )
+    return out
+
+
+def _obj_pose_stamped(m) -> StampedTransform:
+    pose = m.pose.pose if hasattr(m.pose, "covariance") else m.pose
+    return StampedTransform(_obj_stamp(m.header), m.header.frame_id, "", *_obj_pose(pose))
+
+
+def _obj_odometry(m) -> StampedTransform:
+    t, q = _obj_pose(m.pose.pose)
+    return StampedTransform(_obj_stamp(m.header), m.header.frame_id, m.child_frame_id, t, q)
+
+
+_ROS1_READERS = {
+    "sensor_msgs/msg/PointCloud2": (CLOUD, _obj_cloud),
+    "tf2_msgs/msg/TFMessage": (TF, _obj_tf),
+    "geometry_msgs/msg/PoseStamped": (POSE, _obj_pose_stamped),
+    "geometry_msgs/msg/PoseWithCovarianceStamped": (POSE, _obj_pose_stamped),
+    "nav_msgs/msg/Odometry": (POSE, _obj_odometry),
+}
+ROS1_CODECS = {
+    name: Codec(kind, "ros1", _ros1(name, read)) for name, (kind, read) in _ROS1_READERS.items()
+}
+
 CODECS: dict[str, Codec] = {
     "sensor_msgs/msg/PointCloud2": Codec(CLOUD, "cdr", decode_pointcloud2),
     "tf2_msgs/msg/TFMessage": Codec(TF, "cdr", decode_tf_message),
@@ -177,11 +281,14 @@ CODECS: dict[str, Codec] = {
 }
 
 
-def codec_for(schema_name: str) -> Codec | None:
-    """The codec of a schema name; ROS 1 style names (pkg/Type) map to their ROS 2 names."""
-    if schema_name in CODECS:
-        return CODECS[schema_name]
+def codec_for(schema_name: str, encoding: str | None = None) -> Codec | None:
+    """The codec of a schema name (for a message encoding: "ros1" has its own decoders, the
+    others are checked against `Codec.encoding` by the caller); ROS 1 style names (pkg/Type)
+    map to their ROS 2 names."""
+    table = ROS1_CODECS if encoding == "ros1" else CODECS
+    if schema_name in table:
+        return table[schema_name]
     if schema_name.count("/") == 1:  # sensor_msgs/PointCloud2: same kind, its encoding is checked
         pkg, typ = schema_name.split("/")
-        return CODECS.get(f"{pkg}/msg/{typ}")
+        return table.get(f"{pkg}/msg/{typ}")
     return None

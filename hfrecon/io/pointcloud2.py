@@ -80,8 +80,11 @@ def unpack_xyz(
     rec = np.ndarray((height, width), dt, buffer=data, strides=(row_step, point_step))
     # one strided column copy per axis: long inner loops, ~10x faster than casting (N, 3) views
     out = np.zeros((height, width, 3)) if len(names) < 3 else np.empty((height, width, 3))
-    for axis in names:
-        out[:, :, AXES.index(axis)] = rec[axis]
+    # garbage bytes can be signalling NaNs, whose cast raises FE_INVALID: they arrive as NaN,
+    # which the frame source drops and counts
+    with np.errstate(invalid="ignore"):
+        for axis in names:
+            out[:, :, AXES.index(axis)] = rec[axis]
     return out.reshape(n, 3)
 
 
@@ -105,6 +108,24 @@ def decode_pointcloud2(buf: bytes | memoryview) -> CloudMsg:
         data = r.byte_seq()
     except CUT_OFF as e:
         raise cut_off("PointCloud2", e) from None
+    return cloud_from_layout(
+        stamp_ns, frame_id, height, width, fields, big_endian, point_step, row_step, data
+    )
+
+
+def cloud_from_layout(
+    stamp_ns: int,
+    frame_id: str,
+    height: int,
+    width: int,
+    fields: dict[str, tuple[int, int]],
+    big_endian: bool,
+    point_step: int,
+    row_step: int,
+    data,
+) -> CloudMsg:
+    """A PointCloud2's parts (fields: name -> (offset, datatype)) -> CloudMsg; shared by the
+    CDR decoder and the ROS 1 bag reader."""
     xyz = []
     for axis in AXES:
         if axis not in fields:

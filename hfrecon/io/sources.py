@@ -8,7 +8,8 @@ from hfrecon.errors import AmbiguousSourceError, InputError
 from hfrecon.io.mcap_log import TopicInfo
 from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
 
-ENCODINGS = "cdr (ROS 2) and protobuf (Foxglove)"
+ENCODINGS = "cdr (ROS 2), ros1 (ROS 1) and protobuf (Foxglove)"
+MEASUREMENTS = "/hfrecon/measurements"  # the cloud topic of hfrecon's own MCAP output
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,11 @@ class SourceChoice:
     tf_topics: tuple[str, ...]
     static_topics: tuple[str, ...]
     why: str
+
+    @property
+    def moving(self) -> bool:
+        """Whether the poses move (a pose topic or a dynamic TF topic), not static TF only."""
+        return self.pose_mode == "topic" or any(t not in self.static_topics for t in self.tf_topics)
 
     @property
     def topics(self) -> tuple[str, ...]:
@@ -50,12 +56,12 @@ def _of_kind(topics: dict[str, TopicInfo], kind: str) -> list[TopicInfo]:
     return [
         t
         for t in topics.values()
-        if (c := codec_for(t.schema)) and c.kind == kind and t.count != 0  # empty channels: no
+        if (c := codec_for(t.schema, t.message_encoding)) and c.kind == kind and t.count != 0
     ]
 
 
 def _check_encoding(t: TopicInfo) -> None:
-    codec = codec_for(t.schema)
+    codec = codec_for(t.schema, t.message_encoding)
     if codec is None or codec.encoding != t.message_encoding:
         raise InputError(
             f"topic {t.topic} ({t.schema}) has message encoding {t.message_encoding!r}; "
@@ -78,6 +84,9 @@ def _pick_points(topics: dict[str, TopicInfo], points_topic: str | None) -> Topi
             "log has no point-cloud topic (sensor_msgs/msg/PointCloud2 or foxglove.PointCloud); "
             f"its topics: {_listing(list(topics.values()))}"
         )
+    own = [t for t in clouds if t.topic == MEASUREMENTS]
+    if len(clouds) > 1 and own:  # hfrecon's own output: its measurements, not its grids
+        return own[0]
     if len(clouds) > 1:
         raise AmbiguousSourceError(
             f"several point-cloud topics: {_listing(clouds)}; pick one with --points-topic"

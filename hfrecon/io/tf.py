@@ -3,7 +3,12 @@
 `T_a_b` maps points in frame b into frame a. Each child frame has one parent. A dynamic edge is
 interpolated between the two samples that bracket the stamp (linear translation, slerp
 rotation) when they lie at most `max_gap_ns` apart; `prune` bounds the history, so memory does
-not grow with the length of the log."""
+not grow with the length of the log.
+
+The buffer is a boundary: a sample with a non-finite translation or rotation, or a zero-norm
+quaternion, is refused (`add` returns False, the caller counts it), and an edge that would close
+a cycle raises `TfCycleError` naming the cycle: a frame cannot have two positions in the world,
+and which edge is wrong cannot be told from the log."""
 
 from __future__ import annotations
 
@@ -13,6 +18,16 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from hfrecon.errors import InputError
+
+
+class TfCycleError(InputError):
+    """An edge would close a cycle in the frame tree; `cycle` lists it, first frame repeated."""
+
+    def __init__(self, cycle: list[str], where: str = "", why: str = ""):
+        self.cycle = cycle
+        super().__init__(f"{where}TF cycle: {' -> '.join(cycle)}{why}")
 
 
 @dataclass(frozen=True)
@@ -35,12 +50,13 @@ class Status(enum.Enum):
     NEVER = "never"  # before the history, or across a gap longer than max_gap
 
 
-def normalise_quat(q) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w); an all-zero one (an unset message field) is identity."""
+def normalise_quat(q) -> tuple[float, float, float, float] | None:
+    """Unit quaternion (x, y, z, w), or None for one that is no rotation (non-finite or of zero
+    norm: tf2 refuses these too; an absent message field is the decoder's business)."""
     x, y, z, w = (float(v) for v in q)
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or n < 1e-12:
-        return (0.0, 0.0, 0.0, 1.0)
+        return None
     return (x / n, y / n, z / n, w / n)
 
 
@@ -155,16 +171,36 @@ class TransformBuffer:
         self._paths: dict[str, list[str]] = {}  # path_to_root cache, cleared when edges change
         self._chains: dict[tuple[str, str], tuple[list[str], list[str]] | None] = {}
 
-    def add(self, tf: StampedTransform, static: bool = False) -> None:
-        """Insert one sample (a static one replaces the edge's single value)."""
+    def add(self, tf: StampedTransform, static: bool = False) -> bool:
+        """Insert one sample (a static one replaces the edge's single value); False when the
+        sample is no pose (non-finite, zero-norm quaternion) and was left out. Raises
+        TfCycleError when the edge would close a cycle."""
         t = tuple(float(v) for v in tf.translation)
         q = normalise_quat(tf.rotation)
+        if q is None or not math.isfinite(t[0] + t[1] + t[2]):  # NaN/inf survive the sum
+            return False
         edge = self._edges.get(tf.child)
         if edge is None or edge.parent != tf.parent or edge.static != static:
+            if edge is None or edge.parent != tf.parent:  # the tree changes shape: check it
+                self._check_acyclic(tf.parent, tf.child)
             edge = self._edges[tf.child] = _Edge(tf.parent, static)  # re-parented: new history
             self._paths.clear()
             self._chains.clear()
         edge.insert(int(tf.stamp_ns), t, q)
+        return True
+
+    def _check_acyclic(self, parent: str, child: str) -> None:
+        up = [parent]
+        while up[-1] != child and (p := self.parent(up[-1])) is not None and p not in up:
+            up.append(p)
+        if up[-1] == child:  # child is an ancestor of parent (or the parent itself)
+            raise TfCycleError([*reversed(up), child])
+
+    def is_world_root(self, frame: str, moving: bool) -> bool:
+        """Whether frame is a root that some edge hangs from (a dynamic one when poses move)."""
+        if self.parent(frame) is not None:
+            return False
+        return any(e.parent == frame and not (moving and e.static) for e in self._edges.values())
 
     def parent(self, frame: str) -> str | None:
         """The frame's parent, or None for a root or an unknown frame."""
@@ -260,6 +296,18 @@ class TransformBuffer:
         for edge in self._edges.values():
             if not edge.static:
                 edge.prune(int(horizon_ns))
+
+    def world_frame(self, frame: str, moving: bool) -> str | None:
+        """The fixed frame for clouds in `frame`: the root of its tree, or None while the tree
+        does not reach a world yet. When poses move (`moving`), the world lies above a dynamic
+        edge: a root reached through static edges only is the vehicle itself, whose /tf or pose
+        topic has not arrived yet. A cloud in the root frame itself is in the world."""
+        path = self.path_to_root(frame)
+        if len(path) == 1:
+            return frame if self.is_world_root(frame, moving) else None
+        if moving and not self.has_dynamic_edge(path):
+            return None
+        return path[-1]
 
     def num_samples(self) -> int:
         """Total samples held (for memory checks)."""
