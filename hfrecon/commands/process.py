@@ -84,7 +84,7 @@ def _run(log: Path, out: Path | None, cfg, *, force: bool):
     from hfrecon.pipeline import ReconPipeline
 
     t0 = time.perf_counter()
-    if not log.is_file():
+    if not log.exists():  # a folder may be a ROS 2 bag: the source says what it is
         raise InputError(f"{log}: no such file")
     source = FrameSource.from_config(log, cfg.input)
     pipe = ReconPipeline.from_config(cfg)  # loads the prior before any file is created

@@ -59,6 +59,7 @@ class SourceStats:
     warnings: list[str] = field(default_factory=list)
     bad_chunk_reason: str | None = None
     first_bad_pose: str | None = None
+    fixed_frame: str | None = None  # the world the frames are posed in (as `info` shows it)
 
     def summarise(self) -> None:
         """Turn the counts into one warning line each."""
@@ -301,6 +302,7 @@ class FrameSource:
                 continue
             if self.fixed_frame is None:
                 self.fixed_frame = target  # one world for the whole run
+            self.stats.fixed_frame = target
             T_world_sensor = self._buf.lookup(target, cloud.frame_id, stamp)
             self.stats.frames += 1
             yield Frame(stamp, T_world_sensor, cloud.points)
@@ -329,8 +331,19 @@ class FrameSource:
                 f"{self.log.path.name}: none of {st.clouds} cloud(s) on {self.choice.points_topic} "
                 f"could be posed: frame {self.sensor_frame!r} has no transform to "
                 f"{self.fixed_frame or 'a fixed frame'} at the cloud stamps "
-                f"(TF edges seen: {self._edge_listing()}); check --fixed-frame/--pose-topic"
+                f"(TF edges seen: {self._edge_listing()}){self._bad_pose_note()}; "
+                "check --fixed-frame/--pose-topic"
             )
+        if st.frames == 0:
+            why = "; ".join(st.warnings) or "no cloud message could be read"
+            raise InputError(
+                f"{self.log.path.name}: no usable cloud on {self.choice.points_topic} "
+                f"({st.clouds} read: {why})"
+            )
+
+    def _bad_pose_note(self) -> str:
+        n = self.stats.nonfinite_poses
+        return f"; {n} pose sample(s) were NaN/inf or had a zero quaternion" if n else ""
 
     def _edge_listing(self) -> str:
         return ", ".join(f"{p}->{c}" for p, c, _ in self._buf.edges()) or "none"
