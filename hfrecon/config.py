@@ -40,7 +40,7 @@ class InputConfig(Section):
         1.0, gt=0, description="Longest gap between pose samples that is interpolated across."
     )
     max_points: int | None = Field(
-        1_000_000, gt=0, description="Clouds with more points are thinned evenly to this many."
+        250_000, gt=0, description="Clouds with more points are thinned evenly to this many."
     )
 
 

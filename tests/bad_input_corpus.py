@@ -68,6 +68,7 @@ def dive(
     chunk_size: int = 1 << 20,
     compression: str = "zstd",
     raw_clouds: dict[int, bytes] | None = None,
+    layout: str = "xyz",
 ) -> Path:
     """A short side pass: /tf_static base_link -> sonar_link, /tf along `chain` (the last edge
     moves, the others are identity) at 10 Hz, /sonar/points at 5 Hz. clouds/raw_clouds replace
@@ -90,7 +91,8 @@ def dive(
                 if ci in raw_clouds:
                     w.write_raw("/sonar/points", "sensor_msgs/msg/PointCloud2", raw_clouds[ci], s)
                 else:
-                    w.write_cloud("/sonar/points", cloud_stamp(ci), clouds.get(ci, cloud(ci)))
+                    pts = clouds.get(ci, cloud(ci))
+                    w.write_cloud("/sonar/points", cloud_stamp(ci), pts, layout=layout)
                 ci += 1
     return path
 
@@ -196,7 +198,40 @@ def _nonfinite_points(f: Path) -> Path:
     bad[5:8, 1] = INF
     bad[8:10, 2] = -INF
     bad[10:12] = 1e300  # finite, but its square overflows
-    return dive(f / "nonfinite.mcap", clouds={2: bad}, compression="none")
+    return dive(f / "nonfinite.mcap", clouds={2: bad}, layout="xyz64")
+
+
+def _cloud_bytes(stamp: int, data: bytes, n: int) -> bytes:
+    """A PointCloud2 (x, y, z float32) holding any bytes as its data."""
+    from mcap_factory import _T as M
+    from mcap_factory import TYPESTORE
+
+    msg = M["sensor_msgs/msg/PointCloud2"](
+        header=M["std_msgs/msg/Header"](
+            stamp=M["builtin_interfaces/msg/Time"](sec=stamp // S, nanosec=stamp % S),
+            frame_id="sonar_link",
+        ),
+        height=1,
+        width=n,
+        fields=[
+            M["sensor_msgs/msg/PointField"](name=a, offset=4 * i, datatype=7, count=1)
+            for i, a in enumerate("xyz")
+        ],
+        is_bigendian=False,
+        point_step=12,
+        row_step=12 * n,
+        data=np.frombuffer(data, dtype=np.uint8),
+        is_dense=False,
+    )
+    return bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/PointCloud2"))
+
+
+def _signalling_nans(f: Path) -> Path:
+    """Garbage float bytes: signalling NaNs (whose cast raises FE_INVALID) among good points."""
+    xyz = cloud(1).astype("<f4")
+    raw = xyz.view("<u4").copy()
+    raw[:4] = 0x7F800001  # sNaN bit patterns
+    return dive(f / "snan.mcap", raw_clouds={1: _cloud_bytes(cloud_stamp(1), raw.tobytes(), 120)})
 
 
 def _huge_cloud(f: Path, points: int = 200_000) -> Path:
@@ -377,10 +412,14 @@ CASES: dict[str, Case] = {
         _nonfinite_points, 0, r"12 non-finite point\(s\) dropped from 1 cloud",
         does="NaN/inf points and coordinates beyond 1e9 m dropped; counted warning",
     ),
+    "signalling_nan_bytes": Case(
+        _signalling_nans, 0, r"4 non-finite point\(s\) dropped from 1 cloud",
+        does="garbage float bytes (signalling NaNs) read as NaN and dropped; counted warning",
+    ),
     "huge_cloud": Case(
         _huge_cloud, 0, r"1 cloud\(s\) over input.max_points thinned evenly \(150000 point",
         args=("--set", "input.max_points=50000"),
-        does="thinned evenly to `input.max_points` (default 1,000,000); counted warning",
+        does="thinned evenly to `input.max_points` (default 250,000); counted warning",
     ),
     "tf_cycle_two_frames": Case(
         lambda f: _tf_cycle(f, ("map", "base_link"), [(4, "base_link", "map")]),

@@ -16,7 +16,12 @@ from bad_input_corpus import CASES, preset_args
 from hfrecon.cli import run
 
 ROOT = Path(__file__).parents[1]
-PRESETS = ["-p", str(ROOT / "pipelines" / "hilbert-only.toml"), "-p", str(ROOT / "pipelines/ci.toml")]
+PRESETS = [
+    "-p",
+    str(ROOT / "pipelines" / "hilbert-only.toml"),
+    "-p",
+    str(ROOT / "pipelines/ci.toml"),
+]
 # a run that fails while reading leaves nothing under a final name once hfrecon/run.py
 # (issue 14.8) removes what it made; before it, process.py left the config behind
 CLEANS_UP = importlib.util.find_spec("hfrecon.run") is not None

@@ -250,21 +250,29 @@ def test_unknown_encoding_of_the_cloud_topic(tmp_path):
         open_frames(path)
 
 
-def test_ros1_cloud_is_an_unknown_encoding(tmp_path):
+def test_ros1_messages_in_an_mcap_are_read(tmp_path):
+    """`mcap convert` of a ROS 1 bag keeps the ros1 encoding: deserialised by rosbags."""
+    from bag_factory import _Msgs
+
+    m = _Msgs("ros1")
     path = tmp_path / "ros1.mcap"
+    kw = {"message_encoding": "ros1", "schema_encoding": "ros1msg", "schema_data": b"x"}
     with Ros2LogWriter(path) as w:
-        w.write_tf(T0, [("map", "sonar_link", np.eye(4))], static=True)
-        w.write_raw(
-            "/points",
-            "sensor_msgs/PointCloud2",
-            b"\0" * 8,
-            T0,
-            message_encoding="ros1",
-            schema_encoding="ros1msg",
-            schema_data=b"x",
-        )
-    with pytest.raises(InputError, match="'ros1'"):
-        open_frames(path)
+        tf = m.tf(T0, "map", "sonar_link", T_BS)
+        data = m.serialise(tf, "tf2_msgs/msg/TFMessage")
+        w.write_raw("/tf_static", "tf2_msgs/TFMessage", data, T0, **kw)
+        for i, t in enumerate(CLOUDS_S):
+            stamp = T0 + int(round(t * S))
+            data = m.serialise(m.cloud(stamp, cloud(i)), "sensor_msgs/msg/PointCloud2")
+            w.write_raw("/points", "sensor_msgs/PointCloud2", data, stamp, **kw)
+        w.write_raw("/points", "sensor_msgs/PointCloud2", b"\0" * 8, T0 + 9 * S, **kw)
+    src = open_frames(path)
+    frames = list(src)
+    assert [f.stamp_ns for f in frames] == [T0 + int(round(t * S)) for t in CLOUDS_S]
+    for i, f in enumerate(frames):
+        np.testing.assert_array_equal(f.points, cloud(i))
+        np.testing.assert_allclose(f.T_world_sensor, T_BS, atol=1e-12)
+    assert src.stats.malformed_messages == 1  # the 8 zero bytes: one counted message
 
 
 def per_message_log(path):

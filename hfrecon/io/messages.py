@@ -122,10 +122,11 @@ def decode_fox_pointcloud(buf) -> CloudMsg:
     frame = pb.get_string(f, 2)
     stride = pb.get_fixed32(f, 4)
     fields = {}
-    for raw in f.get(5, []):
+    for raw in pb.get_messages(f, 5):
         pf = pb.parse(raw)
         fields.setdefault(pb.get_string(pf, 1), (pb.get_fixed32(pf, 2), pb.get_varint(pf, 3)))
-    data = f.get(6, [memoryview(b"")])[-1]
+    blobs = pb.get_messages(f, 6)
+    data = blobs[-1] if blobs else memoryview(b"")
     xyz = []
     for axis in AXES:
         if axis not in fields:
@@ -167,7 +168,7 @@ def decode_fox_frame_transform(buf) -> list[StampedTransform]:
 
 def decode_fox_frame_transforms(buf) -> list[StampedTransform]:
     """foxglove.FrameTransforms -> its transforms."""
-    return [_fox_transform(pb.parse(raw)) for raw in pb.parse(buf).get(1, [])]
+    return [_fox_transform(pb.parse(raw)) for raw in pb.get_messages(pb.parse(buf), 1)]
 
 
 def decode_fox_pose_in_frame(buf) -> StampedTransform:

@@ -52,34 +52,55 @@ def parse(buf: bytes | memoryview) -> dict[int, list]:
     return out
 
 
+def _last(fields: dict[int, list], num: int, size: int | None):
+    """The field's last value, checked against the wire type the schema gives it: `size` 8 or
+    4 (fixed64/fixed32), 0 (varint) or None (length-delimited); None when absent."""
+    vals = fields.get(num)
+    if not vals:
+        return None
+    v = vals[-1]
+    if size == 0 and isinstance(v, int):
+        return v
+    if size != 0 and isinstance(v, memoryview) and (size is None or len(v) == size):
+        return v
+    raise InputError(f"protobuf field {num} has the wrong wire type for its schema")
+
+
 def get_double(fields: dict[int, list], num: int, default: float = 0.0) -> float:
     """Last value of a double field."""
-    vals = fields.get(num)
-    return struct.unpack("<d", vals[-1])[0] if vals else default
+    v = _last(fields, num, 8)
+    return struct.unpack("<d", v)[0] if v is not None else default
 
 
 def get_fixed32(fields: dict[int, list], num: int) -> int:
     """Last value of a fixed32 field (0 when absent)."""
-    vals = fields.get(num)
-    return struct.unpack("<I", vals[-1])[0] if vals else 0
+    v = _last(fields, num, 4)
+    return struct.unpack("<I", v)[0] if v is not None else 0
 
 
 def get_varint(fields: dict[int, list], num: int) -> int:
     """Last value of a varint field (0 when absent), int64 two's complement undone."""
-    vals = fields.get(num)
-    if not vals:
+    v = _last(fields, num, 0)
+    if v is None:
         return 0
-    v = vals[-1]
     return v - (1 << 64) if v >= 1 << 63 else v
 
 
 def get_string(fields: dict[int, list], num: int) -> str:
     """Last value of a string field ('' when absent)."""
-    vals = fields.get(num)
-    return bytes(vals[-1]).decode("utf-8", errors="replace") if vals else ""
+    v = _last(fields, num, None)
+    return bytes(v).decode("utf-8", errors="replace") if v is not None else ""
 
 
 def get_message(fields: dict[int, list], num: int) -> dict[int, list] | None:
     """Last value of a sub-message field, parsed; None when absent."""
-    vals = fields.get(num)
-    return parse(vals[-1]) if vals else None
+    v = _last(fields, num, None)
+    return parse(v) if v is not None else None
+
+
+def get_messages(fields: dict[int, list], num: int) -> list[memoryview]:
+    """Every value of a repeated sub-message field (unparsed)."""
+    vals = fields.get(num, [])
+    if not all(isinstance(v, memoryview) for v in vals):
+        raise InputError(f"protobuf field {num} has the wrong wire type for its schema")
+    return vals
