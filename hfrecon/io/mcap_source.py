@@ -351,14 +351,15 @@ class FrameSource:
 
 def _usable(points: np.ndarray, st: SourceStats) -> np.ndarray:
     """The points with finite coordinates within MAX_ABS_COORD; the others counted."""
-    # two reductions first: min and max inside the bounds say every value is finite and sane,
-    # ~3x cheaper than a full mask (NaN fails the comparison and takes the exact path)
-    if len(points) == 0:
-        return points
-    with np.errstate(invalid="ignore"):
-        if points.min() >= -MAX_ABS_COORD and points.max() <= MAX_ABS_COORD:
+    with np.errstate(all="ignore"):  # NaN, inf and overflow are what this looks for
+        # two reductions first: min and max within the bounds say every value is finite and
+        # sane (NaN fails the comparison); ~5x cheaper than a mask. (np.dot would be one pass,
+        # but BLAS threads stall on a busy machine: 10x slower in scripts/bench_reader.py)
+        if len(points) == 0 or (points.min() >= -MAX_ABS_COORD and points.max() <= MAX_ABS_COORD):
             return points
         keep = (np.abs(points) <= MAX_ABS_COORD).all(axis=1)  # NaN compares False: dropped
+    if keep.all():
+        return points
     st.nonfinite_points += int(len(points) - keep.sum())
     st.nonfinite_clouds += 1
     return points[keep]
