@@ -75,6 +75,8 @@ def test_process(case_input, capfd):
         assert any(re.search(case.message, w) for w in source["warnings"]), source["warnings"]
     else:
         assert source["warnings"] == []
+    # a run that counts numpy's warnings into the summary must have none to count
+    assert not [w for w in summary.get("warnings", []) if "numeric warning" in w]
     assert summary["counts"]["frames"] > 0 and source["fixed_frame"] == "map"
     outputs = {Path(p).resolve() for p in summary["outputs"].values()}
     assert all(p.parent == out.resolve() and p.is_file() for p in outputs)

@@ -318,6 +318,24 @@ def test_per_message_problems_are_counted_not_fatal(tmp_path):
     assert st.malformed_messages == 1
     assert st.frames == 3 and st.clouds == 9
     assert len(st.warnings) == 7 and all("\n" not in w for w in st.warnings)
+    before = list(st.warnings)
+    st.summarise()
+    assert st.warnings == before  # summing up again changes nothing
+
+
+def test_a_pass_cut_short_can_still_sum_up(tmp_path):
+    """--max-frames leaves the source before its end: summarise() gives the warnings so far."""
+    path = dive(tmp_path / "d.mcap", "tf", chunk_size=1500, compression="none")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 4] ^= 0x10  # an early chunk fails its CRC
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    src = open_frames(bad)
+    for _ in zip(range(1), src, strict=False):
+        pass
+    src.stats.summarise()
+    assert src.stats.bad_chunks == 1
+    assert any("damaged MCAP chunk" in w for w in src.stats.warnings)
 
 
 def test_clouds_that_can_never_be_posed_are_an_input_error(tmp_path):

@@ -59,11 +59,13 @@ class SourceStats:
     warnings: list[str] = field(default_factory=list)
     bad_chunk_reason: str | None = None
     first_bad_pose: str | None = None
+    first_malformed: str | None = None
     fixed_frame: str | None = None  # the world the frames are posed in (as `info` shows it)
 
     def summarise(self) -> None:
-        """Turn the counts into one warning line each."""
-        w = []
+        """Turn the counts into one warning line each (again on every call: a run cut short by
+        max_frames calls it itself)."""
+        w = [self.first_malformed] if self.first_malformed else []
         if self.empty_clouds:
             w.append(f"{self.empty_clouds} empty cloud(s) skipped")
         if self.nonfinite_points:
@@ -98,7 +100,7 @@ class SourceStats:
             )
         if self.truncated:
             w.append(self.truncated)
-        self.warnings = self.warnings[:1] + w if self.warnings else w
+        self.warnings = w
 
 
 class FrameSource:
@@ -204,6 +206,9 @@ class FrameSource:
                 self._malformed(topic, e)
                 continue
             self._handle(codec.kind, topic, decoded, seq)
+            if self.log.bad_chunks != self.stats.bad_chunks:  # current when a run stops early
+                self.stats.bad_chunks = self.log.bad_chunks
+                self.stats.bad_chunk_reason = self.log.bad_chunk_reason
             if self._pending:
                 yield from self._release(final=False)
             if seq % PRUNE_EVERY == 0:
@@ -229,7 +234,7 @@ class FrameSource:
     def _malformed(self, topic: str, e: Exception) -> None:
         self.stats.malformed_messages += 1
         if self.stats.malformed_messages == 1:
-            self.stats.warnings.append(f"first malformed message on {topic}: {e}")
+            self.stats.first_malformed = f"first malformed message on {topic}: {e}"
 
     def _add_pose(self, tf: StampedTransform, static: bool, topic: str) -> None:
         st = self.stats
