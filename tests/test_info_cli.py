@@ -76,3 +76,23 @@ def test_info_truncated_file_warns_where_it_stopped(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "warning:" in captured.err and "stopped at byte" in captured.err
     assert "/sonar/points" in captured.out
+
+
+def test_info_and_process_agree_on_the_fixed_frame(tmp_path):
+    from hfrecon.io.log_info import summarise_log
+    from hfrecon.io.mcap_source import open_frames
+
+    for source in ("tf+odom", "tf", "odom", "pose"):
+        path = small_dive(tmp_path / f"{source}.mcap", source)
+        src = open_frames(path)
+        list(src)
+        assert summarise_log(path).fixed_frame == src.fixed_frame == src.stats.fixed_frame
+    chain = tmp_path / "chain.mcap"  # map -> odom -> base_link: the root, not the parent
+    with Ros2LogWriter(chain) as w:
+        w.write_tf(0, [("base_link", "sonar_link", np.eye(4))], static=True)
+        for k in range(5):
+            w.write_tf(k * S // 4, [("map", "odom", np.eye(4)), ("odom", "base_link", np.eye(4))])
+            w.write_cloud("/sonar/points", k * S // 4, np.ones((2, 3)))
+    src = open_frames(chain)
+    list(src)
+    assert summarise_log(chain).fixed_frame == src.fixed_frame == "map"

@@ -41,7 +41,9 @@ class LogSummary:
 
 def rate_hz(t: TopicInfo) -> float | None:
     """Mean message rate of a topic over its own span, None with fewer than 2 messages."""
-    if not t.count or t.count < 2 or t.first_ns is None or t.last_ns == t.first_ns:
+    if not t.count or t.count < 2 or t.first_ns is None or t.last_ns is None:
+        return None
+    if t.last_ns == t.first_ns:
         return None
     return (t.count - 1) / ((t.last_ns - t.first_ns) / 1e9)
 
@@ -69,7 +71,7 @@ def summarise_log(
     notes: list[str] = []
     for topic, t, data in log.messages(None):
         info = counts[topic]
-        info.count += 1
+        info.count = (info.count or 0) + 1
         info.first_ns = t if info.first_ns is None else min(info.first_ns, t)
         info.last_ns = t if info.last_ns is None else max(info.last_ns, t)
         codec = codecs[topic]

@@ -179,7 +179,7 @@ class McapLog:
                     channel.message_encoding,
                     0,
                 )
-            info.count += 1
+            info.count = (info.count or 0) + 1
             t = msg.log_time
             info.first_ns = t if info.first_ns is None else min(info.first_ns, t)
             info.last_ns = t if info.last_ns is None else max(info.last_ns, t)
@@ -195,10 +195,9 @@ class McapLog:
 
     def _records(self, topics: list[str] | None) -> Iterator:
         """(schema, channel, message) in file order, read linearly; chunks CRC-checked."""
-        from mcap.reader import breakup_chunk
         from mcap.records import Channel, Chunk, Schema
         from mcap.records import Message as McapMessage
-        from mcap.stream_reader import StreamReader
+        from mcap.stream_reader import StreamReader, breakup_chunk
 
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
@@ -236,11 +235,12 @@ class McapLog:
         """Messages in log-time order through the chunk index (ties: file position, as mcap's
         own reader orders them); a chunk that fails its CRC is skipped, the others are read."""
         from mcap.data_stream import ReadDataStream
-        from mcap.reader import breakup_chunk
         from mcap.records import Chunk
         from mcap.records import Message as McapMessage
+        from mcap.stream_reader import breakup_chunk
 
         summary = self._summary
+        assert summary is not None  # indexed: _read_summary kept it
         names = {cid: ch.topic for cid, ch in summary.channels.items()}
         wanted = set(names) if topics is None else {c for c, t in names.items() if t in topics}
         heap: list[tuple] = []

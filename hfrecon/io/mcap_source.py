@@ -22,7 +22,7 @@ import numpy as np
 
 from hfrecon.errors import InputError
 from hfrecon.io.mcap_log import open_log
-from hfrecon.io.messages import CLOUD, TF, codec_for
+from hfrecon.io.messages import CLOUD, TF, Codec, codec_for
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sources import SourceChoice, choose_sources
 from hfrecon.io.tf import StampedTransform, Status, TfCycleError, TransformBuffer
@@ -123,9 +123,11 @@ class FrameSource:
         self.max_points = max_points  # None: no cap
         self.stats = SourceStats()
         topics = self.log.topics
-        self._codecs = {
-            t: codec_for(topics[t].schema, topics[t].message_encoding) for t in self.choice.topics
-        }
+        self._codecs: dict[str, Codec] = {}
+        for t in self.choice.topics:  # choose_sources picked each by its codec: none is None
+            codec = codec_for(topics[t].schema, topics[t].message_encoding)
+            assert codec is not None
+            self._codecs[t] = codec
         self.sensor_frame: str | None = None  # the first cloud's frame
         self._body = self._body_frame() if self.choice.pose_mode == "topic" else None
         self._moving = self.choice.moving
@@ -145,11 +147,13 @@ class FrameSource:
     @property
     def start_ns(self) -> int:
         """First log time of the file."""
+        assert self.log.start_ns is not None  # open_log refuses a log without messages
         return self.log.start_ns
 
     @property
     def end_ns(self) -> int:
         """Last log time of the file."""
+        assert self.log.end_ns is not None
         return self.log.end_ns
 
     @property
@@ -302,7 +306,7 @@ class FrameSource:
             heapq.heappop(self._pending)
             self._pending_stamps.discard(stamp)
             self._last_out = stamp
-            if status is not Status.READY:
+            if status is not Status.READY or target is None:
                 self.stats.skipped_no_pose += 1
                 continue
             if self.fixed_frame is None:

@@ -76,7 +76,7 @@ def unpack_xyz(
     bo = ">" if big_endian else "<"
     present = tuple((a, bo + f[1], f[0]) for a, f in zip(AXES, xyz, strict=True) if f is not None)
     dt = _record_dtype(present, point_step)
-    names = dt.names
+    names = dt.names or ()
     rec = np.ndarray((height, width), dt, buffer=data, strides=(row_step, point_step))
     # one strided column copy per axis: long inner loops, ~10x faster than casting (N, 3) views
     out = np.zeros((height, width, 3)) if len(names) < 3 else np.empty((height, width, 3))

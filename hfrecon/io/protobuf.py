@@ -52,49 +52,54 @@ def parse(buf: bytes | memoryview) -> dict[int, list]:
     return out
 
 
-def _last(fields: dict[int, list], num: int, size: int | None):
-    """The field's last value, checked against the wire type the schema gives it: `size` 8 or
-    4 (fixed64/fixed32), 0 (varint) or None (length-delimited); None when absent."""
+def _wrong(num: int) -> InputError:
+    return InputError(f"protobuf field {num} has the wrong wire type for its schema")
+
+
+def _last_bytes(fields: dict[int, list], num: int, size: int | None) -> memoryview | None:
+    """The field's last value as the schema's wire type gives it: `size` 8 or 4 bytes
+    (fixed64/fixed32) or None (length-delimited); None when absent."""
     vals = fields.get(num)
     if not vals:
         return None
     v = vals[-1]
-    if size == 0 and isinstance(v, int):
-        return v
-    if size != 0 and isinstance(v, memoryview) and (size is None or len(v) == size):
-        return v
-    raise InputError(f"protobuf field {num} has the wrong wire type for its schema")
+    if not isinstance(v, memoryview) or (size is not None and len(v) != size):
+        raise _wrong(num)
+    return v
 
 
 def get_double(fields: dict[int, list], num: int, default: float = 0.0) -> float:
     """Last value of a double field."""
-    v = _last(fields, num, 8)
+    v = _last_bytes(fields, num, 8)
     return struct.unpack("<d", v)[0] if v is not None else default
 
 
 def get_fixed32(fields: dict[int, list], num: int) -> int:
     """Last value of a fixed32 field (0 when absent)."""
-    v = _last(fields, num, 4)
+    v = _last_bytes(fields, num, 4)
     return struct.unpack("<I", v)[0] if v is not None else 0
 
 
 def get_varint(fields: dict[int, list], num: int) -> int:
     """Last value of a varint field (0 when absent), int64 two's complement undone."""
-    v = _last(fields, num, 0)
-    if v is None:
+    vals = fields.get(num)
+    if not vals:
         return 0
+    v = vals[-1]
+    if not isinstance(v, int):
+        raise _wrong(num)
     return v - (1 << 64) if v >= 1 << 63 else v
 
 
 def get_string(fields: dict[int, list], num: int) -> str:
     """Last value of a string field ('' when absent)."""
-    v = _last(fields, num, None)
+    v = _last_bytes(fields, num, None)
     return bytes(v).decode("utf-8", errors="replace") if v is not None else ""
 
 
 def get_message(fields: dict[int, list], num: int) -> dict[int, list] | None:
     """Last value of a sub-message field, parsed; None when absent."""
-    v = _last(fields, num, None)
+    v = _last_bytes(fields, num, None)
     return parse(v) if v is not None else None
 
 
@@ -102,5 +107,5 @@ def get_messages(fields: dict[int, list], num: int) -> list[memoryview]:
     """Every value of a repeated sub-message field (unparsed)."""
     vals = fields.get(num, [])
     if not all(isinstance(v, memoryview) for v in vals):
-        raise InputError(f"protobuf field {num} has the wrong wire type for its schema")
+        raise _wrong(num)
     return vals

@@ -142,7 +142,7 @@ class _Edge:
         return Status.READY
 
     def at(self, stamp: int) -> np.ndarray:
-        if self.static:
+        if self.matrix is not None:  # a static edge
             return self.matrix
         i = bisect.bisect_left(self.stamps, stamp)
         if i == len(self.stamps) or (i == 0 and self.stamps[0] != stamp):
