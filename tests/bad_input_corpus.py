@@ -443,11 +443,12 @@ CASES: dict[str, Case] = {
     ),
     "nan_quaternion": Case(
         _bad_pose("nan_q", (0.0, 0.0, 0.0), (NAN, 0.0, 0.0, 1.0)), 0,
-        r"1 pose sample\(s\) with NaN/inf", does="dropped; counted warning",
+        r"1 pose sample\(s\) with NaN/inf", does="the pose sample is dropped; counted warning",
     ),
     "zero_quaternion": Case(
         _bad_pose("zero_q", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)), 0,
-        r"1 pose sample\(s\) with NaN/inf values or a zero quaternion", does="dropped; counted",
+        r"1 pose sample\(s\) with NaN/inf values or a zero quaternion",
+        does="the pose sample is dropped (as tf2 does); counted warning",
     ),
     "every_pose_nan": Case(
         _bad_pose("all_nan", (NAN, NAN, NAN), (0.0, 0.0, 0.0, 1.0), every=True), 1,
@@ -459,15 +460,20 @@ CASES: dict[str, Case] = {
         does="error: no transform, with the TF edges seen",
     ),
     "no_point_cloud_topic": Case(
-        _no_clouds, 1, "log has no point-cloud topic", does="error listing the log's topics"
+        _no_clouds, 1, "log has no point-cloud topic",
+        does="error: no point-cloud topic, listing the log's topics"
     ),
-    "no_poses": Case(_no_poses, 1, "log has no poses", does="error listing what would do"),
+    "no_poses": Case(
+        _no_poses, 1, "log has no poses",
+        does="error: no poses, naming the message types that give them",
+    ),
     "unknown_encoding": Case(
-        _json_clouds, 1, "message encoding 'json'", does="error naming the encodings read"
+        _json_clouds, 1, "message encoding 'json'",
+        does="error: the topic's encoding and the encodings hfrecon reads"
     ),
     "two_cloud_topics": Case(
         _two_cloud_topics, 1, "several point-cloud topics.*--points-topic",
-        (0, "several point-cloud topics"), does="error listing them and the flag",
+        (0, "several point-cloud topics"), does="error listing the topics and `--points-topic`",
     ),
     "a_folder_of_other_files": Case(
         _folder, 1, "is a folder without metadata.yaml, not a log", (1, "is a folder"),
@@ -478,13 +484,15 @@ CASES: dict[str, Case] = {
         does="error: cannot read this ROS 2 bag folder (rosbags' reason)",
     ),
     "bag_folder_bad_metadata": Case(
-        _bag_bad_metadata, 1, "cannot read this ROS 2 bag folder", does="error, one line"
+        _bag_bad_metadata, 1, "cannot read this ROS 2 bag folder",
+        does="error: cannot read this ROS 2 bag folder (rosbags' reason)"
     ),
     "ros1_bag_garbage": Case(
-        _ros1_garbage, 1, "cannot read this ROS 1 bag", does="error, one line"
+        _ros1_garbage, 1, "cannot read this ROS 1 bag", does="error: cannot read this ROS 1 bag"
     ),
     "ros1_bag_truncated": Case(
-        _ros1_truncated, 1, "cannot read this ROS 1 bag", does="error, one line (no index)"
+        _ros1_truncated, 1, "cannot read this ROS 1 bag",
+        does="error: cannot read this ROS 1 bag (its index is cut off)"
     ),
     # inputs that work
     "ros2_bag_folder_mcap": Case(
@@ -492,12 +500,13 @@ CASES: dict[str, Case] = {
         does="read (rosbags): frames as from the MCAP",
     ),
     "ros2_bag_folder_sqlite3": Case(
-        lambda f: _bag(f / "dive_db3", "ros2", "sqlite3"), 0, "", does="read (rosbags)"
+        lambda f: _bag(f / "dive_db3", "ros2", "sqlite3"), 0, "", does="read (rosbags), as the MCAP"
     ),
     "ros1_bag": Case(
-        lambda f: _bag(f / "dive.bag", "ros1"), 0, "", (0, "ros1"), does="read (rosbags)"
+        lambda f: _bag(f / "dive.bag", "ros1"), 0, "", (0, "ros1"),
+        does="read (rosbags), as the MCAP"
     ),
-    "foxglove_log": Case(_foxglove, 0, "", (0, "foxglove.PointCloud"), does="read"),
+    "foxglove_log": Case(_foxglove, 0, "", (0, "foxglove.PointCloud"), does="read (protobuf)"),
     "hfrecon_own_output": Case(
         _own_output, 0, "", (0, "/hfrecon/measurements"),
         does="read without flags: its measurements topic, `map` as fixed frame",
