@@ -438,7 +438,8 @@ CASES: dict[str, Case] = {
     ),
     "nan_translation": Case(
         _bad_pose("nan_t", (NAN, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)), 0,
-        r"1 pose sample\(s\) with NaN/inf values or a zero quaternion dropped", (0, "NaN/inf"),
+        r"1 pose sample\(s\) with NaN/inf or absurd \(> 1e9 m\) values or a zero quaternion "
+        "dropped", (0, "NaN/inf"),
         sinks=True, does="the pose sample is dropped (never identity); counted warning",
     ),
     "nan_quaternion": Case(
@@ -447,7 +448,7 @@ CASES: dict[str, Case] = {
     ),
     "zero_quaternion": Case(
         _bad_pose("zero_q", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)), 0,
-        r"1 pose sample\(s\) with NaN/inf values or a zero quaternion",
+        r"1 pose sample\(s\) with NaN/inf or absurd \(> 1e9 m\) values or a zero quaternion",
         does="the pose sample is dropped (as tf2 does); counted warning",
     ),
     "every_pose_nan": Case(

@@ -22,7 +22,7 @@ from hfrecon.io.messages import (
     decode_pose_stamped,
     decode_tf_message,
 )
-from hfrecon.io.tf import StampedTransform, TfCycleError, TransformBuffer
+from hfrecon.io.tf import MAX_ABS_COORD, StampedTransform, TfCycleError, TransformBuffer
 
 FAST = settings(max_examples=120, deadline=None)
 names = st.text(st.characters(blacklist_characters="\0", blacklist_categories=("Cs",)), max_size=10)
@@ -364,7 +364,7 @@ def test_tf_random_edges_stay_a_tree_or_name_a_real_cycle(edges):
 def test_tf_non_poses_are_refused_and_poses_kept(t, q):
     b = TransformBuffer()
     n = float(np.sqrt(sum(v * v for v in q))) if np.isfinite(q).all() else float("nan")
-    ok = bool(np.isfinite(t).all() and np.isfinite(n) and n >= 1e-12)
+    ok = bool(np.all(np.abs(t) <= MAX_ABS_COORD) and np.isfinite(n) and n >= 1e-12)
     assert b.add(StampedTransform(0, "map", "base_link", t, q)) == ok
     assert (b.parent("base_link") == "map") == ok
     if ok:

@@ -84,7 +84,10 @@ def summarise_log(
     if tree.cycle:
         notes.insert(0, tree.cycle)
     if tree.bad_poses:
-        notes.append(f"{tree.bad_poses} pose sample(s) with NaN/inf values or a zero quaternion")
+        notes.append(
+            f"{tree.bad_poses} pose sample(s) with NaN/inf or absurd (> 1e9 m) values or a zero "
+            "quaternion"
+        )
     if log.bad_chunks:
         notes.append(f"{log.bad_chunks} damaged MCAP chunk(s) skipped ({log.bad_chunk_reason})")
     if fixed_frame is None and choice is not None and not tree.cycle:

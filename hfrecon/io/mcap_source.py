@@ -25,15 +25,12 @@ from hfrecon.io.mcap_log import open_log
 from hfrecon.io.messages import CLOUD, TF, Codec, codec_for
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sources import SourceChoice, choose_sources
-from hfrecon.io.tf import StampedTransform, Status, TfCycleError, TransformBuffer
+from hfrecon.io.tf import MAX_ABS_COORD, StampedTransform, Status, TfCycleError, TransformBuffer
 from hfrecon.types import Frame
 
 log = logging.getLogger(__name__)
 MAX_PENDING = 32  # clouds waiting for a pose; bounds memory when poses stop arriving
 PRUNE_EVERY = 64  # messages between TF history prunes
-# coordinates beyond this are no measurement (1e6 km); they are dropped with the non-finite ones
-# so that no square or product downstream overflows
-MAX_ABS_COORD = 1e9
 
 
 @dataclass
@@ -86,7 +83,8 @@ class SourceStats:
             w.append(f"{self.malformed_messages} malformed message(s) skipped")
         if self.nonfinite_poses:
             w.append(
-                f"{self.nonfinite_poses} pose sample(s) with NaN/inf values or a zero quaternion "
+                f"{self.nonfinite_poses} pose sample(s) with NaN/inf or absurd (> 1e9 m) values or "
+                "a zero quaternion "
                 f"dropped (first: {self.first_bad_pose})"
             )
         if self.thinned_clouds:
@@ -352,7 +350,7 @@ class FrameSource:
 
     def _bad_pose_note(self) -> str:
         n = self.stats.nonfinite_poses
-        return f"; {n} pose sample(s) were NaN/inf or had a zero quaternion" if n else ""
+        return f"; {n} pose sample(s) were NaN/inf, absurd or had a zero quaternion" if n else ""
 
     def _edge_listing(self) -> str:
         return ", ".join(f"{p}->{c}" for p, c, _ in self._buf.edges()) or "none"

@@ -5,10 +5,11 @@ interpolated between the two samples that bracket the stamp (linear translation,
 rotation) when they lie at most `max_gap_ns` apart; `prune` bounds the history, so memory does
 not grow with the length of the log.
 
-The buffer is a boundary: a sample with a non-finite translation or rotation, or a zero-norm
-quaternion, is refused (`add` returns False, the caller counts it), and an edge that would close
-a cycle raises `TfCycleError` naming the cycle: a frame cannot have two positions in the world,
-and which edge is wrong cannot be told from the log."""
+The buffer is a boundary: a sample with a non-finite (or absurd, beyond MAX_ABS_COORD)
+translation, a non-finite rotation or a zero-norm quaternion is refused (`add` returns False,
+the caller counts it), and an edge that would close a cycle raises `TfCycleError` naming the
+cycle: a frame cannot have two positions in the world, and which edge is wrong cannot be told
+from the log."""
 
 from __future__ import annotations
 
@@ -20,6 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hfrecon.errors import InputError
+
+# coordinates beyond this are no measurement (1e6 km): a pose or point with one is refused, so
+# that no square or product downstream overflows
+MAX_ABS_COORD = 1e9
 
 
 class TfCycleError(InputError):
@@ -177,8 +182,9 @@ class TransformBuffer:
         TfCycleError when the edge would close a cycle."""
         t = tuple(float(v) for v in tf.translation)
         q = normalise_quat(tf.rotation)
-        if q is None or not math.isfinite(t[0] + t[1] + t[2]):  # NaN/inf survive the sum
-            return False
+        lim = MAX_ABS_COORD
+        if q is None or not (-lim <= t[0] <= lim and -lim <= t[1] <= lim and -lim <= t[2] <= lim):
+            return False  # NaN fails every comparison
         edge = self._edges.get(tf.child)
         if edge is None or edge.parent != tf.parent or edge.static != static:
             if edge is None or edge.parent != tf.parent:  # the tree changes shape: check it
