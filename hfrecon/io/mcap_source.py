@@ -44,7 +44,7 @@ class SourceStats:
     empty_clouds: int = 0  # clouds with no (finite) point
     nonfinite_points: int = 0  # points dropped for NaN/inf (or beyond MAX_ABS_COORD) coordinates
     nonfinite_clouds: int = 0
-    nonfinite_poses: int = 0  # TF/pose samples dropped: NaN/inf or a zero-norm quaternion
+    nonfinite_poses: int = 0  # TF/pose samples refused: NaN/inf, absurd, zero-norm quaternion
     thinned_clouds: int = 0  # clouds over max_points, thinned evenly to it
     thinned_points: int = 0  # points those clouds lost
     bad_chunks: int = 0  # MCAP chunks skipped: CRC mismatch or undecodable
@@ -84,8 +84,7 @@ class SourceStats:
         if self.nonfinite_poses:
             w.append(
                 f"{self.nonfinite_poses} pose sample(s) with NaN/inf or absurd (> 1e9 m) values or "
-                "a zero quaternion "
-                f"dropped (first: {self.first_bad_pose})"
+                f"a zero quaternion dropped (first: {self.first_bad_pose})"
             )
         if self.thinned_clouds:
             w.append(
