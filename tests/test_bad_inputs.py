@@ -4,7 +4,6 @@ afterwards; `info` where it tells something, and `info` and `process` agree on t
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import warnings
@@ -13,6 +12,7 @@ from pathlib import Path
 import pytest
 from bad_input_corpus import CASES, preset_args
 
+import hfrecon
 from hfrecon.cli import run
 
 ROOT = Path(__file__).parents[1]
@@ -24,7 +24,8 @@ PRESETS = [
 ]
 # a run that fails while reading leaves nothing under a final name once hfrecon/run.py
 # (issue 14.8) removes what it made; before it, process.py left the config behind
-CLEANS_UP = importlib.util.find_spec("hfrecon.run") is not None
+CLEANS_UP = (Path(hfrecon.__file__).parent / "run.py").exists()  # not find_spec: an editable
+# install of another checkout answers for modules this tree lacks
 
 
 def _run(args: list[str], capfd) -> tuple[int, str, str, list]:
