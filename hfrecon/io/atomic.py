@@ -1,7 +1,21 @@
-"""Atomic output files: every file is written under `<name>.partial` in its final folder and
-renamed over the final name only when complete, so a crash or SIGKILL can leave `*.partial`
-files behind but never a half-written file under a final name. Streams that stay open for a
-whole run (.rrd, .mcap) are registered here so an interrupt (SIGINT/SIGTERM) removes them."""
+"""Atomic output files, the one place hfrecon writes a file.
+
+Every file is written under `<name>.partial` in its final folder (the one temp-name pattern),
+fsynced, renamed over the final name with os.replace and the folder fsynced, so a crash or
+SIGKILL can leave a `*.partial` file behind but never a half-written file under a final name.
+On an error or an interrupt (SIGINT, SIGTERM, SIGHUP) the partial file is removed: while an
+atomic write or `interrupts_remove_partials()` is active, SIGTERM and SIGHUP (whose default
+action would kill the process without any cleanup) unwind like Ctrl-C instead.
+
+Ways to write:
+- `write_bytes` / `write_text` / `write_json` / `write_npz` / `write_torch`: a whole file at once.
+- `atomic_open(path)`: a binary file object for writers that take one (np.save, torch.save,
+  savefig); `atomic_path(path)`: the partial path itself for writers that take a file name.
+- `begin_partial` / `commit_partial` / `discard_partial`: streams that stay open across calls
+  (.rrd, .mcap); the caller holds `interrupts_remove_partials()` around them.
+
+One writer per final path at a time: two processes writing the same file share its partial name.
+"""
 
 from __future__ import annotations
 
@@ -14,16 +28,63 @@ import threading
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from hfrecon.errors import OutputError
 
 PARTIAL_SUFFIX = ".partial"
+# signals whose default action ends the process without unwinding; SIGHUP is absent on Windows
+UNWOUND_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
 
 _open_partials: set[Path] = set()
 _lock = threading.Lock()
+_holds = 0
+_previous: dict[int, Any] = {}
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread on SIGTERM or SIGHUP, so it unwinds like Ctrl-C."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated(signum)
+
+
+def _hold_signals() -> None:
+    """First hold: SIGTERM/SIGHUP left at their default raise Terminated instead (main thread)."""
+    global _holds
+    if threading.current_thread() is not threading.main_thread():
+        return  # signals are delivered to the main thread; only it can install handlers
+    with _lock:
+        _holds += 1
+        if _holds > 1:
+            return
+        for sig in UNWOUND_SIGNALS:
+            # an ignored signal or an application's own handler is left as it is
+            if signal.getsignal(sig) is signal.SIG_DFL:
+                _previous[sig] = signal.signal(sig, _raise_terminated)
+
+
+def _release_signals() -> None:
+    """Last release: the handlers replaced by `_hold_signals` come back."""
+    global _holds
+    if threading.current_thread() is not threading.main_thread():
+        return
+    with _lock:
+        _holds -= 1
+        if _holds > 0:
+            return
+        for sig, handler in _previous.items():
+            signal.signal(sig, handler)
+        _previous.clear()
 
 
 def partial_path(path: Path) -> Path:
@@ -40,16 +101,43 @@ def begin_partial(path: Path) -> Path:
     return tmp
 
 
+def _fsync_file(path: Path) -> None:
+    # fsync acts on the file, not the descriptor: this flushes what any writer wrote to it
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in `folder` durable; file systems that cannot fsync a folder are skipped."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def commit_partial(path: Path) -> None:
-    """Rename the complete `<path>.partial` over `path` (atomic on one file system)."""
+    """fsync the complete `<path>.partial`, rename it over `path`, fsync the folder."""
+    path = Path(path)
     tmp = partial_path(path)
     try:
+        _fsync_file(tmp)
         os.replace(tmp, path)
     except OSError as e:
+        discard_partial(path)
         raise OutputError(f"{path}: cannot finish writing ({e.strerror})") from None
     finally:
         with _lock:
             _open_partials.discard(tmp)
+    _fsync_dir(path.parent)
 
 
 def discard_partial(path: Path) -> None:
@@ -71,19 +159,58 @@ def discard_all_partials() -> None:
             tmp.unlink()
 
 
+@contextlib.contextmanager
+def interrupts_remove_partials() -> Iterator[None]:
+    """While active, SIGTERM and SIGHUP unwind like SIGINT, and any exception or interrupt
+    removes every registered partial file. Nests (the outermost one restores the handlers)."""
+    _hold_signals()
+    try:
+        yield
+    except BaseException:
+        discard_all_partials()
+        raise
+    finally:
+        _release_signals()
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield the partial path to write `path` under; on success it is fsynced and renamed over
+    `path`, on an error or interrupt it is removed and `path` is left as it was."""
+    path = Path(path)
+    _hold_signals()
+    try:
+        tmp = begin_partial(path)
+        try:
+            yield tmp
+            if not tmp.is_file():
+                raise OutputError(f"{path}: the writer produced no file")
+            commit_partial(path)
+        except BaseException as e:
+            discard_partial(path)
+            if isinstance(e, OSError):
+                raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
+            raise
+    finally:
+        _release_signals()
+
+
+@contextlib.contextmanager
+def atomic_open(path: Path) -> Iterator[IO[bytes]]:
+    """A binary file object writing `path` atomically (see `atomic_path`)."""
+    with atomic_path(path) as tmp:
+        try:
+            f = open(tmp, "wb")  # noqa: SIM115 (closed below, before the rename)
+        except OSError as e:
+            raise OutputError(f"{path}: cannot write ({e.strerror})") from None
+        with f:
+            yield f
+
+
 def write_bytes(path: Path, data: bytes) -> None:
     """Write `data` to `path` atomically (temp file in the same folder, fsync, os.replace)."""
-    path = Path(path)
-    tmp = begin_partial(path)
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-    except OSError as e:
-        discard_partial(path)
-        raise OutputError(f"{path}: cannot write ({e.strerror})") from None
-    commit_partial(path)
+    with atomic_open(path) as f:
+        f.write(data)
 
 
 def write_text(path: Path, text: str) -> None:
@@ -107,6 +234,14 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], compresslevel: int = 1)
     write_bytes(path, buf.getvalue())
 
 
+def write_torch(path: Path, obj: Any) -> None:
+    """torch.save `obj` to `path` atomically (torch is imported only here)."""
+    import torch
+
+    with atomic_open(path) as f:
+        torch.save(obj, f)
+
+
 def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()
@@ -115,27 +250,3 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-class Terminated(KeyboardInterrupt):
-    """Raised in the main thread on SIGTERM, so it unwinds like Ctrl-C."""
-
-
-@contextlib.contextmanager
-def interrupts_remove_partials() -> Iterator[None]:
-    """While active, SIGTERM unwinds like SIGINT, and any interrupt removes the partial files."""
-
-    def _on_term(signum, frame):
-        raise Terminated()
-
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _on_term)
-    try:
-        yield
-    except BaseException:
-        discard_all_partials()
-        raise
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
