@@ -18,7 +18,8 @@ from torchdiffeq import odeint
 
 from hfrecon.prior.dataset import Normalisation, ShapeSet
 from hfrecon.prior.density import per_point_max_norm, std_normal_logpdf
-from hfrecon.prior.train import ModelRecipe, TrainRecipe, build_model, fm_loss
+from hfrecon.prior.recipe import ModelRecipe, TrainRecipe
+from hfrecon.prior.train import build_model, fm_loss
 
 
 def ml_loss(model, x, enc, atol=1e-5):

@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hfrecon.prior.dataset import build_dataset, flightgear_split, folder_split
+from hfrecon.prior.checkpoint import load_prior_weights
+from hfrecon.prior.dataset import Normalisation, build_dataset
 from hfrecon.prior.density import decode, log_density
 from hfrecon.prior.metrics import (
     bbox_diagonal,
@@ -37,7 +38,7 @@ from hfrecon.prior.metrics import (
     nn_dist,
 )
 from hfrecon.prior.partial import mirror_y
-from hfrecon.prior.train import load_recipe, load_weights
+from hfrecon.prior.recipe import data_paths, load_recipe
 
 
 def encode(model, norm, pts_unit, n, mirror, seed=0):
@@ -81,6 +82,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default="hfrecon/prior/weights/aircraft.pt")
     ap.add_argument("--recipe", default="pipelines/prior-aircraft.toml")
+    ap.add_argument("--data-root", help="where flightgear-data-ai was unpacked (data.root)")
     ap.add_argument("--nll-points", type=int, default=512)
     ap.add_argument("--samples", type=int, default=8192)
     ap.add_argument("--temperatures", default="1.0,0.8")
@@ -94,12 +96,14 @@ def main() -> None:
         return summarise(result, args.out)
     torch.set_num_threads(1)
     t0 = time.time()
-    model, norm, blob = load_weights(args.weights)
-    card = blob.get("card", {})
+    w = load_prior_weights(args.weights)
+    model, norm, card = w["model"], Normalisation(*w["normalisation"]), w["card"]
     mirror = "mirror" in str(card.get("encoder_input", ""))
     enc_n = int(card.get("encoder_points", 512))
-    d = load_recipe(args.recipe).data
-    paths = folder_split(d.mesh_folder) if d.mesh_folder else flightgear_split(d.split, d.root)
+    d = load_recipe(
+        args.recipe, {"data": {"root": args.data_root}} if args.data_root else None
+    ).data
+    paths = data_paths(d)
     sets = build_dataset(
         paths, d.cache_dir, n_points=d.points_per_shape, n_views=d.views_per_shape, seed=d.seed
     )

@@ -154,7 +154,7 @@ def test_kde_exact_and_bandwidth_choice():
 
 
 def _tiny():
-    from hfrecon.prior.train import PriorRecipe
+    from hfrecon.prior.recipe import PriorRecipe
 
     rng = np.random.default_rng(0)
     pts = rng.normal(0, 0.2, (4, 64, 3)).astype(np.float32) * [1, 0.6, 0.2]
@@ -206,14 +206,15 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 
 def test_exported_weights_load_safely(tmp_path):
+    from hfrecon.prior.checkpoint import save_prior_weights
     from hfrecon.prior.pointflow import PointFlowModel
-    from hfrecon.prior.train import export_weights, train
+    from hfrecon.prior.train import train
 
     recipe, data, norm = _tiny()
     recipe.train.out_dir = str(tmp_path)
     model, _ = train(recipe, data, norm, stop_after=1)
     path = tmp_path / "w.pt"
-    export_weights(model, norm, {"note": "test"}, path)
+    save_prior_weights(path, model, norm.as_dict(), card={"note": "test"})
     blob = torch.load(path, weights_only=True)
     assert blob["format"] == "hfrecon-prior/1" and blob["card"] == {"note": "test"}
     assert blob["normalisation"]["std"] == pytest.approx(norm.std)

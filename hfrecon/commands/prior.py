@@ -1,5 +1,6 @@
 """`hfrecon prior train` (train the shape prior from a recipe) and `hfrecon prior complete`
-(complete a partial cloud with the prior and draw partial / completion / truth)."""
+(complete a partial cloud with the prior and draw partial / completion / truth). The work is in
+`hfrecon.prior.train.train_and_export` and `hfrecon.prior.complete_cloud.complete_cloud`."""
 
 from __future__ import annotations
 
@@ -12,18 +13,16 @@ from hfrecon.commands._common import console, results_table
 prior_app = typer.Typer(help="Train the shape prior or look at what it completes.")
 
 
-def _data_paths(data):
-    from hfrecon.prior.dataset import flightgear_split, folder_split
-
-    if data.mesh_folder:
-        return folder_split(data.mesh_folder)
-    return flightgear_split(data.split, data.root)
-
-
 @prior_app.command("train")
 def train_cmd(
     pipeline: Path = typer.Option(
         Path("pipelines/prior-aircraft.toml"), "--pipeline", "-p", help="Training recipe TOML."
+    ),
+    data_root: Path | None = typer.Option(
+        None,
+        "--data-root",
+        help="Where flightgear-data-ai was unpacked (dpkg -x ... DIR) or installed (/); "
+        "overrides data.root.",
     ),
     resume: bool = typer.Option(False, "--resume", help="Continue from the run's checkpoint."),
     steps: int | None = typer.Option(None, "--steps", help="Override train.steps."),
@@ -38,138 +37,43 @@ def train_cmd(
     import torch
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from hfrecon.prior.dataset import Normalisation, build_dataset
-    from hfrecon.prior.train import export_weights, load_recipe, plot_losses, train
+    from hfrecon.prior.recipe import load_recipe
+    from hfrecon.prior.train import train_and_export
 
     torch.set_num_threads(1)
-    recipe = load_recipe(pipeline, {"train": {"steps": steps}} if steps else None)
-    spec, dspec = recipe.train, recipe.data
+    overrides: dict = {}
+    if steps:
+        overrides["train"] = {"steps": steps}
+    if data_root is not None:
+        overrides["data"] = {"root": str(data_root)}
+    recipe = load_recipe(pipeline, overrides)
     t0 = time.time()
-    with console.status("sampling the dataset (cached after the first run)"):
-        sets = build_dataset(
-            _data_paths(dspec),
-            dspec.cache_dir,
-            n_points=dspec.points_per_shape,
-            n_views=dspec.views_per_shape,
-            seed=dspec.seed,
-        )
-    norm = Normalisation.fit(sets["train"].points)
     columns = [
-        TextColumn("training"),
+        TextColumn("{task.description}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total}"),
         TextColumn("loss {task.fields[loss]:.4f}"),
         TimeRemainingColumn(),
     ]
     with Progress(*columns, console=console) as bar:
-        task = bar.add_task("train", total=spec.steps, loss=float("nan"))
-        model, losses = train(
+        task = bar.add_task("sampling the dataset", total=recipe.train.steps, loss=float("nan"))
+        result = train_and_export(
             recipe,
-            sets["train"],
-            norm,
+            weights=out,
             resume=resume,
+            stop_after=stop_after,
+            on_stage=lambda text: bar.update(task, description=text),
             progress=lambda s, n, loss: bar.update(task, completed=s, loss=loss),
             log=bar.console.print,
-            stop_after=stop_after,
-            val=sets.get("val"),
         )
-    out_dir = Path(spec.out_dir)
-    plot_losses(losses, out_dir / "loss.png")
-    weights = out or Path(spec.weights_out)
-    card = {
-        "objective": "conditional flow matching (rectified flow), velocity target (eps - x0) / T",
-        "steps": len(losses),
-        "train_shapes": len(sets["train"]),
-        "val_shapes": len(sets["val"]) if "val" in sets else 0,
-        "encoder_input": "partial view + mirror (y -> -y)" if spec.mirror_input else "partial",
-        "encoder_points": spec.encoder_points,
-        "recipe": recipe.model_dump(),
-    }
-    export_weights(model, norm, card, weights)
-    console.print(
-        results_table(
-            "prior train",
-            [
-                ("steps", str(len(losses))),
-                ("final loss", f"{sum(losses[-50:]) / max(1, len(losses[-50:])):.4f}"),
-                ("weights", str(weights)),
-                ("loss curve", str(out_dir / "loss.png")),
-                ("wall time", f"{time.time() - t0:.0f} s"),
-            ],
-        )
-    )
-
-
-def _read_cloud(path: Path):
-    """(N, 3) float64 points of a .npy or .ply file (InputError otherwise)."""
-    import numpy as np
-
-    from hfrecon.errors import InputError
-
-    if not path.is_file():
-        raise InputError(f"{path}: no such point-cloud file")
-    if path.suffix.lower() == ".npy":
-        pts = np.load(path)
-    elif path.suffix.lower() == ".ply":
-        import open3d as o3d
-
-        pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)
-    else:
-        raise InputError(f"{path}: point clouds are read from .npy or .ply files")
-    pts = np.asarray(pts, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-        raise InputError(f"{path}: expected an (N, 3) array of points, got shape {pts.shape}")
-    pts = pts[np.isfinite(pts).all(1)]
-    if len(pts) == 0:
-        raise InputError(f"{path}: no finite points")
-    return pts
-
-
-def _write_cloud(path: Path, pts) -> None:
-    """Write (N, 3) points to .npy or .ply atomically."""
-    import os
-
-    import numpy as np
-
-    from hfrecon.errors import OutputError
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    if path.suffix.lower() == ".npy":
-        np.save(tmp, pts)
-    elif path.suffix.lower() == ".ply":
-        import open3d as o3d
-
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        if not o3d.io.write_point_cloud(str(tmp), pcd):
-            raise OutputError(f"{path}: cannot write the point cloud")
-    else:
-        raise OutputError(f"{path}: write the completion as .npy or .ply")
-    os.replace(tmp, path)
-
-
-def _plot_completion(path: Path, panels: list[tuple[str, object]]) -> None:
-    """PNG: a top (x-y) and a side (x-z) projection of each (title, points) panel."""
-    import os
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, len(panels), figsize=(4 * len(panels), 6), squeeze=False)
-    for j, (title, pts) in enumerate(panels):
-        for i, (a, b, name) in enumerate([(0, 1, "top (x-y)"), (0, 2, "side (x-z)")]):
-            ax = axes[i, j]
-            ax.scatter(pts[:, a], pts[:, b], s=0.3, c=pts[:, 3 - a - b], cmap="viridis")
-            ax.set_aspect("equal")
-            ax.set_title(f"{title}: {name}" if i == 0 else name, fontsize=9)
-            ax.tick_params(labelsize=7)
-    fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    rows = [
+        ("steps", str(result.steps)),
+        ("final loss", f"{result.final_loss:.4f}"),
+        ("weights", str(result.weights)),
+        ("loss curve", str(result.loss_curve)),
+        ("wall time", f"{time.time() - t0:.0f} s"),
+    ]
+    console.print(results_table("prior train", rows))
 
 
 @prior_app.command("complete")
@@ -194,62 +98,36 @@ def complete_cmd(
     CLOUD is in the target frame (x forward, y left, z up, origin at the target box centre),
     unless --truth is a simulate `X.truth.npz`: then CLOUD is in the world frame and the truth's
     T_world_target and target size place it."""
-    import numpy as np
+    import time
 
-    from hfrecon.errors import InputError
-    from hfrecon.geometry import invert, transform_points
-    from hfrecon.prior.train import complete_unit, load_weights
+    from hfrecon.config import PriorConfig
+    from hfrecon.prior.complete_cloud import complete_cloud
 
-    path = Path(__file__).resolve().parents[1] / "prior/weights/aircraft.pt"
-    model, norm, blob = load_weights(path if weights == "default" else Path(weights))
-    pts = _read_cloud(cloud)
-    T_world_target, truth_pts = None, None
-    if truth is not None and truth.suffix == ".npz":
-        if not truth.is_file():
-            raise InputError(f"{truth}: no such truth file")
-        t = np.load(truth)
-        T_world_target = t["T_world_target"]
-        truth_pts = transform_points(invert(T_world_target), t["surface_points"])
-        pts = transform_points(invert(T_world_target), pts)
-        length = length or float(t["target_size"][0])
-    elif truth is not None:
-        truth_pts = _read_cloud(truth)
-    if length is None:
-        ref = truth_pts if truth_pts is not None else pts
-        length = float(np.ptp(ref[:, 0]))
-    if not length > 0:
-        raise InputError("cannot tell the target length: pass --length")
-    card = blob.get("card", {})
-    mirror = "mirror" in str(card.get("encoder_input", ""))
-    done = length * complete_unit(
-        model,
-        norm,
-        pts / length,
-        n,
-        encoder_points=int(card.get("encoder_points", 512)),
-        mirror=mirror,
-        temperature=temperature,
-        seed=seed,
-    )
-    out = out or cloud.with_name(cloud.stem + ".completed.npy")
-    written = done if T_world_target is None else transform_points(T_world_target, done)
-    _write_cloud(out, written)
-    png = out.with_suffix(".png")
-    panels = [("partial input", pts), ("completion", done)]
-    if truth_pts is not None:
-        panels.append(("truth", truth_pts))
-    _plot_completion(png, panels)
+    decoding = PriorConfig()  # the solver tolerance `process` decodes at
+    t0 = time.time()
+    with console.status("prior complete") as status:
+        result = complete_cloud(
+            cloud,
+            weights=weights,
+            out=out,
+            truth=truth,
+            length=length,
+            n=n,
+            temperature=temperature,
+            seed=seed,
+            atol=decoding.atol,
+            rtol=decoding.rtol,
+            chunk=decoding.chunk,
+            on_stage=lambda text: status.update(f"prior complete: {text}"),
+        )
     rows = [
-        ("input points", str(len(pts))),
-        ("length", f"{length:.3f} m"),
-        ("completion", str(out)),
-        ("figure", str(png)),
+        ("input points", str(result.input_points)),
+        ("length", f"{result.length:.3f} m"),
+        ("completion", str(result.cloud)),
+        ("figure", str(result.figure)),
+        *((k, f"{v:.4f}") for k, v in result.scores.items()),
+        ("wall time", f"{time.time() - t0:.0f} s"),
     ]
-    if truth_pts is not None:
-        from hfrecon.prior.metrics import completion_scores
-
-        sc = completion_scores(done, truth_pts)
-        rows += [(k, f"{v:.4f}") for k, v in sc.items()]
     console.print(results_table("prior complete", rows))
 
 

@@ -13,7 +13,6 @@ no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
 from __future__ import annotations
 
 import json
-import os
 import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -22,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from hfrecon.errors import ConfigError, InputError, OutputError
+from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.types import GridSpec
@@ -327,7 +326,7 @@ class HilbertMap:
 
     # -- persistence ---------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write the state to an .npz (no pickle), atomically (temp file, then rename)."""
+        """Write the state to an .npz (no pickle), atomically (hfrecon.io.atomic)."""
         path = Path(path)
         n = self.num_anchors
         state = {
@@ -339,14 +338,10 @@ class HilbertMap:
             "weights": self._w[:n].copy(),
             "adagrad": self._acc[:n].copy(),
         }
-        tmp = path.with_name(path.name + ".partial")
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, **state)
-            os.replace(tmp, path)
-        except OSError as e:
-            tmp.unlink(missing_ok=True)
-            raise OutputError(f"{path}: cannot write the Hilbert map ({e.strerror})") from None
+        from hfrecon.io.atomic import atomic_open
+
+        with atomic_open(path) as f:
+            np.savez(f, **state)
         return path
 
     @classmethod

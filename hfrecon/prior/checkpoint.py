@@ -10,20 +10,26 @@ against the model it builds; anything that does not fit is one CheckpointError n
 A checkpoint trained with a fixed T (PointFlow's train_T off) stores no `sqrt_end_time`, so T
 cannot be read from it: such a model gets PointFlow's default T = 0.5 (hfrecon weights files
 carry the config, T included, and are unaffected).
+
+This module owns the hfrecon weights file: `WEIGHTS_FORMAT`, `DEFAULT_WEIGHTS`, its one writer
+`save_prior_weights` and its one loader `load_prior_weights`.
 """
 
 from __future__ import annotations
 
-import os
+import json
 import re
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from hfrecon.errors import CheckpointError
+from hfrecon.errors import CheckpointError, OutputError
+from hfrecon.io.atomic import write_torch
 from hfrecon.prior.pointflow import PointFlowModel
 
+WEIGHTS_FORMAT = "hfrecon-prior/1"
+DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "aircraft.pt"
 _LAYER = re.compile(
     r"^(point_cnf|latent_cnf)\.chain\.(\d+)\.odefunc\.diffeq\.layers\.(\d+)\._layer\.weight$"
 )
@@ -167,7 +173,16 @@ def load_pointflow_checkpoint(path: str | Path, *, dtype=torch.float32) -> Point
     return model_from_state_dict(sd, dtype=dtype, source=str(path))
 
 
-WEIGHTS_FORMAT = "hfrecon-prior/1"
+def resolve_weights(weights: str | Path) -> Path:
+    """The weights file a setting names: 'default' is the shipped aircraft prior."""
+    if str(weights) != "default":
+        return Path(weights)
+    if not DEFAULT_WEIGHTS.is_file():
+        raise CheckpointError(
+            f"default prior weights missing at {DEFAULT_WEIGHTS}; train them (hfrecon prior "
+            "train) or set prior.weights to a weights file"
+        )
+    return DEFAULT_WEIGHTS
 
 
 def parse_normalisation(d: object, source: str) -> tuple[np.ndarray, np.ndarray, float]:
@@ -190,21 +205,28 @@ def parse_normalisation(d: object, source: str) -> tuple[np.ndarray, np.ndarray,
 def save_prior_weights(
     path: str | Path, model: PointFlowModel, normalisation: dict, *, calibration=None, card=None
 ) -> None:
-    """Write the hfrecon weights file (plain containers + tensors), atomically."""
+    """Write the hfrecon weights file atomically: tensors and plain containers only, so that
+    `torch.load(weights_only=True)` reads it."""
     path = Path(path)
     R, mean, std = parse_normalisation(normalisation, str(path))
     plain = {"R_model_target": R.tolist(), "mean": mean.tolist(), "std": std}  # no numpy scalars
-    blob = {
-        "format": WEIGHTS_FORMAT,
-        "model": model.config(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "normalisation": plain,
-        "calibration": dict(calibration or {}),
-        "card": dict(card or {}),
-    }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    try:
+        blob = {
+            "format": WEIGHTS_FORMAT,
+            "model": model.config(),
+            "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+            "normalisation": plain,
+            # a JSON round trip leaves plain containers (no numpy scalars, paths or tuples)
+            "calibration": json.loads(json.dumps(dict(calibration or {}))),
+            "card": json.loads(json.dumps(dict(card or {}))),
+        }
+    except TypeError as e:
+        raise OutputError(f"{path}: calibration and card must be plain JSON data ({e})") from None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"{path.parent}: cannot create folder ({e.strerror})") from None
+    write_torch(path, blob)
 
 
 def load_prior_weights(path: str | Path, *, dtype=torch.float32, normalisation=None) -> dict:

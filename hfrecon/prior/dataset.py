@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hfrecon.errors import InputError
+from hfrecon.errors import InputError, OutputError
+from hfrecon.io.atomic import atomic_open
 from hfrecon.types import Mesh
 
 MESH_SUFFIXES = (".ac", ".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
@@ -95,13 +95,33 @@ def sample_surface(mesh: Mesh, n: int, rng: np.random.Generator) -> np.ndarray:
     return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
 
 
-def flightgear_split(json_path: str | Path, root: str | Path) -> dict[str, list[Path]]:
-    """The `train` and `val` mesh paths of a split file (paths relative to `root`)."""
-    spec = json.loads(Path(json_path).read_text())
+def flightgear_split(
+    json_path: str | Path, root: str | Path, hint: str = ""
+) -> dict[str, list[Path]]:
+    """The `train` and `val` mesh paths of a split file, relative to `root` or to the folder
+    its package unpacks them into under `root` (the split's own `root` entry); every file must
+    exist (InputError naming how many are missing, plus `hint`)."""
+    json_path, root = Path(json_path), Path(root)
     try:
-        return {k: [Path(root) / p for p in spec[k]] for k in ("train", "val")}
-    except KeyError as e:
-        raise InputError(f"{json_path}: split file has no {e} list") from None
+        spec = json.loads(json_path.read_text())
+        lists = {k: list(spec[k]) for k in ("train", "val")}
+    except OSError as e:
+        raise InputError(f"{json_path}: cannot read the split file ({e.strerror})") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise InputError(f"{json_path}: not a split file with train and val lists ({e})") from None
+    inner = root / str(spec.get("root", ""))
+    if spec.get("root") and inner.is_dir():
+        root = inner
+    paths = {k: [root / p for p in v] for k, v in lists.items()}
+    missing = [p for v in paths.values() for p in v if not p.is_file()]
+    if missing:
+        n = sum(len(v) for v in paths.values())
+        first = missing[0].relative_to(root)
+        raise InputError(
+            f"{root}: {len(missing)} of the {n} meshes of {json_path.name} are missing "
+            f"(first: {first}){'; ' + hint if hint else ''}"
+        )
+    return paths
 
 
 def folder_split(folder: str | Path, val_every: int = 10) -> dict[str, list[Path]]:
@@ -160,10 +180,12 @@ def build_dataset(
             arrays[f"{split}_points"] = np.stack(pts)
             arrays[f"{split}_views"] = np.stack(views)
             arrays[f"{split}_names"] = np.array([str(p) for p in files])
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache.with_name(cache.name + ".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, cache)
+        try:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"{cache.parent}: cannot create folder ({e.strerror})") from None
+        with atomic_open(cache) as f:
+            np.savez_compressed(f, **arrays)
     data = np.load(cache)
     out = {}
     for split in paths:

@@ -25,10 +25,9 @@ from hfrecon.errors import CheckpointError, InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import density as D
 from hfrecon.prior.calibration import OccupancyCalibration, calibrate
-from hfrecon.prior.checkpoint import load_prior_weights
+from hfrecon.prior.checkpoint import load_prior_weights, resolve_weights
 from hfrecon.types import GridSpec
 
-DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "aircraft.pt"
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -95,12 +94,7 @@ class ShapePrior:
     ) -> ShapePrior:
         """From an hfrecon weights file ('default' = the shipped aircraft prior) or an official
         PointFlow checkpoint (then pass `normalisation` = {'R_model_target', 'mean', 'std'})."""
-        path = DEFAULT_WEIGHTS if str(weights) == "default" else Path(weights)
-        if str(weights) == "default" and not path.is_file():
-            raise CheckpointError(
-                f"default prior weights missing at {path}; train them (hfrecon train-prior) "
-                "or set prior.weights to a weights file"
-            )
+        path = resolve_weights(weights)
         if dtype not in _DTYPES:
             raise CheckpointError(f"prior dtype {dtype!r} unknown; use one of {sorted(_DTYPES)}")
         w = load_prior_weights(path, dtype=_DTYPES[dtype], normalisation=normalisation)

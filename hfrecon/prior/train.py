@@ -16,86 +16,17 @@ so z has to carry what the sensor did not see. Every random draw of step k comes
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
 
-from hfrecon.errors import CheckpointError, ConfigError
+from hfrecon.errors import CheckpointError
 from hfrecon.prior.dataset import Normalisation, ShapeSet
-
-WEIGHTS_FORMAT = "hfrecon-prior/1"
-
-
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class DataRecipe(_Section):
-    split: str = Field("pipelines/flightgear_aircraft.json", description="Train/val split JSON.")
-    root: str = Field(
-        "/usr/share/games/flightgear/AI/Aircraft",
-        description="Folder the split's paths are relative to (flightgear-data-ai package).",
-    )
-    mesh_folder: str | None = Field(None, description="Train on every mesh under this instead.")
-    points_per_shape: int = Field(10000, ge=64, description="Surface samples per shape.")
-    views_per_shape: int = Field(16, ge=1, description="Partial views per shape (view 0: side).")
-    cache_dir: str = Field("work/prior/cache", description="Where the sampled set is cached.")
-    seed: int = Field(0, description="Seed of the surface sampling and views.")
-
-
-class ModelRecipe(_Section):
-    zdim: int = Field(128, ge=1, description="Latent size.")
-    dims: list[int] = Field([256, 256, 256], description="Hidden widths of the point ODE net.")
-    time_length: float = Field(1.0, gt=0, description="T of the CNF (frozen).")
-    deterministic_encoder: bool = Field(True, description="One encoder head (mean only).")
-
-
-class TrainRecipe(_Section):
-    steps: int = Field(4000, ge=1, description="Optimizer steps in total (resume continues).")
-    batch_shapes: int = Field(16, ge=1, description="Shapes per step.")
-    points: int = Field(1024, ge=1, description="Full-shape points per shape per step (flow).")
-    encoder_points: int = Field(1024, ge=8, description="Points fed to the encoder per shape.")
-    full_share: float = Field(0.15, ge=0, le=1, description="Share of steps' inputs that are full.")
-    mirror_input: bool = Field(True, description="Encoder sees the view plus its mirror image.")
-    time_sampling: Literal["uniform", "logit_normal", "data_heavy"] = Field(
-        "uniform", description="Distribution of s in [0, 1] (data_heavy: s = u^2)."
-    )
-    lr: float = Field(1e-3, gt=0, description="Peak Adam learning rate.")
-    warmup: int = Field(100, ge=0, description="Linear warm-up steps.")
-    min_lr_share: float = Field(0.05, ge=0, le=1, description="Cosine decay floor (share of lr).")
-    grad_clip: float = Field(1.0, gt=0, description="Gradient-norm clip.")
-    seed: int = Field(0, description="Seed of init and of every step's draws.")
-    checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints.")
-    out_dir: str = Field("work/prior/run", description="Checkpoints, log and loss curve.")
-    weights_out: str = Field("hfrecon/prior/weights/aircraft.pt", description="Exported weights.")
-
-
-class PriorRecipe(_Section):
-    data: DataRecipe = DataRecipe()
-    model: ModelRecipe = ModelRecipe()
-    train: TrainRecipe = TrainRecipe()
-
-
-def load_recipe(path: str | Path | None, overrides: dict | None = None) -> PriorRecipe:
-    """The training recipe from a TOML file (sections data, model, train) plus overrides."""
-    from pydantic import ValidationError
-
-    from hfrecon.config import _deep_merge, read_toml
-
-    raw = read_toml(Path(path)) if path else {}
-    try:
-        return PriorRecipe.model_validate(_deep_merge(raw, overrides or {}))
-    except ValidationError as e:
-        err = e.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        raise ConfigError(f"{path}: {where}: {err['msg']}") from None
+from hfrecon.prior.recipe import ModelRecipe, PriorRecipe, TrainRecipe
 
 
 def build_model(recipe: ModelRecipe, seed: int):
@@ -198,30 +129,36 @@ def lr_at(step: int, spec: TrainRecipe) -> float:
 
 
 def save_checkpoint(path: Path, model, opt, step: int, losses: list, recipe: PriorRecipe, norm):
-    """Everything a resume needs, written atomically."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(
+    """Everything a resume needs (tensors and plain containers only), written atomically."""
+    from hfrecon.io.atomic import write_torch
+
+    write_torch(
+        path,
         {
             "step": step,
             "model": model.state_dict(),
             "model_config": model.config(),
             "optimizer": opt.state_dict(),
-            "losses": losses,
-            "recipe": recipe.model_dump(),
+            "losses": [float(v) for v in losses],
+            "recipe": recipe.model_dump(mode="json"),
             "normalisation": norm.as_dict(),
         },
-        tmp,
     )
-    os.replace(tmp, path)
 
 
 def load_checkpoint(path: Path) -> dict:
-    """A checkpoint written by save_checkpoint (CheckpointError if unreadable)."""
+    """A checkpoint written by save_checkpoint, read with weights_only=True (CheckpointError if
+    unreadable or not one)."""
+    from hfrecon.prior.checkpoint import read_weights_file
+
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises many types for a bad file
-        msg = f"{path}: cannot read checkpoint ({e}); delete it or drop --resume"
-        raise CheckpointError(msg) from None
+        ck = read_weights_file(path)
+    except CheckpointError as e:
+        raise CheckpointError(f"{e}; delete it or drop --resume") from None
+    need = {"step", "model", "model_config", "optimizer", "losses"}
+    if not isinstance(ck, dict) or not need <= set(ck):
+        raise CheckpointError(f"{path}: not a training checkpoint; delete it or drop --resume")
+    return ck
 
 
 def train(
@@ -241,6 +178,10 @@ def train(
     `progress(step, total, loss)` is called every step, `log(str)` at checkpoints; `stop_after`
     ends the run early after that many steps of this call (for tests and time-sliced runs);
     with `val`, quick side-view completion scores are logged every `val_every` steps."""
+    from hfrecon.config import PriorConfig
+    from hfrecon.prior.completion import quick_val
+
+    decoding = PriorConfig()  # the check decodes at the solver tolerance `process` runs
     spec = recipe.train
     out = Path(spec.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -278,160 +219,83 @@ def train(
                 recent = np.mean(losses[-spec.checkpoint_every :])
                 log(f"step {step}: loss {recent:.4f} ({(time.time() - t0) / 60:.1f} min)")
         if val is not None and log and (step % val_every == 0 or step == end):
-            scores = quick_val(model, val, norm, spec)
+            scores = quick_val(
+                model,
+                val,
+                norm,
+                encoder_points=spec.encoder_points,
+                mirror=spec.mirror_input,
+                atol=decoding.atol,
+                rtol=decoding.rtol,
+                chunk=decoding.chunk,
+            )
             log(f"step {step} val: " + " ".join(f"{k} {v:.4f}" for k, v in scores.items()))
     return model, losses
 
 
-def plot_losses(losses: list[float], path: Path) -> None:
-    """Loss curve PNG (raw and smoothed)."""
-    import matplotlib
+@dataclass(frozen=True)
+class TrainingResult:
+    """What `train_and_export` wrote."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    y = np.asarray(losses)
-    k = max(1, len(y) // 50)
-    smooth = np.convolve(y, np.ones(k) / k, mode="valid")
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(np.arange(1, len(y) + 1), y, lw=0.5, alpha=0.4, label="per step")
-    ax.plot(np.arange(k, len(y) + 1), smooth, lw=1.5, label=f"mean of {k}")
-    ax.set_xlabel("step")
-    ax.set_ylabel("flow-matching loss")
-    ax.set_yscale("log")
-    ax.legend()
-    fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    steps: int
+    final_loss: float  # mean of the last 50 steps
+    weights: Path
+    loss_curve: Path
 
 
-def export_weights(model, norm: Normalisation, card: dict, path: Path) -> None:
-    """The weights file (COMMON.md format): float32 tensors and plain containers only."""
-    state = {
-        k: v.detach().to(torch.float32).clone() if v.is_floating_point() else v.detach().clone()
-        for k, v in model.state_dict().items()
-    }
-    blob = {
-        "format": WEIGHTS_FORMAT,
-        "model": model.config(),
-        "state_dict": state,
-        "normalisation": norm.as_dict(),
-        "calibration": {},
-        "card": json.loads(json.dumps(card)),
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
-
-
-@torch.no_grad()
-def sample_rk4(
-    model, z: torch.Tensor, n: int, *, steps: int = 24, temperature: float = 1.0, seed: int = 0
-) -> torch.Tensor:
-    """Decode n points per latent z (B, zdim) -> (B, n, 3) model coordinates, integrating the
-    CNF from t = T (Gaussian) to 0 with fixed-step RK4 (a quick look; the density code's
-    adaptive solver is the reference)."""
-    gen = torch.Generator().manual_seed(seed)
-    x = temperature * torch.randn((z.shape[0], n, 3), generator=gen)
-    T = float(model.point_cnf.cnfs()[0].end_time)
-    h = -T / steps
-    for k in range(steps):
-        t = T + k * h
-        k1 = model.velocity(t, x, z)
-        k2 = model.velocity(t + h / 2, x + h / 2 * k1, z)
-        k3 = model.velocity(t + h / 2, x + h / 2 * k2, z)
-        k4 = model.velocity(t + h, x + h * k3, z)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
-
-
-def side_view_inputs(data: ShapeSet, norm: Normalisation, n: int, mirror: bool, seed: int = 0):
-    """(S, n, 3) model-coordinate encoder inputs of every shape's side-pass view (view 0)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for s in range(len(data)):
-        idx = np.flatnonzero(data.views[s, 0])
-        m = n // 2 if mirror else n
-        pts = data.points[s, rng.choice(idx, m, replace=len(idx) < m)].astype(np.float64)
-        if mirror:
-            pts = np.concatenate([pts, pts * np.array([1.0, -1.0, 1.0])])
-        out.append(norm.to_model(pts))
-    return torch.from_numpy(np.stack(out).astype(np.float32))
-
-
-@torch.no_grad()
-def quick_val(model, data: ShapeSet, norm: Normalisation, spec: TrainRecipe, n: int = 1024):
-    """Side-view completion on `data`: mean F@0.02 / precision / recall of decoded samples
-    against the true shape, and F against the other shapes (how much z matters)."""
-    from hfrecon.prior.metrics import completion_scores
-
-    was = model.training
-    model.eval()
-    z = model.encode(side_view_inputs(data, norm, spec.encoder_points, spec.mirror_input))[0]
-    x = norm.to_unit(sample_rk4(model, z, n, steps=12).double().numpy())
-    model.train(was)
-    own, other = [], []
-    for s in range(len(data)):
-        own.append(completion_scores(x[s], data.points[s, :4096].astype(np.float64)))
-        o = (s + 1) % len(data)
-        other.append(completion_scores(x[s], data.points[o, :4096].astype(np.float64))["f@0.02"])
-    mean = {k: float(np.mean([d[k] for d in own])) for k in own[0]}
-    return {
-        "f02": mean["f@0.02"],
-        "p02": mean["precision@0.02"],
-        "r02": mean["recall@0.02"],
-        "cd": mean["chamfer"],
-        "f02_other": float(np.mean(other)),
-    }
-
-
-def load_weights(path: str | Path):
-    """A weights file -> (PointFlowModel in eval mode, Normalisation, the whole blob)."""
-    from hfrecon.errors import InputError
-    from hfrecon.prior.pointflow import PointFlowModel
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such weights file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        model = PointFlowModel(**blob["model"])
-        model.load_state_dict(blob["state_dict"])
-    except Exception as e:  # a foreign or truncated file fails in many ways
-        raise CheckpointError(f"{path}: not a hfrecon prior weights file ({e})") from None
-    return model.eval(), Normalisation.from_dict(blob["normalisation"]), blob
-
-
-@torch.no_grad()
-def complete_unit(
-    model,
-    norm: Normalisation,
-    partial_unit: np.ndarray,
-    n: int,
+def train_and_export(
+    recipe: PriorRecipe,
     *,
-    encoder_points: int = 512,
-    mirror: bool = True,
-    temperature: float = 1.0,
-    seed: int = 0,
-    exact: bool = False,
-) -> np.ndarray:
-    """Completion samples (n, 3) in the unit-length target frame from a partial cloud (M, 3) in
-    the same frame: encode (view + mirror, as trained), decode Gaussian samples."""
-    rng = np.random.default_rng(seed)
-    m = encoder_points // 2 if mirror else encoder_points
-    pts = partial_unit[rng.choice(len(partial_unit), m, replace=len(partial_unit) < m)]
-    if mirror:
-        pts = np.concatenate([pts, pts * np.array([1.0, -1.0, 1.0])])
-    z = model.encode(torch.from_numpy(norm.to_model(pts)[None].astype(np.float32)))[0]
-    if exact:
-        from hfrecon.prior.density import decode
+    weights: Path | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    on_stage=None,
+    progress=None,
+    log=None,
+) -> TrainingResult:
+    """Sample (or read the cached) dataset, train or resume, then write the loss curve and the
+    weights file (`weights`, default the recipe's `train.weights_out`). `on_stage(text)` is
+    called before the dataset is sampled and before training; `progress` and `log` as in `train`."""
+    from hfrecon.prior.checkpoint import save_prior_weights
+    from hfrecon.prior.dataset import build_dataset
+    from hfrecon.prior.plots import plot_losses
+    from hfrecon.prior.recipe import data_paths
 
-        gen = torch.Generator().manual_seed(seed)
-        w = temperature * torch.randn((n, 3), generator=gen)
-        x = decode(model, z[0], w)[0]
-    else:
-        x = sample_rk4(model, z, n, temperature=temperature, seed=seed)[0]
-    return norm.to_unit(x.double().numpy())
+    spec, dspec = recipe.train, recipe.data
+    if on_stage:
+        on_stage("sampling the dataset (cached after the first run)")
+    sets = build_dataset(
+        data_paths(dspec),
+        dspec.cache_dir,
+        n_points=dspec.points_per_shape,
+        n_views=dspec.views_per_shape,
+        seed=dspec.seed,
+    )
+    norm = Normalisation.fit(sets["train"].points)
+    if on_stage:
+        on_stage("training")
+    model, losses = train(
+        recipe,
+        sets["train"],
+        norm,
+        resume=resume,
+        progress=progress,
+        log=log,
+        stop_after=stop_after,
+        val=sets.get("val"),
+    )
+    loss_png = Path(spec.out_dir) / "loss.png"
+    plot_losses(losses, loss_png)
+    weights = Path(weights or spec.weights_out)
+    card = {
+        "objective": "conditional flow matching (rectified flow), velocity target (eps - x0) / T",
+        "steps": len(losses),
+        "train_shapes": len(sets["train"]),
+        "val_shapes": len(sets["val"]) if "val" in sets else 0,
+        "encoder_input": "partial view + mirror (y -> -y)" if spec.mirror_input else "partial",
+        "encoder_points": spec.encoder_points,
+        "recipe": recipe.model_dump(mode="json"),
+    }
+    save_prior_weights(weights, model, norm.as_dict(), card=card)
+    tail = losses[-50:]
+    return TrainingResult(len(losses), sum(tail) / max(1, len(tail)), weights, loss_png)

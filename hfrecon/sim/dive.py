@@ -5,7 +5,6 @@ into a ROS 2 MCAP, then the ground truth (`.truth.npz`) and the a-priori target 
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +12,7 @@ import numpy as np
 
 from hfrecon.errors import OutputError
 from hfrecon.geometry import make_T, rpy_matrix
+from hfrecon.io.atomic import interrupts_remove_partials, write_text
 from hfrecon.sim.params import SimParams
 from hfrecon.sim.sonar import TARGET_ID, SonarModel, SonarSimulator
 from hfrecon.sim.targets import Scene, build_scene
@@ -202,35 +202,37 @@ def simulate_dive(
     mcap_meta = {"source_mesh": Path(source).name, "params": p.model_dump_json()}
     if attribution:
         mcap_meta["attribution"] = attribution
-    counts = _stream(paths[0], scene, p, true, logged, T_base_sonar, tracker, mcap_meta)
-    step = int(round(p.pose_rate / p.rate))
-    frames = np.arange(0, len(true.stamps_ns), step)
-    meta = {
-        "source_mesh": source,
-        "seed": p.seed,
-        "command": command,
-        "attribution": attribution or "",
-        "params": p.model_dump(mode="json"),
-    }
-    save_npz_atomic(
-        paths[1],
-        target_vertices=scene.target_world.vertices,
-        target_faces=scene.target_world.faces,
-        seabed_vertices=scene.seabed.vertices if scene.seabed else np.zeros((0, 3)),
-        seabed_faces=scene.seabed.faces if scene.seabed else np.zeros((0, 3), np.int64),
-        surface_points=surface.astype(np.float32),
-        surface_normals=normals.astype(np.float32),
-        seen=tracker.seen,
-        seen_radius=np.float64(p.seen_radius),
-        T_world_target=scene.T_world_target,
-        target_size=scene.target_size,
-        T_base_sensor=T_base_sonar,
-        stamps_ns=true.stamps_ns[frames],
-        T_world_base_true=true.T_world_base[frames],
-        T_world_base_logged=logged[frames],
-        meta=np.array(json.dumps(meta)),
-    )
-    _write_text_atomic(paths[2], target_toml_text(scene, p, Path(source).name))
+    # SIGTERM/SIGHUP unwind like Ctrl-C here, so no partial file outlives an interrupt
+    with interrupts_remove_partials():
+        counts = _stream(paths[0], scene, p, true, logged, T_base_sonar, tracker, mcap_meta)
+        step = int(round(p.pose_rate / p.rate))
+        frames = np.arange(0, len(true.stamps_ns), step)
+        meta = {
+            "source_mesh": source,
+            "seed": p.seed,
+            "command": command,
+            "attribution": attribution or "",
+            "params": p.model_dump(mode="json"),
+        }
+        save_npz_atomic(
+            paths[1],
+            target_vertices=scene.target_world.vertices,
+            target_faces=scene.target_world.faces,
+            seabed_vertices=scene.seabed.vertices if scene.seabed else np.zeros((0, 3)),
+            seabed_faces=scene.seabed.faces if scene.seabed else np.zeros((0, 3), np.int64),
+            surface_points=surface.astype(np.float32),
+            surface_normals=normals.astype(np.float32),
+            seen=tracker.seen,
+            seen_radius=np.float64(p.seen_radius),
+            T_world_target=scene.T_world_target,
+            target_size=scene.target_size,
+            T_base_sensor=T_base_sonar,
+            stamps_ns=true.stamps_ns[frames],
+            T_world_base_true=true.T_world_base[frames],
+            T_world_base_logged=logged[frames],
+            meta=np.array(json.dumps(meta)),
+        )
+        write_text(paths[2], target_toml_text(scene, p, Path(source).name))
     return DiveSummary(
         *paths,
         frames=len(frames),
@@ -266,13 +268,3 @@ def _stream(path, scene, p, true, logged, T_base_sonar, tracker, mcap_meta) -> t
             n_target += int(on_target.sum())
             n_out += int(ping.outlier.sum())
     return n_points, n_target, n_out
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write ({e.strerror})") from None

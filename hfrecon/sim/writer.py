@@ -5,13 +5,13 @@ with `/sonar/points` (sensor_msgs/msg/PointCloud2 in `sonar_link`, x y z intensi
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hfrecon.errors import OutputError
+from hfrecon.io.atomic import begin_partial, commit_partial, discard_partial
 
 POINTS_TOPIC, TF_TOPIC, TF_STATIC_TOPIC, ODOM_TOPIC = "/sonar/points", "/tf", "/tf_static", "/odom"
 WORLD_FRAME, BASE_FRAME, SONAR_FRAME = "map", "base_link", "sonar_link"
@@ -34,16 +34,17 @@ def _typestore():
 
 
 class DiveWriter:
-    """Streams one dive into an MCAP file; written to a temporary file and renamed on close."""
+    """Streams one dive into an MCAP file under its partial name (hfrecon.io.atomic), renamed
+    over the final name on close; the caller holds `interrupts_remove_partials()` around it."""
 
     def __init__(self, path: str | Path):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         try:
-            self._fh = open(self._tmp, "wb")  # noqa: SIM115 (closed in close/abort)
+            self._fh = open(begin_partial(self.path), "wb")  # noqa: SIM115 (closed in close/abort)
         except OSError as e:
+            discard_partial(self.path)
             raise OutputError(f"{path}: cannot write ({e.strerror})") from None
         self.ts = _typestore()
         self.T = self.ts.types
@@ -157,12 +158,12 @@ class DiveWriter:
         """Finish the file and move it into place."""
         self._w.finish()
         self._fh.close()
-        os.replace(self._tmp, self.path)
+        commit_partial(self.path)
 
     def abort(self) -> None:
         """Drop the partial file."""
         self._fh.close()
-        self._tmp.unlink(missing_ok=True)
+        discard_partial(self.path)
 
     def __enter__(self) -> DiveWriter:
         return self
