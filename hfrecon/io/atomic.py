@@ -220,7 +220,7 @@ def write_text(path: Path, text: str) -> None:
 
 def write_json(path: Path, obj: Any) -> None:
     """Write `obj` as indented JSON atomically."""
-    write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray], compresslevel: int = 1) -> None:
@@ -242,7 +242,8 @@ def write_torch(path: Path, obj: Any) -> None:
         torch.save(obj, f)
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
+    """json.dumps(default=...) for numpy arrays and scalars and paths."""
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):

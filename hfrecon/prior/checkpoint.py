@@ -25,11 +25,13 @@ import numpy as np
 import torch
 
 from hfrecon.errors import CheckpointError, OutputError
-from hfrecon.io.atomic import write_torch
+from hfrecon.io.atomic import json_default, write_torch
 from hfrecon.prior.pointflow import PointFlowModel
 
 WEIGHTS_FORMAT = "hfrecon-prior/1"
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "aircraft.pt"
+# how torch's weights-only unpickler names the global it refused (two wordings across versions)
+_GLOBAL = re.compile(r"(?:Unsupported global: GLOBAL|unsupported GLOBAL) ([\w.]+)")
 _LAYER = re.compile(
     r"^(point_cnf|latent_cnf)\.chain\.(\d+)\.odefunc\.diffeq\.layers\.(\d+)\._layer\.weight$"
 )
@@ -44,10 +46,11 @@ def read_weights_file(path: str | Path) -> object:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises UnpicklingError, RuntimeError, EOFError... for bad files
         text = str(e)
-        if "Unsupported global" in text:
-            glob = text.split("Unsupported global:", 1)[1].split(" was not", 1)[0].strip()
+        glob = _GLOBAL.search(text)
+        if glob:
             raise CheckpointError(
-                f"{path}: refusing to load: the file contains pickled Python objects ({glob}), "
+                f"{path}: refusing to load: the file contains pickled Python objects "
+                f"({glob.group(1)}), "
                 "not only tensors and plain containers; re-save it as a plain state dict"
             ) from None
         detail = text.split("WeightsUnpickler error:", 1)[-1].strip().splitlines()
@@ -217,8 +220,8 @@ def save_prior_weights(
             "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
             "normalisation": plain,
             # a JSON round trip leaves plain containers (no numpy scalars, paths or tuples)
-            "calibration": json.loads(json.dumps(dict(calibration or {}))),
-            "card": json.loads(json.dumps(dict(card or {}))),
+            "calibration": json.loads(json.dumps(dict(calibration or {}), default=json_default)),
+            "card": json.loads(json.dumps(dict(card or {}), default=json_default)),
         }
     except TypeError as e:
         raise OutputError(f"{path}: calibration and card must be plain JSON data ({e})") from None
