@@ -37,7 +37,7 @@ def train_cmd(
     import torch
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from hfrecon.prior.recipe import load_recipe
+    from hfrecon.prior.recipe import data_paths, load_recipe
     from hfrecon.prior.train import train_and_export
 
     torch.set_num_threads(1)
@@ -47,6 +47,7 @@ def train_cmd(
     if data_root is not None:
         overrides["data"] = {"root": str(data_root)}
     recipe = load_recipe(pipeline, overrides)
+    paths = data_paths(recipe.data)  # a missing mesh is reported before anything starts
     t0 = time.time()
     columns = [
         TextColumn("{task.description}"),
@@ -59,6 +60,7 @@ def train_cmd(
         task = bar.add_task("sampling the dataset", total=recipe.train.steps, loss=float("nan"))
         result = train_and_export(
             recipe,
+            paths=paths,
             weights=out,
             resume=resume,
             stop_after=stop_after,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def read_cloud(path: Path) -> np.ndarray:
         elif suffix == ".ply":
             import open3d as o3d
 
-            pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)
+            pts = np.asarray(o3d.io.read_point_cloud(path).points)
         else:
             raise InputError(f"{path}: point clouds are read from .npy or .ply files")
     except (OSError, ValueError, EOFError) as e:
@@ -57,7 +58,7 @@ def write_cloud(path: Path, pts: np.ndarray) -> None:
         else:
             import trimesh
 
-            f.write(trimesh.PointCloud(pts).export(file_type="ply"))
+            f.write(cast(bytes, trimesh.PointCloud(pts).export(file_type="ply")))
 
 
 @dataclass(frozen=True)

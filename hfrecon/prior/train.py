@@ -246,6 +246,7 @@ class TrainingResult:
 def train_and_export(
     recipe: PriorRecipe,
     *,
+    paths: dict[str, list[Path]] | None = None,
     weights: Path | None = None,
     resume: bool = False,
     stop_after: int | None = None,
@@ -253,8 +254,9 @@ def train_and_export(
     progress=None,
     log=None,
 ) -> TrainingResult:
-    """Sample (or read the cached) dataset, train or resume, then write the loss curve and the
-    weights file (`weights`, default the recipe's `train.weights_out`). `on_stage(text)` is
+    """Sample (or read the cached) dataset of the mesh files `paths` (default: the recipe's),
+    train or resume, then write the loss curve and the weights file (`weights`, default the
+    recipe's `train.weights_out`). `on_stage(text)` is
     called before the dataset is sampled and before training; `progress` and `log` as in `train`."""
     from hfrecon.prior.checkpoint import save_prior_weights
     from hfrecon.prior.dataset import build_dataset
@@ -265,7 +267,7 @@ def train_and_export(
     if on_stage:
         on_stage("sampling the dataset (cached after the first run)")
     sets = build_dataset(
-        data_paths(dspec),
+        paths if paths is not None else data_paths(dspec),
         dspec.cache_dir,
         n_points=dspec.points_per_shape,
         n_views=dspec.views_per_shape,
