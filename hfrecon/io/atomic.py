@@ -176,7 +176,8 @@ def interrupts_remove_partials() -> Iterator[None]:
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """Yield the partial path to write `path` under; on success it is fsynced and renamed over
-    `path`, on an error or interrupt it is removed and `path` is left as it was."""
+    `path`, on an error or interrupt it is removed and `path` is left as it was. An OSError in
+    the body (a full disk, a missing folder) becomes an OutputError naming `path`."""
     path = Path(path)
     _hold_signals()
     try:
