@@ -5,3 +5,14 @@ An online Hilbert occupancy map fused with a PointFlow-compatible normalizing-fl
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["__version__", "reconstruct", "RunSummary"]
+
+
+def __getattr__(name: str):
+    # lazy: `import hfrecon` (and `hfrecon --help`) must not pay for numpy, torch or the readers
+    if name in ("reconstruct", "RunSummary"):
+        from hfrecon import run
+
+        return getattr(run, name)
+    raise AttributeError(f"module 'hfrecon' has no attribute {name!r}")

@@ -86,6 +86,7 @@ class RunReport:
     timings_s: dict[str, float]
     counts: dict[str, int]
     source_stats: dict
+    source_exhausted: bool  # False when max_frames stopped the loop before the log's end
 
     @property
     def real_time_factor(self) -> float:
@@ -339,9 +340,11 @@ class ReconPipeline:
         interrupt the sinks are aborted (no partial outputs remain)."""
         t0, c0 = time.perf_counter(), time.process_time()
         first = last = None
+        exhausted = True
         try:
             for frame in source:
                 if max_frames is not None and self.counts["frames"] >= max_frames:
+                    exhausted = False
                     break
                 result = self.step(frame)
                 first = frame.stamp_ns if first is None else first
@@ -372,6 +375,7 @@ class ReconPipeline:
                 anchors=int(getattr(self.hilbert, "num_anchors", 0)),
             ),
             source_stats=dataclasses.asdict(stats) if dataclasses.is_dataclass(stats) else {},
+            source_exhausted=exhausted,
         )
 
     def _timed_sinks(self, sinks, method: str, result: FrameResult) -> None:

@@ -3,7 +3,7 @@ sample log, every run in this process (so the ratios hold while the machine's lo
 
     nice python3 scripts/bench_process.py    # side pass: hilbert-only, seed, default
     nice python3 scripts/bench_process.py --log sample_logs/tiny.mcap --presets hilbert-only default
-    nice python3 scripts/bench_process.py --no-sinks           # the pipeline alone, no .rrd/.mcap
+    nice python3 scripts/bench_process.py --no-sinks           # no .rrd/.mcap
 
 The baseline is the first preset; "default" is pipelines/default.toml alone. Outputs go to a
 temporary folder that is removed at the end.
@@ -13,45 +13,31 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench(log: Path, preset: str, out: Path, sinks_on: bool) -> dict:
-    """One run of `preset` on `log`: the RunReport's numbers plus set-up seconds."""
-    from hfrecon.commands.process import _sinks
+    """One run of `preset` on `log`: the summary's numbers plus set-up seconds."""
     from hfrecon.config import load_config
-    from hfrecon.io.mcap_source import FrameSource
-    from hfrecon.io.run_folder import RunPaths
-    from hfrecon.io.sinks import CompositeSink, NullSink
-    from hfrecon.pipeline import ReconPipeline
+    from hfrecon.run import reconstruct
 
     files = [ROOT / "pipelines/default.toml", log.with_suffix(".target.toml")]
     if preset != "default":
         files.append(ROOT / "pipelines" / f"{preset}.toml")
     cfg = load_config(files)
-    t0 = time.perf_counter()
-    source = FrameSource.from_config(log, cfg.input)
-    pipe = ReconPipeline.from_config(cfg)
-    setup = time.perf_counter() - t0
-    folder = out / preset
-    folder.mkdir()
-    paths = RunPaths(folder, log.stem)
-    if sinks_on:
-        sinks = _sinks(cfg, paths, pipe, world_frame="map")
-    else:
-        sinks = CompositeSink({"null": NullSink()})
-    report = pipe.run(source, sinks, log_duration_s=source.duration_s)
+    if not sinks_on:  # the pipeline and the final grid files alone
+        cfg.output.rerun = cfg.output.mcap = False
+    s = reconstruct(log, cfg, out / preset).summary
     return dict(
-        setup=setup,
-        wall=report.wall_s,
-        cpu=report.cpu_s,
-        rtf=report.real_time_factor,
-        rtf_cpu=report.cpu_real_time_factor,
-        prior_runs=report.counts["prior_runs"],
-        stages=report.timings_s,
+        setup=s["setup_s"],
+        wall=s["wall_s"],
+        cpu=s["cpu_s"],
+        rtf=s["real_time_factor"],
+        rtf_cpu=s["cpu_real_time_factor"],
+        prior_runs=s["counts"]["prior_runs"],
+        stages=s["timings_s"],
     )
 
 
@@ -59,7 +45,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
     ap.add_argument("--presets", nargs="+", default=["hilbert-only", "seed", "default"])
-    ap.add_argument("--no-sinks", action="store_true", help="NullSink instead of rrd/mcap/npz.")
+    ap.add_argument("--no-sinks", action="store_true", help="No .rrd/.mcap (.npz/.ply only).")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         rows = [(p, bench(args.log, p, Path(tmp), not args.no_sinks)) for p in args.presets]

@@ -202,15 +202,14 @@ def _interrupted(log, tmp_path, sig):
 def test_ctrl_c_leaves_only_complete_files(log, tmp_path):
     out, code = _interrupted(log, tmp_path, signal.SIGINT)
     assert code == 130
-    names = sorted(p.name for p in out.iterdir())
-    assert names == ["long.config.toml"]  # complete; the streams and grids were never finished
+    assert not out.exists()  # the run made the folder and left nothing in it: it is removed
 
 
 def test_sigkill_leaves_only_partial_files_besides_complete_ones(log, tmp_path):
     out, code = _interrupted(log, tmp_path, signal.SIGKILL)
     assert code == -signal.SIGKILL
     finals = [p.name for p in out.iterdir() if not p.name.endswith(".partial")]
-    assert finals == ["long.config.toml"]
+    assert finals == []  # the config is written with the summary, at the end
     assert {p.name for p in out.glob("*.partial")} <= {"long.rrd.partial", "long.mcap.partial"}
 
 

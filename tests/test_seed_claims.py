@@ -27,6 +27,8 @@ from pathlib import Path
 import pytest
 
 from hfrecon.cli import run
+from hfrecon.config import load_config
+from hfrecon.run import reconstruct
 
 ROOT = Path(__file__).parents[1]
 LOG = ROOT / "sample_logs" / "side_pass.mcap"
@@ -47,11 +49,11 @@ def report(request, tmp_path_factory) -> dict:
         report["pipeline"] = request.param
         return report
     out = tmp_path_factory.mktemp("seed_claims") / name
-    extra = [a for p in presets for a in ("-p", str(ROOT / p))]
-    argv = ["process", str(LOG), "-p", str(ROOT / "pipelines" / "default.toml"),
-            "-p", str(LOG.with_name("side_pass.target.toml")), *extra, "--no-rerun", "--no-mcap",
-            "--every", "1000000", "--out", str(out)]  # fmt: skip
-    assert run(argv) == 0
+    files = [ROOT / "pipelines/default.toml", LOG.with_name("side_pass.target.toml")]
+    cfg = load_config(files + [ROOT / p for p in presets])
+    cfg.output.rerun = cfg.output.mcap = False
+    cfg.output.every = 1_000_000  # only the final grids are scored
+    reconstruct(LOG, cfg, out)
     assert run(["evaluate", str(out), "--no-plots"]) == 0
     report = json.loads((out / "side_pass.eval.json").read_text())
     report["pipeline"] = request.param

@@ -49,8 +49,13 @@ def register(app: typer.Typer) -> None:
         _apply_flags(
             cfg, max_frames, every, points_topic, pose_topic, fixed_frame, no_rerun, no_mcap
         )
-        summary, paths = _run(log, out, cfg, force=force)
-        console.print(results_table(f"hfrecon process: {log.name}", _rows(summary, paths)))
+        from hfrecon.run import reconstruct
+
+        with _progress() as bar:
+            run = reconstruct(
+                log, cfg, out, force=force, on_frame=bar.on_frame, on_start=bar.on_start
+            )
+        console.print(results_table(f"hfrecon process: {log.name}", _rows(run)))
 
 
 def _apply_flags(cfg, max_frames, every, points_topic, pose_topic, fixed_frame, no_rerun, no_mcap):
@@ -72,104 +77,15 @@ def _apply_flags(cfg, max_frames, every, points_topic, pose_topic, fixed_frame, 
         cfg.output.mcap = False
 
 
-def _run(log: Path, out: Path | None, cfg, *, force: bool):
-    """Build the source, pipeline and sinks, run them under the progress bar, write the summary."""
-    import time
-
-    from hfrecon.config import to_toml
-    from hfrecon.errors import InputError
-    from hfrecon.io.atomic import interrupts_remove_partials, write_text
-    from hfrecon.io.mcap_source import FrameSource
-    from hfrecon.io.run_folder import RunPaths, make_run_folder, write_summary
-    from hfrecon.pipeline import ReconPipeline
-
-    t0 = time.perf_counter()
-    if not log.is_file():
-        raise InputError(f"{log}: no such file")
-    source = FrameSource.from_config(log, cfg.input)
-    pipe = ReconPipeline.from_config(cfg)  # loads the prior before any file is created
-    stem = cfg.output.name or log.stem
-    paths = RunPaths(make_run_folder(out, stem, force=force), stem)
-    with interrupts_remove_partials():
-        write_text(paths.config, to_toml(cfg))
-        sinks = _sinks(cfg, paths, pipe, world_frame=cfg.input.fixed_frame or "map")
-        setup_s = time.perf_counter() - t0  # reading the log's index, loading the prior
-        with _progress(source) as on_frame:
-            report = pipe.run(
-                source,
-                sinks,
-                max_frames=cfg.max_frames,
-                on_frame=on_frame,
-                log_duration_s=source.duration_s if cfg.max_frames is None else None,
-            )
-        outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
-        summary = write_summary(
-            paths,
-            log=log,
-            cfg=cfg,
-            report=report,
-            sink_timings=sinks.timings_s,
-            outputs=outputs,
-            setup_s=setup_s,
-        )
-    return summary, paths
-
-
-def _outputs(cfg, paths) -> dict:
-    out = {"npz": paths.npz, "ply": paths.ply, "config": paths.config}
-    if cfg.output.rerun:
-        out["rrd"] = paths.rrd
-    if cfg.output.mcap:
-        out["mcap"] = paths.mcap
-    return out
-
-
-def _sinks(cfg, paths, pipe, *, world_frame: str):
-    """The configured sinks as one CompositeSink (viewer sinks import their SDKs lazily)."""
-    from hfrecon.io.sinks import CompositeSink, GridFileSink
-
-    sinks = {}
-    try:
-        if cfg.output.rerun:
-            from hfrecon.io.rerun_sink import RerunSink
-
-            sinks["rerun"] = RerunSink(
-                paths.rrd,
-                pipe.target,
-                resolution=cfg.workspace.resolution,
-                display_threshold=cfg.output.display_threshold,
-                name=paths.stem,
-            )
-        if cfg.output.mcap:
-            from hfrecon.io.mcap_sink import McapSink
-
-            sinks["mcap"] = McapSink(
-                paths.mcap,
-                pipe.target,
-                display_threshold=cfg.output.display_threshold,
-                world_frame=world_frame,
-            )
-    except BaseException:
-        for sink in sinks.values():
-            sink.abort()
-        raise
-    sinks["files"] = GridFileSink(paths.npz, paths.ply, pipe.workspace)
-    return CompositeSink(sinks)
-
-
 class _progress:
-    """A rich progress bar over the log's duration: frames, frames/s, ETA."""
-
-    def __init__(self, source) -> None:
-        self.start_ns = source.start_ns
-        self.total_s = max(source.duration_s, 1e-9)
+    """A spinner while the log's index is read and the prior loads, then a progress bar over the
+    log's duration: frames, frames/s, ETA."""
 
     def __enter__(self):
-        import time
-
         from rich.progress import (
             BarColumn,
             Progress,
+            SpinnerColumn,
             TaskProgressColumn,
             TextColumn,
             TimeElapsedColumn,
@@ -177,7 +93,8 @@ class _progress:
         )
 
         self.progress = Progress(
-            TextColumn("[bold]processing"),
+            SpinnerColumn(),
+            TextColumn("[bold]{task.description}"),
             BarColumn(),
             TaskProgressColumn(),
             TextColumn("{task.fields[frames]} frames"),
@@ -189,19 +106,28 @@ class _progress:
             transient=True,
         )
         self.progress.__enter__()
-        self.task = self.progress.add_task("process", total=self.total_s, frames=0, fps=0.0)
-        self.t0 = time.perf_counter()
+        self.task = self.progress.add_task(
+            "reading the log's index, loading the prior", total=None, frames=0, fps=0.0
+        )
         self.frames = 0
+        return self
 
-        def on_frame(result) -> None:
-            self.frames += 1
-            dt = max(time.perf_counter() - self.t0, 1e-9)
-            done = (result.frame.stamp_ns - self.start_ns) * 1e-9
-            self.progress.update(
-                self.task, completed=done, frames=self.frames, fps=self.frames / dt
-            )
+    def on_start(self, start) -> None:
+        """Set-up done: the bar runs over the log's duration from here."""
+        import time
 
-        return on_frame
+        self.start_ns = start.start_ns
+        self.t0 = time.perf_counter()
+        total = max(start.duration_s, 1e-9)
+        self.progress.reset(self.task, total=total, description="processing", frames=0, fps=0.0)
+
+    def on_frame(self, result) -> None:
+        import time
+
+        self.frames += 1
+        dt = max(time.perf_counter() - self.t0, 1e-9)
+        done = (result.frame.stamp_ns - self.start_ns) * 1e-9
+        self.progress.update(self.task, completed=done, frames=self.frames, fps=self.frames / dt)
 
     def __exit__(self, *exc) -> None:
         self.progress.__exit__(*exc)
@@ -210,14 +136,16 @@ class _progress:
 _SKIP_COUNTS = ("skipped", "empty", "nonfinite", "duplicate", "dropped", "malformed", "out_of")
 
 
-def _rows(summary: dict, paths) -> list[tuple[str, str]]:
+def _rows(run) -> list[tuple[str, str]]:
+    summary = run.summary
     counts, timings = summary["counts"], summary["timings_s"]
     src = summary["input"]["source"]
     skipped = {k: v for k, v in src.items() if k.startswith(_SKIP_COUNTS) and v}
     if src.get("warnings"):
         skipped["warnings"] = len(src["warnings"])
     rows = [
-        ("run folder", str(paths.folder)),
+        ("run folder", str(run.folder)),
+        ("target", _target_row(summary)),
         ("frames", f"{counts['frames']} processed, {counts['output_frames']} with grids"),
         ("skipped / warnings", ", ".join(f"{k}={v}" for k, v in skipped.items()) or "none"),
         ("points", f"{counts['points_kept']} kept of {counts['points_in']}"),
@@ -234,6 +162,13 @@ def _rows(summary: dict, paths) -> list[tuple[str, str]]:
     ]
     rows += [(name, path) for name, path in summary["outputs"].items()]
     return rows
+
+
+def _target_row(summary: dict) -> str:
+    t = summary["config"]["target"]
+    where = summary.get("target", {}).get("file")
+    box = f"centre {t['center']}, size {t['size']}, rpy {t['rpy_deg']} deg"
+    return f"{box} (from {where})" if where else f"{box} (as configured)"
 
 
 def _top(timings: dict[str, float]) -> list[tuple[str, float]]:

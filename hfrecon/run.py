@@ -1,0 +1,215 @@
+"""One reconstruction run as a library call: `reconstruct(log, cfg, out)` reads the log frame by
+frame, writes every output into one run folder and returns what the summary holds. The CLI's
+`process` command, the benchmarks and the tests all go through here, so a run is the same run
+whoever starts it. Nothing is written before the log, the config and the prior have been
+checked; a run that does not finish leaves nothing under a final name."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from hfrecon.config import PipelineConfig
+from hfrecon.errors import InputError, OutputError
+from hfrecon.types import FrameResult
+
+log_ = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What a finished run wrote: its folder, the file stem, the summary.json content and the
+    outputs by kind (npz, ply, config, rrd, mcap, summary)."""
+
+    folder: Path
+    stem: str
+    summary: dict
+    outputs: dict[str, Path]
+
+
+@dataclass(frozen=True)
+class RunStart:
+    """Handed to `on_start` once the set-up is done and the first frame is about to be read."""
+
+    start_ns: int  # first log time of the file
+    duration_s: float  # the log's span: what a progress bar runs over
+    setup_s: float  # reading the log's index, loading the prior
+    folder: Path
+
+
+def reconstruct(
+    log: Path,
+    cfg: PipelineConfig,
+    out: Path | None = None,
+    *,
+    force: bool = False,
+    on_frame: Callable[[FrameResult], None] | None = None,
+    on_start: Callable[[RunStart], None] | None = None,
+) -> RunSummary:
+    """Reconstruct the target of `log` with `cfg` into `out` (default: a new runs/<stem>-<time>
+    folder; an existing non-empty `out` only with `force`). `on_frame` sees every frame's result,
+    `on_start` the end of the set-up. A config without a target takes `<log>.target.toml` from
+    beside the log (the summary says which file). Errors are HfreconErrors."""
+    from hfrecon.io.atomic import interrupts_remove_partials
+    from hfrecon.io.mcap_source import FrameSource
+    from hfrecon.io.run_folder import RunPaths, make_run_folder
+    from hfrecon.pipeline import ReconPipeline
+
+    t0 = time.perf_counter()
+    log = Path(log)
+    if not log.exists():
+        raise InputError(f"{log}: no such file")
+    target_file = None
+    stem = cfg.output.name or log.stem
+    _check_out(out)
+    source = FrameSource.from_config(log, cfg.input)
+    pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
+    created = out is None or not Path(out).exists()
+    paths = RunPaths(make_run_folder(out, stem, force=force), stem)
+    before = _final_files(paths)
+    try:
+        with interrupts_remove_partials():
+            summary = _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start)
+    except BaseException:
+        _remove_unfinished(paths, before, created)
+        raise
+    outputs = {k: Path(v) for k, v in summary["outputs"].items()} | {"summary": paths.summary}
+    return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
+
+
+def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start) -> dict:
+    """The run's outline: sinks, the frame loop, then config and summary (last, so a folder with
+    a summary is a finished run)."""
+    from hfrecon.config import to_toml
+    from hfrecon.io.atomic import write_json, write_text
+    from hfrecon.io.run_folder import write_summary
+
+    sinks = _sinks(cfg, paths, pipe, world_frame=cfg.input.fixed_frame or "map")
+    setup_s = time.perf_counter() - t0
+    if on_start is not None:
+        on_start(RunStart(source.start_ns, source.duration_s, setup_s, paths.folder))
+    report = pipe.run(
+        source,
+        sinks,
+        max_frames=cfg.max_frames,
+        on_frame=on_frame,
+        log_duration_s=source.duration_s if cfg.max_frames is None else None,
+    )
+    warnings = _source_warnings(source, report)
+    write_text(paths.config, to_toml(cfg))
+    outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
+    summary = write_summary(
+        paths,
+        log=log,
+        cfg=cfg,
+        report=report,
+        sink_timings=sinks.timings_s,
+        outputs=outputs,
+        setup_s=setup_s,
+    )
+    # what run_folder's summary does not hold yet; written again, atomically, in one place
+    summary["target"] = {"file": str(target_file) if target_file else None}
+    summary["warnings"] = warnings
+    write_json(paths.summary, summary)
+    return summary
+
+
+def _source_warnings(source, report) -> list[str]:
+    """The source's warning lines. A run cut short by max_frames leaves the source's generator
+    before its own summing-up, so the counts are summarised and logged here."""
+    stats = source.stats
+    if not report.source_exhausted:
+        stats.summarise()
+        for w in stats.warnings:
+            log_.warning("%s: %s", Path(source.log.path).name, w)
+        report.source_stats["warnings"] = list(stats.warnings)
+    return list(stats.warnings)
+
+
+def _outputs(cfg, paths) -> dict[str, Path]:
+    out = {"npz": paths.npz, "ply": paths.ply, "config": paths.config}
+    if cfg.output.rerun:
+        out["rrd"] = paths.rrd
+    if cfg.output.mcap:
+        out["mcap"] = paths.mcap
+    return out
+
+
+def _sinks(cfg, paths, pipe, *, world_frame: str):
+    """The configured sinks as one CompositeSink (viewer sinks import their SDKs lazily)."""
+    from hfrecon.io.sinks import CompositeSink, GridFileSink
+
+    sinks = {}
+    try:
+        if cfg.output.rerun:
+            from hfrecon.io.rerun_sink import RerunSink
+
+            sinks["rerun"] = RerunSink(
+                paths.rrd,
+                pipe.target,
+                resolution=cfg.workspace.resolution,
+                display_threshold=cfg.output.display_threshold,
+                name=paths.stem,
+            )
+        if cfg.output.mcap:
+            from hfrecon.io.mcap_sink import McapSink
+
+            sinks["mcap"] = McapSink(
+                paths.mcap,
+                pipe.target,
+                display_threshold=cfg.output.display_threshold,
+                world_frame=world_frame,
+            )
+    except BaseException:
+        for sink in sinks.values():
+            sink.abort()
+        raise
+    sinks["files"] = GridFileSink(paths.npz, paths.ply, pipe.workspace)
+    return CompositeSink(sinks)
+
+
+def _check_out(out: Path | None) -> None:
+    """`--out` must be creatable as a folder: no file on the way (checked before any work)."""
+    if out is None:
+        return
+    for p in (Path(out), *Path(out).parents):
+        if p.exists():
+            if not p.is_dir():
+                what = "exists and is not a folder" if p == Path(out) else f"{p} is a file"
+                raise OutputError(f"--out {out}: {what}")
+            return
+
+
+def _final_files(paths) -> dict[Path, tuple[int, int]]:
+    """(inode, mtime) of the run's final names that exist before it starts (a --force rerun)."""
+    found = {}
+    for p in _all_names(paths):
+        with contextlib.suppress(FileNotFoundError):
+            st = p.stat()
+            found[p] = (st.st_ino, st.st_mtime_ns)
+    return found
+
+
+def _all_names(paths) -> list[Path]:
+    return [paths.rrd, paths.mcap, paths.npz, paths.ply, paths.config, paths.summary]
+
+
+def _remove_unfinished(paths, before: dict, created: bool) -> None:
+    """After a failure: remove every final file this run wrote (an .rrd finished before the grids
+    failed to write is not a run), and the folder if this run made it and it is empty now."""
+    for p in _all_names(paths):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        if before.get(p) != (st.st_ino, st.st_mtime_ns):
+            with contextlib.suppress(OSError):
+                p.unlink()
+    if created:
+        with contextlib.suppress(OSError):
+            os.rmdir(paths.folder)  # only if empty
