@@ -3,27 +3,36 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Any, Literal
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
+from hfrecon.config_types import Bool, Float, Int, Size3, Vec3, check_stem, removed_enabled
 from hfrecon.errors import ConfigError
+from hfrecon.fusion import ExpertName, RuleName
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-Vec3 = tuple[float, float, float]
-
 
 class Section(BaseModel):
-    """A config section: unknown keys are errors, so a typo never passes silently."""
+    """A config section: unknown keys are errors, so a typo never passes silently; every value is
+    checked here, once, so the algorithms can trust what they are given."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 class InputConfig(Section):
@@ -36,157 +45,227 @@ class InputConfig(Section):
     fixed_frame: str | None = Field(
         None, description="World frame of the TF tree; None picks its root (e.g. map)."
     )
-    max_pose_gap_s: float = Field(
+    max_pose_gap_s: Float = Field(
         1.0, gt=0, description="Longest gap between pose samples that is interpolated across."
     )
 
 
 class TargetConfig(Section):
-    center: Vec3 = Field((0.0, 0.0, 0.0), description="Target box centre in the world frame, m.")
+    # no default box: a run without a target takes <log>.target.toml from beside the log
+    center: Vec3 | None = Field(
+        None, description="Target box centre in the world frame, m; None: <log>.target.toml."
+    )
     rpy_deg: Vec3 = Field(
         (0.0, 0.0, 0.0), description="Target orientation, roll/pitch/yaw in degrees (x fwd, z up)."
     )
-    size: Vec3 = Field(
-        (10.0, 10.0, 4.0), description="Target box full extent along target x, y, z, m."
+    size: Size3 | None = Field(
+        None, description="Target box full extent along target x, y, z, m; None: as center."
     )
     symmetry_normal: Vec3 = Field(
         (0.0, 1.0, 0.0),
         description="Normal of the target's mirror plane in the target frame (aircraft: y, port).",
     )
-    symmetry_offset: float = Field(
+    symmetry_offset: Float = Field(
         0.0, description="Signed offset of the mirror plane along its normal, m (target frame)."
     )
 
+    @field_validator("symmetry_normal")
+    @classmethod
+    def _nonzero(cls, n: tuple[float, float, float]) -> tuple[float, float, float]:
+        if math.hypot(*n) < 1e-9:
+            raise ValueError("the mirror plane's normal must not be zero")
+        return n
+
+    @property
+    def given(self) -> bool:
+        """True when the box is known (centre and size)."""
+        return self.center is not None and self.size is not None
+
 
 class WorkspaceConfig(Section):
-    resolution: float = Field(0.1, gt=0, description="Cell size of the output grids, m.")
-    margin: float = Field(0.5, ge=0, description="Margin added around the target box, m.")
-    scene_padding: float = Field(
+    resolution: Float = Field(0.1, gt=0, description="Cell size of the output grids, m.")
+    margin: Float = Field(0.5, ge=0, description="Margin added around the target box, m.")
+    scene_padding: Float = Field(
         2.0, ge=0, description="How far beyond the target box the seen scene is mapped, m."
     )
-    min_range: float = Field(0.5, ge=0, description="Hits closer to the sensor are dropped, m.")
-    max_range: float = Field(40.0, gt=0, description="Hits farther from the sensor are dropped, m.")
+    min_range: Float = Field(0.5, ge=0, description="Hits closer to the sensor are dropped, m.")
+    max_range: Float = Field(40.0, gt=0, description="Hits farther from the sensor are dropped, m.")
+    max_memory_gb: Float = Field(
+        4.0,
+        gt=0,
+        description="Refuse a run whose grids would need more memory than this, GB "
+        "(the sample logs need < 0.5).",
+    )
+
+    @model_validator(mode="after")
+    def _ranges(self) -> WorkspaceConfig:
+        if self.min_range >= self.max_range:
+            raise ValueError(f"min_range {self.min_range} must be below max_range {self.max_range}")
+        return self
 
 
 class HilbertConfig(Section):
-    length_scale: Vec3 = Field(
+    length_scale: Size3 = Field(
         (0.15, 0.15, 0.15), description="RBF length scales l, m; L = diag(l^2)."
     )
-    length_scale_full: list[list[float]] | None = Field(
+    length_scale_full: list[list[Float]] | None = Field(
         None, description="Full 3x3 length-scale matrix L, m^2; overrides length_scale if given."
     )
-    neighbours: int = Field(
+    neighbours: Int = Field(
         27, ge=1, description="k nearest anchors that contribute; >= 27 = all within reach."
     )
     neighbour_search: Literal["hash", "kdtree"] = Field(
         "hash", description="Anchor look-up: lattice hash (O(1)) or KD-tree."
     )
-    anchor_spacing: float = Field(
+    anchor_spacing: Float = Field(
         0.1, gt=0, description="Anchors closer than this are merged, m (tied to the length scale)."
     )
-    free_per_metre: float = Field(1.0, ge=0, description="Free samples per metre of ray.")
-    free_per_ray: int = Field(0, ge=0, description="Free samples per ray; used when > 0.")
-    free_margin: float = Field(1.0, ge=0, description="Free samples stop this short of the hit, m.")
-    free_window: float = Field(
+    free_per_metre: Float = Field(1.0, ge=0, description="Free samples per metre of ray.")
+    free_per_ray: Int = Field(0, ge=0, description="Free samples per ray; used when > 0.")
+    free_margin: Float = Field(1.0, ge=0, description="Free samples stop this short of the hit, m.")
+    free_window: Float = Field(
         3.0, ge=0, description="Free samples only this far before the stop, m; 0 = whole ray."
     )
-    sparse_free_anchors: bool = Field(
+    sparse_free_anchors: Bool = Field(
         True, description="Free samples add an anchor only where none is in the 27 cells around."
     )
     feature_norm: Literal["none", "sum"] = Field(
         "none", description="Feature normalisation: none, or divide by the kernel sum when > 1."
     )
-    learning_rate: float = Field(0.5, gt=0, description="SGD learning rate eta.")
+    learning_rate: Float = Field(0.5, gt=0, description="SGD learning rate eta.")
     preconditioner: Literal["identity", "adagrad"] = Field(
         "identity", description="Preconditioner A_i of the SGD step (the seed uses identity)."
     )
     regulariser: Literal["l2", "elastic_net"] = Field("l2", description="Weight penalty.")
-    reg_lambda: float = Field(1e-4, ge=0, description="Regularisation constant lambda.")
-    l1_ratio: float = Field(0.5, ge=0, le=1, description="Elastic-net share of the L1 term.")
-    epochs: int = Field(1, ge=1, description="Passes over each frame's dataset.")
-    minibatch: int = Field(1024, ge=1, description="SGD minibatch size.")
+    reg_lambda: Float = Field(1e-4, ge=0, description="Regularisation constant lambda.")
+    l1_ratio: Float = Field(0.5, ge=0, le=1, description="Elastic-net share of the L1 term.")
+    epochs: Int = Field(1, ge=1, description="Passes over each frame's dataset.")
+    minibatch: Int = Field(1024, ge=1, description="SGD minibatch size.")
+
+    @field_validator("length_scale_full")
+    @classmethod
+    def _matrix(cls, L: list[list[float]] | None) -> list[list[float]] | None:
+        if L is None:
+            return L
+        if len(L) != 3 or any(len(row) != 3 for row in L):
+            raise ValueError("expected a 3x3 matrix (three rows of three numbers)")
+        if any(
+            abs(L[i][j] - L[j][i]) > 1e-9 * max(1.0, abs(L[i][j]))
+            for i in range(3)
+            for j in range(i)
+        ):
+            raise ValueError("the matrix must be symmetric")
+        import numpy as np
+
+        if np.linalg.eigvalsh(np.asarray(L, float)).min() <= 0:
+            raise ValueError("the matrix must be positive definite")
+        return L
 
 
 class PriorConfig(Section):
-    enabled: bool = Field(True, description="Run the flow shape prior inside the target box.")
     weights: str = Field(
         "default", description="Prior weights file; 'default' is the aircraft prior shipped."
     )
-    min_points: int = Field(
+    min_points: Int = Field(
         200, ge=1, description="Measured target points needed before the prior first runs."
     )
-    regrow_fraction: float = Field(
+    regrow_fraction: Float = Field(
         3.0, ge=0, description="Run again when the target cloud grew by this share since."
     )
-    encoder_points: int = Field(2048, ge=16, description="Points fed to the encoder (subsampled).")
-    mirror_input: bool = Field(
+    encoder_points: Int = Field(2048, ge=16, description="Points fed to the encoder (subsampled).")
+    mirror_input: Bool = Field(
         False, description="Feed the encoder the measured points plus their mirror image."
     )
-    num_samples: int = Field(512, ge=1, description="Completion samples decoded from the flow.")
-    temperature: float = Field(0.8, gt=0, description="Std of the Gaussian decoded samples.")
-    mass: float = Field(
+    num_samples: Int = Field(512, ge=1, description="Completion samples decoded from the flow.")
+    temperature: Float = Field(0.8, gt=0, description="Std of the Gaussian decoded samples.")
+    mass: Float = Field(
         0.9, gt=0, lt=1, description="Share of the shape's probability mass that P_g >= 0.5 holds."
     )
-    atol: float = Field(1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
-    rtol: float = Field(1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
-    chunk: int = Field(8192, ge=1, description="Query points per solver call.")
+    atol: Float = Field(1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
+    rtol: Float = Field(1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
+    chunk: Int = Field(8192, ge=1, description="Query points per solver call.")
     dtype: Literal["float32", "float64"] = Field(
         "float32", description="Float type of the flow at run time (float64 for conformance)."
     )
-    occupancy_tol: float = Field(
+    occupancy_tol: Float = Field(
         1e-3, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 5e-3)."
     )
-    calibration_samples: int = Field(
+    calibration_samples: Int = Field(
         512, ge=16, description="Decoded samples that calibrate the density -> P_g map per latent."
     )
-    grid_eps: float = Field(
+    grid_eps: Float = Field(
         0.005, gt=0, lt=0.5, description="P_g below which a grid's unevaluated rim stops growing."
     )
-    threads: int = Field(
+    calibration_seed: Int = Field(
+        0, ge=0, description="Seed of the decoded samples that calibrate P_g (same seed, same P_g)."
+    )
+    threads: Int = Field(
         1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
+    )
+
+    _no_enabled = model_validator(mode="before")(
+        classmethod(lambda cls, data: removed_enabled("prior", data))
     )
 
 
 class MirrorConfig(Section):
-    enabled: bool = Field(True, description="Add the mirror expert P_m(x) = P_h(M x).")
-    seabed_clearance: float | None = Field(
+    seabed_clearance: Float | None = Field(
         0.4,
         ge=0,
         description="Cells this close above the seabed (or mirrored from there) are not mirrored, "
         "m; None mirrors everything.",
     )
 
+    _no_enabled = model_validator(mode="before")(
+        classmethod(lambda cls, data: removed_enabled("mirror", data))
+    )
+
 
 class FusionConfig(Section):
-    rule: str = Field("poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES).")
-    experts: list[str] = Field(
-        ["hilbert", "prior", "mirror"], description="Experts fused inside the target box."
+    rule: RuleName = Field("poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES).")
+    experts: list[ExpertName] = Field(
+        ["hilbert", "prior", "mirror"],
+        min_length=1,
+        description="Experts fused inside the target box; only these are computed.",
     )
-    prior_resolution: float = Field(
+    prior_resolution: Float = Field(
         1.0,
         gt=0,
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
         "the flow costs ~2.5 ms a cell.",
     )
 
+    @field_validator("experts")
+    @classmethod
+    def _experts(cls, names: list[str]) -> list[str]:
+        from hfrecon.fusion import check_experts
+
+        return check_experts(names)  # the one check (a one-line ConfigError)
+
 
 class MeshConfig(Section):
-    level: float = Field(0.6, gt=0, lt=1, description="Marching-cubes iso level on P(occupied).")
-    min_component_faces: int = Field(
+    level: Float = Field(0.6, gt=0, lt=1, description="Marching-cubes iso level on P(occupied).")
+    min_component_faces: Int = Field(
         20, ge=0, description="Connected components with fewer faces are removed."
     )
-    smooth_iterations: int = Field(0, ge=0, description="Taubin smoothing iterations.")
-    decimate_faces: int = Field(0, ge=0, description="Decimate to this many faces; 0 keeps all.")
+    smooth_iterations: Int = Field(0, ge=0, description="Taubin smoothing iterations.")
+    decimate_faces: Int = Field(0, ge=0, description="Decimate to this many faces; 0 keeps all.")
 
 
 class OutputConfig(Section):
     name: str | None = Field(None, description="Output file stem; None uses the log's name.")
-    every: int = Field(
+
+    @field_validator("name")
+    @classmethod
+    def _stem(cls, name: str | None) -> str | None:
+        return None if name is None else check_stem(name)
+
+    every: Int = Field(
         50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."
     )
-    rerun: bool = Field(True, description="Write the Rerun recording (.rrd).")
-    mcap: bool = Field(True, description="Write the Foxglove-viewable MCAP.")
-    display_threshold: float = Field(
+    rerun: Bool = Field(True, description="Write the Rerun recording (.rrd).")
+    mcap: Bool = Field(True, description="Write the Foxglove-viewable MCAP.")
+    display_threshold: Float = Field(
         0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )
 
@@ -194,8 +273,8 @@ class OutputConfig(Section):
 class PipelineConfig(Section):
     """Everything a `hfrecon process` run depends on."""
 
-    seed: int = Field(0, description="Seed of every random choice (same seed, same output).")
-    max_frames: int | None = Field(None, ge=1, description="Stop after this many frames.")
+    seed: Int = Field(0, ge=0, description="Seed of every random choice (same seed, same output).")
+    max_frames: Int | None = Field(None, ge=1, description="Stop after this many frames.")
     input: InputConfig = InputConfig()
     target: TargetConfig = TargetConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()
@@ -242,6 +321,10 @@ def read_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such pipeline file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder, not a pipeline file (TOML)") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read the pipeline file ({e.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: not valid TOML ({e})") from None
 

@@ -5,12 +5,16 @@ outside it the Hilbert map stands alone (the prior knows nothing about the rest 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Literal, get_args
 
 import numpy as np
 
 from hfrecon.errors import ConfigError
 
-EXPERTS = ("hilbert", "prior", "mirror")
+# the registry's names as types, so the config validates them (tests keep them equal to RULES)
+RuleName = Literal["product", "poe", "poe_x_prior"]
+ExpertName = Literal["hilbert", "prior", "mirror"]
+EXPERTS: tuple[str, ...] = get_args(ExpertName)
 _EPS = 1e-12
 
 Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
@@ -51,10 +55,10 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     return out
 
 
-RULES: dict[str, Rule] = {"product": product, "poe": poe, "poe_x_prior": poe_x_prior}
+RULES: dict[RuleName, Rule] = {"product": product, "poe": poe, "poe_x_prior": poe_x_prior}
 
 
-def get_rule(name: str) -> Rule:
+def get_rule(name: RuleName) -> Rule:
     """The fusion rule called `name`; ConfigError listing the valid names otherwise."""
     try:
         return RULES[name]

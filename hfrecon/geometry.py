@@ -17,11 +17,6 @@ def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def T_from_quat(q_xyzw: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Transform from a quaternion (x, y, z, w; normalised here) and a translation."""
-    return make_T(Rotation.from_quat(np.asarray(q_xyzw, dtype=float)).as_matrix(), t)
-
-
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid transform."""
     R = T[:3, :3]

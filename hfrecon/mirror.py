@@ -11,21 +11,49 @@ where the mirror image is unknown too (0.5), P_m stays 0.5 (no information)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
+from hfrecon.config import MirrorConfig
 from hfrecon.errors import ConfigError
 from hfrecon.geometry import TargetFrame, invert, transform_points
 from hfrecon.types import GridSpec
 
 QUERY_CHUNK = 262_144  # cells per Hilbert-map query: bounds the feature matrix's memory
+SEABED_MIN_COLUMNS = 8  # columns around the box that must see the seabed to trust its height
 
 
 class OccupancyQuery(Protocol):
     """Anything with the Hilbert map's `query(points (M, 3)) -> (M,)` in [0, 1]."""
 
     def query(self, points: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mirror:
+    """The mirror expert as the pipeline calls it: `mirror_grid` with the seabed clearance."""
+
+    seabed_clearance: float | None
+
+    @classmethod
+    def from_config(cls, cfg: MirrorConfig) -> Mirror:
+        """From the mirror section."""
+        return cls(seabed_clearance=cfg.seabed_clearance)
+
+    def __call__(
+        self,
+        hilbert_map: OccupancyQuery,
+        spec: GridSpec,
+        target: TargetFrame,
+        normal: np.ndarray,
+        offset: float,
+    ) -> np.ndarray:
+        """(nx, ny, nz) float32 P_m over `spec`."""
+        return mirror_grid(
+            hilbert_map, spec, target, normal, offset, seabed_clearance=self.seabed_clearance
+        )
 
 
 def unit_normal(normal) -> np.ndarray:
@@ -64,7 +92,7 @@ def mirror_grid(
     normal,
     offset: float,
     *,
-    seabed_clearance: float | None = None,
+    seabed_clearance: float | None,
 ) -> np.ndarray:
     """(nx, ny, nz) float32: the Hilbert map queried at the mirror image of every cell centre.
 
@@ -90,11 +118,11 @@ def mirror_grid(
 
 
 def seabed_height(
-    hilbert_map: OccupancyQuery, target: TargetFrame, resolution: float, min_columns: int = 8
+    hilbert_map: OccupancyQuery, target: TargetFrame, resolution: float
 ) -> float | None:
     """World z of the seabed around the target box: per column on rings 0.5-1.5 m outside the
     box, the height of the Hilbert map's most occupied cell (if > 0.6); the median over columns.
-    None when fewer than `min_columns` columns saw the seabed."""
+    None when fewer than SEABED_MIN_COLUMNS columns saw the seabed."""
     half = 0.5 * np.asarray(target.size, float)
     ring = []
     for d in (0.5, 1.0, 1.5):
@@ -109,23 +137,6 @@ def seabed_height(
     pts = np.column_stack([np.repeat(xy, len(zs), axis=0), np.tile(zs, len(xy))])
     p = np.asarray(hilbert_map.query(pts), float).reshape(len(xy), len(zs))
     seen = p.max(axis=1) > 0.6
-    if int(seen.sum()) < min_columns:
+    if int(seen.sum()) < SEABED_MIN_COLUMNS:
         return None
     return float(np.median(zs[np.argmax(p[seen], axis=1)]))
-
-
-def mirror_fn_from_config(mirror_cfg):
-    """The pipeline's mirror expert: `mirror_grid` with the config's seabed clearance."""
-    from functools import partial
-
-    return partial(mirror_grid, seabed_clearance=mirror_cfg.seabed_clearance)
-
-
-def mirror_grid_from_config(hilbert_map: OccupancyQuery, spec: GridSpec, cfg) -> np.ndarray:
-    """`mirror_grid` with the target pose and plane of a PipelineConfig."""
-    t = cfg.target
-    target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
-    return mirror_grid(
-        hilbert_map, spec, target, t.symmetry_normal, t.symmetry_offset,
-        seabed_clearance=cfg.mirror.seabed_clearance,
-    )  # fmt: skip

@@ -4,38 +4,59 @@ hand every result to the sinks. `run()` reads like the table of contents of a re
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Iterable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hfrecon import fusion
-from hfrecon.config import FusionConfig, PriorConfig
+from hfrecon.config import FusionConfig, PipelineConfig, PriorConfig
 from hfrecon.errors import InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
-from hfrecon.types import Frame, FrameResult, GridSpec
-from hfrecon.workspace import VoxelCloud, Workspace, coarse_spec, upsample
+from hfrecon.types import (
+    Frame,
+    FrameResult,
+    GridSpec,
+    MirrorExpert,
+    OccupancyMap,
+    ShapePriorModel,
+)
+from hfrecon.workspace import VoxelCloud, Workspace, check_memory, coarse_spec, upsample
+
+if TYPE_CHECKING:
+    from hfrecon.io.sinks import Sink
 
 UNKNOWN = 0.5  # an expert's value where it knows nothing
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PriorSchedule:
-    """When and how the shape prior runs (from PriorConfig)."""
+    """When and how the shape prior runs."""
 
-    # defaults come from the config tree, the one place they live
-    min_points: int = PriorConfig.model_fields["min_points"].default
-    regrow_fraction: float = PriorConfig.model_fields["regrow_fraction"].default
-    encoder_points: int = PriorConfig.model_fields["encoder_points"].default
-    num_samples: int = PriorConfig.model_fields["num_samples"].default
-    temperature: float = PriorConfig.model_fields["temperature"].default
-    mirror_input: bool = PriorConfig.model_fields["mirror_input"].default
-    # P_g is evaluated this coarse, then interpolated
-    grid_resolution: float = FusionConfig.model_fields["prior_resolution"].default
+    min_points: int
+    regrow_fraction: float
+    encoder_points: int
+    num_samples: int
+    temperature: float
+    mirror_input: bool
+    grid_resolution: float  # P_g is evaluated this coarse, then interpolated
+
+    @classmethod
+    def from_config(cls, prior: PriorConfig, fusion_cfg: FusionConfig) -> PriorSchedule:
+        """From the prior section and the fusion section's `prior_resolution`."""
+        return cls(
+            min_points=prior.min_points,
+            regrow_fraction=prior.regrow_fraction,
+            encoder_points=prior.encoder_points,
+            num_samples=prior.num_samples,
+            temperature=prior.temperature,
+            mirror_input=prior.mirror_input,
+            grid_resolution=fusion_cfg.prior_resolution,
+        )
 
     def due(self, n_now: int, n_last: int | None) -> bool:
         """True when the target cloud is big enough and grew enough since the last run."""
@@ -85,8 +106,8 @@ class RunReport:
     cpu_s: float  # CPU seconds of this process in the loop (all threads): load-independent
     timings_s: dict[str, float]
     counts: dict[str, int]
-    source_stats: dict
     source_exhausted: bool  # False when max_frames stopped the loop before the log's end
+    source_stats: dict = field(default_factory=dict)  # the source's counts, added by the caller
 
     @property
     def real_time_factor(self) -> float:
@@ -106,29 +127,28 @@ class ReconPipeline:
         self,
         *,
         workspace: Workspace,
-        hilbert,
-        prior=None,
-        schedule: PriorSchedule | None = None,
-        rule: str = "product",
-        experts: Iterable[str] = ("hilbert", "prior"),
-        mesher: Mesher | None = None,
-        mirror_fn: Callable | None = None,
-        symmetry: tuple[np.ndarray, float] = (np.array([0.0, 1.0, 0.0]), 0.0),
-        min_range: float = 0.5,
-        max_range: float = 40.0,
-        every: int = 1,
-        seed: int = 0,
+        hilbert: OccupancyMap,
+        prior: ShapePriorModel | None,
+        schedule: PriorSchedule,
+        rule: fusion.Rule,
+        experts: Iterable[str],
+        mesher: Mesher,
+        mirror: MirrorExpert | None,
+        symmetry: tuple[np.ndarray, float],
+        min_range: float,
+        max_range: float,
+        every: int,
+        seed: int,
     ) -> None:
         self.workspace = workspace
         self.target: TargetFrame = workspace.target
         self.hilbert = hilbert
         self.prior = prior
-        self.schedule = schedule or PriorSchedule()
-        self.rule_name = rule
-        self.rule = fusion.get_rule(rule)
-        self.experts = fusion.check_experts(list(experts))
-        self.mesher = mesher or Mesher()
-        self.mirror_fn = mirror_fn
+        self.schedule = schedule
+        self.rule = rule
+        self.experts = list(experts)
+        self.mesher = mesher
+        self.mirror = mirror
         self.symmetry = (np.asarray(symmetry[0], float), float(symmetry[1]))
         self.min_range, self.max_range = float(min_range), float(max_range)
         self.every = int(every)
@@ -143,43 +163,53 @@ class ReconPipeline:
         self._outputs: tuple | None = None  # (key, grids, mesh) of the last output frame
 
     @classmethod
-    def from_config(cls, cfg, *, hilbert=None, prior=None, mirror_fn=None) -> ReconPipeline:
-        """Build every stage from a PipelineConfig; `hilbert`/`prior`/`mirror_fn` replace the
-        configured ones (tests, notebooks)."""
-        target = TargetFrame.from_pose(cfg.target.center, cfg.target.rpy_deg, cfg.target.size)
-        experts = fusion.check_experts(list(cfg.fusion.experts))
-        fusion.get_rule(cfg.fusion.rule)  # fail before anything heavy loads
+    def from_config(
+        cls,
+        cfg: PipelineConfig,
+        *,
+        hilbert: OccupancyMap | None = None,
+        prior: ShapePriorModel | None = None,
+        mirror: MirrorExpert | None = None,
+    ) -> ReconPipeline:
+        """Build every stage from a PipelineConfig (validated there); only the experts listed in
+        `fusion.experts` are built. `hilbert`/`prior`/`mirror` replace the configured ones
+        (tests, notebooks). The memory budget is checked before anything is allocated."""
+        t = cfg.target
+        if not t.given:
+            from hfrecon.errors import ConfigError
+
+            raise ConfigError("no target box: set target.center and target.size")
+        target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
+        workspace = Workspace.from_config(target, cfg.workspace)
+        experts = list(cfg.fusion.experts)
+        check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb)
+        rule = fusion.get_rule(cfg.fusion.rule)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap
 
             hilbert = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
-        if prior is None and cfg.prior.enabled and "prior" in experts:
+        if "prior" not in experts:
+            prior = None
+        elif prior is None:
             from hfrecon.prior import ShapePrior
 
             prior = ShapePrior.from_config(cfg.prior)
-        if mirror_fn is None and ("mirror" in experts or cfg.mirror.enabled):
-            from hfrecon.mirror import mirror_fn_from_config
+        if "mirror" not in experts:
+            mirror = None
+        elif mirror is None:
+            from hfrecon.mirror import Mirror
 
-            mirror_fn = mirror_fn_from_config(cfg.mirror)
-        p = cfg.prior
+            mirror = Mirror.from_config(cfg.mirror)
         return cls(
-            workspace=Workspace.from_config(target, cfg.workspace),
+            workspace=workspace,
             hilbert=hilbert,
-            prior=prior if cfg.prior.enabled else None,
-            schedule=PriorSchedule(
-                p.min_points,
-                p.regrow_fraction,
-                p.encoder_points,
-                p.num_samples,
-                p.temperature,
-                p.mirror_input,
-                cfg.fusion.prior_resolution,
-            ),
-            rule=cfg.fusion.rule,
+            prior=prior,
+            schedule=PriorSchedule.from_config(cfg.prior, cfg.fusion),
+            rule=rule,
             experts=experts,
             mesher=Mesher.from_config(cfg.meshing),
-            mirror_fn=mirror_fn,
-            symmetry=(np.asarray(cfg.target.symmetry_normal), cfg.target.symmetry_offset),
+            mirror=mirror,
+            symmetry=(np.asarray(t.symmetry_normal), t.symmetry_offset),
             min_range=cfg.workspace.min_range,
             max_range=cfg.workspace.max_range,
             every=cfg.output.every,
@@ -316,11 +346,11 @@ class ReconPipeline:
             prior[sl] = self.prior_state.grid
             known.add("prior")
         grids["prior"] = prior
-        if self.mirror_fn is not None:
+        if self.mirror is not None:
             with t("mirror"):
                 tspec = self.workspace.target_spec()
                 mirror = np.full(spec.shape, UNKNOWN, np.float32)
-                mirror[sl] = self.mirror_fn(self.hilbert, tspec, self.target, *self.symmetry)
+                mirror[sl] = self.mirror(self.hilbert, tspec, self.target, *self.symmetry)
             grids["mirror"] = mirror
             known.add("mirror")
         return grids, known
@@ -330,7 +360,7 @@ class ReconPipeline:
     def run(
         self,
         source: Iterable[Frame],
-        sinks,
+        sinks: Sink,
         *,
         max_frames: int | None = None,
         on_frame: Callable[[FrameResult], None] | None = None,
@@ -349,17 +379,16 @@ class ReconPipeline:
                 result = self.step(frame)
                 first = frame.stamp_ns if first is None else first
                 last = frame.stamp_ns
-                self._timed_sinks(sinks, "write", result)
+                self._timed(sinks.write, result)
                 if on_frame is not None:
                     on_frame(result)
             final = self.finish()
-            self._timed_sinks(sinks, "finish", final)
+            self._timed(sinks.finish, final)
         except BaseException:
             sinks.abort()
             raise
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         span = (last - first) * 1e-9 if first is not None else 0.0
-        stats = getattr(source, "stats", None)
         return RunReport(
             frames=self.counts["frames"],
             first_stamp_ns=first,
@@ -372,13 +401,12 @@ class ReconPipeline:
             | dict(
                 target_points=len(self.target_cloud),
                 scene_points=len(self.scene),
-                anchors=int(getattr(self.hilbert, "num_anchors", 0)),
+                anchors=int(self.hilbert.num_anchors),
             ),
-            source_stats=dataclasses.asdict(stats) if dataclasses.is_dataclass(stats) else {},
             source_exhausted=exhausted,
         )
 
-    def _timed_sinks(self, sinks, method: str, result: FrameResult) -> None:
+    def _timed(self, call: Callable[[FrameResult], None], result: FrameResult) -> None:
         t0 = time.perf_counter()
-        getattr(sinks, method)(result)
+        call(result)
         self.timings_s["sinks"] = self.timings_s.get("sinks", 0.0) + time.perf_counter() - t0

@@ -7,16 +7,21 @@ checked; a run that does not finish leaves nothing under a final name."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hfrecon.config import PipelineConfig
 from hfrecon.errors import InputError, OutputError
-from hfrecon.types import FrameResult
+from hfrecon.types import CountedSource, FrameResult
+
+if TYPE_CHECKING:
+    from hfrecon.pipeline import RunReport
 
 log_ = logging.getLogger(__name__)
 
@@ -64,7 +69,7 @@ def reconstruct(
     log = Path(log)
     if not log.exists():
         raise InputError(f"{log}: no such file")
-    target_file = None
+    cfg, target_file = target_beside(log, cfg)
     stem = cfg.output.name or log.stem
     _check_out(out)
     source = FrameSource.from_config(log, cfg.input)
@@ -100,7 +105,7 @@ def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start) -> 
         on_frame=on_frame,
         log_duration_s=source.duration_s if cfg.max_frames is None else None,
     )
-    warnings = _source_warnings(source, report)
+    warnings = _source_warnings(source, report, log.name)
     write_text(paths.config, to_toml(cfg))
     outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
     summary = write_summary(
@@ -119,15 +124,48 @@ def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start) -> 
     return summary
 
 
-def _source_warnings(source, report) -> list[str]:
+def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path | None]:
+    """`cfg` with a target box: its own, or, when it gives none, the `[target]` table of
+    `<log>.target.toml` beside the log (which `hfrecon simulate` writes); that file then states
+    the whole target (box, pose, mirror plane), over the config's other target values."""
+    from hfrecon.config import TargetConfig, read_toml
+    from hfrecon.errors import ConfigError
+
+    t = cfg.target
+    if t.given:
+        return cfg, None
+    if t.center is not None or t.size is not None:
+        given, missing = ("center", "size") if t.center is not None else ("size", "center")
+        raise ConfigError(f"target.{given} is given but target.{missing} is not; give both")
+    path = Path(log).with_suffix(".target.toml")
+    if not path.is_file():
+        raise ConfigError(
+            f"no target box for {Path(log).name}: pass --pipeline {path.name} or "
+            "--set target.center=[x,y,z] --set target.size=[lx,ly,lz] (metres, world frame)"
+        )
+    data = read_toml(path)
+    if set(data) != {"target"} or not isinstance(data["target"], dict):
+        raise ConfigError(f"{path}: a target file holds one [target] table and nothing else")
+    try:
+        target = TargetConfig.model_validate(t.model_dump() | data["target"])
+    except ValueError as e:  # pydantic's ValidationError: the first problem, on one line
+        first = e.errors()[0] if hasattr(e, "errors") else {"loc": (), "msg": str(e)}
+        where = ".".join(str(p) for p in first["loc"])
+        raise ConfigError(f"{path}: target.{where}: {first['msg']}") from None
+    if not target.given:
+        raise ConfigError(f"{path}: the [target] table needs center and size")
+    return cfg.model_copy(update={"target": target}), path
+
+
+def _source_warnings(source: CountedSource, report: RunReport, name: str) -> list[str]:
     """The source's warning lines. A run cut short by max_frames leaves the source's generator
     before its own summing-up, so the counts are summarised and logged here."""
     stats = source.stats
     if not report.source_exhausted:
         stats.summarise()
         for w in stats.warnings:
-            log_.warning("%s: %s", Path(source.log.path).name, w)
-        report.source_stats["warnings"] = list(stats.warnings)
+            log_.warning("%s: %s", name, w)
+    report.source_stats = dataclasses.asdict(stats)
     return list(stats.warnings)
 
 

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from hfrecon.geometry import TargetFrame
 
 
 @dataclass(frozen=True)
@@ -77,3 +82,73 @@ class FrameResult:
     completion_world: np.ndarray | None = None  # (M, 3) prior samples in the world frame
     mesh: Mesh | None = None
     prior_ran: bool = False
+
+
+# --- what the pipeline's stages are to each other (typing.Protocol: any object with these
+# methods fits, e.g. the fakes of the tests) -------------------------------------------------
+
+
+class OccupancyMap(Protocol):
+    """The Hilbert map as the pipeline and the mirror expert use it."""
+
+    @property
+    def num_anchors(self) -> int:
+        """Size of the map's state (anchors, cells, ...)."""
+        ...
+
+    def update(self, origin_world: np.ndarray, points_world: np.ndarray) -> object:
+        """Learn one frame's hits (N, 3) seen from origin_world (3,)."""
+        ...
+
+    def query(self, points: np.ndarray) -> np.ndarray:
+        """P(occupied) (M,) at world points (M, 3)."""
+        ...
+
+    def query_grid(self, spec: GridSpec) -> np.ndarray:
+        """P(occupied) (nx, ny, nz) float32 at the cell centres of spec."""
+        ...
+
+
+class ShapePriorModel(Protocol):
+    """The shape prior: a latent from a measured cloud, then occupancy and samples of the shape."""
+
+    def encode(self, points_world: np.ndarray, target: TargetFrame) -> np.ndarray:
+        """Latent code of the measured target points (M, 3)."""
+        ...
+
+    def occupancy_grid(self, latent: np.ndarray, spec: GridSpec, target: TargetFrame) -> np.ndarray:
+        """P_g (nx, ny, nz) at the cell centres of spec."""
+        ...
+
+    def sample(
+        self, latent: np.ndarray, n: int, target: TargetFrame, *, seed: int, temperature: float
+    ) -> np.ndarray:
+        """n points (n, 3) of the completed shape in the world frame."""
+        ...
+
+
+class MirrorExpert(Protocol):
+    """P_m over spec: the map's value at each cell's mirror image across the symmetry plane."""
+
+    def __call__(
+        self,
+        hilbert_map: OccupancyMap,
+        spec: GridSpec,
+        target: TargetFrame,
+        normal: np.ndarray,
+        offset: float,
+    ) -> np.ndarray: ...
+
+
+class CountedSource(Protocol):
+    """A frame source that knows its log's span and counts what it skipped."""
+
+    @property
+    def start_ns(self) -> int: ...
+
+    @property
+    def duration_s(self) -> float: ...
+
+    stats: Any  # a dataclass of counts with `warnings` and `summarise()`
+
+    def __iter__(self) -> Iterator[Frame]: ...

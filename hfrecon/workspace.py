@@ -5,15 +5,25 @@ and with it the workspace grid, grows."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from hfrecon.config import FusionConfig, WorkspaceConfig
+from hfrecon.errors import ConfigError
 from hfrecon.geometry import TargetFrame
 from hfrecon.types import GridSpec
 
+# Peak bytes per cell while the grids of an output frame exist (measured from the code, not
+# guessed): a workspace cell holds the splat's two float64 accumulators, four float32 expert
+# and fused grids and the target mask; a target-box cell adds the mirror's cell centres and
+# images and the prior's interpolation coordinates (3 float64 each) and the fusion's copies.
+WORKSPACE_CELL_BYTES = 2 * 8 + 4 * 4 + 1
+TARGET_CELL_BYTES = 3 * 3 * 8 + 2 * 8
 
-@dataclass
+
+@dataclass(kw_only=True)
 class Workspace:
     """World-axis-aligned lattice around `target`; `observe` grows the seen part."""
 
@@ -28,9 +38,14 @@ class Workspace:
     _mask_cache: dict = field(init=False, default_factory=dict, repr=False)
 
     @classmethod
-    def from_config(cls, target: TargetFrame, cfg) -> Workspace:
+    def from_config(cls, target: TargetFrame, cfg: WorkspaceConfig) -> Workspace:
         """Build from a WorkspaceConfig."""
-        return cls(target, cfg.resolution, cfg.margin, cfg.scene_padding)
+        return cls(
+            target=target,
+            resolution=cfg.resolution,
+            margin=cfg.margin,
+            scene_padding=cfg.scene_padding,
+        )
 
     def __post_init__(self) -> None:
         corners = self.target.corners_world()
@@ -40,6 +55,14 @@ class Workspace:
         # centre the target cells on the box so a symmetric target gives a symmetric lattice
         self._lo = centre - 0.5 * self._n_target * self.resolution
         self._pad = int(np.ceil(self.scene_padding / self.resolution - 1e-9))
+
+    def largest_shape(self) -> tuple[int, int, int]:
+        """Cells per axis of the largest workspace grid (target box + margin + padding)."""
+        return tuple(int(n) + 2 * self._pad for n in self._n_target)
+
+    def target_shape(self) -> tuple[int, int, int]:
+        """Cells per axis of the target sub-grid."""
+        return tuple(int(n) for n in self._n_target)
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -98,6 +121,25 @@ class Workspace:
             mask[self.target_slices(spec)] = inside
             self._mask_cache = {key: mask}  # one spec at a time: the grid only grows
         return self._mask_cache[key]
+
+
+def check_memory(ws: Workspace, fusion: FusionConfig, budget_gb: float) -> float:
+    """Estimated peak GB of the grids (from their shapes, nothing allocated); a ConfigError with
+    the numbers when it exceeds `budget_gb` (workspace.max_memory_gb)."""
+    shape, tshape = ws.largest_shape(), ws.target_shape()
+    cells, tcells = math.prod(shape), math.prod(tshape)  # Python ints: no overflow
+    step = max(fusion.prior_resolution, ws.resolution)
+    pcells = math.prod(math.ceil(n * ws.resolution / step) + 1 for n in tshape)
+    gb = (cells * WORKSPACE_CELL_BYTES + (tcells + pcells) * TARGET_CELL_BYTES) / 1e9
+    if gb > budget_gb:
+        dims = " x ".join(str(n) for n in shape)
+        raise ConfigError(
+            f"the grids need ~{gb:.3g} GB ({dims} = {cells:.3g} cells at {ws.resolution:g} m) "
+            f"over workspace.max_memory_gb = {budget_gb:g}: coarsen workspace.resolution, "
+            "shrink target.size or workspace.scene_padding, or raise the budget with "
+            f"--set workspace.max_memory_gb={math.ceil(gb * 1.2)}"
+        )
+    return gb
 
 
 class VoxelCloud:

@@ -4,6 +4,10 @@
     nice python3 scripts/bench_prior.py --quick        # 32^3, fewer checks
     nice python3 scripts/bench_prior.py --weights hfrecon/prior/weights/aircraft.pt
 
+Every prior is built with the settings `hfrecon process` runs (pipelines/default.toml's [prior]
+section, i.e. the config's defaults); a sweep changes one of them at a time. `threads` is left to
+this script (--threads), so the thread sweep measures what it says.
+
 Models: "small" = the pf_small fixture weights (zdim 16, dims 32-32, MBN; non-trivial flow);
 "airplane" = PointFlow's airplane size (zdim 128, dims 512-512-512, MBN, latent flow), random
 PointFlow-style init (timing only). Every comparison is run in this process on this machine, so
@@ -19,13 +23,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hfrecon.config import load_config
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior.checkpoint import save_prior_weights
 from hfrecon.prior.pointflow import PointFlowModel
-from hfrecon.prior.shape_prior import ShapePrior
+from hfrecon.prior.shape_prior import ShapePrior, settings
 from hfrecon.types import GridSpec
 
 ROOT = Path(__file__).resolve().parents[1]
+PROCESS = load_config([ROOT / "pipelines/default.toml"]).prior  # what `process` runs
 TARGET = TargetFrame.from_pose((5.0, -3.0, -20.0), (0.0, 0.0, 30.0), (10.0, 8.0, 3.0))
 
 
@@ -38,6 +44,8 @@ def box_grid(target: TargetFrame, n: int) -> GridSpec:
 
 
 def make_prior(kind: str, tmp: Path, dtype: str, weights: str | None = None, **kw) -> ShapePrior:
+    """The prior with `process`'s settings, changed by `kw` (threads: this script's)."""
+    kw = settings(PROCESS) | {"threads": 0} | kw
     if weights:
         return ShapePrior.load(weights, dtype=dtype, **kw)
     torch.manual_seed(0)
@@ -149,7 +157,7 @@ def dtype_compare(kind, tmp, z_of, weights, n_pts=4096) -> None:
     """float32 vs float64 on the same points: time and P_g difference."""
     res = {}
     for dt in ("float64", "float32"):
-        pr = make_prior(kind, tmp, dt, weights, calibration_samples=1024)
+        pr = make_prior(kind, tmp, dt, weights)
         z = z_of(pr)
         pr.calibration(z)
         _, xs = pr.calibration(z)

@@ -11,7 +11,7 @@ from hfrecon.types import GridSpec
 
 def P(**overrides):
     """The default parameters with some changed."""
-    return Params.from_config(None, **overrides)
+    return Params.from_config(HilbertConfig(), **overrides)
 
 
 CENTRE = np.array([0.0, 0.0, 1.0])
@@ -59,7 +59,7 @@ def sphere_grid(res=0.05):
 
 @pytest.fixture(scope="module")
 def trained():
-    hm = HilbertMap(seed=0)
+    hm = HilbertMap(P(), seed=0)
     frames = sphere_frames(16)
     for o, p in frames:
         hm.update(o, p)
@@ -104,7 +104,7 @@ def test_single_ray_under_every_option(options):
 
 def test_far_from_every_anchor_is_exactly_half(trained):
     hm, _ = trained
-    assert np.all(HilbertMap().query(np.zeros((4, 3))) == 0.5)
+    assert np.all(HilbertMap(P(), seed=0).query(np.zeros((4, 3))) == 0.5)
     far = np.array([[50.0, 0, 0], [0, -80.0, 3], [1e4, 1e4, -1e4]])
     assert np.all(hm.query(far) == 0.5)
     # just beyond the reach of the outermost anchor along +x: nothing contributes
@@ -128,7 +128,7 @@ def test_sphere_scene_reaches_auc_095(trained):
 def test_kernel_is_the_rbf_of_the_nearest_anchors():
     # one hit, no free samples: every anchor is the hit's cell, phi = exp(-1/2 d^T L^-1 d)
     L = np.array([[0.04, 0.01, 0.0], [0.01, 0.02, 0.005], [0.0, 0.005, 0.03]])
-    hm = HilbertMap(P(free_per_ray=0, free_per_metre=0.0, length_scale_full=L.tolist()))
+    hm = HilbertMap(P(free_per_ray=0, free_per_metre=0.0, length_scale_full=L.tolist()), seed=0)
     hm.update(np.zeros(3), np.array([[2.03, 1.07, 0.52]]))
     assert hm.num_anchors == 1
     t = hm.anchor_positions()[0]
@@ -143,8 +143,8 @@ def test_kernel_is_the_rbf_of_the_nearest_anchors():
 def test_full_matrix_equal_to_diagonal_gives_identical_maps():
     frames = sphere_frames(3, n_rays=400)
     ls = (0.15, 0.1, 0.2)
-    a = HilbertMap(P(length_scale=ls))
-    b = HilbertMap(P(length_scale_full=np.diag(np.square(ls)).tolist()))
+    a = HilbertMap(P(length_scale=ls), seed=0)
+    b = HilbertMap(P(length_scale_full=np.diag(np.square(ls)).tolist()), seed=0)
     for o, p in frames:
         a.update(o, p)
         b.update(o, p)
@@ -154,10 +154,10 @@ def test_full_matrix_equal_to_diagonal_gives_identical_maps():
 
 def test_frame_by_frame_equals_batch_within_tolerance():
     frames = sphere_frames(8, n_rays=800)
-    one = HilbertMap(seed=5)
+    one = HilbertMap(P(), seed=5)
     for o, p in frames:
         one.update(o, p)
-    batch = HilbertMap(seed=5)
+    batch = HilbertMap(P(), seed=5)
     stats = batch.update_batch(frames)
     # same datasets in the same order: the same anchors with the same ids
     assert stats.hits == sum(len(p) for _, p in frames)
@@ -175,7 +175,7 @@ def test_frame_by_frame_equals_batch_within_tolerance():
 
 def test_memory_grows_with_volume_not_frames():
     # 3000 hits a frame, as a sonar gives; measured: 1.16x anchors, 1.02x bytes
-    hm = HilbertMap(seed=0)
+    hm = HilbertMap(P(), seed=0)
     for o, p in sphere_frames(10, n_rays=3000, seed=1):
         hm.update(o, p)
     n10, b10 = hm.num_anchors, hm.nbytes
@@ -187,7 +187,7 @@ def test_memory_grows_with_volume_not_frames():
 
 def test_same_seed_same_map_other_seed_other_free_samples():
     frames = sphere_frames(3, n_rays=300)
-    a, b, c = HilbertMap(seed=7), HilbertMap(seed=7), HilbertMap(seed=8)
+    a, b, c = HilbertMap(P(), seed=7), HilbertMap(P(), seed=7), HilbertMap(P(), seed=8)
     for o, p in frames:
         a.update(o, p)
         b.update(o, p)
@@ -198,8 +198,8 @@ def test_same_seed_same_map_other_seed_other_free_samples():
 
 def test_kdtree_and_hash_give_the_same_map():
     frames = sphere_frames(4, n_rays=600)
-    h = HilbertMap(P(neighbour_search="hash"))
-    k = HilbertMap(P(neighbour_search="kdtree"))
+    h = HilbertMap(P(neighbour_search="hash"), seed=0)
+    k = HilbertMap(P(neighbour_search="kdtree"), seed=0)
     for o, p in frames:
         h.update(o, p)
         k.update(o, p)
@@ -244,7 +244,7 @@ def test_load_rejects_foreign_and_corrupt_files(tmp_path, trained):
 
 
 def test_bad_input_and_bad_parameters():
-    hm = HilbertMap()
+    hm = HilbertMap(P(), seed=0)
     with pytest.raises(InputError, match="NaN"):
         hm.update(np.zeros(3), np.array([[1.0, np.nan, 0.0]]))
     with pytest.raises(InputError, match="shape"):
@@ -256,7 +256,7 @@ def test_bad_input_and_bad_parameters():
     with pytest.raises(InputError, match="origin_world"):
         hm.update([0.0, np.inf, 0.0], np.ones((1, 3)))
     with pytest.raises(ConfigError, match="positive definite"):
-        HilbertMap(P(length_scale_full=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]))
+        HilbertMap(P(length_scale_full=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]), seed=0)
     assert hm.num_anchors == 0 and hm.frames == 0
     # an empty frame is a frame: nothing learned, the count (and the seed stream) moves on
     assert hm.update(np.zeros(3), np.zeros((0, 3))) == UpdateStats(0, 0, 0)
@@ -269,12 +269,11 @@ def test_from_config_unpacks_the_hilbert_section():
     assert (hm.params.neighbours, hm.params.anchor_spacing) == (5, 0.2)
     assert hm.params.preconditioner == "adagrad" and hm.seed == 4
     assert set(Params.__dataclass_fields__) <= set(HilbertConfig.model_fields)
-    assert HilbertMap().params == Params.from_config(HilbertConfig())
 
 
 @pytest.mark.parametrize("norm", ["none", "sum"])
 def test_grid_splat_equals_point_queries(norm):
-    hm = HilbertMap(P(neighbours=27, feature_norm=norm))
+    hm = HilbertMap(P(neighbours=27, feature_norm=norm), seed=0)
     for o, p in sphere_frames(4, n_rays=600):
         hm.update(o, p)
     # a grid off the anchor lattice, partly beyond the data

@@ -63,17 +63,29 @@ def test_mirror_grid_is_the_map_at_the_mirror_image(monkeypatch):
     spec = GridSpec(np.array([-1.0, -2.0, 0.0]), 0.5, (5, 9, 3))
     target = TargetFrame.from_pose((0.0, 0.5, 0.0), (0.0, 0.0, 0.0), (4.0, 4.0, 2.0))
     monkeypatch.setattr(mirror, "QUERY_CHUNK", 7)  # several chunks, ragged last one
-    g = mirror.mirror_grid(_Logistic(), spec, target, (0.0, 1.0, 0.0), 0.0)
+    g = mirror.mirror_grid(_Logistic(), spec, target, (0.0, 1.0, 0.0), 0.0, seabed_clearance=None)
     y = spec.centres()[:, 1].reshape(spec.shape)
     expect = 1.0 / (1.0 + np.exp(-((1.0 - y) - 1.0)))  # mirror of y about y = 0.5 is 1 - y
     assert g.dtype == np.float32 and g.shape == spec.shape
     np.testing.assert_allclose(g, expect, rtol=1e-6)
 
 
-def test_mirror_grid_from_config_uses_the_target_pose():
-    cfg = load_config(overrides=["target.center=[0, 0.5, 0]", "target.symmetry_offset=0.25"])
+def test_mirror_from_config_uses_the_target_pose():
+    cfg = load_config(
+        overrides=[
+            "target.center=[0, 0.5, 0]",
+            "target.size=[10, 10, 4]",
+            "target.symmetry_offset=0.25",
+            "mirror.seabed_clearance=0.4",
+        ]
+    )
+    t = cfg.target
+    target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
+    expert = mirror.Mirror.from_config(cfg.mirror)
+    assert expert.seabed_clearance == 0.4
     spec = GridSpec(np.array([0.0, 0.0, 0.0]), 1.0, (1, 3, 1))
-    g = mirror.mirror_grid_from_config(_Logistic(), spec, cfg)
+    expert = mirror.Mirror(seabed_clearance=None)  # _Logistic has no seabed
+    g = expert(_Logistic(), spec, target, t.symmetry_normal, t.symmetry_offset)
     y = np.array([0.0, 1.0, 2.0])
     np.testing.assert_allclose(g.ravel(), 1 / (1 + np.exp(-((1.5 - y) - 1.0))), rtol=1e-6)
 
@@ -112,7 +124,12 @@ def _surface(grid, spec, index):
 
 def _mirror_fused(spec, hilbert, normal=(0.0, 1.0, 0.0), offset=0.0):
     target = TargetFrame.from_pose(CENTRE, (0.0, 0.0, 0.0), SIZE)
-    return _fuse(hilbert, mirror.mirror_grid(GridMap(spec, hilbert), spec, target, normal, offset))
+    return _fuse(
+        hilbert,
+        mirror.mirror_grid(
+            GridMap(spec, hilbert), spec, target, normal, offset, seabed_clearance=None
+        ),
+    )
 
 
 def test_mirror_completes_the_unseen_side_of_a_symmetric_target():
@@ -162,7 +179,7 @@ def test_seabed_clearance_removes_the_phantom_seabed_of_a_rolled_target():
     target = TargetFrame.from_pose((0.0, 0.0, 1.3), (10.0, 0.0, 0.0), (6.0, 4.0, 2.0))
     spec = GridSpec(np.array([-3.0, -2.0, 0.3]), 0.1, (61, 41, 21))
     z = spec.centres()[:, 2].reshape(spec.shape)
-    plain = mirror.mirror_grid(_Seabed(), spec, target, (0, 1, 0), 0.0)
+    plain = mirror.mirror_grid(_Seabed(), spec, target, (0, 1, 0), 0.0, seabed_clearance=None)
     # the plane is rolled 10 deg: the seabed's mirror image is a sheet tilted 20 deg
     assert plain[z > 0.8].max() > 0.9
     clipped = mirror.mirror_grid(_Seabed(), spec, target, (0, 1, 0), 0.0, seabed_clearance=0.4)

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
@@ -18,7 +20,6 @@ SMALL = TARGET + [
     "prior.min_points=50",
     "meshing.min_component_faces=0",
     # the seed's fusion, so the expected grids are exact products (the default adds the mirror)
-    "mirror.enabled=false",
     "fusion.rule=product",
     'fusion.experts=["hilbert", "prior"]',
 ]
@@ -31,7 +32,8 @@ def _pipe(*extra, prior=True):
 
 
 def test_workspace_lattice_keeps_the_target_cells_while_growing():
-    ws = Workspace(TargetFrame.from_pose((1, 2, 3), (0, 0, 30), (4, 2, 1)), 0.25, 0.5, 2.0)
+    target = TargetFrame.from_pose((1, 2, 3), (0, 0, 30), (4, 2, 1))
+    ws = Workspace(target=target, resolution=0.25, margin=0.5, scene_padding=2.0)
     tspec = ws.target_spec()
     assert ws.spec().shape == tspec.shape  # nothing seen yet
     np.testing.assert_array_equal(ws.spec().origin, tspec.origin)
@@ -59,12 +61,14 @@ def test_voxel_cloud_keeps_one_point_per_voxel_in_arrival_order():
 
 
 def test_prior_schedule():
-    s = PriorSchedule(min_points=100, regrow_fraction=0.5)
+    cfg = load_config(overrides=["prior.min_points=100", "prior.regrow_fraction=0.5"])
+    s = PriorSchedule.from_config(cfg.prior, cfg.fusion)
     assert not s.due(99, None)
     assert s.due(100, None)
     assert not s.due(149, 100)
     assert s.due(150, 100)
-    assert not PriorSchedule(min_points=1, regrow_fraction=0.0).due(10, 10)
+    assert s.grid_resolution == cfg.fusion.prior_resolution
+    assert not dataclasses.replace(s, min_points=1, regrow_fraction=0.0).due(10, 10)
 
 
 def test_step_crops_updates_and_outputs_on_the_cadence():
@@ -125,7 +129,7 @@ def test_mirror_expert_joins_when_listed():
 
     cfg = load_config(overrides=SMALL + ['fusion.experts=["hilbert", "prior", "mirror"]'])
     pipe = ReconPipeline.from_config(
-        cfg, hilbert=FakeHilbert(), prior=FakePrior(), mirror_fn=fake_mirror
+        cfg, hilbert=FakeHilbert(), prior=FakePrior(), mirror=fake_mirror
     )
     r = pipe.step(side_pass(1)[0])
     assert calls == [(pipe.workspace.target_spec().shape, (0.0, 1.0, 0.0), 0.0)]
@@ -134,9 +138,9 @@ def test_mirror_expert_joins_when_listed():
     np.testing.assert_allclose(r.grids["fused"][mask], want[mask], rtol=1e-6)
 
 
-def test_unknown_rule_fails_before_loading_anything():
-    with pytest.raises(ConfigError, match="valid rules"):
-        ReconPipeline.from_config(load_config(overrides=["fusion.rule=max"]))
+def test_unknown_rule_fails_in_the_config():
+    with pytest.raises(ConfigError, match="fusion.rule.*'product', 'poe' or 'poe_x_prior'"):
+        load_config(overrides=["fusion.rule=max"])
 
 
 def test_same_input_gives_identical_grids():

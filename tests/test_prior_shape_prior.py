@@ -13,6 +13,7 @@ from hfrecon.prior import ShapePrior
 from hfrecon.prior import density as D
 from hfrecon.prior.checkpoint import save_prior_weights
 from hfrecon.prior.pointflow import PointFlowModel
+from hfrecon.prior.shape_prior import settings
 from hfrecon.types import GridSpec
 
 DATA = Path(__file__).parent / "data" / "pointflow"
@@ -38,9 +39,17 @@ def weights(tmp_path_factory):
     return path
 
 
+def _settings(**changes):
+    """The config's ShapePrior settings with the tight tolerances these tests compare at."""
+    tight = dict(atol=1e-5, rtol=1e-5, occupancy_tol=3e-4, threads=0)
+    return settings(PriorConfig()) | tight | changes
+
+
 @pytest.fixture(scope="module")
 def prior(weights):
-    return ShapePrior.load(weights, dtype="float64", calibration_samples=512, chunk=4096)
+    return ShapePrior.load(
+        weights, dtype="float64", **_settings(calibration_samples=512, chunk=4096)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -145,18 +154,21 @@ def test_from_config_float32(weights, latent):
     prior = ShapePrior.from_config(cfg)
     assert next(prior.model.parameters()).dtype == torch.float32
     pts = np.random.default_rng(0).normal(0, 0.4, (20, 3))
-    ref = ShapePrior.load(weights, dtype="float64").log_density(latent, pts, TARGET_A)
+    ref = ShapePrior.load(weights, dtype="float64", **_settings(calibration_samples=2048))
+    ref = ref.log_density(latent, pts, TARGET_A)
     np.testing.assert_allclose(prior.log_density(latent, pts, TARGET_A), ref, atol=2e-3)
     assert prior.card["name"] == "pf_small"
 
 
 def test_missing_weights_are_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="no such weights file"):
-        ShapePrior.load(tmp_path / "nope.pt")
+        ShapePrior.load(tmp_path / "nope.pt", **_settings())
 
 
 def test_threads_are_restored(weights, latent):
-    prior = ShapePrior.load(weights, dtype="float64", calibration_samples=64, threads=1)
+    prior = ShapePrior.load(
+        weights, dtype="float64", **_settings(calibration_samples=64, threads=1)
+    )
     torch.set_num_threads(2)
     try:
         prior.log_density(latent, np.zeros((4, 3)), TARGET_A)

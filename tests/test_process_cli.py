@@ -47,7 +47,7 @@ def log(tmp_path_factory):
 
 def _args(log, out, *extra):
     path, preset = log
-    prior = [] if WEIGHTS.exists() else ["--set", "prior.enabled=false"]
+    prior = [] if WEIGHTS.exists() else ["--set", 'fusion.experts=["hilbert", "mirror"]']
     return ["process", str(path), "--out", str(out), *preset, "-p", str(CI), *prior, *extra]
 
 
@@ -178,7 +178,10 @@ def _interrupted(log, tmp_path, sig):
     out = tmp_path / "out"
     args = [
         *_args((path, preset), out, "--every", "1", "--set", "workspace.resolution=0.1"),
-        *("--set", "prior.enabled=false"),  # about files, not the prior: start fast
+        *(
+            "--set",
+            'fusion.experts=["hilbert", "mirror"]',
+        ),  # about files, not the prior: start fast
     ]
     proc = subprocess.Popen(
         [sys.executable, "-m", "hfrecon", *args],
@@ -216,7 +219,7 @@ def test_sigkill_leaves_only_partial_files_besides_complete_ones(log, tmp_path):
 def test_max_frames_and_every_flags(log, tmp_path):
     out = tmp_path / "short"
     args = _args(log, out, "--max-frames", "7", "--every", "3", "--no-rerun", "--no-mcap")
-    assert run([*args, "--set", "prior.enabled=false"]) == 0
+    assert run([*args, "--set", 'fusion.experts=["hilbert", "mirror"]']) == 0
     s = json.loads((out / f"{log[0].stem}.summary.json").read_text())
     assert s["counts"]["frames"] == 7 and s["config"]["max_frames"] == 7
     assert s["counts"]["output_frames"] == 4  # frames 0, 3, 6 and the final result

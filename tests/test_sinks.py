@@ -12,6 +12,7 @@ from hfrecon.io.sinks import CompositeSink, GridFileSink
 from hfrecon.pipeline import ReconPipeline
 
 CFG = [
+    "target.center=[0.0, 0.0, 0.0]",  # no default box since issue 13
     "target.size=[2.0, 2.0, 2.0]",
     "workspace.resolution=0.2",
     "workspace.scene_padding=1.0",

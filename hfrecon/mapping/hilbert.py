@@ -18,7 +18,7 @@ import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from hfrecon.errors import ConfigError, InputError, OutputError
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.types import GridSpec
+
+if TYPE_CHECKING:
+    from hfrecon.config import HilbertConfig
 
 FORMAT = "hfrecon-hilbert/1"
 _NORMS = {"none": 0, "sum": 1}
@@ -65,11 +68,8 @@ class Params:
     feature_norm: str
 
     @classmethod
-    def from_config(cls, cfg: Any = None, **overrides: Any) -> Params:
-        """From a HilbertConfig section (default: the defaults), with keyword overrides."""
-        from hfrecon.config import HilbertConfig
-
-        cfg = HilbertConfig() if cfg is None else cfg
+    def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
+        """From a HilbertConfig section, with keyword overrides (benchmarks, tests)."""
         values = {n: getattr(cfg, n) for n in cls.__dataclass_fields__}
         values.update(overrides)
         return cls.from_dict(values)
@@ -137,8 +137,8 @@ def _as_points(points: Any, what: str) -> np.ndarray:
 class HilbertMap:
     """Online sparse Hilbert occupancy map; see the module docstring for the model."""
 
-    def __init__(self, params: Params | None = None, *, seed: int = 0):
-        self.params = params or Params.from_config()
+    def __init__(self, params: Params, *, seed: int):
+        self.params = params
         _check_params(self.params)
         self.seed = int(seed)
         self._M = _length_scale_inverse(self.params)
@@ -151,7 +151,7 @@ class HilbertMap:
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
-    def from_config(cls, cfg: Any, seed: int = 0) -> HilbertMap:
+    def from_config(cls, cfg: HilbertConfig, *, seed: int) -> HilbertMap:
         """Build from a `HilbertConfig` section (or anything with the same fields)."""
         return cls(Params.from_config(cfg), seed=seed)
 

@@ -15,6 +15,7 @@ import functools
 import math
 from collections import OrderedDict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -27,6 +28,9 @@ from hfrecon.prior import density as D
 from hfrecon.prior.calibration import OccupancyCalibration, calibrate
 from hfrecon.prior.checkpoint import load_prior_weights
 from hfrecon.types import GridSpec
+
+if TYPE_CHECKING:
+    from hfrecon.config import PriorConfig
 
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "aircraft.pt"
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -59,6 +63,21 @@ def _with_threads(method):
     return run
 
 
+def settings(cfg: PriorConfig) -> dict:
+    """The ShapePrior keyword arguments a PriorConfig holds (every one: no default elsewhere)."""
+    return dict(
+        atol=cfg.atol,
+        rtol=cfg.rtol,
+        chunk=cfg.chunk,
+        mass=cfg.mass,
+        occupancy_tol=cfg.occupancy_tol,
+        calibration_samples=cfg.calibration_samples,
+        calibration_seed=cfg.calibration_seed,
+        grid_eps=cfg.grid_eps,
+        threads=cfg.threads,
+    )
+
+
 class ShapePrior:
     """Encode a measured cloud, then density, samples and occupancy of the completed shape."""
 
@@ -67,16 +86,16 @@ class ShapePrior:
         model,
         normalisation: tuple[np.ndarray, np.ndarray, float],
         *,
-        atol: float = 1e-5,
-        rtol: float = 1e-5,
-        chunk: int = 8192,
-        mass: float = 0.9,
-        occupancy_tol: float = 3e-4,
-        calibration_samples: int = 2048,
-        calibration_seed: int = 0,
-        grid_eps: float = 0.005,
-        threads: int = 0,
-        card: dict | None = None,
+        atol: float,
+        rtol: float,
+        chunk: int,
+        mass: float,
+        occupancy_tol: float,
+        calibration_samples: int,
+        calibration_seed: int,
+        grid_eps: float,
+        threads: int,
+        card: dict,
     ):
         self.model = model.eval()
         self.R, self.mean, self.std = normalisation
@@ -113,19 +132,13 @@ class ShapePrior:
         return cls(w["model"], w["normalisation"], card=card, **{**opts, **kw})
 
     @classmethod
-    def from_config(cls, cfg) -> ShapePrior:
-        """From a `PriorConfig`."""
+    def from_config(cls, cfg: PriorConfig, *, normalisation=None) -> ShapePrior:
+        """From a `PriorConfig` (`normalisation` for an official PointFlow checkpoint)."""
         return cls.load(
             cfg.weights,
             dtype=cfg.dtype,
-            atol=cfg.atol,
-            rtol=cfg.rtol,
-            chunk=cfg.chunk,
-            mass=cfg.mass,
-            occupancy_tol=cfg.occupancy_tol,
-            calibration_samples=cfg.calibration_samples,
-            grid_eps=cfg.grid_eps,
-            threads=cfg.threads,
+            normalisation=normalisation,
+            **settings(cfg),
         )
 
     # ---- frames ---------------------------------------------------------------------------------
