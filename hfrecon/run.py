@@ -78,8 +78,10 @@ def reconstruct(
     paths = RunPaths(make_run_folder(out, stem, force=force), stem)
     before = _final_files(paths)
     try:
-        with interrupts_remove_partials():
-            summary = _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start)
+        with interrupts_remove_partials(), _numpy_warnings_counted() as numeric:
+            summary = _run(
+                log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric
+            )
     except BaseException:
         _remove_unfinished(paths, before, created)
         raise
@@ -87,7 +89,7 @@ def reconstruct(
     return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
 
 
-def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start) -> dict:
+def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric) -> dict:
     """The run's outline: sinks, the frame loop, then config and summary (last, so a folder with
     a summary is a finished run)."""
     from hfrecon.config import to_toml
@@ -106,6 +108,9 @@ def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start) -> 
         log_duration_s=source.duration_s if cfg.max_frames is None else None,
     )
     warnings = _source_warnings(source, report, log.name)
+    for line in numeric():
+        log_.warning("%s", line)
+        warnings.append(line)
     write_text(paths.config, to_toml(cfg))
     outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
     summary = write_summary(
@@ -128,6 +133,8 @@ def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path 
     """`cfg` with a target box: its own, or, when it gives none, the `[target]` table of
     `<log>.target.toml` beside the log (which `hfrecon simulate` writes); that file then states
     the whole target (box, pose, mirror plane), over the config's other target values."""
+    from pydantic import ValidationError
+
     from hfrecon.config import TargetConfig, read_toml
     from hfrecon.errors import ConfigError
 
@@ -136,25 +143,52 @@ def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path 
         return cfg, None
     if t.center is not None or t.size is not None:
         given, missing = ("center", "size") if t.center is not None else ("size", "center")
-        raise ConfigError(f"target.{given} is given but target.{missing} is not; give both")
+        raise ConfigError(
+            f"target.{given} is given but target.{missing} is not: give both, or neither to "
+            f"use {Path(log).with_suffix('.target.toml').name} beside the log"
+        )
     path = Path(log).with_suffix(".target.toml")
     if not path.is_file():
         raise ConfigError(
             f"no target box for {Path(log).name}: pass --pipeline {path.name} or "
-            "--set target.center=[x,y,z] --set target.size=[lx,ly,lz] (metres, world frame)"
+            "--set target.center=[X,Y,Z] --set target.size=[LX,LY,LZ] (metres, world frame)"
         )
     data = read_toml(path)
     if set(data) != {"target"} or not isinstance(data["target"], dict):
         raise ConfigError(f"{path}: a target file holds one [target] table and nothing else")
     try:
         target = TargetConfig.model_validate(t.model_dump() | data["target"])
-    except ValueError as e:  # pydantic's ValidationError: the first problem, on one line
-        first = e.errors()[0] if hasattr(e, "errors") else {"loc": (), "msg": str(e)}
+    except ValidationError as e:  # the first problem, on one line
+        first = e.errors()[0]
         where = ".".join(str(p) for p in first["loc"])
         raise ConfigError(f"{path}: target.{where}: {first['msg']}") from None
     if not target.given:
         raise ConfigError(f"{path}: the [target] table needs center and size")
     return cfg.model_copy(update={"target": target}), path
+
+
+@contextlib.contextmanager
+def _numpy_warnings_counted():
+    """RuntimeWarnings (numpy's 'invalid value', 'overflow', ...) become counted lines of the
+    summary (the yielded function lists them) instead of raw stderr text; other warnings are
+    shown as usual afterwards."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+
+        def lines() -> list[str]:
+            counts: dict[str, int] = {}
+            for w in caught:
+                if issubclass(w.category, RuntimeWarning):
+                    key = f"{w.message} ({Path(w.filename).name}:{w.lineno})"
+                    counts[key] = counts.get(key, 0) + 1
+            return [f"{n} numeric warning(s): {what}" for what, n in sorted(counts.items())]
+
+        yield lines
+    for w in caught:
+        if not issubclass(w.category, RuntimeWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _source_warnings(source: CountedSource, report: RunReport, name: str) -> list[str]:

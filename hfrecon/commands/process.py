@@ -79,9 +79,15 @@ def _apply_flags(cfg, max_frames, every, points_topic, pose_topic, fixed_frame, 
 
 class _progress:
     """A spinner while the log's index is read and the prior loads, then a progress bar over the
-    log's duration: frames, frames/s, ETA."""
+    log's duration: frames, frames/s, ETA. Only on a terminal (a pipe or a log file gets the
+    results table alone, not a blank line from the cleared display)."""
 
     def __enter__(self):
+        self.progress = None
+        self.frames = 0
+        if not console.is_terminal:
+            return self
+
         from rich.progress import (
             BarColumn,
             Progress,
@@ -109,7 +115,6 @@ class _progress:
         self.task = self.progress.add_task(
             "reading the log's index, loading the prior", total=None, frames=0, fps=0.0
         )
-        self.frames = 0
         return self
 
     def on_start(self, start) -> None:
@@ -118,6 +123,8 @@ class _progress:
 
         self.start_ns = start.start_ns
         self.t0 = time.perf_counter()
+        if self.progress is None:
+            return
         total = max(start.duration_s, 1e-9)
         self.progress.reset(self.task, total=total, description="processing", frames=0, fps=0.0)
 
@@ -125,12 +132,15 @@ class _progress:
         import time
 
         self.frames += 1
+        if self.progress is None:
+            return
         dt = max(time.perf_counter() - self.t0, 1e-9)
         done = (result.frame.stamp_ns - self.start_ns) * 1e-9
         self.progress.update(self.task, completed=done, frames=self.frames, fps=self.frames / dt)
 
     def __exit__(self, *exc) -> None:
-        self.progress.__exit__(*exc)
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
 
 
 _SKIP_COUNTS = ("skipped", "empty", "nonfinite", "duplicate", "dropped", "malformed", "out_of")

@@ -1,9 +1,6 @@
-"""Numba kernels of the Hilbert map: the blocked lattice hash, sparse RBF features, SGD.
-
-Anchors live on a lattice of spacing `s`: anchor a sits at the centre (cell + 0.5) * s of its
-integer cell. Cells are grouped in blocks of 8^3; an open-addressing hash maps a block key to a
-block row of `blocks` (512 anchor ids, -1 where a cell has no anchor). Every kernel here is
-single-threaded, so results are bitwise reproducible.
+"""Numba kernels of the Hilbert map: sparse RBF features of the anchors in reach, the SGD
+step and the grid splat; the lattice hash they look anchors up in is `_lattice`. Every kernel
+here is single-threaded, so results are bitwise reproducible.
 """
 
 from __future__ import annotations
@@ -11,145 +8,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-EMPTY = np.int64(-1)
-BLOCK_BITS = 3  # 8 cells per block edge
-BLOCK_CELLS = 1 << (3 * BLOCK_BITS)
-KEY_OFFSET = 1 << 20  # block coordinates in [-2^20, 2^20) pack into 21 bits each
-MAX_CELL = (KEY_OFFSET << BLOCK_BITS) - 2  # |cell index| bound that still packs
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-
-
-_NO_CORNER = np.iinfo(np.int64).min
-
-
-@njit(cache=True)
-def new_cache():
-    """A fresh block cache (an impossible corner, so the first point fills it)."""
-    c = np.full(12, -1, dtype=np.int64)
-    c[0] = c[1] = c[2] = _NO_CORNER
-    return c
-
-
-@njit(cache=True, inline="always")
-def _block_key(cx, cy, cz):
-    bx = (cx >> BLOCK_BITS) + KEY_OFFSET
-    by = (cy >> BLOCK_BITS) + KEY_OFFSET
-    bz = (cz >> BLOCK_BITS) + KEY_OFFSET
-    return (bx << 42) | (by << 21) | bz
-
-
-@njit(cache=True, inline="always")
-def _local(cx, cy, cz):
-    return ((cx & 7) << 6) | ((cy & 7) << 3) | (cz & 7)
-
-
-@njit(cache=True, inline="always")
-def _slot(keys, key):
-    """Slot of `key` in the table, or of the empty slot where it would go (linear probing)."""
-    mask = np.uint64(keys.size - 1)
-    h = (np.uint64(key) * _GOLDEN) >> np.uint64(20)
-    i = h & mask
-    while True:
-        k = keys[i]
-        if k == key or k == EMPTY:
-            return i
-        i = (i + np.uint64(1)) & mask
-
-
-@njit(cache=True, inline="always")
-def _find_block(keys, vals, key):
-    i = _slot(keys, key)
-    if keys[i] == EMPTY:
-        return -1
-    return vals[i]
-
-
-@njit(cache=True)
-def rehash(keys, vals, new_size):
-    """A new table of `new_size` (a power of two) slots holding the same entries."""
-    nk = np.full(new_size, EMPTY, dtype=np.int64)
-    nv = np.full(new_size, -1, dtype=np.int32)
-    for i in range(keys.size):
-        if keys[i] != EMPTY:
-            j = _slot(nk, keys[i])
-            nk[j] = keys[i]
-            nv[j] = vals[i]
-    return nk, nv
-
-
-@njit(cache=True)
-def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
-    """Add an anchor for every cell of `cells` (n,3) int64 from `start` on that has none.
-
-    Stops early when the table, the block store or the anchor store is full and returns
-    (index reached, n_blocks, n_anchors); the caller grows the full store and calls again.
-    """
-    n = cells.shape[0]
-    for i in range(start, n):
-        cx, cy, cz = cells[i, 0], cells[i, 1], cells[i, 2]
-        key = _block_key(cx, cy, cz)
-        j = _slot(keys, key)
-        if keys[j] == EMPTY:
-            if n_blocks == blocks.shape[0] or 2 * (n_blocks + 1) > keys.size:
-                return i, n_blocks, n_anchors
-            keys[j] = key
-            vals[j] = n_blocks
-            blocks[n_blocks, :] = -1
-            n_blocks += 1
-        b = vals[j]
-        loc = _local(cx, cy, cz)
-        if blocks[b, loc] < 0:
-            if n_anchors == anchor_cells.shape[0]:
-                return i, n_blocks, n_anchors
-            blocks[b, loc] = n_anchors
-            anchor_cells[n_anchors, 0] = cx
-            anchor_cells[n_anchors, 1] = cy
-            anchor_cells[n_anchors, 2] = cz
-            n_anchors += 1
-    return n, n_blocks, n_anchors
-
-
-@njit(cache=True)
-def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
-    """True when one of the 27 cells around cell c0 holds an anchor (block cache as below)."""
-    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
-    if cache[11] == 0:
-        return False
-    for dx in range(-1, 2):
-        cx = cx0 + dx
-        ix = (cx >> BLOCK_BITS) - bx
-        for dy in range(-1, 2):
-            cy = cy0 + dy
-            iy = (cy >> BLOCK_BITS) - by
-            for dz in range(-1, 2):
-                cz = cz0 + dz
-                b = cache[3 + 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)]
-                if b >= 0 and blocks[b, _local(cx, cy, cz)] >= 0:
-                    return True
-    return False
-
-
-@njit(cache=True)
-def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
-    """As insert_cells, but a cell gets an anchor only if none of its 27 cells has one yet.
-
-    Used for free samples: free space needs no anchor per cell, and this bounds its anchors by
-    the explored volume / 8..27 (a point is never more than one empty cell from an anchor).
-    """
-    n = cells.shape[0]
-    cache = new_cache()
-    for i in range(start, n):
-        if _any_anchor_near(cells[i, 0], cells[i, 1], cells[i, 2], keys, vals, blocks, cache):
-            continue
-        before = n_blocks
-        stop, n_blocks, n_anchors = insert_cells(
-            cells[i : i + 1], 0, keys, vals, blocks, n_blocks, anchor_cells, n_anchors
-        )
-        if stop == 0:
-            return i, n_blocks, n_anchors
-        if n_blocks != before:  # a new block: the cached "no block here" entries are stale
-            cache[0] = _NO_CORNER
-    return n, n_blocks, n_anchors
+from hfrecon.mapping._lattice import (  # noqa: F401  (EMPTY, BLOCK_CELLS, ...: the callers' K.*)
+    BLOCK_BITS,
+    BLOCK_CELLS,
+    EMPTY,
+    MAX_CELL,
+    _fill_cache,
+    _local,
+    insert_cells,
+    insert_cells_sparse,
+    new_cache,
+    rehash,
+)
 
 
 @njit(cache=True, inline="always")
@@ -209,28 +79,6 @@ def _finish(top_v, m, norm):
     if norm == 1 and tot > 1.0:
         for j in range(m):
             top_v[j] /= tot
-
-
-@njit(cache=True, inline="always")
-def _fill_cache(cache, cx0, cy0, cz0, keys, vals):
-    """Point the block cache at the (up to) 2x2x2 blocks around cell c0; returns their corner."""
-    bx = (cx0 - 1) >> BLOCK_BITS
-    by = (cy0 - 1) >> BLOCK_BITS
-    bz = (cz0 - 1) >> BLOCK_BITS
-    if bx != cache[0] or by != cache[1] or bz != cache[2]:
-        cache[0], cache[1], cache[2] = bx, by, bz
-        for ix in range(2):
-            for iy in range(2):
-                for iz in range(2):
-                    key = _block_key(
-                        (bx + ix) << BLOCK_BITS, (by + iy) << BLOCK_BITS, (bz + iz) << BLOCK_BITS
-                    )
-                    cache[3 + 4 * ix + 2 * iy + iz] = _find_block(keys, vals, key)
-        cache[11] = 0
-        for j in range(3, 11):
-            if cache[j] >= 0:
-                cache[11] = 1
-    return bx, by, bz
 
 
 @njit(cache=True, inline="always")
