@@ -178,7 +178,9 @@ def _target_row(summary: dict) -> str:
     t = summary["config"]["target"]
     where = summary.get("target", {}).get("file")
     box = f"centre {t['center']}, size {t['size']}, rpy {t['rpy_deg']} deg"
-    return f"{box} (from {where})" if where else f"{box} (as configured)"
+    if where:
+        return f"{Path(where).name} (beside the log): {box}"
+    return f"as configured: {box}"
 
 
 def _top(timings: dict[str, float]) -> list[tuple[str, float]]:
