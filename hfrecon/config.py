@@ -37,36 +37,42 @@ class Section(BaseModel):
 
 class InputConfig(Section):
     points_topic: str | None = Field(
-        None, description="Point-cloud topic; None picks the only one."
+        default=None, description="Point-cloud topic; None picks the only one."
     )
     pose_topic: str | None = Field(
-        None, description="PoseStamped/Odometry/PoseInFrame topic; None uses /tf when present."
+        default=None,
+        description="PoseStamped/Odometry/PoseInFrame topic; None uses /tf when present.",
     )
     fixed_frame: str | None = Field(
-        None, description="World frame of the TF tree; None picks its root (e.g. map)."
+        default=None, description="World frame of the TF tree; None picks its root (e.g. map)."
     )
     max_pose_gap_s: Float = Field(
-        1.0, gt=0, description="Longest gap between pose samples that is interpolated across."
+        default=1.0,
+        gt=0,
+        description="Longest gap between pose samples that is interpolated across.",
     )
 
 
 class TargetConfig(Section):
     # no default box: a run without a target takes <log>.target.toml from beside the log
     center: Vec3 | None = Field(
-        None, description="Target box centre in the world frame, m; None: <log>.target.toml."
+        default=None,
+        description="Target box centre in the world frame, m; None: <log>.target.toml.",
     )
     rpy_deg: Vec3 = Field(
-        (0.0, 0.0, 0.0), description="Target orientation, roll/pitch/yaw in degrees (x fwd, z up)."
+        default=(0.0, 0.0, 0.0),
+        description="Target orientation, roll/pitch/yaw in degrees (x fwd, z up).",
     )
     size: Size3 | None = Field(
-        None, description="Target box full extent along target x, y, z, m; None: as center."
+        default=None, description="Target box full extent along target x, y, z, m; None: as center."
     )
     symmetry_normal: Vec3 = Field(
-        (0.0, 1.0, 0.0),
+        default=(0.0, 1.0, 0.0),
         description="Normal of the target's mirror plane in the target frame (aircraft: y, port).",
     )
     symmetry_offset: Float = Field(
-        0.0, description="Signed offset of the mirror plane along its normal, m (target frame)."
+        default=0.0,
+        description="Signed offset of the mirror plane along its normal, m (target frame).",
     )
 
     @field_validator("symmetry_normal")
@@ -83,15 +89,19 @@ class TargetConfig(Section):
 
 
 class WorkspaceConfig(Section):
-    resolution: Float = Field(0.1, gt=0, description="Cell size of the output grids, m.")
-    margin: Float = Field(0.5, ge=0, description="Margin added around the target box, m.")
+    resolution: Float = Field(default=0.1, gt=0, description="Cell size of the output grids, m.")
+    margin: Float = Field(default=0.5, ge=0, description="Margin added around the target box, m.")
     scene_padding: Float = Field(
-        2.0, ge=0, description="How far beyond the target box the seen scene is mapped, m."
+        default=2.0, ge=0, description="How far beyond the target box the seen scene is mapped, m."
     )
-    min_range: Float = Field(0.5, ge=0, description="Hits closer to the sensor are dropped, m.")
-    max_range: Float = Field(40.0, gt=0, description="Hits farther from the sensor are dropped, m.")
+    min_range: Float = Field(
+        default=0.5, ge=0, description="Hits closer to the sensor are dropped, m."
+    )
+    max_range: Float = Field(
+        default=40.0, gt=0, description="Hits farther from the sensor are dropped, m."
+    )
     max_memory_gb: Float = Field(
-        4.0,
+        default=4.0,
         gt=0,
         description="Refuse a run whose grids would need more memory than this, GB "
         "(the sample logs need < 0.5).",
@@ -106,41 +116,53 @@ class WorkspaceConfig(Section):
 
 class HilbertConfig(Section):
     length_scale: Size3 = Field(
-        (0.15, 0.15, 0.15), description="RBF length scales l, m; L = diag(l^2)."
+        default=(0.15, 0.15, 0.15), description="RBF length scales l, m; L = diag(l^2)."
     )
     length_scale_full: list[list[Float]] | None = Field(
-        None, description="Full 3x3 length-scale matrix L, m^2; overrides length_scale if given."
+        default=None,
+        description="Full 3x3 length-scale matrix L, m^2; overrides length_scale if given.",
     )
     neighbours: Int = Field(
-        27, ge=1, description="k nearest anchors that contribute; >= 27 = all within reach."
+        default=27, ge=1, description="k nearest anchors that contribute; >= 27 = all within reach."
     )
     neighbour_search: Literal["hash", "kdtree"] = Field(
-        "hash", description="Anchor look-up: lattice hash (O(1)) or KD-tree."
+        default="hash", description="Anchor look-up: lattice hash (O(1)) or KD-tree."
     )
     anchor_spacing: Float = Field(
-        0.1, gt=0, description="Anchors closer than this are merged, m (tied to the length scale)."
+        default=0.1,
+        gt=0,
+        description="Anchors closer than this are merged, m (tied to the length scale).",
     )
-    free_per_metre: Float = Field(1.0, ge=0, description="Free samples per metre of ray.")
-    free_per_ray: Int = Field(0, ge=0, description="Free samples per ray; used when > 0.")
-    free_margin: Float = Field(1.0, ge=0, description="Free samples stop this short of the hit, m.")
+    free_per_metre: Float = Field(default=1.0, ge=0, description="Free samples per metre of ray.")
+    free_per_ray: Int = Field(default=0, ge=0, description="Free samples per ray; used when > 0.")
+    free_margin: Float = Field(
+        default=1.0, ge=0, description="Free samples stop this short of the hit, m."
+    )
     free_window: Float = Field(
-        3.0, ge=0, description="Free samples only this far before the stop, m; 0 = whole ray."
+        default=3.0,
+        ge=0,
+        description="Free samples only this far before the stop, m; 0 = whole ray.",
     )
     sparse_free_anchors: Bool = Field(
-        True, description="Free samples add an anchor only where none is in the 27 cells around."
+        default=True,
+        description="Free samples add an anchor only where none is in the 27 cells around.",
     )
     feature_norm: Literal["none", "sum"] = Field(
-        "none", description="Feature normalisation: none, or divide by the kernel sum when > 1."
+        default="none",
+        description="Feature normalisation: none, or divide by the kernel sum when > 1.",
     )
-    learning_rate: Float = Field(0.5, gt=0, description="SGD learning rate eta.")
+    learning_rate: Float = Field(default=0.5, gt=0, description="SGD learning rate eta.")
     preconditioner: Literal["identity", "adagrad"] = Field(
-        "identity", description="Preconditioner A_i of the SGD step (the seed uses identity)."
+        default="identity",
+        description="Preconditioner A_i of the SGD step (the seed uses identity).",
     )
-    regulariser: Literal["l2", "elastic_net"] = Field("l2", description="Weight penalty.")
-    reg_lambda: Float = Field(1e-4, ge=0, description="Regularisation constant lambda.")
-    l1_ratio: Float = Field(0.5, ge=0, le=1, description="Elastic-net share of the L1 term.")
-    epochs: Int = Field(1, ge=1, description="Passes over each frame's dataset.")
-    minibatch: Int = Field(1024, ge=1, description="SGD minibatch size.")
+    regulariser: Literal["l2", "elastic_net"] = Field(default="l2", description="Weight penalty.")
+    reg_lambda: Float = Field(default=1e-4, ge=0, description="Regularisation constant lambda.")
+    l1_ratio: Float = Field(
+        default=0.5, ge=0, le=1, description="Elastic-net share of the L1 term."
+    )
+    epochs: Int = Field(default=1, ge=1, description="Passes over each frame's dataset.")
+    minibatch: Int = Field(default=1024, ge=1, description="SGD minibatch size.")
 
     @field_validator("length_scale_full")
     @classmethod
@@ -164,72 +186,94 @@ class HilbertConfig(Section):
 
 class PriorConfig(Section):
     weights: str = Field(
-        "default", description="Prior weights file; 'default' is the aircraft prior shipped."
+        default="default",
+        description="Prior weights file; 'default' is the aircraft prior shipped.",
     )
     min_points: Int = Field(
-        200, ge=1, description="Measured target points needed before the prior first runs."
+        default=200, ge=1, description="Measured target points needed before the prior first runs."
     )
     regrow_fraction: Float = Field(
-        3.0, ge=0, description="Run again when the target cloud grew by this share since."
+        default=3.0, ge=0, description="Run again when the target cloud grew by this share since."
     )
-    encoder_points: Int = Field(2048, ge=16, description="Points fed to the encoder (subsampled).")
+    encoder_points: Int = Field(
+        default=2048, ge=16, description="Points fed to the encoder (subsampled)."
+    )
     mirror_input: Bool = Field(
-        False, description="Feed the encoder the measured points plus their mirror image."
+        default=False, description="Feed the encoder the measured points plus their mirror image."
     )
-    num_samples: Int = Field(512, ge=1, description="Completion samples decoded from the flow.")
-    temperature: Float = Field(0.8, gt=0, description="Std of the Gaussian decoded samples.")
+    num_samples: Int = Field(
+        default=512, ge=1, description="Completion samples decoded from the flow."
+    )
+    temperature: Float = Field(
+        default=0.8, gt=0, description="Std of the Gaussian decoded samples."
+    )
     mass: Float = Field(
-        0.9, gt=0, lt=1, description="Share of the shape's probability mass that P_g >= 0.5 holds."
+        default=0.9,
+        gt=0,
+        lt=1,
+        description="Share of the shape's probability mass that P_g >= 0.5 holds.",
     )
-    atol: Float = Field(1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
-    rtol: Float = Field(1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
-    chunk: Int = Field(8192, ge=1, description="Query points per solver call.")
+    atol: Float = Field(default=1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
+    rtol: Float = Field(default=1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
+    chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
     dtype: Literal["float32", "float64"] = Field(
-        "float32", description="Float type of the flow at run time (float64 for conformance)."
+        default="float32",
+        description="Float type of the flow at run time (float64 for conformance).",
     )
     occupancy_tol: Float = Field(
-        1e-3, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 5e-3)."
+        default=1e-3, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 5e-3)."
     )
     calibration_samples: Int = Field(
-        512, ge=16, description="Decoded samples that calibrate the density -> P_g map per latent."
+        default=512,
+        ge=16,
+        description="Decoded samples that calibrate the density -> P_g map per latent.",
     )
     grid_eps: Float = Field(
-        0.005, gt=0, lt=0.5, description="P_g below which a grid's unevaluated rim stops growing."
+        default=0.005,
+        gt=0,
+        lt=0.5,
+        description="P_g below which a grid's unevaluated rim stops growing.",
     )
     calibration_seed: Int = Field(
-        0, ge=0, description="Seed of the decoded samples that calibrate P_g (same seed, same P_g)."
+        default=0,
+        ge=0,
+        description="Seed of the decoded samples that calibrate P_g (same seed, same P_g).",
     )
     threads: Int = Field(
-        1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
+        default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )
 
-    _no_enabled = model_validator(mode="before")(
-        classmethod(lambda cls, data: removed_enabled("prior", data))
-    )
+    @model_validator(mode="before")
+    @classmethod
+    def _no_enabled(cls, data: Any) -> Any:
+        return removed_enabled("prior", data)
 
 
 class MirrorConfig(Section):
     seabed_clearance: Float | None = Field(
-        0.4,
+        default=0.4,
         ge=0,
         description="Cells this close above the seabed (or mirrored from there) are not mirrored, "
         "m; None mirrors everything.",
     )
 
-    _no_enabled = model_validator(mode="before")(
-        classmethod(lambda cls, data: removed_enabled("mirror", data))
-    )
+    @model_validator(mode="before")
+    @classmethod
+    def _no_enabled(cls, data: Any) -> Any:
+        return removed_enabled("mirror", data)
 
 
 class FusionConfig(Section):
-    rule: RuleName = Field("poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES).")
+    rule: RuleName = Field(
+        default="poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES)."
+    )
     experts: list[ExpertName] = Field(
-        ["hilbert", "prior", "mirror"],
+        default=["hilbert", "prior", "mirror"],
         min_length=1,
         description="Experts fused inside the target box; only these are computed.",
     )
     prior_resolution: Float = Field(
-        1.0,
+        default=1.0,
         gt=0,
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
         "the flow costs ~2.5 ms a cell.",
@@ -244,16 +288,22 @@ class FusionConfig(Section):
 
 
 class MeshConfig(Section):
-    level: Float = Field(0.6, gt=0, lt=1, description="Marching-cubes iso level on P(occupied).")
-    min_component_faces: Int = Field(
-        20, ge=0, description="Connected components with fewer faces are removed."
+    level: Float = Field(
+        default=0.6, gt=0, lt=1, description="Marching-cubes iso level on P(occupied)."
     )
-    smooth_iterations: Int = Field(0, ge=0, description="Taubin smoothing iterations.")
-    decimate_faces: Int = Field(0, ge=0, description="Decimate to this many faces; 0 keeps all.")
+    min_component_faces: Int = Field(
+        default=20, ge=0, description="Connected components with fewer faces are removed."
+    )
+    smooth_iterations: Int = Field(default=0, ge=0, description="Taubin smoothing iterations.")
+    decimate_faces: Int = Field(
+        default=0, ge=0, description="Decimate to this many faces; 0 keeps all."
+    )
 
 
 class OutputConfig(Section):
-    name: str | None = Field(None, description="Output file stem; None uses the log's name.")
+    name: str | None = Field(
+        default=None, description="Output file stem; None uses the log's name."
+    )
 
     @field_validator("name")
     @classmethod
@@ -261,20 +311,22 @@ class OutputConfig(Section):
         return None if name is None else check_stem(name)
 
     every: Int = Field(
-        50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."
+        default=50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."
     )
-    rerun: Bool = Field(True, description="Write the Rerun recording (.rrd).")
-    mcap: Bool = Field(True, description="Write the Foxglove-viewable MCAP.")
+    rerun: Bool = Field(default=True, description="Write the Rerun recording (.rrd).")
+    mcap: Bool = Field(default=True, description="Write the Foxglove-viewable MCAP.")
     display_threshold: Float = Field(
-        0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
+        default=0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )
 
 
 class PipelineConfig(Section):
     """Everything a `hfrecon process` run depends on."""
 
-    seed: Int = Field(0, ge=0, description="Seed of every random choice (same seed, same output).")
-    max_frames: Int | None = Field(None, ge=1, description="Stop after this many frames.")
+    seed: Int = Field(
+        default=0, ge=0, description="Seed of every random choice (same seed, same output)."
+    )
+    max_frames: Int | None = Field(default=None, ge=1, description="Stop after this many frames.")
     input: InputConfig = InputConfig()
     target: TargetConfig = TargetConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()

@@ -20,24 +20,30 @@ _EPS = 1e-12
 Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
 
 
+def _values(experts: dict[str, np.ndarray]) -> list[np.ndarray]:
+    if not experts:
+        raise ValueError("a fusion rule needs at least one expert")
+    return list(experts.values())
+
+
 def product(experts: dict[str, np.ndarray]) -> np.ndarray:
     """The seed's Hadamard product: P(o=1) = prod_i P_i(x) (joint of conditionally independent
     occupancy events, seed eq. in 3.3)."""
-    out = None
-    for p in experts.values():
-        out = p.astype(np.float64) if out is None else out * p
+    first, *rest = _values(experts)
+    out = first.astype(np.float64)
+    for p in rest:
+        out = out * p
     return out
 
 
 def poe(experts: dict[str, np.ndarray]) -> np.ndarray:
     """Normalised product of experts: prod p_i / (prod p_i + prod (1 - p_i)), i.e. the sum of
     the experts' log-odds; an expert at 0.5 (unknown) leaves the others unchanged."""
-    occ = None
-    free = None
-    for p in experts.values():
-        p = np.clip(p.astype(np.float64), _EPS, 1.0 - _EPS)
-        occ = p if occ is None else occ * p
-        free = 1.0 - p if free is None else free * (1.0 - p)
+    first, *rest = (np.clip(p.astype(np.float64), _EPS, 1.0 - _EPS) for p in _values(experts))
+    occ, free = first, 1.0 - first
+    for p in rest:
+        occ = occ * p
+        free = free * (1.0 - p)
     return occ / (occ + free)
 
 
@@ -48,11 +54,10 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     removes what lies outside the predicted shape. Without a mirror it is the seed's product,
     without a prior `poe`. Best F-score and ROC-AUC on both sample logs (see issue-9 note)."""
     observed = {k: v for k, v in experts.items() if k != "prior"}
-    out = poe(observed) if observed else None
-    if "prior" in experts:
-        p = experts["prior"].astype(np.float64)
-        out = p if out is None else out * p
-    return out
+    if "prior" not in experts:
+        return poe(observed)
+    p = experts["prior"].astype(np.float64)
+    return poe(observed) * p if observed else p
 
 
 RULES: dict[RuleName, Rule] = {"product": product, "poe": poe, "poe_x_prior": poe_x_prior}

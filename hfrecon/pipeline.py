@@ -388,7 +388,7 @@ class ReconPipeline:
             sinks.abort()
             raise
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        span = (last - first) * 1e-9 if first is not None else 0.0
+        span = (last - first) * 1e-9 if first is not None and last is not None else 0.0
         return RunReport(
             frames=self.counts["frames"],
             first_stamp_ns=first,

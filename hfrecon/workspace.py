@@ -58,11 +58,11 @@ class Workspace:
 
     def largest_shape(self) -> tuple[int, int, int]:
         """Cells per axis of the largest workspace grid (target box + margin + padding)."""
-        return tuple(int(n) + 2 * self._pad for n in self._n_target)
+        return _shape3(self._n_target + 2 * self._pad)
 
     def target_shape(self) -> tuple[int, int, int]:
         """Cells per axis of the target sub-grid."""
-        return tuple(int(n) for n in self._n_target)
+        return _shape3(self._n_target)
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +95,7 @@ class Workspace:
 
     def _spec(self, lo: np.ndarray, hi: np.ndarray) -> GridSpec:
         origin = self._lo + (lo + 0.5) * self.resolution
-        return GridSpec(origin, float(self.resolution), tuple(int(n) for n in hi - lo))
+        return GridSpec(origin, float(self.resolution), _shape3(hi - lo))
 
     def spec(self) -> GridSpec:
         """The workspace grid now: the target cells plus the seen scene cells."""
@@ -109,7 +109,8 @@ class Workspace:
         """Where `target_spec()` sits inside `spec` (a grid from `spec()`)."""
         start = np.rint((self._lo + 0.5 * self.resolution - spec.origin) / self.resolution)
         start = start.astype(int)
-        return tuple(slice(s, s + n) for s, n in zip(start, self._n_target, strict=True))
+        sx, sy, sz = (slice(s, s + n) for s, n in zip(start, self._n_target, strict=True))
+        return sx, sy, sz
 
     def target_mask(self, spec: GridSpec) -> np.ndarray:
         """(nx, ny, nz) bool: cells of `spec` whose centres lie in the target box + margin."""
@@ -121,6 +122,11 @@ class Workspace:
             mask[self.target_slices(spec)] = inside
             self._mask_cache = {key: mask}  # one spec at a time: the grid only grows
         return self._mask_cache[key]
+
+
+def _shape3(values) -> tuple[int, int, int]:
+    nx, ny, nz = (int(v) for v in values)
+    return nx, ny, nz
 
 
 def check_memory(ws: Workspace, fusion: FusionConfig, budget_gb: float) -> float:
@@ -185,7 +191,7 @@ def coarse_spec(spec: GridSpec, resolution: float) -> GridSpec:
     step = max(float(resolution), spec.resolution)
     extent = (np.asarray(spec.shape) - 1) * spec.resolution
     n = np.ceil(extent / step - 1e-9).astype(int) + 1  # last centre at or beyond spec's
-    return GridSpec(np.asarray(spec.origin, float), step, tuple(int(k) for k in n))
+    return GridSpec(np.asarray(spec.origin, float), step, _shape3(n))
 
 
 def upsample(grid: np.ndarray, coarse: GridSpec, fine: GridSpec) -> np.ndarray:

@@ -101,13 +101,13 @@ class AnchorStore:
         return K.predict(idx, val, w)
 
     def _kdtree_candidates(self, X: np.ndarray) -> np.ndarray:
-        """Anchor ids within the cut-off of each point (n,27), -1 where fewer, by cKDTree."""
-        from scipy.spatial import cKDTree
+        """Anchor ids within the cut-off of each point (n,27), -1 where fewer, by a KD-tree."""
+        from scipy.spatial import KDTree  # scipy's KDTree is its cKDTree (same queries)
 
         if self.size == 0:
             return np.full((len(X), 1), -1, dtype=np.int64)
-        if self._tree_size != self.size:
-            self._tree = cKDTree(self.centres())
+        if self._tree is None or self._tree_size != self.size:
+            self._tree = KDTree(self.centres())
             self._tree_size = self.size
         # at most one anchor per cell and all within reach lie in 27 cells
         kk = min(27, self.size)
