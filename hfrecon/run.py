@@ -70,7 +70,7 @@ def reconstruct(
     if not log.exists():
         raise InputError(f"{log}: no such file")
     cfg, target_file = target_beside(log, cfg)
-    stem = cfg.output.name or log.stem
+    stem = cfg.output.name or _log_stem(log)
     _check_out(out)
     source = FrameSource.from_config(log, cfg.input)
     pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
@@ -243,6 +243,16 @@ def _sinks(cfg, paths, pipe, *, world_frame: str):
         raise
     sinks["files"] = GridFileSink(paths.npz, paths.ply, pipe.workspace)
     return CompositeSink(sinks)
+
+
+def _log_stem(log: Path) -> str:
+    """The log's name as the outputs' stem; a name that is no file stem needs output.name."""
+    from hfrecon.config_types import check_stem
+
+    try:
+        return check_stem(log.stem)
+    except ValueError as e:
+        raise InputError(f"{log}: {e}; name the outputs with --set output.name=...") from None
 
 
 def _check_out(out: Path | None) -> None:
