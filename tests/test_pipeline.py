@@ -238,3 +238,51 @@ def test_prior_is_evaluated_on_the_coarse_grid():
         tuple(int(np.ceil((n - 1) / 3 - 1e-9)) + 1 for n in tspec.shape)
     ]
     assert pipe.prior_state.grid.shape == tspec.shape
+
+
+def test_only_listed_experts_are_built_and_computed():
+    calls = []
+
+    def fake_mirror(hilbert, spec, target, normal, offset):
+        calls.append(spec.shape)
+        return np.full(spec.shape, 0.5, np.float32)
+
+    cfg = load_config(overrides=SMALL)  # experts: hilbert, prior
+    pipe = ReconPipeline.from_config(
+        cfg, hilbert=FakeHilbert(), prior=FakePrior(), mirror=fake_mirror
+    )
+    r = pipe.step(side_pass(1)[0])
+    assert pipe.mirror is None and calls == [] and "mirror" not in r.grids
+    cfg = load_config(overrides=SMALL + ['fusion.experts=["hilbert", "mirror"]'])
+    pipe = ReconPipeline.from_config(
+        cfg, hilbert=FakeHilbert(), prior=FakePrior(), mirror=fake_mirror
+    )
+    assert pipe.prior is None
+    for f in side_pass(4):
+        pipe.step(f)
+    assert pipe.finish().prior_ran is False and pipe.counts["prior_runs"] == 0
+    assert calls  # the listed mirror ran
+
+
+def test_grids_over_the_memory_budget_are_refused_before_anything_is_built():
+    cfg = load_config(overrides=SMALL + ["workspace.resolution=0.001"])
+    built = []
+
+    class Watched(FakeHilbert):
+        def __init__(self):
+            built.append(1)
+            super().__init__()
+
+    with pytest.raises(ConfigError, match=r"the grids need ~.* GB .* over workspace.max_memory_gb = 4:"):
+        ReconPipeline.from_config(cfg, prior=FakePrior())
+    assert built == []
+    ok = load_config(
+        overrides=SMALL + ["workspace.resolution=0.001", "workspace.max_memory_gb=1e4"]
+    )
+    ReconPipeline.from_config(ok, hilbert=Watched(), prior=FakePrior())  # raised: it builds
+    assert built == [1]
+
+
+def test_a_config_without_a_target_box_is_refused():
+    with pytest.raises(ConfigError, match="no target box"):
+        ReconPipeline.from_config(load_config(), hilbert=FakeHilbert(), prior=FakePrior())
