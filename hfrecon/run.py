@@ -69,22 +69,23 @@ def reconstruct(
     log = Path(log)
     if not log.exists():
         raise InputError(f"{log}: no such file")
-    cfg, target_file = target_beside(log, cfg)
-    stem = cfg.output.name or _log_stem(log)
-    _check_out(out)
-    source = FrameSource.from_config(log, cfg.input)
-    pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
-    created = out is None or not Path(out).exists()
-    paths = RunPaths(make_run_folder(out, stem, force=force), stem)
-    before = _final_files(paths)
-    try:
-        with interrupts_remove_partials(), _numpy_warnings_counted() as numeric:
-            summary = _run(
-                log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric
-            )
-    except BaseException:
-        _remove_unfinished(paths, before, created)
-        raise
+    with _numpy_warnings_counted() as numeric:  # from the set-up on
+        cfg, target_file = target_beside(log, cfg)
+        stem = cfg.output.name or _log_stem(log)
+        _check_out(out)
+        source = FrameSource.from_config(log, cfg.input)
+        pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
+        created = out is None or not Path(out).exists()
+        paths = RunPaths(make_run_folder(out, stem, force=force), stem)
+        before = _final_files(paths)
+        try:
+            with interrupts_remove_partials():
+                summary = _run(
+                    log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric
+                )
+        except BaseException:
+            _remove_unfinished(paths, before, created)
+            raise
     outputs = {k: Path(v) for k, v in summary["outputs"].items()} | {"summary": paths.summary}
     return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
 
@@ -186,9 +187,13 @@ def _numpy_warnings_counted():
             return [f"{n} numeric warning(s): {what}" for what, n in sorted(counts.items())]
 
         yield lines
-    for w in caught:
-        if not issubclass(w.category, RuntimeWarning):
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    others = {  # once per place, as Python's default filter would show them
+        (str(w.message), w.category, w.filename, w.lineno): w
+        for w in caught
+        if not issubclass(w.category, RuntimeWarning)
+    }
+    for w in others.values():
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _source_warnings(source: CountedSource, report: RunReport, name: str) -> list[str]:
