@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 from scipy import ndimage
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree  # scipy's KDTree is its cKDTree (same queries)
 
 from hfrecon.errors import CheckpointError, InputError
 from hfrecon.geometry import TargetFrame
@@ -206,7 +206,7 @@ class ShapePrior:
             tol = self.occupancy_tol
             x, lp = D.decode(self.model, z, w, atol=tol, rtol=tol, chunk=self.chunk)
             x = x.double().numpy()
-            self._cal_cache[key] = (calibrate(lp.double().numpy(), self.mass), x, cKDTree(x))
+            self._cal_cache[key] = (calibrate(lp.double().numpy(), self.mass), x, KDTree(x))
             while len(self._cal_cache) > 4:
                 self._cal_cache.popitem(last=False)
         cal, x, _ = self._cal_cache[key]
