@@ -173,8 +173,13 @@ def _numpy_warnings_counted():
     """RuntimeWarnings (numpy's 'invalid value', 'overflow', ...) become counted lines of the
     summary (the yielded function lists them) instead of raw stderr text; other warnings are
     shown as usual afterwards."""
+    import threading
     import warnings
 
+    if threading.current_thread() is not threading.main_thread():
+        # the warning filters are process-wide: runs in threads leave them to their caller
+        yield list
+        return
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
 

@@ -193,3 +193,11 @@ def test_a_failed_run_leaves_no_final_file(tmp_path, monkeypatch, existing):
     monkeypatch.undo()
     r = hfrecon.reconstruct(TINY, _cfg("max_frames=3"), out)  # a rerun needs no --force
     assert r.outputs["summary"].is_file()
+
+
+def test_reconstruct_runs_in_a_worker_thread(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:
+        r = pool.submit(hfrecon.reconstruct, TINY, _cfg("max_frames=2"), tmp_path / "o").result()
+    assert r.summary["counts"]["frames"] == 2 and r.outputs["npz"].is_file()
