@@ -44,7 +44,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the Hilbert map and the shape prior frame by frame, fuse them and write the
         recording (.rrd), the Foxglove MCAP, the fused grids (.npz), the mesh (.ply) and a
-        summary into one run folder."""
+        summary into one run folder. The target box comes from the pipeline files or --set
+        (target.center, target.size); without one, LOG's X.target.toml beside it is used."""
         cfg = resolve_config(pipeline, set_)
         _apply_flags(
             cfg, max_frames, every, points_topic, pose_topic, fixed_frame, no_rerun, no_mcap
