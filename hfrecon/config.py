@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 from typing import Any, Literal
@@ -14,13 +13,23 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
-    field_validator,
     model_validator,
 )
 
-from hfrecon.config_types import Bool, Float, Int, Size3, Vec3, check_stem, removed_enabled
+from hfrecon.config_types import (
+    Bool,
+    Experts,
+    Float,
+    Int,
+    Matrix3,
+    Normal3,
+    Size3,
+    Stem,
+    Vec3,
+    removed_enabled,
+)
 from hfrecon.errors import ConfigError
-from hfrecon.fusion import ExpertName, RuleName
+from hfrecon.fusion import RuleName
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -66,7 +75,7 @@ class TargetConfig(Section):
     size: Size3 | None = Field(
         default=None, description="Target box full extent along target x, y, z, m; None: as center."
     )
-    symmetry_normal: Vec3 = Field(
+    symmetry_normal: Normal3 = Field(
         default=(0.0, 1.0, 0.0),
         description="Normal of the target's mirror plane in the target frame (aircraft: y, port).",
     )
@@ -74,13 +83,6 @@ class TargetConfig(Section):
         default=0.0,
         description="Signed offset of the mirror plane along its normal, m (target frame).",
     )
-
-    @field_validator("symmetry_normal")
-    @classmethod
-    def _nonzero(cls, n: tuple[float, float, float]) -> tuple[float, float, float]:
-        if math.hypot(*n) < 1e-9:
-            raise ValueError("the mirror plane's normal must not be zero")
-        return n
 
     @property
     def given(self) -> bool:
@@ -118,7 +120,7 @@ class HilbertConfig(Section):
     length_scale: Size3 = Field(
         default=(0.15, 0.15, 0.15), description="RBF length scales l, m; L = diag(l^2)."
     )
-    length_scale_full: list[list[Float]] | None = Field(
+    length_scale_full: Matrix3 | None = Field(
         default=None,
         description="Full 3x3 length-scale matrix L, m^2; overrides length_scale if given.",
     )
@@ -163,25 +165,6 @@ class HilbertConfig(Section):
     )
     epochs: Int = Field(default=1, ge=1, description="Passes over each frame's dataset.")
     minibatch: Int = Field(default=1024, ge=1, description="SGD minibatch size.")
-
-    @field_validator("length_scale_full")
-    @classmethod
-    def _matrix(cls, L: list[list[float]] | None) -> list[list[float]] | None:
-        if L is None:
-            return L
-        if len(L) != 3 or any(len(row) != 3 for row in L):
-            raise ValueError("expected a 3x3 matrix (three rows of three numbers)")
-        if any(
-            abs(L[i][j] - L[j][i]) > 1e-9 * max(1.0, abs(L[i][j]))
-            for i in range(3)
-            for j in range(i)
-        ):
-            raise ValueError("the matrix must be symmetric")
-        import numpy as np
-
-        if np.linalg.eigvalsh(np.asarray(L, float)).min() <= 0:
-            raise ValueError("the matrix must be positive definite")
-        return L
 
 
 class PriorConfig(Section):
@@ -267,7 +250,7 @@ class FusionConfig(Section):
     rule: RuleName = Field(
         default="poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES)."
     )
-    experts: list[ExpertName] = Field(
+    experts: Experts = Field(
         default=["hilbert", "prior", "mirror"],
         min_length=1,
         description="Experts fused inside the target box; only these are computed.",
@@ -278,13 +261,6 @@ class FusionConfig(Section):
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
         "the flow costs ~2.5 ms a cell.",
     )
-
-    @field_validator("experts")
-    @classmethod
-    def _experts(cls, names: list[str]) -> list[str]:
-        from hfrecon.fusion import check_experts
-
-        return check_experts(names)  # the one check (a one-line ConfigError)
 
 
 class MeshConfig(Section):
@@ -301,14 +277,9 @@ class MeshConfig(Section):
 
 
 class OutputConfig(Section):
-    name: str | None = Field(
+    name: Stem | None = Field(
         default=None, description="Output file stem; None uses the log's name."
     )
-
-    @field_validator("name")
-    @classmethod
-    def _stem(cls, name: str | None) -> str | None:
-        return None if name is None else check_stem(name)
 
     every: Int = Field(
         default=50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."

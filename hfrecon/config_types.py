@@ -4,9 +4,12 @@ int, NaN and inf are refused by the sections), positive 3-vectors, file stems.""
 from __future__ import annotations
 
 import json
+import math
 from typing import Annotated, Any
 
-from pydantic import BeforeValidator, Field, StrictBool, StrictInt
+from pydantic import AfterValidator, BeforeValidator, Field, StrictBool, StrictInt
+
+from hfrecon.fusion import ExpertName
 
 
 def _number(value: Any) -> Any:
@@ -54,3 +57,36 @@ def removed_enabled(section: str, data: Any) -> Any:
             f"e.g. --set 'fusion.experts={rest}'"
         )
     return data
+
+
+def _nonzero(n: tuple[float, float, float]) -> tuple[float, float, float]:
+    if math.hypot(*n) < 1e-9:
+        raise ValueError("the mirror plane's normal must not be zero")
+    return n
+
+
+def _matrix(L: list[list[float]]) -> list[list[float]]:
+    """A 3x3 length-scale matrix (m^2): symmetric, positive definite."""
+    if len(L) != 3 or any(len(row) != 3 for row in L):
+        raise ValueError("expected a 3x3 matrix (three rows of three numbers)")
+    if any(
+        abs(L[i][j] - L[j][i]) > 1e-9 * max(1.0, abs(L[i][j])) for i in range(3) for j in range(i)
+    ):
+        raise ValueError("the matrix must be symmetric")
+    import numpy as np
+
+    if np.linalg.eigvalsh(np.asarray(L, float)).min() <= 0:
+        raise ValueError("the matrix must be positive definite")
+    return L
+
+
+def _experts(names: list[str]) -> list[str]:
+    from hfrecon.fusion import check_experts
+
+    return check_experts(names)  # the one check (a one-line ConfigError)
+
+
+Normal3 = Annotated[Vec3, AfterValidator(_nonzero)]
+Matrix3 = Annotated[list[list[Float]], AfterValidator(_matrix)]
+Experts = Annotated[list[ExpertName], AfterValidator(_experts)]
+Stem = Annotated[str, AfterValidator(check_stem)]

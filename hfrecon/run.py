@@ -21,7 +21,7 @@ from hfrecon.errors import InputError, OutputError
 from hfrecon.types import CountedSource, FrameResult
 
 if TYPE_CHECKING:
-    from hfrecon.pipeline import RunReport
+    from hfrecon.pipeline_parts import RunReport
 
 log_ = logging.getLogger(__name__)
 
