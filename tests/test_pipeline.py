@@ -273,7 +273,7 @@ def test_grids_over_the_memory_budget_are_refused_before_anything_is_built():
             built.append(1)
             super().__init__()
 
-    with pytest.raises(ConfigError, match=r"the grids need ~.* GB .* max_memory_gb = 4:"):
+    with pytest.raises(ConfigError, match=r"the grids need ~.* GB .*max_memory_gb = 4:"):
         ReconPipeline.from_config(cfg, prior=FakePrior())
     assert built == []
     ok = load_config(
