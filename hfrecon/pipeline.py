@@ -4,98 +4,32 @@ hand every result to the sinks. `run()` reads like the table of contents of a re
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Iterable
-from contextlib import contextmanager
-from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hfrecon import fusion
-from hfrecon.config import FusionConfig, PriorConfig
+from hfrecon.config import PipelineConfig
 from hfrecon.errors import InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
-from hfrecon.types import Frame, FrameResult, GridSpec
-from hfrecon.workspace import VoxelCloud, Workspace, coarse_spec, upsample
+from hfrecon.pipeline_parts import PriorSchedule, PriorState, RunReport, Timer
+from hfrecon.types import (
+    Frame,
+    FrameResult,
+    GridSpec,
+    MirrorExpert,
+    OccupancyMap,
+    ShapePriorModel,
+)
+from hfrecon.workspace import VoxelCloud, Workspace, check_memory, coarse_spec, upsample
+
+if TYPE_CHECKING:
+    from hfrecon.io.sinks import Sink
 
 UNKNOWN = 0.5  # an expert's value where it knows nothing
-
-
-@dataclass(frozen=True)
-class PriorSchedule:
-    """When and how the shape prior runs (from PriorConfig)."""
-
-    # defaults come from the config tree, the one place they live
-    min_points: int = PriorConfig.model_fields["min_points"].default
-    regrow_fraction: float = PriorConfig.model_fields["regrow_fraction"].default
-    encoder_points: int = PriorConfig.model_fields["encoder_points"].default
-    num_samples: int = PriorConfig.model_fields["num_samples"].default
-    temperature: float = PriorConfig.model_fields["temperature"].default
-    mirror_input: bool = PriorConfig.model_fields["mirror_input"].default
-    # P_g is evaluated this coarse, then interpolated
-    grid_resolution: float = FusionConfig.model_fields["prior_resolution"].default
-
-    def due(self, n_now: int, n_last: int | None) -> bool:
-        """True when the target cloud is big enough and grew enough since the last run."""
-        if n_now < self.min_points:
-            return False
-        return n_last is None or n_now >= n_last * (1.0 + self.regrow_fraction) and n_now > n_last
-
-
-@dataclass
-class PriorState:
-    """The prior's latest answer, reused between runs."""
-
-    latent: np.ndarray
-    grid: np.ndarray  # (target_spec.shape) float32 P_g on the target sub-grid
-    completion_world: np.ndarray  # (M, 3)
-    n_points: int  # target voxels it was run on
-    runs: int
-
-
-@dataclass
-class Timer:
-    """Per-stage seconds of one step, added into a run total."""
-
-    totals: dict[str, float]
-    step: dict[str, float] = field(default_factory=dict)
-
-    @contextmanager
-    def __call__(self, stage: str):
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            dt = time.perf_counter() - t0
-            self.step[stage] = self.step.get(stage, 0.0) + dt
-            self.totals[stage] = self.totals.get(stage, 0.0) + dt
-
-
-@dataclass
-class RunReport:
-    """What a run did: counts, per-stage seconds, wall time and the real-time factor."""
-
-    frames: int
-    first_stamp_ns: int | None
-    last_stamp_ns: int | None
-    log_duration_s: float
-    wall_s: float
-    cpu_s: float  # CPU seconds of this process in the loop (all threads): load-independent
-    timings_s: dict[str, float]
-    counts: dict[str, int]
-    source_stats: dict
-
-    @property
-    def real_time_factor(self) -> float:
-        """Log duration / wall time (> 1: faster than the sonar recorded it)."""
-        return self.log_duration_s / self.wall_s if self.wall_s > 0 else float("inf")
-
-    @property
-    def cpu_real_time_factor(self) -> float:
-        """Log duration / CPU time: the real-time factor on an otherwise idle machine."""
-        return self.log_duration_s / self.cpu_s if self.cpu_s > 0 else float("inf")
 
 
 class ReconPipeline:
@@ -105,29 +39,28 @@ class ReconPipeline:
         self,
         *,
         workspace: Workspace,
-        hilbert,
-        prior=None,
-        schedule: PriorSchedule | None = None,
-        rule: str = "product",
-        experts: Iterable[str] = ("hilbert", "prior"),
-        mesher: Mesher | None = None,
-        mirror_fn: Callable | None = None,
-        symmetry: tuple[np.ndarray, float] = (np.array([0.0, 1.0, 0.0]), 0.0),
-        min_range: float = 0.5,
-        max_range: float = 40.0,
-        every: int = 1,
-        seed: int = 0,
+        hilbert: OccupancyMap,
+        prior: ShapePriorModel | None,
+        schedule: PriorSchedule,
+        rule: fusion.Rule,
+        experts: Iterable[str],
+        mesher: Mesher,
+        mirror: MirrorExpert | None,
+        symmetry: tuple[np.ndarray, float],
+        min_range: float,
+        max_range: float,
+        every: int,
+        seed: int,
     ) -> None:
         self.workspace = workspace
         self.target: TargetFrame = workspace.target
         self.hilbert = hilbert
         self.prior = prior
-        self.schedule = schedule or PriorSchedule()
-        self.rule_name = rule
-        self.rule = fusion.get_rule(rule)
-        self.experts = fusion.check_experts(list(experts))
-        self.mesher = mesher or Mesher()
-        self.mirror_fn = mirror_fn
+        self.schedule = schedule
+        self.rule = rule
+        self.experts = list(experts)
+        self.mesher = mesher
+        self.mirror = mirror
         self.symmetry = (np.asarray(symmetry[0], float), float(symmetry[1]))
         self.min_range, self.max_range = float(min_range), float(max_range)
         self.every = int(every)
@@ -142,43 +75,53 @@ class ReconPipeline:
         self._outputs: tuple | None = None  # (key, grids, mesh) of the last output frame
 
     @classmethod
-    def from_config(cls, cfg, *, hilbert=None, prior=None, mirror_fn=None) -> ReconPipeline:
-        """Build every stage from a PipelineConfig; `hilbert`/`prior`/`mirror_fn` replace the
-        configured ones (tests, notebooks)."""
-        target = TargetFrame.from_pose(cfg.target.center, cfg.target.rpy_deg, cfg.target.size)
-        experts = fusion.check_experts(list(cfg.fusion.experts))
-        fusion.get_rule(cfg.fusion.rule)  # fail before anything heavy loads
+    def from_config(
+        cls,
+        cfg: PipelineConfig,
+        *,
+        hilbert: OccupancyMap | None = None,
+        prior: ShapePriorModel | None = None,
+        mirror: MirrorExpert | None = None,
+    ) -> ReconPipeline:
+        """Build every stage from a PipelineConfig (validated there); only the experts listed in
+        `fusion.experts` are built. `hilbert`/`prior`/`mirror` replace the configured ones
+        (tests, notebooks). The memory budget is checked before anything is allocated."""
+        t = cfg.target
+        if not t.given:
+            from hfrecon.errors import ConfigError
+
+            raise ConfigError("no target box: set target.center and target.size")
+        target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
+        workspace = Workspace.from_config(target, cfg.workspace)
+        experts = list(cfg.fusion.experts)
+        check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb)
+        rule = fusion.get_rule(cfg.fusion.rule)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap
 
             hilbert = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
-        if prior is None and cfg.prior.enabled and "prior" in experts:
+        if "prior" not in experts:
+            prior = None
+        elif prior is None:
             from hfrecon.prior import ShapePrior
 
             prior = ShapePrior.from_config(cfg.prior)
-        if mirror_fn is None and ("mirror" in experts or cfg.mirror.enabled):
-            from hfrecon.mirror import mirror_fn_from_config
+        if "mirror" not in experts:
+            mirror = None
+        elif mirror is None:
+            from hfrecon.mirror import Mirror
 
-            mirror_fn = mirror_fn_from_config(cfg.mirror)
-        p = cfg.prior
+            mirror = Mirror.from_config(cfg.mirror)
         return cls(
-            workspace=Workspace.from_config(target, cfg.workspace),
+            workspace=workspace,
             hilbert=hilbert,
-            prior=prior if cfg.prior.enabled else None,
-            schedule=PriorSchedule(
-                p.min_points,
-                p.regrow_fraction,
-                p.encoder_points,
-                p.num_samples,
-                p.temperature,
-                p.mirror_input,
-                cfg.fusion.prior_resolution,
-            ),
-            rule=cfg.fusion.rule,
+            prior=prior,
+            schedule=PriorSchedule.from_config(cfg.prior, cfg.fusion),
+            rule=rule,
             experts=experts,
             mesher=Mesher.from_config(cfg.meshing),
-            mirror_fn=mirror_fn,
-            symmetry=(np.asarray(cfg.target.symmetry_normal), cfg.target.symmetry_offset),
+            mirror=mirror,
+            symmetry=(np.asarray(t.symmetry_normal), t.symmetry_offset),
             min_range=cfg.workspace.min_range,
             max_range=cfg.workspace.max_range,
             every=cfg.output.every,
@@ -315,11 +258,11 @@ class ReconPipeline:
             prior[sl] = self.prior_state.grid
             known.add("prior")
         grids["prior"] = prior
-        if self.mirror_fn is not None:
+        if self.mirror is not None:
             with t("mirror"):
                 tspec = self.workspace.target_spec()
                 mirror = np.full(spec.shape, UNKNOWN, np.float32)
-                mirror[sl] = self.mirror_fn(self.hilbert, tspec, self.target, *self.symmetry)
+                mirror[sl] = self.mirror(self.hilbert, tspec, self.target, *self.symmetry)
             grids["mirror"] = mirror
             known.add("mirror")
         return grids, known
@@ -329,7 +272,7 @@ class ReconPipeline:
     def run(
         self,
         source: Iterable[Frame],
-        sinks,
+        sinks: Sink,
         *,
         max_frames: int | None = None,
         on_frame: Callable[[FrameResult], None] | None = None,
@@ -339,24 +282,25 @@ class ReconPipeline:
         interrupt the sinks are aborted (no partial outputs remain)."""
         t0, c0 = time.perf_counter(), time.process_time()
         first = last = None
+        exhausted = True
         try:
             for frame in source:
                 if max_frames is not None and self.counts["frames"] >= max_frames:
+                    exhausted = False
                     break
                 result = self.step(frame)
                 first = frame.stamp_ns if first is None else first
                 last = frame.stamp_ns
-                self._timed_sinks(sinks, "write", result)
+                self._timed(sinks.write, result)
                 if on_frame is not None:
                     on_frame(result)
             final = self.finish()
-            self._timed_sinks(sinks, "finish", final)
+            self._timed(sinks.finish, final)
         except BaseException:
             sinks.abort()
             raise
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        span = (last - first) * 1e-9 if first is not None else 0.0
-        stats = getattr(source, "stats", None)
+        span = (last - first) * 1e-9 if first is not None and last is not None else 0.0
         return RunReport(
             frames=self.counts["frames"],
             first_stamp_ns=first,
@@ -369,12 +313,12 @@ class ReconPipeline:
             | dict(
                 target_points=len(self.target_cloud),
                 scene_points=len(self.scene),
-                anchors=int(getattr(self.hilbert, "num_anchors", 0)),
+                anchors=int(self.hilbert.num_anchors),
             ),
-            source_stats=dataclasses.asdict(stats) if dataclasses.is_dataclass(stats) else {},
+            source_exhausted=exhausted,
         )
 
-    def _timed_sinks(self, sinks, method: str, result: FrameResult) -> None:
+    def _timed(self, call: Callable[[FrameResult], None], result: FrameResult) -> None:
         t0 = time.perf_counter()
-        getattr(sinks, method)(result)
+        call(result)
         self.timings_s["sinks"] = self.timings_s.get("sinks", 0.0) + time.perf_counter() - t0
