@@ -61,7 +61,9 @@ class InputConfig(Section):
         description="Longest gap between pose samples that is interpolated across.",
     )
     max_points: int | None = Field(
-        250_000, gt=0, description="Clouds with more points are thinned evenly to this many."
+        default=250_000,
+        gt=0,
+        description="Clouds with more points are thinned evenly to this many.",
     )
 
 
