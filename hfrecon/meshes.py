@@ -168,3 +168,36 @@ def load_target(path: str | Path, length: float | None = None) -> Mesh:
     """Read a target mesh and put it in the canonical target frame (see `canonical_target`)."""
     path = Path(path)
     return canonical_target(read_mesh(path), length, ac3d=path.suffix.lower() == ".ac")
+
+
+def sample_surface(
+    mesh: Mesh, count: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """`count` points uniformly by area on `mesh`: (count, 3) points and the index of the face
+    each lies on. The one area-weighted sampler of hfrecon (truth files, prior data, scoring).
+
+    The draws are fixed: faces by `rng.choice` over the non-degenerate faces with p = area /
+    total, then all u, then all v, folded onto the triangle. Truth files and prior datasets were
+    made with exactly these draws; trimesh's sampler (cumulative-area search, interleaved u, v)
+    would give other points from the same seed and change every simulated truth file."""
+    faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+    tri = np.asarray(mesh.vertices, np.float64)[faces]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    keep = np.flatnonzero(area2 > 0)
+    total = float(area2[keep].sum())
+    if not np.isfinite(total) or total <= 0:
+        raise InputError("mesh has no surface area to sample")
+    pick = rng.choice(len(keep), size=count, p=area2[keep] / total)
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1  # fold the unit square onto the triangle
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[keep][pick]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return pts, keep[pick]
+
+
+def face_normals(mesh: Mesh, face_index: np.ndarray) -> np.ndarray:
+    """Unit normals (N, 3) of the given faces (right-hand winding; zero-area faces give nan)."""
+    tri = np.asarray(mesh.vertices, np.float64)[np.asarray(mesh.faces)[face_index]]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return cross / np.linalg.norm(cross, axis=1)[:, None]

@@ -1,19 +1,24 @@
 """Surface extraction: marching cubes on an occupancy grid at an iso level (scikit-image), in
 world coordinates; cleaned (degenerate triangles and small components removed, optional open3d
-Taubin smoothing and quadric decimation); and a binary PLY writer."""
+Taubin smoothing and quadric decimation). The one iso-surface of hfrecon: `process` writes it
+and `evaluate` scores it. Writing files is the io layer's job (hfrecon.io.ply)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 from skimage.measure import marching_cubes as _skimage_marching_cubes
 
 from hfrecon.config import MeshConfig
-from hfrecon.io.atomic import write_bytes
 from hfrecon.types import GridSpec, Mesh
+
+# values equal to the level count as outside, so a level of 0.5 leaves unknown (0.5) cells free
+LEVEL_EPS = 1e-6
+# the target's mesh keeps the components holding at least this share of the largest one's
+# faces: the target is one or a few large pieces, seabed scraps in the margin are small
+TARGET_COMPONENT_SHARE = 0.05
 
 
 def empty_mesh() -> Mesh:
@@ -41,23 +46,80 @@ class Mesher:
             decimate_faces=cfg.decimate_faces,
         )
 
-    def __call__(self, grid: np.ndarray, spec: GridSpec) -> Mesh:
-        """Extract and clean the `level` iso-surface of `grid` (nx, ny, nz) laid out by `spec`."""
-        mesh = marching_cubes(grid, spec, self.level)
+    def __call__(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray | None = None) -> Mesh:
+        """Extract and clean the `level` iso-surface of `grid` (nx, ny, nz) laid out by `spec`
+        (only between cells of `mask` when given)."""
+        mesh = marching_cubes(grid, spec, self.level, mask)
         if len(mesh.faces) == 0:
             return mesh
         return clean(mesh, self.min_component_faces, self.smooth_iterations, self.decimate_faces)
 
+    def target(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray) -> Mesh:
+        """The target's mesh: the surface between cells of the target `mask` (so every vertex
+        lies in the target box + margin), cleaned, its largest components only."""
+        mesh = self(grid, spec, mask)
+        if len(mesh.faces) == 0:
+            return mesh
+        return largest_components(mesh, TARGET_COMPONENT_SHARE)
 
-def marching_cubes(grid: np.ndarray, spec: GridSpec, level: float) -> Mesh:
-    """Raw iso-surface of `grid` at `level`, vertices in world metres; empty when not crossed."""
+
+def marching_cubes(
+    grid: np.ndarray, spec: GridSpec, level: float, mask: np.ndarray | None = None
+) -> Mesh:
+    """Raw iso-surface of `grid` just above `level`, vertices in world metres, triangles wound so
+    normals face free space; empty when not crossed. The grid is padded with one layer of free
+    cells so surfaces reaching its border close. With `mask`, only cubes whose eight corners are
+    mask cells are meshed, so every vertex lies between two mask cell centres."""
     grid = np.asarray(grid, dtype=np.float32)
-    if min(grid.shape) < 2 or not (grid.min() < level < grid.max()):
+    iso = float(level) + LEVEL_EPS
+    inside = grid > iso if mask is None else grid[mask] > iso
+    if min(grid.shape) < 2 or not inside.any() or inside.all():
         return empty_mesh()
-    verts, faces, _, _ = _skimage_marching_cubes(grid, level=level, spacing=(spec.resolution,) * 3)
-    verts = verts.astype(np.float64) + np.asarray(spec.origin, np.float64)
+    vol = np.pad(grid, 1, constant_values=0.0)
+    cubes = None
+    if mask is not None:
+        m = np.pad(np.asarray(mask, bool), 1, constant_values=False)
+        # skimage meshes, for a True cell (x, y, z), the cube whose highest corner it is
+        cubes = np.zeros_like(m)
+        cubes[1:, 1:, 1:] = m[1:, 1:, 1:]
+        for dx, dy, dz in np.ndindex(2, 2, 2):
+            cubes[1:, 1:, 1:] &= m[1 - dx : m.shape[0] - dx, 1 - dy : m.shape[1] - dy,
+                                   1 - dz : m.shape[2] - dz]  # fmt: skip
+        if not cubes.any():
+            return empty_mesh()
+    try:
+        verts, faces, _, _ = _skimage_marching_cubes(
+            vol, level=iso, spacing=(spec.resolution,) * 3, mask=cubes
+        )
+    except (ValueError, RuntimeError):  # no crossing inside the mask
+        return empty_mesh()
+    if len(faces) == 0:
+        return empty_mesh()
+    verts = verts.astype(np.float64) - spec.resolution + np.asarray(spec.origin, np.float64)
     # scikit-image winds triangles towards rising values; flip so normals face free space
     return Mesh(verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64))
+
+
+def largest_components(mesh: Mesh, share: float) -> Mesh:
+    """Keep the edge-connected components with at least `share` of the largest one's faces."""
+    sizes = _component_sizes(len(mesh.vertices), mesh.faces)
+    return _compact(mesh.vertices, mesh.faces[sizes >= share * sizes.max()])
+
+
+def vertex_normals(mesh: Mesh) -> np.ndarray:
+    """Unit area-weighted vertex normals (V, 3), facing where the faces' winding points."""
+    tri = mesh.vertices[mesh.faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 x area
+    n = np.zeros_like(mesh.vertices, dtype=np.float64)
+    for k in range(3):
+        np.add.at(n, mesh.faces[:, k], cross)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+
+
+def crop_faces(mesh: Mesh, keep: np.ndarray) -> Mesh:
+    """The faces where `keep` (F,) is True, unreferenced vertices dropped."""
+    return _compact(mesh.vertices, mesh.faces[np.asarray(keep, bool)])
 
 
 def clean(mesh: Mesh, min_component_faces: int, smooth_iterations: int, decimate: int) -> Mesh:
@@ -109,21 +171,3 @@ def _open3d_smooth_decimate(mesh: Mesh, smooth_iterations: int, decimate: int) -
     return Mesh(np.asarray(m.vertices, np.float64), np.asarray(m.triangles, np.int64))
 
 
-def ply_bytes(mesh: Mesh) -> bytes:
-    """Binary little-endian PLY of `mesh` (float32 vertices, int32 indices)."""
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment hfrecon fused occupancy iso-surface\n"
-        f"element vertex {len(mesh.vertices)}\nproperty float x\nproperty float y\n"
-        f"property float z\nelement face {len(mesh.faces)}\n"
-        "property list uchar int vertex_indices\nend_header\n"
-    ).encode("ascii")
-    verts = np.ascontiguousarray(mesh.vertices, dtype="<f4").tobytes()
-    faces = np.zeros(len(mesh.faces), dtype=[("n", "u1"), ("idx", "<i4", (3,))])
-    faces["n"] = 3
-    faces["idx"] = mesh.faces
-    return header + verts + faces.tobytes()
-
-
-def write_ply(path: Path, mesh: Mesh) -> None:
-    """Write `mesh` as binary PLY atomically (an empty mesh gives a valid, empty PLY)."""
-    write_bytes(path, ply_bytes(mesh))

@@ -151,7 +151,7 @@ def test_observed_cells_come_from_the_log_when_present(tmp_path, monkeypatch):
     T = np.eye(4)
     T[:3, 3] = [CENTRE[0], -3.0, CENTRE[2]]
     frame = Frame(0, T, np.array([[0.0, 2.5, 0.0]]))  # one ray to the -y face's centre
-    monkeypatch.setattr(E, "log_frames", lambda log, cfg: iter([frame]))
+    monkeypatch.setattr(E.runs, "log_frames", lambda log, cfg: iter([frame]))
     ev = E.evaluate_run(d)
     assert ev.report["settings"]["observed_from"] == "rays"
     obs = ev.report["counts"]["observed_cells"]

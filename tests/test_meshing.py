@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from hfrecon.meshing import Mesher, marching_cubes, ply_bytes, write_ply
+from hfrecon.io.ply import ply_bytes, write_ply
+from hfrecon.meshing import Mesher, marching_cubes
 from hfrecon.types import GridSpec, Mesh
 
 

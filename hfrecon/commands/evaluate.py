@@ -2,55 +2,80 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
 
 from hfrecon.commands._common import console
 
-
-def _run_dirs(path: Path) -> list[Path]:
-    """`path` itself when it is a run folder, else its run sub-folders (sorted)."""
-    from hfrecon.errors import InputError
-
-    if not path.is_dir():
-        raise InputError(f"{path}: not a folder (expected a run folder from `hfrecon process`)")
-    if any(path.glob("*.fused.npz")):
-        return [path]
-    runs = sorted(p.parent for p in path.glob("*/*.fused.npz"))
-    if not runs:
-        raise InputError(f"{path}: no run folders (<stem>.fused.npz) here or one level below")
-    return sorted(set(runs))
+TABLE_WIDTH = 120  # the table fits this, or the terminal if narrower
+# two-line terminal headers: no word over 6 letters, so 13 columns fit in 120
+SHORT_HEADERS = {
+    "ROC-AUC": "ROC\nAUC", "best F1": "best\nF1", "F-score": "F\nall", "F seen": "F\nseen",
+    "F unseen": "F\nunseen", "recall seen": "recall\nseen", "recall unseen": "recall\nunseen",
+    "precision seen": "prec.\nseen", "Chamfer seen m": "CD m\nseen",
+    "Chamfer unseen m": "CD m\nunseen", "occluded FP": "occl.\nFP", "cell F": "cell\nF",
+    "cell thr": "cell\nthr",
+}  # fmt: skip
 
 
 def _truth_for(run_dir: Path, truth: Path | None) -> Path | None:
     """An explicit truth file, a truth folder (several runs), or None for the default."""
     if truth is None or not truth.is_dir():
         return truth
-    from hfrecon import evaluation
+    from hfrecon.evaluation import default_truth_path, load_run
 
-    default = evaluation.default_truth_path(evaluation.load_run(run_dir))
-    return truth / default.name
+    return truth / default_truth_path(load_run(run_dir)).name
 
 
 def _print_table(results: list[tuple[str, dict]], several: bool) -> None:
+    from rich.console import Console
     from rich.table import Table
 
     from hfrecon import evaluation
 
-    table = Table(title="evaluation", title_justify="left")
-    if several:
-        table.add_column("run", style="bold")
-    table.add_column("method", style="bold cyan")
-    for col, _ in evaluation.TABLE_COLUMNS:
-        table.add_column(col, justify="right")
-    for name, report in results:
-        for row in evaluation.table_rows(report):
-            table.add_row(*([name] if several else []), *row)
-    # wide on purpose: a narrow terminal wraps lines rather than truncating numbers
-    from rich.console import Console
+    from rich import box
 
-    Console(width=max(console.width, 190)).print(table)
+    table = Table(
+        title="evaluation", title_justify="left", box=box.SIMPLE_HEAD, padding=0
+    )
+    table.add_column("method", style="bold cyan", no_wrap=True)
+    for col, _ in evaluation.TABLE_COLUMNS:
+        table.add_column(SHORT_HEADERS.get(col, col), justify="right", no_wrap=True, min_width=6)
+    for name, report in results:
+        if several:  # the run's name on a line of its own keeps the table as narrow as one run's
+            table.add_row(f"[bold white]{name}[/]")
+        for row in evaluation.table_rows(report):
+            table.add_row(*row)
+    # a terminal's own width, at most TABLE_WIDTH; a pipe or file gets TABLE_WIDTH
+    width = min(console.width, TABLE_WIDTH) if console.is_terminal else TABLE_WIDTH
+    Console(width=width, file=console.file).print(table)
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool) -> Iterator:
+    """A rich progress display for the long phases of `evaluate_run` (None when disabled)."""
+    if not enabled:
+        yield None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.progress import TimeElapsedColumn
+
+    labels = {"log": "reading the log", "octomap": "OctoMap baseline", "score": "scoring grids"}
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=console, transient=True,
+    ) as bar:  # fmt: skip
+        tasks: dict[str, int] = {}
+
+        def update(phase: str, done: int, total: int | None) -> None:
+            if phase not in tasks:
+                tasks[phase] = bar.add_task(labels.get(phase, phase), total=total)
+            bar.update(tasks[phase], completed=done, total=total)
+
+        yield update
 
 
 def register(app: typer.Typer) -> None:
@@ -76,20 +101,22 @@ def register(app: typer.Typer) -> None:
         ),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG plots."),
     ) -> None:
-        """Score occupancy (ROC-AUC, F1), surface (Chamfer, F-score seen/unseen) and occluded
-        false positives of every grid of a run against the ground truth; write JSON, MD, PNG."""
-        import json
-
+        """Score occupancy (ROC-AUC, F1), surface (Chamfer, F-score seen/unseen), cells and
+        occluded false positives of every grid of a run, and of the hit-count baselines (plus
+        OctoMap with --octomap), against the ground truth; write JSON, MD, PNG."""
         from hfrecon import evaluation
+        from hfrecon.io.atomic import write_json, write_text
+        from hfrecon.io.run_folder import run_folders
 
-        runs = _run_dirs(path)
+        runs = run_folders(path)
         several = len(runs) > 1
         results = []
         for run_dir in runs:
-            ev = evaluation.evaluate_run(
-                run_dir, _truth_for(run_dir, truth), octomap=octomap,
-                threshold_m=threshold, level=level,
-            )  # fmt: skip
+            with _progress(console.is_terminal) as progress:
+                ev = evaluation.evaluate_run(
+                    run_dir, _truth_for(run_dir, truth), octomap=octomap,
+                    threshold_m=threshold, level=level, progress=progress,
+                )  # fmt: skip
             target = (out / run_dir.name if several else out) if out else None
             written = evaluation.write_outputs(ev, target, plots=plots)
             results.append((run_dir.name, ev.report))  # folder names stay unique
@@ -100,9 +127,6 @@ def register(app: typer.Typer) -> None:
             dest = out or path
             dest.mkdir(parents=True, exist_ok=True)
             blocks = [f"## {name}\n\n{evaluation.markdown_table(r)}\n" for name, r in results]
-            evaluation.atomic_write_bytes(dest / "evaluation.md", "\n".join(blocks).encode())
-            combined = {name: r for name, r in results}
-            evaluation.atomic_write_bytes(
-                dest / "evaluation.json", (json.dumps(combined, indent=2) + "\n").encode()
-            )
+            write_text(dest / "evaluation.md", "\n".join(blocks))
+            write_json(dest / "evaluation.json", {name: r for name, r in results})
             console.print(f"wrote {dest / 'evaluation.md'}, {dest / 'evaluation.json'}")

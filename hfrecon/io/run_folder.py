@@ -1,5 +1,7 @@
-"""The run folder: where a `hfrecon process` run writes, what the files are called, and the
-summary that describes the run. A default folder is always new, so a run never overwrites."""
+"""The run folder, both ways: where a `hfrecon process` run writes and what the files are called
+(`RunPaths`), the summary that describes the run, and how a reader finds a run's files again
+(`RunPaths.find`, `read_summary`, `default_truth_path`, `run_folders`). A default folder is always
+new, so a run never overwrites."""
 
 from __future__ import annotations
 
@@ -9,7 +11,10 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-from hfrecon.errors import OutputError
+import json
+from typing import Any
+
+from hfrecon.errors import InputError, OutputError
 from hfrecon.io.atomic import write_json
 
 VERSIONED = (
@@ -34,6 +39,25 @@ class RunPaths:
     folder: Path
     stem: str
 
+    def __post_init__(self) -> None:
+        # defense in depth (the config validates output.name too): every file stays in `folder`
+        s = self.stem
+        if not s or "/" in s or "\\" in s or ".." in s or s.startswith(".") or "\0" in s:
+            raise OutputError(f"output name {s!r}: must be a plain file name (no path, no '..')")
+
+    @classmethod
+    def find(cls, folder: Path) -> RunPaths:
+        """The run in an existing run folder: the stem of its single `<stem>.fused.npz`."""
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise InputError(f"{folder}: not a run folder (expected a folder from `hfrecon process`)")
+        found = sorted(p.name.removesuffix(NPZ_SUFFIX) for p in folder.glob("*" + NPZ_SUFFIX))
+        if not found:
+            raise InputError(f"{folder}: no <stem>{NPZ_SUFFIX} here; run `hfrecon process` first")
+        if len(found) > 1:
+            raise InputError(f"{folder}: several runs ({', '.join(found)}); keep one per folder")
+        return cls(folder, found[0])
+
     def _p(self, suffix: str) -> Path:
         return self.folder / f"{self.stem}{suffix}"
 
@@ -47,11 +71,17 @@ class RunPaths:
 
     @property
     def npz(self) -> Path:
-        return self._p(".fused.npz")
+        return self._p(NPZ_SUFFIX)
 
     @property
     def ply(self) -> Path:
+        """The target's mesh (inside the target box + margin)."""
         return self._p(".fused.ply")
+
+    @property
+    def scene_ply(self) -> Path:
+        """The scene's mesh around the target (the target cut out)."""
+        return self._p(".scene.ply")
 
     @property
     def summary(self) -> Path:
@@ -60,6 +90,57 @@ class RunPaths:
     @property
     def config(self) -> Path:
         return self._p(".config.toml")
+
+    def eval_file(self, kind: str) -> Path:
+        """What `evaluate` writes: kind "eval.json", "eval.md", "roc.png", ..."""
+        return self._p(f".{kind}")
+
+
+NPZ_SUFFIX = ".fused.npz"
+
+
+def read_summary(paths: RunPaths) -> dict[str, Any]:
+    """The run's summary.json ({} when the run has none); unreadable JSON is an InputError."""
+    if not paths.summary.exists():
+        return {}
+    try:
+        summary = json.loads(paths.summary.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputError(f"{paths.summary}: not valid JSON ({e})") from None
+    except OSError as e:
+        raise InputError(f"{paths.summary}: cannot read ({e.strerror})") from None
+    if not isinstance(summary, dict):
+        raise InputError(f"{paths.summary}: not a run summary (expected a JSON object)")
+    return summary
+
+
+def logged_input(summary: dict[str, Any]) -> Path | None:
+    """The input log a summary names, if any."""
+    log = (summary.get("input") or {}).get("log") if isinstance(summary, dict) else None
+    return Path(log) if log else None
+
+
+def default_truth_path(paths: RunPaths, summary: dict[str, Any]) -> Path:
+    """`<log stem>.truth.npz` beside the log named in the run's summary.json."""
+    from hfrecon.truth import truth_path_for
+
+    log = logged_input(summary)
+    if log is None:
+        raise InputError(f"{paths.folder}: summary.json names no input log; pass --truth")
+    return truth_path_for(log)
+
+
+def run_folders(path: Path) -> list[Path]:
+    """`path` itself when it is a run folder, else its run sub-folders (sorted)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise InputError(f"{path}: not a folder (expected a run folder from `hfrecon process`)")
+    if any(path.glob("*" + NPZ_SUFFIX)):
+        return [path]
+    runs = sorted({p.parent for p in path.glob("*/*" + NPZ_SUFFIX)})
+    if not runs:
+        raise InputError(f"{path}: no run folders (<stem>{NPZ_SUFFIX}) here or one level below")
+    return runs
 
 
 def _is_nonempty_dir(path: Path) -> bool:

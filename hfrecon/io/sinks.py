@@ -10,7 +10,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from hfrecon.io.atomic import write_npz
-from hfrecon.types import FrameResult
+from hfrecon.types import FrameResult, Mesh
 
 
 @runtime_checkable
@@ -70,32 +70,64 @@ class CompositeSink:
 
 
 class GridFileSink:
-    """Writes the final grids as `<stem>.fused.npz` and the mesh as `<stem>.fused.ply`."""
+    """Writes the final grids as `<stem>.fused.npz`, the target's mesh as `<stem>.fused.ply`
+    (inside the target box + margin, largest components, vertex normals) and the scene around
+    it as `<stem>.scene.ply` (the final mesh less the target's faces)."""
 
-    def __init__(self, npz_path: Path, ply_path: Path, workspace) -> None:
+    def __init__(
+        self, npz_path: Path, ply_path: Path, workspace, *, mesher=None,
+        scene_ply_path: Path | None = None,
+    ) -> None:  # fmt: skip
         self.npz_path = Path(npz_path)
         self.ply_path = Path(ply_path)
+        name = self.ply_path.name.removesuffix(".fused.ply").removesuffix(".ply")
+        self.scene_ply_path = Path(scene_ply_path or self.ply_path.with_name(name + ".scene.ply"))
         self.workspace = workspace
+        if mesher is None:
+            from hfrecon.meshing import Mesher
+
+            mesher = Mesher()  # the config tree's defaults; `process` passes the run's own
+        self.mesher = mesher
 
     def write(self, result: FrameResult) -> None:
         """Only the final result is written."""
 
     def finish(self, final: FrameResult) -> None:
-        """Write the npz (grids, lattice, target) and the PLY, each atomically."""
-        from hfrecon.meshing import empty_mesh, write_ply
+        """Write the npz (grids, lattice, target) and both PLYs, each atomically."""
+        from hfrecon.io.ply import write_ply
+        from hfrecon.meshing import vertex_normals
 
         spec = final.grid
+        mask = self.workspace.target_mask(spec)
         arrays = {name: np.asarray(g, np.float32) for name, g in final.grids.items()}
         arrays.update(
             origin=np.asarray(spec.origin, np.float64),
             resolution=np.float64(spec.resolution),
             shape=np.asarray(spec.shape, np.int64),
-            target_mask=self.workspace.target_mask(spec),
+            target_mask=mask,
             T_world_target=np.asarray(self.workspace.target.T_world_target, np.float64),
             target_size=np.asarray(self.workspace.target.size, np.float64),
         )
         write_npz(self.npz_path, arrays)
-        write_ply(self.ply_path, final.mesh if final.mesh is not None else empty_mesh())
+        target, scene = self._meshes(final, mask)
+        write_ply(self.ply_path, target, vertex_normals(target), comment="hfrecon target mesh")
+        write_ply(self.scene_ply_path, scene, comment="hfrecon scene mesh (target cut out)")
+
+    def _meshes(self, final: FrameResult, mask: np.ndarray) -> tuple[Mesh, Mesh]:
+        """(target mesh, scene mesh without the faces inside the target box + margin)."""
+        from hfrecon.meshing import crop_faces
+
+        empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+        target = empty
+        if "fused" in final.grids:
+            target = self.mesher.target(final.grids["fused"], final.grid, mask)
+        scene = final.mesh if final.mesh is not None else empty
+        if len(scene.faces):
+            inside = self.workspace.target.inside(scene.vertices, self.workspace.margin)
+            keep = ~inside[scene.faces].all(axis=1)
+            scene = crop_faces(scene, keep)
+        return target, scene
 
     def abort(self) -> None:
         """Nothing streamed, so nothing to drop."""
+

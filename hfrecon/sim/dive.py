@@ -23,7 +23,8 @@ from hfrecon.sim.trajectory import (
     orbit_path,
     side_pass_path,
 )
-from hfrecon.sim.truth import SeenTracker, sample_surface, save_npz_atomic
+from hfrecon.sim.truth import SeenTracker, sample_surface
+from hfrecon.truth import Truth
 from hfrecon.sim.writer import DiveWriter
 from hfrecon.types import Mesh
 
@@ -212,24 +213,21 @@ def simulate_dive(
         "attribution": attribution or "",
         "params": p.model_dump(mode="json"),
     }
-    save_npz_atomic(
-        paths[1],
-        target_vertices=scene.target_world.vertices,
-        target_faces=scene.target_world.faces,
-        seabed_vertices=scene.seabed.vertices if scene.seabed else np.zeros((0, 3)),
-        seabed_faces=scene.seabed.faces if scene.seabed else np.zeros((0, 3), np.int64),
-        surface_points=surface.astype(np.float32),
-        surface_normals=normals.astype(np.float32),
+    Truth(
+        target=scene.target_world,
+        seabed=scene.seabed or Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64)),
+        surface_points=surface,
+        surface_normals=normals,
         seen=tracker.seen,
-        seen_radius=np.float64(p.seen_radius),
+        seen_radius=p.seen_radius,
         T_world_target=scene.T_world_target,
         target_size=scene.target_size,
         T_base_sensor=T_base_sonar,
         stamps_ns=true.stamps_ns[frames],
         T_world_base_true=true.T_world_base[frames],
         T_world_base_logged=logged[frames],
-        meta=np.array(json.dumps(meta)),
-    )
+        meta=json.dumps(meta),
+    ).save(paths[1])
     _write_text_atomic(paths[2], target_toml_text(scene, p, Path(source).name))
     return DiveSummary(
         *paths,

@@ -1,7 +1,7 @@
 """Ground truth of a simulated dive: dense area-weighted samples of the true target surface with
 normals, and which of them some noise-free target hit came within `seen_radius` of (`seen`).
 
-File `<stem>.truth.npz` (all world frame, metres):
+File `<stem>.truth.npz` (read and written by `hfrecon.truth.Truth`):
   target_vertices (V,3) float64, target_faces (F,3) int64, seabed_vertices, seabed_faces,
   surface_points (M,3) float32, surface_normals (M,3) float32 (outward where the mesh is
   consistently wound), seen (M,) bool, seen_radius float, T_world_target (4,4),
@@ -10,13 +10,13 @@ File `<stem>.truth.npz` (all world frame, metres):
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hfrecon.errors import OutputError
+from hfrecon import meshes
+from hfrecon.truth import Truth
 from hfrecon.types import Mesh
 
 
@@ -26,18 +26,11 @@ def sample_surface(
     """Area-weighted uniform samples of a mesh surface: points (M, 3) and face normals (M, 3);
     M = count, or round(density * area)."""
     tri = mesh.vertices[mesh.faces]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area2 = np.linalg.norm(cross, axis=1)
-    keep = area2 > 0
-    tri, cross, area2 = tri[keep], cross[keep], area2[keep]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area2 = area2[area2 > 0]  # summed as before, so M stays what existing truth files hold
     m = count if count is not None else max(1, int(round(density * area2.sum() / 2)))
-    face = rng.choice(len(tri), size=m, p=area2 / area2.sum())
-    u, v = rng.random(m), rng.random(m)
-    flip = u + v > 1  # fold the unit square onto the triangle
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[face]
-    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    return pts, cross[face] / area2[face, None]
+    pts, face = meshes.sample_surface(mesh, m, rng)
+    return pts, meshes.face_normals(mesh, face)
 
 
 class SeenTracker:
@@ -58,19 +51,6 @@ class SeenTracker:
         self.seen |= d <= self.radius
 
 
-def save_npz_atomic(path: str | Path, **arrays) -> None:
-    """np.savez_compressed to a temporary file in the same folder, then rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    try:
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write ({e.strerror})") from None
-
-
 def load_truth(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a truth file into a dict of arrays (meta stays a JSON string)."""
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+    """A truth file's arrays as a dict (meta stays a JSON string); read by `Truth.load`."""
+    return Truth.load(Path(path)).arrays()

@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hfrecon.evaluation import Evaluation, atomic_write_bytes
+from hfrecon.io.atomic import write_bytes
+from hfrecon.io.run_folder import RunPaths
+
+if TYPE_CHECKING:
+    from hfrecon.evaluation.scoring import Evaluation
 
 
 def _figure_bytes(fig) -> bytes:
@@ -95,11 +100,12 @@ def slices_figure(ev: Evaluation) -> bytes:
     return _figure_bytes(fig)
 
 
-def write_plots(ev: Evaluation, out_dir: Path) -> list[Path]:
+def write_plots(ev: Evaluation, out: Path | RunPaths) -> list[Path]:
     """Write `<stem>.roc.png`, `<stem>.fscore.png`, `<stem>.slices.png` atomically."""
-    out = []
+    where = out if isinstance(out, RunPaths) else RunPaths(Path(out), ev.run.stem)
+    paths = []
     for kind, make in (("roc", roc_figure), ("fscore", fscore_figure), ("slices", slices_figure)):
-        path = Path(out_dir) / f"{ev.run.stem}.{kind}.png"
-        atomic_write_bytes(path, make(ev))
-        out.append(path)
-    return out
+        path = where.eval_file(f"{kind}.png")
+        write_bytes(path, make(ev))
+        paths.append(path)
+    return paths

@@ -1,0 +1,93 @@
+"""Baselines every method must beat, built from the run's own log at the run's grid: OctoMap
+(full ray casting), per-cell hit counts P = 1 - exp(-hits / HIT_SCALE), and the same counts with
+every hit also mirrored across the target's plane of symmetry (config `target.symmetry_normal`,
+`target.symmetry_offset`, target frame). Hits are cropped by range as the pipeline crops them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+
+import numpy as np
+
+from hfrecon.types import Frame, GridSpec
+
+HIT_SCALE = 3.0  # hits for P = 1 - 1/e (the baseline of issues 15 and 16)
+Progress = Callable[[int], None]  # called with the number of frames read so far
+
+
+def cropped(frames: Iterable[Frame], min_range: float, max_range: float) -> Iterator[Frame]:
+    """The frames with hits outside [min_range, max_range] from the sensor dropped."""
+    for f in frames:
+        r = np.linalg.norm(f.points, axis=1)
+        yield Frame(f.stamp_ns, f.T_world_sensor, f.points[(r >= min_range) & (r <= max_range)])
+
+
+def limited(frames: Iterable[Frame], n: int | None, progress: Progress | None = None):
+    """The first `n` frames (all when None), reporting progress after each."""
+    for i, f in enumerate(frames):
+        if n is not None and i >= n:
+            return
+        yield f
+        if progress is not None:
+            progress(i + 1)
+
+
+def hit_probability(counts: np.ndarray) -> np.ndarray:
+    """P(occupied) = 1 - exp(-hits / HIT_SCALE), float32."""
+    return (1.0 - np.exp(-np.asarray(counts, np.float64) / HIT_SCALE)).astype(np.float32)
+
+
+class HitCounter:
+    """Counts hits per cell of `spec`, and the hits mirrored by the (4, 4) world transform
+    `mirror` (None: no mirrored counts)."""
+
+    def __init__(self, spec: GridSpec, mirror: np.ndarray | None = None) -> None:
+        self.spec = spec
+        self.mirror = None if mirror is None else np.asarray(mirror, np.float64)
+        self.counts = np.zeros(spec.shape, np.int64)
+        self.mirrored = np.zeros(spec.shape, np.int64)
+
+    def _add(self, out: np.ndarray, points: np.ndarray) -> None:
+        idx = np.floor((points - self.spec.lower) / self.spec.resolution).astype(np.int64)
+        ok = np.all((idx >= 0) & (idx < np.asarray(self.spec.shape)), axis=1)
+        flat = np.ravel_multi_index(tuple(idx[ok].T), self.spec.shape)
+        out += np.bincount(flat, minlength=out.size).reshape(out.shape)
+
+    def add(self, points_world: np.ndarray) -> None:
+        """Count these (N, 3) world hits (and their mirror images)."""
+        pts = np.asarray(points_world, np.float64).reshape(-1, 3)
+        if len(pts) == 0:
+            return
+        self._add(self.counts, pts)
+        if self.mirror is not None:
+            self._add(self.mirrored, pts @ self.mirror[:3, :3].T + self.mirror[:3, 3])
+
+    def watch(self, frames: Iterable[Frame]) -> Iterator[Frame]:
+        """Pass the frames through, counting each one's hits (one read of the log, two uses)."""
+        for f in frames:
+            self.add(f.points_world())
+            yield f
+
+    def grids(self) -> dict[str, np.ndarray]:
+        """{"hit_counts": P of the hits, "hits_mirror": P of hits + mirrored hits}."""
+        out = {"hit_counts": hit_probability(self.counts)}
+        if self.mirror is not None:
+            out["hits_mirror"] = hit_probability(self.counts + self.mirrored)
+        return out
+
+
+def symmetry_transform(T_world_target: np.ndarray, target_cfg) -> np.ndarray:
+    """World reflection across the target's plane of symmetry (the mirror expert's plane)."""
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.mirror import reflection
+
+    target = TargetFrame(np.asarray(T_world_target, np.float64), np.asarray(target_cfg.size))
+    return reflection(target, target_cfg.symmetry_normal, target_cfg.symmetry_offset)
+
+
+def octomap(frames: Iterable[Frame], spec: GridSpec) -> np.ndarray:
+    """The OctoMap baseline on these (already cropped) frames at the grid's resolution;
+    never-observed cells are 0.5."""
+    from hfrecon.mapping.octomap_baseline import octomap_grid
+
+    return np.asarray(octomap_grid(frames, spec, spec.resolution), np.float32)
