@@ -18,7 +18,7 @@ from hfrecon.types import GridSpec, Mesh
 LEVEL_EPS = 1e-6
 # the target's mesh keeps the components holding at least this share of the largest one's
 # faces: the target is one or a few large pieces, seabed scraps in the margin are small
-TARGET_COMPONENT_SHARE = 0.05
+TARGET_COMPONENT_SHARE = 0.01
 
 
 def empty_mesh() -> Mesh:
@@ -169,5 +169,3 @@ def _open3d_smooth_decimate(mesh: Mesh, smooth_iterations: int, decimate: int) -
         m = m.simplify_quadric_decimation(target_number_of_triangles=decimate)
         m.remove_unreferenced_vertices()
     return Mesh(np.asarray(m.vertices, np.float64), np.asarray(m.triangles, np.int64))
-
-

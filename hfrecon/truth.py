@@ -31,18 +31,14 @@ OPTIONAL = (
 COMPRESS_LEVEL = 6  # what np.savez_compressed used, so files keep their size
 
 
-def _empty_mesh() -> Mesh:
-    return Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
-
-
 @dataclass(frozen=True)
 class Truth:
     """A dive's ground truth; arrays in the world frame (see the module docstring)."""
 
     target: Mesh
+    seabed: Mesh  # empty where the dive had none
     surface_points: np.ndarray  # (M, 3) float64
     seen: np.ndarray  # (M,) bool
-    seabed: Mesh = field(default_factory=_empty_mesh)
     T_world_target: np.ndarray = field(default_factory=lambda: np.eye(4))
     target_size: np.ndarray = field(default_factory=lambda: np.zeros(3))
     surface_normals: np.ndarray | None = None
@@ -85,7 +81,7 @@ class Truth:
         if "seen_radius" in extra:
             extra["seen_radius"] = float(extra["seen_radius"])
         meta = str(data["meta"]) if "meta" in data else "{}"
-        return cls(target, pts, seen, seabed, T, size, meta=meta, **extra)
+        return cls(target, seabed, pts, seen, T, size, meta=meta, **extra)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The file's arrays in the file's key order and dtypes (what `save` writes)."""

@@ -142,7 +142,7 @@ def test_grid_file_sink_npz_contents(tmp_path):
         sink.write(r)
     final = pipe.finish()
     sink.finish(final)
-    assert sorted(os.listdir(tmp_path)) == ["a.npz", "a.ply"]
+    assert sorted(os.listdir(tmp_path)) == ["a.npz", "a.ply", "a.scene.ply"]
     z = np.load(tmp_path / "a.npz")
     shape = tuple(z["shape"])
     assert shape == final.grid.shape

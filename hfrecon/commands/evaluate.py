@@ -13,7 +13,7 @@ from hfrecon.commands._common import console
 TABLE_WIDTH = 120  # the table fits this, or the terminal if narrower
 # two-line terminal headers: no word over 6 letters, so 13 columns fit in 120
 SHORT_HEADERS = {
-    "ROC-AUC": "ROC\nAUC", "best F1": "best\nF1", "F-score": "F\nall", "F seen": "F\nseen",
+    "ROC-AUC": "ROC\nAUC", "best F1": "best\nF1", "F-score": "F\nall", "F raw": "F\nraw", "F seen": "F\nseen",
     "F unseen": "F\nunseen", "recall seen": "recall\nseen", "recall unseen": "recall\nunseen",
     "precision seen": "prec.\nseen", "Chamfer seen m": "CD m\nseen",
     "Chamfer unseen m": "CD m\nunseen", "occluded FP": "occl.\nFP", "cell F": "cell\nF",
@@ -31,16 +31,13 @@ def _truth_for(run_dir: Path, truth: Path | None) -> Path | None:
 
 
 def _print_table(results: list[tuple[str, dict]], several: bool) -> None:
+    from rich import box
     from rich.console import Console
     from rich.table import Table
 
     from hfrecon import evaluation
 
-    from rich import box
-
-    table = Table(
-        title="evaluation", title_justify="left", box=box.SIMPLE_HEAD, padding=0
-    )
+    table = Table(title="evaluation", title_justify="left", box=box.SIMPLE_HEAD, padding=0)
     table.add_column("method", style="bold cyan", no_wrap=True)
     for col, _ in evaluation.TABLE_COLUMNS:
         table.add_column(SHORT_HEADERS.get(col, col), justify="right", no_wrap=True, min_width=6)
@@ -60,8 +57,7 @@ def _progress(enabled: bool) -> Iterator:
     if not enabled:
         yield None
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-    from rich.progress import TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     labels = {"log": "reading the log", "octomap": "OctoMap baseline", "score": "scoring grids"}
     with Progress(

@@ -116,12 +116,7 @@ def _run(log: Path, out: Path | None, cfg, *, force: bool):
 
 
 def _outputs(cfg, paths) -> dict:
-    out = {"npz": paths.npz, "ply": paths.ply, "config": paths.config}
-    if cfg.output.rerun:
-        out["rrd"] = paths.rrd
-    if cfg.output.mcap:
-        out["mcap"] = paths.mcap
-    return out
+    return paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
 
 
 def _sinks(cfg, paths, pipe, *, world_frame: str):
@@ -153,7 +148,9 @@ def _sinks(cfg, paths, pipe, *, world_frame: str):
         for sink in sinks.values():
             sink.abort()
         raise
-    sinks["files"] = GridFileSink(paths.npz, paths.ply, pipe.workspace)
+    sinks["files"] = GridFileSink(
+        paths.npz, paths.ply, pipe.workspace, mesher=pipe.mesher, scene_ply_path=paths.scene_ply
+    )
     return CompositeSink(sinks)
 
 

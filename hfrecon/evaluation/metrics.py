@@ -107,6 +107,14 @@ def extract_surface(
     return mesher.target(grid, spec, np.asarray(mask, bool))
 
 
+def raw_surface(grid: np.ndarray, spec: GridSpec, mask: np.ndarray, level: float = LEVEL) -> Mesh:
+    """The uncleaned marching-cubes surface of `grid` between cells of `mask` (no component is
+    dropped): scored beside the written mesh, because cleaning penalises fragmented maps."""
+    from hfrecon.meshing import marching_cubes
+
+    return marching_cubes(grid, spec, float(level), np.asarray(mask, bool))
+
+
 def sample_surface(mesh: Mesh, spacing: float, seed: int = 0, cap: int = SAMPLE_CAP) -> np.ndarray:
     """Points uniformly by area on a mesh, about one per spacing^2 (deterministic)."""
     if len(mesh.faces) == 0:

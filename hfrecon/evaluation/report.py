@@ -16,6 +16,7 @@ TABLE_COLUMNS = (
     ("ROC-AUC", ("occupancy", "roc_auc")),
     ("best F1", ("occupancy", "best_f1")),
     ("F-score", ("surface", "fscore")),
+    ("F raw", ("surface_raw", "fscore")),
     ("F seen", ("surface", "seen", "fscore")),
     ("F unseen", ("surface", "unseen", "fscore")),
     ("recall seen", ("surface", "seen", "recall")),

@@ -20,6 +20,7 @@ from hfrecon.evaluation.metrics import (
     UNKNOWN_EPS,
     TruthIndex,
     extract_surface,
+    raw_surface,
     occupancy_scores,
     surface_band,
     surface_metrics,
@@ -106,6 +107,9 @@ def evaluate_grids(
             "label": METHOD_LABELS[name],
             "occupancy": occ,
             "surface": surface_metrics(mesh, index, tau, spacing=spec.resolution),
+            "surface_raw": _headline(
+                surface_metrics(raw_surface(grid, spec, mask, level), index, tau, spec.resolution)
+            ),
             "cell": cell_scores(grid, cells) | {"roc_auc": occ["roc_auc"]},
             "occluded": occluded_false_positives(
                 grid, occluded, occupied, ignored, spec.resolution, level
@@ -132,6 +136,11 @@ def evaluate_grids(
         "methods": methods,
     }  # fmt: skip
     return Evaluation(report, run, truth, occupied, occluded, roc)
+
+
+def _headline(surface: dict[str, Any]) -> dict[str, Any]:
+    keys = ("fscore", "precision", "recall", "chamfer_m", "mesh_faces")
+    return {k: surface[k] for k in keys} | {"unseen_fscore": surface["unseen"]["fscore"]}
 
 
 def _frames_total(run: RunGrids, max_frames: int | None) -> int | None:

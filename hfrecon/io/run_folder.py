@@ -6,12 +6,11 @@ new, so a run never overwrites."""
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import platform
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-
-import json
 from typing import Any
 
 from hfrecon.errors import InputError, OutputError
@@ -50,7 +49,9 @@ class RunPaths:
         """The run in an existing run folder: the stem of its single `<stem>.fused.npz`."""
         folder = Path(folder)
         if not folder.is_dir():
-            raise InputError(f"{folder}: not a run folder (expected a folder from `hfrecon process`)")
+            raise InputError(
+                f"{folder}: not a run folder (expected a folder from `hfrecon process`)"
+            )
         found = sorted(p.name.removesuffix(NPZ_SUFFIX) for p in folder.glob("*" + NPZ_SUFFIX))
         if not found:
             raise InputError(f"{folder}: no <stem>{NPZ_SUFFIX} here; run `hfrecon process` first")
@@ -90,6 +91,15 @@ class RunPaths:
     @property
     def config(self) -> Path:
         return self._p(".config.toml")
+
+    def outputs(self, *, rerun: bool, mcap: bool) -> dict[str, Path]:
+        """The files a `process` run writes, by kind (what summary.json's `outputs` lists)."""
+        out = {"npz": self.npz, "ply": self.ply, "scene_ply": self.scene_ply, "config": self.config}
+        if rerun:
+            out["rrd"] = self.rrd
+        if mcap:
+            out["mcap"] = self.mcap
+        return out
 
     def eval_file(self, kind: str) -> Path:
         """What `evaluate` writes: kind "eval.json", "eval.md", "roc.png", ..."""

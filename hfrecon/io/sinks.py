@@ -130,4 +130,3 @@ class GridFileSink:
 
     def abort(self) -> None:
         """Nothing streamed, so nothing to drop."""
-

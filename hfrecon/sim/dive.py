@@ -24,8 +24,8 @@ from hfrecon.sim.trajectory import (
     side_pass_path,
 )
 from hfrecon.sim.truth import SeenTracker, sample_surface
-from hfrecon.truth import Truth
 from hfrecon.sim.writer import DiveWriter
+from hfrecon.truth import Truth
 from hfrecon.types import Mesh
 
 # what the package's copyright file says (no model there names an author of its own)
