@@ -9,6 +9,7 @@ part dark and its never-seen part light.
 
 from __future__ import annotations
 
+import io
 import sys
 from pathlib import Path
 
@@ -19,6 +20,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from hfrecon.geometry import TargetFrame
+from hfrecon.io.atomic import write_bytes
+from hfrecon.io.run_folder import RunPaths
+from hfrecon.truth import Truth
 
 TITLES = {
     "hilbert": "Hilbert map P_h",
@@ -39,12 +43,12 @@ def occupied(npz, name: str, target: TargetFrame) -> tuple[np.ndarray, np.ndarra
 
 def main(run_dir: str, truth_path: str, out: str) -> None:
     run = Path(run_dir)
-    npz = np.load(next(run.glob("*.fused.npz")))
-    truth = np.load(truth_path)
-    target = TargetFrame(truth["T_world_target"], truth["target_size"])
+    npz = np.load(RunPaths.find(run).npz)
+    truth = Truth.load(Path(truth_path))
+    target = TargetFrame(truth.T_world_target, truth.target_size)
     names = [n for n in ("hilbert", "prior", "mirror", "fused") if n in npz.files]
-    surface = target.to_target(truth["surface_points"])
-    seen = truth["seen"].astype(bool)
+    surface = target.to_target(truth.surface_points)
+    seen = truth.seen
     views = [("top view (x fwd, y port)", 0, 1), ("side view (x fwd, z up)", 0, 2)]
     fig, axes = plt.subplots(
         len(views), len(names) + 1, figsize=(4.2 * (len(names) + 1), 6.2), squeeze=False
@@ -77,7 +81,9 @@ def main(run_dir: str, truth_path: str, out: str) -> None:
         )
     fig.suptitle(f"{run.name}: cells at P > 0.5 inside the target box (target frame, m)")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    write_bytes(Path(out), buf.getvalue())
 
 
 if __name__ == "__main__":

@@ -227,3 +227,33 @@ def test_evaluate_reports_baselines_and_cell_metric_from_the_log(tmp_path, monke
         m = r["methods"][name]
         assert 0 <= m["cell"]["fscore"] <= 1 and m["cell"]["roc_auc"] == m["occupancy"]["roc_auc"]
     assert r["methods"]["fused"]["cell"]["fscore"] == pytest.approx(1.0)
+
+
+def test_evaluate_reports_progress_per_phase(tmp_path, monkeypatch):
+    from test_evaluation import _synth_run
+
+    d = _synth_run(tmp_path)
+    (d / "synth.mcap").write_bytes(b"")
+    frames = [Frame(i, np.eye(4), np.array([[CENTRE[0], 0.0, CENTRE[2]]])) for i in range(3)]
+    monkeypatch.setattr(E.runs, "log_frames", lambda log, cfg: iter(frames))
+    calls = []
+    E.evaluate_run(d, progress=lambda phase, done, total: calls.append((phase, done)))
+    assert [c for c in calls if c[0] == "log"] == [("log", 1), ("log", 2), ("log", 3)]
+    scored = [c for c in calls if c[0] == "score"]
+    assert scored[0] == ("score", 0) and scored[-1][1] == len(E.METHOD_ORDER) - 1  # no octomap
+
+
+def test_evaluate_table_fits_120_columns(tmp_path, capsys):
+    from test_evaluation import _synth_run
+
+    from hfrecon.cli import run
+
+    _synth_run(tmp_path / "all", "a_long_run_folder_name")
+    _synth_run(tmp_path / "all", "b")
+    assert run(["evaluate", str(tmp_path / "all"), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    table = out[: out.index("wrote")].splitlines()
+    assert max(len(line) for line in table) <= 120
+    assert "…" not in "\n".join(table) and "evaluation: a_long_run_folder_name" in out
+    rows = [line for line in table if line.strip().startswith("fused")]
+    assert len(rows) == 2 and all(len(r.split()) == 1 + len(E.TABLE_COLUMNS) for r in rows)

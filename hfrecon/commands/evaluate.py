@@ -11,9 +11,10 @@ import typer
 from hfrecon.commands._common import console
 
 TABLE_WIDTH = 120  # the table fits this, or the terminal if narrower
-# two-line terminal headers: no word over 6 letters, so 13 columns fit in 120
+# two-line terminal headers: no word over 6 letters, so 15 columns fit in 120
 SHORT_HEADERS = {
-    "ROC-AUC": "ROC\nAUC", "best F1": "best\nF1", "F-score": "F\nall", "F raw": "F\nraw", "F seen": "F\nseen",
+    "ROC-AUC": "ROC\nAUC", "best F1": "best\nF1", "F-score": "F\nall", "F raw": "F\nraw",
+    "F seen": "F\nseen",
     "F unseen": "F\nunseen", "recall seen": "recall\nseen", "recall unseen": "recall\nunseen",
     "precision seen": "prec.\nseen", "Chamfer seen m": "CD m\nseen",
     "Chamfer unseen m": "CD m\nunseen", "occluded FP": "occl.\nFP", "cell F": "cell\nF",
@@ -37,18 +38,21 @@ def _print_table(results: list[tuple[str, dict]], several: bool) -> None:
 
     from hfrecon import evaluation
 
-    table = Table(title="evaluation", title_justify="left", box=box.SIMPLE_HEAD, padding=0)
-    table.add_column("method", style="bold cyan", no_wrap=True)
-    for col, _ in evaluation.TABLE_COLUMNS:
-        table.add_column(SHORT_HEADERS.get(col, col), justify="right", no_wrap=True, min_width=6)
-    for name, report in results:
-        if several:  # the run's name on a line of its own keeps the table as narrow as one run's
-            table.add_row(f"[bold white]{name}[/]")
-        for row in evaluation.table_rows(report):
-            table.add_row(*row)
     # a terminal's own width, at most TABLE_WIDTH; a pipe or file gets TABLE_WIDTH
     width = min(console.width, TABLE_WIDTH) if console.is_terminal else TABLE_WIDTH
-    Console(width=width, file=console.file).print(table)
+    out = Console(width=width, file=console.file)
+    for name, report in results:
+        # one table per run, named in its title: the columns stay as narrow as one run's
+        title = f"evaluation: {name}" if several else "evaluation"
+        table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=0)
+        table.add_column("method", style="bold cyan", no_wrap=True)
+        for col, _ in evaluation.TABLE_COLUMNS:
+            table.add_column(
+                SHORT_HEADERS.get(col, col), justify="right", no_wrap=True, min_width=6
+            )
+        for row in evaluation.table_rows(report):
+            table.add_row(*row)
+        out.print(table)
 
 
 @contextlib.contextmanager

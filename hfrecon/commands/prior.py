@@ -205,13 +205,13 @@ def complete_cmd(
     pts = _read_cloud(cloud)
     T_world_target, truth_pts = None, None
     if truth is not None and truth.suffix == ".npz":
-        if not truth.is_file():
-            raise InputError(f"{truth}: no such truth file")
-        t = np.load(truth)
-        T_world_target = t["T_world_target"]
-        truth_pts = transform_points(invert(T_world_target), t["surface_points"])
+        from hfrecon.truth import Truth
+
+        t = Truth.load(truth)  # a missing or malformed file is a one-line InputError
+        T_world_target = t.T_world_target
+        truth_pts = transform_points(invert(T_world_target), t.surface_points)
         pts = transform_points(invert(T_world_target), pts)
-        length = length or float(t["target_size"][0])
+        length = length or float(t.target_size[0])
     elif truth is not None:
         truth_pts = _read_cloud(truth)
     if length is None:

@@ -44,23 +44,39 @@ class HitCounter:
     def __init__(self, spec: GridSpec, mirror: np.ndarray | None = None) -> None:
         self.spec = spec
         self.mirror = None if mirror is None else np.asarray(mirror, np.float64)
-        self.counts = np.zeros(spec.shape, np.int64)
-        self.mirrored = np.zeros(spec.shape, np.int64)
+        self._flat: list[np.ndarray] = []  # flat cell index of every hit, frame by frame
+        self._flat_mirrored: list[np.ndarray] = []
 
-    def _add(self, out: np.ndarray, points: np.ndarray) -> None:
+    def _cells(self, points: np.ndarray) -> np.ndarray:
         idx = np.floor((points - self.spec.lower) / self.spec.resolution).astype(np.int64)
         ok = np.all((idx >= 0) & (idx < np.asarray(self.spec.shape)), axis=1)
-        flat = np.ravel_multi_index(tuple(idx[ok].T), self.spec.shape)
-        out += np.bincount(flat, minlength=out.size).reshape(out.shape)
+        return np.ravel_multi_index(tuple(idx[ok].T), self.spec.shape)
 
     def add(self, points_world: np.ndarray) -> None:
         """Count these (N, 3) world hits (and their mirror images)."""
         pts = np.asarray(points_world, np.float64).reshape(-1, 3)
         if len(pts) == 0:
             return
-        self._add(self.counts, pts)
+        self._flat.append(self._cells(pts))
         if self.mirror is not None:
-            self._add(self.mirrored, pts @ self.mirror[:3, :3].T + self.mirror[:3, 3])
+            self._flat_mirrored.append(
+                self._cells(pts @ self.mirror[:3, :3].T + self.mirror[:3, 3])
+            )
+
+    def _count(self, parts: list[np.ndarray]) -> np.ndarray:
+        size = int(np.prod(self.spec.shape))
+        flat = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        return np.bincount(flat, minlength=size).reshape(self.spec.shape)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(nx, ny, nz) int64 hits per cell."""
+        return self._count(self._flat)
+
+    @property
+    def mirrored(self) -> np.ndarray:
+        """(nx, ny, nz) int64 mirrored hits per cell."""
+        return self._count(self._flat_mirrored)
 
     def watch(self, frames: Iterable[Frame]) -> Iterator[Frame]:
         """Pass the frames through, counting each one's hits (one read of the log, two uses)."""
@@ -70,9 +86,10 @@ class HitCounter:
 
     def grids(self) -> dict[str, np.ndarray]:
         """{"hit_counts": P of the hits, "hits_mirror": P of hits + mirrored hits}."""
-        out = {"hit_counts": hit_probability(self.counts)}
+        counts = self.counts
+        out = {"hit_counts": hit_probability(counts)}
         if self.mirror is not None:
-            out["hits_mirror"] = hit_probability(self.counts + self.mirrored)
+            out["hits_mirror"] = hit_probability(counts + self.mirrored)
         return out
 
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from hfrecon.evaluation.metrics import TruthIndex
+from hfrecon.evaluation.metrics import TruthIndex, near_box
 from hfrecon.types import GridSpec
 
 CELL_TAU_CELLS = 2.0
@@ -44,7 +44,9 @@ class CellIndex:
 
     cells: np.ndarray  # (C,) flat indices of the scored (target mask, not seabed) cells
     near_target: np.ndarray  # (C,) bool: centre within tau of the true mesh
-    near: list[np.ndarray]  # per true sample: positions into `cells` within tau
+    owner: np.ndarray  # (K,) true sample of each (sample, cell) pair within tau
+    pos: np.ndarray  # (K,) position into `cells` of each pair's cell
+    n_samples: int
     tau: float
 
     @classmethod
@@ -55,22 +57,29 @@ class CellIndex:
         tau = cell_tau(spec.resolution, target_length(index))
         flat = np.flatnonzero(np.asarray(mask, bool).ravel())
         centres = spec.centres()[flat]
-        d = index.target_dist(centres)
-        keep = ~index.on_seabed(centres, d, tau)
+        d = np.full(len(centres), np.inf)  # only cells in the target's bounds + tau can be near
+        box = near_box(centres, index.truth.target.vertices, tau)
+        d[box] = index.target_dist(centres[box])
+        keep = np.ones(len(centres), bool)
+        slab = near_box(centres, index.truth.seabed.vertices, tau)
+        keep[slab] = ~index.on_seabed(centres[slab], d[slab], tau)
         flat, centres, d = flat[keep], centres[keep], d[keep]
+        m = len(index.truth.surface_points)
+        owner = pos = np.zeros(0, np.int64)
         if len(centres):
             near = cKDTree(centres).query_ball_point(index.truth.surface_points, r=tau)
-            near = [np.asarray(n, np.int64) for n in near]
-        else:
-            near = [np.zeros(0, np.int64) for _ in range(len(index.truth.surface_points))]
-        return cls(flat, d <= tau, near, tau)
+            lens = np.fromiter((len(n) for n in near), np.int64, m)
+            owner = np.repeat(np.arange(m), lens)
+            pos = np.fromiter((i for n in near for i in n), np.int64, int(lens.sum()))
+        return cls(flat, d <= tau, owner, pos, m, tau)
 
 
 def cell_scores(grid: np.ndarray, ci: CellIndex) -> dict[str, Any]:
     """Best-threshold cell F-score of one grid (with its precision, recall and threshold)."""
     p = np.asarray(grid, np.float64).ravel()[ci.cells]
     # the highest P within tau of each true sample: recalled at threshold t iff above t
-    best_near = np.array([p[n].max() if len(n) else -np.inf for n in ci.near])
+    best_near = np.full(ci.n_samples, -np.inf)
+    np.maximum.at(best_near, ci.owner, p[ci.pos])
     rows = []
     for t in THRESHOLDS:
         pred = p > t

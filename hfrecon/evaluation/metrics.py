@@ -53,14 +53,14 @@ def surface_band(
     """(occupied, ignored) cell masks over the grid: true target band, and seabed-only band."""
     band = band_cells * spec.resolution
     centres = spec.centres()
-    occ = mask.ravel() & _near_box(centres, truth.target.vertices, band)
+    occ = mask.ravel() & near_box(centres, truth.target.vertices, band)
     occ[occ] = MeshDistance(truth.target)(centres[occ]) <= band
-    ign = mask.ravel() & ~occ & _near_box(centres, truth.seabed.vertices, band)
+    ign = mask.ravel() & ~occ & near_box(centres, truth.seabed.vertices, band)
     ign[ign] = MeshDistance(truth.seabed)(centres[ign]) <= band
     return occ.reshape(mask.shape), ign.reshape(mask.shape)
 
 
-def _near_box(points: np.ndarray, vertices: np.ndarray, pad: float) -> np.ndarray:
+def near_box(points: np.ndarray, vertices: np.ndarray, pad: float) -> np.ndarray:
     """Points inside the vertices' bounding box grown by `pad` (a cheap distance pre-filter)."""
     if len(vertices) == 0:
         return np.zeros(len(points), bool)

@@ -96,7 +96,7 @@ def write_outputs(ev: Evaluation, out_dir: Path | None = None, plots: bool = Tru
     write_json(paths[0], ev.report)
     write_text(paths[1], report_markdown(ev.report))
     if plots:
-        from hfrecon.evaluation import plots as _plots
+        import hfrecon.evaluation.plots as _plots
 
         paths += _plots.write_plots(ev, where)
     return paths

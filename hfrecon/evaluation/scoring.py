@@ -10,8 +10,9 @@ from typing import Any
 
 import numpy as np
 
+import hfrecon.evaluation.baselines as baselines
+import hfrecon.evaluation.runs as runs
 from hfrecon.errors import InputError
-from hfrecon.evaluation import baselines, runs
 from hfrecon.evaluation.cells import CellIndex, cell_scores
 from hfrecon.evaluation.metrics import (
     BAND_CELLS,
@@ -20,8 +21,8 @@ from hfrecon.evaluation.metrics import (
     UNKNOWN_EPS,
     TruthIndex,
     extract_surface,
-    raw_surface,
     occupancy_scores,
+    raw_surface,
     surface_band,
     surface_metrics,
 )

@@ -82,17 +82,9 @@ class Normalisation:
 
 def sample_surface(mesh: Mesh, n: int, rng: np.random.Generator) -> np.ndarray:
     """n points (n, 3) uniformly on the mesh surface (triangles chosen by area)."""
-    tri = mesh.vertices[mesh.faces]  # (F, 3, 3)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    total = area.sum()
-    if not np.isfinite(total) or total <= 0:
-        raise InputError("mesh has no surface area to sample")
-    face = rng.choice(len(tri), size=n, p=area / total)
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1  # fold the unit square onto the triangle
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[face]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    from hfrecon.meshes import sample_surface as _sample
+
+    return _sample(mesh, n, rng)[0]
 
 
 def flightgear_split(json_path: str | Path, root: str | Path) -> dict[str, list[Path]]:
