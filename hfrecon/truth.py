@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,7 @@ class Truth:
             seen = np.asarray(data["seen"], bool).reshape(-1)
             T = np.asarray(data.get("T_world_target", np.eye(4)), np.float64).reshape(4, 4)
             size = np.asarray(data.get("target_size", np.zeros(3)), np.float64).reshape(3)
-            extra = {k: np.asarray(data[k], dt) for k, dt in OPTIONAL if k in data}
+            extra: dict[str, Any] = {k: np.asarray(data[k], dt) for k, dt in OPTIONAL if k in data}
         except (ValueError, TypeError) as e:
             raise InputError(f"{path}: malformed truth file ({e})") from None
         if len(seen) != len(pts) or len(pts) == 0:

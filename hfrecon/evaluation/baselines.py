@@ -50,7 +50,7 @@ class HitCounter:
     def _cells(self, points: np.ndarray) -> np.ndarray:
         idx = np.floor((points - self.spec.lower) / self.spec.resolution).astype(np.int64)
         ok = np.all((idx >= 0) & (idx < np.asarray(self.spec.shape)), axis=1)
-        return np.ravel_multi_index(tuple(idx[ok].T), self.spec.shape)
+        return np.asarray(np.ravel_multi_index(tuple(idx[ok].T), self.spec.shape), np.int64)
 
     def add(self, points_world: np.ndarray) -> None:
         """Count these (N, 3) world hits (and their mirror images)."""

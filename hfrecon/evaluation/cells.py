@@ -52,7 +52,7 @@ class CellIndex:
     @classmethod
     def build(cls, index: TruthIndex, spec: GridSpec, mask: np.ndarray) -> CellIndex:
         """Distances from the target mask's cell centres to the truth."""
-        from scipy.spatial import cKDTree
+        from scipy.spatial import KDTree
 
         tau = cell_tau(spec.resolution, target_length(index))
         flat = np.flatnonzero(np.asarray(mask, bool).ravel())
@@ -67,7 +67,7 @@ class CellIndex:
         m = len(index.truth.surface_points)
         owner = pos = np.zeros(0, np.int64)
         if len(centres):
-            near = cKDTree(centres).query_ball_point(index.truth.surface_points, r=tau)
+            near = KDTree(centres).query_ball_point(index.truth.surface_points, r=tau)
             lens = np.fromiter((len(n) for n in near), np.int64, m)
             owner = np.repeat(np.arange(m), lens)
             pos = np.fromiter((i for n in near for i in n), np.int64, int(lens.sum()))

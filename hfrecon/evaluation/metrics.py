@@ -161,16 +161,16 @@ class TruthIndex:
     truth: Truth
     target_dist: MeshDistance
     seabed_dist: MeshDistance
-    tree: Any  # scipy cKDTree over truth.surface_points
+    tree: Any  # scipy KDTree over truth.surface_points
 
     @classmethod
     def build(cls, truth: Truth) -> TruthIndex:
         """Distance structures over the true target, seabed and surface samples."""
-        from scipy.spatial import cKDTree
+        from scipy.spatial import KDTree
 
         return cls(
             truth, MeshDistance(truth.target), MeshDistance(truth.seabed),
-            cKDTree(truth.surface_points),
+            KDTree(truth.surface_points),
         )  # fmt: skip
 
     def on_seabed(self, points: np.ndarray, d_target: np.ndarray, tau: float) -> np.ndarray:

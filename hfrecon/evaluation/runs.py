@@ -64,7 +64,8 @@ def load_run(run_dir: Path) -> RunGrids:
         if key not in data:
             raise InputError(f"{paths.npz}: missing key {key!r}")
     try:
-        shape = tuple(int(s) for s in np.asarray(data["shape"]).reshape(3))
+        nx, ny, nz = (int(s) for s in np.asarray(data["shape"]).reshape(3))
+        shape = (nx, ny, nz)
         spec = GridSpec(
             np.asarray(data["origin"], float).reshape(3), float(data["resolution"]), shape
         )

@@ -177,8 +177,11 @@ def evaluate_run(
     observed = None
     if log is not None and log.exists():
 
-        def report(phase):
-            return None if progress is None else (lambda i: progress(phase, i, total))
+        def report(phase: str) -> baselines.Progress | None:
+            if progress is None:
+                return None
+            call = progress
+            return lambda i: call(phase, i, total)
 
         counter = None
         frames = baselines.cropped(
