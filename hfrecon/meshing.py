@@ -16,9 +16,6 @@ from hfrecon.types import GridSpec, Mesh
 
 # values equal to the level count as outside, so a level of 0.5 leaves unknown (0.5) cells free
 LEVEL_EPS = 1e-6
-# the target's mesh keeps the components holding at least this share of the largest one's
-# faces: the target is one or a few large pieces, seabed scraps in the margin are small
-TARGET_COMPONENT_SHARE = 0.01
 
 
 def empty_mesh() -> Mesh:
@@ -56,11 +53,10 @@ class Mesher:
 
     def target(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray) -> Mesh:
         """The target's mesh: the surface between cells of the target `mask` (so every vertex
-        lies in the target box + margin), cleaned, its largest components only."""
-        mesh = self(grid, spec, mask)
-        if len(mesh.faces) == 0:
-            return mesh
-        return largest_components(mesh, TARGET_COMPONENT_SHARE)
+        lies in the target box + margin), cleaned (components under `min_component_faces`
+        dropped). No rule relative to the largest component: on the sample logs the small
+        components are true target parts (struts, wing tips) and the big ones seabed patches."""
+        return self(grid, spec, mask)
 
 
 def marching_cubes(
@@ -98,12 +94,6 @@ def marching_cubes(
     verts = verts.astype(np.float64) - spec.resolution + np.asarray(spec.origin, np.float64)
     # scikit-image winds triangles towards rising values; flip so normals face free space
     return Mesh(verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64))
-
-
-def largest_components(mesh: Mesh, share: float) -> Mesh:
-    """Keep the edge-connected components with at least `share` of the largest one's faces."""
-    sizes = _component_sizes(len(mesh.vertices), mesh.faces)
-    return _compact(mesh.vertices, mesh.faces[sizes >= share * sizes.max()])
 
 
 def vertex_normals(mesh: Mesh) -> np.ndarray:

@@ -137,7 +137,7 @@ def _sink_result(res=0.1):
     seabed = np.abs(c[:, 2] + 0.9) < 0.15  # a slab through the whole scene
     speck = np.all(np.abs(c - [0.0, 0.0, 0.7]) < 0.5 * res, axis=1)  # one cell: a tiny piece
     fused = np.where(inside | seabed | speck, 0.9, 0.1).astype(np.float32).reshape(spec.shape)
-    mesher = Mesher(level=0.6, min_component_faces=0)
+    mesher = Mesher(level=0.6, min_component_faces=20)
     frame = Frame(0, np.eye(4), np.zeros((0, 3)))
     final = FrameResult(0, frame, np.zeros((0, 3)), grids={"fused": fused}, grid=spec,
                         mesh=mesher(fused, spec))  # fmt: skip
@@ -155,7 +155,7 @@ def test_fused_ply_is_the_target_with_normals_and_the_scene_is_apart(tmp_path):
     assert np.all(ws.target.inside(np.asarray(tm.vertices), ws.margin + 1e-6))
     n = np.asarray(tm.vertex_normals)
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-4)
-    assert np.asarray(tm.vertices)[:, 2].max() < 0.5  # the speck (1 % share) is dropped
+    assert np.asarray(tm.vertices)[:, 2].max() < 0.5  # the speck (8 faces) is dropped
     scene = trimesh.load(tmp_path / "d.scene.ply", process=False)
     assert len(scene.faces) > 0
     assert scene.vertices[:, 2].min() < -1.0  # the seabed beyond the box is in the scene

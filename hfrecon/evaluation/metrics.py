@@ -97,7 +97,7 @@ def extract_surface(
     grid: np.ndarray, spec: GridSpec, mask: np.ndarray, level: float = LEVEL, mesher=None
 ) -> Mesh:
     """The target's mesh of `grid` as `process` writes it (`Mesher.target`: marching cubes just
-    above `level` between cells of `mask`, cleaned, largest components), world coordinates.
+    above `level` between cells of `mask`, small components dropped), world coordinates.
     `mesher` None: a Mesher with the config tree's defaults at `level`."""
     from dataclasses import replace
 

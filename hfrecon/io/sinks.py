@@ -71,7 +71,7 @@ class CompositeSink:
 
 class GridFileSink:
     """Writes the final grids as `<stem>.fused.npz`, the target's mesh as `<stem>.fused.ply`
-    (inside the target box + margin, largest components, vertex normals) and the scene around
+    (inside the target box + margin, small components dropped, vertex normals), the scene around
     it as `<stem>.scene.ply` (the final mesh less the target's faces)."""
 
     def __init__(
