@@ -61,10 +61,8 @@ def first_run(log, tmp_path_factory):
 def test_run_folder_holds_every_output(first_run):
     names = sorted(p.name for p in first_run.folder.iterdir())
     stem = first_run.stem
-    want = [
-        f"{stem}{s}"
-        for s in (".config.toml", ".fused.npz", ".fused.ply", ".mcap", ".rrd", ".summary.json")
-    ]
+    suffixes = (".config.toml", ".fused.npz", ".fused.ply", ".mcap", ".rrd", ".scene.ply")
+    want = [f"{stem}{s}" for s in (*suffixes, ".summary.json")]
     assert names == sorted(want)
 
 
@@ -98,6 +96,19 @@ def test_mesh_is_non_empty_and_inside_the_workspace(first_run):
     lo = z["origin"] - 0.5 * z["resolution"]
     hi = z["origin"] + (z["shape"] - 0.5) * z["resolution"]
     assert np.all(mesh.vertices >= lo - 1e-6) and np.all(mesh.vertices <= hi + 1e-6)
+
+
+def test_fused_ply_is_the_target_with_normals(first_run):
+    from hfrecon.geometry import TargetFrame
+
+    z = np.load(first_run.npz)
+    cfg = json.loads(first_run.summary.read_text())["config"]
+    target = TargetFrame(z["T_world_target"], z["target_size"])
+    mesh = trimesh.load(first_run.ply, process=False)
+    assert b"property float nx" in first_run.ply.read_bytes()[:400]
+    assert len(mesh.faces) > 0
+    assert np.all(target.inside(np.asarray(mesh.vertices), cfg["workspace"]["margin"] + 1e-6))
+    assert first_run.scene_ply.read_bytes().startswith(b"ply\n")
 
 
 def test_rrd_has_the_entities_and_one_frame_per_processed_frame(first_run):
@@ -222,4 +233,4 @@ def test_max_frames_and_every_flags(log, tmp_path):
     assert s["counts"]["frames"] == 7 and s["config"]["max_frames"] == 7
     assert s["counts"]["output_frames"] == 4  # frames 0, 3, 6 and the final result
     assert s["input"]["duration_s"] == pytest.approx(6 * 0.2, abs=1e-6)  # 5 Hz: 7 frames' span
-    assert sorted(s["outputs"]) == ["config", "npz", "ply"]
+    assert sorted(s["outputs"]) == ["config", "npz", "ply", "scene_ply"]
