@@ -214,12 +214,7 @@ def _source_warnings(source: CountedSource, report: RunReport, name: str) -> lis
 
 
 def _outputs(cfg, paths) -> dict[str, Path]:
-    out = {"npz": paths.npz, "ply": paths.ply, "config": paths.config}
-    if cfg.output.rerun:
-        out["rrd"] = paths.rrd
-    if cfg.output.mcap:
-        out["mcap"] = paths.mcap
-    return out
+    return paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
 
 
 def _sinks(cfg, paths, pipe, *, world_frame: str):
@@ -251,7 +246,9 @@ def _sinks(cfg, paths, pipe, *, world_frame: str):
         for sink in sinks.values():
             sink.abort()
         raise
-    sinks["files"] = GridFileSink(paths.npz, paths.ply, pipe.workspace)
+    sinks["files"] = GridFileSink(
+        paths.npz, paths.ply, pipe.workspace, mesher=pipe.mesher, scene_ply_path=paths.scene_ply
+    )
     return CompositeSink(sinks)
 
 
