@@ -129,7 +129,7 @@ def test_evaluate_scores_the_mesh_process_writes():
 
 def _sink_result(res=0.1):
     target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (2.0, 1.0, 1.0))
-    ws = Workspace(target, res, 0.3, 2.0)
+    ws = Workspace(target=target, resolution=res, margin=0.3, scene_padding=2.0)
     ws.observe(np.array([[-3.0, -3.0, -1.5], [3.0, 3.0, 1.5]]))
     spec = ws.spec()
     c = spec.centres()

@@ -44,7 +44,7 @@ def test_reconstruct_returns_the_run(tmp_path):
     out = tmp_path / "run"
     r = hfrecon.reconstruct(TINY, _cfg("max_frames=4"), out)
     assert isinstance(r, hfrecon.RunSummary) and r.folder == out and r.stem == "tiny"
-    assert set(r.outputs) == {"npz", "ply", "config", "summary"}
+    assert set(r.outputs) == {"npz", "ply", "scene_ply", "config", "summary"}
     assert all(p.is_file() and p.parent == out for p in r.outputs.values())
     assert r.summary == json.loads(r.outputs["summary"].read_text())
     assert r.summary["counts"]["frames"] == 4 and r.summary["target"] == {"file": None}
