@@ -1,11 +1,14 @@
 """The `hfrecon` command line. Thin: it parses, builds, runs and prints; the work lives in the
 library. Each command lives in `hfrecon/commands/<name>.py` and imports heavy modules lazily, so
-`hfrecon --help` is instant. Library errors (HfreconError) become one line on stderr and exit 1."""
+`hfrecon --help` is instant. Library errors (HfreconError) become one line on stderr and exit 1;
+usage mistakes get typer's usage + error message and exit 2."""
 
 from __future__ import annotations
 
 import importlib
 import sys
+from types import MethodType
+from typing import Any
 
 import typer
 
@@ -17,7 +20,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
-    rich_markup_mode="markdown",
+    rich_markup_mode="rich",
 )
 
 COMMAND_MODULES = ("info", "config_cmd", "simulate", "process", "evaluate", "prior")
@@ -37,12 +40,68 @@ def _root(
         raise typer.Exit()
 
 
+def _usage_pieces(command: Any, ctx: Any) -> list[str]:
+    """The usage line with arguments as LOG / [LOG] / LOG... (typer 0.29 writes {log})."""
+    pieces = [command.options_metavar] if command.options_metavar else []
+    for param in command.get_params(ctx):
+        if param.param_type_name != "argument":
+            pieces += param.get_usage_pieces(ctx)
+            continue
+        name = param.metavar or param.name.upper()
+        name = name if param.required else f"[{name}]"
+        pieces.append(name + ("..." if param.nargs != 1 else ""))
+    return pieces
+
+
+def _tidy_help(command: Any) -> Any:
+    """Help the same way on every typer the range allows: a flag shows no `<bool>` type, an
+    argument reads LOG in the usage line."""
+    plain_get_params = command.get_params
+
+    def get_params(ctx: Any) -> list:
+        params = plain_get_params(ctx)
+        for param in params:
+            if getattr(param, "is_flag", False) and param.metavar is None:
+                param.metavar = ""
+        return params
+
+    command.get_params = get_params
+    if hasattr(command, "commands"):
+        for sub in command.commands.values():
+            _tidy_help(sub)
+    else:
+        command.collect_usage_pieces = MethodType(_usage_pieces, command)
+    return command
+
+
+def _usage_error_class() -> type[Exception]:
+    """The ClickException that this typer raises: typer >= 0.24 bundles its own click, older ones
+    use the `click` distribution, so the class is found through typer rather than imported."""
+    return sys.modules[typer.BadParameter.__module__].ClickException
+
+
+def _show_usage_error(e: Exception) -> None:
+    """typer's own rendering (a rich panel) where it has one, else click's plain one."""
+    try:
+        from typer.rich_utils import rich_format_error
+
+        rich_format_error(e)  # type: ignore[arg-type]
+    except ImportError:
+        e.show()  # type: ignore[attr-defined]
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI on `argv` and return the exit code (what the console script and tests call)."""
     from hfrecon.commands._common import err_console
 
+    args = sys.argv[1:] if argv is None else list(argv)
+    command = _tidy_help(typer.main.get_command(app))
+    if not args:  # the help, but as a usage mistake (click < 8.2 would exit 0 here)
+        command.main(args=["--help"], prog_name="hfrecon", standalone_mode=False)
+        return 2
+    usage_error = _usage_error_class()
     try:
-        code = app(args=argv, prog_name="hfrecon", standalone_mode=False)
+        code = command.main(args=args, prog_name="hfrecon", standalone_mode=False)
         if isinstance(code, int) and code:  # typer returns Exit codes here (Ctrl-C -> 130)
             if code == 130:
                 err_console.print("[bold red]interrupted[/]")
@@ -58,13 +117,9 @@ def run(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         err_console.print("[bold red]interrupted[/]")
         return 130
-    except Exception as e:  # click usage errors and the like
-        import click
-
-        if isinstance(e, click.ClickException):
-            e.show()
-            return e.exit_code
-        raise
+    except usage_error as e:
+        _show_usage_error(e)
+        return int(getattr(e, "exit_code", 2))
     return 0
 
 

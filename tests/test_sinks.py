@@ -7,9 +7,10 @@ from pipeline_fakes import FakeHilbert, FakePrior, side_pass
 
 from hfrecon.config import load_config
 from hfrecon.io import atomic
-from hfrecon.io.display import colours
-from hfrecon.io.sinks import CompositeSink, GridFileSink
+from hfrecon.io.display import CellPicker, colours
+from hfrecon.io.sinks import CompositeSink, GridFileSink, NullSink, Sink
 from hfrecon.pipeline import ReconPipeline
+from hfrecon.workspace import VoxelCloud
 
 CFG = [
     "target.size=[2.0, 2.0, 2.0]",
@@ -28,15 +29,25 @@ def _results():
     return pipe, [pipe.step(f) for f in side_pass(N)]
 
 
-def _rrd_entities_and_frames(path):
+def _rrd_rows(path):
+    """entity path -> the `frame` values of its rows (None for static rows)."""
     from rerun.chunk import RrdReader
 
-    ents, frames = set(), set()
+    rows = {}
     for chunk in RrdReader(path).store().stream().to_chunks():
-        ents.add(chunk.entity_path)
+        got = rows.setdefault(chunk.entity_path, [])
+        n = chunk.to_record_batch().num_rows
         if "frame" in chunk.timeline_names:
-            frames.update(chunk.to_record_batch().column("frame").to_pylist())
-    return ents, frames
+            got += chunk.to_record_batch().column("frame").to_pylist()
+        else:
+            got += [None] * n
+    return rows
+
+
+def _rrd_entities_and_frames(path):
+    rows = _rrd_rows(path)
+    frames = {f for got in rows.values() for f in got if f is not None}
+    return set(rows), frames
 
 
 def test_rerun_sink_writes_the_entity_tree(tmp_path):
@@ -56,7 +67,7 @@ def test_rerun_sink_writes_the_entity_tree(tmp_path):
         "/world/target",
         "/world/sonar",
         "/world/measurements/frame",
-        "/world/measurements/accumulated",
+        "/world/measurements/accumulated/0",
         "/world/occupancy/hilbert",
         "/world/occupancy/prior",
         "/world/occupancy/fused",
@@ -74,6 +85,42 @@ def test_rerun_sink_writes_the_entity_tree(tmp_path):
     lines = str(RrdReader(path).store(store=blueprint[0]).summary()).splitlines()
     views = [ln.split()[0] for ln in lines if ln.startswith("/view/") and "ViewContents" not in ln]
     assert len(views) == 2  # the 3D view and the timings time series
+
+
+def test_rerun_sink_logs_each_output_frame_once(tmp_path):
+    from hfrecon.io.rerun_sink import RerunSink
+
+    pipe, results = _results()
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(path, pipe.target, resolution=0.2, display_threshold=0.5)
+    for r in results:
+        sink.write(r)
+    sink.finish(pipe.finish())
+    rows = _rrd_rows(path)
+    output_frames = [r.index for r in results if r.grids is not None]
+    assert output_frames == [0, 2, 4]
+    # the final result replaces the last output frame's outputs instead of a second row at 4
+    assert [f for f in rows["/world/occupancy/fused"] if f is not None] == output_frames
+    assert [f for f in rows["/world/mesh/fused"] if f is not None] == [N - 1]  # final only
+    hidden = [f for f in rows["/world/occupancy/hilbert"] if f is not None]
+    assert hidden == [N - 1]
+    assert sorted(f for f in rows["/world/sonar"] if f is not None) == list(range(N))
+    assert sorted(f for f in rows["/world/measurements/frame"] if f is not None) == list(range(N))
+    # static parts once: the target box, the colours and radii of the point layers
+    assert rows["/world/target"] == [None]
+    assert None in rows["/world/measurements/frame"]
+    # the accumulated cloud is stored once: its chunks hold every point exactly once
+    from rerun.chunk import RrdReader
+
+    acc = []
+    for chunk in RrdReader(path).store().stream().to_chunks():
+        if chunk.entity_path.startswith("/world/measurements/accumulated/"):
+            col = chunk.to_record_batch().column("Points3D:positions")
+            acc += [p for row in col.to_pylist() for p in row]
+    want = VoxelCloud(0.2)
+    for r in results:
+        want.add(r.points_world)
+    np.testing.assert_array_equal(np.asarray(acc), want.points().astype(np.float32))
 
 
 def test_rerun_sink_abort_removes_the_partial(tmp_path):
@@ -126,8 +173,15 @@ def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
     assert [f.name for f in cloud.fields] == ["x", "y", "z", "probability"]
     data = np.frombuffer(cloud.data, "<f4").reshape(-1, 4)
     assert np.all(data[:, 3] > 0.5) and np.all(data[:, 3] <= 1.0)
-    assert len(topics["/hfrecon/occupancy/fused"]) == len(range(0, N, 2)) + 1
-    assert len(topics["/hfrecon/mesh"]) == 1  # the final mesh only
+    # one message per output frame (0, 2, 4): the final result replaces frame 4's
+    stamps = [
+        m.timestamp.seconds * 10**9 + m.timestamp.nanos
+        for _, m in topics["/hfrecon/occupancy/fused"]
+    ]
+    assert stamps == [results[i].frame.stamp_ns for i in (0, 2, 4)]
+    assert len(topics["/hfrecon/mesh"]) == 3  # the mesh on every output frame
+    picked, _ = CellPicker(0.5)(final.grids["fused"], final.grid)
+    np.testing.assert_array_equal(data[:, :3], picked)  # the last message is the final result
     tri = topics["/hfrecon/mesh"][-1][1].entities[0].triangles[0]
     assert len(tri.indices) == 3 * len(final.mesh.faces)
     assert len(tri.points) == len(final.mesh.vertices)
@@ -166,10 +220,40 @@ def test_interrupt_removes_registered_partials(tmp_path):
     atomic.write_text(kept, "complete")
     stream = atomic.begin_partial(tmp_path / "x.rrd")
     stream.write_bytes(b"half")
+    before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(atomic.Terminated), atomic.interrupts_remove_partials():
         os.kill(os.getpid(), signal.SIGTERM)
     assert os.listdir(tmp_path) == ["done.txt"]
-    assert signal.getsignal(signal.SIGTERM) is not None
+    assert signal.getsignal(signal.SIGTERM) == before  # the handler is put back
+
+
+class _Recorder:
+    def __init__(self, name, calls):
+        self.name, self.calls = name, calls
+
+    def write(self, result):
+        self.calls.append((self.name, "write", result.index))
+
+    def finish(self, final):
+        self.calls.append((self.name, "finish", final.index))
+
+    def abort(self):
+        self.calls.append((self.name, "abort", None))
+
+
+def test_composite_sink_calls_every_sink_in_order_and_times_them():
+    pipe, results = _results()
+    calls = []
+    sink = CompositeSink({"a": _Recorder("a", calls), "b": _Recorder("b", calls)})
+    assert isinstance(sink, Sink) and isinstance(NullSink(), Sink)
+    sink.write(results[0])
+    sink.finish(results[1])
+    sink.abort()
+    assert calls == [
+        ("a", "write", 0), ("b", "write", 0), ("a", "finish", 1), ("b", "finish", 1),
+        ("a", "abort", None), ("b", "abort", None),
+    ]  # fmt: skip
+    assert set(sink.timings_s) == {"a", "b"} and all(t > 0 for t in sink.timings_s.values())
 
 
 def test_colours_ramp_ends():

@@ -15,11 +15,15 @@ PipelineOpt = typer.Option(
     None,
     "--pipeline",
     "-p",
-    help="Pipeline TOML file(s) applied over the defaults, in order (repeatable).",
-    exists=False,
+    metavar="FILE",
+    help="Pipeline TOML file applied over the defaults (repeatable: applied in order).",
 )
 SetOpt = typer.Option(
-    None, "--set", "-s", help="Override one value: section.key=value (repeatable)."
+    None,
+    "--set",
+    "-s",
+    metavar="KEY=VALUE",
+    help="Override one value, e.g. hilbert.neighbours=8 (repeatable).",
 )
 
 

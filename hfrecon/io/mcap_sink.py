@@ -5,8 +5,11 @@
 - `/hfrecon/occupancy/{hilbert,prior,mirror,fused}` PointCloud with x, y, z, probability (cells
   above the threshold), one topic per expert grid the run has;
 - `/hfrecon/completion` PointCloud: the prior's completed shape;
-- `/hfrecon/mesh` SceneUpdate: the final fused mesh as a TriangleListPrimitive;
-- `/hfrecon/target` SceneUpdate: the a-priori target box."""
+- `/hfrecon/mesh` SceneUpdate: the fused mesh as a TriangleListPrimitive, on every output frame;
+- `/hfrecon/target` SceneUpdate: the a-priori target box.
+
+The outputs of an output frame are held back until the next output frame: the final result
+replaces those of the last frame instead of being logged a second time at the same stamp."""
 
 from __future__ import annotations
 
@@ -125,6 +128,7 @@ class McapSink:
         self.grids: dict[str, PointCloudChannel] = {}  # one per expert grid, made on first use
         self.scenes = {k: SceneUpdateChannel(TOPICS[k], context=ctx) for k in ("mesh", "target")}
         self._target_logged = False
+        self._pending: FrameResult | None = None
 
     def write(self, result: FrameResult) -> None:
         """Log the pose and this frame's points; grids, completion and mesh on output frames."""
@@ -144,7 +148,9 @@ class McapSink:
             point_cloud(ns, self.world, result.points_world), log_time=ns
         )
         if result.grids is not None:
-            self._log_outputs(result, ns)
+            if self._pending is not None:
+                self._log_outputs(self._pending)
+            self._pending = result
 
     def _log_target(self, ns: int) -> None:
         cube = CubePrimitive(
@@ -160,26 +166,32 @@ class McapSink:
         self.scenes["target"].log(SceneUpdate(entities=[entity]), log_time=ns)
         self._target_logged = True
 
-    def _log_outputs(self, result: FrameResult, ns: int) -> None:
-        for name, grid in result.grids.items():
-            if name not in self.grids:
-                self.grids[name] = PointCloudChannel(OCCUPANCY_TOPIC.format(name), context=self.ctx)
-            centres, p = self.pick(grid, result.grid)
-            self.grids[name].log(
-                point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
-            )
+    def _log_outputs(self, result: FrameResult) -> None:
+        ns = int(result.frame.stamp_ns)
+        if result.grids is not None and result.grid is not None:
+            for name, grid in result.grids.items():
+                if name not in self.grids:
+                    topic = OCCUPANCY_TOPIC.format(name)
+                    self.grids[name] = PointCloudChannel(topic, context=self.ctx)
+                centres, p = self.pick(grid, result.grid)
+                self.grids[name].log(
+                    point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
+                )
         if result.completion_world is not None:
             self.clouds["completion"].log(
                 point_cloud(ns, self.world, result.completion_world), log_time=ns
             )
+        if result.mesh is not None:
+            entity = mesh_entity(ns, self.world, result.mesh)
+            self.scenes["mesh"].log(SceneUpdate(entities=[entity]), log_time=ns)
 
     def finish(self, final: FrameResult) -> None:
-        """Log the final outputs and the mesh at the last stamp, close the file, rename it."""
-        ns = int(final.frame.stamp_ns)
-        self._log_outputs(final, ns)
-        if final.mesh is not None:  # once: a survey mesh is ~10 MB of SceneUpdate per copy
-            entity = mesh_entity(ns, self.world, final.mesh)
-            self.scenes["mesh"].log(SceneUpdate(entities=[entity]), log_time=ns)
+        """Log the final outputs at the last stamp (in place of a held-back output frame of the
+        same index), close the file, rename it."""
+        if self._pending is not None and self._pending.index != final.index:
+            self._log_outputs(self._pending)
+        self._pending = None
+        self._log_outputs(final)
         self.writer.close()
         commit_partial(self.path)
 

@@ -4,6 +4,8 @@ and `abort` (on an interrupt or error) removes what it had started."""
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -43,25 +45,24 @@ class NullSink:
 class CompositeSink:
     """Several sinks as one; `timings_s` holds the seconds each sink spent, by name."""
 
-    def __init__(self, sinks: dict[str, Sink]) -> None:
+    def __init__(self, sinks: Mapping[str, Sink]) -> None:
         self.sinks = dict(sinks)
         self.timings_s = {name: 0.0 for name in self.sinks}
 
-    def _each(self, method: str, *args) -> None:
-        import time
-
-        for name, sink in self.sinks.items():
-            t0 = time.perf_counter()
-            getattr(sink, method)(*args)
-            self.timings_s[name] += time.perf_counter() - t0
+    def _timed(self, name: str, call: Callable[[], None]) -> None:
+        t0 = time.perf_counter()
+        call()
+        self.timings_s[name] += time.perf_counter() - t0
 
     def write(self, result: FrameResult) -> None:
         """Write to every sink in order."""
-        self._each("write", result)
+        for name, sink in self.sinks.items():
+            self._timed(name, lambda sink=sink: sink.write(result))
 
     def finish(self, final: FrameResult) -> None:
         """Finish every sink in order."""
-        self._each("finish", final)
+        for name, sink in self.sinks.items():
+            self._timed(name, lambda sink=sink: sink.finish(final))
 
     def abort(self) -> None:
         """Abort every sink (each one's abort never raises)."""
@@ -84,8 +85,10 @@ class GridFileSink:
         """Write the npz (grids, lattice, target) and the PLY, each atomically."""
         from hfrecon.meshing import empty_mesh, write_ply
 
-        spec = final.grid
-        arrays = {name: np.asarray(g, np.float32) for name, g in final.grids.items()}
+        spec, grids = final.grid, final.grids
+        if spec is None or grids is None:
+            raise ValueError("GridFileSink.finish needs the final result (grids and their lattice)")
+        arrays: dict[str, np.ndarray] = {n: np.asarray(g, np.float32) for n, g in grids.items()}
         arrays.update(
             origin=np.asarray(spec.origin, np.float64),
             resolution=np.float64(spec.resolution),
