@@ -4,24 +4,32 @@ of `hfrecon.sim.params.SimParams`, generated from it so the defaults live in one
 
 from __future__ import annotations
 
+import enum
 import inspect
 import shlex
 from pathlib import Path
-from typing import Literal, Optional, get_args, get_origin
+from typing import Any, Literal, Optional, get_args, get_origin
 
 import typer
 
 from hfrecon.sim.params import SimParams
 
 
-def _option_type(annotation):
-    """typer cannot take Literal or `X | None`: map them to str / Optional[X]."""
-    args = [a for a in get_args(annotation) if a is not type(None)]
+def _choices(name: str, values: tuple[str, ...]) -> type[enum.Enum]:
+    """A str Enum of a Literal's values: typer lists its choices in the help and checks them."""
+    return enum.Enum(name.title().replace("_", ""), {v: v for v in values}, type=str)
+
+
+def _option_type(name: str, annotation: Any) -> Any:
+    """typer cannot take Literal or `X | None`: map them to an Enum / Optional[X]."""
+    args = tuple(a for a in get_args(annotation) if a is not type(None))
     if get_origin(annotation) is Literal:
-        return str
+        return _choices(name, args)
     if type(None) in get_args(annotation):
         inner = args[0]
-        return Optional[str] if get_origin(inner) is Literal else Optional[inner]  # noqa: UP045
+        if get_origin(inner) is Literal:
+            return Optional[_choices(name, get_args(inner))]  # noqa: UP045
+        return Optional[inner]  # noqa: UP045
     return annotation
 
 
@@ -30,13 +38,12 @@ def _sim_parameters() -> list[inspect.Parameter]:
     for name, info in SimParams.model_fields.items():
         flag = "--" + name.replace("_", "-")
         default = info.default
-        annotation = _option_type(info.annotation)
+        annotation = _option_type(name, info.annotation)
         if annotation is bool:
             flag = f"{flag}/--no-{name.replace('_', '-')}"
-        help_text = info.description or ""
-        if get_origin(info.annotation) is Literal:
-            help_text += f" One of: {', '.join(get_args(info.annotation))}."
-        option = typer.Option(default, flag, help=help_text, show_default=True)
+        if isinstance(annotation, type) and issubclass(annotation, enum.Enum):
+            default = annotation(default)
+        option = typer.Option(default, flag, help=info.description or "", show_default=True)
         params.append(
             inspect.Parameter(
                 name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation
@@ -47,17 +54,21 @@ def _sim_parameters() -> list[inspect.Parameter]:
 
 def simulate(**kwargs) -> None:
     """Simulate a sonar dive past TARGET_MESH (.ac, .obj, .ply, .stl, ...) and write OUT
-    (.mcap) plus OUT's .truth.npz and .target.toml beside it."""
+    (.mcap) plus OUT's .truth.npz and .target.toml beside it. The mesh keeps its size (units
+    taken as metres) unless --length scales it."""
+    from pydantic import ValidationError
+
     from hfrecon.commands._common import console, results_table
     from hfrecon.errors import ConfigError
-    from hfrecon.sim import simulate_dive
+    from hfrecon.sim.dive import simulate_dive
 
     mesh, out, force = kwargs.pop("target_mesh"), kwargs.pop("out"), kwargs.pop("force")
     attribution = kwargs.pop("attribution")
+    values = {k: v.value if isinstance(v, enum.Enum) else v for k, v in kwargs.items()}
     try:
-        params = SimParams.model_validate(kwargs)
-    except Exception as e:  # pydantic ValidationError: one line
-        first = e.errors()[0] if hasattr(e, "errors") else {"loc": ("?",), "msg": str(e)}
+        params = SimParams.model_validate(values)
+    except ValidationError as e:  # one line
+        first = e.errors()[0]
         where = ".".join(str(x) for x in first["loc"])
         raise ConfigError(f"--{where.replace('_', '-')}: {first['msg']}") from None
     command = _command_line(mesh, out, params)
@@ -76,7 +87,7 @@ def simulate(**kwargs) -> None:
 def _command_line(mesh: Path, out: Path, params: SimParams) -> str:
     """The `hfrecon simulate` command that reproduces this run (non-default options only)."""
     words = ["hfrecon", "simulate", str(mesh), "--out", str(out)]
-    defaults = SimParams()
+    defaults = SimParams.model_validate({})
     for name in SimParams.model_fields:
         value, default = getattr(params, name), getattr(defaults, name)
         if value == default:

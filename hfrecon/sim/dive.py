@@ -176,6 +176,9 @@ def simulate_dive(
         local, source = load_target(target, params.length), str(target)
         if attribution is None and "flightgear" in source.lower():
             attribution = f"{FG_ATTRIBUTION}: {source.split('Aircraft/')[-1]}"
+    if params.length is None:  # the mesh kept its size: the paths scale with its real length
+        x = local.vertices[np.unique(local.faces), 0]
+        params = params.model_copy(update={"length": float(x.max() - x.min())})
     p = params
     scene = build_scene(
         local,

@@ -16,7 +16,12 @@ class SimParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     # target and seabed
-    length: float = Field(15.0, gt=0, description="Target length (nose to tail) in metres.")
+    length: float | None = Field(
+        None,
+        gt=0,
+        description="Scale the target to this length (nose to tail), m; unset: the mesh keeps "
+        "its own size (its units taken as metres).",
+    )
     target_yaw_deg: float = Field(0.0, description="Target heading in the world, degrees.")
     target_roll_deg: float = Field(0.0, description="Target roll (wreck lying tilted), degrees.")
     target_pitch_deg: float = Field(0.0, description="Target pitch (nose up/down), degrees.")
@@ -39,17 +44,17 @@ class SimParams(BaseModel):
         "port", description="Side pass: the target's side the vehicle passes along."
     )
     pass_length: float | None = Field(
-        None, gt=0, description="Side pass / lawnmower line length, m; None: 2 x length + 10."
+        None, gt=0, description="Side pass / lawnmower line length, m; unset: 2 x length + 10."
     )
     radius: float | None = Field(
         None,
         gt=0,
-        description="Orbit radius around the target centre, m; None: 0.6 x length + standoff.",
+        description="Orbit radius around the target centre, m; unset: 0.6 x length + standoff.",
     )
     lines: int = Field(3, ge=1, description="Lawnmower: number of lines.")
     line_spacing: float = Field(8.0, gt=0, description="Lawnmower: distance between lines, m.")
     duration: float | None = Field(
-        None, gt=0, description="Dive duration, s; None: the whole path once."
+        None, gt=0, description="Dive duration, s; unset: the whole path once."
     )
     rate: float = Field(5.0, gt=0, description="Sonar frame rate, Hz.")
     pose_rate: float = Field(
@@ -70,7 +75,7 @@ class SimParams(BaseModel):
     sonar_tilt_deg: float = Field(20.0, description="Sonar tilt below the horizontal, deg.")
     sonar_yaw_deg: float | None = Field(
         None,
-        description="Sonar mount yaw (left positive), deg; None: towards the target "
+        description="Sonar mount yaw (left positive), deg; unset: towards the target "
         "(side pass -70 or +70, orbit +90, lawnmower 0).",
     )
     sonar_offset: tuple[float, float, float] = Field(
