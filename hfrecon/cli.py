@@ -29,15 +29,25 @@ for _name in COMMAND_MODULES:
     importlib.import_module(f"hfrecon.commands.{_name}").register(app)
 
 
-@app.callback()
-def _root(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit."),
-) -> None:
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         from hfrecon import __version__
 
         typer.echo(f"hfrecon {__version__}")
         raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,  # before the group asks for a command
+        help="Print the version and exit.",
+    ),
+) -> None:
+    """Reconstruct underwater targets from sonar logs (Hilbert map + flow shape prior)."""
 
 
 def _usage_pieces(command: Any, ctx: Any) -> list[str]:

@@ -1,7 +1,14 @@
+import os
+import re
 import subprocess
 import sys
+from pathlib import Path
+
+import pytest
 
 from hfrecon.cli import run
+
+ROOT = Path(__file__).parents[1]
 
 
 def test_help_lists_commands_and_is_light():
@@ -25,3 +32,139 @@ def test_config_error_is_one_line_exit_1(capsys):
     assert run(["config", "show", "--set", "hilbert.neighbours=-1"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "hilbert.neighbours" in err
+
+
+def test_version(capsys):
+    from hfrecon import __version__
+
+    assert run(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"hfrecon {__version__}"
+
+
+# (argv, what the one error line says); every one exits 2 with typer's usage + error message
+USAGE_MISTAKES = [
+    (["foo"], "No such command"),
+    (["process"], "Missing argument"),
+    (["process", "x.mcap", "--bogus"], "No such option"),
+    (["process", "x.mcap", "--every", "0"], "--every"),
+    (["simulate", "m.stl", "--out", "o.mcap", "--trajectory", "bogus"], "--trajectory"),
+    (["config", "show", "--set"], "'--set' requires an argument"),  # typer 0.29: no usage line
+    (["prior"], "Missing command"),
+]
+
+_CHECK = """
+import sys
+from hfrecon.cli import run
+import typer
+print("TYPER", typer.__version__, file=sys.stderr)
+sys.exit(run(sys.argv[1:]))
+"""
+
+
+def _cli(argv: list[str], typer_path: str | None = None) -> subprocess.CompletedProcess:
+    """Run the CLI in a fresh interpreter (optionally with another typer first on the path)."""
+    paths = [p for p in (typer_path, str(ROOT), os.environ.get("PYTHONPATH")) if p]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(paths), "COLUMNS": "120"}
+    return subprocess.run(
+        [sys.executable, "-c", _CHECK, *argv], capture_output=True, text=True, env=env, timeout=120
+    )
+
+
+def _assert_usage_error(proc: subprocess.CompletedProcess, says: str) -> None:
+    err = proc.stderr
+    assert proc.returncode == 2, err
+    assert "Traceback" not in err and "Error" in err and says in err, err
+    assert "Usage: hfrecon" in err or "requires an argument" in err, err
+    assert len(err.strip().splitlines()) <= 8, err  # usage, hint, the error box
+
+
+def _typer_bounds() -> tuple[str, str]:
+    """The typer range that pyproject.toml declares, as (lowest, upper bound excluded)."""
+    text = (ROOT / "pyproject.toml").read_text()
+    match = re.search(r'"typer>=([\d.]+),<([\d.]+)"', text)
+    assert match, "typer must be declared with a lower and an upper bound"
+    return match.group(1), match.group(2)
+
+
+def _version(v: str) -> tuple[int, ...]:
+    return tuple(int(x) for x in re.findall(r"\d+", v)[:3])
+
+
+@pytest.mark.parametrize(("argv", "says"), USAGE_MISTAKES)
+def test_usage_mistakes_exit_2_with_typer_message(argv, says, capsys):
+    assert run(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and says in err, err
+    assert "Usage: hfrecon" in err or "requires an argument" in err, err
+
+
+def test_no_arguments_prints_help_and_exits_2(capsys):
+    assert run([]) == 2
+    assert "Commands" in capsys.readouterr().out
+
+
+def test_installed_typer_is_in_the_declared_range():
+    import typer
+
+    low, high = _typer_bounds()
+    assert _version(low) <= _version(typer.__version__) < _version(high)
+
+
+@pytest.fixture(scope="module")
+def lowest_typer(tmp_path_factory) -> str:
+    """The lowest typer the range allows, installed by pip into a folder of its own (with the
+    click pip picks for it). Needs the package index: skipped without it, except under CI."""
+    low, _ = _typer_bounds()
+    target = tmp_path_factory.mktemp("typer-lowest")
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--target", str(target), f"typer=={low}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if proc.returncode != 0:
+        if os.environ.get("CI"):
+            pytest.fail(f"pip could not install typer=={low}: {proc.stderr[-500:]}")
+        pytest.skip(f"pip could not install typer=={low} (no package index?)")
+    return str(target)
+
+
+def test_usage_mistakes_on_the_lowest_typer(lowest_typer):
+    low, _ = _typer_bounds()
+    for argv, says in USAGE_MISTAKES:
+        proc = _cli(argv, lowest_typer)
+        assert f"TYPER {low}" in proc.stderr
+        _assert_usage_error(proc, says)
+    proc = _cli([], lowest_typer)
+    assert proc.returncode == 2 and "Commands" in proc.stdout
+
+
+def test_usage_mistakes_on_the_installed_typer():
+    for argv, says in USAGE_MISTAKES[:3]:
+        _assert_usage_error(_cli(argv), says)
+
+
+def _help(argv: list[str], typer_path: str | None = None) -> str:
+    proc = _cli([*argv, "--help"], typer_path)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+HELP_COMMANDS = [[], ["info"], ["process"], ["simulate"], ["evaluate"], ["config", "show"]]
+
+
+@pytest.mark.parametrize("argv", HELP_COMMANDS, ids=lambda a: " ".join(a) or "root")
+def test_help_has_no_type_noise(argv):
+    text = _help(argv)
+    for noise in ("<bool>", "list[", "{", "None", "- folder"):
+        assert noise not in text, f"{noise!r} in `hfrecon {' '.join(argv)} --help`"
+
+
+def test_help_says_what_users_need(lowest_typer):
+    for typer_path in (None, lowest_typer):
+        process = _help(["process"], typer_path)
+        assert "runs/<stem>-<time>" in process
+        assert "Usage: hfrecon process [OPTIONS] LOG" in process
+        simulate = _help(["simulate"], typer_path)
+        assert re.search(r"side-pass\|orbit\|\s*lawnmow", simulate), simulate
+        assert "keeps its size" in simulate
