@@ -9,12 +9,13 @@ import functools
 import importlib.metadata as md
 import re
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
+    import tomli as tomllib  # pyright: ignore[reportMissingImports]
 
 ROOT = Path(__file__).parents[1]
 # import names whose distribution does not say so in its metadata (no top_level / RECORD entry)
@@ -60,7 +61,7 @@ def _imports(folder: str) -> dict[str, set[str]]:
 
 
 @functools.cache
-def _distributions() -> dict[str, list[str]]:
+def _distributions() -> Mapping[str, list[str]]:
     return md.packages_distributions()
 
 

@@ -141,6 +141,7 @@ def _read_mcap(path):
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, channel, _, msg in reader.iter_decoded_messages():
+            assert schema is not None  # every hfrecon channel has a schema
             topics.setdefault(channel.topic, []).append((schema.name, msg))
     return topics
 
@@ -156,6 +157,7 @@ def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
     assert not path.exists()
     final = pipe.finish()
     sink.finish(final)
+    assert final.grids is not None and final.grid is not None and final.mesh is not None
     assert os.listdir(tmp_path) == ["run.mcap"]
     topics = _read_mcap(path)
     grids = {OCCUPANCY_TOPIC.format(name) for name in final.grids}
@@ -196,6 +198,7 @@ def test_grid_file_sink_npz_contents(tmp_path):
         sink.write(r)
     final = pipe.finish()
     sink.finish(final)
+    assert final.grid is not None
     assert sorted(os.listdir(tmp_path)) == ["a.npz", "a.ply"]
     z = np.load(tmp_path / "a.npz")
     shape = tuple(z["shape"])

@@ -8,7 +8,7 @@ import enum
 import inspect
 import shlex
 from pathlib import Path
-from typing import Any, Literal, Optional, get_args, get_origin
+from typing import Any, Literal, Optional, cast, get_args, get_origin
 
 import typer
 
@@ -17,7 +17,8 @@ from hfrecon.sim.params import SimParams
 
 def _choices(name: str, values: tuple[str, ...]) -> type[enum.Enum]:
     """A str Enum of a Literal's values: typer lists its choices in the help and checks them."""
-    return enum.Enum(name.title().replace("_", ""), {v: v for v in values}, type=str)
+    members = {v: v for v in values}
+    return cast("type[enum.Enum]", enum.Enum(name.title().replace("_", ""), members, type=str))
 
 
 def _option_type(name: str, annotation: Any) -> Any:

@@ -223,7 +223,8 @@ class RerunSink:
     def _visible_cells(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
         centres, p = self.pick(grid, spec)
         occupied = np.asarray(grid) > self.pick.threshold
-        inner = ndimage.binary_erosion(occupied, border_value=0)  # all 6 face neighbours occupied
+        # inner: all 6 face neighbours occupied
+        inner = np.asarray(ndimage.binary_erosion(occupied, border_value=0), bool)
         keep = ~inner[occupied]  # same C order as the picked cells
         return centres[keep], p[keep]
 

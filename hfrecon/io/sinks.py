@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -88,7 +88,7 @@ class GridFileSink:
         spec, grids = final.grid, final.grids
         if spec is None or grids is None:
             raise ValueError("GridFileSink.finish needs the final result (grids and their lattice)")
-        arrays: dict[str, np.ndarray] = {n: np.asarray(g, np.float32) for n, g in grids.items()}
+        arrays: dict[str, Any] = {n: np.asarray(g, np.float32) for n, g in grids.items()}
         arrays.update(
             origin=np.asarray(spec.origin, np.float64),
             resolution=np.float64(spec.resolution),

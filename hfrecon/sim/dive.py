@@ -57,11 +57,13 @@ def output_paths(out: Path) -> tuple[Path, Path, Path]:
 
 def vehicle_trajectory(scene: Scene, p: SimParams) -> Trajectory:
     """True base_link poses at the pose rate for the chosen path, in the target's heading."""
-    L = p.pass_length if p.pass_length is not None else 2 * p.length + 10
+    # a mesh that kept its own size (no --length): the paths scale with its real length
+    length = p.length if p.length is not None else float(scene.target_size[0])
+    L = p.pass_length if p.pass_length is not None else 2 * length + 10
     if p.trajectory == "side-pass":
         path = side_pass_path(L, p.standoff, p.side)
     elif p.trajectory == "orbit":
-        path = orbit_path(p.radius if p.radius is not None else 0.6 * p.length + p.standoff)
+        path = orbit_path(p.radius if p.radius is not None else 0.6 * length + p.standoff)
     else:
         path = lawnmower_path(L, p.lines, p.line_spacing, p.standoff)
     c = scene.center
@@ -176,9 +178,6 @@ def simulate_dive(
         local, source = load_target(target, params.length), str(target)
         if attribution is None and "flightgear" in source.lower():
             attribution = f"{FG_ATTRIBUTION}: {source.split('Aircraft/')[-1]}"
-    if params.length is None:  # the mesh kept its size: the paths scale with its real length
-        x = local.vertices[np.unique(local.faces), 0]
-        params = params.model_copy(update={"length": float(x.max() - x.min())})
     p = params
     scene = build_scene(
         local,
