@@ -113,7 +113,7 @@ def test_rrd_has_the_entities_and_one_frame_per_processed_frame(first_run):
         "world",
         "world/sonar",
         "world/measurements/frame",
-        "world/measurements/accumulated",
+        "world/measurements/accumulated/0",  # the first chunk of the accumulated cloud
         "world/occupancy/hilbert",
         "world/occupancy/fused",
         "world/mesh/fused",
@@ -137,7 +137,8 @@ def test_mcap_has_the_topics_and_decodes(first_run):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     n = json.loads(first_run.summary.read_text())["counts"]["frames"]
     assert counts["/tf"] == counts["/hfrecon/measurements"] == n
-    assert counts["/hfrecon/occupancy/fused"] >= 2 and counts["/hfrecon/mesh"] == 1
+    assert counts["/hfrecon/occupancy/fused"] >= 2
+    assert counts["/hfrecon/mesh"] == counts["/hfrecon/occupancy/fused"]  # every output frame
     grids = {OCCUPANCY_TOPIC.format(g) for g in ("hilbert", "prior", "mirror", "fused")}
     assert set(counts) <= set(TOPICS.values()) | grids
     assert counts[OCCUPANCY_TOPIC.format("mirror")] >= 2  # the default fuses the mirror expert
