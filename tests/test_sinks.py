@@ -265,3 +265,22 @@ def test_colours_ramp_ends():
     np.testing.assert_array_equal(c[0], [68, 1, 84])
     np.testing.assert_array_equal(c[1], [253, 231, 37])
     np.testing.assert_array_equal(c[2], [33, 145, 140])
+
+
+@pytest.mark.slow
+def test_rrd_within_four_times_the_log_on_the_side_pass(tmp_path):
+    # issue 13: 57 MB for the 5.4 MB side-pass log before; the default settings, as a user runs it
+    from pathlib import Path
+
+    from hfrecon.cli import run
+
+    log = Path(__file__).parents[1] / "sample_logs" / "side_pass.mcap"
+    target = log.with_name("side_pass.target.toml")
+    argv = ["process", str(log), "-p", str(target), "--no-mcap", "--out", str(tmp_path / "r")]
+    assert run(argv) == 0
+    rrd = tmp_path / "r" / "side_pass.rrd"
+    assert rrd.stat().st_size <= 4 * log.stat().st_size
+    from rerun.chunk import RrdReader
+
+    ents = {c.entity_path for c in RrdReader(rrd).store().stream().to_chunks()}
+    assert {"/world/occupancy/fused", "/world/mesh/fused", "/world/occupancy/hilbert"} <= ents
