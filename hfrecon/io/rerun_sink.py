@@ -200,7 +200,8 @@ class RerunSink:
         self._set_time(result)
         log = self.rec.log
         if len(new_points):
-            log(f"world/measurements/accumulated/{self._chunk}", rr.Points3D(new_points))
+            chunk = f"world/measurements/accumulated/{self._chunk}"
+            log(chunk, rr.Points3D(new_points, radii=0.02))
             self._chunk += 1
         grids, spec = result.grids or {}, result.grid
         for layer in OCCUPANCY_LAYERS:
