@@ -168,3 +168,20 @@ def test_help_says_what_users_need(lowest_typer):
         simulate = _help(["simulate"], typer_path)
         assert re.search(r"side-pass\|orbit\|\s*lawnmow", simulate), simulate
         assert "keeps its size" in simulate
+
+
+@pytest.mark.parametrize(("extra", "length"), [([], 3.0), (["--length", "6"], 6.0)])
+def test_simulate_keeps_the_mesh_size_unless_length_is_given(tmp_path, extra, length):
+    import trimesh
+
+    from hfrecon.config import load_config
+
+    mesh = tmp_path / "box.stl"  # metres: 3 m long, 2 m wide, 1 m high
+    trimesh.creation.box(extents=(3.0, 2.0, 1.0)).export(mesh)
+    out = tmp_path / "d.mcap"
+    args = ["simulate", str(mesh), "--out", str(out), "--beams", "8", "--elevation-samples", "1",
+            "--duration", "0.6", "--seabed-size", "20", *extra]  # fmt: skip
+    assert run(args) == 0
+    size = load_config([out.with_name("d.target.toml")]).target.size
+    assert size[0] == pytest.approx(length, abs=1e-6)
+    assert size[1] == pytest.approx(2.0 * length / 3.0, abs=1e-6)  # scaled as a whole
