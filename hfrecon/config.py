@@ -8,13 +8,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import tomli_w
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    model_validator,
-)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hfrecon.config_types import (
     Bool,
@@ -145,6 +139,12 @@ class HilbertConfig(Section):
     free_margin: Float = Field(
         default=1.0, ge=0, description="Free samples stop this short of the hit, m."
     )
+    free_margin_range: Float = Field(
+        default=0.0, ge=0, description="Extra stop short of the hit per m of range (noise), m/m."
+    )
+    free_cone_deg: Float = Field(
+        default=0.0, ge=0, lt=45, description="Free samples spread off the ray (std), deg."
+    )
     free_window: Float = Field(
         default=3.0,
         ge=0,
@@ -266,6 +266,9 @@ class FusionConfig(Section):
         description="Cell size P_g is evaluated at (then trilinear onto the grid), m; "
         "the flow costs ~2.5 ms a cell.",
     )
+    count_scale: Float = Field(
+        default=3.0, gt=0, description="Count expert P_c = 1 - exp(-hits / scale), hits + mirrored."
+    )
 
 
 class MeshConfig(Section):
@@ -279,13 +282,18 @@ class MeshConfig(Section):
     decimate_faces: Int = Field(
         default=0, ge=0, description="Decimate to this many faces; 0 keeps all."
     )
+    ridge: Bool = Field(
+        default=False, description="Thin the fused grid to the ridge of P before meshing."
+    )
+    ridge_sigma: Float = Field(
+        default=0.7, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
+    )
 
 
 class OutputConfig(Section):
     name: Stem | None = Field(
         default=None, description="Output file stem; None uses the log's name."
     )
-
     every: Int = Field(
         default=50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."
     )

@@ -12,10 +12,11 @@ import numpy as np
 from hfrecon.errors import ConfigError
 
 # the registry's names as types, so the config validates them (tests keep them equal to RULES)
-RuleName = Literal["product", "poe", "poe_x_prior"]
-ExpertName = Literal["hilbert", "prior", "mirror"]
+RuleName = Literal["product", "poe", "poe_x_prior", "counts_x_fused"]
+ExpertName = Literal["hilbert", "prior", "mirror", "counts"]
 EXPERTS: tuple[str, ...] = get_args(ExpertName)
 _EPS = 1e-12
+_LOGIT_EPS = 1e-3  # the count expert's log-odds are clipped at +-6.9 (no hit: P_c = 0)
 
 Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
 
@@ -60,7 +61,38 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     return poe(observed) * p if observed else p
 
 
-RULES: dict[RuleName, Rule] = {"product": product, "poe": poe, "poe_x_prior": poe_x_prior}
+def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
+    """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
+    logit P = logit P_c + logit poe_x_prior(others), P_c from `count_expert`. Counting hits per
+    cell gives a thin, well-placed surface (the Hilbert map's high levels are a fat shell) but is
+    0 wherever fewer hits fell, so alone it ranks cells badly; the sum of log-odds keeps the
+    counts' level set where the fused map is unsure and the fused map's order where the counts
+    tie (no hit). Without a counts grid it is `poe_x_prior`, with counts alone P_c.
+    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    others = {k: v for k, v in experts.items() if k != "counts"}
+    if "counts" not in experts:
+        return poe_x_prior(others)
+    c = np.clip(experts["counts"].astype(np.float64), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
+    if not others:
+        return c
+    f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
+    z = np.log(c / (1.0 - c)) + np.log(f / (1.0 - f))
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def count_expert(hits: np.ndarray, scale: float) -> np.ndarray:
+    """The hit-count expert P_c = 1 - exp(-hits / scale), float32 (`fusion.count_scale`)."""
+    if not scale > 0:
+        raise ConfigError(f"fusion.count_scale must be > 0, got {scale}")
+    return (1.0 - np.exp(-np.asarray(hits, np.float64) / scale)).astype(np.float32)
+
+
+RULES: dict[RuleName, Rule] = {
+    "product": product,
+    "poe": poe,
+    "poe_x_prior": poe_x_prior,
+    "counts_x_fused": counts_x_fused,
+}
 
 
 def get_rule(name: RuleName) -> Rule:

@@ -12,6 +12,7 @@ import open3d as o3d
 from skimage.measure import marching_cubes as _skimage_marching_cubes
 
 from hfrecon.config import MeshConfig
+from hfrecon.errors import ConfigError
 from hfrecon.types import GridSpec, Mesh
 
 # values equal to the level count as outside, so a level of 0.5 leaves unknown (0.5) cells free
@@ -32,6 +33,8 @@ class Mesher:
     min_component_faces: int = MeshConfig.model_fields["min_component_faces"].default
     smooth_iterations: int = MeshConfig.model_fields["smooth_iterations"].default
     decimate_faces: int = MeshConfig.model_fields["decimate_faces"].default
+    ridge: bool = MeshConfig.model_fields["ridge"].default
+    ridge_sigma: float = MeshConfig.model_fields["ridge_sigma"].default
 
     @classmethod
     def from_config(cls, cfg) -> Mesher:
@@ -41,7 +44,18 @@ class Mesher:
             min_component_faces=cfg.min_component_faces,
             smooth_iterations=cfg.smooth_iterations,
             decimate_faces=cfg.decimate_faces,
+            ridge=cfg.ridge,
+            ridge_sigma=cfg.ridge_sigma,
         )
+
+    def __post_init__(self) -> None:
+        if self.ridge and not 0.5 < self.level < 1.0:
+            raise ConfigError(f"meshing.ridge needs meshing.level in (0.5, 1), got {self.level}")
+
+    def surface_grid(self, grid: np.ndarray) -> np.ndarray:
+        """The fused grid the surface is extracted from: `ridge_thin` at `level` when `ridge`,
+        else `grid` itself. `process` writes and meshes this grid, so `evaluate` scores it."""
+        return ridge_thin(grid, self.level, self.ridge_sigma) if self.ridge else grid
 
     def __call__(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray | None = None) -> Mesh:
         """Extract and clean the `level` iso-surface of `grid` (nx, ny, nz) laid out by `spec`
@@ -94,6 +108,43 @@ def marching_cubes(
     verts = verts.astype(np.float64) - spec.resolution + np.asarray(spec.origin, np.float64)
     # scikit-image winds triangles towards rising values; flip so normals face free space
     return Mesh(verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64))
+
+
+def ridge_thin(grid: np.ndarray, level: float, sigma: float) -> np.ndarray:
+    """Issue 16: the surface on the ridge of P instead of an iso-level of a fat shell.
+
+    A cell above 0.5 keeps its P only where it is the maximum of P (smoothed by a Gaussian of
+    `sigma` cells) one cell either way along its direction of strongest negative curvature (the
+    Hessian's eigenvector of the most negative eigenvalue, which must be < 0). Every other cell
+    above 0.5 is squeezed linearly into (0.5, level], so the iso-surface at `level` wraps the
+    one-cell sheet along the ridge, while the cells' order (the ROC-AUC) changes little. Cells at
+    or below 0.5 are unchanged. Costs one Hessian at the cells above 0.5 (~1 s for 2.6 M cells)."""
+    from scipy.ndimage import gaussian_filter, map_coordinates
+
+    if not 0.5 < level < 1.0:
+        raise ConfigError(f"meshing.ridge needs meshing.level in (0.5, 1), got {level}")
+    p = np.asarray(grid, np.float32)
+    cand = np.argwhere(p > 0.5)
+    if len(cand) == 0:
+        return p.copy()
+    s = gaussian_filter(p.astype(np.float64), sigma) if sigma > 0 else p.astype(np.float64)
+    grad = np.gradient(s)
+    at = tuple(cand.T)
+    H = np.empty((len(cand), 3, 3))
+    for i in range(3):
+        gi = np.gradient(grad[i])
+        for j in range(3):
+            H[:, i, j] = gi[j][at]
+    val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
+    n = vec[:, :, 0]  # eigh sorts ascending: the most negative curvature comes first
+    here = s[at]
+    ahead = map_coordinates(s, (cand + n).T, order=1, mode="nearest")
+    behind = map_coordinates(s, (cand - n).T, order=1, mode="nearest")
+    off = ~((val[:, 0] < 0) & (here >= ahead) & (here >= behind))
+    out = p.copy()
+    idx = tuple(cand[off].T)
+    out[idx] = 0.5 + (level - 0.5) * (out[idx] - 0.5) / 0.5
+    return out
 
 
 def vertex_normals(mesh: Mesh) -> np.ndarray:

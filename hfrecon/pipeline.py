@@ -51,6 +51,7 @@ class ReconPipeline:
         max_range: float,
         every: int,
         seed: int,
+        count_scale: float,
     ) -> None:
         self.workspace = workspace
         self.target: TargetFrame = workspace.target
@@ -65,6 +66,18 @@ class ReconPipeline:
         self.min_range, self.max_range = float(min_range), float(max_range)
         self.every = int(every)
         self.seed = int(seed)
+        self.count_scale = float(count_scale)
+        self.hit_counts = None  # the count expert's evidence, only when "counts" is fused
+        if "counts" in self.experts:
+            from hfrecon.counts import HitCountGrid
+            from hfrecon.mirror import reflection
+
+            self.hit_counts = HitCountGrid(
+                lower=workspace.bounds[0],
+                resolution=workspace.resolution,
+                shape=workspace.largest_shape(),
+                reflection=reflection(self.target, *self.symmetry),
+            )
         self.timings_s: dict[str, float] = {}
         self.counts = dict(frames=0, points_in=0, points_kept=0, output_frames=0, prior_runs=0)
         self.scene = VoxelCloud(workspace.resolution)  # what the sonar has seen, for display
@@ -126,6 +139,7 @@ class ReconPipeline:
             max_range=cfg.workspace.max_range,
             every=cfg.output.every,
             seed=cfg.seed,
+            count_scale=cfg.fusion.count_scale,
         )
 
     # --- one frame ---------------------------------------------------------------------------
@@ -145,6 +159,8 @@ class ReconPipeline:
             self.workspace.observe(pts)
             self.scene.add(pts)
             self.target_cloud.add(pts[self.target.inside(pts, self.workspace.margin)])
+            if self.hit_counts is not None:
+                self.hit_counts.add(pts)
         output = index % self.every == 0
         # P_g is only read on output frames, so regrowth is only checked there
         prior_ran = self._maybe_run_prior(t, final=False) if output else False
@@ -236,8 +252,9 @@ class ReconPipeline:
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
                 experts = [e for e in self.experts if e in known]
-                grids["fused"] = fusion.fuse(grids, mask, self.rule, experts)
+                fused = fusion.fuse(grids, mask, self.rule, experts)
             with t("meshing"):
+                grids["fused"] = self.mesher.surface_grid(fused)  # the grid meshed is written
                 mesh = self.mesher(grids["fused"], spec)
             self._outputs = (key, grids, mesh)
         result.grids, result.grid, result.mesh = grids, spec, mesh
@@ -265,6 +282,10 @@ class ReconPipeline:
                 mirror[sl] = self.mirror(self.hilbert, tspec, self.target, *self.symmetry)
             grids["mirror"] = mirror
             known.add("mirror")
+        if self.hit_counts is not None:
+            hits = self.hit_counts.counts(spec)
+            grids["counts"] = fusion.count_expert(hits, self.count_scale)
+            known.add("counts")
         return grids, known
 
     # --- the loop ----------------------------------------------------------------------------

@@ -131,7 +131,7 @@ def test_removed_enabled_flags_say_what_replaced_them(section):
         ("output.every=true", "output.every: Input should be a valid integer"),
         ("output.every=2.5", "output.every: Input should be a valid integer"),
         ("output.rerun=1", "output.rerun: Input should be a valid boolean"),
-        ("fusion.rule=max", "'product', 'poe' or 'poe_x_prior'"),
+        ("fusion.rule=max", "'product', 'poe', 'poe_x_prior' or 'counts_x_fused'"),
         ('fusion.experts=["hilbert", "prior", "prior"]', "lists an expert twice"),
         ('fusion.experts=["hilbert", "octomap"]', "fusion.experts.1"),
         ("fusion.experts=[]", "at least 1 item"),

@@ -139,7 +139,7 @@ def test_mirror_expert_joins_when_listed():
 
 
 def test_unknown_rule_fails_in_the_config():
-    with pytest.raises(ConfigError, match="fusion.rule.*'product', 'poe' or 'poe_x_prior'"):
+    with pytest.raises(ConfigError, match="fusion.rule.*'product', 'poe', 'poe_x_prior' or 'counts_x_fused'"):
         load_config(overrides=["fusion.rule=max"])
 
 

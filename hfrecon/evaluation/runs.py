@@ -15,7 +15,7 @@ from hfrecon.io import run_folder
 from hfrecon.types import Frame, GridSpec
 
 # grids a run folder may hold, in report order; the baselines are added by `evaluate`
-RUN_GRIDS = ("hilbert", "prior", "mirror", "fused")
+RUN_GRIDS = ("hilbert", "prior", "mirror", "counts", "fused")
 
 
 @dataclass

@@ -35,11 +35,21 @@ from hfrecon.evaluation.runs import RunGrids
 from hfrecon.truth import Truth
 
 REPORT_FORMAT = "hfrecon-eval/2"  # 2: baselines, the cell metric, the mesh `process` writes
-METHOD_ORDER = ("hilbert", "prior", "mirror", "fused", "octomap", "hit_counts", "hits_mirror")
+METHOD_ORDER = (
+    "hilbert",
+    "prior",
+    "mirror",
+    "counts",
+    "fused",
+    "octomap",
+    "hit_counts",
+    "hits_mirror",
+)
 METHOD_LABELS = {
     "hilbert": "Hilbert-only",
     "prior": "prior-only",
     "mirror": "mirror-only",
+    "counts": "count expert",
     "fused": "fused",
     "octomap": "OctoMap",
     "hit_counts": "hit counts",

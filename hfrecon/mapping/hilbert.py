@@ -55,6 +55,8 @@ class Params:
     free_per_metre: float
     free_per_ray: int
     free_margin: float
+    free_margin_range: float
+    free_cone_deg: float
     free_window: float
     sparse_free_anchors: bool
     learning_rate: float
@@ -82,6 +84,8 @@ class Params:
                 tuple(float(x) for x in r) for r in v["length_scale_full"]
             )
         v["length_scale"] = tuple(float(x) for x in v["length_scale"])
+        for name in ("free_margin_range", "free_cone_deg"):
+            v.setdefault(name, 0.0)  # maps saved before issue 16 sampled with neither
         return cls(**v)
 
 
@@ -108,6 +112,8 @@ def _check_params(p: Params) -> None:
         (p.anchor_spacing > 0, "anchor_spacing must be > 0"),
         (p.free_per_metre >= 0 and p.free_per_ray >= 0, "free sample counts must be >= 0"),
         (p.free_margin >= 0 and p.free_window >= 0, "free_margin/free_window must be >= 0"),
+        (p.free_margin_range >= 0, "free_margin_range must be >= 0"),
+        (0 <= p.free_cone_deg < 45, "free_cone_deg must be in [0, 45)"),
         (p.learning_rate > 0, "learning_rate must be > 0"),
         (p.preconditioner in ("identity", "adagrad"), "preconditioner: identity or adagrad"),
         (p.regulariser in ("l2", "elastic_net"), "regulariser must be l2 or elastic_net"),
@@ -208,11 +214,11 @@ class HilbertMap:
         return X, y
 
     def _free_samples(self, o: np.ndarray, P: np.ndarray, rng) -> np.ndarray:
-        """Stratified free points on each ray in [hit - margin - window, hit - margin]."""
-        p = self.params
-        d = P - o
+        """Stratified free points on each ray in [hit - m - window, hit - m], m = free_margin +
+        free_margin_range * range (hit noise grows with range); free_cone_deg: off-ray std."""
+        p, d = self.params, P - o
         r = np.linalg.norm(d, axis=1)
-        end = r - p.free_margin
+        end = r - p.free_margin - p.free_margin_range * r
         start = np.maximum(end - p.free_window, 0.0) if p.free_window > 0 else np.zeros_like(r)
         length = np.where(end > 0, end - start, 0.0)
         if p.free_per_ray > 0:
@@ -227,6 +233,9 @@ class HilbertMap:
         j = np.arange(total) - first[ray]
         t = start[ray] + (j + rng.random(total)) / n[ray] * length[ray]
         u = d[ray] / r[ray, None]
+        if p.free_cone_deg > 0:  # drawn after t, so the default draws stay those of before
+            u = u + np.deg2rad(p.free_cone_deg) * rng.standard_normal((total, 3))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
         return o + u * t[:, None]
 
     # -- learning ------------------------------------------------------------------------
