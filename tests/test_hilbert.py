@@ -89,6 +89,7 @@ def test_single_ray_free_samples_below_half_and_hit_above():
         {"regulariser": "elastic_net", "reg_lambda": 1e-3},
         {"feature_norm": "sum"},
         {"minibatch": 1, "epochs": 3},
+        {"free_margin": 0.1, "free_margin_range": 0.035},
     ],
     ids=lambda o: ",".join(o),
 )
@@ -282,3 +283,73 @@ def test_grid_splat_equals_point_queries(norm):
     expect = hm.query(spec.centres()).astype(np.float32).reshape(spec.shape)
     np.testing.assert_allclose(g, expect, rtol=0, atol=1e-6)
     assert np.array_equal(g == 0.5, expect == 0.5) and 0 < np.mean(g == 0.5) < 1
+
+
+def test_noise_aware_margin_grows_with_range():
+    hm = HilbertMap(P(free_per_ray=50, free_margin=0.1, free_margin_range=0.05), seed=2)
+    hits = np.array([[4.0, 0.0, 0.0], [0.0, 12.0, 0.0]])
+    X, y = hm.dataset(np.zeros(3), hits, 0)
+    free = X[y == 0]
+    near = free[:, 0] > 0  # the 4 m ray's samples
+    assert near.sum() == 50 and (~near).sum() == 50
+    for sel, r in ((near, 4.0), (~near, 12.0)):
+        stop = r - 0.1 - 0.05 * r
+        dist = np.linalg.norm(free[sel], axis=1)
+        assert dist.max() <= stop + 1e-12 and dist.max() > stop - 0.1  # up to the stop
+        assert dist.min() >= stop - 3.0 - 1e-12  # the 3 m window below it
+
+
+def test_free_cone_spreads_samples_off_the_ray_by_about_the_angle():
+    origin, hit = np.zeros(3), np.array([[10.0, 0.0, 0.0]])
+    on_ray = HilbertMap(P(free_per_ray=2000, free_margin=0.1), seed=4).dataset(origin, hit, 0)[0]
+    assert np.allclose(on_ray[1:, 1:], 0.0)
+    hm = HilbertMap(P(free_per_ray=2000, free_margin=0.1, free_cone_deg=2.0), seed=4)
+    X = hm.dataset(origin, hit, 0)[0][1:]
+    angle = np.degrees(np.arctan2(np.linalg.norm(X[:, 1:], axis=1), X[:, 0]))
+    # |offset| of a 2-D Gaussian of std 2 deg per axis: mean 2 sqrt(pi / 2) = 2.5 deg
+    assert 2.2 < angle.mean() < 2.8
+    # the cone only turns the direction: the distances along the ray are those without it
+    np.testing.assert_allclose(np.linalg.norm(X, axis=1), np.linalg.norm(on_ray[1:], axis=1))
+
+
+def test_single_ray_with_a_free_cone_keeps_its_axis_free_and_its_hit_occupied():
+    origin, hit = np.array([1.0, 2.0, 3.0]), np.array([[1.0, 7.0, 3.0]])
+    opts = {"free_per_ray": 8, "free_margin": 0.1, "free_margin_range": 0.035}
+    hm = HilbertMap(P(**opts, free_cone_deg=1.0), seed=0)
+    for _ in range(10):
+        hm.update(origin, hit)
+    X, _ = HilbertMap(P(**opts), seed=0).dataset(origin, hit, 0)
+    p = hm.query(X)
+    assert p[0] > 0.5 and np.all(p[1:] < 0.5)
+
+
+def test_new_free_sample_options_at_zero_give_the_old_samples():
+    hits = np.array([[6.0, 1.0, 0.5], [2.0, -3.0, 1.0]])
+    a, _ = HilbertMap(P(), seed=5).dataset(np.zeros(3), hits, 3)
+    # today's samples written out: stratified on [r - 4, r - 1] along each ray, 1 per metre
+    rng = np.random.default_rng([5, 3])
+    r = np.linalg.norm(hits, axis=1)
+    end = r - 1.0
+    start = np.maximum(end - 3.0, 0.0)  # the 3.7 m ray's window is cut at the sensor
+    n = np.floor(1.0 * (end - start) + rng.random(2)).astype(int)
+    t = [
+        start[i] + (j + rng.random()) / n[i] * (end[i] - start[i])
+        for i in range(2)
+        for j in range(n[i])
+    ]
+    ray = np.repeat(np.arange(2), n)
+    want = hits[ray] / r[ray, None] * np.asarray(t)[:, None]
+    np.testing.assert_allclose(a[2:], want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [{"free_margin_range": -0.1}, {"free_cone_deg": 45.0}])
+def test_bad_free_sample_options_are_config_errors(bad):
+    with pytest.raises(ConfigError, match="hilbert: free_"):
+        HilbertMap(P(**bad), seed=0)
+
+
+def test_maps_saved_before_the_new_options_load_with_them_at_zero():
+    new = ("free_margin_range", "free_cone_deg")
+    values = {k: v for k, v in P().__dict__.items() if k not in new}
+    p = Params.from_dict(values)
+    assert p.free_margin_range == 0.0 and p.free_cone_deg == 0.0 and p == P()

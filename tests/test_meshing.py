@@ -72,3 +72,54 @@ def test_empty_ply_is_valid():
     data = ply_bytes(Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64)))
     assert b"element vertex 0" in data and b"element face 0" in data
     assert data.endswith(b"end_header\n")
+
+
+def _thick_shell(res=0.05, n=41, r=0.5, width=0.15):
+    """P > 0.6 over a shell 5 cells thick around the sphere of radius r (a fat Hilbert shell:
+    P peaks on the surface, falls off parabolically), 0 far inside and outside it."""
+    spec = GridSpec(np.full(3, -1.0), res, (n, n, n))
+    d = np.linalg.norm(spec.centres(), axis=1).reshape(spec.shape)
+    p = np.maximum(0.0, 0.95 - 0.35 * ((d - r) / width) ** 2)
+    return p.astype(np.float32), spec, d
+
+
+def test_ridge_thin_puts_a_thin_surface_on_the_shells_centre():
+    from hfrecon.meshing import ridge_thin
+
+    grid, spec, d = _thick_shell()
+    out = ridge_thin(grid, level=0.6, sigma=0.7)
+    before, after = grid > 0.6 + 1e-6, out > 0.6 + 1e-6
+    # along a ray from the centre: 5 cells above the level before (|d - r| < width), the
+    # ridge cell(s) after
+    ray = slice(20, 41), 20, 20
+    assert before[ray].sum() == 5 and 1 <= after[ray].sum() <= 2
+    assert np.all(np.abs(d[after] - 0.5) <= 0.05)  # within a cell of the true radius
+    assert after.sum() < 0.35 * before.sum() and not (after & ~before).any()
+    # cells at or below 0.5 are untouched, the others stay above 0.5 in the same order
+    np.testing.assert_array_equal(out[grid <= 0.5], grid[grid <= 0.5])
+    assert np.all(out[grid > 0.5] > 0.5)
+    col = out[ray][grid[ray] > 0.5]
+    side = np.diff(col[np.argmax(col) :])
+    assert np.all(side <= 0)
+    # the mesh at the level: one thin sheet at r = 0.5 instead of an inner and an outer one
+    r_before = np.linalg.norm(marching_cubes(grid, spec, 0.6).vertices, axis=1)
+    r_after = np.linalg.norm(marching_cubes(out, spec, 0.6).vertices, axis=1)
+    # measured 0.149 -> 0.045 m: the mesh wraps the one-cell sheet, its vertices within a cell
+    assert np.abs(r_before - 0.5).mean() > 0.1
+    assert np.abs(r_after - 0.5).mean() < spec.resolution
+
+
+def test_mesher_ridge_option_thins_only_when_set():
+    from hfrecon.errors import ConfigError
+    from hfrecon.meshing import ridge_thin
+
+    grid, _, _ = _thick_shell(n=21, res=0.1)
+    assert Mesher().surface_grid(grid) is grid  # off by default: today's surfaces
+    thin = Mesher(ridge=True, ridge_sigma=0.7, level=0.6).surface_grid(grid)
+    np.testing.assert_array_equal(thin, ridge_thin(grid, 0.6, 0.7))
+    with pytest.raises(ConfigError, match="meshing.level"):
+        Mesher(ridge=True, level=0.5)
+    with pytest.raises(ConfigError, match="meshing.level"):
+        ridge_thin(grid, 0.5, 0.7)
+    low = np.full((3, 3, 3), 0.4, np.float32)
+    np.testing.assert_array_equal(ridge_thin(low, 0.6, 0.7), low)  # nothing above 0.5

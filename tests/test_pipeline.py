@@ -139,7 +139,8 @@ def test_mirror_expert_joins_when_listed():
 
 
 def test_unknown_rule_fails_in_the_config():
-    with pytest.raises(ConfigError, match="fusion.rule.*'product', 'poe', 'poe_x_prior' or 'counts_x_fused'"):
+    valid = "'product', 'poe', 'poe_x_prior' or 'counts_x_fused'"
+    with pytest.raises(ConfigError, match=f"fusion.rule.*{valid}"):
         load_config(overrides=["fusion.rule=max"])
 
 

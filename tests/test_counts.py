@@ -1,0 +1,152 @@
+"""The count expert (issue 16): hit counts per lattice cell, their mirror images, P_c, the
+counts_x_fused rule and the pipeline wiring."""
+
+import numpy as np
+import pytest
+from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+
+from hfrecon.config import load_config
+from hfrecon.counts import HitCountGrid
+from hfrecon.errors import ConfigError
+from hfrecon.fusion import count_expert, counts_x_fused, fuse, poe_x_prior
+from hfrecon.pipeline import ReconPipeline
+from hfrecon.types import GridSpec
+
+
+def _grid(reflection=None):
+    # cells of 0.1 m from (0, 0, 0): cell (i, j, k) spans [0.1 i, 0.1 (i + 1))
+    return HitCountGrid(lower=np.zeros(3), resolution=0.1, shape=(4, 3, 2), reflection=reflection)
+
+
+def test_hits_land_in_known_cells_and_outside_ones_are_dropped():
+    g = _grid()
+    g.add(np.array([[0.01, 0.02, 0.03], [0.05, 0.09, 0.0], [0.35, 0.25, 0.15]]))
+    g.add(np.array([[0.31, 0.21, 0.11], [-0.01, 0.0, 0.0], [0.4, 0.0, 0.0], [0.0, 0.0, 0.2]]))
+    g.add(np.zeros((0, 3)))
+    want = np.zeros((4, 3, 2))
+    want[0, 0, 0] = 2
+    want[3, 2, 1] = 2
+    spec = GridSpec(np.full(3, 0.05), 0.1, (4, 3, 2))  # the whole lattice (origin = 1st centre)
+    np.testing.assert_array_equal(g.counts(spec), want)
+    assert g.total == 4
+
+
+def test_counts_over_a_sub_grid_and_a_grid_reaching_past_the_lattice():
+    g = _grid()
+    g.add(np.array([[0.15, 0.15, 0.05], [0.25, 0.05, 0.15], [0.25, 0.05, 0.15]]))
+    sub = g.counts(GridSpec(np.array([0.15, 0.05, 0.05]), 0.1, (2, 2, 2)))  # cells 1..2, 0..1
+    want = np.zeros((2, 2, 2))
+    want[0, 1, 0] = 1  # cell (1, 1, 0)
+    want[1, 0, 1] = 2  # cell (2, 0, 1)
+    np.testing.assert_array_equal(sub, want)
+    # one cell below the lattice on every axis: everything shifts by one, the rim is 0
+    big = g.counts(GridSpec(np.full(3, -0.05), 0.1, (6, 5, 4)))
+    assert big[2, 2, 1] == 1 and big[3, 1, 2] == 2 and big.sum() == 3
+
+
+def test_mirrored_hits_are_counted_at_their_reflection():
+    # reflection across the plane x = 0.2: x -> 0.4 - x
+    R = np.eye(4)
+    R[0, 0], R[0, 3] = -1.0, 0.4
+    g = _grid(R)
+    g.add(np.array([[0.05, 0.15, 0.05]]))  # cell (0, 1, 0), mirror image x = 0.35: cell (3, 1, 0)
+    c = g.counts(GridSpec(np.full(3, 0.05), 0.1, (4, 3, 2)))
+    assert c[0, 1, 0] == 1 and c[3, 1, 0] == 1 and c.sum() == 2
+
+
+def test_count_expert_values():
+    p = count_expert(np.array([0.0, 3.0, 6.0]), 3.0)
+    np.testing.assert_allclose(p, [0.0, 1 - np.exp(-1), 1 - np.exp(-2)], rtol=1e-6)
+    assert p.dtype == np.float32
+    np.testing.assert_allclose(count_expert(np.array([2.0]), 2.0), [1 - np.exp(-1)], rtol=1e-6)
+    for bad in (0.0, -1.0):
+        with pytest.raises(ConfigError, match="count_scale"):
+            count_expert(np.ones(2), bad)
+
+
+def test_counts_x_fused_is_poe_x_prior_without_counts_and_adds_log_odds_with():
+    h = np.array([0.9, 0.6, 0.3, 0.8])
+    m = np.array([0.5, 0.7, 0.5, 0.5])
+    g = np.array([0.9, 0.8, 0.5, 0.2])
+    base = {"hilbert": h, "mirror": m, "prior": g}
+    np.testing.assert_array_equal(counts_x_fused(base), poe_x_prior(base))
+    # a count expert at 0.5 carries no information
+    np.testing.assert_allclose(
+        counts_x_fused(base | {"counts": np.full(4, 0.5)}), poe_x_prior(base)
+    )
+    # known values: hilbert 0.8 with P_c 0.9 -> odds 4 * 9 = 36 -> 36 / 37
+    one = counts_x_fused({"hilbert": np.array([0.8]), "counts": np.array([0.9])})
+    np.testing.assert_allclose(one, [36 / 37], rtol=1e-9)
+    c = count_expert(np.array([6.0, 0.0, 0.0, 1.0]), 3.0)
+    out = counts_x_fused(base | {"counts": c})
+    f = poe_x_prior(base)
+    assert out[0] > f[0] and out[3] < f[3]  # many hits raise, one hit in three lowers
+    # no hit: P_c is clipped at 1e-3 (odds 1/999), and the fused map's order survives
+    np.testing.assert_allclose(out[1:3], 1 / (1 + 999 * (1 - f[1:3]) / f[1:3]), rtol=1e-9)
+    assert out[1] > out[2] and out[1] < 0.5
+    np.testing.assert_allclose(counts_x_fused({"counts": np.array([0.4])}), [0.4])
+
+
+def test_fuse_with_counts_keeps_the_hilbert_map_outside_the_box():
+    shape = (3, 1, 1)
+    grids = {"hilbert": np.full(shape, 0.7, np.float32), "counts": np.full(shape, 0.9, np.float32)}
+    mask = np.array([True, False, True]).reshape(shape)
+    out = fuse(grids, mask, counts_x_fused, ["hilbert", "counts"])
+    assert out[1, 0, 0] == pytest.approx(0.7)
+    assert out[0, 0, 0] == pytest.approx(1 / (1 + (0.3 / 0.7) * (0.1 / 0.9)), rel=1e-6)
+
+
+SMALL = [
+    "target.center=[0, 0, 0]",
+    "target.size=[2.0, 2.0, 2.0]",
+    "workspace.resolution=0.2",
+    "workspace.margin=0.2",
+    "workspace.scene_padding=1.0",
+    "prior.min_points=50",
+    "meshing.min_component_faces=0",
+]
+
+
+def _run(*extra, frames=4):
+    cfg = load_config(overrides=SMALL + list(extra))
+    pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=FakePrior())
+    data = side_pass(frames)
+    for f in data:
+        pipe.step(f)
+    return pipe, pipe.finish(), data
+
+
+def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_images():
+    pipe, final, data = _run(
+        'fusion.experts=["hilbert", "prior", "counts"]', "fusion.count_scale=2.0"
+    )
+    spec = final.grid
+    # the same hits counted independently: cropped like the pipeline, mirrored across y = 0
+    pts = np.concatenate([f.points_world() for f in data])
+    r = np.linalg.norm(np.concatenate([f.points for f in data]), axis=1)
+    pts = pts[(r >= 0.5) & (r <= 40.0)]
+    pts = pts[pipe.workspace.inside(pts)]
+    both = np.concatenate([pts, pts * [1.0, -1.0, 1.0]])
+    idx = np.floor((both - spec.lower) / spec.resolution).astype(int)
+    ok = np.all((idx >= 0) & (idx < spec.shape), axis=1)
+    want = np.zeros(spec.shape)
+    np.add.at(want, tuple(idx[ok].T), 1)
+    assert want.sum() > 1000
+    np.testing.assert_allclose(final.grids["counts"], 1 - np.exp(-want / 2.0), rtol=1e-6)
+    mask = pipe.workspace.target_mask(spec)
+    # the default rule takes the counts as one more observation expert (PoE, then x P_g)
+    g = {k: final.grids[k][mask] for k in ("hilbert", "prior", "counts")}
+    np.testing.assert_allclose(final.grids["fused"][mask], poe_x_prior(g), rtol=1e-5, atol=1e-7)
+
+
+def test_counts_x_fused_in_the_pipeline_and_counts_only_when_listed():
+    pipe, final, _ = _run(
+        'fusion.experts=["hilbert", "prior", "mirror", "counts"]', "fusion.rule=counts_x_fused"
+    )
+    g = final.grids
+    mask = pipe.workspace.target_mask(final.grid)
+    others = {k: g[k][mask] for k in ("hilbert", "prior", "mirror")}
+    want = counts_x_fused(others | {"counts": g["counts"][mask]})
+    np.testing.assert_allclose(g["fused"][mask], want, rtol=1e-5)
+    _, plain, _ = _run()
+    assert "counts" not in plain.grids and pipe.hit_counts is not None
