@@ -1,6 +1,8 @@
 """The count expert (issue 16): hit counts per lattice cell, their mirror images, P_c, the
 counts_x_fused rule and the pipeline wiring."""
 
+from typing import Any
+
 import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
@@ -109,18 +111,20 @@ SMALL = [
 
 def _run(*extra, frames=4):
     cfg = load_config(overrides=SMALL + list(extra))
-    pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=FakePrior())
+    hilbert: Any = FakeHilbert()  # a stand-in, not the OccupancyMap protocol's exact names
+    pipe = ReconPipeline.from_config(cfg, hilbert=hilbert, prior=FakePrior())
     data = side_pass(frames)
     for f in data:
         pipe.step(f)
-    return pipe, pipe.finish(), data
+    final = pipe.finish()
+    assert final.grids is not None and final.grid is not None
+    return pipe, final.grids, final.grid, data
 
 
 def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_images():
-    pipe, final, data = _run(
+    pipe, grids, spec, data = _run(
         'fusion.experts=["hilbert", "prior", "counts"]', "fusion.count_scale=2.0"
     )
-    spec = final.grid
     # the same hits counted independently: cropped like the pipeline, mirrored across y = 0
     pts = np.concatenate([f.points_world() for f in data])
     r = np.linalg.norm(np.concatenate([f.points for f in data]), axis=1)
@@ -132,21 +136,20 @@ def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_im
     want = np.zeros(spec.shape)
     np.add.at(want, tuple(idx[ok].T), 1)
     assert want.sum() > 1000
-    np.testing.assert_allclose(final.grids["counts"], 1 - np.exp(-want / 2.0), rtol=1e-6)
+    np.testing.assert_allclose(grids["counts"], 1 - np.exp(-want / 2.0), rtol=1e-6)
     mask = pipe.workspace.target_mask(spec)
     # the default rule takes the counts as one more observation expert (PoE, then x P_g)
-    g = {k: final.grids[k][mask] for k in ("hilbert", "prior", "counts")}
-    np.testing.assert_allclose(final.grids["fused"][mask], poe_x_prior(g), rtol=1e-5, atol=1e-7)
+    g = {k: grids[k][mask] for k in ("hilbert", "prior", "counts")}
+    np.testing.assert_allclose(grids["fused"][mask], poe_x_prior(g), rtol=1e-5, atol=1e-7)
 
 
 def test_counts_x_fused_in_the_pipeline_and_counts_only_when_listed():
-    pipe, final, _ = _run(
+    pipe, g, spec, _ = _run(
         'fusion.experts=["hilbert", "prior", "mirror", "counts"]', "fusion.rule=counts_x_fused"
     )
-    g = final.grids
-    mask = pipe.workspace.target_mask(final.grid)
+    mask = pipe.workspace.target_mask(spec)
     others = {k: g[k][mask] for k in ("hilbert", "prior", "mirror")}
     want = counts_x_fused(others | {"counts": g["counts"][mask]})
     np.testing.assert_allclose(g["fused"][mask], want, rtol=1e-5)
-    _, plain, _ = _run()
-    assert "counts" not in plain.grids and pipe.hit_counts is not None
+    plain, plain_grids, _, _ = _run()
+    assert "counts" not in plain_grids and plain.hit_counts is None and pipe.hit_counts is not None
