@@ -21,6 +21,7 @@ from hfrecon.types import GridSpec
 # images and the prior's interpolation coordinates (3 float64 each) and the fusion's copies.
 WORKSPACE_CELL_BYTES = 2 * 8 + 4 * 4 + 1
 TARGET_CELL_BYTES = 3 * 3 * 8 + 2 * 8
+COUNT_CELL_BYTES = 4 + 4 + 8  # the count expert: int32 hits, float32 P_c, float64 while made
 
 
 @dataclass(kw_only=True)
@@ -136,7 +137,8 @@ def check_memory(ws: Workspace, fusion: FusionConfig, budget_gb: float) -> float
     cells, tcells = math.prod(shape), math.prod(tshape)  # Python ints: no overflow
     step = max(fusion.prior_resolution, ws.resolution)
     pcells = math.prod(math.ceil(n * ws.resolution / step) + 1 for n in tshape)
-    gb = (cells * WORKSPACE_CELL_BYTES + (tcells + pcells) * TARGET_CELL_BYTES) / 1e9
+    per_cell = WORKSPACE_CELL_BYTES + (COUNT_CELL_BYTES if "counts" in fusion.experts else 0)
+    gb = (cells * per_cell + (tcells + pcells) * TARGET_CELL_BYTES) / 1e9
     if gb > budget_gb:
         dims = " x ".join(str(n) for n in shape)
         raise ConfigError(

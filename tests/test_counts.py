@@ -153,3 +153,33 @@ def test_counts_x_fused_in_the_pipeline_and_counts_only_when_listed():
     np.testing.assert_allclose(g["fused"][mask], want, rtol=1e-5)
     plain, plain_grids, _, _ = _run()
     assert "counts" not in plain_grids and plain.hit_counts is None and pipe.hit_counts is not None
+
+
+def test_memory_estimate_counts_the_count_grids_only_when_listed():
+    import math
+
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.workspace import COUNT_CELL_BYTES, Workspace, check_memory
+
+    cfg = load_config(overrides=SMALL)
+    ws = Workspace.from_config(
+        TargetFrame.from_pose((0, 0, 0), (0, 0, 0), (2, 2, 2)), cfg.workspace
+    )
+    plain = check_memory(ws, cfg.fusion, 4.0)
+    cfg.fusion.experts = ["hilbert", "counts"]
+    more = check_memory(ws, cfg.fusion, 4.0)
+    assert more - plain == pytest.approx(math.prod(ws.largest_shape()) * COUNT_CELL_BYTES / 1e9)
+
+
+def test_evaluate_scores_a_runs_counts_grid(tmp_path):
+    from synthetic_truth import band_grid, grid_spec, solid_grid, write_run
+
+    from hfrecon import evaluation as E
+
+    spec = grid_spec()
+    grids = {"hilbert": band_grid(spec), "fused": band_grid(spec), "counts": solid_grid(spec)}
+    report = E.evaluate_run(write_run(tmp_path / "run", grids)).report
+    counts = report["methods"]["counts"]
+    assert counts["label"] == "count expert"
+    assert counts["surface"]["fscore"] > 0.99  # the solid box is the truth's surface
+    assert list(report["methods"])[:3] == ["hilbert", "counts", "fused"]

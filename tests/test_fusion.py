@@ -31,7 +31,7 @@ def test_three_experts_fuse():
 
 
 def test_unknown_rule_lists_the_valid_ones():
-    with pytest.raises(ConfigError, match="valid rules: poe, poe_x_prior, product"):
+    with pytest.raises(ConfigError, match="valid rules: counts_x_fused, poe, poe_x_prior, product"):
         get_rule("hadamard")
     assert {"product", "poe"} <= set(RULES)
 
