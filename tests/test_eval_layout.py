@@ -240,7 +240,8 @@ def test_evaluate_reports_progress_per_phase(tmp_path, monkeypatch):
     E.evaluate_run(d, progress=lambda phase, done, total: calls.append((phase, done)))
     assert [c for c in calls if c[0] == "log"] == [("log", 1), ("log", 2), ("log", 3)]
     scored = [c for c in calls if c[0] == "score"]
-    assert scored[0] == ("score", 0) and scored[-1][1] == len(E.METHOD_ORDER) - 1  # no octomap
+    # every method but octomap and the count expert (this run has no counts grid)
+    assert scored[0] == ("score", 0) and scored[-1][1] == len(E.METHOD_ORDER) - 2
 
 
 def test_evaluate_table_fits_120_columns(tmp_path, capsys):
