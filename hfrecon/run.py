@@ -60,7 +60,7 @@ def reconstruct(
     folder; an existing non-empty `out` only with `force`). `on_frame` sees every frame's result,
     `on_start` the end of the set-up. A config without a target takes `<log>.target.toml` from
     beside the log (the summary says which file). Errors are HfreconErrors."""
-    from hfrecon.io.atomic import interrupts_remove_partials
+    from hfrecon.atomic import interrupts_remove_partials
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.io.run_folder import RunPaths, make_run_folder
     from hfrecon.pipeline import ReconPipeline
@@ -93,8 +93,8 @@ def reconstruct(
 def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric) -> dict:
     """The run's outline: sinks, the frame loop, then config and summary (last, so a folder with
     a summary is a finished run)."""
+    from hfrecon.atomic import write_json, write_text
     from hfrecon.config import to_toml
-    from hfrecon.io.atomic import write_json, write_text
     from hfrecon.io.run_folder import write_summary
 
     sinks = _sinks(cfg, paths, pipe, world_frame=cfg.input.fixed_frame or "map")

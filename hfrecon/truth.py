@@ -109,7 +109,7 @@ class Truth:
 
     def save(self, path: Path) -> None:
         """Write the truth file atomically (temp file, fsync, rename)."""
-        from hfrecon.io.atomic import write_npz
+        from hfrecon.atomic import write_npz
 
         write_npz(Path(path), self.arrays(), compresslevel=COMPRESS_LEVEL)
 

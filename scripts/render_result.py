@@ -19,8 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from hfrecon.atomic import write_bytes
 from hfrecon.geometry import TargetFrame
-from hfrecon.io.atomic import write_bytes
 from hfrecon.io.run_folder import RunPaths
 from hfrecon.truth import Truth
 

@@ -1,4 +1,4 @@
-"""hfrecon.io.atomic: nothing half-written under a final name, no partial left after an error or
+"""hfrecon.atomic: nothing half-written under a final name, no partial left after an error or
 an interrupt (SIGINT, SIGTERM, SIGHUP), data and rename fsynced."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hfrecon import atomic
 from hfrecon.errors import OutputError
-from hfrecon.io import atomic
 
 
 def test_writer_that_raises_leaves_neither_final_nor_partial(tmp_path):
@@ -107,7 +107,7 @@ _CHILD = textwrap.dedent(
     """
     import sys, time
     from pathlib import Path
-    from hfrecon.io import atomic
+    from hfrecon import atomic
 
     folder, mode = Path(sys.argv[1]), sys.argv[2]
     if mode == "atomic_open":

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
 
+from hfrecon import atomic
 from hfrecon.config import load_config
-from hfrecon.io import atomic
 from hfrecon.io.display import CellPicker, colours
 from hfrecon.io.sinks import CompositeSink, GridFileSink, NullSink, Sink
 from hfrecon.pipeline import ReconPipeline

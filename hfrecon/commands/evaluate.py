@@ -112,7 +112,7 @@ def register(app: typer.Typer) -> None:
         occluded false positives of every grid of a run, and of the hit-count baselines (plus
         OctoMap with --octomap), against the ground truth; write JSON, MD, PNG."""
         from hfrecon import evaluation
-        from hfrecon.io.atomic import write_json, write_text
+        from hfrecon.atomic import write_json, write_text
         from hfrecon.io.run_folder import run_folders
 
         runs = run_folders(path)

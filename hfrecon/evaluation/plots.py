@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hfrecon.io.atomic import write_bytes
+from hfrecon.atomic import write_bytes
 from hfrecon.io.run_folder import RunPaths
 
 if TYPE_CHECKING:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hfrecon.io.atomic import write_json, write_text
+from hfrecon.atomic import write_json, write_text
 from hfrecon.io.run_folder import RunPaths
 
 if TYPE_CHECKING:

@@ -13,7 +13,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from hfrecon.errors import InputError
-from hfrecon.io.mcap_log import Message, Stop, TopicInfo
+from hfrecon.io.log_types import Message, Stop, TopicInfo
 
 log = logging.getLogger(__name__)
 

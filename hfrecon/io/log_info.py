@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hfrecon.errors import InputError
-from hfrecon.io.mcap_log import Stop, TopicInfo, open_log
+from hfrecon.io.log_types import Stop, TopicInfo
+from hfrecon.io.mcap_log import open_log
 from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
 from hfrecon.io.sources import SourceChoice, choose_sources, is_static_topic
 from hfrecon.io.tf import StampedTransform, TfCycleError, TransformBuffer

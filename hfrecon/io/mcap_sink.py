@@ -37,8 +37,8 @@ from foxglove.messages import (
 )
 from scipy.spatial.transform import Rotation
 
+from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
-from hfrecon.io.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.io.display import CellPicker
 from hfrecon.types import FrameResult, Mesh
 

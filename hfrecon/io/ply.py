@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hfrecon.io.atomic import write_bytes
+from hfrecon.atomic import write_bytes
 from hfrecon.types import Mesh
 
 

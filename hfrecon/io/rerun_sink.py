@@ -27,8 +27,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 from scipy import ndimage
 
+from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
-from hfrecon.io.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.io.display import CellPicker, colours, vertex_normals
 from hfrecon.types import FrameResult, GridSpec
 from hfrecon.workspace import VoxelCloud

@@ -13,8 +13,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from hfrecon.atomic import write_json
 from hfrecon.errors import InputError, OutputError
-from hfrecon.io.atomic import write_json
 
 VERSIONED = (
     "hfrecon",

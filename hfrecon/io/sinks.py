@@ -11,7 +11,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from hfrecon.io.atomic import write_npz
+from hfrecon.atomic import write_npz
 from hfrecon.types import FrameResult, Mesh
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from hfrecon.errors import AmbiguousSourceError, InputError
-from hfrecon.io.mcap_log import TopicInfo
+from hfrecon.io.log_types import TopicInfo
 from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
 
 ENCODINGS = "cdr (ROS 2), ros1 (ROS 1) and protobuf (Foxglove)"

@@ -326,7 +326,7 @@ class HilbertMap:
 
     # -- persistence ---------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write the state to an .npz (no pickle), atomically (hfrecon.io.atomic)."""
+        """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
         n = self.num_anchors
         state = {
@@ -338,7 +338,7 @@ class HilbertMap:
             "weights": self._w[:n].copy(),
             "adagrad": self._acc[:n].copy(),
         }
-        from hfrecon.io.atomic import atomic_open
+        from hfrecon.atomic import atomic_open
 
         with atomic_open(path) as f:
             np.savez(f, **state)

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hfrecon.atomic import json_default, write_torch
 from hfrecon.errors import CheckpointError, OutputError
-from hfrecon.io.atomic import json_default, write_torch
 from hfrecon.prior.pointflow import PointFlowModel
 
 WEIGHTS_FORMAT = "hfrecon-prior/1"

@@ -1,5 +1,5 @@
 """Point-cloud files of `hfrecon prior complete`: (N, 3) clouds as .npy or .ply, and the frame
-and surface of a `simulate` truth file. Writes go through hfrecon.io.atomic."""
+and surface of a `simulate` truth file. Writes go through hfrecon.atomic."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from typing import cast
 
 import numpy as np
 
+from hfrecon.atomic import atomic_open
 from hfrecon.errors import InputError, OutputError
-from hfrecon.io.atomic import atomic_open
 
 CLOUD_SUFFIXES = (".npy", ".ply")
 

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hfrecon.atomic import atomic_open
 from hfrecon.errors import InputError, OutputError
-from hfrecon.io.atomic import atomic_open
 from hfrecon.types import Mesh
 
 MESH_SUFFIXES = (".ac", ".obj", ".ply", ".stl", ".off", ".glb", ".gltf")

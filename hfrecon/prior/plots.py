@@ -1,5 +1,5 @@
 """Figures of the shape prior's commands: the training loss curve and completion panels.
-matplotlib (Agg) draws into an atomic file (hfrecon.io.atomic)."""
+matplotlib (Agg) draws into an atomic file (hfrecon.atomic)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hfrecon.io.atomic import atomic_open
+from hfrecon.atomic import atomic_open
 
 
 def _pyplot():

@@ -130,7 +130,7 @@ def lr_at(step: int, spec: TrainRecipe) -> float:
 
 def save_checkpoint(path: Path, model, opt, step: int, losses: list, recipe: PriorRecipe, norm):
     """Everything a resume needs (tensors and plain containers only), written atomically."""
-    from hfrecon.io.atomic import write_torch
+    from hfrecon.atomic import write_torch
 
     write_torch(
         path,

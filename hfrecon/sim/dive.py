@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hfrecon.atomic import interrupts_remove_partials, write_text
 from hfrecon.errors import OutputError
 from hfrecon.geometry import make_T, rpy_matrix
-from hfrecon.io.atomic import interrupts_remove_partials, write_text
 from hfrecon.sim.params import SimParams
 from hfrecon.sim.sonar import TARGET_ID, SonarModel, SonarSimulator
 from hfrecon.sim.targets import Scene, build_scene

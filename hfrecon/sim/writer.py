@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.errors import OutputError
-from hfrecon.io.atomic import begin_partial, commit_partial, discard_partial
 
 POINTS_TOPIC, TF_TOPIC, TF_STATIC_TOPIC, ODOM_TOPIC = "/sonar/points", "/tf", "/tf_static", "/odom"
 WORLD_FRAME, BASE_FRAME, SONAR_FRAME = "map", "base_link", "sonar_link"
@@ -34,7 +34,7 @@ def _typestore():
 
 
 class DiveWriter:
-    """Streams one dive into an MCAP file under its partial name (hfrecon.io.atomic), renamed
+    """Streams one dive into an MCAP file under its partial name (hfrecon.atomic), renamed
     over the final name on close; the caller holds `interrupts_remove_partials()` around it."""
 
     def __init__(self, path: str | Path):
