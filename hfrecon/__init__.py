@@ -4,6 +4,11 @@ An online Hilbert occupancy map fused with a PointFlow-compatible normalizing-fl
 (Surve et al., "Normalizing flow-based Hilbert mapping for 3D reconstruction using imaging sonar").
 """
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the type checker sees the names that __getattr__ hands out
+    from hfrecon.run import RunSummary, reconstruct
+
 __version__ = "0.1.0"
 
 __all__ = ["__version__", "reconstruct", "RunSummary"]

@@ -6,10 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 
-def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def make_T(R: ArrayLike, t: ArrayLike) -> np.ndarray:
     """Build a (4, 4) transform from a (3, 3) rotation and a (3,) translation."""
     T = np.eye(4)
     T[:3, :3] = R
@@ -28,7 +29,7 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
-def rpy_matrix(rpy_deg: np.ndarray) -> np.ndarray:
+def rpy_matrix(rpy_deg: ArrayLike) -> np.ndarray:
     """Rotation from roll, pitch, yaw in degrees (extrinsic x, y, z; REP-103)."""
     return Rotation.from_euler("xyz", np.asarray(rpy_deg, dtype=float), degrees=True).as_matrix()
 

@@ -141,7 +141,7 @@ def read_mesh(path: str | Path) -> Mesh:
     import trimesh
 
     try:
-        loaded = trimesh.load(path, force="mesh", process=False)
+        loaded = trimesh.load_mesh(path, process=False)
     except Exception as e:  # trimesh raises many types for foreign files
         raise InputError(f"{path}: cannot read mesh ({e})") from None
     if len(loaded.faces) == 0:

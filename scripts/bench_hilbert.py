@@ -172,7 +172,7 @@ def _versions() -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--frames", type=int, default=251, help="First N frames (synthetic: N).")
     ap.add_argument("--synthetic", action="store_true", help="The synthetic scene, not the log.")
     ap.add_argument("--set", dest="overrides", action="append", default=[])

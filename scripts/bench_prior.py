@@ -173,7 +173,7 @@ def dtype_compare(kind, tmp, z_of, weights, n_pts=4096) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--n", type=int, default=64, help="grid cells per side")
     ap.add_argument("--quick", action="store_true", help="32^3 and fewer checks")
     ap.add_argument("--threads", type=int, default=2)

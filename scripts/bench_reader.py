@@ -62,7 +62,7 @@ def time_hfrecon(path: Path) -> tuple[float, int]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--clouds", type=int, default=100)
     ap.add_argument("--points", type=int, default=50_000)
     ap.add_argument("--repeat", type=int, default=5)

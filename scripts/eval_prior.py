@@ -79,7 +79,7 @@ def unseen_recall(pred, truth, seen, thr):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--weights", default="hfrecon/prior/weights/aircraft.pt")
     ap.add_argument("--recipe", default="pipelines/prior-aircraft.toml")
     ap.add_argument("--data-root", help="where flightgear-data-ai was unpacked (data.root)")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,7 +62,7 @@ def dive(
     path: Path,
     *,
     clouds: dict[int, np.ndarray] | None = None,
-    extra_tf: list[tuple[int, str, str]] = (),
+    extra_tf: Sequence[tuple[int, str, str]] = (),
     bad_pose: dict[int, tuple] | None = None,
     chain: tuple[str, ...] = ("map", "base_link"),
     chunk_size: int = 1 << 20,

@@ -42,9 +42,9 @@ class FakeHilbert:
     def num_anchors(self) -> int:
         return len(self.keys)
 
-    def update(self, origin, points) -> None:
+    def update(self, origin_world, points_world) -> None:
         self.updates += 1
-        self.keys.update(map(tuple, np.floor(points / self.voxel).astype(int).tolist()))
+        self.keys.update(map(tuple, np.floor(points_world / self.voxel).astype(int).tolist()))
 
     def query(self, points) -> np.ndarray:
         k = np.floor(points / self.voxel).astype(int)

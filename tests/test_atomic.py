@@ -136,6 +136,7 @@ def test_interrupt_in_a_subprocess_leaves_no_partial(tmp_path, mode, sig):
         env=env,
         text=True,
     )
+    assert child.stdout is not None
     try:
         assert child.stdout.readline().strip() == "ready"
         assert len(os.listdir(tmp_path)) == 1  # the partial file exists while writing

@@ -183,5 +183,6 @@ def test_simulate_keeps_the_mesh_size_unless_length_is_given(tmp_path, extra, le
             "--duration", "0.6", "--seabed-size", "20", *extra]  # fmt: skip
     assert run(args) == 0
     size = load_config([out.with_name("d.target.toml")]).target.size
+    assert size is not None
     assert size[0] == pytest.approx(length, abs=1e-6)
     assert size[1] == pytest.approx(2.0 * length / 3.0, abs=1e-6)  # scaled as a whole

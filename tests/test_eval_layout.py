@@ -32,7 +32,7 @@ from hfrecon.workspace import Workspace
 def test_truth_round_trips_arrays_dtypes_and_key_order(tmp_path):
     src = tmp_path / "a.truth.npz"
     a = truth_arrays()
-    np.savez(src, **a)
+    np.savez(src, allow_pickle=False, **a)
     t = Truth.load(src)
     t.save(tmp_path / "b.truth.npz")
     back = Truth.load(tmp_path / "b.truth.npz")
@@ -49,7 +49,7 @@ def test_truth_round_trips_arrays_dtypes_and_key_order(tmp_path):
 def test_truth_faces_out_of_range_is_an_input_error(tmp_path):
     a = truth_arrays()
     a["target_faces"] = a["target_faces"] + 10_000
-    np.savez(tmp_path / "x.npz", **a)
+    np.savez(tmp_path / "x.npz", allow_pickle=False, **a)
     with pytest.raises(InputError, match="malformed truth"):
         Truth.load(tmp_path / "x.npz")
 
@@ -149,14 +149,14 @@ def test_fused_ply_is_the_target_with_normals_and_the_scene_is_apart(tmp_path):
     GridFileSink(tmp_path / "d.fused.npz", tmp_path / "d.fused.ply", ws, mesher=mesher).finish(
         final
     )
-    tm = trimesh.load(tmp_path / "d.fused.ply", process=False)
+    tm = trimesh.load_mesh(tmp_path / "d.fused.ply", process=False)
     header = (tmp_path / "d.fused.ply").read_bytes()[:400]
     assert b"property float nx" in header
     assert np.all(ws.target.inside(np.asarray(tm.vertices), ws.margin + 1e-6))
     n = np.asarray(tm.vertex_normals)
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-4)
     assert np.asarray(tm.vertices)[:, 2].max() < 0.5  # the speck (8 faces) is dropped
-    scene = trimesh.load(tmp_path / "d.scene.ply", process=False)
+    scene = trimesh.load_mesh(tmp_path / "d.scene.ply", process=False)
     assert len(scene.faces) > 0
     assert scene.vertices[:, 2].min() < -1.0  # the seabed beyond the box is in the scene
     assert not np.all(ws.target.inside(np.asarray(scene.vertices), ws.margin), axis=0).all()
@@ -206,9 +206,9 @@ def test_cell_metric_exact_on_a_shell():
     s = cells.cell_scores(half, ci)
     kept = np.argwhere((half > 0.5) & mask)
     centres = spec.origin + kept * spec.resolution
-    from scipy.spatial import cKDTree
+    from scipy.spatial import KDTree
 
-    dd, _ = cKDTree(centres).query(truth.surface_points)
+    dd, _ = KDTree(centres).query(truth.surface_points)
     assert s["precision"] == 1.0 and s["recall"] == pytest.approx(float((dd <= ci.tau).mean()))
 
 

@@ -32,7 +32,7 @@ def test_three_experts_fuse():
 
 def test_unknown_rule_lists_the_valid_ones():
     with pytest.raises(ConfigError, match="valid rules: poe, poe_x_prior, product"):
-        get_rule("hadamard")
+        get_rule("hadamard")  # pyright: ignore[reportArgumentType] (a name not in RuleName on purpose)
     assert {"product", "poe"} <= set(RULES)
 
 

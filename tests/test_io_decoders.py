@@ -287,7 +287,7 @@ def test_protobuf_cut_off_anywhere_is_an_input_error_or_fewer_fields(items, data
 def _T_of(seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     T = np.eye(4)
-    T[:3, :3] = Rotation.random(random_state=seed).as_matrix()
+    T[:3, :3] = Rotation.random(rng=rng).as_matrix()
     T[:3, 3] = rng.normal(size=3) * 5
     return T
 

@@ -376,7 +376,7 @@ def test_damaged_middle_of_an_indexed_file_is_no_traceback(tmp_path):
     frames = list(src)
     assert len(frames) < 5
     st = src.stats
-    assert st.bad_chunks == 1 and "CRC" in st.bad_chunk_reason  # skipped, not misread
+    assert st.bad_chunks == 1 and "CRC" in (st.bad_chunk_reason or "")  # skipped, not misread
     assert any("1 damaged MCAP chunk(s) skipped" in w for w in st.warnings)
     assert all("\n" not in w for w in st.warnings)
 

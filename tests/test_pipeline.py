@@ -9,7 +9,7 @@ from hfrecon.errors import ConfigError, InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.io.sinks import CompositeSink, NullSink
 from hfrecon.pipeline import PriorSchedule, ReconPipeline
-from hfrecon.types import Frame
+from hfrecon.types import Frame, FrameResult, GridSpec
 from hfrecon.workspace import VoxelCloud, Workspace
 
 TARGET = ["target.center=[0, 0, 0]", "target.size=[2.0, 2.0, 2.0]"]
@@ -25,10 +25,16 @@ SMALL = TARGET + [
 ]
 
 
-def _pipe(*extra, prior=True):
+def _pipe(*extra) -> tuple[ReconPipeline, FakePrior]:
     cfg = load_config(overrides=SMALL + list(extra))
-    fake = FakePrior() if prior else None
+    fake = FakePrior()
     return ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=fake), fake
+
+
+def _grids(r: FrameResult) -> tuple[dict[str, np.ndarray], GridSpec]:
+    """The grids of an output step (which has them)."""
+    assert r.grids is not None and r.grid is not None
+    return r.grids, r.grid
 
 
 def test_workspace_lattice_keeps_the_target_cells_while_growing():
@@ -79,12 +85,14 @@ def test_step_crops_updates_and_outputs_on_the_cadence():
     for f, r in zip(frames, results, strict=True):
         assert np.all(np.linalg.norm(r.points_world - f.origin_world, axis=1) <= 6.3)
         assert np.all(pipe.workspace.inside(r.points_world))
-    assert pipe.hilbert.updates == 9
+    assert isinstance(pipe.hilbert, FakeHilbert) and pipe.hilbert.updates == 9
     assert pipe.counts["points_kept"] < pipe.counts["points_in"]
     r = results[8]
-    assert set(r.grids) == {"hilbert", "prior", "fused"}
-    assert {g.shape for g in r.grids.values()} == {r.grid.shape}
+    grids, spec = _grids(r)
+    assert set(grids) == {"hilbert", "prior", "fused"}
+    assert {g.shape for g in grids.values()} == {spec.shape}
     n = pipe.schedule.num_samples
+    assert r.mesh is not None and r.completion_world is not None
     assert len(r.mesh.faces) > 0 and r.completion_world.shape == (n, 3)
 
 
@@ -93,6 +101,7 @@ def test_prior_runs_on_regrowth_and_at_the_end():
     ran = [pipe.step(f).prior_ran for f in side_pass(12)]
     n_runs = sum(ran)
     assert ran[0] and 1 < n_runs < 12  # first once >= min_points, then on doubling only
+    assert pipe.prior_state is not None
     assert prior.encodes == n_runs == pipe.prior_state.runs
     grew = len(pipe.target_cloud) > pipe.prior_state.n_points
     assert pipe.finish().prior_ran == grew
@@ -104,8 +113,8 @@ def test_fused_is_the_product_in_the_box_and_hilbert_outside():
     for f in side_pass(6):
         pipe.step(f)
     final = pipe.finish()
-    g = final.grids
-    mask = pipe.workspace.target_mask(final.grid)
+    g, spec = _grids(final)
+    mask = pipe.workspace.target_mask(spec)
     assert 0 < mask.sum() < mask.size
     np.testing.assert_allclose(g["fused"][mask], g["hilbert"][mask] * g["prior"][mask], rtol=1e-6)
     np.testing.assert_array_equal(g["fused"][~mask], g["hilbert"][~mask])
@@ -116,14 +125,15 @@ def test_poe_rule_and_prior_before_its_first_run_is_left_out():
     pipe, _ = _pipe("fusion.rule=poe", "prior.min_points=100000", "output.every=1")
     r = pipe.step(side_pass(1)[0])
     assert pipe.prior_state is None
-    np.testing.assert_array_equal(r.grids["prior"], 0.5)
-    np.testing.assert_array_equal(r.grids["fused"], r.grids["hilbert"])
+    grids, _ = _grids(r)
+    np.testing.assert_array_equal(grids["prior"], 0.5)
+    np.testing.assert_array_equal(grids["fused"], grids["hilbert"])
 
 
 def test_mirror_expert_joins_when_listed():
     calls = []
 
-    def fake_mirror(hilbert, spec, target, normal, offset):
+    def fake_mirror(hilbert_map, spec, target, normal, offset):
         calls.append((spec.shape, tuple(normal), offset))
         return np.full(spec.shape, 0.5, np.float32)
 
@@ -133,9 +143,10 @@ def test_mirror_expert_joins_when_listed():
     )
     r = pipe.step(side_pass(1)[0])
     assert calls == [(pipe.workspace.target_spec().shape, (0.0, 1.0, 0.0), 0.0)]
-    mask = pipe.workspace.target_mask(r.grid)
-    want = r.grids["hilbert"] * r.grids["prior"] * 0.5
-    np.testing.assert_allclose(r.grids["fused"][mask], want[mask], rtol=1e-6)
+    grids, spec = _grids(r)
+    mask = pipe.workspace.target_mask(spec)
+    want = grids["hilbert"] * grids["prior"] * 0.5
+    np.testing.assert_allclose(grids["fused"][mask], want[mask], rtol=1e-6)
 
 
 def test_unknown_rule_fails_in_the_config():
@@ -176,7 +187,7 @@ def test_run_feeds_every_sink_then_the_final_result():
     sinks = CompositeSink({"rec": rec, "null": NullSink()})
     report = pipe.run(side_pass(7), sinks, max_frames=5)
     assert rec.written == [0, 1, 2, 3, 4] and report.frames == 5
-    assert rec.finished.grids is not None and not rec.aborted
+    assert rec.finished is not None and rec.finished.grids is not None and not rec.aborted
     assert report.log_duration_s == pytest.approx(0.4)
     assert report.real_time_factor > 0 and "hilbert_update" in report.timings_s
     assert set(sinks.timings_s) == {"rec", "null"}
@@ -227,23 +238,25 @@ def test_coarse_prior_grid_is_interpolated_exactly_for_linear_fields():
     assert coarse_spec(fine, 0.05).resolution == 0.1  # never finer than the grid
 
 
-def test_prior_is_evaluated_on_the_coarse_grid():
+def test_prior_is_evaluated_on_the_coarse_grid(monkeypatch):
     pipe, prior = _pipe("fusion.prior_resolution=0.6", "output.every=1")
     shapes = []
     orig = prior.occupancy_grid
-    prior.occupancy_grid = lambda z, spec, tg: shapes.append(spec.shape) or orig(z, spec, tg)
+    monkeypatch.setattr(
+        prior, "occupancy_grid", lambda z, spec, tg: shapes.append(spec.shape) or orig(z, spec, tg)
+    )
     r = pipe.step(side_pass(1)[0])
     tspec = pipe.workspace.target_spec()
     assert r.prior_ran and shapes == [
         tuple(int(np.ceil((n - 1) / 3 - 1e-9)) + 1 for n in tspec.shape)
     ]
-    assert pipe.prior_state.grid.shape == tspec.shape
+    assert pipe.prior_state is not None and pipe.prior_state.grid.shape == tspec.shape
 
 
 def test_only_listed_experts_are_built_and_computed():
     calls = []
 
-    def fake_mirror(hilbert, spec, target, normal, offset):
+    def fake_mirror(hilbert_map, spec, target, normal, offset):
         calls.append(spec.shape)
         return np.full(spec.shape, 0.5, np.float32)
 
@@ -252,6 +265,7 @@ def test_only_listed_experts_are_built_and_computed():
         cfg, hilbert=FakeHilbert(), prior=FakePrior(), mirror=fake_mirror
     )
     r = pipe.step(side_pass(1)[0])
+    assert r.grids is not None
     assert pipe.mirror is None and calls == [] and "mirror" not in r.grids
     cfg = load_config(overrides=SMALL + ['fusion.experts=["hilbert", "mirror"]'])
     pipe = ReconPipeline.from_config(

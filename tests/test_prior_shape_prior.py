@@ -1,6 +1,7 @@
 """ShapePrior in the world frame: change of variables, sampling, occupancy, grids, loading."""
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -39,7 +40,7 @@ def weights(tmp_path_factory):
     return path
 
 
-def _settings(**changes):
+def _settings(**changes) -> dict[str, Any]:
     """The config's ShapePrior settings with the tight tolerances these tests compare at."""
     tight = dict(atol=1e-5, rtol=1e-5, occupancy_tol=3e-4, threads=0)
     return settings(PriorConfig()) | tight | changes

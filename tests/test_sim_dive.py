@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from hfrecon.cli import run
 from hfrecon.config import load_config
@@ -15,7 +15,7 @@ from hfrecon.sim import SimParams, simulate_dive
 from hfrecon.sim.dive import drift, sonar_mount
 from hfrecon.sim.picture import read_clouds
 from hfrecon.sim.trajectory import follow_path, lawnmower_path, orbit_path
-from hfrecon.sim.truth import load_truth
+from hfrecon.truth import Truth
 from hfrecon.types import Mesh
 
 TRUTH_KEYS = {
@@ -112,7 +112,7 @@ def test_log_layout_like_a_vehicle(tmp_path):
 
 def test_truth_file_contract(tmp_path):
     s, p = dive(tmp_path)
-    t = load_truth(s.truth)
+    t = Truth.load(s.truth).arrays()
     assert TRUTH_KEYS <= set(t)
     K = s.frames
     assert t["stamps_ns"].shape == (K,) and t["T_world_base_true"].shape == (K, 4, 4)
@@ -137,7 +137,7 @@ def test_seen_flags_match_logged_hits(tmp_path):
     # no noise, no outliers, no drift: the logged points are the noise-free hits
     zero = dict(range_noise=0, azimuth_noise_deg=0, elevation_noise_deg=0, outlier_rate=0)
     s, _ = dive(tmp_path, drift_xy=0, drift_z=0, drift_yaw_deg=0, **zero)
-    t = load_truth(s.truth)
+    t = Truth.load(s.truth).arrays()
     T_bs = t["T_base_sensor"]
     hits = []
     for k, (_, p) in enumerate(read_clouds(s.mcap)):
@@ -148,7 +148,7 @@ def test_seen_flags_match_logged_hits(tmp_path):
     on_target = target.inside(hits, margin=1e-4) & (
         hits[:, 2] > t["target_vertices"][:, 2].min() + 1e-3
     )
-    d, _ = cKDTree(hits[on_target]).query(t["surface_points"].astype(float))
+    d, _ = KDTree(hits[on_target]).query(t["surface_points"].astype(float))
     r = float(t["seen_radius"])
     clear = np.abs(d - r) > 1e-4  # float32 rounding of the logged points
     np.testing.assert_array_equal(t["seen"][clear], (d <= r)[clear])
@@ -161,7 +161,7 @@ def test_same_seed_same_bytes(tmp_path):
     c, _ = dive(tmp_path, "c", seed=4)
     assert a.mcap.read_bytes() == b.mcap.read_bytes()
     assert a.mcap.read_bytes() != c.mcap.read_bytes()
-    ta, tb = load_truth(a.truth), load_truth(b.truth)
+    ta, tb = Truth.load(a.truth).arrays(), Truth.load(b.truth).arrays()
     for key in TRUTH_KEYS - {"meta"}:
         np.testing.assert_array_equal(ta[key], tb[key])
     assert a.target_toml.read_text() == b.target_toml.read_text()
@@ -169,7 +169,7 @@ def test_same_seed_same_bytes(tmp_path):
 
 def test_drift_is_a_random_walk_from_the_true_pose(tmp_path):
     s, p = dive(tmp_path, duration=4.0, drift_xy=0.5, drift_yaw_deg=2.0)
-    t = load_truth(s.truth)
+    t = Truth.load(s.truth).arrays()
     np.testing.assert_array_equal(t["T_world_base_logged"][0], t["T_world_base_true"][0])
     err = np.linalg.norm(
         t["T_world_base_logged"][:, :3, 3] - t["T_world_base_true"][:, :3, 3], axis=1
@@ -216,7 +216,7 @@ def test_cli_writes_three_files_and_refuses_to_overwrite(tmp_path, capsys):
     assert run(args) == 0
     files = sorted(f.name for f in out.parent.iterdir())
     assert files == ["x.mcap", "x.target.toml", "x.truth.npz"]
-    t = load_truth(out.with_name("x.truth.npz"))
+    t = Truth.load(out.with_name("x.truth.npz")).arrays()
     cfg = load_config([out.with_name("x.target.toml")])
     np.testing.assert_allclose(cfg.target.center, t["T_world_target"][:3, 3], atol=1e-6)
     np.testing.assert_allclose(cfg.target.size, t["target_size"], atol=1e-6)
@@ -239,7 +239,7 @@ def test_tilted_buried_wreck(tmp_path):
     s, _ = dive(
         tmp_path, target_roll_deg=20.0, target_pitch_deg=-5.0, burial=0.3, seabed_roughness=0
     )
-    t = load_truth(s.truth)
+    t = Truth.load(s.truth).arrays()
     assert t["target_vertices"][:, 2].min() == pytest.approx(-0.3)
     cfg = load_config([s.target_toml])
     assert cfg.target.rpy_deg == (20.0, -5.0, 0.0)

@@ -7,7 +7,7 @@ import pytest
 
 from hfrecon.sim import SimParams, simulate_dive
 from hfrecon.sim.picture import read_clouds
-from hfrecon.sim.truth import load_truth
+from hfrecon.truth import Truth
 from hfrecon.types import Mesh
 
 mcap_source = pytest.importorskip("hfrecon.io.mcap_source")
@@ -24,7 +24,7 @@ def test_open_frames_reads_logged_poses_and_points(tmp_path):
     s = simulate_dive(
         Mesh(np.asarray(b.vertices), np.asarray(b.faces)), params, tmp_path / "d.mcap"
     )
-    truth = load_truth(s.truth)
+    truth = Truth.load(s.truth).arrays()
     src = mcap_source.open_frames(s.mcap)
     frames = list(src)
     assert len(frames) == s.frames == len(truth["stamps_ns"])

@@ -10,7 +10,7 @@ import pytest
 
 from hfrecon.config import load_config
 from hfrecon.geometry import TargetFrame
-from hfrecon.sim.truth import load_truth
+from hfrecon.truth import Truth
 
 LOGS = Path(__file__).resolve().parents[1] / "sample_logs"
 NAMES = ("side_pass", "orbit", "tiny")
@@ -31,7 +31,7 @@ def test_tiny_log_reads_back_with_logged_poses():
     from hfrecon.io.mcap_source import open_frames
     from hfrecon.sim.picture import read_clouds
 
-    truth = load_truth(LOGS / "tiny.truth.npz")
+    truth = Truth.load(LOGS / "tiny.truth.npz").arrays()
     frames = list(open_frames(LOGS / "tiny.mcap"))
     assert len(frames) == len(truth["stamps_ns"]) == 31
     clouds = read_clouds(LOGS / "tiny.mcap")
@@ -52,8 +52,9 @@ def test_tiny_log_reads_back_with_logged_poses():
 
 @pytest.mark.parametrize("name", NAMES)
 def test_truth_matches_preset(name):
-    truth = load_truth(LOGS / f"{name}.truth.npz")
+    truth = Truth.load(LOGS / f"{name}.truth.npz").arrays()
     cfg = load_config([LOGS / f"{name}.target.toml"])
+    assert cfg.target.size is not None
     np.testing.assert_allclose(cfg.target.size, truth["target_size"], atol=1e-5)
     target = TargetFrame(truth["T_world_target"], truth["target_size"])
     assert target.inside(truth["surface_points"].astype(float), margin=1e-4).all()

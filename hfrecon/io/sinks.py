@@ -122,7 +122,7 @@ class GridFileSink:
 
         empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
         target = empty
-        if "fused" in final.grids:
+        if final.grids is not None and final.grid is not None and "fused" in final.grids:
             target = self.mesher.target(final.grids["fused"], final.grid, mask)
         scene = final.mesh if final.mesh is not None else empty
         if len(scene.faces):

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the type checker sees the name that __getattr__ hands out
+    from hfrecon.prior.shape_prior import ShapePrior
+
 __all__ = ["ShapePrior"]
 
 

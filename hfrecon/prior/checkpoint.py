@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -188,7 +189,7 @@ def resolve_weights(weights: str | Path) -> Path:
     return DEFAULT_WEIGHTS
 
 
-def parse_normalisation(d: object, source: str) -> tuple[np.ndarray, np.ndarray, float]:
+def parse_normalisation(d: Any, source: str) -> tuple[np.ndarray, np.ndarray, float]:
     """(R_model_target (3,3), mean (3,), std) from a `normalisation` dict, checked."""
     try:
         R = np.asarray(d["R_model_target"], np.float64).reshape(3, 3)

@@ -1,9 +1,8 @@
-"""Point-cloud files of `hfrecon prior complete`: (N, 3) clouds as .npy or .ply, and the frame
-and surface of a `simulate` truth file. Writes go through hfrecon.atomic."""
+"""Point-cloud files of `hfrecon prior complete`: (N, 3) clouds as .npy or .ply (a `simulate`
+truth file is read by hfrecon.truth). Writes go through hfrecon.atomic."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
@@ -59,29 +58,3 @@ def write_cloud(path: Path, pts: np.ndarray) -> None:
             import trimesh
 
             f.write(cast(bytes, trimesh.PointCloud(pts).export(file_type="ply")))
-
-
-@dataclass(frozen=True)
-class TruthFrame:
-    """What `prior complete` takes from a simulate truth file."""
-
-    T_world_target: np.ndarray  # (4, 4)
-    surface_points: np.ndarray  # (M, 3) world
-    length: float  # target_size[0], metres
-
-
-def read_truth_frame(path: Path) -> TruthFrame:
-    """T_world_target, surface points and target length of a simulate `X.truth.npz`."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such truth file")
-    try:
-        with np.load(path, allow_pickle=False) as t:
-            T = np.asarray(t["T_world_target"], np.float64)
-            surface = np.asarray(t["surface_points"], np.float64)
-            length = float(t["target_size"][0])
-    except (OSError, ValueError, EOFError, KeyError) as e:
-        raise InputError(f"{path}: not a simulate truth file ({e})") from None
-    if T.shape != (4, 4) or surface.ndim != 2 or surface.shape[1] != 3:
-        raise InputError(f"{path}: truth file arrays have the wrong shapes")
-    return TruthFrame(T, surface, length)

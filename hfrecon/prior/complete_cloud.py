@@ -44,10 +44,11 @@ def complete_cloud(
 
     from hfrecon.geometry import invert, transform_points
     from hfrecon.prior.checkpoint import load_prior_weights, resolve_weights
-    from hfrecon.prior.cloud_io import read_cloud, read_truth_frame, write_cloud
+    from hfrecon.prior.cloud_io import read_cloud, write_cloud
     from hfrecon.prior.completion import complete_unit
     from hfrecon.prior.dataset import Normalisation
     from hfrecon.prior.plots import plot_completion
+    from hfrecon.truth import Truth
 
     def stage(text: str) -> None:
         if on_stage:
@@ -57,11 +58,11 @@ def complete_cloud(
     pts = read_cloud(cloud)
     T_world_target, truth_pts = None, None
     if truth is not None and truth.suffix == ".npz":
-        frame = read_truth_frame(truth)
+        frame = Truth.load(truth)
         T_world_target = frame.T_world_target
         truth_pts = transform_points(invert(T_world_target), frame.surface_points)
         pts = transform_points(invert(T_world_target), pts)
-        length = length or frame.length
+        length = length or float(frame.target_size[0])
     elif truth is not None:
         truth_pts = read_cloud(truth)
     if length is None:

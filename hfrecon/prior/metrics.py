@@ -4,12 +4,12 @@ and a Gaussian kernel density estimate as the likelihood baseline."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 
 def nn_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(len(a),) distance from each point of a (N, 3) to its nearest point of b (M, 3)."""
-    return cKDTree(b).query(a, k=1)[0]
+    return KDTree(b).query(a, k=1)[0]
 
 
 def chamfer(pred: np.ndarray, truth: np.ndarray) -> float:
@@ -63,4 +63,4 @@ def choose_bandwidth(pairs, candidates) -> tuple[float, dict[float, float]]:
         float(h): float(np.mean([kde_log_density(c, q, h).mean() for c, q in pairs]))
         for h in candidates
     }
-    return max(scores, key=scores.get), scores
+    return max(scores, key=lambda h: scores[h]), scores

@@ -282,7 +282,7 @@ class PointFlowModel(nn.Module):
 
     @property
     def zdim(self) -> int:
-        return self._config["zdim"]
+        return int(self._config["zdim"])
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Points (B, N, 3) -> (mean, logvar), each (B, zdim)."""

@@ -15,7 +15,7 @@ import functools
 import math
 from collections import OrderedDict
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -62,7 +62,7 @@ def _with_threads(method):
     return run
 
 
-def settings(cfg: PriorConfig) -> dict:
+def settings(cfg: PriorConfig) -> dict[str, Any]:
     """The ShapePrior keyword arguments a PriorConfig holds (every one: no default elsewhere)."""
     return dict(
         atol=cfg.atol,

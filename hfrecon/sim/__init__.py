@@ -3,6 +3,12 @@ ground truth. `simulate_dive(mesh_path, params, out)` is what `hfrecon simulate`
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the type checker sees the names that __getattr__ hands out
+    from hfrecon.sim.dive import DiveSummary, simulate_dive
+    from hfrecon.sim.params import SimParams
+
 __all__ = ["DiveSummary", "SimParams", "simulate_dive"]
 
 

@@ -11,8 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hfrecon.sim.truth import load_truth
+from hfrecon.atomic import atomic_open
+from hfrecon.errors import InputError
 from hfrecon.sim.writer import POINTS_TOPIC
+from hfrecon.truth import Truth
 
 
 def read_clouds(path: str | Path) -> list[tuple[int, np.ndarray]]:
@@ -31,26 +33,28 @@ def read_clouds(path: str | Path) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def world_points(mcap_path: Path, truth: dict) -> tuple[np.ndarray, np.ndarray]:
+def world_points(mcap_path: Path, truth: Truth) -> tuple[np.ndarray, np.ndarray]:
     """All returns in the world frame with the logged poses, (N, 3), and their time (N,) in s."""
-    stamps = truth["stamps_ns"]
+    stamps, logged, T_bs = truth.stamps_ns, truth.T_world_base_logged, truth.T_base_sensor
+    if stamps is None or logged is None or T_bs is None:
+        raise InputError(f"{mcap_path}: its truth file holds no poses (not from `simulate`)")
     pts, times = [], []
     for stamp, p in read_clouds(mcap_path):
         k = int(np.searchsorted(stamps, stamp))
-        T = truth["T_world_base_logged"][k] @ truth["T_base_sensor"]
+        T = logged[k] @ T_bs
         pts.append(p @ T[:3, :3].T + T[:3, 3])
         times.append(np.full(len(p), (stamp - stamps[0]) * 1e-9))
     return np.concatenate(pts), np.concatenate(times)
 
 
-def _on_seabed(pts: np.ndarray, truth: dict, clearance: float) -> np.ndarray:
+def _on_seabed(pts: np.ndarray, truth: Truth, clearance: float) -> np.ndarray:
     """Points within `clearance` of the seabed height below them (nearest seabed vertex)."""
-    bed = truth["seabed_vertices"]
+    bed = truth.seabed.vertices
     if len(bed) == 0:
         return np.zeros(len(pts), bool)
-    from scipy.spatial import cKDTree
+    from scipy.spatial import KDTree
 
-    _, i = cKDTree(bed[:, :2]).query(pts[:, :2])
+    _, i = KDTree(bed[:, :2]).query(pts[:, :2])
     return pts[:, 2] < bed[i, 2] + clearance
 
 
@@ -73,12 +77,14 @@ def draw(mcap_path: str | Path, png_path: str | Path, title: str | None = None) 
 
     mcap_path = Path(mcap_path)
     stem = mcap_path.name.removesuffix(".mcap")
-    truth = load_truth(mcap_path.with_name(stem + ".truth.npz"))
+    truth = Truth.load(mcap_path.with_name(stem + ".truth.npz"))
     pts, t = world_points(mcap_path, truth)
-    target = TargetFrame(truth["T_world_target"], truth["target_size"])
+    target = TargetFrame(truth.T_world_target, truth.target_size)
     near = target.inside(pts, margin=1.0) & ~_on_seabed(pts, truth, 0.5)
-    tv, tf = truth["target_vertices"], truth["target_faces"]
-    track = truth["T_world_base_true"][:, :3, 3]
+    tv, tf = truth.target.vertices, truth.target.faces
+    if truth.T_world_base_true is None:
+        raise InputError(f"{mcap_path}: its truth file holds no true track (not from `simulate`)")
+    track = truth.T_world_base_true[:, :3, 3]
     span = np.ptp(pts[:, :2], axis=0)
     fig = plt.figure(layout="constrained")
     if span[0] > 2 * span[1]:  # a long, narrow scene: the overview gets a row of its own
@@ -115,9 +121,10 @@ def draw(mcap_path: str | Path, png_path: str | Path, title: str | None = None) 
         ax.set_xlabel(f"{labels[0]} (m)")
         ax.set_ylabel(f"{labels[1]} (m)")
     fig.colorbar(sc, ax=[overview, top, side], label="time (s)", shrink=0.6)
-    seen = truth["seen"].mean()
+    seen = truth.seen.mean()
     fig.suptitle(title or f"{stem}: {len(pts)} returns, {seen:.0%} of the true surface seen")
-    fig.savefig(png_path, dpi=90)
+    with atomic_open(Path(png_path)) as f:
+        fig.savefig(f, format="png", dpi=90)
     plt.close(fig)
 
 

@@ -10,13 +10,10 @@ File `<stem>.truth.npz` (read and written by `hfrecon.truth.Truth`):
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from hfrecon import meshes
-from hfrecon.truth import Truth
 from hfrecon.types import Mesh
 
 
@@ -37,7 +34,7 @@ class SeenTracker:
     """Marks surface samples within `radius` of any hit (fed frame by frame)."""
 
     def __init__(self, surface_points: np.ndarray, radius: float):
-        self.tree = cKDTree(surface_points)
+        self.tree = KDTree(surface_points)
         self.radius = radius
         self.seen = np.zeros(len(surface_points), bool)
 
@@ -45,12 +42,7 @@ class SeenTracker:
         """Mark the samples near these (K, 3) noise-free hits."""
         if len(hits_world) == 0:
             return
-        d, _ = cKDTree(hits_world).query(
+        d, _ = KDTree(hits_world).query(
             self.tree.data, distance_upper_bound=self.radius * (1 + 1e-12)
         )
         self.seen |= d <= self.radius
-
-
-def load_truth(path: str | Path) -> dict[str, np.ndarray]:
-    """A truth file's arrays as a dict (meta stays a JSON string); read by `Truth.load`."""
-    return Truth.load(Path(path)).arrays()
