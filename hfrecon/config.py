@@ -34,7 +34,7 @@ from hfrecon.fusion import RuleName
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
-    import tomli as tomllib
+    import tomli as tomllib  # pyright: ignore[reportMissingImports] (3.10 only)
 
 
 class Section(BaseModel):

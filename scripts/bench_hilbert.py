@@ -96,8 +96,8 @@ def truth_band(spec: GridSpec) -> np.ndarray:
 
 def target_grid(resolution: float, margin: float = 0.5) -> GridSpec:
     lo = TARGET_CENTRE - TARGET_SIZE / 2 - margin
-    shape = tuple(int(v) for v in np.ceil((TARGET_SIZE + 2 * margin) / resolution))
-    return GridSpec(origin=lo + resolution / 2, resolution=resolution, shape=shape)
+    nx, ny, nz = (int(v) for v in np.ceil((TARGET_SIZE + 2 * margin) / resolution))
+    return GridSpec(origin=lo + resolution / 2, resolution=resolution, shape=(nx, ny, nz))
 
 
 def log_frames(cfg):
@@ -122,8 +122,8 @@ def log_frames(cfg):
         frames.append((np.array(f.origin_world), pts[ws.inside(pts)]))
     corners = target.corners_world()
     lo, hi = corners.min(axis=0) - w.margin, corners.max(axis=0) + w.margin
-    shape = tuple(int(v) for v in np.ceil((hi - lo) / w.resolution))
-    spec = GridSpec(origin=lo + w.resolution / 2, resolution=w.resolution, shape=shape)
+    nx, ny, nz = (int(v) for v in np.ceil((hi - lo) / w.resolution))
+    spec = GridSpec(origin=lo + w.resolution / 2, resolution=w.resolution, shape=(nx, ny, nz))
     mask = target.inside(spec.centres()).reshape(spec.shape)
     occ, ign = surface_band(Truth.load(SAMPLE.with_name("side_pass.truth.npz")), spec, mask)
     return frames, spec, occ, mask & ~ign

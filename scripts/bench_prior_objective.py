@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import cast
 
 import numpy as np
 import torch
@@ -27,7 +28,7 @@ def ml_loss(model, x, enc, atol=1e-5):
     z = model.encode(enc)[0]
     cnf = model.point_cnf.cnfs()[0]
     diffeq = cnf.odefunc.diffeq
-    total = 0.0
+    total = torch.zeros(())
     nfe = 0
     for b in range(x.shape[0]):
 
@@ -39,7 +40,10 @@ def ml_loss(model, x, enc, atol=1e-5):
 
         s0 = torch.cat([x[b], torch.zeros(x.shape[1], 1)], 1)
         times = torch.stack([torch.zeros(()), cnf.end_time])
-        sT = odeint(f, s0, times, atol=atol, rtol=atol, options=dict(norm=per_point_max_norm))[-1]
+        sT = cast(
+            torch.Tensor,
+            odeint(f, s0, times, atol=atol, rtol=atol, options=dict(norm=per_point_max_norm)),
+        )[-1]
         total = total - (std_normal_logpdf(sT[:, :3]) - sT[:, 3]).mean()
     return total / x.shape[0], nfe
 

@@ -28,7 +28,7 @@ def suggest(reports: dict, floors: dict) -> None:
                 continue
             print(f"[{run}.{kind}]")
             for key in bounds[kind]:
-                value = lookup(reports.get(run), f"methods.{key}")
+                value = lookup(reports.get(run) or {}, f"methods.{key}")
                 if value is None:
                     print(f"# {key!r}: not measured")
                 elif kind == "min":

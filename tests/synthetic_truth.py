@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import trimesh
@@ -30,11 +31,11 @@ def box_mesh(centre=CENTRE, size=SIZE) -> trimesh.Trimesh:
 def grid_spec() -> GridSpec:
     """A grid over the target box + MARGIN whose cell boundaries hold the box faces."""
     lower = CENTRE - SIZE / 2 - MARGIN
-    shape = tuple(int(round(s)) for s in (SIZE + 2 * MARGIN) / RES)
-    return GridSpec(lower + RES / 2, RES, shape)
+    nx, ny, nz = (int(round(s)) for s in (SIZE + 2 * MARGIN) / RES)
+    return GridSpec(lower + RES / 2, RES, (nx, ny, nz))
 
 
-def truth_arrays(n: int = 20000, seed: int = 0, mesh=None) -> dict[str, np.ndarray]:
+def truth_arrays(n: int = 20000, seed: int = 0, mesh=None) -> dict[str, Any]:
     """The truth.npz contents for the box target (seabed: a plane just under the box)."""
     mesh = box_mesh() if mesh is None else mesh
     pts, face = trimesh.sample.sample_surface_even(mesh, n, seed=seed)
@@ -86,12 +87,16 @@ def write_run(folder: Path, grids: dict[str, np.ndarray], stem: str = "synth",
     np.savez(
         folder / f"{stem}.fused.npz", origin=spec.origin, resolution=spec.resolution,
         shape=np.array(spec.shape), target_mask=target_mask(spec),
-        T_world_target=make_T(np.eye(3), CENTRE), target_size=SIZE, **grids,
+        T_world_target=make_T(np.eye(3), CENTRE), target_size=SIZE, allow_pickle=False, **grids,
     )  # fmt: skip
     summary = {"input": {"log": str(log)}, "config": {}, "counts": {}, "timings_s": {}}
     (folder / f"{stem}.summary.json").write_text(json.dumps(summary))
     if truth:
-        np.savez(log.with_name(log.name.rsplit(".", 1)[0] + ".truth.npz"), **truth_arrays())
+        np.savez(
+            log.with_name(log.name.rsplit(".", 1)[0] + ".truth.npz"),
+            allow_pickle=False,
+            **truth_arrays(),
+        )
     return folder
 
 
@@ -99,7 +104,7 @@ def asymmetric_mesh() -> trimesh.Trimesh:
     """The box plus a 0.6 x 0.3 x 0.3 m block on its seen (-y) side only: not mirror-symmetric."""
     block = trimesh.creation.box(extents=(0.6, 0.3, 0.3))
     block.apply_translation(CENTRE + np.array([0.3, -0.65, 0.0]))
-    return trimesh.util.concatenate([box_mesh(), block])
+    return cast(trimesh.Trimesh, trimesh.util.concatenate([box_mesh(), block]))
 
 
 class GridMap:

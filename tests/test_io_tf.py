@@ -28,7 +28,7 @@ def tf(stamp, parent, child, T) -> StampedTransform:
 
 def rand_T(seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    return make_T(Rotation.random(random_state=seed).as_matrix(), rng.normal(size=3) * 3)
+    return make_T(Rotation.random(rng=rng).as_matrix(), rng.normal(size=3) * 3)
 
 
 def chain_buffer():
@@ -143,7 +143,8 @@ def test_an_edge_that_closes_a_cycle_is_named(edges, cycle):
     for parent, child in edges[:-1]:
         b.add(tf(0, parent, child, np.eye(4)))
     with pytest.raises(TfCycleError, match=f"^TF cycle: {cycle}$") as e:
-        b.add(tf(0, *edges[-1], np.eye(4)))
+        parent, child = edges[-1]
+        b.add(tf(0, parent, child, np.eye(4)))
     assert e.value.cycle == cycle.split(" -> ")
     assert isinstance(e.value, InputError)
 

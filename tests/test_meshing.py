@@ -63,7 +63,7 @@ def test_ply_round_trip(tmp_path):
     path = tmp_path / "m.ply"
     write_ply(path, mesh)
     assert list(tmp_path.iterdir()) == [path]
-    back = trimesh.load(path, process=False)
+    back = trimesh.load_mesh(path, process=False)
     np.testing.assert_allclose(back.vertices, mesh.vertices, atol=1e-5)
     np.testing.assert_array_equal(back.faces, mesh.faces)
 

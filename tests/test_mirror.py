@@ -1,3 +1,5 @@
+from typing import cast
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -18,6 +20,7 @@ from hfrecon import mirror
 from hfrecon.config import load_config
 from hfrecon.errors import ConfigError
 from hfrecon.geometry import TargetFrame, transform_points
+from hfrecon.mirror import OccupancyQuery
 from hfrecon.types import GridSpec, Mesh
 
 # Robustness margin (issue 9): a wrong plane or an asymmetric target may cost at most this much
@@ -85,7 +88,7 @@ def test_mirror_from_config_uses_the_target_pose():
     assert expert.seabed_clearance == 0.4
     spec = GridSpec(np.array([0.0, 0.0, 0.0]), 1.0, (1, 3, 1))
     expert = mirror.Mirror(seabed_clearance=None)  # _Logistic has no seabed
-    g = expert(_Logistic(), spec, target, t.symmetry_normal, t.symmetry_offset)
+    g = expert(_Logistic(), spec, target, np.asarray(t.symmetry_normal), t.symmetry_offset)
     y = np.array([0.0, 1.0, 2.0])
     np.testing.assert_allclose(g.ravel(), 1 / (1 + np.exp(-((1.5 - y) - 1.0))), rtol=1e-6)
 
@@ -171,7 +174,7 @@ class _Seabed:
 def test_seabed_height_from_the_map_around_the_box():
     target = TargetFrame.from_pose((2.0, 1.0, 1.5), (0.0, 0.0, 30.0), (6.0, 4.0, 2.0))
     assert mirror.seabed_height(_Seabed(), target, 0.1) == pytest.approx(0.3, abs=0.05)
-    unknown = type("U", (), {"query": lambda self, p: np.full(len(p), 0.5)})()
+    unknown = cast(OccupancyQuery, type("U", (), {"query": lambda self, p: np.full(len(p), 0.5)})())
     assert mirror.seabed_height(unknown, target, 0.1) is None
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import pytest
 import torch
@@ -32,7 +34,7 @@ def _plane_mesh(span: float, seed: int) -> trimesh.Trimesh:
     wing = trimesh.creation.box((0.8, span, 0.08))
     fin = trimesh.creation.box((0.5, 0.06, 0.7 + 0.2 * rng.random()))
     fin.apply_translation((-1.7, 0.0, 0.5))
-    return trimesh.util.concatenate([fus, wing, fin])
+    return cast(trimesh.Trimesh, trimesh.util.concatenate([fus, wing, fin]))
 
 
 @pytest.fixture(scope="module")

@@ -91,7 +91,7 @@ def test_npz_grids(first_run):
 
 def test_mesh_is_non_empty_and_inside_the_workspace(first_run):
     z = np.load(first_run.npz)
-    mesh = trimesh.load(first_run.ply, process=False)
+    mesh = trimesh.load_mesh(first_run.ply, process=False)
     assert len(mesh.faces) > 0
     lo = z["origin"] - 0.5 * z["resolution"]
     hi = z["origin"] + (z["shape"] - 0.5) * z["resolution"]
@@ -104,7 +104,7 @@ def test_fused_ply_is_the_target_with_normals(first_run):
     z = np.load(first_run.npz)
     cfg = json.loads(first_run.summary.read_text())["config"]
     target = TargetFrame(z["T_world_target"], z["target_size"])
-    mesh = trimesh.load(first_run.ply, process=False)
+    mesh = trimesh.load_mesh(first_run.ply, process=False)
     assert b"property float nx" in first_run.ply.read_bytes()[:400]
     assert len(mesh.faces) > 0
     assert np.all(target.inside(np.asarray(mesh.vertices), cfg["workspace"]["margin"] + 1e-6))
@@ -144,7 +144,7 @@ def test_mcap_has_the_topics_and_decodes(first_run):
     with open(first_run.mcap, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, channel, _, msg in reader.iter_decoded_messages():
-            assert schema.name.startswith("foxglove.") and msg is not None
+            assert schema is not None and schema.name.startswith("foxglove.") and msg is not None
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     n = json.loads(first_run.summary.read_text())["counts"]["frames"]
     assert counts["/tf"] == counts["/hfrecon/measurements"] == n
@@ -206,7 +206,7 @@ def _interrupted(log, tmp_path, sig):
     )
     deadline = time.monotonic() + 60
     while not list(out.glob("*.rrd.partial")) and time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read().decode()
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
         time.sleep(0.05)
     time.sleep(1.0)  # mid-run
     proc.send_signal(sig)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -57,7 +58,8 @@ def mcap_messages(path):
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
-        msgs = [(ch.topic, m.log_time, sc.name) for sc, ch, m in reader.iter_messages()]
+        assert summary is not None
+        msgs = [(ch.topic, m.log_time, sc and sc.name) for sc, ch, m in reader.iter_messages()]
     return summary, msgs
 
 
@@ -135,7 +137,9 @@ def test_truth_file_contract(tmp_path):
 
 def test_seen_flags_match_logged_hits(tmp_path):
     # no noise, no outliers, no drift: the logged points are the noise-free hits
-    zero = dict(range_noise=0, azimuth_noise_deg=0, elevation_noise_deg=0, outlier_rate=0)
+    zero: dict[str, Any] = dict(
+        range_noise=0, azimuth_noise_deg=0, elevation_noise_deg=0, outlier_rate=0
+    )
     s, _ = dive(tmp_path, drift_xy=0, drift_z=0, drift_yaw_deg=0, **zero)
     t = Truth.load(s.truth).arrays()
     T_bs = t["T_base_sensor"]
@@ -218,6 +222,7 @@ def test_cli_writes_three_files_and_refuses_to_overwrite(tmp_path, capsys):
     assert files == ["x.mcap", "x.target.toml", "x.truth.npz"]
     t = Truth.load(out.with_name("x.truth.npz")).arrays()
     cfg = load_config([out.with_name("x.target.toml")])
+    assert cfg.target.center is not None and cfg.target.size is not None
     np.testing.assert_allclose(cfg.target.center, t["T_world_target"][:3, 3], atol=1e-6)
     np.testing.assert_allclose(cfg.target.size, t["target_size"], atol=1e-6)
     np.testing.assert_allclose(t["T_base_sensor"][:3, 3], [0.5, 0, -0.1])

@@ -19,6 +19,7 @@ its value in any other batch or chunk by no more than the solver's own error at 
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torchdiffeq import odeint
@@ -53,7 +54,12 @@ def _integrate(cnf: CNF, z: torch.Tensor, state: torch.Tensor, reverse: bool, at
     zero = torch.zeros((), dtype=state.dtype)
     times = torch.stack([T, zero]) if reverse else torch.stack([zero, T])
     opts = dict(norm=per_point_max_norm)
-    return odeint(dynamics, state, times, atol=atol, rtol=rtol, method=method, options=opts)[-1]
+    # odeint returns a tuple only for a tuple state; torchdiffeq is untyped
+    out = cast(
+        torch.Tensor,
+        odeint(dynamics, state, times, atol=atol, rtol=rtol, method=method, options=opts),
+    )
+    return out[-1]
 
 
 def _run_chain(model, z, state, reverse, atol, rtol, method, stages=None):

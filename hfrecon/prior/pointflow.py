@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -282,7 +283,7 @@ class PointFlowModel(nn.Module):
 
     @property
     def zdim(self) -> int:
-        return int(self._config["zdim"])
+        return cast(int, self._config["zdim"])  # __init__ stores the int it was given
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Points (B, N, 3) -> (mean, logvar), each (B, zdim)."""

@@ -63,7 +63,7 @@ def _outline(ax, v2: np.ndarray, faces: np.ndarray) -> None:
 
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     e = np.unique(np.sort(e, axis=1), axis=0)
-    ax.add_collection(LineCollection(v2[e], colors="0.35", linewidths=0.25, alpha=0.5))
+    ax.add_collection(LineCollection(list(v2[e]), colors="0.35", linewidths=0.25, alpha=0.5))
 
 
 def draw(mcap_path: str | Path, png_path: str | Path, title: str | None = None) -> None:
