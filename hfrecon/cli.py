@@ -6,11 +6,13 @@ usage mistakes get typer's usage + error message and exit 2."""
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from types import MethodType
 from typing import Any
 
 import typer
+from rich.markup import escape
 
 from hfrecon.errors import HfreconError
 
@@ -100,12 +102,31 @@ def _show_usage_error(e: Exception) -> None:
         e.show()  # type: ignore[attr-defined]
 
 
+def _signal_exits(command: Any) -> Any:
+    """Exit 128 + the signal for SIGTERM/SIGHUP (hfrecon.atomic.Terminated carries `signum`),
+    as a shell reports a process those signals end; typer turns any other KeyboardInterrupt
+    (Ctrl-C) into 130 itself, and would turn these into 130 too."""
+    plain_invoke = command.invoke
+
+    def invoke(ctx: Any) -> Any:
+        try:
+            return plain_invoke(ctx)
+        except KeyboardInterrupt as e:
+            signum = getattr(e, "signum", None)  # no import: `--help` stays light
+            if signum is None:
+                raise
+            raise typer.Exit(128 + int(signum)) from e
+
+    command.invoke = invoke
+    return command
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI on `argv` and return the exit code (what the console script and tests call)."""
     from hfrecon.commands._common import err_console
 
     args = sys.argv[1:] if argv is None else list(argv)
-    command = _tidy_help(typer.main.get_command(app))
+    command = _signal_exits(_tidy_help(typer.main.get_command(app)))
     if not args:  # the help, but as a usage mistake (click < 8.2 would exit 0 here)
         command.main(args=["--help"], prog_name="hfrecon", standalone_mode=False)
         return 2
@@ -115,9 +136,12 @@ def run(argv: list[str] | None = None) -> int:
         if isinstance(code, int) and code:  # typer returns Exit codes here (Ctrl-C -> 130)
             if code == 130:
                 err_console.print("[bold red]interrupted[/]")
+            elif code in (128 + signal.SIGTERM, 128 + signal.SIGHUP):
+                err_console.print("[bold red]terminated[/]")
             return code
     except HfreconError as e:
-        err_console.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
+        # escaped: the message is text, and rich would take "[x,y,z]" in it for markup
+        err_console.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
         return 1
     except typer.Exit as e:
         return int(e.exit_code or 0)

@@ -23,18 +23,18 @@ def empty_mesh() -> Mesh:
     return Mesh(np.zeros((0, 3), np.float64), np.zeros((0, 3), np.int64))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Mesher:
-    """Marching cubes at `level` plus open3d cleaning; `from_config(cfg.meshing)` builds it."""
+    """Marching cubes at `level` plus open3d cleaning; `from_config(cfg.meshing)` builds it
+    (the defaults live in hfrecon.config.MeshConfig only)."""
 
-    # defaults come from the config tree, the one place they live
-    level: float = MeshConfig.model_fields["level"].default
-    min_component_faces: int = MeshConfig.model_fields["min_component_faces"].default
-    smooth_iterations: int = MeshConfig.model_fields["smooth_iterations"].default
-    decimate_faces: int = MeshConfig.model_fields["decimate_faces"].default
+    level: float
+    min_component_faces: int
+    smooth_iterations: int
+    decimate_faces: int
 
     @classmethod
-    def from_config(cls, cfg) -> Mesher:
+    def from_config(cls, cfg: MeshConfig) -> Mesher:
         """Unpack a MeshConfig."""
         return cls(
             level=cfg.level,

@@ -93,11 +93,13 @@ def reconstruct(
 def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric) -> dict:
     """The run's outline: sinks, the frame loop, then config and summary (last, so a folder with
     a summary is a finished run)."""
-    from hfrecon.atomic import write_json, write_text
+    from hfrecon.atomic import write_text
     from hfrecon.config import to_toml
     from hfrecon.io.run_folder import write_summary
 
-    sinks = _sinks(cfg, paths, pipe, world_frame=cfg.input.fixed_frame or "map")
+    # the frame the source picks (input.fixed_frame, else the root of the TF tree at the first
+    # frame), which the summary records as input.source.fixed_frame
+    sinks = _sinks(cfg, paths, pipe, world_frame=lambda: source.stats.fixed_frame or "map")
     setup_s = time.perf_counter() - t0
     if on_start is not None:
         on_start(RunStart(source.start_ns, source.duration_s, setup_s, paths.folder))
@@ -122,11 +124,9 @@ def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, num
         sink_timings=sinks.timings_s,
         outputs=outputs,
         setup_s=setup_s,
+        target_file=target_file,
+        warnings=warnings,
     )
-    # what run_folder's summary does not hold yet; written again, atomically, in one place
-    summary["target"] = {"file": str(target_file) if target_file else None}
-    summary["warnings"] = warnings
-    write_json(paths.summary, summary)
     return summary
 
 
@@ -217,7 +217,7 @@ def _outputs(cfg, paths) -> dict[str, Path]:
     return paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
 
 
-def _sinks(cfg, paths, pipe, *, world_frame: str):
+def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
     """The configured sinks as one CompositeSink (viewer sinks import their SDKs lazily)."""
     from hfrecon.io.sinks import CompositeSink, GridFileSink
 

@@ -1,5 +1,6 @@
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -186,3 +187,29 @@ def test_simulate_keeps_the_mesh_size_unless_length_is_given(tmp_path, extra, le
     assert size is not None
     assert size[0] == pytest.approx(length, abs=1e-6)
     assert size[1] == pytest.approx(2.0 * length / 3.0, abs=1e-6)  # scaled as a whole
+
+
+def test_errors_print_literally_even_with_brackets(tmp_path, capsys):
+    # rich reads "[x,y,z]" as a markup tag and would drop it from the message
+    log = tmp_path / "dive[x,y,z].mcap"
+    assert run(["info", str(log)]) == 1
+    err = capsys.readouterr().err
+    assert f"error: {log}: no such file" in err.replace("\n", "")
+
+
+@pytest.mark.parametrize(
+    ("signum", "code", "says"),
+    [(signal.SIGTERM, 143, "terminated"), (signal.SIGHUP, 129, "terminated"), (None, 130, "")],
+)
+def test_a_signal_exits_128_plus_its_number(monkeypatch, capsys, signum, code, says):
+    # SIGTERM/SIGHUP unwind as hfrecon.atomic.Terminated (a KeyboardInterrupt that click wraps
+    # in an Abort); the exit code still tells them apart from Ctrl-C (130)
+    from hfrecon.atomic import Terminated
+    from hfrecon.io import log_info
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt if signum is None else Terminated(signum)
+
+    monkeypatch.setattr(log_info, "summarise_log", interrupted)
+    assert run(["info", str(Path(__file__))]) == code
+    assert says in capsys.readouterr().err

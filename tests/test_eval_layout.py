@@ -17,6 +17,7 @@ from synthetic_truth import (
 )
 
 from hfrecon import evaluation as E
+from hfrecon.config import MeshConfig
 from hfrecon.errors import ConfigError, InputError, OutputError
 from hfrecon.evaluation import baselines, cells
 from hfrecon.geometry import TargetFrame
@@ -121,8 +122,8 @@ def test_evaluate_scores_the_mesh_process_writes():
     spec = grid_spec()
     grid = solid_grid(spec)
     mask = target_mask(spec)
-    scored = E.extract_surface(grid, spec, mask, 0.6, Mesher(level=0.6))
-    written = Mesher(level=0.6).target(grid, spec, mask)
+    scored = E.extract_surface(grid, spec, mask, 0.6, Mesher.from_config(MeshConfig(level=0.6)))
+    written = Mesher.from_config(MeshConfig(level=0.6)).target(grid, spec, mask)
     np.testing.assert_array_equal(scored.vertices, written.vertices)
     np.testing.assert_array_equal(scored.faces, written.faces)
 
@@ -137,7 +138,7 @@ def _sink_result(res=0.1):
     seabed = np.abs(c[:, 2] + 0.9) < 0.15  # a slab through the whole scene
     speck = np.all(np.abs(c - [0.0, 0.0, 0.7]) < 0.5 * res, axis=1)  # one cell: a tiny piece
     fused = np.where(inside | seabed | speck, 0.9, 0.1).astype(np.float32).reshape(spec.shape)
-    mesher = Mesher(level=0.6, min_component_faces=20)
+    mesher = Mesher.from_config(MeshConfig(level=0.6, min_component_faces=20))
     frame = Frame(0, np.eye(4), np.zeros((0, 3)))
     final = FrameResult(0, frame, np.zeros((0, 3)), grids={"fused": fused}, grid=spec,
                         mesh=mesher(fused, spec))  # fmt: skip

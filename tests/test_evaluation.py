@@ -6,7 +6,11 @@ from synthetic_truth import CENTRE, band_grid, grid_spec, solid_grid, truth_arra
 
 from hfrecon import evaluation as E
 from hfrecon.cli import run
+from hfrecon.config import MeshConfig
+from hfrecon.meshing import Mesher
 from hfrecon.types import Frame, GridSpec, Mesh
+
+MESHER = Mesher.from_config(MeshConfig())  # the config's meshing, as a run has it
 
 
 def _half(grid, spec, value=0.5):
@@ -53,7 +57,7 @@ def _truth():
 def test_solid_box_grid_recovers_the_surface_exactly():
     spec = grid_spec()
     index = E.TruthIndex.build(_truth())
-    mesh = E.extract_surface(solid_grid(spec), spec, np.ones(spec.shape, bool))
+    mesh = E.extract_surface(solid_grid(spec), spec, np.ones(spec.shape, bool), E.LEVEL, MESHER)
     m = E.surface_metrics(mesh, index, tau=0.1, spacing=0.05)
     assert m["precision"] > 0.999 and m["recall"] > 0.999
     assert m["chamfer_m"] < 0.01
@@ -63,7 +67,9 @@ def test_solid_box_grid_recovers_the_surface_exactly():
 def test_half_seen_grid_splits_recall_by_seen_flag():
     spec = grid_spec()
     index = E.TruthIndex.build(_truth())
-    mesh = E.extract_surface(_half(solid_grid(spec), spec, 0.1), spec, np.ones(spec.shape, bool))
+    mesh = E.extract_surface(
+        _half(solid_grid(spec), spec, 0.1), spec, np.ones(spec.shape, bool), E.LEVEL, MESHER
+    )
     m = E.surface_metrics(mesh, index, tau=0.1, spacing=0.05)
     assert m["seen"]["recall"] > 0.95
     assert m["unseen"]["recall"] < 0.15  # only the strip along the cut plane is within 0.1 m
@@ -75,7 +81,7 @@ def test_empty_and_unknown_grids_have_no_surface():
     index = E.TruthIndex.build(_truth())
     for value in (0.1, 0.5):  # all free, all unknown: 0.5 is not occupied
         mesh = E.extract_surface(np.full(spec.shape, value, np.float32), spec,
-                                 np.ones(spec.shape, bool))  # fmt: skip
+                                 np.ones(spec.shape, bool), E.LEVEL, MESHER)  # fmt: skip
         m = E.surface_metrics(mesh, index, tau=0.1, spacing=0.05)
         assert len(mesh.faces) == 0
         assert (m["recall"], m["fscore"], m["precision"], m["chamfer_m"]) == (0.0, 0.0, None, None)

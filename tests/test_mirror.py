@@ -17,11 +17,14 @@ from synthetic_truth import (
 
 from hfrecon import evaluation as E
 from hfrecon import mirror
-from hfrecon.config import load_config
+from hfrecon.config import MeshConfig, load_config
 from hfrecon.errors import ConfigError
 from hfrecon.geometry import TargetFrame, transform_points
+from hfrecon.meshing import Mesher
 from hfrecon.mirror import OccupancyQuery
 from hfrecon.types import GridSpec, Mesh
+
+MESHER = Mesher.from_config(MeshConfig())  # the config's meshing, as a run has it
 
 # Robustness margin (issue 9): a wrong plane or an asymmetric target may cost at most this much
 # surface F-score against the Hilbert map alone.
@@ -121,7 +124,7 @@ def _side_pass(mesh):
 
 
 def _surface(grid, spec, index):
-    mesh = E.extract_surface(grid, spec, target_mask(spec))
+    mesh = E.extract_surface(grid, spec, target_mask(spec), E.LEVEL, MESHER)
     return E.surface_metrics(mesh, index, tau=0.1, spacing=0.05)
 
 

@@ -163,7 +163,7 @@ def test_from_config_float32(weights, latent):
 
 def test_missing_weights_are_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="no such weights file"):
-        ShapePrior.load(tmp_path / "nope.pt", **_settings())
+        ShapePrior.load(tmp_path / "nope.pt", dtype="float32", **_settings())
 
 
 def test_threads_are_restored(weights, latent):

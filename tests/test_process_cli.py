@@ -214,9 +214,10 @@ def _interrupted(log, tmp_path, sig):
     return out, proc.returncode
 
 
-def test_ctrl_c_leaves_only_complete_files(log, tmp_path):
-    out, code = _interrupted(log, tmp_path, signal.SIGINT)
-    assert code == 130
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_or_sigterm_leaves_only_complete_files(log, tmp_path, sig, code):
+    out, returncode = _interrupted(log, tmp_path, sig)
+    assert returncode == code  # 128 + the signal, as a shell reports it
     assert not out.exists()  # the run made the folder and left nothing in it: it is removed
 
 

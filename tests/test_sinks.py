@@ -193,7 +193,11 @@ def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
 def test_grid_file_sink_npz_contents(tmp_path):
     pipe, results = _results()
     sink = CompositeSink(
-        {"files": GridFileSink(tmp_path / "a.npz", tmp_path / "a.ply", pipe.workspace)}
+        {
+            "files": GridFileSink(
+                tmp_path / "a.npz", tmp_path / "a.ply", pipe.workspace, mesher=pipe.mesher
+            )
+        }
     )
     for r in results:
         sink.write(r)

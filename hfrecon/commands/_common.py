@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 console = Console()
 err_console = Console(stderr=True)
@@ -34,13 +36,14 @@ def resolve_config(pipeline: list[Path] | None, overrides: list[str] | None):
     return load_config(list(pipeline or []), list(overrides or []))
 
 
-def results_table(title: str, rows: list[tuple[str, str]]) -> Table:
-    """The one two-column results table every command prints at its end."""
-    table = Table(title=title, show_header=False, title_justify="left")
+def results_table(title: str, rows: Sequence[tuple[str, str | Text]]) -> Table:
+    """The one two-column results table every command prints at its end; values are literal text
+    (paths and warnings may hold brackets that rich would read as markup), styled only as `Text`."""
+    table = Table(title=Text(title), show_header=False, title_justify="left")
     table.add_column(style="bold cyan")
     table.add_column()
     for key, value in rows:
-        table.add_row(key, value)
+        table.add_row(Text(key), value if isinstance(value, Text) else Text(value))
     return table
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from hfrecon.commands._common import PipelineOpt, SetOpt, console, resolve_config
 
@@ -24,7 +25,7 @@ def register(app: typer.Typer) -> None:
         cfg = resolve_config(pipeline, set_)
         if describe:
             for key, text in describe_fields(cfg):
-                console.print(f"[bold cyan]{key}[/]: {text}", highlight=False)
+                console.print(f"[bold cyan]{key}[/]: {escape(text)}", highlight=False)
         else:
             console.print(to_toml(cfg), highlight=False, markup=False, end="")
 

@@ -128,7 +128,8 @@ def register(app: typer.Typer) -> None:
             written = evaluation.write_outputs(ev, target, plots=plots)
             results.append((run_dir.name, ev.report))  # folder names stay unique
             if not several:
-                console.print(f"wrote {', '.join(str(p) for p in written)}", highlight=False)
+                names = ", ".join(str(p) for p in written)
+                console.print(f"wrote {names}", highlight=False, markup=False)
         _print_table(results, several)
         if several:
             dest = out or path
@@ -136,4 +137,6 @@ def register(app: typer.Typer) -> None:
             blocks = [f"## {name}\n\n{evaluation.markdown_table(r)}\n" for name, r in results]
             write_text(dest / "evaluation.md", "\n".join(blocks))
             write_json(dest / "evaluation.json", {name: r for name, r in results})
-            console.print(f"wrote {dest / 'evaluation.md'}, {dest / 'evaluation.json'}")
+            console.print(
+                f"wrote {dest / 'evaluation.md'}, {dest / 'evaluation.json'}", markup=False
+            )

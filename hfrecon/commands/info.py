@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
+from rich.text import Text
 
 from hfrecon.commands._common import (
     FixedFrameOpt,
@@ -40,7 +42,8 @@ def register(app: typer.Typer) -> None:
             console.print(_tf_table(s))
         console.print(results_table(f"hfrecon info: {s.path.name}", _rows(s)))
         for line in ([s.stop.describe()] if s.stop else []) + s.notes:
-            err_console.print(f"[yellow]warning:[/] {line}", highlight=False, soft_wrap=True)
+            warning = f"[yellow]warning:[/] {escape(line)}"
+            err_console.print(warning, highlight=False, soft_wrap=True)
 
 
 def _topics_table(s):
@@ -80,7 +83,7 @@ def _tf_table(s):
     return t
 
 
-def _rows(s) -> list[tuple[str, str]]:
+def _rows(s) -> list[tuple[str, str | Text]]:
     from datetime import datetime, timezone
 
     start = "-" if s.start_ns is None else f"{s.start_ns / 1e9:.3f}"
@@ -94,7 +97,7 @@ def _rows(s) -> list[tuple[str, str]]:
         rows.append(("starts at", utc.strftime("%Y-%m-%d %H:%M:%S UTC")))
     c = s.choice
     if c is None:
-        rows.append(("sources", f"[red]{s.choice_error}[/]"))
+        rows.append(("sources", Text(str(s.choice_error), style="red")))
         return rows
     if c.pose_mode == "tf":
         pose = f"TF tree: {', '.join(c.tf_topics)} ({c.why})"

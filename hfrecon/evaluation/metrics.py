@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hfrecon.meshes import sample_surface as _sample_faces
 from hfrecon.truth import Truth
 from hfrecon.types import GridSpec, Mesh
+
+if TYPE_CHECKING:
+    from hfrecon.meshing import Mesher
 
 THRESHOLD_CELLS = 3.0  # headline F-score distance, in cells (see the package docstring)
 FSCORE_AT_M = (0.1, 0.2, 0.3, 0.5)  # extra overall F-score thresholds reported, m
@@ -94,16 +97,14 @@ def occupancy_scores(scores: np.ndarray, labels: np.ndarray) -> dict[str, Any]:
 
 
 def extract_surface(
-    grid: np.ndarray, spec: GridSpec, mask: np.ndarray, level: float = LEVEL, mesher=None
+    grid: np.ndarray, spec: GridSpec, mask: np.ndarray, level: float, mesher: Mesher
 ) -> Mesh:
     """The target's mesh of `grid` as `process` writes it (`Mesher.target`: marching cubes just
     above `level` between cells of `mask`, small components dropped), world coordinates.
-    `mesher` None: a Mesher with the config tree's defaults at `level`."""
+    `mesher` is the run's (`Mesher.from_config` of its `meshing` section)."""
     from dataclasses import replace
 
-    from hfrecon.meshing import Mesher
-
-    mesher = replace(mesher or Mesher(), level=float(level))
+    mesher = replace(mesher, level=float(level))
     return mesher.target(grid, spec, np.asarray(mask, bool))
 
 

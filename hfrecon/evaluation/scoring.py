@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +33,9 @@ from hfrecon.evaluation.observed import (
 )
 from hfrecon.evaluation.runs import RunGrids
 from hfrecon.truth import Truth
+
+if TYPE_CHECKING:
+    from hfrecon.meshing import Mesher
 
 REPORT_FORMAT = "hfrecon-eval/2"  # 2: baselines, the cell metric, the mesh `process` writes
 METHOD_ORDER = ("hilbert", "prior", "mirror", "fused", "octomap", "hit_counts", "hits_mirror")
@@ -69,11 +72,11 @@ def evaluate_grids(
     threshold_m: float | None = None,
     level: float = LEVEL,
     band_cells: float = BAND_CELLS,
-    mesher=None,
+    mesher: Mesher,
     progress: Progress | None = None,
 ) -> Evaluation:
     """Score every grid of `run` against `truth`; `observed` None -> the Hilbert-map fallback.
-    Surfaces are `mesher`'s target meshes at `level` (None: the default Mesher)."""
+    Surfaces are `mesher`'s (the run's) target meshes at `level`."""
     spec, mask = run.spec, run.target_mask
     tau = float(threshold_m) if threshold_m else THRESHOLD_CELLS * spec.resolution
     occupied, ignored = surface_band(truth, spec, mask, band_cells)

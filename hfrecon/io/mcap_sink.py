@@ -13,6 +13,7 @@ replaces those of the last frame instead of being logged a second time at the sa
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import foxglove
@@ -109,11 +110,14 @@ class McapSink:
         target: TargetFrame,
         *,
         display_threshold: float = 0.5,
-        world_frame: str = "map",
+        world_frame: str | Callable[[], str] = "map",
         sensor_frame: str = "sonar",
     ) -> None:
         self.path = Path(path)
-        self.world, self.sensor = world_frame, sensor_frame
+        # a callable: the frame source picks its fixed frame only at the first frame, after the
+        # sinks are built, so the name is asked for when the first frame is logged
+        self._world = world_frame
+        self.sensor = sensor_frame
         self.target = target
         self.pick = CellPicker(display_threshold)
         self.ctx = foxglove.Context()
@@ -129,6 +133,11 @@ class McapSink:
         self.scenes = {k: SceneUpdateChannel(TOPICS[k], context=ctx) for k in ("mesh", "target")}
         self._target_logged = False
         self._pending: FrameResult | None = None
+
+    @property
+    def world(self) -> str:
+        """The fixed frame every pose and point is logged in."""
+        return self._world() if callable(self._world) else self._world
 
     def write(self, result: FrameResult) -> None:
         """Log the pose and this frame's points; grids, completion and mesh on output frames."""

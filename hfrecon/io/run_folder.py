@@ -194,9 +194,19 @@ def versions() -> dict[str, str]:
 
 
 def write_summary(
-    paths: RunPaths, *, log: Path, cfg, report, sink_timings: dict, outputs, setup_s: float = 0.0
+    paths: RunPaths,
+    *,
+    log: Path,
+    cfg,
+    report,
+    sink_timings: dict,
+    outputs,
+    setup_s: float,
+    target_file: Path | None,
+    warnings: list[str],
 ) -> dict:
-    """Write `<stem>.summary.json` (atomically) and return what it holds."""
+    """Write `<stem>.summary.json` (atomically) and return what it holds; `target_file` is the
+    `<log>.target.toml` the target box came from (None: the config's own)."""  # fmt: skip
     summary = {
         "input": {
             "log": str(Path(log).resolve()),
@@ -216,6 +226,8 @@ def write_summary(
         "cpu_real_time_factor": round(report.cpu_real_time_factor, 4),  # log duration / cpu_s
         "outputs": {k: str(v) for k, v in outputs.items()},
         "versions": versions(),
+        "target": {"file": str(target_file) if target_file else None},
+        "warnings": list(warnings),
     }
     write_json(paths.summary, summary)
     return summary

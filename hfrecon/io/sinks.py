@@ -7,12 +7,15 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from hfrecon.atomic import write_npz
 from hfrecon.types import FrameResult, Mesh
+
+if TYPE_CHECKING:
+    from hfrecon.meshing import Mesher
 
 
 @runtime_checkable
@@ -76,7 +79,7 @@ class GridFileSink:
     it as `<stem>.scene.ply` (the final mesh less the target's faces)."""
 
     def __init__(
-        self, npz_path: Path, ply_path: Path, workspace, *, mesher=None,
+        self, npz_path: Path, ply_path: Path, workspace, *, mesher: Mesher,
         scene_ply_path: Path | None = None,
     ) -> None:  # fmt: skip
         self.npz_path = Path(npz_path)
@@ -84,11 +87,7 @@ class GridFileSink:
         name = self.ply_path.name.removesuffix(".fused.ply").removesuffix(".ply")
         self.scene_ply_path = Path(scene_ply_path or self.ply_path.with_name(name + ".scene.ply"))
         self.workspace = workspace
-        if mesher is None:
-            from hfrecon.meshing import Mesher
-
-            mesher = Mesher()  # the config tree's defaults; `process` passes the run's own
-        self.mesher = mesher
+        self.mesher = mesher  # the run's (Mesher.from_config(cfg.meshing))
 
     def write(self, result: FrameResult) -> None:
         """Only the final result is written."""

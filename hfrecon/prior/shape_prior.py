@@ -108,11 +108,10 @@ class ShapePrior:
 
     # ---- construction -------------------------------------------------------------------------
     @classmethod
-    def load(
-        cls, weights: str | Path = "default", *, dtype: str = "float32", normalisation=None, **kw
-    ) -> ShapePrior:
+    def load(cls, weights: str | Path, *, dtype: str, normalisation=None, **kw) -> ShapePrior:
         """From an hfrecon weights file ('default' = the shipped aircraft prior) or an official
-        PointFlow checkpoint (then pass `normalisation` = {'R_model_target', 'mean', 'std'})."""
+        PointFlow checkpoint (then pass `normalisation` = {'R_model_target', 'mean', 'std'}).
+        `weights` and `dtype` come from the config (`prior.weights`, `prior.dtype`)."""
         path = resolve_weights(weights)
         if dtype not in _DTYPES:
             raise CheckpointError(f"prior dtype {dtype!r} unknown; use one of {sorted(_DTYPES)}")
