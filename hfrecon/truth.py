@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from hfrecon.errors import InputError
+from hfrecon.npz import read_npz
 from hfrecon.types import Mesh
 
 REQUIRED = ("target_vertices", "target_faces", "surface_points", "seen")
@@ -54,13 +55,7 @@ class Truth:
     def load(cls, path: Path) -> Truth:
         """Read a truth file; a missing or malformed file is a one-line InputError."""
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                data = {k: f[k] for k in f.files}
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such truth file") from None
-        except (OSError, ValueError, EOFError) as e:
-            raise InputError(f"{path}: not a readable truth .npz ({e})") from None
+        data = read_npz(path, "truth")
         missing = [k for k in REQUIRED if k not in data]
         if missing:
             raise InputError(f"{path}: not a truth file (missing {', '.join(missing)})")

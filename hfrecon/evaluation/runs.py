@@ -12,6 +12,7 @@ import numpy as np
 
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.io import run_folder
+from hfrecon.npz import read_npz
 from hfrecon.types import Frame, GridSpec
 
 # grids a run folder may hold, in report order; the baselines are added by `evaluate`
@@ -41,16 +42,6 @@ class RunGrids:
         return run_folder.logged_input(self.summary)
 
 
-def _load_npz(path: Path, what: str) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such {what} file") from None
-    except (OSError, ValueError, EOFError) as e:
-        raise InputError(f"{path}: not a readable {what} .npz ({e})") from None
-
-
 def find_stem(run_dir: Path) -> str:
     """The stem of the single `<stem>.fused.npz` in a run folder."""
     return run_folder.RunPaths.find(run_dir).stem
@@ -59,7 +50,7 @@ def find_stem(run_dir: Path) -> str:
 def load_run(run_dir: Path) -> RunGrids:
     """Read the grids and summary of a run folder."""
     paths = run_folder.RunPaths.find(Path(run_dir))
-    data = _load_npz(paths.npz, "grid")
+    data = read_npz(paths.npz, "grid")
     for key in ("origin", "resolution", "shape", "target_mask"):
         if key not in data:
             raise InputError(f"{paths.npz}: missing key {key!r}")

@@ -13,7 +13,6 @@ no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
 from __future__ import annotations
 
 import json
-import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -347,15 +346,10 @@ class HilbertMap:
     @classmethod
     def load(cls, path: str | Path) -> HilbertMap:
         """Read a state written by `save`; anything else is an InputError."""
+        from hfrecon.npz import read_npz
+
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                state = {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such Hilbert map file") from None
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
-            raise InputError(f"{path}: not a Hilbert map state file ({type(e).__name__})") from None
-        return cls._from_state(path, state)
+        return cls._from_state(path, read_npz(path, "Hilbert map state"))
 
     @classmethod
     def _from_state(cls, path: Path, s: dict[str, np.ndarray]) -> HilbertMap:
