@@ -88,7 +88,7 @@ def _rows(s) -> list[tuple[str, str | Text]]:
 
     start = "-" if s.start_ns is None else f"{s.start_ns / 1e9:.3f}"
     end = "-" if s.end_ns is None else f"{s.end_ns / 1e9:.3f}"
-    rows = [
+    rows: list[tuple[str, str | Text]] = [
         ("file", f"{s.path} ({s.size / 2**20:.1f} MiB)"),
         ("time span", f"{start} .. {end} s ({s.duration_s:.2f} s)"),
     ]
