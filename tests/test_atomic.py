@@ -1,4 +1,4 @@
-"""hfrecon.io.atomic: nothing half-written under a final name, no partial left after an error or
+"""hfrecon.atomic: nothing half-written under a final name, no partial left after an error or
 an interrupt (SIGINT, SIGTERM, SIGHUP), data and rename fsynced."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hfrecon import atomic
 from hfrecon.errors import OutputError
-from hfrecon.io import atomic
 
 
 def test_writer_that_raises_leaves_neither_final_nor_partial(tmp_path):
@@ -107,7 +107,7 @@ _CHILD = textwrap.dedent(
     """
     import sys, time
     from pathlib import Path
-    from hfrecon.io import atomic
+    from hfrecon import atomic
 
     folder, mode = Path(sys.argv[1]), sys.argv[2]
     if mode == "atomic_open":
@@ -136,6 +136,7 @@ def test_interrupt_in_a_subprocess_leaves_no_partial(tmp_path, mode, sig):
         env=env,
         text=True,
     )
+    assert child.stdout is not None
     try:
         assert child.stdout.readline().strip() == "ready"
         assert len(os.listdir(tmp_path)) == 1  # the partial file exists while writing

@@ -17,6 +17,7 @@ from synthetic_truth import (
 )
 
 from hfrecon import evaluation as E
+from hfrecon.config import MeshConfig
 from hfrecon.errors import ConfigError, InputError, OutputError
 from hfrecon.evaluation import baselines, cells
 from hfrecon.geometry import TargetFrame
@@ -32,7 +33,7 @@ from hfrecon.workspace import Workspace
 def test_truth_round_trips_arrays_dtypes_and_key_order(tmp_path):
     src = tmp_path / "a.truth.npz"
     a = truth_arrays()
-    np.savez(src, **a)
+    np.savez(src, allow_pickle=False, **a)
     t = Truth.load(src)
     t.save(tmp_path / "b.truth.npz")
     back = Truth.load(tmp_path / "b.truth.npz")
@@ -49,7 +50,7 @@ def test_truth_round_trips_arrays_dtypes_and_key_order(tmp_path):
 def test_truth_faces_out_of_range_is_an_input_error(tmp_path):
     a = truth_arrays()
     a["target_faces"] = a["target_faces"] + 10_000
-    np.savez(tmp_path / "x.npz", **a)
+    np.savez(tmp_path / "x.npz", allow_pickle=False, **a)
     with pytest.raises(InputError, match="malformed truth"):
         Truth.load(tmp_path / "x.npz")
 
@@ -121,8 +122,8 @@ def test_evaluate_scores_the_mesh_process_writes():
     spec = grid_spec()
     grid = solid_grid(spec)
     mask = target_mask(spec)
-    scored = E.extract_surface(grid, spec, mask, 0.6, Mesher(level=0.6))
-    written = Mesher(level=0.6).target(grid, spec, mask)
+    scored = E.extract_surface(grid, spec, mask, 0.6, Mesher.from_config(MeshConfig(level=0.6)))
+    written = Mesher.from_config(MeshConfig(level=0.6)).target(grid, spec, mask)
     np.testing.assert_array_equal(scored.vertices, written.vertices)
     np.testing.assert_array_equal(scored.faces, written.faces)
 
@@ -137,7 +138,7 @@ def _sink_result(res=0.1):
     seabed = np.abs(c[:, 2] + 0.9) < 0.15  # a slab through the whole scene
     speck = np.all(np.abs(c - [0.0, 0.0, 0.7]) < 0.5 * res, axis=1)  # one cell: a tiny piece
     fused = np.where(inside | seabed | speck, 0.9, 0.1).astype(np.float32).reshape(spec.shape)
-    mesher = Mesher(level=0.6, min_component_faces=20)
+    mesher = Mesher.from_config(MeshConfig(level=0.6, min_component_faces=20))
     frame = Frame(0, np.eye(4), np.zeros((0, 3)))
     final = FrameResult(0, frame, np.zeros((0, 3)), grids={"fused": fused}, grid=spec,
                         mesh=mesher(fused, spec))  # fmt: skip
@@ -149,14 +150,14 @@ def test_fused_ply_is_the_target_with_normals_and_the_scene_is_apart(tmp_path):
     GridFileSink(tmp_path / "d.fused.npz", tmp_path / "d.fused.ply", ws, mesher=mesher).finish(
         final
     )
-    tm = trimesh.load(tmp_path / "d.fused.ply", process=False)
+    tm = trimesh.load_mesh(tmp_path / "d.fused.ply", process=False)
     header = (tmp_path / "d.fused.ply").read_bytes()[:400]
     assert b"property float nx" in header
     assert np.all(ws.target.inside(np.asarray(tm.vertices), ws.margin + 1e-6))
     n = np.asarray(tm.vertex_normals)
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-4)
     assert np.asarray(tm.vertices)[:, 2].max() < 0.5  # the speck (8 faces) is dropped
-    scene = trimesh.load(tmp_path / "d.scene.ply", process=False)
+    scene = trimesh.load_mesh(tmp_path / "d.scene.ply", process=False)
     assert len(scene.faces) > 0
     assert scene.vertices[:, 2].min() < -1.0  # the seabed beyond the box is in the scene
     assert not np.all(ws.target.inside(np.asarray(scene.vertices), ws.margin), axis=0).all()
@@ -206,9 +207,9 @@ def test_cell_metric_exact_on_a_shell():
     s = cells.cell_scores(half, ci)
     kept = np.argwhere((half > 0.5) & mask)
     centres = spec.origin + kept * spec.resolution
-    from scipy.spatial import cKDTree
+    from scipy.spatial import KDTree
 
-    dd, _ = cKDTree(centres).query(truth.surface_points)
+    dd, _ = KDTree(centres).query(truth.surface_points)
     assert s["precision"] == 1.0 and s["recall"] == pytest.approx(float((dd <= ci.tau).mean()))
 
 

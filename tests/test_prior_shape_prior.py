@@ -1,6 +1,7 @@
 """ShapePrior in the world frame: change of variables, sampling, occupancy, grids, loading."""
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -39,7 +40,7 @@ def weights(tmp_path_factory):
     return path
 
 
-def _settings(**changes):
+def _settings(**changes) -> dict[str, Any]:
     """The config's ShapePrior settings with the tight tolerances these tests compare at."""
     tight = dict(atol=1e-5, rtol=1e-5, occupancy_tol=3e-4, threads=0)
     return settings(PriorConfig()) | tight | changes
@@ -162,7 +163,7 @@ def test_from_config_float32(weights, latent):
 
 def test_missing_weights_are_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="no such weights file"):
-        ShapePrior.load(tmp_path / "nope.pt", **_settings())
+        ShapePrior.load(tmp_path / "nope.pt", dtype="float32", **_settings())
 
 
 def test_threads_are_restored(weights, latent):

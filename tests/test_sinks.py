@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
 
+from hfrecon import atomic
 from hfrecon.config import load_config
-from hfrecon.io import atomic
 from hfrecon.io.display import CellPicker, colours
 from hfrecon.io.sinks import CompositeSink, GridFileSink, NullSink, Sink
 from hfrecon.pipeline import ReconPipeline
@@ -193,7 +193,11 @@ def test_mcap_sink_writes_decodable_foxglove_messages(tmp_path):
 def test_grid_file_sink_npz_contents(tmp_path):
     pipe, results = _results()
     sink = CompositeSink(
-        {"files": GridFileSink(tmp_path / "a.npz", tmp_path / "a.ply", pipe.workspace)}
+        {
+            "files": GridFileSink(
+                tmp_path / "a.npz", tmp_path / "a.ply", pipe.workspace, mesher=pipe.mesher
+            )
+        }
     )
     for r in results:
         sink.write(r)

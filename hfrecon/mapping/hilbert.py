@@ -13,7 +13,6 @@ no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
 from __future__ import annotations
 
 import json
-import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -335,7 +334,7 @@ class HilbertMap:
 
     # -- persistence ---------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write the state to an .npz (no pickle), atomically (hfrecon.io.atomic)."""
+        """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
         n = self.num_anchors
         state = {
@@ -347,7 +346,7 @@ class HilbertMap:
             "weights": self._w[:n].copy(),
             "adagrad": self._acc[:n].copy(),
         }
-        from hfrecon.io.atomic import atomic_open
+        from hfrecon.atomic import atomic_open
 
         with atomic_open(path) as f:
             np.savez(f, **state)
@@ -356,15 +355,10 @@ class HilbertMap:
     @classmethod
     def load(cls, path: str | Path) -> HilbertMap:
         """Read a state written by `save`; anything else is an InputError."""
+        from hfrecon.npz import read_npz
+
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                state = {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such Hilbert map file") from None
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
-            raise InputError(f"{path}: not a Hilbert map state file ({type(e).__name__})") from None
-        return cls._from_state(path, state)
+        return cls._from_state(path, read_npz(path, "Hilbert map state"))
 
     @classmethod
     def _from_state(cls, path: Path, s: dict[str, np.ndarray]) -> HilbertMap:

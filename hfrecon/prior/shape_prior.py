@@ -15,7 +15,7 @@ import functools
 import math
 from collections import OrderedDict
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -62,7 +62,7 @@ def _with_threads(method):
     return run
 
 
-def settings(cfg: PriorConfig) -> dict:
+def settings(cfg: PriorConfig) -> dict[str, Any]:
     """The ShapePrior keyword arguments a PriorConfig holds (every one: no default elsewhere)."""
     return dict(
         atol=cfg.atol,
@@ -108,11 +108,10 @@ class ShapePrior:
 
     # ---- construction -------------------------------------------------------------------------
     @classmethod
-    def load(
-        cls, weights: str | Path = "default", *, dtype: str = "float32", normalisation=None, **kw
-    ) -> ShapePrior:
+    def load(cls, weights: str | Path, *, dtype: str, normalisation=None, **kw) -> ShapePrior:
         """From an hfrecon weights file ('default' = the shipped aircraft prior) or an official
-        PointFlow checkpoint (then pass `normalisation` = {'R_model_target', 'mean', 'std'})."""
+        PointFlow checkpoint (then pass `normalisation` = {'R_model_target', 'mean', 'std'}).
+        `weights` and `dtype` come from the config (`prior.weights`, `prior.dtype`)."""
         path = resolve_weights(weights)
         if dtype not in _DTYPES:
             raise CheckpointError(f"prior dtype {dtype!r} unknown; use one of {sorted(_DTYPES)}")
