@@ -97,7 +97,11 @@ def register(app: typer.Typer) -> None:
         inspect.Parameter(
             "target_mesh",
             inspect.Parameter.POSITIONAL_OR_KEYWORD,
-            default=typer.Argument(..., help="Target mesh file (.ac, or anything trimesh reads)."),
+            default=typer.Argument(
+                ...,
+                help="Target mesh file (.ac, or anything trimesh reads), or a primitive "
+                "target: ship-hull, box-structure.",
+            ),
             annotation=Path,
         ),
         inspect.Parameter(

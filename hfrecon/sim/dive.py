@@ -15,7 +15,7 @@ from hfrecon.errors import OutputError
 from hfrecon.geometry import make_T, rpy_matrix
 from hfrecon.sim.params import SimParams
 from hfrecon.sim.sonar import TARGET_ID, SonarModel, SonarSimulator
-from hfrecon.sim.targets import Scene, build_scene
+from hfrecon.sim.targets import Scene, build_scene, named_target
 from hfrecon.sim.trajectory import (
     Trajectory,
     follow_path,
@@ -172,6 +172,8 @@ def simulate_dive(
         raise OutputError(f"{paths[0].parent}: cannot create folder ({e.strerror})") from None
     if isinstance(target, Mesh):
         local, source = target, "<mesh>"
+    elif (named := named_target(target, params.length)) is not None:
+        local, source = named, str(target)  # a primitive target of hfrecon.sim.targets
     else:
         local, source = load_target(target, params.length), str(target)
         if attribution is None and "flightgear" in source.lower():

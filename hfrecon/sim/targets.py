@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -107,3 +108,106 @@ def build_scene(
         seabed=bed,
         ground_height=ground,
     )
+
+
+# --- named primitive targets (no mesh download needed: CI and the development suite) --------
+
+
+def _loft(xs: np.ndarray, rings: list[np.ndarray]) -> Mesh:
+    """A closed surface through cross-section rings (each (K, 2) in y-z, counter-clockwise seen
+    from +x) at stations `xs`, capped at both ends by a fan around the ring's centroid."""
+    k = len(rings[0])
+    verts = [np.column_stack([np.full(k, x), r]) for x, r in zip(xs, rings, strict=True)]
+    v = np.concatenate(verts + [[[xs[0], *rings[0].mean(0)]], [[xs[-1], *rings[-1].mean(0)]]])
+    faces = []
+    j = np.arange(k)
+    jn = (j + 1) % k
+    for s in range(len(xs) - 1):
+        a, b = s * k + j, (s + 1) * k + j
+        c, d = s * k + jn, (s + 1) * k + jn
+        faces += [np.stack([a, c, d], 1), np.stack([a, d, b], 1)]
+    first, last = len(v) - 2, len(v) - 1
+    faces.append(np.stack([np.full(k, first), jn, j], 1))
+    tail = (len(xs) - 1) * k
+    faces.append(np.stack([np.full(k, last), tail + j, tail + jn], 1))
+    return Mesh(v.astype(float), np.concatenate(faces).astype(np.int64))
+
+
+def _box(lo, hi) -> Mesh:
+    """An axis-aligned closed box (12 outward-facing triangles)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    corners = np.array([[(hi if (i >> a) & 1 else lo)[a] for a in range(3)] for i in range(8)])
+    quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    faces = [f for q in quads for f in ((q[0], q[1], q[2]), (q[0], q[2], q[3]))]
+    return Mesh(corners, np.asarray(faces, np.int64))
+
+
+def _merge(parts: list[Mesh]) -> Mesh:
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    return Mesh(
+        np.concatenate([p.vertices for p in parts]),
+        np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)]),
+    )
+
+
+def _vertical_cylinder(x: float, y: float, radius: float, z0: float, z1: float) -> Mesh:
+    a = np.linspace(0, 2 * np.pi, 17)[:-1]
+    ring = np.column_stack([radius * np.cos(a), radius * np.sin(a)])
+    c = _loft(np.array([z0, z1]), [ring, ring])
+    # lofted along x: (station, ring y, ring z) -> (ring y + x, ring z + y, station)
+    return Mesh(c.vertices[:, [1, 2, 0]] + [x, y, 0.0], c.faces)
+
+
+def ship_hull() -> Mesh:
+    """A small ship, length 1 along x (bow at +x), symmetric about y = 0: a lofted hull whose
+    beam and draught taper to a sharp bow and a narrower transom, a cambered deck, a deckhouse
+    aft of midships with a bridge on it, and a funnel."""
+    xs = np.linspace(-0.5, 0.5, 25)
+    u = xs + 0.5  # 0 at the stern, 1 at the bow
+    beam = 0.16 * np.sqrt(np.clip(np.where(u > 0.6, (1 - u) / 0.4, 1.0), 0.01, 1.0))
+    beam *= np.where(u < 0.1, 0.85 + 1.5 * u, 1.0)
+    draught = 0.07 * np.where(u > 0.75, 0.6 + 0.4 * (1 - u) / 0.25, 1.0)
+    freeboard = 0.03
+    t = np.linspace(0, np.pi, 13)
+    rings = []
+    for b, d in zip(beam, draught, strict=True):
+        side = np.column_stack(
+            [b / 2 * np.cos(t), -d * np.sin(t)]
+        )  # port waterline round to starboard
+        deck = np.array([[-b / 2, freeboard], [0.0, freeboard + 0.006], [b / 2, freeboard]])
+        rings.append(np.concatenate([side, deck]))
+    hull = _loft(xs, rings)
+    house = _box([-0.28, -0.055, freeboard], [-0.08, 0.055, 0.11])
+    bridge = _box([-0.13, -0.07, 0.11], [-0.07, 0.07, 0.145])
+    funnel = _vertical_cylinder(-0.22, 0.0, 0.025, 0.11, 0.2)
+    return _merge([hull, house, bridge, funnel])
+
+
+def box_structure() -> Mesh:
+    """A box-like subsea structure, length 1 along x, symmetric about y = 0: a frame of four legs
+    on mud mats carrying a closed box (a manifold), a smaller box on its top and a pipe stub
+    out of its forward face."""
+    parts = [_box([-0.5, -0.3, 0.12], [0.35, 0.3, 0.42])]
+    for x in (-0.45, 0.3):
+        for y in (-0.25, 0.25):
+            parts.append(_box([x - 0.04, y - 0.04, 0.02], [x + 0.04, y + 0.04, 0.12]))
+            parts.append(_box([x - 0.08, y - 0.08, 0.0], [x + 0.08, y + 0.08, 0.02]))
+    parts.append(_box([-0.25, -0.15, 0.42], [0.05, 0.15, 0.55]))
+    a = np.linspace(0, 2 * np.pi, 17)[:-1]
+    ring = np.column_stack([0.05 * np.cos(a), 0.05 * np.sin(a) + 0.27])
+    parts.append(_loft(np.array([0.35, 0.5]), [ring, ring]))
+    return _merge(parts)
+
+
+NAMED_TARGETS = {"ship-hull": ship_hull, "box-structure": box_structure}
+
+
+def named_target(name: str | Path, length: float | None = None) -> Mesh | None:
+    """The primitive target called `name` in the target frame, scaled to `length` along x, or
+    None when `name` is no such target (or an existing file, which wins)."""
+    from hfrecon.meshes import canonical_target
+
+    builder = NAMED_TARGETS.get(str(name))
+    if builder is None or Path(name).exists():
+        return None
+    return canonical_target(builder(), length)
