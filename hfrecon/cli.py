@@ -20,7 +20,7 @@ app = typer.Typer(
     rich_markup_mode="markdown",
 )
 
-COMMAND_MODULES = ("info", "config_cmd", "simulate", "process", "evaluate", "prior")
+COMMAND_MODULES = ("info", "config_cmd", "simulate", "process", "evaluate", "prior", "batch")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"hfrecon.commands.{_name}").register(app)

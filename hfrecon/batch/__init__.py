@@ -1,0 +1,18 @@
+"""Campaigns: many logs processed (and evaluated) as Ray tasks, with one summary
+(`hfrecon batch`). Ray is imported only when a campaign runs on it."""
+
+from __future__ import annotations
+
+__all__ = ["Campaign", "CampaignResult", "RunSpec", "load_campaign", "run_campaign"]
+
+
+def __getattr__(name: str):
+    if name in ("Campaign", "RunSpec", "load_campaign"):
+        from hfrecon.batch import campaign
+
+        return getattr(campaign, name)
+    if name in ("CampaignResult", "run_campaign"):
+        from hfrecon.batch import runner
+
+        return getattr(runner, name)
+    raise AttributeError(name)
