@@ -176,7 +176,7 @@ def write_summary(campaign, results, out: Path, *, engine: dict[str, Any], wall_
             "folder": spec.name,
             "status": r["status"],
         }
-        for key in ("error", "traceback", "wall_s", "process_s", "evaluate_s", "pid"):
+        for key in ("error", "traceback", "wall_s", "cpu_s", "process_s", "evaluate_s", "pid"):
             if key in r:
                 entry[key] = r[key]
         runs.append(entry)

@@ -78,7 +78,7 @@ def run_task(spec: RunSpec, cfg, folder: Path, *, threads: int = 1) -> dict[str,
     `status` is "done" or "failed" (with a one-line `error`)."""
     import torch
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     result: dict[str, Any] = {"name": spec.name, "pid": os.getpid(), "report": None}
@@ -113,4 +113,5 @@ def run_task(spec: RunSpec, cfg, folder: Path, *, threads: int = 1) -> dict[str,
         except OSError:
             pass  # not empty (other files) or never made
     result["wall_s"] = time.perf_counter() - t0
+    result["cpu_s"] = time.process_time() - cpu0  # this process, all its threads
     return result
