@@ -20,6 +20,7 @@ A campaign file (paths relative to the file's folder):
     pipelines = []                      # after the target preset
     set = []
     presets = ["default"]               # a subset of [presets]
+    octomap = true                      # this run's choice (over the campaign's)
     target = "x.target.toml"            # default: <stem>.target.toml beside the log, if there
     truth = "x.truth.npz"               # default: <stem>.truth.npz beside the log, if there
     simulate = { mesh = "...", ... }    # how scripts/make_suite.py makes the log (not read here)
@@ -62,6 +63,7 @@ class _Run(BaseModel):
     pipelines: list[str] = Field(default_factory=list)
     set: list[str] = Field(default_factory=list)
     presets: list[str] | None = None
+    octomap: bool | None = None
     target: str | None = None
     truth: str | None = None
     simulate: dict[str, Any] = Field(default_factory=dict)
@@ -107,6 +109,10 @@ class Campaign:
 def _resolve(base: Path, value: str) -> Path:
     # absolute but not through symlinks: a linked log keeps its own name
     return Path(os.path.abspath(base / os.path.expandvars(os.path.expanduser(value))))
+
+
+def _first(*values):
+    return next(v for v in values if v is not None)
 
 
 def _beside(log: Path, suffix: str) -> Path | None:
@@ -177,7 +183,7 @@ def load_campaign(
                     pipelines=tuple(head + extra),
                     overrides=sets,
                     group=r.group or preset or DEFAULT_GROUP,
-                    octomap=s.octomap if octomap is None else octomap,
+                    octomap=_first(octomap, r.octomap, s.octomap),
                     plots=s.plots if plots is None else plots,
                 )
             )
@@ -217,3 +223,14 @@ def _unique(runs: list[RunSpec], path: Path) -> None:
         if r.name in seen:
             raise ConfigError(f"{path}: two runs are named {r.name!r}; give one a `name`")
         seen.add(r.name)
+
+
+def select(campaign: Campaign, patterns: list[str]) -> Campaign:
+    """Only the runs whose name matches one of the shell patterns (`side_pass*`)."""
+    from dataclasses import replace
+    from fnmatch import fnmatchcase
+
+    runs = tuple(r for r in campaign.runs if any(fnmatchcase(r.name, p) for p in patterns))
+    if not runs:
+        raise ConfigError(f"--only {','.join(patterns)}: no run of {campaign.source} matches")
+    return replace(campaign, runs=runs)

@@ -40,16 +40,20 @@ def register(app: typer.Typer) -> None:
         floors: Path | None = typer.Option(
             None, "--floors", help="Fail when a run or the campaign's mean/worst is below these."
         ),
+        only: str | None = typer.Option(
+            None, "--only", help="Only these runs (comma-separated names or shell patterns)."
+        ),
         force: bool = typer.Option(False, "--force", help="Redo finished runs too."),
         serial: bool = typer.Option(
             False, "--serial", help="One after another in this process, without Ray."
         ),
     ) -> None:
         """Process every log of CAMPAIGN (and evaluate it when `<stem>.truth.npz` is there), one
-        Ray task per run; finished runs are skipped. Writes one run folder per run into OUT and OUT/campaign.json,
-        OUT/campaign.md (per run; mean and worst per method and metric). Exits 1 when a run
-        failed (the others still finish) or a floor is not met."""
+        Ray task per run; finished runs are skipped. Writes one run folder per run into OUT, and
+        OUT/campaign.json, OUT/campaign.md (per run; mean and worst per method and metric).
+        Exits 1 when a run failed (the others still finish) or a floor is not met."""
         from hfrecon.batch import load_campaign, run_campaign
+        from hfrecon.batch.campaign import select
 
         spec = load_campaign(
             campaign,
@@ -59,6 +63,8 @@ def register(app: typer.Typer) -> None:
             octomap=octomap,
             plots=plots,
         )
+        if only:
+            spec = select(spec, [p.strip() for p in only.split(",") if p.strip()])
         with _Progress() as progress:
             result = run_campaign(
                 spec,
