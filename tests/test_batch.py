@@ -211,3 +211,14 @@ def test_aggregate_worst_follows_the_metric_direction():
     assert agg["worst"]["fused"]["occluded"]["fp_cells"] == 5
     assert agg["worst_run"]["fused"]["surface"]["fscore"] == "b"
     assert lower_is_better("surface.seen.chamfer_m") and not lower_is_better("occupancy.roc_auc")
+
+
+def test_ray_is_imported_only_when_a_campaign_runs_on_it():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, hfrecon.cli, hfrecon.batch.runner, hfrecon.batch.task, hfrecon.commands.process;"
+        "assert 'ray' not in sys.modules, 'ray imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
