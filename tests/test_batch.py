@@ -218,7 +218,8 @@ def test_ray_is_imported_only_when_a_campaign_runs_on_it():
     import sys
 
     code = (
-        "import sys, hfrecon.cli, hfrecon.batch.runner, hfrecon.batch.task, hfrecon.commands.process;"
+        "import sys, hfrecon.cli, hfrecon.batch.runner, hfrecon.batch.task, "
+        "hfrecon.commands.process;"
         "assert 'ray' not in sys.modules, 'ray imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
