@@ -134,9 +134,13 @@ def markdown(summary: dict[str, Any], reports: dict[str, dict[str, Any]]) -> str
     for group, agg in summary["aggregate"].items():
         for stat in ("mean", "worst"):
             lines += [f"## {group}: {stat} over {agg['n']} runs", ""]
-            lines += ["| method | runs " + head, sep]
+            worst = stat == "worst"
+            extra = " lowest F-score |" if worst else ""
+            lines += ["| method | runs " + head + extra, sep + ("---|" if worst else "")]
             for method, values in agg[stat].items():
                 cells = [_fmt(_get(values, key), key) for _, key in COLUMNS]
+                if worst:  # which run it is
+                    cells.append(str(_get(agg["worst_run"][method], "surface.fscore") or "-"))
                 label = _label(method, list(reports.values()))
                 n = agg["runs_per_method"][method]
                 lines.append(f"| {label} | {n} | " + " | ".join(cells) + " |")
@@ -167,6 +171,7 @@ def write_summary(campaign, results, out: Path, *, engine: dict[str, Any], wall_
 
     reports: dict[str, dict[str, Any]] = {}
     runs, groups = [], {}
+    before = _previous_runs(out / "campaign.json")
     for spec, r in zip(campaign.runs, results, strict=True):
         entry = {
             "name": spec.name,
@@ -176,7 +181,12 @@ def write_summary(campaign, results, out: Path, *, engine: dict[str, Any], wall_
             "folder": spec.name,
             "status": r["status"],
         }
-        for key in ("error", "traceback", "wall_s", "cpu_s", "process_s", "evaluate_s", "pid"):
+        # a skipped run keeps the timings of the campaign that did it
+        timed = before.get(spec.name, {}) if r["status"] == "skipped" else r
+        for key in ("wall_s", "cpu_s", "process_s", "evaluate_s", "pid"):
+            if key in timed:
+                entry[key] = timed[key]
+        for key in ("error", "traceback"):
             if key in r:
                 entry[key] = r[key]
         runs.append(entry)
@@ -201,6 +211,15 @@ def write_summary(campaign, results, out: Path, *, engine: dict[str, Any], wall_
     write_json(json_path, summary)
     write_text(md_path, markdown(summary, reports))
     return summary, json_path, md_path
+
+
+def _previous_runs(path: Path) -> dict[str, dict[str, Any]]:
+    import json
+
+    try:
+        return {r["name"]: r for r in json.loads(path.read_text()).get("runs", [])}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
 
 
 def floor_reports(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
