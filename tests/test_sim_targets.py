@@ -1,0 +1,46 @@
+"""The primitive targets of hfrecon/sim/targets.py: scaled, symmetric, closed, and accepted by
+name by `simulate_dive` / `hfrecon simulate`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from hfrecon.sim.targets import NAMED_TARGETS, named_target
+
+
+@pytest.mark.parametrize("name", sorted(NAMED_TARGETS))
+def test_named_target_is_scaled_symmetric_and_closed(name):
+    mesh = named_target(name, 12.0)
+    lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+    assert hi[0] - lo[0] == pytest.approx(12.0)
+    assert np.allclose(lo + hi, 0.0, atol=1e-9)  # centred on its box
+    # mirror-symmetric about y = 0 (the mirror expert's default plane): every vertex has its image
+    v = np.round(mesh.vertices, 9)
+    image = v * [1, -1, 1]
+    assert {tuple(p) for p in image} <= {tuple(p) for p in v}
+    for part in trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).split(
+        only_watertight=False
+    ):
+        assert part.is_watertight
+    assert part.area > 0
+
+
+def test_unknown_name_or_existing_file_is_not_a_named_target(tmp_path, monkeypatch):
+    assert named_target("no-such-target") is None
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "ship-hull").write_text("a file of that name wins")
+    assert named_target("ship-hull") is None
+
+
+def test_simulate_accepts_a_primitive_name(tmp_path):
+    from hfrecon.cli import run
+
+    out = tmp_path / "box.mcap"
+    argv = ["simulate", "box-structure", "--out", str(out), "--length", "6", "--duration", "1",
+            "--beams", "16", "--elevation-samples", "2", "--seabed-size", "20"]  # fmt: skip
+    assert run(argv) == 0
+    assert out.stat().st_size > 0
+    target = (tmp_path / "box.target.toml").read_text()
+    assert "from box-structure" in target and "size = [" in target
