@@ -142,7 +142,8 @@ def _on_ray(todo, results, workers: int, address: str | None, on_result) -> dict
                 try:
                     r = ray.get(ref)
                 except Exception as e:  # the worker died (killed, out of memory)
-                    r = {"name": spec.name, "status": "failed", "error": f"task lost ({e})"}
+                    why = (str(e).strip().splitlines() or [type(e).__name__])[0]
+                    r = {"name": spec.name, "status": "failed", "error": f"task lost ({why})"}
                 results[spec.name] = r
                 if on_result:
                     on_result(r)
