@@ -12,8 +12,10 @@ def test_default_toml_states_exactly_the_defaults():
     assert load_config([PIPELINES / "default.toml"]) == PipelineConfig()
 
 
-# training recipes (a [train] table) are read by `hfrecon prior train`, not by the pipeline
-PRESETS = [p for p in sorted(PIPELINES.glob("*.toml")) if "train" not in read_toml(p)]
+# training recipes (a [train] table) are read by `hfrecon prior train`, campaigns (a [campaign]
+# table) by `hfrecon batch`; neither by the pipeline
+SKIP = {"train", "campaign"}
+PRESETS = [p for p in sorted(PIPELINES.glob("*.toml")) if not SKIP & read_toml(p).keys()]
 
 
 def test_presets_are_found():
