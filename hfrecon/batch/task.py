@@ -58,6 +58,11 @@ def finished(spec: RunSpec, cfg, folder: Path) -> dict[str, Any] | None:
         return None
     if spec.octomap and "octomap" not in report.get("methods", {}):
         return None
+    from hfrecon import evaluation
+
+    # a report of another evaluator version (e.g. before a baseline was added) is redone
+    if report.get("format") != getattr(evaluation, "REPORT_FORMAT", report.get("format")):
+        return None
     return report
 
 
