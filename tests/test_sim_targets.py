@@ -13,6 +13,7 @@ from hfrecon.sim.targets import NAMED_TARGETS, named_target
 @pytest.mark.parametrize("name", sorted(NAMED_TARGETS))
 def test_named_target_is_scaled_symmetric_and_closed(name):
     mesh = named_target(name, 12.0)
+    assert mesh is not None
     lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
     assert hi[0] - lo[0] == pytest.approx(12.0)
     assert np.allclose(lo + hi, 0.0, atol=1e-9)  # centred on its box
@@ -20,11 +21,10 @@ def test_named_target_is_scaled_symmetric_and_closed(name):
     v = np.round(mesh.vertices, 9)
     image = v * [1, -1, 1]
     assert {tuple(p) for p in image} <= {tuple(p) for p in v}
-    for part in trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).split(
-        only_watertight=False
-    ):
-        assert part.is_watertight
-    assert part.area > 0
+    parts = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).split(only_watertight=False)
+    assert len(parts) > 0
+    for part in parts:
+        assert part.is_watertight and part.area > 0
 
 
 def test_unknown_name_or_existing_file_is_not_a_named_target(tmp_path, monkeypatch):

@@ -3,6 +3,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the names __getattr__ serves, for type checkers
+    from hfrecon.batch.campaign import Campaign, RunSpec, load_campaign
+    from hfrecon.batch.runner import CampaignResult, run_campaign
+
 __all__ = ["Campaign", "CampaignResult", "RunSpec", "load_campaign", "run_campaign"]
 
 

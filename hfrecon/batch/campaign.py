@@ -47,7 +47,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 class _Settings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    logs: str = Field(".", description="Folder the runs' logs are relative to.")
+    logs: str = Field(default=".", description="Folder the runs' logs are relative to.")
     pipelines: list[str] = Field(default_factory=list)
     set: list[str] = Field(default_factory=list)
     octomap: bool = False
@@ -72,7 +72,7 @@ class _Run(BaseModel):
 class _CampaignFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    campaign: _Settings = _Settings()
+    campaign: _Settings = Field(default_factory=_Settings)
     presets: dict[str, list[str]] = Field(default_factory=dict)
     run: list[_Run] = Field(default_factory=list)
 

@@ -167,7 +167,7 @@ def markdown(summary: dict[str, Any], reports: dict[str, dict[str, Any]]) -> str
 
 def write_summary(campaign, results, out: Path, *, engine: dict[str, Any], wall_s: float):
     """Write campaign.json and campaign.md into `out`; returns (summary, json path, md path)."""
-    from hfrecon.io.atomic import write_json, write_text
+    from hfrecon.atomic import write_json, write_text
 
     reports: dict[str, dict[str, Any]] = {}
     runs, groups = [], {}
@@ -247,5 +247,8 @@ def check_campaign_floors(
         for group, stats in floors.get("campaign", {}).items()
         for stat, bounds in stats.items()
     }
-    rows += [(f"campaign.{k}", *rest) for k, *rest in check_floors(floor_reports(summary), flat)]
+    rows += [
+        (f"campaign.{key}", value, text, ok)
+        for key, value, text, ok in check_floors(floor_reports(summary), flat)
+    ]
     return rows

@@ -17,11 +17,11 @@ from hfrecon.errors import HfreconError
 
 def reconstruct(log: Path, cfg, out: Path, *, force: bool) -> tuple[Path, str, dict]:
     """Process `log` into the run folder `out`: (folder, stem, summary). The one call site of
-    the processing library, so that switching to `hfrecon.run.reconstruct` is one line."""
-    from hfrecon.commands.process import _run
+    the processing library (`hfrecon.run.reconstruct`)."""
+    from hfrecon.run import reconstruct as _reconstruct
 
-    summary, paths = _run(log, out, cfg, force=force)
-    return paths.folder, paths.stem, summary
+    run = _reconstruct(log, cfg, out, force=force)
+    return run.folder, run.stem, run.summary
 
 
 def run_stem(spec: RunSpec, cfg) -> str:

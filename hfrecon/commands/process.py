@@ -186,14 +186,3 @@ def _target_row(summary: dict) -> str:
 
 def _top(timings: dict[str, float]) -> list[tuple[str, float]]:
     return sorted(timings.items(), key=lambda kv: -kv[1])
-
-
-def _run(log: Path, out: Path | None, cfg, *, force: bool):
-    """The pre-`reconstruct` entry point other branches adapted to (returns (summary, paths));
-    kept for one merge so they switch to `hfrecon.reconstruct` without a broken main between.
-    New code calls `hfrecon.reconstruct`."""
-    from hfrecon.io.run_folder import RunPaths
-    from hfrecon.run import reconstruct
-
-    run = reconstruct(log, cfg, out, force=force)
-    return run.summary, RunPaths(run.folder, run.stem)
