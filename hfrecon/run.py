@@ -70,10 +70,10 @@ def reconstruct(
     if not log.exists():
         raise InputError(f"{log}: no such file")
     with _numpy_warnings_counted() as numeric:  # from the set-up on
+        _check_out(out)
+        source = FrameSource.from_config(log, cfg.input)  # a bad log is the first thing said
         cfg, target_file = target_beside(log, cfg)
         stem = cfg.output.name or _log_stem(log)
-        _check_out(out)
-        source = FrameSource.from_config(log, cfg.input)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
         created = out is None or not Path(out).exists()
         paths = RunPaths(make_run_folder(out, stem, force=force), stem)

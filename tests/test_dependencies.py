@@ -25,12 +25,19 @@ NOT_IMPORTED = {
     "pytest-benchmark": "a pytest plugin (the benchmark fixture)",
     "pyright": "the type checker .ci/run runs",
     "ruff": "the linter .ci/run runs",
-    "ray": "`hfrecon batch` (the batch extra, imported by hfrecon/batch/ once it lands)",
 }
+# library folders that may import an extra (and only that one): `hfrecon batch` needs Ray,
+# `process` and the rest of the library must not (pip install hfrecon works without it)
+EXTRA_ONLY = {"hfrecon/batch/": "batch"}
 
 
 def _name(requirement: str) -> str:
     return re.split(r"[\s<>=!~;\[]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+
+
+def _extra(name: str) -> set[str]:
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    return {_name(r) for r in project["optional-dependencies"][name]}
 
 
 def _declared() -> tuple[set[str], set[str]]:
@@ -70,14 +77,34 @@ def _distribution(import_name: str) -> str:
     return dists[0].lower().replace("_", "-")
 
 
+def _allowed(files: set[str], core: set[str]) -> set[str]:
+    """What the files importing one name may rely on: the core, plus an extra if every one of
+    them lies in that extra's folder."""
+    for folder, extra in EXTRA_ONLY.items():
+        if all(f.startswith(folder) for f in files):
+            return core | _extra(extra)
+    return core
+
+
 def test_library_imports_are_dependencies():
     core, _ = _declared()
     missing = {
         name: sorted(files)
         for name, files in _imports("hfrecon").items()
-        if _distribution(name) not in core
+        if _distribution(name) not in _allowed(files, core)
     }
     assert not missing, f"imported by hfrecon/ but not in [project] dependencies: {missing}"
+
+
+def test_extras_stay_in_their_folder():
+    core, _ = _declared()
+    imports = _imports("hfrecon")
+    for folder, extra in EXTRA_ONLY.items():
+        for name in _extra(extra) - core:
+            users = {f for n, files in imports.items() if _distribution(n) == name for f in files}
+            assert users, f"the {extra} extra's {name} is imported nowhere in hfrecon/"
+            outside = sorted(f for f in users if not f.startswith(folder))
+            assert not outside, f"{name} (extra {extra}) imported outside {folder}: {outside}"
 
 
 def test_test_and_script_imports_are_declared():

@@ -5,6 +5,7 @@ Ray is imported only here, only when a campaign runs on it."""
 from __future__ import annotations
 
 import os
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -114,6 +115,8 @@ def _on_ray(todo, results, workers: int, address: str | None, on_result) -> dict
             "hfrecon batch needs Ray: pip install 'hfrecon[batch]' (or 'ray'), or pass --serial"
         ) from None
     started = not ray.is_initialized()
+    # ray.init installs its own SIGINT/SIGTERM handlers in this process: put ours back after
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.perf_counter()
     if started:
         kwargs: dict[str, Any] = {
@@ -150,4 +153,7 @@ def _on_ray(todo, results, workers: int, address: str | None, on_result) -> dict
     finally:
         if started:
             ray.shutdown()
+            for sig, handler in handlers.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
     return {"ray_init_s": init_s, "address": address or "local"}
