@@ -1,0 +1,296 @@
+"""The target from measured points alone: seabed plane, the largest cluster above it, the
+plane of bilateral symmetry, and the oriented box that the symmetry plane implies.
+
+The heading comes from the symmetry plane, not from the footprint's long axis: an aircraft's
+wingspan is often longer than its fuselage, so the footprint's long axis is the wing half the
+time, while the mirror plane always holds the fuselage axis. The footprint's aspect ratio is still
+reported (a square footprint is where the two disagree most). The nose/tail direction is not
+observable from a mirror plane: the heading is known modulo 180 degrees."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from hfrecon.errors import InputError
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detected target. `center`, `rpy_deg`, `size` are in the `[target]` convention (world
+    frame box centre; roll/pitch/yaw; full extents along target x fwd, y port, z up); the mirror
+    plane is target y = 0 (normal (0, 1, 0), offset 0). `confidence` values are in [0, 1]."""
+
+    center: tuple[float, float, float]
+    rpy_deg: tuple[float, float, float]
+    size: tuple[float, float, float]
+    seabed_normal: tuple[float, float, float]
+    seabed_offset: float  # plane n.x + d = 0, n up
+    symmetry_normal_world: tuple[float, float, float]
+    confidence: dict[str, float]
+    counts: dict[str, int]
+    nose_tail: str = "ambiguous"
+    footprint_yaw_deg: float = 0.0  # long axis of the footprint's minimum-area rectangle
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)  # the cluster
+    seabed_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)  # a sample
+
+
+def fit_seabed(points, *, threshold=0.15, iterations=400, seed=0):
+    """RANSAC plane through the lowest points: (unit normal pointing up, offset d, inlier mask)
+    with n.x + d = 0. Only near-horizontal planes count (a hull side is a plane too)."""
+    rng = np.random.default_rng(seed)
+    n_pts = len(points)
+    best = (None, 0.0, np.zeros(n_pts, bool))
+    best_count = -1
+    for _ in range(iterations):
+        a, b, c = points[rng.choice(n_pts, 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:
+            continue
+        n = n / norm
+        if n[2] < 0:
+            n = -n
+        if n[2] < math.cos(math.radians(30)):
+            continue
+        d = -float(n @ a)
+        dist = points @ n + d
+        inl = np.abs(dist) < threshold
+        # a plane below everything scores its inliers; one cutting through the target scores
+        # fewer, since points far under it are impossible for a seabed
+        count = int(inl.sum()) - int((dist < -3 * threshold).sum())
+        if count > best_count:
+            best_count, best = count, (n, d, inl)
+    n, d, inl = best
+    if n is None or inl.sum() < 3:
+        raise InputError("no seabed plane found in the measured points")
+    # least-squares refit on the inliers
+    q = points[inl]
+    centroid = q.mean(axis=0)
+    _, _, vt = np.linalg.svd(q - centroid, full_matrices=False)
+    n = vt[2] if vt[2][2] > 0 else -vt[2]
+    d = -float(n @ centroid)
+    inl = np.abs(points @ n + d) < threshold
+    return n, d, inl
+
+
+def largest_cluster(points, *, voxel=0.4, near=None, radius=None, min_hits=2):
+    """Mask of the largest 26-connected set of occupied `voxel` cells (by point count); with
+    `near` (x, y) and `radius`, only points inside that circle take part."""
+    keep = np.ones(len(points), bool)
+    if near is not None:
+        r = radius if radius is not None else 15.0
+        keep = np.hypot(points[:, 0] - near[0], points[:, 1] - near[1]) <= r
+    if not keep.any():
+        return keep
+    p = points[keep]
+    ijk = np.floor((p - p.min(axis=0)) / voxel).astype(np.int64)
+    shape = ijk.max(axis=0) + 1
+    if int(np.prod(shape)) > 50_000_000:
+        raise InputError(
+            "the points above the seabed span too large a volume: narrow with --near X Y --radius R"
+        )
+    # a cell needs two hits: lone noise hits above the seabed must not bridge clusters
+    grid = np.zeros(shape, np.int32)
+    np.add.at(grid, tuple(ijk.T), 1)
+    grid = grid >= min_hits
+    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), bool))
+    point_label = labels[tuple(ijk.T)]
+    counts = np.bincount(point_label, minlength=n + 1)
+    counts[0] = 0
+    mask = np.zeros(len(points), bool)
+    mask[np.flatnonzero(keep)] = (point_label == int(np.argmax(counts))) & (point_label > 0)
+    return mask
+
+
+def min_area_rect_yaw(xy):
+    """Yaw (rad) of the long side of the footprint's minimum-area rectangle, and its aspect ratio
+    (short / long side)."""
+    from scipy.spatial import ConvexHull
+
+    hull = xy[ConvexHull(xy).vertices]
+    edges = np.diff(np.vstack([hull, hull[:1]]), axis=0)
+    best = (math.inf, 0.0, 1.0)
+    for ex, ey in edges:
+        a = math.atan2(ey, ex)
+        c, s = math.cos(a), math.sin(a)
+        u = hull @ np.array([c, s])
+        v = hull @ np.array([-s, c])
+        lu, lv = float(np.ptp(u)), float(np.ptp(v))
+        if lu * lv < best[0]:
+            yaw = a if lu >= lv else a + math.pi / 2
+            best = (lu * lv, yaw, min(lu, lv) / max(lu, lv, 1e-9))
+    yaw = (best[1] + math.pi / 2) % math.pi - math.pi / 2
+    return yaw, best[2]
+
+
+def _normal(yaw, roll):
+    """World normal of target y under roll then yaw (pitch 0)."""
+    return np.array(
+        [-math.sin(yaw) * math.cos(roll), math.cos(yaw) * math.cos(roll), math.sin(roll)]
+    )
+
+
+def mirror_score(points, tree, normal, offset, cap):
+    """Mean distance (truncated at `cap`) of the points mirrored in the plane n.x = offset to
+    their nearest measured point: low when the plane maps the seen surface onto itself."""
+    s = points @ normal - offset
+    mirrored = points - 2.0 * s[:, None] * normal[None, :]
+    dist, _ = tree.query(mirrored, distance_upper_bound=cap)
+    return float(np.minimum(dist, cap).mean())
+
+
+def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, seed=0):
+    """(yaw, roll, offset, best score, score margin) of the best mirror plane containing the
+    vertical through `center`, searched over yaw in [-90, 90) and roll within +-max_roll_deg,
+    then refined locally (offset along the normal included)."""
+    rng = np.random.default_rng(seed)
+    p = points if len(points) <= sample else points[rng.choice(len(points), sample, False)]
+    tree = cKDTree(points)
+
+    def score(yaw, roll, shift):
+        n = _normal(yaw, roll)
+        return mirror_score(p, tree, n, float(n @ center) + shift, cap)
+
+    yaws = np.radians(np.arange(-90.0, 90.0, 3.0))
+    rolls = np.radians(np.arange(-max_roll_deg, max_roll_deg + 1e-9, 5.0))
+    coarse = np.array([[score(y, r, 0.0) for r in rolls] for y in yaws])
+    iy, ir = np.unravel_index(int(np.argmin(coarse)), coarse.shape)
+    # how much better than the best plane that is not this one (yaw >= 30 deg away)
+    dyaw = np.abs((np.degrees(yaws - yaws[iy]) + 90.0) % 180.0 - 90.0)
+    other = float(coarse[dyaw >= 30.0].min())
+    yaw, roll, shift = float(yaws[iy]), float(rolls[ir]), 0.0
+    for step_deg, step_m in ((1.5, 0.4), (0.5, 0.15), (0.2, 0.05)):
+        best = (score(yaw, roll, shift), yaw, roll, shift)
+        for _ in range(6):  # a few rounds of coordinate descent at this step
+            moved = False
+            for dy, dr, ds in (
+                (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)
+            ):  # fmt: skip
+                cand = (
+                    yaw + math.radians(dy * step_deg),
+                    roll + math.radians(dr * step_deg),
+                    shift + ds * step_m,
+                )
+                if abs(cand[1]) > math.radians(max_roll_deg + 5.0):
+                    continue
+                sc = score(*cand)
+                if sc < best[0] - 1e-9:
+                    best, moved = (sc, *cand), True
+            _, yaw, roll, shift = best
+            if not moved:
+                break
+    best_score = score(yaw, roll, shift)
+    margin = max(0.0, (other - best_score) / max(other, 1e-9))
+    yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
+    n = _normal(yaw, roll)
+    if float(n @ _normal(float(yaws[iy]), float(rolls[ir]))) < 0:  # wrapped: same plane, n -> -n
+        roll = -roll
+        n = _normal(yaw, roll)
+    return yaw, roll, float(n @ center) + shift, best_score, margin
+
+
+def detect_target(
+    points,
+    *,
+    near=None,
+    radius=None,
+    seabed_threshold=0.4,
+    min_height=0.3,
+    cluster_voxel=0.4,
+    margin=0.05,
+    max_roll_deg=15.0,
+    mirror_cap=1.0,
+    min_symmetry_margin=0.3,
+) -> Detection:
+    """Detect the target in world-frame `points` (N, 3); see the module docstring."""
+    points = np.asarray(points, float)
+    if len(points) < 10:
+        raise InputError(f"only {len(points)} measured points: too few to find a target in")
+    n, d, inl = fit_seabed(points, threshold=seabed_threshold)
+    height = points @ n + d
+    # the seabed's spread from the points below the plane: the target is all above it
+    below = height[height < 0]
+    sigma = 1.4826 * float(np.median(-below)) if len(below) else seabed_threshold
+    cut = max(min_height, 3.0 * sigma)
+    above = height > cut
+    if above.sum() < 10:
+        raise InputError(
+            f"no target above the seabed: {int(above.sum())} of {len(points)} points are more "
+            f"than {cut:.2f} m above it"
+        )
+    up = points[above]
+    mask = largest_cluster(up, voxel=cluster_voxel, near=near, radius=radius)
+    if mask.sum() < 10:
+        where = f" within {radius} m of {tuple(near)}" if near is not None else ""
+        raise InputError(f"no cluster of points above the seabed{where}")
+    cl = up[mask]
+    yaw_fp, aspect = min_area_rect_yaw(cl[:, :2])
+    c0 = cl.mean(axis=0)
+    yaw, roll, offset, best, sym_margin = find_symmetry(
+        cl, c0, max_roll_deg=max_roll_deg, cap=mirror_cap
+    )
+    symmetric = sym_margin >= min_symmetry_margin
+    if not symmetric:
+        # no plane maps the seen surface onto itself clearly (one side seen, or no symmetry):
+        # the footprint's long axis is the heading, the plane through the cluster's middle
+        yaw, roll = yaw_fp, 0.0
+        offset = float(_normal(yaw, roll) @ c0)
+    R = _rot(yaw, roll)
+    local = (cl - c0) @ R  # target-frame coordinates about c0
+    nrm = R[:, 1]
+    off_local = offset - float(nrm @ c0)  # mirror plane at local y = off_local
+    q = np.percentile(local, [0.5, 99.5], axis=0)  # single stray hits do not stretch the box
+    half_y = float(max(abs(q[0, 1] - off_local), abs(q[1, 1] - off_local)))
+    lo = np.array([q[0, 0], off_local - half_y, q[0, 2]])
+    hi = np.array([q[1, 0], off_local + half_y, q[1, 2]])
+    if not symmetric:
+        lo[1], hi[1] = q[0, 1], q[1, 1]
+    # the cluster starts `cut` above the seabed: the box goes down to the seabed
+    z = R[:, 2]
+    lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))
+    center = c0 + R @ ((lo + hi) / 2)
+    size = hi - lo + 2 * margin
+    # nose-tail ambiguity: both headings are written as the one in (-90, 90]
+    conf = {
+        "seabed": float(inl.mean() / max(1e-9, 1.0 - above.mean())),
+        "cluster": float(mask.mean()),
+        "footprint_heading": float(1.0 - aspect),
+        "symmetry": float(sym_margin) if symmetric else 0.0,
+        "nose_tail": 0.0,
+    }
+    conf["seabed"] = min(1.0, conf["seabed"])
+    step = max(1, int(inl.sum()) // 4000)
+    return Detection(
+        center=_t3(center),
+        rpy_deg=(math.degrees(roll), 0.0, math.degrees(yaw)),
+        size=_t3(size),
+        seabed_normal=_t3(n),
+        seabed_offset=float(d),
+        symmetry_normal_world=_t3(nrm),
+        confidence=conf,
+        counts={
+            "points": len(points),
+            "seabed": int(inl.sum()),
+            "above_seabed": int(above.sum()),
+            "cluster": int(mask.sum()),
+        },
+        footprint_yaw_deg=math.degrees(yaw_fp),
+        points=cl,
+        seabed_points=points[inl][::step],
+    )
+
+
+def _rot(yaw, roll):
+    cy, sy, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(roll), math.sin(roll)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ rx
+
+
+def _t3(v) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
