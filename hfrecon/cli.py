@@ -25,7 +25,16 @@ app = typer.Typer(
     rich_markup_mode="rich",
 )
 
-COMMAND_MODULES = ("info", "config_cmd", "simulate", "process", "evaluate", "prior", "batch")
+COMMAND_MODULES = (
+    "info",
+    "config_cmd",
+    "simulate",
+    "process",
+    "evaluate",
+    "prior",
+    "batch",
+    "target",
+)
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"hfrecon.commands.{_name}").register(app)
