@@ -55,11 +55,13 @@ def reconstruct(
     force: bool = False,
     on_frame: Callable[[FrameResult], None] | None = None,
     on_start: Callable[[RunStart], None] | None = None,
+    detect_target: bool = False,
 ) -> RunSummary:
     """Reconstruct the target of `log` with `cfg` into `out` (default: a new runs/<stem>-<time>
     folder; an existing non-empty `out` only with `force`). `on_frame` sees every frame's result,
     `on_start` the end of the set-up. A config without a target takes `<log>.target.toml` from
-    beside the log (the summary says which file). Errors are HfreconErrors."""
+    beside the log (the summary says which file); with `detect_target`, a run with neither finds
+    the target in the log's points (the summary's target.detected). Errors are HfreconErrors."""
     from hfrecon.atomic import interrupts_remove_partials
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.io.run_folder import RunPaths, make_run_folder
@@ -72,7 +74,7 @@ def reconstruct(
     with _numpy_warnings_counted() as numeric:  # from the set-up on
         _check_out(out)
         source = FrameSource.from_config(log, cfg.input)  # a bad log is the first thing said
-        cfg, target_file = target_beside(log, cfg)
+        cfg, target_file, detected = _target_for(log, cfg, detect_target)
         stem = cfg.output.name or _log_stem(log)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
         created = out is None or not Path(out).exists()
@@ -81,8 +83,9 @@ def reconstruct(
         try:
             with interrupts_remove_partials():
                 summary = _run(
-                    log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric
-                )
+                    log, cfg, paths, pipe, source, t0, (target_file, detected), on_frame,
+                    on_start, numeric,
+                )  # fmt: skip
         except BaseException:
             _remove_unfinished(paths, before, created)
             raise
@@ -90,9 +93,10 @@ def reconstruct(
     return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
 
 
-def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, numeric) -> dict:
+def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric) -> dict:
     """The run's outline: sinks, the frame loop, then config and summary (last, so a folder with
     a summary is a finished run)."""
+    target_file, detected = target
     from hfrecon.atomic import write_text
     from hfrecon.config import to_toml
     from hfrecon.io.run_folder import write_summary
@@ -125,6 +129,7 @@ def _run(log, cfg, paths, pipe, source, t0, target_file, on_frame, on_start, num
         outputs=outputs,
         setup_s=setup_s,
         target_file=target_file,
+        target_detected=detected,
         warnings=warnings,
     )
     return summary
@@ -152,7 +157,8 @@ def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path 
     if not path.is_file():
         raise ConfigError(
             f"no target box for {Path(log).name}: pass --pipeline {path.name} or "
-            "--set target.center=[X,Y,Z] --set target.size=[LX,LY,LZ] (metres, world frame)"
+            "--set target.center=[X,Y,Z] --set target.size=[LX,LY,LZ] (metres, world frame), "
+            f"write {path.name} with `hfrecon target {Path(log).name}`, or pass --detect-target"
         )
     data = read_toml(path)
     if set(data) != {"target"} or not isinstance(data["target"], dict):
@@ -166,6 +172,25 @@ def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path 
     if not target.given:
         raise ConfigError(f"{path}: the [target] table needs center and size")
     return cfg.model_copy(update={"target": target}), path
+
+
+def _target_for(log: Path, cfg: PipelineConfig, detect: bool):
+    """(cfg with its target box, the target file it came from, the detection record): with
+    `detect` and neither a box in `cfg` nor a target file beside the log, the box found in the
+    log's measured points."""
+    if not detect or cfg.target.given or Path(log).with_suffix(".target.toml").is_file():
+        return (*target_beside(log, cfg), None)
+    if cfg.target.center is not None or cfg.target.size is not None:
+        return (*target_beside(log, cfg), None)  # says what is missing
+    from hfrecon.config import TargetConfig
+    from hfrecon.target_detect import detect_in_log
+    from hfrecon.target_detect.target_file import detection_record
+
+    det = detect_in_log(log, cfg)
+    found = {"center": det.center, "rpy_deg": det.rpy_deg, "size": det.size}
+    found |= {"symmetry_normal": (0.0, 1.0, 0.0), "symmetry_offset": 0.0}
+    target = TargetConfig.model_validate(cfg.target.model_dump() | found)
+    return cfg.model_copy(update={"target": target}), None, detection_record(det)
 
 
 @contextlib.contextmanager

@@ -41,6 +41,11 @@ def register(app: typer.Typer) -> None:
         no_rerun: bool = typer.Option(False, "--no-rerun", help="Do not write the .rrd."),
         no_mcap: bool = typer.Option(False, "--no-mcap", help="Do not write the .mcap."),
         force: bool = typer.Option(False, "--force", help="Allow a non-empty --out folder."),
+        detect_target: bool = typer.Option(
+            False,
+            "--detect-target",
+            help="Without a target box or X.target.toml: find the target in the log's points.",
+        ),
     ) -> None:
         """Run the Hilbert map and the shape prior frame by frame, fuse them and write the
         recording (.rrd), the Foxglove MCAP, the fused grids (.npz), the mesh (.ply) and a
@@ -54,7 +59,13 @@ def register(app: typer.Typer) -> None:
 
         with _progress() as bar:
             run = reconstruct(
-                log, cfg, out, force=force, on_frame=bar.on_frame, on_start=bar.on_start
+                log,
+                cfg,
+                out,
+                force=force,
+                on_frame=bar.on_frame,
+                on_start=bar.on_start,
+                detect_target=detect_target,
             )
         console.print(results_table(f"hfrecon process: {log.name}", _rows(run)))
 
@@ -181,6 +192,10 @@ def _target_row(summary: dict) -> str:
     box = f"centre {t['center']}, size {t['size']}, rpy {t['rpy_deg']} deg"
     if where:
         return f"{Path(where).name} (beside the log): {box}"
+    detected = summary.get("target", {}).get("detected")
+    if detected:
+        conf = ", ".join(f"{k} {v:.2f}" for k, v in detected["confidence"].items())
+        return f"detected in the log's points: {box} (nose/tail ambiguous; confidence {conf})"
     return f"as configured: {box}"
 
 

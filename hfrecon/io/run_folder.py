@@ -204,6 +204,7 @@ def write_summary(
     setup_s: float,
     target_file: Path | None,
     warnings: list[str],
+    target_detected: dict | None = None,
 ) -> dict:
     """Write `<stem>.summary.json` (atomically) and return what it holds; `target_file` is the
     `<log>.target.toml` the target box came from (None: the config's own)."""  # fmt: skip
@@ -226,7 +227,8 @@ def write_summary(
         "cpu_real_time_factor": round(report.cpu_real_time_factor, 4),  # log duration / cpu_s
         "outputs": {k: str(v) for k, v in outputs.items()},
         "versions": versions(),
-        "target": {"file": str(target_file) if target_file else None},
+        "target": {"file": str(target_file) if target_file else None}
+        | ({"detected": target_detected} if target_detected is not None else {}),
         "warnings": list(warnings),
     }
     write_json(paths.summary, summary)

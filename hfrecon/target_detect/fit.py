@@ -36,7 +36,9 @@ class Detection:
     nose_tail: str = "ambiguous"
     footprint_yaw_deg: float = 0.0  # long axis of the footprint's minimum-area rectangle
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)  # the cluster
-    seabed_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)  # a sample
+    seabed_points: np.ndarray = field(
+        default_factory=lambda: np.zeros((0, 3)), repr=False
+    )  # a sample
 
 
 def fit_seabed(points, *, threshold=0.15, iterations=400, seed=0):
@@ -128,6 +130,20 @@ def min_area_rect_yaw(xy):
     return yaw, best[2]
 
 
+def azimuth_gap_deg(directions, bins=72):
+    """The widest azimuth range (deg) that none of the xy `directions` falls in."""
+    az = np.degrees(np.arctan2(directions[:, 1], directions[:, 0])) % 360.0
+    hit = np.zeros(bins, bool)
+    hit[(az / (360.0 / bins)).astype(np.int64) % bins] = True
+    if not hit.any():
+        return 360.0
+    run, best = 0, 0
+    for h in np.concatenate([hit, hit]):  # twice round: a gap may wrap past 0 deg
+        run = 0 if h else run + 1
+        best = max(best, run)
+    return min(best, bins) * 360.0 / bins
+
+
 def _normal(yaw, roll):
     """World normal of target y under roll then yaw (pitch 0)."""
     return np.array(
@@ -136,15 +152,16 @@ def _normal(yaw, roll):
 
 
 def mirror_score(points, tree, normal, offset, cap):
-    """Mean distance (truncated at `cap`) of the points mirrored in the plane n.x = offset to
-    their nearest measured point: low when the plane maps the seen surface onto itself."""
+    """Mean cost of the points mirrored in the plane n.x = offset: their distance to the nearest
+    measured point (truncated at `cap`): low when the plane maps the seen surface onto itself.
+    """
     s = points @ normal - offset
     mirrored = points - 2.0 * s[:, None] * normal[None, :]
     dist, _ = tree.query(mirrored, distance_upper_bound=cap)
     return float(np.minimum(dist, cap).mean())
 
 
-def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, seed=0):
+def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, seed=0, free=None):
     """(yaw, roll, offset, best score, score margin) of the best mirror plane containing the
     vertical through `center`, searched over yaw in [-90, 90) and roll within +-max_roll_deg,
     then refined locally (offset along the normal included)."""
@@ -197,6 +214,7 @@ def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, se
 def detect_target(
     points,
     *,
+    origins=None,
     near=None,
     radius=None,
     seabed_threshold=0.4,
@@ -206,6 +224,7 @@ def detect_target(
     max_roll_deg=15.0,
     mirror_cap=1.0,
     min_symmetry_margin=0.3,
+    max_view_gap_deg=150.0,
 ) -> Detection:
     """Detect the target in world-frame `points` (N, 3); see the module docstring."""
     points = np.asarray(points, float)
@@ -234,7 +253,14 @@ def detect_target(
     yaw, roll, offset, best, sym_margin = find_symmetry(
         cl, c0, max_roll_deg=max_roll_deg, cap=mirror_cap
     )
-    symmetric = sym_margin >= min_symmetry_margin
+    gap = 0.0
+    if origins is not None:
+        # seen from one side only (a side pass): the unseen half may mirror the seen half
+        # across any of several planes (a fuselage's front and back look alike), so mirror
+        # consistency cannot pick the plane of symmetry
+        org = np.asarray(origins, float)[above][mask]
+        gap = azimuth_gap_deg(org[:, :2] - c0[:2])
+    symmetric = sym_margin >= min_symmetry_margin and gap <= max_view_gap_deg
     if not symmetric:
         # no plane maps the seen surface onto itself clearly (one side seen, or no symmetry):
         # the footprint's long axis is the heading, the plane through the cluster's middle
@@ -262,12 +288,13 @@ def detect_target(
         "footprint_heading": float(1.0 - aspect),
         "symmetry": float(sym_margin) if symmetric else 0.0,
         "nose_tail": 0.0,
+        "view_coverage": float(1.0 - gap / 360.0),
     }
     conf["seabed"] = min(1.0, conf["seabed"])
     step = max(1, int(inl.sum()) // 4000)
     return Detection(
         center=_t3(center),
-        rpy_deg=(math.degrees(roll), 0.0, math.degrees(yaw)),
+        rpy_deg=_t3((math.degrees(roll), 0.0, math.degrees(yaw))),
         size=_t3(size),
         seabed_normal=_t3(n),
         seabed_offset=float(d),
@@ -293,4 +320,4 @@ def _rot(yaw, roll):
 
 
 def _t3(v) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), float(v[2]))
+    return (round(float(v[0]), 4), round(float(v[1]), 4), round(float(v[2]), 4))

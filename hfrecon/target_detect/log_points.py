@@ -12,21 +12,24 @@ from hfrecon.target_detect.fit import Detection, detect_target
 THIN_EVERY = 2_000_000  # points gathered before the next thinning
 
 
-def _thin(points: np.ndarray, voxel: float) -> np.ndarray:
-    """The first point of every `voxel` cell, in input order (deterministic)."""
+def _thin(points: np.ndarray, origins: np.ndarray, voxel: float):
+    """The first point of every `voxel` cell (and its sensor origin), in input order."""
     keys = np.floor(points / voxel).astype(np.int64)
     _, first = np.unique(keys, axis=0, return_index=True)
-    return points[np.sort(first)]
+    keep = np.sort(first)
+    return points[keep], origins[keep]
 
 
-def log_points(log: Path, cfg, *, voxel: float = 0.05) -> np.ndarray:
+def log_points(log: Path, cfg, *, voxel: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
     """World-frame hits of `log` read with the config's `input` section, between the workspace's
-    min_range and max_range from the sensor, one per `voxel` cell."""
+    min_range and max_range from the sensor, one per `voxel` cell, with the sensor origin each
+    was measured from (the rays tell seen-empty space from unseen space)."""
     from hfrecon.io.mcap_source import FrameSource
 
     source = FrameSource.from_config(log, cfg.input)
     lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
     chunks: list[np.ndarray] = []
+    origins: list[np.ndarray] = []
     gathered = 0
     for frame in source:
         r = np.linalg.norm(frame.points, axis=1)
@@ -35,15 +38,17 @@ def log_points(log: Path, cfg, *, voxel: float = 0.05) -> np.ndarray:
             continue
         R, t = frame.T_world_sensor[:3, :3], frame.T_world_sensor[:3, 3]
         chunks.append(frame.points[keep] @ R.T + t)
+        origins.append(np.broadcast_to(t, (int(keep.sum()), 3)))
         gathered += int(keep.sum())
         if gathered > THIN_EVERY:
-            chunks = [_thin(np.concatenate(chunks), voxel)]
-            gathered = len(chunks[0])
+            pts, org = _thin(np.concatenate(chunks), np.concatenate(origins), voxel)
+            chunks, origins, gathered = [pts], [org], len(pts)
     if not chunks:
-        return np.zeros((0, 3))
-    return _thin(np.concatenate(chunks), voxel)
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return _thin(np.concatenate(chunks), np.concatenate(origins), voxel)
 
 
 def detect_in_log(log: Path, cfg, *, near=None, radius=None) -> Detection:
     """The target of `log` (world frame of its frame source)."""
-    return detect_target(log_points(Path(log), cfg), near=near, radius=radius)
+    points, origins = log_points(Path(log), cfg)
+    return detect_target(points, origins=origins, near=near, radius=radius)
