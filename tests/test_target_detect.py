@@ -99,6 +99,7 @@ def test_cli_writes_a_target_file_that_process_reads(tmp_path, capsys):
     assert written.is_file() and written.with_suffix(".png").stat().st_size > 1000
     cfg = load_config([written], [])
     true = load_config([TINY.with_suffix(".target.toml")], [])
+    assert cfg.target.center is not None and true.target.center is not None
     assert cfg.target.given
     assert np.linalg.norm(np.subtract(cfg.target.center, true.target.center)[:2]) < 2.5
     before = written.read_bytes()

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from hfrecon.errors import InputError
 
@@ -100,7 +100,7 @@ def largest_cluster(points, *, voxel=0.4, near=None, radius=None, min_hits=2):
     grid = np.zeros(shape, np.int32)
     np.add.at(grid, tuple(ijk.T), 1)
     grid = grid >= min_hits
-    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), bool))
+    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), bool))  # pyright: ignore[reportGeneralTypeIssues]
     point_label = labels[tuple(ijk.T)]
     counts = np.bincount(point_label, minlength=n + 1)
     counts[0] = 0
@@ -167,7 +167,7 @@ def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, se
     then refined locally (offset along the normal included)."""
     rng = np.random.default_rng(seed)
     p = points if len(points) <= sample else points[rng.choice(len(points), sample, False)]
-    tree = cKDTree(points)
+    tree = KDTree(points)
 
     def score(yaw, roll, shift):
         n = _normal(yaw, roll)
