@@ -9,6 +9,8 @@ from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
+from hfrecon.counts import HitCountGrid
+from hfrecon.fusion import count_expert
 from hfrecon.types import Frame, GridSpec
 
 HIT_SCALE = 3.0  # hits for P = 1 - 1/e (the baseline of issues 15 and 16)
@@ -33,50 +35,34 @@ def limited(frames: Iterable[Frame], n: int | None, progress: Progress | None = 
 
 
 def hit_probability(counts: np.ndarray) -> np.ndarray:
-    """P(occupied) = 1 - exp(-hits / HIT_SCALE), float32."""
-    return (1.0 - np.exp(-np.asarray(counts, np.float64) / HIT_SCALE)).astype(np.float32)
+    """P(occupied) = 1 - exp(-hits / HIT_SCALE), float32 (the count expert at HIT_SCALE)."""
+    return count_expert(counts, HIT_SCALE)
 
 
 class HitCounter:
-    """Counts hits per cell of `spec`, and the hits mirrored by the (4, 4) world transform
-    `mirror` (None: no mirrored counts)."""
+    """Counts hits per cell of `spec`, and hits plus their images under the (4, 4) world transform
+    `mirror` (None: no mirrored counts); the count expert's grid (`hfrecon.counts`)."""
 
     def __init__(self, spec: GridSpec, mirror: np.ndarray | None = None) -> None:
         self.spec = spec
-        self.mirror = None if mirror is None else np.asarray(mirror, np.float64)
-        self._flat: list[np.ndarray] = []  # flat cell index of every hit, frame by frame
-        self._flat_mirrored: list[np.ndarray] = []
+        self.mirror = mirror
 
-    def _cells(self, points: np.ndarray) -> np.ndarray:
-        idx = np.floor((points - self.spec.lower) / self.spec.resolution).astype(np.int64)
-        ok = np.all((idx >= 0) & (idx < np.asarray(self.spec.shape)), axis=1)
-        return np.asarray(np.ravel_multi_index(tuple(idx[ok].T), self.spec.shape), np.int64)
+        def grid(reflection):
+            return HitCountGrid(
+                lower=spec.lower,
+                resolution=spec.resolution,
+                shape=spec.shape,
+                reflection=reflection,
+            )
+
+        self._hits = grid(None)
+        self._with_mirror = None if mirror is None else grid(mirror)
 
     def add(self, points_world: np.ndarray) -> None:
         """Count these (N, 3) world hits (and their mirror images)."""
-        pts = np.asarray(points_world, np.float64).reshape(-1, 3)
-        if len(pts) == 0:
-            return
-        self._flat.append(self._cells(pts))
-        if self.mirror is not None:
-            self._flat_mirrored.append(
-                self._cells(pts @ self.mirror[:3, :3].T + self.mirror[:3, 3])
-            )
-
-    def _count(self, parts: list[np.ndarray]) -> np.ndarray:
-        size = int(np.prod(self.spec.shape))
-        flat = np.concatenate(parts) if parts else np.zeros(0, np.int64)
-        return np.bincount(flat, minlength=size).reshape(self.spec.shape)
-
-    @property
-    def counts(self) -> np.ndarray:
-        """(nx, ny, nz) int64 hits per cell."""
-        return self._count(self._flat)
-
-    @property
-    def mirrored(self) -> np.ndarray:
-        """(nx, ny, nz) int64 mirrored hits per cell."""
-        return self._count(self._flat_mirrored)
+        self._hits.add(points_world)
+        if self._with_mirror is not None:
+            self._with_mirror.add(points_world)
 
     def watch(self, frames: Iterable[Frame]) -> Iterator[Frame]:
         """Pass the frames through, counting each one's hits (one read of the log, two uses)."""
@@ -86,10 +72,9 @@ class HitCounter:
 
     def grids(self) -> dict[str, np.ndarray]:
         """{"hit_counts": P of the hits, "hits_mirror": P of hits + mirrored hits}."""
-        counts = self.counts
-        out = {"hit_counts": hit_probability(counts)}
-        if self.mirror is not None:
-            out["hits_mirror"] = hit_probability(counts + self.mirrored)
+        out = {"hit_counts": hit_probability(self._hits.counts(self.spec))}
+        if self._with_mirror is not None:
+            out["hits_mirror"] = hit_probability(self._with_mirror.counts(self.spec))
         return out
 
 
