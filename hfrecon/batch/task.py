@@ -37,31 +37,32 @@ def _config_json(cfg) -> Any:
 def finished(spec: RunSpec, cfg, folder: Path) -> dict[str, Any] | None:
     """The run's eval report (or {} without truth) when `folder` holds this run done with this
     exact config and log, with its evaluation when it has a truth; None when it must be (re)done."""
-    stem = run_stem(spec, cfg)
+    from hfrecon.evaluation import REPORT_FORMAT
+    from hfrecon.io.run_folder import RunPaths
+
+    paths = RunPaths(folder, run_stem(spec, cfg))
     try:
-        summary = json.loads((folder / f"{stem}.summary.json").read_text())
+        summary = json.loads(paths.summary.read_text())
     except (OSError, ValueError):
         return None
     if summary.get("config") != _config_json(cfg):
         return None
     if summary.get("input", {}).get("log") != str(spec.log.resolve()):
         return None
-    if not (folder / f"{stem}.fused.npz").is_file():
+    if not paths.npz.is_file():
         return None
     if spec.truth is None:
         return {}
     try:
-        report = json.loads((folder / f"{stem}.eval.json").read_text())
+        report = json.loads(paths.eval_file("eval.json").read_text())
     except (OSError, ValueError):
         return None
     if report.get("run", {}).get("truth") != str(spec.truth):
         return None
     if spec.octomap and "octomap" not in report.get("methods", {}):
         return None
-    from hfrecon import evaluation
-
     # a report of another evaluator version (e.g. before a baseline was added) is redone
-    if report.get("format") != getattr(evaluation, "REPORT_FORMAT", report.get("format")):
+    if report.get("format") != REPORT_FORMAT:
         return None
     return report
 
