@@ -36,9 +36,8 @@ def log_points(log: Path, cfg, *, voxel: float = 0.05) -> tuple[np.ndarray, np.n
         keep = (r >= lo) & (r <= hi)
         if not keep.any():
             continue
-        R, t = frame.T_world_sensor[:3, :3], frame.T_world_sensor[:3, 3]
-        chunks.append(frame.points[keep] @ R.T + t)
-        origins.append(np.broadcast_to(t, (int(keep.sum()), 3)))
+        chunks.append(frame.points_world()[keep])
+        origins.append(np.broadcast_to(frame.origin_world, (int(keep.sum()), 3)))
         gathered += int(keep.sum())
         if gathered > THIN_EVERY:
             pts, org = _thin(np.concatenate(chunks), np.concatenate(origins), voxel)
