@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any, Literal
 
-import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from hfrecon.config_io import _deep_merge, _parse_override, read_toml
+from hfrecon.config_io import describe_fields as describe_fields
+from hfrecon.config_io import to_toml as to_toml
 from hfrecon.config_types import (
     Bool,
     Experts,
@@ -24,11 +25,6 @@ from hfrecon.config_types import (
 )
 from hfrecon.errors import ConfigError
 from hfrecon.fusion import RuleName
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib  # pyright: ignore[reportMissingImports] (3.10 only)
 
 
 class Section(BaseModel):
@@ -322,49 +318,6 @@ class PipelineConfig(Section):
     output: OutputConfig = OutputConfig()
 
 
-def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def _parse_override(item: str) -> dict[str, Any]:
-    """'a.b.c=value' -> {'a': {'b': {'c': value}}}; the value is read as TOML, else as a string."""
-    key, sep, raw = item.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(f"--set {item!r}: expected section.key=value")
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw
-    node: dict[str, Any] = {}
-    parts = key.strip().split(".")
-    cur = node
-    for p in parts[:-1]:
-        cur[p] = {}
-        cur = cur[p]
-    cur[parts[-1]] = value
-    return node
-
-
-def read_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file, turning every failure into a one-line ConfigError."""
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such pipeline file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a folder, not a pipeline file (TOML)") from None
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read the pipeline file ({e.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{path}: not valid TOML ({e})") from None
-
-
 def load_config(
     pipelines: list[Path] | None = None, overrides: list[str] | None = None
 ) -> PipelineConfig:
@@ -380,21 +333,3 @@ def load_config(
         first = e.errors()[0]
         where = ".".join(str(p) for p in first["loc"])
         raise ConfigError(f"config {where}: {first['msg']} ({len(e.errors())} error(s))") from None
-
-
-def to_toml(config: BaseModel) -> str:
-    """The resolved config as TOML (None values are left out, as TOML has no null)."""
-    return tomli_w.dumps(config.model_dump(mode="json", exclude_none=True))
-
-
-def describe_fields(model: BaseModel, prefix: str = "") -> list[tuple[str, str]]:
-    """(dotted key, 'description (default: value)') for every leaf field, for `config show`."""
-    rows: list[tuple[str, str]] = []
-    for name, info in type(model).model_fields.items():
-        value = getattr(model, name)
-        key = f"{prefix}{name}"
-        if isinstance(value, BaseModel):
-            rows += describe_fields(value, key + ".")
-        else:
-            rows.append((key, f"{info.description or ''} (= {value!r})"))
-    return rows
