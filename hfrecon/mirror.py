@@ -7,7 +7,14 @@ that holds the nose, the fin and the fuselage axis).
 In the target frame the reflection is the Householder map x -> (I - 2 n n^T) x + 2 d n; in the
 world frame M = T_world_target . M_target . T_target_world. M is its own inverse (M M = I), so a
 cell on the unseen side takes the Hilbert map's value at its mirror image on the seen side, and
-where the mirror image is unknown too (0.5), P_m stays 0.5 (no information)."""
+where the mirror image is unknown too (0.5), P_m stays 0.5 (no information).
+
+Speed (issue 18): when the plane is a lattice plane of the world grid (its world normal is a
+world axis and it sits on a cell centre or a cell boundary) the reflection maps cell centres onto
+cell centres, i -> m - i along that axis. The target sub-grid is centred on the box, so with the
+plane through the box centre its mirror image is itself: P_m there is the Hilbert grid already
+queried for the frame, flipped (`Mirror.from_grid`). Cells whose image falls outside that grid,
+and planes that are not lattice planes, take one batched query of the mirrored cell centres."""
 
 from __future__ import annotations
 
@@ -36,6 +43,32 @@ class Mirror:
     """The mirror expert as the pipeline calls it: `mirror_grid` with the seabed clearance."""
 
     seabed_clearance: float | None
+
+    def from_grid(
+        self,
+        hilbert_map: OccupancyQuery,
+        grid: np.ndarray,
+        spec: GridSpec,
+        target_slices: tuple[slice, slice, slice],
+        target: TargetFrame,
+        normal: np.ndarray,
+        offset: float,
+    ) -> np.ndarray:
+        """P_m over the target sub-grid `spec[target_slices]`, reusing `grid` (the Hilbert map
+        queried over `spec`) where the reflection is a lattice flip; else like `__call__`."""
+        M = reflection(target, normal, offset)
+        flip = lattice_flip(M, spec)
+        tspec = sub_spec(spec, target_slices)
+        if flip is None:
+            return self(hilbert_map, tspec, target, normal, offset)
+        floor = self._floor(hilbert_map, target, spec.resolution)
+        return flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, floor)
+
+    def _floor(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
+        if self.seabed_clearance is None:
+            return None
+        seabed = seabed_height(hilbert_map, target, resolution)
+        return None if seabed is None else seabed + float(self.seabed_clearance)
 
     @classmethod
     def from_config(cls, cfg: MirrorConfig) -> Mirror:
@@ -115,6 +148,77 @@ def mirror_grid(
             p[(part[:, 2] < floor) | (source[:, 2] < floor)] = 0.5
         out[start : start + QUERY_CHUNK] = p
     return out.reshape(spec.shape)
+
+
+def sub_spec(spec: GridSpec, slices: tuple[slice, slice, slice]) -> GridSpec:
+    """The grid of the cells `spec[slices]` (slices with start and stop, step 1)."""
+    start = np.array([int(sl.start) for sl in slices])
+    shape = tuple(int(sl.stop) - int(sl.start) for sl in slices)
+    origin = np.asarray(spec.origin, np.float64) + start * spec.resolution
+    return GridSpec(origin, float(spec.resolution), (shape[0], shape[1], shape[2]))
+
+
+def lattice_flip(M: np.ndarray, spec: GridSpec, tol: float = 1e-6) -> tuple[int, int] | None:
+    """(axis, m) when the world reflection M maps the cell centres of `spec`'s lattice onto
+    each other by index i -> m - i along one axis (the others unchanged); None otherwise."""
+    R = np.asarray(M, np.float64)[:3, :3]
+    diag = np.diag(R)
+    if np.abs(R - np.diag(diag)).max() > 1e-9 or np.abs(np.abs(diag) - 1.0).max() > 1e-9:
+        return None
+    flipped = np.flatnonzero(diag < 0)
+    if len(flipped) != 1:
+        return None
+    a = int(flipped[0])
+    # x_a -> t - x_a; centre i is o + i h, so its image is centre m - i, m = (t - 2 o) / h
+    m = (float(M[a, 3]) - 2.0 * float(spec.origin[a])) / float(spec.resolution)
+    if abs(m - round(m)) > tol:
+        return None
+    return a, int(round(m))
+
+
+def flipped_grid(
+    hilbert_map: OccupancyQuery,
+    grid: np.ndarray,
+    spec: GridSpec,
+    target_slices: tuple[slice, slice, slice],
+    M: np.ndarray,
+    flip: tuple[int, int],
+    floor: float | None,
+) -> np.ndarray:
+    """(target sub-grid) float32 P_m by index flip of `grid` along `flip`'s axis; cells whose
+    mirror image lies outside `spec` get one batched query of their mirrored centres."""
+    a, m = flip
+    sl = list(target_slices)
+    i = np.arange(int(sl[a].start), int(sl[a].stop))
+    j = m - i  # the image's index along axis a
+    inside = (j >= 0) & (j < spec.shape[a])
+    src = list(sl)
+    src[a] = np.clip(j, 0, spec.shape[a] - 1)
+    out = np.array(grid[tuple(src)], np.float32)  # fancy index on one axis: a copy, flipped
+    tspec = sub_spec(spec, target_slices)
+    if not inside.all():
+        cut = [slice(None)] * 3
+        cut[a] = np.flatnonzero(~inside)
+        centres = _centres(tspec, tuple(cut))
+        out[tuple(cut)] = np.asarray(
+            hilbert_map.query(mirror_points(M, centres.reshape(-1, 3))), np.float32
+        ).reshape(centres.shape[:3])
+    if floor is not None:
+        z = tspec.origin[2] + tspec.resolution * np.arange(tspec.shape[2])
+        low = np.zeros(tspec.shape, bool)
+        low[:, :, z < floor] = True
+        if a == 2:  # the image's height is the mirrored one
+            z_img = float(M[2, 3]) - z
+            low[:, :, z_img < floor] = True
+        out[low] = 0.5
+    return out
+
+
+def _centres(spec: GridSpec, index: tuple) -> np.ndarray:
+    """(..., 3) cell centres of `spec` at `index` (one slice or index array per axis)."""
+    axes = [spec.origin[k] + spec.resolution * np.arange(spec.shape[k]) for k in range(3)]
+    g = np.meshgrid(*[ax[ix] for ax, ix in zip(axes, index, strict=True)], indexing="ij")
+    return np.stack(g, axis=-1)
 
 
 def seabed_height(

@@ -276,10 +276,17 @@ class ReconPipeline:
             known.add("prior")
         grids["prior"] = prior
         if self.mirror is not None:
+            from hfrecon.mirror import Mirror
+
             with t("mirror"):
-                tspec = self.workspace.target_spec()
                 mirror = np.full(spec.shape, UNKNOWN, np.float32)
-                mirror[sl] = self.mirror(self.hilbert, tspec, self.target, *self.symmetry)
+                if isinstance(self.mirror, Mirror):  # reuses the Hilbert grid just queried
+                    mirror[sl] = self.mirror.from_grid(
+                        self.hilbert, grids["hilbert"], spec, sl, self.target, *self.symmetry
+                    )
+                else:
+                    tspec = self.workspace.target_spec()
+                    mirror[sl] = self.mirror(self.hilbert, tspec, self.target, *self.symmetry)
             grids["mirror"] = mirror
             known.add("mirror")
         if self.hit_counts is not None:

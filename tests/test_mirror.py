@@ -208,3 +208,87 @@ def test_poe_x_prior_rule_combines_observations_then_masks_with_the_prior():
     np.testing.assert_allclose(rule(hp), product(hp))  # no mirror: the seed's product
     hm = {"hilbert": h, "mirror": m}
     np.testing.assert_allclose(rule(hm), poe(hm))  # no prior: poe
+
+
+# --- the lattice flip (issue 18): P_m from the Hilbert grid already queried -------------------
+
+
+class _Smooth:
+    """An analytic map with no symmetry of its own, so a wrong flip cannot pass."""
+
+    def query(self, points):
+        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+        return 0.5 + 0.4 * np.sin(1.3 * x + 0.2) * np.cos(0.7 * y - 0.4) * np.exp(-0.1 * z * z)
+
+
+def _workspace_grid(target, resolution=0.1, pad=1):
+    from hfrecon.workspace import Workspace
+
+    ws = Workspace(target=target, resolution=resolution, margin=0.3, scene_padding=pad * 0.1)
+    ws.observe(np.array(ws.bounds[0])[None] + 1e-6)  # the whole padded workspace is seen
+    ws.observe(np.array(ws.bounds[1])[None] - 1e-6)
+    return ws, ws.spec()
+
+
+@pytest.mark.parametrize(
+    "rpy, normal, offset, clearance",
+    [
+        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.0, None),  # the aircraft default
+        ((0.0, 0.0, 90.0), (0.0, 1.0, 0.0), 0.0, None),  # plane normal = world x
+        ((0.0, 0.0, 180.0), (0.0, 1.0, 0.0), 0.15, 0.4),  # offset: some images leave the grid
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.05, 0.2),  # a horizontal plane (z flipped)
+    ],
+)
+def test_flip_equals_the_query_of_the_mirrored_centres(rpy, normal, offset, clearance):
+    target = TargetFrame.from_pose((1.0, -2.0, 0.8), rpy, (3.0, 2.0, 1.2))
+    ws, spec = _workspace_grid(target)
+    sl = ws.target_slices(spec)
+    M = mirror.reflection(target, normal, offset)
+    assert mirror.lattice_flip(M, spec) is not None
+    fake = _Smooth()
+    grid = fake.query(spec.centres()).reshape(spec.shape).astype(np.float32)
+    expert = mirror.Mirror(seabed_clearance=clearance)
+    flipped = expert.from_grid(fake, grid, spec, sl, target, np.asarray(normal), offset)
+    queried = expert(fake, ws.target_spec(), target, np.asarray(normal), offset)
+    assert flipped.shape == ws.target_shape() and flipped.dtype == np.float32
+    np.testing.assert_allclose(flipped, queried, atol=1e-6)
+    assert np.abs(flipped - 0.5).max() > 0.1  # the map carries information there
+
+
+def test_flip_of_a_real_hilbert_map_is_bit_identical_to_todays_mirror():
+    from hfrecon.config import HilbertConfig
+    from hfrecon.mapping.hilbert import HilbertMap
+
+    target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (2.0, 1.4, 1.0))
+    ws, spec = _workspace_grid(target)
+    hm = HilbertMap.from_config(HilbertConfig(), seed=0)
+    rng = np.random.default_rng(0)
+    hits = np.column_stack([rng.uniform(-1, 1, 400), rng.uniform(-0.7, 0, 400), np.zeros(400)])
+    hm.update(np.array([0.0, -4.0, 1.0]), hits)
+    grid = np.asarray(hm.query_grid(spec), np.float32)
+    expert = mirror.Mirror(seabed_clearance=None)
+    flipped = expert.from_grid(hm, grid, spec, ws.target_slices(spec), target, np.eye(3)[1], 0.0)
+    queried = expert(hm, ws.target_spec(), target, np.eye(3)[1], 0.0)
+    np.testing.assert_allclose(flipped, queried, atol=1e-6)
+    assert flipped.max() > 0.6  # the mirrored hits
+
+
+@pytest.mark.parametrize(
+    "rpy, offset, flips",
+    [
+        ((0.0, 0.0, 30.0), 0.0, False),  # the plane's normal is no world axis
+        ((0.0, 0.0, 0.0), 0.025, False),  # between a cell centre and a cell boundary
+        ((0.0, 0.0, 0.0), 0.05, True),  # on a cell boundary: image of centre i is centre m - i
+    ],
+)
+def test_planes_that_are_no_lattice_plane_take_the_query(rpy, offset, flips):
+    target = TargetFrame.from_pose((1.0, -2.0, 0.8), rpy, (3.0, 2.0, 1.2))
+    ws, spec = _workspace_grid(target)
+    M = mirror.reflection(target, (0.0, 1.0, 0.0), offset)
+    assert (mirror.lattice_flip(M, spec) is not None) is flips
+    fake = _Smooth()
+    grid = fake.query(spec.centres()).reshape(spec.shape).astype(np.float32)
+    expert = mirror.Mirror(seabed_clearance=None)
+    got = expert.from_grid(fake, grid, spec, ws.target_slices(spec), target, np.eye(3)[1], offset)
+    want = expert(fake, ws.target_spec(), target, np.eye(3)[1], offset)
+    np.testing.assert_allclose(got, want, atol=1e-6)
