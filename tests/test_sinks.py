@@ -1,3 +1,4 @@
+import dataclasses
 import os
 import signal
 
@@ -289,3 +290,49 @@ def test_rrd_within_four_times_the_log_on_the_side_pass(tmp_path):
 
     ents = {c.entity_path for c in RrdReader(rrd).store().stream().to_chunks()}
     assert {"/world/occupancy/fused", "/world/mesh/fused", "/world/occupancy/hilbert"} <= ents
+
+
+def test_mcap_mesh_bytes_equal_the_sdk_encoding():
+    from foxglove.messages import SceneUpdate
+
+    from hfrecon.io.mcap_sink import mesh_entity, mesh_update
+    from hfrecon.types import Mesh
+
+    rng = np.random.default_rng(0)  # no zero coordinate: the SDK leaves zero fields out
+    mesh = Mesh(rng.uniform(0.1, 2.0, (50, 3)), rng.integers(1, 50, (30, 3)))
+    sdk = SceneUpdate(entities=[mesh_entity(123_456_789_012, "map", mesh)]).encode()
+    assert mesh_update(123_456_789_012, "map", mesh) == sdk
+    empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+    assert (
+        mesh_update(5, "map", empty)
+        == SceneUpdate(entities=[mesh_entity(5, "map", empty)]).encode()
+    )
+
+
+def test_mcap_sink_logs_an_unchanged_output_once(tmp_path):
+    from hfrecon.io.mcap_sink import McapSink
+
+    pipe, results = _results()
+    out = [r for r in results if r.grids is not None]
+    assert len(out) >= 2
+    # a later output frame whose outputs did not change
+    repeat = [out[0], dataclasses.replace(out[0], index=out[1].index, frame=out[1].frame)]
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, pipe.target, display_threshold=0.5, world_frame="map")
+    for r in repeat:
+        sink.write(r)
+    sink.finish(repeat[1])
+    topics = _read_mcap(path)
+    assert len(topics["/hfrecon/mesh"]) == 1 and len(topics["/hfrecon/occupancy/fused"]) == 1
+    assert len(topics["/tf"]) == 2  # per-frame data is still logged every frame
+
+
+def test_cell_picker_centres_are_the_grid_centres():
+    from hfrecon.types import GridSpec
+
+    spec = GridSpec(np.array([-3.123, 2.05, -20.31]), 0.1, (17, 12, 8))
+    grid = np.random.default_rng(0).random(spec.shape).astype(np.float32)
+    centres, p = CellPicker(0.5)(grid, spec)
+    sel = grid.ravel() > 0.5
+    np.testing.assert_array_equal(centres, spec.centres().astype(np.float32)[sel])
+    np.testing.assert_array_equal(p, grid.ravel()[sel])

@@ -21,21 +21,21 @@ def colours(p: np.ndarray) -> np.ndarray:
 
 
 class CellPicker:
-    """Cells of a grid above a threshold, with the grid centres cached per GridSpec."""
+    """Cells of a grid above a threshold (centres computed for the picked cells only)."""
 
     def __init__(self, threshold: float) -> None:
         self.threshold = float(threshold)
-        self._key = None
-        self._centres = np.zeros((0, 3), np.float32)
 
     def __call__(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
         """(centres (K, 3) float32, probabilities (K,) float32) of cells above the threshold."""
-        key = (tuple(np.asarray(spec.origin).round(9)), spec.shape, spec.resolution)
-        if key != self._key:
-            self._key, self._centres = key, spec.centres().astype(np.float32)
         flat = np.asarray(grid, np.float32).ravel()
-        sel = flat > self.threshold
-        return self._centres[sel], flat[sel]
+        idx = np.flatnonzero(flat > self.threshold)
+        ijk = np.unravel_index(idx, spec.shape)
+        # the same arithmetic as GridSpec.centres (origin + resolution * index), in C order
+        centres = np.column_stack(
+            [spec.origin[a] + spec.resolution * ijk[a].astype(np.float64) for a in range(3)]
+        )
+        return centres.astype(np.float32).reshape(-1, 3), flat[idx]
 
 
 def vertex_normals(mesh: Mesh) -> np.ndarray:

@@ -9,7 +9,11 @@
 - `/hfrecon/target` SceneUpdate: the a-priori target box.
 
 The outputs of an output frame are held back until the next output frame: the final result
-replaces those of the last frame instead of being logged a second time at the same stamp."""
+replaces those of the last frame instead of being logged a second time at the same stamp.
+
+Cost (issue 18): a grid, completion or mesh identical to the one last logged on its topic is not
+logged again (the viewer keeps showing the last message); the mesh's SceneUpdate is encoded here
+with numpy (one fixed-size record per vertex) instead of one SDK Point3 object per vertex."""
 
 from __future__ import annotations
 
@@ -90,6 +94,51 @@ def point_cloud(ns: int, frame_id: str, xyz: np.ndarray, extra: dict | None = No
     )
 
 
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b, n = n & 0x7F, n >> 7
+        out.append(b | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def _field(number: int, payload: bytes) -> bytes:
+    """A length-delimited protobuf field (wire type 2)."""
+    return _varint(number << 3 | 2) + _varint(len(payload)) + payload
+
+
+# Field numbers of the published foxglove schemas (foxglove.SceneUpdate.get_schema())
+_UPDATE_ENTITIES, _ENTITY_TRIANGLES, _TRI_POINTS, _TRI_INDICES = 2, 12, 2, 5
+# one repeated Point3 field: key, length 27, then x, y, z as tagged doubles (fields 1, 2, 3)
+_POINT3 = np.dtype(
+    [("key", "u1"), ("len", "u1"), ("kx", "u1"), ("x", "<f8"), ("ky", "u1"), ("y", "<f8"),
+     ("kz", "u1"), ("z", "<f8")]
+)  # fmt: skip
+
+
+def mesh_update(ns: int, frame_id: str, mesh: Mesh) -> bytes:
+    """The protobuf bytes of the SceneUpdate that `mesh_entity` describes (same fields), built
+    without a Python object per vertex."""
+    v = np.asarray(mesh.vertices, np.float64).reshape(-1, 3)
+    rec = np.empty(len(v), _POINT3)
+    rec["key"], rec["len"] = _TRI_POINTS << 3 | 2, _POINT3.itemsize - 2
+    rec["kx"], rec["ky"], rec["kz"] = 0x09, 0x11, 0x19
+    rec["x"], rec["y"], rec["z"] = v[:, 0], v[:, 1], v[:, 2]
+    idx = np.asarray(mesh.faces).reshape(-1).astype("<u4")
+    # in field order, as the SDK writes it: pose (1), points (2), colour (3), indices (5)
+    body = TriangleListPrimitive(pose=_pose(np.eye(4))).encode() + rec.tobytes()
+    body += TriangleListPrimitive(color=Color(r=0.7, g=0.78, b=0.86, a=1.0)).encode()
+    body += _field(_TRI_INDICES, idx.tobytes()) if len(idx) else b""
+    entity = SceneEntity(timestamp=_stamp(ns), frame_id=frame_id, id="fused").encode()
+    return _field(_UPDATE_ENTITIES, entity + _field(_ENTITY_TRIANGLES, body))
+
+
+def _same(a: np.ndarray, b) -> bool:
+    b = np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and bool(np.array_equal(a, b))
+
+
 def mesh_entity(ns: int, frame_id: str, mesh: Mesh) -> SceneEntity:
     """The mesh as one indexed TriangleListPrimitive."""
     tri = TriangleListPrimitive(
@@ -130,7 +179,14 @@ class McapSink:
             k: PointCloudChannel(TOPICS[k], context=ctx) for k in ("measurements", "completion")
         }
         self.grids: dict[str, PointCloudChannel] = {}  # one per expert grid, made on first use
-        self.scenes = {k: SceneUpdateChannel(TOPICS[k], context=ctx) for k in ("mesh", "target")}
+        self.scenes = {"target": SceneUpdateChannel(TOPICS["target"], context=ctx)}
+        self.mesh = foxglove.Channel(
+            TOPICS["mesh"],
+            message_encoding="protobuf",
+            schema=SceneUpdate.get_schema(),
+            context=ctx,
+        )
+        self._logged: dict[str, tuple] = {}  # topic -> copies of what it last showed
         self._target_logged = False
         self._pending: FrameResult | None = None
 
@@ -175,24 +231,36 @@ class McapSink:
         self.scenes["target"].log(SceneUpdate(entities=[entity]), log_time=ns)
         self._target_logged = True
 
+    def _changed(self, topic: str, *arrays) -> bool:
+        """True (and remembered) when `arrays` differ from what `topic` last showed."""
+        last = self._logged.get(topic)
+        if last is not None and len(last) == len(arrays):
+            if all(_same(a, b) for a, b in zip(last, arrays, strict=True)):
+                return False
+        self._logged[topic] = tuple(np.array(a, copy=True) for a in arrays)
+        return True
+
     def _log_outputs(self, result: FrameResult) -> None:
         ns = int(result.frame.stamp_ns)
-        if result.grids is not None and result.grid is not None:
+        spec = result.grid
+        if result.grids is not None and spec is not None:
+            lattice = np.array([*spec.origin, spec.resolution])
             for name, grid in result.grids.items():
+                if not self._changed(f"grid/{name}", grid, lattice):
+                    continue
                 if name not in self.grids:
                     topic = OCCUPANCY_TOPIC.format(name)
                     self.grids[name] = PointCloudChannel(topic, context=self.ctx)
-                centres, p = self.pick(grid, result.grid)
+                centres, p = self.pick(grid, spec)
                 self.grids[name].log(
                     point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
                 )
-        if result.completion_world is not None:
-            self.clouds["completion"].log(
-                point_cloud(ns, self.world, result.completion_world), log_time=ns
-            )
-        if result.mesh is not None:
-            entity = mesh_entity(ns, self.world, result.mesh)
-            self.scenes["mesh"].log(SceneUpdate(entities=[entity]), log_time=ns)
+        c = result.completion_world
+        if c is not None and self._changed("completion", c):
+            self.clouds["completion"].log(point_cloud(ns, self.world, c), log_time=ns)
+        m = result.mesh
+        if m is not None and self._changed("mesh", m.vertices, m.faces):
+            self.mesh.log(mesh_update(ns, self.world, m), log_time=ns)
 
     def finish(self, final: FrameResult) -> None:
         """Log the final outputs at the last stamp (in place of a held-back output frame of the

@@ -224,9 +224,14 @@ class RerunSink:
     def _visible_cells(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
         centres, p = self.pick(grid, spec)
         occupied = np.asarray(grid) > self.pick.threshold
-        # inner: all 6 face neighbours occupied
-        inner = np.asarray(ndimage.binary_erosion(occupied, border_value=0), bool)
-        keep = ~inner[occupied]  # same C order as the picked cells
+        keep = np.ones(len(p), bool)
+        if len(p):
+            # inner: all 6 face neighbours occupied; eroded only over the occupied cells' bounds
+            # (border 0 outside the grid, as outside the box: no cell beyond it is occupied)
+            ijk = np.nonzero(occupied)
+            box = tuple(slice(int(ix.min()), int(ix.max()) + 1) for ix in ijk)
+            inner = np.asarray(ndimage.binary_erosion(occupied[box], border_value=0), bool)
+            keep = ~inner[occupied[box]]  # same C order as the picked cells
         return centres[keep], p[keep]
 
     def finish(self, final: FrameResult) -> None:
