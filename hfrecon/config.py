@@ -223,6 +223,14 @@ class PriorConfig(Section):
         ge=0,
         description="Seed of the decoded samples that calibrate P_g (same seed, same P_g).",
     )
+    grid_mode: Literal["coarse", "band"] = Field(
+        default="coarse",
+        description="P_g grid: 'coarse' at fusion.prior_resolution, interpolated; 'band' adds the "
+        "flow at cell resolution near the measured/mirrored surface and the prior's own surface.",
+    )
+    band_width: Float = Field(
+        default=0.3, gt=0, description="Half-width of grid_mode 'band' around measured points, m."
+    )
     threads: Int = Field(
         default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )

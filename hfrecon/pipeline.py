@@ -215,9 +215,7 @@ class ReconPipeline:
         with t("prior_encode"):
             latent = np.asarray(self.prior.encode(pts, self.target))
         with t("prior_grid"):
-            tspec = self.workspace.target_spec()
-            cspec = coarse_spec(tspec, self.schedule.grid_resolution)
-            grid = upsample(self.prior.occupancy_grid(latent, cspec, self.target), cspec, tspec)
+            grid = self._prior_grid(latent)
         with t("prior_sample"):
             completion = self.prior.sample(
                 latent,
@@ -231,6 +229,30 @@ class ReconPipeline:
         )
         self.counts["prior_runs"] += 1
         return True
+
+    def _prior_grid(self, latent: np.ndarray) -> np.ndarray:
+        """P_g on the target sub-grid: at `fusion.prior_resolution`, interpolated, or with
+        `prior.grid_mode = "band"` at cell resolution near the measured and mirrored surface and
+        the prior's own surface (a ShapePrior only)."""
+        assert self.prior is not None
+        tspec = self.workspace.target_spec()
+        s = self.schedule
+        if s.grid_mode == "band":
+            from hfrecon.prior.shape_prior import ShapePrior
+
+            if isinstance(self.prior, ShapePrior):
+                seen = self.target_cloud.points()
+                focus = np.concatenate([seen, self._reflect(seen)])
+                return self.prior.occupancy_band(
+                    latent,
+                    tspec,
+                    self.target,
+                    focus,
+                    coarse_resolution=s.grid_resolution,
+                    band=s.band_width,
+                )
+        cspec = coarse_spec(tspec, s.grid_resolution)
+        return upsample(self.prior.occupancy_grid(latent, cspec, self.target), cspec, tspec)
 
     def _reflect(self, points_world: np.ndarray) -> np.ndarray:
         from hfrecon.geometry import transform_points

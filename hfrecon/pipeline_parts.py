@@ -23,6 +23,8 @@ class PriorSchedule:
     temperature: float
     mirror_input: bool
     grid_resolution: float  # P_g is evaluated this coarse, then interpolated
+    grid_mode: str  # "coarse", or "band": cell resolution near the surfaces (PriorConfig)
+    band_width: float
 
     @classmethod
     def from_config(cls, prior: PriorConfig, fusion_cfg: FusionConfig) -> PriorSchedule:
@@ -35,6 +37,8 @@ class PriorSchedule:
             temperature=prior.temperature,
             mirror_input=prior.mirror_input,
             grid_resolution=fusion_cfg.prior_resolution,
+            grid_mode=prior.grid_mode,
+            band_width=prior.band_width,
         )
 
     def due(self, n_now: int, n_last: int | None) -> bool:

@@ -32,6 +32,10 @@ from hfrecon.types import GridSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 PROCESS = load_config([ROOT / "pipelines/default.toml"]).prior  # what `process` runs
+FG_ROOTS = [  # where the FlightGear meshes are unpacked on the machines this ran on
+    Path("/tmp/fg/data/usr/share/games/flightgear/AI/Aircraft"),
+    Path("/work/data/fg/usr/share/games/flightgear/AI/Aircraft"),
+]
 TARGET = TargetFrame.from_pose((5.0, -3.0, -20.0), (0.0, 0.0, 30.0), (10.0, 8.0, 3.0))
 
 
@@ -81,7 +85,7 @@ def aircraft_points(n: int) -> np.ndarray:
         from hfrecon.meshes import load_target
 
         split = json.loads((ROOT / "pipelines/flightgear_aircraft.json").read_text())
-        root = Path("/work/data/fg/usr/share/games/flightgear/AI/Aircraft")
+        root = next((p for p in FG_ROOTS if p.is_dir()), FG_ROOTS[0])
         mesh = load_target(root / split["val"][0], float(TARGET.size[0]))
         tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
         return np.asarray(trimesh.sample.sample_surface(tm, n, seed=0)[0])

@@ -6,7 +6,9 @@ world -> model map is a rotation, a translation and one scale s = 1 / (L std), s
 log-density is ``log p_model(x_model) - 3 log(L std)`` (change of variables; |det R| = 1).
 
 Occupancy P_g uses `calibration.OccupancyCalibration` (per latent, from the model's own samples).
-`occupancy_grid` evaluates the flow only where P_g can matter (see `_sparse_grid`).
+`occupancy_grid` evaluates the flow only where P_g can matter (see `_sparse_grid`);
+`occupancy_band` adds cell resolution near the measured surface and the prior's own surface on top
+of a coarse grid (see `hfrecon.prior.pg_grid`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from scipy.spatial import KDTree  # scipy's KDTree is its cKDTree (same queries)
 from hfrecon.errors import CheckpointError, InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import density as D
+from hfrecon.prior import pg_grid
 from hfrecon.prior.calibration import OccupancyCalibration, calibrate
 from hfrecon.prior.checkpoint import load_prior_weights, resolve_weights
 from hfrecon.types import GridSpec
@@ -227,6 +230,46 @@ class ShapePrior:
         tree = self._cal_cache[z.tobytes()][2]
         h_model = spec.resolution / (float(target.size[0]) * self.std)
         return self._sparse_grid(z, cal, tree, x, spec.shape, h_model)
+
+    @_with_threads
+    def occupancy_band(
+        self,
+        latent,
+        spec: GridSpec,
+        target: TargetFrame,
+        focus_world: np.ndarray,
+        *,
+        coarse_resolution: float,
+        band: float,
+    ) -> np.ndarray:
+        """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the sparse grid at
+        `coarse_resolution` interpolated, and the flow itself at the cells within `band` of the
+        (N, 3) world points `focus_world` and where the coarse P_g is not flat (`pg_grid`)."""
+        from hfrecon.workspace import coarse_spec, upsample
+
+        cal, _ = self.calibration(latent)
+        z = self._latent(latent)
+        cspec = coarse_spec(spec, coarse_resolution)
+        coarse = self.occupancy_grid(latent, cspec, target)
+        coarse_stats = dict(self.last_grid_stats)
+        interpolated = upsample(coarse, cspec, spec).astype(np.float64)
+        if cspec.resolution == spec.resolution:
+            return interpolated.astype(np.float32)  # the coarse grid is the fine one
+        x = self.to_model(spec.centres(), target)
+        focus = pg_grid.focus_band(
+            _points(focus_world, "focus points"), spec.origin, spec.resolution, spec.shape, band
+        )
+        p, stats = pg_grid.refine(
+            lambda idx: cal(self._model_logp(z, x[idx], self.occupancy_tol)),
+            interpolated,
+            coarse,
+            pg_grid.coarse_cell_index(spec.shape, spec.resolution, cspec.resolution),
+            focus,
+            tol=self.grid_eps,
+        )
+        stats["coarse_evaluated"] = coarse_stats.get("evaluated", 0)
+        self.last_grid_stats = stats
+        return p.astype(np.float32)
 
     def _sparse_grid(self, z, cal, tree, x, shape, h_model) -> np.ndarray:
         """Evaluate the flow only near the shape, growing the region until its rim is negligible.

@@ -1,0 +1,99 @@
+"""P_g at cell resolution where it matters (issue 18): the flow costs ~0.6 ms a point on one
+core, so a dense grid at the output resolution (1.3 M cells for a 15 m aircraft at 0.1 m) is out
+of reach, and most of it is flat anyway (empty water, or the inside of the shape).
+
+`refine` starts from a coarse P_g (evaluated exactly at the centres of a coarser lattice, then
+trilinear at the fine cells) and evaluates the flow exactly at the fine cells
+
+- in the focus band (cells near the measured and mirrored surface, where the Hilbert map and the
+  mirror have something to say and the fusion decides), unless the coarse P_g around is below
+  `tol` at every corner (the prior says nothing there);
+- inside every coarse cell whose eight corners are not flat (spread > `tol`): the prior's own
+  surface, where P_g changes faster than the coarse lattice can follow;
+
+then grows the evaluated set like the sparse grid grows its rim: wherever an evaluated cell's exact
+value differs from the interpolated one by more than `tol`, its 26 neighbours are evaluated too.
+At the end every cell left interpolated is fenced off by evaluated cells where the interpolation
+was within `tol` of the flow, inside coarse cells that were flat to `tol`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy import ndimage
+
+NEIGHBOURS = np.ones((3, 3, 3), bool)
+
+
+def coarse_cell_index(fine_shape, fine_res: float, coarse_res: float) -> list[np.ndarray]:
+    """Per axis, the coarse cell (between coarse centres c and c + 1) each fine centre lies in;
+    both lattices share their first centre (`hfrecon.workspace.coarse_spec`)."""
+    ratio = float(fine_res) / float(coarse_res)
+    return [np.floor(np.arange(n) * ratio + 1e-9).astype(np.int64) for n in fine_shape]
+
+
+def corner_stats(coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(spread, max) over the eight corners of each coarse cell, shape (n - 1) per axis (at
+    least 1: a one-centre axis has one degenerate cell)."""
+    c = np.asarray(coarse, np.float64)
+    c = np.pad(c, [(0, 1) if n == 1 else (0, 0) for n in c.shape], mode="edge")
+    hi = ndimage.maximum_filter(c, size=2, mode="nearest", origin=-1)[:-1, :-1, :-1]
+    lo = ndimage.minimum_filter(c, size=2, mode="nearest", origin=-1)[:-1, :-1, :-1]
+    return hi - lo, hi
+
+
+def refine(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    interpolated: np.ndarray,
+    coarse: np.ndarray,
+    cell_of: list[np.ndarray],
+    focus: np.ndarray,
+    *,
+    tol: float,
+) -> tuple[np.ndarray, dict]:
+    """(fine P_g float64, stats): `interpolated` (the coarse P_g at the fine cells) with exact
+    values where it matters. `evaluate(flat indices) -> P_g` runs the flow; `coarse` holds the
+    coarse values, `cell_of` the coarse cell of each fine index per axis, `focus` the band."""
+    shape = interpolated.shape
+    spread, top = corner_stats(coarse)
+    ix = [np.minimum(c, n - 1) for c, n in zip(cell_of, spread.shape, strict=True)]
+    grid_ix = np.ix_(*ix)
+    steep = spread[grid_ix] > tol  # the prior's own surface: P_g not flat at coarse scale
+    quiet = top[grid_ix] < tol  # every coarse corner says "nothing here"
+    todo = steep | (np.asarray(focus, bool) & ~quiet)
+    p = np.array(interpolated, np.float64)
+    done = np.zeros(shape, bool)
+    rounds = 0
+    while todo.any():
+        idx = np.flatnonzero(todo)
+        p.flat[idx] = evaluate(idx)
+        done |= todo
+        rounds += 1
+        off = done & (np.abs(p - interpolated) > tol)
+        todo = ndimage.binary_dilation(off, NEIGHBOURS) & ~done
+    stats = dict(
+        cells=int(p.size),
+        evaluated=int(done.sum()),
+        rounds=rounds,
+        steep=int(steep.sum()),
+        focus=int((focus & ~quiet).sum()),
+    )
+    return p, stats
+
+
+def focus_band(points: np.ndarray, origin, resolution: float, shape, width: float) -> np.ndarray:
+    """(shape) bool: cells whose centre lies within about `width` of one of the (N, 3) points
+    (cells holding a point, grown by a ball of round(width / resolution) cells)."""
+    mask = np.zeros(shape, bool)
+    if len(points) == 0:
+        return mask
+    ijk = np.rint((np.asarray(points, np.float64) - origin) / resolution).astype(np.int64)
+    ok = np.all((ijk >= 0) & (ijk < np.asarray(shape)), axis=1)
+    mask[tuple(ijk[ok].T)] = True
+    r = int(round(width / resolution))
+    if r > 0:
+        g = np.arange(-r, r + 1)
+        ball = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2) <= r * r
+        mask = ndimage.binary_dilation(mask, ball)
+    return mask
