@@ -25,6 +25,7 @@ import torch
 
 from hfrecon.config import load_config
 from hfrecon.geometry import TargetFrame
+from hfrecon.prior import pg_grid
 from hfrecon.prior.checkpoint import save_prior_weights
 from hfrecon.prior.pointflow import PointFlowModel
 from hfrecon.prior.shape_prior import ShapePrior, settings
@@ -104,18 +105,45 @@ def timed(fn):
     return out, time.perf_counter() - t
 
 
-def bench_grid(prior, z, n: int, dense: bool) -> dict:
-    """Time P_g over an n^3 grid of the box (calibration timed separately, it is per latent)."""
+def seen_surface(prior, z) -> np.ndarray:
+    """World points standing in for the measured + mirrored surface: the shape's own samples on
+    the -y half of the target frame and their mirror image (what a side pass and the mirror see)."""
+    _, xs = prior.calibration(z)
+    pts = TARGET.to_target(prior.to_world(xs, TARGET))
+    half = pts[pts[:, 1] < 0]
+    return TARGET.to_world(np.concatenate([half, half * [1.0, -1.0, 1.0]]))
+
+
+def bench_grid(prior, z, n: int, dense: bool, band_step: int = 0) -> dict:
+    """Time P_g over an n^3 grid of the box (calibration timed separately, it is per latent);
+    with `band_step`, also grid_mode 'band' on a coarse lattice of band_step cells."""
     prior._cal_cache.clear()
     _, t_cal = timed(lambda: prior.calibration(z))
     spec = box_grid(TARGET, n)
     g_sparse, t_sparse = timed(lambda: prior.occupancy_grid(z, spec, TARGET))
     out = dict(n=n, t_cal=t_cal, t_sparse=t_sparse, stats=dict(prior.last_grid_stats), g=g_sparse)
     out["c_sparse"] = CPU["last"]
+    if band_step:
+        focus = seen_surface(prior, z)
+        g_band, t_band = timed(
+            lambda: prior.occupancy_band(
+                z, spec, TARGET, focus, coarse_resolution=band_step * spec.resolution,
+                band=PROCESS.band_width,
+            )
+        )  # fmt: skip
+        out.update(g_band=g_band, t_band=t_band, c_band=CPU["last"], band_step=band_step)
+        out["band_stats"] = dict(prior.last_grid_stats)
+        out["band_mask"] = pg_grid.focus_band(
+            focus, spec.origin, spec.resolution, spec.shape, PROCESS.band_width
+        )
     if dense:
         g_dense, t_dense = timed(lambda: prior.occupancy_grid(z, spec, TARGET, dense=True))
         out.update(t_dense=t_dense, max_diff=float(np.abs(g_sparse - g_dense).max()))
         out["c_dense"] = CPU["last"]
+        if band_step:
+            err = np.abs(out["g_band"] - g_dense)
+            out["band_err"] = float(err.max())
+            out["band_err_focus"] = float(err[out["band_mask"]].max())
     return out
 
 
@@ -134,6 +162,21 @@ def report_grid(label: str, r: dict) -> None:
             f"max |P_sparse - P_dense| = {r['max_diff']:.2e}"
         )
     print(line, flush=True)
+    if "t_band" in r:
+        b = r["band_stats"]
+        share = 100 * b["evaluated"] / b["cells"]
+        line = (
+            f"  band (coarse x{r['band_step']}): {r['t_band']:.1f} s wall / {r['c_band']:.1f} s "
+            f"CPU, evaluated {b['evaluated']}/{b['cells']} cells ({share:.1f}%"
+            f", focus {b['focus']}, rough coarse cells {b['rough']}/{b['probed']} probed)"
+        )
+        if "t_dense" in r:
+            line += (
+                f"; speed-up vs dense x{r['c_dense'] / r['c_band']:.2f} CPU, vs sparse "
+                f"x{r['c_sparse'] / r['c_band']:.2f}; max |P_band - P_dense| = {r['band_err']:.2e}"
+                f" (in the focus band {r['band_err_focus']:.2e})"
+            )
+        print(line, flush=True)
 
 
 def tolerance_sweep(prior, z, tols, n_pts: int = 2048) -> None:
@@ -183,6 +226,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--weights", default=None, help="also bench a trained weights file")
     ap.add_argument("--only", choices=["small", "airplane", "weights"], default=None)
+    ap.add_argument("--band-step", type=int, default=3, help="coarse cells of grid_mode 'band'")
+    ap.add_argument("--dense-n", type=int, default=None, help="grid of the dense comparison")
+    ap.add_argument("--grid-only", action="store_true", help="skip tolerance/dtype/threads")
     args = ap.parse_args()
     n = 32 if args.quick else args.n
     tmp = Path("/tmp") if Path("/tmp").is_dir() else Path(".")
@@ -198,9 +244,13 @@ def main() -> None:
         prior = make_prior(kind, tmp, "float32", weights)
         z = latent_for(prior, "small" if kind == "small" else "airplane")
         print(f"\n== {kind} model: {prior.model.config()['dims']}, zdim {prior.model.zdim}")
-        report_grid(f"{kind} float32", bench_grid(prior, z, n, dense=(kind == "small")))
+        step = args.band_step
+        report_grid(f"{kind} float32", bench_grid(prior, z, n, (kind == "small"), step))
         if kind != "small":  # dense at 64^3 is too slow here: compare on a coarser grid
-            report_grid(f"{kind} float32", bench_grid(prior, z, 20 if args.quick else 24, True))
+            m = args.dense_n or (20 if args.quick else 24)
+            report_grid(f"{kind} float32", bench_grid(prior, z, m, True, step))
+        if args.grid_only:
+            continue
         print("P_g error vs solver tolerance (float32):")
         tolerance_sweep(prior, z, (1e-2, 3e-3, 1e-3, 3e-4, 1e-4), 512 if args.quick else 2048)
         print("dtype:")

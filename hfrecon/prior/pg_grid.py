@@ -8,8 +8,10 @@ trilinear at the fine cells) and evaluates the flow exactly at the fine cells
 - in the focus band (cells near the measured and mirrored surface, where the Hilbert map and the
   mirror have something to say and the fusion decides), unless the coarse P_g around is below
   `tol` at every corner (the prior says nothing there);
-- inside every coarse cell whose eight corners are not flat (spread > `tol`): the prior's own
-  surface, where P_g changes faster than the coarse lattice can follow;
+- inside every coarse cell where the interpolation is off: a cell whose eight corners are not
+  flat (spread > `tol`) is probed at its middle (where trilinear interpolation errs most) and,
+  when the flow there differs from the interpolation by more than `tol`, evaluated whole (the
+  prior's own surface, where P_g bends faster than the coarse lattice can follow);
 
 then grows the evaluated set like the sparse grid grows its rim: wherever an evaluated cell's exact
 value differs from the interpolated one by more than `tol`, its 26 neighbours are evaluated too.
@@ -43,6 +45,19 @@ def corner_stats(coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return hi - lo, hi
 
 
+def _middles(cell_of: list[np.ndarray], n_cells) -> list[np.ndarray]:
+    """Per axis, the fine index nearest the middle of each coarse cell (-1: no fine centre)."""
+    out = []
+    for cells, n in zip(cell_of, n_cells, strict=True):
+        mid = np.full(n, -1, np.int64)
+        for c in range(n):
+            hold = np.flatnonzero(cells == c)
+            if len(hold):
+                mid[c] = hold[len(hold) // 2]
+        out.append(mid)
+    return out
+
+
 def refine(
     evaluate: Callable[[np.ndarray], np.ndarray],
     interpolated: np.ndarray,
@@ -54,17 +69,32 @@ def refine(
 ) -> tuple[np.ndarray, dict]:
     """(fine P_g float64, stats): `interpolated` (the coarse P_g at the fine cells) with exact
     values where it matters. `evaluate(flat indices) -> P_g` runs the flow; `coarse` holds the
-    coarse values, `cell_of` the coarse cell of each fine index per axis, `focus` the band."""
+    coarse values, `cell_of` the coarse cell of each fine index per axis, `focus` the band.
+
+    Coarse cells whose corners are neither all below `tol` nor flat to `tol` are probed at
+    their middle fine cell (where trilinear interpolation errs most); those where the probe is
+    off by more than `tol` are evaluated whole."""
     shape = interpolated.shape
     spread, top = corner_stats(coarse)
     ix = [np.minimum(c, n - 1) for c, n in zip(cell_of, spread.shape, strict=True)]
     grid_ix = np.ix_(*ix)
-    steep = spread[grid_ix] > tol  # the prior's own surface: P_g not flat at coarse scale
-    quiet = top[grid_ix] < tol  # every coarse corner says "nothing here"
-    todo = steep | (np.asarray(focus, bool) & ~quiet)
     p = np.array(interpolated, np.float64)
     done = np.zeros(shape, bool)
-    rounds = 0
+    candidates = np.argwhere((spread > tol) & (top >= tol))
+    mids = _middles(ix, spread.shape)
+    probe = np.stack([mids[a][candidates[:, a]] for a in range(3)], axis=1)
+    ok = np.all(probe >= 0, axis=1)
+    candidates, probe = candidates[ok], probe[ok]
+    rough = np.zeros(spread.shape, bool)
+    if len(probe):
+        flat = np.ravel_multi_index(tuple(probe.T), shape)
+        p.flat[flat] = evaluate(flat)
+        done.flat[flat] = True
+        off = np.abs(p.flat[flat] - interpolated.flat[flat]) > tol
+        rough[tuple(candidates[off].T)] = True
+    quiet = top[grid_ix] < tol  # every coarse corner says "nothing here"
+    todo = (rough[grid_ix] | (np.asarray(focus, bool) & ~quiet)) & ~done
+    rounds = 1
     while todo.any():
         idx = np.flatnonzero(todo)
         p.flat[idx] = evaluate(idx)
@@ -76,7 +106,8 @@ def refine(
         cells=int(p.size),
         evaluated=int(done.sum()),
         rounds=rounds,
-        steep=int(steep.sum()),
+        probed=len(probe),
+        rough=int(rough.sum()),
         focus=int((focus & ~quiet).sum()),
     )
     return p, stats
