@@ -176,3 +176,22 @@ def test_threads_are_restored(weights, latent):
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(1)
+
+
+def test_band_grid_matches_dense(prior, latent):
+    """grid_mode 'band' (issue 18): coarse P_g refined where it bends and near the seen surface."""
+    spec = _cube(3.0, 24)
+    dense = prior.occupancy_grid(latent, spec, TARGET_A, dense=True)
+    _, xs = prior.calibration(latent)
+    seen = prior.to_world(xs[:100], TARGET_A)
+    band = prior.occupancy_band(
+        latent, spec, TARGET_A, seen, coarse_resolution=3 * spec.resolution, band=0.3
+    )
+    stats = dict(prior.last_grid_stats)
+    assert band.shape == spec.shape and band.dtype == np.float32
+    assert np.abs(band - dense).max() <= 0.01
+    assert stats["evaluated"] < 0.6 * stats["cells"] and stats["focus"] > 0
+    coarse_only = prior.occupancy_band(
+        latent, spec, TARGET_A, seen, coarse_resolution=spec.resolution, band=0.3
+    )  # no coarser lattice: the sparse grid itself
+    np.testing.assert_array_equal(coarse_only, prior.occupancy_grid(latent, spec, TARGET_A))
