@@ -11,6 +11,10 @@ import numpy as np
 
 from hfrecon.config import FusionConfig, PriorConfig
 
+# the clock of the per-stage seconds; scripts/bench_process.py --cpu sets time.thread_time (CPU
+# seconds of the pipeline's thread: what a stage costs whatever the machine's load)
+STAGE_CLOCK = time.perf_counter
+
 
 @dataclass(frozen=True, kw_only=True)
 class PriorSchedule:
@@ -68,11 +72,11 @@ class Timer:
 
     @contextmanager
     def __call__(self, stage: str):
-        t0 = time.perf_counter()
+        t0 = STAGE_CLOCK()
         try:
             yield
         finally:
-            dt = time.perf_counter() - t0
+            dt = STAGE_CLOCK() - t0
             self.step[stage] = self.step.get(stage, 0.0) + dt
             self.totals[stage] = self.totals.get(stage, 0.0) + dt
 

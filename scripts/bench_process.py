@@ -4,6 +4,13 @@ sample log, every run in this process (so the ratios hold while the machine's lo
     nice python3 scripts/bench_process.py    # side pass: hilbert-only, seed, default
     nice python3 scripts/bench_process.py --log sample_logs/tiny.mcap --presets hilbert-only default
     nice python3 scripts/bench_process.py --no-sinks           # no .rrd/.mcap
+    nice python3 scripts/bench_process.py --presets default --repeat 2 --profile 25
+
+--cpu reports the per-stage and per-sink seconds as CPU time of the pipeline's thread (use it
+on a shared machine; the "sinks" stage stays wall time).
+--repeat runs each preset again in this process (the first run of a process pays the imports and,
+on a fresh checkout, numba's compilation to its cache; later ones show the warm cost). --profile N
+prints the N functions with the most own time (cProfile) over the last run of each preset.
 
 The baseline is the first preset; "default" is pipelines/default.toml alone. Outputs go to a
 temporary folder that is removed at the end.
@@ -18,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench(log: Path, preset: str, out: Path, sinks_on: bool) -> dict:
+def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None) -> dict:
     """One run of `preset` on `log`: the summary's numbers plus set-up seconds."""
     from hfrecon.config import load_config
     from hfrecon.run import reconstruct
@@ -29,7 +36,13 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool) -> dict:
     cfg = load_config(files)
     if not sinks_on:  # the pipeline and the final grid files alone
         cfg.output.rerun = cfg.output.mcap = False
-    s = reconstruct(log, cfg, out / preset).summary
+    if profile is not None:
+        profile.enable()
+    try:
+        s = reconstruct(log, cfg, out / preset, force=True).summary
+    finally:
+        if profile is not None:
+            profile.disable()
     return dict(
         setup=s["setup_s"],
         wall=s["wall_s"],
@@ -38,26 +51,55 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool) -> dict:
         rtf_cpu=s["cpu_real_time_factor"],
         prior_runs=s["counts"]["prior_runs"],
         stages=s["timings_s"],
+        sinks=s.get("sink_timings_s", {}),
     )
 
 
 def main() -> None:
+    import cProfile
+    import pstats
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
     ap.add_argument("--presets", nargs="+", default=["hilbert-only", "seed", "default"])
     ap.add_argument("--no-sinks", action="store_true", help="No .rrd/.mcap (.npz/.ply only).")
+    ap.add_argument("--repeat", type=int, default=1, help="Runs per preset (the last is shown).")
+    ap.add_argument("--profile", type=int, default=0, help="Print the top N functions.")
+    ap.add_argument(
+        "--cpu", action="store_true", help="Per-stage and per-sink seconds as CPU (thread) time."
+    )
     args = ap.parse_args()
+    if args.cpu:
+        import time
+
+        from hfrecon import pipeline_parts
+        from hfrecon.io import sinks
+
+        pipeline_parts.STAGE_CLOCK = sinks.CLOCK = time.thread_time
+    rows, profiles = [], {}
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [(p, bench(args.log, p, Path(tmp), not args.no_sinks)) for p in args.presets]
+        for p in args.presets:
+            for k in range(args.repeat):
+                prof = cProfile.Profile() if args.profile and k == args.repeat - 1 else None
+                r = bench(args.log, p, Path(tmp), not args.no_sinks, prof)
+                profiles[p] = prof
+            rows.append((p, r))
     base = rows[0][1]
     print(f"{args.log.name}: log / wall and log / CPU; ratios are wall times vs {rows[0][0]}")
     for name, r in rows:
-        top = sorted(r["stages"].items(), key=lambda kv: -kv[1])[:5]
+        stages = sorted(r["stages"].items(), key=lambda kv: -kv[1])
         print(
             f"{name:>14}: prior x{r['prior_runs']}  wall {r['wall']:7.1f} s  RTF {r['rtf']:5.2f}"
             f"  CPU {r['cpu']:7.1f} s  RTF_cpu {r['rtf_cpu']:5.2f}  x{r['wall'] / base['wall']:.2f}"
-            f"  set-up {r['setup']:.1f} s  | " + ", ".join(f"{k} {v:.1f}" for k, v in top)
+            f"  set-up {r['setup']:.2f} s"
         )
+        print("    stages (s): " + ", ".join(f"{k} {v:.2f}" for k, v in stages))
+        if r["sinks"]:
+            print("    sinks (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["sinks"].items()))
+    for name, prof in profiles.items():
+        if prof is not None:
+            print(f"\n--- {name}: top {args.profile} functions by own time ---")
+            pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ from hfrecon.types import FrameResult, Mesh
 if TYPE_CHECKING:
     from hfrecon.meshing import Mesher
 
+CLOCK = time.perf_counter  # of `CompositeSink.timings_s`; benchmarks may set time.thread_time
+
 
 @runtime_checkable
 class Sink(Protocol):
@@ -53,9 +55,9 @@ class CompositeSink:
         self.timings_s = {name: 0.0 for name in self.sinks}
 
     def _timed(self, name: str, call: Callable[[], None]) -> None:
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         call()
-        self.timings_s[name] += time.perf_counter() - t0
+        self.timings_s[name] += CLOCK() - t0
 
     def write(self, result: FrameResult) -> None:
         """Write to every sink in order."""
