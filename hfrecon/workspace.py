@@ -171,8 +171,7 @@ class VoxelCloud:
         keys = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
         uniq, first = np.unique(keys, return_index=True)
         # a hash set: O(points of this frame), however much was seen before
-        seen = np.fromiter(map(self._keys.__contains__, uniq.tolist()), bool, len(uniq))
-        new = ~seen
+        new = np.fromiter((k not in self._keys for k in uniq.tolist()), bool, len(uniq))
         if not new.any():
             return points[:0]
         self._keys.update(uniq[new].tolist())
@@ -198,36 +197,16 @@ def coarse_spec(spec: GridSpec, resolution: float) -> GridSpec:
 
 
 def upsample(grid: np.ndarray, coarse: GridSpec, fine: GridSpec) -> np.ndarray:
-    """Trilinear interpolation of `grid` on `coarse` at the cell centres of `fine`, float32.
+    """Trilinear interpolation of `grid` on `coarse` at the cell centres of `fine`, float32."""
+    from scipy.ndimage import map_coordinates
 
-    The same numbers as `scipy.ndimage.map_coordinates(order=1, mode="nearest")` at the fine
-    centres (same weights, 1 - |floor(x) - x + k|, same corner order and products, in float64:
-    tests/test_workspace.py compares them bit for bit), but as eight gathers along the lattice
-    axes instead of one spline evaluation per cell: ~5x faster on the target sub-grid."""
     if coarse.resolution == fine.resolution and coarse.shape == fine.shape:
         return np.asarray(grid, np.float32)
-    v = np.asarray(grid, np.float32).astype(np.float64)
-    index, weight = [], []
-    for a in range(3):
-        x = fine.origin[a] - coarse.origin[a] + fine.resolution * np.arange(fine.shape[a])
-        x = x / coarse.resolution
-        start = np.floor(x)
-        n = coarse.shape[a]
-        i0 = start.astype(np.int64)
-        index.append((np.clip(i0, 0, n - 1), np.clip(i0 + 1, 0, n - 1)))
-        y0, y1 = np.abs(start - x), np.abs(start - x + 1.0)
-        weight.append((np.where(y0 > 1.0, 0.0, 1.0 - y0), np.where(y1 > 1.0, 0.0, 1.0 - y1)))
-    out = np.zeros(fine.shape, np.float64)
-    w0, w1, w2 = (
-        [w[:, None, None] for w in weight[0]],
-        [w[None, :, None] for w in weight[1]],
-        [w[None, None, :] for w in weight[2]],
-    )
-    for a in (0, 1):
-        va = v.take(index[0][a], axis=0)
-        for b in (0, 1):
-            vb = va.take(index[1][b], axis=1)
-            for c in (0, 1):
-                corner = vb.take(index[2][c], axis=2)
-                out += corner * w0[a] * w1[b] * w2[c]
+    axes = [
+        (fine.origin[a] - coarse.origin[a] + fine.resolution * np.arange(fine.shape[a]))
+        / coarse.resolution
+        for a in range(3)
+    ]
+    coords = np.meshgrid(*axes, indexing="ij")
+    out = map_coordinates(np.asarray(grid, np.float32), coords, order=1, mode="nearest")
     return out.astype(np.float32)

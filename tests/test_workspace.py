@@ -1,36 +1,7 @@
-"""hfrecon.workspace helpers whose speed-ups (issue 18) must not change a bit of the output."""
+"""hfrecon.workspace: the accumulated voxel cloud."""
 
 import numpy as np
-import pytest
-from scipy.ndimage import map_coordinates
-
-from hfrecon.types import GridSpec
-from hfrecon.workspace import VoxelCloud, coarse_spec, upsample
-
-
-def _reference_upsample(grid, coarse, fine):
-    """What `upsample` computed before issue 18: one spline evaluation per fine cell."""
-    axes = [
-        (fine.origin[a] - coarse.origin[a] + fine.resolution * np.arange(fine.shape[a]))
-        / coarse.resolution
-        for a in range(3)
-    ]
-    coords = np.meshgrid(*axes, indexing="ij")
-    out = map_coordinates(np.asarray(grid, np.float32), coords, order=1, mode="nearest")
-    return out.astype(np.float32)
-
-
-@pytest.mark.parametrize("seed", range(12))
-def test_upsample_is_bit_identical_to_map_coordinates(seed):
-    rng = np.random.default_rng(seed)
-    res = float(rng.choice([0.05, 0.1, 0.2]))
-    fine = GridSpec(rng.normal(0, 10, 3), res, tuple(int(n) for n in rng.integers(1, 40, 3)))
-    coarse = coarse_spec(fine, float(rng.choice([0.3, 0.77, 1.0, 2.5])))
-    grid = rng.random(coarse.shape).astype(np.float32)
-    grid[grid < 0.4] = 0.0  # the sparse grid's zeros
-    got = upsample(grid, coarse, fine)
-    assert got.dtype == np.float32 and got.shape == fine.shape
-    np.testing.assert_array_equal(got, _reference_upsample(grid, coarse, fine))
+from hfrecon.workspace import VoxelCloud
 
 
 def test_voxel_cloud_keeps_the_first_point_per_voxel_in_arrival_order():
