@@ -1,6 +1,7 @@
 """hfrecon.workspace: the accumulated voxel cloud."""
 
 import numpy as np
+
 from hfrecon.workspace import VoxelCloud
 
 
