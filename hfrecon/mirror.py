@@ -192,12 +192,12 @@ def flipped_grid(
     i = np.arange(int(sl[a].start), int(sl[a].stop))
     j = m - i  # the image's index along axis a
     inside = (j >= 0) & (j < spec.shape[a])
-    src = list(sl)
+    src: list = list(sl)
     src[a] = np.clip(j, 0, spec.shape[a] - 1)
     out = np.array(grid[tuple(src)], np.float32)  # fancy index on one axis: a copy, flipped
     tspec = sub_spec(spec, target_slices)
     if not inside.all():
-        cut = [slice(None)] * 3
+        cut: list = [slice(None)] * 3
         cut[a] = np.flatnonzero(~inside)
         centres = _centres(tspec, tuple(cut))
         out[tuple(cut)] = np.asarray(

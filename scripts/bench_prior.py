@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -121,7 +122,9 @@ def bench_grid(prior, z, n: int, dense: bool, band_step: int = 0) -> dict:
     _, t_cal = timed(lambda: prior.calibration(z))
     spec = box_grid(TARGET, n)
     g_sparse, t_sparse = timed(lambda: prior.occupancy_grid(z, spec, TARGET))
-    out = dict(n=n, t_cal=t_cal, t_sparse=t_sparse, stats=dict(prior.last_grid_stats), g=g_sparse)
+    out: dict[str, Any] = dict(
+        n=n, t_cal=t_cal, t_sparse=t_sparse, stats=dict(prior.last_grid_stats), g=g_sparse
+    )
     out["c_sparse"] = CPU["last"]
     if band_step:
         focus = seen_surface(prior, z)

@@ -87,7 +87,7 @@ def refine(
     candidates, probe = candidates[ok], probe[ok]
     rough = np.zeros(spread.shape, bool)
     if len(probe):
-        flat = np.ravel_multi_index(tuple(probe.T), shape)
+        flat = np.asarray(np.ravel_multi_index(tuple(probe.T), shape), np.int64)
         p.flat[flat] = evaluate(flat)
         done.flat[flat] = True
         off = np.abs(p.flat[flat] - interpolated.flat[flat]) > tol
