@@ -1,5 +1,5 @@
 """P_g at cell resolution where it matters (issue 18): the flow costs ~0.6 ms a point on one
-core, so a dense grid at the output resolution (1.3 M cells for a 15 m aircraft at 0.1 m) is out
+core, so a dense grid at the output resolution (1.2 M cells for a 15 m aircraft at 0.1 m) is out
 of reach, and most of it is flat anyway (empty water, or the inside of the shape).
 
 `refine` starts from a coarse P_g (evaluated exactly at the centres of a coarser lattice, then
