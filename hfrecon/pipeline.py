@@ -15,7 +15,7 @@ from hfrecon.config import PipelineConfig
 from hfrecon.errors import InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
-from hfrecon.pipeline_parts import PriorSchedule, PriorState, RunReport, Timer
+from hfrecon.pipeline_parts import PriorSchedule, PriorState, RunReport, Timer, prior_grid
 from hfrecon.types import (
     Frame,
     FrameResult,
@@ -24,7 +24,7 @@ from hfrecon.types import (
     OccupancyMap,
     ShapePriorModel,
 )
-from hfrecon.workspace import VoxelCloud, Workspace, check_memory, coarse_spec, upsample
+from hfrecon.workspace import VoxelCloud, Workspace, check_memory
 
 if TYPE_CHECKING:
     from hfrecon.io.sinks import Sink
@@ -231,28 +231,14 @@ class ReconPipeline:
         return True
 
     def _prior_grid(self, latent: np.ndarray) -> np.ndarray:
-        """P_g on the target sub-grid: at `fusion.prior_resolution`, interpolated, or with
-        `prior.grid_mode = "band"` at cell resolution near the measured and mirrored surface and
-        the prior's own surface (a ShapePrior only)."""
+        """P_g on the target sub-grid (`pipeline_parts.prior_grid`: coarse, or the band)."""
         assert self.prior is not None
-        tspec = self.workspace.target_spec()
-        s = self.schedule
-        if s.grid_mode == "band":
-            from hfrecon.prior.shape_prior import ShapePrior
 
-            if isinstance(self.prior, ShapePrior):
-                seen = self.target_cloud.points()
-                focus = np.concatenate([seen, self._reflect(seen)])
-                return self.prior.occupancy_band(
-                    latent,
-                    tspec,
-                    self.target,
-                    focus,
-                    coarse_resolution=s.grid_resolution,
-                    band=s.band_width,
-                )
-        cspec = coarse_spec(tspec, s.grid_resolution)
-        return upsample(self.prior.occupancy_grid(latent, cspec, self.target), cspec, tspec)
+        def focus() -> np.ndarray:  # only the band needs it
+            seen = self.target_cloud.points()
+            return np.concatenate([seen, self._reflect(seen)])
+
+        return prior_grid(self.prior, latent, self.workspace, self.schedule, focus)
 
     def _reflect(self, points_world: np.ndarray) -> np.ndarray:
         from hfrecon.geometry import transform_points

@@ -1,15 +1,18 @@
 """Small records of the frame loop (`hfrecon.pipeline`): when the shape prior runs and what it
-last answered, the per-stage timer, and the report of a run."""
+last answered, its P_g grid, the per-stage timer, and the report of a run."""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from hfrecon.config import FusionConfig, PriorConfig
+from hfrecon.types import ShapePriorModel
+from hfrecon.workspace import Workspace, coarse_spec, upsample
 
 # the clock of the per-stage seconds; scripts/bench_process.py --cpu sets time.thread_time (CPU
 # seconds of the pipeline's thread: what a stage costs whatever the machine's load)
@@ -50,6 +53,33 @@ class PriorSchedule:
         if n_now < self.min_points:
             return False
         return n_last is None or n_now >= n_last * (1.0 + self.regrow_fraction) and n_now > n_last
+
+
+def prior_grid(
+    prior: ShapePriorModel,
+    latent: np.ndarray,
+    workspace: Workspace,
+    schedule: PriorSchedule,
+    focus: Callable[[], np.ndarray],
+) -> np.ndarray:
+    """P_g on the workspace's target sub-grid: evaluated at `schedule.grid_resolution` and
+    interpolated, or with grid_mode "band" (a ShapePrior only) at cell resolution near the
+    `focus()` world points (the measured and mirrored target points) and the prior's surface."""
+    tspec, target = workspace.target_spec(), workspace.target
+    if schedule.grid_mode == "band":
+        from hfrecon.prior.shape_prior import ShapePrior
+
+        if isinstance(prior, ShapePrior):
+            return prior.occupancy_band(
+                latent,
+                tspec,
+                target,
+                focus(),
+                coarse_resolution=schedule.grid_resolution,
+                band=schedule.band_width,
+            )
+    cspec = coarse_spec(tspec, schedule.grid_resolution)
+    return upsample(prior.occupancy_grid(latent, cspec, target), cspec, tspec)
 
 
 @dataclass

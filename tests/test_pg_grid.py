@@ -1,6 +1,8 @@
 """P_g at cell resolution where it matters (hfrecon.prior.pg_grid, issue 18), on analytic fields
 whose exact value is known everywhere."""
 
+from typing import cast
+
 import numpy as np
 import pytest
 
@@ -80,3 +82,47 @@ def test_focus_cells_are_exact_and_quiet_ones_skipped():
 def test_focus_band_is_a_ball_of_cells(width, cells):
     mask = pg_grid.focus_band(np.array([[0.5, 0.5, 0.5]]), np.zeros(3), 0.1, (11, 11, 11), width)
     assert mask.sum() == cells and mask[5, 5, 5]
+
+
+def test_prior_grid_takes_the_band_only_when_asked_and_only_for_a_shape_prior():
+    from hfrecon.config import FusionConfig, PriorConfig
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.pipeline_parts import PriorSchedule, prior_grid
+    from hfrecon.prior.shape_prior import ShapePrior
+    from hfrecon.types import ShapePriorModel
+    from hfrecon.workspace import Workspace
+
+    target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (2.0, 1.0, 1.0))
+    ws = Workspace(target=target, resolution=0.1, margin=0.2, scene_padding=0.2)
+    seen = np.array([[0.5, -0.3, 0.0]])
+
+    class Coarse:
+        def occupancy_grid(self, latent, spec, target):
+            return np.full(spec.shape, 0.25, np.float32)
+
+    class Band(ShapePrior):
+        def __init__(self):  # no weights: only the call is checked
+            self.calls = []
+
+        def occupancy_band(self, latent, spec, target, focus, *, coarse_resolution, band):
+            self.calls.append((spec.shape, focus.copy(), coarse_resolution, band))
+            return np.ones(spec.shape, np.float32)
+
+        def occupancy_grid(self, latent, spec, target, *, dense=False):
+            self.calls.append("coarse")
+            return np.zeros(spec.shape, np.float32)
+
+    band = PriorSchedule.from_config(PriorConfig(grid_mode="band", band_width=0.2), FusionConfig())
+    coarse = PriorSchedule.from_config(PriorConfig(), FusionConfig())
+    z = np.zeros(3)
+    fake = cast(ShapePriorModel, Coarse())
+    g = prior_grid(fake, z, ws, band, lambda: seen)  # not a ShapePrior: the coarse grid
+    assert g.shape == ws.target_shape() and np.allclose(g, 0.25)
+    b = Band()
+    assert np.all(prior_grid(b, z, ws, band, lambda: seen) == 1.0)
+    assert len(b.calls) == 1
+    shape, focus, res, width = b.calls[0]
+    assert shape == ws.target_shape() and res == FusionConfig().prior_resolution and width == 0.2
+    np.testing.assert_array_equal(focus, seen)
+    assert np.all(prior_grid(b, z, ws, coarse, lambda: seen) == 0.0)  # the default: coarse
+    assert b.calls[1:] == ["coarse"]
