@@ -201,14 +201,16 @@ def predict(idx, val, w):
 
 
 @njit(cache=True)
-def sgd(idx, val, y, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, minibatch):
+def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, minibatch):
     """SGD on the regularised logistic NLL over sparse features (seed 3.1, eqs. for J and w).
 
     Each minibatch sums the per-point NLL gradients at the current weights, adds the penalty's
     gradient for the touched weights (lazy regularisation), and steps w -= eta A g, with A the
     identity or AdaGrad's diag(1/sqrt(sum g^2)). The L1 share of an elastic net is applied as
     its proximal step (soft threshold). `orders` (epochs, n) gives the visiting order per epoch.
+    `sw` (n,) scales each point's NLL gradient; empty = every weight 1 (no multiplication).
     """
+    weighted = sw.size > 0
     n, K = idx.shape
     touched = np.empty(min(n, minibatch) * K, dtype=np.int64)
     l2 = lam * (1.0 - l1_ratio)
@@ -226,6 +228,8 @@ def sgd(idx, val, y, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, min
                         break
                     z += w[a] * val[i, j]
                 err = 1.0 / (1.0 + np.exp(-z)) - y[i]
+                if weighted:
+                    err *= sw[i]
                 for j in range(K):
                     a = idx[i, j]
                     if a < 0:

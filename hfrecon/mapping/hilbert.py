@@ -23,14 +23,24 @@ import numpy as np
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping.anchors import AnchorStore
+from hfrecon.mapping.params import (
+    NORMS,
+    Params,
+    as_points,
+    as_weights,
+    check_params,
+    length_scale_inverse,
+)
 from hfrecon.types import GridSpec
 
 if TYPE_CHECKING:
     from hfrecon.config import HilbertConfig
 
+__all__ = ["HilbertMap", "Params", "UpdateStats"]
+
 FORMAT = "hfrecon-hilbert/1"
-_NORMS = {"none": 0, "sum": 1}
 _QUERY_CHUNK = 1 << 20
+_NO_WEIGHTS = np.zeros(0)  # sgd's "every sample weight 1" (the unweighted steps, unchanged)
 
 
 @dataclass(frozen=True)
@@ -42,111 +52,15 @@ class UpdateStats:
     new_anchors: int
 
 
-@dataclass(frozen=True)
-class Params:
-    """Hyper-parameters of a HilbertMap (plain values; HilbertConfig holds the defaults)."""
-
-    length_scale: tuple[float, float, float]
-    length_scale_full: tuple[tuple[float, ...], ...] | None
-    neighbours: int
-    neighbour_search: str
-    anchor_spacing: float
-    free_per_metre: float
-    free_per_ray: int
-    free_margin: float
-    free_margin_range: float
-    free_cone_deg: float
-    free_window: float
-    sparse_free_anchors: bool
-    learning_rate: float
-    preconditioner: str
-    regulariser: str
-    reg_lambda: float
-    l1_ratio: float
-    epochs: int
-    minibatch: int
-    feature_norm: str
-
-    @classmethod
-    def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
-        """From a HilbertConfig section, with keyword overrides (benchmarks, tests)."""
-        values = {n: getattr(cfg, n) for n in cls.__dataclass_fields__}
-        values.update(overrides)
-        return cls.from_dict(values)
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> Params:
-        """From plain values (tuples or lists), e.g. a saved map's JSON."""
-        v = dict(values)
-        if v.get("length_scale_full") is not None:
-            v["length_scale_full"] = tuple(
-                tuple(float(x) for x in r) for r in v["length_scale_full"]
-            )
-        v["length_scale"] = tuple(float(x) for x in v["length_scale"])
-        for name in ("free_margin_range", "free_cone_deg"):
-            v.setdefault(name, 0.0)  # maps saved before issue 16 sampled with neither
-        return cls(**v)
-
-
-def _length_scale_inverse(p: Params) -> np.ndarray:
-    """M = L^-1 (3,3); L = diag(length_scale^2) or the full matrix (m^2), symmetric p.d."""
-    if p.length_scale_full is not None:
-        L = np.asarray(p.length_scale_full, dtype=np.float64)
-        if L.shape != (3, 3) or not np.all(np.isfinite(L)) or not np.allclose(L, L.T):
-            raise ConfigError("hilbert.length_scale_full: expected a symmetric 3x3 matrix (m^2)")
-    else:
-        ls = np.asarray(p.length_scale, dtype=np.float64)
-        if ls.shape != (3,) or not np.all(ls > 0):
-            raise ConfigError("hilbert.length_scale: expected three positive lengths in metres")
-        L = np.diag(ls**2)
-    if np.linalg.eigvalsh(L).min() <= 0:
-        raise ConfigError("hilbert.length_scale_full: the matrix must be positive definite")
-    return np.ascontiguousarray(np.linalg.inv(L))
-
-
-def _check_params(p: Params) -> None:
-    checks = [
-        (p.neighbours >= 1, "neighbours must be >= 1"),
-        (p.neighbour_search in ("hash", "kdtree"), "neighbour_search must be hash or kdtree"),
-        (p.anchor_spacing > 0, "anchor_spacing must be > 0"),
-        (p.free_per_metre >= 0 and p.free_per_ray >= 0, "free sample counts must be >= 0"),
-        (p.free_margin >= 0 and p.free_window >= 0, "free_margin/free_window must be >= 0"),
-        (p.free_margin_range >= 0, "free_margin_range must be >= 0"),
-        (0 <= p.free_cone_deg < 45, "free_cone_deg must be in [0, 45)"),
-        (p.learning_rate > 0, "learning_rate must be > 0"),
-        (p.preconditioner in ("identity", "adagrad"), "preconditioner: identity or adagrad"),
-        (p.regulariser in ("l2", "elastic_net"), "regulariser must be l2 or elastic_net"),
-        (p.reg_lambda >= 0 and 0 <= p.l1_ratio <= 1, "reg_lambda >= 0, l1_ratio in [0, 1]"),
-        (p.epochs >= 1 and p.minibatch >= 1, "epochs and minibatch must be >= 1"),
-        (p.feature_norm in _NORMS, f"feature_norm must be one of {sorted(_NORMS)}"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ConfigError(f"hilbert: {msg}")
-
-
-def _as_points(points: Any, what: str) -> np.ndarray:
-    """Validate an (N,3) finite float array at the boundary."""
-    try:
-        a = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{what}: expected an (N, 3) array of numbers") from None
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise InputError(f"{what}: expected shape (N, 3), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{what}: contains NaN or inf; drop non-finite points first")
-    return np.ascontiguousarray(a)
-
-
 class HilbertMap:
     """Online sparse Hilbert occupancy map; see the module docstring for the model."""
 
     def __init__(self, params: Params, *, seed: int):
         self.params = params
-        _check_params(self.params)
+        check_params(self.params)
         self.seed = int(seed)
-        self._M = _length_scale_inverse(self.params)
-        self._norm = _NORMS[self.params.feature_norm]
+        self._M = length_scale_inverse(self.params)
+        self._norm = NORMS[self.params.feature_norm]
         self._store = AnchorStore(self.params.anchor_spacing, self.params.neighbour_search)
         self._w = np.zeros(0)
         self._acc = np.zeros(0)
@@ -195,26 +109,36 @@ class HilbertMap:
     # -- data ----------------------------------------------------------------------------
     def dataset(self, origin_world: Any, points_world: Any, frame_index: int):
         """One frame's training set: X (n,3) and labels y (n,) (hits 1, then free samples 0)."""
+        X, y, _ = self.weighted_dataset(origin_world, points_world, frame_index, None)
+        return X, y
+
+    def weighted_dataset(
+        self, origin_world: Any, points_world: Any, frame_index: int, weights: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """`dataset` plus per-sample step weights (n,): a free sample takes its ray's hit's
+        weight; None when `weights` is None (every step unweighted)."""
         o = np.asarray(origin_world, dtype=np.float64)
         if o.shape != (3,):
             raise InputError(f"origin_world: expected shape (3,), got {o.shape}")
-        o = _as_points(o[None], "origin_world")
-        P = _as_points(points_world, "points_world")
+        o = as_points(o[None], "origin_world")
+        P = as_points(points_world, "points_world")
         limit = (K.MAX_CELL - 2) * self.params.anchor_spacing
         if np.abs(P).max(initial=0.0) > limit or np.abs(o).max() > limit:
             raise InputError(f"points_world: coordinates beyond +-{limit:.0f} m of the origin")
         span = (np.abs(P - o).max(initial=0.0) + 1.0) / self.params.anchor_spacing
         if span >= 2**19:
             raise InputError(f"points_world: a frame spans {span:.0f} cells; crop the far points")
+        w = None if weights is None else as_weights(weights, len(P))
         rng = np.random.default_rng([self.seed, frame_index])
-        free = self._free_samples(o[0], P, rng)
+        free, ray = self._free_samples(o[0], P, rng)
         X = np.concatenate([P, free])
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free))])
-        return X, y
+        return X, y, (None if w is None else np.concatenate([w, w[ray]]))
 
-    def _free_samples(self, o: np.ndarray, P: np.ndarray, rng) -> np.ndarray:
+    def _free_samples(self, o: np.ndarray, P: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
         """Stratified free points on each ray in [hit - m - window, hit - m], m = free_margin +
-        free_margin_range * range (hit noise grows with range); free_cone_deg: off-ray std."""
+        free_margin_range * range (hit noise grows with range); free_cone_deg: off-ray std.
+        Returns the points (n,3) and the index of each one's ray (n,)."""
         p, d = self.params, P - o
         r = np.linalg.norm(d, axis=1)
         end = r - p.free_margin - p.free_margin_range * r
@@ -226,7 +150,7 @@ class HilbertMap:
             n = np.floor(p.free_per_metre * length + rng.random(len(r))).astype(np.int64)
         total = int(n.sum())
         if total == 0:
-            return np.zeros((0, 3))
+            return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
         ray = np.repeat(np.arange(len(r)), n)
         first = np.cumsum(n) - n
         j = np.arange(total) - first[ray]
@@ -235,36 +159,44 @@ class HilbertMap:
         if p.free_cone_deg > 0:  # drawn after t, so the default draws stay those of before
             u = u + np.deg2rad(p.free_cone_deg) * rng.standard_normal((total, 3))
             u /= np.linalg.norm(u, axis=1, keepdims=True)
-        return o + u * t[:, None]
+        return o + u * t[:, None], ray
 
     # -- learning ------------------------------------------------------------------------
-    def update(self, origin_world: Any, points_world: Any) -> UpdateStats:
-        """Learn one frame: hits `points_world` (N,3) seen from `origin_world` (3,)."""
-        X, y = self.dataset(origin_world, points_world, self.frames)
+    def update(self, origin_world: Any, points_world: Any, *, weights: Any = None) -> UpdateStats:
+        """Learn one frame: hits `points_world` (N,3) seen from `origin_world` (3,).
+
+        `weights` (N,) in (0, 1] scales each hit's SGD gradient and its ray's free samples'
+        (e.g. 1/N for N points of one ambiguous return, so together they count as one hit);
+        None = every weight 1.
+        """
+        X, y, sw = self.weighted_dataset(origin_world, points_world, self.frames, weights)
         new = self._insert(X, y)
         self._fit_arrays()
-        self._learn(X, y, self.frames)
+        self._learn(X, y, sw, self.frames)
         self.frames += 1
         nh = int(y.sum())
         return UpdateStats(hits=nh, free=len(y) - nh, new_anchors=new)
 
-    def update_batch(self, frames: Iterable[tuple[Any, Any]]) -> UpdateStats:
-        """Learn several (origin (3,), points (N,3)) frames at once.
+    def update_batch(self, frames: Iterable[tuple[Any, ...]]) -> UpdateStats:
+        """Learn several (origin (3,), points (N,3)[, weights (N,) or None]) frames at once.
 
         The same per-frame datasets as frame-by-frame `update` calls, learned in the same order,
         but every anchor of the batch exists before the first SGD step (so early frames already
         train the weights of anchors that later frames create).
         """
         data = []
-        for i, (o, P) in enumerate(frames):
-            data.append(self.dataset(o, P, self.frames + i))
-        new = sum(self._insert(X, y) for X, y in data)
+        for i, frame in enumerate(frames):
+            if len(frame) not in (2, 3):
+                raise InputError("update_batch: expected (origin, points[, weights]) per frame")
+            w = frame[2] if len(frame) == 3 else None
+            data.append(self.weighted_dataset(frame[0], frame[1], self.frames + i, w))
+        new = sum(self._insert(X, y) for X, y, _ in data)
         self._fit_arrays()
-        for i, (X, y) in enumerate(data):
-            self._learn(X, y, self.frames + i)
+        for i, (X, y, sw) in enumerate(data):
+            self._learn(X, y, sw, self.frames + i)
         self.frames += len(data)
-        nh = int(sum(y.sum() for _, y in data))
-        return UpdateStats(hits=nh, free=sum(len(y) for _, y in data) - nh, new_anchors=new)
+        nh = int(sum(y.sum() for _, y, _ in data))
+        return UpdateStats(hits=nh, free=sum(len(y) for _, y, _ in data) - nh, new_anchors=new)
 
     def _insert(self, X: np.ndarray, y: np.ndarray) -> int:
         """Anchors for a dataset: every hit's cell; free cells per `sparse_free_anchors`."""
@@ -273,7 +205,7 @@ class HilbertMap:
         hit = y == 1.0
         return self._store.insert(X[hit]) + self._store.insert_sparse(X[~hit])
 
-    def _learn(self, X: np.ndarray, y: np.ndarray, frame_index: int) -> None:
+    def _learn(self, X: np.ndarray, y: np.ndarray, sw: np.ndarray | None, frame_index: int) -> None:
         p = self.params
         if len(X) == 0:
             return
@@ -284,6 +216,7 @@ class HilbertMap:
             idx,
             val,
             y,
+            _NO_WEIGHTS if sw is None else sw,
             orders,
             self._w,
             self._acc,
@@ -299,7 +232,7 @@ class HilbertMap:
     # -- queries -------------------------------------------------------------------------
     def query(self, points: Any) -> np.ndarray:
         """P(occupied) (M,) float64 in [0,1] at points (M,3); exactly 0.5 far from all anchors."""
-        X = _as_points(points, "query points")
+        X = as_points(points, "query points")
         self._fit_arrays()
         out = np.empty(len(X))
         for a in range(0, len(X), _QUERY_CHUNK):
