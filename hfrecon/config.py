@@ -300,6 +300,34 @@ class OutputConfig(Section):
     )
 
 
+class SonarConfig(Section):
+    """FLS images (ProjectedSonarImage) -> elevation arcs: the front end of hfrecon/io/fls_*."""
+
+    aperture_from_message: Bool = Field(
+        default=True, description="Vertical aperture from ping_info.tx_beamwidths when logged."
+    )
+    elevation_aperture_deg: Float = Field(
+        default=20.0, gt=0, lt=180, description="Vertical aperture otherwise, deg."
+    )
+    arc_samples: Int = Field(default=8, ge=1, description="Points per arc across the aperture.")
+    smooth_bins: Int = Field(default=3, ge=1, description="Range smoothing before CFAR, bins.")
+    max_returns: Int = Field(default=2, ge=1, description="Returns kept per beam, nearest first.")
+    cfar_train_m: Float = Field(default=1.0, gt=0, description="CFAR training window each side, m.")
+    cfar_guard_m: Float = Field(default=0.15, ge=0, description="CFAR guard band each side, m.")
+    cfar_scale: Float = Field(default=3.0, gt=0, description="Detection: pixel > this x CFAR mean.")
+    min_intensity: Float = Field(
+        default=0.15, ge=0, description="Detection floor, share of the ping's high percentile."
+    )
+    norm_percentile: Float = Field(
+        default=99.5, gt=0, le=100, description="Percentile of a ping taken as its full scale."
+    )
+    near_field_m: Float = Field(default=0.5, ge=0, description="Returns nearer are ringing, m.")
+    return_gap_m: Float = Field(default=0.5, gt=0, description="Least gap between returns, m.")
+    secondary_fraction: Float = Field(
+        default=0.5, gt=0, description="Later returns need this share of the first's intensity."
+    )
+
+
 class PipelineConfig(Section):
     """Everything a `hfrecon process` run depends on."""
 
@@ -316,6 +344,7 @@ class PipelineConfig(Section):
     fusion: FusionConfig = FusionConfig()
     meshing: MeshConfig = MeshConfig()
     output: OutputConfig = OutputConfig()
+    sonar: SonarConfig = SonarConfig()
 
 
 def load_config(

@@ -27,28 +27,31 @@ class HitCountGrid:
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in shape)
         self.reflection = None if reflection is None else np.asarray(reflection, np.float64)
-        self._hits = np.zeros(self.shape, np.int32)
+        # float32: whole hits stay exact to 2**24 per cell, FLS arc samples add fractions
+        self._hits = np.zeros(self.shape, np.float32)
 
-    def _add_cells(self, points: np.ndarray) -> None:
+    def _add_cells(self, points: np.ndarray, weights: np.ndarray | None) -> None:
         idx = np.floor((points - self.lower) / self.resolution).astype(np.int64)
         ok = np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=1)
         flat = np.ravel_multi_index(tuple(idx[ok].T), self.shape)
-        np.add.at(self._hits.reshape(-1), flat, 1)
+        np.add.at(self._hits.reshape(-1), flat, 1 if weights is None else weights[ok])
 
-    def add(self, points_world: np.ndarray) -> None:
-        """Count these (N, 3) world hits, and their mirror images when a reflection is set."""
+    def add(self, points_world: np.ndarray, weights: np.ndarray | None = None) -> None:
+        """Count these (N, 3) world hits, and their mirror images when a reflection is set;
+        `weights` (N,): each point's share of a hit (None: whole hits)."""
         pts = np.asarray(points_world, np.float64).reshape(-1, 3)
         if len(pts) == 0:
             return
-        self._add_cells(pts)
+        w = None if weights is None else np.asarray(weights, np.float32).reshape(-1)
+        self._add_cells(pts, w)
         if self.reflection is not None:
             R = self.reflection
-            self._add_cells(pts @ R[:3, :3].T + R[:3, 3])
+            self._add_cells(pts @ R[:3, :3].T + R[:3, 3], w)
 
     @property
     def total(self) -> int:
         """Counted hits (mirror images included) that fell inside the lattice."""
-        return int(self._hits.sum(dtype=np.int64))
+        return int(round(float(self._hits.sum(dtype=np.float64))))
 
     def counts(self, spec: GridSpec) -> np.ndarray:
         """(nx, ny, nz) float64 counts over `spec`, a grid on this lattice (cells outside it 0)."""

@@ -150,17 +150,21 @@ class ReconPipeline:
         index = self.counts["frames"]
         t = Timer(self.timings_s)
         with t("crop"):
-            pts = self._crop(frame)
+            pts, w = self._crop(frame)
         with t("hilbert_update"):
             if len(pts):
-                self.hilbert.update(np.asarray(frame.origin_world, float), pts)
+                origin = np.asarray(frame.origin_world, float)
+                if w is None:
+                    self.hilbert.update(origin, pts)
+                else:  # FLS arcs: each sample a share of one hit (issue 19)
+                    self.hilbert.update(origin, pts, weights=w)  # pyright: ignore[reportCallIssue]
                 self._updates += 1
         with t("accumulate"):
             self.workspace.observe(pts)
             self.scene.add(pts)
             self.target_cloud.add(pts[self.target.inside(pts, self.workspace.margin)])
             if self.hit_counts is not None:
-                self.hit_counts.add(pts)
+                self.hit_counts.add(pts, weights=w)
         output = index % self.every == 0
         # P_g is only read on output frames, so regrowth is only checked there
         prior_ran = self._maybe_run_prior(t, final=False) if output else False
@@ -182,16 +186,18 @@ class ReconPipeline:
         self._fill_outputs(result, t)
         return result
 
-    def _crop(self, frame: Frame) -> np.ndarray:
-        """World points within the range limits and the workspace bounds, (N, 3)."""
+    def _crop(self, frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:
+        """World points within the range limits and the workspace bounds, (N, 3), and their
+        weights (None: whole hits)."""
         pts = np.asarray(frame.points, float)
         self.counts["points_in"] += len(pts)
         rng = np.linalg.norm(pts, axis=1)
         keep = (rng >= self.min_range) & (rng <= self.max_range)
         world = frame.points_world()[keep]
-        world = world[self.workspace.inside(world)]
+        inside = self.workspace.inside(world)
+        world = world[inside]
         self.counts["points_kept"] += len(world)
-        return world
+        return world, None if frame.weights is None else frame.weights[keep][inside]
 
     # --- the prior ---------------------------------------------------------------------------
 

@@ -19,11 +19,14 @@ class Frame:
     stamp_ns: header stamp of the cloud (integer nanoseconds).
     T_world_sensor: (4, 4) float64, maps sensor-frame points into the fixed (world) frame.
     points: (N, 3) float64 in the sensor frame, finite values only.
+    weights: (N,) float64 in (0, 1], how much of one hit each point is (the samples of an FLS
+    return's elevation arc share one hit, issue 19); None: every point is a whole hit.
     """
 
     stamp_ns: int
     T_world_sensor: np.ndarray
     points: np.ndarray
+    weights: np.ndarray | None = None
 
     @property
     def origin_world(self) -> np.ndarray:
@@ -97,7 +100,8 @@ class OccupancyMap(Protocol):
         ...
 
     def update(self, origin_world: np.ndarray, points_world: np.ndarray) -> object:
-        """Learn one frame's hits (N, 3) seen from origin_world (3,)."""
+        """Learn one frame's hits (N, 3) seen from origin_world (3,). A map that takes weighted
+        hits (FLS arcs) also accepts `weights=` (N,); it is only passed when a frame has them."""
         ...
 
     def query(self, points: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ import numpy as np
 
 from hfrecon.errors import InputError
 from hfrecon.io.mcap_log import open_log
-from hfrecon.io.messages import CLOUD, TF, Codec, codec_for
+from hfrecon.io.messages import CLOUD, IMAGE, TF, Codec, codec_for
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sources import SourceChoice, choose_sources
 from hfrecon.io.tf import MAX_ABS_COORD, StampedTransform, Status, TfCycleError, TransformBuffer
@@ -112,6 +112,7 @@ class FrameSource:
         fixed_frame: str | None = None,
         max_pose_gap_s: float = 1.0,
         max_points: int | None = None,
+        sonar=None,
     ):
         self.log = open_log(path)
         self.choice: SourceChoice = choose_sources(self.log.topics, points_topic, pose_topic)
@@ -128,10 +129,12 @@ class FrameSource:
         self.sensor_frame: str | None = None  # the first cloud's frame
         self._body = self._body_frame() if self.choice.pose_mode == "topic" else None
         self._moving = self.choice.moving
+        self._fls = _front_end(self._codecs[self.choice.points_topic], sonar)
 
     @classmethod
-    def from_config(cls, path: str | Path, cfg) -> FrameSource:
-        """Build from the `input` section of the pipeline config."""
+    def from_config(cls, path: str | Path, cfg, sonar=None) -> FrameSource:
+        """Build from the `input` section of the pipeline config (and its `sonar` section, for
+        FLS image topics; None: its defaults)."""
         return cls(
             path,
             points_topic=cfg.points_topic,
@@ -139,6 +142,7 @@ class FrameSource:
             fixed_frame=cfg.fixed_frame,
             max_pose_gap_s=cfg.max_pose_gap_s,
             max_points=cfg.max_points,
+            sonar=sonar,
         )
 
     @property
@@ -221,6 +225,9 @@ class FrameSource:
         """Route one decoded message: clouds to the look-ahead heap, poses to the buffer."""
         if kind == CLOUD:
             self._push(decoded, seq)
+        elif kind == IMAGE:  # an FLS ping: its returns' elevation arcs, as a weighted cloud
+            assert self._fls is not None
+            self._push(self._fls.arcs(decoded), seq)
         elif kind == TF:
             static = self.choice.is_static(topic)
             for tf in decoded:
@@ -273,6 +280,7 @@ class FrameSource:
                 return
         self._max_in = stamp if self._max_in is None else max(self._max_in, stamp)
         points = _usable(cloud.points, st)
+        keep = None
         if len(points) == 0:
             st.empty_clouds += 1
             return
@@ -282,7 +290,7 @@ class FrameSource:
             st.thinned_clouds += 1
             st.thinned_points += len(points) - self.max_points
             points = points[keep]
-        heapq.heappush(self._pending, (stamp, seq, CloudMsg(stamp, cloud.frame_id, points)))
+        heapq.heappush(self._pending, (stamp, seq, _kept(cloud, points, keep)))
         self._pending_stamps.add(stamp)
 
     def _target(self, frame: str) -> str | None:
@@ -311,7 +319,7 @@ class FrameSource:
             self.stats.fixed_frame = target
             T_world_sensor = self._buf.lookup(target, cloud.frame_id, stamp)
             self.stats.frames += 1
-            yield Frame(stamp, T_world_sensor, cloud.points)
+            yield Frame(stamp, T_world_sensor, cloud.points, getattr(cloud, "weights", None))
 
     def _prune(self) -> None:
         if self._pending:
@@ -369,6 +377,30 @@ def _usable(points: np.ndarray, st: SourceStats) -> np.ndarray:
     st.nonfinite_points += int(len(points) - keep.sum())
     st.nonfinite_clouds += 1
     return points[keep]
+
+
+def _front_end(codec: Codec, sonar):
+    """The FLS front end when the measurements are images (config `sonar`, None: defaults)."""
+    if codec.kind != IMAGE:
+        return None
+    from hfrecon.io.fls_frontend import FlsFrontEnd
+
+    if sonar is None:
+        from hfrecon.config import SonarConfig
+
+        sonar = SonarConfig()
+    return FlsFrontEnd.from_config(sonar)
+
+
+def _kept(cloud, points: np.ndarray, keep: np.ndarray | None):
+    """The cloud to queue: its usable points (thinned to `keep`), with their weights when it has
+    them (FLS arcs, finite and within MAX_ABS_COORD by construction: `_usable` drops none)."""
+    weights = getattr(cloud, "weights", None)
+    if weights is None:
+        return CloudMsg(cloud.stamp_ns, cloud.frame_id, points)
+    return type(cloud)(
+        cloud.stamp_ns, cloud.frame_id, points, weights[keep] if keep is not None else weights
+    )
 
 
 def open_frames(

@@ -23,9 +23,11 @@ from hfrecon.io.pointcloud2 import (
     decode_pointcloud2,
     unpack_xyz,
 )
+from hfrecon.io.sonar_image import decode_projected_sonar_image
 from hfrecon.io.tf import StampedTransform, normalise_quat, quat_matrix
 
 CLOUD, TF, POSE = "cloud", "tf", "pose"
+IMAGE = "image"  # an FLS image: the frame source turns it into arcs (hfrecon.io.fls_frontend)
 
 
 @dataclass(frozen=True)
@@ -275,6 +277,9 @@ CODECS: dict[str, Codec] = {
     "geometry_msgs/msg/PoseStamped": Codec(POSE, "cdr", decode_pose_stamped),
     "geometry_msgs/msg/PoseWithCovarianceStamped": Codec(POSE, "cdr", decode_pose_stamped),
     "nav_msgs/msg/Odometry": Codec(POSE, "cdr", decode_odometry),
+    "marine_acoustic_msgs/msg/ProjectedSonarImage": Codec(
+        IMAGE, "cdr", decode_projected_sonar_image
+    ),
     "foxglove.PointCloud": Codec(CLOUD, "protobuf", decode_fox_pointcloud),
     "foxglove.FrameTransform": Codec(TF, "protobuf", decode_fox_frame_transform),
     "foxglove.FrameTransforms": Codec(TF, "protobuf", decode_fox_frame_transforms),

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from hfrecon.errors import AmbiguousSourceError, InputError
 from hfrecon.io.log_types import TopicInfo
-from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
+from hfrecon.io.messages import CLOUD, IMAGE, POSE, TF, codec_for
 
 ENCODINGS = "cdr (ROS 2), ros1 (ROS 1) and protobuf (Foxglove)"
 MEASUREMENTS = "/hfrecon/measurements"  # the cloud topic of hfrecon's own MCAP output
@@ -70,7 +70,7 @@ def _check_encoding(t: TopicInfo) -> None:
 
 
 def _pick_points(topics: dict[str, TopicInfo], points_topic: str | None) -> TopicInfo:
-    clouds = _of_kind(topics, CLOUD)
+    clouds = _measurements(topics, points_topic)
     if points_topic is not None:
         t = topics.get(points_topic)
         if t is None or t not in clouds:
@@ -92,6 +92,15 @@ def _pick_points(topics: dict[str, TopicInfo], points_topic: str | None) -> Topi
             f"several point-cloud topics: {_listing(clouds)}; pick one with --points-topic"
         )
     return clouds[0]
+
+
+def _measurements(topics: dict[str, TopicInfo], points_topic: str | None) -> list[TopicInfo]:
+    """The point-cloud topics; FLS image topics (issue 19) when named or when there is no cloud."""
+    clouds = _of_kind(topics, CLOUD)
+    images = _of_kind(topics, IMAGE)
+    if points_topic is not None or not clouds:
+        return clouds + images
+    return clouds
 
 
 def choose_sources(

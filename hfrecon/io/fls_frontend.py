@@ -1,0 +1,256 @@
+"""The per-ping FLS front end (issue 19): a `SonarImage` -> returns per beam -> elevation arcs.
+
+An FLS pixel knows range and azimuth, not elevation: a return at range r in beam b lies somewhere
+on the arc of radius r that spans the vertical aperture. Per ping:
+
+1. normalise: intensities to [0, 1] by the type's full scale, then by the ping's
+   `norm_percentile` (so gain and source level do not move the threshold);
+2. smooth along range (`smooth_bins`) against speckle, then a cell-averaging CFAR along each
+   beam (training `cfar_train_m`, guard `cfar_guard_m` each side): a pixel is detected when it is
+   above `cfar_scale` x its neighbourhood mean and above `min_intensity` - a threshold that
+   follows the range-dependent background (spreading loss, TVG, seabed reverberation);
+3. near-field suppression: nothing nearer than `near_field_m` (transducer ringing);
+4. returns: the leading edge of each run of detections, nearest first, up to `max_returns` per
+   beam; a later return must lie `return_gap_m` beyond the previous one, reach
+   `secondary_fraction` of the first return's peak, and not sit at twice the range of a kept
+   return (a surface/seabed multipath ghost);
+5. arcs: each return becomes `arc_samples` points across the aperture, each of weight
+   1 / arc_samples, so an arc counts as one hit. The aperture is ping_info.tx_beamwidths when
+   logged (and `aperture_from_message`), else `elevation_aperture_deg`.
+
+The fan plane is the plane of the beam directions (its normal by SVD); elevation turns a beam
+direction towards that normal, so the message's own axis convention (REP-103 or NED) holds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
+
+from hfrecon.io.sonar_image import SonarImage
+
+
+@dataclass(frozen=True)
+class ArcCloud:
+    """A ping's arcs as a weighted cloud: (N, 3) float64 points in frame_id, (N,) weights."""
+
+    stamp_ns: int
+    frame_id: str
+    points: np.ndarray
+    weights: np.ndarray
+
+
+@dataclass(frozen=True)
+class Returns:
+    """One ping's returns: beam index (K,), range (K,) m and peak normalised intensity (K,)."""
+
+    beam: np.ndarray
+    range: np.ndarray
+    peak: np.ndarray
+
+
+@dataclass
+class FrontEndStats:
+    """Counts over the pings seen."""
+
+    pings: int = 0
+    returns: int = 0
+    empty_pings: int = 0  # pings with no return at all
+    bad_beams: int = 0  # beams dropped for a non-finite or zero direction
+    ghosts: int = 0  # later returns dropped as multipath
+    apertures: set[float] = field(default_factory=set)  # apertures used, deg (rounded)
+
+
+class FlsFrontEnd:
+    """SonarImage -> Returns -> ArcCloud; see the module docstring."""
+
+    def __init__(
+        self,
+        *,
+        aperture_from_message: bool,
+        elevation_aperture_deg: float,
+        arc_samples: int,
+        smooth_bins: int,
+        max_returns: int,
+        cfar_train_m: float,
+        cfar_guard_m: float,
+        cfar_scale: float,
+        min_intensity: float,
+        norm_percentile: float,
+        near_field_m: float,
+        return_gap_m: float,
+        secondary_fraction: float,
+    ) -> None:
+        self.aperture_from_message = bool(aperture_from_message)
+        self.aperture = float(np.radians(elevation_aperture_deg))
+        self.arc_samples = int(arc_samples)
+        self.smooth_bins = int(smooth_bins)
+        self.max_returns = int(max_returns)
+        self.cfar_train_m, self.cfar_guard_m = float(cfar_train_m), float(cfar_guard_m)
+        self.cfar_scale, self.min_intensity = float(cfar_scale), float(min_intensity)
+        self.norm_percentile = float(norm_percentile)
+        self.near_field_m, self.return_gap_m = float(near_field_m), float(return_gap_m)
+        self.secondary_fraction = float(secondary_fraction)
+        self.stats = FrontEndStats()
+        self._fan: tuple[bytes, np.ndarray] | None = None  # (directions bytes, normals) cache
+
+    @classmethod
+    def from_config(cls, cfg) -> FlsFrontEnd:
+        """Build from the `sonar` section of the pipeline config."""
+        return cls(
+            aperture_from_message=cfg.aperture_from_message,
+            elevation_aperture_deg=cfg.elevation_aperture_deg,
+            arc_samples=cfg.arc_samples,
+            smooth_bins=cfg.smooth_bins,
+            max_returns=cfg.max_returns,
+            cfar_train_m=cfg.cfar_train_m,
+            cfar_guard_m=cfg.cfar_guard_m,
+            cfar_scale=cfg.cfar_scale,
+            min_intensity=cfg.min_intensity,
+            norm_percentile=cfg.norm_percentile,
+            near_field_m=cfg.near_field_m,
+            return_gap_m=cfg.return_gap_m,
+            secondary_fraction=cfg.secondary_fraction,
+        )
+
+    # ---- detection ----
+
+    def detect(self, img: SonarImage) -> Returns:
+        """The returns of one ping (see the module docstring, steps 1-4)."""
+        img_i = img.normalised()
+        r = img.ranges
+        scale = float(np.percentile(img_i, self.norm_percentile)) if img_i.size else 0.0
+        if not scale > 0:
+            return Returns(np.empty(0, np.int64), np.empty(0), np.empty(0))
+        img_i = img_i / np.float32(scale)
+        step = _bin_step(r)
+        if self.smooth_bins > 1:
+            img_i = uniform_filter1d(img_i, self.smooth_bins, axis=0, mode="nearest")
+        noise = _cfar_mean(
+            img_i, int(round(self.cfar_train_m / step)), int(self.cfar_guard_m / step)
+        )
+        det = (img_i > self.cfar_scale * noise) & (img_i > self.min_intensity)
+        det &= (np.isfinite(r) & (r >= self.near_field_m))[:, None]
+        start = det.copy()
+        start[1:] &= ~det[:-1]  # leading edges: a detection whose nearer bin was not one
+        gap = max(int(round(self.return_gap_m / step)), 1)
+        # the peak of a return: the brightest pixel within one gap beyond its leading edge
+        peak = maximum_filter1d(img_i, gap, axis=0, origin=-(gap // 2), mode="nearest")
+        if self.max_returns == 1:
+            has = start.any(axis=0)
+            beam = np.nonzero(has)[0]
+            k = np.argmax(start[:, beam], axis=0)
+            return Returns(beam, r[k].astype(np.float64), peak[k, beam].astype(np.float64))
+        return self._several(start, peak, r)
+
+    def _several(self, start: np.ndarray, peak: np.ndarray, r: np.ndarray) -> Returns:
+        b_idx, k_idx = np.nonzero(start.T)  # sorted by beam, then range
+        out_b: list[int] = []
+        out_k: list[int] = []
+        beam, kept, first, last = -1, 0, 0.0, -np.inf
+        ranges: list[float] = []
+        for b, k in zip(b_idx.tolist(), k_idx.tolist(), strict=True):
+            if b != beam:
+                beam, kept, first, last, ranges = b, 0, float(peak[k, b]), -np.inf, []
+            if kept >= self.max_returns:
+                continue
+            rk = float(r[k])
+            if kept and rk < last + self.return_gap_m:
+                continue
+            if kept and peak[k, b] < self.secondary_fraction * first:
+                continue
+            if any(abs(rk - 2 * q) < self.return_gap_m for q in ranges):
+                self.stats.ghosts += 1
+                continue
+            out_b.append(b)
+            out_k.append(k)
+            ranges.append(rk)
+            kept, last = kept + 1, rk
+        bi, ki = np.asarray(out_b, np.int64), np.asarray(out_k, np.int64)
+        return Returns(bi, r[ki].astype(np.float64), peak[ki, bi].astype(np.float64))
+
+    # ---- arcs ----
+
+    def apertures(self, img: SonarImage) -> np.ndarray:
+        """Vertical aperture of each beam, radians (B,)."""
+        tx = img.tx_beamwidths
+        ok = self.aperture_from_message and len(tx) in (1, img.beams)
+        if ok and np.all(np.isfinite(tx)) and np.all((tx > 0) & (tx < np.pi)):
+            return np.broadcast_to(tx, (img.beams,)).astype(np.float64)
+        return np.full(img.beams, self.aperture)
+
+    def arcs(self, img: SonarImage) -> ArcCloud:
+        """The ping's returns as weighted arc samples in the sensor frame."""
+        st = self.stats
+        st.pings += 1
+        d, n, good = self._fan_axes(img.directions)
+        ret = self.detect(img)
+        keep = good[ret.beam]
+        beam, rng = ret.beam[keep], ret.range[keep]
+        st.returns += len(beam)
+        st.empty_pings += len(beam) == 0
+        ap = self.apertures(img)
+        st.apertures.add(round(float(np.degrees(ap.mean())), 3))
+        m = self.arc_samples
+        u = (np.arange(m) + 0.5) / m - 0.5  # (M,) stratified across the aperture
+        t = ap[beam][:, None] * u[None, :]  # (K, M) elevation of each sample
+        dirs = np.cos(t)[..., None] * d[beam][:, None, :] + np.sin(t)[..., None] * n[beam][:, None]
+        pts = (dirs * rng[:, None, None]).reshape(-1, 3)
+        w = np.full(len(pts), 1.0 / m)
+        return ArcCloud(img.stamp_ns, img.frame_id, pts, w)
+
+    def _fan_axes(self, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit beam directions (B, 3), the unit elevation axis of each (B, 3), usable (B,)."""
+        key = directions.tobytes()
+        if self._fan is None or self._fan[0] != key:
+            self._fan = (key, _fan(directions))
+        d, n, good = self._fan[1]
+        self.stats.bad_beams += int((~good).sum())
+        return d, n, good
+
+
+def _fan(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    norm = np.linalg.norm(directions, axis=1)
+    good = np.isfinite(norm) & (norm > 1e-9)
+    d = np.zeros_like(directions)
+    d[good] = directions[good] / norm[good, None]
+    normal = np.array([0.0, 0.0, 1.0])  # one beam, or beams on a line: REP-103 up
+    if good.sum() >= 2:
+        _, s, vt = np.linalg.svd(d[good], full_matrices=False)
+        if s[1] > 1e-6 * s[0]:
+            normal = vt[-1] * (1.0 if vt[-1][np.argmax(np.abs(vt[-1]))] > 0 else -1.0)
+    # the elevation axis of each beam: the normal with the beam's own component removed
+    n = normal[None, :] - (d @ normal)[:, None] * d
+    nn = np.linalg.norm(n, axis=1)
+    good &= nn > 1e-6
+    n[good] /= nn[good, None]
+    return d, n, good
+
+
+def _bin_step(r: np.ndarray) -> float:
+    """The typical range-bin spacing, m (bins may be uneven)."""
+    if len(r) < 2:
+        return 1.0
+    dr = np.abs(np.diff(r))
+    dr = dr[np.isfinite(dr) & (dr > 0)]
+    return float(np.median(dr)) if len(dr) else 1.0
+
+
+def _cfar_mean(img_i: np.ndarray, train: int, guard: int) -> np.ndarray:
+    """Cell-averaging CFAR: the mean of `train` cells each side beyond `guard` cells, (R, B);
+    at the ends of a beam only the cells that exist are averaged."""
+    R = img_i.shape[0]
+    train = max(train, 1)
+    c = np.zeros((R + 1, img_i.shape[1]), np.float64)
+    np.cumsum(img_i, axis=0, out=c[1:])
+    i = np.arange(R)
+
+    def window(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.clip(lo, 0, R), np.clip(hi, 0, R)
+        return c[hi] - c[lo], (hi - lo).astype(np.float64)
+
+    s1, n1 = window(i - guard - train, i - guard)
+    s2, n2 = window(i + guard + 1, i + guard + 1 + train)
+    n = (n1 + n2)[:, None]
+    return ((s1 + s2) / np.maximum(n, 1.0)).astype(np.float32)
