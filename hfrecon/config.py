@@ -316,11 +316,12 @@ class SonarConfig(Section):
     cfar_guard_m: Float = Field(default=0.15, ge=0, description="CFAR guard band each side, m.")
     cfar_scale: Float = Field(default=3.0, gt=0, description="Detection: pixel > this x CFAR mean.")
     min_intensity: Float = Field(
-        default=0.15, ge=0, description="Detection floor, share of the ping's high percentile."
+        default=0.2, ge=0, description="Detection floor, share of the ping's high percentile."
     )
     norm_percentile: Float = Field(
-        default=99.5, gt=0, le=100, description="Percentile of a ping taken as its full scale."
+        default=99.9, gt=0, le=100, description="Percentile of a ping taken as its full scale."
     )
+    min_snr: Float = Field(default=8.0, ge=0, description="Detection floor, x background mean.")
     near_field_m: Float = Field(default=0.5, ge=0, description="Returns nearer are ringing, m.")
     return_gap_m: Float = Field(default=0.5, gt=0, description="Least gap between returns, m.")
     secondary_fraction: Float = Field(

@@ -73,7 +73,7 @@ def reconstruct(
         raise InputError(f"{log}: no such file")
     with _numpy_warnings_counted() as numeric:  # from the set-up on
         _check_out(out)
-        source = FrameSource.from_config(log, cfg.input)  # a bad log is the first thing said
+        source = FrameSource.from_config(log, cfg.input, cfg.sonar)  # a bad log: said first
         cfg, target_file, detected = _target_for(log, cfg, detect_target)
         stem = cfg.output.name or _log_stem(log)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior

@@ -65,6 +65,7 @@ def simulate(**kwargs) -> None:
 
     mesh, out, force = kwargs.pop("target_mesh"), kwargs.pop("out"), kwargs.pop("force")
     attribution = kwargs.pop("attribution")
+    images = _image_model(kwargs)
     values = {k: v.value if isinstance(v, enum.Enum) else v for k, v in kwargs.items()}
     try:
         params = SimParams.model_validate(values)
@@ -73,7 +74,13 @@ def simulate(**kwargs) -> None:
         where = ".".join(str(x) for x in first["loc"])
         raise ConfigError(f"--{where.replace('_', '-')}: {first['msg']}") from None
     command = _command_line(mesh, out, params)
-    s = simulate_dive(mesh, params, out, force=force, command=command, attribution=attribution)
+    if images is not None:
+        command += " --images" + "".join(
+            f" --image-{k.replace('_', '-')} {v}" for k, v in _image_options(images).items()
+        )
+    s = simulate_dive(
+        mesh, params, out, force=force, command=command, attribution=attribution, images=images
+    )
     rows = [
         ("log", str(s.mcap)),
         ("truth", str(s.truth)),
@@ -82,7 +89,34 @@ def simulate(**kwargs) -> None:
         ("points", f"{s.points} ({s.target_points} on the target, {s.outliers} outliers)"),
         ("surface seen", f"{s.seen_fraction:.1%} (radius {params.seen_radius:g} m)"),
     ]
+    if images is not None:
+        rows.append(("FLS images", f"/sonar/image ({images.pixel_type}, {params.beams} beams)"))
     console.print(results_table("simulated dive", rows))
+
+
+def _image_options(model) -> dict[str, object]:
+    """The image options that differ from their defaults."""
+    from hfrecon.sim.fls import ImageModel
+
+    base = ImageModel()
+    names = ("pixel_type", "range_resolution")
+    return {n: getattr(model, n) for n in names if getattr(model, n) != getattr(base, n)}
+
+
+def _image_model(kwargs: dict):
+    """Pop the image options; the ImageModel when --images is given, else None."""
+    from hfrecon.sim.fls import ImageModel
+
+    on = kwargs.pop("images")
+    pixel = kwargs.pop("image_pixel_type")
+    res = kwargs.pop("image_range_resolution")
+    if not on:
+        return None
+    from hfrecon.errors import ConfigError
+
+    if not res > 0:
+        raise ConfigError(f"--image-range-resolution {res}: must be > 0")
+    return ImageModel(range_resolution=res, pixel_type=pixel.value)
 
 
 def _command_line(mesh: Path, out: Path, params: SimParams) -> str:
@@ -101,6 +135,31 @@ def _command_line(mesh: Path, out: Path, params: SimParams) -> str:
         else:
             words += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     return shlex.join(words)
+
+
+def _image_parameters() -> list[inspect.Parameter]:
+    """--images and the image options; their defaults are ImageModel's (hfrecon.sim.fls)."""
+    from hfrecon.sim.fls import PIXEL_TYPES, ImageModel
+
+    base = ImageModel()
+    pixel = _choices("pixel_type", PIXEL_TYPES)
+    opts = [
+        ("images", bool, False, "--images/--no-images", "Also write each ping as an FLS image "
+         "(marine_acoustic_msgs/msg/ProjectedSonarImage on /sonar/image)."),
+        ("image_pixel_type", pixel, pixel(base.pixel_type), "--image-pixel-type",
+         "Pixel type of the images."),
+        ("image_range_resolution", float, base.range_resolution, "--image-range-resolution",
+         "Range-bin size of the images, m."),
+    ]  # fmt: skip
+    return [
+        inspect.Parameter(
+            name,
+            inspect.Parameter.KEYWORD_ONLY,
+            default=typer.Option(default, flag, help=doc, show_default=True),
+            annotation=ann,
+        )
+        for name, ann, default, flag, doc in opts
+    ]
 
 
 def register(app: typer.Typer) -> None:
@@ -140,7 +199,7 @@ def register(app: typer.Typer) -> None:
             annotation=Optional[str],  # noqa: UP045
         ),
     ]
-    params = head + _sim_parameters()
+    params = head + _image_parameters() + _sim_parameters()
     simulate.__signature__ = inspect.Signature(params)
     simulate.__annotations__ = {p.name: p.annotation for p in params}
     app.command("simulate")(simulate)

@@ -110,4 +110,4 @@ def log_frames(log: Path, cfg) -> Iterable[Frame]:
     """The frames of a log as the pipeline reads them (the run's input config)."""
     from hfrecon.io.mcap_source import FrameSource
 
-    return FrameSource.from_config(log, cfg.input)
+    return FrameSource.from_config(log, cfg.input, getattr(cfg, "sonar", None))

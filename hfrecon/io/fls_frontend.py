@@ -7,8 +7,9 @@ on the arc of radius r that spans the vertical aperture. Per ping:
    `norm_percentile` (so gain and source level do not move the threshold);
 2. smooth along range (`smooth_bins`) against speckle, then a cell-averaging CFAR along each
    beam (training `cfar_train_m`, guard `cfar_guard_m` each side): a pixel is detected when it is
-   above `cfar_scale` x its neighbourhood mean and above `min_intensity` - a threshold that
-   follows the range-dependent background (spreading loss, TVG, seabed reverberation);
+   above `cfar_scale` x its neighbourhood mean, above `min_intensity` and above `min_snr` x the
+   ping's background level - a threshold that follows the range-dependent background
+   (spreading loss, TVG, seabed reverberation) and ignores the water column's speckle;
 3. near-field suppression: nothing nearer than `near_field_m` (transducer ringing);
 4. returns: the leading edge of each run of detections, nearest first, up to `max_returns` per
    beam; a later return must lie `return_gap_m` beyond the previous one, reach
@@ -78,6 +79,7 @@ class FlsFrontEnd:
         cfar_scale: float,
         min_intensity: float,
         norm_percentile: float,
+        min_snr: float,
         near_field_m: float,
         return_gap_m: float,
         secondary_fraction: float,
@@ -89,7 +91,7 @@ class FlsFrontEnd:
         self.max_returns = int(max_returns)
         self.cfar_train_m, self.cfar_guard_m = float(cfar_train_m), float(cfar_guard_m)
         self.cfar_scale, self.min_intensity = float(cfar_scale), float(min_intensity)
-        self.norm_percentile = float(norm_percentile)
+        self.norm_percentile, self.min_snr = float(norm_percentile), float(min_snr)
         self.near_field_m, self.return_gap_m = float(near_field_m), float(return_gap_m)
         self.secondary_fraction = float(secondary_fraction)
         self.stats = FrontEndStats()
@@ -109,6 +111,7 @@ class FlsFrontEnd:
             cfar_scale=cfg.cfar_scale,
             min_intensity=cfg.min_intensity,
             norm_percentile=cfg.norm_percentile,
+            min_snr=cfg.min_snr,
             near_field_m=cfg.near_field_m,
             return_gap_m=cfg.return_gap_m,
             secondary_fraction=cfg.secondary_fraction,
@@ -130,7 +133,8 @@ class FlsFrontEnd:
         noise = _cfar_mean(
             img_i, int(round(self.cfar_train_m / step)), int(self.cfar_guard_m / step)
         )
-        det = (img_i > self.cfar_scale * noise) & (img_i > self.min_intensity)
+        floor = max(self.min_intensity, self.min_snr * _background(img_i))
+        det = (img_i > self.cfar_scale * noise) & (img_i > floor)
         det &= (np.isfinite(r) & (r >= self.near_field_m))[:, None]
         start = det.copy()
         start[1:] &= ~det[:-1]  # leading edges: a detection whose nearer bin was not one
@@ -226,6 +230,16 @@ def _fan(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     good &= nn > 1e-6
     n[good] /= nn[good, None]
     return d, n, good
+
+
+def _background(img: np.ndarray) -> float:
+    """The mean of the darker 90 % of a ping's pixels: its noise and reverberation level, which
+    the few bright returns of a ping do not move."""
+    flat = img.reshape(-1)
+    k = int(0.9 * len(flat))
+    if k < 1:
+        return 0.0
+    return float(np.partition(flat, k - 1)[:k].mean(dtype=np.float64))
 
 
 def _bin_step(r: np.ndarray) -> float:

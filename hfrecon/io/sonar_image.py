@@ -16,20 +16,8 @@ import numpy as np
 
 from hfrecon.errors import InputError
 from hfrecon.io.cdr import CUT_OFF, CdrReader, cut_off
+from hfrecon.msgdefs import IMAGE_DTYPES
 
-# SonarImageData.DTYPE_* -> numpy base type
-IMAGE_DTYPES = {
-    0: "u1",
-    1: "i1",
-    2: "u2",
-    3: "i2",
-    4: "u4",
-    5: "i4",
-    6: "u8",
-    7: "i8",
-    8: "f4",
-    9: "f8",
-}
 MAX_PIXELS = 1 << 26  # a ping larger than this (64 Mi pixels) is damage, not a sonar
 
 

@@ -7,6 +7,19 @@ from __future__ import annotations
 from importlib import resources
 
 SONAR_IMAGE = "marine_acoustic_msgs/msg/ProjectedSonarImage"
+# SonarImageData.DTYPE_* codes -> numpy base type (the constants of SonarImageData.msg)
+IMAGE_DTYPES = {
+    0: "u1",
+    1: "i1",
+    2: "u2",
+    3: "i2",
+    4: "u4",
+    5: "i4",
+    6: "u8",
+    7: "i8",
+    8: "f4",
+    9: "f8",
+}
 # dependencies first: a type store can only register a type whose field types it knows
 BUNDLED = (
     "builtin_interfaces/msg/Time",

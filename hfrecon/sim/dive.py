@@ -13,6 +13,7 @@ import numpy as np
 from hfrecon.atomic import interrupts_remove_partials, write_text
 from hfrecon.errors import OutputError
 from hfrecon.geometry import make_T, rpy_matrix
+from hfrecon.sim.fls import FlsImager, ImageModel
 from hfrecon.sim.params import SimParams
 from hfrecon.sim.sonar import TARGET_ID, SonarModel, SonarSimulator
 from hfrecon.sim.targets import Scene, build_scene, named_target
@@ -159,9 +160,11 @@ def simulate_dive(
     force: bool = False,
     command: str = "",
     attribution: str | None = None,
+    images: ImageModel | None = None,
 ) -> DiveSummary:
     """Simulate a dive past `target` (a mesh file, or a Mesh already in the target frame) and
-    write `out` (.mcap), its `.truth.npz` and its `.target.toml`."""
+    write `out` (.mcap), its `.truth.npz` and its `.target.toml`; with `images`, the log holds
+    the pings as FLS images too (hfrecon.sim.fls; the clouds stay byte for byte the same)."""
     from hfrecon.meshes import load_target
 
     params.check()
@@ -209,7 +212,7 @@ def simulate_dive(
         mcap_meta["attribution"] = attribution
     # SIGTERM/SIGHUP unwind like Ctrl-C here, so no partial file outlives an interrupt
     with interrupts_remove_partials():
-        counts = _stream(paths[0], scene, p, true, logged, T_base_sonar, tracker, mcap_meta)
+        counts = _stream(paths[0], scene, p, true, logged, T_base_sonar, tracker, mcap_meta, images)
         step = int(round(p.pose_rate / p.rate))
         frames = np.arange(0, len(true.stamps_ns), step)
         meta = {
@@ -246,14 +249,18 @@ def simulate_dive(
     )
 
 
-def _stream(path, scene, p, true, logged, T_base_sonar, tracker, mcap_meta) -> tuple[int, int, int]:
+def _stream(
+    path, scene, p, true, logged, T_base_sonar, tracker, mcap_meta, images=None
+) -> tuple[int, int, int]:
     """Write every message in time order; returns (points, target points, outliers)."""
     sim = SonarSimulator(scene.target_world, scene.seabed, sonar_model(p))
+    imager = None if images is None else FlsImager(sim, images)
+    image_rng = np.random.default_rng([p.seed, 4])  # its own draws: the clouds do not move
     rng = np.random.default_rng([p.seed, 2])
     v_body, w_body = body_twist(true.stamps_ns, logged)
     step = int(round(p.pose_rate / p.rate))
     n_points = n_target = n_out = 0
-    with DiveWriter(path) as w:
+    with DiveWriter(path, images=imager is not None) as w:
         w.add_metadata("hfrecon_sim", mcap_meta)
         w.write_static(int(true.stamps_ns[0]), T_base_sonar)
         for k, stamp in enumerate(true.stamps_ns.tolist()):
@@ -263,6 +270,8 @@ def _stream(path, scene, p, true, logged, T_base_sonar, tracker, mcap_meta) -> t
             T_world_sensor = true.T_world_base[k] @ T_base_sonar
             ping = sim.ping(T_world_sensor, rng)
             w.write_cloud(stamp, ping.points, ping.intensity)
+            if imager is not None:
+                w.write_image(stamp, imager.ping(T_world_sensor, image_rng))
             on_target = ping.geometry == TARGET_ID
             hits = ping.true_points[on_target] @ T_world_sensor[:3, :3].T + T_world_sensor[:3, 3]
             tracker.add(hits)

@@ -1,7 +1,9 @@
 """Write a simulated dive as a real ROS 2 vehicle logs it: MCAP (ros2 profile, CDR, zstd chunks)
 with `/sonar/points` (sensor_msgs/msg/PointCloud2 in `sonar_link`, x y z intensity float32),
 `/tf` (map -> base_link), `/tf_static` (base_link -> sonar_link, transient local) and `/odom`
-(nav_msgs/msg/Odometry). Every message's log time equals its header stamp."""
+(nav_msgs/msg/Odometry); with images, `/sonar/image` too (marine_acoustic_msgs/msg/
+ProjectedSonarImage in `sonar_link`, its definition from hfrecon/msgdefs). Every message's log
+time equals its header stamp."""
 
 from __future__ import annotations
 
@@ -14,6 +16,9 @@ from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.errors import OutputError
 
 POINTS_TOPIC, TF_TOPIC, TF_STATIC_TOPIC, ODOM_TOPIC = "/sonar/points", "/tf", "/tf_static", "/odom"
+IMAGE_TOPIC = "/sonar/image"
+# numpy pixel type -> SonarImageData.DTYPE_* (hfrecon/msgdefs/marine_acoustic_msgs)
+_DTYPE_CODES = {"uint8": 0, "uint16": 2, "float32": 8}
 WORLD_FRAME, BASE_FRAME, SONAR_FRAME = "map", "base_link", "sonar_link"
 
 # what `ros2 bag record` stores for a latched (transient local) publisher and a default one
@@ -30,14 +35,18 @@ _QOS_DEFAULT = _QOS_STATIC.replace("durability: 1", "durability: 2")
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE)
+    from hfrecon import msgdefs
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    msgdefs.register(store)
+    return store
 
 
 class DiveWriter:
     """Streams one dive into an MCAP file under its partial name (hfrecon.atomic), renamed
     over the final name on close; the caller holds `interrupts_remove_partials()` around it."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, images: bool = False):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -59,6 +68,8 @@ class DiveWriter:
             (POINTS_TOPIC, "sensor_msgs/msg/PointCloud2", _QOS_DEFAULT),
         ):
             self._channel(topic, typename, qos)
+        if images:
+            self._channel(IMAGE_TOPIC, "marine_acoustic_msgs/msg/ProjectedSonarImage", _QOS_DEFAULT)
         self._seq: dict[str, int] = {}
 
     def _channel(self, topic: str, typename: str, qos: str) -> None:
@@ -149,6 +160,30 @@ class DiveWriter:
             True,
         )
         self._write(POINTS_TOPIC, msg, stamp_ns)
+
+    def write_image(self, stamp_ns: int, image) -> None:
+        """One FLS ping (an `hfrecon.sim.fls.Image`) as a ProjectedSonarImage in sonar_link."""
+        T = self.T
+        px = np.ascontiguousarray(image.pixels)
+        ping = T["marine_acoustic_msgs/msg/PingInfo"](
+            900e3, 1500.0, image.tx_beamwidths.astype(np.float32),
+            image.rx_beamwidths.astype(np.float32),
+        )  # fmt: skip
+        data = T["marine_acoustic_msgs/msg/SonarImageData"](
+            px.dtype.byteorder == ">",
+            _DTYPE_CODES[px.dtype.name],
+            px.shape[1],
+            np.frombuffer(px.tobytes(), np.uint8),
+        )
+        vec = T["geometry_msgs/msg/Vector3"]
+        msg = T["marine_acoustic_msgs/msg/ProjectedSonarImage"](
+            self._header(stamp_ns, SONAR_FRAME),
+            ping,
+            [vec(*map(float, d)) for d in image.directions],
+            image.ranges.astype(np.float32),
+            data,
+        )
+        self._write(IMAGE_TOPIC, msg, stamp_ns)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """An MCAP metadata record (e.g. how the dive was made)."""
