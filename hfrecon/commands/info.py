@@ -97,6 +97,7 @@ def _rows(s) -> list[tuple[str, str | Text]]:
         rows.append(("starts at", utc.strftime("%Y-%m-%d %H:%M:%S UTC")))
     c = s.choice
     if c is None:
+        rows += [(f"FLS image {topic}", line) for topic, line in s.images.items()]
         rows.append(("sources", Text(str(s.choice_error), style="red")))
         return rows
     if c.pose_mode == "tf":
@@ -104,6 +105,7 @@ def _rows(s) -> list[tuple[str, str | Text]]:
     else:
         extra = f" + static TF ({', '.join(c.static_topics)})" if c.static_topics else ""
         pose = f"{c.pose_topic}{extra} ({c.why})"
+    rows += [(f"FLS image {topic}", line) for topic, line in s.images.items()]
     rows += [
         ("points source", c.points_topic),
         ("sensor frame", s.sensor_frame or "-"),

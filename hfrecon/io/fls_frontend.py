@@ -29,16 +29,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
+from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sonar_image import SonarImage
+
+Fan = tuple[np.ndarray, np.ndarray, np.ndarray]  # unit directions, elevation axes, usable
 
 
 @dataclass(frozen=True)
-class ArcCloud:
+class ArcCloud(CloudMsg):
     """A ping's arcs as a weighted cloud: (N, 3) float64 points in frame_id, (N,) weights."""
 
-    stamp_ns: int
-    frame_id: str
-    points: np.ndarray
     weights: np.ndarray
 
 
@@ -95,7 +95,7 @@ class FlsFrontEnd:
         self.near_field_m, self.return_gap_m = float(near_field_m), float(return_gap_m)
         self.secondary_fraction = float(secondary_fraction)
         self.stats = FrontEndStats()
-        self._fan: tuple[bytes, np.ndarray] | None = None  # (directions bytes, normals) cache
+        self._fan: tuple[bytes, Fan] | None = None  # the last ping's fan, by its directions
 
     @classmethod
     def from_config(cls, cfg) -> FlsFrontEnd:
@@ -127,6 +127,8 @@ class FlsFrontEnd:
         if not scale > 0:
             return Returns(np.empty(0, np.int64), np.empty(0), np.empty(0))
         img_i = img_i / np.float32(scale)
+        near = ~(np.isfinite(r) & (r >= self.near_field_m))
+        img_i[near] = 0.0  # before smoothing, so ringing cannot leak past near_field_m
         step = _bin_step(r)
         if self.smooth_bins > 1:
             img_i = uniform_filter1d(img_i, self.smooth_bins, axis=0, mode="nearest")
@@ -135,7 +137,7 @@ class FlsFrontEnd:
         )
         floor = max(self.min_intensity, self.min_snr * _background(img_i))
         det = (img_i > self.cfar_scale * noise) & (img_i > floor)
-        det &= (np.isfinite(r) & (r >= self.near_field_m))[:, None]
+        det[near] = False
         start = det.copy()
         start[1:] &= ~det[:-1]  # leading edges: a detection whose nearer bin was not one
         gap = max(int(round(self.return_gap_m / step)), 1)
@@ -204,17 +206,18 @@ class FlsFrontEnd:
         w = np.full(len(pts), 1.0 / m)
         return ArcCloud(img.stamp_ns, img.frame_id, pts, w)
 
-    def _fan_axes(self, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _fan_axes(self, directions: np.ndarray) -> Fan:
         """Unit beam directions (B, 3), the unit elevation axis of each (B, 3), usable (B,)."""
         key = directions.tobytes()
-        if self._fan is None or self._fan[0] != key:
-            self._fan = (key, _fan(directions))
-        d, n, good = self._fan[1]
+        cached = self._fan
+        if cached is None or cached[0] != key:
+            cached = self._fan = (key, _fan(directions))
+        d, n, good = cached[1]
         self.stats.bad_beams += int((~good).sum())
         return d, n, good
 
 
-def _fan(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _fan(directions: np.ndarray) -> Fan:
     norm = np.linalg.norm(directions, axis=1)
     good = np.isfinite(norm) & (norm > 1e-9)
     d = np.zeros_like(directions)

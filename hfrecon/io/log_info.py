@@ -6,10 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from hfrecon.errors import InputError
 from hfrecon.io.log_types import Stop, TopicInfo
 from hfrecon.io.mcap_log import open_log
-from hfrecon.io.messages import CLOUD, POSE, TF, codec_for
+from hfrecon.io.messages import CLOUD, IMAGE, POSE, TF, codec_for
 from hfrecon.io.sources import SourceChoice, choose_sources, is_static_topic
 from hfrecon.io.tf import StampedTransform, TfCycleError, TransformBuffer
 
@@ -31,6 +33,7 @@ class LogSummary:
     stop: Stop | None
     notes: list[str] = field(default_factory=list)
     cycle: str | None = None  # the TF cycle that makes the log unusable, named
+    images: dict[str, str] = field(default_factory=dict)  # FLS image topic -> its first ping
 
     @property
     def duration_s(self) -> float:
@@ -70,6 +73,7 @@ def summarise_log(
     codecs = {t: codec_for(i.schema, i.message_encoding) for t, i in log.topics.items()}
     tree = _Tree(choice)
     notes: list[str] = []
+    images: dict[str, str] = {}
     for topic, t, data in log.messages(None):
         info = counts[topic]
         info.count = (info.count or 0) + 1
@@ -79,7 +83,10 @@ def summarise_log(
         if codec is None or codec.encoding != info.message_encoding:
             continue
         try:
-            tree.message(codec.kind, topic, codec.decode(data))
+            decoded = codec.decode(data)
+            if codec.kind == IMAGE and topic not in images:
+                images[topic] = describe_image(decoded)
+            tree.message(codec.kind, topic, decoded)
         except (InputError, ValueError) as e:
             notes.append(f"malformed message on {topic}: {e}")
     if tree.cycle:
@@ -107,6 +114,27 @@ def summarise_log(
         stop=log.stop,
         notes=notes[:5],
         cycle=tree.cycle,
+        images=images,
+    )
+
+
+def describe_image(img) -> str:
+    """One FLS ping in a line: beams x bins, range span and step, aperture, pixel type."""
+    from hfrecon.msgdefs import IMAGE_DTYPES
+
+    r = img.ranges
+    step = (r[-1] - r[0]) / (len(r) - 1) if len(r) > 1 else 0.0
+    tx = img.tx_beamwidths
+    if len(tx):
+        aperture = f"{np.degrees(np.median(tx)):.1f} deg vertical (ping_info)"
+    else:
+        aperture = "vertical aperture not logged ([sonar] elevation_aperture_deg)"
+    d = img.directions
+    az = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    kind = np.dtype(IMAGE_DTYPES[img.dtype_code]).name
+    return (
+        f"{img.beams} beams x {img.bins} bins, {r[0]:.2f}..{r[-1]:.2f} m by {step:.3f} m, "
+        f"azimuth {az.min():.1f}..{az.max():.1f} deg, {aperture}, {kind}"
     )
 
 
@@ -131,7 +159,7 @@ class _Tree:
                 self.edges[tf.child] = (tf.parent, is_static_topic(topic))
                 if chosen and c is not None:
                     self._add(tf, c.is_static(topic), topic)
-        elif kind == CLOUD and chosen and c is not None:
+        elif kind in (CLOUD, IMAGE) and chosen and c is not None:
             if self.sensor_frame is None:
                 self.sensor_frame = decoded.frame_id
             if self.world is None and self.cycle is None:

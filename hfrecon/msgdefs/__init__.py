@@ -34,7 +34,7 @@ BUNDLED = (
 def msg_text(typename: str) -> str:
     """The .msg text of one bundled type (`pkg/msg/Name`)."""
     pkg, _, name = typename.split("/")
-    return (resources.files(__package__) / pkg / f"{name}.msg").read_text(encoding="utf-8")
+    return (resources.files(__name__) / pkg / f"{name}.msg").read_text(encoding="utf-8")
 
 
 def register(store) -> None:
