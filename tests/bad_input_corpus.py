@@ -184,6 +184,32 @@ def _malformed_clouds(f: Path) -> Path:
     return dive(f / "malformed.mcap", raw_clouds={1: b"\0\1\0\0\5\0\0\0abc", 3: b"\0\1\0\0"})
 
 
+def _malformed_images(f: Path) -> Path:
+    """FLS pings (ProjectedSonarImage, issue 19) of the sphere, 5 m ahead of a fan that looks
+    along +y; pings 1 and 3 cut short."""
+    from test_fls import STORE, TYPE, encode
+
+    az = np.radians(np.linspace(60, 120, 32))
+    fan = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], 1)
+    ranges = 1.0 + 0.05 * np.arange(200)
+    px = np.random.default_rng(0).integers(0, 4, (200, 32)).astype(np.uint8)
+    px[80:84] = 240  # the sphere's near side at 5 m
+    schema = STORE.generate_msgdef(TYPE, ros_version=2)[0].encode()
+    path = f / "fls_images.mcap"
+    with Ros2LogWriter(path) as w:
+        w.write_tf(T0, [("base_link", "sonar_link", np.eye(4))], static=True)
+        ci = 0
+        for s in pose_stamps():
+            w.write_tf(s, [("map", "base_link", _T(pose_x(s)))])
+            while ci < N_CLOUDS and cloud_stamp(ci) <= s:
+                buf = encode(px, code=0, directions=fan, ranges=ranges,
+                             stamp_ns=cloud_stamp(ci), frame_id="sonar_link")  # fmt: skip
+                buf = buf[:-9] if ci in (1, 3) else buf
+                w.write_raw("/sonar/image", TYPE, buf, s, schema_data=schema)
+                ci += 1
+    return path
+
+
 def _all_malformed(f: Path) -> Path:
     return dive(f / "allbad.mcap", raw_clouds={i: b"\0\1\0\0\7" for i in range(N_CLOUDS)})
 
@@ -399,6 +425,10 @@ CASES: dict[str, Case] = {
     "malformed_clouds": Case(
         _malformed_clouds, 0, r"2 malformed message\(s\) skipped",
         does="each malformed message is skipped; counted warning naming the first",
+    ),
+    "malformed_fls_images": Case(
+        _malformed_images, 0, r"2 malformed message\(s\) skipped",
+        does="FLS images: each malformed ping is skipped; counted warning naming the first",
     ),
     "all_clouds_malformed": Case(
         _all_malformed, 1, "no usable cloud on /sonar/points", mid_run=True,

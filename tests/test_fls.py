@@ -40,13 +40,14 @@ def encode(
     cdr_little_endian: bool = True,
     beam_count: int | None = None,
     stamp_ns: int = 1_700_000_000_123_456_789,
+    frame_id: str = "sonar",
 ) -> bytes:
     """One ProjectedSonarImage, CDR-encoded by rosbags; pixels (R, B) in their own dtype."""
     bo = ">" if big_endian else "<"
     raw = np.ascontiguousarray(pixels.astype(pixels.dtype.newbyteorder(bo)))
     sec, nsec = divmod(stamp_ns, 10**9)
     msg = T[TYPE](
-        T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nsec), "sonar"),
+        T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nsec), frame_id),
         T["marine_acoustic_msgs/msg/PingInfo"](
             7.5e5, 1500.0, np.asarray(tx, np.float32), np.zeros(0, np.float32)
         ),

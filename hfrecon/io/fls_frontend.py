@@ -27,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, uniform_filter1d
+from scipy.ndimage import uniform_filter1d
 
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sonar_image import SonarImage
@@ -123,10 +123,10 @@ class FlsFrontEnd:
         """The returns of one ping (see the module docstring, steps 1-4)."""
         img_i = img.normalised()
         r = img.ranges
-        scale = float(np.percentile(img_i, self.norm_percentile)) if img_i.size else 0.0
+        scale, background = _levels(img_i, self.norm_percentile)
         if not scale > 0:
             return Returns(np.empty(0, np.int64), np.empty(0), np.empty(0))
-        img_i = img_i / np.float32(scale)
+        img_i *= np.float32(1.0 / scale)
         near = ~(np.isfinite(r) & (r >= self.near_field_m))
         img_i[near] = 0.0  # before smoothing, so ringing cannot leak past near_field_m
         step = _bin_step(r)
@@ -135,36 +135,36 @@ class FlsFrontEnd:
         noise = _cfar_mean(
             img_i, int(round(self.cfar_train_m / step)), int(self.cfar_guard_m / step)
         )
-        floor = max(self.min_intensity, self.min_snr * _background(img_i))
+        floor = max(self.min_intensity, self.min_snr * background / scale)
         det = (img_i > self.cfar_scale * noise) & (img_i > floor)
         det[near] = False
         start = det.copy()
         start[1:] &= ~det[:-1]  # leading edges: a detection whose nearer bin was not one
         gap = max(int(round(self.return_gap_m / step)), 1)
-        # the peak of a return: the brightest pixel within one gap beyond its leading edge
-        peak = maximum_filter1d(img_i, gap, axis=0, origin=-(gap // 2), mode="nearest")
         if self.max_returns == 1:
-            has = start.any(axis=0)
-            beam = np.nonzero(has)[0]
+            beam = np.nonzero(start.any(axis=0))[0]
             k = np.argmax(start[:, beam], axis=0)
-            return Returns(beam, r[k].astype(np.float64), peak[k, beam].astype(np.float64))
-        return self._several(start, peak, r)
-
-    def _several(self, start: np.ndarray, peak: np.ndarray, r: np.ndarray) -> Returns:
+            peak = _peaks(img_i, k, beam, gap)
+            return Returns(beam, r[k].astype(np.float64), peak.astype(np.float64))
         b_idx, k_idx = np.nonzero(start.T)  # sorted by beam, then range
+        return self._several(b_idx, k_idx, _peaks(img_i, k_idx, b_idx, gap), r)
+
+    def _several(
+        self, b_idx: np.ndarray, k_idx: np.ndarray, peaks: np.ndarray, r: np.ndarray
+    ) -> Returns:
         out_b: list[int] = []
         out_k: list[int] = []
         beam, kept, first, last = -1, 0, 0.0, -np.inf
         ranges: list[float] = []
-        for b, k in zip(b_idx.tolist(), k_idx.tolist(), strict=True):
+        for b, k, p in zip(b_idx.tolist(), k_idx.tolist(), peaks.tolist(), strict=True):
             if b != beam:
-                beam, kept, first, last, ranges = b, 0, float(peak[k, b]), -np.inf, []
+                beam, kept, first, last, ranges = b, 0, p, -np.inf, []
             if kept >= self.max_returns:
                 continue
             rk = float(r[k])
             if kept and rk < last + self.return_gap_m:
                 continue
-            if kept and peak[k, b] < self.secondary_fraction * first:
+            if kept and p < self.secondary_fraction * first:
                 continue
             if any(abs(rk - 2 * q) < self.return_gap_m for q in ranges):
                 self.stats.ghosts += 1
@@ -174,7 +174,8 @@ class FlsFrontEnd:
             ranges.append(rk)
             kept, last = kept + 1, rk
         bi, ki = np.asarray(out_b, np.int64), np.asarray(out_k, np.int64)
-        return Returns(bi, r[ki].astype(np.float64), peak[ki, bi].astype(np.float64))
+        keep = np.isin(b_idx * len(r) + k_idx, bi * len(r) + ki)
+        return Returns(bi, r[ki].astype(np.float64), peaks[keep].astype(np.float64))
 
     # ---- arcs ----
 
@@ -235,14 +236,24 @@ def _fan(directions: np.ndarray) -> Fan:
     return d, n, good
 
 
-def _background(img: np.ndarray) -> float:
-    """The mean of the darker 90 % of a ping's pixels: its noise and reverberation level, which
-    the few bright returns of a ping do not move."""
+def _levels(img: np.ndarray, percentile: float) -> tuple[float, float]:
+    """(full scale, background) of a ping, from one partition of its pixels: the value at
+    `percentile`, and the mean of the darker 90 % (noise and reverberation, which the few
+    bright returns of a ping do not move)."""
     flat = img.reshape(-1)
-    k = int(0.9 * len(flat))
-    if k < 1:
-        return 0.0
-    return float(np.partition(flat, k - 1)[:k].mean(dtype=np.float64))
+    n = len(flat)
+    if n == 0:
+        return 0.0, 0.0
+    k_top = min(int(round(percentile / 100 * (n - 1))), n - 1)
+    k_bg = max(int(0.9 * n), 1)
+    part = np.partition(flat, sorted({k_bg - 1, k_top}))
+    return float(part[k_top]), float(part[:k_bg].mean(dtype=np.float64))
+
+
+def _peaks(img: np.ndarray, k: np.ndarray, b: np.ndarray, gap: int) -> np.ndarray:
+    """The peak of each return: the brightest pixel within one gap beyond its leading edge."""
+    rows = np.minimum(k[:, None] + np.arange(gap)[None, :], img.shape[0] - 1)
+    return img[rows, b[:, None]].max(axis=1) if len(k) else np.empty(0, img.dtype)
 
 
 def _bin_step(r: np.ndarray) -> float:
@@ -254,20 +265,11 @@ def _bin_step(r: np.ndarray) -> float:
     return float(np.median(dr)) if len(dr) else 1.0
 
 
-def _cfar_mean(img_i: np.ndarray, train: int, guard: int) -> np.ndarray:
-    """Cell-averaging CFAR: the mean of `train` cells each side beyond `guard` cells, (R, B);
-    at the ends of a beam only the cells that exist are averaged."""
-    R = img_i.shape[0]
+def _cfar_mean(img: np.ndarray, train: int, guard: int) -> np.ndarray:
+    """Cell-averaging CFAR: the mean of `train` cells each side beyond `guard` cells, (R, B),
+    as the difference of two running means (the ends of a beam repeat its last cell)."""
     train = max(train, 1)
-    c = np.zeros((R + 1, img_i.shape[1]), np.float64)
-    np.cumsum(img_i, axis=0, out=c[1:])
-    i = np.arange(R)
-
-    def window(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = np.clip(lo, 0, R), np.clip(hi, 0, R)
-        return c[hi] - c[lo], (hi - lo).astype(np.float64)
-
-    s1, n1 = window(i - guard - train, i - guard)
-    s2, n2 = window(i + guard + 1, i + guard + 1 + train)
-    n = (n1 + n2)[:, None]
-    return ((s1 + s2) / np.maximum(n, 1.0)).astype(np.float32)
+    outer, inner = 2 * (guard + train) + 1, 2 * guard + 1
+    s_out = uniform_filter1d(img, outer, axis=0, mode="nearest") * np.float32(outer)
+    s_in = uniform_filter1d(img, inner, axis=0, mode="nearest") * np.float32(inner)
+    return (s_out - s_in) * np.float32(1.0 / (2 * train))
