@@ -5,10 +5,12 @@ Per ping every beam is sampled by `elevation_rays` x `azimuth_rays` rays over it
 azimuth aperture and the whole elevation aperture (the same ray caster as the clouds, so the
 same first hits and occlusion). Each hit adds backscatter to the range bin of its range:
 reflectivity (target / seabed) x cos^2(incidence) x the vertical beam pattern (-3 dB at the
-aperture edges) x a residual range loss after TVG. The image is then blurred by the pulse
+aperture edges) x a residual range loss after TVG, spread over the range extent of the ray's
+footprint (wide at grazing incidence, so a seabed fills the image). The image is then blurred by
+the pulse
 length along range and by side lobes across beams, gets a weak multipath ghost at twice the range
 of each return, multiplicative speckle (gamma, `speckle_looks` looks) and an additive noise floor,
-and is scaled and quantised to the chosen pixel type."""
+and is scaled, compressed (a power law, as drivers' 8-bit output) and quantised."""
 
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ class ImageModel:
     speckle_looks: float = 2.0
     noise_floor: float = 0.01  # mean of the additive noise, share of full scale
     gain: float = 0.6  # full scale = 1 / gain of the brightest expected return
+    compression: float = 1.0  # pixel = intensity ** compression (< 1: a log-like 8-bit output)
 
 
 @dataclass(frozen=True)
@@ -88,10 +91,19 @@ class FlsImager:
         refl = np.where(kinds == SEABED_ID, im.seabed_reflectivity, refl)
         pattern = np.exp(-np.log(2.0) * (2 * el / m.elevation_fov) ** 2)  # -3 dB at the edges
         value = refl * cos_inc**2 * pattern * (1 - im.range_loss * t / m.max_range) / (E * A)
+        value *= E / 4  # a surface facing the sonar spans ~4 bins
         R = len(self.ranges)
         bins = np.minimum(((t - m.min_range) / im.range_resolution).astype(np.int64), R - 1)
-        img = np.zeros((R, B))
-        np.add.at(img, (bins, beam), value * E / 4)  # a surface facing the sonar spans ~4 bins
+        # a ray stands for its elevation slice: on a surface seen at incidence i the slice's
+        # footprint spans r * d_el * tan(i) in range, and its echo is spread over those bins
+        # (a seabed at grazing incidence fills the image; a face turned to the sonar is a line)
+        tan_inc = np.sqrt(np.maximum(1.0 - cos_inc**2, 0.0)) / np.maximum(cos_inc, 1e-3)
+        span = t * (m.elevation_fov / E) * tan_inc / im.range_resolution
+        n = np.clip(np.rint(span).astype(np.int64), 1, 200)
+        diff = np.zeros((R + 1, B))
+        np.add.at(diff, (bins, beam), value / n)
+        np.add.at(diff, (np.minimum(bins + n, R), beam), -value / n)
+        img = np.cumsum(diff, axis=0)[:R]
         ghost = 2 * bins + int(round(m.min_range / im.range_resolution))  # bin of range 2t
         g = ghost < R
         np.add.at(img, (ghost[g], beam[g]), im.multipath * value[g] * E / 4)
@@ -103,7 +115,7 @@ class FlsImager:
         looks = im.speckle_looks
         img = img * rng.gamma(looks, 1.0 / looks, img.shape)
         img = img + rng.exponential(im.noise_floor, img.shape)
-        img = np.clip(img * im.gain, 0.0, 1.0)
+        img = np.clip(img * im.gain, 0.0, 1.0) ** im.compression
         tx = np.full(B, m.elevation_fov)
         rx = np.full(B, width)
         return Image(_quantise(img, im.pixel_type), self.directions, self.ranges, tx, rx)
