@@ -20,7 +20,7 @@ from hfrecon.io.sonar_image import decode_projected_sonar_image
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("log")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--image-topic", default="/sonar/image")

@@ -31,7 +31,7 @@ def scores(folder: Path, method: str) -> dict[str, dict[str, float]]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("clouds", type=Path)
     ap.add_argument("images", type=Path)
     ap.add_argument("--method", default="fused")
