@@ -183,6 +183,15 @@ def test_more_returns_keep_the_second_surface_and_drop_the_ghost():
     assert fe.stats.ghosts > 0  # the 2x-range copies were seen and dropped
 
 
+def test_bins_at_impossible_ranges_hold_no_return():
+    img, first, _ = synthetic_ping()
+    r = img.ranges.copy()
+    k = int(np.nanargmin(np.abs(r - first[0])))
+    r[k - 2 : k + 8] = [np.nan, np.inf, 1e30, -1.0, 3e38, 1e10, np.nan, 2e9, np.inf, 1e12]
+    arcs = front_end(max_returns=3).arcs(SonarImage(**{**img.__dict__, "ranges": r}))
+    assert np.isfinite(arcs.points).all() and np.abs(arcs.points).max() < 1e3
+
+
 def test_a_ping_of_noise_only_has_no_returns():
     rng = np.random.default_rng(3)
     px = np.clip(rng.exponential(2.0, (400, 16)), 0, 255).astype(np.uint8)

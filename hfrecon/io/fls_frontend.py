@@ -31,6 +31,7 @@ from scipy.ndimage import uniform_filter1d
 
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sonar_image import SonarImage
+from hfrecon.io.tf import MAX_ABS_COORD
 
 Fan = tuple[np.ndarray, np.ndarray, np.ndarray]  # unit directions, elevation axes, usable
 
@@ -127,7 +128,9 @@ class FlsFrontEnd:
         if not scale > 0:
             return Returns(np.empty(0, np.int64), np.empty(0), np.empty(0))
         img_i *= np.float32(1.0 / scale)
-        near = ~(np.isfinite(r) & (r >= self.near_field_m))
+        # bins nearer than the near field, and ranges no sonar reaches (NaN, inf, beyond the
+        # frame source's coordinate bound), never hold a return
+        near = ~(np.isfinite(r) & (r >= self.near_field_m) & (r <= MAX_ABS_COORD))
         img_i[near] = 0.0  # before smoothing, so ringing cannot leak past near_field_m
         step = _bin_step(r)
         if self.smooth_bins > 1:
