@@ -226,6 +226,24 @@ class PriorConfig(Section):
     threads: Int = Field(
         default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )
+    gate: Bool = Field(
+        default=True, description="Weigh the prior by how well it explains the measured points."
+    )
+    gate_points: Int = Field(
+        default=256, ge=16, description="Measured points whose log-likelihood the gate scores."
+    )
+    gate_trim: Float = Field(
+        default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
+    )
+    gate_full_quantile: Float = Field(
+        default=0.05, description="Train views' score quantile (card) from which weight is 1."
+    )
+    gate_zero_quantile: Float = Field(
+        default=0.01, description="Train views' score quantile (card) below which weight falls."
+    )
+    gate_zero_margin: Float = Field(
+        default=1.0, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."
+    )
 
     @model_validator(mode="before")
     @classmethod

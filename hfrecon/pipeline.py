@@ -52,11 +52,14 @@ class ReconPipeline:
         every: int,
         seed: int,
         count_scale: float,
+        gate=None,
     ) -> None:
         self.workspace = workspace
         self.target: TargetFrame = workspace.target
         self.hilbert = hilbert
         self.prior = prior
+        self.gate = gate  # hfrecon.prior.gate.PriorGate: the prior's weight per run; None = 1
+        self.gate_runs: list[dict] = []  # the gate's decision on every prior run
         self.schedule = schedule
         self.rule = rule
         self.experts = list(experts)
@@ -140,6 +143,7 @@ class ReconPipeline:
             every=cfg.output.every,
             seed=cfg.seed,
             count_scale=cfg.fusion.count_scale,
+            gate=_gate(cfg, prior),
         )
 
     # --- one frame ---------------------------------------------------------------------------
@@ -165,6 +169,7 @@ class ReconPipeline:
         # P_g is only read on output frames, so regrowth is only checked there
         prior_ran = self._maybe_run_prior(t, final=False) if output else False
         result = FrameResult(index, frame, pts, t.step, prior_ran=prior_ran)
+        result.prior_gate = self._gate_line() if prior_ran else None
         if output:
             self._fill_outputs(result, t)
         self.counts["frames"] += 1
@@ -179,6 +184,7 @@ class ReconPipeline:
         prior_ran = self._maybe_run_prior(t, final=True)
         last = self._last
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
+        result.prior_gate = self._gate_line() if prior_ran else None
         self._fill_outputs(result, t)
         return result
 
@@ -210,10 +216,16 @@ class ReconPipeline:
         pts = self.target_cloud.points()
         if len(pts) > self.schedule.encoder_points:
             pts = pts[np.sort(rng.choice(len(pts), self.schedule.encoder_points, replace=False))]
+        measured = pts  # the gate scores what was measured, not its mirror image
         if self.schedule.mirror_input:
             pts = np.concatenate([pts, self._reflect(pts)])
         with t("prior_encode"):
             latent = np.asarray(self.prior.encode(pts, self.target))
+        decision = None
+        if self.gate is not None:
+            with t("prior_gate"):
+                decision = self.gate(self.prior, latent, measured, self.target, rng)
+            self.gate_runs.append(decision.as_dict() | {"target_points": n})
         with t("prior_grid"):
             tspec = self.workspace.target_spec()
             cspec = coarse_spec(tspec, self.schedule.grid_resolution)
@@ -227,10 +239,24 @@ class ReconPipeline:
                 temperature=self.schedule.temperature,
             )
         self.prior_state = PriorState(
-            latent, np.asarray(grid, np.float32), np.asarray(completion, float), n, runs + 1
+            latent,
+            np.asarray(grid, np.float32),
+            np.asarray(completion, float),
+            n,
+            runs + 1,
+            weight=decision.weight if decision is not None else 1.0,
+            gate=decision.as_dict() if decision is not None else None,
         )
         self.counts["prior_runs"] += 1
         return True
+
+    def _gate_line(self) -> str | None:
+        """The last prior run's gate decision as one line (for the recording)."""
+        if not self.gate_runs:
+            return None
+        from hfrecon.prior.gate import decision_line
+
+        return decision_line(self.gate_runs[-1])
 
     def _reflect(self, points_world: np.ndarray) -> np.ndarray:
         from hfrecon.geometry import transform_points
@@ -252,7 +278,8 @@ class ReconPipeline:
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
                 experts = [e for e in self.experts if e in known]
-                fused = fusion.fuse(grids, mask, self.rule, experts)
+                w = getattr(self.prior_state, "weight", 1.0)
+                fused = fusion.fuse(_weighted(grids, w), mask, self.rule, experts)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused)  # the grid meshed is written
                 mesh = self.mesher(grids["fused"], spec)
@@ -343,3 +370,22 @@ class ReconPipeline:
         t0 = time.perf_counter()
         call(result)
         self.timings_s["sinks"] = self.timings_s.get("sinks", 0.0) + time.perf_counter() - t0
+
+
+def _gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
+    """The prior's applicability gate (None without a prior)."""
+    if prior is None:
+        return None
+    from hfrecon.prior.gate import PriorGate
+
+    return PriorGate.from_config(cfg.prior, getattr(prior, "card", None))
+
+
+def _weighted(grids: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:
+    """The grids fused with the prior at `weight` (P_g ** w: a tempered expert; weight 0 leaves
+    the prior out, 1 is the prior as it is). Stand-in until fusion.fuse takes prior_weight."""
+    if weight >= 1.0 or "prior" not in grids:
+        return grids
+    if weight <= 0.0:
+        return {k: v for k, v in grids.items() if k != "prior"}
+    return grids | {"prior": np.power(grids["prior"], np.float32(weight))}

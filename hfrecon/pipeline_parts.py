@@ -53,6 +53,8 @@ class PriorState:
     completion_world: np.ndarray  # (M, 3)
     n_points: int  # target voxels it was run on
     runs: int
+    weight: float = 1.0  # the applicability gate's weight of the prior in the fusion (0..1)
+    gate: dict | None = None  # the gate's decision on this run (GateDecision.as_dict())
 
 
 @dataclass

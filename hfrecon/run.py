@@ -131,8 +131,19 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
         target_file=target_file,
         target_detected=detected,
         warnings=warnings,
+        prior_gate=prior_gate_record(pipe),
     )
     return summary
+
+
+def prior_gate_record(pipe) -> dict | None:
+    """summary.json's `prior_gate`: the last prior run's decision and every run's (None when the
+    prior is not fused)."""
+    runs = getattr(pipe, "gate_runs", [])
+    if getattr(pipe, "gate", None) is None:
+        return None
+    last = runs[-1] if runs else {"decision": "not run", "weight": 0.0}
+    return {"final": last, "runs": runs}
 
 
 def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path | None]:

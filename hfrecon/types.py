@@ -82,6 +82,7 @@ class FrameResult:
     completion_world: np.ndarray | None = None  # (M, 3) prior samples in the world frame
     mesh: Mesh | None = None
     prior_ran: bool = False
+    prior_gate: str | None = None  # the prior's applicability gate on this run (one line)
 
 
 # --- what the pipeline's stages are to each other (typing.Protocol: any object with these

@@ -172,6 +172,7 @@ def _rows(run) -> list[tuple[str, str]]:
         ("skipped / warnings", ", ".join(f"{k}={v}" for k, v in skipped.items()) or "none"),
         ("points", f"{counts['points_kept']} kept of {counts['points_in']}"),
         ("target cloud", f"{counts['target_points']} voxels, prior ran {counts['prior_runs']}x"),
+        *_gate_rows(summary),
         ("hilbert anchors", str(counts["anchors"])),
         ("log duration", f"{summary['input']['duration_s']:.1f} s"),
         ("wall time", f"{summary['wall_s']:.1f} s (+ {summary['setup_s']:.1f} s set-up)"),
@@ -184,6 +185,19 @@ def _rows(run) -> list[tuple[str, str]]:
     ]
     rows += [(name, path) for name, path in summary["outputs"].items()]
     return rows
+
+
+def _gate_rows(summary: dict) -> list[tuple[str, str]]:
+    """The prior's applicability gate: the last prior run's decision, every run's weight."""
+    gate = summary.get("prior_gate")
+    if not gate:
+        return []
+    from hfrecon.prior.gate import decision_line
+
+    line = decision_line(gate["final"]) if "score" in gate["final"] else gate["final"]["decision"]
+    if len(gate["runs"]) > 1:
+        line += "; weight per prior run: " + ", ".join(f"{r['weight']:.2f}" for r in gate["runs"])
+    return [("prior gate", line)]
 
 
 def _target_row(summary: dict) -> str:

@@ -208,6 +208,8 @@ class RerunSink:
             if layer in grids and spec is not None and (final or layer in EVERY_OUTPUT_FRAME):
                 centres, p = self._visible_cells(grids[layer], spec)
                 log(f"world/occupancy/{layer}", rr.Points3D(centres, colors=colours(p)))
+        if result.prior_gate:  # the prior's applicability gate on this prior run
+            log("prior/gate", rr.TextLog(result.prior_gate))
         if result.completion_world is not None and (result.prior_ran or final):
             log("world/completion", rr.Points3D(np.asarray(result.completion_world, np.float32)))
         if result.mesh is not None and final:

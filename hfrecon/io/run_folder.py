@@ -205,6 +205,7 @@ def write_summary(
     target_file: Path | None,
     warnings: list[str],
     target_detected: dict | None = None,
+    prior_gate: dict | None = None,
 ) -> dict:
     """Write `<stem>.summary.json` (atomically) and return what it holds; `target_file` is the
     `<log>.target.toml` the target box came from (None: the config's own)."""  # fmt: skip
@@ -231,5 +232,7 @@ def write_summary(
         | ({"detected": target_detected} if target_detected is not None else {}),
         "warnings": list(warnings),
     }
+    if prior_gate is not None:  # the prior's applicability gate (hfrecon.prior.gate)
+        summary["prior_gate"] = prior_gate
     write_json(paths.summary, summary)
     return summary

@@ -1,0 +1,169 @@
+"""The prior's applicability gate: does the shape prior explain the measured target points?
+
+The prior is an aircraft prior. Fused with a ship or a box it removes what lies outside the
+aircraft it predicts (the `poe_x_prior` mask), so a target it does not explain is fused worse
+than without it. The gate measures how probable the measured points are under the prior's own
+completion of them, and compares that with what the prior gives its own train shapes.
+
+Score: the per-point log-likelihood of (a fixed-size subsample of) the measured target points
+under the latent encoded from them, in MODEL units (log-density of `x_model`; the metric
+change of variables -3 log(L std) is the same for every point of a run and depends on the
+box, so model units make runs of any size comparable). The score is a trimmed mean: the
+mean of the per-point values between their `trim` and 1 - `trim` quantiles, so a few stray
+hits (sonar speckle, a patch of seabed inside the box) do not decide it, while a shape most
+of whose points the prior cannot place does score low.
+
+Range: `scripts/calibrate_gate.py` scores partial views of the prior's TRAIN shapes, made as
+the sonar makes them (`hfrecon.prior.partial`: ray-cast passes), and stores the quantiles of
+those scores in the weights' card (`card["gate"]`). The prior gets weight 1 at or above the
+`full_quantile` of the train scores, weight 0 at or below `zero_quantile`'s score minus
+`zero_margin` nats, linear in between (down-weighted). It runs on every prior run, so a prior
+that stops explaining a growing cloud drops out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hfrecon.errors import CheckpointError
+
+if TYPE_CHECKING:
+    from hfrecon.config import PriorConfig
+    from hfrecon.geometry import TargetFrame
+
+GATE_FORMAT = "hfrecon-gate/1"
+QUANTILES = (0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9)
+
+
+def trimmed_mean(values: np.ndarray, trim: float) -> float:
+    """Mean of the values between their `trim` and 1 - `trim` quantiles."""
+    v = np.sort(np.asarray(values, np.float64))
+    k = int(np.floor(trim * len(v)))
+    kept = v[k : len(v) - k] if len(v) - 2 * k > 0 else v
+    return float(kept.mean())
+
+
+def model_log_likelihood(prior, latent, points_world: np.ndarray, target: TargetFrame):
+    """Per-point log-density (M,) of world points in model units (see the module note)."""
+    return np.asarray(prior.log_density(latent, points_world, target), np.float64) + float(
+        prior.log_scale(target)
+    )
+
+
+@dataclass(frozen=True)
+class GateRange:
+    """The calibrated range: the train views' score quantiles and the weight-0/1 bounds."""
+
+    zero: float  # score at or below which the weight is 0
+    full: float  # score at or above which the weight is 1
+    quantiles: dict[str, float]
+    views: int
+
+    def weight(self, score: float) -> float:
+        """1 above `full`, 0 below `zero`, linear in between."""
+        if score >= self.full:
+            return 1.0
+        if score <= self.zero:
+            return 0.0
+        return float((score - self.zero) / (self.full - self.zero))
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """One gate run: the score, the weight it gave and why."""
+
+    decision: str  # "used", "down-weighted", "left out", "uncalibrated", "off"
+    weight: float
+    score: float | None  # trimmed mean log-likelihood per point, nats (model units)
+    range: tuple[float, float] | None  # (zero, full) of the calibrated range
+    points: int
+    train_median: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values (summary.json)."""
+        d = asdict(self)
+        d["range"] = list(self.range) if self.range is not None else None
+        return d
+
+    def line(self) -> str:
+        """One line for the table and the recording."""
+        return decision_line(self.as_dict())
+
+
+def decision_line(d: dict) -> str:
+    """One line for the table and the recording from a decision record (`as_dict()`)."""
+    head = f"prior {d['decision']} (weight {d['weight']:.2f})"
+    if d.get("score") is None or d.get("range") is None:
+        return head
+    lo, hi = d["range"]
+    med = d.get("train_median")
+    tail = f", train median {med:.2f}" if med is not None else ""
+    return (
+        f"{head}: log-likelihood {d['score']:.2f} nats/point above its own completion's mass level; "
+        f"calibrated range {lo:.2f} (left out) .. {hi:.2f} (used){tail}"
+    )
+
+
+def gate_range(card_gate: dict, *, full_quantile: float, zero_quantile: float, zero_margin: float):
+    """The weight bounds from the card's calibration record; CheckpointError when malformed."""
+    try:
+        if card_gate.get("format") != GATE_FORMAT:
+            raise KeyError(f"format {card_gate.get('format')!r}")
+        qs = {str(k): float(v) for k, v in card_gate["quantiles"].items()}
+        full, zero = qs[f"{full_quantile:g}"], qs[f"{zero_quantile:g}"] - zero_margin
+        views = int(card_gate["views"])
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise CheckpointError(
+            f"the prior's gate calibration (card 'gate') is unusable ({e}); recalibrate with "
+            "scripts/calibrate_gate.py, or set prior.gate = false"
+        ) from None
+    if not (np.isfinite(full) and np.isfinite(zero)) or zero >= full:
+        raise CheckpointError(f"the prior's gate range is empty ({zero} .. {full})")
+    return GateRange(zero=zero, full=full, quantiles=qs, views=views)
+
+
+class PriorGate:
+    """Scores the measured target points under the prior and decides the prior's weight."""
+
+    def __init__(self, *, enabled: bool, points: int, trim: float, range_: GateRange | None):
+        self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
+        self.range = range_
+
+    @classmethod
+    def from_config(cls, cfg: PriorConfig, card: dict | None) -> PriorGate:
+        """From the prior section and the prior's weights card (`card["gate"]`, if any)."""
+        gate = (card or {}).get("gate")
+        rng = None
+        if cfg.gate and gate is not None:
+            rng = gate_range(
+                gate,
+                full_quantile=cfg.gate_full_quantile,
+                zero_quantile=cfg.gate_zero_quantile,
+                zero_margin=cfg.gate_zero_margin,
+            )
+        return cls(enabled=cfg.gate, points=cfg.gate_points, trim=cfg.gate_trim, range_=rng)
+
+    def score(self, prior, latent, points_world: np.ndarray, target: TargetFrame, rng) -> float:
+        """Trimmed mean log-likelihood of up to `points` of the measured points, in nats above
+        the level of the prior's own completion that holds `prior.mass` of its mass."""
+        p = np.asarray(points_world, np.float64)
+        if len(p) > self.points:
+            p = p[np.sort(rng.choice(len(p), self.points, replace=False))]
+        level = prior.calibration(latent)[0].level
+        return trimmed_mean(model_log_likelihood(prior, latent, p, target) - level, self.trim)
+
+    def __call__(self, prior, latent, points_world, target, rng) -> GateDecision:
+        """The decision for one prior run (weight 1 when off or uncalibrated)."""
+        n = min(len(points_world), self.points)
+        if not self.enabled:
+            return GateDecision("off", 1.0, None, None, 0, None)
+        if self.range is None or not hasattr(prior, "calibration"):
+            return GateDecision("uncalibrated", 1.0, None, None, 0, None)
+        s = self.score(prior, latent, points_world, target, rng)
+        w = self.range.weight(s)
+        what = "used" if w >= 1.0 else "left out" if w <= 0.0 else "down-weighted"
+        rng_ = (self.range.zero, self.range.full)
+        return GateDecision(what, w, s, rng_, n, self.range.quantiles.get("0.5"))

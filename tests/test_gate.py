@@ -1,0 +1,177 @@
+"""The prior's applicability gate (hfrecon.prior.gate): the score, the calibrated range, the
+decision per prior run, its wiring into the pipeline and the shipped weights' calibration."""
+
+import numpy as np
+import pytest
+from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+
+from hfrecon.config import load_config
+from hfrecon.errors import CheckpointError
+from hfrecon.pipeline import ReconPipeline
+from hfrecon.prior.calibration import OccupancyCalibration
+from hfrecon.prior.gate import (
+    GATE_FORMAT,
+    QUANTILES,
+    GateRange,
+    PriorGate,
+    decision_line,
+    gate_range,
+    trimmed_mean,
+)
+
+SMALL = [
+    "target.center=[0, 0, 0]",
+    "target.size=[2.0, 2.0, 2.0]",
+    "workspace.resolution=0.2",
+    "workspace.margin=0.2",
+    "workspace.scene_padding=1.0",
+    "prior.min_points=50",
+    "meshing.min_component_faces=0",
+    'fusion.experts=["hilbert", "prior"]',
+    "fusion.rule=poe_x_prior",
+]
+
+
+def _card(full=1.0, zero=0.5) -> dict:
+    qs = {f"{q:g}": zero + (full - zero) * i / 4 for i, q in enumerate(QUANTILES)}
+    qs["0.01"], qs["0.05"] = zero, full
+    return {"gate": {"format": GATE_FORMAT, "quantiles": qs, "views": 40}}
+
+
+def test_trimmed_mean_ignores_the_tails():
+    v = np.r_[np.zeros(18), -1000.0, 1000.0]
+    assert trimmed_mean(v, 0.1) == 0.0
+    assert trimmed_mean(v, 0.0) == pytest.approx(0.0)
+    assert trimmed_mean(np.r_[1.0, 2.0, 3.0, -50.0], 0.25) == 1.5
+
+
+def test_range_weight_is_one_above_zero_below_linear_between():
+    r = GateRange(zero=-1.0, full=1.0, quantiles={}, views=10)
+    assert r.weight(1.5) == 1.0 and r.weight(1.0) == 1.0
+    assert r.weight(-1.0) == 0.0 and r.weight(-7.0) == 0.0
+    assert r.weight(0.0) == pytest.approx(0.5)
+    assert r.weight(0.5) == pytest.approx(0.75)
+
+
+def test_range_from_the_card_and_bad_cards():
+    r = gate_range(_card()["gate"], full_quantile=0.05, zero_quantile=0.01, zero_margin=0.25)
+    assert (r.zero, r.full, r.views) == (0.25, 1.0, 40)
+    with pytest.raises(CheckpointError, match="unusable"):
+        gate_range({"format": "x"}, full_quantile=0.05, zero_quantile=0.01, zero_margin=1.0)
+    with pytest.raises(CheckpointError, match="unusable"):
+        gate_range(_card()["gate"], full_quantile=0.07, zero_quantile=0.01, zero_margin=1.0)
+    with pytest.raises(CheckpointError, match="empty"):
+        gate_range(_card(0.5, 1.0)["gate"], full_quantile=0.05, zero_quantile=0.01, zero_margin=0)
+
+
+class GatedPrior(FakePrior):
+    """FakePrior with the exact-density part of the ShapePrior contract: every point's model
+    log-density is `value` nats above the calibration level (0.0)."""
+
+    def __init__(self, values, card=None):
+        super().__init__()
+        self.values = list(values)  # one per encode (per prior run)
+        self.card = _card() if card is None else card
+        self.scored = []
+
+    def log_density(self, latent, points, target):
+        self.scored.append(len(points))
+        v = self.values[min(self.encodes, len(self.values)) - 1]
+        return np.full(len(points), v) - self.log_scale(target)
+
+    def log_scale(self, target):
+        return 3.0 * np.log(float(target.size[0]) * 0.2)
+
+    def calibration(self, latent):
+        return OccupancyCalibration(level=0.0, width=1.0, mass=0.9), np.zeros((16, 3))
+
+
+def _run(prior, *extra):
+    cfg = load_config(overrides=SMALL + list(extra))
+    pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=prior)
+    for f in side_pass(8):
+        pipe.step(f)
+    return pipe, pipe.finish()
+
+
+@pytest.mark.parametrize(
+    "value, decision, weight",
+    [(2.0, "used", 1.0), (0.75, "down-weighted", 0.5), (-3.0, "left out", 0.0)],
+)
+def test_gate_decides_the_prior_weight_per_run(value, decision, weight):
+    pipe, final = _run(GatedPrior([value]), "prior.gate_zero_margin=0.0")
+    assert pipe.prior_state is not None
+    assert pipe.prior_state.weight == pytest.approx(weight)
+    last = pipe.gate_runs[-1]
+    assert last["decision"] == decision and last["score"] == pytest.approx(value)
+    assert last["range"] == [0.5, 1.0]
+    assert max(pipe.prior.scored) <= 256  # prior.gate_points
+    assert final.prior_gate is not None and decision in final.prior_gate
+    g = final.grids
+    assert g is not None and final.grid is not None
+    mask = pipe.workspace.target_mask(final.grid)
+    if weight == 0.0:  # left out: the fused map is the one without the prior
+        _, alone = _run(FakePrior(), 'fusion.experts=["hilbert"]')
+        assert alone.grids is not None
+        np.testing.assert_array_equal(g["fused"], alone.grids["fused"])
+    elif weight == 1.0:
+        np.testing.assert_allclose(
+            g["fused"][mask], g["hilbert"][mask] * g["prior"][mask], rtol=1e-6
+        )
+    else:  # tempered: P_g ** w
+        want = g["hilbert"][mask] * g["prior"][mask] ** weight
+        np.testing.assert_allclose(g["fused"][mask], want, rtol=1e-5)
+
+
+def test_a_prior_that_stops_explaining_the_cloud_drops_out():
+    pipe, _ = _run(GatedPrior([2.0, 2.0, -5.0]), "prior.regrow_fraction=0.5", "output.every=1")
+    weights = [r["weight"] for r in pipe.gate_runs]
+    assert len(weights) >= 3 and weights[0] == 1.0 and weights[-1] == 0.0
+    assert pipe.prior_state is not None and pipe.prior_state.weight == 0.0
+
+
+def test_gate_off_and_uncalibrated_keep_the_prior():
+    pipe, _ = _run(GatedPrior([-9.0]), "prior.gate=false")
+    assert pipe.prior_state is not None and pipe.prior_state.weight == 1.0
+    assert pipe.gate_runs[-1]["decision"] == "off"
+    pipe, _ = _run(GatedPrior([-9.0], card={}))
+    assert pipe.prior_state is not None and pipe.prior_state.weight == 1.0
+    assert pipe.gate_runs[-1]["decision"] == "uncalibrated"
+    pipe, _ = _run(FakePrior())  # no density at all (a prior without log_density)
+    assert pipe.gate_runs[-1]["decision"] == "uncalibrated"
+
+
+def test_decision_line_names_the_number_and_the_range():
+    d = PriorGate(enabled=True, points=16, trim=0.1, range_=None)
+    assert d.range is None
+    line = decision_line(
+        {"decision": "left out", "weight": 0.0, "score": -1.5, "range": [0.2, 1.1],
+         "train_median": 1.6}
+    )  # fmt: skip
+    assert "left out" in line and "-1.50" in line and "0.20" in line and "1.10" in line
+
+
+def test_shipped_weights_carry_a_calibration_of_these_weights():
+    import hashlib
+
+    from hfrecon.prior.checkpoint import DEFAULT_WEIGHTS, load_prior_weights
+
+    w = load_prior_weights(DEFAULT_WEIGHTS)
+    gate = w["card"]["gate"]
+    assert gate["format"] == GATE_FORMAT and gate["views"] >= 100
+    q = [gate["quantiles"][f"{v:g}"] for v in QUANTILES]
+    assert q == sorted(q)
+    sd = w["model"].state_dict()
+    h = hashlib.sha256()
+    for k in sorted(sd):
+        h.update(k.encode())
+        h.update(sd[k].detach().cpu().contiguous().numpy().tobytes())
+    assert gate["state_sha256"] == h.hexdigest()  # calibrated for exactly these weights
+    cfg = load_config()
+    r = gate_range(
+        gate,
+        full_quantile=cfg.prior.gate_full_quantile,
+        zero_quantile=cfg.prior.gate_zero_quantile,
+        zero_margin=cfg.prior.gate_zero_margin,
+    )
+    assert r.zero < r.full <= gate["quantiles"]["0.5"]
