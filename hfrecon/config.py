@@ -318,6 +318,38 @@ class OutputConfig(Section):
     )
 
 
+class DetectConfig(Section):
+    """Finding the target in the measured points (`hfrecon target`, `process --detect-target`)."""
+
+    seabed_threshold: Float = Field(default=0.4, gt=0, description="Seabed inlier distance, m.")
+    seabed_iterations: Int = Field(default=400, ge=1, description="Seabed RANSAC draws.")
+    min_height: Float = Field(
+        default=0.3, ge=0, description="Target points lie this far (or 3 sigma) above seabed, m."
+    )
+    cluster_voxel: Float = Field(default=0.4, gt=0, description="Cell of the target cluster, m.")
+    cluster_min_hits: Int = Field(default=2, ge=1, description="Hits a cluster cell needs.")
+    margin: Float = Field(default=0.05, ge=0, description="Added to each side of the box, m.")
+    max_roll_deg: Float = Field(default=15.0, ge=0, le=45, description="Roll searched, deg.")
+    mirror_cap: Float = Field(default=1.0, gt=0, description="Mirror distances truncated here, m.")
+    mirror_sample: Int = Field(default=4000, ge=10, description="Points the mirror test uses.")
+    min_symmetry_margin: Float = Field(
+        default=0.3, ge=0, description="Plane trusted when this much better than any other."
+    )
+    max_view_gap_deg: Float = Field(
+        default=150.0, ge=0, le=360, description="Plane trusted when seen from around it, deg."
+    )
+    thin_voxel: Float = Field(default=0.05, gt=0, description="Log points thinned to this, m.")
+    unseen_half: Bool = Field(
+        default=True, description="One-sided view: the box also holds the mirrored unseen half."
+    )
+    refine_radius: Float = Field(
+        default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
+    )
+    nose_tail_margin: Float = Field(
+        default=0.05, ge=0, description="Log-likelihood gain (nats/point) that decides nose/tail."
+    )
+
+
 class PipelineConfig(Section):
     """Everything a `hfrecon process` run depends on."""
 
@@ -334,6 +366,7 @@ class PipelineConfig(Section):
     fusion: FusionConfig = FusionConfig()
     meshing: MeshConfig = MeshConfig()
     output: OutputConfig = OutputConfig()
+    detect: DetectConfig = DetectConfig()
 
 
 def load_config(

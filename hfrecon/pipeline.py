@@ -378,7 +378,7 @@ def _gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
         return None
     from hfrecon.prior.gate import PriorGate
 
-    return PriorGate.from_config(cfg.prior, getattr(prior, "card", None))
+    return PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)
 
 
 def _weighted(grids: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:

@@ -8,8 +8,9 @@
 Each train mesh (canonical target frame, length 1) gets `--surface-points` area-weighted surface
 samples and `--views` partial views made as the sonar makes them (`hfrecon.prior.partial.
 random_pass_views`: view 0 the side pass, the others random passes / viewpoints, exact ray
-casting). The seen points get Gaussian jitter, its std drawn per view in `--noise` target lengths (sonar noise and
-the pipeline's 5 cm voxel cloud on a 10-20 m target), are encoded as the pipeline encodes
+casting). The seen points get Gaussian jitter, its std drawn per view in `--noise` target
+lengths (sonar noise and the pipeline's 5 cm voxel cloud on a 7-20 m target), are encoded as
+the pipeline encodes
 (`prior.encoder_points`, the config's `prior.mirror_input`) and scored with the gate's own
 `PriorGate.score` (`prior.gate_points`, `prior.gate_trim`). The quantiles of those scores go to
 `card["gate"]`; the weights file is rewritten with the SAME model weights, normalisation and

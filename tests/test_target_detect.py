@@ -14,8 +14,11 @@ from hfrecon.cli import run
 from hfrecon.config import load_config
 from hfrecon.errors import InputError
 from hfrecon.geometry import rpy_matrix
-from hfrecon.target_detect import detect_target
+from hfrecon.config import DetectConfig
+from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.fit import azimuth_gap_deg, find_symmetry
+
+detect_target = Detector.from_config(DetectConfig())  # the [detect] section's defaults
 
 ROOT = Path(__file__).parents[1]
 TINY = ROOT / "sample_logs" / "tiny.mcap"
@@ -70,7 +73,10 @@ def test_mirror_symmetric_cloud_plane_found():
     R = rpy_matrix((8.0, 0.0, 40.0))
     cloud = cloud @ R.T + (10.0, 5.0, 1.0)
     center = cloud.mean(axis=0)
-    yaw, roll, offset, _, margin = find_symmetry(cloud, center)
+    d = DetectConfig()
+    yaw, roll, offset, _, margin = find_symmetry(
+        cloud, center, max_roll_deg=d.max_roll_deg, cap=d.mirror_cap, sample=d.mirror_sample
+    )
     n_true = R @ (0, 1, 0)
     n_found = rpy_matrix((math.degrees(roll), 0, math.degrees(yaw))) @ (0, 1, 0)
     assert math.degrees(math.acos(min(1.0, abs(n_true @ n_found)))) < 1.5

@@ -34,6 +34,11 @@ def register(app: typer.Typer) -> None:
             None, "--out", "-o", help="Target file to write (default: <log>.target.toml)."
         ),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing target file."),
+        nose_tail: bool = typer.Option(
+            True,
+            "--nose-tail/--no-nose-tail",
+            help="Tell the nose from the tail by the prior's likelihood (when the prior applies).",
+        ),
         pipeline: list[Path] = PipelineOpt,
         set_: list[str] = SetOpt,
         points_topic: str | None = PointsTopicOpt,
@@ -67,6 +72,10 @@ def register(app: typer.Typer) -> None:
 
             raise InputError(f"{log}: no such file")
         det = detect_in_log(Path(log), cfg, near=near, radius=radius if near else None)
+        if nose_tail:
+            from hfrecon.target_detect.nose_tail import resolve_with_prior
+
+            det = resolve_with_prior(det, cfg)
         write_text(dest, target_toml(det, Path(log)))
         save_picture(det, picture, f"hfrecon target: {Path(log).name}")
         rows = [
@@ -74,7 +83,7 @@ def register(app: typer.Typer) -> None:
             ("picture", str(picture)),
             ("centre", _fmt(det.center) + " m"),
             ("size", _fmt(det.size) + " m"),
-            ("rpy", _fmt(det.rpy_deg) + " deg (nose/tail ambiguous: yaw modulo 180)"),
+            ("rpy", _fmt(det.rpy_deg) + " deg" + _nose(det)),
             ("points", ", ".join(f"{k} {v}" for k, v in det.counts.items())),
             ("confidence", ", ".join(f"{k} {v:.2f}" for k, v in det.confidence.items())),
         ]
@@ -83,3 +92,9 @@ def register(app: typer.Typer) -> None:
 
 def _fmt(v) -> str:
     return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
+
+
+def _nose(det) -> str:
+    if det.nose_tail == "resolved":
+        return f" (nose/tail resolved by the prior: {det.nose_tail_note})"
+    return f" (nose/tail ambiguous, yaw modulo 180: {det.nose_tail_note})"

@@ -6,7 +6,12 @@ than without it. The gate measures how probable the measured points are under th
 completion of them, and compares that with what the prior gives its own train shapes.
 
 Score: the per-point log-likelihood of (a fixed-size subsample of) the measured target points
-under the latent encoded from them, in MODEL units (log-density of `x_model`; the metric
+(those above the seabed plane fitted to them: the box holds seabed too, which no aircraft
+explains and the calibration views do not have) under the latent encoded from them, in nats
+above the level of the prior's own completion that holds `prior.mass` of its mass (the HDR
+level of `hfrecon.prior.calibration`: a shape with more surface, wings, has a lower density per
+point; relative to its own level the score says whether the points lie ON the predicted
+shape, whatever its area). Log-densities are in MODEL units (log-density of `x_model`; the metric
 change of variables -3 log(L std) is the same for every point of a run and depends on the
 box, so model units make runs of any size comparable). The score is a trimmed mean: the
 mean of the per-point values between their `trim` and 1 - `trim` quantiles, so a few stray
@@ -31,10 +36,11 @@ import numpy as np
 from hfrecon.errors import CheckpointError
 
 if TYPE_CHECKING:
-    from hfrecon.config import PriorConfig
+    from hfrecon.config import DetectConfig, PriorConfig
     from hfrecon.geometry import TargetFrame
 
 GATE_FORMAT = "hfrecon-gate/1"
+MIN_SCORED = 32  # fewer points above the seabed than this: score them all
 QUANTILES = (0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9)
 
 
@@ -102,7 +108,7 @@ def decision_line(d: dict) -> str:
     med = d.get("train_median")
     tail = f", train median {med:.2f}" if med is not None else ""
     return (
-        f"{head}: log-likelihood {d['score']:.2f} nats/point above its own completion's mass level; "
+        f"{head}: log-likelihood {d['score']:.2f} nats/point over its completion's mass level; "
         f"calibrated range {lo:.2f} (left out) .. {hi:.2f} (used){tail}"
     )
 
@@ -128,13 +134,19 @@ def gate_range(card_gate: dict, *, full_quantile: float, zero_quantile: float, z
 class PriorGate:
     """Scores the measured target points under the prior and decides the prior's weight."""
 
-    def __init__(self, *, enabled: bool, points: int, trim: float, range_: GateRange | None):
+    def __init__(
+        self, *, enabled: bool, points: int, trim: float, range_: GateRange | None, seabed=None
+    ):
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.range = range_
+        self.seabed = seabed  # has above_seabed(points) -> mask; None scores every point
 
     @classmethod
-    def from_config(cls, cfg: PriorConfig, card: dict | None) -> PriorGate:
-        """From the prior section and the prior's weights card (`card["gate"]`, if any)."""
+    def from_config(
+        cls, cfg: PriorConfig, card: dict | None, detect: DetectConfig | None = None
+    ) -> PriorGate:
+        """From the prior section, the prior's weights card (`card["gate"]`, if any) and the
+        detection section (its seabed fit: the seabed inside the box is not the target)."""
         gate = (card or {}).get("gate")
         rng = None
         if cfg.gate and gate is not None:
@@ -144,12 +156,23 @@ class PriorGate:
                 zero_quantile=cfg.gate_zero_quantile,
                 zero_margin=cfg.gate_zero_margin,
             )
-        return cls(enabled=cfg.gate, points=cfg.gate_points, trim=cfg.gate_trim, range_=rng)
+        seabed = None
+        if detect is not None:
+            from hfrecon.target_detect.detector import Detector
+
+            seabed = Detector.from_config(detect)
+        return cls(
+            enabled=cfg.gate, points=cfg.gate_points, trim=cfg.gate_trim, range_=rng, seabed=seabed
+        )
 
     def score(self, prior, latent, points_world: np.ndarray, target: TargetFrame, rng) -> float:
         """Trimmed mean log-likelihood of up to `points` of the measured points, in nats above
         the level of the prior's own completion that holds `prior.mass` of its mass."""
         p = np.asarray(points_world, np.float64)
+        if self.seabed is not None:
+            up = self.seabed.above_seabed(p)
+            if up.sum() >= MIN_SCORED:
+                p = p[up]
         if len(p) > self.points:
             p = p[np.sort(rng.choice(len(p), self.points, replace=False))]
         level = prior.calibration(latent)[0].level

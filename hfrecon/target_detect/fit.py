@@ -33,7 +33,8 @@ class Detection:
     symmetry_normal_world: tuple[float, float, float]
     confidence: dict[str, float]
     counts: dict[str, int]
-    nose_tail: str = "ambiguous"
+    nose_tail: str = "ambiguous"  # "resolved" when the prior's likelihood told nose from tail
+    nose_tail_note: str = "not tested"
     footprint_yaw_deg: float = 0.0  # long axis of the footprint's minimum-area rectangle
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)  # the cluster
     seabed_points: np.ndarray = field(
@@ -41,7 +42,7 @@ class Detection:
     )  # a sample
 
 
-def fit_seabed(points, *, threshold=0.15, iterations=400, seed=0):
+def fit_seabed(points, *, threshold, iterations, seed=0):
     """RANSAC plane through the lowest points: (unit normal pointing up, offset d, inlier mask)
     with n.x + d = 0. Only near-horizontal planes count (a hull side is a plane too)."""
     rng = np.random.default_rng(seed)
@@ -80,7 +81,18 @@ def fit_seabed(points, *, threshold=0.15, iterations=400, seed=0):
     return n, d, inl
 
 
-def largest_cluster(points, *, voxel=0.4, near=None, radius=None, min_hits=2):
+def above_plane(points, n, d, *, min_height, fallback):
+    """(mask of the points above the seabed plane n.x + d = 0, the height cut): the cut is
+    max(min_height, 3 sigma), sigma the seabed's spread from the points BELOW the plane (the
+    target is all above it; `fallback` when none is below)."""
+    height = points @ n + d
+    below = height[height < 0]
+    sigma = 1.4826 * float(np.median(-below)) if len(below) else fallback
+    cut = max(min_height, 3.0 * sigma)
+    return height > cut, cut
+
+
+def largest_cluster(points, *, voxel, near, radius, min_hits):
     """Mask of the largest 26-connected set of occupied `voxel` cells (by point count); with
     `near` (x, y) and `radius`, only points inside that circle take part."""
     keep = np.ones(len(points), bool)
@@ -161,7 +173,7 @@ def mirror_score(points, tree, normal, offset, cap):
     return float(np.minimum(dist, cap).mean())
 
 
-def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, seed=0, free=None):
+def find_symmetry(points, center, *, max_roll_deg, cap, sample, seed=0):
     """(yaw, roll, offset, best score, score margin) of the best mirror plane containing the
     vertical through `center`, searched over yaw in [-90, 90) and roll within +-max_roll_deg,
     then refined locally (offset along the normal included)."""
@@ -214,36 +226,38 @@ def find_symmetry(points, center, *, max_roll_deg=15.0, cap=1.0, sample=4000, se
 def detect_target(
     points,
     *,
-    origins=None,
-    near=None,
-    radius=None,
-    seabed_threshold=0.4,
-    min_height=0.3,
-    cluster_voxel=0.4,
-    margin=0.05,
-    max_roll_deg=15.0,
-    mirror_cap=1.0,
-    min_symmetry_margin=0.3,
-    max_view_gap_deg=150.0,
+    origins,
+    near,
+    radius,
+    seabed_threshold,
+    seabed_iterations,
+    min_height,
+    cluster_voxel,
+    cluster_min_hits,
+    margin,
+    max_roll_deg,
+    mirror_cap,
+    mirror_sample,
+    min_symmetry_margin,
+    max_view_gap_deg,
+    unseen_half,
 ) -> Detection:
-    """Detect the target in world-frame `points` (N, 3); see the module docstring."""
+    """Detect the target in world-frame `points` (N, 3); see the module docstring. The
+    settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`)."""
     points = np.asarray(points, float)
     if len(points) < 10:
         raise InputError(f"only {len(points)} measured points: too few to find a target in")
-    n, d, inl = fit_seabed(points, threshold=seabed_threshold)
-    height = points @ n + d
-    # the seabed's spread from the points below the plane: the target is all above it
-    below = height[height < 0]
-    sigma = 1.4826 * float(np.median(-below)) if len(below) else seabed_threshold
-    cut = max(min_height, 3.0 * sigma)
-    above = height > cut
+    n, d, inl = fit_seabed(points, threshold=seabed_threshold, iterations=seabed_iterations)
+    above, cut = above_plane(points, n, d, min_height=min_height, fallback=seabed_threshold)
     if above.sum() < 10:
         raise InputError(
             f"no target above the seabed: {int(above.sum())} of {len(points)} points are more "
             f"than {cut:.2f} m above it"
         )
     up = points[above]
-    mask = largest_cluster(up, voxel=cluster_voxel, near=near, radius=radius)
+    mask = largest_cluster(
+        up, voxel=cluster_voxel, near=near, radius=radius, min_hits=cluster_min_hits
+    )
     if mask.sum() < 10:
         where = f" within {radius} m of {tuple(near)}" if near is not None else ""
         raise InputError(f"no cluster of points above the seabed{where}")
@@ -251,7 +265,7 @@ def detect_target(
     yaw_fp, aspect = min_area_rect_yaw(cl[:, :2])
     c0 = cl.mean(axis=0)
     yaw, roll, offset, best, sym_margin = find_symmetry(
-        cl, c0, max_roll_deg=max_roll_deg, cap=mirror_cap
+        cl, c0, max_roll_deg=max_roll_deg, cap=mirror_cap, sample=mirror_sample
     )
     gap = 0.0
     if origins is not None:

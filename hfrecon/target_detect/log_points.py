@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hfrecon.target_detect.fit import Detection, detect_target
+from hfrecon.target_detect.fit import Detection
 
 THIN_EVERY = 2_000_000  # points gathered before the next thinning
 
@@ -20,7 +20,7 @@ def _thin(points: np.ndarray, origins: np.ndarray, voxel: float):
     return points[keep], origins[keep]
 
 
-def log_points(log: Path, cfg, *, voxel: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+def log_points(log: Path, cfg, *, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """World-frame hits of `log` read with the config's `input` section, between the workspace's
     min_range and max_range from the sensor, one per `voxel` cell, with the sensor origin each
     was measured from (the rays tell seen-empty space from unseen space)."""
@@ -48,6 +48,8 @@ def log_points(log: Path, cfg, *, voxel: float = 0.05) -> tuple[np.ndarray, np.n
 
 
 def detect_in_log(log: Path, cfg, *, near=None, radius=None) -> Detection:
-    """The target of `log` (world frame of its frame source)."""
-    points, origins = log_points(Path(log), cfg)
-    return detect_target(points, origins=origins, near=near, radius=radius)
+    """The target of `log` (world frame of its frame source), with `cfg.detect`'s settings."""
+    from hfrecon.target_detect.detector import Detector
+
+    points, origins = log_points(Path(log), cfg, voxel=cfg.detect.thin_voxel)
+    return Detector.from_config(cfg.detect)(points, origins=origins, near=near, radius=radius)

@@ -21,8 +21,7 @@ def target_toml(det: Detection, log: Path) -> str:
             f"# target detected by `hfrecon target` in {Path(log).name} from its measured points",
             f"# confidence (0-1): {conf}",
             f"# points: {counts}",
-            "# nose/tail: ambiguous (the heading is known modulo 180 deg; the plane of symmetry",
-            "# does not tell the nose from the tail)",
+            *_nose_tail_lines(det),
             f"# seabed plane: normal {_vec(det.seabed_normal)}, offset {det.seabed_offset:.4f}",
             f"# footprint long axis: yaw {det.footprint_yaw_deg:.2f} deg",
             "[target]",
@@ -36,6 +35,15 @@ def target_toml(det: Detection, log: Path) -> str:
     )
 
 
+def _nose_tail_lines(det: Detection) -> list[str]:
+    if det.nose_tail == "resolved":
+        return [f"# nose/tail: resolved by the prior's likelihood ({det.nose_tail_note})"]
+    return [
+        "# nose/tail: ambiguous (the heading is known modulo 180 deg; the plane of symmetry",
+        f"# does not tell the nose from the tail; {det.nose_tail_note})",
+    ]
+
+
 def detection_record(det: Detection) -> dict:
     """What the summary says about a detected target."""
     return {
@@ -45,4 +53,5 @@ def detection_record(det: Detection) -> dict:
         "confidence": {k: round(v, 4) for k, v in det.confidence.items()},
         "counts": dict(det.counts),
         "nose_tail": det.nose_tail,
+        "nose_tail_note": det.nose_tail_note,
     }

@@ -1,0 +1,71 @@
+"""The detector's settings, unpacked from the config's `[detect]` section (the one place their
+defaults live), and the calls that use them."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from hfrecon.target_detect.fit import Detection, above_plane, detect_target, fit_seabed
+
+if TYPE_CHECKING:
+    from hfrecon.config import DetectConfig
+
+
+@dataclass(frozen=True, kw_only=True)
+class Detector:
+    """`detect_target` with the settings of a `DetectConfig`."""
+
+    seabed_threshold: float
+    seabed_iterations: int
+    min_height: float
+    cluster_voxel: float
+    cluster_min_hits: int
+    margin: float
+    max_roll_deg: float
+    mirror_cap: float
+    mirror_sample: int
+    min_symmetry_margin: float
+    max_view_gap_deg: float
+    unseen_half: bool
+
+    @classmethod
+    def from_config(cls, cfg: DetectConfig) -> Detector:
+        """The detection settings of the `[detect]` section."""
+        return cls(
+            seabed_threshold=cfg.seabed_threshold,
+            seabed_iterations=cfg.seabed_iterations,
+            min_height=cfg.min_height,
+            cluster_voxel=cfg.cluster_voxel,
+            cluster_min_hits=cfg.cluster_min_hits,
+            margin=cfg.margin,
+            max_roll_deg=cfg.max_roll_deg,
+            mirror_cap=cfg.mirror_cap,
+            mirror_sample=cfg.mirror_sample,
+            min_symmetry_margin=cfg.min_symmetry_margin,
+            max_view_gap_deg=cfg.max_view_gap_deg,
+            unseen_half=cfg.unseen_half,
+        )
+
+    def __call__(self, points, *, origins=None, near=None, radius=None) -> Detection:
+        """The target in world points (N, 3) (sensor `origins` (N, 3) tell a one-sided view)."""
+        return detect_target(points, origins=origins, near=near, radius=radius, **asdict(self))
+
+    def above_seabed(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool: the points above the seabed plane fitted to them (all of them when no
+        near-horizontal plane is found, e.g. a cloud of the target alone)."""
+        from hfrecon.errors import InputError
+
+        p = np.asarray(points, float)
+        if len(p) < 10:
+            return np.ones(len(p), bool)
+        try:
+            n, d, _ = fit_seabed(
+                p, threshold=self.seabed_threshold, iterations=self.seabed_iterations
+            )
+        except InputError:
+            return np.ones(len(p), bool)
+        mask, _ = above_plane(p, n, d, min_height=self.min_height, fallback=self.seabed_threshold)
+        return mask

@@ -1,0 +1,134 @@
+"""The prior's applicability gate on finished default runs: its decision per dive and the fused
+F-score with the gate against the run without it and against Hilbert + mirror.
+
+    python3 scripts/eval_gate.py RUNS_DIR [--weights FILE] [--only a,b] [--json OUT]
+
+RUNS_DIR holds one default-config run folder per dive (`hfrecon batch pipelines/suite-dev.toml`
+or `hfrecon process`; each `.fused.npz` carries every expert grid). Per dive:
+1. the gate's decision on the run's LAST prior run, made exactly as `ReconPipeline` makes it:
+   the target cloud rebuilt from the log (same crop, same voxel cloud), the same encoder draw
+   (seed [cfg.seed, prior_runs - 1]), `PriorGate` from the config and the weights' card;
+2. the fused grid re-made from the run's own expert grids (`poe_x_prior` over hilbert, mirror
+   and the prior at the gate's weight, `P_g ** w`; the Hilbert map outside the box; checked
+   equal to the stored fused grid at weight 1), and for Hilbert + mirror (weight 0);
+3. each scored with `hfrecon.evaluation.evaluate_grids` (the run's mesher and level, the
+   observed cells from the log's rays), the surface F-score at the default 3 cells.
+Re-fusing the stored grids is what a rerun with the gate would compute: the Hilbert, mirror and
+prior grids do not depend on the prior's weight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hfrecon import fusion
+from hfrecon.atomic import write_text
+
+
+def gate_decision(run, cfg, prior):
+    """The gate's decision on the run's last prior run (see the module docstring)."""
+    from hfrecon.io.mcap_source import FrameSource
+    from hfrecon.pipeline import ReconPipeline
+    from hfrecon.prior.gate import PriorGate
+
+    pipe = ReconPipeline.from_config(cfg, prior=prior)
+    for frame in FrameSource.from_config(run.log_path, cfg.input):
+        pts = pipe._crop(frame)
+        pipe.workspace.observe(pts)
+        pipe.target_cloud.add(pts[pipe.target.inside(pts, pipe.workspace.margin)])
+    runs = int(run.summary["counts"]["prior_runs"])
+    rng = np.random.default_rng([pipe.seed, runs - 1])
+    pts = pipe.target_cloud.points()
+    if len(pts) > cfg.prior.encoder_points:
+        pts = pts[np.sort(rng.choice(len(pts), cfg.prior.encoder_points, replace=False))]
+    measured = pts
+    if cfg.prior.mirror_input:
+        pts = np.concatenate([pts, pipe._reflect(pts)])
+    latent = prior.encode(pts, pipe.target)
+    gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+    d = gate(prior, latent, measured, pipe.target, rng).as_dict()
+    d["target_points"] = len(pipe.target_cloud)
+    d["summary_target_points"] = int(run.summary["counts"]["target_points"])
+    return d
+
+
+def refuse(grids, mask, weight):
+    """The default fusion (poe_x_prior over hilbert, prior, mirror) at a prior weight."""
+    g = dict(grids)
+    experts = ["hilbert", "prior", "mirror"]
+    if weight <= 0.0:
+        experts.remove("prior")
+    elif weight < 1.0:
+        g["prior"] = np.power(g["prior"], np.float32(weight))
+    return fusion.fuse(g, mask, fusion.poe_x_prior, experts)
+
+
+def main(argv=None) -> int:
+    from hfrecon.evaluation import baselines, runs
+    from hfrecon.evaluation.observed import observed_mask
+    from hfrecon.evaluation.scoring import evaluate_grids
+    from hfrecon.meshing import Mesher
+    from hfrecon.prior import ShapePrior
+    from hfrecon.truth import Truth
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs_dir", type=Path)
+    ap.add_argument("--weights", default=None, help="prior weights (default: the config's)")
+    ap.add_argument("--only", default="", help="comma-separated dive names")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    dirs = sorted(p for p in args.runs_dir.iterdir() if p.is_dir())
+    if args.only:
+        dirs = [p for p in dirs if p.name in args.only.split(",")]
+    prior, rows = None, []
+    print("| dive | gate score | range | decision | weight | F default | F gated | F H+M |")
+    print("|---|---|---|---|---|---|---|---|")
+    for d in dirs:
+        t0 = time.perf_counter()
+        run = runs.load_run(d)
+        cfg = runs.run_config(run)
+        if args.weights:
+            cfg.prior.weights = args.weights
+        if prior is None:
+            prior = ShapePrior.from_config(cfg.prior)
+        dec = gate_decision(run, cfg, prior)
+        grids, mask = run.grids, run.target_mask
+        same = np.array_equal(refuse(grids, mask, 1.0).astype(np.float32), grids["fused"])
+        lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
+        observed = observed_mask(
+            baselines.cropped(runs.log_frames(run.log_path, cfg), lo, hi), run.spec
+        )
+        truth = Truth.load(runs.default_truth_path(run))
+        mesher = Mesher.from_config(cfg.meshing)
+        f = {}
+        for name, w in (("default", 1.0), ("gated", dec["weight"]), ("hm", 0.0)):
+            run.grids = {"fused": mesher.surface_grid(refuse(grids, mask, w).astype(np.float32))}
+            ev = evaluate_grids(
+                run, truth, observed=observed, level=cfg.meshing.level, mesher=mesher
+            )
+            f[name] = ev.report["methods"]["fused"]["surface"]["fscore"]
+        rng_ = dec["range"] or [float("nan")] * 2
+        score = dec["score"] if dec["score"] is not None else float("nan")
+        print(
+            f"| {d.name} | {score:.2f} | {rng_[0]:.2f} .. {rng_[1]:.2f} | {dec['decision']} | "
+            f"{dec['weight']:.2f} | {f['default']:.3f} | {f['gated']:.3f} | {f['hm']:.3f} |",
+            flush=True,
+        )
+        rows.append(
+            dict(dive=d.name, gate=dec, fscore=f, refused_equals_stored=bool(same),
+                 seconds=round(time.perf_counter() - t0, 1))
+        )  # fmt: skip
+    if args.json is not None:
+        write_text(args.json, json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
