@@ -236,13 +236,13 @@ class PriorConfig(Section):
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
     )
     gate_full_quantile: Float = Field(
-        default=0.05, description="Train views' score quantile (card) from which weight is 1."
+        default=0.01, description="Train views' score quantile (card) from which weight is 1."
     )
     gate_zero_quantile: Float = Field(
-        default=0.01, description="Train views' score quantile (card) below which weight falls."
+        default=0.01, description="Train views' score quantile (card) the zero point is below."
     )
     gate_zero_margin: Float = Field(
-        default=1.0, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."
+        default=0.5, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."
     )
 
     @model_validator(mode="before")

@@ -224,7 +224,7 @@ class ReconPipeline:
         decision = None
         if self.gate is not None:
             with t("prior_gate"):
-                decision = self.gate(self.prior, latent, measured, self.target, rng)
+                decision = self.gate(self.prior, measured, self.target, rng)
             self.gate_runs.append(decision.as_dict() | {"target_points": n})
         with t("prior_grid"):
             tspec = self.workspace.target_spec()

@@ -56,12 +56,15 @@ def reconstruct(
     on_frame: Callable[[FrameResult], None] | None = None,
     on_start: Callable[[RunStart], None] | None = None,
     detect_target: bool = False,
+    refine_target: bool = False,
 ) -> RunSummary:
     """Reconstruct the target of `log` with `cfg` into `out` (default: a new runs/<stem>-<time>
     folder; an existing non-empty `out` only with `force`). `on_frame` sees every frame's result,
     `on_start` the end of the set-up. A config without a target takes `<log>.target.toml` from
     beside the log (the summary says which file); with `detect_target`, a run with neither finds
-    the target in the log's points (the summary's target.detected). Errors are HfreconErrors."""
+    the target in the log's points (the summary's target.detected); with `refine_target`, a
+    given box is detected again near where it is (target.detected.moved says how far it moved).
+    Errors are HfreconErrors."""
     from hfrecon.atomic import interrupts_remove_partials
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.io.run_folder import RunPaths, make_run_folder
@@ -74,7 +77,7 @@ def reconstruct(
     with _numpy_warnings_counted() as numeric:  # from the set-up on
         _check_out(out)
         source = FrameSource.from_config(log, cfg.input)  # a bad log is the first thing said
-        cfg, target_file, detected = _target_for(log, cfg, detect_target)
+        cfg, target_file, detected = _target_for(log, cfg, detect_target, refine_target)
         stem = cfg.output.name or _log_stem(log)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
         created = out is None or not Path(out).exists()
@@ -185,23 +188,53 @@ def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path 
     return cfg.model_copy(update={"target": target}), path
 
 
-def _target_for(log: Path, cfg: PipelineConfig, detect: bool):
+def _target_for(log: Path, cfg: PipelineConfig, detect: bool, refine: bool = False):
     """(cfg with its target box, the target file it came from, the detection record): with
     `detect` and neither a box in `cfg` nor a target file beside the log, the box found in the
-    log's measured points."""
-    if not detect or cfg.target.given or Path(log).with_suffix(".target.toml").is_file():
+    log's measured points (nose/tail by the prior when it is fused); with `refine`, the given
+    box detected again around where it is, with how far it moved."""
+    given = cfg.target.given or Path(log).with_suffix(".target.toml").is_file()
+    if refine and given:
+        return _refined(log, cfg)
+    if not detect or given:
         return (*target_beside(log, cfg), None)
     if cfg.target.center is not None or cfg.target.size is not None:
         return (*target_beside(log, cfg), None)  # says what is missing
-    from hfrecon.config import TargetConfig
     from hfrecon.target_detect import detect_in_log
     from hfrecon.target_detect.target_file import detection_record
 
     det = detect_in_log(log, cfg)
+    if "prior" in cfg.fusion.experts:
+        from hfrecon.target_detect.nose_tail import resolve_with_prior
+
+        det = resolve_with_prior(det, cfg)
+    return _with_box(cfg, det), None, detection_record(det)
+
+
+def _with_box(cfg: PipelineConfig, det) -> PipelineConfig:
+    """`cfg` with the detected box as its target (mirror plane: the target's y = 0)."""
+    from hfrecon.config import TargetConfig
+
     found = {"center": det.center, "rpy_deg": det.rpy_deg, "size": det.size}
     found |= {"symmetry_normal": (0.0, 1.0, 0.0), "symmetry_offset": 0.0}
     target = TargetConfig.model_validate(cfg.target.model_dump() | found)
-    return cfg.model_copy(update={"target": target}), None, detection_record(det)
+    return cfg.model_copy(update={"target": target})
+
+
+def _refined(log: Path, cfg: PipelineConfig):
+    """`--refine-target`: the given box (config or target file) detected again near itself."""
+    from hfrecon.target_detect import detect_in_log
+    from hfrecon.target_detect.refine import keep_nose, moved, search_circle
+    from hfrecon.target_detect.target_file import detection_record
+
+    cfg, target_file = target_beside(log, cfg)
+    t = cfg.target
+    assert t.center is not None and t.size is not None  # target_beside gives a whole box
+    near, radius = search_circle(t.center, t.size, cfg.detect.refine_radius)
+    det = keep_nose(detect_in_log(log, cfg, near=near, radius=radius), t.rpy_deg)
+    given = {"center": list(t.center), "rpy_deg": list(t.rpy_deg), "size": list(t.size)}
+    record = detection_record(det) | {"refined_from": given, "moved": moved(given, det)}
+    return _with_box(cfg, det), target_file, record
 
 
 @contextlib.contextmanager

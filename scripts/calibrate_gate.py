@@ -9,10 +9,10 @@ Each train mesh (canonical target frame, length 1) gets `--surface-points` area-
 samples and `--views` partial views made as the sonar makes them (`hfrecon.prior.partial.
 random_pass_views`: view 0 the side pass, the others random passes / viewpoints, exact ray
 casting). The seen points get Gaussian jitter, its std drawn per view in `--noise` target
-lengths (sonar noise and the pipeline's 5 cm voxel cloud on a 7-20 m target), are encoded as
-the pipeline encodes
-(`prior.encoder_points`, the config's `prior.mirror_input`) and scored with the gate's own
-`PriorGate.score` (`prior.gate_points`, `prior.gate_trim`). The quantiles of those scores go to
+lengths (sonar noise and the pipeline's 5 cm voxel cloud on a 7-20 m target), and are encoded
+and scored with the gate's own `PriorGate.encode` / `PriorGate.score` (`prior.encoder_points`,
+`prior.gate_points`, `prior.gate_trim`; no mirror image, as the gate encodes). The quantiles
+of those scores go to
 `card["gate"]`; the weights file is rewritten with the SAME model weights, normalisation and
 calibration dict (only the card changes). Everything is seeded: the same mesh set, arguments
 and weights give the same card.
@@ -38,7 +38,7 @@ from hfrecon.prior import ShapePrior
 from hfrecon.prior.checkpoint import DEFAULT_WEIGHTS, load_prior_weights, save_prior_weights
 from hfrecon.prior.dataset import flightgear_split
 from hfrecon.prior.gate import GATE_FORMAT, QUANTILES, PriorGate
-from hfrecon.prior.partial import mirror_y, random_pass_views
+from hfrecon.prior.partial import random_pass_views
 
 
 def state_sha(sd: dict) -> str:
@@ -62,18 +62,13 @@ def view_scores(prior, gate, cfg, path: Path, args, index: int) -> list[float]:
     for m in masks:
         sigma = rng.uniform(*args.noise)
         seen = pts[m] + rng.normal(0.0, sigma, (int(m.sum()), 3))
-        enc = seen
-        if len(enc) > cfg.prior.encoder_points:
-            enc = enc[np.sort(rng.choice(len(enc), cfg.prior.encoder_points, replace=False))]
-        if cfg.prior.mirror_input:
-            enc = np.concatenate([enc, mirror_y(enc)])
-        z = prior.encode(enc, target)
+        z = gate.encode(prior, seen, target, rng)
         out.append(gate.score(prior, z, seen, target, rng))
     return out
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
     ap.add_argument("--data-root", type=Path, default=Path("/tmp/fg/data"))
     ap.add_argument("--split", type=Path, default=Path("pipelines/flightgear_aircraft.json"))
@@ -95,7 +90,11 @@ def main(argv=None) -> int:
     cfg = PipelineConfig()
     prior = ShapePrior.load(args.weights, dtype=cfg.prior.dtype, **_settings(cfg))
     gate = PriorGate(
-        enabled=True, points=cfg.prior.gate_points, trim=cfg.prior.gate_trim, range_=None
+        enabled=True,
+        points=cfg.prior.gate_points,
+        trim=cfg.prior.gate_trim,
+        encoder_points=cfg.prior.encoder_points,
+        range_=None,
     )
     paths = flightgear_split(args.split, args.data_root)["train"]
     if args.only:
@@ -123,7 +122,6 @@ def main(argv=None) -> int:
         gate_points=cfg.prior.gate_points,
         gate_trim=cfg.prior.gate_trim,
         encoder_points=cfg.prior.encoder_points,
-        mirror_input=cfg.prior.mirror_input,
         split=f"{args.split.name} train",
         state_sha256=state_sha(w["model"].state_dict()),
         command="python3 scripts/calibrate_gate.py " + " ".join(argv or sys.argv[1:]),

@@ -12,7 +12,9 @@ or `hfrecon process`; each `.fused.npz` carries every expert grid). Per dive:
    and the prior at the gate's weight, `P_g ** w`; the Hilbert map outside the box; checked
    equal to the stored fused grid at weight 1), and for Hilbert + mirror (weight 0);
 3. each scored with `hfrecon.evaluation.evaluate_grids` (the run's mesher and level, the
-   observed cells from the log's rays), the surface F-score at the default 3 cells.
+   observed cells from the log's rays), the surface F-score at the default 3 cells; the run's
+   own eval.json gives the default's, Hilbert + mirror is scored where the gate's weight is
+   below 1 (every dive with --hm-all).
 Re-fusing the stored grids is what a rerun with the gate would compute: the Hilbert, mirror and
 prior grids do not depend on the prior's weight.
 """
@@ -38,6 +40,7 @@ def gate_decision(run, cfg, prior):
     from hfrecon.prior.gate import PriorGate
 
     pipe = ReconPipeline.from_config(cfg, prior=prior)
+    assert run.log_path is not None, f"{run.run_dir}: the summary names no log"
     for frame in FrameSource.from_config(run.log_path, cfg.input):
         pts = pipe._crop(frame)
         pipe.workspace.observe(pts)
@@ -45,14 +48,10 @@ def gate_decision(run, cfg, prior):
     runs = int(run.summary["counts"]["prior_runs"])
     rng = np.random.default_rng([pipe.seed, runs - 1])
     pts = pipe.target_cloud.points()
-    if len(pts) > cfg.prior.encoder_points:
+    if len(pts) > cfg.prior.encoder_points:  # the pipeline's draw of the measured points
         pts = pts[np.sort(rng.choice(len(pts), cfg.prior.encoder_points, replace=False))]
-    measured = pts
-    if cfg.prior.mirror_input:
-        pts = np.concatenate([pts, pipe._reflect(pts)])
-    latent = prior.encode(pts, pipe.target)
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
-    d = gate(prior, latent, measured, pipe.target, rng).as_dict()
+    d = gate(prior, pts, pipe.target, rng).as_dict()
     d["target_points"] = len(pipe.target_cloud)
     d["summary_target_points"] = int(run.summary["counts"]["target_points"])
     return d
@@ -77,11 +76,12 @@ def main(argv=None) -> int:
     from hfrecon.prior import ShapePrior
     from hfrecon.truth import Truth
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("runs_dir", type=Path)
     ap.add_argument("--weights", default=None, help="prior weights (default: the config's)")
     ap.add_argument("--only", default="", help="comma-separated dive names")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--hm-all", action="store_true", help="score Hilbert + mirror on every dive")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     dirs = sorted(p for p in args.runs_dir.iterdir() if p.is_dir())
@@ -101,24 +101,35 @@ def main(argv=None) -> int:
         dec = gate_decision(run, cfg, prior)
         grids, mask = run.grids, run.target_mask
         same = np.array_equal(refuse(grids, mask, 1.0).astype(np.float32), grids["fused"])
-        lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
-        observed = observed_mask(
-            baselines.cropped(runs.log_frames(run.log_path, cfg), lo, hi), run.spec
-        )
-        truth = Truth.load(runs.default_truth_path(run))
         mesher = Mesher.from_config(cfg.meshing)
-        f = {}
-        for name, w in (("default", 1.0), ("gated", dec["weight"]), ("hm", 0.0)):
-            run.grids = {"fused": mesher.surface_grid(refuse(grids, mask, w).astype(np.float32))}
+        f: dict[str, float | None] = {"default": None, "gated": None, "hm": None}
+        stored = run.paths.folder / f"{run.stem}.eval.json"
+        if stored.is_file():  # the run's own evaluation of its fused grid
+            f["default"] = json.loads(stored.read_text())["methods"]["fused"]["surface"]["fscore"]
+        w = dec["weight"]
+        todo = [("default", 1.0)] if f["default"] is None else []
+        todo += [("hm", 0.0)] if (w < 1.0 or args.hm_all) else []
+        todo += [("gated", w)] if 0.0 < w < 1.0 else []
+        if todo:
+            assert run.log_path is not None
+            lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
+            frames = baselines.cropped(runs.log_frames(run.log_path, cfg), lo, hi)
+            observed = observed_mask(frames, run.spec)
+            truth = Truth.load(runs.default_truth_path(run))
+        for name, weight in todo:
+            g = refuse(grids, mask, weight).astype(np.float32)
+            run.grids = {"fused": mesher.surface_grid(g)}
             ev = evaluate_grids(
                 run, truth, observed=observed, level=cfg.meshing.level, mesher=mesher
             )
             f[name] = ev.report["methods"]["fused"]["surface"]["fscore"]
+        if f["gated"] is None:
+            f["gated"] = f["default"] if w >= 1.0 else f["hm"]
         rng_ = dec["range"] or [float("nan")] * 2
         score = dec["score"] if dec["score"] is not None else float("nan")
         print(
             f"| {d.name} | {score:.2f} | {rng_[0]:.2f} .. {rng_[1]:.2f} | {dec['decision']} | "
-            f"{dec['weight']:.2f} | {f['default']:.3f} | {f['gated']:.3f} | {f['hm']:.3f} |",
+            f"{dec['weight']:.2f} | {_f(f['default'])} | {_f(f['gated'])} | {_f(f['hm'])} |",
             flush=True,
         )
         rows.append(
@@ -128,6 +139,10 @@ def main(argv=None) -> int:
     if args.json is not None:
         write_text(args.json, json.dumps(rows, indent=1))
     return 0
+
+
+def _f(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
 
 
 if __name__ == "__main__":

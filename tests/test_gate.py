@@ -29,6 +29,9 @@ SMALL = [
     "meshing.min_component_faces=0",
     'fusion.experts=["hilbert", "prior"]',
     "fusion.rule=poe_x_prior",
+    # the fake card's range: weight 0 at its 0.01 quantile (0.5), weight 1 at its 0.05 (1.0)
+    "prior.gate_full_quantile=0.05",
+    "prior.gate_zero_margin=0.0",
 ]
 
 
@@ -99,13 +102,14 @@ def _run(prior, *extra):
     [(2.0, "used", 1.0), (0.75, "down-weighted", 0.5), (-3.0, "left out", 0.0)],
 )
 def test_gate_decides_the_prior_weight_per_run(value, decision, weight):
-    pipe, final = _run(GatedPrior([value]), "prior.gate_zero_margin=0.0")
+    prior = GatedPrior([value])
+    pipe, final = _run(prior)
     assert pipe.prior_state is not None
     assert pipe.prior_state.weight == pytest.approx(weight)
     last = pipe.gate_runs[-1]
     assert last["decision"] == decision and last["score"] == pytest.approx(value)
     assert last["range"] == [0.5, 1.0]
-    assert max(pipe.prior.scored) <= 256  # prior.gate_points
+    assert max(prior.scored) <= 256  # prior.gate_points
     assert final.prior_gate is not None and decision in final.prior_gate
     g = final.grids
     assert g is not None and final.grid is not None
@@ -142,8 +146,9 @@ def test_gate_off_and_uncalibrated_keep_the_prior():
 
 
 def test_decision_line_names_the_number_and_the_range():
-    d = PriorGate(enabled=True, points=16, trim=0.1, range_=None)
-    assert d.range is None
+    gate = PriorGate(enabled=True, points=16, trim=0.1, encoder_points=64, range_=None)
+    assert gate.decide(-2.0, 16).weight == 1.0  # no calibrated range: the prior is kept
+    assert gate.decide(-2.0, 16).decision == "uncalibrated"
     line = decision_line(
         {"decision": "left out", "weight": 0.0, "score": -1.5, "range": [0.2, 1.1],
          "train_median": 1.6}

@@ -11,10 +11,9 @@ import pytest
 from mcap_factory import write_ros2_log
 
 from hfrecon.cli import run
-from hfrecon.config import load_config
+from hfrecon.config import DetectConfig, load_config
 from hfrecon.errors import InputError
 from hfrecon.geometry import rpy_matrix
-from hfrecon.config import DetectConfig
 from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.fit import azimuth_gap_deg, find_symmetry
 

@@ -46,6 +46,11 @@ def register(app: typer.Typer) -> None:
             "--detect-target",
             help="Without a target box or X.target.toml: find the target in the log's points.",
         ),
+        refine_target: bool = typer.Option(
+            False,
+            "--refine-target",
+            help="Detect the given target box again near itself and say how far it moved.",
+        ),
     ) -> None:
         """Run the Hilbert map and the shape prior frame by frame, fuse them and write the
         recording (.rrd), the Foxglove MCAP, the fused grids (.npz), the mesh (.ply) and a
@@ -66,6 +71,7 @@ def register(app: typer.Typer) -> None:
                 on_frame=bar.on_frame,
                 on_start=bar.on_start,
                 detect_target=detect_target,
+                refine_target=refine_target,
             )
         console.print(results_table(f"hfrecon process: {log.name}", _rows(run)))
 
@@ -204,12 +210,21 @@ def _target_row(summary: dict) -> str:
     t = summary["config"]["target"]
     where = summary.get("target", {}).get("file")
     box = f"centre {t['center']}, size {t['size']}, rpy {t['rpy_deg']} deg"
+    detected = summary.get("target", {}).get("detected")
+    if detected and "moved" in detected:
+        m = detected["moved"]
+        size = ", ".join(f"{v:+.1f}" for v in m["size_pct"])
+        src = f"{Path(where).name} (beside the log)" if where else "the configured box"
+        return (
+            f"{src} refined in the log's points: {box}; moved centre {m['centre_m']:.2f} m, "
+            f"heading {m['heading_deg']:.1f} deg, size [{size}] %"
+        )
     if where:
         return f"{Path(where).name} (beside the log): {box}"
-    detected = summary.get("target", {}).get("detected")
     if detected:
         conf = ", ".join(f"{k} {v:.2f}" for k, v in detected["confidence"].items())
-        return f"detected in the log's points: {box} (nose/tail ambiguous; confidence {conf})"
+        nose = f"nose/tail {detected.get('nose_tail', 'ambiguous')}"
+        return f"detected in the log's points: {box} ({nose}; confidence {conf})"
     return f"as configured: {box}"
 
 

@@ -135,11 +135,19 @@ class PriorGate:
     """Scores the measured target points under the prior and decides the prior's weight."""
 
     def __init__(
-        self, *, enabled: bool, points: int, trim: float, range_: GateRange | None, seabed=None
+        self,
+        *,
+        enabled: bool,
+        points: int,
+        trim: float,
+        encoder_points: int,
+        range_: GateRange | None,
+        seabed=None,
     ):
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
+        self.encoder_points = int(encoder_points)
         self.range = range_
-        self.seabed = seabed  # has above_seabed(points) -> mask; None scores every point
+        self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
 
     @classmethod
     def from_config(
@@ -162,31 +170,57 @@ class PriorGate:
 
             seabed = Detector.from_config(detect)
         return cls(
-            enabled=cfg.gate, points=cfg.gate_points, trim=cfg.gate_trim, range_=rng, seabed=seabed
+            enabled=cfg.gate,
+            points=cfg.gate_points,
+            trim=cfg.gate_trim,
+            encoder_points=cfg.encoder_points,
+            range_=rng,
+            seabed=seabed,
         )
 
-    def score(self, prior, latent, points_world: np.ndarray, target: TargetFrame, rng) -> float:
-        """Trimmed mean log-likelihood of up to `points` of the measured points, in nats above
-        the level of the prior's own completion that holds `prior.mass` of its mass."""
+    def target_points(self, points_world: np.ndarray) -> np.ndarray:
+        """The measured points above the seabed (all of them without a seabed fit, or when
+        fewer than MIN_SCORED are above it)."""
         p = np.asarray(points_world, np.float64)
         if self.seabed is not None:
             up = self.seabed.above_seabed(p)
             if up.sum() >= MIN_SCORED:
                 p = p[up]
+        return p
+
+    def encode(self, prior, points_world: np.ndarray, target: TargetFrame, rng) -> np.ndarray:
+        """The latent of up to `encoder_points` of the points (as the calibration encodes)."""
+        p = np.asarray(points_world, np.float64)
+        if len(p) > self.encoder_points:
+            p = p[np.sort(rng.choice(len(p), self.encoder_points, replace=False))]
+        return np.asarray(prior.encode(p, target))
+
+    def score(self, prior, latent, points_world: np.ndarray, target: TargetFrame, rng) -> float:
+        """Trimmed mean log-likelihood of up to `points` of the points, in nats above the level
+        of the prior's own completion that holds `prior.mass` of its mass."""
+        p = np.asarray(points_world, np.float64)
         if len(p) > self.points:
             p = p[np.sort(rng.choice(len(p), self.points, replace=False))]
         level = prior.calibration(latent)[0].level
         return trimmed_mean(model_log_likelihood(prior, latent, p, target) - level, self.trim)
 
-    def __call__(self, prior, latent, points_world, target, rng) -> GateDecision:
-        """The decision for one prior run (weight 1 when off or uncalibrated)."""
-        n = min(len(points_world), self.points)
+    def decide(self, score: float, points: int) -> GateDecision:
+        """The weight and decision a score gets from the calibrated range."""
+        if self.range is None:
+            return GateDecision("uncalibrated", 1.0, score, None, points, None)
+        w = self.range.weight(score)
+        what = "used" if w >= 1.0 else "left out" if w <= 0.0 else "down-weighted"
+        rng_ = (self.range.zero, self.range.full)
+        return GateDecision(what, w, score, rng_, points, self.range.quantiles.get("0.5"))
+
+    def __call__(self, prior, points_world, target, rng) -> GateDecision:
+        """The decision for one prior run (weight 1 when off or uncalibrated): the target points
+        (above the seabed) are encoded on their own, as the calibration's views are, and
+        scored under that latent."""
         if not self.enabled:
             return GateDecision("off", 1.0, None, None, 0, None)
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
-        s = self.score(prior, latent, points_world, target, rng)
-        w = self.range.weight(s)
-        what = "used" if w >= 1.0 else "left out" if w <= 0.0 else "down-weighted"
-        rng_ = (self.range.zero, self.range.full)
-        return GateDecision(what, w, s, rng_, n, self.range.quantiles.get("0.5"))
+        p = self.target_points(points_world)
+        latent = self.encode(prior, p, target, rng)
+        return self.decide(self.score(prior, latent, p, target, rng), min(len(p), self.points))

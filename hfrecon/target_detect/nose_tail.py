@@ -46,23 +46,17 @@ def turned(rpy_deg) -> tuple[float, float, float]:
     return (round(float(r[0]), 4), round(float(r[1]), 4), round(float(r[2]), 4))
 
 
-def resolve(det: Detection, prior, gate, *, encoder_points: int, margin: float) -> NoseTail:
+def resolve(det: Detection, prior, gate, *, margin: float) -> NoseTail:
     """Score the detection's cluster under both headings (see the module docstring)."""
     pts = np.asarray(det.points, float)
-    rng = np.random.default_rng(ENCODER_SEED)
-    enc = pts if len(pts) <= encoder_points else pts[rng.choice(len(pts), encoder_points, False)]
     scores, weights = [], []
     for rpy in (det.rpy_deg, turned(det.rpy_deg)):
         target = TargetFrame.from_pose(det.center, rpy, det.size)
-        latent = prior.encode(enc, target)
-        d = gate(prior, latent, pts, target, np.random.default_rng(ENCODER_SEED))
-        if d.score is None:  # gate off or uncalibrated: score without a range
-            s = gate.score(prior, latent, pts, target, np.random.default_rng(ENCODER_SEED))
-            scores.append(float(s))
-            weights.append(1.0)
-        else:
-            scores.append(float(d.score))
-            weights.append(float(d.weight))
+        rng = np.random.default_rng(ENCODER_SEED)  # the same draws under both headings
+        latent = gate.encode(prior, pts, target, rng)
+        d = gate.decide(gate.score(prior, latent, pts, target, rng), len(pts))
+        scores.append(float(d.score))
+        weights.append(float(d.weight))
     gain = abs(scores[1] - scores[0])
     best = int(scores[1] > scores[0])
     if weights[best] <= 0.0:
@@ -97,13 +91,7 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
 
     prior = ShapePrior.from_config(cfg.prior)
     gate = PriorGate.from_config(cfg.prior, prior.card)  # the cluster is above the seabed
-    nt = resolve(
-        det,
-        prior,
-        gate,
-        encoder_points=cfg.prior.encoder_points,
-        margin=cfg.detect.nose_tail_margin,
-    )
+    nt = resolve(det, prior, gate, margin=cfg.detect.nose_tail_margin)
     return dataclasses.replace(apply(det, nt), nose_tail_note=_note(nt))
 
 
