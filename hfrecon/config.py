@@ -232,6 +232,9 @@ class PriorConfig(Section):
     gate_points: Int = Field(
         default=256, ge=16, description="Measured points whose log-likelihood the gate scores."
     )
+    gate_draws: Int = Field(
+        default=3, ge=1, description="Encoder draws the gate's score is averaged over."
+    )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
     )
@@ -240,6 +243,9 @@ class PriorConfig(Section):
     )
     gate_zero_quantile: Float = Field(
         default=0.01, description="Train views' score quantile (card) the zero point is below."
+    )
+    gate_seabed_threshold: Float = Field(
+        default=0.15, gt=0, description="Seabed inlier distance of the gate's seabed fit, m."
     )
     gate_zero_margin: Float = Field(
         default=0.5, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."

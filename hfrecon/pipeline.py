@@ -216,7 +216,6 @@ class ReconPipeline:
         pts = self.target_cloud.points()
         if len(pts) > self.schedule.encoder_points:
             pts = pts[np.sort(rng.choice(len(pts), self.schedule.encoder_points, replace=False))]
-        measured = pts  # the gate scores what was measured, not its mirror image
         if self.schedule.mirror_input:
             pts = np.concatenate([pts, self._reflect(pts)])
         with t("prior_encode"):
@@ -224,7 +223,8 @@ class ReconPipeline:
         decision = None
         if self.gate is not None:
             with t("prior_gate"):
-                decision = self.gate(self.prior, measured, self.target, rng)
+                cloud = self.target_cloud.points()  # all of it: the target may be a tenth
+                decision = self.gate(self.prior, cloud, self.target, rng)
             self.gate_runs.append(decision.as_dict() | {"target_points": n})
         with t("prior_grid"):
             tspec = self.workspace.target_spec()

@@ -48,10 +48,10 @@ def gate_decision(run, cfg, prior):
     runs = int(run.summary["counts"]["prior_runs"])
     rng = np.random.default_rng([pipe.seed, runs - 1])
     pts = pipe.target_cloud.points()
-    if len(pts) > cfg.prior.encoder_points:  # the pipeline's draw of the measured points
+    if len(pts) > cfg.prior.encoder_points:  # the pipeline's encoder draw, then the gate's
         pts = pts[np.sort(rng.choice(len(pts), cfg.prior.encoder_points, replace=False))]
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
-    d = gate(prior, pts, pipe.target, rng).as_dict()
+    d = gate(prior, pipe.target_cloud.points(), pipe.target, rng).as_dict()
     d["target_points"] = len(pipe.target_cloud)
     d["summary_target_points"] = int(run.summary["counts"]["target_points"])
     return d

@@ -28,7 +28,7 @@ that stops explaining a growing cloud drops out.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -142,10 +142,11 @@ class PriorGate:
         trim: float,
         encoder_points: int,
         range_: GateRange | None,
+        draws: int = 1,
         seabed=None,
     ):
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
-        self.encoder_points = int(encoder_points)
+        self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
 
@@ -168,13 +169,18 @@ class PriorGate:
         if detect is not None:
             from hfrecon.target_detect.detector import Detector
 
-            seabed = Detector.from_config(detect)
+            # a stricter inlier band than the detector's: inside the box the seabed is a small
+            # share of the points, and a wide band lets a tilted plane through the target win
+            seabed = replace(
+                Detector.from_config(detect), seabed_threshold=cfg.gate_seabed_threshold
+            )
         return cls(
             enabled=cfg.gate,
             points=cfg.gate_points,
             trim=cfg.gate_trim,
             encoder_points=cfg.encoder_points,
             range_=rng,
+            draws=cfg.gate_draws,
             seabed=seabed,
         )
 
@@ -216,11 +222,15 @@ class PriorGate:
     def __call__(self, prior, points_world, target, rng) -> GateDecision:
         """The decision for one prior run (weight 1 when off or uncalibrated): the target points
         (above the seabed) are encoded on their own, as the calibration's views are, and
-        scored under that latent."""
+        scored under that latent; the score is the mean over `draws` encoder subsamples (one
+        subsample of a big cloud is a noisy latent: +-0.2 nats/point between draws)."""
         if not self.enabled:
             return GateDecision("off", 1.0, None, None, 0, None)
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
         p = self.target_points(points_world)
-        latent = self.encode(prior, p, target, rng)
-        return self.decide(self.score(prior, latent, p, target, rng), min(len(p), self.points))
+        scores = []
+        for _ in range(self.draws if len(p) > self.encoder_points else 1):
+            latent = self.encode(prior, p, target, rng)
+            scores.append(self.score(prior, latent, p, target, rng))
+        return self.decide(float(np.mean(scores)), min(len(p), self.points))

@@ -13,6 +13,8 @@ from hfrecon.target_detect.fit import Detection, above_plane, detect_target, fit
 if TYPE_CHECKING:
     from hfrecon.config import DetectConfig
 
+SEABED_FIT_POINTS = 20_000  # the seabed plane of a big cloud is fitted to an even subsample
+
 
 @dataclass(frozen=True, kw_only=True)
 class Detector:
@@ -61,9 +63,10 @@ class Detector:
         p = np.asarray(points, float)
         if len(p) < 10:
             return np.ones(len(p), bool)
+        fit = p[:: max(1, len(p) // SEABED_FIT_POINTS)]  # a plane needs no more
         try:
             n, d, _ = fit_seabed(
-                p, threshold=self.seabed_threshold, iterations=self.seabed_iterations
+                fit, threshold=self.seabed_threshold, iterations=self.seabed_iterations
             )
         except InputError:
             return np.ones(len(p), bool)
