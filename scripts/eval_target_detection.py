@@ -1,7 +1,12 @@
 """The target detection's error against the true target files: centre (m), heading (deg, modulo
 180: nose and tail are not told apart), size (% per axis, and the mean), symmetry-plane angle
-(deg). Usage: python3 scripts/eval_target_detection.py [LOG.mcap ...] (default: the sample logs
-with a target file and work/suite-dev/*.mcap)."""
+(deg). Usage: python3 scripts/eval_target_detection.py [--fused OUT [--true-runs DIR]] [LOG.mcap
+...] (default: the sample logs with a target file and work/suite-dev/*.mcap).
+
+--fused OUT: also the fused F-score (surface, default 3 cells) of `process --detect-target` on a
+copy of each log with only its truth beside it (runs under OUT/detected/<dive>), against the run
+with the true target (DIR/<dive>/<dive>.eval.json when --true-runs has it, else a run under
+OUT/true/<dive>); default config, no .rrd/.mcap."""
 
 from __future__ import annotations
 
@@ -38,7 +43,42 @@ def errors(det, true: dict) -> dict[str, float]:
     }
 
 
+def fused_f(log: Path, out: Path, true_runs: Path | None) -> tuple[float, float]:
+    """(fused F with the true target, with the detected one) of one log."""
+    import json
+    import os
+
+    from hfrecon.evaluation.scoring import evaluate_run
+    from hfrecon.run import reconstruct
+
+    cfg = load_config([], ["output.rerun=false", "output.mcap=false"])
+    stored = true_runs / log.stem / f"{log.stem}.eval.json" if true_runs else None
+    if stored is not None and stored.is_file():
+        f_true = json.loads(stored.read_text())["methods"]["fused"]["surface"]["fscore"]
+    else:
+        run = reconstruct(log, cfg, out / "true" / log.stem, force=True)
+        f_true = evaluate_run(run.folder).report["methods"]["fused"]["surface"]["fscore"]
+    copy = out / "logs" / log.stem
+    copy.mkdir(parents=True, exist_ok=True)
+    for suffix in (".mcap", ".truth.npz"):  # the target file stays behind
+        link = copy / (log.stem + suffix)
+        if not link.exists():
+            os.symlink(log.with_suffix(suffix).resolve(), link)
+    run = reconstruct(
+        copy / log.name, cfg, out / "detected" / log.stem, force=True, detect_target=True
+    )
+    f_det = evaluate_run(run.folder).report["methods"]["fused"]["surface"]["fscore"]
+    return float(f_true), float(f_det)
+
+
 def main(argv: list[str]) -> int:
+    out = true_runs = None
+    if "--fused" in argv:
+        i = argv.index("--fused")
+        out, argv = Path(argv[i + 1]), argv[:i] + argv[i + 2 :]
+    if "--true-runs" in argv:
+        i = argv.index("--true-runs")
+        true_runs, argv = Path(argv[i + 1]), argv[:i] + argv[i + 2 :]
     logs = [Path(a) for a in argv] or [
         Path("sample_logs/side_pass.mcap"),
         Path("sample_logs/orbit.mcap"),
@@ -58,7 +98,12 @@ def main(argv: list[str]) -> int:
         rows.append(e)
         vals = " | ".join(f"{e[c]:.2f}" for c in cols)
         sym = det.confidence["symmetry"]
-        print(f"| {log.stem} | {vals} | {sym:.2f} | {time.perf_counter() - t0:.1f} |", flush=True)
+        extra = ""
+        if out is not None:
+            f_true, f_det = fused_f(log, out, true_runs)
+            extra = f" fused F true {f_true:.3f} detected {f_det:.3f} |"
+        dt = time.perf_counter() - t0
+        print(f"| {log.stem} | {vals} | {sym:.2f} | {dt:.1f} |{extra}", flush=True)
     med = {c: float(np.median([abs(r[c]) for r in rows])) for c in cols}
     print("| median of abs | " + " | ".join(f"{med[c]:.2f}" for c in cols) + " | | |")
     return 0

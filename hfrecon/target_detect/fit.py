@@ -275,6 +275,7 @@ def detect_target(
         org = np.asarray(origins, float)[above][mask]
         gap = azimuth_gap_deg(org[:, :2] - c0[:2])
     symmetric = sym_margin >= min_symmetry_margin and gap <= max_view_gap_deg
+    one_sided = not symmetric
     if not symmetric:
         # no plane maps the seen surface onto itself clearly (one side seen, or no symmetry):
         # the footprint's long axis is the heading, the plane through the cluster's middle
@@ -284,6 +285,16 @@ def detect_target(
     local = (cl - c0) @ R  # target-frame coordinates about c0
     nrm = R[:, 1]
     off_local = offset - float(nrm @ c0)  # mirror plane at local y = off_local
+    if not symmetric and unseen_half and origins is not None:
+        # one side seen: the plane from free space, the box holds the mirrored unseen half
+        from hfrecon.target_detect.unseen import plane_offset
+
+        org = np.asarray(origins, float)
+        off_local = plane_offset(
+            local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel
+        )
+        offset = off_local + float(nrm @ c0)
+        symmetric = True  # the box is symmetric about that plane; its confidence stays 0
     q = np.percentile(local, [0.5, 99.5], axis=0)  # single stray hits do not stretch the box
     half_y = float(max(abs(q[0, 1] - off_local), abs(q[1, 1] - off_local)))
     lo = np.array([q[0, 0], off_local - half_y, q[0, 2]])
@@ -300,7 +311,7 @@ def detect_target(
         "seabed": float(inl.mean() / max(1e-9, 1.0 - above.mean())),
         "cluster": float(mask.mean()),
         "footprint_heading": float(1.0 - aspect),
-        "symmetry": float(sym_margin) if symmetric else 0.0,
+        "symmetry": float(sym_margin) if symmetric and not one_sided else 0.0,
         "nose_tail": 0.0,
         "view_coverage": float(1.0 - gap / 360.0),
     }
