@@ -352,7 +352,7 @@ class DetectConfig(Section):
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )
     nose_tail_margin: Float = Field(
-        default=0.05, ge=0, description="Log-likelihood gain (nats/point) that decides nose/tail."
+        default=0.2, ge=0, description="Log-likelihood gain (nats/point) that decides nose/tail."
     )
 
 

@@ -229,8 +229,14 @@ class PriorGate:
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
         p = self.target_points(points_world)
+        return self.decide(self.mean_score(prior, p, target, rng), min(len(p), self.points))
+
+    def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
+        """The score of the points, encoded on their own, averaged over `draws` encoder draws
+        (one draw when the encoder takes them all)."""
+        p = np.asarray(points_world, np.float64)
         scores = []
         for _ in range(self.draws if len(p) > self.encoder_points else 1):
             latent = self.encode(prior, p, target, rng)
             scores.append(self.score(prior, latent, p, target, rng))
-        return self.decide(float(np.mean(scores)), min(len(p), self.points))
+        return float(np.mean(scores))

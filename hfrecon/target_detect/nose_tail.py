@@ -53,8 +53,7 @@ def resolve(det: Detection, prior, gate, *, margin: float) -> NoseTail:
     for rpy in (det.rpy_deg, turned(det.rpy_deg)):
         target = TargetFrame.from_pose(det.center, rpy, det.size)
         rng = np.random.default_rng(ENCODER_SEED)  # the same draws under both headings
-        latent = gate.encode(prior, pts, target, rng)
-        d = gate.decide(gate.score(prior, latent, pts, target, rng), len(pts))
+        d = gate.decide(gate.mean_score(prior, pts, target, rng), len(pts))
         scores.append(float(d.score))
         weights.append(float(d.weight))
     gain = abs(scores[1] - scores[0])
