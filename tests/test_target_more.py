@@ -1,0 +1,171 @@
+"""Target detection, issue 17's second part: the [detect] config section, the unseen half of a
+one-sided view (plane of symmetry from free space), nose/tail by the prior's likelihood and
+`process --refine-target`."""
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from hfrecon.cli import run
+from hfrecon.config import DetectConfig, load_config
+from hfrecon.geometry import rpy_matrix
+from hfrecon.meshes import sample_surface
+from hfrecon.prior.calibration import OccupancyCalibration
+from hfrecon.prior.gate import GateRange, PriorGate
+from hfrecon.prior.partial import RayVisibility
+from hfrecon.target_detect.detector import Detector
+from hfrecon.target_detect.fit import Detection
+from hfrecon.target_detect.nose_tail import apply, resolve, turned
+from hfrecon.target_detect.refine import heading_deg, keep_nose, moved, search_circle
+from hfrecon.types import Mesh
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "sample_logs" / "tiny.mcap"
+CI = ROOT / "pipelines" / "ci.toml"
+
+
+def test_detect_section_sets_the_detector():
+    cfg = load_config(overrides=["detect.margin=0.25", "detect.cluster_voxel=0.5"])
+    det = Detector.from_config(cfg.detect)
+    assert det.margin == 0.25 and det.cluster_voxel == 0.5
+    assert Detector.from_config(DetectConfig()).seabed_threshold == 0.4
+    with pytest.raises(Exception, match="detect"):
+        load_config(overrides=["detect.no_such_key=1"])
+
+
+def _scene(target_parts, track_y=10.0, altitude=4.0, seed=0):
+    """World hits and their sensor origins of a side pass along x at y = track_y past boxes
+    (centre, extents) standing on a seabed at z = 0, by exact ray casting."""
+    parts = [trimesh.creation.box(extents=e, transform=trimesh.transformations.translation_matrix(c))
+             for c, e in target_parts]  # fmt: skip
+    target = trimesh.util.concatenate(parts)
+    bed = trimesh.creation.box(extents=(40, 40, 0.1))
+    bed.apply_translation((0, 0, -0.05))
+    scene = trimesh.util.concatenate([target, bed])
+    mesh = Mesh(np.asarray(scene.vertices, float), np.asarray(scene.faces, np.int64))
+    rng = np.random.default_rng(seed)
+    tm = Mesh(np.asarray(target.vertices, float), np.asarray(target.faces, np.int64))
+    pts = np.concatenate([sample_surface(tm, 40000, rng)[0], rng.uniform((-15, -15, 0), (15, 12, 0), (30000, 3))])  # fmt: skip
+    views = np.c_[np.linspace(-12, 12, 25), np.full(25, track_y), np.full(25, altitude)]
+    ray = RayVisibility(mesh)
+    origin = np.full((len(pts), 3), np.nan)
+    for v in views:
+        seen = ray.visible(pts, v[None]) & np.isnan(origin[:, 0])
+        origin[seen] = v
+    keep = ~np.isnan(origin[:, 0])
+    noise = rng.normal(0, 0.02, (int(keep.sum()), 3))
+    return pts[keep] + noise, origin[keep]
+
+
+def test_one_sided_view_box_holds_the_unseen_half():
+    # an aircraft-like cross symmetric about y = 0, seen from the port side only
+    # (a low wing: the fuselage hides the far wing from the track)
+    parts = [((0, 0, 1.2), (10, 1.6, 2.0)), ((0.5, 0, 0.6), (3, 12, 0.2))]
+    pts, org = _scene(parts, altitude=2.5)
+    seen = pts[pts[:, 2] > 0.3]
+    assert np.percentile(seen[:, 1], 5) > -1.0  # the starboard half is not seen
+    det = Detector.from_config(DetectConfig())(pts, origins=org)
+    width = det.size[1]
+    if abs(abs(det.rpy_deg[2]) - 90) < 45:  # heading across: the file's x is the wing
+        width = det.size[0]
+    assert 9.5 < width < 14.0, det  # both wings, not the seen one alone (about 6 m)
+    assert abs(det.center[1]) < 1.2, det
+    assert det.confidence["symmetry"] == 0.0  # a one-sided view: the plane is not trusted
+    alone = Detector.from_config(DetectConfig(unseen_half=False))(pts, origins=org)
+    assert alone.size[1] < 8.0 and alone.center[1] > 2.0  # what it was before: the seen half
+
+
+def test_one_sided_view_of_a_box_seen_from_above_keeps_its_width():
+    pts, org = _scene([((0, 0, 1.0), (8, 3, 2))])
+    det = Detector.from_config(DetectConfig())(pts, origins=org)
+    assert 2.6 < det.size[1] < 4.2, det  # the top was seen across: not mirrored beyond it
+    assert abs(det.center[1]) < 0.6, det
+
+
+def test_turned_heading():
+    for rpy in ((0, 0, 30), (8, 0, -40), (0, 3, 170)):
+        R, T = rpy_matrix(rpy), rpy_matrix(turned(rpy))
+        np.testing.assert_allclose(T[:, 0], -R[:, 0], atol=1e-6)
+        np.testing.assert_allclose(T[:, 1], -R[:, 1], atol=1e-6)
+        np.testing.assert_allclose(T[:, 2], R[:, 2], atol=1e-6)
+
+
+class HeadingPrior:
+    """A prior that explains the points `good` nats/point above its level when the frame's x
+    axis points along +x world, `bad` otherwise."""
+
+    def __init__(self, good, bad):
+        self.good, self.bad = good, bad
+
+    def encode(self, points, target):
+        return np.array([float(target.T_world_target[0, 0])])
+
+    def calibration(self, latent):
+        return OccupancyCalibration(level=0.0, width=1.0, mass=0.9), np.zeros((16, 3))
+
+    def log_scale(self, target):
+        return 0.0
+
+    def log_density(self, latent, points, target):
+        return np.full(len(points), self.good if latent[0] > 0 else self.bad)
+
+
+def _det(yaw):
+    pts = np.random.default_rng(0).normal(size=(500, 3))
+    return Detection(center=(0.0, 0.0, 1.0), rpy_deg=(0.0, 0.0, yaw), size=(10.0, 8.0, 3.0),
+                     seabed_normal=(0, 0, 1), seabed_offset=0.0, symmetry_normal_world=(0, 1, 0),
+                     confidence={"nose_tail": 0.0}, counts={}, points=pts)  # fmt: skip
+
+
+def _gate(zero=0.0, full=1.0):
+    r = GateRange(zero=zero, full=full, quantiles={"0.5": 1.5}, views=10)
+    return PriorGate(enabled=True, points=64, trim=0.1, encoder_points=1000, range_=r)
+
+
+def test_nose_tail_by_the_likelihood_of_both_headings():
+    prior = HeadingPrior(good=1.5, bad=0.2)
+    kept = resolve(_det(10.0), prior, _gate(), margin=0.2)
+    assert kept.verdict == "resolved" and not kept.flipped and kept.confidence > 0.9
+    flipped = resolve(_det(170.0), prior, _gate(), margin=0.2)
+    assert flipped.verdict == "resolved" and flipped.flipped
+    det = apply(_det(170.0), flipped)
+    assert heading_deg(det.rpy_deg, (0, 0, 0)) < 11.0 and det.nose_tail == "resolved"
+    assert det.symmetry_normal_world == (0, -1, 0)
+    # too small a difference, or a prior that does not apply: ambiguous, heading unchanged
+    assert resolve(_det(10.0), HeadingPrior(1.5, 1.4), _gate(), margin=0.2).verdict == "ambiguous"
+    out = resolve(_det(10.0), prior, _gate(zero=2.0, full=3.0), margin=0.2)
+    assert out.verdict == "ambiguous" and "does not explain" in out.reason
+    assert apply(_det(10.0), out).rpy_deg == (0.0, 0.0, 10.0)
+
+
+def test_refine_helpers():
+    (x, y), r = search_circle((3.0, -2.0, 1.0), (8.0, 6.0, 2.0), 5.0)
+    assert (x, y) == (3.0, -2.0) and r == pytest.approx(10.0)
+    back = keep_nose(_det(175.0), (0.0, 0.0, 0.0))
+    assert heading_deg(back.rpy_deg, (0, 0, 0)) == pytest.approx(5.0, abs=1e-3)
+    m = moved({"center": [0, 0, 1], "rpy_deg": [0, 0, 0], "size": [10, 10, 2]}, _det(4.0))
+    assert m["centre_m"] == 0.0 and m["heading_deg"] == pytest.approx(4.0, abs=1e-3)
+    assert m["size_pct"] == [0.0, -20.0, 50.0]
+    assert math.isclose(heading_deg((0, 0, 90), (0, 0, -90)), 180.0)
+
+
+def test_process_refine_target(tmp_path, capsys):
+    log = tmp_path / "tiny.mcap"
+    shutil.copy(TINY, log)
+    shutil.copy(TINY.with_suffix(".target.toml"), log.with_suffix(".target.toml"))
+    args = ["process", str(log), "-p", str(CI), "--no-rerun", "--no-mcap", "--refine-target"]
+    assert run([*args, "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "refined in the log's" in out and "moved" in out and "prior gate" in out
+    summary = json.loads((tmp_path / "r" / "tiny.summary.json").read_text())
+    det = summary["target"]["detected"]
+    assert summary["target"]["file"].endswith("tiny.target.toml")
+    given = load_config([TINY.with_suffix(".target.toml")], []).target
+    assert det["refined_from"]["center"] == list(given.center)
+    assert det["moved"]["centre_m"] < 2.5 and det["moved"]["heading_deg"] <= 90.0
+    assert summary["config"]["target"]["center"] == det["center"]  # the run used the refined box
