@@ -41,8 +41,8 @@ def test_detect_section_sets_the_detector():
 def _scene(target_parts, track_y=10.0, altitude=4.0, seed=0):
     """World hits and their sensor origins of a side pass along x at y = track_y past boxes
     (centre, extents) standing on a seabed at z = 0, by exact ray casting."""
-    parts = [trimesh.creation.box(extents=e, transform=trimesh.transformations.translation_matrix(c))
-             for c, e in target_parts]  # fmt: skip
+    move = trimesh.transformations.translation_matrix
+    parts = [trimesh.creation.box(extents=e, transform=move(c)) for c, e in target_parts]
     target = trimesh.util.concatenate(parts)
     bed = trimesh.creation.box(extents=(40, 40, 0.1))
     bed.apply_translation((0, 0, -0.05))
@@ -50,7 +50,8 @@ def _scene(target_parts, track_y=10.0, altitude=4.0, seed=0):
     mesh = Mesh(np.asarray(scene.vertices, float), np.asarray(scene.faces, np.int64))
     rng = np.random.default_rng(seed)
     tm = Mesh(np.asarray(target.vertices, float), np.asarray(target.faces, np.int64))
-    pts = np.concatenate([sample_surface(tm, 40000, rng)[0], rng.uniform((-15, -15, 0), (15, 12, 0), (30000, 3))])  # fmt: skip
+    bed_pts = rng.uniform((-15, -15, 0), (15, 12, 0), (30000, 3))
+    pts = np.concatenate([sample_surface(tm, 40000, rng)[0], bed_pts])
     views = np.c_[np.linspace(-12, 12, 25), np.full(25, track_y), np.full(25, altitude)]
     ray = RayVisibility(mesh)
     origin = np.full((len(pts), 3), np.nan)
