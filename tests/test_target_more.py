@@ -47,6 +47,7 @@ def _scene(target_parts, track_y=10.0, altitude=4.0, seed=0):
     bed = trimesh.creation.box(extents=(40, 40, 0.1))
     bed.apply_translation((0, 0, -0.05))
     scene = trimesh.util.concatenate([target, bed])
+    assert isinstance(target, trimesh.Trimesh) and isinstance(scene, trimesh.Trimesh)
     mesh = Mesh(np.asarray(scene.vertices, float), np.asarray(scene.faces, np.int64))
     rng = np.random.default_rng(seed)
     tm = Mesh(np.asarray(target.vertices, float), np.asarray(target.faces, np.int64))
@@ -167,6 +168,7 @@ def test_process_refine_target(tmp_path, capsys):
     det = summary["target"]["detected"]
     assert summary["target"]["file"].endswith("tiny.target.toml")
     given = load_config([TINY.with_suffix(".target.toml")], []).target
+    assert given.center is not None
     assert det["refined_from"]["center"] == list(given.center)
     assert det["moved"]["centre_m"] < 2.5 and det["moved"]["heading_deg"] <= 90.0
     assert summary["config"]["target"]["center"] == det["center"]  # the run used the refined box
