@@ -234,6 +234,30 @@ class PriorConfig(Section):
     threads: Int = Field(
         default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )
+    gate: Bool = Field(
+        default=True, description="Weigh the prior by how well it explains the measured points."
+    )
+    gate_points: Int = Field(
+        default=256, ge=16, description="Measured points whose log-likelihood the gate scores."
+    )
+    gate_draws: Int = Field(
+        default=3, ge=1, description="Encoder draws the gate's score is averaged over."
+    )
+    gate_trim: Float = Field(
+        default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
+    )
+    gate_full_quantile: Float = Field(
+        default=0.01, description="Train views' score quantile (card) from which weight is 1."
+    )
+    gate_zero_quantile: Float = Field(
+        default=0.01, description="Train views' score quantile (card) the zero point is below."
+    )
+    gate_seabed_threshold: Float = Field(
+        default=0.15, gt=0, description="Seabed inlier distance of the gate's seabed fit, m."
+    )
+    gate_zero_margin: Float = Field(
+        default=0.5, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -337,6 +361,38 @@ class SonarConfig(Section):
     )
 
 
+class DetectConfig(Section):
+    """Finding the target in the measured points (`hfrecon target`, `process --detect-target`)."""
+
+    seabed_threshold: Float = Field(default=0.4, gt=0, description="Seabed inlier distance, m.")
+    seabed_iterations: Int = Field(default=400, ge=1, description="Seabed RANSAC draws.")
+    min_height: Float = Field(
+        default=0.3, ge=0, description="Target points lie this far (or 3 sigma) above seabed, m."
+    )
+    cluster_voxel: Float = Field(default=0.4, gt=0, description="Cell of the target cluster, m.")
+    cluster_min_hits: Int = Field(default=2, ge=1, description="Hits a cluster cell needs.")
+    margin: Float = Field(default=0.05, ge=0, description="Added to each side of the box, m.")
+    max_roll_deg: Float = Field(default=15.0, ge=0, le=45, description="Roll searched, deg.")
+    mirror_cap: Float = Field(default=1.0, gt=0, description="Mirror distances truncated here, m.")
+    mirror_sample: Int = Field(default=4000, ge=10, description="Points the mirror test uses.")
+    min_symmetry_margin: Float = Field(
+        default=0.3, ge=0, description="Plane trusted when this much better than any other."
+    )
+    max_view_gap_deg: Float = Field(
+        default=150.0, ge=0, le=360, description="Plane trusted when seen from around it, deg."
+    )
+    thin_voxel: Float = Field(default=0.05, gt=0, description="Log points thinned to this, m.")
+    unseen_half: Bool = Field(
+        default=True, description="One-sided view: the box also holds the mirrored unseen half."
+    )
+    refine_radius: Float = Field(
+        default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
+    )
+    nose_tail_margin: Float = Field(
+        default=0.2, ge=0, description="Log-likelihood gain (nats/point) that decides nose/tail."
+    )
+
+
 class PipelineConfig(Section):
     """Everything a `hfrecon process` run depends on."""
 
@@ -354,6 +410,7 @@ class PipelineConfig(Section):
     meshing: MeshConfig = MeshConfig()
     output: OutputConfig = OutputConfig()
     sonar: SonarConfig = SonarConfig()
+    detect: DetectConfig = DetectConfig()
 
 
 def load_config(

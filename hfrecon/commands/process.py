@@ -46,6 +46,11 @@ def register(app: typer.Typer) -> None:
             "--detect-target",
             help="Without a target box or X.target.toml: find the target in the log's points.",
         ),
+        refine_target: bool = typer.Option(
+            False,
+            "--refine-target",
+            help="Detect the given target box again near itself and say how far it moved.",
+        ),
     ) -> None:
         """Run the Hilbert map and the shape prior frame by frame, fuse them and write the
         recording (.rrd), the Foxglove MCAP, the fused grids (.npz), the mesh (.ply) and a
@@ -66,6 +71,7 @@ def register(app: typer.Typer) -> None:
                 on_frame=bar.on_frame,
                 on_start=bar.on_start,
                 detect_target=detect_target,
+                refine_target=refine_target,
             )
         console.print(results_table(f"hfrecon process: {log.name}", _rows(run)))
 
@@ -172,6 +178,7 @@ def _rows(run) -> list[tuple[str, str]]:
         ("skipped / warnings", ", ".join(f"{k}={v}" for k, v in skipped.items()) or "none"),
         ("points", f"{counts['points_kept']} kept of {counts['points_in']}"),
         ("target cloud", f"{counts['target_points']} voxels, prior ran {counts['prior_runs']}x"),
+        *_gate_rows(summary),
         ("hilbert anchors", str(counts["anchors"])),
         ("log duration", f"{summary['input']['duration_s']:.1f} s"),
         ("wall time", f"{summary['wall_s']:.1f} s (+ {summary['setup_s']:.1f} s set-up)"),
@@ -186,16 +193,38 @@ def _rows(run) -> list[tuple[str, str]]:
     return rows
 
 
+def _gate_rows(summary: dict) -> list[tuple[str, str]]:
+    """The prior's applicability gate: the last prior run's decision, every run's weight."""
+    gate = summary.get("prior_gate")
+    if not gate:
+        return []
+    from hfrecon.prior.gate import decision_line
+
+    line = decision_line(gate["final"]) if "score" in gate["final"] else gate["final"]["decision"]
+    if len(gate["runs"]) > 1:
+        line += "; weight per prior run: " + ", ".join(f"{r['weight']:.2f}" for r in gate["runs"])
+    return [("prior gate", line)]
+
+
 def _target_row(summary: dict) -> str:
     t = summary["config"]["target"]
     where = summary.get("target", {}).get("file")
     box = f"centre {t['center']}, size {t['size']}, rpy {t['rpy_deg']} deg"
+    detected = summary.get("target", {}).get("detected")
+    if detected and "moved" in detected:
+        m = detected["moved"]
+        size = ", ".join(f"{v:+.1f}" for v in m["size_pct"])
+        src = f"{Path(where).name} (beside the log)" if where else "the configured box"
+        return (
+            f"{src} refined in the log's points: {box}; moved centre {m['centre_m']:.2f} m, "
+            f"heading {m['heading_deg']:.1f} deg, size [{size}] %"
+        )
     if where:
         return f"{Path(where).name} (beside the log): {box}"
-    detected = summary.get("target", {}).get("detected")
     if detected:
         conf = ", ".join(f"{k} {v:.2f}" for k, v in detected["confidence"].items())
-        return f"detected in the log's points: {box} (nose/tail ambiguous; confidence {conf})"
+        nose = f"nose/tail {detected.get('nose_tail', 'ambiguous')}"
+        return f"detected in the log's points: {box} ({nose}; confidence {conf})"
     return f"as configured: {box}"
 
 
