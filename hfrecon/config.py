@@ -166,6 +166,16 @@ class HilbertConfig(Section):
     )
     epochs: Int = Field(default=1, ge=1, description="Passes over each frame's dataset.")
     minibatch: Int = Field(default=1024, ge=1, description="SGD minibatch size.")
+    anchor_prior: Float = Field(
+        default=0.0, le=0, description="Weight a new anchor starts at (log-odds); 0 = seed's."
+    )
+    readout: Literal["logit", "evidence"] = Field(
+        default="logit",
+        description="P from w.phi: logit = sigmoid; evidence = weak hits just above 0.5.",
+    )
+    weak_band: Float = Field(
+        default=0.02, gt=0, lt=0.5, description="Evidence readout: weak hits in (0.5, 0.5+band)."
+    )
 
 
 class PriorConfig(Section):

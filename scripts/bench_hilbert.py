@@ -100,8 +100,9 @@ def target_grid(resolution: float, margin: float = 0.5) -> GridSpec:
     return GridSpec(origin=lo + resolution / 2, resolution=resolution, shape=(nx, ny, nz))
 
 
-def log_frames(cfg):
-    """The side-pass sample log's frames, cropped as the pipeline crops them (range limits,
+def log_frames(cfg, log: Path = SAMPLE):
+    """A log's frames (default the side-pass sample log; `<stem>.target.toml` and
+    `<stem>.truth.npz` beside it), cropped as the pipeline crops them (range limits,
     workspace bounds), its target-box grid, and (occupied, ignored) cell labels from the
     truth: occupied = within one cell of the true target surface, seabed-only band ignored,
     exactly as `hfrecon evaluate` labels cells."""
@@ -110,13 +111,13 @@ def log_frames(cfg):
     from hfrecon.io.mcap_source import open_frames
     from hfrecon.workspace import Workspace
 
-    cfg = load_config([SAMPLE.with_suffix(".target.toml")], [])
+    cfg = load_config([log.with_suffix(".target.toml")], [])
     t = cfg.target
     target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
     ws = Workspace.from_config(target, cfg.workspace)
     w = cfg.workspace
     frames = []
-    for f in open_frames(SAMPLE):
+    for f in open_frames(log):
         r = np.linalg.norm(f.points, axis=1)
         pts = f.points_world()[(r >= w.min_range) & (r <= w.max_range)]
         frames.append((np.array(f.origin_world), pts[ws.inside(pts)]))
@@ -125,7 +126,7 @@ def log_frames(cfg):
     nx, ny, nz = (int(v) for v in np.ceil((hi - lo) / w.resolution))
     spec = GridSpec(origin=lo + w.resolution / 2, resolution=w.resolution, shape=(nx, ny, nz))
     mask = target.inside(spec.centres()).reshape(spec.shape)
-    occ, ign = surface_band(Truth.load(SAMPLE.with_name("side_pass.truth.npz")), spec, mask)
+    occ, ign = surface_band(Truth.load(log.with_suffix(".truth.npz")), spec, mask)
     return frames, spec, occ, mask & ~ign
 
 
@@ -173,20 +174,28 @@ def _versions() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("--frames", type=int, default=251, help="First N frames (synthetic: N).")
+    ap.add_argument(
+        "--frames", type=int, default=None, help="First N frames (default all; synthetic 200)."
+    )
     ap.add_argument("--synthetic", action="store_true", help="The synthetic scene, not the log.")
+    ap.add_argument(
+        "--log",
+        type=Path,
+        default=SAMPLE,
+        help="An MCAP log with <stem>.target.toml and <stem>.truth.npz beside it (a suite dive).",
+    )
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--skip-octomap", action="store_true", help="Hilbert map only (tuning).")
     args = ap.parse_args()
     cfg = load_config(overrides=args.overrides)
     res = cfg.workspace.resolution
 
-    if SAMPLE.exists() and not args.synthetic:
-        frames, spec, band, keep = log_frames(cfg)
+    if args.log.exists() and not args.synthetic:
+        frames, spec, band, keep = log_frames(cfg, args.log)
         frames = frames[: args.frames]
-        source = f"{SAMPLE.relative_to(ROOT)} ({len(frames)} frames, cropped to the workspace)"
+        source = f"{args.log} ({len(frames)} frames, cropped to the workspace)"
     else:
-        frames = synthetic_frames(args.frames)
+        frames = synthetic_frames(args.frames or 200)
         source = f"synthetic side pass ({len(frames)} frames)"
         spec = target_grid(res)
         band = truth_band(spec)
@@ -225,8 +234,8 @@ def main() -> None:
     )
     print(
         f"ratios hilbert/octomap (wall | cpu): update {u_o[0] / u_h[0]:.1f}x | "
-        f"{u_o[1] / u_h[1]:.1f}x (need >= 5); query {q_o[0] / q_h[0]:.2f}x | "
-        f"{q_o[1] / q_h[1]:.2f}x, query_grid {q_o[0] / g_h[0]:.1f}x (need >= 1); "
+        f"{u_o[1] / u_h[1]:.1f}x (need >= 20 on cpu); query {q_o[0] / q_h[0]:.2f}x | "
+        f"{q_o[1] / q_h[1]:.2f}x (need >= 3 on cpu), query_grid {q_o[0] / g_h[0]:.1f}x; "
         f"AUC {auc_h:.4f} vs {auc_o:.4f}"
     )
     omp = os.environ.get("OMP_NUM_THREADS", "unset")

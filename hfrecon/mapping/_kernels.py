@@ -82,6 +82,27 @@ def _finish(top_v, m, norm):
 
 
 @njit(cache=True, inline="always")
+def _readout(z, m, prior, band):
+    """P(occupied) from the logit z = w . phi and the kernel mass m = sum phi (readout).
+
+    band 0: sigmoid(z), the seed's map. band > 0 (the evidence readout of a map whose anchors
+    start at `prior` < 0): z_r = z - prior * m is the evidence the data added. No more than
+    free evidence (z_r <= 0): sigmoid(z_r). Hits that have not yet made up the prior's deficit
+    (z < 0 < z_r) read in (0.5, 0.5 + band), by the share made up: just above UNKNOWN, below
+    any meshing level. Beyond it, sigmoid(z) squeezed into [0.5 + band, 1). Continuous and
+    increasing in the evidence; a point with no anchor in reach is exactly 0.5.
+    """
+    if band <= 0.0:
+        return 1.0 / (1.0 + np.exp(-z))
+    zr = z - prior * m
+    if zr <= 0.0:
+        return 1.0 / (1.0 + np.exp(-zr))
+    if z < 0.0:
+        return 0.5 + band * zr / (zr - z)
+    return 0.5 + band + (1.0 - 2.0 * band) * (1.0 / (1.0 + np.exp(-z)) - 0.5)
+
+
+@njit(cache=True, inline="always")
 def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
     """Top-K anchors of x from the 27 cells around it.
 
@@ -116,18 +137,105 @@ def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
     return m
 
 
+@njit(cache=True, inline="always")
+def _axes(x, cx0, cy0, cz0, s, M, ax):
+    """Per axis and offset -1, 0, 1 from x's cell: the offset d to the anchor centre (ax[0]),
+    d^2 (ax[1]) and the kernel's factor exp(-M_aa d^2 / 2) (ax[2]); ax (3, 3, 3) =
+    (quantity, axis, offset). With a diagonal L the kernel is the product of the three
+    factors: 9 exponentials a point instead of one per anchor in reach."""
+    for a in range(3):
+        d = x[0] - (cx0 + (a - 1) + 0.5) * s
+        ax[0, 0, a], ax[1, 0, a], ax[2, 0, a] = d, d * d, np.exp(-0.5 * M[0, 0] * d * d)
+        d = x[1] - (cy0 + (a - 1) + 0.5) * s
+        ax[0, 1, a], ax[1, 1, a], ax[2, 1, a] = d, d * d, np.exp(-0.5 * M[1, 1] * d * d)
+        d = x[2] - (cz0 + (a - 1) + 0.5) * s
+        ax[0, 2, a], ax[1, 2, a], ax[2, 2, a] = d, d * d, np.exp(-0.5 * M[2, 2] * d * d)
+
+
+@njit(cache=True, inline="always")
+def _kernel(ax, i, j, k, M, diagonal):
+    """k(x, t) = exp(-d^T M d / 2) for the anchor at offsets (i, j, k) (0..2) from x's cell."""
+    if diagonal:
+        return ax[2, 0, i] * ax[2, 1, j] * ax[2, 2, k]
+    d0, d1, d2 = ax[0, 0, i], ax[0, 1, j], ax[0, 2, k]
+    q = M[0, 0] * d0 * d0 + M[1, 1] * d1 * d1 + M[2, 2] * d2 * d2
+    q += 2.0 * (M[0, 1] * d0 * d1 + M[0, 2] * d0 * d2 + M[1, 2] * d1 * d2)
+    return np.exp(-0.5 * q)
+
+
+@njit(cache=True, inline="always")
+def _normalise(top_v, m, norm):
+    """Feature normalisation of kernel values, in place (norm as in `_finish`)."""
+    if norm == 1:
+        tot = 0.0
+        for j in range(m):
+            tot += top_v[j]
+        if tot > 1.0:
+            for j in range(m):
+                top_v[j] /= tot
+
+
+@njit(cache=True, inline="always")
+def _hash_all(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, cache, ax):
+    """Every anchor of x within the cut-off, in the fixed scan order of the 27 cells (dx, dy,
+    dz ascending), with their kernel values: the K >= 27 case, where no top-K selection is
+    needed. Cells beyond the cut-off are skipped before their look-up; `features_candidates`
+    (KD-tree) uses the same arithmetic (`_axes`, `_kernel`), so both give the same bits."""
+    cx0 = np.int64(np.floor(x[0] / s))
+    cy0 = np.int64(np.floor(x[1] / s))
+    cz0 = np.int64(np.floor(x[2] / s))
+    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
+    m = 0
+    if cache[11] == 0:
+        return m
+    _axes(x, cx0, cy0, cz0, s, M, ax)
+    for i in range(3):
+        r0 = ax[1, 0, i]
+        if r0 > cutoff2:
+            continue
+        cx = cx0 + i - 1
+        ix = (cx >> BLOCK_BITS) - bx
+        for j in range(3):
+            r1 = r0 + ax[1, 1, j]
+            if r1 > cutoff2:
+                continue
+            cy = cy0 + j - 1
+            iy = (cy >> BLOCK_BITS) - by
+            for k in range(3):
+                if r1 + ax[1, 2, k] > cutoff2:
+                    continue
+                cz = cz0 + k - 1
+                b = cache[3 + 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)]
+                if b < 0:
+                    continue
+                aid = blocks[b, _local(cx, cy, cz)]
+                if aid < 0:
+                    continue
+                out_v[m] = _kernel(ax, i, j, k, M, diagonal)
+                out_i[m] = aid
+                m += 1
+    return m
+
+
 @njit(cache=True)
 def features_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks):
-    """Sparse features of X (n,3): anchor ids (n,K) int32 (-1 pads) and values (n,K)."""
+    """Sparse features of X (n,3): anchor ids (n,K) int32 (-1 pads) and values (n,K); with
+    K >= 27 every anchor in reach, in scan order, else the K nearest in distance order."""
     n = X.shape[0]
     idx = np.full((n, K), -1, dtype=np.int32)
     val = np.zeros((n, K), dtype=np.float64)
-    top_v = np.empty(K, dtype=np.float64)
-    top_i = np.empty(K, dtype=np.int32)
+    top_v = np.empty(max(K, 27), dtype=np.float64)
+    top_i = np.empty(max(K, 27), dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
     cache = new_cache()
     for i in range(n):
-        m = _hash_neighbours(X[i], s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache)
-        _finish(top_v, m, norm)
+        if K >= 27:
+            m = _hash_all(X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax)
+            _normalise(top_v, m, norm)
+        else:
+            m = _hash_neighbours(X[i], s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache)
+            _finish(top_v, m, norm)
         for j in range(m):
             idx[i, j] = top_i[j]
             val[i, j] = top_v[j]
@@ -135,20 +243,28 @@ def features_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks):
 
 
 @njit(cache=True)
-def query_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks, w):
+def query_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks, w, prior, band):
     """P(occupied) of X (n,3): sigmoid(w . phi(x)); exactly 0.5 where no anchor is in reach."""
     n = X.shape[0]
     out = np.empty(n, dtype=np.float64)
-    top_v = np.empty(K, dtype=np.float64)
-    top_i = np.empty(K, dtype=np.int32)
+    top_v = np.empty(max(K, 27), dtype=np.float64)
+    top_i = np.empty(max(K, 27), dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
     cache = new_cache()
     for i in range(n):
-        m = _hash_neighbours(X[i], s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache)
-        _finish(top_v, m, norm)
+        if K >= 27:
+            m = _hash_all(X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax)
+            _normalise(top_v, m, norm)
+        else:
+            m = _hash_neighbours(X[i], s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache)
+            _finish(top_v, m, norm)
         z = 0.0
+        mass = 0.0
         for j in range(m):
             z += w[top_i[j]] * top_v[j]
-        out[i] = 1.0 / (1.0 + np.exp(-z))
+            mass += top_v[j]
+        out[i] = _readout(z, mass, prior, band)
     return out
 
 
@@ -160,7 +276,19 @@ def features_candidates(X, cand, anchor_cells, s, M, cutoff2, K, norm):
     val = np.zeros((n, K), dtype=np.float64)
     top_v = np.empty(K, dtype=np.float64)
     top_i = np.empty(K, dtype=np.int32)
+    slot = np.full(27, -1, dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
     for i in range(n):
+        if K >= 27:  # every anchor in reach, in the hash's scan order of the 27 cells
+            m = _scan_order(
+                X[i], cand[i], anchor_cells, s, M, diag, cutoff2, slot, ax, top_v, top_i
+            )
+            _normalise(top_v, m, norm)
+            for j in range(m):
+                idx[i, j] = top_i[j]
+                val[i, j] = top_v[j]
+            continue
         m = 0
         for c in range(cand.shape[1]):
             aid = cand[i, c]
@@ -184,19 +312,53 @@ def features_candidates(X, cand, anchor_cells, s, M, cutoff2, K, norm):
     return idx, val
 
 
+@njit(cache=True, inline="always")
+def _scan_order(x, cand, anchor_cells, s, M, diagonal, cutoff2, slot, ax, out_v, out_i):
+    """Candidates within the cut-off, ordered by their cell among the 27 around x's cell, with
+    `_hash_all`'s arithmetic."""
+    cx0 = np.int64(np.floor(x[0] / s))
+    cy0 = np.int64(np.floor(x[1] / s))
+    cz0 = np.int64(np.floor(x[2] / s))
+    for c in range(cand.shape[0]):
+        aid = cand[c]
+        if aid < 0:
+            continue
+        ox = anchor_cells[aid, 0] - cx0 + 1
+        oy = anchor_cells[aid, 1] - cy0 + 1
+        oz = anchor_cells[aid, 2] - cz0 + 1
+        if 0 <= ox < 3 and 0 <= oy < 3 and 0 <= oz < 3:
+            slot[9 * ox + 3 * oy + oz] = aid
+    _axes(x, cx0, cy0, cz0, s, M, ax)
+    m = 0
+    for j in range(27):
+        aid = slot[j]
+        if aid < 0:
+            continue
+        slot[j] = -1
+        i0, i1, i2 = j // 9, (j // 3) % 3, j % 3
+        if ax[1, 0, i0] + ax[1, 1, i1] + ax[1, 2, i2] > cutoff2:
+            continue
+        out_v[m] = _kernel(ax, i0, i1, i2, M, diagonal)
+        out_i[m] = np.int32(aid)
+        m += 1
+    return m
+
+
 @njit(cache=True)
-def predict(idx, val, w):
-    """sigmoid(w . phi) for precomputed sparse features."""
+def predict(idx, val, w, prior, band):
+    """P(occupied) (`_readout`) for precomputed sparse features."""
     n, K = idx.shape
     out = np.empty(n, dtype=np.float64)
     for i in range(n):
         z = 0.0
+        mass = 0.0
         for j in range(K):
             a = idx[i, j]
             if a < 0:
                 break
             z += w[a] * val[i, j]
-        out[i] = 1.0 / (1.0 + np.exp(-z))
+            mass += val[i, j]
+        out[i] = _readout(z, mass, prior, band)
     return out
 
 
@@ -261,7 +423,7 @@ def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio,
 
 
 @njit(cache=True)
-def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm):
+def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm, prior, band):
     """P(occupied) on a regular grid by splatting each anchor's w k(x, t) onto the cells in reach.
 
     Equals the per-point query (up to summation order) when every anchor in reach contributes
@@ -299,7 +461,9 @@ def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm):
         for j in range(shape[1]):
             for k in range(shape[2]):
                 z = num[i, j, k]
-                if norm == 1 and den[i, j, k] > 1.0:
-                    z /= den[i, j, k]
-                out[i, j, k] = 1.0 / (1.0 + np.exp(-z))
+                mass = den[i, j, k]
+                if norm == 1 and mass > 1.0:
+                    z /= mass
+                    mass = 1.0
+                out[i, j, k] = _readout(z, mass, prior, band)
     return out

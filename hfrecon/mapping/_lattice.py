@@ -113,6 +113,9 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
 @njit(cache=True)
 def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
     """True when one of the 27 cells around cell c0 holds an anchor (block cache as below)."""
+    own = _find_block(keys, vals, _block_key(cx0, cy0, cz0))
+    if own >= 0 and blocks[own, _local(cx0, cy0, cz0)] >= 0:
+        return True  # the common case first (one probe, no cache fill): the cell holds one
     bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
     if cache[11] == 0:
         return False
@@ -140,6 +143,13 @@ def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells
     n = cells.shape[0]
     cache = new_cache()
     for i in range(start, n):
+        if (
+            i > start
+            and cells[i, 0] == cells[i - 1, 0]
+            and cells[i, 1] == cells[i - 1, 1]
+            and cells[i, 2] == cells[i - 1, 2]
+        ):
+            continue  # the previous sample's cell: an anchor is near it by now
         if _any_anchor_near(cells[i, 0], cells[i, 1], cells[i, 2], keys, vals, blocks, cache):
             continue
         before = n_blocks

@@ -89,16 +89,20 @@ class AnchorStore:
         cand = self._kdtree_candidates(X)
         return K.features_candidates(X, cand, self.cells, self.spacing, M, c2, k, norm)
 
-    def query(self, X: np.ndarray, M: np.ndarray, k: int, norm: int, w: np.ndarray):
-        """sigmoid(w . phi(x)) for X (n,3), (n,) float64."""
+    def query(
+        self, X: np.ndarray, M: np.ndarray, k: int, norm: int, w: np.ndarray, readout=(0.0, 0.0)
+    ):
+        """P(occupied) for X (n,3), (n,) float64; readout = (anchor prior, weak band), see
+        `_kernels._readout` ((0, 0): sigmoid(w . phi(x)))."""
         X = np.ascontiguousarray(X, dtype=np.float64)
+        prior, band = readout
         if self.search == "hash":
             c2 = self.cutoff**2
             return K.query_hash(
-                X, self.spacing, M, c2, k, norm, self.keys, self.vals, self.blocks, w
+                X, self.spacing, M, c2, k, norm, self.keys, self.vals, self.blocks, w, prior, band
             )
         idx, val = self.features(X, M, k, norm)
-        return K.predict(idx, val, w)
+        return K.predict(idx, val, w, prior, band)
 
     def _kdtree_candidates(self, X: np.ndarray) -> np.ndarray:
         """Anchor ids within the cut-off of each point (n,27), -1 where fewer, by a KD-tree."""

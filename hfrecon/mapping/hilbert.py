@@ -61,6 +61,8 @@ class HilbertMap:
         self.seed = int(seed)
         self._M = length_scale_inverse(self.params)
         self._norm = NORMS[self.params.feature_norm]
+        p = self.params
+        self._readout = (p.anchor_prior, p.weak_band if p.readout == "evidence" else 0.0)
         self._store = AnchorStore(self.params.anchor_spacing, self.params.neighbour_search)
         self._w = np.zeros(0)
         self._acc = np.zeros(0)
@@ -171,7 +173,6 @@ class HilbertMap:
         """
         X, y, sw = self.weighted_dataset(origin_world, points_world, self.frames, weights)
         new = self._insert(X, y)
-        self._fit_arrays()
         self._learn(X, y, sw, self.frames)
         self.frames += 1
         nh = int(y.sum())
@@ -191,7 +192,6 @@ class HilbertMap:
             w = frame[2] if len(frame) == 3 else None
             data.append(self.weighted_dataset(frame[0], frame[1], self.frames + i, w))
         new = sum(self._insert(X, y) for X, y, _ in data)
-        self._fit_arrays()
         for i, (X, y, sw) in enumerate(data):
             self._learn(X, y, sw, self.frames + i)
         self.frames += len(data)
@@ -199,11 +199,19 @@ class HilbertMap:
         return UpdateStats(hits=nh, free=sum(len(y) for _, y, _ in data) - nh, new_anchors=new)
 
     def _insert(self, X: np.ndarray, y: np.ndarray) -> int:
-        """Anchors for a dataset: every hit's cell; free cells per `sparse_free_anchors`."""
+        """Anchors for a dataset: every hit's cell; free cells per `sparse_free_anchors`. New
+        anchors start at `anchor_prior`: below 0, space near few data leans free, so a cell
+        needs several hits (not one noise hit summed with its neighbours') to read occupied."""
+        before = self._store.size
         if not self.params.sparse_free_anchors:
-            return self._store.insert(X)
-        hit = y == 1.0
-        return self._store.insert(X[hit]) + self._store.insert_sparse(X[~hit])
+            new = self._store.insert(X)
+        else:
+            hit = y == 1.0
+            new = self._store.insert(X[hit]) + self._store.insert_sparse(X[~hit])
+        self._fit_arrays()
+        if self.params.anchor_prior != 0.0:
+            self._w[before : self._store.size] = self.params.anchor_prior
+        return new
 
     def _learn(self, X: np.ndarray, y: np.ndarray, sw: np.ndarray | None, frame_index: int) -> None:
         p = self.params
@@ -211,7 +219,9 @@ class HilbertMap:
             return
         idx, val = self._store.features(X, self._M, p.neighbours, self._norm)
         rng = np.random.default_rng([self.seed, frame_index, 1])
-        orders = np.stack([rng.permutation(len(X)) for _ in range(p.epochs)])
+        orders = np.empty((p.epochs, len(X)), dtype=np.int64)
+        for e in range(p.epochs):
+            orders[e] = rng.permutation(len(X))
         K.sgd(
             idx,
             val,
@@ -238,7 +248,7 @@ class HilbertMap:
         for a in range(0, len(X), _QUERY_CHUNK):
             b = a + _QUERY_CHUNK
             out[a:b] = self._store.query(
-                X[a:b], self._M, self.params.neighbours, self._norm, self._w
+                X[a:b], self._M, self.params.neighbours, self._norm, self._w, self._readout
             )
         return out
 
@@ -263,6 +273,7 @@ class HilbertMap:
             float(spec.resolution),
             np.asarray(spec.shape, dtype=np.int64),
             self._norm,
+            *self._readout,
         )
 
     # -- persistence ---------------------------------------------------------------------

@@ -39,6 +39,9 @@ class Params:
     epochs: int
     minibatch: int
     feature_norm: str
+    anchor_prior: float
+    readout: str
+    weak_band: float
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -56,8 +59,10 @@ class Params:
                 tuple(float(x) for x in r) for r in v["length_scale_full"]
             )
         v["length_scale"] = tuple(float(x) for x in v["length_scale"])
-        for name in ("free_margin_range", "free_cone_deg"):
-            v.setdefault(name, 0.0)  # maps saved before issue 16 sampled with neither
+        for name in ("free_margin_range", "free_cone_deg", "anchor_prior"):
+            v.setdefault(name, 0.0)  # maps saved before issue 16 had none of these
+        v.setdefault("readout", "logit")
+        v.setdefault("weak_band", 0.02)
         return cls(**v)
 
 
@@ -92,6 +97,9 @@ def check_params(p: Params) -> None:
         (p.reg_lambda >= 0 and 0 <= p.l1_ratio <= 1, "reg_lambda >= 0, l1_ratio in [0, 1]"),
         (p.epochs >= 1 and p.minibatch >= 1, "epochs and minibatch must be >= 1"),
         (p.feature_norm in NORMS, f"feature_norm must be one of {sorted(NORMS)}"),
+        (p.anchor_prior <= 0 and np.isfinite(p.anchor_prior), "anchor_prior must be <= 0"),
+        (p.readout in ("logit", "evidence"), "readout must be logit or evidence"),
+        (0 < p.weak_band < 0.5, "weak_band must be in (0, 0.5)"),
     ]
     for ok, msg in checks:
         if not ok:

@@ -1,0 +1,209 @@
+#!/usr/bin/env python3
+"""Hilbert-map variants on the development suite (issue 16), scored as `hfrecon evaluate` does.
+
+`prepare` caches per dive, once, what does not depend on the Hilbert map: the default run's
+grid, target mask and P_g (from a default run folder of `hfrecon batch pipelines/suite-dev.toml`),
+the ray-cast observed cells and the hit-count baselines (read from the log as `evaluate` reads
+it). `variant` re-runs the pipeline's crop + Hilbert map + mirror expert on each log with
+`hilbert.*` overrides, builds the fused grids of the default rule (with the cached P_g) and of
+the seed's product, and scores Hilbert-only, the seed's product and the default fused map with
+`hfrecon.evaluation.evaluate_grids`. With no override the fused grid equals the run's (checked).
+
+    suite.py prepare RUNS CACHE [DIVE ...]
+    suite.py variant CACHE OUT.json [--dives a,b] [-- hilbert.key=value ...]
+    suite.py table OUT.json [OUT2.json ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hfrecon import fusion
+from hfrecon.config import PipelineConfig
+from hfrecon.evaluation import baselines, runs
+from hfrecon.evaluation.observed import observed_mask
+from hfrecon.evaluation.scoring import evaluate_grids
+from hfrecon.meshing import Mesher
+from hfrecon.truth import Truth
+
+
+def prepare(runs_dir: Path, cache: Path, dives: list[str]) -> None:
+    cache.mkdir(parents=True, exist_ok=True)
+    dives = dives or sorted(p.name for p in runs_dir.iterdir() if p.is_dir())
+    for d in dives:
+        t0 = time.perf_counter()
+        run = runs.load_run(runs_dir / d)
+        cfg = runs.run_config(run)
+        lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
+        counter = baselines.HitCounter(
+            run.spec, baselines.symmetry_transform(run.T_world_target, cfg.target)
+        )
+        frames = counter.watch(baselines.cropped(runs.log_frames(run.log_path, cfg), lo, hi))
+        observed = observed_mask(frames, run.spec)
+        g = counter.grids()
+        np.savez_compressed(
+            cache / f"{d}.npz",
+            origin=run.spec.origin, resolution=run.spec.resolution, shape=run.spec.shape,
+            mask=run.target_mask, observed=observed, prior=run.grids["prior"],
+            fused=run.grids["fused"], hilbert=run.grids["hilbert"],
+            hit_counts=g["hit_counts"], hits_mirror=g["hits_mirror"],
+        )  # fmt: skip
+        meta = {"log": str(run.log_path), "truth": str(runs.default_truth_path(run)),
+                "config": cfg.model_dump(mode="json")}  # fmt: skip
+        (cache / f"{d}.json").write_text(json.dumps(meta))
+        print(f"{d}: {time.perf_counter() - t0:.1f} s", flush=True)
+
+
+def _grids(meta: dict, overrides: dict, spec, mask, prior):
+    """Hilbert, mirror, default-fused and seed-product grids of one dive under `overrides`."""
+    from hfrecon.mapping import HilbertMap
+    from hfrecon.pipeline import ReconPipeline
+    from hfrecon.pipeline_parts import Timer
+
+    data = json.loads(json.dumps(meta["config"]))
+    data["hilbert"].update(overrides)
+    cfg = PipelineConfig.model_validate(data)
+    experts = list(cfg.fusion.experts)
+    cfg.fusion.experts = [e for e in experts if e != "prior"]
+    hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    pipe = ReconPipeline.from_config(cfg, hilbert=hm)
+    t0 = time.process_time()
+    for frame in runs.log_frames(Path(meta["log"]), cfg):
+        pts = pipe._crop(frame)
+        if len(pts):
+            hm.update(np.asarray(frame.origin_world, float), pts)
+        pipe.workspace.observe(pts)
+    cpu = time.process_time() - t0
+    wspec = pipe.workspace.spec()
+    if wspec.shape != spec.shape or not np.allclose(wspec.origin, spec.origin):
+        raise SystemExit("the workspace differs from the cached run's")
+    timings: dict = {}
+    grids, _ = pipe._expert_grids(spec, Timer(timings))
+    grids["prior"] = prior
+    mesher = Mesher.from_config(cfg.meshing)
+    fused = mesher.surface_grid(
+        fusion.fuse(grids, mask, fusion.get_rule(cfg.fusion.rule), experts)
+    )
+    seed = mesher.surface_grid(
+        fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"])
+    )
+    return grids["hilbert"], fused, seed, cfg, cpu
+
+
+def _score(spec, mask, grids, truth, observed, cfg, name):
+    run = runs.RunGrids(Path("."), name, spec, grids, mask)
+    ev = evaluate_grids(
+        run, truth, observed=observed, level=float(cfg.meshing.level),
+        mesher=Mesher.from_config(cfg.meshing),
+    )  # fmt: skip
+    out = {}
+    for k, m in ev.report["methods"].items():
+        if "surface" in m:
+            out[k] = {
+                "F": m["surface"]["fscore"], "auc": m["occupancy"]["roc_auc"],
+                "cellF": m["cell"]["fscore"], "unseen_recall": m["surface"]["unseen"]["recall"],
+                "occ_fp": m["occluded"]["fp_cells"],
+                "seen_precision": m["surface"]["seen"]["precision"],
+            }  # fmt: skip
+    return out
+
+
+def variant(cache: Path, out: Path, dives: list[str], overrides: dict, quick: bool) -> None:
+    from hfrecon.types import GridSpec
+
+    dives = dives or sorted(p.stem for p in cache.glob("*.json"))
+    results = json.loads(out.read_text()) if out.exists() else {}
+    results.setdefault("_overrides", overrides)
+    for d in dives:
+        if d in results:
+            continue
+        t0 = time.perf_counter()
+        meta = json.loads((cache / f"{d}.json").read_text())
+        c = np.load(cache / f"{d}.npz")
+        spec = GridSpec(c["origin"], float(c["resolution"]), tuple(int(s) for s in c["shape"]))
+        mask, observed, prior = c["mask"], c["observed"], c["prior"]
+        hil, fused, seed, cfg, cpu = _grids(meta, overrides, spec, mask, prior)
+        if not overrides:
+            same = np.array_equal(fused, c["fused"]) and np.array_equal(hil, c["hilbert"])
+            print(f"  {d}: default reproduces the run's grids: {same}", flush=True)
+        truth = Truth.load(Path(meta["truth"]))
+        grids = {"hilbert": hil} if quick else {"hilbert": hil, "fused": fused}
+        if not overrides:  # the baselines do not depend on the variant: scored with the default
+            grids |= {"hit_counts": c["hit_counts"], "hits_mirror": c["hits_mirror"]}
+        r = _score(spec, mask, grids, truth, observed, cfg, d)
+        if not quick:
+            r["seed"] = _score(spec, mask, {"fused": seed}, truth, observed, cfg, d)["fused"]
+        r["update_cpu_s"] = cpu
+        results[d] = r
+        out.write_text(json.dumps(results, indent=1))
+        h = r["hilbert"]
+        if quick:
+            print(f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} ({time.perf_counter() - t0:.0f} s)")
+            continue
+        f = r["fused"]
+        print(f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} | seed F {r['seed']['F']:.3f} "
+              f"auc {r['seed']['auc']:.3f} | fused F {f['F']:.3f} auc {f['auc']:.3f} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+
+
+def table(paths: list[Path]) -> None:
+    res = [json.loads(p.read_text()) for p in paths]
+    dives = [d for d in res[0] if not d.startswith("_")]
+    base = res[0]
+    cols = ["hit counts F", "hit counts AUC"] + [
+        f"{p.stem} {m} {k}" for p in paths for m in ("hilbert", "seed", "fused") for k in ("F", "AUC")
+    ]
+    print("| dive | " + " | ".join(cols) + " |")
+    print("|---" * (len(cols) + 1) + "|")
+    rows = []
+    for d in dives:
+        hc = base[d].get("hit_counts", {})
+        row = [hc.get("F", np.nan), hc.get("auc", np.nan)]
+        for r in res:
+            x = r.get(d, {})
+            for m in ("hilbert", "seed", "fused"):
+                row += [x.get(m, {}).get("F", np.nan), x.get(m, {}).get("auc", np.nan)]
+        rows.append(row)
+        print(f"| {d} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
+    print("| mean | " + " | ".join(f"{v:.3f}" for v in np.nanmean(rows, axis=0)) + " |")
+
+
+def main(argv: list[str]) -> None:
+    extra: list[str] = []
+    if "--" in argv:
+        i = argv.index("--")
+        argv, extra = argv[:i], argv[i + 1 :]
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("prepare")
+    p.add_argument("runs", type=Path)
+    p.add_argument("cache", type=Path)
+    p.add_argument("dives", nargs="*")
+    v = sub.add_parser("variant")
+    v.add_argument("cache", type=Path)
+    v.add_argument("out", type=Path)
+    v.add_argument("--dives", default="")
+    v.add_argument("--quick", action="store_true", help="score the Hilbert map only")
+    t = sub.add_parser("table")
+    t.add_argument("results", type=Path, nargs="+")
+    a = ap.parse_args(argv)
+    if a.cmd == "prepare":
+        prepare(a.runs, a.cache, a.dives)
+    elif a.cmd == "variant":
+        overrides = {}
+        for kv in extra:
+            key, val = kv.split("=", 1)
+            overrides[key.removeprefix("hilbert.")] = json.loads(val)
+        variant(a.cache, a.out, [d for d in a.dives.split(",") if d], overrides, a.quick)
+    else:
+        table(a.results)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
