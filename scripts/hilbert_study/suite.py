@@ -12,6 +12,7 @@ the seed's product, and scores Hilbert-only, the seed's product and the default 
     suite.py prepare RUNS CACHE [DIVE ...]
     suite.py variant CACHE OUT.json [--dives a,b] [-- hilbert.key=value ...]
     suite.py table OUT.json [OUT2.json ...]
+    suite.py compare RUNS QUICK.json [FULL.json]   # the per-dive floors table of the dev note
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ def prepare(runs_dir: Path, cache: Path, dives: list[str]) -> None:
         t0 = time.perf_counter()
         run = runs.load_run(runs_dir / d)
         cfg = runs.run_config(run)
+        if run.T_world_target is None or run.log_path is None:
+            raise SystemExit(f"{d}: the run records no target pose or no log")
         lo, hi = cfg.workspace.min_range, cfg.workspace.max_range
         counter = baselines.HitCounter(
             run.spec, baselines.symmetry_transform(run.T_world_target, cfg.target)
@@ -69,8 +72,8 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior):
     data = json.loads(json.dumps(meta["config"]))
     data["hilbert"].update(overrides)
     cfg = PipelineConfig.model_validate(data)
-    experts = list(cfg.fusion.experts)
-    cfg.fusion.experts = [e for e in experts if e != "prior"]
+    experts: list[str] = list(cfg.fusion.experts)
+    cfg.fusion.experts = [e for e in cfg.fusion.experts if e != "prior"]
     hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
     pipe = ReconPipeline.from_config(cfg, hilbert=hm)
     t0 = time.process_time()
@@ -87,9 +90,7 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior):
     grids, _ = pipe._expert_grids(spec, Timer(timings))
     grids["prior"] = prior
     mesher = Mesher.from_config(cfg.meshing)
-    fused = mesher.surface_grid(
-        fusion.fuse(grids, mask, fusion.get_rule(cfg.fusion.rule), experts)
-    )
+    fused = mesher.surface_grid(fusion.fuse(grids, mask, fusion.get_rule(cfg.fusion.rule), experts))
     seed = mesher.surface_grid(
         fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"])
     )
@@ -126,7 +127,8 @@ def variant(cache: Path, out: Path, dives: list[str], overrides: dict, quick: bo
         t0 = time.perf_counter()
         meta = json.loads((cache / f"{d}.json").read_text())
         c = np.load(cache / f"{d}.npz")
-        spec = GridSpec(c["origin"], float(c["resolution"]), tuple(int(s) for s in c["shape"]))
+        nx, ny, nz = (int(s) for s in c["shape"])
+        spec = GridSpec(c["origin"], float(c["resolution"]), (nx, ny, nz))
         mask, observed, prior = c["mask"], c["observed"], c["prior"]
         hil, fused, seed, cfg, cpu = _grids(meta, overrides, spec, mask, prior)
         if not overrides:
@@ -144,7 +146,9 @@ def variant(cache: Path, out: Path, dives: list[str], overrides: dict, quick: bo
         out.write_text(json.dumps(results, indent=1))
         h = r["hilbert"]
         if quick:
-            print(f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} ({time.perf_counter() - t0:.0f} s)")
+            print(
+                f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} ({time.perf_counter() - t0:.0f} s)"
+            )
             continue
         f = r["fused"]
         print(f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} | seed F {r['seed']['F']:.3f} "
@@ -157,7 +161,10 @@ def table(paths: list[Path]) -> None:
     dives = [d for d in res[0] if not d.startswith("_")]
     base = res[0]
     cols = ["hit counts F", "hit counts AUC"] + [
-        f"{p.stem} {m} {k}" for p in paths for m in ("hilbert", "seed", "fused") for k in ("F", "AUC")
+        f"{p.stem} {m} {k}"
+        for p in paths
+        for m in ("hilbert", "seed", "fused")
+        for k in ("F", "AUC")
     ]
     print("| dive | " + " | ".join(cols) + " |")
     print("|---" * (len(cols) + 1) + "|")
@@ -172,6 +179,47 @@ def table(paths: list[Path]) -> None:
         rows.append(row)
         print(f"| {d} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
     print("| mean | " + " | ".join(f"{v:.3f}" for v in np.nanmean(rows, axis=0)) + " |")
+
+
+def compare(runs_dir: Path, quick: Path, full: Path | None) -> None:
+    """Per dive: hit counts and the default run (its *.eval.json) against a variant's
+    Hilbert-only scores (`quick`) and, where scored (`full`), its seed's product and fused map;
+    `ok` = Hilbert-only >= hit counts on both F and ROC-AUC, and seed's product >= Hilbert-only
+    on F."""
+    q = json.loads(quick.read_text())
+    f = json.loads(full.read_text()) if full is not None and full.exists() else {}
+    dives = sorted(p.name for p in runs_dir.iterdir() if p.is_dir())
+    head = (
+        "| dive | counts F | counts AUC | Hilbert F (default) | AUC | Hilbert F (variant) "
+        "| AUC | floors | seed F (variant) | fused F (default) | fused F (variant) "
+        "| fused AUC (default) | fused AUC (variant) |"
+    )
+    print(head)
+    print("|---" * head.count(" | ") + "|---|")
+    rows, fails = [], []
+    for d in dives:
+        ev = json.loads(next((runs_dir / d).glob("*.eval.json")).read_text())["methods"]
+        c, h0, f0 = ev["hit_counts"], ev["hilbert"], ev["fused"]
+        h1 = q.get(d, {}).get("hilbert")
+        v = f.get(d, {})
+        row = [c["surface"]["fscore"], c["occupancy"]["roc_auc"], h0["surface"]["fscore"],
+               h0["occupancy"]["roc_auc"]]  # fmt: skip
+        row += [h1["F"], h1["auc"]] if h1 else [np.nan, np.nan]
+        ok = "" if not h1 else ("yes" if h1["F"] >= row[0] and h1["auc"] >= row[1] else "**no**")
+        seed = v.get("seed", {}).get("F", np.nan)
+        if h1 and v and seed < h1["F"]:
+            ok += " (seed < Hilbert)"
+        if ok != "yes":
+            fails.append(d)
+        tail = [seed, f0["surface"]["fscore"], v.get("fused", {}).get("F", np.nan),
+                f0["occupancy"]["roc_auc"], v.get("fused", {}).get("auc", np.nan)]  # fmt: skip
+        rows.append(row + tail)
+        cells = [f"{x:.3f}" for x in row] + [ok] + [f"{x:.3f}" for x in tail]
+        print(f"| {d} | " + " | ".join(cells) + " |")
+    m = np.nanmean(np.array(rows), axis=0)
+    cells = [f"{x:.3f}" for x in m[:6]] + [""] + [f"{x:.3f}" for x in m[6:]]
+    print("| mean | " + " | ".join(cells) + " |")
+    print(f"dives not meeting every floor: {fails or 'none'}")
 
 
 def main(argv: list[str]) -> None:
@@ -192,6 +240,10 @@ def main(argv: list[str]) -> None:
     v.add_argument("--quick", action="store_true", help="score the Hilbert map only")
     t = sub.add_parser("table")
     t.add_argument("results", type=Path, nargs="+")
+    c = sub.add_parser("compare")
+    c.add_argument("runs", type=Path)
+    c.add_argument("quick", type=Path)
+    c.add_argument("full", type=Path, nargs="?")
     a = ap.parse_args(argv)
     if a.cmd == "prepare":
         prepare(a.runs, a.cache, a.dives)
@@ -201,6 +253,8 @@ def main(argv: list[str]) -> None:
             key, val = kv.split("=", 1)
             overrides[key.removeprefix("hilbert.")] = json.loads(val)
         variant(a.cache, a.out, [d for d in a.dives.split(",") if d], overrides, a.quick)
+    elif a.cmd == "compare":
+        compare(a.runs, a.quick, a.full)
     else:
         table(a.results)
 
