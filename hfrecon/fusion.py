@@ -119,14 +119,39 @@ def check_experts(names: list[str]) -> list[str]:
     return list(names)
 
 
+def temper_prior(prior: np.ndarray, rule: Rule, weight: float) -> np.ndarray:
+    """The prior expert tempered by `weight` in (0, 1), the way `rule` uses it: in `poe` P_g
+    enters as log-odds, so its weight scales them (sigmoid(w logit P_g)); in the rules where it
+    is a factor (`product`, `poe_x_prior`, `counts_x_fused`) it enters as log P_g, so P_g ** w.
+    Either way w = 1 is the prior as it is and w -> 0 the prior left out (0.5 in a PoE, 1 in a
+    product), so the weight is a tempered product-of-experts exponent."""
+    p = np.clip(np.asarray(prior, np.float64), _EPS, 1.0 - _EPS)
+    if rule is poe:
+        z = weight * np.log(p / (1.0 - p))
+        return 1.0 / (1.0 + np.exp(-z))
+    return p**weight
+
+
 def fuse(
-    grids: dict[str, np.ndarray], target_mask: np.ndarray, rule: Rule, experts: list[str]
+    grids: dict[str, np.ndarray],
+    target_mask: np.ndarray,
+    rule: Rule,
+    experts: list[str],
+    *,
+    prior_weight: float,
 ) -> np.ndarray:
     """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
-    not run yet) are left out rather than guessed."""
+    not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
+    expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
+    sets it per prior run)."""
+    if not 0.0 <= prior_weight <= 1.0:
+        raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
-    present = {name: grids[name][target_mask] for name in experts if name in grids}
+    names = [n for n in experts if n in grids and not (n == "prior" and prior_weight == 0.0)]
+    present = {name: grids[name][target_mask] for name in names}
+    if "prior" in present and prior_weight < 1.0:
+        present["prior"] = temper_prior(present["prior"], rule, prior_weight)
     if present:
         fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
     return fused

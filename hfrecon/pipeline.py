@@ -252,7 +252,9 @@ class ReconPipeline:
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
                 experts = [e for e in self.experts if e in known]
-                fused = fusion.fuse(grids, mask, self.rule, experts)
+                # issue 17's gate tempers the prior per run; without a gate it counts in full
+                weight = float(getattr(self.prior_state, "weight", 1.0))
+                fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused)  # the grid meshed is written
                 mesh = self.mesher(grids["fused"], spec)

@@ -93,7 +93,7 @@ def test_fuse_with_counts_keeps_the_hilbert_map_outside_the_box():
     shape = (3, 1, 1)
     grids = {"hilbert": np.full(shape, 0.7, np.float32), "counts": np.full(shape, 0.9, np.float32)}
     mask = np.array([True, False, True]).reshape(shape)
-    out = fuse(grids, mask, counts_x_fused, ["hilbert", "counts"])
+    out = fuse(grids, mask, counts_x_fused, ["hilbert", "counts"], prior_weight=1.0)
     assert out[1, 0, 0] == pytest.approx(0.7)
     assert out[0, 0, 0] == pytest.approx(1 / (1 + (0.3 / 0.7) * (0.1 / 0.9)), rel=1e-6)
 
