@@ -265,6 +265,9 @@ class FusionConfig(Section):
     count_scale: Float = Field(
         default=3.0, gt=0, description="Count expert P_c = 1 - exp(-hits / scale), hits + mirrored."
     )
+    count_floor: Float = Field(
+        default=0.0, ge=0, le=0.5, description="counts_x_fused: P_c raised to this first (0: none)."
+    )
 
 
 class MeshConfig(Section):

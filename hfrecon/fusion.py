@@ -5,6 +5,7 @@ outside it the Hilbert map stands alone (the prior knows nothing about the rest 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Literal, get_args
 
 import numpy as np
@@ -61,23 +62,32 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     return poe(observed) * p if observed else p
 
 
-def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
+def counts_x_fused_floor(experts: dict[str, np.ndarray], *, count_floor: float) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
-    logit P = logit P_c + logit poe_x_prior(others), P_c from `count_expert`. Counting hits per
-    cell gives a thin, well-placed surface (the Hilbert map's high levels are a fat shell) but is
-    0 wherever fewer hits fell, so alone it ranks cells badly; the sum of log-odds keeps the
-    counts' level set where the fused map is unsure and the fused map's order where the counts
-    tie (no hit). Without a counts grid it is `poe_x_prior`, with counts alone P_c.
-    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
+    Counting hits per cell gives a thin, well-placed surface (the Hilbert map's high levels are a
+    fat shell) but is 0 wherever fewer hits fell, so alone it ranks cells badly; the sum of
+    log-odds keeps the counts' level set where the fused map is unsure and the fused map's order
+    where the counts tie (no hit). `count_floor` (`fusion.count_floor`) bounds what a cell
+    without hits costs: at the clip (1e-3) it is -6.9, which also erases the mirror's and the
+    prior's completions of the never-seen side where few (mirrored) hits fell; 0.5 lets the
+    counts only add. Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
     others = {k: v for k, v in experts.items() if k != "counts"}
     if "counts" not in experts:
         return poe_x_prior(others)
-    c = np.clip(experts["counts"].astype(np.float64), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
+    lo = max(float(count_floor), _LOGIT_EPS)
+    c = np.clip(experts["counts"].astype(np.float64), lo, 1.0 - _LOGIT_EPS)
     if not others:
         return c
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
     z = np.log(c / (1.0 - c)) + np.log(f / (1.0 - f))
     return 1.0 / (1.0 + np.exp(-z))
+
+
+def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
+    """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule.
+    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    return counts_x_fused_floor(experts, count_floor=0.0)
 
 
 def count_expert(hits: np.ndarray, scale: float) -> np.ndarray:
@@ -103,6 +113,15 @@ def get_rule(name: RuleName) -> Rule:
         raise ConfigError(
             f"fusion.rule {name!r} is unknown; valid rules: {', '.join(sorted(RULES))}"
         ) from None
+
+
+def make_rule(name: RuleName, *, count_floor: float) -> Rule:
+    """The rule called `name` with its parameters (`fusion.count_floor` for `counts_x_fused`;
+    a floor of 0 gives the registry's function itself)."""
+    rule = get_rule(name)
+    if rule is counts_x_fused and count_floor > 0:
+        return partial(counts_x_fused_floor, count_floor=count_floor)
+    return rule
 
 
 def check_experts(names: list[str]) -> list[str]:

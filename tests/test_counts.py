@@ -183,3 +183,30 @@ def test_evaluate_scores_a_runs_counts_grid(tmp_path):
     assert counts["label"] == "count expert"
     assert counts["surface"]["fscore"] > 0.99  # the solid box is the truth's surface
     assert list(report["methods"])[:3] == ["hilbert", "counts", "fused"]
+
+
+def test_count_floor_bounds_what_a_cell_without_hits_costs():
+    from hfrecon.fusion import counts_x_fused, counts_x_fused_floor, make_rule
+
+    c = np.array([0.0, 0.0, 0.28, 0.9])
+    f = np.array([0.8, 0.3, 0.8, 0.8])
+    experts = {"counts": c, "hilbert": f}
+    logit = lambda p: np.log(p / (1 - p))  # noqa: E731
+    want = 1 / (1 + np.exp(-(logit(np.maximum(c, 0.35)) + logit(f))))
+    np.testing.assert_allclose(counts_x_fused_floor(experts, count_floor=0.35), want)
+    # 0.5: the counts only add, so a cell without hits keeps the other experts' value
+    np.testing.assert_allclose(counts_x_fused_floor(experts, count_floor=0.5)[:2], f[:2])
+    # no floor: the registry's rule, and make_rule hands that very function back
+    np.testing.assert_array_equal(
+        counts_x_fused_floor(experts, count_floor=0.0), counts_x_fused(experts)
+    )
+    assert make_rule("counts_x_fused", count_floor=0.0) is counts_x_fused
+    np.testing.assert_allclose(make_rule("counts_x_fused", count_floor=0.35)(experts), want)
+
+
+def test_count_floor_is_configured_and_checked():
+    from hfrecon.errors import ConfigError
+
+    assert load_config(overrides=["fusion.count_floor=0.35"]).fusion.count_floor == 0.35
+    with pytest.raises(ConfigError, match="count_floor"):
+        load_config(overrides=["fusion.count_floor=0.6"])

@@ -1,0 +1,180 @@
+"""Issue 16 fusion study: the fused-map variants, re-fused offline from a dive's expert grids.
+
+A variant is a name -> Variant; `build(dive, variant)` returns the grid `process` would write and
+mesh (fused, then ridge-thinned where the variant says). Everything goes through hfrecon's own
+`fusion.fuse` / rules / `count_expert` and `meshing.ridge_thin`, so a variant chosen here is a
+config of the pipeline, not a re-implementation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hfrecon import fusion
+from hfrecon.meshing import ridge_thin
+
+from .dives import Dive
+
+UNKNOWN_EPS = 1e-6  # the Hilbert map is exactly 0.5 where no ray came near (unseen)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One fused map: rule, experts, count scale and weight, prior weight, ridge thinning."""
+
+    rule: str = "counts_x_fused"  # a name of fusion.RULES, or "weighted" (count_weight)
+    experts: tuple[str, ...] = ("hilbert", "prior", "mirror", "counts")
+    count_scale: float = 3.0
+    count_weight: float = 1.0  # weight of logit P_c in counts_x_fused
+    prior: str = "1"  # "1", "0", or "gate": 0 on ship/box dives (what issue 17's gate gives)
+    ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
+    mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
+    counts_unseen: str = "free"  # "free" (P_c of 0 hits everywhere) or "unknown": 0.5 where
+    # no hit fell and the sonar never saw the cell (no ray reached it, so 0 hits says nothing)
+    count_floor: float = 0.0  # P_c raised to at least this: 0 hits costs logit(floor), not -6.9
+    count_reach: int = 0  # > 0: P_c = 0.5 (no information) where no hit lies within this many
+    # cells (the zero count only speaks for the shell around counted hits, not the unseen side)
+    logistic: dict[str, float] = field(default_factory=dict)  # fitted weights (see fit.py)
+    note: str = ""
+
+
+def observed(dive: Dive) -> np.ndarray:
+    """Cells the sonar saw: the Hilbert map is not exactly unknown there."""
+    return np.abs(dive.grids["hilbert"] - 0.5) > UNKNOWN_EPS
+
+
+def _logit(p: np.ndarray, eps: float) -> np.ndarray:
+    q = np.clip(np.asarray(p, np.float64), eps, 1.0 - eps)
+    return np.log(q / (1.0 - q))
+
+
+def _weighted_rule(weight: float):
+    def rule(experts: dict[str, np.ndarray]) -> np.ndarray:
+        others = {k: v for k, v in experts.items() if k != "counts"}
+        if "counts" not in experts:
+            return fusion.poe_x_prior(others)
+        z = weight * _logit(experts["counts"], 1e-3) + _logit(fusion.poe_x_prior(others), 1e-3)
+        return 1.0 / (1.0 + np.exp(-z))
+
+    return rule
+
+
+def _logistic_rule(w: dict[str, float]):
+    """Tempered log-linear PoE: sigmoid(b + sum_i w_i logit p_i) (p_g clipped like P_c)."""
+
+    def rule(experts: dict[str, np.ndarray]) -> np.ndarray:
+        z = np.full(len(next(iter(experts.values()))), w.get("bias", 0.0))
+        for k, v in experts.items():
+            z = z + w.get(k, 0.0) * _logit(v, 1e-3)
+        return 1.0 / (1.0 + np.exp(-z))
+
+    return rule
+
+
+def prior_weight(dive: Dive, v: Variant) -> float:
+    """The prior's fusion weight the variant gives this dive."""
+    if v.prior == "gate":
+        return 1.0 if dive.kind == "aircraft" else 0.0
+    return float(v.prior)
+
+
+def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
+    """The fused grid before thinning."""
+    g = dive.grids
+    grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
+    if v.mirror == "unseen":
+        grids["mirror"] = np.where(observed(dive), np.float32(0.5), g["mirror"])
+    grids["counts"] = fusion.count_expert(g["hits"], v.count_scale)
+    if v.counts_unseen in ("unknown", "hfree"):
+        seen = observed(dive) if v.counts_unseen == "unknown" else dive.grids["hilbert"] < 0.5
+        blind = (g["hits"] == 0) & ~seen
+        grids["counts"] = np.where(blind, np.float32(0.5), grids["counts"])
+    if v.count_reach > 0:
+        from scipy.ndimage import maximum_filter
+
+        near = maximum_filter(g["hits"] > 0, size=2 * v.count_reach + 1)
+        grids["counts"] = np.where(near, grids["counts"], np.float32(0.5))
+    if v.logistic:
+        rule = _logistic_rule(v.logistic)
+    elif v.rule == "weighted":
+        rule = _weighted_rule(v.count_weight)
+    else:
+        rule = fusion.make_rule(v.rule, count_floor=v.count_floor)  # pyright: ignore[reportArgumentType]
+    return fusion.fuse(grids, dive.mask, rule, list(v.experts), prior_weight=prior_weight(dive, v))
+
+
+def build(dive: Dive, v: Variant) -> np.ndarray:
+    """The grid `process` writes and meshes for this variant."""
+    fused = fused_grid(dive, v)
+    if v.ridge == "none":
+        return fused
+    thin = ridge_thin(fused, dive.level, dive.mesher.ridge_sigma)
+    if v.ridge == "seen":
+        seen = observed(dive)
+        thin = np.where(seen, thin, fused)
+    return thin
+
+
+_C = ("hilbert", "prior", "mirror", "counts")
+_D = ("hilbert", "prior", "mirror")
+VARIANTS: dict[str, Variant] = {
+    "default": Variant(rule="poe_x_prior", experts=_D, ridge="none", note="poe_x_prior (as run)"),
+    "default_gate": Variant(rule="poe_x_prior", experts=_D, ridge="none", prior="gate"),
+    "default_ridge": Variant(rule="poe_x_prior", experts=_D, ridge="all"),
+    "default_ridge_seen": Variant(rule="poe_x_prior", experts=_D, ridge="seen"),
+    "counts_none": Variant(ridge="none"),
+    "counts_ridge": Variant(note="pipelines/counts.toml"),
+    "counts_ridge_gate": Variant(prior="gate"),
+    "counts_ridge_seen": Variant(ridge="seen"),
+    "counts_ridge_seen_gate": Variant(ridge="seen", prior="gate"),
+    "counts_s2_ridge": Variant(count_scale=2.0),
+    "counts_s2_ridge_seen": Variant(count_scale=2.0, ridge="seen"),
+    "counts_s2_ridge_seen_gate": Variant(count_scale=2.0, ridge="seen", prior="gate"),
+    "counts_w05_ridge_seen": Variant(rule="weighted", count_weight=0.5, ridge="seen"),
+    "counts_w2_ridge_seen": Variant(rule="weighted", count_weight=2.0, ridge="seen"),
+    "counts_w05_ridge": Variant(rule="weighted", count_weight=0.5),
+    "counts_w2_ridge": Variant(rule="weighted", count_weight=2.0),
+    "counts_noprior_ridge": Variant(prior="0"),
+    "counts_noprior_ridge_seen": Variant(prior="0", ridge="seen"),
+    "counts_mirror_unseen_ridge_seen": Variant(mirror="unseen", ridge="seen"),
+    "ch_none": Variant(ridge="none", counts_unseen="hfree"),
+    "ch_ridge": Variant(counts_unseen="hfree"),
+    "cf05_ridge": Variant(count_floor=0.05),
+    "cf20_ridge": Variant(count_floor=0.2),
+    "cf35_ridge": Variant(count_floor=0.35),
+    "cf50_ridge": Variant(count_floor=0.5),
+    "cf20_none": Variant(count_floor=0.2, ridge="none"),
+    "cn1_ridge": Variant(count_reach=1),
+    "cn2_ridge": Variant(count_reach=2),
+    "cn3_ridge": Variant(count_reach=3),
+    "cn2_none": Variant(count_reach=2, ridge="none"),
+    "cn2_ridge_gate": Variant(count_reach=2, prior="gate"),
+    "cn2_s2_ridge": Variant(count_reach=2, count_scale=2.0),
+    "counts_s2_ridge_gate": Variant(count_scale=2.0, prior="gate"),
+    "counts_s15_ridge": Variant(count_scale=1.5),
+    "cn2_s2_ridge_gate": Variant(count_reach=2, count_scale=2.0, prior="gate"),
+    "cf50_s2_ridge": Variant(count_floor=0.5, count_scale=2.0),
+    "cf50_ridge_gate": Variant(count_floor=0.5, prior="gate"),
+    "cf20_s15_ridge_gate": Variant(count_floor=0.2, count_scale=1.5, prior="gate"),
+    "cf20_s20_ridge_gate": Variant(count_floor=0.2, count_scale=2.0, prior="gate"),
+    "cf35_s15_ridge_gate": Variant(count_floor=0.35, count_scale=1.5, prior="gate"),
+    "cf35_s20_ridge_gate": Variant(count_floor=0.35, count_scale=2.0, prior="gate"),
+    "cf50_s15_ridge_gate": Variant(count_floor=0.5, count_scale=1.5, prior="gate"),
+    "cf50_s20_ridge_gate": Variant(count_floor=0.5, count_scale=2.0, prior="gate"),
+    "cf35_ridge_gate": Variant(count_floor=0.35, prior="gate"),
+    "cf20_ridge_gate": Variant(count_floor=0.2, prior="gate"),
+    "counts_s15_ridge_gate": Variant(count_scale=1.5, prior="gate"),
+    "counts_s15_none_gate": Variant(count_scale=1.5, prior="gate", ridge="none"),
+    "cu_none": Variant(ridge="none", counts_unseen="unknown"),
+    "cu_ridge": Variant(counts_unseen="unknown"),
+    "cu_ridge_seen": Variant(ridge="seen", counts_unseen="unknown"),
+    "cu_ridge_seen_gate": Variant(ridge="seen", counts_unseen="unknown", prior="gate"),
+    "cu_ridge_gate": Variant(counts_unseen="unknown", prior="gate"),
+    "cu_s2_ridge_seen": Variant(count_scale=2.0, ridge="seen", counts_unseen="unknown"),
+    "cu_s2_ridge": Variant(count_scale=2.0, counts_unseen="unknown"),
+    "cu_w2_ridge_seen": Variant(
+        rule="weighted", count_weight=2.0, ridge="seen", counts_unseen="unknown"
+    ),
+    "cu_w2_ridge": Variant(rule="weighted", count_weight=2.0, counts_unseen="unknown"),
+}
