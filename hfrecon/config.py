@@ -249,10 +249,10 @@ class MirrorConfig(Section):
 
 class FusionConfig(Section):
     rule: RuleName = Field(
-        default="poe_x_prior", description="Fusion rule (see hfrecon.fusion.RULES)."
+        default="counts_x_fused", description="Fusion rule (see hfrecon.fusion.RULES)."
     )
     experts: Experts = Field(
-        default=["hilbert", "prior", "mirror"],
+        default=["hilbert", "prior", "mirror", "counts"],
         min_length=1,
         description="Experts fused inside the target box; only these are computed.",
     )
@@ -263,10 +263,10 @@ class FusionConfig(Section):
         "the flow costs ~2.5 ms a cell.",
     )
     count_scale: Float = Field(
-        default=3.0, gt=0, description="Count expert P_c = 1 - exp(-hits / scale), hits + mirrored."
+        default=1.5, gt=0, description="Count expert P_c = 1 - exp(-hits / scale), hits + mirrored."
     )
     count_floor: Float = Field(
-        default=0.0, ge=0, le=0.5, description="counts_x_fused: P_c raised to this first (0: none)."
+        default=0.5, ge=0, le=0.5, description="counts_x_fused: P_c raised to this first (0: none)."
     )
 
 
@@ -282,11 +282,17 @@ class MeshConfig(Section):
         default=0, ge=0, description="Decimate to this many faces; 0 keeps all."
     )
     ridge: Bool = Field(
-        default=False, description="Thin the fused grid to the ridge of P before meshing."
+        default=True, description="Thin the fused grid to the ridge of P before meshing."
     )
     ridge_sigma: Float = Field(
         default=0.7, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
     )
+
+    @model_validator(mode="after")
+    def _ridge_level(self) -> MeshConfig:
+        if self.ridge and not 0.5 < self.level < 1.0:
+            raise ValueError(f"ridge needs level in (0.5, 1), got {self.level} (or ridge=false)")
+        return self
 
 
 class OutputConfig(Section):

@@ -48,10 +48,6 @@ class Mesher:
             ridge_sigma=cfg.ridge_sigma,
         )
 
-    def __post_init__(self) -> None:
-        if self.ridge and not 0.5 < self.level < 1.0:
-            raise ConfigError(f"meshing.ridge needs meshing.level in (0.5, 1), got {self.level}")
-
     def surface_grid(self, grid: np.ndarray) -> np.ndarray:
         """The fused grid the surface is extracted from: `ridge_thin` at `level` when `ridge`,
         else `grid` itself. `process` writes and meshes this grid, so `evaluate` scores it."""

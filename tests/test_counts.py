@@ -123,7 +123,10 @@ def _run(*extra, frames=4):
 
 def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_images():
     pipe, grids, spec, data = _run(
-        'fusion.experts=["hilbert", "prior", "counts"]', "fusion.count_scale=2.0"
+        'fusion.experts=["hilbert", "prior", "counts"]',
+        "fusion.count_scale=2.0",
+        "fusion.rule=poe_x_prior",
+        "meshing.ridge=false",
     )
     # the same hits counted independently: cropped like the pipeline, mirrored across y = 0
     pts = np.concatenate([f.points_world() for f in data])
@@ -145,13 +148,16 @@ def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_im
 
 def test_counts_x_fused_in_the_pipeline_and_counts_only_when_listed():
     pipe, g, spec, _ = _run(
-        'fusion.experts=["hilbert", "prior", "mirror", "counts"]', "fusion.rule=counts_x_fused"
+        'fusion.experts=["hilbert", "prior", "mirror", "counts"]',
+        "fusion.rule=counts_x_fused",
+        "fusion.count_floor=0",
+        "meshing.ridge=false",
     )
     mask = pipe.workspace.target_mask(spec)
     others = {k: g[k][mask] for k in ("hilbert", "prior", "mirror")}
     want = counts_x_fused(others | {"counts": g["counts"][mask]})
     np.testing.assert_allclose(g["fused"][mask], want, rtol=1e-5)
-    plain, plain_grids, _, _ = _run()
+    plain, plain_grids, _, _ = _run('fusion.experts=["hilbert", "prior", "mirror"]')
     assert "counts" not in plain_grids and plain.hit_counts is None and pipe.hit_counts is not None
 
 
@@ -161,7 +167,7 @@ def test_memory_estimate_counts_the_count_grids_only_when_listed():
     from hfrecon.geometry import TargetFrame
     from hfrecon.workspace import COUNT_CELL_BYTES, Workspace, check_memory
 
-    cfg = load_config(overrides=SMALL)
+    cfg = load_config(overrides=SMALL + ['fusion.experts=["hilbert", "prior", "mirror"]'])
     ws = Workspace.from_config(
         TargetFrame.from_pose((0, 0, 0), (0, 0, 0), (2, 2, 2)), cfg.workspace
     )

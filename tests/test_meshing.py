@@ -17,7 +17,7 @@ def _ball_grid(origin=(-1.0, -1.0, -1.0), res=0.05, n=41, r=0.5):
 
 def test_sphere_mesh_is_closed_outward_and_in_world_coordinates():
     grid, spec, centre = _ball_grid(origin=(10.0, -4.0, 2.0))
-    mesh = Mesher.from_config(MeshConfig(level=0.5, min_component_faces=20))(
+    mesh = Mesher.from_config(MeshConfig(level=0.5, min_component_faces=20, ridge=False))(
         grid, spec
     )  # the ball has P = 0.5 at r
     radii = np.linalg.norm(mesh.vertices - centre, axis=1)
@@ -40,7 +40,7 @@ def test_level_moves_the_surface():
 def test_grid_that_never_crosses_the_level_gives_an_empty_mesh():
     spec = GridSpec(np.zeros(3), 0.1, (5, 5, 5))
     for value in (0.0, 0.5, 0.3):
-        mesh = Mesher.from_config(MeshConfig(level=0.5))(
+        mesh = Mesher.from_config(MeshConfig(level=0.5, ridge=False))(
             np.full(spec.shape, value, np.float32), spec
         )
         assert mesh.vertices.shape == (0, 3) and mesh.faces.shape == (0, 3)
@@ -121,11 +121,15 @@ def test_mesher_ridge_option_thins_only_when_set():
     from hfrecon.meshing import ridge_thin
 
     grid, _, _ = _thick_shell(n=21, res=0.1)
-    assert Mesher.from_config(MeshConfig()).surface_grid(grid) is grid  # off by default
+    assert Mesher.from_config(MeshConfig(ridge=False)).surface_grid(grid) is grid
+    assert MeshConfig().ridge  # on by default (issue 16)
     thin = Mesher.from_config(MeshConfig(ridge=True, ridge_sigma=0.7, level=0.6)).surface_grid(grid)
     np.testing.assert_array_equal(thin, ridge_thin(grid, 0.6, 0.7))
-    with pytest.raises(ConfigError, match="meshing.level"):
-        Mesher.from_config(MeshConfig(ridge=True, level=0.5))
+    from hfrecon.config import load_config
+
+    with pytest.raises(ConfigError, match="ridge needs level"):
+        load_config(overrides=["meshing.level=0.5"])
+    assert load_config(overrides=["meshing.level=0.5", "meshing.ridge=false"]).meshing.level == 0.5
     with pytest.raises(ConfigError, match="meshing.level"):
         ridge_thin(grid, 0.5, 0.7)
     low = np.full((3, 3, 3), 0.4, np.float32)
