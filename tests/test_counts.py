@@ -216,3 +216,22 @@ def test_count_floor_is_configured_and_checked():
     assert load_config(overrides=["fusion.count_floor=0.35"]).fusion.count_floor == 0.35
     with pytest.raises(ConfigError, match="count_floor"):
         load_config(overrides=["fusion.count_floor=0.6"])
+
+
+def test_the_pipeline_fuses_the_prior_with_the_prior_states_weight():
+    pipe, grids, spec, _ = _run(
+        'fusion.experts=["hilbert", "prior", "mirror"]', "meshing.ridge=false"
+    )
+    assert pipe.prior_state is not None and not hasattr(pipe.prior_state, "weight")
+    mask = pipe.workspace.target_mask(spec)
+    names = ["hilbert", "prior", "mirror"]
+    full = fuse(grids, mask, pipe.rule, names, prior_weight=1.0)
+    np.testing.assert_array_equal(grids["fused"], full)  # no weight attribute: 1.0
+    # what issue 17's gate sets on a target the prior does not fit (a field it adds)
+    setattr(pipe.prior_state, "weight", 0.0)  # noqa: B010
+    pipe._outputs = None
+    out = pipe.finish().grids
+    assert out is not None
+    without = fuse(grids, mask, pipe.rule, ["hilbert", "mirror"], prior_weight=1.0)
+    np.testing.assert_array_equal(out["fused"], without)
+    assert not np.array_equal(without, full)

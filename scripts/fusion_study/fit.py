@@ -13,6 +13,7 @@ apart (F/ROC-AUC "held")."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -47,11 +48,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("results", type=Path)
     ap.add_argument("--counts-unseen", default="free")
     ap.add_argument("--ridge", default="none")
+    ap.add_argument("--score-only", action="store_true", help="reuse RESULTS/fits/<name>.json")
     a = ap.parse_args(argv)
     tag = f"logit_fit{'_cu' if a.counts_unseen == 'unknown' else ''}"
     base = Variant(counts_unseen=a.counts_unseen, ridge="none")
     sims = campaign_runs(CAMPAIGN)
     fit = [s for s in sorted(sims) if s.split("-")[0] in FIT_AIRCRAFT]
+    name = f"{tag}_{a.ridge}"
+    if a.score_only:
+        saved = json.loads((a.results / "fits" / f"{name}.json").read_text())
+        w = saved["weights"] | {"bias": saved["weights"]["bias"] + saved["shift"]}
+        v = replace(base, logistic=w, ridge=a.ridge, note=f"fit on {', '.join(fit)}")
+        both = {name: v, name + "_gate": replace(v, prior="gate")}
+        run_score(a.runs, a.results, [name, name + "_gate"], None, extra=both)
+        return
     dives = {s: load_dive(a.runs / s, sims[s]) for s in fit}
     rng = np.random.default_rng(0)
     X, y = [], []
@@ -61,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
         X.append(x[pick])
         y.append(lab[pick])
     model = LogisticRegression(C=1.0, max_iter=500).fit(np.concatenate(X), np.concatenate(y))
-    w = dict(zip(EXPERTS, (float(c) for c in model.coef_[0]), strict=True))
+    w: dict[str, float] = dict(zip(EXPERTS, (float(c) for c in model.coef_[0]), strict=True))
     w["bias"] = float(model.intercept_[0])
     print(f"{tag}: {w}", file=sys.stderr)
     best = None
@@ -73,13 +83,12 @@ def main(argv: list[str] | None = None) -> None:
             best = (f, shift)
     assert best is not None
     w_best = w | {"bias": w["bias"] + best[1]}
-    name = f"{tag}_{a.ridge}"
     _write(a.results / "fits" / f"{name}.json", {"weights": w, "shift": best[1],
            "fit_dives": fit, "fit_dive_f": best[0]})  # fmt: skip
     v = replace(base, logistic=w_best, ridge=a.ridge, note=f"fit on {', '.join(fit)}")
-    run_score(a.runs, a.results, [name], None, extra={name: v})
     gate = replace(v, prior="gate")
-    run_score(a.runs, a.results, [name + "_gate"], None, extra={name + "_gate": gate})
+    both = {name: v, name + "_gate": gate}  # twins: the gate variant is scored on 4 dives only
+    run_score(a.runs, a.results, [name, name + "_gate"], None, extra=both)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Issue 16 fusion study: score fused-map variants offline on the development suite.
 
     export PYTHONPATH=$PWD OMP_NUM_THREADS=1
-    nice -n 19 python3 -m scripts.fusion_study.study score RUNS RESULTS [--variants a,b] [--dives x,y]
+    nice -n 19 python3 -m scripts.fusion_study.study score RUNS RESULTS [--variants a,b]
     python3 -m scripts.fusion_study.study table RESULTS [--variants a,b] > table.md
 
 RUNS: a copy of `hfrecon batch pipelines/suite-dev.toml -p pipelines/counts.toml` output (each
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dives import campaign_runs, load_dive, score
+from .dives import FIT_AIRCRAFT, campaign_runs, load_dive, score
 from .variants import VARIANTS, Variant, build
 
 CAMPAIGN = Path(__file__).resolve().parents[2] / "pipelines" / "suite-dev.toml"
@@ -85,7 +85,7 @@ def baselines(runs: Path, results: Path) -> None:
                 "unseen_f": m["surface"]["unseen"]["fscore"] or 0.0,
                 "kind": "ship" if stem.startswith("ship") else "box" if stem.startswith("box")
                 else "aircraft",
-                "trajectory": sim.get("trajectory"), "fit": stem.split("-")[0] in ("t38", "c182", "e90"),
+                "trajectory": sim.get("trajectory"), "fit": stem.split("-")[0] in FIT_AIRCRAFT,
             }  # fmt: skip
             _write(results / name / f"{stem}.json", s)
 
@@ -103,8 +103,8 @@ def summary(results: Path, name: str, ref: dict[str, dict]) -> dict[str, float |
         v = np.array([rows[d][k] for d in rows])
         out[f"{k}_mean"], out[f"{k}_worst"] = float(v.mean()), float(v.min())
     side = [rows[d]["unseen_recall"] for d in rows if rows[d]["trajectory"] == "side-pass"]
-    side_air = [rows[d]["unseen_recall"] for d in rows
-                if rows[d]["trajectory"] == "side-pass" and rows[d]["kind"] == "aircraft"]  # fmt: skip
+    air = [d for d in rows if rows[d]["kind"] == "aircraft"]
+    side_air = [rows[d]["unseen_recall"] for d in air if rows[d]["trajectory"] == "side-pass"]
     out["side_unseen_mean"] = float(np.mean(side)) if side else float("nan")
     out["side_air_unseen_mean"] = float(np.mean(side_air)) if side_air else float("nan")
     for k in ("f", "cell_f"):
@@ -122,19 +122,18 @@ def summary(results: Path, name: str, ref: dict[str, dict]) -> dict[str, float |
 
 def table(results: Path, names: list[str]) -> str:
     ref = load(results, "hits_mirror")
-    head = ("| variant | dives | F mean | F worst | F gap worst (dive) | F dives < -0.01 | cell F mean "
-            "| cell F gap worst (dive) | cell F dives < -0.01 | ROC-AUC mean | ROC-AUC worst "
-            "| unseen recall mean | side-pass unseen recall | side-pass aircraft |")  # fmt: skip
-    lines = [
-        head,
-        "|" + "---|" * head.count("|")[:-1] if False else "|" + "---|" * (head.count("|") - 1),
-    ]
+    cols = ["variant", "dives", "F mean", "F worst", "F gap worst (dive)", "F dives < -0.01",
+            "cell F mean", "cell F gap worst (dive)", "cell F dives < -0.01", "ROC-AUC mean",
+            "ROC-AUC worst", "unseen recall mean", "side-pass unseen recall",
+            "side-pass aircraft"]  # fmt: skip
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for n in names:
         s = summary(results, n, ref)
         lines.append(
             f"| {n} | {s['dives']} | {s['f_mean']:.3f} | {s['f_worst']:.3f} "
             f"| {s['f_gap_worst']:+.3f} ({s['f_gap_worst_dive']}) | {s['f_below_001']} "
-            f"| {s['cell_f_mean']:.3f} | {s['cell_f_gap_worst']:+.3f} ({s['cell_f_gap_worst_dive']}) "
+            f"| {s['cell_f_mean']:.3f} "
+            f"| {s['cell_f_gap_worst']:+.3f} ({s['cell_f_gap_worst_dive']}) "
             f"| {s['cell_f_below_001']} | {s['auc_mean']:.3f} | {s['auc_worst']:.3f} "
             f"| {s['unseen_recall_mean']:.3f} | {s['side_unseen_mean']:.3f} "
             f"| {s['side_air_unseen_mean']:.3f} |"

@@ -171,6 +171,13 @@ VARIANTS: dict[str, Variant] = {
     "cf50_s15_ridge": Variant(count_floor=0.5, count_scale=1.5),
     "cf35_s15_none_gate": Variant(count_floor=0.35, count_scale=1.5, prior="gate", ridge="none"),
     "cf50_s15_none_gate": Variant(count_floor=0.5, count_scale=1.5, prior="gate", ridge="none"),
+    "cf50_s15_ridge_seen_gate": Variant(
+        count_floor=0.5, count_scale=1.5, prior="gate", ridge="seen"
+    ),
+    "cf50_s15_mirror_unseen_gate": Variant(
+        count_floor=0.5, count_scale=1.5, prior="gate", mirror="unseen"
+    ),
+    "cf50_s15_noprior_ridge": Variant(count_floor=0.5, count_scale=1.5, prior="0"),
     "cu_none": Variant(ridge="none", counts_unseen="unknown"),
     "cu_ridge": Variant(counts_unseen="unknown"),
     "cu_ridge_seen": Variant(ridge="seen", counts_unseen="unknown"),
