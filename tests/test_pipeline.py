@@ -22,6 +22,7 @@ SMALL = TARGET + [
     # the seed's fusion, so the expected grids are exact products (the default adds the mirror)
     "fusion.rule=product",
     'fusion.experts=["hilbert", "prior"]',
+    "meshing.ridge=false",  # the written grid is the fused one itself (the default thins it)
 ]
 
 

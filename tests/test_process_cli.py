@@ -150,7 +150,7 @@ def test_mcap_has_the_topics_and_decodes(first_run):
     assert counts["/tf"] == counts["/hfrecon/measurements"] == n
     assert counts["/hfrecon/occupancy/fused"] >= 2
     assert counts["/hfrecon/mesh"] == counts["/hfrecon/occupancy/fused"]  # every output frame
-    grids = {OCCUPANCY_TOPIC.format(g) for g in ("hilbert", "prior", "mirror", "fused")}
+    grids = {OCCUPANCY_TOPIC.format(g) for g in ("hilbert", "prior", "mirror", "counts", "fused")}
     assert set(counts) <= set(TOPICS.values()) | grids
     assert counts[OCCUPANCY_TOPIC.format("mirror")] >= 2  # the default fuses the mirror expert
 
