@@ -5,6 +5,7 @@ outside it the Hilbert map stands alone (the prior knows nothing about the rest 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Literal, get_args
 
 import numpy as np
@@ -61,23 +62,32 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     return poe(observed) * p if observed else p
 
 
-def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
+def counts_x_fused_floor(experts: dict[str, np.ndarray], *, count_floor: float) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
-    logit P = logit P_c + logit poe_x_prior(others), P_c from `count_expert`. Counting hits per
-    cell gives a thin, well-placed surface (the Hilbert map's high levels are a fat shell) but is
-    0 wherever fewer hits fell, so alone it ranks cells badly; the sum of log-odds keeps the
-    counts' level set where the fused map is unsure and the fused map's order where the counts
-    tie (no hit). Without a counts grid it is `poe_x_prior`, with counts alone P_c.
-    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
+    Counting hits per cell gives a thin, well-placed surface (the Hilbert map's high levels are a
+    fat shell) but is 0 wherever fewer hits fell, so alone it ranks cells badly; the sum of
+    log-odds keeps the counts' level set where the fused map is unsure and the fused map's order
+    where the counts tie (no hit). `count_floor` (`fusion.count_floor`) bounds what a cell
+    without hits costs: at the clip (1e-3) it is -6.9, which also erases the mirror's and the
+    prior's completions of the never-seen side where few (mirrored) hits fell; 0.5 lets the
+    counts only add. Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
     others = {k: v for k, v in experts.items() if k != "counts"}
     if "counts" not in experts:
         return poe_x_prior(others)
-    c = np.clip(experts["counts"].astype(np.float64), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
+    lo = max(float(count_floor), _LOGIT_EPS)
+    c = np.clip(experts["counts"].astype(np.float64), lo, 1.0 - _LOGIT_EPS)
     if not others:
         return c
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
     z = np.log(c / (1.0 - c)) + np.log(f / (1.0 - f))
     return 1.0 / (1.0 + np.exp(-z))
+
+
+def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
+    """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule.
+    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    return counts_x_fused_floor(experts, count_floor=0.0)
 
 
 def count_expert(hits: np.ndarray, scale: float) -> np.ndarray:
@@ -105,6 +115,15 @@ def get_rule(name: RuleName) -> Rule:
         ) from None
 
 
+def make_rule(name: RuleName, *, count_floor: float) -> Rule:
+    """The rule called `name` with its parameters (`fusion.count_floor` for `counts_x_fused`;
+    a floor of 0 gives the registry's function itself)."""
+    rule = get_rule(name)
+    if rule is counts_x_fused and count_floor > 0:
+        return partial(counts_x_fused_floor, count_floor=count_floor)
+    return rule
+
+
 def check_experts(names: list[str]) -> list[str]:
     """Validate `fusion.experts`: known names, no duplicates, at least one."""
     if not names:
@@ -119,14 +138,39 @@ def check_experts(names: list[str]) -> list[str]:
     return list(names)
 
 
+def temper_prior(prior: np.ndarray, rule: Rule, weight: float) -> np.ndarray:
+    """The prior expert tempered by `weight` in (0, 1), the way `rule` uses it: in `poe` P_g
+    enters as log-odds, so its weight scales them (sigmoid(w logit P_g)); in the rules where it
+    is a factor (`product`, `poe_x_prior`, `counts_x_fused`) it enters as log P_g, so P_g ** w.
+    Either way w = 1 is the prior as it is and w -> 0 the prior left out (0.5 in a PoE, 1 in a
+    product), so the weight is a tempered product-of-experts exponent."""
+    p = np.clip(np.asarray(prior, np.float64), _EPS, 1.0 - _EPS)
+    if rule is poe:
+        z = weight * np.log(p / (1.0 - p))
+        return 1.0 / (1.0 + np.exp(-z))
+    return p**weight
+
+
 def fuse(
-    grids: dict[str, np.ndarray], target_mask: np.ndarray, rule: Rule, experts: list[str]
+    grids: dict[str, np.ndarray],
+    target_mask: np.ndarray,
+    rule: Rule,
+    experts: list[str],
+    *,
+    prior_weight: float,
 ) -> np.ndarray:
     """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
-    not run yet) are left out rather than guessed."""
+    not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
+    expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
+    sets it per prior run)."""
+    if not 0.0 <= prior_weight <= 1.0:
+        raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
-    present = {name: grids[name][target_mask] for name in experts if name in grids}
+    names = [n for n in experts if n in grids and not (n == "prior" and prior_weight == 0.0)]
+    present = {name: grids[name][target_mask] for name in names}
+    if "prior" in present and prior_weight < 1.0:
+        present["prior"] = temper_prior(present["prior"], rule, prior_weight)
     if present:
         fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
     return fused

@@ -111,7 +111,7 @@ class ReconPipeline:
         workspace = Workspace.from_config(target, cfg.workspace)
         experts = list(cfg.fusion.experts)
         check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb)
-        rule = fusion.get_rule(cfg.fusion.rule)
+        rule = fusion.make_rule(cfg.fusion.rule, count_floor=cfg.fusion.count_floor)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap
 
@@ -292,8 +292,9 @@ class ReconPipeline:
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
                 experts = [e for e in self.experts if e in known]
-                w = getattr(self.prior_state, "weight", 1.0)
-                fused = fusion.fuse(_weighted(grids, w), mask, self.rule, experts)
+                # issue 17's gate tempers the prior per run; without a gate it counts in full
+                weight = float(getattr(self.prior_state, "weight", 1.0))
+                fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused)  # the grid meshed is written
                 mesh = self.mesher(grids["fused"], spec)
@@ -400,13 +401,3 @@ def _gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
     from hfrecon.prior.gate import PriorGate
 
     return PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)
-
-
-def _weighted(grids: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:
-    """The grids fused with the prior at `weight` (P_g ** w: a tempered expert; weight 0 leaves
-    the prior out, 1 is the prior as it is). Stand-in until fusion.fuse takes prior_weight."""
-    if weight >= 1.0 or "prior" not in grids:
-        return grids
-    if weight <= 0.0:
-        return {k: v for k, v in grids.items() if k != "prior"}
-    return grids | {"prior": np.power(grids["prior"], np.float32(weight))}

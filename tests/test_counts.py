@@ -93,7 +93,7 @@ def test_fuse_with_counts_keeps_the_hilbert_map_outside_the_box():
     shape = (3, 1, 1)
     grids = {"hilbert": np.full(shape, 0.7, np.float32), "counts": np.full(shape, 0.9, np.float32)}
     mask = np.array([True, False, True]).reshape(shape)
-    out = fuse(grids, mask, counts_x_fused, ["hilbert", "counts"])
+    out = fuse(grids, mask, counts_x_fused, ["hilbert", "counts"], prior_weight=1.0)
     assert out[1, 0, 0] == pytest.approx(0.7)
     assert out[0, 0, 0] == pytest.approx(1 / (1 + (0.3 / 0.7) * (0.1 / 0.9)), rel=1e-6)
 
@@ -123,7 +123,10 @@ def _run(*extra, frames=4):
 
 def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_images():
     pipe, grids, spec, data = _run(
-        'fusion.experts=["hilbert", "prior", "counts"]', "fusion.count_scale=2.0"
+        'fusion.experts=["hilbert", "prior", "counts"]',
+        "fusion.count_scale=2.0",
+        "fusion.rule=poe_x_prior",
+        "meshing.ridge=false",
     )
     # the same hits counted independently: cropped like the pipeline, mirrored across y = 0
     pts = np.concatenate([f.points_world() for f in data])
@@ -145,13 +148,16 @@ def test_pipeline_with_counts_listed_counts_the_cropped_hits_and_their_mirror_im
 
 def test_counts_x_fused_in_the_pipeline_and_counts_only_when_listed():
     pipe, g, spec, _ = _run(
-        'fusion.experts=["hilbert", "prior", "mirror", "counts"]', "fusion.rule=counts_x_fused"
+        'fusion.experts=["hilbert", "prior", "mirror", "counts"]',
+        "fusion.rule=counts_x_fused",
+        "fusion.count_floor=0",
+        "meshing.ridge=false",
     )
     mask = pipe.workspace.target_mask(spec)
     others = {k: g[k][mask] for k in ("hilbert", "prior", "mirror")}
     want = counts_x_fused(others | {"counts": g["counts"][mask]})
     np.testing.assert_allclose(g["fused"][mask], want, rtol=1e-5)
-    plain, plain_grids, _, _ = _run()
+    plain, plain_grids, _, _ = _run('fusion.experts=["hilbert", "prior", "mirror"]')
     assert "counts" not in plain_grids and plain.hit_counts is None and pipe.hit_counts is not None
 
 
@@ -161,7 +167,7 @@ def test_memory_estimate_counts_the_count_grids_only_when_listed():
     from hfrecon.geometry import TargetFrame
     from hfrecon.workspace import COUNT_CELL_BYTES, Workspace, check_memory
 
-    cfg = load_config(overrides=SMALL)
+    cfg = load_config(overrides=SMALL + ['fusion.experts=["hilbert", "prior", "mirror"]'])
     ws = Workspace.from_config(
         TargetFrame.from_pose((0, 0, 0), (0, 0, 0), (2, 2, 2)), cfg.workspace
     )
@@ -183,3 +189,49 @@ def test_evaluate_scores_a_runs_counts_grid(tmp_path):
     assert counts["label"] == "count expert"
     assert counts["surface"]["fscore"] > 0.99  # the solid box is the truth's surface
     assert list(report["methods"])[:3] == ["hilbert", "counts", "fused"]
+
+
+def test_count_floor_bounds_what_a_cell_without_hits_costs():
+    from hfrecon.fusion import counts_x_fused, counts_x_fused_floor, make_rule
+
+    c = np.array([0.0, 0.0, 0.28, 0.9])
+    f = np.array([0.8, 0.3, 0.8, 0.8])
+    experts = {"counts": c, "hilbert": f}
+    logit = lambda p: np.log(p / (1 - p))  # noqa: E731
+    want = 1 / (1 + np.exp(-(logit(np.maximum(c, 0.35)) + logit(f))))
+    np.testing.assert_allclose(counts_x_fused_floor(experts, count_floor=0.35), want)
+    # 0.5: the counts only add, so a cell without hits keeps the other experts' value
+    np.testing.assert_allclose(counts_x_fused_floor(experts, count_floor=0.5)[:2], f[:2])
+    # no floor: the registry's rule, and make_rule hands that very function back
+    np.testing.assert_array_equal(
+        counts_x_fused_floor(experts, count_floor=0.0), counts_x_fused(experts)
+    )
+    assert make_rule("counts_x_fused", count_floor=0.0) is counts_x_fused
+    np.testing.assert_allclose(make_rule("counts_x_fused", count_floor=0.35)(experts), want)
+
+
+def test_count_floor_is_configured_and_checked():
+    from hfrecon.errors import ConfigError
+
+    assert load_config(overrides=["fusion.count_floor=0.35"]).fusion.count_floor == 0.35
+    with pytest.raises(ConfigError, match="count_floor"):
+        load_config(overrides=["fusion.count_floor=0.6"])
+
+
+def test_the_pipeline_fuses_the_prior_with_the_prior_states_weight():
+    pipe, grids, spec, _ = _run(
+        'fusion.experts=["hilbert", "prior", "mirror"]', "meshing.ridge=false"
+    )
+    assert pipe.prior_state is not None and not hasattr(pipe.prior_state, "weight")
+    mask = pipe.workspace.target_mask(spec)
+    names = ["hilbert", "prior", "mirror"]
+    full = fuse(grids, mask, pipe.rule, names, prior_weight=1.0)
+    np.testing.assert_array_equal(grids["fused"], full)  # no weight attribute: 1.0
+    # what issue 17's gate sets on a target the prior does not fit (a field it adds)
+    setattr(pipe.prior_state, "weight", 0.0)  # noqa: B010
+    pipe._outputs = None
+    out = pipe.finish().grids
+    assert out is not None
+    without = fuse(grids, mask, pipe.rule, ["hilbert", "mirror"], prior_weight=1.0)
+    np.testing.assert_array_equal(out["fused"], without)
+    assert not np.array_equal(without, full)
