@@ -15,7 +15,14 @@ from hfrecon.config import PipelineConfig
 from hfrecon.errors import InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
-from hfrecon.pipeline_parts import PriorSchedule, PriorState, RunReport, Timer, prior_grid
+from hfrecon.pipeline_parts import (
+    PriorSchedule,
+    PriorState,
+    RunReport,
+    Timer,
+    prior_gate,
+    prior_grid,
+)
 from hfrecon.types import (
     Frame,
     FrameResult,
@@ -143,7 +150,7 @@ class ReconPipeline:
             every=cfg.output.every,
             seed=cfg.seed,
             count_scale=cfg.fusion.count_scale,
-            gate=_gate(cfg, prior),
+            gate=prior_gate(cfg, prior),
         )
 
     # --- one frame ---------------------------------------------------------------------------
@@ -276,8 +283,7 @@ class ReconPipeline:
         from hfrecon.geometry import transform_points
         from hfrecon.mirror import reflection
 
-        M = reflection(self.target, self.symmetry[0], self.symmetry[1])
-        return transform_points(M, points_world)
+        return transform_points(reflection(self.target, *self.symmetry), points_world)
 
     # --- grids, fusion, mesh -----------------------------------------------------------------
 
@@ -392,12 +398,3 @@ class ReconPipeline:
         t0 = time.perf_counter()
         call(result)
         self.timings_s["sinks"] = self.timings_s.get("sinks", 0.0) + time.perf_counter() - t0
-
-
-def _gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
-    """The prior's applicability gate (None without a prior)."""
-    if prior is None:
-        return None
-    from hfrecon.prior.gate import PriorGate
-
-    return PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)

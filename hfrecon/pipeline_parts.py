@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hfrecon.config import FusionConfig, PriorConfig
+from hfrecon.config import FusionConfig, PipelineConfig, PriorConfig
 from hfrecon.types import ShapePriorModel
 from hfrecon.workspace import Workspace, coarse_spec, upsample
 
@@ -137,3 +137,12 @@ class RunReport:
     def cpu_real_time_factor(self) -> float:
         """Log duration / CPU time: the real-time factor on an otherwise idle machine."""
         return self.log_duration_s / self.cpu_s if self.cpu_s > 0 else float("inf")
+
+
+def prior_gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
+    """The prior's applicability gate (None without a prior)."""
+    if prior is None:
+        return None
+    from hfrecon.prior.gate import PriorGate
+
+    return PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)

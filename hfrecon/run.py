@@ -323,7 +323,7 @@ def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
 
 def _log_stem(log: Path) -> str:
     """The log's name as the outputs' stem; a name that is no file stem needs output.name."""
-    from hfrecon.config_types import check_stem
+    from hfrecon.config.fields import check_stem
 
     try:
         return check_stem(log.stem)

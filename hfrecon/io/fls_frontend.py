@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from hfrecon.io.messages import IMAGE
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sonar_image import SonarImage
 from hfrecon.io.tf import MAX_ABS_COORD
@@ -276,3 +277,14 @@ def _cfar_mean(img: np.ndarray, train: int, guard: int) -> np.ndarray:
     s_out = uniform_filter1d(img, outer, axis=0, mode="nearest") * np.float32(outer)
     s_in = uniform_filter1d(img, inner, axis=0, mode="nearest") * np.float32(inner)
     return (s_out - s_in) * np.float32(1.0 / (2 * train))
+
+
+def front_end_for(codec, sonar):
+    """The FLS front end when the measurements are images (config `sonar`, None: defaults)."""
+    if codec.kind != IMAGE:
+        return None
+    if sonar is None:
+        from hfrecon.config import SonarConfig
+
+        sonar = SonarConfig()
+    return FlsFrontEnd.from_config(sonar)

@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from hfrecon.errors import InputError
+from hfrecon.io.fls_frontend import front_end_for
 from hfrecon.io.mcap_log import open_log
 from hfrecon.io.messages import CLOUD, IMAGE, TF, Codec, codec_for
-from hfrecon.io.pointcloud2 import CloudMsg
+from hfrecon.io.pointcloud2 import CloudMsg, with_points
 from hfrecon.io.sources import SourceChoice, choose_sources
 from hfrecon.io.tf import MAX_ABS_COORD, StampedTransform, Status, TfCycleError, TransformBuffer
 from hfrecon.types import Frame
@@ -129,7 +130,7 @@ class FrameSource:
         self.sensor_frame: str | None = None  # the first cloud's frame
         self._body = self._body_frame() if self.choice.pose_mode == "topic" else None
         self._moving = self.choice.moving
-        self._fls = _front_end(self._codecs[self.choice.points_topic], sonar)
+        self._fls = front_end_for(self._codecs[self.choice.points_topic], sonar)
 
     @classmethod
     def from_config(cls, path: str | Path, cfg, sonar=None) -> FrameSource:
@@ -290,7 +291,7 @@ class FrameSource:
             st.thinned_clouds += 1
             st.thinned_points += len(points) - self.max_points
             points = points[keep]
-        heapq.heappush(self._pending, (stamp, seq, _kept(cloud, points, keep)))
+        heapq.heappush(self._pending, (stamp, seq, with_points(cloud, points, keep)))
         self._pending_stamps.add(stamp)
 
     def _target(self, frame: str) -> str | None:
@@ -377,30 +378,6 @@ def _usable(points: np.ndarray, st: SourceStats) -> np.ndarray:
     st.nonfinite_points += int(len(points) - keep.sum())
     st.nonfinite_clouds += 1
     return points[keep]
-
-
-def _front_end(codec: Codec, sonar):
-    """The FLS front end when the measurements are images (config `sonar`, None: defaults)."""
-    if codec.kind != IMAGE:
-        return None
-    from hfrecon.io.fls_frontend import FlsFrontEnd
-
-    if sonar is None:
-        from hfrecon.config import SonarConfig
-
-        sonar = SonarConfig()
-    return FlsFrontEnd.from_config(sonar)
-
-
-def _kept(cloud, points: np.ndarray, keep: np.ndarray | None):
-    """The cloud to queue: its usable points (thinned to `keep`), with their weights when it has
-    them (FLS arcs, finite and within MAX_ABS_COORD by construction: `_usable` drops none)."""
-    weights = getattr(cloud, "weights", None)
-    if weights is None:
-        return CloudMsg(cloud.stamp_ns, cloud.frame_id, points)
-    return type(cloud)(
-        cloud.stamp_ns, cloud.frame_id, points, weights[keep] if keep is not None else weights
-    )
 
 
 def open_frames(

@@ -139,3 +139,14 @@ def cloud_from_layout(
         xyz.append((offset, ROS_DATATYPES[datatype]))
     points = unpack_xyz(data, xyz, point_step, width, height, row_step, big_endian)
     return CloudMsg(stamp_ns, frame_id, points)
+
+
+def with_points(cloud, points: np.ndarray, keep: np.ndarray | None):
+    """The cloud to queue: its usable points (thinned to `keep`), with their weights when it has
+    them (FLS arcs, finite and within MAX_ABS_COORD by construction: `_usable` drops none)."""
+    weights = getattr(cloud, "weights", None)
+    if weights is None:
+        return CloudMsg(cloud.stamp_ns, cloud.frame_id, points)
+    return type(cloud)(
+        cloud.stamp_ns, cloud.frame_id, points, weights[keep] if keep is not None else weights
+    )

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hfrecon.mapping import _kernels as K
+from hfrecon.mapping import _learn as L
 
 #: Every anchor within this many spacings of a point lies in the 27 cells around the point's
 #: cell (anchors sit at cell centres), so the hash's look-up is exact up to this radius.
@@ -102,7 +103,7 @@ class AnchorStore:
                 X, self.spacing, M, c2, k, norm, self.keys, self.vals, self.blocks, w, prior, band
             )
         idx, val = self.features(X, M, k, norm)
-        return K.predict(idx, val, w, prior, band)
+        return L.predict(idx, val, w, prior, band)
 
     def _kdtree_candidates(self, X: np.ndarray) -> np.ndarray:
         """Anchor ids within the cut-off of each point (n,27), -1 where fewer, by a KD-tree."""

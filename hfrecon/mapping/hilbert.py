@@ -22,6 +22,7 @@ import numpy as np
 
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import _kernels as K
+from hfrecon.mapping import _learn as L
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.params import (
     NORMS,
@@ -222,7 +223,7 @@ class HilbertMap:
         orders = np.empty((p.epochs, len(X)), dtype=np.int64)
         for e in range(p.epochs):
             orders[e] = rng.permutation(len(X))
-        K.sgd(
+        L.sgd(
             idx,
             val,
             y,
@@ -262,7 +263,7 @@ class HilbertMap:
             return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
         st = self._store
         self._fit_arrays()
-        return K.splat_grid(
+        return L.splat_grid(
             st.cells,
             st.size,
             st.spacing,

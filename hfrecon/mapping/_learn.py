@@ -1,0 +1,135 @@
+"""Numba kernels of the Hilbert map's learning and read-out: predictions for precomputed
+features, the SGD step, and the splat of every anchor onto a grid. The features they use come
+from `_kernels`; single-threaded, so results are bitwise reproducible."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hfrecon.mapping._kernels import _quad_d, _readout
+
+
+@njit(cache=True)
+def predict(idx, val, w, prior, band):
+    """P(occupied) (`_readout`) for precomputed sparse features."""
+    n, K = idx.shape
+    out = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        z = 0.0
+        mass = 0.0
+        for j in range(K):
+            a = idx[i, j]
+            if a < 0:
+                break
+            z += w[a] * val[i, j]
+            mass += val[i, j]
+        out[i] = _readout(z, mass, prior, band)
+    return out
+
+
+@njit(cache=True)
+def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, minibatch):
+    """SGD on the regularised logistic NLL over sparse features (seed 3.1, eqs. for J and w).
+
+    Each minibatch sums the per-point NLL gradients at the current weights, adds the penalty's
+    gradient for the touched weights (lazy regularisation), and steps w -= eta A g, with A the
+    identity or AdaGrad's diag(1/sqrt(sum g^2)). The L1 share of an elastic net is applied as
+    its proximal step (soft threshold). `orders` (epochs, n) gives the visiting order per epoch.
+    `sw` (n,) scales each point's NLL gradient; empty = every weight 1 (no multiplication).
+    """
+    weighted = sw.size > 0
+    n, K = idx.shape
+    touched = np.empty(min(n, minibatch) * K, dtype=np.int64)
+    l2 = lam * (1.0 - l1_ratio)
+    l1 = lam * l1_ratio
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                z = 0.0
+                for j in range(K):
+                    a = idx[i, j]
+                    if a < 0:
+                        break
+                    z += w[a] * val[i, j]
+                err = 1.0 / (1.0 + np.exp(-z)) - y[i]
+                if weighted:
+                    err *= sw[i]
+                for j in range(K):
+                    a = idx[i, j]
+                    if a < 0:
+                        break
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * val[i, j]
+            for t in range(nt):
+                a = touched[t]
+                g = grad[a] + l2 * w[a]
+                step = lr
+                if adagrad:
+                    acc[a] += g * g
+                    step = lr / (np.sqrt(acc[a]) + 1e-8)
+                wa = w[a] - step * g
+                if l1 > 0.0:
+                    shrink = step * l1
+                    if wa > shrink:
+                        wa -= shrink
+                    elif wa < -shrink:
+                        wa += shrink
+                    else:
+                        wa = 0.0
+                w[a] = wa
+                grad[a] = 0.0
+                mark[a] = False
+
+
+@njit(cache=True)
+def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm, prior, band):
+    """P(occupied) on a regular grid by splatting each anchor's w k(x, t) onto the cells in reach.
+
+    Equals the per-point query (up to summation order) when every anchor in reach contributes
+    (k >= 27), and visits only cells near anchors, so unexplored space costs nothing.
+    """
+    num = np.zeros((shape[0], shape[1], shape[2]))
+    den = np.zeros((shape[0], shape[1], shape[2]))
+    cutoff = np.sqrt(cutoff2)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for a in range(n):
+        for ax in range(3):
+            c = (anchor_cells[a, ax] + 0.5) * s
+            lo[ax] = max(0, np.int64(np.ceil((c - cutoff - origin[ax]) / res)) - 1)
+            hi[ax] = min(shape[ax] - 1, np.int64(np.floor((c + cutoff - origin[ax]) / res)) + 1)
+        for i in range(lo[0], hi[0] + 1):
+            x0 = origin[0] + res * i
+            for j in range(lo[1], hi[1] + 1):
+                x1 = origin[1] + res * j
+                for k in range(lo[2], hi[2] + 1):
+                    x2 = origin[2] + res * k
+                    q = _quad_d(
+                        x0 - (anchor_cells[a, 0] + 0.5) * s,
+                        x1 - (anchor_cells[a, 1] + 0.5) * s,
+                        x2 - (anchor_cells[a, 2] + 0.5) * s,
+                        M,
+                        cutoff2,
+                    )
+                    if q >= 0.0:
+                        kv = np.exp(-0.5 * q)
+                        num[i, j, k] += w[a] * kv
+                        den[i, j, k] += kv
+    out = np.empty((shape[0], shape[1], shape[2]), dtype=np.float32)
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            for k in range(shape[2]):
+                z = num[i, j, k]
+                mass = den[i, j, k]
+                if norm == 1 and mass > 1.0:
+                    z /= mass
+                    mass = 1.0
+                out[i, j, k] = _readout(z, mass, prior, band)
+    return out
