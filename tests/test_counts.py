@@ -1,6 +1,7 @@
 """The count expert (issue 16): hit counts per lattice cell, their mirror images, P_c, the
 counts_x_fused rule and the pipeline wiring."""
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -222,13 +223,13 @@ def test_the_pipeline_fuses_the_prior_with_the_prior_states_weight():
     pipe, grids, spec, _ = _run(
         'fusion.experts=["hilbert", "prior", "mirror"]', "meshing.ridge=false"
     )
-    assert pipe.prior_state is not None and not hasattr(pipe.prior_state, "weight")
+    assert pipe.prior_state is not None and pipe.prior_state.weight == 1.0  # the gate's
     mask = pipe.workspace.target_mask(spec)
     names = ["hilbert", "prior", "mirror"]
     full = fuse(grids, mask, pipe.rule, names, prior_weight=1.0)
-    np.testing.assert_array_equal(grids["fused"], full)  # no weight attribute: 1.0
-    # what issue 17's gate sets on a target the prior does not fit (a field it adds)
-    setattr(pipe.prior_state, "weight", 0.0)  # noqa: B010
+    np.testing.assert_array_equal(grids["fused"], full)
+    # what issue 17's gate sets on a target the prior does not fit
+    pipe.prior_state = dataclasses.replace(pipe.prior_state, weight=0.0)
     pipe._outputs = None
     out = pipe.finish().grids
     assert out is not None

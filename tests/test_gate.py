@@ -29,6 +29,7 @@ SMALL = [
     "meshing.min_component_faces=0",
     'fusion.experts=["hilbert", "prior"]',
     "fusion.rule=poe_x_prior",
+    "meshing.ridge=false",  # the fused grid itself is compared below, not its ridge
     # the fake card's range: weight 0 at its 0.01 quantile (0.5), weight 1 at its 0.05 (1.0)
     "prior.gate_full_quantile=0.05",
     "prior.gate_zero_margin=0.0",
