@@ -48,10 +48,13 @@ class Mesher:
             ridge_sigma=cfg.ridge_sigma,
         )
 
-    def surface_grid(self, grid: np.ndarray) -> np.ndarray:
-        """The fused grid the surface is extracted from: `ridge_thin` at `level` when `ridge`,
-        else `grid` itself. `process` writes and meshes this grid, so `evaluate` scores it."""
-        return ridge_thin(grid, self.level, self.ridge_sigma) if self.ridge else grid
+    def surface_grid(self, grid: np.ndarray, region: np.ndarray | None = None) -> np.ndarray:
+        """The fused grid the surface is extracted from: `ridge_thin` at `level` (within `region`
+        when given) when `ridge`, else `grid` itself. `process` writes and meshes this grid, so
+        `evaluate` scores it."""
+        if not self.ridge:
+            return grid
+        return ridge_thin(grid, self.level, self.ridge_sigma, region)
 
     def __call__(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray | None = None) -> Mesh:
         """Extract and clean the `level` iso-surface of `grid` (nx, ny, nz) laid out by `spec`
@@ -106,7 +109,9 @@ def marching_cubes(
     return Mesh(verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64))
 
 
-def ridge_thin(grid: np.ndarray, level: float, sigma: float) -> np.ndarray:
+def ridge_thin(
+    grid: np.ndarray, level: float, sigma: float, region: np.ndarray | None = None
+) -> np.ndarray:
     """Issue 16: the surface on the ridge of P instead of an iso-level of a fat shell.
 
     A cell above 0.5 keeps its P only where it is the maximum of P (smoothed by a Gaussian of
@@ -114,15 +119,26 @@ def ridge_thin(grid: np.ndarray, level: float, sigma: float) -> np.ndarray:
     Hessian's eigenvector of the most negative eigenvalue, which must be < 0). Every other cell
     above 0.5 is squeezed linearly into (0.5, level], so the iso-surface at `level` wraps the
     one-cell sheet along the ridge, while the cells' order (the ROC-AUC) changes little. Cells at
-    or below 0.5 are unchanged. Costs one Hessian at the cells above 0.5 (~1 s for 2.6 M cells)."""
+    or below 0.5 are unchanged. With `region` (bool, like `grid`) only its cells are thinned (the
+    target box: what is meshed as the target and scored), the rest is returned as it is.
+    The work is done on the bounding box of the cells to thin, padded by the reach of the
+    smoothing, the two differences and the interpolation, so each thinned cell gets the very
+    values the whole grid would give it (tested); cost: one Hessian at the cells above 0.5."""
     from scipy.ndimage import gaussian_filter, map_coordinates
 
     if not 0.5 < level < 1.0:
         raise ConfigError(f"meshing.ridge needs meshing.level in (0.5, 1), got {level}")
-    p = np.asarray(grid, np.float32)
-    cand = np.argwhere(p > 0.5)
+    full = np.asarray(grid, np.float32)
+    above = full > 0.5 if region is None else (full > 0.5) & np.asarray(region, bool)
+    cand = np.argwhere(above)
     if len(cand) == 0:
-        return p.copy()
+        return full.copy()
+    pad = int(4.0 * sigma + 0.5) + 3  # gaussian_filter's radius (truncate 4) + 2 + 1 cells
+    lo = np.maximum(cand.min(axis=0) - pad, 0)
+    hi = np.minimum(cand.max(axis=0) + pad + 1, full.shape)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    p = full[box]
+    cand = cand - lo
     s = gaussian_filter(p.astype(np.float64), sigma) if sigma > 0 else p.astype(np.float64)
     grad = np.gradient(s)
     at = tuple(cand.T)
@@ -137,8 +153,8 @@ def ridge_thin(grid: np.ndarray, level: float, sigma: float) -> np.ndarray:
     ahead = map_coordinates(s, (cand + n).T, order=1, mode="nearest")
     behind = map_coordinates(s, (cand - n).T, order=1, mode="nearest")
     off = ~((val[:, 0] < 0) & (here >= ahead) & (here >= behind))
-    out = p.copy()
-    idx = tuple(cand[off].T)
+    out = full.copy()
+    idx = tuple((cand[off] + lo).T)
     out[idx] = 0.5 + (level - 0.5) * (out[idx] - 0.5) / 0.5
     return out
 

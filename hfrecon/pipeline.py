@@ -302,7 +302,7 @@ class ReconPipeline:
                 weight = float(getattr(self.prior_state, "weight", 1.0))
                 fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight)
             with t("meshing"):
-                grids["fused"] = self.mesher.surface_grid(fused)  # the grid meshed is written
+                grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
                 mesh = self.mesher(grids["fused"], spec)
             self._outputs = (key, grids, mesh)
         result.grids, result.grid, result.mesh = grids, spec, mesh

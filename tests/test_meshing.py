@@ -134,3 +134,47 @@ def test_mesher_ridge_option_thins_only_when_set():
         ridge_thin(grid, 0.5, 0.7)
     low = np.full((3, 3, 3), 0.4, np.float32)
     np.testing.assert_array_equal(ridge_thin(low, 0.6, 0.7), low)  # nothing above 0.5
+
+
+def _ridge_reference(p, level, sigma):
+    """ridge_thin as first written: every step on the whole grid (the reference for the crop)."""
+    from scipy.ndimage import gaussian_filter, map_coordinates
+
+    cand = np.argwhere(p > 0.5)
+    s = gaussian_filter(p.astype(np.float64), sigma)
+    grad = np.gradient(s)
+    at = tuple(cand.T)
+    H = np.empty((len(cand), 3, 3))
+    for i in range(3):
+        gi = np.gradient(grad[i])
+        for j in range(3):
+            H[:, i, j] = gi[j][at]
+    val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
+    n = vec[:, :, 0]
+    here = s[at]
+    ahead = map_coordinates(s, (cand + n).T, order=1, mode="nearest")
+    behind = map_coordinates(s, (cand - n).T, order=1, mode="nearest")
+    off = ~((val[:, 0] < 0) & (here >= ahead) & (here >= behind))
+    out = p.copy()
+    idx = tuple(cand[off].T)
+    out[idx] = 0.5 + (level - 0.5) * (out[idx] - 0.5) / 0.5
+    return out
+
+
+def test_ridge_thin_on_its_crop_gives_the_whole_grids_values_and_keeps_outside_a_region():
+    from scipy.ndimage import gaussian_filter
+
+    from hfrecon.meshing import ridge_thin
+
+    rng = np.random.default_rng(3)
+    grid = gaussian_filter(rng.random((70, 60, 40)), 2.0)
+    grid = ((grid - grid.min()) / (grid.max() - grid.min())).astype(np.float32)
+    grid[:, :, :8] = 0.2  # cells above 0.5 away from one face: the crop is interior there
+    want = _ridge_reference(grid, 0.6, 0.7)
+    np.testing.assert_array_equal(ridge_thin(grid, 0.6, 0.7), want)
+    region = np.zeros(grid.shape, bool)
+    region[20:50, 10:40, 12:30] = True
+    got = ridge_thin(grid, 0.6, 0.7, region)
+    np.testing.assert_array_equal(got[region], want[region])
+    np.testing.assert_array_equal(got[~region], grid[~region])
+    assert not np.array_equal(want[region], grid[region])  # something was thinned in there
