@@ -52,6 +52,7 @@ def main() -> None:
     spec, tspec = pipe.workspace.spec(), pipe.workspace.target_spec()
     sl = pipe.workspace.target_slices(spec)
     grid, t_grid = best(lambda: np.asarray(pipe.hilbert.query_grid(spec), np.float32), args.repeat)
+    grid = np.asarray(grid, np.float32)
     sym = pipe.symmetry
     old, t_old = best(lambda: mirror(pipe.hilbert, tspec, pipe.target, *sym), args.repeat)
     new, t_new = best(

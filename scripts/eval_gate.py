@@ -42,7 +42,7 @@ def gate_decision(run, cfg, prior):
     pipe = ReconPipeline.from_config(cfg, prior=prior)
     assert run.log_path is not None, f"{run.run_dir}: the summary names no log"
     for frame in FrameSource.from_config(run.log_path, cfg.input):
-        pts = pipe._crop(frame)
+        pts, _ = pipe._crop(frame)
         pipe.workspace.observe(pts)
         pipe.target_cloud.add(pts[pipe.target.inside(pts, pipe.workspace.margin)])
     runs = int(run.summary["counts"]["prior_runs"])
@@ -58,14 +58,9 @@ def gate_decision(run, cfg, prior):
 
 
 def refuse(grids, mask, weight):
-    """The default fusion (poe_x_prior over hilbert, prior, mirror) at a prior weight."""
-    g = dict(grids)
+    """The previous default fusion (poe_x_prior over hilbert, prior, mirror) at a prior weight."""
     experts = ["hilbert", "prior", "mirror"]
-    if weight <= 0.0:
-        experts.remove("prior")
-    elif weight < 1.0:
-        g["prior"] = np.power(g["prior"], np.float32(weight))
-    return fusion.fuse(g, mask, fusion.poe_x_prior, experts)
+    return fusion.fuse(grids, mask, fusion.poe_x_prior, experts, prior_weight=weight)
 
 
 def main(argv=None) -> int:

@@ -78,7 +78,7 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior):
     pipe = ReconPipeline.from_config(cfg, hilbert=hm)
     t0 = time.process_time()
     for frame in runs.log_frames(Path(meta["log"]), cfg):
-        pts = pipe._crop(frame)
+        pts, _ = pipe._crop(frame)
         if len(pts):
             hm.update(np.asarray(frame.origin_world, float), pts)
         pipe.workspace.observe(pts)
@@ -90,9 +90,9 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior):
     grids, _ = pipe._expert_grids(spec, Timer(timings))
     grids["prior"] = prior
     mesher = Mesher.from_config(cfg.meshing)
-    fused = mesher.surface_grid(fusion.fuse(grids, mask, fusion.get_rule(cfg.fusion.rule), experts))
+    fused = mesher.surface_grid(fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=1.0))
     seed = mesher.surface_grid(
-        fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"])
+        fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"], prior_weight=1.0)
     )
     return grids["hilbert"], fused, seed, cfg, cpu
 
