@@ -124,6 +124,35 @@ def make_rule(name: RuleName, *, count_floor: float) -> Rule:
     return rule
 
 
+class PriorWeightedFloor:
+    """`counts_x_fused` whose count floor follows the prior's fusion weight w (issue 17's gate):
+    floor = without_prior + w (with_prior - without_prior). The floor of 0.5 lets the counts only
+    add, so the prior's and the mirror's completions of the never-seen side survive; where the
+    gate leaves the prior out (a ship, a box) nothing trims the Hilbert map's noisy shell on the
+    seen side but the counts, so a cell without hits costs more there (docs/fusion.md: on the
+    suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
+
+    def __init__(self, *, with_prior: float, without_prior: float) -> None:
+        self.with_prior, self.without_prior = float(with_prior), float(without_prior)
+
+    def for_prior_weight(self, weight: float) -> Rule:
+        floor = self.without_prior + weight * (self.with_prior - self.without_prior)
+        return make_rule("counts_x_fused", count_floor=floor)
+
+    def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
+        return self.for_prior_weight(1.0)(experts)
+
+
+def rule_from_config(cfg) -> Rule:
+    """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`)."""
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor)
+    if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
+        return PriorWeightedFloor(
+            with_prior=cfg.count_floor, without_prior=cfg.count_floor_unexplained
+        )
+    return rule
+
+
 def check_experts(names: list[str]) -> list[str]:
     """Validate `fusion.experts`: known names, no duplicates, at least one."""
     if not names:
@@ -166,6 +195,8 @@ def fuse(
     sets it per prior run)."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
+    if isinstance(rule, PriorWeightedFloor):
+        rule = rule.for_prior_weight(prior_weight)
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
     names = [n for n in experts if n in grids and not (n == "prior" and prior_weight == 0.0)]
     present = {name: grids[name][target_mask] for name in names}

@@ -118,7 +118,7 @@ class ReconPipeline:
         workspace = Workspace.from_config(target, cfg.workspace)
         experts = list(cfg.fusion.experts)
         check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb)
-        rule = fusion.make_rule(cfg.fusion.rule, count_floor=cfg.fusion.count_floor)
+        rule = fusion.rule_from_config(cfg.fusion)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap
 

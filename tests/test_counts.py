@@ -236,3 +236,39 @@ def test_the_pipeline_fuses_the_prior_with_the_prior_states_weight():
     without = fuse(grids, mask, pipe.rule, ["hilbert", "mirror"], prior_weight=1.0)
     np.testing.assert_array_equal(out["fused"], without)
     assert not np.array_equal(without, full)
+
+
+def test_the_count_floor_follows_the_prior_weight_where_the_gate_leaves_the_prior_out():
+    from types import SimpleNamespace
+
+    from hfrecon.fusion import PriorWeightedFloor, counts_x_fused_floor, make_rule, rule_from_config
+
+    rng = np.random.default_rng(5)
+    grids = {k: rng.random((6, 5, 4)).astype(np.float32) for k in ("hilbert", "prior", "counts")}
+    grids["counts"][grids["counts"] < 0.6] = 0.0  # cells without hits
+    mask = np.ones((6, 5, 4), bool)
+    names = ["hilbert", "prior", "counts"]
+    cfg = SimpleNamespace(rule="counts_x_fused", count_floor=0.5, count_floor_unexplained=0.35)
+    rule = rule_from_config(cfg)
+    assert isinstance(rule, PriorWeightedFloor)
+    plain = make_rule("counts_x_fused", count_floor=0.5)
+    # a trusted prior: exactly the single-floor rule
+    np.testing.assert_array_equal(
+        fuse(grids, mask, rule, names, prior_weight=1.0),
+        fuse(grids, mask, plain, names, prior_weight=1.0),
+    )
+    # the prior left out: the unexplained floor, and the prior not fused
+    without = {k: v[mask] for k, v in grids.items() if k != "prior"}
+    np.testing.assert_allclose(
+        fuse(grids, mask, rule, names, prior_weight=0.0)[mask],
+        np.clip(counts_x_fused_floor(without, count_floor=0.35), 0, 1).astype(np.float32),
+        rtol=1e-6,
+    )
+    # in between: the floor interpolated by the weight (0.5 -> 0.425)
+    np.testing.assert_array_equal(
+        fuse(grids, mask, rule, names, prior_weight=0.5),
+        fuse(grids, mask, make_rule("counts_x_fused", count_floor=0.425), names, prior_weight=0.5),
+    )
+    # equal floors: the plain rule, as before
+    same = SimpleNamespace(rule="counts_x_fused", count_floor=0.5, count_floor_unexplained=0.5)
+    assert not isinstance(rule_from_config(same), PriorWeightedFloor)

@@ -220,6 +220,12 @@ class FusionConfig(Section):
     count_floor: Float = Field(
         default=0.5, ge=0, le=0.5, description="counts_x_fused: P_c raised to this first (0: none)."
     )
+    count_floor_unexplained: Float = Field(
+        default=0.35,
+        ge=0,
+        le=0.5,
+        description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
+    )
 
 
 class MeshConfig(Section):
