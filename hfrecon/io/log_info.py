@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from hfrecon.errors import InputError
+from hfrecon.io.fls_schema import topic_codec
 from hfrecon.io.log_types import Stop, TopicInfo
 from hfrecon.io.mcap_log import open_log
-from hfrecon.io.messages import CLOUD, IMAGE, POSE, TF, codec_for
+from hfrecon.io.messages import CLOUD, IMAGE, POSE, TF
 from hfrecon.io.sources import SourceChoice, choose_sources, is_static_topic
 from hfrecon.io.tf import StampedTransform, TfCycleError, TransformBuffer
 
@@ -70,9 +71,9 @@ def summarise_log(
         choice, choice_error = None, str(e)  # ambiguous or missing: info still shows the log
     counts = {t: TopicInfo(i.topic, i.schema, i.schema_encoding, i.message_encoding, 0)
               for t, i in log.topics.items()}  # fmt: skip
-    codecs = {t: codec_for(i.schema, i.message_encoding) for t, i in log.topics.items()}
-    tree = _Tree(choice)
     notes: list[str] = []
+    codecs, definitions = _codecs(log, notes)
+    tree = _Tree(choice)
     images: dict[str, str] = {}
     for topic, t, data in log.messages(None):
         info = counts[topic]
@@ -85,7 +86,7 @@ def summarise_log(
         try:
             decoded = codec.decode(data)
             if codec.kind == IMAGE and topic not in images:
-                images[topic] = describe_image(decoded)
+                images[topic] = f"{describe_image(decoded)}; definition: {definitions[topic]}"
             tree.message(codec.kind, topic, decoded)
         except (InputError, ValueError) as e:
             notes.append(f"malformed message on {topic}: {e}")
@@ -116,6 +117,21 @@ def summarise_log(
         cycle=tree.cycle,
         images=images,
     )
+
+
+def _codecs(log, notes: list[str]) -> tuple[dict, dict[str, str]]:
+    """Each topic's codec (an FLS image topic's by the definition the log embeds) and which
+    definition each image topic uses; one hfrecon cannot read is a note, its topic not decoded."""
+    codecs, definitions = {}, {}
+    for t in log.topics:
+        try:
+            codecs[t], definition = topic_codec(log, t)
+        except InputError as e:
+            codecs[t], definition = None, None
+            notes.append(str(e))
+        if definition is not None:
+            definitions[t] = definition
+    return codecs, definitions
 
 
 def describe_image(img) -> str:

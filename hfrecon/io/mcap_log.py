@@ -73,6 +73,9 @@ class McapLog:
         self.bad_chunk_reason: str | None = None  # the first one's
         self._summary = None
         self.topics: dict[str, TopicInfo] = {}
+        # topic -> (schema encoding, schema data) of its first channel: the definition the log
+        # embeds (hfrecon.io.fls_schema reads it for FLS images)
+        self.schema_data: dict[str, tuple[str, bytes]] = {}
         self.start_ns: int | None = None
         self.end_ns: int | None = None
         self.stop: Stop | None = None  # set when the file is damaged
@@ -111,9 +114,14 @@ class McapLog:
                 ),
             )
             info.count = (info.count or 0) + stats.channel_message_counts.get(cid, 0)
+            self._keep_schema(ch.topic, schema)
         if stats.message_count:
             self.start_ns, self.end_ns = stats.message_start_time, stats.message_end_time
         return True
+
+    def _keep_schema(self, topic: str, schema) -> None:
+        if schema is not None and topic not in self.schema_data:
+            self.schema_data[topic] = (schema.encoding, bytes(schema.data))
 
     def _scan(self) -> None:
         for _schema, channel, msg in self._records(None):
@@ -127,6 +135,7 @@ class McapLog:
                     0,
                 )
             info.count = (info.count or 0) + 1
+            self._keep_schema(channel.topic, _schema)
             t = msg.log_time
             info.first_ns = t if info.first_ns is None else min(info.first_ns, t)
             info.last_ns = t if info.last_ns is None else max(info.last_ns, t)

@@ -22,8 +22,9 @@ import numpy as np
 
 from hfrecon.errors import InputError
 from hfrecon.io.fls_frontend import front_end_for
+from hfrecon.io.fls_schema import topic_codec
 from hfrecon.io.mcap_log import open_log
-from hfrecon.io.messages import CLOUD, IMAGE, TF, Codec, codec_for
+from hfrecon.io.messages import CLOUD, IMAGE, TF, Codec
 from hfrecon.io.pointcloud2 import CloudMsg, with_points
 from hfrecon.io.sources import SourceChoice, choose_sources
 from hfrecon.io.tf import MAX_ABS_COORD, StampedTransform, Status, TfCycleError, TransformBuffer
@@ -121,10 +122,9 @@ class FrameSource:
         self.max_gap_ns = int(max_pose_gap_s * 1e9)
         self.max_points = max_points  # None: no cap
         self.stats = SourceStats()
-        topics = self.log.topics
         self._codecs: dict[str, Codec] = {}
         for t in self.choice.topics:  # choose_sources picked each by its codec: none is None
-            codec = codec_for(topics[t].schema, topics[t].message_encoding)
+            codec, _ = topic_codec(self.log, t)  # an image topic: by the definition it embeds
             assert codec is not None
             self._codecs[t] = codec
         self.sensor_frame: str | None = None  # the first cloud's frame

@@ -95,6 +95,43 @@ def decode_projected_sonar_image(buf) -> SonarImage:
         data = r.byte_seq()
     except (*CUT_OFF, ValueError) as e:  # frombuffer past the end raises ValueError
         raise cut_off("ProjectedSonarImage", e) from None
+    return image_from_fields(
+        stamp_ns,
+        frame_id,
+        directions,
+        ranges,
+        ImageData(big_endian, dtype_code, beam_count, data),
+        tx,
+        rx,
+        float(freq),
+        float(speed),
+    )
+
+
+@dataclass(frozen=True)
+class ImageData:
+    """The SonarImageData fields as logged (data: the raw pixel bytes)."""
+
+    is_bigendian: bool
+    dtype: int
+    beam_count: int
+    data: bytes | memoryview | np.ndarray
+
+
+def image_from_fields(
+    stamp_ns: int,
+    frame_id: str,
+    directions: np.ndarray,
+    ranges: np.ndarray,
+    image: ImageData,
+    tx: np.ndarray,
+    rx: np.ndarray,
+    frequency: float,
+    sound_speed: float,
+) -> SonarImage:
+    """A SonarImage from decoded fields (by this module's decoder or by a definition embedded in
+    the log, hfrecon.io.fls_schema): the same checks whichever decoded them."""
+    dtype_code, beam_count, data = image.dtype, image.beam_count, image.data
     if dtype_code not in IMAGE_DTYPES:
         raise InputError(f"ProjectedSonarImage has unknown image dtype code {dtype_code}")
     beams, bins = len(directions), len(ranges)
@@ -102,7 +139,7 @@ def decode_projected_sonar_image(buf) -> SonarImage:
         raise InputError(
             f"ProjectedSonarImage image.beam_count {beam_count} but {beams} beam_directions"
         )
-    dt = np.dtype((">" if big_endian else "<") + IMAGE_DTYPES[dtype_code])
+    dt = np.dtype((">" if image.is_bigendian else "<") + IMAGE_DTYPES[dtype_code])
     if beams * bins > MAX_PIXELS or len(data) != beams * bins * dt.itemsize:
         raise InputError(
             f"ProjectedSonarImage data holds {len(data)} bytes; {bins} ranges x {beams} beams of "
@@ -120,6 +157,6 @@ def decode_projected_sonar_image(buf) -> SonarImage:
         dtype_code,
         tx,
         rx,
-        float(freq),
-        float(speed),
+        frequency,
+        sound_speed,
     )
