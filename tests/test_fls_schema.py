@@ -87,7 +87,7 @@ def encode_variant(store, i: int, *, little_endian: bool = True) -> bytes:
     msg = T[TYPE](
         T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nsec), "old", "sonar"),
         T["marine_acoustic_msgs/msg/PingInfo"](
-            7.5e5, "M750d", 1500.0, np.float32([0.35]), np.zeros(0, np.float32)
+            7.5e5, "M750d", 1500.0, np.array([0.35], np.float32), np.zeros(0, np.float32)
         ),
         [T["geometry_msgs/msg/Vector3"](*map(float, d)) for d in fan(8)],
         3,
@@ -253,3 +253,20 @@ def test_an_undefined_dependency_is_named(tmp_path):
     path = write_log(tmp_path / "dep.mcap", text.encode(), standard_ping, pings=1)
     with pytest.raises(InputError, match="acme_msgs/msg/Gain"):
         FrameSource(path, points_topic=TOPIC)
+
+
+def test_an_idl_definition_is_left_to_the_bundled_one(reference, tmp_path):
+    path = tmp_path / "idl.mcap"
+    with Ros2LogWriter(path) as w:
+        w.write_tf(0, [("base_link", "sonar", np.eye(4))], static=True)
+        for i in range(6):
+            w.write_tf(stamp(i) - 10**7, [("map", "base_link", np.eye(4))])
+            w.write_tf(stamp(i) + 10**7, [("map", "base_link", np.eye(4))])
+            w.write_raw(
+                TOPIC, TYPE, standard_ping(i), stamp(i), schema_data=b"module x {};",
+                schema_encoding="ros2idl",
+            )  # fmt: skip
+    codec, definition = fls_schema.topic_codec(open_log(path), TOPIC)
+    assert definition == "bundled (ros2idl definition not read)"
+    assert codec is not None and codec.decode is decode_projected_sonar_image
+    assert_same_frames(frames(path), reference[1])

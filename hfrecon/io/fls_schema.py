@@ -5,8 +5,8 @@ An MCAP schema record of encoding "ros2msg" carries the top-level .msg text foll
 whitespace and resolves package-relative names), it is compared with the bundled definitions
 (hfrecon/msgdefs): the same -> hfrecon's own decoder of the published layout
 (hfrecon.io.sonar_image); different (a driver's own variant) -> rosbags deserialises with the
-embedded types and the fields hfrecon reads are taken by name. No schema data, or an encoding
-that is not ros2msg/ros2idl -> the bundled decoder. A definition without a field hfrecon needs
+embedded types and the fields hfrecon reads are taken by name. No schema data, or another
+schema encoding (ros2idl) -> the bundled decoder. A definition without a field hfrecon needs
 is refused when the topic is opened (one InputError naming the field), not per message."""
 
 from __future__ import annotations
@@ -83,15 +83,12 @@ def bundled_types() -> dict:
     return out
 
 
-def parse_embedded(name: str, encoding: str, data: bytes) -> dict:
+def parse_embedded(name: str, data: bytes) -> dict:
     """The types an embedded definition holds; InputError when it does not parse."""
-    from rosbags.typesys import get_types_from_idl, get_types_from_msg
+    from rosbags.typesys import get_types_from_msg
 
     try:
-        text = bytes(data).decode("utf-8")
-        if encoding == "ros2idl":
-            return dict(get_types_from_idl(text))
-        return dict(get_types_from_msg(text, full_name(name)))
+        return dict(get_types_from_msg(bytes(data).decode("utf-8"), full_name(name)))
     except Exception as e:  # rosbags raises its own TypesysError, and parser errors
         raise InputError(f"the embedded definition of {name} does not parse ({e})"[:200]) from None
 
@@ -222,9 +219,11 @@ def variant_decoder(types: dict, name: str) -> Callable:
 
 def image_codec(codec: Codec, name: str, encoding: str, data: bytes) -> tuple[Codec, str]:
     """The codec of an image topic for its schema record, and which definition it uses."""
-    if not data or encoding not in ("ros2msg", "ros2idl"):
+    if not data:
         return codec, NONE
-    types = parse_embedded(name, encoding, data)
+    if encoding != "ros2msg":  # ros2idl (rare for these drivers) is left to the bundled one
+        return codec, f"bundled ({encoding or 'unnamed'} definition not read)"
+    types = parse_embedded(name, data)
     bundled = bundled_types()
     if full_name(name) == SONAR_IMAGE and all(bundled.get(t) == d for t, d in types.items()):
         return codec, SAME
