@@ -80,7 +80,7 @@ def variant_store(text: str):
     return store
 
 
-def encode_variant(store, i: int, *, little_endian: bool = True) -> bytes:
+def encode_variant(store, i: int, *, little_endian: bool = True, ranges: type = np.float32) -> bytes:
     """One ping of the VARIANT definition, the same content as `encode(PX, ...)`."""
     T = store.types
     sec, nsec = divmod(stamp(i), 10**9)
@@ -91,7 +91,7 @@ def encode_variant(store, i: int, *, little_endian: bool = True) -> bytes:
         ),
         [T["geometry_msgs/msg/Vector3"](*map(float, d)) for d in fan(8)],
         3,
-        np.asarray(RANGES, np.float32),
+        np.asarray(RANGES, np.float32).astype(ranges),
         T["marine_acoustic_msgs/msg/SonarImageData"](
             False, 2, 8, np.frombuffer(PX.astype("<u2").tobytes(), np.uint8), 12.5
         ),
@@ -269,4 +269,15 @@ def test_an_idl_definition_is_left_to_the_bundled_one(reference, tmp_path):
     codec, definition = fls_schema.topic_codec(open_log(path), TOPIC)
     assert definition == "bundled (ros2idl definition not read)"
     assert codec is not None and codec.decode is decode_projected_sonar_image
+    assert_same_frames(frames(path), reference[1])
+
+
+def test_a_variant_with_a_wider_field_type_decodes(reference, tmp_path):
+    """Same names, another base type (float64[] ranges): read by name, values as logged."""
+    text = VARIANT.replace("float32[] ranges", "float64[] ranges")
+    store = variant_store(text)
+    path = write_log(
+        tmp_path / "wide.mcap", text.encode(), lambda i: encode_variant(store, i, ranges=np.float64)
+    )
+    assert fls_schema.topic_codec(open_log(path), TOPIC)[1] == fls_schema.VARIANT
     assert_same_frames(frames(path), reference[1])
