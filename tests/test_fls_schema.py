@@ -80,7 +80,9 @@ def variant_store(text: str):
     return store
 
 
-def encode_variant(store, i: int, *, little_endian: bool = True, ranges: type = np.float32) -> bytes:
+def encode_variant(
+    store, i: int, *, little_endian: bool = True, ranges: type = np.float32
+) -> bytes:
     """One ping of the VARIANT definition, the same content as `encode(PX, ...)`."""
     T = store.types
     sec, nsec = divmod(stamp(i), 10**9)
