@@ -80,6 +80,13 @@ def variant_store(text: str):
     return store
 
 
+def header(T, sec: int, nsec: int):
+    """A Header of the store's definition (with or without the variant's `vehicle`)."""
+    cls = T["std_msgs/msg/Header"]
+    extra = ("old",) if "vehicle" in cls.__dataclass_fields__ else ()
+    return cls(T["builtin_interfaces/msg/Time"](sec, nsec), *extra, "sonar")
+
+
 def encode_variant(
     store, i: int, *, little_endian: bool = True, ranges: type = np.float32
 ) -> bytes:
@@ -87,7 +94,7 @@ def encode_variant(
     T = store.types
     sec, nsec = divmod(stamp(i), 10**9)
     msg = T[TYPE](
-        T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nsec), "old", "sonar"),
+        header(T, sec, nsec),
         T["marine_acoustic_msgs/msg/PingInfo"](
             7.5e5, "M750d", 1500.0, np.array([0.35], np.float32), np.zeros(0, np.float32)
         ),
@@ -280,6 +287,24 @@ def test_a_variant_with_a_wider_field_type_decodes(reference, tmp_path):
     store = variant_store(text)
     path = write_log(
         tmp_path / "wide.mcap", text.encode(), lambda i: encode_variant(store, i, ranges=np.float64)
+    )
+    assert fls_schema.topic_codec(open_log(path), TOPIC)[1] == fls_schema.VARIANT
+    assert_same_frames(frames(path), reference[1])
+
+
+def test_a_variant_that_leaves_out_a_dependency_takes_the_bundled_one(reference, tmp_path):
+    """A writer that embeds only the types it changed: the others are the published ones."""
+    text = VARIANT.split(SEP + "MSG: std_msgs/Header")[0]
+    store = variant_store(VARIANT)
+    path = write_log(tmp_path / "part.mcap", text.encode(), lambda i: encode_variant(store, i))
+    with pytest.raises(InputError):  # the Header the variant's bytes carry is not the bundled one
+        list(FrameSource(path, points_topic=TOPIC))
+    std_header = VARIANT.replace("string vehicle\n", "")
+    store = variant_store(std_header)
+    path = write_log(
+        tmp_path / "part2.mcap",
+        std_header.split(SEP + "MSG: std_msgs/Header")[0].encode(),
+        lambda i: encode_variant(store, i),
     )
     assert fls_schema.topic_codec(open_log(path), TOPIC)[1] == fls_schema.VARIANT
     assert_same_frames(frames(path), reference[1])

@@ -150,11 +150,8 @@ def _missing_refs(types: dict) -> set[str]:
     return refs - set(types)
 
 
-def _store(types: dict, name: str):
-    """A rosbags type store of exactly the embedded types (dependencies it leaves out taken
-    from the bundled ones)."""
-    from rosbags.typesys import Stores, get_typestore
-
+def _complete(types: dict, name: str) -> dict:
+    """The embedded types and the dependencies they leave out, taken from the bundled ones."""
     bundled = bundled_types()
     types = dict(types)
     while missing := _missing_refs(types):
@@ -164,6 +161,13 @@ def _store(types: dict, name: str):
                 f"the embedded definition of {name} uses {unknown[0]} but does not define it"
             )
         types.update({m: bundled[m] for m in missing})
+    return types
+
+
+def _store(types: dict, name: str):
+    """A rosbags type store of exactly these types."""
+    from rosbags.typesys import Stores, get_typestore
+
     store = get_typestore(Stores.EMPTY)
     try:
         store.register(types)
@@ -203,6 +207,7 @@ def _from_object(m, optional: tuple[str, ...]) -> SonarImage:
 
 def variant_decoder(types: dict, name: str) -> Callable:
     """A decoder of CDR bytes through an embedded definition (checked: see check_fields)."""
+    types = _complete(types, name)
     optional = check_fields(types, name)
     store = _store(types, name)
     typename = full_name(name)
