@@ -22,6 +22,7 @@ from hfrecon.pipeline_parts import (
     Timer,
     prior_gate,
     prior_grid,
+    prior_parts,
 )
 from hfrecon.types import (
     Frame,
@@ -60,6 +61,7 @@ class ReconPipeline:
         seed: int,
         count_scale: float,
         gate=None,
+        threads: bool = False,
     ) -> None:
         self.workspace = workspace
         self.target: TargetFrame = workspace.target
@@ -67,6 +69,7 @@ class ReconPipeline:
         self.prior = prior
         self.gate = gate  # hfrecon.prior.gate.PriorGate: the prior's weight per run; None = 1
         self.gate_runs: list[dict] = []  # the gate's decision on every prior run
+        self.threads = bool(threads)  # overlap the gate with the model's part (same bits)
         self.schedule = schedule
         self.rule = rule
         self.experts = list(experts)
@@ -151,6 +154,7 @@ class ReconPipeline:
             seed=cfg.seed,
             count_scale=cfg.fusion.count_scale,
             gate=prior_gate(cfg, prior),
+            threads=cfg.output.threads,
         )
 
     # --- one frame ---------------------------------------------------------------------------
@@ -226,29 +230,25 @@ class ReconPipeline:
             return False
         runs = self.prior_state.runs if self.prior_state else 0
         rng = np.random.default_rng([self.seed, runs])
-        pts = self.target_cloud.points()
+        cloud = pts = self.target_cloud.points()  # the gate scores all of it: may be a tenth
         if len(pts) > self.schedule.encoder_points:
             pts = pts[np.sort(rng.choice(len(pts), self.schedule.encoder_points, replace=False))]
         if self.schedule.mirror_input:
             pts = np.concatenate([pts, self._reflect(pts)])
-        with t("prior_encode"):
-            latent = np.asarray(self.prior.encode(pts, self.target))
-        decision = None
-        if self.gate is not None:
-            with t("prior_gate"):
-                cloud = self.target_cloud.points()  # all of it: the target may be a tenth
-                decision = self.gate(self.prior, cloud, self.target, rng)
-            self.gate_runs.append(decision.as_dict() | {"target_points": n})
-        with t("prior_grid"):
-            grid = self._prior_grid(latent)
-        with t("prior_sample"):
-            completion = self.prior.sample(
-                latent,
-                self.schedule.num_samples,
-                self.target,
-                seed=self.seed + runs,
-                temperature=self.schedule.temperature,
-            )
+        decision, latent, grid, completion = prior_parts(
+            self.prior,
+            self.gate,
+            t,
+            cloud=cloud,
+            points=pts,
+            target=self.target,
+            grid=self._prior_grid,
+            schedule=self.schedule,
+            seed=self.seed + runs,
+            rng=rng,
+            threads=self.threads,
+        )
+        self.gate_runs += [] if decision is None else [decision.as_dict() | {"target_points": n}]
         self.prior_state = PriorState(
             latent,
             np.asarray(grid, np.float32),

@@ -1,10 +1,14 @@
 """Small records of the frame loop (`hfrecon.pipeline`): when the shape prior runs and what it
-last answered, its P_g grid, the per-stage timer, and the report of a run."""
+last answered, its P_g grid, the per-stage timer, the report of a run, and the overlap of a
+prior run's independent parts on a second thread."""
 
 from __future__ import annotations
 
+import copy
 import time
+from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -146,3 +150,87 @@ def prior_gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
     from hfrecon.prior.gate import PriorGate
 
     return PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)
+
+
+def overlapped(tasks: list[Callable[[], object] | None], *, threads: bool) -> list:
+    """Each task's result, in order (None for a None task). With `threads`, every task but the
+    last runs on a thread of its own while the caller runs the last: torch and numpy release
+    the GIL, so a prior run uses both cores. Each task must own its inputs (its own RNG, no
+    shared mutable state), so the results are the same bits in either mode. A worker's torch
+    thread count is set to the caller's (OpenMP keeps it per thread). Every task has finished
+    before this returns or raises: the caller's own failure, else the first worker's in order."""
+    if not threads or sum(t is not None for t in tasks) < 2:
+        return [t() if t is not None else None for t in tasks]
+    import torch
+
+    n = torch.get_num_threads()
+
+    def pinned(task: Callable[[], object]) -> Callable[[], object]:
+        def run() -> object:
+            torch.set_num_threads(n)
+            return task()
+
+        return run
+
+    *rest, last = tasks
+    with ThreadPoolExecutor(max_workers=len(rest), thread_name_prefix="hfrecon-prior") as pool:
+        futures = [pool.submit(pinned(t)) if t is not None else None for t in rest]
+        try:
+            mine = last() if last is not None else None
+        except BaseException:
+            for f in futures:  # Ctrl-C: the workers finish their task, nothing new starts
+                if f is not None:
+                    f.cancel()
+            raise
+        return [f.result() if f is not None else None for f in futures] + [mine]
+
+
+def thread_view(prior: ShapePriorModel) -> ShapePriorModel:
+    """The prior for another thread: the same model, its own calibration cache. The cache is a
+    memo (a latent's calibration is the same bits whoever computes it), but two threads filling
+    one could evict an entry between its insertion and its use."""
+    if not isinstance(getattr(prior, "_cal_cache", None), OrderedDict):
+        return prior
+    view = copy.copy(prior)
+    view._cal_cache = OrderedDict()  # pyright: ignore[reportAttributeAccessIssue]
+    return view
+
+
+def prior_parts(
+    prior: ShapePriorModel,
+    gate,
+    t: Timer,
+    *,
+    cloud: np.ndarray,
+    points: np.ndarray,
+    target,
+    grid: Callable[[np.ndarray], np.ndarray],
+    schedule: PriorSchedule,
+    seed: int,
+    rng: np.random.Generator,
+    threads: bool,
+) -> tuple:
+    """One prior run: (the gate's decision or None, latent, P_g grid, completion). The gate
+    (its own latents of `cloud`, and what is left of `rng`) and the model's part (encode
+    `points`, P_g, the completion samples of `seed`) share nothing, so with `threads` the gate
+    runs beside the rest (`overlapped`): the same bits as one after the other."""
+
+    def gating():
+        with t("prior_gate"):
+            return gate(thread_view(prior), cloud, target, rng)
+
+    def model():
+        with t("prior_encode"):
+            latent = np.asarray(prior.encode(points, target))
+        with t("prior_grid"):
+            p_g = grid(latent)
+        with t("prior_sample"):
+            completion = prior.sample(
+                latent, schedule.num_samples, target, seed=seed, temperature=schedule.temperature
+            )
+        return latent, p_g, completion
+
+    decision, (latent, p_g, completion) = overlapped(
+        [gating if gate is not None else None, model], threads=threads
+    )
+    return decision, latent, p_g, completion

@@ -256,6 +256,11 @@ class OutputConfig(Section):
     )
     rerun: Bool = Field(default=True, description="Write the Rerun recording (.rrd).")
     mcap: Bool = Field(default=True, description="Write the Foxglove-viewable MCAP.")
+    threads: Bool = Field(
+        default=True,
+        description="Overlap independent work on a second thread (the prior's gate beside its"
+        " grid and samples); the outputs are the same bytes either way.",
+    )
     display_threshold: Float = Field(
         default=0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )
