@@ -5,12 +5,17 @@ sample log, every run in this process (so the ratios hold while the machine's lo
     nice python3 scripts/bench_process.py --log sample_logs/tiny.mcap --presets hilbert-only default
     nice python3 scripts/bench_process.py --no-sinks           # no .rrd/.mcap
     nice python3 scripts/bench_process.py --presets default --repeat 2 --profile 25
+    nice python3 scripts/bench_process.py --presets default@output.threads=false default --repeat 2
+
+A preset may carry overrides after "@" (comma-separated KEY=VALUE, as `--set`), e.g.
+`default@output.threads=false`: the serial baseline of the threaded default in this process.
 
 --cpu reports the per-stage and per-sink seconds as CPU time of the pipeline's thread (use it
 on a shared machine; the "sinks" stage stays wall time).
---repeat runs each preset again in this process (the first run of a process pays the imports and,
-on a fresh checkout, numba's compilation to its cache; later ones show the warm cost). --profile N
-prints the N functions with the most own time (cProfile) over the last run of each preset.
+--repeat runs the presets again in this process, alternating A B A B (the first run of a
+process pays the imports and, on a fresh checkout, numba's compilation to its cache; later ones
+show the warm cost). --profile N prints the N functions with the most own time (cProfile)
+over the last run of each preset.
 
 The baseline is the first preset; "default" is pipelines/default.toml alone. Outputs go to a
 temporary folder that is removed at the end.
@@ -30,16 +35,17 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None) -> di
     from hfrecon.config import load_config
     from hfrecon.run import reconstruct
 
+    name, _, sets = preset.partition("@")
     files = [ROOT / "pipelines/default.toml", log.with_suffix(".target.toml")]
-    if preset != "default":
-        files.append(ROOT / "pipelines" / f"{preset}.toml")
-    cfg = load_config(files)
+    if name != "default":
+        files.append(ROOT / "pipelines" / f"{name}.toml")
+    cfg = load_config(files, overrides=[s for s in sets.split(",") if s])
     if not sinks_on:  # the pipeline and the final grid files alone
         cfg.output.rerun = cfg.output.mcap = False
     if profile is not None:
         profile.enable()
     try:
-        s = reconstruct(log, cfg, out / preset, force=True).summary
+        s = reconstruct(log, cfg, out / name, force=True).summary
     finally:
         if profile is not None:
             profile.disable()
@@ -76,20 +82,20 @@ def main() -> None:
         from hfrecon.io import sinks
 
         pipeline_parts.STAGE_CLOCK = sinks.CLOCK = time.thread_time
-    rows, profiles = [], {}
+    results, profiles = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for p in args.presets:
-            for k in range(args.repeat):
+        for k in range(args.repeat):  # A B A B: the presets see the same load
+            for p in args.presets:
                 prof = cProfile.Profile() if args.profile and k == args.repeat - 1 else None
-                r = bench(args.log, p, Path(tmp), not args.no_sinks, prof)
+                results[p] = bench(args.log, p, Path(tmp), not args.no_sinks, prof)
                 profiles[p] = prof
-            rows.append((p, r))
+    rows = list(results.items())
     base = rows[0][1]
     print(f"{args.log.name}: log / wall and log / CPU; ratios are wall times vs {rows[0][0]}")
     for name, r in rows:
         stages = sorted(r["stages"].items(), key=lambda kv: -kv[1])
         print(
-            f"{name:>14}: prior x{r['prior_runs']}  wall {r['wall']:7.1f} s  RTF {r['rtf']:5.2f}"
+            f"{name}:\n    prior x{r['prior_runs']}  wall {r['wall']:7.1f} s  RTF {r['rtf']:5.2f}"
             f"  CPU {r['cpu']:7.1f} s  RTF_cpu {r['rtf_cpu']:5.2f}  x{r['wall'] / base['wall']:.2f}"
             f"  set-up {r['setup']:.2f} s"
         )
