@@ -5,10 +5,10 @@ sample log, every run in this process (so the ratios hold while the machine's lo
     nice python3 scripts/bench_process.py --log sample_logs/tiny.mcap --presets hilbert-only default
     nice python3 scripts/bench_process.py --no-sinks           # no .rrd/.mcap
     nice python3 scripts/bench_process.py --presets default --repeat 2 --profile 25
-    nice python3 scripts/bench_process.py --presets default@output.threads=false default --repeat 2
+    nice python3 scripts/bench_process.py --presets default default@output.threads=true --repeat 2
 
 A preset may carry overrides after "@" (comma-separated KEY=VALUE, as `--set`), e.g.
-`default@output.threads=false`: the serial baseline of the threaded default in this process.
+`default@output.threads=true`: the prior run on two threads against the serial default.
 
 --cpu reports the per-stage and per-sink seconds as CPU time of the pipeline's thread (use it
 on a shared machine; the "sinks" stage stays wall time).

@@ -257,7 +257,7 @@ class OutputConfig(Section):
     rerun: Bool = Field(default=True, description="Write the Rerun recording (.rrd).")
     mcap: Bool = Field(default=True, description="Write the Foxglove-viewable MCAP.")
     threads: Bool = Field(
-        default=True,
+        default=False,  # no wall-clock gain measured yet (docs/dev-notes/issue-18-threads.md)
         description="Overlap independent work on a second thread (the prior's gate beside its"
         " grid and samples); the outputs are the same bytes either way.",
     )
