@@ -152,6 +152,15 @@ class DetectConfig(Section):
     unseen_half: Bool = Field(
         default=True, description="One-sided view: the box also holds the mirrored unseen half."
     )
+    censor_band: Float = Field(
+        default=0.3, ge=0, description="Top unseen: points this near the highest beam's reach, m."
+    )
+    censor_share: Float = Field(
+        default=0.01, gt=0, le=1, description="Top unseen when this share of points is that near."
+    )
+    censored_height_ratio: Float = Field(
+        default=0.33, ge=0, description="Top unseen: box height = this x length (0: seen height)."
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

@@ -32,6 +32,9 @@ class Detector:
     min_symmetry_margin: float
     max_view_gap_deg: float
     unseen_half: bool
+    censor_band: float
+    censor_share: float
+    censored_height_ratio: float
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -49,6 +52,9 @@ class Detector:
             min_symmetry_margin=cfg.min_symmetry_margin,
             max_view_gap_deg=cfg.max_view_gap_deg,
             unseen_half=cfg.unseen_half,
+            censor_band=cfg.censor_band,
+            censor_share=cfg.censor_share,
+            censored_height_ratio=cfg.censored_height_ratio,
         )
 
     def __call__(self, points, *, origins=None, near=None, radius=None) -> Detection:

@@ -241,6 +241,9 @@ def detect_target(
     min_symmetry_margin,
     max_view_gap_deg,
     unseen_half,
+    censor_band,
+    censor_share,
+    censored_height_ratio,
 ) -> Detection:
     """Detect the target in world-frame `points` (N, 3); see the module docstring. The
     settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`)."""
@@ -304,6 +307,18 @@ def detect_target(
     # the cluster starts `cut` above the seabed: the box goes down to the seabed
     z = R[:, 2]
     lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))
+    censored = False
+    if origins is not None and censored_height_ratio > 0:
+        from hfrecon.target_detect.height import censored_height, top_censored
+
+        org_all = np.asarray(origins, float)
+        censored = top_censored(
+            cl, org_all[above][mask], points, org_all, band=censor_band, share=censor_share
+        )
+        if censored:  # the top was not seen: the height from the length
+            hi[2] = lo[2] + censored_height(
+                hi[2] - lo[2], hi[0] - lo[0], ratio=censored_height_ratio
+            )
     center = c0 + R @ ((lo + hi) / 2)
     size = hi - lo + 2 * margin
     # nose-tail ambiguity: both headings are written as the one in (-90, 90]
@@ -314,6 +329,7 @@ def detect_target(
         "symmetry": float(sym_margin) if symmetric and not one_sided else 0.0,
         "nose_tail": 0.0,
         "view_coverage": float(1.0 - gap / 360.0),
+        "top_seen": 0.0 if censored else 1.0,
     }
     conf["seabed"] = min(1.0, conf["seabed"])
     step = max(1, int(inl.sum()) // 4000)
