@@ -6,7 +6,6 @@ import numpy as np
 from hfrecon.config import DetectConfig
 from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.height import censored_height, top_censored
-
 from tests.test_target_more import _scene
 
 
