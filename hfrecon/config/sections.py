@@ -161,6 +161,13 @@ class DetectConfig(Section):
     censored_height_ratio: Float = Field(
         default=0.33, ge=0, description="Top unseen: box height = this x length (0: seen height)."
     )
+    footprint_height_quantile: Float = Field(
+        default=30.0,
+        ge=0,
+        lt=100,
+        description="Footprint heading from the points above this "
+        "height percentile of the target (0: all).",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

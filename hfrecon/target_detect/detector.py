@@ -35,6 +35,7 @@ class Detector:
     censor_band: float
     censor_share: float
     censored_height_ratio: float
+    footprint_height_quantile: float
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -55,6 +56,7 @@ class Detector:
             censor_band=cfg.censor_band,
             censor_share=cfg.censor_share,
             censored_height_ratio=cfg.censored_height_ratio,
+            footprint_height_quantile=cfg.footprint_height_quantile,
         )
 
     def __call__(self, points, *, origins=None, near=None, radius=None) -> Detection:

@@ -244,6 +244,7 @@ def detect_target(
     censor_band,
     censor_share,
     censored_height_ratio,
+    footprint_height_quantile,
 ) -> Detection:
     """Detect the target in world-frame `points` (N, 3); see the module docstring. The
     settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`)."""
@@ -265,7 +266,11 @@ def detect_target(
         where = f" within {radius} m of {tuple(near)}" if near is not None else ""
         raise InputError(f"no cluster of points above the seabed{where}")
     cl = up[mask]
-    yaw_fp, aspect = min_area_rect_yaw(cl[:, :2])
+    # the footprint of the upper part: low wings and the scatter at the seabed skew the
+    # rectangle of a one-sided view, the fuselage and hull along the heading stand higher
+    h_cl = cl @ n + d
+    upper = cl[h_cl >= np.percentile(h_cl, footprint_height_quantile)]
+    yaw_fp, aspect = min_area_rect_yaw((upper if len(upper) >= 10 else cl)[:, :2])
     c0 = cl.mean(axis=0)
     yaw, roll, offset, best, sym_margin = find_symmetry(
         cl, c0, max_roll_deg=max_roll_deg, cap=mirror_cap, sample=mirror_sample
