@@ -106,6 +106,8 @@ def main(argv: list[str]) -> int:
         print(f"| {log.stem} | {vals} | {sym:.2f} | {dt:.1f} |{extra}", flush=True)
     med = {c: float(np.median([abs(r[c]) for r in rows])) for c in cols}
     print("| median of abs | " + " | ".join(f"{med[c]:.2f}" for c in cols) + " | | |")
+    worst = {c: float(np.max([abs(r[c]) for r in rows])) for c in cols}
+    print("| worst of abs | " + " | ".join(f"{worst[c]:.2f}" for c in cols) + " | | |")
     return 0
 
 
