@@ -32,7 +32,8 @@ from hfrecon.truth import Truth
 from hfrecon.types import GridSpec
 
 PAD = 8  # cells kept around the target box (ridge: 3 for the smoothing, 2 for the Hessian, 1)
-SAVED_SCALE = 3.0  # the count scale the saved `counts` grids were written with
+SAVED_SCALE = 3.0  # the count scale of the counts.toml runs
+SATURATED = 1e3  # recovered count of a saturated cell (P_c = 1 in float32)
 # the aircraft of `train` set aside for the suite: the logistic fits use only their dives
 FIT_AIRCRAFT = ("t38", "c182", "e90")
 
@@ -47,12 +48,15 @@ class Dive:
     spec: GridSpec
     mask: np.ndarray  # target mask on the crop
     grids: dict[str, np.ndarray]  # hilbert, prior, mirror (float32), hits (float64 counts)
+    # and, where the run wrote it, "fused" (the grid the run meshed: the as-run check)
     mesher: Mesher
     level: float
     index: TruthIndex
     cells: CellIndex
     occupied: np.ndarray
     scored: np.ndarray
+    prior_weight: float = 1.0  # the weight issue 17's gate gave the prior in this run
+    count_scale: float = SAVED_SCALE  # the run's fusion.count_scale
 
     @property
     def fit(self) -> bool:
@@ -75,13 +79,15 @@ def _kind(mesh: str) -> str:
     return {"ship-hull": "ship", "box-structure": "box"}.get(mesh, "aircraft")
 
 
-def hits_from_counts(p: np.ndarray) -> np.ndarray:
-    """The hit counts behind a saved count expert (P_c = 1 - exp(-n / 3), float32); checked."""
+def hits_from_counts(p: np.ndarray, scale: float = SAVED_SCALE) -> np.ndarray:
+    """The hit counts behind a saved count expert (P_c = 1 - exp(-n / scale), float32); checked.
+    Saturated cells (P_c = 1 in float32: n > ~17 scale) come back as SATURATED; every scale up to
+    `scale` * 2.4 still reads them as P_c >= 0.999, the rules' clip, so re-fusing is exact."""
     p64 = np.asarray(p, np.float64)
-    n = np.rint(-SAVED_SCALE * np.log(np.clip(1.0 - p64, 1e-30, 1.0)))
-    n = np.minimum(n, 1000.0)
-    if not np.array_equal(count_expert(n, SAVED_SCALE), np.asarray(p, np.float32)):
-        raise ValueError("the saved counts grid is not 1 - exp(-n / 3) of whole counts")
+    n = np.rint(-scale * np.log(np.clip(1.0 - p64, 1e-300, 1.0)))
+    n = np.where(np.asarray(p, np.float32) >= 1.0, SATURATED, n)
+    if not np.array_equal(count_expert(n, scale), np.asarray(p, np.float32)):
+        raise ValueError(f"the saved counts grid is not 1 - exp(-n / {scale}) of whole counts")
     return n
 
 
@@ -103,7 +109,11 @@ def load_dive(run_dir: Path, simulate: dict[str, Any]) -> Dive:
     grids: dict[str, np.ndarray] = {
         k: np.ascontiguousarray(run.grids[k][sl]) for k in ("hilbert", "prior", "mirror")
     }
-    grids["hits"] = hits_from_counts(run.grids["counts"][sl])
+    scale = float(cfg.fusion.count_scale)  # the run's own (the config it wrote is complete)
+    grids["hits"] = hits_from_counts(run.grids["counts"][sl], scale)
+    if "fused" in run.grids:
+        grids["fused"] = np.ascontiguousarray(run.grids["fused"][sl])
+    gate = (run.summary.get("prior_gate") or {}).get("final") or {}
     mesher = Mesher.from_config(cfg.meshing)
     occupied, ignored = surface_band(truth, spec, mask, BAND_CELLS)
     index = TruthIndex.build(truth)
@@ -120,6 +130,8 @@ def load_dive(run_dir: Path, simulate: dict[str, Any]) -> Dive:
         cells=CellIndex.build(index, spec, mask),
         occupied=occupied,
         scored=mask & ~ignored,
+        prior_weight=float(gate.get("weight", 1.0)),
+        count_scale=scale,
     )
 
 

@@ -27,7 +27,13 @@ class Variant:
     experts: tuple[str, ...] = ("hilbert", "prior", "mirror", "counts")
     count_scale: float = 3.0
     count_weight: float = 1.0  # weight of logit P_c in counts_x_fused
-    prior: str = "1"  # "1", "0", or "gate": 0 on ship/box dives (what issue 17's gate gives)
+    prior: str = "1"  # "1", "0", "gate": 0 on ship/box dives (what issue 17's gate gives), or
+    # "run": the weight the run's own gate gave (summary.json)
+    count_floor_unexplained: float | None = None  # the floor at prior weight 0 (None: the same)
+    adaptive: tuple[float, float, float, float] = ()  # type: ignore[assignment]
+    # (share, quantile, lo, hi): count scale = clip(share * quantile q of the counts of the cells
+    # with a hit, lo, hi) per dive (more hits per surface cell: 2 hits say less)
+    as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
     counts_unseen: str = "free"  # "free" (P_c of 0 hits everywhere) or "unknown": 0.5 where
@@ -76,7 +82,19 @@ def prior_weight(dive: Dive, v: Variant) -> float:
     """The prior's fusion weight the variant gives this dive."""
     if v.prior == "gate":
         return 1.0 if dive.kind == "aircraft" else 0.0
+    if v.prior == "run":
+        return dive.prior_weight
     return float(v.prior)
+
+
+def count_scale(dive: Dive, v: Variant) -> float:
+    """The variant's count scale on this dive (fixed, or from the dive's own hit counts)."""
+    if not v.adaptive:
+        return v.count_scale
+    share, q, lo, hi = v.adaptive
+    hits = dive.grids["hits"][dive.mask]
+    n = hits[hits > 0]
+    return float(np.clip(share * np.quantile(n, q), lo, hi)) if len(n) else v.count_scale
 
 
 def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
@@ -85,7 +103,7 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
     if v.mirror == "unseen":
         grids["mirror"] = np.where(observed(dive), np.float32(0.5), g["mirror"])
-    grids["counts"] = fusion.count_expert(g["hits"], v.count_scale)
+    grids["counts"] = fusion.count_expert(g["hits"], count_scale(dive, v))
     if v.counts_unseen in ("unknown", "hfree"):
         seen = observed(dive) if v.counts_unseen == "unknown" else dive.grids["hilbert"] < 0.5
         blind = (g["hits"] == 0) & ~seen
@@ -99,6 +117,10 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
         rule = _logistic_rule(v.logistic)
     elif v.rule == "weighted":
         rule = _weighted_rule(v.count_weight)
+    elif v.count_floor_unexplained is not None:
+        rule = fusion.PriorWeightedFloor(
+            with_prior=v.count_floor, without_prior=v.count_floor_unexplained
+        )
     else:
         rule = fusion.make_rule(v.rule, count_floor=v.count_floor)  # pyright: ignore[reportArgumentType]
     return fusion.fuse(grids, dive.mask, rule, list(v.experts), prior_weight=prior_weight(dive, v))
@@ -106,6 +128,8 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
 
 def build(dive: Dive, v: Variant) -> np.ndarray:
     """The grid `process` writes and meshes for this variant."""
+    if v.as_run:
+        return dive.grids["fused"]
     fused = fused_grid(dive, v)
     if v.ridge == "none":
         return fused
@@ -118,7 +142,11 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
 
 _C = ("hilbert", "prior", "mirror", "counts")
 _D = ("hilbert", "prior", "mirror")
+# the default since the merge of 2026-12-15 (gate + count floor 0.35 without the prior)
+BASE = Variant(count_scale=1.5, count_floor=0.5, count_floor_unexplained=0.35, prior="run")
 VARIANTS: dict[str, Variant] = {
+    "as_run": Variant(as_run=True, note="the run's own fused grid"),
+    "base": BASE,
     "default": Variant(rule="poe_x_prior", experts=_D, ridge="none", note="poe_x_prior (as run)"),
     "default_gate": Variant(rule="poe_x_prior", experts=_D, ridge="none", prior="gate"),
     "default_ridge": Variant(rule="poe_x_prior", experts=_D, ridge="all"),
