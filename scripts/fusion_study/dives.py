@@ -27,6 +27,8 @@ from hfrecon.evaluation.metrics import (
     surface_metrics,
 )
 from hfrecon.fusion import count_expert
+from hfrecon.geometry import TargetFrame
+from hfrecon.mirror import reflection
 from hfrecon.meshing import Mesher
 from hfrecon.truth import Truth
 from hfrecon.types import GridSpec
@@ -57,6 +59,7 @@ class Dive:
     scored: np.ndarray
     prior_weight: float = 1.0  # the weight issue 17's gate gave the prior in this run
     count_scale: float = SAVED_SCALE  # the run's fusion.count_scale
+    M: np.ndarray | None = None  # (4, 4) world reflection across the target's symmetry plane
 
     @property
     def fit(self) -> bool:
@@ -132,7 +135,10 @@ def load_dive(run_dir: Path, simulate: dict[str, Any]) -> Dive:
         scored=mask & ~ignored,
         prior_weight=float(gate.get("weight", 1.0)),
         count_scale=scale,
-    )
+        M=None if run.T_world_target is None else reflection(
+            TargetFrame(run.T_world_target, np.ones(3)),
+            cfg.target.symmetry_normal, cfg.target.symmetry_offset),
+    )  # fmt: skip
 
 
 def score(dive: Dive, grid: np.ndarray) -> dict[str, float]:

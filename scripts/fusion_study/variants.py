@@ -7,7 +7,7 @@ config of the pipeline, not a re-implementation."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,6 +33,8 @@ class Variant:
     adaptive: tuple[float, float, float, float] = ()  # type: ignore[assignment]
     # (share, quantile, lo, hi): count scale = clip(share * quantile q of the counts of the cells
     # with a hit, lo, hi) per dive (more hits per surface cell: 2 hits say less)
+    prior_sym: str = ""  # "max" / "mean": P_g with its own mirror image (a symmetric shape)
+    fused_sym: str = ""  # "unseen": where P_h is unknown, max(fused, fused at the mirror image)
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -101,6 +103,11 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     """The fused grid before thinning."""
     g = dive.grids
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
+    if v.prior_sym:
+        pm = mirrored(dive, g["prior"], fill=0.0)
+        pm = np.where(pm > 0, pm, g["prior"])
+        grids["prior"] = (np.maximum(g["prior"], pm) if v.prior_sym == "max" else
+                          0.5 * (g["prior"] + pm)).astype(np.float32)  # fmt: skip
     if v.mirror == "unseen":
         grids["mirror"] = np.where(observed(dive), np.float32(0.5), g["mirror"])
     grids["counts"] = fusion.count_expert(g["hits"], count_scale(dive, v))
@@ -131,6 +138,10 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.as_run:
         return dive.grids["fused"]
     fused = fused_grid(dive, v)
+    if v.fused_sym:
+        fm = mirrored(dive, fused, fill=0.0)
+        unseen = ~observed(dive) & dive.mask
+        fused = np.where(unseen, np.maximum(fused, fm), fused).astype(np.float32)
     if v.ridge == "none":
         return fused
     thin = ridge_thin(fused, dive.level, dive.mesher.ridge_sigma)
@@ -147,6 +158,9 @@ BASE = Variant(count_scale=1.5, count_floor=0.5, count_floor_unexplained=0.35, p
 VARIANTS: dict[str, Variant] = {
     "as_run": Variant(as_run=True, note="the run's own fused grid"),
     "base": BASE,
+    "psym_max": replace(BASE, prior_sym="max"),
+    "psym_mean": replace(BASE, prior_sym="mean"),
+    "fsym": replace(BASE, fused_sym="unseen"),
     "default": Variant(rule="poe_x_prior", experts=_D, ridge="none", note="poe_x_prior (as run)"),
     "default_gate": Variant(rule="poe_x_prior", experts=_D, ridge="none", prior="gate"),
     "default_ridge": Variant(rule="poe_x_prior", experts=_D, ridge="all"),
@@ -218,3 +232,17 @@ VARIANTS: dict[str, Variant] = {
     ),
     "cu_w2_ridge": Variant(rule="weighted", count_weight=2.0, counts_unseen="unknown"),
 }
+
+
+def mirrored(dive: Dive, grid: np.ndarray, fill: float = 0.5) -> np.ndarray:
+    """`grid` at the mirror image of every cell centre of the crop (trilinear; `fill` where the
+    image falls outside the crop)."""
+    from scipy.ndimage import map_coordinates
+
+    assert dive.M is not None
+    spec = dive.spec
+    c = spec.centres()
+    src = c @ dive.M[:3, :3].T + dive.M[:3, 3]
+    idx = (src - np.asarray(spec.origin)) / spec.resolution
+    out = map_coordinates(np.asarray(grid, np.float32), idx.T, order=1, mode="constant", cval=fill)
+    return out.reshape(spec.shape).astype(np.float32)
