@@ -35,6 +35,13 @@ class Variant:
     # with a hit, lo, hi) per dive (more hits per surface cell: 2 hits say less)
     prior_sym: str = ""  # "max" / "mean": P_g with its own mirror image (a symmetric shape)
     fused_sym: str = ""  # "unseen": where P_h is unknown, max(fused, fused at the mirror image)
+    local_scale: tuple = ()  # (share, size, lo, hi): per-cell count scale clip(share * the
+    # most hits in the size^3 cells around, lo, hi): beside a much-hit cell 2 hits are noise
+    floor_seen: float | None = None  # the count floor in cells the Hilbert map saw (P_h not
+    # exactly 0.5); count_floor stays the floor in the never-seen cells
+    ridge_sigma: float | None = None  # None: the run's meshing.ridge_sigma
+    spread: tuple = ()  # (mode, sigma): below the level, where no face-neighbour reaches it (the
+    # mesh cannot change), P -> max(P, G_sigma * P) ("max") or G_sigma * P ("repl"), < level
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -111,10 +118,25 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     if v.mirror == "unseen":
         grids["mirror"] = np.where(observed(dive), np.float32(0.5), g["mirror"])
     grids["counts"] = fusion.count_expert(g["hits"], count_scale(dive, v))
+    if v.local_scale:
+        from scipy.ndimage import maximum_filter
+
+        share, size, lo, hi = v.local_scale
+        near = maximum_filter(np.minimum(g["hits"], 1e3), size=int(size))
+        s = np.clip(share * near, lo, hi)
+        grids["counts"] = (1.0 - np.exp(-g["hits"] / s)).astype(np.float32)
     if v.counts_unseen in ("unknown", "hfree"):
         seen = observed(dive) if v.counts_unseen == "unknown" else dive.grids["hilbert"] < 0.5
         blind = (g["hits"] == 0) & ~seen
         grids["counts"] = np.where(blind, np.float32(0.5), grids["counts"])
+    if v.floor_seen is not None:
+        # below the rule's floor only where the sonar saw: max(P_c, floor) is then the rule's
+        seen = observed(dive)
+        lo = np.where(seen, np.float32(v.floor_seen), np.float32(v.count_floor))
+        grids["counts"] = np.maximum(grids["counts"], lo).astype(np.float32)
+        v = replace(v, count_floor=min(v.floor_seen, v.count_floor),
+                    count_floor_unexplained=None if v.count_floor_unexplained is None else
+                    min(v.floor_seen, v.count_floor_unexplained))  # fmt: skip
     if v.count_reach > 0:
         from scipy.ndimage import maximum_filter
 
@@ -144,11 +166,26 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
         fused = np.where(unseen, np.maximum(fused, fm), fused).astype(np.float32)
     if v.ridge == "none":
         return fused
-    thin = ridge_thin(fused, dive.level, dive.mesher.ridge_sigma)
+    sigma = dive.mesher.ridge_sigma if v.ridge_sigma is None else v.ridge_sigma
+    thin = ridge_thin(fused, dive.level, sigma)
     if v.ridge == "seen":
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
-    return thin
+    return spread(dive, thin, v) if v.spread else thin
+
+
+def spread(dive: Dive, grid: np.ndarray, v: Variant) -> np.ndarray:
+    """The variant's spread of P below the meshing level (the mesh stays the same)."""
+    from scipy.ndimage import binary_dilation, gaussian_filter, generate_binary_structure
+
+    mode, sigma = v.spread
+    lv = dive.level
+    at = grid >= lv
+    free = ~at & ~binary_dilation(at, generate_binary_structure(3, 1)) & dive.mask
+    g = gaussian_filter(grid.astype(np.float64), float(sigma))
+    new = np.maximum(grid, g) if mode == "max" else g
+    cap = np.nextafter(np.float32(lv), np.float32(0))
+    return np.where(free, np.minimum(new, cap), grid).astype(np.float32)
 
 
 _C = ("hilbert", "prior", "mirror", "counts")
@@ -161,6 +198,33 @@ VARIANTS: dict[str, Variant] = {
     "psym_max": replace(BASE, prior_sym="max"),
     "psym_mean": replace(BASE, prior_sym="mean"),
     "fsym": replace(BASE, fused_sym="unseen"),
+    "base_s2": replace(BASE, count_scale=2.0),
+    "fs35": replace(BASE, floor_seen=0.35),
+    "sp_max10": replace(BASE, spread=("max", 1.0)),
+    "sp_max15": replace(BASE, spread=("max", 1.5)),
+    "sp_repl10": replace(BASE, spread=("repl", 1.0)),
+    "veto_s3": replace(BASE, count_floor=0.05, count_floor_unexplained=0.05, count_scale=3.0),
+    "veto20_s3": replace(BASE, count_floor=0.2, count_floor_unexplained=0.2, count_scale=3.0),
+    "veto20_s2": replace(BASE, count_floor=0.2, count_floor_unexplained=0.2, count_scale=2.0),
+    "veto_s3_h": replace(BASE, count_floor=0.05, count_floor_unexplained=0.05, count_scale=3.0, experts=("counts", "hilbert", "mirror")),
+    "ls25_3": replace(BASE, local_scale=(0.25, 3, 1.5, 3.0)),
+    "ls25_5": replace(BASE, local_scale=(0.25, 5, 1.5, 3.0)),
+    "ls50_3": replace(BASE, local_scale=(0.5, 3, 1.5, 3.0)),
+    "ls50_5": replace(BASE, local_scale=(0.5, 5, 1.5, 3.0)),
+    "ls15_5": replace(BASE, local_scale=(0.15, 5, 1.5, 3.0)),
+    "c_only_s3_none": replace(BASE, experts=("counts",), count_scale=3.0, ridge="none"),
+    "c_only_s3": replace(BASE, experts=("counts",), count_scale=3.0),
+    "c_only_s15": replace(BASE, experts=("counts",)),
+    "c_h": replace(BASE, experts=("counts", "hilbert")),
+    "c_p": replace(BASE, experts=("counts", "prior")),
+    "c_m": replace(BASE, experts=("counts", "mirror")),
+    "c_h_m": replace(BASE, experts=("counts", "hilbert", "mirror")),
+    "fs20": replace(BASE, floor_seen=0.2),
+    "fs35_s2": replace(BASE, floor_seen=0.35, count_scale=2.0),
+    "fs20_s2": replace(BASE, floor_seen=0.2, count_scale=2.0),
+    "base_s3": replace(BASE, count_scale=3.0),
+    "base_rs1": replace(BASE, ridge_sigma=1.0),
+    "base_rs15": replace(BASE, ridge_sigma=1.5),
     "default": Variant(rule="poe_x_prior", experts=_D, ridge="none", note="poe_x_prior (as run)"),
     "default_gate": Variant(rule="poe_x_prior", experts=_D, ridge="none", prior="gate"),
     "default_ridge": Variant(rule="poe_x_prior", experts=_D, ridge="all"),
