@@ -42,6 +42,7 @@ class Variant:
     ridge_sigma: float | None = None  # None: the run's meshing.ridge_sigma
     spread: tuple = ()  # (mode, sigma): below the level, where no face-neighbour reaches it (the
     # mesh cannot change), P -> max(P, G_sigma * P) ("max") or G_sigma * P ("repl"), < level
+    mirror_weight: float = 1.0  # P_m -> sigmoid(w logit P_m) where P_h is unknown (unseen side)
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -110,6 +111,10 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     """The fused grid before thinning."""
     g = dive.grids
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
+    if v.mirror_weight != 1.0:
+        z = v.mirror_weight * _logit(g["mirror"], 1e-6)
+        sharp = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
+        grids["mirror"] = np.where(observed(dive), g["mirror"], sharp)
     if v.prior_sym:
         pm = mirrored(dive, g["prior"], fill=0.0)
         pm = np.where(pm > 0, pm, g["prior"])
@@ -176,12 +181,13 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
 
 def spread(dive: Dive, grid: np.ndarray, v: Variant) -> np.ndarray:
     """The variant's spread of P below the meshing level (the mesh stays the same)."""
-    from scipy.ndimage import binary_dilation, gaussian_filter, generate_binary_structure
+    from scipy.ndimage import binary_dilation, gaussian_filter
 
     mode, sigma = v.spread
     lv = dive.level
     at = grid >= lv
-    free = ~at & ~binary_dilation(at, generate_binary_structure(3, 1)) & dive.mask
+    # no corner of a cube the surface crosses (Lewiner's marching cubes reads all 8 corners)
+    free = ~at & ~binary_dilation(at, np.ones((3, 3, 3), bool)) & dive.mask
     g = gaussian_filter(grid.astype(np.float64), float(sigma))
     new = np.maximum(grid, g) if mode == "max" else g
     cap = np.nextafter(np.float32(lv), np.float32(0))
@@ -200,6 +206,12 @@ VARIANTS: dict[str, Variant] = {
     "fsym": replace(BASE, fused_sym="unseen"),
     "base_s2": replace(BASE, count_scale=2.0),
     "fs35": replace(BASE, floor_seen=0.35),
+    "mw15": replace(BASE, mirror_weight=1.5),
+    "mw2": replace(BASE, mirror_weight=2.0),
+    "mw3": replace(BASE, mirror_weight=3.0),
+    "mw2_sp": replace(BASE, mirror_weight=2.0, spread=("max", 1.0)),
+    "mw3_sp": replace(BASE, mirror_weight=3.0, spread=("max", 1.0)),
+    "mw2_spr": replace(BASE, mirror_weight=2.0, spread=("repl", 1.0)),
     "sp_max10": replace(BASE, spread=("max", 1.0)),
     "sp_max15": replace(BASE, spread=("max", 1.5)),
     "sp_repl10": replace(BASE, spread=("repl", 1.0)),
