@@ -18,6 +18,7 @@ ExpertName = Literal["hilbert", "prior", "mirror", "counts"]
 EXPERTS: tuple[str, ...] = get_args(ExpertName)
 _EPS = 1e-12
 _LOGIT_EPS = 1e-3  # the count expert's log-odds are clipped at +-6.9 (no hit: P_c = 0)
+_UNKNOWN_TOL = 1e-6  # the Hilbert map is exactly 0.5 (UNKNOWN) where no ray came near
 
 Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
 
@@ -62,7 +63,24 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     return poe(observed) * p if observed else p
 
 
-def counts_x_fused_floor(experts: dict[str, np.ndarray], *, count_floor: float) -> np.ndarray:
+def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:
+    """The mirror expert's log-odds scaled by `weight` where the Hilbert map is unknown (the
+    never-seen side: there the mirror image of the seen side is the only measured evidence, and
+    P_m, a Hilbert probability, is as diffuse as the fat shell it copies); elsewhere, and with
+    weight 1 or without a Hilbert map or a mirror, the experts as they are (the same arrays)."""
+    if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
+        return experts
+    unseen = np.abs(np.asarray(experts["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
+    p = np.clip(np.asarray(experts["mirror"], np.float64), _EPS, 1.0 - _EPS)
+    sharp = 1.0 / (1.0 + np.exp(-float(weight) * np.log(p / (1.0 - p))))
+    out = dict(experts)
+    out["mirror"] = np.where(unseen, sharp, experts["mirror"]).astype(np.float32)
+    return out
+
+
+def counts_x_fused_floor(
+    experts: dict[str, np.ndarray], *, count_floor: float, mirror_weight: float = 1.0
+) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
     logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
     Counting hits per cell gives a thin, well-placed surface (the Hilbert map's high levels are a
@@ -71,7 +89,9 @@ def counts_x_fused_floor(experts: dict[str, np.ndarray], *, count_floor: float) 
     where the counts tie (no hit). `count_floor` (`fusion.count_floor`) bounds what a cell
     without hits costs: at the clip (1e-3) it is -6.9, which also erases the mirror's and the
     prior's completions of the never-seen side where few (mirrored) hits fell; 0.5 lets the
-    counts only add. Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
+    counts only add. `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first.
+    Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
+    experts = unseen_mirror(experts, mirror_weight)
     others = {k: v for k, v in experts.items() if k != "counts"}
     if "counts" not in experts:
         return poe_x_prior(others)
@@ -115,12 +135,13 @@ def get_rule(name: RuleName) -> Rule:
         ) from None
 
 
-def make_rule(name: RuleName, *, count_floor: float) -> Rule:
-    """The rule called `name` with its parameters (`fusion.count_floor` for `counts_x_fused`;
-    a floor of 0 gives the registry's function itself)."""
+def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0) -> Rule:
+    """The rule called `name` with its parameters (`fusion.count_floor` and
+    `fusion.mirror_weight_unseen` for `counts_x_fused`; a floor of 0 and a weight of 1 give the
+    registry's function itself)."""
     rule = get_rule(name)
-    if rule is counts_x_fused and count_floor > 0:
-        return partial(counts_x_fused_floor, count_floor=count_floor)
+    if rule is counts_x_fused and (count_floor > 0 or mirror_weight != 1.0):
+        return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight)
     return rule
 
 
@@ -132,23 +153,26 @@ class PriorWeightedFloor:
     seen side but the counts, so a cell without hits costs more there (docs/fusion.md: on the
     suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
 
-    def __init__(self, *, with_prior: float, without_prior: float) -> None:
+    def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0):
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
+        self.mirror_weight = float(mirror_weight)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
-        return make_rule("counts_x_fused", count_floor=floor)
+        return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight)
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.for_prior_weight(1.0)(experts)
 
 
 def rule_from_config(cfg) -> Rule:
-    """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`)."""
-    rule = make_rule(cfg.rule, count_floor=cfg.count_floor)
+    """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`,
+    `mirror_weight_unseen`)."""
+    w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w)
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         return PriorWeightedFloor(
-            with_prior=cfg.count_floor, without_prior=cfg.count_floor_unexplained
+            with_prior=cfg.count_floor, without_prior=cfg.count_floor_unexplained, mirror_weight=w
         )
     return rule
 

@@ -226,6 +226,11 @@ class FusionConfig(Section):
         le=0.5,
         description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
     )
+    mirror_weight_unseen: Float = Field(
+        default=1.0,
+        gt=0,
+        description="counts_x_fused: the mirror's log-odds times this where P_h is unknown.",
+    )
 
 
 class MeshConfig(Section):

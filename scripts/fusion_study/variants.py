@@ -111,10 +111,8 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     """The fused grid before thinning."""
     g = dive.grids
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
-    if v.mirror_weight != 1.0:
-        z = v.mirror_weight * _logit(g["mirror"], 1e-6)
-        sharp = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
-        grids["mirror"] = np.where(observed(dive), g["mirror"], sharp)
+    if v.mirror_weight != 1.0:  # hfrecon's own (fusion.mirror_weight_unseen)
+        grids["mirror"] = fusion.unseen_mirror(grids, v.mirror_weight)["mirror"]
     if v.prior_sym:
         pm = mirrored(dive, g["prior"], fill=0.0)
         pm = np.where(pm > 0, pm, g["prior"])
@@ -209,6 +207,8 @@ VARIANTS: dict[str, Variant] = {
     "mw15": replace(BASE, mirror_weight=1.5),
     "mw2": replace(BASE, mirror_weight=2.0),
     "mw3": replace(BASE, mirror_weight=3.0),
+    "mw25": replace(BASE, mirror_weight=2.5),
+    "mw4": replace(BASE, mirror_weight=4.0),
     "mw2_sp": replace(BASE, mirror_weight=2.0, spread=("max", 1.0)),
     "mw3_sp": replace(BASE, mirror_weight=3.0, spread=("max", 1.0)),
     "mw2_spr": replace(BASE, mirror_weight=2.0, spread=("repl", 1.0)),
