@@ -43,6 +43,7 @@ class Variant:
     spread: tuple = ()  # (mode, sigma): below the level, where no face-neighbour reaches it (the
     # mesh cannot change), P -> max(P, G_sigma * P) ("max") or G_sigma * P ("repl"), < level
     mirror_weight: float = 1.0  # P_m -> sigmoid(w logit P_m) where P_h is unknown (unseen side)
+    mirror_weight_free: float | None = None  # the same weight where P_m < 0.5 (None: the same)
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -113,6 +114,9 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
     if v.mirror_weight != 1.0:  # hfrecon's own (fusion.mirror_weight_unseen)
         grids["mirror"] = fusion.unseen_mirror(grids, v.mirror_weight)["mirror"]
+        if v.mirror_weight_free is not None:
+            free = fusion.unseen_mirror(g | {"mirror": g["mirror"]}, v.mirror_weight_free)["mirror"]
+            grids["mirror"] = np.where(g["mirror"] < 0.5, free, grids["mirror"])
     if v.prior_sym:
         pm = mirrored(dive, g["prior"], fill=0.0)
         pm = np.where(pm > 0, pm, g["prior"])
@@ -208,6 +212,8 @@ VARIANTS: dict[str, Variant] = {
     "mw2": replace(BASE, mirror_weight=2.0),
     "mw3": replace(BASE, mirror_weight=3.0),
     "mw25": replace(BASE, mirror_weight=2.5),
+    "mw3_f6": replace(BASE, mirror_weight=3.0, mirror_weight_free=6.0),
+    "mw3_f1": replace(BASE, mirror_weight=3.0, mirror_weight_free=1.0),
     "mw4": replace(BASE, mirror_weight=4.0),
     "mw2_sp": replace(BASE, mirror_weight=2.0, spread=("max", 1.0)),
     "mw3_sp": replace(BASE, mirror_weight=3.0, spread=("max", 1.0)),
