@@ -28,8 +28,8 @@ from hfrecon.evaluation.metrics import (
 )
 from hfrecon.fusion import count_expert
 from hfrecon.geometry import TargetFrame
-from hfrecon.mirror import reflection
 from hfrecon.meshing import Mesher
+from hfrecon.mirror import reflection
 from hfrecon.truth import Truth
 from hfrecon.types import GridSpec
 

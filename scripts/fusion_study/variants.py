@@ -224,7 +224,13 @@ VARIANTS: dict[str, Variant] = {
     "veto_s3": replace(BASE, count_floor=0.05, count_floor_unexplained=0.05, count_scale=3.0),
     "veto20_s3": replace(BASE, count_floor=0.2, count_floor_unexplained=0.2, count_scale=3.0),
     "veto20_s2": replace(BASE, count_floor=0.2, count_floor_unexplained=0.2, count_scale=2.0),
-    "veto_s3_h": replace(BASE, count_floor=0.05, count_floor_unexplained=0.05, count_scale=3.0, experts=("counts", "hilbert", "mirror")),
+    "veto_s3_h": replace(
+        BASE,
+        count_floor=0.05,
+        count_floor_unexplained=0.05,
+        count_scale=3.0,
+        experts=("counts", "hilbert", "mirror"),
+    ),  # fmt: skip
     "ls25_3": replace(BASE, local_scale=(0.25, 3, 1.5, 3.0)),
     "ls25_5": replace(BASE, local_scale=(0.25, 5, 1.5, 3.0)),
     "ls50_3": replace(BASE, local_scale=(0.5, 3, 1.5, 3.0)),
