@@ -187,9 +187,10 @@ def spread(dive: Dive, grid: np.ndarray, v: Variant) -> np.ndarray:
 
     mode, sigma = v.spread
     lv = dive.level
-    at = grid >= lv
+    at = np.asarray(grid >= lv, bool)
     # no corner of a cube the surface crosses (Lewiner's marching cubes reads all 8 corners)
-    free = ~at & ~binary_dilation(at, np.ones((3, 3, 3), bool)) & dive.mask
+    near = np.asarray(binary_dilation(at, np.ones((3, 3, 3), bool)), bool)
+    free = ~at & ~near & dive.mask
     g = gaussian_filter(grid.astype(np.float64), float(sigma))
     new = np.maximum(grid, g) if mode == "max" else g
     cap = np.nextafter(np.float32(lv), np.float32(0))
