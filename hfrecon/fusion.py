@@ -65,16 +65,20 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
 
 def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:
     """The mirror expert's log-odds scaled by `weight` where the Hilbert map is unknown (the
-    never-seen side: there the mirror image of the seen side is the only measured evidence, and
-    P_m, a Hilbert probability, is as diffuse as the fat shell it copies); elsewhere, and with
-    weight 1 or without a Hilbert map or a mirror, the experts as they are (the same arrays)."""
+    never-seen side) and the mirror calls the cell occupied (P_m > 0.5): there the mirror image of
+    the seen surface is the only measured evidence, and P_m, a Hilbert probability, is as diffuse
+    as the fat shell it copies, so after `poe` and the prior's factor it often stays below the
+    level. Its claims of free space are left as they are (scaling them too cost ROC-AUC 0.003 on
+    the suite for the same recall, docs/fusion.md). Elsewhere, and with weight 1 or without a
+    Hilbert map or a mirror, the experts as they are (the same arrays)."""
     if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
         return experts
+    m = experts["mirror"]
     unseen = np.abs(np.asarray(experts["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
-    p = np.clip(np.asarray(experts["mirror"], np.float64), _EPS, 1.0 - _EPS)
+    p = np.clip(np.asarray(m, np.float64), _EPS, 1.0 - _EPS)
     sharp = 1.0 / (1.0 + np.exp(-float(weight) * np.log(p / (1.0 - p))))
     out = dict(experts)
-    out["mirror"] = np.where(unseen, sharp, experts["mirror"]).astype(np.float32)
+    out["mirror"] = np.where(unseen & (p > 0.5), sharp, m).astype(np.float32)
     return out
 
 

@@ -35,18 +35,17 @@ def test_weight_one_leaves_the_experts_as_they_are():
     assert unseen_mirror(no_hilbert, 3.0) is no_hilbert
 
 
-def test_only_the_unseen_cells_change_by_the_tempered_log_odds():
+def test_only_unseen_cells_the_mirror_calls_occupied_change_by_the_tempered_log_odds():
     g = _grids()
+    g["mirror"].flat[:5] = 0.5  # no information in the mirror either
     out = unseen_mirror(g, 3.0)
-    unseen = g["hilbert"] == 0.5
-    np.testing.assert_array_equal(out["mirror"][~unseen], g["mirror"][~unseen])
-    p = g["mirror"][unseen].astype(np.float64)
+    change = (g["hilbert"] == 0.5) & (g["mirror"] > 0.5)
+    assert change.any() and ((g["hilbert"] == 0.5) & (g["mirror"] < 0.5)).any()
+    np.testing.assert_array_equal(out["mirror"][~change], g["mirror"][~change])
+    p = g["mirror"][change].astype(np.float64)
     want = 1.0 / (1.0 + np.exp(-3.0 * np.log(p / (1.0 - p))))
-    np.testing.assert_allclose(out["mirror"][unseen], want, rtol=1e-6)
-    # sharper: farther from 0.5 on the same side, 0.5 stays 0.5
-    d_in, d_out = np.abs(p - 0.5), np.abs(out["mirror"][unseen] - 0.5)
-    assert np.all(d_out >= d_in - 1e-7)
-    assert np.all(np.sign(out["mirror"][unseen] - 0.5) == np.sign(p - 0.5))
+    np.testing.assert_allclose(out["mirror"][change], want, rtol=1e-6)
+    assert np.all(out["mirror"][change] >= p - 1e-7)  # sharper: farther above 0.5
     for k in ("hilbert", "prior", "counts"):
         assert out[k] is g[k]
 
@@ -65,10 +64,11 @@ def test_the_rules_apply_it_and_keep_every_other_cell():
     flat = {k: v[mask] for k, v in g.items()}
     want = counts_x_fused_floor(unseen_mirror(flat, 3.0), count_floor=0.5)
     np.testing.assert_allclose(b[mask], np.clip(want, 0, 1).astype(np.float32), rtol=1e-6)
-    # a stronger mirror raises the unseen cells it calls occupied, lowers those it calls free
+    # a stronger mirror raises the unseen cells it calls occupied, leaves those it calls free
     up = ~seen & (g["mirror"] > 0.5)
     down = ~seen & (g["mirror"] < 0.5)
-    assert np.all(b[up] >= a[up] - 1e-6) and np.all(b[down] <= a[down] + 1e-6)
+    assert np.all(b[up] >= a[up] - 1e-6) and np.any(b[up] > a[up] + 1e-3)
+    np.testing.assert_array_equal(b[down], a[down])
 
 
 def test_the_config_builds_it_with_the_prior_weighted_floor():

@@ -229,7 +229,7 @@ class FusionConfig(Section):
     mirror_weight_unseen: Float = Field(
         default=1.0,
         gt=0,
-        description="counts_x_fused: the mirror's log-odds times this where P_h is unknown.",
+        description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
 
 

@@ -43,7 +43,8 @@ class Variant:
     spread: tuple = ()  # (mode, sigma): below the level, where no face-neighbour reaches it (the
     # mesh cannot change), P -> max(P, G_sigma * P) ("max") or G_sigma * P ("repl"), < level
     mirror_weight: float = 1.0  # P_m -> sigmoid(w logit P_m) where P_h is unknown (unseen side)
-    mirror_weight_free: float | None = None  # the same weight where P_m < 0.5 (None: the same)
+    # and P_m > 0.5 (hfrecon's fusion.mirror_weight_unseen)
+    mirror_weight_free: float | None = None  # the weight where P_m < 0.5 (None: left as it is)
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -114,9 +115,11 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
     if v.mirror_weight != 1.0:  # hfrecon's own (fusion.mirror_weight_unseen)
         grids["mirror"] = fusion.unseen_mirror(grids, v.mirror_weight)["mirror"]
-        if v.mirror_weight_free is not None:
-            free = fusion.unseen_mirror(g | {"mirror": g["mirror"]}, v.mirror_weight_free)["mirror"]
-            grids["mirror"] = np.where(g["mirror"] < 0.5, free, grids["mirror"])
+        if v.mirror_weight_free is not None:  # the free side too (measured, not shipped)
+            z = v.mirror_weight_free * _logit(g["mirror"], 1e-12)
+            free = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
+            down = ~observed(dive) & (g["mirror"] < 0.5)
+            grids["mirror"] = np.where(down, free, grids["mirror"])
     if v.prior_sym:
         pm = mirrored(dive, g["prior"], fill=0.0)
         pm = np.where(pm > 0, pm, g["prior"])
@@ -209,16 +212,16 @@ VARIANTS: dict[str, Variant] = {
     "fsym": replace(BASE, fused_sym="unseen"),
     "base_s2": replace(BASE, count_scale=2.0),
     "fs35": replace(BASE, floor_seen=0.35),
-    "mw15": replace(BASE, mirror_weight=1.5),
-    "mw2": replace(BASE, mirror_weight=2.0),
-    "mw3": replace(BASE, mirror_weight=3.0),
-    "mw25": replace(BASE, mirror_weight=2.5),
+    "mw15": replace(BASE, mirror_weight=1.5, mirror_weight_free=1.5),
+    "mw2": replace(BASE, mirror_weight=2.0, mirror_weight_free=2.0),
+    "mw3": replace(BASE, mirror_weight=3.0, mirror_weight_free=3.0),
+    "mw25": replace(BASE, mirror_weight=2.5, mirror_weight_free=2.5),
     "mw3_f6": replace(BASE, mirror_weight=3.0, mirror_weight_free=6.0),
-    "mw3_f1": replace(BASE, mirror_weight=3.0, mirror_weight_free=1.0),
-    "mw4": replace(BASE, mirror_weight=4.0),
-    "mw2_sp": replace(BASE, mirror_weight=2.0, spread=("max", 1.0)),
-    "mw3_sp": replace(BASE, mirror_weight=3.0, spread=("max", 1.0)),
-    "mw2_spr": replace(BASE, mirror_weight=2.0, spread=("repl", 1.0)),
+    "mw3_f1": replace(BASE, mirror_weight=3.0),  # pipelines/unseen-mirror.toml
+    "mw4": replace(BASE, mirror_weight=4.0, mirror_weight_free=4.0),
+    "mw2_sp": replace(BASE, mirror_weight=2.0, mirror_weight_free=2.0, spread=("max", 1.0)),
+    "mw3_sp": replace(BASE, mirror_weight=3.0, mirror_weight_free=3.0, spread=("max", 1.0)),
+    "mw2_spr": replace(BASE, mirror_weight=2.0, mirror_weight_free=2.0, spread=("repl", 1.0)),
     "sp_max10": replace(BASE, spread=("max", 1.0)),
     "sp_max15": replace(BASE, spread=("max", 1.5)),
     "sp_repl10": replace(BASE, spread=("repl", 1.0)),
