@@ -13,6 +13,7 @@ import numpy as np
 from hfrecon import fusion
 from hfrecon.config import PipelineConfig
 from hfrecon.errors import InputError
+from hfrecon.fls_mapping import learn_frame
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshing import Mesher
 from hfrecon.pipeline_parts import (
@@ -166,14 +167,8 @@ class ReconPipeline:
         t = Timer(self.timings_s)
         with t("crop"):
             pts, w = self._crop(frame)
-        with t("hilbert_update"):
-            if len(pts):
-                origin = np.asarray(frame.origin_world, float)
-                if w is None:
-                    self.hilbert.update(origin, pts)
-                else:  # FLS arcs: each sample a share of one hit (issue 19)
-                    self.hilbert.update(origin, pts, weights=w)  # pyright: ignore[reportCallIssue]
-                self._updates += 1
+        with t("hilbert_update"):  # FLS pings: arc weights and free rays (issue 19)
+            self._updates += learn_frame(self, frame, pts, w)
         with t("accumulate"):
             self.workspace.observe(pts)
             self.scene.add(pts)

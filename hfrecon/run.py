@@ -273,12 +273,14 @@ def _numpy_warnings_counted():
 def _source_warnings(source: CountedSource, report: RunReport, name: str) -> list[str]:
     """The source's warning lines. A run cut short by max_frames leaves the source's generator
     before its own summing-up, so the counts are summarised and logged here."""
+    from hfrecon.io.fls_stats import source_record
+
     stats = source.stats
     if not report.source_exhausted:
         stats.summarise()
         for w in stats.warnings:
             log_.warning("%s: %s", name, w)
-    report.source_stats = dataclasses.asdict(stats)
+    report.source_stats = dataclasses.asdict(stats) | source_record(source)  # FLS: its counts
     return list(stats.warnings)
 
 

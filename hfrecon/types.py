@@ -13,6 +13,18 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
+class FreeRays:
+    """Free space only: rays from the sensor that met nothing up to their end (the samples of an
+    FLS beam with no return across its aperture, up to the image's last range bin, issue 19).
+    ends: (K, 3) float64 in the sensor frame (world frame once cropped); weights: (K,) in (0, 1];
+    starts: (K,) distance from the sensor where each ray's free part begins (None: 0)."""
+
+    ends: np.ndarray
+    weights: np.ndarray
+    starts: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
 class Frame:
     """One point cloud with the sensor pose at its stamp.
 
@@ -21,12 +33,14 @@ class Frame:
     points: (N, 3) float64 in the sensor frame, finite values only.
     weights: (N,) float64 in (0, 1], how much of one hit each point is (the samples of an FLS
     return's elevation arc share one hit, issue 19); None: every point is a whole hit.
+    free: rays that saw nothing up to their end (an FLS beam with no return); None: none.
     """
 
     stamp_ns: int
     T_world_sensor: np.ndarray
     points: np.ndarray
     weights: np.ndarray | None = None
+    free: FreeRays | None = None
 
     @property
     def origin_world(self) -> np.ndarray:

@@ -264,23 +264,6 @@ def test_an_undefined_dependency_is_named(tmp_path):
         FrameSource(path, points_topic=TOPIC)
 
 
-def test_an_idl_definition_is_left_to_the_bundled_one(reference, tmp_path):
-    path = tmp_path / "idl.mcap"
-    with Ros2LogWriter(path) as w:
-        w.write_tf(0, [("base_link", "sonar", np.eye(4))], static=True)
-        for i in range(6):
-            w.write_tf(stamp(i) - 10**7, [("map", "base_link", np.eye(4))])
-            w.write_tf(stamp(i) + 10**7, [("map", "base_link", np.eye(4))])
-            w.write_raw(
-                TOPIC, TYPE, standard_ping(i), stamp(i), schema_data=b"module x {};",
-                schema_encoding="ros2idl",
-            )  # fmt: skip
-    codec, definition = fls_schema.topic_codec(open_log(path), TOPIC)
-    assert definition == "bundled (ros2idl definition not read)"
-    assert codec is not None and codec.decode is decode_projected_sonar_image
-    assert_same_frames(frames(path), reference[1])
-
-
 def test_a_variant_with_a_wider_field_type_decodes(reference, tmp_path):
     """Same names, another base type (float64[] ranges): read by name, values as logged."""
     text = VARIANT.replace("float32[] ranges", "float64[] ranges")

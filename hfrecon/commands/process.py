@@ -165,6 +165,8 @@ _SKIP_COUNTS = ("skipped", "empty", "nonfinite", "duplicate", "dropped", "malfor
 
 
 def _rows(run) -> list[tuple[str, str]]:
+    from hfrecon.io.fls_stats import table_rows
+
     summary = run.summary
     counts, timings = summary["counts"], summary["timings_s"]
     src = summary["input"]["source"]
@@ -176,6 +178,7 @@ def _rows(run) -> list[tuple[str, str]]:
         ("target", _target_row(summary)),
         ("frames", f"{counts['frames']} processed, {counts['output_frames']} with grids"),
         ("skipped / warnings", ", ".join(f"{k}={v}" for k, v in skipped.items()) or "none"),
+        *table_rows(src),
         ("points", f"{counts['points_kept']} kept of {counts['points_in']}"),
         ("target cloud", f"{counts['target_points']} voxels, prior ran {counts['prior_runs']}x"),
         *_gate_rows(summary),

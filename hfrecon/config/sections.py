@@ -72,6 +72,11 @@ class SonarConfig(Section):
     secondary_fraction: Float = Field(
         default=0.5, gt=0, description="Later returns need this share of the first's intensity."
     )
+    free_no_return: Bool = Field(
+        default=False,
+        description="A beam without a return is free space across its aperture up to the "
+        "image's last range bin (arc_samples free-only rays).",
+    )
 
 
 class TargetConfig(Section):

@@ -17,31 +17,38 @@ on the arc of radius r that spans the vertical aperture. Per ping:
    return (a surface/seabed multipath ghost);
 5. arcs: each return becomes `arc_samples` points across the aperture, each of weight
    1 / arc_samples, so an arc counts as one hit. The aperture is ping_info.tx_beamwidths when
-   logged (and `aperture_from_message`), else `elevation_aperture_deg`.
+   logged (and `aperture_from_message`), else `elevation_aperture_deg`;
+6. free space: the map carves the space in front of each arc sample along its ray; with
+   `free_no_return`, a usable beam without any return gives the same `arc_samples` rays across
+   its aperture, free only, up to the image's last range bin (weights 1 / arc_samples).
 
 The fan plane is the plane of the beam directions (its normal by SVD); elevation turns a beam
 direction towards that normal, so the message's own axis convention (REP-103 or NED) holds."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from hfrecon.io.fls_stats import FrontEndStats
 from hfrecon.io.messages import IMAGE
 from hfrecon.io.pointcloud2 import CloudMsg
 from hfrecon.io.sonar_image import SonarImage
 from hfrecon.io.tf import MAX_ABS_COORD
+from hfrecon.types import Frame, FreeRays
 
 Fan = tuple[np.ndarray, np.ndarray, np.ndarray]  # unit directions, elevation axes, usable
 
 
 @dataclass(frozen=True)
 class ArcCloud(CloudMsg):
-    """A ping's arcs as a weighted cloud: (N, 3) float64 points in frame_id, (N,) weights."""
+    """A ping's arcs as a weighted cloud: (N, 3) float64 points in frame_id, (N,) weights; `free`:
+    the free-only rays of its beams without a return (None: not asked for)."""
 
     weights: np.ndarray
+    free: FreeRays | None = None
 
 
 @dataclass(frozen=True)
@@ -51,18 +58,6 @@ class Returns:
     beam: np.ndarray
     range: np.ndarray
     peak: np.ndarray
-
-
-@dataclass
-class FrontEndStats:
-    """Counts over the pings seen."""
-
-    pings: int = 0
-    returns: int = 0
-    empty_pings: int = 0  # pings with no return at all
-    bad_beams: int = 0  # beams dropped for a non-finite or zero direction
-    ghosts: int = 0  # later returns dropped as multipath
-    apertures: set[float] = field(default_factory=set)  # apertures used, deg (rounded)
 
 
 class FlsFrontEnd:
@@ -85,6 +80,7 @@ class FlsFrontEnd:
         near_field_m: float,
         return_gap_m: float,
         secondary_fraction: float,
+        free_no_return: bool,
     ) -> None:
         self.aperture_from_message = bool(aperture_from_message)
         self.aperture = float(np.radians(elevation_aperture_deg))
@@ -96,6 +92,7 @@ class FlsFrontEnd:
         self.norm_percentile, self.min_snr = float(norm_percentile), float(min_snr)
         self.near_field_m, self.return_gap_m = float(near_field_m), float(return_gap_m)
         self.secondary_fraction = float(secondary_fraction)
+        self.free_no_return = bool(free_no_return)
         self.stats = FrontEndStats()
         self._fan: tuple[bytes, Fan] | None = None  # the last ping's fan, by its directions
 
@@ -117,6 +114,7 @@ class FlsFrontEnd:
             near_field_m=cfg.near_field_m,
             return_gap_m=cfg.return_gap_m,
             secondary_fraction=cfg.secondary_fraction,
+            free_no_return=cfg.free_no_return,
         )
 
     # ---- detection ----
@@ -132,6 +130,10 @@ class FlsFrontEnd:
         # bins nearer than the near field, and ranges no sonar reaches (NaN, inf, beyond the
         # frame source's coordinate bound), never hold a return
         near = ~(np.isfinite(r) & (r >= self.near_field_m) & (r <= MAX_ABS_COORD))
+        floor = max(self.min_intensity, self.min_snr * background / scale)
+        close = r < self.near_field_m  # ringing: beams with a pixel there above the floor
+        if close.any():
+            self.stats.near_field_beams += int((img_i[close] > floor).any(axis=0).sum())
         img_i[near] = 0.0  # before smoothing, so ringing cannot leak past near_field_m
         step = _bin_step(r)
         if self.smooth_bins > 1:
@@ -139,7 +141,6 @@ class FlsFrontEnd:
         noise = _cfar_mean(
             img_i, int(round(self.cfar_train_m / step)), int(self.cfar_guard_m / step)
         )
-        floor = max(self.min_intensity, self.min_snr * background / scale)
         det = (img_i > self.cfar_scale * noise) & (img_i > floor)
         det[near] = False
         start = det.copy()
@@ -166,9 +167,8 @@ class FlsFrontEnd:
             if kept >= self.max_returns:
                 continue
             rk = float(r[k])
-            if kept and rk < last + self.return_gap_m:
-                continue
-            if kept and p < self.secondary_fraction * first:
+            if kept and (rk < last + self.return_gap_m or p < self.secondary_fraction * first):
+                self.stats.weak_secondary += 1
                 continue
             if any(abs(rk - 2 * q) < self.return_gap_m for q in ranges):
                 self.stats.ghosts += 1
@@ -209,7 +209,23 @@ class FlsFrontEnd:
         dirs = np.cos(t)[..., None] * d[beam][:, None, :] + np.sin(t)[..., None] * n[beam][:, None]
         pts = (dirs * rng[:, None, None]).reshape(-1, 3)
         w = np.full(len(pts), 1.0 / m)
-        return ArcCloud(img.stamp_ns, img.frame_id, pts, w)
+        silent = good.copy()
+        silent[beam] = False  # usable beams without a return
+        st.no_return_beams += int(silent.sum())
+        free = self._free(img, d, n, ap, np.nonzero(silent)[0], u) if self.free_no_return else None
+        return ArcCloud(img.stamp_ns, img.frame_id, pts, w, free)
+
+    def _free(self, img, d, n, ap, beams: np.ndarray, u: np.ndarray) -> FreeRays:
+        """Free-only rays of `beams` across their apertures, to the image's last usable bin."""
+        r = img.ranges[np.isfinite(img.ranges) & (img.ranges <= MAX_ABS_COORD)]
+        far = float(r.max()) if len(r) else 0.0
+        if not far > self.near_field_m:
+            beams = beams[:0]
+        t = ap[beams][:, None] * u[None, :]
+        dirs = np.cos(t)[..., None] * d[beams][:, None] + np.sin(t)[..., None] * n[beams][:, None]
+        ends = (dirs * far).reshape(-1, 3)
+        self.stats.free_rays += len(ends)
+        return FreeRays(ends, np.full(len(ends), 1.0 / len(u)))
 
     def _fan_axes(self, directions: np.ndarray) -> Fan:
         """Unit beam directions (B, 3), the unit elevation axis of each (B, 3), usable (B,)."""
@@ -277,6 +293,12 @@ def _cfar_mean(img: np.ndarray, train: int, guard: int) -> np.ndarray:
     s_out = uniform_filter1d(img, outer, axis=0, mode="nearest") * np.float32(outer)
     s_in = uniform_filter1d(img, inner, axis=0, mode="nearest") * np.float32(inner)
     return (s_out - s_in) * np.float32(1.0 / (2 * train))
+
+
+def frame_of(stamp_ns: int, T_world_sensor: np.ndarray, cloud) -> Frame:
+    """The Frame of a posed cloud or ping (an FLS ping's arc weights and free rays with it)."""
+    weights, free = getattr(cloud, "weights", None), getattr(cloud, "free", None)
+    return Frame(stamp_ns, T_world_sensor, cloud.points, weights, free)
 
 
 def front_end_for(codec, sonar):

@@ -5,14 +5,18 @@ An MCAP schema record of encoding "ros2msg" carries the top-level .msg text foll
 whitespace and resolves package-relative names), it is compared with the bundled definitions
 (hfrecon/msgdefs): the same -> hfrecon's own decoder of the published layout
 (hfrecon.io.sonar_image); different (a driver's own variant) -> rosbags deserialises with the
-embedded types and the fields hfrecon reads are taken by name. No schema data, or another
-schema encoding (ros2idl) -> the bundled decoder. A definition without a field hfrecon needs
-is refused when the topic is opened (one InputError naming the field), not per message."""
+embedded types and the fields hfrecon reads are taken by name. Encoding "ros2idl" (the .idl
+texts, each dependency after a "=====...\nIDL: pkg/msg/Type" line) is parsed section by section
+by rosbags' IDL parser (preprocessor lines such as #include dropped: rosbags does not read them)
+and then treated the same way. No schema data, or another schema encoding -> the bundled
+decoder. A definition without a field hfrecon needs is refused when the topic is opened (one
+InputError naming the field), not per message."""
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 from collections.abc import Callable
 
 import numpy as np
@@ -64,6 +68,9 @@ _NUMERIC = {
 }
 _BYTES = {"uint8", "byte", "char", "int8"}
 _SEQ = (Nodetype.ARRAY, Nodetype.SEQUENCE)
+ENCODINGS = ("ros2msg", "ros2idl")  # schema encodings read; others: the bundled definition
+# the line pair that starts each dependency of a ros2idl schema (the MCAP format registry)
+_IDL_SECTION = re.compile(r"^={10,}[ \t]*\r?\nIDL:[^\n]*(?:\n|$)", re.MULTILINE)
 
 
 def full_name(name: str) -> str:
@@ -83,14 +90,50 @@ def bundled_types() -> dict:
     return out
 
 
-def parse_embedded(name: str, data: bytes) -> dict:
-    """The types an embedded definition holds; InputError when it does not parse."""
+def parse_embedded(name: str, data: bytes, encoding: str = "ros2msg") -> dict:
+    """The types an embedded definition (ros2msg or ros2idl) holds; InputError when it does not
+    parse (or, ros2idl, when it does not define `name` itself)."""
+    if encoding == "ros2idl":
+        return parse_idl(name, data)
     from rosbags.typesys import get_types_from_msg
 
     try:
         return dict(get_types_from_msg(bytes(data).decode("utf-8"), full_name(name)))
     except Exception as e:  # rosbags raises its own TypesysError, and parser errors
-        raise InputError(f"the embedded definition of {name} does not parse ({e})"[:200]) from None
+        why = " ".join(str(e).split())  # one line
+        raise InputError(
+            f"the embedded definition of {name} does not parse ({why}"[:199] + ")"
+        ) from None
+
+
+def parse_idl(name: str, data: bytes) -> dict:
+    """The types of a ros2idl schema: each section parsed on its own by rosbags (which reads
+    neither the section lines nor preprocessor directives, so both are blanked out)."""
+    from rosbags.typesys import get_types_from_idl
+
+    try:
+        text = bytes(data).decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"the embedded ros2idl definition of {name} is not UTF-8") from None
+    types: dict = {}
+    for k, section in enumerate(_IDL_SECTION.split(text)):
+        lines = section.splitlines()
+        body = "\n".join("" if ln.lstrip().startswith("#") else ln for ln in lines)
+        if not body.strip():
+            continue
+        try:
+            types.update(get_types_from_idl(body))
+        except Exception as e:  # rosbags' TypesysError (its text quotes the whole input)
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise InputError(
+                f"the embedded ros2idl definition of {name} does not parse (section {k + 1}: "
+                f"{first.rstrip(':')})"
+            ) from None
+    if full_name(name) not in types:
+        raise InputError(
+            f"the embedded ros2idl definition of {name} does not define {full_name(name)}"
+        )
+    return types
 
 
 def _element(node) -> tuple:
@@ -226,9 +269,9 @@ def image_codec(codec: Codec, name: str, encoding: str, data: bytes) -> tuple[Co
     """The codec of an image topic for its schema record, and which definition it uses."""
     if not data:
         return codec, NONE
-    if encoding != "ros2msg":  # ros2idl (rare for these drivers) is left to the bundled one
+    if encoding not in ENCODINGS:  # e.g. omgidl: left to the bundled one
         return codec, f"bundled ({encoding or 'unnamed'} definition not read)"
-    types = parse_embedded(name, data)
+    types = parse_embedded(name, data, encoding)
     bundled = bundled_types()
     if full_name(name) == SONAR_IMAGE and all(bundled.get(t) == d for t, d in types.items()):
         return codec, SAME

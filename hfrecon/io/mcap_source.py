@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hfrecon.errors import InputError
-from hfrecon.io.fls_frontend import front_end_for
+from hfrecon.io.fls_frontend import frame_of, front_end_for
 from hfrecon.io.fls_schema import topic_codec
 from hfrecon.io.mcap_log import open_log
 from hfrecon.io.messages import CLOUD, IMAGE, TF, Codec
@@ -282,7 +282,7 @@ class FrameSource:
         self._max_in = stamp if self._max_in is None else max(self._max_in, stamp)
         points = _usable(cloud.points, st)
         keep = None
-        if len(points) == 0:
+        if len(points) == 0 and getattr(cloud, "free", None) is None:  # free rays: FLS, kept
             st.empty_clouds += 1
             return
         if self.max_points is not None and len(points) > self.max_points:
@@ -320,7 +320,7 @@ class FrameSource:
             self.stats.fixed_frame = target
             T_world_sensor = self._buf.lookup(target, cloud.frame_id, stamp)
             self.stats.frames += 1
-            yield Frame(stamp, T_world_sensor, cloud.points, getattr(cloud, "weights", None))
+            yield frame_of(stamp, T_world_sensor, cloud)
 
     def _prune(self) -> None:
         if self._pending:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -147,6 +147,5 @@ def with_points(cloud, points: np.ndarray, keep: np.ndarray | None):
     weights = getattr(cloud, "weights", None)
     if weights is None:
         return CloudMsg(cloud.stamp_ns, cloud.frame_id, points)
-    return type(cloud)(
-        cloud.stamp_ns, cloud.frame_id, points, weights[keep] if keep is not None else weights
-    )
+    kept = weights[keep] if keep is not None else weights
+    return replace(cloud, points=points, weights=kept)  # free rays (FLS) kept whole

@@ -32,7 +32,7 @@ from hfrecon.mapping.params import (
     check_params,
     length_scale_inverse,
 )
-from hfrecon.types import GridSpec
+from hfrecon.types import FreeRays, GridSpec
 
 if TYPE_CHECKING:
     from hfrecon.config import HilbertConfig
@@ -116,10 +116,16 @@ class HilbertMap:
         return X, y
 
     def weighted_dataset(
-        self, origin_world: Any, points_world: Any, frame_index: int, weights: Any
+        self,
+        origin_world: Any,
+        points_world: Any,
+        frame_index: int,
+        weights: Any,
+        free: FreeRays | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """`dataset` plus per-sample step weights (n,): a free sample takes its ray's hit's
-        weight; None when `weights` is None (every step unweighted)."""
+        weight; None when `weights` and `free` are None (every step unweighted). `free`: rays
+        without a hit (world-frame ends): free samples only, drawn after the hits' (issue 19)."""
         o = np.asarray(origin_world, dtype=np.float64)
         if o.shape != (3,):
             raise InputError(f"origin_world: expected shape (3,), got {o.shape}")
@@ -133,10 +139,21 @@ class HilbertMap:
             raise InputError(f"points_world: a frame spans {span:.0f} cells; crop the far points")
         w = None if weights is None else as_weights(weights, len(P))
         rng = np.random.default_rng([self.seed, frame_index])
-        free, ray = self._free_samples(o[0], P, rng)
-        X = np.concatenate([P, free])
-        y = np.concatenate([np.ones(len(P)), np.zeros(len(free))])
-        return X, y, (None if w is None else np.concatenate([w, w[ray]]))
+        free_pts, ray = self._free_samples(o[0], P, rng)
+        X = np.concatenate([P, free_pts])
+        y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
+        sw = None if w is None else np.concatenate([w, w[ray]])
+        if free is None:
+            return X, y, sw
+        ends = as_points(free.ends, "free.ends")
+        fw = as_weights(free.weights, len(ends))
+        span = (np.abs(ends - o).max(initial=0.0) + 1.0) / self.params.anchor_spacing
+        if np.abs(ends).max(initial=0.0) > limit or span >= 2**19:
+            raise InputError(f"free.ends: beyond +-{limit:.0f} m or too far from the origin")
+        extra, ray2 = self._free_ray_samples(o[0], free, rng)
+        sw = np.ones(len(y)) if sw is None else sw
+        X, y = np.concatenate([X, extra]), np.concatenate([y, np.zeros(len(extra))])
+        return X, y, np.concatenate([sw, fw[ray2]])
 
     def _free_samples(self, o: np.ndarray, P: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
         """Stratified free points on each ray in [hit - m - window, hit - m], m = free_margin +
@@ -147,6 +164,22 @@ class HilbertMap:
         end = r - p.free_margin - p.free_margin_range * r
         start = np.maximum(end - p.free_window, 0.0) if p.free_window > 0 else np.zeros_like(r)
         length = np.where(end > 0, end - start, 0.0)
+        return self._along(o, d, r, start, length, rng)
+
+    def _free_ray_samples(self, o: np.ndarray, free: FreeRays, rng):
+        """Free points on the whole of each free-only ray, from `free.starts` (0: the sensor)
+        to its end: no margin (no hit to stop short of) and no window, at the hits' density."""
+        d = as_points(free.ends, "free.ends") - o
+        r = np.linalg.norm(d, axis=1)
+        s0 = np.zeros_like(r) if free.starts is None else np.asarray(free.starts, np.float64)
+        if s0.shape != r.shape or not np.all(np.isfinite(s0)):
+            raise InputError(f"free.starts: expected {len(r)} finite distances")
+        start = np.clip(s0, 0.0, r)
+        return self._along(o, d, r, start, r - start, rng)
+
+    def _along(self, o, d, r, start, length, rng) -> tuple[np.ndarray, np.ndarray]:
+        """Stratified points on [start, start + length] of each ray o + d / r * t."""
+        p = self.params
         if p.free_per_ray > 0:
             n = np.where(length > 0, p.free_per_ray, 0)
         else:
@@ -165,14 +198,17 @@ class HilbertMap:
         return o + u * t[:, None], ray
 
     # -- learning ------------------------------------------------------------------------
-    def update(self, origin_world: Any, points_world: Any, *, weights: Any = None) -> UpdateStats:
+    def update(
+        self, origin_world: Any, points_world: Any, *, weights: Any = None, free: Any = None
+    ) -> UpdateStats:
         """Learn one frame: hits `points_world` (N,3) seen from `origin_world` (3,).
 
         `weights` (N,) in (0, 1] scales each hit's SGD gradient and its ray's free samples'
         (e.g. 1/N for N points of one ambiguous return, so together they count as one hit);
-        None = every weight 1.
+        None = every weight 1. `free` (a `FreeRays` in the world frame): rays that met nothing
+        up to their ends, free samples only (an FLS beam without a return).
         """
-        X, y, sw = self.weighted_dataset(origin_world, points_world, self.frames, weights)
+        X, y, sw = self.weighted_dataset(origin_world, points_world, self.frames, weights, free)
         new = self._insert(X, y)
         self._learn(X, y, sw, self.frames)
         self.frames += 1
