@@ -3,6 +3,10 @@ elevation arcs, against decoding the same ping's PointCloud2, in one process (a 
 machine's load cancels). Needs a log written by `hfrecon simulate ... --images`.
 
     OMP_NUM_THREADS=1 python3 scripts/bench_fls.py /tmp/fls/box-port.mcap [--repeat 3]
+
+The front end is timed as configured by default and with `sonar.free_no_return` (free rays of
+the beams without a return); the map's share of the work is in the runs' summaries
+(scripts/fls_compare.py).
 """
 
 from __future__ import annotations
@@ -31,8 +35,10 @@ def main() -> None:
     for topic, _t, data in log.messages([a.image_topic, a.points_topic]):
         (images if topic == a.image_topic else clouds).append(bytes(data))
     fe = FlsFrontEnd.from_config(SonarConfig())
+    fe_free = FlsFrontEnd.from_config(SonarConfig(free_no_return=True))
     first = decode_projected_sonar_image(images[0])
-    best = {"decode image": np.inf, "front end": np.inf, "decode cloud": np.inf}
+    best = {"decode image": np.inf, "front end": np.inf, "+ free rays": np.inf}
+    best["decode cloud"] = np.inf
     for _ in range(a.repeat):
         t0 = time.perf_counter()
         decoded = [decode_projected_sonar_image(b) for b in images]
@@ -40,12 +46,16 @@ def main() -> None:
         for img in decoded:
             fe.arcs(img)
         t2 = time.perf_counter()
+        for img in decoded:
+            fe_free.arcs(img)
+        tf = time.perf_counter()
         for b in clouds:
             decode_pointcloud2(b)
         t3 = time.perf_counter()
         best["decode image"] = min(best["decode image"], (t1 - t0) / len(images))
         best["front end"] = min(best["front end"], (t2 - t1) / len(images))
-        best["decode cloud"] = min(best["decode cloud"], (t3 - t2) / len(clouds))
+        best["+ free rays"] = min(best["+ free rays"], (tf - t2) / len(images))
+        best["decode cloud"] = min(best["decode cloud"], (t3 - tf) / len(clouds))
     print(
         f"{len(images)} pings of {first.beams} beams x {first.bins} bins ({first.intensity.dtype})"
     )

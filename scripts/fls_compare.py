@@ -1,7 +1,8 @@
 """Clouds against images of the same dives (issue 19): two `hfrecon batch` campaign folders of
 the same logs, one run on the point clouds and one on the FLS images (`--set
 input.points_topic=/sonar/image`), side by side: the fused map's F-score, ROC-AUC and unseen
-recall per dive and their means, and the run's wall and CPU seconds per ping.
+recall per dive and their means, and the run's wall and CPU seconds per ping (per message read
+on the measurement topic: a ping, or a cloud), then the images' front-end counts per ping.
 
     python3 scripts/fls_compare.py CLOUDS_FOLDER IMAGES_FOLDER [--method fused]
 """
@@ -19,13 +20,16 @@ def scores(folder: Path, method: str) -> dict[str, dict[str, float]]:
         d = json.loads(ev.read_text())
         m = d["methods"][method]
         s = json.loads(ev.with_name(ev.name.replace(".eval.json", ".summary.json")).read_text())
-        frames = s["counts"]["frames"]
+        src = s["input"]["source"]
+        pings = src.get("clouds") or s["counts"]["frames"]  # messages read on the topic
+        fls = src.get("fls") or {}
         out[ev.parent.name] = {
             "F": m["surface"]["fscore"],
             "AUC": m["occupancy"]["roc_auc"],
             "recall unseen": m["surface"]["unseen"]["recall"],
-            "wall ms/ping": 1e3 * s["wall_s"] / frames,
-            "cpu ms/ping": 1e3 * s["cpu_s"] / frames,
+            "wall ms/ping": 1e3 * s["wall_s"] / pings,
+            "cpu ms/ping": 1e3 * s["cpu_s"] / pings,
+            **{f"fls {k}": float(v) for k, v in fls.items() if isinstance(v, int | float)},
         }
     return out
 
@@ -61,6 +65,11 @@ def main() -> None:
     worst = {k: min(c[r][k] for r in runs) for k in keys[:3]}
     worst_i = {k: min(i[r][k] for r in runs) for k in keys[:3]}
     row("worst", worst, worst_i)
+    counts = [k for k in i[runs[0]] if k.startswith("fls ") and k != "fls pings"] if runs else []
+    if counts:
+        pings = sum(i[r]["fls pings"] for r in runs)
+        per = ", ".join(f"{k[4:]} {sum(i[r][k] for r in runs) / pings:.2f}" for k in counts)
+        print(f"\nimages, front end per ping over the {len(runs)} dives: {per}")
 
 
 if __name__ == "__main__":
