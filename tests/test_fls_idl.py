@@ -39,8 +39,8 @@ def _type(node) -> str:
     kind, ref = node
     if kind == Nodetype.NAME:
         return ref.replace("/", "::")
-    name, bound = ref
-    name = IDL_NAMES.get(name, name)
+    base, bound = ref
+    name = IDL_NAMES.get(base, str(base))
     return f"string<{bound}>" if name == "string" and bound else name
 
 
