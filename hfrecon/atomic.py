@@ -26,6 +26,7 @@ import os
 import signal
 import threading
 import zipfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -226,13 +227,64 @@ def write_json(path: Path, obj: Any) -> None:
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray], compresslevel: int = 1) -> None:
     """Write a deflated .npz atomically (built in memory, then one write). Level 1: survey
-    grids are mostly 0.5 and compress ~10x at a third of the default level's time."""
+    grids are mostly 0.5 and compress ~10x at a third of the default level's time. The members
+    are deflated on parallel threads (zlib releases the GIL): the bytes are those of one
+    `zipfile` pass (same container, the same deflate streams; `tests/test_atomic.py`)."""
+    write_bytes(path, npz_bytes(arrays, compresslevel))
+
+
+def npz_bytes(arrays: dict[str, np.ndarray], compresslevel: int = 1) -> bytes:
+    """The .npz file of `arrays` (`np.load` reads it), deflated at `compresslevel`."""
+    members = []
+    for name, value in arrays.items():
+        f = io.BytesIO()
+        np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+        members.append((f"{name}.npy", f.getvalue()))
+    streams = _deflate_all([data for _, data in members], compresslevel)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
-        for name, value in arrays.items():
-            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
-    write_bytes(path, buf.getvalue())
+        for (name, data), stream in zip(members, streams, strict=True):
+            with zf.open(name, "w", force_zip64=True) as f:
+                if hasattr(f, "_compressor"):  # zipfile's own deflate, computed beforehand
+                    f._compressor = _Deflated(stream)  # pyright: ignore[reportAttributeAccessIssue]
+                f.write(data)
+    return buf.getvalue()
+
+
+class _Deflated:
+    """A raw deflate compressor whose whole output is already known (zipfile's interface)."""
+
+    def __init__(self, stream: bytes) -> None:
+        self._stream = stream
+
+    def compress(self, data) -> bytes:
+        out, self._stream = self._stream, b""
+        return out
+
+    def flush(self) -> bytes:
+        return b""
+
+
+def _deflate(data: bytes, level: int) -> bytes:
+    """The raw deflate stream zipfile writes for `data` (zlib's output does not depend on how
+    the input is split into calls)."""
+    c = zlib.compressobj(level, zlib.DEFLATED, -15)
+    return c.compress(data) + c.flush()
+
+
+def _deflate_all(blobs: list[bytes], level: int) -> list[bytes]:
+    """Each blob's deflate stream, on up to one thread per core (the biggest first)."""
+    workers = min(len(blobs), os.cpu_count() or 1)
+    if workers < 2:
+        return [_deflate(b, level) for b in blobs]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hfrecon-npz") as pool:
+        futures = {
+            i: pool.submit(_deflate, blobs[i], level)
+            for i in sorted(range(len(blobs)), key=lambda i: -len(blobs[i]))
+        }
+        return [futures[i].result() for i in range(len(blobs))]
 
 
 def write_torch(path: Path, obj: Any) -> None:

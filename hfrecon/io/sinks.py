@@ -4,6 +4,7 @@ and `abort` (on an interrupt or error) removes what it had started."""
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -65,9 +66,34 @@ class CompositeSink:
             self._timed(name, lambda sink=sink: sink.write(result))
 
     def finish(self, final: FrameResult) -> None:
-        """Finish every sink in order."""
-        for name, sink in self.sinks.items():
-            self._timed(name, lambda sink=sink: sink.finish(final))
+        """Finish every sink: the ones marked `finish_beside` (the grid files: zlib and
+        marching cubes release the GIL) on a thread each, started first, the others in order on
+        this thread. Every sink has finished (or failed) before this returns or raises; an
+        error on this thread (an interrupt too) is raised first, then a thread's in sink order."""
+        beside = [n for n, s in self.sinks.items() if getattr(s, "finish_beside", False)]
+        if len(beside) == len(self.sinks):
+            beside = beside[1:]  # the first one runs here: nothing to wait for idly
+        errors: dict[str, BaseException] = {}
+
+        def run(name: str) -> None:
+            try:
+                self._timed(name, lambda: self.sinks[name].finish(final))
+            except BaseException as e:  # noqa: BLE001 - re-raised in the caller below
+                errors[name] = e
+
+        threads = [threading.Thread(target=run, args=(n,), name=f"hfrecon-{n}") for n in beside]
+        for th in threads:
+            th.start()
+        try:
+            for name, sink in self.sinks.items():
+                if name not in beside:
+                    self._timed(name, lambda sink=sink: sink.finish(final))
+        finally:
+            for th in threads:
+                th.join()
+        for name in beside:
+            if name in errors:
+                raise errors[name]
 
     def abort(self) -> None:
         """Abort every sink (each one's abort never raises)."""
@@ -79,6 +105,8 @@ class GridFileSink:
     """Writes the final grids as `<stem>.fused.npz`, the target's mesh as `<stem>.fused.ply`
     (inside the target box + margin, small components dropped, vertex normals), the scene around
     it as `<stem>.scene.ply` (the final mesh less the target's faces)."""
+
+    finish_beside = True  # CompositeSink finishes it on a thread beside the viewer sinks
 
     def __init__(
         self, npz_path: Path, ply_path: Path, workspace, *, mesher: Mesher,
