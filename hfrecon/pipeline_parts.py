@@ -149,7 +149,12 @@ def prior_gate(cfg: PipelineConfig, prior: ShapePriorModel | None):
         return None
     from hfrecon.prior.gate import PriorGate
 
-    return PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)
+    gate = PriorGate.from_config(cfg.prior, getattr(prior, "card", None), cfg.detect)
+    if cfg.output.gate_process and gate.enabled and gate.range is not None:
+        from hfrecon.gate_worker import GateWorker
+
+        return GateWorker(gate, prior)  # the gate on a process of its own: the same bits
+    return gate
 
 
 def overlapped(tasks: list[Callable[[], object] | None], *, threads: bool) -> list:
@@ -230,6 +235,11 @@ def prior_parts(
             )
         return latent, p_g, completion
 
+    if hasattr(gate, "submit"):  # a GateWorker: the gate runs on its process meanwhile
+        pending = gate.submit(thread_view(prior), cloud, target, rng)
+        latent, p_g, completion = model()
+        with t("prior_gate"):  # the wait for the worker's answer
+            return pending(), latent, p_g, completion
     decision, (latent, p_g, completion) = overlapped(
         [gating if gate is not None else None, model], threads=threads
     )

@@ -267,6 +267,11 @@ class OutputConfig(Section):
         description="Overlap independent work on a second thread (the prior's gate beside its"
         " grid and samples); the outputs are the same bytes either way.",
     )
+    gate_process: Bool = Field(
+        default=False,
+        description="Run the prior's gate in a worker process beside its grid and samples (a"
+        " second core without the GIL); the outputs are the same bytes either way.",
+    )
     display_threshold: Float = Field(
         default=0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )

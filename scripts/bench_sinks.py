@@ -1,0 +1,128 @@
+"""Benchmark the output sinks alone (issue 18: "sinks under 1 s a run"), in one process.
+
+The default pipeline runs once on the log into a recorder (no sink work timed); its frame results
+are then replayed into fresh sinks (`.rrd`, `.mcap`, grid files) `--repeat` times per mode,
+alternating the modes (A B A B), and the best wall / process-CPU seconds of each are printed
+with the per-frame (`write`) and final (`finish`) parts:
+
+- `serial`: every sink's `finish` one after the other on the caller's thread, the npz deflated
+  member by member (the code before issue 18's second session);
+- `beside`: the grid files finished on a thread beside the viewer sinks, the npz members
+  deflated on parallel threads (today's code).
+
+Both modes write the same bytes (checked here for the npz and the PLYs; the .rrd has a random
+recording id).
+
+    nice python3 scripts/bench_sinks.py [--log sample_logs/side_pass.mcap] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _Recorder:
+    """Keeps every frame result (what the sinks would have been handed)."""
+
+    def __init__(self) -> None:
+        self.results: list = []
+        self.final = None
+
+    def write(self, result) -> None:
+        self.results.append(result)
+
+    def finish(self, final) -> None:
+        self.final = final
+
+    def abort(self) -> None:
+        pass
+
+
+def _serial_npz(path, arrays, compresslevel=1) -> None:
+    """The npz as one zipfile pass (the writer before issue 18's second session)."""
+    from hfrecon.atomic import write_bytes
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+    write_bytes(path, buf.getvalue())
+
+
+def replay(cfg, paths, pipe, rec: _Recorder, serial: bool) -> dict:
+    """Hand the recorded results to fresh sinks; seconds of the write and finish parts."""
+    from hfrecon.io import sinks as sinks_mod
+    from hfrecon.run import _sinks
+
+    sinks = _sinks(cfg, paths, pipe, world_frame=lambda: "map")
+    files, saved = sinks.sinks["files"], sinks_mod.write_npz
+    if serial:
+        files.finish_beside = False  # pyright: ignore[reportAttributeAccessIssue]
+        sinks_mod.write_npz = _serial_npz  # pyright: ignore[reportAttributeAccessIssue]
+    try:
+        w0, c0 = time.perf_counter(), time.process_time()
+        for r in rec.results:
+            sinks.write(r)
+        w1, c1 = time.perf_counter(), time.process_time()
+        sinks.finish(rec.final)
+        w2, c2 = time.perf_counter(), time.process_time()
+    finally:
+        sinks_mod.write_npz = saved
+    digest = {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:12]
+        for p in (paths.npz, paths.ply, paths.scene_ply, paths.mcap)
+    }
+    return dict(write=(w1 - w0, c1 - c0), finish=(w2 - w1, c2 - c1), sha=digest)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    from hfrecon.config import load_config
+    from hfrecon.io.mcap_source import FrameSource
+    from hfrecon.io.run_folder import RunPaths
+    from hfrecon.pipeline import ReconPipeline
+
+    cfg = load_config([ROOT / "pipelines/default.toml", args.log.with_suffix(".target.toml")])
+    pipe = ReconPipeline.from_config(cfg)
+    rec = _Recorder()
+    pipe.run(FrameSource.from_config(args.log, cfg.input, cfg.sonar), rec)
+    best: dict[str, dict] = {}
+    shas: dict[str, set] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.repeat):
+            for mode in ("serial", "beside"):
+                folder = Path(tmp) / f"{mode}{k}"
+                folder.mkdir()
+                r = replay(cfg, RunPaths(folder, "run"), pipe, rec, mode == "serial")
+                b = best.setdefault(mode, {})
+                for part in ("write", "finish"):
+                    b[part] = tuple(min(x, y) for x, y in zip(b.get(part, r[part]), r[part]))
+                shas.setdefault(mode, set()).add(tuple(sorted(r["sha"].items())))
+    print(f"{args.log.name}: {len(rec.results)} frames; best of {args.repeat}, wall / CPU s")
+    for mode, b in best.items():
+        total = tuple(x + y for x, y in zip(b["write"], b["finish"]))
+        print(
+            f"  {mode:7s} write {b['write'][0]:.3f} / {b['write'][1]:.3f}  finish "
+            f"{b['finish'][0]:.3f} / {b['finish'][1]:.3f}  total {total[0]:.3f} / {total[1]:.3f}"
+        )
+    same = len(shas["serial"] | shas["beside"]) == 1
+    print(f"  same npz, ply and mcap bytes in every run of both modes: {same}")
+    for s in sorted(shas["serial"] | shas["beside"]):
+        print("   ", dict(s))
+
+if __name__ == "__main__":
+    main()
