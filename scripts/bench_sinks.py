@@ -110,11 +110,12 @@ def main() -> None:
                 r = replay(cfg, RunPaths(folder, "run"), pipe, rec, mode == "serial")
                 b = best.setdefault(mode, {})
                 for part in ("write", "finish"):
-                    b[part] = tuple(min(x, y) for x, y in zip(b.get(part, r[part]), r[part]))
+                    old = b.get(part, r[part])
+                    b[part] = tuple(min(x, y) for x, y in zip(old, r[part], strict=True))
                 shas.setdefault(mode, set()).add(tuple(sorted(r["sha"].items())))
     print(f"{args.log.name}: {len(rec.results)} frames; best of {args.repeat}, wall / CPU s")
     for mode, b in best.items():
-        total = tuple(x + y for x, y in zip(b["write"], b["finish"]))
+        total = tuple(x + y for x, y in zip(b["write"], b["finish"], strict=True))
         print(
             f"  {mode:7s} write {b['write'][0]:.3f} / {b['write'][1]:.3f}  finish "
             f"{b['finish'][0]:.3f} / {b['finish'][1]:.3f}  total {total[0]:.3f} / {total[1]:.3f}"
@@ -123,6 +124,7 @@ def main() -> None:
     print(f"  same npz, ply and mcap bytes in every run of both modes: {same}")
     for s in sorted(shas["serial"] | shas["beside"]):
         print("   ", dict(s))
+
 
 if __name__ == "__main__":
     main()
