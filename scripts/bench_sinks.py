@@ -75,6 +75,7 @@ def replay(cfg, paths, pipe, rec: _Recorder, serial: bool) -> dict:
         for r in rec.results:
             sinks.write(r)
         w1, c1 = time.perf_counter(), time.process_time()
+        assert rec.final is not None
         sinks.finish(rec.final)
         w2, c2 = time.perf_counter(), time.process_time()
     finally:
