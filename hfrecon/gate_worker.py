@@ -26,6 +26,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 import weakref
 from collections.abc import Callable
 from pathlib import Path
@@ -76,6 +77,7 @@ class GateWorker:
         self._proc: subprocess.Popen | None = None
         self._sender: threading.Thread | None = None
         self.fallbacks = 0  # prior runs whose gate ran in the caller instead
+        self.child_cpu_s = 0.0  # CPU seconds the child spent on the gate (not in the caller's)
         self._outstanding = False  # a request sent whose answer was not read yet
         try:
             payload = pickle.dumps((gate, prior), protocol=pickle.HIGHEST_PROTOCOL)
@@ -154,7 +156,8 @@ class GateWorker:
         def result():
             try:
                 assert proc.stdout is not None
-                status, value = _recv(proc.stdout)
+                status, value, cpu = _recv(proc.stdout)
+                self.child_cpu_s += float(cpu)
             except (EOFError, OSError, pickle.UnpicklingError, ValueError, TypeError):
                 log_.warning("gate worker lost; the gate runs in the frame loop")
                 self._drop()
@@ -177,6 +180,7 @@ def _serve(inp: IO[bytes], out: IO[bytes]) -> None:
             cloud, target, rng = _recv(inp)
         except EOFError:
             return
+        c0 = time.thread_time()
         try:
             reply = ("ok", gate(prior, cloud, target, rng))
         except Exception as e:  # noqa: BLE001 - handed to the caller, who raises it
@@ -185,7 +189,7 @@ def _serve(inp: IO[bytes], out: IO[bytes]) -> None:
             except Exception:  # noqa: BLE001 - an exception that cannot travel
                 e = RuntimeError(f"gate worker: {type(e).__name__}: {e}")
             reply = ("error", e)
-        _send(out, reply)
+        _send(out, (*reply, time.thread_time() - c0))
 
 
 def main() -> None:

@@ -236,10 +236,13 @@ def prior_parts(
         return latent, p_g, completion
 
     if hasattr(gate, "submit"):  # a GateWorker: the gate runs on its process meanwhile
-        pending = gate.submit(thread_view(prior), cloud, target, rng)
+        pending, cpu = gate.submit(thread_view(prior), cloud, target, rng), gate.child_cpu_s
         latent, p_g, completion = model()
         with t("prior_gate"):  # the wait for the worker's answer
-            return pending(), latent, p_g, completion
+            decision = pending()
+        t.totals["prior_gate_worker_cpu"] = t.totals.get("prior_gate_worker_cpu", 0.0)
+        t.totals["prior_gate_worker_cpu"] += gate.child_cpu_s - cpu  # the worker's own seconds
+        return decision, latent, p_g, completion
     decision, (latent, p_g, completion) = overlapped(
         [gating if gate is not None else None, model], threads=threads
     )
