@@ -14,8 +14,9 @@ A preset may carry overrides after "@" (comma-separated KEY=VALUE, as `--set`), 
 on a shared machine; the "sinks" stage stays wall time).
 --repeat runs the presets again in this process, alternating A B A B (the first run of a
 process pays the imports and, on a fresh checkout, numba's compilation to its cache; later ones
-show the warm cost). --profile N prints the N functions with the most own time (cProfile)
-over the last run of each preset.
+show the warm cost); --best shows each preset's fastest run instead of its last (a shared
+machine: the minimum is the run the others disturbed least). --profile N prints the N
+functions with the most own time (cProfile) over the last run of each preset.
 
 The baseline is the first preset; "default" is pipelines/default.toml alone. Outputs go to a
 temporary folder that is removed at the end.
@@ -72,6 +73,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="Runs per preset (the last is shown).")
     ap.add_argument("--profile", type=int, default=0, help="Print the top N functions.")
     ap.add_argument(
+        "--best", action="store_true", help="Show each preset's fastest run (wall), not its last."
+    )
+    ap.add_argument(
         "--cpu", action="store_true", help="Per-stage and per-sink seconds as CPU (thread) time."
     )
     args = ap.parse_args()
@@ -82,12 +86,15 @@ def main() -> None:
         from hfrecon.io import sinks
 
         pipeline_parts.STAGE_CLOCK = sinks.CLOCK = time.thread_time
-    results, profiles = {}, {}
+    results, profiles, walls = {}, {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):  # A B A B: the presets see the same load
             for p in args.presets:
                 prof = cProfile.Profile() if args.profile and k == args.repeat - 1 else None
-                results[p] = bench(args.log, p, Path(tmp), not args.no_sinks, prof)
+                r = bench(args.log, p, Path(tmp), not args.no_sinks, prof)
+                walls.setdefault(p, []).append(r["wall"])
+                if not args.best or p not in results or r["wall"] < results[p]["wall"]:
+                    results[p] = r
                 profiles[p] = prof
     rows = list(results.items())
     base = rows[0][1]
@@ -100,6 +107,7 @@ def main() -> None:
             f"  set-up {r['setup']:.2f} s"
         )
         print("    stages (s): " + ", ".join(f"{k} {v:.2f}" for k, v in stages))
+        print("    wall of every run (s): " + ", ".join(f"{w:.1f}" for w in walls[name]))
         if r["sinks"]:
             print("    sinks (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["sinks"].items()))
     for name, prof in profiles.items():

@@ -336,3 +336,63 @@ def test_cell_picker_centres_are_the_grid_centres():
     sel = grid.ravel() > 0.5
     np.testing.assert_array_equal(centres, spec.centres().astype(np.float32)[sel])
     np.testing.assert_array_equal(p, grid.ravel()[sel])
+
+
+class _Beside(_Recorder):
+    """A sink whose finish runs on a thread of its own (as the grid files' does)."""
+
+    finish_beside = True
+
+    def __init__(self, name, calls, fail=False):
+        super().__init__(name, calls)
+        self.fail, self.thread = fail, None
+
+    def finish(self, final):
+        import threading
+
+        self.thread = threading.get_ident()
+        super().finish(final)
+        if self.fail:
+            raise OSError("disk full")
+
+
+def test_a_beside_sink_finishes_on_its_own_thread_and_its_error_is_raised_after_all_finished():
+    import threading
+
+    pipe, results = _results()
+    calls = []
+    files = _Beside("files", calls)
+    sink = CompositeSink({"a": _Recorder("a", calls), "files": files})
+    sink.finish(results[1])
+    assert sorted(calls) == [("a", "finish", 1), ("files", "finish", 1)]
+    assert files.thread is not None and files.thread != threading.get_ident()
+    calls.clear()
+    failing = CompositeSink({"a": _Recorder("a", calls), "files": _Beside("files", calls, True)})
+    with pytest.raises(OSError, match="disk full"):
+        failing.finish(results[1])
+    assert ("a", "finish", 1) in calls  # the other sink still finished
+    only = _Beside("only", calls)
+    CompositeSink({"only": only}).finish(results[1])  # alone: nothing to overlap with
+    assert only.thread == threading.get_ident()
+
+
+def test_npz_bytes_equal_one_zipfile_pass():
+    import io
+    import zipfile
+
+    rng = np.random.default_rng(0)
+    arrays = {
+        "g": np.where(rng.random((60, 40, 30)) < 0.7, 0.5, rng.random((60, 40, 30))).astype("f4"),
+        "mask": rng.random((60, 40, 30)) < 0.1,
+        "empty": np.zeros(0),
+        "scalar": np.float64(0.1),
+    }
+    for level in (1, 6):
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+            for name, value in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+        assert atomic.npz_bytes(arrays, level) == buf.getvalue()
+    z = np.load(io.BytesIO(atomic.npz_bytes(arrays)))
+    np.testing.assert_array_equal(z["g"], arrays["g"])
