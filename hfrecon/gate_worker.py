@@ -54,17 +54,25 @@ def _recv(f: IO[bytes]) -> Any:
     return pickle.loads(data)
 
 
-def _stop(proc: subprocess.Popen, stdin: IO[bytes]) -> None:
-    """Close the child's stdin (it exits) and reap it; kill it if it does not go."""
+def _stop(proc: subprocess.Popen, stdin: IO[bytes], *, wait: bool = False) -> None:
+    """Close the child's stdin (it exits) and reap it, killing it if it does not go within
+    5 s: on a daemon thread unless `wait` (the caller need not sit through torch's exit)."""
     try:
         stdin.close()
     except OSError:
         pass
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+
+    def reap() -> None:
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+    if wait:
+        reap()
+    else:
+        threading.Thread(target=reap, name="hfrecon-gate-reap", daemon=True).start()
 
 
 class GateWorker:
@@ -111,16 +119,16 @@ class GateWorker:
         except (OSError, ValueError):
             self._drop()
 
-    def _drop(self) -> None:
+    def _drop(self, *, wait: bool = False) -> None:
         proc, self._proc = self._proc, None
         if proc is not None and proc.stdin is not None:
-            _stop(proc, proc.stdin)
+            _stop(proc, proc.stdin, wait=wait)
 
     def close(self) -> None:
-        """Stop the child (the gate then runs in the caller)."""
+        """Stop the child and wait for it to go (the gate then runs in the caller)."""
         if self._sender is not None:
             self._sender.join()
-        self._drop()
+        self._drop(wait=True)
 
     def __call__(self, prior, cloud, target, rng):
         """The decision, computed here (as the wrapped gate)."""
@@ -139,21 +147,33 @@ class GateWorker:
             self.fallbacks += 1
             return self.gate(prior, cloud, target, mine)
 
-        if self._sender is not None:
-            self._sender.join()
         if self._outstanding:
             self._drop()
-        proc = self._proc
+        proc, payload = self._proc, self._sender
         if proc is None or proc.stdin is None or proc.stdout is None:
             return local
-        try:
-            _send(proc.stdin, (cloud, target, rng))
-        except (OSError, ValueError):
-            self._drop()
-            return local
+        request = pickle.dumps((cloud, target, rng), protocol=pickle.HIGHEST_PROTOCOL)
+        failed: list[BaseException] = []
+
+        def send() -> None:  # a big cloud fills the pipe until the child reads it
+            try:
+                if payload is not None:  # the child reads the model first, after its imports
+                    payload.join()
+                assert proc.stdin is not None
+                _send(proc.stdin, request, pickled=True)
+            except (OSError, ValueError) as e:
+                failed.append(e)
+
+        sender = threading.Thread(target=send, name="hfrecon-gate-request", daemon=True)
+        sender.start()
         self._outstanding = True
 
         def result():
+            sender.join()
+            if failed:
+                self._outstanding = False
+                self._drop()
+                return local()
             try:
                 assert proc.stdout is not None
                 status, value, cpu = _recv(proc.stdout)
