@@ -1,25 +1,38 @@
 """The target detection's error against the true target files: centre (m), heading (deg, modulo
-180: nose and tail are not told apart), size (% per axis, and the mean), symmetry-plane angle
-(deg). Usage: python3 scripts/eval_target_detection.py [--fused OUT [--true-runs DIR]] [LOG.mcap
-...] (default: the sample logs with a target file and work/suite-dev/*.mcap).
+180: nose and tail are not told apart; and the signed heading incl. nose/tail after the prior's
+test in --fused runs), size (% per axis, and the mean), symmetry-plane angle (deg).
 
+Usage: python3 scripts/eval_target_detection.py [--suite DIR] [--cache DIR] [--json FILE]
+[--set KEY=VALUE ...] [--fused OUT [--true-runs DIR]] [LOG.mcap ...]
+(default logs: the sample logs with a target file and work/suite-dev/*.mcap; `--suite DIR`: every
+`DIR/*.mcap` with a target file, i.e. the whole campaign's logs).
+
+--cache DIR: the logs' measured points (`log_points`) are kept in DIR/<dive>.points.npz and read
+from there next time (the detection alone is then seconds a dive).
+--set: config overrides for the detection (and the --fused runs), e.g. detect.unseen_half=false.
+--json FILE: every row (errors, confidences, fused F, the gate's decision) as JSON.
 --fused OUT: also the fused F-score (surface, default 3 cells) of `process --detect-target` on a
 copy of each log with only its truth beside it (runs under OUT/detected/<dive>), against the run
-with the true target (DIR/<dive>/<dive>.eval.json when --true-runs has it, else a run under
-OUT/true/<dive>); default config, no .rrd/.mcap."""
+with the true target (the `<dive>.eval.json` under --true-runs DIR, e.g. a `hfrecon batch` of the
+suite; else a run under OUT/true/<dive>); default config plus --set, no .rrd/.mcap. A detected
+run whose box (before nose/tail) and config equal the stored one's (OUT/detected/<dive>.key.json)
+is not run again: its stored F is reused."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from hfrecon.config import load_config, read_toml
+from hfrecon.config import TargetConfig, load_config, read_toml
 from hfrecon.geometry import rpy_matrix
-from hfrecon.target_detect import detect_in_log
+from hfrecon.target_detect.detector import Detector
+from hfrecon.target_detect.log_points import log_points
 
 
 def errors(det, true: dict) -> dict[str, float]:
@@ -43,71 +56,176 @@ def errors(det, true: dict) -> dict[str, float]:
     }
 
 
-def fused_f(log: Path, out: Path, true_runs: Path | None) -> tuple[float, float]:
-    """(fused F with the true target, with the detected one) of one log."""
-    import json
-    import os
+def heading_signed(rpy_deg, true: dict) -> float:
+    """Heading error (deg, 0..180) with the nose: 180 = nose and tail swapped."""
+    rpy_t = true.get("rpy_deg", (0.0, 0.0, 0.0))
+    return abs((float(rpy_deg[2]) - float(rpy_t[2]) + 180.0) % 360.0 - 180.0)
 
+
+def cached_points(log: Path, cfg, cache: Path | None):
+    """The log's thinned world points and origins (from the cache when there)."""
+    if cache is None:
+        return log_points(log, cfg, voxel=cfg.detect.thin_voxel)
+    f = cache / f"{log.stem}.points.npz"
+    if f.is_file():
+        z = np.load(f)
+        if float(z["voxel"]) == cfg.detect.thin_voxel:
+            return z["points"], z["origins"]
+    pts, org = log_points(log, cfg, voxel=cfg.detect.thin_voxel)
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = cache / f".{log.stem}.points.npz"
+    np.savez(tmp, points=pts, origins=org, voxel=cfg.detect.thin_voxel)
+    os.replace(tmp, f)
+    return pts, org
+
+
+def true_fscore(log: Path, true_runs: Path | None) -> float | None:
+    """The stored fused F of the run with the true target (None when not there)."""
+    if true_runs is None:
+        return None
+    for f in sorted(true_runs.rglob(f"{log.stem}.eval.json")):
+        return float(json.loads(f.read_text())["methods"]["fused"]["surface"]["fscore"])
+    return None
+
+
+def fused_f(log: Path, out: Path, true_runs: Path | None, sets: list[str], det) -> dict:
+    """Fused F with the true target and with the detected one (and the detected run's gate and
+    final heading) of one log."""
     from hfrecon.evaluation.scoring import evaluate_run
     from hfrecon.run import reconstruct
 
-    cfg = load_config([], ["output.rerun=false", "output.mcap=false"])
-    stored = true_runs / log.stem / f"{log.stem}.eval.json" if true_runs else None
-    if stored is not None and stored.is_file():
-        f_true = json.loads(stored.read_text())["methods"]["fused"]["surface"]["fscore"]
-    else:
-        run = reconstruct(log, cfg, out / "true" / log.stem, force=True)
-        f_true = evaluate_run(run.folder).report["methods"]["fused"]["surface"]["fscore"]
+    cfg = load_config([], ["output.rerun=false", "output.mcap=false", *sets])
+    f_true = true_fscore(log, true_runs)
+    if f_true is None and true_runs is not None:
+        f_true = float("nan")  # not (yet) in the campaign's runs: not made here
+    if f_true is None:
+        stored = out / "true" / log.stem / "true.json"
+        if stored.is_file():
+            f_true = json.loads(stored.read_text())["f"]
+        else:
+            run = reconstruct(log, cfg, out / "true" / log.stem, force=True)
+            f_true = evaluate_run(run.folder).report["methods"]["fused"]["surface"]["fscore"]
+            stored.write_text(json.dumps({"f": f_true}))
+    if "prior" in cfg.fusion.experts:  # as `process --detect-target` does
+        from hfrecon.target_detect.nose_tail import resolve_with_prior
+
+        det = resolve_with_prior(det, cfg)
+    final = json.loads(json.dumps([det.center, det.rpy_deg, det.size]))
+    key = {"final": final, "set": sets}
+    key_file = out / "detected" / f"{log.stem}.key.json"
+    if key_file.is_file():
+        old = json.loads(key_file.read_text())
+        k = old.get("key", {})
+        was = k.get("final") or [k["box"][0], old["result"]["rpy_final"], k["box"][2]]
+        if was == final and k.get("set") == sets:
+            return old["result"] | {"f_true": float(f_true), "reused": True}
     copy = out / "logs" / log.stem
     copy.mkdir(parents=True, exist_ok=True)
     for suffix in (".mcap", ".truth.npz"):  # the target file stays behind
         link = copy / (log.stem + suffix)
         if not link.exists():
             os.symlink(log.with_suffix(suffix).resolve(), link)
+    # the detected box as the run's target: what `process --detect-target` runs with
+    found = {"center": det.center, "rpy_deg": det.rpy_deg, "size": det.size}
+    found |= {"symmetry_normal": (0.0, 1.0, 0.0), "symmetry_offset": 0.0}
+    target = TargetConfig.model_validate(cfg.target.model_dump() | found)
     run = reconstruct(
-        copy / log.name, cfg, out / "detected" / log.stem, force=True, detect_target=True
-    )
+        copy / log.name, cfg.model_copy(update={"target": target}), out / "detected" / log.stem,
+        force=True,
+    )  # fmt: skip
     f_det = evaluate_run(run.folder).report["methods"]["fused"]["surface"]["fscore"]
-    return float(f_true), float(f_det)
+    summary = json.loads((run.folder / f"{log.stem}.summary.json").read_text())
+    gate = (summary.get("prior_gate") or {}).get("final") or {}
+    result = {
+        "f_det": float(f_det),
+        "gate_decision": gate.get("decision"),
+        "gate_weight": gate.get("weight"),
+        "gate_score": gate.get("score"),
+        "rpy_final": list(det.rpy_deg),
+        "nose_tail": det.nose_tail,
+        "nose_tail_note": det.nose_tail_note,
+    }
+    key_file.write_text(json.dumps({"key": key, "result": result}))
+    return result | {"f_true": float(f_true), "reused": False}
+
+
+def _take(argv: list[str], flag: str) -> tuple[str | None, list[str]]:
+    if flag not in argv:
+        return None, argv
+    i = argv.index(flag)
+    return argv[i + 1], argv[:i] + argv[i + 2 :]
 
 
 def main(argv: list[str]) -> int:
-    out = true_runs = None
-    if "--fused" in argv:
-        i = argv.index("--fused")
-        out, argv = Path(argv[i + 1]), argv[:i] + argv[i + 2 :]
-    if "--true-runs" in argv:
-        i = argv.index("--true-runs")
-        true_runs, argv = Path(argv[i + 1]), argv[:i] + argv[i + 2 :]
-    logs = [Path(a) for a in argv] or [
-        Path("sample_logs/side_pass.mcap"),
-        Path("sample_logs/orbit.mcap"),
-        *sorted(Path("work/suite-dev").glob("*.mcap")),
-    ]
-    cfg = load_config([], [])
+    sets: list[str] = []
+    while "--set" in argv:
+        s, argv = _take(argv, "--set")
+        sets.append(str(s))
+    out_s, argv = _take(argv, "--fused")
+    true_s, argv = _take(argv, "--true-runs")
+    cache_s, argv = _take(argv, "--cache")
+    json_s, argv = _take(argv, "--json")
+    suite_s, argv = _take(argv, "--suite")
+    out = Path(out_s) if out_s else None
+    true_runs = Path(true_s) if true_s else None
+    cache = Path(cache_s) if cache_s else None
+    logs = [Path(a) for a in argv]
+    if suite_s:
+        found = sorted(Path(suite_s).glob("*.mcap"))
+        logs += [p for p in found if p.with_suffix(".target.toml").is_file()]
+    if not logs:
+        logs = [
+            Path("sample_logs/side_pass.mcap"),
+            Path("sample_logs/orbit.mcap"),
+            *sorted(Path("work/suite-dev").glob("*.mcap")),
+        ]
+    cfg = load_config([], sets)
+    detector = Detector.from_config(cfg.detect)
     cols = ("centre_m", "centre_xy_m", "heading_deg", "size_x_pct", "size_y_pct", "size_z_pct")
     cols += ("size_mean_abs_pct", "sym_plane_deg")
-    print("| dive | " + " | ".join(cols) + " | symmetry conf | s |")
-    print("|" + "---|" * (len(cols) + 3))
+    fcols = " F true | F detected | dF | gate (detected) | heading w/ nose |" if out else ""
+    print("| dive | " + " | ".join(cols) + " | symmetry conf | s |" + fcols)
+    print("|" + "---|" * (len(cols) + 3 + (5 if out else 0)))
     rows = []
     for log in logs:
         true = read_toml(log.with_suffix(".target.toml"))["target"]
         t0 = time.perf_counter()
-        det = detect_in_log(log, cfg)
-        e = errors(det, true)
-        rows.append(e)
+        pts, org = cached_points(log, cfg, cache)
+        det = detector(pts, origins=org)
+        e = errors(det, true) | {"dive": log.stem, "confidence": det.confidence}
+        e |= {"center": det.center, "rpy_deg": det.rpy_deg, "size": det.size}
         vals = " | ".join(f"{e[c]:.2f}" for c in cols)
         sym = det.confidence["symmetry"]
         extra = ""
         if out is not None:
-            f_true, f_det = fused_f(log, out, true_runs)
-            extra = f" fused F true {f_true:.3f} detected {f_det:.3f} |"
+            r = fused_f(log, out, true_runs, sets, det)
+            e |= r
+            hn = heading_signed(r["rpy_final"], true) if r.get("rpy_final") else float("nan")
+            e["heading_nose_deg"] = hn
+            g = (
+                f"{r['gate_decision']} {r['gate_score']:.2f}"
+                if r["gate_score"] is not None
+                else "-"
+            )
+            extra = (
+                f" {r['f_true']:.3f} | {r['f_det']:.3f} | {r['f_det'] - r['f_true']:+.3f} | {g} |"
+                f" {hn:.1f} |"
+            )
         dt = time.perf_counter() - t0
+        rows.append(e)
         print(f"| {log.stem} | {vals} | {sym:.2f} | {dt:.1f} |{extra}", flush=True)
+        if json_s:
+            Path(json_s).write_text(json.dumps(rows, indent=1))
     med = {c: float(np.median([abs(r[c]) for r in rows])) for c in cols}
     print("| median of abs | " + " | ".join(f"{med[c]:.2f}" for c in cols) + " | | |")
     worst = {c: float(np.max([abs(r[c]) for r in rows])) for c in cols}
     print("| worst of abs | " + " | ".join(f"{worst[c]:.2f}" for c in cols) + " | | |")
+    if out is not None:
+        ft = float(np.mean([r["f_true"] for r in rows]))
+        fd = float(np.mean([r["f_det"] for r in rows]))
+        ok = sum(r["f_det"] >= r["f_true"] - 0.02 for r in rows)
+        print(f"mean fused F: true {ft:.3f}, detected {fd:.3f} ({fd - ft:+.3f}); "
+              f"within 0.02 (or above) on {ok} of {len(rows)}")  # fmt: skip
     return 0
 
 

@@ -168,6 +168,15 @@ class DetectConfig(Section):
         description="Footprint heading from the points above this "
         "height percentile of the target (0: all).",
     )
+    line_bin: Float = Field(
+        default=0.25,
+        ge=0,
+        description="One-sided view: heading axes from the footprint's arms, strips this wide, "
+        "m (0: the minimum-area rectangle's long side).",
+    )
+    heading_axes: Int = Field(
+        default=2, ge=1, description="Heading axes the prior chooses among (one-sided view)."
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

@@ -36,6 +36,8 @@ class Detector:
     censor_share: float
     censored_height_ratio: float
     footprint_height_quantile: float
+    line_bin: float
+    heading_axes: int
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -57,11 +59,16 @@ class Detector:
             censor_share=cfg.censor_share,
             censored_height_ratio=cfg.censored_height_ratio,
             footprint_height_quantile=cfg.footprint_height_quantile,
+            line_bin=cfg.line_bin,
+            heading_axes=cfg.heading_axes,
         )
 
-    def __call__(self, points, *, origins=None, near=None, radius=None) -> Detection:
-        """The target in world points (N, 3) (sensor `origins` (N, 3) tell a one-sided view)."""
-        return detect_target(points, origins=origins, near=near, radius=radius, **asdict(self))
+    def __call__(self, points, *, origins=None, near=None, radius=None, heading=None) -> Detection:
+        """The target in world points (N, 3) (sensor `origins` (N, 3) tell a one-sided view;
+        `heading`, yaw in rad: the axis a one-sided view uses, see `detect_target`)."""
+        return detect_target(
+            points, origins=origins, near=near, radius=radius, heading=heading, **asdict(self)
+        )
 
     def above_seabed(self, points: np.ndarray) -> np.ndarray:
         """(N,) bool: the points above the seabed plane fitted to them (all of them when no

@@ -40,6 +40,8 @@ class Detection:
     seabed_points: np.ndarray = field(
         default_factory=lambda: np.zeros((0, 3)), repr=False
     )  # a sample
+    axes_deg: tuple[float, ...] = ()  # one-sided view: the footprint's heading axis candidates
+    scene: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # (pts, origins)
 
 
 def fit_seabed(points, *, threshold, iterations, seed=0):
@@ -245,9 +247,14 @@ def detect_target(
     censor_share,
     censored_height_ratio,
     footprint_height_quantile,
+    line_bin,
+    heading_axes,
+    heading=None,
 ) -> Detection:
     """Detect the target in world-frame `points` (N, 3); see the module docstring. The
-    settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`)."""
+    settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`).
+    `heading` (yaw, rad): on a one-sided view, the heading axis to use instead of the footprint's
+    first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`)."""
     points = np.asarray(points, float)
     if len(points) < 10:
         raise InputError(f"only {len(points)} measured points: too few to find a target in")
@@ -270,7 +277,13 @@ def detect_target(
     # rectangle of a one-sided view, the fuselage and hull along the heading stand higher
     h_cl = cl @ n + d
     upper = cl[h_cl >= np.percentile(h_cl, footprint_height_quantile)]
-    yaw_fp, aspect = min_area_rect_yaw((upper if len(upper) >= 10 else cl)[:, :2])
+    xy_fp = (upper if len(upper) >= 10 else cl)[:, :2]
+    yaw_fp, aspect = min_area_rect_yaw(xy_fp)
+    axes = [yaw_fp]
+    if line_bin > 0:  # the footprint's arms (fuselage, wing) rather than its rectangle
+        from hfrecon.target_detect.heading import line_axes
+
+        axes = line_axes(xy_fp, bin_m=line_bin, top=heading_axes) or axes
     c0 = cl.mean(axis=0)
     yaw, roll, offset, best, sym_margin = find_symmetry(
         cl, c0, max_roll_deg=max_roll_deg, cap=mirror_cap, sample=mirror_sample
@@ -287,7 +300,7 @@ def detect_target(
     if not symmetric:
         # no plane maps the seen surface onto itself clearly (one side seen, or no symmetry):
         # the footprint's long axis is the heading, the plane through the cluster's middle
-        yaw, roll = yaw_fp, 0.0
+        yaw, roll = (axes[0] if heading is None else float(heading)), 0.0
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
     local = (cl - c0) @ R  # target-frame coordinates about c0
@@ -355,6 +368,8 @@ def detect_target(
         footprint_yaw_deg=math.degrees(yaw_fp),
         points=cl,
         seabed_points=points[inl][::step],
+        axes_deg=tuple(round(math.degrees(a), 2) for a in axes) if one_sided else (),
+        scene=(points, np.asarray(origins, float)) if origins is not None else None,
     )
 
 
