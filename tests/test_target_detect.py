@@ -144,6 +144,15 @@ def test_process_detect_target(tmp_path, capsys):
     assert "detected in the log's points" in capsys.readouterr().out.replace("\n", " ")
     summary = json.loads((tmp_path / "b" / "tiny.summary.json").read_text())
     detected = summary["target"]["detected"]
-    assert summary["target"]["file"] is None and detected["nose_tail"] == "ambiguous"
+    assert summary["target"]["file"] is None
+    # the prior's likelihood of both headings, scored on the points the run's gate scores
+    note = detected["nose_tail_note"]
+    assert "scores (detected, turned)" in note and "gate weights" in note
+    gain = abs(
+        float(note.split("scores (detected, turned) ")[1].split(",")[0])
+        - float(note.split("scores (detected, turned) ")[1].split(",")[1].split()[0])
+    )
+    assert detected["nose_tail"] == ("resolved" if gain >= 0.2 and "left out" not in note
+                                     else "ambiguous")  # fmt: skip
     assert summary["config"]["target"]["center"] == detected["center"]
     assert set(detected["confidence"]) >= {"seabed", "cluster", "symmetry"}

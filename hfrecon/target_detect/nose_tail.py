@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -95,7 +96,7 @@ def resolve(
     scores, weights = per[axis]
     gain = abs(scores[1] - scores[0])
     best = int(scores[1] > scores[0])
-    extra = dict(axis=axis, axis_scores=tuple(best_of))
+    extra: dict[str, Any] = {"axis": axis, "axis_scores": tuple(best_of)}
     if weights[best] <= 0.0:
         reason = "the prior does not explain this target (gate: left out)"
         return NoseTail("ambiguous", False, (scores[0], scores[1]), (weights[0], weights[1]),
