@@ -3,11 +3,15 @@ voxel-hit 'Hilbert map' and an ellipsoid 'prior' with the contract's signatures.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from hfrecon.geometry import make_T
+from hfrecon.prior.gate import GateRange, PriorGate
+from hfrecon.target_detect.fit import Detection
 from hfrecon.types import Frame, GridSpec
 
 SPHERE_R = 1.0
@@ -73,3 +77,28 @@ class FakePrior:
     def sample(self, latent, n, target, *, seed, temperature=1.0) -> np.ndarray:
         d = np.random.default_rng(seed).normal(size=(n, 3))
         return SPHERE_R * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def output_digests(folder: Path) -> dict[str, str]:
+    """sha256 of every output file of a run folder but those that differ between equal runs (the
+    .rrd holds a random recording id, the summary its timings)."""
+    skip = (".rrd", ".summary.json", ".config.toml")
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.iterdir())
+        if not p.name.endswith(skip)
+    }
+
+
+def fake_detection(yaw: float) -> Detection:
+    """A detected 10 x 8 x 3 m box at heading `yaw` (deg) holding 500 random points."""
+    pts = np.random.default_rng(0).normal(size=(500, 3))
+    return Detection(center=(0.0, 0.0, 1.0), rpy_deg=(0.0, 0.0, yaw), size=(10.0, 8.0, 3.0),
+                     seabed_normal=(0, 0, 1), seabed_offset=0.0, symmetry_normal_world=(0, 1, 0),
+                     confidence={"nose_tail": 0.0}, counts={}, points=pts)  # fmt: skip
+
+
+def fake_gate(zero: float = 0.0, full: float = 1.0) -> PriorGate:
+    """A prior gate with a given calibrated range (weight 0 at `zero`, 1 at `full` nats/point)."""
+    r = GateRange(zero=zero, full=full, quantiles={"0.5": 1.5}, views=10)
+    return PriorGate(enabled=True, points=64, trim=0.1, encoder_points=1000, range_=r)

@@ -2,12 +2,12 @@
 decisions and output bytes as in the frame loop, errors raised in the caller, a lost worker
 falls back to the caller, and the child goes when the worker is dropped."""
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pipeline_fakes import output_digests
 
 from hfrecon.cli import run
 from hfrecon.config import load_config
@@ -86,15 +86,6 @@ def test_gate_process_wraps_only_an_enabled_calibrated_gate():
     assert isinstance(ReconPipeline.from_config(off).gate, PriorGate)
 
 
-def _sha(folder: Path) -> dict[str, str]:
-    skip = (".rrd", ".summary.json", ".config.toml")  # random recording id; timings
-    return {
-        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.iterdir())
-        if not p.name.endswith(skip)
-    }
-
-
 @pytest.mark.skipif(not (TINY.exists() and WEIGHTS.exists()), reason="needs the sample log")
 def test_gate_process_writes_the_same_bytes_as_the_frame_loop(tmp_path):
     """The shipped prior with its calibrated gate: in a worker process, then in the loop."""
@@ -104,7 +95,7 @@ def test_gate_process_writes_the_same_bytes_as_the_frame_loop(tmp_path):
         args = ["process", str(TINY), "-p", str(TINY.with_suffix(".target.toml"))]
         args += ["-p", str(ROOT / "pipelines" / "ci.toml"), "--out", str(out)]
         assert run([*args, "--set", f"output.gate_process={on}"]) == 0
-        outs[name] = _sha(out)
+        outs[name] = output_digests(out)
     assert {"tiny.fused.npz", "tiny.mcap", "tiny.fused.ply"} <= set(outs["loop"])
     assert outs["process"] == outs["loop"]
     summary = json.loads((tmp_path / "process" / "tiny.summary.json").read_text())

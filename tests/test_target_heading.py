@@ -5,12 +5,12 @@ the better heading kept when the nose/tail stays ambiguous but the prior applies
 import math
 
 import numpy as np
+from pipeline_fakes import fake_detection, fake_gate
 
 from hfrecon.config import DetectConfig
 from hfrecon.prior.calibration import OccupancyCalibration
-from hfrecon.prior.gate import GateRange, PriorGate
 from hfrecon.target_detect.detector import Detector
-from hfrecon.target_detect.fit import Detection, min_area_rect_yaw
+from hfrecon.target_detect.fit import min_area_rect_yaw
 from hfrecon.target_detect.heading import axis_gap_deg, line_axes
 from hfrecon.target_detect.nose_tail import resolve
 
@@ -62,36 +62,24 @@ class AxisPrior:
         return np.full(len(points), v)
 
 
-def _det(yaw):
-    pts = np.random.default_rng(0).normal(size=(500, 3))
-    return Detection(center=(0.0, 0.0, 1.0), rpy_deg=(0.0, 0.0, yaw), size=(10.0, 8.0, 3.0),
-                     seabed_normal=(0, 0, 1), seabed_offset=0.0, symmetry_normal_world=(0, 1, 0),
-                     confidence={"nose_tail": 0.0}, counts={}, points=pts)  # fmt: skip
-
-
-def _gate(zero=0.0, full=1.0):
-    r = GateRange(zero=zero, full=full, quantiles={"0.5": 1.5}, views=10)
-    return PriorGate(enabled=True, points=64, trim=0.1, encoder_points=1000, range_=r)
-
-
 def test_the_prior_chooses_the_heading_axis_only_when_surer():
-    wing_first = _det(90.0)  # the footprint's first axis is the wing
-    fuselage = _det(180.0)  # the second: the fuselage, nose at -x
-    nt = resolve(wing_first, AxisPrior(1.6, 1.5, 0.3), _gate(), margin=0.2, others=[fuselage])
+    wing_first = fake_detection(90.0)  # the footprint's first axis is the wing
+    fuselage = fake_detection(180.0)  # the second: the fuselage, nose at -x
+    nt = resolve(wing_first, AxisPrior(1.6, 1.5, 0.3), fake_gate(), margin=0.2, others=[fuselage])
     assert nt.axis == 1 and nt.flipped and nt.axis_scores[1] > nt.axis_scores[0] + 1.0
     # the other axis no better by the margin: the first axis stays
-    nt = resolve(wing_first, AxisPrior(0.5, 0.45, 0.4), _gate(), margin=0.2, others=[fuselage])
+    nt = resolve(wing_first, AxisPrior(0.5, 0.45, 0.4), fake_gate(), margin=0.2, others=[fuselage])
     assert nt.axis == 0
     # the prior explains neither: first axis, heading as found
-    nt = resolve(wing_first, AxisPrior(1.6, 1.5, 0.3), _gate(2.0, 3.0), margin=0.2,
+    nt = resolve(wing_first, AxisPrior(1.6, 1.5, 0.3), fake_gate(2.0, 3.0), margin=0.2,
                  others=[fuselage])  # fmt: skip
     assert nt.axis == 0 and not nt.flipped and nt.verdict == "ambiguous"
 
 
 def test_ambiguous_nose_keeps_the_heading_the_prior_explains_better():
-    nt = resolve(_det(170.0), AxisPrior(1.5, 1.4, 0.0), _gate(), margin=0.2)
+    nt = resolve(fake_detection(170.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
     assert nt.verdict == "ambiguous" and nt.flipped and "kept the turned" in nt.reason
-    nt = resolve(_det(10.0), AxisPrior(1.5, 1.4, 0.0), _gate(), margin=0.2)
+    nt = resolve(fake_detection(10.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
     assert nt.verdict == "ambiguous" and not nt.flipped
 
 

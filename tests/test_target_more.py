@@ -10,16 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from pipeline_fakes import fake_detection, fake_gate
 
 from hfrecon.cli import run
 from hfrecon.config import DetectConfig, load_config
 from hfrecon.geometry import rpy_matrix
 from hfrecon.meshes import sample_surface
 from hfrecon.prior.calibration import OccupancyCalibration
-from hfrecon.prior.gate import GateRange, PriorGate
 from hfrecon.prior.partial import RayVisibility
 from hfrecon.target_detect.detector import Detector
-from hfrecon.target_detect.fit import Detection
 from hfrecon.target_detect.height import censored_height, top_censored
 from hfrecon.target_detect.nose_tail import apply, resolve, turned
 from hfrecon.target_detect.refine import heading_deg, keep_nose, moved, search_circle
@@ -118,40 +117,29 @@ class HeadingPrior:
         return np.full(len(points), self.good if latent[0] > 0 else self.bad)
 
 
-def _det(yaw):
-    pts = np.random.default_rng(0).normal(size=(500, 3))
-    return Detection(center=(0.0, 0.0, 1.0), rpy_deg=(0.0, 0.0, yaw), size=(10.0, 8.0, 3.0),
-                     seabed_normal=(0, 0, 1), seabed_offset=0.0, symmetry_normal_world=(0, 1, 0),
-                     confidence={"nose_tail": 0.0}, counts={}, points=pts)  # fmt: skip
-
-
-def _gate(zero=0.0, full=1.0):
-    r = GateRange(zero=zero, full=full, quantiles={"0.5": 1.5}, views=10)
-    return PriorGate(enabled=True, points=64, trim=0.1, encoder_points=1000, range_=r)
-
-
 def test_nose_tail_by_the_likelihood_of_both_headings():
     prior = HeadingPrior(good=1.5, bad=0.2)
-    kept = resolve(_det(10.0), prior, _gate(), margin=0.2)
+    kept = resolve(fake_detection(10.0), prior, fake_gate(), margin=0.2)
     assert kept.verdict == "resolved" and not kept.flipped and kept.confidence > 0.9
-    flipped = resolve(_det(170.0), prior, _gate(), margin=0.2)
+    flipped = resolve(fake_detection(170.0), prior, fake_gate(), margin=0.2)
     assert flipped.verdict == "resolved" and flipped.flipped
-    det = apply(_det(170.0), flipped)
+    det = apply(fake_detection(170.0), flipped)
     assert heading_deg(det.rpy_deg, (0, 0, 0)) < 11.0 and det.nose_tail == "resolved"
     assert det.symmetry_normal_world == (0, -1, 0)
     # too small a difference, or a prior that does not apply: ambiguous, heading unchanged
-    assert resolve(_det(10.0), HeadingPrior(1.5, 1.4), _gate(), margin=0.2).verdict == "ambiguous"
-    out = resolve(_det(10.0), prior, _gate(zero=2.0, full=3.0), margin=0.2)
+    close = resolve(fake_detection(10.0), HeadingPrior(1.5, 1.4), fake_gate(), margin=0.2)
+    assert close.verdict == "ambiguous"
+    out = resolve(fake_detection(10.0), prior, fake_gate(zero=2.0, full=3.0), margin=0.2)
     assert out.verdict == "ambiguous" and "does not explain" in out.reason
-    assert apply(_det(10.0), out).rpy_deg == (0.0, 0.0, 10.0)
+    assert apply(fake_detection(10.0), out).rpy_deg == (0.0, 0.0, 10.0)
 
 
 def test_refine_helpers():
     (x, y), r = search_circle((3.0, -2.0, 1.0), (8.0, 6.0, 2.0), 5.0)
     assert (x, y) == (3.0, -2.0) and r == pytest.approx(10.0)
-    back = keep_nose(_det(175.0), (0.0, 0.0, 0.0))
+    back = keep_nose(fake_detection(175.0), (0.0, 0.0, 0.0))
     assert heading_deg(back.rpy_deg, (0, 0, 0)) == pytest.approx(5.0, abs=1e-3)
-    m = moved({"center": [0, 0, 1], "rpy_deg": [0, 0, 0], "size": [10, 10, 2]}, _det(4.0))
+    m = moved({"center": [0, 0, 1], "rpy_deg": [0, 0, 0], "size": [10, 10, 2]}, fake_detection(4.0))
     assert m["centre_m"] == 0.0 and m["heading_deg"] == pytest.approx(4.0, abs=1e-3)
     assert m["size_pct"] == [0.0, -20.0, 50.0]
     assert math.isclose(heading_deg((0, 0, 90), (0, 0, -90)), 180.0)

@@ -1,14 +1,13 @@
 """The prior run's second thread (`output.threads`, `hfrecon.pipeline_parts.overlapped`): the
 same bytes as one thread, a worker's error raised in the caller, an aborted run leaves nothing."""
 
-import hashlib
 import json
 import threading
 import time
 from pathlib import Path
 
 import pytest
-from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from pipeline_fakes import FakeHilbert, FakePrior, output_digests, side_pass
 
 from hfrecon.cli import run
 from hfrecon.config import load_config
@@ -115,16 +114,6 @@ def test_a_gate_error_on_the_worker_aborts_the_run(threads):
     assert pipe.prior_state is None  # nothing of the failed run was kept
 
 
-def _sha(folder: Path) -> dict[str, str]:
-    # the .rrd holds a random recording id and the summary its timings: neither is compared
-    skip = (".rrd", ".summary.json", ".config.toml")
-    return {
-        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.iterdir())
-        if not p.name.endswith(skip)
-    }
-
-
 @pytest.mark.skipif(not (TINY.exists() and WEIGHTS.exists()), reason="needs the sample log")
 def test_threaded_run_writes_the_same_bytes_as_the_serial_run(tmp_path):
     """The shipped prior with its calibrated gate, twice threaded, once serial."""
@@ -134,7 +123,7 @@ def test_threaded_run_writes_the_same_bytes_as_the_serial_run(tmp_path):
         args = ["process", str(TINY), "-p", str(TINY.with_suffix(".target.toml"))]
         args += ["-p", str(ROOT / "pipelines" / "ci.toml"), "--out", str(out)]
         assert run([*args, "--set", f"output.threads={threads}"]) == 0
-        outs[name] = _sha(out)
+        outs[name] = output_digests(out)
     assert {"tiny.fused.npz", "tiny.mcap", "tiny.fused.ply"} <= set(outs["t1"])
     assert outs["t1"] == outs["serial"] == outs["t2"]
     summary = json.loads((tmp_path / "t1" / "tiny.summary.json").read_text())
