@@ -130,6 +130,19 @@ def _signal_exits(command: Any) -> Any:
     return command
 
 
+def _interrupt_behind(e: BaseException) -> KeyboardInterrupt | None:
+    """The interrupt (Ctrl-C, or hfrecon.atomic.Terminated for SIGTERM/SIGHUP) that `e` was
+    raised while handling, if any: the chain of `__context__`/`__cause__` is followed."""
+    seen: set[int] = set()
+    link: BaseException | None = e
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return link
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return None
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI on `argv` and return the exit code (what the console script and tests call)."""
     from hfrecon.commands._common import err_console
@@ -163,6 +176,17 @@ def run(argv: list[str] | None = None) -> int:
     except usage_error as e:
         _show_usage_error(e)
         return int(getattr(e, "exit_code", 2))
+    except Exception as e:
+        stop = _interrupt_behind(e)
+        if stop is None:
+            raise
+        # a library turned the interrupt into its own error while unwinding (numba does when
+        # Ctrl-C lands in a first JIT compile): it is still the interrupt, and the run is undone
+        signum = int(getattr(stop, "signum", signal.SIGINT))
+        err_console.print(
+            "[bold red]interrupted[/]" if signum == signal.SIGINT else "[bold red]terminated[/]"
+        )
+        return 128 + signum
     return 0
 
 

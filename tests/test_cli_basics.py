@@ -213,3 +213,48 @@ def test_a_signal_exits_128_plus_its_number(monkeypatch, capsys, signum, code, s
     monkeypatch.setattr(log_info, "summarise_log", interrupted)
     assert run(["info", str(Path(__file__))]) == code
     assert says in capsys.readouterr().err
+
+
+def _fails_while_unwinding(interrupt: BaseException):
+    """A stand-in for `reconstruct` that, like numba when Ctrl-C lands in a first JIT compile,
+    raises its own error while handling the interrupt."""
+
+    def reconstruct(*args, **kwargs):
+        try:
+            raise interrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("no compiled object yet") from None
+
+    return reconstruct
+
+
+@pytest.mark.parametrize(
+    ("interrupt", "code", "word"),
+    [(KeyboardInterrupt(), 130, "interrupted"), ("term", 143, "terminated")],
+)
+def test_an_error_raised_while_unwinding_an_interrupt_is_the_interrupt(
+    monkeypatch, tmp_path, capsys, interrupt, code, word
+):
+    import hfrecon.run
+    from hfrecon.atomic import Terminated
+
+    stop = Terminated(signal.SIGTERM) if interrupt == "term" else interrupt
+    monkeypatch.setattr(hfrecon.run, "reconstruct", _fails_while_unwinding(stop))
+    log = tmp_path / "dive.mcap"
+    log.write_bytes(b"")
+    assert run(["process", str(log), "--out", str(tmp_path / "o")]) == code
+    err = capsys.readouterr().err
+    assert word in err and "Traceback" not in err
+
+
+def test_an_error_without_an_interrupt_behind_it_is_not_hidden(monkeypatch, tmp_path):
+    import hfrecon.run
+
+    def reconstruct(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(hfrecon.run, "reconstruct", reconstruct)
+    log = tmp_path / "dive.mcap"
+    log.write_bytes(b"")
+    with pytest.raises(RuntimeError, match="a bug"):
+        run(["process", str(log), "--out", str(tmp_path / "o")])

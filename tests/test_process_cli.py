@@ -211,18 +211,19 @@ def _interrupted(log, tmp_path, sig):
     time.sleep(1.0)  # mid-run
     proc.send_signal(sig)
     proc.wait(timeout=60)
-    return out, proc.returncode
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    return out, proc.returncode, err[-4000:]
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_ctrl_c_or_sigterm_leaves_only_complete_files(log, tmp_path, sig, code):
-    out, returncode = _interrupted(log, tmp_path, sig)
-    assert returncode == code  # 128 + the signal, as a shell reports it
+    out, returncode, err = _interrupted(log, tmp_path, sig)
+    assert returncode == code, err  # 128 + the signal, as a shell reports it
     assert not out.exists()  # the run made the folder and left nothing in it: it is removed
 
 
 def test_sigkill_leaves_only_partial_files_besides_complete_ones(log, tmp_path):
-    out, code = _interrupted(log, tmp_path, signal.SIGKILL)
+    out, code, _ = _interrupted(log, tmp_path, signal.SIGKILL)
     assert code == -signal.SIGKILL
     finals = [p.name for p in out.iterdir() if not p.name.endswith(".partial")]
     assert finals == []  # the config is written with the summary, at the end
