@@ -1,0 +1,64 @@
+"""Ctrl-C (and SIGTERM/SIGHUP while hfrecon.atomic turns them into interrupts) waits while numba
+compiles or loads a kernel, and is raised the moment it is done.
+
+An interrupt raised inside numba's compiler does not unwind cleanly: llvmlite's ctypes callbacks
+swallow it ("Exception ignored on calling ctypes callback function", and the run goes on), or numba
+raises its own RuntimeError while cleaning up (a traceback instead of exit 130). The first run on a
+new machine compiles for seconds, so a user's Ctrl-C lands there. While numba's compiler lock is
+held by the main thread (numba's "numba:compiler_lock" events bracket every compile, cache load
+and cache save), these signals are only recorded; on release the previous handlers come back and
+the first recorded signal is raised again.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from typing import Any
+
+from numba.core import event
+
+_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+class _DeferWhileCompiling(event.Listener):
+    def __init__(self) -> None:
+        self.depth = 0  # the compiler lock is re-entrant: nested events
+        self.saved: dict[int, Any] = {}
+        self.pending: list[int] = []
+
+    def on_start(self, event: Any) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # only the main thread runs Python signal handlers (and may set them)
+        self.depth += 1
+        if self.depth == 1:
+            for sig in _SIGNALS:
+                if callable(signal.getsignal(sig)):  # an ignored or default signal stays so
+                    self.saved[sig] = signal.signal(sig, self._record)
+
+    def on_end(self, event: Any) -> None:
+        if threading.current_thread() is not threading.main_thread() or self.depth == 0:
+            return
+        self.depth -= 1
+        if self.depth:
+            return
+        saved, self.saved = self.saved, {}
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        pending, self.pending = self.pending, []
+        if pending:
+            signal.raise_signal(pending[0])  # the restored handler raises it, outside numba
+
+    def _record(self, signum: int, frame: Any) -> None:
+        self.pending.append(signum)
+
+
+_listener: _DeferWhileCompiling | None = None
+
+
+def install() -> None:
+    """Defer the interrupts while numba compiles (once per process; idempotent)."""
+    global _listener
+    if _listener is None:
+        _listener = _DeferWhileCompiling()
+        event.register("numba:compiler_lock", _listener)
