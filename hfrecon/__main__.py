@@ -1,3 +1,4 @@
 from hfrecon.cli import main
 
-main()
+if __name__ == "__main__":  # not when imported (a multiprocessing spawn re-imports __main__)
+    main()

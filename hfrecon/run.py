@@ -320,7 +320,7 @@ def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
     sinks["files"] = GridFileSink(
         paths.npz, paths.ply, pipe.workspace, mesher=pipe.mesher, scene_ply_path=paths.scene_ply
     )
-    return CompositeSink(sinks)
+    return CompositeSink(sinks, behind=cfg.output.sink_thread)
 
 
 def _log_stem(log: Path) -> str:

@@ -277,6 +277,11 @@ class OutputConfig(Section):
         description="Run the prior's gate in a worker process beside its grid and samples (a"
         " second core without the GIL); the outputs are the same bytes either way.",
     )
+    sink_thread: Bool = Field(
+        default=True,
+        description="Write the viewer files (.rrd, .mcap) on a thread of their own while the frame"
+        " loop goes on; the outputs are the same bytes either way.",
+    )
     display_threshold: Float = Field(
         default=0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )

@@ -153,6 +153,8 @@ def mesh_entity(ns: int, frame_id: str, mesh: Mesh) -> SceneEntity:
 class McapSink:
     """Streams the MCAP into `<path>.partial` and renames it to `path` in `finish`."""
 
+    write_behind = True  # CompositeSink writes and finishes it on its writer thread
+
     def __init__(
         self,
         path: Path,

@@ -82,6 +82,8 @@ class _Pending:
 class RerunSink:
     """Streams a recording into `<path>.partial` and renames it to `path` in `finish`."""
 
+    write_behind = True  # CompositeSink writes and finishes it on its writer thread
+
     def __init__(
         self,
         path: Path,

@@ -4,6 +4,7 @@ and `abort` (on an interrupt or error) removes what it had started."""
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -49,29 +50,49 @@ class NullSink:
 
 
 class CompositeSink:
-    """Several sinks as one; `timings_s` holds the seconds each sink spent, by name."""
+    """Several sinks as one; `timings_s` holds the seconds each sink spent, by name.
 
-    def __init__(self, sinks: Mapping[str, Sink]) -> None:
+    With `behind` (the default), the sinks marked `write_behind` (the viewers' .rrd and .mcap)
+    are handed every frame and the final result on one writer thread of their own, in order,
+    so the frame loop does not wait for them (`_Writer`); the others are called on the caller's
+    thread. Each sink sees the same calls in the same order either way, so the files are the
+    same bytes (the frame results are never changed after they are handed out)."""
+
+    def __init__(self, sinks: Mapping[str, Sink], *, behind: bool = True) -> None:
         self.sinks = dict(sinks)
         self.timings_s = {name: 0.0 for name in self.sinks}
+        flagged = [n for n, s in self.sinks.items() if getattr(s, "write_behind", False)]
+        self.behind = flagged if behind else []
+        self._writer: _Writer | None = None
 
     def _timed(self, name: str, call: Callable[[], None]) -> None:
         t0 = CLOCK()
         call()
         self.timings_s[name] += CLOCK() - t0
 
+    def _queue(self, kind: str, result: FrameResult) -> None:
+        if not self.behind:
+            return
+        if self._writer is None:
+            self._writer = _Writer({n: self.sinks[n] for n in self.behind}, self._timed)
+        self._writer.put(kind, result)  # raises the writer's error, if it had one
+
     def write(self, result: FrameResult) -> None:
-        """Write to every sink in order."""
+        """Write to every sink in order (the write-behind ones through the writer thread)."""
+        self._queue("write", result)
         for name, sink in self.sinks.items():
-            self._timed(name, lambda sink=sink: sink.write(result))
+            if name not in self.behind:
+                self._timed(name, lambda sink=sink: sink.write(result))
 
     def finish(self, final: FrameResult) -> None:
-        """Finish every sink: the ones marked `finish_beside` (the grid files: zlib and
-        marching cubes release the GIL) on a thread each, started first, the others in order on
-        this thread. Every sink has finished (or failed) before this returns or raises; an
-        error on this thread (an interrupt too) is raised first, then a thread's in sink order."""
-        beside = [n for n, s in self.sinks.items() if getattr(s, "finish_beside", False)]
-        if len(beside) == len(self.sinks):
+        """Finish every sink: the write-behind ones on their writer thread, the ones marked
+        `finish_beside` (the grid files: zlib and marching cubes release the GIL) on a thread
+        each, the others in order on this thread. Every sink has finished (or failed) before
+        this returns or raises; an error on this thread (an interrupt too) is raised first,
+        then the writer's, then a beside thread's in sink order."""
+        here = [n for n in self.sinks if n not in self.behind]
+        beside = [n for n in here if getattr(self.sinks[n], "finish_beside", False)]
+        if beside == here:
             beside = beside[1:]  # the first one runs here: nothing to wait for idly
         errors: dict[str, BaseException] = {}
 
@@ -82,23 +103,80 @@ class CompositeSink:
                 errors[name] = e
 
         threads = [threading.Thread(target=run, args=(n,), name=f"hfrecon-{n}") for n in beside]
-        for th in threads:
-            th.start()
         try:
-            for name, sink in self.sinks.items():
+            self._queue("finish", final)
+            for th in threads:
+                th.start()
+            for name in here:
                 if name not in beside:
-                    self._timed(name, lambda sink=sink: sink.finish(final))
+                    self._timed(name, lambda name=name: self.sinks[name].finish(final))
         finally:
             for th in threads:
-                th.join()
+                if th.ident is not None:
+                    th.join()
+            if self._writer is not None:
+                self._writer.close()
+        if self._writer is not None and self._writer.error is not None:
+            raise self._writer.error
         for name in beside:
             if name in errors:
                 raise errors[name]
 
     def abort(self) -> None:
-        """Abort every sink (each one's abort never raises)."""
-        for sink in self.sinks.values():
-            sink.abort()
+        """Stop the writer thread (what it was writing is dropped), then abort every sink (each
+        one's abort never raises)."""
+        try:
+            if self._writer is not None:
+                self._writer.close(drop=True)
+        finally:
+            for sink in self.sinks.values():
+                sink.abort()
+
+
+_CLOSE = ("close", None)
+
+
+class _Writer:
+    """One daemon thread that hands ("write" | "finish", result) to its sinks in order. After a
+    sink raised (`error`), what is still queued is dropped; `put` then raises that error in the
+    caller (the run aborts). A bounded queue: the frame loop waits when `depth` results are
+    pending (the output frames hold whole grids)."""
+
+    def __init__(self, sinks: dict[str, Sink], timed, depth: int = 8) -> None:
+        self.sinks, self.timed = sinks, timed
+        self.queue: queue.Queue = queue.Queue(maxsize=depth)
+        self.error: BaseException | None = None
+        self.dropping = False
+        self.thread = threading.Thread(target=self._run, name="hfrecon-viewers", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while True:
+            kind, result = self.queue.get()
+            if kind == "close":
+                return
+            if self.error is not None or self.dropping:
+                continue
+            try:
+                for name, sink in self.sinks.items():
+                    call = sink.write if kind == "write" else sink.finish
+                    self.timed(name, lambda call=call, r=result: call(r))
+            except BaseException as e:  # noqa: BLE001 - raised in the caller by put/close
+                self.error = e
+
+    def put(self, kind: str, result: FrameResult) -> None:
+        if self.error is not None:
+            raise self.error
+        if not self.thread.is_alive():
+            raise RuntimeError("the sinks' writer thread has stopped")
+        self.queue.put((kind, result))
+
+    def close(self, *, drop: bool = False) -> None:
+        """Let the thread finish what is queued (or drop it) and wait for it; idempotent."""
+        if self.thread.is_alive():
+            self.dropping = self.dropping or drop
+            self.queue.put(_CLOSE)
+            self.thread.join()
 
 
 class GridFileSink:

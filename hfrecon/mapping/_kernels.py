@@ -21,7 +21,7 @@ from hfrecon.mapping._lattice import (  # noqa: F401  (EMPTY, BLOCK_CELLS, ...: 
 )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _quad_d(d0, d1, d2, M, cutoff2):
     """d^T M d for an offset d, or -1 beyond the (Euclidean) cut-off radius."""
     if d0 * d0 + d1 * d1 + d2 * d2 > cutoff2:
@@ -34,13 +34,13 @@ def _quad_d(d0, d1, d2, M, cutoff2):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _quad(x, cx, cy, cz, s, M, cutoff2):
     """d^T M d for the anchor of cell c, or -1 beyond the (Euclidean) cut-off radius."""
     return _quad_d(x[0] - (cx + 0.5) * s, x[1] - (cy + 0.5) * s, x[2] - (cz + 0.5) * s, M, cutoff2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _push(top_q, top_i, m, q, aid):
     """Insert (q, aid) into the ascending top list of capacity top_q.size; returns new m.
 
@@ -65,7 +65,7 @@ def _push(top_q, top_i, m, q, aid):
     return m
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _finish(top_v, m, norm):
     """Quadratic forms -> kernel values exp(-q/2), in place, then the feature normalisation.
 
@@ -80,7 +80,7 @@ def _finish(top_v, m, norm):
             top_v[j] /= tot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _readout(z, m, prior, band):
     """P(occupied) from the logit z = w . phi and the kernel mass m = sum phi (readout).
 
@@ -101,7 +101,7 @@ def _readout(z, m, prior, band):
     return 0.5 + band + (1.0 - 2.0 * band) * (1.0 / (1.0 + np.exp(-z)) - 0.5)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
     """Top-K anchors of x from the 27 cells around it.
 
@@ -136,7 +136,7 @@ def _hash_neighbours(x, s, M, cutoff2, keys, vals, blocks, top_v, top_i, cache):
     return m
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _axes(x, cx0, cy0, cz0, s, M, ax):
     """Per axis and offset -1, 0, 1 from x's cell: the offset d to the anchor centre (ax[0]),
     d^2 (ax[1]) and the kernel's factor exp(-M_aa d^2 / 2) (ax[2]); ax (3, 3, 3) =
@@ -151,7 +151,7 @@ def _axes(x, cx0, cy0, cz0, s, M, ax):
         ax[0, 2, a], ax[1, 2, a], ax[2, 2, a] = d, d * d, np.exp(-0.5 * M[2, 2] * d * d)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _kernel(ax, i, j, k, M, diagonal):
     """k(x, t) = exp(-d^T M d / 2) for the anchor at offsets (i, j, k) (0..2) from x's cell."""
     if diagonal:
@@ -162,7 +162,7 @@ def _kernel(ax, i, j, k, M, diagonal):
     return np.exp(-0.5 * q)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _normalise(top_v, m, norm):
     """Feature normalisation of kernel values, in place (norm as in `_finish`)."""
     if norm == 1:
@@ -174,7 +174,7 @@ def _normalise(top_v, m, norm):
                 top_v[j] /= tot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _hash_all(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, cache, ax):
     """Every anchor of x within the cut-off, in the fixed scan order of the 27 cells (dx, dy,
     dz ascending), with their kernel values: the K >= 27 case, where no top-K selection is
@@ -216,7 +216,7 @@ def _hash_all(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, cach
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def features_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks):
     """Sparse features of X (n,3): anchor ids (n,K) int32 (-1 pads) and values (n,K); with
     K >= 27 every anchor in reach, in scan order, else the K nearest in distance order."""
@@ -241,7 +241,7 @@ def features_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks):
     return idx, val
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def query_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks, w, prior, band):
     """P(occupied) of X (n,3): sigmoid(w . phi(x)); exactly 0.5 where no anchor is in reach."""
     n = X.shape[0]
@@ -267,7 +267,7 @@ def query_hash(X, s, M, cutoff2, K, norm, keys, vals, blocks, w, prior, band):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def features_candidates(X, cand, anchor_cells, s, M, cutoff2, K, norm):
     """Sparse features of X (n,3) from candidate anchor ids (n,C) (-1 = none), e.g. a KD-tree's."""
     n = X.shape[0]
@@ -311,7 +311,7 @@ def features_candidates(X, cand, anchor_cells, s, M, cutoff2, K, norm):
     return idx, val
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _scan_order(x, cand, anchor_cells, s, M, diagonal, cutoff2, slot, ax, out_v, out_i):
     """Candidates within the cut-off, ordered by their cell among the 27 around x's cell, with
     `_hash_all`'s arithmetic."""

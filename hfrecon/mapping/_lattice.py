@@ -23,7 +23,7 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _NO_CORNER = np.iinfo(np.int64).min
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def new_cache():
     """A fresh block cache (an impossible corner, so the first point fills it)."""
     c = np.full(12, -1, dtype=np.int64)
@@ -31,7 +31,7 @@ def new_cache():
     return c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _block_key(cx, cy, cz):
     bx = (cx >> BLOCK_BITS) + KEY_OFFSET
     by = (cy >> BLOCK_BITS) + KEY_OFFSET
@@ -39,12 +39,12 @@ def _block_key(cx, cy, cz):
     return (bx << 42) | (by << 21) | bz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _local(cx, cy, cz):
     return ((cx & 7) << 6) | ((cy & 7) << 3) | (cz & 7)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _slot(keys, key):
     """Slot of `key` in the table, or of the empty slot where it would go (linear probing)."""
     mask = np.uint64(keys.size - 1)
@@ -57,7 +57,7 @@ def _slot(keys, key):
         i = (i + np.uint64(1)) & mask
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _find_block(keys, vals, key):
     i = _slot(keys, key)
     if keys[i] == EMPTY:
@@ -65,7 +65,7 @@ def _find_block(keys, vals, key):
     return vals[i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rehash(keys, vals, new_size):
     """A new table of `new_size` (a power of two) slots holding the same entries."""
     nk = np.full(new_size, EMPTY, dtype=np.int64)
@@ -78,7 +78,7 @@ def rehash(keys, vals, new_size):
     return nk, nv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
     """Add an anchor for every cell of `cells` (n,3) int64 from `start` on that has none.
 
@@ -110,7 +110,7 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
     return n, n_blocks, n_anchors
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
     """True when one of the 27 cells around cell c0 holds an anchor (block cache as below)."""
     own = _find_block(keys, vals, _block_key(cx0, cy0, cz0))
@@ -133,7 +133,7 @@ def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
     """As insert_cells, but a cell gets an anchor only if none of its 27 cells has one yet.
 
@@ -163,7 +163,7 @@ def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells
     return n, n_blocks, n_anchors
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _fill_cache(cache, cx0, cy0, cz0, keys, vals):
     """Point the block cache at the (up to) 2x2x2 blocks around cell c0; returns their corner."""
     bx = (cx0 - 1) >> BLOCK_BITS

@@ -10,7 +10,7 @@ from numba import njit
 from hfrecon.mapping._kernels import _quad_d, _readout
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def predict(idx, val, w, prior, band):
     """P(occupied) (`_readout`) for precomputed sparse features."""
     n, K = idx.shape
@@ -28,7 +28,7 @@ def predict(idx, val, w, prior, band):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, minibatch):
     """SGD on the regularised logistic NLL over sparse features (seed 3.1, eqs. for J and w).
 
@@ -88,7 +88,7 @@ def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio,
                 mark[a] = False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm, prior, band):
     """P(occupied) on a regular grid by splatting each anchor's w k(x, t) onto the cells in reach.
 
