@@ -8,7 +8,10 @@ with the per-frame (`write`) and final (`finish`) parts:
 - `serial`: every sink's `finish` one after the other on the caller's thread, the npz deflated
   member by member (the code before issue 18's second session);
 - `beside`: the grid files finished on a thread beside the viewer sinks, the npz members
-  deflated on parallel threads (today's code).
+  deflated on parallel threads (issue 18's second session; `output.sink_thread=false`);
+- `behind`: as `beside`, and the viewer sinks (.rrd, .mcap) written and finished on a writer
+  thread of their own (today's default, issue 18's third session). The `write` part is then
+  the caller's time to queue the frames; `finish` includes waiting for the writer.
 
 Both modes write the same bytes (checked here for the npz and the PLYs; the .rrd has a random
 recording id).
@@ -29,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+MODES = ("serial", "beside", "behind")
 
 
 class _Recorder:
@@ -60,11 +64,13 @@ def _serial_npz(path, arrays, compresslevel=1) -> None:
     write_bytes(path, buf.getvalue())
 
 
-def replay(cfg, paths, pipe, rec: _Recorder, serial: bool) -> dict:
+def replay(cfg, paths, pipe, rec: _Recorder, mode: str) -> dict:
     """Hand the recorded results to fresh sinks; seconds of the write and finish parts."""
     from hfrecon.io import sinks as sinks_mod
     from hfrecon.run import _sinks
 
+    serial = mode == "serial"
+    cfg.output.sink_thread = mode == "behind"
     sinks = _sinks(cfg, paths, pipe, world_frame=lambda: "map")
     files, saved = sinks.sinks["files"], sinks_mod.write_npz
     if serial:
@@ -105,10 +111,10 @@ def main() -> None:
     shas: dict[str, set] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
-            for mode in ("serial", "beside"):
+            for mode in MODES:
                 folder = Path(tmp) / f"{mode}{k}"
                 folder.mkdir()
-                r = replay(cfg, RunPaths(folder, "run"), pipe, rec, mode == "serial")
+                r = replay(cfg, RunPaths(folder, "run"), pipe, rec, mode)
                 b = best.setdefault(mode, {})
                 for part in ("write", "finish"):
                     old = b.get(part, r[part])
@@ -121,9 +127,9 @@ def main() -> None:
             f"  {mode:7s} write {b['write'][0]:.3f} / {b['write'][1]:.3f}  finish "
             f"{b['finish'][0]:.3f} / {b['finish'][1]:.3f}  total {total[0]:.3f} / {total[1]:.3f}"
         )
-    same = len(shas["serial"] | shas["beside"]) == 1
-    print(f"  same npz, ply and mcap bytes in every run of both modes: {same}")
-    for s in sorted(shas["serial"] | shas["beside"]):
+    every = set().union(*shas.values())
+    print(f"  same npz, ply and mcap bytes in every run of every mode: {len(every) == 1}")
+    for s in sorted(every):
         print("   ", dict(s))
 
 

@@ -5,6 +5,10 @@ Anchors live on a lattice of spacing `s`: anchor a sits at the centre (cell + 0.
 integer cell. Cells are grouped in blocks of 8^3; an open-addressing hash maps a block key to a
 block row of `blocks` (512 anchor ids, -1 where a cell has no anchor). Single-threaded, so
 results are bitwise reproducible.
+
+Numba's on-disk cache (`cache=True`) keys a kernel on its own file's stamp only: the kernels
+of `_kernels` and `_learn` inline the look-ups below, so a change here that alters what a
+look-up does must also touch those files (or their cached code keeps the old one).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ BLOCK_BITS = 3  # 8 cells per block edge
 BLOCK_CELLS = 1 << (3 * BLOCK_BITS)
 KEY_OFFSET = 1 << 20  # block coordinates in [-2^20, 2^20) pack into 21 bits each
 MAX_CELL = (KEY_OFFSET << BLOCK_BITS) - 2  # |cell index| bound that still packs
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX = np.uint64(0xFF51AFD7ED558CCD)
 
 
 _NO_CORNER = np.iinfo(np.int64).min
@@ -46,9 +50,17 @@ def _local(cx, cy, cz):
 
 @njit(cache=True, nogil=True, inline="always")
 def _slot(keys, key):
-    """Slot of `key` in the table, or of the empty slot where it would go (linear probing)."""
+    """Slot of `key` in the table, or of the empty slot where it would go (linear probing).
+
+    The key's 64 bits are mixed (murmur3's finaliser) before the mask: the block's x sits in
+    the key's top bits, which a plain multiplicative hash masked to its low bits ignores (every
+    block of one (y, z) column then probed one cluster: 26 probes a look-up on the side pass,
+    1.2 now). Only the slots move; ids, anchors and every result are the same."""
     mask = np.uint64(keys.size - 1)
-    h = (np.uint64(key) * _GOLDEN) >> np.uint64(20)
+    h = np.uint64(key)
+    h ^= h >> np.uint64(33)
+    h *= _MIX
+    h ^= h >> np.uint64(33)
     i = h & mask
     while True:
         k = keys[i]
