@@ -133,3 +133,24 @@ def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm, prio
                     mass = 1.0
                 out[i, j, k] = _readout(z, mass, prior, band)
     return out
+
+
+@njit(cache=True, nogil=True)
+def along_rays(o, d, r, start, length, n, u):
+    """Stratified points on [start, start + length] of each ray o + d / r * t: n[i] points on
+    ray i, the k-th at t = start + (k + u) / n * length with u the next of `u` (ray by ray).
+    The same float operations, in the same order, as numpy's elementwise expression in
+    `HilbertMap._along` (one point a loop step instead of a dozen (total,) temporaries).
+    Returns the points (total, 3) and each one's ray (total,)."""
+    total = u.shape[0]
+    pts = np.empty((total, 3), dtype=np.float64)
+    ray = np.empty(total, dtype=np.int64)
+    q = 0
+    for i in range(n.shape[0]):
+        for k in range(n[i]):
+            t = start[i] + (k + u[q]) / n[i] * length[i]
+            for a in range(3):
+                pts[q, a] = o[a] + d[i, a] / r[i] * t
+            ray[q] = i
+            q += 1
+    return pts, ray

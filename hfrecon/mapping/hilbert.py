@@ -187,14 +187,17 @@ class HilbertMap:
         total = int(n.sum())
         if total == 0:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        draws = rng.random(total)
+        if p.free_cone_deg <= 0:  # the same bits as below, without the (total,) temporaries
+            return L.along_rays(o, d, r, start, length, n.astype(np.int64), draws)
         ray = np.repeat(np.arange(len(r)), n)
         first = np.cumsum(n) - n
         j = np.arange(total) - first[ray]
-        t = start[ray] + (j + rng.random(total)) / n[ray] * length[ray]
+        t = start[ray] + (j + draws) / n[ray] * length[ray]
         u = d[ray] / r[ray, None]
-        if p.free_cone_deg > 0:  # drawn after t, so the default draws stay those of before
-            u = u + np.deg2rad(p.free_cone_deg) * rng.standard_normal((total, 3))
-            u /= np.linalg.norm(u, axis=1, keepdims=True)
+        # the cone's draws come after t's, so the default draws stay those of before
+        u = u + np.deg2rad(p.free_cone_deg) * rng.standard_normal((total, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
         return o + u * t[:, None], ray
 
     # -- learning ------------------------------------------------------------------------
