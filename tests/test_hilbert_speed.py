@@ -2,6 +2,7 @@
 of a block key; the free samples' kernel computes numpy's expression exactly."""
 
 import numpy as np
+import pytest
 
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
@@ -47,3 +48,33 @@ def test_free_samples_kernel_equals_the_numpy_expression_bit_for_bit():
     pts, got_ray = L.along_rays(o, d, r, start, length, n, u)
     np.testing.assert_array_equal(got_ray, ray)
     assert pts.tobytes() == expected.tobytes()
+
+
+@pytest.mark.parametrize(
+    ("norm", "adagrad", "l1_ratio", "weighted"),
+    [(0, False, 0.0, False), (1, True, 0.5, True), (0, False, 0.5, True), (1, False, 0.0, False)],
+)
+def test_sgd_with_features_on_the_fly_gives_the_same_weights(norm, adagrad, l1_ratio, weighted):
+    rng = np.random.default_rng(7)
+    X = np.concatenate([rng.normal(size=(900, 3)), rng.normal(size=(600, 3)) * 3.0])
+    y = (np.arange(len(X)) < 900).astype(np.float64)
+    store = AnchorStore(0.1)
+    store.insert(X[:900])
+    store.insert_sparse(X[900:])
+    M = np.diag([1 / 0.15**2, 1 / 0.12**2, 1 / 0.2**2])
+    M[0, 1] = M[1, 0] = 3.0 if norm else 0.0  # a full L too
+    sw = rng.uniform(0.1, 1.0, len(X)) if weighted else np.zeros(0)
+    orders = rng.permutation(len(X))[None]
+    out = []
+    for fused in (False, True):
+        n = store.size
+        w, acc, grad = np.full(n, -0.2), np.zeros(n), np.zeros(n)
+        mark = np.zeros(n, np.bool_)
+        rest = (y, sw, orders, w, acc, grad, mark, 0.5, adagrad, 1e-3, l1_ratio, 256)
+        if fused:
+            L.sgd_hash(X, store.spacing, M, store.cutoff**2, norm, *store.lookup(), *rest)
+        else:
+            L.sgd(*store.features(X, M, 27, norm), *rest)
+        out.append(w)
+    assert np.any(out[0] != -0.2)
+    assert out[0].tobytes() == out[1].tobytes()

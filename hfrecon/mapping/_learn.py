@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hfrecon.mapping._kernels import _quad_d, _readout
+from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
 
 
 @njit(cache=True, nogil=True)
@@ -67,25 +67,75 @@ def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio,
                         touched[nt] = a
                         nt += 1
                     grad[a] += err * val[i, j]
-            for t in range(nt):
-                a = touched[t]
-                g = grad[a] + l2 * w[a]
-                step = lr
-                if adagrad:
-                    acc[a] += g * g
-                    step = lr / (np.sqrt(acc[a]) + 1e-8)
-                wa = w[a] - step * g
-                if l1 > 0.0:
-                    shrink = step * l1
-                    if wa > shrink:
-                        wa -= shrink
-                    elif wa < -shrink:
-                        wa += shrink
-                    else:
-                        wa = 0.0
-                w[a] = wa
-                grad[a] = 0.0
-                mark[a] = False
+            _step(touched, nt, w, acc, grad, mark, lr, adagrad, l2, l1)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _step(touched, nt, w, acc, grad, mark, lr, adagrad, l2, l1):
+    """One minibatch's step on the weights it touched (see `sgd`); clears their gradients."""
+    for t in range(nt):
+        a = touched[t]
+        g = grad[a] + l2 * w[a]
+        step = lr
+        if adagrad:
+            acc[a] += g * g
+            step = lr / (np.sqrt(acc[a]) + 1e-8)
+        wa = w[a] - step * g
+        if l1 > 0.0:
+            shrink = step * l1
+            if wa > shrink:
+                wa -= shrink
+            elif wa < -shrink:
+                wa += shrink
+            else:
+                wa = 0.0
+        w[a] = wa
+        grad[a] = 0.0
+        mark[a] = False
+
+
+@njit(cache=True, nogil=True)
+def sgd_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, w, acc, grad, mark, lr,
+             adagrad, lam, l1_ratio, minibatch):  # fmt: skip
+    """`sgd` with each point's features computed when it is visited (the lattice hash, every
+    anchor in reach: `features_hash` with K >= 27) instead of read from an (n, 27) table: the
+    same values in the same order, so the same weights bit for bit, without writing and
+    reading the table. For one epoch every point is visited once, so nothing is computed twice;
+    the block cache misses as often as in data order (consecutive samples lie a block apart)."""
+    weighted = sw.size > 0
+    n = X.shape[0]
+    touched = np.empty(min(n, minibatch) * 27, dtype=np.int64)
+    top_v = np.empty(27, dtype=np.float64)
+    top_i = np.empty(27, dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
+    cache = new_cache()
+    l2 = lam * (1.0 - l1_ratio)
+    l1 = lam * l1_ratio
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                m = _hash_all(
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax
+                )
+                _normalise(top_v, m, norm)
+                z = 0.0
+                for j in range(m):
+                    z += w[top_i[j]] * top_v[j]
+                err = 1.0 / (1.0 + np.exp(-z)) - y[i]
+                if weighted:
+                    err *= sw[i]
+                for j in range(m):
+                    a = top_i[j]
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * top_v[j]
+            _step(touched, nt, w, acc, grad, mark, lr, adagrad, l2, l1)
 
 
 @njit(cache=True, nogil=True)

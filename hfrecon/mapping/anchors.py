@@ -79,6 +79,10 @@ class AnchorStore:
         """Bytes held by the look-up structure and the anchor cells."""
         return int(self.keys.nbytes + self.vals.nbytes + self.blocks.nbytes + self.cells.nbytes)
 
+    def lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The hash's arrays as the kernels take them: (keys, vals, blocks)."""
+        return self.keys, self.vals, self.blocks
+
     def features(self, X: np.ndarray, M: np.ndarray, k: int, norm: int):
         """Sparse features of X (n,3): ids (n,k) int32 (-1 pads), values (n,k) float64."""
         X = np.ascontiguousarray(X, dtype=np.float64)

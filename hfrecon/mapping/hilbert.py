@@ -257,14 +257,11 @@ class HilbertMap:
         p = self.params
         if len(X) == 0:
             return
-        idx, val = self._store.features(X, self._M, p.neighbours, self._norm)
         rng = np.random.default_rng([self.seed, frame_index, 1])
         orders = np.empty((p.epochs, len(X)), dtype=np.int64)
         for e in range(p.epochs):
             orders[e] = rng.permutation(len(X))
-        L.sgd(
-            idx,
-            val,
+        rest = (
             y,
             _NO_WEIGHTS if sw is None else sw,
             orders,
@@ -278,6 +275,13 @@ class HilbertMap:
             p.l1_ratio if p.regulariser == "elastic_net" else 0.0,
             p.minibatch,
         )
+        st = self._store
+        if st.search == "hash" and p.neighbours >= 27 and p.epochs == 1:
+            # each point's features computed as it is visited: the same weights (issue 18)
+            X = np.ascontiguousarray(X, dtype=np.float64)
+            L.sgd_hash(X, st.spacing, self._M, st.cutoff**2, self._norm, *st.lookup(), *rest)
+        else:
+            L.sgd(*st.features(X, self._M, p.neighbours, self._norm), *rest)
 
     # -- queries -------------------------------------------------------------------------
     def query(self, points: Any) -> np.ndarray:
