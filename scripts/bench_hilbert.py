@@ -12,6 +12,9 @@ occupied) on the target box + margin, the ratios, core count and versions. Numba
 is excluded (a warm-up map is built and queried before any timing).
 
     nice python3 scripts/bench_hilbert.py [--frames 200] [--set hilbert.key=value ...]
+    nice python3 scripts/bench_hilbert.py --log SUITE/f18-port-near.mcap --repeat 3
+
+With --repeat N each map is built N times from scratch and its fastest build (CPU) is kept.
 """
 
 from __future__ import annotations
@@ -143,6 +146,10 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - w, time.process_time() - c
 
 
+def _cpu(t: tuple[float, float]) -> float:
+    return t[1]
+
+
 def _rate(n: int, t: tuple[float, float]) -> str:
     return f"{n / t[0]:,.0f} (cpu {n / t[1]:,.0f})"
 
@@ -186,6 +193,13 @@ def main() -> None:
     )
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--skip-octomap", action="store_true", help="Hilbert map only (tuning).")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="Build each map this many times from scratch and keep the fastest build of each"
+        " (a shared machine: the least disturbed run).",
+    )
     args = ap.parse_args()
     cfg = load_config(overrides=args.overrides)
     res = cfg.workspace.resolution
@@ -207,8 +221,10 @@ def main() -> None:
     )
 
     _warm_up(cfg.hilbert)
-    hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
-    u_h = _timed(lambda: [hm.update(o, p) for o, p in frames])
+    u_h = (np.inf, np.inf)
+    for _ in range(max(1, args.repeat)):
+        hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+        u_h = min(u_h, _timed(lambda hm=hm: [hm.update(o, p) for o, p in frames]), key=_cpu)
     q = spec.centres()
     q_h = min((_timed(lambda: hm.query(q)) for _ in range(3)), key=lambda t: t[0])
     g_h = min((_timed(lambda: hm.query_grid(spec)) for _ in range(3)), key=lambda t: t[0])
@@ -223,7 +239,9 @@ def main() -> None:
     if args.skip_octomap:
         return
     box = {}
-    u_o = _timed(lambda: box.setdefault("tree", octomap_tree(frames, res)))
+    u_o = (np.inf, np.inf)
+    for _ in range(max(1, args.repeat)):
+        u_o = min(u_o, _timed(lambda: box.update(tree=octomap_tree(frames, res))), key=_cpu)
     tree = box["tree"]
     q_o = min((_timed(lambda: tree.getLabels(q)) for _ in range(3)), key=lambda t: t[0])
     auc_o = _auc(band[keep], tree_to_grid(tree, spec)[keep])
