@@ -37,11 +37,13 @@ class _Rec:
 
     def __init__(self, calls, *, fail_at=None, slow=None):
         self.calls, self.fail_at, self.slow = calls, fail_at, slow
+        self.entered = threading.Event()
 
     def _log(self, what, index):
         self.calls.append((what, index, threading.get_ident()))
 
     def write(self, result):
+        self.entered.set()
         if self.slow is not None:
             self.slow.wait(5.0)
         self._log("write", result.index)
@@ -117,9 +119,11 @@ def test_a_writer_error_is_raised_in_the_frame_loop_and_abort_stops_the_writer_f
 def test_abort_drops_what_is_queued_and_joins_before_the_sinks_abort():
     _, results, _ = _results()
     calls, gate = [], threading.Event()
-    sink = CompositeSink({"v": _Behind(calls, slow=gate)})
+    viewer = _Behind(calls, slow=gate)
+    sink = CompositeSink({"v": viewer})
     for r in results[:4]:
-        sink.write(r)  # the writer is held in its first write
+        sink.write(r)
+    assert viewer.entered.wait(5.0)  # the writer is held in its first write
     threading.Timer(0.3, gate.set).start()  # released while abort waits for the writer
     sink.abort()
     names = [c[0] for c in calls]
