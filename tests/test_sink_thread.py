@@ -1,5 +1,5 @@
-"""The viewer sinks' writer thread (issue 18): same calls in the same order on a thread of their
-own, errors raised in the frame loop, abort stops the thread before the sinks' own abort."""
+"""The viewer sinks' writer threads (issue 18): same calls in the same order on a thread of each
+one's own, errors raised in the frame loop, abort stops the thread before the sinks' own abort."""
 
 import threading
 from pathlib import Path
@@ -83,9 +83,10 @@ def test_write_behind_sinks_get_every_call_in_order_on_one_other_thread():
         viewers = {c[2] for k in ("rerun", "mcap") for c in calls[k]}
         files = {c[2] for c in calls["files"]}
         if behind:
-            assert len(viewers) == 1 and here not in viewers  # one writer thread for both
+            assert here not in viewers and len({c[2] for c in calls["rerun"]}) == 1
+            assert {c[2] for c in calls["rerun"]} != {c[2] for c in calls["mcap"]}  # one each
             assert files == {here}  # the grid files finish here while the writer finishes
-            assert sink._writer is not None and not sink._writer.thread.is_alive()
+            assert sink._writers and not any(w.thread.is_alive() for w in sink._writers.values())
         else:
             assert viewers == {here}
     expected = [("write", r.index) for r in results] + [("finish", final.index)]
@@ -102,7 +103,7 @@ def test_a_writer_error_is_raised_in_the_frame_loop_and_abort_stops_the_writer_f
             sink.write(r)
         sink.finish(final)
     sink.abort()
-    assert sink._writer is not None and not sink._writer.thread.is_alive()
+    assert sink._writers and not any(w.thread.is_alive() for w in sink._writers.values())
     assert [c[:2] for c in calls[:2]] == [("write", 0), ("write", 1)]
     assert ("finish", final.index) not in [c[:2] for c in calls]  # nothing after the error
     assert calls[-1][:2] == ("abort", None) and calls[-1][2] == threading.get_ident()
@@ -128,7 +129,7 @@ def test_abort_drops_what_is_queued_and_joins_before_the_sinks_abort():
     sink.abort()
     names = [c[0] for c in calls]
     assert names == ["write", "abort"]  # the queued frames were dropped, abort came after
-    assert sink._writer is not None and not sink._writer.thread.is_alive()
+    assert sink._writers and not any(w.thread.is_alive() for w in sink._writers.values())
     sink.abort()  # a second abort is harmless
 
 

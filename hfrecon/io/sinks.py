@@ -52,18 +52,18 @@ class NullSink:
 class CompositeSink:
     """Several sinks as one; `timings_s` holds the seconds each sink spent, by name.
 
-    With `behind` (the default), the sinks marked `write_behind` (the viewers' .rrd and .mcap)
-    are handed every frame and the final result on one writer thread of their own, in order,
-    so the frame loop does not wait for them (`_Writer`); the others are called on the caller's
-    thread. Each sink sees the same calls in the same order either way, so the files are the
-    same bytes (the frame results are never changed after they are handed out)."""
+    With `behind` (the default), each sink marked `write_behind` (the viewers' .rrd and .mcap)
+    is handed every frame and the final result, in order, on a writer thread of its own
+    (`_Writer`), so the frame loop does not wait for them; the others are called on the
+    caller's thread. Each sink sees the same calls in the same order either way, so the files
+    are the same bytes (the frame results are never changed after they are handed out)."""
 
     def __init__(self, sinks: Mapping[str, Sink], *, behind: bool = True) -> None:
         self.sinks = dict(sinks)
         self.timings_s = {name: 0.0 for name in self.sinks}
         flagged = [n for n, s in self.sinks.items() if getattr(s, "write_behind", False)]
         self.behind = flagged if behind else []
-        self._writer: _Writer | None = None
+        self._writers: dict[str, _Writer] = {}
 
     def _timed(self, name: str, call: Callable[[], None]) -> None:
         t0 = CLOCK()
@@ -73,9 +73,10 @@ class CompositeSink:
     def _queue(self, kind: str, result: FrameResult) -> None:
         if not self.behind:
             return
-        if self._writer is None:
-            self._writer = _Writer({n: self.sinks[n] for n in self.behind}, self._timed)
-        self._writer.put(kind, result)  # raises the writer's error, if it had one
+        if not self._writers:
+            self._writers = {n: _Writer(n, self.sinks[n], self._timed) for n in self.behind}
+        for writer in self._writers.values():
+            writer.put(kind, result)  # raises a writer's error, if it had one
 
     def write(self, result: FrameResult) -> None:
         """Write to every sink in order (the write-behind ones through the writer thread)."""
@@ -114,20 +115,21 @@ class CompositeSink:
             for th in threads:
                 if th.ident is not None:
                     th.join()
-            if self._writer is not None:
-                self._writer.close()
-        if self._writer is not None and self._writer.error is not None:
-            raise self._writer.error
+            for writer in self._writers.values():
+                writer.close()
+        for writer in self._writers.values():
+            if writer.error is not None:
+                raise writer.error
         for name in beside:
             if name in errors:
                 raise errors[name]
 
     def abort(self) -> None:
-        """Stop the writer thread (what it was writing is dropped), then abort every sink (each
+        """Stop the writer threads (what they still held is dropped), then abort every sink (each
         one's abort never raises)."""
         try:
-            if self._writer is not None:
-                self._writer.close(drop=True)
+            for writer in self._writers.values():
+                writer.close(drop=True)
         finally:
             for sink in self.sinks.values():
                 sink.abort()
@@ -137,17 +139,17 @@ _CLOSE = ("close", None)
 
 
 class _Writer:
-    """One daemon thread that hands ("write" | "finish", result) to its sinks in order. After a
+    """A daemon thread that hands ("write" | "finish", result) to one sink in order. After the
     sink raised (`error`), what is still queued is dropped; `put` then raises that error in the
     caller (the run aborts). A bounded queue: the frame loop waits when `depth` results are
     pending (the output frames hold whole grids)."""
 
-    def __init__(self, sinks: dict[str, Sink], timed, depth: int = 8) -> None:
-        self.sinks, self.timed = sinks, timed
+    def __init__(self, name: str, sink: Sink, timed, depth: int = 8) -> None:
+        self.name, self.sink, self.timed = name, sink, timed
         self.queue: queue.Queue = queue.Queue(maxsize=depth)
         self.error: BaseException | None = None
         self.dropping = False
-        self.thread = threading.Thread(target=self._run, name="hfrecon-viewers", daemon=True)
+        self.thread = threading.Thread(target=self._run, name=f"hfrecon-{name}", daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
@@ -157,18 +159,17 @@ class _Writer:
                 return
             if self.error is not None or self.dropping:
                 continue
+            call = self.sink.write if kind == "write" else self.sink.finish
             try:
-                for name, sink in self.sinks.items():
-                    call = sink.write if kind == "write" else sink.finish
-                    self.timed(name, lambda call=call, r=result: call(r))
-            except BaseException as e:  # noqa: BLE001 - raised in the caller by put/close
+                self.timed(self.name, lambda call=call, r=result: call(r))
+            except BaseException as e:  # noqa: BLE001 - raised in the caller by put/finish
                 self.error = e
 
     def put(self, kind: str, result: FrameResult) -> None:
         if self.error is not None:
             raise self.error
         if not self.thread.is_alive():
-            raise RuntimeError("the sinks' writer thread has stopped")
+            raise RuntimeError(f"the {self.name} sink's writer thread has stopped")
         self.queue.put((kind, result))
 
     def close(self, *, drop: bool = False) -> None:
