@@ -5,6 +5,10 @@ Anchors live on a lattice of spacing `s`: anchor a sits at the centre (cell + 0.
 integer cell. Cells are grouped in blocks of 8^3; an open-addressing hash maps a block key to a
 block row of `blocks` (512 anchor ids, -1 where a cell has no anchor). Single-threaded, so
 results are bitwise reproducible.
+
+Numba's on-disk cache (`cache=True`) keys a kernel on its own file's stamp only: the kernels
+of `_kernels` and `_learn` inline the look-ups below, so a change here that alters what a
+look-up does must also touch those files (or their cached code keeps the old one).
 """
 
 from __future__ import annotations
@@ -17,13 +21,13 @@ BLOCK_BITS = 3  # 8 cells per block edge
 BLOCK_CELLS = 1 << (3 * BLOCK_BITS)
 KEY_OFFSET = 1 << 20  # block coordinates in [-2^20, 2^20) pack into 21 bits each
 MAX_CELL = (KEY_OFFSET << BLOCK_BITS) - 2  # |cell index| bound that still packs
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX = np.uint64(0xFF51AFD7ED558CCD)
 
 
 _NO_CORNER = np.iinfo(np.int64).min
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def new_cache():
     """A fresh block cache (an impossible corner, so the first point fills it)."""
     c = np.full(12, -1, dtype=np.int64)
@@ -31,7 +35,7 @@ def new_cache():
     return c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _block_key(cx, cy, cz):
     bx = (cx >> BLOCK_BITS) + KEY_OFFSET
     by = (cy >> BLOCK_BITS) + KEY_OFFSET
@@ -39,16 +43,24 @@ def _block_key(cx, cy, cz):
     return (bx << 42) | (by << 21) | bz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _local(cx, cy, cz):
     return ((cx & 7) << 6) | ((cy & 7) << 3) | (cz & 7)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _slot(keys, key):
-    """Slot of `key` in the table, or of the empty slot where it would go (linear probing)."""
+    """Slot of `key` in the table, or of the empty slot where it would go (linear probing).
+
+    The key's 64 bits are mixed (murmur3's finaliser) before the mask: the block's x sits in
+    the key's top bits, which a plain multiplicative hash masked to its low bits ignores (every
+    block of one (y, z) column then probed one cluster: 26 probes a look-up on the side pass,
+    1.2 now). Only the slots move; ids, anchors and every result are the same."""
     mask = np.uint64(keys.size - 1)
-    h = (np.uint64(key) * _GOLDEN) >> np.uint64(20)
+    h = np.uint64(key)
+    h ^= h >> np.uint64(33)
+    h *= _MIX
+    h ^= h >> np.uint64(33)
     i = h & mask
     while True:
         k = keys[i]
@@ -57,7 +69,7 @@ def _slot(keys, key):
         i = (i + np.uint64(1)) & mask
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _find_block(keys, vals, key):
     i = _slot(keys, key)
     if keys[i] == EMPTY:
@@ -65,7 +77,7 @@ def _find_block(keys, vals, key):
     return vals[i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rehash(keys, vals, new_size):
     """A new table of `new_size` (a power of two) slots holding the same entries."""
     nk = np.full(new_size, EMPTY, dtype=np.int64)
@@ -78,7 +90,7 @@ def rehash(keys, vals, new_size):
     return nk, nv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
     """Add an anchor for every cell of `cells` (n,3) int64 from `start` on that has none.
 
@@ -110,7 +122,7 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
     return n, n_blocks, n_anchors
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
     """True when one of the 27 cells around cell c0 holds an anchor (block cache as below)."""
     own = _find_block(keys, vals, _block_key(cx0, cy0, cz0))
@@ -133,7 +145,7 @@ def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
     """As insert_cells, but a cell gets an anchor only if none of its 27 cells has one yet.
 
@@ -163,7 +175,7 @@ def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells
     return n, n_blocks, n_anchors
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _fill_cache(cache, cx0, cy0, cz0, keys, vals):
     """Point the block cache at the (up to) 2x2x2 blocks around cell c0; returns their corner."""
     bx = (cx0 - 1) >> BLOCK_BITS

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hfrecon.mapping._kernels import _quad_d, _readout
+from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def predict(idx, val, w, prior, band):
     """P(occupied) (`_readout`) for precomputed sparse features."""
     n, K = idx.shape
@@ -28,7 +28,7 @@ def predict(idx, val, w, prior, band):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio, minibatch):
     """SGD on the regularised logistic NLL over sparse features (seed 3.1, eqs. for J and w).
 
@@ -67,28 +67,78 @@ def sgd(idx, val, y, sw, orders, w, acc, grad, mark, lr, adagrad, lam, l1_ratio,
                         touched[nt] = a
                         nt += 1
                     grad[a] += err * val[i, j]
-            for t in range(nt):
-                a = touched[t]
-                g = grad[a] + l2 * w[a]
-                step = lr
-                if adagrad:
-                    acc[a] += g * g
-                    step = lr / (np.sqrt(acc[a]) + 1e-8)
-                wa = w[a] - step * g
-                if l1 > 0.0:
-                    shrink = step * l1
-                    if wa > shrink:
-                        wa -= shrink
-                    elif wa < -shrink:
-                        wa += shrink
-                    else:
-                        wa = 0.0
-                w[a] = wa
-                grad[a] = 0.0
-                mark[a] = False
+            _step(touched, nt, w, acc, grad, mark, lr, adagrad, l2, l1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, inline="always")
+def _step(touched, nt, w, acc, grad, mark, lr, adagrad, l2, l1):
+    """One minibatch's step on the weights it touched (see `sgd`); clears their gradients."""
+    for t in range(nt):
+        a = touched[t]
+        g = grad[a] + l2 * w[a]
+        step = lr
+        if adagrad:
+            acc[a] += g * g
+            step = lr / (np.sqrt(acc[a]) + 1e-8)
+        wa = w[a] - step * g
+        if l1 > 0.0:
+            shrink = step * l1
+            if wa > shrink:
+                wa -= shrink
+            elif wa < -shrink:
+                wa += shrink
+            else:
+                wa = 0.0
+        w[a] = wa
+        grad[a] = 0.0
+        mark[a] = False
+
+
+@njit(cache=True, nogil=True)
+def sgd_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, w, acc, grad, mark, lr,
+             adagrad, lam, l1_ratio, minibatch):  # fmt: skip
+    """`sgd` with each point's features computed when it is visited (the lattice hash, every
+    anchor in reach: `features_hash` with K >= 27) instead of read from an (n, 27) table: the
+    same values in the same order, so the same weights bit for bit, without writing and
+    reading the table. For one epoch every point is visited once, so nothing is computed twice;
+    the block cache misses as often as in data order (consecutive samples lie a block apart)."""
+    weighted = sw.size > 0
+    n = X.shape[0]
+    touched = np.empty(min(n, minibatch) * 27, dtype=np.int64)
+    top_v = np.empty(27, dtype=np.float64)
+    top_i = np.empty(27, dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
+    cache = new_cache()
+    l2 = lam * (1.0 - l1_ratio)
+    l1 = lam * l1_ratio
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                m = _hash_all(
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax
+                )
+                _normalise(top_v, m, norm)
+                z = 0.0
+                for j in range(m):
+                    z += w[top_i[j]] * top_v[j]
+                err = 1.0 / (1.0 + np.exp(-z)) - y[i]
+                if weighted:
+                    err *= sw[i]
+                for j in range(m):
+                    a = top_i[j]
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * top_v[j]
+            _step(touched, nt, w, acc, grad, mark, lr, adagrad, l2, l1)
+
+
+@njit(cache=True, nogil=True)
 def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm, prior, band):
     """P(occupied) on a regular grid by splatting each anchor's w k(x, t) onto the cells in reach.
 
@@ -133,3 +183,24 @@ def splat_grid(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, norm, prio
                     mass = 1.0
                 out[i, j, k] = _readout(z, mass, prior, band)
     return out
+
+
+@njit(cache=True, nogil=True)
+def along_rays(o, d, r, start, length, n, u):
+    """Stratified points on [start, start + length] of each ray o + d / r * t: n[i] points on
+    ray i, the k-th at t = start + (k + u) / n * length with u the next of `u` (ray by ray).
+    The same float operations, in the same order, as numpy's elementwise expression in
+    `HilbertMap._along` (one point a loop step instead of a dozen (total,) temporaries).
+    Returns the points (total, 3) and each one's ray (total,)."""
+    total = u.shape[0]
+    pts = np.empty((total, 3), dtype=np.float64)
+    ray = np.empty(total, dtype=np.int64)
+    q = 0
+    for i in range(n.shape[0]):
+        for k in range(n[i]):
+            t = start[i] + (k + u[q]) / n[i] * length[i]
+            for a in range(3):
+                pts[q, a] = o[a] + d[i, a] / r[i] * t
+            ray[q] = i
+            q += 1
+    return pts, ray

@@ -187,14 +187,17 @@ class HilbertMap:
         total = int(n.sum())
         if total == 0:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        draws = rng.random(total)
+        if p.free_cone_deg <= 0:  # the same bits as below, without the (total,) temporaries
+            return L.along_rays(o, d, r, start, length, n.astype(np.int64), draws)
         ray = np.repeat(np.arange(len(r)), n)
         first = np.cumsum(n) - n
         j = np.arange(total) - first[ray]
-        t = start[ray] + (j + rng.random(total)) / n[ray] * length[ray]
+        t = start[ray] + (j + draws) / n[ray] * length[ray]
         u = d[ray] / r[ray, None]
-        if p.free_cone_deg > 0:  # drawn after t, so the default draws stay those of before
-            u = u + np.deg2rad(p.free_cone_deg) * rng.standard_normal((total, 3))
-            u /= np.linalg.norm(u, axis=1, keepdims=True)
+        # the cone's draws come after t's, so the default draws stay those of before
+        u = u + np.deg2rad(p.free_cone_deg) * rng.standard_normal((total, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
         return o + u * t[:, None], ray
 
     # -- learning ------------------------------------------------------------------------
@@ -254,14 +257,11 @@ class HilbertMap:
         p = self.params
         if len(X) == 0:
             return
-        idx, val = self._store.features(X, self._M, p.neighbours, self._norm)
         rng = np.random.default_rng([self.seed, frame_index, 1])
         orders = np.empty((p.epochs, len(X)), dtype=np.int64)
         for e in range(p.epochs):
             orders[e] = rng.permutation(len(X))
-        L.sgd(
-            idx,
-            val,
+        rest = (
             y,
             _NO_WEIGHTS if sw is None else sw,
             orders,
@@ -275,6 +275,13 @@ class HilbertMap:
             p.l1_ratio if p.regulariser == "elastic_net" else 0.0,
             p.minibatch,
         )
+        st = self._store
+        if st.search == "hash" and p.neighbours >= 27 and p.epochs == 1:
+            # each point's features computed as it is visited: the same weights (issue 18)
+            X = np.ascontiguousarray(X, dtype=np.float64)
+            L.sgd_hash(X, st.spacing, self._M, st.cutoff**2, self._norm, *st.lookup(), *rest)
+        else:
+            L.sgd(*st.features(X, self._M, p.neighbours, self._norm), *rest)
 
     # -- queries -------------------------------------------------------------------------
     def query(self, points: Any) -> np.ndarray:
