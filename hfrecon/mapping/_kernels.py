@@ -20,6 +20,10 @@ from hfrecon.mapping._lattice import (  # noqa: F401  (EMPTY, BLOCK_CELLS, ...: 
     rehash,
 )
 
+# numba caches a kernel on its own file's stamp only; these kernels inline _lattice's look-ups,
+# so this file must change whenever _lattice.py does (tests/test_numba_stamps.py checks)
+INLINED_SOURCES = {"_lattice.py": "003f9463d5e7ef14"}
+
 
 @njit(cache=True, nogil=True, inline="always")
 def _quad_d(d0, d1, d2, M, cutoff2):

@@ -7,8 +7,9 @@ block row of `blocks` (512 anchor ids, -1 where a cell has no anchor). Single-th
 results are bitwise reproducible.
 
 Numba's on-disk cache (`cache=True`) keys a kernel on its own file's stamp only: the kernels
-of `_kernels` and `_learn` inline the look-ups below, so a change here that alters what a
-look-up does must also touch those files (or their cached code keeps the old one).
+of `_kernels` and `_learn` inline the look-ups below, so any change here must also change those
+files (or their cached code keeps the old one): their `INLINED_SOURCES` carry this file's digest,
+and tests/test_numba_stamps.py fails until they are re-stamped.
 """
 
 from __future__ import annotations

@@ -9,6 +9,10 @@ from numba import njit
 
 from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
 
+# numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
+# so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
+INLINED_SOURCES = {"_kernels.py": "23bc0d5728df0197"}
+
 
 @njit(cache=True, nogil=True)
 def predict(idx, val, w, prior, band):
