@@ -188,3 +188,20 @@ class DetectConfig(Section):
     nose_tail_margin: Float = Field(
         default=0.2, ge=0, description="Log-likelihood gain (nats/point) that decides nose/tail."
     )
+    nose_tail_cue: Float = Field(
+        default=0.05,
+        ge=0,
+        description="Taper (tail end higher, over the top) that must agree with the likelihood "
+        "for nose/tail to be resolved.",
+    )
+    frame_step: Float = Field(
+        default=0.05,
+        ge=0,
+        description="One-sided view: the box's plane offset and height searched by the gate "
+        "score in steps of this x length (0: not searched).",
+    )
+    frame_margin: Float = Field(
+        default=0.1,
+        ge=0,
+        description="A frame move is kept when it raises the gate score this much.",
+    )

@@ -1,25 +1,40 @@
-"""Nose or tail: the heading's 180-degree ambiguity, resolved by the shape prior's exact
-likelihood of the measured points.
+"""Nose or tail: the heading's 180-degree ambiguity, told by two independent evidences.
 
-A plane of symmetry (or a footprint's long axis) gives the heading modulo 180 degrees. The
-prior was trained in a target frame whose x axis points to the nose, and its encoder is not
-invariant to turning the frame round, so the measured points are explained better under the
-right heading. For both headings (the box turned 180 degrees about its own z axis) the cloud is
-encoded and scored by the prior's applicability gate (`hfrecon.prior.gate.PriorGate.score`:
-the trimmed mean log-likelihood per point over the completion's own mass level). The nose/tail
-is "resolved" when the better heading is better by at least `margin` nats per point AND the
-gate lets the prior in under it (the prior explains this target at all); otherwise it is
-reported as ambiguous. The better heading is kept whenever the gate lets the prior in under it,
-resolved or not: the run's gate judges the prior in that frame, and of two headings the points
-cannot tell apart the one the prior explains better is no worse a guess (the other, turned
-frame may leave the prior out). When the prior applies under neither, the heading stays as
-found. Confidence: 1 - exp(-gain / margin) when resolved, 0 when ambiguous.
+A plane of symmetry (or a footprint's long axis) gives the heading modulo 180 degrees. Two
+evidences tell the nose from the tail:
+
+- the prior's exact likelihood: the prior was trained in a target frame whose x axis points to
+  the nose, and its encoder is not invariant to turning the frame round; for both headings (the
+  box turned 180 degrees about its own z axis) the cloud is encoded and scored by the prior's
+  applicability gate (`hfrecon.prior.gate.PriorGate.score`); the gain is the better heading's
+  score over the other's, in nats/point;
+- the footprint's taper (`hfrecon.target_detect.taper.fin_cue`): the tail end (the fin)
+  stands higher than the nose end; clear when its size is at least `cue_margin`.
+
+The nose/tail is "resolved" only when both are clear (gain >= `margin`, cue >= `cue_margin`)
+and AGREE, and the gate lets the prior in under that heading; otherwise it is "ambiguous".
+Measured on the suite (docs/target.md): on one-sided views the likelihood alone called the
+wrong nose "resolved" on 4 of the 9 dives it resolved (gains 0.32-1.03 nats/point against
+0.21-0.86 for the right ones); no margin separates them.
+
+The heading `process` runs with when ambiguous: the one under which the gate gives the prior
+the higher weight (the prior in under one heading and out under the other is a large F
+difference; the nose under a prior used either way a small one: side_pass's true box turned
+180 degrees, F 0.9606 vs 0.9597); when the weights are equal, the taper's heading if the
+taper is clear, else the prior's better one. When the prior applies under neither heading,
+the heading stays as found. Confidence: 1 - exp(-gain / margin) when resolved, 0 otherwise.
 
 A one-sided view has more than one heading AXIS (`Detection.axes_deg`: the footprint's arms,
 e.g. fuselage and wing, `hfrecon.target_detect.heading`): the box is fitted on each, and each
-is scored under both headings; another axis than the footprint's first is taken only when its
+is scored under both headings; another axis than the footprint's first is taken when its
 better heading beats the first axis's better heading by `margin` (the prior tells an aircraft
-from an aircraft turned by 90 degrees far more surely than nose from tail).
+from an aircraft turned by 90 degrees more surely than nose from tail); when no axis is better
+or worse than the first by the margin (the prior cannot choose), the axis whose taper is clear
+and larger than every other's by `cue_margin` is taken (a wing seen from one side tapers less
+than a fuselage with its fin).
+
+Then, on a one-sided view, the box's frame (plane offset, height) is searched by the same
+gate score under the heading taken (`hfrecon.target_detect.frame`).
 
 The points scored are the ones the run's gate scores: the measured points inside the box
 (grown by the workspace margin) above the seabed.
@@ -42,7 +57,7 @@ ENCODER_SEED = 0  # the same subsample of the cloud is encoded under both headin
 
 @dataclass(frozen=True)
 class NoseTail:
-    """What the likelihood test found."""
+    """What the two evidences found."""
 
     verdict: str  # "resolved" or "ambiguous"
     flipped: bool  # the nose is where the detection's -x pointed
@@ -52,6 +67,8 @@ class NoseTail:
     reason: str
     axis: int = 0  # which of the candidate boxes (heading axes) won
     axis_scores: tuple[float, ...] = ()  # each axis's better score
+    cue: float = 0.0  # the taper cue of the axis taken (> 0: nose at the detection's +x)
+    axis_cues: tuple[float, ...] = ()  # each axis's taper cue
 
 
 def frame_points(det: Detection, box_margin: float | None) -> np.ndarray:
@@ -63,16 +80,18 @@ def frame_points(det: Detection, box_margin: float | None) -> np.ndarray:
     return pts[TargetFrame.from_pose(det.center, det.rpy_deg, det.size).inside(pts, box_margin)]
 
 
-def _scores(det: Detection, prior, gate, box_margin) -> tuple[list[float], list[float]]:
+def _score(det: Detection, rpy, prior, gate, box_margin) -> tuple[float, float]:
+    """(gate score, gate weight) of the detection's box under the heading `rpy`."""
     pts = gate.target_points(frame_points(det, box_margin))
-    scores, weights = [], []
-    for rpy in (det.rpy_deg, turned(det.rpy_deg)):
-        target = TargetFrame.from_pose(det.center, rpy, det.size)
-        rng = np.random.default_rng(ENCODER_SEED)  # the same draws under both headings
-        d = gate.decide(gate.mean_score(prior, pts, target, rng), len(pts))
-        scores.append(float(d.score))
-        weights.append(float(d.weight))
-    return scores, weights
+    target = TargetFrame.from_pose(det.center, rpy, det.size)
+    rng = np.random.default_rng(ENCODER_SEED)  # the same draws under every frame
+    d = gate.decide(gate.mean_score(prior, pts, target, rng), len(pts))
+    return float(d.score), float(d.weight)
+
+
+def _scores(det: Detection, prior, gate, box_margin) -> tuple[list[float], list[float]]:
+    both = [_score(det, rpy, prior, gate, box_margin) for rpy in (det.rpy_deg, turned(det.rpy_deg))]
+    return [s for s, _ in both], [w for _, w in both]
 
 
 def turned(rpy_deg) -> tuple[float, float, float]:
@@ -82,36 +101,77 @@ def turned(rpy_deg) -> tuple[float, float, float]:
     return (round(float(r[0]), 4), round(float(r[1]), 4), round(float(r[2]), 4))
 
 
+def _axis(best_of, weights_of, cues, margin: float, cue_margin: float) -> tuple[int, str]:
+    """Which candidate axis (see the module docstring) and why."""
+    axis = int(np.argmax(best_of))
+    if axis and best_of[axis] - best_of[0] >= margin and max(weights_of[axis]) > 0.0:
+        return axis, "the prior's"
+    tie = all(abs(b - best_of[0]) < margin for b in best_of)
+    mag = [abs(c) for c in cues]
+    k = int(np.argmax(mag))
+    clear = mag[k] >= cue_margin and all(
+        mag[k] - m >= cue_margin for i, m in enumerate(mag) if i != k
+    )
+    if k and tie and clear and max(weights_of[k]) > 0.0:
+        return k, "the taper's (the prior cannot choose)"
+    return 0, "the footprint's"
+
+
 def resolve(
-    det: Detection, prior, gate, *, margin: float, others=(), box_margin: float | None = None
+    det: Detection,
+    prior,
+    gate,
+    *,
+    margin: float,
+    others=(),
+    box_margin: float | None = None,
+    cue_margin: float = 0.05,
 ) -> NoseTail:
     """Score the detection (and the `others`: the same target fitted on other heading axes)
-    under both headings (see the module docstring); `axis` says which box won."""
+    under both headings, read each one's taper (see the module docstring); `axis` says which
+    box won."""
+    from hfrecon.target_detect.taper import detection_cue
+
     cands = [det, *others]
     per = [_scores(c, prior, gate, box_margin) for c in cands]
+    cues = [detection_cue(c) for c in cands]
     best_of = [max(sc) for sc, _ in per]
-    axis = int(np.argmax(best_of))
-    if axis and (best_of[axis] - best_of[0] < margin or max(per[axis][1]) <= 0.0):
-        axis = 0  # another axis only when the prior is clearly surer of it
+    axis, why_axis = _axis(best_of, [w for _, w in per], cues, margin, cue_margin)
     scores, weights = per[axis]
+    cue = cues[axis]
     gain = abs(scores[1] - scores[0])
     best = int(scores[1] > scores[0])
-    extra: dict[str, Any] = {"axis": axis, "axis_scores": tuple(best_of)}
+    extra: dict[str, Any] = {"axis": axis, "axis_scores": tuple(best_of), "cue": cue,
+                             "axis_cues": tuple(cues)}  # fmt: skip
+    sc, wt = (scores[0], scores[1]), (weights[0], weights[1])
+    axis_note = f"{why_axis} axis" if len(cands) > 1 else ""
     if weights[best] <= 0.0:
         reason = "the prior does not explain this target (gate: left out)"
-        return NoseTail("ambiguous", False, (scores[0], scores[1]), (weights[0], weights[1]),
-                        0.0, reason, **extra)  # fmt: skip
-    if gain < margin:
-        reason = (
-            f"both headings explain the points alike (gain {gain:.3f} < {margin} nats/point); "
-            f"kept the {'turned' if best else 'detected'} one, the prior's better"
-        )
-        return NoseTail("ambiguous", bool(best), (scores[0], scores[1]), (weights[0], weights[1]),
-                        0.0, reason, **extra)  # fmt: skip
-    conf = float(1.0 - np.exp(-gain / margin))
-    why = f"gain {gain:.3f} nats/point for the {'turned' if best else 'detected'} heading"
-    return NoseTail("resolved", bool(best), (scores[0], scores[1]), (weights[0], weights[1]),
-                    conf, why, **extra)  # fmt: skip
+        return NoseTail("ambiguous", False, sc, wt, 0.0, reason, **extra)
+    cue_nose = int(cue < 0.0)  # the taper's heading: 0 as detected, 1 turned
+    cue_clear = abs(cue) >= cue_margin
+    name = ("detected", "turned")
+    if gain >= margin and cue_clear and cue_nose == best:
+        conf = float(1.0 - np.exp(-gain / margin))
+        why = (f"likelihood gain {gain:.3f} nats/point and taper {cue:+.3f} agree on the "
+               f"{name[best]} heading")  # fmt: skip
+        return NoseTail("resolved", bool(best), sc, wt, conf, _join(why, axis_note), **extra)
+    if weights[0] == weights[1] and cue_clear:
+        keep, how = cue_nose, "the taper's (the gate's weight is the same under both)"
+    else:
+        keep, how = best, "the one the prior explains better"
+    if gain >= margin and cue_clear:
+        what = f"likelihood (gain {gain:.3f}) and taper ({cue:+.3f}) disagree"
+    elif gain >= margin:
+        what = f"likelihood gain {gain:.3f} but the taper is unclear ({cue:+.3f} < {cue_margin})"
+    else:
+        what = f"likelihood gain {gain:.3f} < {margin} nats/point (taper {cue:+.3f})"
+    reason = f"{what}; kept the {name[keep]} heading, {how}"
+    return NoseTail("ambiguous", bool(keep), sc, wt, 0.0, _join(reason, axis_note), **extra)
+
+
+def _join(reason: str, axis_note: str) -> str:
+    return f"{reason}; {axis_note} taken" if axis_note else reason
 
 
 def apply(det: Detection, nt: NoseTail) -> Detection:
@@ -127,7 +187,8 @@ def apply(det: Detection, nt: NoseTail) -> Detection:
 
 def resolve_with_prior(det: Detection, cfg) -> Detection:
     """`det` with its nose/tail decided by the config's prior (`cfg.prior`: weights, gate;
-    `cfg.detect.nose_tail_margin`)."""
+    `cfg.detect`: `nose_tail_margin`, `nose_tail_cue`) and, on a one-sided view, its frame
+    searched by the gate's score (`detect.frame_step`, `frame_margin`)."""
     import math
 
     from hfrecon.prior import ShapePrior
@@ -141,12 +202,26 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
         fit = Detector.from_config(cfg.detect)
         pts, org = det.scene
         others = [fit(pts, origins=org, heading=math.radians(a)) for a in det.axes_deg[1:]]
+    dcfg = cfg.detect
     nt = resolve(
-        det, prior, gate, margin=cfg.detect.nose_tail_margin, others=others,
-        box_margin=cfg.workspace.margin,
+        det, prior, gate, margin=dcfg.nose_tail_margin, others=others,
+        box_margin=cfg.workspace.margin, cue_margin=dcfg.nose_tail_cue,
     )  # fmt: skip
-    chosen = [det, *others][nt.axis]
-    return dataclasses.replace(apply(chosen, nt), nose_tail_note=_note(nt))
+    out = apply([det, *others][nt.axis], nt)
+    note = _note(nt)
+    k = int(nt.flipped)
+    if det.axes_deg and dcfg.frame_step > 0 and nt.weights[k] > 0.0:
+        from hfrecon.target_detect.frame import search
+
+        def score(d: Detection) -> float:
+            return _score(d, d.rpy_deg, prior, gate, cfg.workspace.margin)[0]
+
+        out, fs = search(
+            out, score, step=dcfg.frame_step, margin=dcfg.frame_margin, fit_margin=dcfg.margin,
+            start=nt.scores[k],
+        )  # fmt: skip
+        note = f"{note}; {fs.note()}"
+    return dataclasses.replace(out, nose_tail_note=note)
 
 
 def _note(nt: NoseTail) -> str:
@@ -155,5 +230,9 @@ def _note(nt: NoseTail) -> str:
     axes = ""
     if len(nt.axis_scores) > 1:
         a = ", ".join(f"{v:.3f}" for v in nt.axis_scores)
-        axes = f"; heading axes' best scores {a}, axis {nt.axis} taken"
-    return f"{nt.reason}; scores (detected, turned) {s} nats/point; gate weights {w}{axes}"
+        c = ", ".join(f"{v:+.3f}" for v in nt.axis_cues)
+        axes = f"; heading axes' best scores {a}, tapers {c}, axis {nt.axis} taken"
+    return (
+        f"{nt.reason}; scores (detected, turned) {s} nats/point; gate weights {w}; "
+        f"taper {nt.cue:+.3f}{axes}"
+    )
