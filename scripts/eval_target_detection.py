@@ -53,6 +53,10 @@ def errors(det, true: dict) -> dict[str, float]:
         "size_z_pct": float(size_pct[2]),
         "size_mean_abs_pct": float(np.abs(size_pct).mean()),
         "sym_plane_deg": math.degrees(math.acos(min(1.0, abs(float(n_t @ n_d))))),
+        # signed: the detected centre's offset from the true one across the true heading
+        # (the plane of symmetry's offset) and up the true z (the height of the frame)
+        "plane_m": float((np.asarray(det.center) - np.asarray(true["center"])) @ R_t[:, 1]),
+        "centre_z_m": float((np.asarray(det.center) - np.asarray(true["center"])) @ R_t[:, 2]),
     }
 
 
@@ -88,15 +92,16 @@ def true_fscore(log: Path, true_runs: Path | None) -> float | None:
     return None
 
 
-def fused_f(log: Path, out: Path, true_runs: Path | None, sets: list[str], det) -> dict:
-    """Fused F with the true target and with the detected one (and the detected run's gate and
-    final heading) of one log."""
+def fused_f(log: Path, out: Path, true_runs: Path | None, sets: list[str], det, f_table) -> dict:
+    """Fused F with the true target and with the detected one `det` (after the prior's nose/tail
+    and frame steps; and the detected run's gate and final heading) of one log; `f_table`:
+    {dive: F with the true target} (--true-f), else --true-runs."""
     from hfrecon.evaluation.scoring import evaluate_run
     from hfrecon.run import reconstruct
 
     cfg = load_config([], ["output.rerun=false", "output.mcap=false", *sets])
-    f_true = true_fscore(log, true_runs)
-    if f_true is None and true_runs is not None:
+    f_true = f_table.get(log.stem) if f_table else true_fscore(log, true_runs)
+    if f_true is None and (true_runs is not None or f_table):
         f_true = float("nan")  # not (yet) in the campaign's runs: not made here
     if f_true is None:
         stored = out / "true" / log.stem / "true.json"
@@ -106,10 +111,6 @@ def fused_f(log: Path, out: Path, true_runs: Path | None, sets: list[str], det) 
             run = reconstruct(log, cfg, out / "true" / log.stem, force=True)
             f_true = evaluate_run(run.folder).report["methods"]["fused"]["surface"]["fscore"]
             stored.write_text(json.dumps({"f": f_true}))
-    if "prior" in cfg.fusion.experts:  # as `process --detect-target` does
-        from hfrecon.target_detect.nose_tail import resolve_with_prior
-
-        det = resolve_with_prior(det, cfg)
     final = json.loads(json.dumps([det.center, det.rpy_deg, det.size]))
     key = {"final": final, "set": sets}
     key_file = out / "detected" / f"{log.stem}.key.json"
@@ -166,6 +167,9 @@ def main(argv: list[str]) -> int:
     cache_s, argv = _take(argv, "--cache")
     json_s, argv = _take(argv, "--json")
     suite_s, argv = _take(argv, "--suite")
+    true_f_s, argv = _take(argv, "--true-f")
+    do_prior = "--prior" in argv
+    argv = [a for a in argv if a != "--prior"]
     out = Path(out_s) if out_s else None
     true_runs = Path(true_s) if true_s else None
     cache = Path(cache_s) if cache_s else None
@@ -179,13 +183,26 @@ def main(argv: list[str]) -> int:
             Path("sample_logs/orbit.mcap"),
             *sorted(Path("work/suite-dev").glob("*.mcap")),
         ]
+    f_table = None
+    if true_f_s:  # {dive: fused F with the true target}, e.g. from docs/target.md's table
+        f_table = {str(k): float(v) for k, v in json.loads(Path(true_f_s).read_text()).items()}
     cfg = load_config([], sets)
     detector = Detector.from_config(cfg.detect)
+    with_prior = (do_prior or out is not None) and "prior" in cfg.fusion.experts
     cols = ("centre_m", "centre_xy_m", "heading_deg", "size_x_pct", "size_y_pct", "size_z_pct")
-    cols += ("size_mean_abs_pct", "sym_plane_deg")
-    fcols = " F true | F detected | dF | gate (detected) | heading w/ nose |" if out else ""
-    print("| dive | " + " | ".join(cols) + " | symmetry conf | s |" + fcols)
-    print("|" + "---|" * (len(cols) + 3 + (5 if out else 0)))
+    cols += ("size_mean_abs_pct", "sym_plane_deg", "plane_m", "centre_z_m")
+    pcols = ("centre_m", "plane_m", "centre_z_m", "heading_deg", "size_mean_abs_pct")
+    pcols += ("sym_plane_deg",)
+    head = " | ".join(cols) + " | symmetry conf | s |"
+    n_cols = len(cols) + 3
+    if with_prior:
+        head += " after: " + " | ".join(pcols) + " | heading w/ nose | nose/tail | nose right |"
+        n_cols += len(pcols) + 3
+    if out is not None:
+        head += " F true | F detected | dF | gate (detected) |"
+        n_cols += 4
+    print("| dive | " + head)
+    print("|" + "---|" * n_cols)
     rows = []
     for log in logs:
         true = read_toml(log.with_suffix(".target.toml"))["target"]
@@ -197,19 +214,27 @@ def main(argv: list[str]) -> int:
         vals = " | ".join(f"{e[c]:.2f}" for c in cols)
         sym = det.confidence["symmetry"]
         extra = ""
+        if with_prior:  # as `process --detect-target` does
+            from hfrecon.target_detect.nose_tail import resolve_with_prior
+
+            det = resolve_with_prior(det, cfg)
+            after = errors(det, true)
+            hn = heading_signed(det.rpy_deg, true)
+            e |= {"after": after, "heading_nose_deg": hn, "nose_right": bool(hn < 90.0)}
+            e |= {"nose_tail": det.nose_tail, "nose_tail_note": det.nose_tail_note}
+            e |= {"final": [det.center, det.rpy_deg, det.size]}
+            extra += " " + " | ".join(f"{after[c]:.2f}" for c in pcols)
+            extra += f" | {hn:.1f} | {det.nose_tail} | {'yes' if hn < 90.0 else 'NO'} |"
         if out is not None:
-            r = fused_f(log, out, true_runs, sets, det)
+            r = fused_f(log, out, true_runs, sets, det, f_table)
             e |= r
-            hn = heading_signed(r["rpy_final"], true) if r.get("rpy_final") else float("nan")
-            e["heading_nose_deg"] = hn
             g = (
                 f"{r['gate_decision']} {r['gate_score']:.2f}"
                 if r["gate_score"] is not None
                 else "-"
             )
-            extra = (
+            extra += (
                 f" {r['f_true']:.3f} | {r['f_det']:.3f} | {r['f_det'] - r['f_true']:+.3f} | {g} |"
-                f" {hn:.1f} |"
             )
         dt = time.perf_counter() - t0
         rows.append(e)
@@ -220,6 +245,16 @@ def main(argv: list[str]) -> int:
     print("| median of abs | " + " | ".join(f"{med[c]:.2f}" for c in cols) + " | | |")
     worst = {c: float(np.max([abs(r[c]) for r in rows])) for c in cols}
     print("| worst of abs | " + " | ".join(f"{worst[c]:.2f}" for c in cols) + " | | |")
+    if with_prior:
+        am = {c: float(np.mean([abs(r["after"][c]) for r in rows])) for c in pcols}
+        gm = {c: float(np.mean([abs(r[c]) for r in rows])) for c in pcols}
+        print("mean of abs, geometric / after the prior: " + ", ".join(
+            f"{c} {gm[c]:.2f} / {am[c]:.2f}" for c in pcols))  # fmt: skip
+        res = [r for r in rows if r["nose_tail"] == "resolved"]
+        wrong = [r["dive"] for r in res if not r["nose_right"]]
+        right_all = sum(r["nose_right"] for r in rows)
+        print(f"nose/tail: resolved on {len(res)} of {len(rows)}, wrong when resolved on "
+              f"{len(wrong)} {wrong}; nose right on {right_all} of {len(rows)}")  # fmt: skip
     if out is not None:
         ft = float(np.mean([r["f_true"] for r in rows]))
         fd = float(np.mean([r["f_det"] for r in rows]))

@@ -148,11 +148,13 @@ def test_process_detect_target(tmp_path, capsys):
     # the prior's likelihood of both headings, scored on the points the run's gate scores
     note = detected["nose_tail_note"]
     assert "scores (detected, turned)" in note and "gate weights" in note
-    gain = abs(
-        float(note.split("scores (detected, turned) ")[1].split(",")[0])
-        - float(note.split("scores (detected, turned) ")[1].split(",")[1].split()[0])
-    )
-    assert detected["nose_tail"] == ("resolved" if gain >= 0.2 and "left out" not in note
-                                     else "ambiguous")  # fmt: skip
+    scores = note.split("scores (detected, turned) ")[1]
+    s_det, s_turned = float(scores.split(",")[0]), float(scores.split(",")[1].split()[0])
+    taper = float(note.split("; taper ")[1].split(";")[0].split()[0])
+    # resolved only when the likelihood's gain and the taper both clear their margins and agree
+    # (taper > 0: the nose as detected); on tiny the likelihood alone "resolved" it 174 deg off
+    agree = (taper > 0) == (s_det > s_turned)
+    clear = abs(s_det - s_turned) >= 0.2 and abs(taper) >= 0.05 and "left out" not in note
+    assert detected["nose_tail"] == ("resolved" if clear and agree else "ambiguous")
     assert summary["config"]["target"]["center"] == detected["center"]
     assert set(detected["confidence"]) >= {"seabed", "cluster", "symmetry"}

@@ -5,12 +5,15 @@ the better heading kept when the nose/tail stays ambiguous but the prior applies
 import math
 
 import numpy as np
-from pipeline_fakes import fake_detection, fake_gate
+import pytest
+from pipeline_fakes import fake_gate
+from target_fakes import shaped_detection
 
 from hfrecon.config import DetectConfig
 from hfrecon.prior.calibration import OccupancyCalibration
 from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.fit import min_area_rect_yaw
+from hfrecon.target_detect.frame import search, shifted
 from hfrecon.target_detect.heading import axis_gap_deg, line_axes
 from hfrecon.target_detect.nose_tail import resolve
 
@@ -63,8 +66,8 @@ class AxisPrior:
 
 
 def test_the_prior_chooses_the_heading_axis_only_when_surer():
-    wing_first = fake_detection(90.0)  # the footprint's first axis is the wing
-    fuselage = fake_detection(180.0)  # the second: the fuselage, nose at -x
+    wing_first = shaped_detection(90.0)  # the footprint's first axis is the wing
+    fuselage = shaped_detection(180.0)  # the second: the fuselage, nose at -x
     nt = resolve(wing_first, AxisPrior(1.6, 1.5, 0.3), fake_gate(), margin=0.2, others=[fuselage])
     assert nt.axis == 1 and nt.flipped and nt.axis_scores[1] > nt.axis_scores[0] + 1.0
     # the other axis no better by the margin: the first axis stays
@@ -76,10 +79,23 @@ def test_the_prior_chooses_the_heading_axis_only_when_surer():
     assert nt.axis == 0 and not nt.flipped and nt.verdict == "ambiguous"
 
 
+def test_the_taper_chooses_the_axis_when_the_prior_cannot():
+    wing_first = shaped_detection(90.0)  # the wing: no taper along it
+    fuselage = shaped_detection(180.0, "-x")  # the fin at its -x end: nose at world -x
+    prior = AxisPrior(1.5, 1.45, 1.4)  # the axes' best scores 1.4 / 1.5: within the margin
+    nt = resolve(wing_first, prior, fake_gate(), margin=0.2, others=[fuselage])
+    assert nt.axis == 1 and "taper's (the prior cannot choose) axis" in nt.reason
+    # the likelihood gain (0.05) is below the margin, the weights equal: the taper's heading
+    assert nt.verdict == "ambiguous" and not nt.flipped and nt.axis_cues[1] > 0.05
+    # a clearly better first axis by the prior: kept, whatever the taper
+    nt = resolve(wing_first, AxisPrior(1.0, 0.9, 1.5), fake_gate(), margin=0.2, others=[fuselage])
+    assert nt.axis == 0
+
+
 def test_ambiguous_nose_keeps_the_heading_the_prior_explains_better():
-    nt = resolve(fake_detection(170.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
+    nt = resolve(shaped_detection(170.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
     assert nt.verdict == "ambiguous" and nt.flipped and "kept the turned" in nt.reason
-    nt = resolve(fake_detection(10.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
+    nt = resolve(shaped_detection(10.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
     assert nt.verdict == "ambiguous" and not nt.flipped
 
 
@@ -99,3 +115,24 @@ def test_one_sided_detection_uses_a_given_heading_axis():
     turned = fit(pts, origins=org, heading=math.radians(90.0))
     assert axis_gap_deg(math.radians(turned.rpy_deg[2]), math.radians(90.0)) < 1e-6
     assert turned.size[1] > 9.0  # the long side is now across the heading
+
+
+def test_the_frame_moves_only_when_the_gate_score_rises_by_the_margin():
+    det = shaped_detection(0.0)  # a 10 m box; its cluster spans y -1..1, z 0.3..2
+    moved = shifted(det, 0.5, -0.2, 0.05)
+    assert moved.center[1] == pytest.approx(0.5, abs=1e-6) and moved.size[0] == det.size[0]
+    # the width holds the cluster and its mirror image about the moved plane (y = 0.5)
+    assert moved.size[1] == pytest.approx(2 * (1.5 + 0.05), abs=0.05)
+    assert moved.center[2] - moved.size[2] / 2 == pytest.approx(-0.7, abs=1e-6)  # buried
+    up = shifted(det, 0.0, 2.0, 0.05)  # slid up: its bottom still holds the cluster's
+    assert up.center[2] - up.size[2] / 2 <= 0.3 + 1e-3
+
+    def score(d):  # the prior explains the box best with its plane at y = +1 m
+        return 1.0 - abs(d.center[1] - 1.0) - 0.01 * abs(d.center[2] - det.center[2])
+
+    best, fs = search(det, score, step=0.05, margin=0.1, fit_margin=0.05, start=score(det))
+    assert fs.dy == pytest.approx(1.0) and fs.dz == 0.0 and best.center[1] == pytest.approx(1.0)
+    assert fs.tried == 6 and "plane +1.00 m" in fs.note()
+    # a gain below the margin: the frame stays
+    best, fs = search(det, score, step=0.05, margin=2.0, fit_margin=0.05, start=score(det))
+    assert best is det and fs.dy == 0.0 and "frame kept" in fs.note()

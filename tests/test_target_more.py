@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 from pipeline_fakes import fake_detection, fake_gate
+from target_fakes import shaped_detection
 
 from hfrecon.cli import run
 from hfrecon.config import DetectConfig, load_config
@@ -119,19 +120,39 @@ class HeadingPrior:
 
 def test_nose_tail_by_the_likelihood_of_both_headings():
     prior = HeadingPrior(good=1.5, bad=0.2)
-    kept = resolve(fake_detection(10.0), prior, fake_gate(), margin=0.2)
+    # the likelihood and the taper (fin at the tail end) agree: resolved
+    kept = resolve(shaped_detection(10.0, "-x"), prior, fake_gate(), margin=0.2)
     assert kept.verdict == "resolved" and not kept.flipped and kept.confidence > 0.9
-    flipped = resolve(fake_detection(170.0), prior, fake_gate(), margin=0.2)
-    assert flipped.verdict == "resolved" and flipped.flipped
+    flipped = resolve(shaped_detection(170.0, "+x"), prior, fake_gate(), margin=0.2)
+    assert flipped.verdict == "resolved" and flipped.flipped and "agree" in flipped.reason
     det = apply(fake_detection(170.0), flipped)
     assert heading_deg(det.rpy_deg, (0, 0, 0)) < 11.0 and det.nose_tail == "resolved"
     assert det.symmetry_normal_world == (0, -1, 0)
     # too small a difference, or a prior that does not apply: ambiguous, heading unchanged
-    close = resolve(fake_detection(10.0), HeadingPrior(1.5, 1.4), fake_gate(), margin=0.2)
+    close = resolve(shaped_detection(10.0, "-x"), HeadingPrior(1.5, 1.4), fake_gate(), margin=0.2)
     assert close.verdict == "ambiguous"
-    out = resolve(fake_detection(10.0), prior, fake_gate(zero=2.0, full=3.0), margin=0.2)
+    out = resolve(shaped_detection(10.0, "-x"), prior, fake_gate(zero=2.0, full=3.0), margin=0.2)
     assert out.verdict == "ambiguous" and "does not explain" in out.reason
     assert apply(fake_detection(10.0), out).rpy_deg == (0.0, 0.0, 10.0)
+
+
+def test_nose_tail_needs_the_taper_to_agree():
+    prior = HeadingPrior(good=1.5, bad=0.2)  # the likelihood prefers the detected heading
+    # the taper says the other way (the fin at +x): ambiguous; the prior is in under the
+    # detected heading only (weights 1 / 0.2), so that heading is kept
+    nt = resolve(shaped_detection(10.0, "+x"), prior, fake_gate(), margin=0.2)
+    assert nt.verdict == "ambiguous" and not nt.flipped and "disagree" in nt.reason
+    assert nt.cue < -0.05 and nt.confidence == 0.0
+    # no taper (a flat top): ambiguous too, the prior's better heading kept
+    nt = resolve(shaped_detection(10.0), prior, fake_gate(), margin=0.2)
+    assert nt.verdict == "ambiguous" and not nt.flipped and "unclear" in nt.reason
+    # a stricter taper margin than the fin's: ambiguous
+    nt = resolve(shaped_detection(10.0, "-x"), prior, fake_gate(), margin=0.2, cue_margin=0.5)
+    assert nt.verdict == "ambiguous"
+    # the prior used under both headings alike (weights 1 / 1): the taper's heading
+    both = HeadingPrior(good=1.5, bad=1.4)
+    nt = resolve(shaped_detection(10.0, "+x"), both, fake_gate(), margin=0.2)
+    assert nt.verdict == "ambiguous" and nt.flipped and "the taper's" in nt.reason
 
 
 def test_refine_helpers():
