@@ -200,6 +200,9 @@ class DetectConfig(Section):
         description="One-sided view: the box's plane offset and height searched by the gate "
         "score in steps of this x length (0: not searched).",
     )
+    frame_height: Bool = Field(
+        default=True, description="The frame search moves the box's height too (after its plane)."
+    )
     frame_margin: Float = Field(
         default=0.1,
         ge=0,

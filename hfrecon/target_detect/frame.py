@@ -72,13 +72,17 @@ class FrameSearch:
         )
 
 
-def search(det: Detection, score, *, step: float, margin: float, fit_margin: float, start):
+def search(
+    det: Detection, score, *, step: float, margin: float, fit_margin: float, start, height=True
+):
     """(the detection in the frame found, FrameSearch). `score(det) -> float` is the gate's
     score of a box; `start` the score of `det` itself; steps of `step` x the box length;
-    `fit_margin`: the box fit's margin per side (`detect.margin`)."""
+    `fit_margin`: the box fit's margin per side (`detect.margin`); `height`: the height too."""
     unit = step * float(det.size[0])
     best, best_s, dy, dz, tried = det, float(start), 0.0, 0.0, 0
-    for axis, steps in (("y", PLANE_STEPS), ("z", HEIGHT_STEPS)):
+    for axis, steps in (("y", PLANE_STEPS), ("z", HEIGHT_STEPS if height else ())):
+        if not steps:
+            continue
         cands = []
         for k in steps:
             ddy, ddz = (dy + k * unit, dz) if axis == "y" else (dy, dz + k * unit)

@@ -218,7 +218,7 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
 
         out, fs = search(
             out, score, step=dcfg.frame_step, margin=dcfg.frame_margin, fit_margin=dcfg.margin,
-            start=nt.scores[k],
+            start=nt.scores[k], height=dcfg.frame_height,
         )  # fmt: skip
         note = f"{note}; {fs.note()}"
     return dataclasses.replace(out, nose_tail_note=note)
