@@ -37,7 +37,8 @@ def register(app: typer.Typer) -> None:
         nose_tail: bool = typer.Option(
             True,
             "--nose-tail/--no-nose-tail",
-            help="Tell the nose from the tail by the prior's likelihood (when the prior applies).",
+            help="Tell the nose from the tail (the prior's likelihood and the taper must agree) "
+            "and search a one-sided view's frame by the prior's gate (when the prior applies).",
         ),
         pipeline: list[Path] = PipelineOpt,
         set_: list[str] = SetOpt,
@@ -96,5 +97,5 @@ def _fmt(v) -> str:
 
 def _nose(det) -> str:
     if det.nose_tail == "resolved":
-        return f" (nose/tail resolved by the prior: {det.nose_tail_note})"
+        return f" (nose/tail resolved, likelihood and taper agree: {det.nose_tail_note})"
     return f" (nose/tail ambiguous, yaw modulo 180: {det.nose_tail_note})"

@@ -42,7 +42,7 @@ def save_picture(det: Detection, path: Path, title: str) -> None:
         half = det.size[0] / 2 * 1.2
         ends = c + np.outer([-half, half], R[:, 0])
         ax.plot(ends[:, a], ends[:, b], "--", c="tab:orange", lw=1.5, label="symmetry plane")
-        if det.nose_tail == "resolved":  # the nose, found by the prior's likelihood
+        if det.nose_tail == "resolved":  # the nose: the likelihood and the taper agree
             tip = c + R[:, 0] * det.size[0] / 2
             ax.annotate("nose", tip[[a, b]], c[[a, b]], arrowprops=dict(arrowstyle="<-", lw=1.5))
         ax.set_title(name)
@@ -52,7 +52,9 @@ def save_picture(det: Detection, path: Path, title: str) -> None:
         ax.set_ylim(lo[b], hi[b])
     axes[0].legend(loc="upper right", markerscale=10, fontsize=8)
     nose = "nose/tail: " + (
-        "resolved by the prior's likelihood (arrow)" if det.nose_tail == "resolved" else "ambiguous"
+        "resolved: likelihood and taper agree (arrow)"
+        if det.nose_tail == "resolved"
+        else "ambiguous"
     )
     fig.suptitle(f"{title}\n{nose}", fontsize=10)
     fig.tight_layout()

@@ -37,7 +37,7 @@ def target_toml(det: Detection, log: Path) -> str:
 
 def _nose_tail_lines(det: Detection) -> list[str]:
     if det.nose_tail == "resolved":
-        return [f"# nose/tail: resolved by the prior's likelihood ({det.nose_tail_note})"]
+        return [f"# nose/tail: resolved, likelihood and taper agree ({det.nose_tail_note})"]
     return [
         "# nose/tail: ambiguous (the heading is known modulo 180 deg; the plane of symmetry",
         f"# does not tell the nose from the tail; {det.nose_tail_note})",
