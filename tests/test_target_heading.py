@@ -92,6 +92,20 @@ def test_the_taper_chooses_the_axis_when_the_prior_cannot():
     assert nt.axis == 0
 
 
+def test_resolved_needs_the_taper_to_single_out_the_axis_too():
+    # both axes taper alike (fins at one end of each), the prior takes the second by far and its
+    # nose agrees with that axis's taper: still ambiguous, the taper does not back the axis
+    wing_first = shaped_detection(90.0, "-x")
+    fuselage = shaped_detection(180.0, "+x")  # the fin at world -x: nose at world +x (turned)
+    nt = resolve(wing_first, AxisPrior(1.6, 1.0, 0.3), fake_gate(), margin=0.2, others=[fuselage])
+    assert nt.axis == 1 and nt.flipped and nt.verdict == "ambiguous"
+    assert "agree, but not on the axis" in nt.reason
+    # the first axis without a taper: the second's taper singles it out, resolved
+    nt = resolve(shaped_detection(90.0), AxisPrior(1.6, 1.0, 0.3), fake_gate(), margin=0.2,
+                 others=[fuselage])  # fmt: skip
+    assert nt.axis == 1 and nt.flipped and nt.verdict == "resolved"
+
+
 def test_ambiguous_nose_keeps_the_heading_the_prior_explains_better():
     nt = resolve(shaped_detection(170.0), AxisPrior(1.5, 1.4, 0.0), fake_gate(), margin=0.2)
     assert nt.verdict == "ambiguous" and nt.flipped and "kept the turned" in nt.reason

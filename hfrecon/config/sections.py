@@ -195,10 +195,10 @@ class DetectConfig(Section):
         "for nose/tail to be resolved.",
     )
     frame_step: Float = Field(
-        default=0.05,
+        default=0.0,
         ge=0,
         description="One-sided view: the box's plane offset and height searched by the gate "
-        "score in steps of this x length (0: not searched).",
+        "score in steps of this x length (0: not searched; 0.05 lost F on the suite).",
     )
     frame_height: Bool = Field(
         default=True, description="The frame search moves the box's height too (after its plane)."

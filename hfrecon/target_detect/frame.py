@@ -11,6 +11,12 @@ frame, explains the measured points: the plane offset and then the height are mo
 of `step` x the box length, and a move is kept only when it raises the score by `margin`
 (the score's draws are shared between the candidates, so their noise is shared too).
 
+Off by default (`detect.frame_step = 0`): measured on the suite with step 0.05 (docs/target.md),
+the gate's score rose with moves that took the plane the wrong way as often as the right way
+(side_pass: the plane 0.94 m off -> 0.46 m, fused F 0.656 -> 0.816; a320-port-near 0.17 m ->
+0.75 m, F 0.823 -> 0.643; b737-port-far-yaw F 0.763 -> 0.582), and its height moves made the
+centre's height worse on 2 of 3 dives: a higher score is not a better frame here.
+
 `shifted` moves the box: across the heading the plane of symmetry moves by `dy` and the box's
 width is refitted to hold the seen cluster and its mirror image about the new plane; up and down
 the box slides by `dz` (below the seabed plane: buried) but always holds the cluster.

@@ -12,7 +12,8 @@ evidences tell the nose from the tail:
   stands higher than the nose end; clear when its size is at least `cue_margin`.
 
 The nose/tail is "resolved" only when both are clear (gain >= `margin`, cue >= `cue_margin`)
-and AGREE, and the gate lets the prior in under that heading; otherwise it is "ambiguous".
+and AGREE, the gate lets the prior in under that heading and, with several heading axes, the
+axis taken is also the one whose taper is clearly the largest; otherwise it is "ambiguous".
 Measured on the suite (docs/target.md): on one-sided views the likelihood alone called the
 wrong nose "resolved" on 4 of the 9 dives it resolved (gains 0.32-1.03 nats/point against
 0.21-0.86 for the right ones); no margin separates them.
@@ -107,14 +108,20 @@ def _axis(best_of, weights_of, cues, margin: float, cue_margin: float) -> tuple[
     if axis and best_of[axis] - best_of[0] >= margin and max(weights_of[axis]) > 0.0:
         return axis, "the prior's"
     tie = all(abs(b - best_of[0]) < margin for b in best_of)
-    mag = [abs(c) for c in cues]
-    k = int(np.argmax(mag))
-    clear = mag[k] >= cue_margin and all(
-        mag[k] - m >= cue_margin for i, m in enumerate(mag) if i != k
-    )
-    if k and tie and clear and max(weights_of[k]) > 0.0:
+    k = _taper_axis(cues, cue_margin)
+    if k and tie and max(weights_of[k]) > 0.0:
         return k, "the taper's (the prior cannot choose)"
     return 0, "the footprint's"
+
+
+def _taper_axis(cues, cue_margin: float) -> int | None:
+    """The axis whose taper is clear and larger than every other's by `cue_margin` (None: no
+    such axis; a wing seen from one side tapers less than a fuselage with its fin)."""
+    mag = [abs(c) for c in cues]
+    k = int(np.argmax(mag))
+    if mag[k] >= cue_margin and all(mag[k] - m >= cue_margin for i, m in enumerate(mag) if i != k):
+        return k
+    return None
 
 
 def resolve(
@@ -151,7 +158,10 @@ def resolve(
     cue_nose = int(cue < 0.0)  # the taper's heading: 0 as detected, 1 turned
     cue_clear = abs(cue) >= cue_margin
     name = ("detected", "turned")
-    if gain >= margin and cue_clear and cue_nose == best:
+    # with several heading axes the taper must single out the axis taken too (f18-stbd-far-high:
+    # both evidences agreed on the nose of the wing axis, tapers 0.124 / 0.115)
+    axis_sure = len(cands) == 1 or _taper_axis(cues, cue_margin) == axis
+    if gain >= margin and cue_clear and cue_nose == best and axis_sure:
         conf = float(1.0 - np.exp(-gain / margin))
         why = (f"likelihood gain {gain:.3f} nats/point and taper {cue:+.3f} agree on the "
                f"{name[best]} heading")  # fmt: skip
@@ -160,7 +170,9 @@ def resolve(
         keep, how = cue_nose, "the taper's (the gate's weight is the same under both)"
     else:
         keep, how = best, "the one the prior explains better"
-    if gain >= margin and cue_clear:
+    if gain >= margin and cue_clear and cue_nose == best:
+        what = f"likelihood (gain {gain:.3f}) and taper ({cue:+.3f}) agree, but not on the axis"
+    elif gain >= margin and cue_clear:
         what = f"likelihood (gain {gain:.3f}) and taper ({cue:+.3f}) disagree"
     elif gain >= margin:
         what = f"likelihood gain {gain:.3f} but the taper is unclear ({cue:+.3f} < {cue_margin})"
