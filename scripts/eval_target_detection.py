@@ -3,7 +3,7 @@
 test in --fused runs), size (% per axis, and the mean), symmetry-plane angle (deg).
 
 Usage: python3 scripts/eval_target_detection.py [--suite DIR] [--cache DIR] [--json FILE]
-[--set KEY=VALUE ...] [--fused OUT [--true-runs DIR]] [LOG.mcap ...]
+[--set KEY=VALUE ...] [--prior] [--fused OUT [--true-runs DIR | --true-f FILE]] [LOG.mcap ...]
 (default logs: the sample logs with a target file and work/suite-dev/*.mcap; `--suite DIR`: every
 `DIR/*.mcap` with a target file, i.e. the whole campaign's logs).
 
@@ -11,6 +11,10 @@ Usage: python3 scripts/eval_target_detection.py [--suite DIR] [--cache DIR] [--j
 from there next time (the detection alone is then seconds a dive).
 --set: config overrides for the detection (and the --fused runs), e.g. detect.unseen_half=false.
 --json FILE: every row (errors, confidences, fused F, the gate's decision) as JSON.
+--prior (implied by --fused): the nose/tail step as `process --detect-target` runs it (the
+prior's likelihood and the taper, the axis, the frame search when on); the errors after it,
+the heading with its nose, the verdict, and "resolved on N, wrong when resolved on M".
+--true-f FILE: {dive: fused F with the true target} (JSON) instead of --true-runs.
 --fused OUT: also the fused F-score (surface, default 3 cells) of `process --detect-target` on a
 copy of each log with only its truth beside it (runs under OUT/detected/<dive>), against the run
 with the true target (the `<dive>.eval.json` under --true-runs DIR, e.g. a `hfrecon batch` of the
