@@ -3,6 +3,11 @@
     python3 scripts/eval_prior.py [--weights hfrecon/prior/weights/aircraft.pt]
         [--recipe pipelines/prior-aircraft.toml] [--nll-points 512] [--samples 8192]
         [--temperatures 1.0,0.8] [--out work/prior/eval.json]
+        [--split train --names T-38/,c182/Models/c182.ac,E90/]
+
+`--split train --names ...` scores named `train` shapes the same way (the three aircraft the
+development suite sets aside from `train`: the prior was trained on them, view 0 included, so
+their numbers are a training-set fit, not a held-out one).
 
 Half view = the side-pass view (view 0 of the dataset: a track parallel to x, to port and
 above). All numbers are in the unit-length target frame (length 1). NLL: exact log-density
@@ -88,6 +93,10 @@ def main() -> None:
     ap.add_argument("--temperatures", default="1.0,0.8")
     ap.add_argument("--out", default="work/prior/eval.json")
     ap.add_argument("--only", default="", help="Comma-separated val indices (a shard).")
+    ap.add_argument("--split", default="val", choices=["val", "train"], help="Shapes to score.")
+    ap.add_argument(
+        "--names", default="", help="Comma-separated substrings of mesh paths: only these shapes."
+    )
     ap.add_argument("--merge", nargs="*", default=None, help="Merge shard JSONs and print.")
     args = ap.parse_args()
     if args.merge:
@@ -107,7 +116,7 @@ def main() -> None:
     sets = build_dataset(
         paths, d.cache_dir, n_points=d.points_per_shape, n_views=d.views_per_shape, seed=d.seed
     )
-    train, val = sets["train"], sets["val"]
+    train, val = sets["train"], sets[args.split]
     rng = np.random.default_rng(0)
 
     # KDE bandwidth on train: half view -> full-shape subsample
@@ -120,7 +129,12 @@ def main() -> None:
 
     temps = [float(t) for t in args.temperatures.split(",")]
     rows = []
-    only = [int(i) for i in args.only.split(",")] if args.only else range(len(val))
+    only = [int(i) for i in args.only.split(",")] if args.only else list(range(len(val)))
+    if args.names:
+        wanted = [n for n in args.names.split(",") if n]
+        only = [i for i in only if any(n in val.names[i] for n in wanted)]
+        if len(only) != len(wanted):
+            raise SystemExit(f"--names {args.names}: matched {[val.names[i] for i in only]}")
     for s in only:
         truth = val.points[s].astype(np.float64)
         seen = val.views[s, 0]
@@ -167,6 +181,7 @@ def main() -> None:
         )
     result = {
         "weights": args.weights,
+        "split": args.split,
         "kde_bandwidth": h,
         "kde_bandwidth_scores": h_scores,
         "nll_points_per_shape": args.nll_points,
@@ -185,7 +200,8 @@ def summarise(result: dict, out: str) -> None:
     result["mean"] = mean
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     Path(out).write_text(json.dumps(result, indent=1))
-    print(f"\nval mean over {len(rows)} shapes (unit-length frame; KDE bandwidth {h:.4f}):")
+    split = result.get("split", "val")
+    print(f"\n{split} mean over {len(rows)} shapes (unit-length frame; KDE bandwidth {h:.4f}):")
     print(
         f"  NLL/point: prior|half {mean['nll_prior_half']:.3f}  prior|full "
         f"{mean['nll_prior_full_input']:.3f}  prior|other shape "
