@@ -169,16 +169,58 @@ class PriorWeightedFloor:
         return self.for_prior_weight(1.0)(experts)
 
 
+TIE_EPS = 1e-4  # the tie-break's largest step: far below any level, far above float32's ulp
+
+
+def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: float) -> np.ndarray:
+    """Issue 16: an order for the cells no expert has information on. Where the gate leaves the
+    prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
+    floor (P_h and P_m unknown, no hit), a quarter of the true surface among them. Inside `mask`,
+    every cell below 0.5 gets P + TIE_EPS exp(-d / length), d the distance (cells) to the nearest
+    cell with a (mirrored) hit (P_c > 0): near the measured surface first. The step is < 1e-4, so
+    the level set, the mesh and every probability's meaning stay as they were; only the order of
+    (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
+    from scipy.ndimage import distance_transform_edt
+
+    where = np.argwhere(mask)
+    if len(where) == 0 or not length > 0:
+        return fused
+    pad = int(np.ceil(6.0 * length))  # hits farther out than this add < exp(-6) of the step
+    lo = np.maximum(where.min(axis=0) - pad, 0)
+    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(fused.shape))
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    hits = np.asarray(counts[box]) > 0
+    if not hits[np.asarray(mask[box], bool)].any():
+        return fused
+    d = np.asarray(distance_transform_edt(~hits), np.float64)
+    sub = fused[box]
+    low = np.asarray(mask[box], bool) & (sub < 0.5 - 2 * TIE_EPS)
+    out = np.array(fused, dtype=np.float32)
+    out[box] = np.where(low, sub + TIE_EPS * np.exp(-d / length), sub).astype(np.float32)
+    return out
+
+
+class TieBroken:
+    """A rule whose fused grid `fuse` then passes through `tie_break` (`fusion.tie_break_cells`)."""
+
+    def __init__(self, rule: Rule, length: float):
+        self.rule, self.length = rule, float(length)
+
+    def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
+        return self.rule(experts)
+
+
 def rule_from_config(cfg) -> Rule:
     """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`,
-    `mirror_weight_unseen`)."""
+    `mirror_weight_unseen`, `tie_break_cells`)."""
     w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
     rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w)
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
-        return PriorWeightedFloor(
+        rule = PriorWeightedFloor(
             with_prior=cfg.count_floor, without_prior=cfg.count_floor_unexplained, mirror_weight=w
         )
-    return rule
+    length = float(getattr(cfg, "tie_break_cells", 0.0))
+    return TieBroken(rule, length) if length > 0 else rule
 
 
 def check_experts(names: list[str]) -> list[str]:
@@ -220,9 +262,12 @@ def fuse(
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
     not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
     expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
-    sets it per prior run)."""
+    sets it per prior run). A `TieBroken` rule's grid then goes through `tie_break`."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
+    tie = 0.0
+    if isinstance(rule, TieBroken):
+        rule, tie = rule.rule, rule.length
     if isinstance(rule, PriorWeightedFloor):
         rule = rule.for_prior_weight(prior_weight)
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
@@ -232,4 +277,6 @@ def fuse(
         present["prior"] = temper_prior(present["prior"], rule, prior_weight)
     if present:
         fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
+        if tie > 0 and "counts" in present:
+            fused = tie_break(fused, grids["counts"], target_mask, tie)
     return fused

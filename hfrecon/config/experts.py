@@ -231,6 +231,11 @@ class FusionConfig(Section):
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
+    tie_break_cells: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Order cells below 0.5 by distance to hits (< 1e-4 of P), cells; 0: off.",
+    )
 
 
 class MeshConfig(Section):

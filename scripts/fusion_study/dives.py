@@ -60,6 +60,8 @@ class Dive:
     prior_weight: float = 1.0  # the weight issue 17's gate gave the prior in this run
     count_scale: float = SAVED_SCALE  # the run's fusion.count_scale
     M: np.ndarray | None = None  # (4, 4) world reflection across the target's symmetry plane
+    observed: np.ndarray | None = None  # cells a logged ray crossed (levers.attach_log)
+    origins: np.ndarray | None = None  # (F, 3) the sonar's world positions, frame by frame
 
     @property
     def fit(self) -> bool:
@@ -149,7 +151,16 @@ def score(dive: Dive, grid: np.ndarray) -> dict[str, float]:
     mesh = extract_surface(grid, spec, dive.mask, dive.level, dive.mesher)
     surf = surface_metrics(mesh, dive.index, tau, spacing=spec.resolution)
     cell = cell_scores(grid, dive.cells)
-    return {
+    extra: dict[str, float] = {}
+    if dive.observed is not None:  # evaluate's occluded false positives (its own function)
+        from hfrecon.evaluation.observed import occluded_false_positives
+
+        ignored = dive.mask & ~dive.scored
+        occl = dive.mask & ~dive.observed
+        fp = occluded_false_positives(grid, occl, dive.occupied, ignored, spec.resolution,
+                                      dive.level)  # fmt: skip
+        extra["occluded_fp"] = float(fp["fp_cells"])
+    return extra | {
         "f": float(surf["fscore"] or 0.0),
         "cell_f": float(cell["fscore"]),
         "auc": float(occ["roc_auc"] or 0.0),

@@ -34,19 +34,23 @@ def _write(path: Path, data: dict) -> None:
 
 
 def run_score(runs: Path, results: Path, names: list[str], dives: list[str] | None,
-              extra: dict[str, Variant] | None = None) -> None:  # fmt: skip
+              extra: dict[str, Variant] | None = None, log: bool = False) -> None:  # fmt: skip
+    from .levers import LEVERS, attach_log
+
     sims = campaign_runs(CAMPAIGN)
-    variants = VARIANTS | (extra or {})
+    variants = VARIANTS | LEVERS | (extra or {})
     for stem in dives or sorted(sims):
         todo = [n for n in names if not (results / n / f"{stem}.json").exists()]
         if not todo:
             continue
         t0 = time.perf_counter()
         dive = load_dive(runs / stem, sims[stem])
+        if log or any(variants[n].mirror_half for n in todo):
+            attach_log(dive, runs / stem, results)
         print(f"{stem}: loaded in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         for n in todo:
             t0 = time.perf_counter()
-            twin = _twin(n, variants, dive.kind)
+            twin = None if dive.observed is not None else _twin(n, variants, dive.kind)
             if twin is not None and (results / twin / f"{stem}.json").exists():
                 # the gate only changes the prior's weight on non-aircraft dives: same grid
                 _write(results / n / f"{stem}.json", load(results, twin)[stem])
@@ -102,6 +106,8 @@ def summary(results: Path, name: str, ref: dict[str, dict]) -> dict[str, float |
     for k in KEYS:
         v = np.array([rows[d][k] for d in rows])
         out[f"{k}_mean"], out[f"{k}_worst"] = float(v.mean()), float(v.min())
+    fps = [rows[d]["occluded_fp"] for d in rows if "occluded_fp" in rows[d]]
+    out["occluded_fp_mean"] = float(np.mean(fps)) if len(fps) == len(rows) else float("nan")
     side = [rows[d]["unseen_recall"] for d in rows if rows[d]["trajectory"] == "side-pass"]
     air = [d for d in rows if rows[d]["kind"] == "aircraft"]
     side_air = [rows[d]["unseen_recall"] for d in air if rows[d]["trajectory"] == "side-pass"]
@@ -125,7 +131,7 @@ def table(results: Path, names: list[str]) -> str:
     cols = ["variant", "dives", "F mean", "F worst", "F gap worst (dive)", "F dives < -0.01",
             "cell F mean", "cell F gap worst (dive)", "cell F dives < -0.01", "ROC-AUC mean",
             "ROC-AUC worst", "unseen recall mean", "side-pass unseen recall",
-            "side-pass aircraft"]  # fmt: skip
+            "side-pass aircraft", "occluded FP"]  # fmt: skip
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for n in names:
         s = summary(results, n, ref)
@@ -136,7 +142,7 @@ def table(results: Path, names: list[str]) -> str:
             f"| {s['cell_f_gap_worst']:+.3f} ({s['cell_f_gap_worst_dive']}) "
             f"| {s['cell_f_below_001']} | {s['auc_mean']:.3f} | {s['auc_worst']:.3f} "
             f"| {s['unseen_recall_mean']:.3f} | {s['side_unseen_mean']:.3f} "
-            f"| {s['side_air_unseen_mean']:.3f} |"
+            f"| {s['side_air_unseen_mean']:.3f} | {s['occluded_fp_mean']:.0f} |"
         )
     return "\n".join(lines)
 
@@ -158,10 +164,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--dives", default="")
     ap.add_argument("--key", default="f")
+    ap.add_argument("--log", action="store_true", help="replay the logs: occluded FP cells")
     a = ap.parse_args(argv)
     names = [n for n in a.variants.split(",") if n]
     if a.cmd == "score":
-        run_score(a.paths[0], a.paths[1], names, [d for d in a.dives.split(",") if d] or None)
+        dives = [d for d in a.dives.split(",") if d] or None
+        run_score(a.paths[0], a.paths[1], names, dives, log=a.log)
     elif a.cmd == "baselines":
         baselines(a.paths[0], a.paths[1])
     elif a.cmd == "table":

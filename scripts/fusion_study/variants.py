@@ -45,6 +45,11 @@ class Variant:
     mirror_weight: float = 1.0  # P_m -> sigmoid(w logit P_m) where P_h is unknown (unseen side)
     # and P_m > 0.5 (hfrecon's fusion.mirror_weight_unseen)
     mirror_weight_free: float | None = None  # the weight where P_m < 0.5 (None: left as it is)
+    tie: tuple = ()  # (signal, length cells[, eps]): below 0.5, P + eps exp(-d / length), d the
+    # distance to the nearest (mirrored) hit ("hit") or to the hits' convex hull ("hull"): an
+    # order for the cells no expert has information on (levers.py); eps 1e-4 by default
+    mirror_half: float = 0.0  # > 0: mirror_weight only on the target's unseen half (the far side
+    # of the symmetry plane from the sonar, where this share of the frames was on one side)
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -115,6 +120,11 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
     if v.mirror_weight != 1.0:  # hfrecon's own (fusion.mirror_weight_unseen)
         grids["mirror"] = fusion.unseen_mirror(grids, v.mirror_weight)["mirror"]
+        if v.mirror_half > 0:
+            from .levers import unseen_half
+
+            far = unseen_half(dive, v.mirror_half)
+            grids["mirror"] = np.where(far, grids["mirror"], g["mirror"])
         if v.mirror_weight_free is not None:  # the free side too (measured, not shipped)
             z = v.mirror_weight_free * _logit(g["mirror"], 1e-12)
             free = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
@@ -170,6 +180,14 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.as_run:
         return dive.grids["fused"]
     fused = fused_grid(dive, v)
+    if v.tie and v.tie[0] == "hit":  # hfrecon's own (fusion.tie_break_cells)
+        fused = fusion.tie_break(fused, dive.grids["hits"], dive.mask, float(v.tie[1]))
+    elif v.tie:
+        from .levers import tie_signal
+
+        eps = float(v.tie[2]) if len(v.tie) > 2 else fusion.TIE_EPS
+        low = dive.mask & (fused < 0.5 - 2 * eps)
+        fused = np.where(low, fused + eps * tie_signal(dive, v.tie), fused).astype(np.float32)
     if v.fused_sym:
         fm = mirrored(dive, fused, fill=0.0)
         unseen = ~observed(dive) & dive.mask

@@ -1,0 +1,74 @@
+"""fusion.tie_break_cells: an order for the cells no expert has information on (issue 16)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from hfrecon.config import FusionConfig
+from hfrecon.fusion import (
+    TIE_EPS,
+    PriorWeightedFloor,
+    TieBroken,
+    fuse,
+    make_rule,
+    rule_from_config,
+    tie_break,
+)
+
+
+def _grids(shape=(12, 10, 9)) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    rng = np.random.default_rng(5)
+    g = {
+        "hilbert": np.full(shape, 0.5, np.float32),  # nothing seen: every cell ties
+        "mirror": np.full(shape, 0.5, np.float32),
+        "prior": rng.random(shape).astype(np.float32),
+        "counts": np.zeros(shape, np.float32),
+    }
+    g["counts"][3, 4, 4] = 0.9  # one counted cell
+    g["hilbert"][3, 4, 4] = 0.9
+    mask = np.zeros(shape, bool)
+    mask[1:11, 1:9, 1:8] = True
+    return g, mask
+
+
+def test_cells_below_half_are_ordered_by_distance_to_the_hits_by_less_than_eps():
+    g, mask = _grids()
+    rule = make_rule("counts_x_fused", count_floor=0.35)
+    plain = fuse(g, mask, rule, ["hilbert", "mirror", "counts"], prior_weight=0.0)
+    broken = fuse(g, mask, TieBroken(rule, 3.0), ["hilbert", "mirror", "counts"], prior_weight=0.0)
+    diff = broken.astype(np.float64) - plain
+    assert np.all(diff >= 0) and diff.max() <= TIE_EPS * 1.001
+    assert np.array_equal(broken[~mask], plain[~mask])  # outside the box: the Hilbert map
+    assert np.array_equal(broken[plain >= 0.5], plain[plain >= 0.5])  # the level set stays
+    # the tied cells (all 0.35 before) now fall off with the distance to the counted cell
+    tied = mask & (np.abs(plain - plain[5, 5, 5]) < 1e-7)
+    assert tied.sum() > 100
+    d = np.linalg.norm(np.argwhere(tied) - np.array([3, 4, 4]), axis=1)
+    v = broken[tied]
+    order = np.argsort(d, kind="stable")
+    assert np.all(np.diff(v[order].astype(np.float64)) <= 1e-9)
+    assert v[order[0]] > v[order[-1]]
+
+
+def test_no_hit_or_zero_length_changes_nothing():
+    g, mask = _grids()
+    fused = fuse(g, mask, make_rule("counts_x_fused", count_floor=0.5), list(g), prior_weight=1.0)
+    assert tie_break(fused, np.zeros_like(g["counts"]), mask, 3.0) is fused
+    assert tie_break(fused, g["counts"], mask, 0.0) is fused
+    assert tie_break(fused, g["counts"], np.zeros_like(mask), 3.0) is fused
+
+
+def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_floor():
+    plain = rule_from_config(FusionConfig())
+    assert isinstance(plain, PriorWeightedFloor)
+    tb = rule_from_config(FusionConfig(tie_break_cells=4.0))
+    assert isinstance(tb, TieBroken) and isinstance(tb.rule, PriorWeightedFloor)
+    assert tb.length == 4.0
+    g, mask = _grids()
+    a = fuse(g, mask, plain, list(g), prior_weight=0.6)
+    b = fuse(g, mask, tb, list(g), prior_weight=0.6)
+    assert np.array_equal(a >= 0.5, b >= 0.5) and not np.array_equal(a, b)
+    with pytest.raises(ValidationError):
+        FusionConfig(tie_break_cells=-1.0)
