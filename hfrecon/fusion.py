@@ -170,33 +170,39 @@ class PriorWeightedFloor:
 
 
 TIE_EPS = 1e-4  # the tie-break's largest step: far below any level, far above float32's ulp
+TIE_KEEP = 6  # cells: the ridge test's reach (Gaussian radius 3, two differences, interpolation)
 
 
 def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: float) -> np.ndarray:
     """Issue 16: an order for the cells no expert has information on. Where the gate leaves the
     prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
     floor (P_h and P_m unknown, no hit), a quarter of the true surface among them. Inside `mask`,
-    every cell below 0.5 gets P + TIE_EPS exp(-d / length), d the distance (cells) to the nearest
-    cell with a (mirrored) hit (P_c > 0): near the measured surface first. The step is < 1e-4, so
-    the level set, the mesh and every probability's meaning stay as they were; only the order of
-    (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
-    from scipy.ndimage import distance_transform_edt
+    a cell below 0.5 farther than TIE_KEEP cells from every cell above 0.5 gets
+    P - TIE_EPS (1 - exp(-d / length)), d the distance (cells) to the nearest cell with a
+    (mirrored) hit (P_c > 0): the farther from the measured surface, the lower. Cells within
+    TIE_KEEP of a cell above 0.5 keep their P exactly, so `meshing.ridge_thin` (which reads that
+    far) and marching cubes see the same values: the mesh is the same, bit for bit, and only the
+    order of (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
+    from scipy.ndimage import distance_transform_edt, maximum_filter
 
     where = np.argwhere(mask)
     if len(where) == 0 or not length > 0:
         return fused
-    pad = int(np.ceil(6.0 * length))  # hits farther out than this add < exp(-6) of the step
+    pad = int(np.ceil(6.0 * length)) + TIE_KEEP  # hits beyond: < exp(-6) of the step
     lo = np.maximum(where.min(axis=0) - pad, 0)
     hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(fused.shape))
     box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    inside = np.asarray(mask[box], bool)
     hits = np.asarray(counts[box]) > 0
-    if not hits[np.asarray(mask[box], bool)].any():
+    if not hits[inside].any():
         return fused
+    sub = np.asarray(fused[box], np.float32)
+    near = maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False)
+    low = inside & ~near & (sub < 0.5)
     d = np.asarray(distance_transform_edt(~hits), np.float64)
-    sub = fused[box]
-    low = np.asarray(mask[box], bool) & (sub < 0.5 - 2 * TIE_EPS)
+    step = TIE_EPS * (1.0 - np.exp(-d / length))
     out = np.array(fused, dtype=np.float32)
-    out[box] = np.where(low, sub + TIE_EPS * np.exp(-d / length), sub).astype(np.float32)
+    out[box] = np.where(low, np.maximum(sub - step, 0.0), sub).astype(np.float32)
     return out
 
 

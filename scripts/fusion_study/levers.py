@@ -128,13 +128,20 @@ def _levers() -> dict:
 
     mw3 = replace(BASE, mirror_weight=3.0)  # pipelines/unseen-mirror.toml
     return {
+        "tb_hit1": replace(BASE, tie=("hit", 1.0)),
         "tb_hit2": replace(BASE, tie=("hit", 2.0)),
         "tb_hit5": replace(BASE, tie=("hit", 5.0)),
         "tb_hit10": replace(BASE, tie=("hit", 10.0)),
         "tb_hull2": replace(BASE, tie=("hull", 2.0)),
         "tb_hull5": replace(BASE, tie=("hull", 5.0)),
         "tb_both3": replace(BASE, tie=("both", 3.0)),
+        "tb_post5": replace(BASE, tie=("hitpost", 5.0)),
+        "tb_post10": replace(BASE, tie=("hitpost", 10.0)),
+        "tb_far5": replace(BASE, tie=("hitfar", 5.0)),
+        "tb_hull_post5": replace(BASE, tie=("hullpost", 5.0)),
         "mw3_half": replace(mw3, mirror_half=0.8),
+        "mw2_half": replace(BASE, mirror_weight=2.0, mirror_half=0.8),
+        "mw4_half": replace(BASE, mirror_weight=4.0, mirror_half=0.8),
         "mw3_half_tb": replace(mw3, mirror_half=0.8, tie=("hit", 5.0)),
     }
 

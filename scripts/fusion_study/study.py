@@ -40,6 +40,8 @@ def run_score(runs: Path, results: Path, names: list[str], dives: list[str] | No
     sims = campaign_runs(CAMPAIGN)
     variants = VARIANTS | LEVERS | (extra or {})
     for stem in dives or sorted(sims):
+        if not (runs / stem / f"{stem}.eval.json").exists():
+            continue  # not finished yet
         todo = [n for n in names if not (results / n / f"{stem}.json").exists()]
         if not todo:
             continue
@@ -78,6 +80,8 @@ def baselines(runs: Path, results: Path) -> None:
     """hit counts and hits + mirror from each run's eval.json, as two more 'variants'."""
     sims = campaign_runs(CAMPAIGN)
     for stem, sim in sims.items():
+        if not (runs / stem / f"{stem}.eval.json").exists():
+            continue  # not evaluated yet (a run in progress): a rerun adds it
         ev = json.loads((runs / stem / f"{stem}.eval.json").read_text())["methods"]
         for name, key in (("hit_counts", "hit_counts"), ("hits_mirror", "hits_mirror")):
             m = ev[key]

@@ -182,7 +182,13 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     fused = fused_grid(dive, v)
     if v.tie and v.tie[0] == "hit":  # hfrecon's own (fusion.tie_break_cells)
         fused = fusion.tie_break(fused, dive.grids["hits"], dive.mask, float(v.tie[1]))
-    elif v.tie:
+    elif v.tie and v.tie[0] == "hitfar":  # only beyond the ridge test's reach of P > 0.5
+        from scipy.ndimage import maximum_filter
+
+        near = maximum_filter(fused > 0.5, size=13)
+        tb = fusion.tie_break(fused, dive.grids["hits"], dive.mask, float(v.tie[1]))
+        fused = np.where(near, fused, tb)
+    elif v.tie and not str(v.tie[0]).endswith("post"):
         from .levers import tie_signal
 
         eps = float(v.tie[2]) if len(v.tie) > 2 else fusion.TIE_EPS
@@ -199,6 +205,14 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.ridge == "seen":
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
+    if v.tie and v.tie[0] == "hitpost":  # after the ridge (what a meshing-side option gives)
+        thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(v.tie[1]))
+    elif v.tie and str(v.tie[0]).endswith("post"):
+        from .levers import tie_signal
+
+        low = dive.mask & (thin < 0.5 - 2 * fusion.TIE_EPS)
+        sig = tie_signal(dive, (str(v.tie[0])[:-4], *v.tie[1:]))
+        thin = np.where(low, thin + fusion.TIE_EPS * sig, thin).astype(np.float32)
     return spread(dive, thin, v) if v.spread else thin
 
 
