@@ -206,11 +206,44 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     return out
 
 
-class TieBroken:
-    """A rule whose fused grid `fuse` then passes through `tie_break` (`fusion.tie_break_cells`)."""
+def local_unseen_mirror(
+    grids: dict[str, np.ndarray], mask: np.ndarray, weight: float, reach: int
+) -> np.ndarray:
+    """The mirror grid with `unseen_mirror`'s weight only where, in the reach^3 cells around,
+    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is: the target's
+    never-seen side, where the mirror is the measured evidence. On the seen side, in the shadow
+    of what the sonar saw, a cell the Hilbert map did not reach keeps the mirror as it is (there
+    the boost mostly added occluded false positives, docs/fusion.md). Outside `mask`: as it is."""
+    from scipy.ndimage import uniform_filter
 
-    def __init__(self, rule: Rule, length: float):
-        self.rule, self.length = rule, float(length)
+    m = np.asarray(grids["mirror"], np.float32)
+    where = np.argwhere(mask)
+    if len(where) == 0 or weight == 1.0:
+        return m
+    pad = int(reach)
+    lo = np.maximum(where.min(axis=0) - pad, 0)
+    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(m.shape))
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    h = np.asarray(grids["hilbert"][box], np.float64)
+    seen = uniform_filter((np.abs(h - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
+    known = uniform_filter((np.abs(m[box] - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
+    sharp = unseen_mirror({"hilbert": h, "mirror": m[box]}, weight)["mirror"]
+    out = m.copy()
+    out[box] = np.where((known > seen) & np.asarray(mask[box], bool), sharp, m[box])
+    return out
+
+
+class SpatialRule:
+    """A rule with the steps `fuse` does on the whole grid: the mirror's weight on the unseen
+    side only where the mirror knows more (`fusion.mirror_weight_reach`, `local_unseen_mirror`;
+    the inner rule then has weight 1), and the `tie_break` of its result
+    (`fusion.tie_break_cells`)."""
+
+    def __init__(
+        self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0, mirror_reach: int = 0
+    ):
+        self.rule, self.tie = rule, float(tie)
+        self.mirror_weight, self.mirror_reach = float(mirror_weight), int(mirror_reach)
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.rule(experts)
@@ -218,15 +251,22 @@ class TieBroken:
 
 def rule_from_config(cfg) -> Rule:
     """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`,
-    `mirror_weight_unseen`, `tie_break_cells`)."""
+    `mirror_weight_unseen`, `mirror_weight_reach`, `tie_break_cells`)."""
     w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
-    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w)
+    reach = int(getattr(cfg, "mirror_weight_reach", 0))
+    tie = float(getattr(cfg, "tie_break_cells", 0.0))
+    spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
+    w_rule = 1.0 if spatial else w
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule)
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         rule = PriorWeightedFloor(
-            with_prior=cfg.count_floor, without_prior=cfg.count_floor_unexplained, mirror_weight=w
+            with_prior=cfg.count_floor,
+            without_prior=cfg.count_floor_unexplained,
+            mirror_weight=w_rule,
         )
-    length = float(getattr(cfg, "tie_break_cells", 0.0))
-    return TieBroken(rule, length) if length > 0 else rule
+    if spatial or tie > 0:
+        return SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach)
+    return rule
 
 
 def check_experts(names: list[str]) -> list[str]:
@@ -268,12 +308,17 @@ def fuse(
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
     not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
     expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
-    sets it per prior run). A `TieBroken` rule's grid then goes through `tie_break`."""
+    sets it per prior run). A `SpatialRule` adds its whole-grid steps."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     tie = 0.0
-    if isinstance(rule, TieBroken):
-        rule, tie = rule.rule, rule.length
+    if isinstance(rule, SpatialRule):
+        if rule.mirror_reach > 0 and "mirror" in grids and "hilbert" in grids:
+            grids = dict(grids)
+            grids["mirror"] = local_unseen_mirror(
+                grids, target_mask, rule.mirror_weight, rule.mirror_reach
+            )
+        rule, tie = rule.rule, rule.tie
     if isinstance(rule, PriorWeightedFloor):
         rule = rule.for_prior_weight(prior_weight)
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]

@@ -9,8 +9,9 @@ from pydantic import ValidationError
 from hfrecon.config import FusionConfig
 from hfrecon.fusion import (
     TIE_EPS,
+    TIE_KEEP,
     PriorWeightedFloor,
-    TieBroken,
+    SpatialRule,
     fuse,
     make_rule,
     rule_from_config,
@@ -18,7 +19,7 @@ from hfrecon.fusion import (
 )
 
 
-def _grids(shape=(12, 10, 9)) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def _grids(shape=(26, 10, 9)) -> tuple[dict[str, np.ndarray], np.ndarray]:
     rng = np.random.default_rng(5)
     g = {
         "hilbert": np.full(shape, 0.5, np.float32),  # nothing seen: every cell ties
@@ -29,27 +30,31 @@ def _grids(shape=(12, 10, 9)) -> tuple[dict[str, np.ndarray], np.ndarray]:
     g["counts"][3, 4, 4] = 0.9  # one counted cell
     g["hilbert"][3, 4, 4] = 0.9
     mask = np.zeros(shape, bool)
-    mask[1:11, 1:9, 1:8] = True
+    mask[1:25, 1:9, 1:8] = True
     return g, mask
 
 
-def test_cells_below_half_are_ordered_by_distance_to_the_hits_by_less_than_eps():
+def test_far_cells_below_half_fall_with_the_distance_to_the_hits_by_less_than_eps():
     g, mask = _grids()
     rule = make_rule("counts_x_fused", count_floor=0.35)
-    plain = fuse(g, mask, rule, ["hilbert", "mirror", "counts"], prior_weight=0.0)
-    broken = fuse(g, mask, TieBroken(rule, 3.0), ["hilbert", "mirror", "counts"], prior_weight=0.0)
+    names = ["hilbert", "mirror", "counts"]
+    plain = fuse(g, mask, rule, names, prior_weight=0.0)
+    broken = fuse(g, mask, SpatialRule(rule, tie=3.0), names, prior_weight=0.0)
     diff = broken.astype(np.float64) - plain
-    assert np.all(diff >= 0) and diff.max() <= TIE_EPS * 1.001
+    assert np.all(diff <= 0) and diff.min() >= -TIE_EPS * 1.001
     assert np.array_equal(broken[~mask], plain[~mask])  # outside the box: the Hilbert map
-    assert np.array_equal(broken[plain >= 0.5], plain[plain >= 0.5])  # the level set stays
-    # the tied cells (all 0.35 before) now fall off with the distance to the counted cell
-    tied = mask & (np.abs(plain - plain[5, 5, 5]) < 1e-7)
-    assert tied.sum() > 100
+    # within the ridge test's reach of a cell above 0.5 nothing changes (the mesh stays)
+    near = np.zeros_like(mask)
+    near[: 3 + TIE_KEEP + 1] = True
+    assert np.array_equal(broken[near], plain[near])
+    # the tied far cells (all 0.35 before) now fall off with the distance to the counted cell
+    tied = mask & ~near & (np.abs(plain - plain[20, 5, 5]) < 1e-7)
+    assert tied.sum() > 100 and np.all(diff[tied] < 0)
     d = np.linalg.norm(np.argwhere(tied) - np.array([3, 4, 4]), axis=1)
-    v = broken[tied]
+    v = broken[tied].astype(np.float64)
     order = np.argsort(d, kind="stable")
-    assert np.all(np.diff(v[order].astype(np.float64)) <= 1e-9)
-    assert v[order[0]] > v[order[-1]]
+    assert np.all(np.diff(v[order]) <= 1e-9) and v[order[0]] > v[order[-1]]
+    assert v.max() < plain[near & mask & (plain < 0.5)].min() + 1e-9  # below the near cells
 
 
 def test_no_hit_or_zero_length_changes_nothing():
@@ -64,8 +69,8 @@ def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_flo
     plain = rule_from_config(FusionConfig())
     assert isinstance(plain, PriorWeightedFloor)
     tb = rule_from_config(FusionConfig(tie_break_cells=4.0))
-    assert isinstance(tb, TieBroken) and isinstance(tb.rule, PriorWeightedFloor)
-    assert tb.length == 4.0
+    assert isinstance(tb, SpatialRule) and isinstance(tb.rule, PriorWeightedFloor)
+    assert tb.tie == 4.0 and tb.mirror_reach == 0
     g, mask = _grids()
     a = fuse(g, mask, plain, list(g), prior_weight=0.6)
     b = fuse(g, mask, tb, list(g), prior_weight=0.6)

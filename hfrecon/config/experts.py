@@ -231,6 +231,12 @@ class FusionConfig(Section):
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
+    mirror_weight_reach: Int = Field(
+        default=0,
+        ge=0,
+        description="mirror_weight_unseen only where, in this many cells around, P_m knows more "
+        "than P_h; 0: everywhere unseen.",
+    )
     tie_break_cells: Float = Field(
         default=0.0,
         ge=0,

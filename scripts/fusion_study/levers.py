@@ -141,6 +141,9 @@ def _levers() -> dict:
         "tb_hull_post5": replace(BASE, tie=("hullpost", 5.0)),
         "mw3_half": replace(mw3, mirror_half=0.8),
         "mw2_half": replace(BASE, mirror_weight=2.0, mirror_half=0.8),
+        "mw3_loc9": replace(mw3, mirror_local=9),
+        "mw3_loc15": replace(mw3, mirror_local=15),
+        "mw4_loc9": replace(BASE, mirror_weight=4.0, mirror_local=9),
         "mw4_half": replace(BASE, mirror_weight=4.0, mirror_half=0.8),
         "mw3_half_tb": replace(mw3, mirror_half=0.8, tie=("hit", 5.0)),
     }

@@ -50,6 +50,8 @@ class Variant:
     # order for the cells no expert has information on (levers.py); eps 1e-4 by default
     mirror_half: float = 0.0  # > 0: mirror_weight only on the target's unseen half (the far side
     # of the symmetry plane from the sonar, where this share of the frames was on one side)
+    mirror_local: int = 0  # > 0: mirror_weight only where the mirror saw more of the size^3
+    # neighbourhood than the Hilbert map did (P_m known in more cells than P_h): grids only
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -125,6 +127,10 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
 
             far = unseen_half(dive, v.mirror_half)
             grids["mirror"] = np.where(far, grids["mirror"], g["mirror"])
+        if v.mirror_local > 0:  # hfrecon's own (fusion.mirror_weight_reach)
+            base = {"hilbert": g["hilbert"], "mirror": g["mirror"]}
+            w, k = v.mirror_weight, int(v.mirror_local)
+            grids["mirror"] = fusion.local_unseen_mirror(base, dive.mask, w, k)
         if v.mirror_weight_free is not None:  # the free side too (measured, not shipped)
             z = v.mirror_weight_free * _logit(g["mirror"], 1e-12)
             free = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
