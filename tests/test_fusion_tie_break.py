@@ -13,9 +13,11 @@ from hfrecon.fusion import (
     PriorWeightedFloor,
     SpatialRule,
     fuse,
+    local_unseen_mirror,
     make_rule,
     rule_from_config,
     tie_break,
+    unseen_mirror,
 )
 
 
@@ -77,3 +79,29 @@ def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_flo
     assert np.array_equal(a >= 0.5, b >= 0.5) and not np.array_equal(a, b)
     with pytest.raises(ValidationError):
         FusionConfig(tie_break_cells=-1.0)
+
+
+def test_local_unseen_mirror_weights_only_where_the_mirror_knows_more():
+    shape = (20, 8, 8)
+    h = np.full(shape, 0.3, np.float32)  # the seen half (x < 10) seen free...
+    h[10:] = 0.5  # ...the far half never seen
+    h[5, 4, 4] = 0.5  # one occluded cell on the seen side
+    m = np.full(shape, 0.5, np.float32)
+    m[10:] = 0.8  # the mirror image of the seen half
+    m[5, 4, 4] = 0.8  # and a mirrored surface in the occluded cell
+    mask = np.ones(shape, bool)
+    grids = {"hilbert": h, "mirror": m}
+    assert local_unseen_mirror(grids, mask, 1.0, 5) is m
+    out = local_unseen_mirror(grids, mask, 3.0, 5)
+    sharp = unseen_mirror(grids, 3.0)["mirror"]
+    assert np.array_equal(out[12:], sharp[12:]) and out[15, 4, 4] > 0.98  # the far side: boosted
+    assert out[5, 4, 4] == m[5, 4, 4]  # the seen side's shadow: as it is
+    assert np.array_equal(out[:10][h[:10] != 0.5], m[:10][h[:10] != 0.5])  # seen cells: as they are
+    cfg = FusionConfig(mirror_weight_unseen=3.0, mirror_weight_reach=5)
+    rule = rule_from_config(cfg)
+    assert isinstance(rule, SpatialRule) and rule.mirror_weight == 3.0
+    assert isinstance(rule.rule, PriorWeightedFloor) and rule.rule.mirror_weight == 1.0
+    g = grids | {"counts": np.zeros(shape, np.float32), "prior": np.full(shape, 0.9, np.float32)}
+    a = fuse(g, mask, rule, list(g), prior_weight=1.0)
+    b = fuse(g | {"mirror": out}, mask, rule_from_config(FusionConfig()), list(g), prior_weight=1.0)
+    assert np.array_equal(a, b)  # fuse applies the local weight, then the rule with weight 1
