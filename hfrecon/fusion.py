@@ -178,11 +178,13 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
     floor (P_h and P_m unknown, no hit), a quarter of the true surface among them. Inside `mask`,
     a cell below 0.5 farther than TIE_KEEP cells from every cell above 0.5 gets
-    P - TIE_EPS (1 - exp(-d / length)), d the distance (cells) to the nearest cell with a
-    (mirrored) hit (P_c > 0): the farther from the measured surface, the lower. Cells within
-    TIE_KEEP of a cell above 0.5 keep their P exactly, so `meshing.ridge_thin` (which reads that
-    far) and marching cubes see the same values: the mesh is the same, bit for bit, and only the
-    order of (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
+    P - TIE_EPS (1 - s), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
+    distance (cells) to the nearest cell with a (mirrored) hit (P_c > 0), d_box the depth inside
+    the target box (distance to the nearest cell outside `mask`): near the measured surface and
+    deep in the a-priori box first. Cells within TIE_KEEP of a cell above 0.5 keep their P
+    exactly, so `meshing.ridge_thin` (which reads that far) and marching cubes see the same
+    values: the mesh is the same, bit for bit, and only the order of (almost) tied cells, the
+    ROC-AUC, changes. No hit in the box: unchanged."""
     from scipy.ndimage import distance_transform_edt, maximum_filter
 
     where = np.argwhere(mask)
@@ -199,10 +201,11 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     sub = np.asarray(fused[box], np.float32)
     near = maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False)
     low = inside & ~near & (sub < 0.5)
-    d = np.asarray(distance_transform_edt(~hits), np.float64)
-    step = TIE_EPS * (1.0 - np.exp(-d / length))
+    d_hit = np.asarray(distance_transform_edt(~hits), np.float64)
+    d_box = np.asarray(distance_transform_edt(inside), np.float64)
+    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))
     out = np.array(fused, dtype=np.float32)
-    out[box] = np.where(low, np.maximum(sub - step, 0.0), sub).astype(np.float32)
+    out[box] = np.where(low, np.maximum(sub - TIE_EPS * (1.0 - s), 0.0), sub).astype(np.float32)
     return out
 
 

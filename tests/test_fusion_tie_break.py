@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pydantic import ValidationError
+from scipy.ndimage import distance_transform_edt
 
 from hfrecon.config import FusionConfig
 from hfrecon.fusion import (
@@ -49,14 +50,21 @@ def test_far_cells_below_half_fall_with_the_distance_to_the_hits_by_less_than_ep
     near = np.zeros_like(mask)
     near[: 3 + TIE_KEEP + 1] = True
     assert np.array_equal(broken[near], plain[near])
-    # the tied far cells (all 0.35 before) now fall off with the distance to the counted cell
+    # the tied far cells (all 0.35 before) now fall off by the formula: away from the counted
+    # cell and towards the box's faces
     tied = mask & ~near & (np.abs(plain - plain[20, 5, 5]) < 1e-7)
     assert tied.sum() > 100 and np.all(diff[tied] < 0)
-    d = np.linalg.norm(np.argwhere(tied) - np.array([3, 4, 4]), axis=1)
-    v = broken[tied].astype(np.float64)
-    order = np.argsort(d, kind="stable")
-    assert np.all(np.diff(v[order]) <= 1e-9) and v[order[0]] > v[order[-1]]
-    assert v.max() < plain[near & mask & (plain < 0.5)].min() + 1e-9  # below the near cells
+    hit = np.zeros_like(mask)
+    hit[3, 4, 4] = True
+    s = 0.5 * (
+        np.exp(-distance_transform_edt(~hit) / 3.0)
+        + 1
+        - np.exp(-distance_transform_edt(mask) / 3.0)
+    )
+    np.testing.assert_allclose(broken[tied], plain[tied] - TIE_EPS * (1 - s[tied]), atol=3e-8)
+    assert broken[20, 5, 4] > broken[24, 5, 4]  # deeper in the box
+    assert broken[12, 5, 4] > broken[20, 5, 4]  # nearer the hit, same depth
+    assert broken[tied].max() < plain[near & mask & (plain < 0.5)].min() + 1e-9
 
 
 def test_no_hit_or_zero_length_changes_nothing():
