@@ -170,21 +170,21 @@ class PriorWeightedFloor:
 
 
 TIE_EPS = 1e-4  # the tie-break's largest step: far below any level, far above float32's ulp
-TIE_KEEP = 6  # cells: the ridge test's reach (Gaussian radius 3, two differences, interpolation)
+TIE_KEEP = 1  # cells: every corner of a cube marching cubes can cross (a level above 0.5)
 
 
 def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: float) -> np.ndarray:
     """Issue 16: an order for the cells no expert has information on. Where the gate leaves the
     prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
     floor (P_h and P_m unknown, no hit), a quarter of the true surface among them. Inside `mask`,
-    a cell below 0.5 farther than TIE_KEEP cells from every cell above 0.5 gets
+    a cell below 0.5 farther than TIE_KEEP cell from every cell above 0.5 gets
     P - TIE_EPS (1 - s), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
     distance (cells) to the nearest cell with a (mirrored) hit (P_c > 0), d_box the depth inside
     the target box (distance to the nearest cell outside `mask`): near the measured surface and
-    deep in the a-priori box first. Cells within TIE_KEEP of a cell above 0.5 keep their P
-    exactly, so `meshing.ridge_thin` (which reads that far) and marching cubes see the same
-    values: the mesh is the same, bit for bit, and only the order of (almost) tied cells, the
-    ROC-AUC, changes. No hit in the box: unchanged."""
+    deep in the a-priori box first. Applied to the grid `meshing.ridge_thin` made (`order_ties`),
+    and the cells within TIE_KEEP of a cell above 0.5 (the corners of every cube the surface can
+    cross) keep their P exactly, so the mesh is the same, bit for bit, and only the order of
+    (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
     from scipy.ndimage import distance_transform_edt, maximum_filter
 
     where = np.argwhere(mask)
@@ -239,8 +239,8 @@ def local_unseen_mirror(
 class SpatialRule:
     """A rule with the steps `fuse` does on the whole grid: the mirror's weight on the unseen
     side only where the mirror knows more (`fusion.mirror_weight_reach`, `local_unseen_mirror`;
-    the inner rule then has weight 1), and the `tie_break` of its result
-    (`fusion.tie_break_cells`)."""
+    the inner rule then has weight 1), and, after the ridge, the `tie_break` of the grid
+    (`fusion.tie_break_cells`, `order_ties`)."""
 
     def __init__(
         self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0, mirror_reach: int = 0
@@ -311,17 +311,16 @@ def fuse(
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
     not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
     expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
-    sets it per prior run). A `SpatialRule` adds its whole-grid steps."""
+    sets it per prior run). A `SpatialRule`'s local mirror weight is applied first."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
-    tie = 0.0
     if isinstance(rule, SpatialRule):
         if rule.mirror_reach > 0 and "mirror" in grids and "hilbert" in grids:
             grids = dict(grids)
             grids["mirror"] = local_unseen_mirror(
                 grids, target_mask, rule.mirror_weight, rule.mirror_reach
             )
-        rule, tie = rule.rule, rule.tie
+        rule = rule.rule
     if isinstance(rule, PriorWeightedFloor):
         rule = rule.for_prior_weight(prior_weight)
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
@@ -331,6 +330,13 @@ def fuse(
         present["prior"] = temper_prior(present["prior"], rule, prior_weight)
     if present:
         fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
-        if tie > 0 and "counts" in present:
-            fused = tie_break(fused, grids["counts"], target_mask, tie)
     return fused
+
+
+def order_ties(rule: Rule, grid: np.ndarray, grids: dict[str, np.ndarray], mask: np.ndarray):
+    """The grid `process` writes and meshes, from the one `Mesher.surface_grid` made of `fuse`'s:
+    `tie_break` when the rule asks for it (`fusion.tie_break_cells`) and the count expert is
+    there, else `grid` itself."""
+    if isinstance(rule, SpatialRule) and rule.tie > 0 and "counts" in grids:
+        return tie_break(grid, grids["counts"], mask, rule.tie)
+    return grid

@@ -297,7 +297,8 @@ class ReconPipeline:
                 weight = float(getattr(self.prior_state, "weight", 1.0))
                 fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight)
             with t("meshing"):
-                grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
+                thin = self.mesher.surface_grid(fused, mask)
+                grids["fused"] = fusion.order_ties(self.rule, thin, grids, mask)  # as meshed
                 mesh = self.mesher(grids["fused"], spec)
             self._outputs = (key, grids, mesh)
         result.grids, result.grid, result.mesh = grids, spec, mesh

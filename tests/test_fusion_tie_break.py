@@ -16,6 +16,7 @@ from hfrecon.fusion import (
     fuse,
     local_unseen_mirror,
     make_rule,
+    order_ties,
     rule_from_config,
     tie_break,
     unseen_mirror,
@@ -42,13 +43,16 @@ def test_far_cells_below_half_fall_with_the_distance_to_the_hits_by_less_than_ep
     rule = make_rule("counts_x_fused", count_floor=0.35)
     names = ["hilbert", "mirror", "counts"]
     plain = fuse(g, mask, rule, names, prior_weight=0.0)
-    broken = fuse(g, mask, SpatialRule(rule, tie=3.0), names, prior_weight=0.0)
+    spatial = SpatialRule(rule, tie=3.0)
+    assert np.array_equal(fuse(g, mask, spatial, names, prior_weight=0.0), plain)
+    broken = order_ties(spatial, plain, g, mask)  # after the ridge, in process
     diff = broken.astype(np.float64) - plain
     assert np.all(diff <= 0) and diff.min() >= -TIE_EPS * 1.001
     assert np.array_equal(broken[~mask], plain[~mask])  # outside the box: the Hilbert map
-    # within the ridge test's reach of a cell above 0.5 nothing changes (the mesh stays)
+    # within one cell of a cell above 0.5 nothing changes (the corners of crossed cubes)
     near = np.zeros_like(mask)
-    near[: 3 + TIE_KEEP + 1] = True
+    k = TIE_KEEP
+    near[3 - k : 3 + k + 1, 4 - k : 4 + k + 1, 4 - k : 4 + k + 1] = True
     assert np.array_equal(broken[near], plain[near])
     # the tied far cells (all 0.35 before) now fall off by the formula: away from the counted
     # cell and towards the box's faces
@@ -83,7 +87,9 @@ def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_flo
     assert tb.tie == 4.0 and tb.mirror_reach == 0
     g, mask = _grids()
     a = fuse(g, mask, plain, list(g), prior_weight=0.6)
-    b = fuse(g, mask, tb, list(g), prior_weight=0.6)
+    assert np.array_equal(fuse(g, mask, tb, list(g), prior_weight=0.6), a)
+    assert order_ties(plain, a, g, mask) is a
+    b = order_ties(tb, a, g, mask)
     assert np.array_equal(a >= 0.5, b >= 0.5) and not np.array_equal(a, b)
     with pytest.raises(ValidationError):
         FusionConfig(tie_break_cells=-1.0)

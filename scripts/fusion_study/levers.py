@@ -128,27 +128,27 @@ def _levers() -> dict:
 
     mw3 = replace(BASE, mirror_weight=3.0)  # pipelines/unseen-mirror.toml
     return {
-        "tb_hit1": replace(BASE, tie=("hit", 1.0)),
-        "tb_hit2": replace(BASE, tie=("hit", 2.0)),
-        "tb_hit5": replace(BASE, tie=("hit", 5.0)),
-        "tb_hit10": replace(BASE, tie=("hit", 10.0)),
+        "tb3": replace(BASE, tie=("hit", 3.0)),  # fusion.tie_break: hits and depth in the box
+        "tb5": replace(BASE, tie=("hit", 5.0)),
+        "tb10": replace(BASE, tie=("hit", 10.0)),
         "tb_hull2": replace(BASE, tie=("hull", 2.0)),
         "tb_hull5": replace(BASE, tie=("hull", 5.0)),
         "tb_both3": replace(BASE, tie=("both", 3.0)),
-        "tb_post5": replace(BASE, tie=("hitpost", 5.0)),
-        "tb_post10": replace(BASE, tie=("hitpost", 10.0)),
+        "tb_post5": replace(BASE, tie=("hitpost", 5.0)),  # after the ridge: the same
+        "tb_post5_k0": replace(BASE, tie=("hitpost", 5.0, 0)),  # every cell below 0.5
+        "tb_post5_k1": replace(BASE, tie=("hitpost", 5.0, 1)),  # beyond 1 cell of P > 0.5
         "tb_far5": replace(BASE, tie=("hitfar", 5.0)),
         "tb_hull_post5": replace(BASE, tie=("hullpost", 5.0)),
         "base_rs085": replace(BASE, ridge_sigma=0.85),
         "base_rs12": replace(BASE, ridge_sigma=1.2),
         "rs1_tb": replace(BASE, ridge_sigma=1.0, tie=("hit", 5.0)),
+        "tb5_mw3_loc9": replace(mw3, mirror_local=9, tie=("hit", 5.0)),
         "mw3_half": replace(mw3, mirror_half=0.8),
         "mw2_half": replace(BASE, mirror_weight=2.0, mirror_half=0.8),
         "mw3_loc9": replace(mw3, mirror_local=9),
         "mw3_loc15": replace(mw3, mirror_local=15),
         "mw4_loc9": replace(BASE, mirror_weight=4.0, mirror_local=9),
         "mw4_half": replace(BASE, mirror_weight=4.0, mirror_half=0.8),
-        "mw3_half_tb": replace(mw3, mirror_half=0.8, tie=("hit", 5.0)),
     }
 
 

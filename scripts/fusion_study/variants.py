@@ -186,15 +186,13 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.as_run:
         return dive.grids["fused"]
     fused = fused_grid(dive, v)
-    if v.tie and v.tie[0] == "hit":  # hfrecon's own (fusion.tie_break_cells)
-        fused = fusion.tie_break(fused, dive.grids["hits"], dive.mask, float(v.tie[1]))
-    elif v.tie and v.tie[0] == "hitfar":  # only beyond the ridge test's reach of P > 0.5
+    if v.tie and v.tie[0] == "hitfar":  # only beyond the ridge test's reach of P > 0.5
         from scipy.ndimage import maximum_filter
 
         near = maximum_filter(fused > 0.5, size=13)
         tb = fusion.tie_break(fused, dive.grids["hits"], dive.mask, float(v.tie[1]))
         fused = np.where(near, fused, tb)
-    elif v.tie and not str(v.tie[0]).endswith("post"):
+    elif v.tie and v.tie[0] != "hit" and not str(v.tie[0]).endswith("post"):
         from .levers import tie_signal
 
         eps = float(v.tie[2]) if len(v.tie) > 2 else fusion.TIE_EPS
@@ -211,8 +209,13 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.ridge == "seen":
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
-    if v.tie and v.tie[0] == "hitpost":  # after the ridge (what a meshing-side option gives)
-        thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(v.tie[1]))
+    if v.tie and v.tie[0] in ("hit", "hitpost"):  # hfrecon's own (fusion.order_ties)
+        keep = fusion.TIE_KEEP
+        fusion.TIE_KEEP = int(v.tie[2]) if len(v.tie) > 2 else keep
+        try:
+            thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(v.tie[1]))
+        finally:
+            fusion.TIE_KEEP = keep
     elif v.tie and str(v.tie[0]).endswith("post"):
         from .levers import tie_signal
 
