@@ -80,7 +80,7 @@ def test_no_hit_or_zero_length_changes_nothing():
 
 
 def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_floor():
-    plain = rule_from_config(FusionConfig())
+    plain = rule_from_config(FusionConfig(tie_break_cells=0.0))
     assert isinstance(plain, PriorWeightedFloor)
     tb = rule_from_config(FusionConfig(tie_break_cells=4.0))
     assert isinstance(tb, SpatialRule) and isinstance(tb.rule, PriorWeightedFloor)

@@ -238,9 +238,10 @@ class FusionConfig(Section):
         "than P_h; 0: everywhere unseen.",
     )
     tie_break_cells: Float = Field(
-        default=0.0,
+        default=5.0,
         ge=0,
-        description="Order cells below 0.5 by distance to hits (< 1e-4 of P), cells; 0: off.",
+        description="After the ridge, order cells below 0.5 by distance to hits and depth in the "
+        "box (< 1e-4 of P; the mesh is the same), cells; 0: off.",
     )
 
 
