@@ -169,7 +169,8 @@ class PriorWeightedFloor:
         return self.for_prior_weight(1.0)(experts)
 
 
-TIE_EPS = 1e-4  # the tie-break's largest step: far below any level, far above float32's ulp
+TIE_EPS = 2e-4  # the tie-break's largest relative step: far below any level's margin, far
+# above float32's resolution (6e-8), and never a new tie at 0
 TIE_KEEP = 1  # cells: every corner of a cube marching cubes can cross (a level above 0.5)
 
 
@@ -178,7 +179,7 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
     floor (P_h and P_m unknown, no hit), a quarter of the true surface among them. Inside `mask`,
     a cell below 0.5 farther than TIE_KEEP cell from every cell above 0.5 gets
-    P - TIE_EPS (1 - s), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
+    P (1 - TIE_EPS (1 - s)), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
     distance (cells) to the nearest cell with a (mirrored) hit (P_c > 0), d_box the depth inside
     the target box (distance to the nearest cell outside `mask`): near the measured surface and
     deep in the a-priori box first. Applied to the grid `meshing.ridge_thin` made (`order_ties`),
@@ -205,7 +206,7 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     d_box = np.asarray(distance_transform_edt(inside), np.float64)
     s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))
     out = np.array(fused, dtype=np.float32)
-    out[box] = np.where(low, np.maximum(sub - TIE_EPS * (1.0 - s), 0.0), sub).astype(np.float32)
+    out[box] = np.where(low, sub * (1.0 - TIE_EPS * (1.0 - s)), sub).astype(np.float32)
     return out
 
 
@@ -267,6 +268,8 @@ def rule_from_config(cfg) -> Rule:
             without_prior=cfg.count_floor_unexplained,
             mirror_weight=w_rule,
         )
+    if get_rule(cfg.rule) is not counts_x_fused:
+        tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     if spatial or tie > 0:
         return SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach)
     return rule

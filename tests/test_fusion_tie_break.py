@@ -47,7 +47,7 @@ def test_far_cells_below_half_fall_with_the_distance_to_the_hits_by_less_than_ep
     assert np.array_equal(fuse(g, mask, spatial, names, prior_weight=0.0), plain)
     broken = order_ties(spatial, plain, g, mask)  # after the ridge, in process
     diff = broken.astype(np.float64) - plain
-    assert np.all(diff <= 0) and diff.min() >= -TIE_EPS * 1.001
+    assert np.all(diff <= 0) and np.all(-diff <= TIE_EPS * plain * 1.001)
     assert np.array_equal(broken[~mask], plain[~mask])  # outside the box: the Hilbert map
     # within one cell of a cell above 0.5 nothing changes (the corners of crossed cubes)
     near = np.zeros_like(mask)
@@ -65,7 +65,7 @@ def test_far_cells_below_half_fall_with_the_distance_to_the_hits_by_less_than_ep
         + 1
         - np.exp(-distance_transform_edt(mask) / 3.0)
     )
-    np.testing.assert_allclose(broken[tied], plain[tied] - TIE_EPS * (1 - s[tied]), atol=3e-8)
+    np.testing.assert_allclose(broken[tied], plain[tied] * (1 - TIE_EPS * (1 - s[tied])), atol=3e-8)
     assert broken[20, 5, 4] > broken[24, 5, 4]  # deeper in the box
     assert broken[12, 5, 4] > broken[20, 5, 4]  # nearer the hit, same depth
     assert broken[tied].max() < plain[near & mask & (plain < 0.5)].min() + 1e-9
@@ -93,6 +93,7 @@ def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_flo
     assert np.array_equal(a >= 0.5, b >= 0.5) and not np.array_equal(a, b)
     with pytest.raises(ValidationError):
         FusionConfig(tie_break_cells=-1.0)
+    assert not isinstance(rule_from_config(FusionConfig(rule="poe_x_prior")), SpatialRule)
 
 
 def test_local_unseen_mirror_weights_only_where_the_mirror_knows_more():
