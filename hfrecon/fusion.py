@@ -200,7 +200,9 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     if not hits[inside].any():
         return fused
     sub = np.asarray(fused[box], np.float32)
-    near = maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False)
+    near = np.asarray(
+        maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False), bool
+    )
     low = inside & ~near & (sub < 0.5)
     d_hit = np.asarray(distance_transform_edt(~hits), np.float64)
     d_box = np.asarray(distance_transform_edt(inside), np.float64)

@@ -60,11 +60,9 @@ def test_far_cells_below_half_fall_with_the_distance_to_the_hits_by_less_than_ep
     assert tied.sum() > 100 and np.all(diff[tied] < 0)
     hit = np.zeros_like(mask)
     hit[3, 4, 4] = True
-    s = 0.5 * (
-        np.exp(-distance_transform_edt(~hit) / 3.0)
-        + 1
-        - np.exp(-distance_transform_edt(mask) / 3.0)
-    )
+    d_hit = np.asarray(distance_transform_edt(~hit), np.float64)
+    d_box = np.asarray(distance_transform_edt(mask), np.float64)
+    s = 0.5 * (np.exp(-d_hit / 3.0) + 1 - np.exp(-d_box / 3.0))
     np.testing.assert_allclose(broken[tied], plain[tied] * (1 - TIE_EPS * (1 - s[tied])), atol=3e-8)
     assert broken[20, 5, 4] > broken[24, 5, 4]  # deeper in the box
     assert broken[12, 5, 4] > broken[20, 5, 4]  # nearer the hit, same depth

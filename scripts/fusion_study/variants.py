@@ -211,9 +211,10 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
         thin = np.where(seen, thin, fused)
     if v.tie and v.tie[0] in ("hit", "hitpost"):  # hfrecon's own (fusion.order_ties)
         keep = fusion.TIE_KEEP
-        fusion.TIE_KEEP = int(v.tie[2]) if len(v.tie) > 2 else keep
+        tie = list(v.tie)
+        fusion.TIE_KEEP = int(tie[2]) if len(tie) > 2 else keep
         try:
-            thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(v.tie[1]))
+            thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(tie[1]))
         finally:
             fusion.TIE_KEEP = keep
     elif v.tie and str(v.tie[0]).endswith("post"):
