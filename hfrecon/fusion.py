@@ -169,15 +169,111 @@ class PriorWeightedFloor:
         return self.for_prior_weight(1.0)(experts)
 
 
+TIE_EPS = 2e-4  # the tie-break's largest relative step: far below any level's margin, far
+# above float32's resolution (6e-8), and never a new tie at 0
+TIE_KEEP = 1  # cells: every corner of a cube marching cubes can cross (a level above 0.5)
+
+
+def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: float) -> np.ndarray:
+    """Issue 16: an order for the cells no expert has information on. Where the gate leaves the
+    prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
+    floor (P_h and P_m unknown, no hit), a quarter of the true surface among them. Inside `mask`,
+    a cell below 0.5 farther than TIE_KEEP cell from every cell above 0.5 gets
+    P (1 - TIE_EPS (1 - s)), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
+    distance (cells) to the nearest cell with a (mirrored) hit (P_c > 0), d_box the depth inside
+    the target box (distance to the nearest cell outside `mask`): near the measured surface and
+    deep in the a-priori box first. Applied to the grid `meshing.ridge_thin` made (`order_ties`),
+    and the cells within TIE_KEEP of a cell above 0.5 (the corners of every cube the surface can
+    cross) keep their P exactly, so the mesh is the same, bit for bit, and only the order of
+    (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
+    from scipy.ndimage import distance_transform_edt, maximum_filter
+
+    where = np.argwhere(mask)
+    if len(where) == 0 or not length > 0:
+        return fused
+    pad = int(np.ceil(6.0 * length)) + TIE_KEEP  # hits beyond: < exp(-6) of the step
+    lo = np.maximum(where.min(axis=0) - pad, 0)
+    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(fused.shape))
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    inside = np.asarray(mask[box], bool)
+    hits = np.asarray(counts[box]) > 0
+    if not hits[inside].any():
+        return fused
+    sub = np.asarray(fused[box], np.float32)
+    near = np.asarray(
+        maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False), bool
+    )
+    low = inside & ~near & (sub < 0.5)
+    d_hit = np.asarray(distance_transform_edt(~hits), np.float64)
+    d_box = np.asarray(distance_transform_edt(inside), np.float64)
+    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))
+    out = np.array(fused, dtype=np.float32)
+    out[box] = np.where(low, sub * (1.0 - TIE_EPS * (1.0 - s)), sub).astype(np.float32)
+    return out
+
+
+def local_unseen_mirror(
+    grids: dict[str, np.ndarray], mask: np.ndarray, weight: float, reach: int
+) -> np.ndarray:
+    """The mirror grid with `unseen_mirror`'s weight only where, in the reach^3 cells around,
+    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is: the target's
+    never-seen side, where the mirror is the measured evidence. On the seen side, in the shadow
+    of what the sonar saw, a cell the Hilbert map did not reach keeps the mirror as it is (there
+    the boost mostly added occluded false positives, docs/fusion.md). Outside `mask`: as it is."""
+    from scipy.ndimage import uniform_filter
+
+    m = np.asarray(grids["mirror"], np.float32)
+    where = np.argwhere(mask)
+    if len(where) == 0 or weight == 1.0:
+        return m
+    pad = int(reach)
+    lo = np.maximum(where.min(axis=0) - pad, 0)
+    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(m.shape))
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    h = np.asarray(grids["hilbert"][box], np.float64)
+    seen = uniform_filter((np.abs(h - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
+    known = uniform_filter((np.abs(m[box] - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
+    sharp = unseen_mirror({"hilbert": h, "mirror": m[box]}, weight)["mirror"]
+    out = m.copy()
+    out[box] = np.where((known > seen) & np.asarray(mask[box], bool), sharp, m[box])
+    return out
+
+
+class SpatialRule:
+    """A rule with the steps `fuse` does on the whole grid: the mirror's weight on the unseen
+    side only where the mirror knows more (`fusion.mirror_weight_reach`, `local_unseen_mirror`;
+    the inner rule then has weight 1), and, after the ridge, the `tie_break` of the grid
+    (`fusion.tie_break_cells`, `order_ties`)."""
+
+    def __init__(
+        self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0, mirror_reach: int = 0
+    ):
+        self.rule, self.tie = rule, float(tie)
+        self.mirror_weight, self.mirror_reach = float(mirror_weight), int(mirror_reach)
+
+    def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
+        return self.rule(experts)
+
+
 def rule_from_config(cfg) -> Rule:
     """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`,
-    `mirror_weight_unseen`)."""
+    `mirror_weight_unseen`, `mirror_weight_reach`, `tie_break_cells`)."""
     w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
-    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w)
+    reach = int(getattr(cfg, "mirror_weight_reach", 0))
+    tie = float(getattr(cfg, "tie_break_cells", 0.0))
+    spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
+    w_rule = 1.0 if spatial else w
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule)
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
-        return PriorWeightedFloor(
-            with_prior=cfg.count_floor, without_prior=cfg.count_floor_unexplained, mirror_weight=w
+        rule = PriorWeightedFloor(
+            with_prior=cfg.count_floor,
+            without_prior=cfg.count_floor_unexplained,
+            mirror_weight=w_rule,
         )
+    if get_rule(cfg.rule) is not counts_x_fused:
+        tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
+    if spatial or tie > 0:
+        return SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach)
     return rule
 
 
@@ -220,9 +316,16 @@ def fuse(
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
     not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
     expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
-    sets it per prior run)."""
+    sets it per prior run). A `SpatialRule`'s local mirror weight is applied first."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
+    if isinstance(rule, SpatialRule):
+        if rule.mirror_reach > 0 and "mirror" in grids and "hilbert" in grids:
+            grids = dict(grids)
+            grids["mirror"] = local_unseen_mirror(
+                grids, target_mask, rule.mirror_weight, rule.mirror_reach
+            )
+        rule = rule.rule
     if isinstance(rule, PriorWeightedFloor):
         rule = rule.for_prior_weight(prior_weight)
     fused = np.array(grids["hilbert"], dtype=np.float32)  # a copy; already in [0, 1]
@@ -233,3 +336,12 @@ def fuse(
     if present:
         fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
     return fused
+
+
+def order_ties(rule: Rule, grid: np.ndarray, grids: dict[str, np.ndarray], mask: np.ndarray):
+    """The grid `process` writes and meshes, from the one `Mesher.surface_grid` made of `fuse`'s:
+    `tie_break` when the rule asks for it (`fusion.tie_break_cells`) and the count expert is
+    there, else `grid` itself."""
+    if isinstance(rule, SpatialRule) and rule.tie > 0 and "counts" in grids:
+        return tie_break(grid, grids["counts"], mask, rule.tie)
+    return grid

@@ -45,6 +45,13 @@ class Variant:
     mirror_weight: float = 1.0  # P_m -> sigmoid(w logit P_m) where P_h is unknown (unseen side)
     # and P_m > 0.5 (hfrecon's fusion.mirror_weight_unseen)
     mirror_weight_free: float | None = None  # the weight where P_m < 0.5 (None: left as it is)
+    tie: tuple = ()  # (signal, length cells[, eps]): below 0.5, P + eps exp(-d / length), d the
+    # distance to the nearest (mirrored) hit ("hit") or to the hits' convex hull ("hull"): an
+    # order for the cells no expert has information on (levers.py); eps 1e-4 by default
+    mirror_half: float = 0.0  # > 0: mirror_weight only on the target's unseen half (the far side
+    # of the symmetry plane from the sonar, where this share of the frames was on one side)
+    mirror_local: int = 0  # > 0: mirror_weight only where the mirror saw more of the size^3
+    # neighbourhood than the Hilbert map did (P_m known in more cells than P_h): grids only
     as_run: bool = False  # the run's own fused grid (the check that the harness reproduces it)
     ridge: str = "all"  # "none", "all", "seen" (only cells the sonar saw are thinned)
     mirror: str = "all"  # "all", or "unseen": the mirror expert only where P_h is unknown
@@ -115,6 +122,15 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
     grids = {"hilbert": g["hilbert"], "prior": g["prior"], "mirror": g["mirror"]}
     if v.mirror_weight != 1.0:  # hfrecon's own (fusion.mirror_weight_unseen)
         grids["mirror"] = fusion.unseen_mirror(grids, v.mirror_weight)["mirror"]
+        if v.mirror_half > 0:
+            from .levers import unseen_half
+
+            far = unseen_half(dive, v.mirror_half)
+            grids["mirror"] = np.where(far, grids["mirror"], g["mirror"])
+        if v.mirror_local > 0:  # hfrecon's own (fusion.mirror_weight_reach)
+            base = {"hilbert": g["hilbert"], "mirror": g["mirror"]}
+            w, k = v.mirror_weight, int(v.mirror_local)
+            grids["mirror"] = fusion.local_unseen_mirror(base, dive.mask, w, k)
         if v.mirror_weight_free is not None:  # the free side too (measured, not shipped)
             z = v.mirror_weight_free * _logit(g["mirror"], 1e-12)
             free = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
@@ -170,6 +186,18 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.as_run:
         return dive.grids["fused"]
     fused = fused_grid(dive, v)
+    if v.tie and v.tie[0] == "hitfar":  # only beyond the ridge test's reach of P > 0.5
+        from scipy.ndimage import maximum_filter
+
+        near = maximum_filter(fused > 0.5, size=13)
+        tb = fusion.tie_break(fused, dive.grids["hits"], dive.mask, float(v.tie[1]))
+        fused = np.where(near, fused, tb)
+    elif v.tie and v.tie[0] != "hit" and not str(v.tie[0]).endswith("post"):
+        from .levers import tie_signal
+
+        eps = float(v.tie[2]) if len(v.tie) > 2 else fusion.TIE_EPS
+        low = dive.mask & (fused < 0.5 - 2 * eps)
+        fused = np.where(low, fused + eps * tie_signal(dive, v.tie), fused).astype(np.float32)
     if v.fused_sym:
         fm = mirrored(dive, fused, fill=0.0)
         unseen = ~observed(dive) & dive.mask
@@ -181,6 +209,20 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.ridge == "seen":
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
+    if v.tie and v.tie[0] in ("hit", "hitpost"):  # hfrecon's own (fusion.order_ties)
+        keep = fusion.TIE_KEEP
+        tie = list(v.tie)
+        fusion.TIE_KEEP = int(tie[2]) if len(tie) > 2 else keep
+        try:
+            thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(tie[1]))
+        finally:
+            fusion.TIE_KEEP = keep
+    elif v.tie and str(v.tie[0]).endswith("post"):
+        from .levers import tie_signal
+
+        low = dive.mask & (thin < 0.5 - 2 * fusion.TIE_EPS)
+        sig = tie_signal(dive, (str(v.tie[0])[:-4], *v.tie[1:]))
+        thin = np.where(low, thin + fusion.TIE_EPS * sig, thin).astype(np.float32)
     return spread(dive, thin, v) if v.spread else thin
 
 
