@@ -66,6 +66,7 @@ def refine(
     focus: np.ndarray,
     *,
     tol: float,
+    grow: bool = True,
 ) -> tuple[np.ndarray, dict]:
     """(fine P_g float64, stats): `interpolated` (the coarse P_g at the fine cells) with exact
     values where it matters. `evaluate(flat indices) -> P_g` runs the flow; `coarse` holds the
@@ -73,7 +74,9 @@ def refine(
 
     Coarse cells whose corners are neither all below `tol` nor flat to `tol` are probed at
     their middle fine cell (where trilinear interpolation errs most); those where the probe is
-    off by more than `tol` are evaluated whole."""
+    off by more than `tol` are evaluated whole. With `grow` False only the band is evaluated
+    (no probes, no rim, not even the quiet cells skipped): the cost is the band's cells, the error
+    inside it the solver's, outside it the coarse grid's."""
     shape = interpolated.shape
     spread, top = corner_stats(coarse)
     ix = [np.minimum(c, n - 1) for c, n in zip(cell_of, spread.shape, strict=True)]
@@ -81,6 +84,8 @@ def refine(
     p = np.array(interpolated, np.float64)
     done = np.zeros(shape, bool)
     candidates = np.argwhere((spread > tol) & (top >= tol))
+    if not grow:
+        candidates = candidates[:0]
     mids = _middles(ix, spread.shape)
     probe = np.stack([mids[a][candidates[:, a]] for a in range(3)], axis=1)
     ok = np.all(probe >= 0, axis=1)
@@ -92,7 +97,8 @@ def refine(
         done.flat[flat] = True
         off = np.abs(p.flat[flat] - interpolated.flat[flat]) > tol
         rough[tuple(candidates[off].T)] = True
-    quiet = top[grid_ix] < tol  # every coarse corner says "nothing here"
+    # every coarse corner says "nothing here" (without growth nothing would catch a miss: none)
+    quiet = (top[grid_ix] < tol) if grow else np.zeros(shape, bool)
     todo = (rough[grid_ix] | (np.asarray(focus, bool) & ~quiet)) & ~done
     rounds = 1
     while todo.any():
@@ -100,6 +106,8 @@ def refine(
         p.flat[idx] = evaluate(idx)
         done |= todo
         rounds += 1
+        if not grow:
+            break
         off = done & (np.abs(p - interpolated) > tol)
         todo = ndimage.binary_dilation(off, NEIGHBOURS) & ~done
     stats = dict(

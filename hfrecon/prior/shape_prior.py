@@ -241,10 +241,12 @@ class ShapePrior:
         *,
         coarse_resolution: float,
         band: float,
+        grow: bool = True,
     ) -> np.ndarray:
         """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the sparse grid at
         `coarse_resolution` interpolated, and the flow itself at the cells within `band` of the
-        (N, 3) world points `focus_world` and where the coarse P_g is not flat (`pg_grid`)."""
+        (N, 3) world points `focus_world` and, with `grow`, where the coarse P_g is not flat
+        (`pg_grid.refine`; without it the band alone)."""
         from hfrecon.workspace import coarse_spec, upsample
 
         cal, _ = self.calibration(latent)
@@ -266,6 +268,7 @@ class ShapePrior:
             pg_grid.coarse_cell_index(spec.shape, spec.resolution, cspec.resolution),
             focus,
             tol=self.grid_eps,
+            grow=grow,
         )
         stats["coarse_evaluated"] = coarse_stats.get("evaluated", 0)
         self.last_grid_stats = stats

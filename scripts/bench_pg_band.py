@@ -1,0 +1,153 @@
+"""Benchmark P_g band mode against the dense grid at cell resolution (issue 18), one process.
+
+    nice python3 scripts/bench_pg_band.py RUN.fused.npz [RUN2.fused.npz ...] [--width 0.1]
+
+Inputs: the fused grids of a finished `hfrecon process` run (its target mask, hit counts, target
+pose and cell size). The target sub-grid is the target mask's bounding box; the measured points
+are the centres of its cells with a hit, the mirrored ones those reflected in the target's x-z
+plane; the latent is the prior's encoding of the measured points (the pipeline encodes its
+target voxels, close to these). The prior is the shipped one with `process`'s settings, 1 thread.
+
+A dense grid at cell resolution is 1-2 M flow evaluations (~10-20 min a log on one core), so it is
+not run whole: its time is the flow's measured cost a cell (a contiguous block of the grid's cells
+and a random sample outside the band, in `chunk` batches, as the dense grid evaluates them) times
+the cells, and its values are evaluated at random samples of cells, inside the band (the band's
+error) and outside it (the coarse grid's error there, and the share of the dense grid's P >= 0.5
+cells outside the band). Band mode: `ShapePrior.occupancy_band(grow=False)` on the measured +
+mirrored points and the prior's own completion samples (`prior.num_samples` decoded at
+`prior.temperature`: the prior's high-density region), timed whole, including its coarse grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hfrecon.config import load_config
+from hfrecon.geometry import TargetFrame
+from hfrecon.prior import pg_grid
+from hfrecon.prior.shape_prior import ShapePrior
+from hfrecon.types import GridSpec
+from hfrecon.workspace import coarse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+CFG = load_config([ROOT / "pipelines/default.toml"])
+
+
+def load_run(path: Path):
+    """(target frame, target sub-grid spec, measured world points (N, 3)) of a fused.npz."""
+    d = np.load(path)
+    mask = d["target_mask"]
+    ix = np.argwhere(mask)
+    lo, hi = ix.min(0), ix.max(0) + 1
+    res = float(d["resolution"])
+    spec = GridSpec(d["origin"] + lo * res, res, tuple(int(n) for n in hi - lo))
+    sub = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    hit = np.argwhere(d["counts"][sub] > 0)
+    seen = spec.origin + hit * res
+    target = TargetFrame(np.asarray(d["T_world_target"], float), np.asarray(d["target_size"]))
+    return target, spec, seen
+
+
+def mirrored(target: TargetFrame, world: np.ndarray) -> np.ndarray:
+    t = target.to_target(world)
+    t[:, 1] *= -1.0
+    return target.to_world(t)
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def bench(path: Path, prior: ShapePrior, width: float, k: int, seed: int) -> dict:
+    target, spec, seen = load_run(path)
+    rng = np.random.default_rng(seed)
+    enc = seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)]
+    z = prior.encode(enc, target)
+    cal, _ = prior.calibration(z)  # cached, as in the pipeline (prior_sample runs before)
+    samples, t_samples = timed(
+        lambda: prior.sample(z, CFG.prior.num_samples, target, temperature=CFG.prior.temperature)
+    )
+    focus = np.concatenate([seen, mirrored(target, seen), samples])
+    band, t_band = timed(
+        lambda: prior.occupancy_band(
+            z,
+            spec,
+            target,
+            focus,
+            coarse_resolution=CFG.fusion.prior_resolution,
+            band=width,
+            grow=False,
+        )
+    )
+    stats = dict(prior.last_grid_stats)
+    x = prior.to_model(spec.centres(), target)
+    n = x.shape[0]
+
+    def flow(idx):
+        return cal(prior._model_logp(z, x[idx], prior.occupancy_tol))
+
+    # what the band evaluated exactly (focus band minus quiet cells), from the same inputs
+    cspec = coarse_spec(spec, CFG.fusion.prior_resolution)
+    inband = pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, width).ravel()
+    chunk = prior.chunk
+    start = int(rng.integers(0, n - chunk))
+    block = np.arange(start, start + chunk)
+    _, t_block = timed(lambda: flow(block))
+    ins = np.flatnonzero(inband)
+    outs = np.flatnonzero(~inband)
+    si = rng.choice(ins, min(k, len(ins)), replace=False)
+    so = rng.choice(outs, min(k, len(outs)), replace=False)
+    ref_in = flow(si)
+    ref_out, t_out = timed(lambda: flow(so))
+    rate = min(t_block / len(block), t_out / len(so))  # the cheaper: dense at its fastest
+    t_dense = rate * n
+    b = band.ravel().astype(np.float64)
+    err_in = float(np.abs(b[si] - ref_in).max())
+    err_out = float(np.abs(b[so] - ref_out).max())
+    occ_out = float((ref_out >= 0.5).mean()) * len(outs)  # estimated P >= 0.5 cells outside
+    occ_in = float((b[ins] >= 0.5).sum())
+    return dict(
+        log=path.name.replace(".fused.npz", ""),
+        cells=n,
+        band_cells=int(inband.sum()),
+        evaluated=stats.get("evaluated", 0),
+        coarse_cells=int(np.prod(cspec.shape)),
+        dense_s=t_dense,
+        band_s=t_band,
+        samples_s=t_samples,
+        ratio=t_dense / t_band,
+        ratio_with_samples=t_dense / (t_band + t_samples),
+        err_in=err_in,
+        err_out=err_out,
+        occ_out_share=occ_out / max(occ_in + occ_out, 1.0),
+        ms_per_cell=1e3 * rate,
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="fused.npz files of finished runs")
+    ap.add_argument("--width", type=float, default=0.1, help="band half-width, m")
+    ap.add_argument("--k", type=int, default=4096, help="sampled cells inside / outside")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    torch.manual_seed(0)
+    prior = ShapePrior.from_config(CFG.prior)
+    for i, p in enumerate(a.runs):
+        r = bench(p, prior, a.width, a.k, a.seed)
+        if i == 0:
+            print("| " + " | ".join(r) + " |")
+            print("|" + "---|" * len(r))
+        cells = [f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()]
+        print("| " + " | ".join(cells) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
