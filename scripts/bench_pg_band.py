@@ -65,16 +65,18 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
-def bench(path: Path, prior: ShapePrior, width: float, k: int, seed: int) -> dict:
+def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
+    width, k, seed = a.width, a.k, a.seed
     target, spec, seen = load_run(path)
     rng = np.random.default_rng(seed)
     enc = seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)]
     z = prior.encode(enc, target)
     cal, _ = prior.calibration(z)  # cached, as in the pipeline (prior_sample runs before)
     samples, t_samples = timed(
-        lambda: prior.sample(z, CFG.prior.num_samples, target, temperature=CFG.prior.temperature)
+        lambda: prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
     )
     focus = np.concatenate([seen, mirrored(target, seen), samples])
+    dense_chunk, prior.chunk = prior.chunk, a.band_chunk or prior.chunk
     band, t_band = timed(
         lambda: prior.occupancy_band(
             z,
@@ -86,6 +88,7 @@ def bench(path: Path, prior: ShapePrior, width: float, k: int, seed: int) -> dic
             grow=False,
         )
     )
+    prior.chunk = dense_chunk
     stats = dict(prior.last_grid_stats)
     x = prior.to_model(spec.centres(), target)
     n = x.shape[0]
@@ -111,6 +114,9 @@ def bench(path: Path, prior: ShapePrior, width: float, k: int, seed: int) -> dic
     b = band.ravel().astype(np.float64)
     err_in = float(np.abs(b[si] - ref_in).max())
     err_out = float(np.abs(b[so] - ref_out).max())
+    prior.chunk = 1024  # the same cells in other batches: the solver's own batch-to-batch error
+    noise = float(np.abs(flow(si) - ref_in).max())
+    prior.chunk = dense_chunk
     occ_out = float((ref_out >= 0.5).mean()) * len(outs)  # estimated P >= 0.5 cells outside
     occ_in = float((b[ins] >= 0.5).sum())
     return dict(
@@ -126,6 +132,8 @@ def bench(path: Path, prior: ShapePrior, width: float, k: int, seed: int) -> dic
         ratio_with_samples=t_dense / (t_band + t_samples),
         err_in=err_in,
         err_out=err_out,
+        noise=noise,
+        occ_share=(occ_in + occ_out) / n,
         occ_out_share=occ_out / max(occ_in + occ_out, 1.0),
         ms_per_cell=1e3 * rate,
     )
@@ -137,11 +145,13 @@ def main() -> None:
     ap.add_argument("--width", type=float, default=0.1, help="band half-width, m")
     ap.add_argument("--k", type=int, default=4096, help="sampled cells inside / outside")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--samples", type=int, default=CFG.prior.num_samples, help="completion samples")
+    ap.add_argument("--band-chunk", type=int, default=0, help="band's solver chunk (0: prior's)")
     a = ap.parse_args()
     torch.manual_seed(0)
     prior = ShapePrior.from_config(CFG.prior)
     for i, p in enumerate(a.runs):
-        r = bench(p, prior, a.width, a.k, a.seed)
+        r = bench(p, prior, a)
         if i == 0:
             print("| " + " | ".join(r) + " |")
             print("|" + "---|" * len(r))
