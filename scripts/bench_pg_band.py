@@ -45,7 +45,8 @@ def load_run(path: Path):
     ix = np.argwhere(mask)
     lo, hi = ix.min(0), ix.max(0) + 1
     res = float(d["resolution"])
-    spec = GridSpec(d["origin"] + lo * res, res, tuple(int(n) for n in hi - lo))
+    nx, ny, nz = (int(n) for n in hi - lo)
+    spec = GridSpec(d["origin"] + lo * res, res, (nx, ny, nz))
     sub = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
     hit = np.argwhere(d["counts"][sub] > 0)
     seen = spec.origin + hit * res
@@ -140,7 +141,7 @@ def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description="P_g band mode against the dense grid")
     ap.add_argument("runs", nargs="+", type=Path, help="fused.npz files of finished runs")
     ap.add_argument("--width", type=float, default=0.1, help="band half-width, m")
     ap.add_argument("--k", type=int, default=4096, help="sampled cells inside / outside")
