@@ -13,7 +13,7 @@ not run whole: its time is the flow's measured cost a cell (a contiguous block o
 and a random sample outside the band, in `chunk` batches, as the dense grid evaluates them) times
 the cells, and its values are evaluated at random samples of cells, inside the band (the band's
 error) and outside it (the coarse grid's error there, and the share of the dense grid's P >= 0.5
-cells outside the band). Band mode: `ShapePrior.occupancy_band(grow=False)` on the measured +
+ outside the band). Band mode: `ShapePrior.occupancy_band(grow=False)` on the measured +
 mirrored points and the prior's own completion samples (`prior.num_samples` decoded at
 `prior.temperature`: the prior's high-density region), timed whole, including its coarse grid.
 """
@@ -61,13 +61,20 @@ def mirrored(target: TargetFrame, world: np.ndarray) -> np.ndarray:
 
 
 def timed(fn):
-    t0 = time.perf_counter()
+    """(fn(), CPU seconds of this process): torch runs one thread, so CPU time is the work done,
+    whatever else runs on the machine; wall seconds go to WALL."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn()
-    return out, time.perf_counter() - t0
+    WALL.append(time.perf_counter() - t0)
+    return out, time.process_time() - c0
+
+
+WALL: list[float] = []
 
 
 def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
     width, k, seed = a.width, a.k, a.seed
+    WALL.clear()
     target, spec, seen = load_run(path)
     rng = np.random.default_rng(seed)
     enc = seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)]
@@ -122,12 +129,13 @@ def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
     occ_in = float((b[ins] >= 0.5).sum())
     return dict(
         log=path.name.replace(".fused.npz", ""),
+        band_wall_s=WALL[1],
         cells=n,
         band_cells=int(inband.sum()),
         evaluated=stats.get("evaluated", 0),
         coarse_cells=int(np.prod(cspec.shape)),
-        dense_s=t_dense,
-        band_s=t_band,
+        dense_cpu_s=t_dense,
+        band_cpu_s=t_band,
         samples_s=t_samples,
         ratio=t_dense / t_band,
         ratio_with_samples=t_dense / (t_band + t_samples),
