@@ -13,7 +13,7 @@ not run whole: its time is the flow's measured cost a cell (a contiguous block o
 and a random sample outside the band, in `chunk` batches, as the dense grid evaluates them) times
 the cells, and its values are evaluated at random samples of cells, inside the band (the band's
 error) and outside it (the coarse grid's error there, and the share of the dense grid's P >= 0.5
- outside the band). Band mode: `ShapePrior.occupancy_band(grow=False)` on the measured +
+cells outside the band). Band mode: `ShapePrior.occupancy_band(grow=False)` on the measured +
 mirrored points and the prior's own completion samples (`prior.num_samples` decoded at
 `prior.temperature`: the prior's high-density region), timed whole, including its coarse grid.
 """
