@@ -148,6 +148,47 @@ def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
     )
 
 
+def field(path: Path, prior: ShapePrior, a: argparse.Namespace) -> None:
+    """The P_g field of a run (k uniform random cells: shares of P >= 0.5, >= 0.99, in (0.01,
+    0.99)) and, on k band cells, the solver's error at tol x chunk against tol 1e-5 (CPU s)."""
+    from hfrecon.prior import density as D
+
+    target, spec, seen = load_run(path)
+    rng = np.random.default_rng(a.seed)
+    z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
+    cal, _ = prior.calibration(z)
+    x = prior.to_model(spec.centres(), target)
+    idx = np.sort(rng.choice(len(x), a.k, replace=False))
+    p = cal(prior._model_logp(z, x[idx], prior.occupancy_tol))
+    mid = float(((p > 0.01) & (p < 0.99)).mean())
+    hi, top = float((p >= 0.5).mean()), float((p >= 0.99).mean())
+    print(f"{path.name}: P>=0.5 {hi:.3f}  P>=0.99 {top:.3f}  0.01<P<0.99 {mid:.3f}", flush=True)
+    focus = np.concatenate([seen, mirrored(target, seen)])
+    band = pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, a.width)
+    idx = np.sort(rng.choice(np.flatnonzero(band.ravel()), a.k, replace=False))
+
+    def run(chunk, tol):
+        return timed(
+            lambda: cal(
+                D.log_density(prior.model, z, x[idx], atol=tol, rtol=tol, chunk=chunk)
+                .double()
+                .numpy()
+            )
+        )
+
+    ref, t_ref = run(a.k, 1e-5)
+    print(f"  tol 1e-5: {t_ref:.2f} CPU s (reference)", flush=True)
+    for tol in (1e-3, 3e-4, 1e-4):
+        for chunk in (a.k, 512):
+            q, t = run(chunk, tol)
+            e = np.abs(q - ref)
+            print(
+                f"  tol {tol:g} chunk {chunk}: {t:.2f} CPU s, max {e.max():.4f}, "
+                f"p99 {np.quantile(e, 0.99):.4f}",
+                flush=True,
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="P_g band mode against the dense grid")
     ap.add_argument("runs", nargs="+", type=Path, help="fused.npz files of finished runs")
@@ -156,10 +197,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--samples", type=int, default=CFG.prior.num_samples, help="completion samples")
     ap.add_argument("--band-chunk", type=int, default=0, help="band's solver chunk (0: prior's)")
+    ap.add_argument("--field", action="store_true", help="the P_g field and solver error only")
     a = ap.parse_args()
     torch.manual_seed(0)
     prior = ShapePrior.from_config(CFG.prior)
     for i, p in enumerate(a.runs):
+        if a.field:
+            field(p, prior, a)
+            continue
         r = bench(p, prior, a)
         if i == 0:
             print("| " + " | ".join(r) + " |")
