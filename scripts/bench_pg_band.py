@@ -29,6 +29,7 @@ import torch
 
 from hfrecon.config import load_config
 from hfrecon.geometry import TargetFrame
+from hfrecon.prior import density as D
 from hfrecon.prior import pg_grid
 from hfrecon.prior.shape_prior import ShapePrior
 from hfrecon.types import GridSpec
@@ -151,8 +152,6 @@ def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
 def field(path: Path, prior: ShapePrior, a: argparse.Namespace) -> None:
     """The P_g field of a run (k uniform random cells: shares of P >= 0.5, >= 0.99, in (0.01,
     0.99)) and, on k band cells, the solver's error at tol x chunk against tol 1e-5 (CPU s)."""
-    from hfrecon.prior import density as D
-
     target, spec, seen = load_run(path)
     rng = np.random.default_rng(a.seed)
     z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
@@ -189,6 +188,40 @@ def field(path: Path, prior: ShapePrior, a: argparse.Namespace) -> None:
             )
 
 
+def chunks(path: Path, prior: ShapePrior, a: argparse.Namespace) -> None:
+    """The dense grid's CPU cost a cell at chunk 8192 (the pipeline's) and at --band-chunk, on the
+    same cells: a contiguous block of k cells of the grid and k random cells outside the band."""
+    target, spec, seen = load_run(path)
+    rng = np.random.default_rng(a.seed)
+    z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
+    cal, _ = prior.calibration(z)
+    x = prior.to_model(spec.centres(), target)
+    focus = np.concatenate([seen, mirrored(target, seen)])
+    band = pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, a.width).ravel()
+    start = int(rng.integers(0, len(x) - a.k))
+    sets = {
+        "block": np.arange(start, start + a.k),
+        "outside": np.sort(rng.choice(np.flatnonzero(~band), a.k, replace=False)),
+        "band": np.sort(rng.choice(np.flatnonzero(band), a.k, replace=False)),
+    }
+    for name, idx in sets.items():
+        for chunk in (prior.chunk, a.band_chunk or prior.chunk):
+            _, t = timed(
+                lambda idx=idx, chunk=chunk: D.log_density(
+                    prior.model,
+                    z,
+                    x[idx],
+                    atol=prior.occupancy_tol,
+                    rtol=prior.occupancy_tol,
+                    chunk=chunk,
+                )
+            )
+            print(
+                f"{path.name} {name} chunk {chunk}: {1e3 * t / len(idx):.3f} CPU ms a cell",
+                flush=True,
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="P_g band mode against the dense grid")
     ap.add_argument("runs", nargs="+", type=Path, help="fused.npz files of finished runs")
@@ -198,10 +231,14 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=CFG.prior.num_samples, help="completion samples")
     ap.add_argument("--band-chunk", type=int, default=0, help="band's solver chunk (0: prior's)")
     ap.add_argument("--field", action="store_true", help="the P_g field and solver error only")
+    ap.add_argument("--chunks", action="store_true", help="the flow's cost a cell by chunk only")
     a = ap.parse_args()
     torch.manual_seed(0)
     prior = ShapePrior.from_config(CFG.prior)
     for i, p in enumerate(a.runs):
+        if a.chunks:
+            chunks(p, prior, a)
+            continue
         if a.field:
             field(p, prior, a)
             continue
