@@ -116,5 +116,6 @@ def test_local_unseen_mirror_weights_only_where_the_mirror_knows_more():
     assert isinstance(rule.rule, PriorWeightedFloor) and rule.rule.mirror_weight == 1.0
     g = grids | {"counts": np.zeros(shape, np.float32), "prior": np.full(shape, 0.9, np.float32)}
     a = fuse(g, mask, rule, list(g), prior_weight=1.0)
-    b = fuse(g | {"mirror": out}, mask, rule_from_config(FusionConfig()), list(g), prior_weight=1.0)
+    plain = rule_from_config(FusionConfig(mirror_weight_unseen=1.0))
+    b = fuse(g | {"mirror": out}, mask, plain, list(g), prior_weight=1.0)
     assert np.array_equal(a, b)  # fuse applies the local weight, then the rule with weight 1

@@ -227,7 +227,7 @@ class FusionConfig(Section):
         description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
     )
     mirror_weight_unseen: Float = Field(
-        default=1.0,
+        default=2.0,
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
@@ -260,7 +260,7 @@ class MeshConfig(Section):
         default=True, description="Thin the fused grid to the ridge of P before meshing."
     )
     ridge_sigma: Float = Field(
-        default=0.7, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
+        default=1.2, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
     )
 
     @model_validator(mode="after")
