@@ -195,7 +195,7 @@ class ReconPipeline:
         last = self._last
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
         result.prior_gate = self._gate_line() if prior_ran else None
-        self._fill_outputs(result, t)
+        self._fill_outputs(result, t, final=True)
         return result
 
     def _crop(self, frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:
@@ -282,7 +282,7 @@ class ReconPipeline:
 
     # --- grids, fusion, mesh -----------------------------------------------------------------
 
-    def _fill_outputs(self, result: FrameResult, t: Timer) -> None:
+    def _fill_outputs(self, result: FrameResult, t: Timer, final: bool = False) -> None:
         spec = self.workspace.spec()
         runs = self.prior_state.runs if self.prior_state else 0
         key = (self._updates, runs, spec.shape, tuple(spec.origin))
@@ -297,10 +297,14 @@ class ReconPipeline:
                 weight = float(getattr(self.prior_state, "weight", 1.0))
                 fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight)
             with t("meshing"):
-                thin = self.mesher.surface_grid(fused, mask)
-                grids["fused"] = fusion.order_ties(self.rule, thin, grids, mask)  # as meshed
+                grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
                 mesh = self.mesher(grids["fused"], spec)
             self._outputs = (key, grids, mesh)
+        if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
+            with t("fusion"):
+                mask = self.workspace.target_mask(spec)
+                ordered = fusion.order_ties(self.rule, grids["fused"], grids, mask)
+                grids = grids if ordered is grids["fused"] else grids | {"fused": ordered}
         result.grids, result.grid, result.mesh = grids, spec, mesh
         if self.prior_state is not None:
             result.completion_world = self.prior_state.completion_world
