@@ -1,23 +1,16 @@
 """P_g band mode without growth (issue 18): exact in the band, the coarse grid elsewhere."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-import torch
+from prior_fakes import DATA, save_small_prior
 
 from hfrecon.config import PriorConfig
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import ShapePrior, pg_grid
-from hfrecon.prior.checkpoint import save_prior_weights
-from hfrecon.prior.pointflow import PointFlowModel
 from hfrecon.prior.shape_prior import settings
 from hfrecon.types import GridSpec
 from hfrecon.workspace import coarse_spec, upsample
 
-DATA = Path(__file__).parent / "data" / "pointflow"
-STD = 0.03
-CENTRE_MODEL = np.array([0.35, 0.18, 0.83])  # the pf_small shape's centre in model units
 TARGET = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (10.0, 8.0, 4.0))
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -25,12 +18,7 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 @pytest.fixture(scope="module")
 def prior(tmp_path_factory):
-    model = PointFlowModel(zdim=16, dims=(32, 32)).double()
-    sd = torch.load(DATA / "pf_small_state_dict.pt", map_location="cpu", weights_only=True)
-    model.load_state_dict(sd)
-    norm = {"R_model_target": np.eye(3).tolist(), "mean": list(-STD * CENTRE_MODEL), "std": STD}
-    path = tmp_path_factory.mktemp("prior") / "small.pt"
-    save_prior_weights(path, model, norm, card={"name": "pf_small"})
+    path = save_small_prior(tmp_path_factory.mktemp("prior"))
     tight = dict(atol=1e-5, rtol=1e-5, occupancy_tol=3e-4, threads=0, chunk=4096)
     return ShapePrior.load(path, dtype="float64", **(settings(PriorConfig()) | tight))
 

@@ -1,26 +1,20 @@
 """ShapePrior in the world frame: change of variables, sampling, occupancy, grids, loading."""
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import torch
+from prior_fakes import CENTRE_MODEL, DATA, STD, save_small_prior
 
 from hfrecon.config import PriorConfig
 from hfrecon.errors import CheckpointError, InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import ShapePrior
 from hfrecon.prior import density as D
-from hfrecon.prior.checkpoint import save_prior_weights
-from hfrecon.prior.pointflow import PointFlowModel
 from hfrecon.prior.shape_prior import settings
 from hfrecon.types import GridSpec
 
-DATA = Path(__file__).parent / "data" / "pointflow"
-STD = 0.03
-# the pf_small shape is centred near (0.35, 0.18, 0.83) in model units; this puts it at the centre
-CENTRE_MODEL = np.array([0.35, 0.18, 0.83])
 TARGET_A = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (10.0, 8.0, 4.0))
 TARGET_B = TargetFrame.from_pose((3.0, -2.0, 5.0), (10.0, -5.0, 40.0), (20.0, 16.0, 8.0))
 
@@ -31,13 +25,7 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 @pytest.fixture(scope="module")
 def weights(tmp_path_factory):
     """pf_small's non-trivial weights, saved in the hfrecon format with a compact normalisation."""
-    model = PointFlowModel(zdim=16, dims=(32, 32)).double()
-    sd = torch.load(DATA / "pf_small_state_dict.pt", map_location="cpu", weights_only=True)
-    model.load_state_dict(sd)
-    norm = {"R_model_target": np.eye(3).tolist(), "mean": list(-STD * CENTRE_MODEL), "std": STD}
-    path = tmp_path_factory.mktemp("prior") / "small.pt"
-    save_prior_weights(path, model, norm, card={"name": "pf_small"})
-    return path
+    return save_small_prior(tmp_path_factory.mktemp("prior"))
 
 
 def _settings(**changes) -> dict[str, Any]:
