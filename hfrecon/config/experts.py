@@ -86,6 +86,11 @@ class HilbertConfig(Section):
     weak_band: Float = Field(
         default=0.02, gt=0, lt=0.5, description="Evidence readout: weak hits in (0.5, 0.5+band)."
     )
+    temperature: Float = Field(
+        default=1.0,
+        gt=0,
+        description="Readout temperature T: P from w.phi / T (a calibration; 1 = the seed's).",
+    )
 
 
 class PriorConfig(Section):

@@ -64,6 +64,7 @@ class HilbertMap:
         self._norm = NORMS[self.params.feature_norm]
         p = self.params
         self._readout = (p.anchor_prior, p.weak_band if p.readout == "evidence" else 0.0)
+        self._scale = 1.0 / p.temperature  # the readout of the weights w / T (1: w itself)
         self._store = AnchorStore(self.params.anchor_spacing, self.params.neighbour_search)
         self._w = np.zeros(0)
         self._acc = np.zeros(0)
@@ -288,13 +289,22 @@ class HilbertMap:
         """P(occupied) (M,) float64 in [0,1] at points (M,3); exactly 0.5 far from all anchors."""
         X = as_points(points, "query points")
         self._fit_arrays()
+        w, readout = self._read()
         out = np.empty(len(X))
         for a in range(0, len(X), _QUERY_CHUNK):
             b = a + _QUERY_CHUNK
             out[a:b] = self._store.query(
-                X[a:b], self._M, self.params.neighbours, self._norm, self._w, self._readout
+                X[a:b], self._M, self.params.neighbours, self._norm, w, readout
             )
         return out
+
+    def _read(self) -> tuple[np.ndarray, tuple[float, float]]:
+        """The weights and readout the queries use: `temperature` T reads the map whose weights
+        (and anchor prior) are divided by T, i.e. P = sigmoid(w . phi / T) for the logit
+        readout; T = 1 reads the weights themselves (bit for bit)."""
+        if self._scale == 1.0:
+            return self._w, self._readout
+        return self._w * self._scale, (self._readout[0] * self._scale, self._readout[1])
 
     def query_grid(self, spec: GridSpec) -> np.ndarray:
         """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32.
@@ -306,18 +316,19 @@ class HilbertMap:
             return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
         st = self._store
         self._fit_arrays()
+        w, readout = self._read()
         return L.splat_grid(
             st.cells,
             st.size,
             st.spacing,
-            self._w,
+            w,
             self._M,
             st.cutoff**2,
             np.asarray(spec.origin, dtype=np.float64),
             float(spec.resolution),
             np.asarray(spec.shape, dtype=np.int64),
             self._norm,
-            *self._readout,
+            *readout,
         )
 
     # -- persistence ---------------------------------------------------------------------

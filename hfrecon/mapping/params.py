@@ -42,6 +42,7 @@ class Params:
     anchor_prior: float
     readout: str
     weak_band: float
+    temperature: float = 1.0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -63,6 +64,7 @@ class Params:
             v.setdefault(name, 0.0)  # maps saved before issue 16 had none of these
         v.setdefault("readout", "logit")
         v.setdefault("weak_band", 0.02)
+        v.setdefault("temperature", 1.0)  # maps saved before the readout temperature
         return cls(**v)
 
 
@@ -100,6 +102,7 @@ def check_params(p: Params) -> None:
         (p.anchor_prior <= 0 and np.isfinite(p.anchor_prior), "anchor_prior must be <= 0"),
         (p.readout in ("logit", "evidence"), "readout must be logit or evidence"),
         (0 < p.weak_band < 0.5, "weak_band must be in (0, 0.5)"),
+        (p.temperature > 0 and np.isfinite(p.temperature), "temperature must be > 0"),
     ]
     for ok, msg in checks:
         if not ok:

@@ -54,17 +54,22 @@ def prepare(runs_dir: Path, cache: Path, dives: list[str]) -> None:
             cache / f"{d}.npz",
             origin=run.spec.origin, resolution=run.spec.resolution, shape=run.spec.shape,
             mask=run.target_mask, observed=observed, prior=run.grids["prior"],
-            fused=run.grids["fused"], hilbert=run.grids["hilbert"],
+            fused=run.grids["fused"], hilbert=run.grids["hilbert"], counts=run.grids["counts"],
             hit_counts=g["hit_counts"], hits_mirror=g["hits_mirror"],
         )  # fmt: skip
+        summary = json.loads(next((runs_dir / d).glob("*.summary.json")).read_text())
+        gate = (summary.get("prior_gate") or {}).get("final") or {}
         meta = {"log": str(run.log_path), "truth": str(runs.default_truth_path(run)),
-                "config": cfg.model_dump(mode="json")}  # fmt: skip
+                "config": cfg.model_dump(mode="json"),
+                "prior_weight": float(gate.get("weight", 1.0))}  # fmt: skip
         (cache / f"{d}.json").write_text(json.dumps(meta))
         print(f"{d}: {time.perf_counter() - t0:.1f} s", flush=True)
 
 
-def _grids(meta: dict, overrides: dict, spec, mask, prior):
-    """Hilbert, mirror, default-fused and seed-product grids of one dive under `overrides`."""
+def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
+    """Hilbert, mirror, default-fused and seed-product grids of one dive under `overrides`: the
+    fused grid as `process` writes it (the run's count expert and final prior weight, the ridge,
+    the tie order), so with no override it is the run's grid."""
     from hfrecon.mapping import HilbertMap
     from hfrecon.pipeline import ReconPipeline
     from hfrecon.pipeline_parts import Timer
@@ -89,10 +94,17 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior):
     timings: dict = {}
     grids, _ = pipe._expert_grids(spec, Timer(timings))
     grids["prior"] = prior
+    if "counts" in experts:
+        grids["counts"] = counts
+    weight = float(meta.get("prior_weight", 1.0))
     mesher = Mesher.from_config(cfg.meshing)
-    fused = mesher.surface_grid(fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=1.0))
+    fused = mesher.surface_grid(
+        fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight), mask
+    )
+    fused = fusion.order_ties(pipe.rule, fused, grids, mask)
     seed = mesher.surface_grid(
-        fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"], prior_weight=1.0)
+        fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"], prior_weight=1.0),
+        mask,
     )
     return grids["hilbert"], fused, seed, cfg, cpu
 
@@ -115,7 +127,22 @@ def _score(spec, mask, grids, truth, observed, cfg, name):
     return out
 
 
-def variant(cache: Path, out: Path, dives: list[str], overrides: dict, quick: bool) -> None:
+def _levels(spec, mask, grid, truth, cfg, levels: list[float]) -> dict[str, float]:
+    from hfrecon.evaluation.metrics import TruthIndex, extract_surface, surface_metrics
+
+    index, mesher = TruthIndex.build(truth), Mesher.from_config(cfg.meshing)
+    tau = 3 * spec.resolution
+    return {
+        f"{lv:g}": surface_metrics(
+            extract_surface(grid, spec, mask, lv, mesher), index, tau, spec.resolution
+        )["fscore"]
+        for lv in levels
+    }
+
+
+def variant(
+    cache: Path, out: Path, dives: list[str], overrides: dict, quick: bool, levels=()
+) -> None:
     from hfrecon.types import GridSpec
 
     dives = dives or sorted(p.stem for p in cache.glob("*.json"))
@@ -130,10 +157,10 @@ def variant(cache: Path, out: Path, dives: list[str], overrides: dict, quick: bo
         nx, ny, nz = (int(s) for s in c["shape"])
         spec = GridSpec(c["origin"], float(c["resolution"]), (nx, ny, nz))
         mask, observed, prior = c["mask"], c["observed"], c["prior"]
-        hil, fused, seed, cfg, cpu = _grids(meta, overrides, spec, mask, prior)
+        hil, fused, seed, cfg, cpu = _grids(meta, overrides, spec, mask, prior, c["counts"])
         if not overrides:
-            same = np.array_equal(fused, c["fused"]) and np.array_equal(hil, c["hilbert"])
-            print(f"  {d}: default reproduces the run's grids: {same}", flush=True)
+            same = np.array_equal(hil, c["hilbert"]), np.array_equal(fused, c["fused"])
+            print(f"  {d}: default reproduces the run's hilbert, fused grids: {same}", flush=True)
         truth = Truth.load(Path(meta["truth"]))
         grids = {"hilbert": hil} if quick else {"hilbert": hil, "fused": fused}
         if not overrides:  # the baselines do not depend on the variant: scored with the default
@@ -141,14 +168,16 @@ def variant(cache: Path, out: Path, dives: list[str], overrides: dict, quick: bo
         r = _score(spec, mask, grids, truth, observed, cfg, d)
         if not quick:
             r["seed"] = _score(spec, mask, {"fused": seed}, truth, observed, cfg, d)["fused"]
+        if levels:  # Hilbert-only F at other iso-levels (= a readout temperature, same AUC)
+            r["hilbert"]["F_at_level"] = _levels(spec, mask, hil, truth, cfg, levels)
         r["update_cpu_s"] = cpu
         results[d] = r
         out.write_text(json.dumps(results, indent=1))
         h = r["hilbert"]
         if quick:
-            print(
-                f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} ({time.perf_counter() - t0:.0f} s)"
-            )
+            at = " ".join(f"{k}:{v:.3f}" for k, v in h.get("F_at_level", {}).items())
+            print(f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} {at} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
             continue
         f = r["fused"]
         print(f"{d}: hilbert F {h['F']:.3f} auc {h['auc']:.3f} | seed F {r['seed']['F']:.3f} "
@@ -238,6 +267,7 @@ def main(argv: list[str]) -> None:
     v.add_argument("out", type=Path)
     v.add_argument("--dives", default="")
     v.add_argument("--quick", action="store_true", help="score the Hilbert map only")
+    v.add_argument("--levels", default="", help="also Hilbert-only F at these levels: 0.7,0.8")
     t = sub.add_parser("table")
     t.add_argument("results", type=Path, nargs="+")
     c = sub.add_parser("compare")
@@ -252,7 +282,8 @@ def main(argv: list[str]) -> None:
         for kv in extra:
             key, val = kv.split("=", 1)
             overrides[key.removeprefix("hilbert.")] = json.loads(val)
-        variant(a.cache, a.out, [d for d in a.dives.split(",") if d], overrides, a.quick)
+        levels = [float(x) for x in a.levels.split(",") if x]
+        variant(a.cache, a.out, [d for d in a.dives.split(",") if d], overrides, a.quick, levels)
     elif a.cmd == "compare":
         compare(a.runs, a.quick, a.full)
     else:
