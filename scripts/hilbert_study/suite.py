@@ -10,7 +10,8 @@ the seed's product, and scores Hilbert-only, the seed's product and the default 
 `hfrecon.evaluation.evaluate_grids`. With no override the fused grid equals the run's (checked).
 
     suite.py prepare RUNS CACHE [DIVE ...]
-    suite.py variant CACHE OUT.json [--dives a,b] [-- hilbert.key=value ...]
+    suite.py variant CACHE OUT.json [--dives a,b] [--levels 0.7,0.8] [-- hilbert.key=value ...]
+                                  (fusion.key=value: the fused map's rule, e.g. its mirror weight)
     suite.py table OUT.json [OUT2.json ...]
     suite.py compare RUNS QUICK.json [FULL.json]   # the per-dive floors table of the dev note
 """
@@ -75,7 +76,9 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
     from hfrecon.pipeline_parts import Timer
 
     data = json.loads(json.dumps(meta["config"]))
-    data["hilbert"].update(overrides)
+    for key, val in overrides.items():  # "fusion.x" keys go to the fusion section
+        section, _, name = key.rpartition(".")
+        data[section or "hilbert"][name] = val
     cfg = PipelineConfig.model_validate(data)
     experts: list[str] = list(cfg.fusion.experts)
     cfg.fusion.experts = [e for e in cfg.fusion.experts if e != "prior"]
@@ -102,9 +105,9 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
         fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight), mask
     )
     fused = fusion.order_ties(pipe.rule, fused, grids, mask)
+    product = fusion.get_rule("product")
     seed = mesher.surface_grid(
-        fusion.fuse(grids, mask, fusion.get_rule("product"), ["hilbert", "prior"], prior_weight=1.0),
-        mask,
+        fusion.fuse(grids, mask, product, ["hilbert", "prior"], prior_weight=1.0), mask
     )
     return grids["hilbert"], fused, seed, cfg, cpu
 
