@@ -1,0 +1,217 @@
+#!/usr/bin/env python3
+"""Where the Hilbert map's surface lies, and what a readout temperature does (issue 16), from the
+cache of `suite.py prepare` (the baseline run's grids) and the run folders.
+
+    probe.py profile CACHE DIVE ...       # mean P along the true normals; where the wrong mesh lies
+    probe.py levels CACHE DIVE ...        # Hilbert-only F at several iso-levels, and ridge-thinned
+    probe.py temper CACHE RUNS OUT.json T[,T] MW DIVE ...
+        # the run's hilbert and mirror grids read at temperature T (sigmoid(logit P / T)),
+        # re-fused with the run's rule, counts, P_g and gate weight; MW > 0 sets the unseen
+        # mirror weight to MW * T (0: the run's); T = 1 reproduces the run's fused grid
+    probe.py table RUNS QUICK.json        # hit counts and the run's Hilbert-only vs a variant's
+    probe.py fused RUNS FULL.json [...]   # the run's fused map vs a variant's (suite.py full)
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import map_coordinates
+
+from hfrecon import fusion
+from hfrecon.config import PipelineConfig
+from hfrecon.evaluation import runs
+from hfrecon.evaluation.metrics import (
+    MeshDistance,
+    TruthIndex,
+    extract_surface,
+    sample_surface,
+    surface_metrics,
+)
+from hfrecon.evaluation.scoring import evaluate_grids
+from hfrecon.meshing import Mesher
+from hfrecon.truth import Truth
+from hfrecon.types import GridSpec
+
+OFFSETS = (-0.4, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4)  # m along the true outward normal
+LEVELS = (0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9)
+TAU = 0.3  # evaluate's surface tolerance at 0.1 m cells
+
+
+def _load(cache: Path, d: str):
+    c = np.load(cache / f"{d}.npz")
+    meta = json.loads((cache / f"{d}.json").read_text())
+    cfg = PipelineConfig.model_validate(meta["config"])
+    nx, ny, nz = (int(s) for s in c["shape"])
+    spec = GridSpec(c["origin"], float(c["resolution"]), (nx, ny, nz))
+    return c, meta, cfg, spec, Truth.load(Path(meta["truth"]))
+
+
+def profile(cache: Path, dives: list[str]) -> None:
+    print("offsets (m, + = outward):", OFFSETS)
+    for d in dives:
+        c, _, cfg, spec, t = _load(cache, d)
+        idx, mesher = TruthIndex.build(t), Mesher.from_config(cfg.meshing)
+        assert t.surface_normals is not None
+        p, n = t.surface_points[t.seen], t.surface_normals[t.seen]
+        for name in ("hilbert", "hit_counts"):
+            g = c[name].astype(np.float64)
+            prof = [
+                map_coordinates(
+                    g, ((p + s * n - spec.origin) / spec.resolution - 0.5).T, order=1
+                ).mean()
+                for s in OFFSETS
+            ]
+            pred = sample_surface(extract_surface(g, spec, c["mask"], 0.6, mesher), spec.resolution)
+            dd = idx.target_dist(pred)
+            keep = ~idx.on_seabed(pred, dd, TAU)
+            pred, dd = pred[keep], dd[keep]
+            bad = dd > TAU
+            above_seabed = MeshDistance(t.seabed)(pred[bad]) if len(t.seabed.faces) else None
+            slab = (
+                int(((above_seabed > TAU) & (above_seabed <= 0.6)).sum())
+                if above_seabed is not None
+                else 0
+            )
+            print(f"{d} {name}: P " + " ".join(f"{x:.2f}" for x in prof)
+                  + f" | mesh precision {1 - bad.mean():.3f}, wrong samples {int(bad.sum())}"
+                  f", of them 0.3-0.6 m above the seabed {slab}", flush=True)  # fmt: skip
+
+
+def levels(cache: Path, dives: list[str]) -> None:
+    print("levels", LEVELS, "then ridge at 0.6", flush=True)
+    for d in dives:
+        c, _, cfg, spec, t = _load(cache, d)
+        idx, mesher, g, mask = (
+            TruthIndex.build(t),
+            Mesher.from_config(cfg.meshing),
+            c["hilbert"],
+            c["mask"],
+        )
+        out = []
+        for grid, lv in [(g, lv) for lv in LEVELS] + [(mesher.surface_grid(g, mask), 0.6)]:
+            s = surface_metrics(
+                extract_surface(grid, spec, mask, lv, mesher), idx, TAU, spec.resolution
+            )
+            out.append(f"{s['fscore']:.3f}({s['precision']:.2f}/{s['recall']:.2f})")
+        print(d, " ".join(out), flush=True)
+
+
+def _temper(p: np.ndarray, T: float) -> np.ndarray:
+    if T == 1.0:
+        return p
+    q = np.clip(p.astype(np.float64), 1e-7, 1 - 1e-7)
+    return (1 / (1 + np.exp(-np.log(q / (1 - q)) / T))).astype(np.float32)
+
+
+def temper(cache: Path, runs_dir: Path, out: Path, Ts: list[float], mw: float, dives: list[str]):
+    res = json.loads(out.read_text()) if out.exists() else {}
+    for d in dives:
+        c, meta, cfg, spec, truth = _load(cache, d)
+        z = np.load(runs_dir / d / f"{d}.fused.npz")
+        mask, w, mw0 = (
+            c["mask"],
+            float(meta.get("prior_weight", 1.0)),
+            cfg.fusion.mirror_weight_unseen,
+        )
+        mesher = Mesher.from_config(cfg.meshing)
+        for T in Ts:
+            key = f"{d}@{T:g}" + (f"mw{mw * T:g}" if mw else "")
+            if key in res:
+                continue
+            cfg.fusion.mirror_weight_unseen = mw * T if mw else mw0
+            rule = fusion.rule_from_config(cfg.fusion)
+            g = {"hilbert": _temper(z["hilbert"], T), "mirror": _temper(z["mirror"], T),
+                 "prior": z["prior"], "counts": z["counts"]}  # fmt: skip
+            fused = fusion.fuse(g, mask, rule, list(cfg.fusion.experts), prior_weight=w)
+            f = fusion.order_ties(rule, mesher.surface_grid(fused, mask), g, mask)
+            if T == 1.0 and not mw:
+                print(d, "T = 1 reproduces the run's fused grid:", np.array_equal(f, z["fused"]))
+            rg = runs.RunGrids(Path("."), d, spec, {"hilbert": g["hilbert"], "fused": f}, mask)
+            ev = evaluate_grids(rg, truth, observed=c["observed"], level=float(cfg.meshing.level),
+                                mesher=mesher)  # fmt: skip
+            res[key] = {k: _numbers(m) for k, m in ev.report["methods"].items()}
+            out.write_text(json.dumps(res, indent=1))
+            print(key, {k: round(v["F"], 3) for k, v in res[key].items()}, flush=True)
+
+
+def _numbers(m: dict) -> dict:
+    return {"F": m["surface"]["fscore"], "auc": m["occupancy"]["roc_auc"],
+            "cellF": m["cell"]["fscore"], "unseen_recall": m["surface"]["unseen"]["recall"] or 0.0,
+            "seen_precision": m["surface"]["seen"]["precision"] or 0.0,
+            "occ_fp": m["occluded"]["fp_cells"]}  # fmt: skip
+
+
+def _eval(runs_dir: Path, d: str) -> dict:
+    return json.loads((runs_dir / d / f"{d}.eval.json").read_text())["methods"]
+
+
+def table(runs_dir: Path, quick: Path) -> None:
+    q = json.loads(quick.read_text())
+    print("| dive | counts F | counts AUC | Hilbert F today | AUC today | Hilbert F variant "
+          "| AUC variant | floors today | floors variant |")  # fmt: skip
+    print("|---" * 9 + "|")
+    rows, ok = [], [0, 0]
+    for d in sorted(k for k in q if not k.startswith("_")):
+        ev = _eval(runs_dir, d)
+        c, h, v = ev["hit_counts"], ev["hilbert"], q[d]["hilbert"]
+        r = [c["surface"]["fscore"], c["occupancy"]["roc_auc"], h["surface"]["fscore"],
+             h["occupancy"]["roc_auc"], v["F"], v["auc"]]  # fmt: skip
+        passed = [r[2] >= r[0] and r[3] >= r[1], r[4] >= r[0] and r[5] >= r[1]]
+        ok = [a + b for a, b in zip(ok, passed, strict=True)]
+        rows.append(r)
+        marks = " | ".join("yes" if x else "**no**" for x in passed)
+        print(f"| {d} | " + " | ".join(f"{x:.3f}" for x in r) + f" | {marks} |")
+    m = np.mean(rows, axis=0)
+    print(f"| mean of {len(rows)} | " + " | ".join(f"{x:.3f}" for x in m)
+          + f" | {ok[0]}/{len(rows)} | {ok[1]}/{len(rows)} |")  # fmt: skip
+
+
+def fused_table(runs_dir: Path, paths: list[Path]) -> None:
+    res: dict = {}
+    for p in paths:
+        res |= {k: v for k, v in json.loads(p.read_text()).items() if not k.startswith("_")}
+    keys = ("F", "cellF", "auc", "unseen_recall", "seen_precision")
+    print(
+        "| dive | fused F default / variant | cell F | ROC-AUC | unseen recall | seen precision |"
+    )
+    print("|---|---|---|---|---|---|")
+    A, B = [], []
+    for d in sorted(res):
+        A.append([_numbers(_eval(runs_dir, d)["fused"])[k] for k in keys])
+        B.append([res[d]["fused"][k] or 0.0 for k in keys])
+        print(
+            f"| {d} | "
+            + " | ".join(f"{x:.3f} / {y:.3f}" for x, y in zip(A[-1], B[-1], strict=True))
+            + " |"
+        )
+    a, b = np.mean(A, axis=0), np.mean(B, axis=0)
+    print(
+        f"| mean of {len(A)} | "
+        + " | ".join(f"{x:.4f} / {y:.4f}" for x, y in zip(a, b, strict=True))
+        + " |"
+    )
+
+
+def main(argv: list[str]) -> None:
+    if not argv or argv[0] not in ("profile", "levels", "temper", "table", "fused"):
+        raise SystemExit(__doc__)
+    cmd, a = argv[0], argv[1:]
+    if cmd == "profile":
+        profile(Path(a[0]), a[1:])
+    elif cmd == "levels":
+        levels(Path(a[0]), a[1:])
+    elif cmd == "temper":
+        Ts = [float(t) for t in a[3].split(",")]
+        temper(Path(a[0]), Path(a[1]), Path(a[2]), Ts, float(a[4]), a[5:])
+    elif cmd == "table":
+        table(Path(a[0]), Path(a[1]))
+    else:
+        fused_table(Path(a[0]), [Path(p) for p in a[1:]])
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
