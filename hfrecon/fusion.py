@@ -83,7 +83,11 @@ def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np
 
 
 def counts_x_fused_floor(
-    experts: dict[str, np.ndarray], *, count_floor: float, mirror_weight: float = 1.0
+    experts: dict[str, np.ndarray],
+    *,
+    count_floor: float,
+    mirror_weight: float = 1.0,
+    free_floor: float = 0.0,
 ) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
     logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
@@ -94,13 +98,22 @@ def counts_x_fused_floor(
     without hits costs: at the clip (1e-3) it is -6.9, which also erases the mirror's and the
     prior's completions of the never-seen side where few (mirrored) hits fell; 0.5 lets the
     counts only add. `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first.
+    With a "free" entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
+    a cell falls from `count_floor` towards `free_floor` as e falls: a cell many rays crossed
+    without a return (and so without hits) is free, not unknown (issue 16, fourth pass).
     Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
     experts = unseen_mirror(experts, mirror_weight)
-    others = {k: v for k, v in experts.items() if k != "counts"}
+    free = experts.get("free")
+    others = {k: v for k, v in experts.items() if k not in ("counts", "free")}
     if "counts" not in experts:
         return poe_x_prior(others)
     lo = max(float(count_floor), _LOGIT_EPS)
     c = np.clip(experts["counts"].astype(np.float64), lo, 1.0 - _LOGIT_EPS)
+    if free is not None and count_floor > free_floor:
+        e = np.asarray(free, np.float64)
+        cell = np.maximum(free_floor + (count_floor - free_floor) * e, _LOGIT_EPS)
+        c = np.clip(np.maximum(experts["counts"].astype(np.float64), cell), _LOGIT_EPS,
+                    1.0 - _LOGIT_EPS)  # fmt: skip
     if not others:
         return c
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
@@ -139,14 +152,28 @@ def get_rule(name: RuleName) -> Rule:
         ) from None
 
 
-def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0) -> Rule:
-    """The rule called `name` with its parameters (`fusion.count_floor` and
-    `fusion.mirror_weight_unseen` for `counts_x_fused`; a floor of 0 and a weight of 1 give the
-    registry's function itself)."""
+def make_rule(
+    name: RuleName, *, count_floor: float, mirror_weight: float = 1.0, free_floor: float = 0.0
+) -> Rule:
+    """The rule called `name` with its parameters (`fusion.count_floor`,
+    `fusion.mirror_weight_unseen` and `fusion.free_pass_floor` for `counts_x_fused`; a floor of
+    0 and a weight of 1 give the registry's function itself)."""
     rule = get_rule(name)
-    if rule is counts_x_fused and (count_floor > 0 or mirror_weight != 1.0):
-        return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight)
+    if rule is counts_x_fused and (count_floor > 0 or mirror_weight != 1.0 or free_floor > 0):
+        return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight,
+                       free_floor=free_floor)  # fmt: skip
     return rule
+
+
+def takes_free(rule: Rule) -> bool:
+    """Whether `rule` reads a "free" grid (`counts_x_fused` and its parametrised forms)."""
+    if isinstance(rule, SpatialRule):
+        rule = rule.rule
+    if isinstance(rule, PriorWeightedFloor):
+        return True
+    return rule is counts_x_fused or (
+        isinstance(rule, partial) and rule.func is counts_x_fused_floor
+    )
 
 
 class PriorWeightedFloor:
@@ -157,13 +184,21 @@ class PriorWeightedFloor:
     seen side but the counts, so a cell without hits costs more there (docs/fusion.md: on the
     suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
 
-    def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0):
+    def __init__(
+        self,
+        *,
+        with_prior: float,
+        without_prior: float,
+        mirror_weight: float = 1.0,
+        free_floor: float = 0.0,
+    ):
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
-        self.mirror_weight = float(mirror_weight)
+        self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
-        return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight)
+        return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight,
+                         free_floor=self.free_floor)  # fmt: skip
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.for_prior_weight(1.0)(experts)
@@ -261,14 +296,17 @@ def rule_from_config(cfg) -> Rule:
     w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
     reach = int(getattr(cfg, "mirror_weight_reach", 0))
     tie = float(getattr(cfg, "tie_break_cells", 0.0))
+    free = float(getattr(cfg, "free_pass_floor", 0.0))
+    free = free if float(getattr(cfg, "free_pass_cells", 0.0)) > 0 else 0.0
     spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
     w_rule = 1.0 if spatial else w
-    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule)
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free)
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         rule = PriorWeightedFloor(
             with_prior=cfg.count_floor,
             without_prior=cfg.count_floor_unexplained,
             mirror_weight=w_rule,
+            free_floor=free,
         )
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
@@ -311,12 +349,14 @@ def fuse(
     experts: list[str],
     *,
     prior_weight: float,
+    free: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
     `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
     not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
     expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
-    sets it per prior run). A `SpatialRule`'s local mirror weight is applied first."""
+    sets it per prior run). A `SpatialRule`'s local mirror weight is applied first. `free`
+    (`counts.PassTally.free`; None: none) goes to a counts rule with the counts."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     if isinstance(rule, SpatialRule):
@@ -333,6 +373,8 @@ def fuse(
     present = {name: grids[name][target_mask] for name in names}
     if "prior" in present and prior_weight < 1.0:
         present["prior"] = temper_prior(present["prior"], rule, prior_weight)
+    if free is not None and "counts" in present and takes_free(rule):
+        present["free"] = np.asarray(free)[target_mask]
     if present:
         fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
     return fused

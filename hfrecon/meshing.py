@@ -35,6 +35,7 @@ class Mesher:
     decimate_faces: int
     ridge: bool
     ridge_sigma: float
+    ridge_space: str = "p"
 
     @classmethod
     def from_config(cls, cfg: MeshConfig) -> Mesher:
@@ -46,6 +47,7 @@ class Mesher:
             decimate_faces=cfg.decimate_faces,
             ridge=cfg.ridge,
             ridge_sigma=cfg.ridge_sigma,
+            ridge_space=cfg.ridge_space,
         )
 
     def surface_grid(self, grid: np.ndarray, region: np.ndarray | None = None) -> np.ndarray:
@@ -54,7 +56,8 @@ class Mesher:
         `evaluate` scores it."""
         if not self.ridge:
             return grid
-        return ridge_thin(grid, self.level, self.ridge_sigma, region)
+        field = ridge_field(grid, self.ridge_space)
+        return ridge_thin(grid, self.level, self.ridge_sigma, region, field)
 
     def __call__(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray | None = None) -> Mesh:
         """Extract and clean the `level` iso-surface of `grid` (nx, ny, nz) laid out by `spec`
@@ -110,7 +113,11 @@ def marching_cubes(
 
 
 def ridge_thin(
-    grid: np.ndarray, level: float, sigma: float, region: np.ndarray | None = None
+    grid: np.ndarray,
+    level: float,
+    sigma: float,
+    region: np.ndarray | None = None,
+    field: np.ndarray | None = None,
 ) -> np.ndarray:
     """Issue 16: the surface on the ridge of P instead of an iso-level of a fat shell.
 
@@ -121,9 +128,11 @@ def ridge_thin(
     one-cell sheet along the ridge, while the cells' order (the ROC-AUC) changes little. Cells at
     or below 0.5 are unchanged. With `region` (bool, like `grid`) only its cells are thinned (the
     target box: what is meshed as the target and scored), the rest is returned as it is.
-    The work is done on the bounding box of the cells to thin, padded by the reach of the
-    smoothing, the two differences and the interpolation, so each thinned cell gets the very
-    values the whole grid would give it (tested); cost: one Hessian at the cells above 0.5."""
+    `field` (like `grid`; None: P itself) is the field whose ridge is tested instead of P
+    (`ridge_field`: P's log-odds where `meshing.ridge_space` is "logit"). The work is done
+    on the bounding box of the cells to thin, padded by the reach of the smoothing, the two
+    differences and the interpolation, so each thinned cell gets the very values the whole grid
+    would give it (tested); cost: one Hessian at the cells above 0.5."""
     from scipy.ndimage import gaussian_filter, map_coordinates
 
     if not 0.5 < level < 1.0:
@@ -137,7 +146,7 @@ def ridge_thin(
     lo = np.maximum(cand.min(axis=0) - pad, 0)
     hi = np.minimum(cand.max(axis=0) + pad + 1, full.shape)
     box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
-    p = full[box]
+    p = full[box] if field is None else np.asarray(field)[box]
     cand = cand - lo
     s = gaussian_filter(p.astype(np.float64), sigma) if sigma > 0 else p.astype(np.float64)
     grad = np.gradient(s)
@@ -157,6 +166,22 @@ def ridge_thin(
     idx = tuple((cand[off] + lo).T)
     out[idx] = 0.5 + (level - 0.5) * (out[idx] - 0.5) / 0.5
     return out
+
+
+LOGIT_EPS = 1e-3  # the fusion rules' clip: log-odds within +-6.9
+
+
+def ridge_field(grid: np.ndarray, space: str) -> np.ndarray | None:
+    """The field `ridge_thin` tests for `meshing.ridge_space`: None for "p" (P itself), P's
+    log-odds (P clipped to [1e-3, 1 - 1e-3]) for "logit". Issue 16, fourth pass: P saturates
+    where the count expert has many hits (3 and 6 hits: P_c 0.86 and 0.98), so the ridge of a
+    thick noisy shell of P is flat and the test keeps noise bumps; its log-odds keep the peak."""
+    if space == "p":
+        return None
+    if space != "logit":
+        raise ConfigError(f"meshing.ridge_space must be 'p' or 'logit', got {space!r}")
+    q = np.clip(np.asarray(grid, np.float64), LOGIT_EPS, 1.0 - LOGIT_EPS)
+    return np.log(q / (1.0 - q))
 
 
 def vertex_normals(mesh: Mesh) -> np.ndarray:

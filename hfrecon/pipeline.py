@@ -63,6 +63,7 @@ class ReconPipeline:
         count_scale: float,
         gate=None,
         threads: bool = False,
+        free_pass: tuple[float, float] = (0.0, 0.3),
     ) -> None:
         self.workspace = workspace
         self.target: TargetFrame = workspace.target
@@ -81,17 +82,13 @@ class ReconPipeline:
         self.every = int(every)
         self.seed = int(seed)
         self.count_scale = float(count_scale)
-        self.hit_counts = None  # the count expert's evidence, only when "counts" is fused
+        self.hit_counts = None  # the count expert's evidence (and pass tally), only when fused
         if "counts" in self.experts:
-            from hfrecon.counts import HitCountGrid
+            from hfrecon.counts import tallies
             from hfrecon.mirror import reflection
 
-            self.hit_counts = HitCountGrid(
-                lower=workspace.bounds[0],
-                resolution=workspace.resolution,
-                shape=workspace.largest_shape(),
-                reflection=reflection(self.target, *self.symmetry),
-            )
+            plane = reflection(self.target, *self.symmetry)
+            self.hit_counts = tallies(workspace, plane, free_pass)
         self.timings_s: dict[str, float] = {}
         self.counts = dict(frames=0, points_in=0, points_kept=0, output_frames=0, prior_runs=0)
         self.scene = VoxelCloud(workspace.resolution)  # what the sonar has seen, for display
@@ -156,6 +153,7 @@ class ReconPipeline:
             count_scale=cfg.fusion.count_scale,
             gate=prior_gate(cfg, prior),
             threads=cfg.output.threads,
+            free_pass=(cfg.fusion.free_pass_cells, cfg.fusion.free_pass_stop),
         )
 
     # --- one frame ---------------------------------------------------------------------------
@@ -174,7 +172,7 @@ class ReconPipeline:
             self.scene.add(pts)
             self.target_cloud.add(pts[self.target.inside(pts, self.workspace.margin)])
             if self.hit_counts is not None:
-                self.hit_counts.add(pts, weights=w)
+                self.hit_counts.add(pts, weights=w, origin=frame.origin_world)
         output = index % self.every == 0
         # P_g is only read on output frames, so regrowth is only checked there
         prior_ran = self._maybe_run_prior(t, final=False) if output else False
@@ -295,7 +293,9 @@ class ReconPipeline:
                 experts = [e for e in self.experts if e in known]
                 # issue 17's gate tempers the prior per run; without a gate it counts in full
                 weight = float(getattr(self.prior_state, "weight", 1.0))
-                fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight)
+                free = None if self.hit_counts is None else self.hit_counts.free(spec)
+                fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight,
+                                    free=free)  # fmt: skip
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
                 mesh = self.mesher(grids["fused"], spec)

@@ -243,6 +243,18 @@ class FusionConfig(Section):
         description="After the ridge, order cells below 0.5 by distance to hits and depth in the "
         "box (< 1e-4 of P; the mesh is the same), cells; 0: off.",
     )
+    free_pass_cells: Float = Field(
+        default=0.0,
+        ge=0,
+        description="counts_x_fused: rays through a cell without a return for its count floor to "
+        "fall 1/e of the way to free_pass_floor; 0: off (no pass tally).",
+    )
+    free_pass_floor: Float = Field(
+        default=0.05, ge=0, le=0.5, description="The count floor a cell many rays crossed falls to."
+    )
+    free_pass_stop: Float = Field(
+        default=0.3, ge=0, description="A ray passes cells up to this short of its hit, m."
+    )
 
 
 class MeshConfig(Section):
@@ -261,6 +273,9 @@ class MeshConfig(Section):
     )
     ridge_sigma: Float = Field(
         default=1.2, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
+    )
+    ridge_space: Literal["p", "logit"] = Field(
+        default="p", description="The ridge test on P itself or on its log-odds."
     )
 
     @model_validator(mode="after")

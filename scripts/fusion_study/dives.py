@@ -62,6 +62,7 @@ class Dive:
     M: np.ndarray | None = None  # (4, 4) world reflection across the target's symmetry plane
     observed: np.ndarray | None = None  # cells a logged ray crossed (levers.attach_log)
     origins: np.ndarray | None = None  # (F, 3) the sonar's world positions, frame by frame
+    passes: dict | None = None  # stop (m) -> rays through each cell without a return (passes.py)
 
     @property
     def fit(self) -> bool:

@@ -158,7 +158,44 @@ def _levers() -> dict:
         "mw3_loc15": replace(mw3, mirror_local=15),
         "mw4_loc9": replace(BASE, mirror_weight=4.0, mirror_local=9),
         "mw4_half": replace(BASE, mirror_weight=4.0, mirror_half=0.8),
-    }
+    } | _fourth(replace(BASE, mirror_weight=2.0, ridge_sigma=1.2, tie=("hit", 5.0)))
+
+
+def _fourth(default) -> dict:
+    """The fourth pass: the default since 2026-12-23 (`d`) and the count expert that subtracts
+    the rays through a cell without a return (passes.py)."""
+    from dataclasses import replace
+
+    out = {"d": default}
+    for f in ("logit", "hits", "sqrt_hits"):
+        out[f"d_r{f}"] = replace(default, ridge_field=f)
+    for k in (10, 30, 100):
+        for lo in (0.2, 0.05):
+            out[f"d_pf{k}_{lo:g}"] = replace(default, pass_floor=(0.3, k, lo))
+            out[f"d_pfr{k}_{lo:g}"] = replace(default, pass_floor=(0.3, k, lo, "raw"))
+    pf = replace(default, pass_floor=(0.3, 30, 0.05))
+    out["d_mf100"] = replace(default, min_faces=100)
+    out["d_pfs30_0.05"] = replace(default, pass_floor=(0.3, 30, 0.05, "seen"))
+    out["d_pfs30_0.05_rlogit"] = replace(default, pass_floor=(0.3, 30, 0.05, "seen"),
+                                         ridge_field="logit")  # fmt: skip
+    out["d_pf_rlogit"] = replace(pf, ridge_field="logit")
+    out["d_pf10_rlogit"] = replace(pf, ridge_field="logit", pass_floor=(0.3, 10, 0.05))
+    out["d_pf30_01_rlogit"] = replace(pf, ridge_field="logit", pass_floor=(0.3, 30, 0.01))
+    out["d_pf_rlogit_rs15"] = replace(pf, ridge_field="logit", ridge_sigma=1.5)
+    out["d_pf_rlogit_mw25"] = replace(pf, ridge_field="logit", mirror_weight=2.5)
+    out["d_pf_rlogit_mw3"] = replace(pf, ridge_field="logit", mirror_weight=3.0)
+    out["d_pf_rlogit_mf100"] = replace(pf, ridge_field="logit", min_faces=100)
+    out["d_rlogit_mf100"] = replace(default, ridge_field="logit", min_faces=100)
+    for k in (0.5, 1, 2):
+        out[f"d_rl{k:g}"] = replace(default, ridge_field=f"logit+{k:g}")
+    for sc in (2.0, 3.0):
+        out[f"d_rlogit_s{sc:g}"] = replace(default, ridge_field="logit", count_scale=sc)
+    for rs in (1.5, 2.0):
+        out[f"d_rlogit_rs{rs:g}"] = replace(default, ridge_field="logit", ridge_sigma=rs)
+    for stop in (0.3, 0.6):
+        for beta in (0.02, 0.05, 0.1):
+            out[f"d_p{stop:g}_{beta:g}"] = replace(default, passes=(stop, beta))
+    return out
 
 
 LEVERS = _levers()

@@ -49,6 +49,12 @@ def run_score(runs: Path, results: Path, names: list[str], dives: list[str] | No
         dive = load_dive(runs / stem, sims[stem])
         if log or any(variants[n].mirror_half for n in todo):
             attach_log(dive, runs / stem, results)
+        stops = sorted({float((variants[n].passes or variants[n].pass_floor)[0]) for n in todo
+                        if variants[n].passes or variants[n].pass_floor})  # fmt: skip
+        if stops:
+            from .passes import attach_passes
+
+            dive.passes = {s: attach_passes(dive, runs / stem, results, s) for s in stops}
         print(f"{stem}: loaded in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         for n in todo:
             t0 = time.perf_counter()
@@ -57,12 +63,21 @@ def run_score(runs: Path, results: Path, names: list[str], dives: list[str] | No
                 # the gate only changes the prior's weight on non-aircraft dives: same grid
                 _write(results / n / f"{stem}.json", load(results, twin)[stem])
                 continue
-            s = score(dive, build(dive, variants[n]))
+            v = variants[n]
+            scored = dive if not v.min_faces else replace_mesher(dive, v.min_faces)
+            s = score(scored, build(dive, v))
             s |= {"kind": dive.kind, "trajectory": dive.trajectory, "fit": dive.fit}
             _write(results / n / f"{stem}.json", s)
             print(f"  {n}: F {s['f']:.3f} cell {s['cell_f']:.3f} AUC {s['auc']:.3f} "
                   f"unseen {s['unseen_recall']:.3f} ({time.perf_counter() - t0:.1f} s)",
                   file=sys.stderr)  # fmt: skip
+
+
+def replace_mesher(dive, min_faces: int):
+    """The dive scored with meshing.min_component_faces = min_faces."""
+    from dataclasses import replace
+
+    return replace(dive, mesher=replace(dive.mesher, min_component_faces=int(min_faces)))
 
 
 def _twin(name: str, variants: dict[str, Variant], kind: str) -> str | None:
@@ -83,7 +98,8 @@ def baselines(runs: Path, results: Path) -> None:
         if not (runs / stem / f"{stem}.eval.json").exists():
             continue  # not evaluated yet (a run in progress): a rerun adds it
         ev = json.loads((runs / stem / f"{stem}.eval.json").read_text())["methods"]
-        for name, key in (("hit_counts", "hit_counts"), ("hits_mirror", "hits_mirror")):
+        pairs = (("hit_counts", "hit_counts"), ("hits_mirror", "hits_mirror"), ("run", "fused"))
+        for name, key in pairs:  # "run": the run's own fused map, as evaluate scored it
             m = ev[key]
             s = {
                 "f": m["surface"]["fscore"], "cell_f": m["cell"]["fscore"],
@@ -94,7 +110,10 @@ def baselines(runs: Path, results: Path) -> None:
                 "kind": "ship" if stem.startswith("ship") else "box" if stem.startswith("box")
                 else "aircraft",
                 "trajectory": sim.get("trajectory"), "fit": stem.split("-")[0] in FIT_AIRCRAFT,
+                "precision": m["surface"]["precision"] or 0.0,
             }  # fmt: skip
+            if key == "fused":
+                s["occluded_fp"] = float(m["occluded"]["fp_cells"])
             _write(results / name / f"{stem}.json", s)
 
 
