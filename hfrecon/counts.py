@@ -103,14 +103,23 @@ class PassTally:
                      self.stop, self._passes)  # fmt: skip
 
     def passes(self, spec: GridSpec) -> np.ndarray:
-        """(nx, ny, nz) float64 passes over `spec` (same lattice), mirrored passes added; 0
-        outside the region."""
-        centres = spec.centres()
-        out = _lookup(self._passes, self.region, centres)
+        """(nx, ny, nz) float64 passes over `spec` (same lattice), mirrored passes added, in
+        the cells of the region (0 outside it: the target mask lies in it)."""
+        out = np.zeros(spec.shape, np.float64)
+        res = self.region.resolution
+        start = np.rint((self.region.lower - spec.lower) / res).astype(np.int64)
+        lo = np.maximum(start, 0)
+        hi = np.minimum(start + np.asarray(self.region.shape), np.asarray(spec.shape))
+        if np.any(hi <= lo):
+            return out
+        sub = GridSpec(spec.origin + lo * res, res, tuple(int(n) for n in hi - lo))  # pyright: ignore[reportArgumentType]
+        centres = sub.centres()
+        vals = _lookup(self._passes, self.region, centres)
         if self.reflection is not None:
             R = self.reflection
-            out += _lookup(self._passes, self.region, centres @ R[:3, :3].T + R[:3, 3])
-        return out.reshape(spec.shape)
+            vals += _lookup(self._passes, self.region, centres @ R[:3, :3].T + R[:3, 3])
+        out[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))] = vals.reshape(sub.shape)
+        return out
 
     def free(self, spec: GridSpec) -> np.ndarray:
         """e = exp(-passes / cells) over `spec`, float32: 1 where no ray crossed a cell without

@@ -146,3 +146,17 @@ def test_pipeline_tallies_passes_only_when_asked_and_the_default_is_unchanged():
     assert (g1["fused"][mask] <= g0["fused"][mask] + 1e-6).all()
     assert (g1["fused"][mask] < g0["fused"][mask] - 1e-3).any()
     np.testing.assert_array_equal(g1["fused"][~mask], g0["fused"][~mask])
+
+
+def test_passes_over_a_bigger_grid_are_the_regions_inside_it_and_zero_around():
+    region = GridSpec(np.array([0.05, -0.25, 0.05]), 0.1, (10, 6, 3))
+    t = PassTally(region, 0.0, np.diag([1.0, -1.0, 1.0, 1.0]), cells=2.0)
+    t.add(np.array([-1.0, 0.15, 0.15]), np.array([[0.35, 0.15, 0.15], [0.95, -0.05, 0.25]]))
+    big = GridSpec(region.origin - 0.2, 0.1, (14, 10, 7))  # 2 cells more on every side
+    p = t.passes(big)
+    np.testing.assert_array_equal(p[2:12, 2:8, 2:5], t.passes(region))
+    inner = np.zeros(big.shape, bool)
+    inner[2:12, 2:8, 2:5] = True
+    assert p[~inner].sum() == 0 and p.sum() > 0
+    part = GridSpec(region.origin + [0.3, 0.2, 0.0], 0.1, (3, 3, 3))  # inside the region
+    np.testing.assert_array_equal(t.passes(part), t.passes(region)[3:6, 2:5, 0:3])

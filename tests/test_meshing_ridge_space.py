@@ -33,7 +33,9 @@ def test_ridge_space_p_is_the_ridge_of_p_bit_for_bit_and_logit_its_log_odds():
         Mesher.from_config(MeshConfig()).surface_grid(grid), ridge_thin(grid, 0.6, 1.2)
     )
     q = np.clip(grid.astype(np.float64), 1e-3, 1 - 1e-3)
-    np.testing.assert_allclose(ridge_field(grid, "logit"), np.log(q / (1 - q)))
+    logit = ridge_field(grid, "logit")
+    assert logit is not None
+    np.testing.assert_allclose(logit, np.log(q / (1 - q)))
     got = Mesher.from_config(MeshConfig(ridge_space="logit")).surface_grid(grid)
     np.testing.assert_array_equal(got, ridge_thin(grid, 0.6, 1.2, None, np.log(q / (1 - q))))
     # only cells above 0.5 change, as with P
