@@ -14,15 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hfrecon.counts import trace_passes
+from hfrecon.counts import PassTally
 from hfrecon.evaluation import baselines, runs
 
 from .dives import Dive
 
 
 def attach_passes(dive: Dive, run_dir: Path, cache: Path, stop: float, mirror: bool = True):
-    """(crop) float64 passes per cell, mirrored passes added (the counts grid's mirror)."""
-    path = cache / "_passes" / f"{dive.name}-{stop:g}.npz"
+    """(crop) float64 passes per cell, mirrored passes added (the counts grid's mirror): the
+    pipeline's own `PassTally` on the crop, fed the hits as the pipeline crops them (range
+    limits, then the run's grid: every kept hit lies in it)."""
+    path = cache / "_passes2" / f"{dive.name}-{stop:g}.npz"
     if not path.exists():
         t0 = time.perf_counter()
         run = runs.load_run(run_dir)
@@ -31,13 +33,13 @@ def attach_passes(dive: Dive, run_dir: Path, cache: Path, stop: float, mirror: b
         assert log is not None and log.exists(), f"{run_dir}: the run's log is not there"
         lo, hi, n = cfg.workspace.min_range, cfg.workspace.max_range, cfg.max_frames
         frames = baselines.cropped(baselines.limited(runs.log_frames(log, cfg), n), lo, hi)
-        spec = dive.spec
-        passes = np.zeros(spec.shape, np.float32)
+        tally = PassTally(dive.spec, stop, None)
+        low, up = run.spec.lower, run.spec.lower + np.asarray(run.spec.shape) * run.spec.resolution
         for f in frames:
-            trace_passes(f.origin_world, f.points_world(), spec.lower, spec.resolution, stop,
-                         passes)  # fmt: skip
+            pts = f.points_world()
+            tally.add(f.origin_world, pts[np.all((pts >= low) & (pts < up), axis=1)])
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, passes=passes)
+        np.savez_compressed(path, passes=tally.passes(dive.spec))
         print(f"  {dive.name}: passes in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     p = np.asarray(np.load(path)["passes"], np.float64)
     return p + mirrored_cells(dive, p) if mirror else p
