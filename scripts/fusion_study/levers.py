@@ -180,6 +180,7 @@ def _fourth(default) -> dict:
                                          ridge_field="logit")  # fmt: skip
     out["d_pf_rlogit"] = replace(pf, ridge_field="logit")
     out["pf_rlogit"] = replace(pf, ridge_field="logit", note="the same with passes.py's PassTally")
+    out["pf_rlogit_rs15_mw3"] = replace(pf, ridge_field="logit", ridge_sigma=1.5, mirror_weight=3.0)
     out["d_pf10_rlogit"] = replace(pf, ridge_field="logit", pass_floor=(0.3, 10, 0.05))
     out["d_pf30_01_rlogit"] = replace(pf, ridge_field="logit", pass_floor=(0.3, 30, 0.01))
     out["d_pf_rlogit_rs15"] = replace(pf, ridge_field="logit", ridge_sigma=1.5)
