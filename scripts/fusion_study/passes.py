@@ -1,4 +1,5 @@
-"""Issue 16 fusion study, fourth pass: the rays that crossed a cell without a return there.
+"""Issue 16 fusion study, fourth pass: the rays that crossed a cell without a return there, and
+the variants' uses of them (and of the ridge field).
 
 `attach_passes` replays a dive's log once (cached under RESULTS/_passes/<dive>.npz) and counts,
 per cell of the dive's crop, the rays whose segment from the sonar to its hit crossed the cell
@@ -55,3 +56,43 @@ def mirrored_cells(dive: Dive, grid: np.ndarray) -> np.ndarray:
     out = np.zeros(len(src))
     out[ok] = grid[tuple(idx[ok].T)]
     return out.reshape(spec.shape)
+
+
+def subtract_passes(dive: Dive, passes: tuple, hits: np.ndarray) -> np.ndarray:
+    """Variant `passes` = (stop, beta): hits -> max(hits - beta passes, 0); () -> hits."""
+    if not passes:
+        return hits
+    assert dive.passes is not None, "score with the passes attached (study.py)"
+    return np.maximum(hits - float(passes[1]) * dive.passes[float(passes[0])], 0.0)
+
+
+def floor_counts(dive: Dive, spec: tuple, counts: np.ndarray, top: float, seen: np.ndarray):
+    """Variant `pass_floor` = (stop, k, lo[, mode]): P_c raised to the cell's floor
+    lo + (top - lo) exp(-passes / k) (hfrecon's `counts_x_fused_floor` with a "free" grid);
+    mode "raw": unmirrored passes, "seen": only where the Hilbert map saw the cell."""
+    assert dive.passes is not None, "score with the passes attached (study.py)"
+    stop, k, lo = (float(x) for x in spec[:3])
+    mode = spec[3] if len(spec) > 3 else ""
+    e = np.exp(-dive.passes[(stop, "raw") if mode == "raw" else stop] / k)
+    if mode == "seen":
+        e = np.where(seen, e, 1.0)
+    return np.maximum(counts, lo + (top - lo) * e).astype(np.float32)
+
+
+def ridge_field(dive: Dive, fused: np.ndarray, kind: str) -> np.ndarray | None:
+    """The field whose ridge a variant tests (None: P itself): "logit" (hfrecon's own,
+    `meshing.ridge_space`), "hits", "sqrt_hits", "logit+k" (log-odds + k log(1 + hits))."""
+    from hfrecon.meshing import ridge_field as space
+
+    hits = dive.grids["hits"]
+    if kind == "logit":
+        return space(fused, "logit")
+    if kind == "hits":
+        return np.minimum(hits, 50.0)
+    if kind.startswith("logit+"):
+        logit = space(fused, "logit")
+        assert logit is not None
+        return logit + float(kind[6:]) * np.log1p(np.minimum(hits, 1e3))
+    if kind == "sqrt_hits":
+        return np.sqrt(np.minimum(hits, 50.0))
+    return None

@@ -15,6 +15,7 @@ from hfrecon import fusion
 from hfrecon.meshing import ridge_thin
 
 from .dives import Dive
+from .passes import floor_counts, ridge_field, subtract_passes
 
 UNKNOWN_EPS = 1e-6  # the Hilbert map is exactly 0.5 where no ray came near (unseen)
 
@@ -150,11 +151,7 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
                           0.5 * (g["prior"] + pm)).astype(np.float32)  # fmt: skip
     if v.mirror == "unseen":
         grids["mirror"] = np.where(observed(dive), np.float32(0.5), g["mirror"])
-    hits = g["hits"]
-    if v.passes:
-        assert dive.passes is not None, "score with the passes attached (study.py)"
-        stop, beta = float(v.passes[0]), float(v.passes[1])
-        hits = np.maximum(hits - beta * dive.passes[stop], 0.0)
+    hits = subtract_passes(dive, v.passes, g["hits"])
     grids["counts"] = fusion.count_expert(hits, count_scale(dive, v))
     if v.local_scale:
         from scipy.ndimage import maximum_filter
@@ -176,19 +173,11 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
                     count_floor_unexplained=None if v.count_floor_unexplained is None else
                     min(v.floor_seen, v.count_floor_unexplained))  # fmt: skip
     if v.pass_floor:
-        assert dive.passes is not None, "score with the passes attached (study.py)"
-        stop, k, lo = (float(x) for x in v.pass_floor[:3])
-        mode = v.pass_floor[3] if len(v.pass_floor) > 3 else ""
-        key = (stop, "raw") if mode == "raw" else stop  # raw: no mirrored passes
-        w = prior_weight(dive, v)
         top = v.count_floor
         if v.count_floor_unexplained is not None:
+            w = prior_weight(dive, v)
             top = v.count_floor_unexplained + w * (v.count_floor - v.count_floor_unexplained)
-        e = np.exp(-dive.passes[key] / k)
-        if mode == "seen":  # only where the Hilbert map saw the cell
-            e = np.where(observed(dive), e, 1.0)
-        cell = lo + (top - lo) * e
-        grids["counts"] = np.maximum(grids["counts"], cell).astype(np.float32)
+        grids["counts"] = floor_counts(dive, v.pass_floor, grids["counts"], top, observed(dive))
         v = replace(v, count_floor=0.0, count_floor_unexplained=None)
     if v.count_reach > 0:
         from scipy.ndimage import maximum_filter
@@ -232,7 +221,7 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.ridge == "none":
         return fused
     sigma = dive.mesher.ridge_sigma if v.ridge_sigma is None else v.ridge_sigma
-    thin = ridge_thin(fused, dive.level, sigma, field=ridge_field(dive, fused, v))
+    thin = ridge_thin(fused, dive.level, sigma, field=ridge_field(dive, fused, v.ridge_field))
     if v.ridge == "seen":
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
@@ -251,22 +240,6 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
         sig = tie_signal(dive, (str(v.tie[0])[:-4], *v.tie[1:]))
         thin = np.where(low, thin + fusion.TIE_EPS * sig, thin).astype(np.float32)
     return spread(dive, thin, v) if v.spread else thin
-
-
-def ridge_field(dive: Dive, fused: np.ndarray, v: Variant) -> np.ndarray | None:
-    """The field whose ridge the variant tests (None: P itself)."""
-    if v.ridge_field == "logit":  # hfrecon's own (meshing.ridge_space = "logit")
-        from hfrecon.meshing import ridge_field as space
-
-        return space(fused, "logit")
-    if v.ridge_field == "hits":
-        return np.minimum(dive.grids["hits"], 50.0)
-    if v.ridge_field.startswith("logit+"):  # log-odds plus k log(1 + hits)
-        k = float(v.ridge_field[6:])
-        return _logit(fused, 1e-3) + k * np.log1p(np.minimum(dive.grids["hits"], 1e3))
-    if v.ridge_field == "sqrt_hits":
-        return np.sqrt(np.minimum(dive.grids["hits"], 50.0))
-    return None
 
 
 def spread(dive: Dive, grid: np.ndarray, v: Variant) -> np.ndarray:
