@@ -15,6 +15,7 @@ from hfrecon import fusion
 from hfrecon.meshing import ridge_thin
 
 from .dives import Dive
+from .passes import floor_counts, ridge_field, subtract_passes
 
 UNKNOWN_EPS = 1e-6  # the Hilbert map is exactly 0.5 where no ray came near (unseen)
 
@@ -61,6 +62,13 @@ class Variant:
     count_reach: int = 0  # > 0: P_c = 0.5 (no information) where no hit lies within this many
     # cells (the zero count only speaks for the shell around counted hits, not the unseen side)
     logistic: dict[str, float] = field(default_factory=dict)  # fitted weights (see fit.py)
+    passes: tuple = ()  # (stop m, beta): hits -> max(hits - beta passes, 0), passes = the rays
+    # that crossed the cell before `stop` short of their hit (passes.py; fourth pass)
+    ridge_field: str = ""  # the field whose ridge is tested: "" (P itself), "logit" (its
+    # log-odds: a saturated count expert keeps its peak), "hits" (the (mirrored) hit counts)
+    pass_floor: tuple = ()  # (stop m, k, lo): the count floor in a cell falls from the rule's
+    # towards lo as exp(-passes / k): rays through a cell without a return say it is free
+    min_faces: int = 0  # > 0: meshing.min_component_faces (scored with it; 0: the run's)
     note: str = ""
 
 
@@ -143,7 +151,8 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
                           0.5 * (g["prior"] + pm)).astype(np.float32)  # fmt: skip
     if v.mirror == "unseen":
         grids["mirror"] = np.where(observed(dive), np.float32(0.5), g["mirror"])
-    grids["counts"] = fusion.count_expert(g["hits"], count_scale(dive, v))
+    hits = subtract_passes(dive, v.passes, g["hits"])
+    grids["counts"] = fusion.count_expert(hits, count_scale(dive, v))
     if v.local_scale:
         from scipy.ndimage import maximum_filter
 
@@ -163,6 +172,13 @@ def fused_grid(dive: Dive, v: Variant) -> np.ndarray:
         v = replace(v, count_floor=min(v.floor_seen, v.count_floor),
                     count_floor_unexplained=None if v.count_floor_unexplained is None else
                     min(v.floor_seen, v.count_floor_unexplained))  # fmt: skip
+    if v.pass_floor:
+        top = v.count_floor
+        if v.count_floor_unexplained is not None:
+            w = prior_weight(dive, v)
+            top = v.count_floor_unexplained + w * (v.count_floor - v.count_floor_unexplained)
+        grids["counts"] = floor_counts(dive, v.pass_floor, grids["counts"], top, observed(dive))
+        v = replace(v, count_floor=0.0, count_floor_unexplained=None)
     if v.count_reach > 0:
         from scipy.ndimage import maximum_filter
 
@@ -205,7 +221,7 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
     if v.ridge == "none":
         return fused
     sigma = dive.mesher.ridge_sigma if v.ridge_sigma is None else v.ridge_sigma
-    thin = ridge_thin(fused, dive.level, sigma)
+    thin = ridge_thin(fused, dive.level, sigma, field=ridge_field(dive, fused, v.ridge_field))
     if v.ridge == "seen":
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
