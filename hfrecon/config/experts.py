@@ -20,6 +20,9 @@ from hfrecon.config.fields import (
 from hfrecon.config.sections import Section
 from hfrecon.fusion import RuleName
 
+#: the prior's ODE solvers (hfrecon.prior.density.solver_options)
+SOLVER = r"^(dopri5|(euler|midpoint|heun2|heun3|rk4):[1-9][0-9]*(:[0-9]+(\.[0-9]+)?)?)$"
+
 
 class HilbertConfig(Section):
     length_scale: Size3 = Field(
@@ -120,6 +123,19 @@ class PriorConfig(Section):
     atol: Float = Field(default=1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
     rtol: Float = Field(default=1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
+    solver: str = Field(
+        default="dopri5",
+        pattern=SOLVER,
+        description="ODE solver of the gate's log-likelihood and the completion samples: "
+        "'dopri5' (adaptive, atol/rtol) or 'rk4:STEPS[:POWER]' (a fixed grid, also euler, "
+        "midpoint, heun2, heun3; POWER > 1 shortens the steps towards the data end).",
+    )
+    occupancy_solver: str = Field(
+        default="dopri5",
+        pattern=SOLVER,
+        description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
+        "occupancy_tol).",
+    )
     dtype: Literal["float32", "float64"] = Field(
         default="float32",
         description="Float type of the flow at run time (float64 for conformance).",

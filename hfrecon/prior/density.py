@@ -41,19 +41,57 @@ def std_normal_logpdf(y: torch.Tensor, official_const: bool = False) -> torch.Te
     return const - 0.5 * y.pow(2).sum(dim=-1)
 
 
+FIXED_GRID = ("euler", "midpoint", "heun2", "heun3", "rk4")
+
+
+def solver_options(method: str) -> tuple[str, dict]:
+    """torchdiffeq (method, options) for a solver name: an adaptive one ("dopri5") with the
+    per-point max norm, or a fixed grid "NAME:STEPS[:POWER]" (e.g. "rk4:4"): STEPS steps over
+    the CNF's clock, equal ones, or with POWER != 1 shorter towards the data end (t = 0; POWER >
+    1) or the Gaussian end (POWER < 1): the clock's nodes at T (k / STEPS)^POWER. The same grid for
+    every point, so a point's value does not depend on its batch (by construction)."""
+    name, _, rest = method.partition(":")
+    if name not in FIXED_GRID:
+        if rest:
+            raise ValueError(f"solver {method!r}: only fixed-grid methods take ':STEPS'")
+        return method, dict(norm=per_point_max_norm)
+    steps, _, power = rest.partition(":")
+    try:
+        n, pw = int(steps), float(power) if power else 1.0
+    except ValueError:
+        n, pw = 0, 1.0
+    if n < 1 or not pw > 0.0:
+        raise ValueError(f"solver {method!r}: a fixed grid needs ':STEPS' >= 1 (':POWER' > 0)")
+    k = torch.linspace(0.0, 1.0, n + 1, dtype=torch.float64)
+    u, v = k**pw, (1.0 - k) ** pw  # dense towards k = 0 / towards k = STEPS
+
+    def grid(func, y0, t):  # noqa: ARG001 (torchdiffeq's signature)
+        a, b = t[0].double(), t[-1].double()
+        # the data end (|t| = 0 of the CNF's clock; a reversed solve arrives there)
+        g = a + (b - a) * u if a.abs() <= b.abs() else b + (a - b) * v
+        g = g.to(t.dtype)
+        g[0], g[-1] = t[0], t[-1]  # the solver asserts the ends are exactly the times asked for
+        return g
+
+    return name, dict(grid_constructor=grid)
+
+
 def _integrate(cnf: CNF, z: torch.Tensor, state: torch.Tensor, reverse: bool, atol, rtol, method):
-    """Integrate the augmented state (M, 4) = [x, Delta] over [0, T] (or T -> 0 if reverse)."""
+    """Integrate the augmented state (M, 4) = [x, Delta] over [0, T] (or T -> 0 if reverse);
+    a state (M, 3) is x alone (no trace: a fixed grid's positions only, see `decode_points`)."""
     diffeq = cnf.odefunc.diffeq
 
     def dynamics(t, s):
         c = torch.cat([t.reshape(1).to(s), z])
+        if s.shape[1] == 3:
+            return diffeq(c, s)
         f, tr = diffeq.forward_with_trace(c, s[:, :3])
         return torch.cat([f, -tr.unsqueeze(1)], dim=1)
 
     T = cnf.end_time.detach().to(state)
     zero = torch.zeros((), dtype=state.dtype)
     times = torch.stack([T, zero]) if reverse else torch.stack([zero, T])
-    opts = dict(norm=per_point_max_norm)
+    method, opts = solver_options(method)
     # odeint returns a tuple only for a tuple state; torchdiffeq is untyped
     out = cast(
         torch.Tensor,
@@ -136,6 +174,26 @@ def decode(
 
     out = _chunked(one, w, chunk)
     return out[:, :3], std_normal_logpdf(w) + out[:, 3]
+
+
+@torch.no_grad()
+def decode_points(
+    model: PointFlowModel, z, w, *, atol=1e-5, rtol=1e-5, chunk=8192, method="dopri5"
+) -> torch.Tensor:
+    """The positions x (M, 3) of `decode`, for callers that do not need log p. On a fixed grid
+    they are integrated without the trace (about a quarter of the work: the trace never feeds
+    back into x, so x is the same); an adaptive solver goes through `decode` (its steps see the
+    trace's error too, so dropping it would move x)."""
+    if solver_options(method)[0] not in FIXED_GRID:
+        return decode(model, z, w, atol=atol, rtol=rtol, chunk=chunk, method=method)[0]
+    z, w = _prepare(model, z, w)
+    if w.shape[0] == 0:
+        return w.new_zeros((0, 3))
+    parts = [
+        _run_chain(model, z, w[i : i + chunk], True, atol, rtol, method)
+        for i in range(0, w.shape[0], chunk)
+    ]
+    return torch.cat(parts, dim=0)
 
 
 @torch.no_grad()

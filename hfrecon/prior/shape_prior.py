@@ -73,6 +73,8 @@ def settings(cfg: PriorConfig) -> dict[str, Any]:
         chunk=cfg.chunk,
         mass=cfg.mass,
         occupancy_tol=cfg.occupancy_tol,
+        solver=cfg.solver,
+        occupancy_solver=cfg.occupancy_solver,
         calibration_samples=cfg.calibration_samples,
         calibration_seed=cfg.calibration_seed,
         grid_eps=cfg.grid_eps,
@@ -93,6 +95,8 @@ class ShapePrior:
         chunk: int,
         mass: float,
         occupancy_tol: float,
+        solver: str,
+        occupancy_solver: str,
         calibration_samples: int,
         calibration_seed: int,
         grid_eps: float,
@@ -103,6 +107,9 @@ class ShapePrior:
         self.R, self.mean, self.std = normalisation
         self.atol, self.rtol, self.chunk = atol, rtol, int(chunk)
         self.mass, self.occupancy_tol = mass, occupancy_tol
+        for s in (solver, occupancy_solver):
+            D.solver_options(s)  # a bad name fails here, not in the first prior run
+        self.solver, self.occupancy_solver = solver, occupancy_solver
         self.calibration_samples, self.calibration_seed = calibration_samples, calibration_seed
         self.grid_eps, self.threads = grid_eps, int(threads)
         self.card = dict(card or {})
@@ -169,8 +176,12 @@ class ShapePrior:
         return z
 
     def _model_logp(self, z, x_model, tol=None) -> np.ndarray:
+        """log p in model units: the gate's solver (atol/rtol), or with `tol` P_g's."""
         atol, rtol = (self.atol, self.rtol) if tol is None else (tol, tol)
-        lp = D.log_density(self.model, z, x_model, atol=atol, rtol=rtol, chunk=self.chunk)
+        method = self.solver if tol is None else self.occupancy_solver
+        lp = D.log_density(
+            self.model, z, x_model, atol=atol, rtol=rtol, chunk=self.chunk, method=method
+        )
         return lp.double().numpy()
 
     @_with_threads
@@ -185,8 +196,14 @@ class ShapePrior:
     ) -> np.ndarray:
         """n completion samples (n, 3) world: Gaussian points (std `temperature`) decoded."""
         w = temperature * np.random.default_rng(seed).standard_normal((int(n), 3))
-        x, _ = D.decode(
-            self.model, self._latent(latent), w, atol=self.atol, rtol=self.rtol, chunk=self.chunk
+        x = D.decode_points(
+            self.model,
+            self._latent(latent),
+            w,
+            atol=self.atol,
+            rtol=self.rtol,
+            chunk=self.chunk,
+            method=self.solver,
         )
         return self.to_world(x.double().numpy(), target)
 
@@ -200,7 +217,9 @@ class ShapePrior:
             w = rng.standard_normal((self.calibration_samples, 3))
             # at the P_g tolerance: the level's error is then as small as P_g's own
             tol = self.occupancy_tol
-            x, lp = D.decode(self.model, z, w, atol=tol, rtol=tol, chunk=self.chunk)
+            x, lp = D.decode(
+                self.model, z, w, atol=tol, rtol=tol, chunk=self.chunk, method=self.occupancy_solver
+            )
             x = x.double().numpy()
             self._cal_cache[key] = (calibrate(lp.double().numpy(), self.mass), x, KDTree(x))
             while len(self._cal_cache) > 4:
