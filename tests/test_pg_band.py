@@ -19,7 +19,15 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 @pytest.fixture(scope="module")
 def prior(tmp_path_factory):
     path = save_small_prior(tmp_path_factory.mktemp("prior"))
-    tight = dict(atol=1e-5, rtol=1e-5, occupancy_tol=3e-4, threads=0, chunk=4096)
+    tight = dict(
+        atol=1e-5,
+        rtol=1e-5,
+        occupancy_tol=3e-4,
+        threads=0,
+        solver="dopri5",
+        occupancy_solver="dopri5",
+        chunk=4096,
+    )
     return ShapePrior.load(path, dtype="float64", **(settings(PriorConfig()) | tight))
 
 

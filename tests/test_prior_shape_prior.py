@@ -30,7 +30,14 @@ def weights(tmp_path_factory):
 
 def _settings(**changes) -> dict[str, Any]:
     """The config's ShapePrior settings with the tight tolerances these tests compare at."""
-    tight = dict(atol=1e-5, rtol=1e-5, occupancy_tol=3e-4, threads=0)
+    tight = dict(
+        atol=1e-5,
+        rtol=1e-5,
+        occupancy_tol=3e-4,
+        threads=0,
+        solver="dopri5",
+        occupancy_solver="dopri5",
+    )
     return settings(PriorConfig()) | tight | changes
 
 

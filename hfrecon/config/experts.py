@@ -21,7 +21,7 @@ from hfrecon.config.sections import Section
 from hfrecon.fusion import RuleName
 
 #: the prior's ODE solvers (hfrecon.prior.density.solver_options)
-SOLVER = r"^(dopri5|(euler|midpoint|heun2|heun3|rk4):[1-9][0-9]*(:[0-9]+(\.[0-9]+)?)?)$"
+SOLVER = r"^(dopri5|(euler|midpoint|heun2|heun3|rk4):[1-9][0-9]*)$"
 
 
 class HilbertConfig(Section):
@@ -124,14 +124,14 @@ class PriorConfig(Section):
     rtol: Float = Field(default=1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
     solver: str = Field(
-        default="dopri5",
+        default="rk4:5",
         pattern=SOLVER,
         description="ODE solver of the gate's log-likelihood and the completion samples: "
-        "'dopri5' (adaptive, atol/rtol) or 'rk4:STEPS[:POWER]' (a fixed grid, also euler, "
-        "midpoint, heun2, heun3; POWER > 1 shortens the steps towards the data end).",
+        "'dopri5' (adaptive, atol/rtol) or 'NAME:STEPS', a fixed grid of STEPS equal steps "
+        "(NAME rk4, heun3, heun2, midpoint or euler).",
     )
     occupancy_solver: str = Field(
-        default="dopri5",
+        default="rk4:5",
         pattern=SOLVER,
         description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
         "occupancy_tol).",

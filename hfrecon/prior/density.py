@@ -46,30 +46,20 @@ FIXED_GRID = ("euler", "midpoint", "heun2", "heun3", "rk4")
 
 def solver_options(method: str) -> tuple[str, dict]:
     """torchdiffeq (method, options) for a solver name: an adaptive one ("dopri5") with the
-    per-point max norm, or a fixed grid "NAME:STEPS[:POWER]" (e.g. "rk4:4"): STEPS steps over
-    the CNF's clock, equal ones, or with POWER != 1 shorter towards the data end (t = 0; POWER >
-    1) or the Gaussian end (POWER < 1): the clock's nodes at T (k / STEPS)^POWER. The same grid for
-    every point, so a point's value does not depend on its batch (by construction)."""
-    name, _, rest = method.partition(":")
+    per-point max norm, or a fixed grid "NAME:STEPS" (e.g. "rk4:5": STEPS equal steps over the
+    CNF's clock). A fixed grid is the same for every point, so a point's value does not depend
+    on its batch (by construction; only the float rounding of a matmul's blocking can differ)."""
+    name, _, steps = method.partition(":")
     if name not in FIXED_GRID:
-        if rest:
+        if steps:
             raise ValueError(f"solver {method!r}: only fixed-grid methods take ':STEPS'")
         return method, dict(norm=per_point_max_norm)
-    steps, _, power = rest.partition(":")
-    try:
-        n, pw = int(steps), float(power) if power else 1.0
-    except ValueError:
-        n, pw = 0, 1.0
-    if n < 1 or not pw > 0.0:
-        raise ValueError(f"solver {method!r}: a fixed grid needs ':STEPS' >= 1 (':POWER' > 0)")
-    k = torch.linspace(0.0, 1.0, n + 1, dtype=torch.float64)
-    u, v = k**pw, (1.0 - k) ** pw  # dense towards k = 0 / towards k = STEPS
+    n = int(steps) if steps.isdigit() else 0
+    if n < 1:
+        raise ValueError(f"solver {method!r}: a fixed grid needs ':STEPS' >= 1, e.g. 'rk4:5'")
 
     def grid(func, y0, t):  # noqa: ARG001 (torchdiffeq's signature)
-        a, b = t[0].double(), t[-1].double()
-        # the data end (|t| = 0 of the CNF's clock; a reversed solve arrives there)
-        g = a + (b - a) * u if a.abs() <= b.abs() else b + (a - b) * v
-        g = g.to(t.dtype)
+        g = torch.linspace(float(t[0]), float(t[-1]), n + 1, dtype=t.dtype)
         g[0], g[-1] = t[0], t[-1]  # the solver asserts the ends are exactly the times asked for
         return g
 
