@@ -68,7 +68,7 @@ def parse(s: str) -> tuple[str, float]:
 def uses(model, z, inputs, solver: str, chunk: int) -> tuple[dict, dict, dict]:
     """Each use solved with one solver: (values, NFE, CPU s) per use."""
     method, tol = parse(solver)
-    kw = dict(atol=tol, rtol=tol, chunk=chunk, method=method)
+    kw: dict = dict(atol=tol, rtol=tol, chunk=chunk, method=method)
     p = next(model.parameters())
     zt = torch.as_tensor(z, dtype=p.dtype)
     vals, nfe, cpu = {}, {}, {}
@@ -164,7 +164,7 @@ def bench(path: Path, prior: ShapePrior, ref_model, a) -> list[dict]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="fused.npz of finished runs")
     ap.add_argument("--solvers", nargs="+", default=["dopri5@1e-3", "rk4:4", "midpoint:4"])
     ap.add_argument("--ref-tol", type=float, default=1e-7)

@@ -57,14 +57,14 @@ def test_bad_solver_names(bad):
 
 def test_fixed_grid_value_is_the_same_bits_in_any_batch(small):
     model, z, q, _ = small
-    kw = dict(method="rk4:3")
+    m = "rk4:3"
     perm = np.random.default_rng(0).permutation(len(q))
     easy = np.repeat(q[:1], 200, axis=0)
-    full = D.log_density(model, z, q, **kw).numpy()
-    alone = np.array([D.log_density(model, z, p[None], **kw)[0].item() for p in q])
-    chunk7 = D.log_density(model, z, q, chunk=7, **kw).numpy()
-    shuffled = D.log_density(model, z, q[perm], **kw).numpy()[np.argsort(perm)]
-    crowded = D.log_density(model, z, np.concatenate([easy, q]), **kw).numpy()[200:]
+    full = D.log_density(model, z, q, method=m).numpy()
+    alone = np.array([D.log_density(model, z, p[None], method=m)[0].item() for p in q])
+    chunk7 = D.log_density(model, z, q, chunk=7, method=m).numpy()
+    shuffled = D.log_density(model, z, q[perm], method=m).numpy()[np.argsort(perm)]
+    crowded = D.log_density(model, z, np.concatenate([easy, q]), method=m).numpy()[200:]
     # the grid is the same for every point: batching can only move a value by the float
     # rounding of a different matmul blocking, never by a solver step
     for v in (alone, chunk7, shuffled, crowded):

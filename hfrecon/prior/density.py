@@ -14,6 +14,12 @@ atol + rtol |state|, exactly the test a solve of that point alone would apply. S
 only make a point's steps smaller (more accurate), never looser, so a query's value differs from
 its value in any other batch or chunk by no more than the solver's own error at that tolerance
 (tested in tests/test_prior_density.py). Queries are split into deterministic chunks of `chunk`.
+
+Fixed grids ("rk4:5", `solver_options`; the pipeline's default, `prior.solver` and
+`prior.occupancy_solver`): the same STEPS steps for every point whatever its batch, so a value
+depends on its batch only through float rounding (tests/test_prior_solver.py). The prior was
+trained by flow matching (near-straight paths): RK4 with 5 steps (20 evaluations) is as close
+to a tight solve as dopri5 at 1e-3 (26-38 evaluations; docs/dev-notes/issue-18-speed-5.md).
 """
 
 from __future__ import annotations
