@@ -120,8 +120,8 @@ class PriorConfig(Section):
         lt=1,
         description="Share of the shape's probability mass that P_g >= 0.5 holds.",
     )
-    atol: Float = Field(default=1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
-    rtol: Float = Field(default=1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
+    atol: Float = Field(default=1e-3, gt=0, description="dopri5 absolute tolerance (solver).")
+    rtol: Float = Field(default=1e-3, gt=0, description="dopri5 relative tolerance (solver).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
     solver: str = Field(
         default="rk4:5",
@@ -141,7 +141,7 @@ class PriorConfig(Section):
         description="Float type of the flow at run time (float64 for conformance).",
     )
     occupancy_tol: Float = Field(
-        default=1e-3, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 5e-3)."
+        default=1e-3, gt=0, description="dopri5 atol = rtol for P_g (occupancy_solver)."
     )
     calibration_samples: Int = Field(
         default=512,

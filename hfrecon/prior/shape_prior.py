@@ -304,7 +304,8 @@ class ShapePrior:
         holds not one of the n samples: such a pocket holds a share of the mass below about 3/n
         (with 95% confidence) and is not part of the predicted shape. Unevaluated cells get 0.
         Against dense evaluation a cell then differs by < grid_eps (skipped) or by the solver's
-        batch-to-batch difference at occupancy_tol (evaluated; ~1e-3 at 3e-4): < 0.01 in all.
+        batch-to-batch difference (evaluated): none on a fixed grid (float rounding), up to
+        0.02 with dopri5 at occupancy_tol 1e-3 (issue-18-speed-5.md).
         """
         spacing = float(np.median(tree.query(tree.data, k=2)[0][:, 1]))
         r0 = max(3.0 * spacing, 2.0 * math.sqrt(3.0) * h_model)
