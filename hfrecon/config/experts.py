@@ -20,6 +20,9 @@ from hfrecon.config.fields import (
 from hfrecon.config.sections import Section
 from hfrecon.fusion import RuleName
 
+#: the prior's ODE solvers (hfrecon.prior.density.solver_options)
+SOLVER = r"^(dopri5|(euler|midpoint|heun2|heun3|rk4):[1-9][0-9]*)$"
+
 
 class HilbertConfig(Section):
     length_scale: Size3 = Field(
@@ -122,15 +125,28 @@ class PriorConfig(Section):
         lt=1,
         description="Share of the shape's probability mass that P_g >= 0.5 holds.",
     )
-    atol: Float = Field(default=1e-3, gt=0, description="ODE solver absolute tolerance (decoding).")
-    rtol: Float = Field(default=1e-3, gt=0, description="ODE solver relative tolerance (decoding).")
+    atol: Float = Field(default=1e-3, gt=0, description="dopri5 absolute tolerance (solver).")
+    rtol: Float = Field(default=1e-3, gt=0, description="dopri5 relative tolerance (solver).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
+    solver: str = Field(
+        default="rk4:5",
+        pattern=SOLVER,
+        description="ODE solver of the gate's log-likelihood and the completion samples: "
+        "'dopri5' (adaptive, atol/rtol) or 'NAME:STEPS', a fixed grid of STEPS equal steps "
+        "(NAME rk4, heun3, heun2, midpoint or euler).",
+    )
+    occupancy_solver: str = Field(
+        default="rk4:5",
+        pattern=SOLVER,
+        description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
+        "occupancy_tol).",
+    )
     dtype: Literal["float32", "float64"] = Field(
         default="float32",
         description="Float type of the flow at run time (float64 for conformance).",
     )
     occupancy_tol: Float = Field(
-        default=1e-3, gt=0, description="ODE atol = rtol for P_g (measured P_g error about 5e-3)."
+        default=1e-3, gt=0, description="dopri5 atol = rtol for P_g (occupancy_solver)."
     )
     calibration_samples: Int = Field(
         default=512,

@@ -14,6 +14,12 @@ atol + rtol |state|, exactly the test a solve of that point alone would apply. S
 only make a point's steps smaller (more accurate), never looser, so a query's value differs from
 its value in any other batch or chunk by no more than the solver's own error at that tolerance
 (tested in tests/test_prior_density.py). Queries are split into deterministic chunks of `chunk`.
+
+Fixed grids ("rk4:5", `solver_options`; the pipeline's default, `prior.solver` and
+`prior.occupancy_solver`): the same STEPS steps for every point whatever its batch, so a value
+depends on its batch only through float rounding (tests/test_prior_solver.py). The prior was
+trained by flow matching (near-straight paths): RK4 with 5 steps (20 evaluations) is as close
+to a tight solve as dopri5 at 1e-3 (26-38 evaluations; docs/dev-notes/issue-18-speed-5.md).
 """
 
 from __future__ import annotations
@@ -41,19 +47,47 @@ def std_normal_logpdf(y: torch.Tensor, official_const: bool = False) -> torch.Te
     return const - 0.5 * y.pow(2).sum(dim=-1)
 
 
+FIXED_GRID = ("euler", "midpoint", "heun2", "heun3", "rk4")
+
+
+def solver_options(method: str) -> tuple[str, dict]:
+    """torchdiffeq (method, options) for a solver name: an adaptive one ("dopri5") with the
+    per-point max norm, or a fixed grid "NAME:STEPS" (e.g. "rk4:5": STEPS equal steps over the
+    CNF's clock). A fixed grid is the same for every point, so a point's value does not depend
+    on its batch (by construction; only the float rounding of a matmul's blocking can differ)."""
+    name, _, steps = method.partition(":")
+    if name not in FIXED_GRID:
+        if steps:
+            raise ValueError(f"solver {method!r}: only fixed-grid methods take ':STEPS'")
+        return method, dict(norm=per_point_max_norm)
+    n = int(steps) if steps.isdigit() else 0
+    if n < 1:
+        raise ValueError(f"solver {method!r}: a fixed grid needs ':STEPS' >= 1, e.g. 'rk4:5'")
+
+    def grid(func, y0, t):  # noqa: ARG001 (torchdiffeq's signature)
+        g = torch.linspace(float(t[0]), float(t[-1]), n + 1, dtype=t.dtype)
+        g[0], g[-1] = t[0], t[-1]  # the solver asserts the ends are exactly the times asked for
+        return g
+
+    return name, dict(grid_constructor=grid)
+
+
 def _integrate(cnf: CNF, z: torch.Tensor, state: torch.Tensor, reverse: bool, atol, rtol, method):
-    """Integrate the augmented state (M, 4) = [x, Delta] over [0, T] (or T -> 0 if reverse)."""
+    """Integrate the augmented state (M, 4) = [x, Delta] over [0, T] (or T -> 0 if reverse);
+    a state (M, 3) is x alone (no trace: a fixed grid's positions only, see `decode_points`)."""
     diffeq = cnf.odefunc.diffeq
 
     def dynamics(t, s):
         c = torch.cat([t.reshape(1).to(s), z])
+        if s.shape[1] == 3:
+            return diffeq(c, s)
         f, tr = diffeq.forward_with_trace(c, s[:, :3])
         return torch.cat([f, -tr.unsqueeze(1)], dim=1)
 
     T = cnf.end_time.detach().to(state)
     zero = torch.zeros((), dtype=state.dtype)
     times = torch.stack([T, zero]) if reverse else torch.stack([zero, T])
-    opts = dict(norm=per_point_max_norm)
+    method, opts = solver_options(method)
     # odeint returns a tuple only for a tuple state; torchdiffeq is untyped
     out = cast(
         torch.Tensor,
@@ -136,6 +170,26 @@ def decode(
 
     out = _chunked(one, w, chunk)
     return out[:, :3], std_normal_logpdf(w) + out[:, 3]
+
+
+@torch.no_grad()
+def decode_points(
+    model: PointFlowModel, z, w, *, atol=1e-5, rtol=1e-5, chunk=8192, method="dopri5"
+) -> torch.Tensor:
+    """The positions x (M, 3) of `decode`, for callers that do not need log p. On a fixed grid
+    they are integrated without the trace (about a quarter of the work: the trace never feeds
+    back into x, so x is the same); an adaptive solver goes through `decode` (its steps see the
+    trace's error too, so dropping it would move x)."""
+    if solver_options(method)[0] not in FIXED_GRID:
+        return decode(model, z, w, atol=atol, rtol=rtol, chunk=chunk, method=method)[0]
+    z, w = _prepare(model, z, w)
+    if w.shape[0] == 0:
+        return w.new_zeros((0, 3))
+    parts = [
+        _run_chain(model, z, w[i : i + chunk], True, atol, rtol, method)
+        for i in range(0, w.shape[0], chunk)
+    ]
+    return torch.cat(parts, dim=0)
 
 
 @torch.no_grad()
