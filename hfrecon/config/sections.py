@@ -182,6 +182,11 @@ class DetectConfig(Section):
     heading_axes: Int = Field(
         default=2, ge=1, description="Heading axes the prior chooses among (one-sided view)."
     )
+    plane_ridge: Bool = Field(
+        default=True,
+        description="One-sided view: the plane of symmetry where the target stands highest "
+        "across the heading (held between the seen middle and far edge); false: by free space.",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

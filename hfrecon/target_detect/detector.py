@@ -38,6 +38,7 @@ class Detector:
     footprint_height_quantile: float
     line_bin: float
     heading_axes: int
+    plane_ridge: bool
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -61,6 +62,7 @@ class Detector:
             footprint_height_quantile=cfg.footprint_height_quantile,
             line_bin=cfg.line_bin,
             heading_axes=cfg.heading_axes,
+            plane_ridge=cfg.plane_ridge,
         )
 
     def __call__(self, points, *, origins=None, near=None, radius=None, heading=None) -> Detection:

@@ -249,6 +249,7 @@ def detect_target(
     footprint_height_quantile,
     line_bin,
     heading_axes,
+    plane_ridge=False,
     heading=None,
 ) -> Detection:
     """Detect the target in world-frame `points` (N, 3); see the module docstring. The
@@ -312,8 +313,9 @@ def detect_target(
 
         org = np.asarray(origins, float)
         off_local = plane_offset(
-            local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel
-        )
+            local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
+            ridge=plane_ridge,
+        )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0
     q = np.percentile(local, [0.5, 99.5], axis=0)  # single stray hits do not stretch the box

@@ -17,6 +17,17 @@ are not free. For candidate offsets from the middle of the seen extent across th
 its far edge (away from the sensor), the cost is the share of the mirrored cluster points that
 land in free cells. The offset with the lowest cost wins (the one nearest the middle on ties,
 within `TIE` of the lowest).
+
+The free-space cost is flat where the seen half's image falls in the fuselage's shadow, and its
+lowest point lies on the sensor's side of the true plane on most aircraft (f18-port-near,
+f16-port-roll-buried, e90, t38-stbd: 0.3-0.8 m; the box then is too narrow too). The **ridge**
+(`ridge_offset`, `detect.plane_ridge`) places the plane where the target stands highest
+across the heading: in strips along the heading, the cross position of each strip's highest
+points (the fuselage's top, the fin; their upper quartile toward the far edge), the median over
+the strips. Held between the
+middle of the seen extent and its far edge (the free-space test's range): a box or a hull seen
+from the side has its highest seen points on the near edge of its top, and is held at the
+middle.
 """
 
 from __future__ import annotations
@@ -27,6 +38,10 @@ FREE_GAP = 0.3  # m before a hit that a ray is not counted as crossing (range no
 STEP = 0.1  # m between samples along a ray
 TIE = 0.01  # costs within this of the lowest are ties
 MAX_RAYS = 60_000
+RIDGE_STRIPS = 24  # strips along the heading for the ridge
+RIDGE_TOP = 95.0  # a strip's highest points: above this height percentile in the strip
+RIDGE_MIN = 20  # points a strip needs
+RIDGE_FAR = 75.0  # a strip's ridge: this percentile of its highest points' y toward the far edge
 
 
 def free_cells(points, origins, lo, hi, voxel: float) -> np.ndarray:
@@ -62,15 +77,41 @@ def free_cells(points, origins, lo, hi, voxel: float) -> np.ndarray:
     return free & ~hit
 
 
-def plane_offset(local, scene_local, origins_local, *, voxel: float) -> float:
+def ridge_y(local, toward: float = 1.0) -> float | None:
+    """The local y where the cluster (M, 3; x along the heading, z up) stands highest across
+    the heading: the median over strips along x of each strip's highest points' y (their
+    `RIDGE_FAR` percentile in the direction `toward` (+1: +y, -1: -y), the far side: the top
+    of a wide fuselage is seen from its near flank); None when no strip has `RIDGE_MIN`
+    points."""
+    x, h = local[:, 0], local[:, 2]
+    edges = np.linspace(float(x.min()), float(x.max()), RIDGE_STRIPS + 1)
+    strip = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, RIDGE_STRIPS - 1)
+    ys = []
+    for k in range(RIDGE_STRIPS):
+        m = strip == k
+        if m.sum() < RIDGE_MIN:
+            continue
+        top = h[m] >= np.percentile(h[m], RIDGE_TOP)
+        ys.append(toward * float(np.percentile(toward * local[m][top, 1], RIDGE_FAR)))
+    return float(np.median(ys)) if ys else None
+
+
+def plane_offset(
+    local, scene_local, origins_local, *, voxel: float, ridge: bool = False
+) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
-    measured point and its sensor origin in that frame."""
+    measured point and its sensor origin in that frame. `ridge`: at the ridge (held between the
+    middle and the far edge), else by the free-space cost."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     mid = 0.5 * (y_lo + y_hi)
     width = y_hi - y_lo
     # the sensor's side: the far edge is the other one
     far = y_lo if float(np.median(origins_local[:, 1])) > mid else y_hi
+    if ridge:
+        y = ridge_y(local, 1.0 if far > mid else -1.0)
+        if y is not None:
+            return float(np.clip(y, min(mid, far), max(mid, far)))
     pad = np.array([1.0, width + 1.0, 0.5])
     lo = local.min(axis=0) - pad
     hi = local.max(axis=0) + pad
