@@ -23,6 +23,7 @@ from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.height import censored_height, top_censored
 from hfrecon.target_detect.nose_tail import apply, resolve, turned
 from hfrecon.target_detect.refine import heading_deg, keep_nose, moved, search_circle
+from hfrecon.target_detect.unseen import ridge_y
 from hfrecon.types import Mesh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,6 +82,25 @@ def test_one_sided_view_box_holds_the_unseen_half():
     assert det.confidence["symmetry"] == 0.0  # a one-sided view: the plane is not trusted
     alone = Detector.from_config(DetectConfig(unseen_half=False))(pts, origins=org)
     assert alone.size[1] < 8.0 and alone.center[1] > 2.0  # what it was before: the seen half
+
+
+def test_one_sided_view_plane_at_the_ridge():
+    # fuselage, low wing and a fin at the tail, symmetric about y = 0, seen from the port side
+    # at 4 m: the plane of symmetry at the ridge (the fuselage's top, the fin), held between
+    # the seen middle and far edge; the box holds both wings about it
+    parts = [((0, 0, 1.2), (10, 1.6, 2.0)), ((0.5, 0, 0.6), (3, 12, 0.2))]
+    parts.append(((-4.5, 0, 2.8), (1.0, 0.2, 1.2)))
+    pts, org = _scene(parts, altitude=4.0)
+    det = Detector.from_config(DetectConfig())(pts, origins=org)
+    assert abs(abs(det.rpy_deg[2]) - 90) > 45, det  # heading along the fuselage
+    assert abs(det.center[1]) < 0.4, det
+    assert 11.0 < det.size[1] < 13.5, det
+    local = np.c_[np.tile(np.linspace(0, 4, 40), 25), np.repeat(np.linspace(-2, 2, 25), 40)]
+    flat = np.c_[local, np.zeros(len(local))]  # a flat top: no ridge
+    assert ridge_y(flat) is None
+    flat[:, 2] += np.where(np.abs(flat[:, 1] - 1.75) < 0.1, 1.0, 0.0)  # a rail stands higher
+    for toward in (1.0, -1.0):  # the far side's quartile stays on the rail
+        assert 1.6 <= (ridge_y(flat, toward) or 0.0) <= 1.9
 
 
 def test_one_sided_view_of_a_box_seen_from_above_keeps_its_width():

@@ -25,9 +25,8 @@ f16-port-roll-buried, e90, t38-stbd: 0.3-0.8 m; the box then is too narrow too).
 across the heading: in strips along the heading, the cross position of each strip's highest
 points (the fuselage's top, the fin; their upper quartile toward the far edge), the median over
 the strips. Held between the
-middle of the seen extent and its far edge (the free-space test's range): a box or a hull seen
-from the side has its highest seen points on the near edge of its top, and is held at the
-middle.
+middle of the seen extent and its far edge (the free-space test's range). A flat top (a box, a
+hull's deck: the highest points spread across it) has no ridge: the free-space cost places it.
 """
 
 from __future__ import annotations
@@ -41,6 +40,7 @@ MAX_RAYS = 60_000
 RIDGE_STRIPS = 24  # strips along the heading for the ridge
 RIDGE_TOP = 95.0  # a strip's highest points: above this height percentile in the strip
 RIDGE_MIN = 20  # points a strip needs
+RIDGE_SPREAD = 0.12  # no ridge when the highest points spread wider (IQR) than this x the width
 RIDGE_FAR = 75.0  # a strip's ridge: this percentile of its highest points' y toward the far edge
 
 
@@ -81,24 +81,28 @@ def ridge_y(local, toward: float = 1.0) -> float | None:
     """The local y where the cluster (M, 3; x along the heading, z up) stands highest across
     the heading: the median over strips along x of each strip's highest points' y (their
     `RIDGE_FAR` percentile in the direction `toward` (+1: +y, -1: -y), the far side: the top
-    of a wide fuselage is seen from its near flank); None when no strip has `RIDGE_MIN`
-    points."""
+    of a wide fuselage is seen from its near flank). None when no strip has `RIDGE_MIN`
+    points, or when the highest points are spread across (a flat top: their interquartile
+    range, median over the strips, > `RIDGE_SPREAD` x the seen width; on the suite: aircraft
+    0.017-0.066, the box 0.17, the hull 0.29)."""
     x, h = local[:, 0], local[:, 2]
+    y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     edges = np.linspace(float(x.min()), float(x.max()), RIDGE_STRIPS + 1)
     strip = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, RIDGE_STRIPS - 1)
-    ys = []
+    ys, spread = [], []
     for k in range(RIDGE_STRIPS):
         m = strip == k
         if m.sum() < RIDGE_MIN:
             continue
-        top = h[m] >= np.percentile(h[m], RIDGE_TOP)
-        ys.append(toward * float(np.percentile(toward * local[m][top, 1], RIDGE_FAR)))
-    return float(np.median(ys)) if ys else None
+        y_top = local[m][h[m] >= np.percentile(h[m], RIDGE_TOP), 1]
+        ys.append(toward * float(np.percentile(toward * y_top, RIDGE_FAR)))
+        spread.append(float(np.subtract(*np.percentile(y_top, [75, 25]))))
+    if not ys or float(np.median(spread)) > RIDGE_SPREAD * max(float(y_hi - y_lo), 1e-9):
+        return None
+    return float(np.median(ys))
 
 
-def plane_offset(
-    local, scene_local, origins_local, *, voxel: float, ridge: bool = False
-) -> float:
+def plane_offset(local, scene_local, origins_local, *, voxel: float, ridge: bool = False) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
     measured point and its sensor origin in that frame. `ridge`: at the ridge (held between the
