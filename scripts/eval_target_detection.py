@@ -20,7 +20,11 @@ copy of each log with only its truth beside it (runs under OUT/detected/<dive>),
 with the true target (the `<dive>.eval.json` under --true-runs DIR, e.g. a `hfrecon batch` of the
 suite; else a run under OUT/true/<dive>); default config plus --set, no .rrd/.mcap. A detected
 run whose box (before nose/tail) and config equal the stored one's (OUT/detected/<dive>.key.json)
-is not run again: its stored F is reused."""
+is not run again: its stored F is reused.
+--swap Q,Q,... (with --fused): which detected quantity costs the F: the detected box (after the
+nose/tail step) with ONE quantity replaced by the true one, run and scored like the detected
+run (under OUT/swap-<Q>/), per Q of: centre (xyz), plane (the centre's offset across the true
+heading only), z (its height only), heading (the true roll/pitch/yaw, nose included), size."""
 
 from __future__ import annotations
 
@@ -154,6 +158,33 @@ def fused_f(log: Path, out: Path, true_runs: Path | None, sets: list[str], det, 
     return result | {"f_true": float(f_true), "reused": False}
 
 
+SWAPS = ("centre", "plane", "z", "heading", "size")
+
+
+def swapped(det, true: dict, q: str):
+    """`det` (center, rpy_deg, size) with the quantity `q` (one of SWAPS) taken from `true`."""
+    from types import SimpleNamespace
+
+    c, rpy, size = np.asarray(det.center, float), tuple(det.rpy_deg), tuple(det.size)
+    R_t = rpy_matrix(np.asarray(true.get("rpy_deg", (0.0, 0.0, 0.0)), float))
+    dc = c - np.asarray(true["center"], float)
+    if q == "centre":
+        c = c - dc
+    elif q in ("plane", "z"):
+        axis = R_t[:, 1 if q == "plane" else 2]
+        c = c - float(dc @ axis) * axis
+    elif q == "heading":
+        rpy = tuple(float(v) for v in true.get("rpy_deg", (0.0, 0.0, 0.0)))
+    elif q == "size":
+        size = tuple(float(v) for v in true["size"])
+    else:
+        raise SystemExit(f"--swap: {q!r} is not one of {', '.join(SWAPS)}")
+    return SimpleNamespace(
+        center=tuple(float(v) for v in c), rpy_deg=rpy, size=size,
+        nose_tail=det.nose_tail, nose_tail_note=f"true {q}",
+    )  # fmt: skip
+
+
 def _take(argv: list[str], flag: str) -> tuple[str | None, list[str]]:
     if flag not in argv:
         return None, argv
@@ -172,6 +203,8 @@ def main(argv: list[str]) -> int:
     json_s, argv = _take(argv, "--json")
     suite_s, argv = _take(argv, "--suite")
     true_f_s, argv = _take(argv, "--true-f")
+    swap_s, argv = _take(argv, "--swap")
+    swaps = [q for q in (swap_s or "").split(",") if q]
     do_prior = "--prior" in argv
     argv = [a for a in argv if a != "--prior"]
     out = Path(out_s) if out_s else None
@@ -240,6 +273,11 @@ def main(argv: list[str]) -> int:
             extra += (
                 f" {r['f_true']:.3f} | {r['f_det']:.3f} | {r['f_det'] - r['f_true']:+.3f} | {g} |"
             )
+            for q in swaps:  # the F with one quantity true
+                alt = swapped(det, true, q)
+                fq = fused_f(log, out / f"swap-{q}", true_runs, sets, alt, f_table)
+                e[f"f_swap_{q}"] = fq["f_det"]
+                extra += f" true {q}: {fq['f_det']:.3f} ({fq['f_det'] - r['f_det']:+.3f}) |"
         dt = time.perf_counter() - t0
         rows.append(e)
         print(f"| {log.stem} | {vals} | {sym:.2f} | {dt:.1f} |{extra}", flush=True)
