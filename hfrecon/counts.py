@@ -96,6 +96,7 @@ class PassTally:
         self.region, self.stop, self.cells = region, float(stop), float(cells)
         self.reflection = None if reflection is None else np.asarray(reflection, np.float64)
         self._passes = np.zeros(region.shape, np.float32)
+        self._index: dict[tuple, list[tuple[np.ndarray, np.ndarray]]] = {}  # per sub-grid
 
     def add(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
         """Trace the rays from `origin_world` (3,) to these (N, 3) world hits."""
@@ -113,11 +114,18 @@ class PassTally:
         if np.any(hi <= lo):
             return out
         sub = GridSpec(spec.origin + lo * res, res, tuple(int(n) for n in hi - lo))  # pyright: ignore[reportArgumentType]
-        centres = sub.centres()
-        vals = _lookup(self._passes, self.region, centres)
-        if self.reflection is not None:
-            R = self.reflection
-            vals += _lookup(self._passes, self.region, centres @ R[:3, :3].T + R[:3, 3])
+        key = (tuple(sub.origin.tolist()), sub.shape)
+        if key not in self._index:  # the same cells every output frame: look them up once
+            centres = sub.centres()
+            pts = [centres]
+            if self.reflection is not None:
+                R = self.reflection
+                pts.append(centres @ R[:3, :3].T + R[:3, 3])
+            self._index = {key: [_cells(self.region, p) for p in pts]}
+        flat = self._passes.reshape(-1)
+        vals = np.zeros(int(np.prod(sub.shape)), np.float64)
+        for ok, idx in self._index[key]:
+            vals[ok] += flat[idx]
         out[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))] = vals.reshape(sub.shape)
         return out
 
@@ -141,13 +149,11 @@ def tallies(
     return hits
 
 
-def _lookup(grid: np.ndarray, spec: GridSpec, points: np.ndarray) -> np.ndarray:
-    """`grid` (laid out by `spec`) at the cell holding each point; 0 outside."""
+def _cells(spec: GridSpec, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points inside `spec`'s lattice (mask) and the flat index of the cell holding each."""
     idx = np.floor((points - spec.lower) / spec.resolution).astype(np.int64)
     ok = np.all((idx >= 0) & (idx < np.asarray(spec.shape)), axis=1)
-    out = np.zeros(len(points), np.float64)
-    out[ok] = grid[tuple(idx[ok].T)]
-    return out
+    return ok, np.asarray(np.ravel_multi_index(tuple(idx[ok].T), spec.shape), np.int64)
 
 
 def _pass_kernel():

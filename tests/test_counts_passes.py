@@ -123,19 +123,22 @@ def test_fuse_hands_free_evidence_to_counts_rules_only():
     )
 
 
-def test_config_off_by_default_and_the_rule_takes_the_floor():
+def test_config_on_by_default_off_at_zero_and_the_rule_takes_the_floor():
     cfg = load_config()
-    assert cfg.fusion.free_pass_cells == 0.0
+    assert cfg.fusion.free_pass_cells == 30.0  # the default since the lead's suite run
     rule = rule_from_config(cfg.fusion).rule  # the default's SpatialRule (tie-break)
+    assert isinstance(rule, PriorWeightedFloor) and rule.free_floor == 0.05
+    off = load_config(overrides=["fusion.free_pass_cells=0"])
+    rule = rule_from_config(off.fusion).rule
     assert isinstance(rule, PriorWeightedFloor) and rule.free_floor == 0.0
     on = load_config(overrides=["fusion.free_pass_cells=30", "fusion.free_pass_floor=0.1"])
     rule = rule_from_config(on.fusion).rule
     assert isinstance(rule, PriorWeightedFloor) and rule.free_floor == 0.1
 
 
-def test_pipeline_tallies_passes_only_when_asked_and_the_default_is_unchanged():
+def test_pipeline_tallies_passes_only_when_asked_and_the_other_grids_are_unchanged():
     common = ('fusion.experts=["hilbert", "prior", "mirror", "counts"]', "meshing.ridge=false")
-    plain, g0, spec, _ = _run(*common)
+    plain, g0, spec, _ = _run(*common, "fusion.free_pass_cells=0")
     assert plain.hit_counts is not None and plain.hit_counts.passes is None
     pipe, g1, _, _ = _run(*common, "fusion.free_pass_cells=5", "fusion.free_pass_stop=0.2")
     tally = pipe.hit_counts.passes if pipe.hit_counts is not None else None

@@ -123,7 +123,9 @@ def test_mesher_ridge_option_thins_only_when_set():
     grid, _, _ = _thick_shell(n=21, res=0.1)
     assert Mesher.from_config(MeshConfig(ridge=False)).surface_grid(grid) is grid
     assert MeshConfig().ridge  # on by default (issue 16)
-    thin = Mesher.from_config(MeshConfig(ridge=True, ridge_sigma=0.7, level=0.6)).surface_grid(grid)
+    thin = Mesher.from_config(
+        MeshConfig(ridge=True, ridge_sigma=0.7, level=0.6, ridge_space="p")
+    ).surface_grid(grid)
     np.testing.assert_array_equal(thin, ridge_thin(grid, 0.6, 0.7))
     from hfrecon.config import load_config
 

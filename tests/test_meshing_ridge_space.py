@@ -30,7 +30,8 @@ def test_ridge_space_p_is_the_ridge_of_p_bit_for_bit_and_logit_its_log_odds():
     grid = rng.uniform(0.0, 1.0, (12, 10, 9)).astype(np.float32)
     assert ridge_field(grid, "p") is None
     np.testing.assert_array_equal(
-        Mesher.from_config(MeshConfig()).surface_grid(grid), ridge_thin(grid, 0.6, 1.2)
+        Mesher.from_config(MeshConfig(ridge_space="p")).surface_grid(grid),
+        ridge_thin(grid, 0.6, 1.2),
     )
     q = np.clip(grid.astype(np.float64), 1e-3, 1 - 1e-3)
     logit = ridge_field(grid, "logit")
@@ -44,8 +45,8 @@ def test_ridge_space_p_is_the_ridge_of_p_bit_for_bit_and_logit_its_log_odds():
         ridge_field(grid, "sqrt")
 
 
-def test_ridge_space_is_configured_and_p_by_default():
-    assert load_config().meshing.ridge_space == "p"
-    assert load_config(overrides=["meshing.ridge_space=logit"]).meshing.ridge_space == "logit"
+def test_ridge_space_is_configured_and_logit_by_default():
+    assert load_config().meshing.ridge_space == "logit"  # the default since the lead's suite run
+    assert load_config(overrides=["meshing.ridge_space=p"]).meshing.ridge_space == "p"
     with pytest.raises(ConfigError):
         load_config(overrides=["meshing.ridge_space=log"])

@@ -248,7 +248,7 @@ class FusionConfig(Section):
         description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
     )
     mirror_weight_unseen: Float = Field(
-        default=2.0,
+        default=3.0,
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
@@ -265,7 +265,7 @@ class FusionConfig(Section):
         "box (< 1e-4 of P; the mesh is the same), cells; 0: off.",
     )
     free_pass_cells: Float = Field(
-        default=0.0,
+        default=30.0,
         ge=0,
         description="counts_x_fused: rays through a cell without a return for its count floor to "
         "fall 1/e of the way to free_pass_floor; 0: off (no pass tally).",
@@ -296,7 +296,7 @@ class MeshConfig(Section):
         default=1.2, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
     )
     ridge_space: Literal["p", "logit"] = Field(
-        default="p", description="The ridge test on P itself or on its log-odds."
+        default="logit", description="The ridge test on P itself or on its log-odds."
     )
 
     @model_validator(mode="after")
