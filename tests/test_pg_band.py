@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from prior_fakes import DATA, save_small_prior
+from prior_fakes import DATA, TIGHT, save_small_prior
 
 from hfrecon.config import PriorConfig
 from hfrecon.geometry import TargetFrame
@@ -19,15 +19,7 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 @pytest.fixture(scope="module")
 def prior(tmp_path_factory):
     path = save_small_prior(tmp_path_factory.mktemp("prior"))
-    tight = dict(
-        atol=1e-5,
-        rtol=1e-5,
-        occupancy_tol=3e-4,
-        threads=0,
-        solver="dopri5",
-        occupancy_solver="dopri5",
-        chunk=4096,
-    )
+    tight = TIGHT | dict(chunk=4096)
     return ShapePrior.load(path, dtype="float64", **(settings(PriorConfig()) | tight))
 
 

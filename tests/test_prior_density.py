@@ -1,29 +1,20 @@
 """Exact log-density: batch/chunk independence and the calibrated occupancy map."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from prior_fakes import small_fixture, small_model
 
 from hfrecon.errors import CheckpointError, ConfigError
 from hfrecon.prior import density as D
 from hfrecon.prior.calibration import calibrate
-from hfrecon.prior.pointflow import PointFlowModel
-
-DATA = Path(__file__).parent / "data" / "pointflow"
-
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
 def small():
-    model = PointFlowModel(zdim=16, dims=(32, 32)).double().eval()
-    sd = torch.load(DATA / "pf_small_state_dict.pt", map_location="cpu", weights_only=True)
-    model.load_state_dict(sd)
-    f = np.load(DATA / "pf_small_fixture.npz")
-    return model, f["enc_mean"][0], f["q"][0][:8], f["logp_q_exact"][0][:8]
+    return (small_model(), *small_fixture(8))
 
 
 def test_value_does_not_depend_on_batch_or_chunk(small):

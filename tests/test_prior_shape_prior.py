@@ -5,7 +5,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from prior_fakes import CENTRE_MODEL, DATA, STD, save_small_prior
+from prior_fakes import CENTRE_MODEL, DATA, STD, TIGHT, save_small_prior
 
 from hfrecon.config import PriorConfig
 from hfrecon.errors import CheckpointError, InputError
@@ -30,15 +30,7 @@ def weights(tmp_path_factory):
 
 def _settings(**changes) -> dict[str, Any]:
     """The config's ShapePrior settings with the tight tolerances these tests compare at."""
-    tight = dict(
-        atol=1e-5,
-        rtol=1e-5,
-        occupancy_tol=3e-4,
-        threads=0,
-        solver="dopri5",
-        occupancy_solver="dopri5",
-    )
-    return settings(PriorConfig()) | tight | changes
+    return settings(PriorConfig()) | TIGHT | changes
 
 
 @pytest.fixture(scope="module")

@@ -1,29 +1,21 @@
 """The prior's fixed-grid ODE solvers: grammar, batch independence, convergence, trace-free
 positions, and the config's one-line errors."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from prior_fakes import small_fixture, small_model
 
 from hfrecon.config import PriorConfig, load_config
 from hfrecon.errors import ConfigError
 from hfrecon.prior import density as D
-from hfrecon.prior.pointflow import PointFlowModel
-
-DATA = Path(__file__).parent / "data" / "pointflow"
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
 def small():
-    model = PointFlowModel(zdim=16, dims=(32, 32)).double().eval()
-    sd = torch.load(DATA / "pf_small_state_dict.pt", map_location="cpu", weights_only=True)
-    model.load_state_dict(sd)
-    f = np.load(DATA / "pf_small_fixture.npz")
-    return model, f["enc_mean"][0], f["q"][0][:16], f["logp_q_exact"][0][:16]
+    return (small_model(), *small_fixture(16))
 
 
 @pytest.mark.parametrize(
