@@ -157,22 +157,35 @@ class ODENet(nn.Module):
 
         Forward-mode: carry dh/dx (M, D, width) through the layers; for ConcatSquashLinear the
         tangent of (W h + b) * g + W_h c is (W dh) * g, and tanh multiplies it by 1 - tanh^2.
+        Without autograd the buffers are updated in place: the same operations in the same order
+        as out of place, so the same bits, with less memory traffic (x0.7-0.8 of the time at
+        8192 points, docs/dev-notes/issue-18-speed-6.md). With autograd (a likelihood objective)
+        every step makes a new tensor, as backward needs the inputs of each product.
         """
+        inplace = not torch.is_grad_enabled()
+
+        def mul(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+            return u.mul_(v) if inplace else u * v
+
         n = len(self.layers)
         h, dh = x, None
         for i, layer in enumerate(self.layers):
             gate, bias = layer.gate_and_bias(c, 2)
             W = layer._layer.weight  # (out, in)
-            a = layer._layer(h) * gate + bias
+            a = mul(layer._layer(h), gate)
+            a = a.add_(bias) if inplace else a + bias
             if i == n - 1:
                 # only the diagonal d out_j / d x_j is needed: sum_j (dh_j . W_j) g_j
                 Wg = W * gate.reshape(-1, 1)
                 if dh is None:  # a single layer: the Jacobian is W g itself
                     return a, torch.diagonal(Wg).sum().expand(x.shape[0])
                 return a, torch.einsum("mjh,jh->m", dh, Wg)
-            da = (W.t().unsqueeze(0) if dh is None else dh @ W.t()) * gate
             h = torch.tanh(a)
-            dh = da * (1.0 - h * h).unsqueeze(1)
+            slope = (1.0 - h * h).unsqueeze(1)
+            if dh is None:
+                dh = (W.t().unsqueeze(0) * gate) * slope
+            else:
+                dh = mul(mul(dh @ W.t(), gate), slope)
         raise RuntimeError("ODENet has no layers")  # unreachable: __init__ makes >= 1 layer
 
 
