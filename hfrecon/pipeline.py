@@ -12,15 +12,16 @@ import numpy as np
 
 from hfrecon import fusion
 from hfrecon.config import PipelineConfig
-from hfrecon.errors import InputError
+from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
-from hfrecon.geometry import TargetFrame
+from hfrecon.geometry import TargetFrame, transform_points
 from hfrecon.meshing import Mesher
 from hfrecon.pipeline_parts import (
     PriorSchedule,
     PriorState,
     RunReport,
     Timer,
+    gate_line,
     prior_gate,
     prior_grid,
     prior_parts,
@@ -63,6 +64,7 @@ class ReconPipeline:
         count_scale: float,
         gate=None,
         threads: bool = False,
+        skip_unread: bool = False,
         free_pass: tuple[float, float] = (0.0, 0.3),
     ) -> None:
         self.workspace = workspace
@@ -72,6 +74,8 @@ class ReconPipeline:
         self.gate = gate  # hfrecon.prior.gate.PriorGate: the prior's weight per run; None = 1
         self.gate_runs: list[dict] = []  # the gate's decision on every prior run
         self.threads = bool(threads)  # overlap the gate with the model's part (same bits)
+        self.skip_unread = bool(skip_unread)  # `run`: no outputs on frames that no sink reads
+        self.frames_read = True  # `run` sets it: False when no sink reads a frame's grids
         self.schedule = schedule
         self.rule = rule
         self.experts = list(experts)
@@ -91,9 +95,11 @@ class ReconPipeline:
             self.hit_counts = tallies(workspace, plane, free_pass)
         self.timings_s: dict[str, float] = {}
         self.counts = dict(frames=0, points_in=0, points_kept=0, output_frames=0, prior_runs=0)
+        self.counts["prior_skipped"] = 0  # runs due on frames nobody read (`_maybe_run_prior`)
         self.scene = VoxelCloud(workspace.resolution)  # what the sonar has seen, for display
         self.target_cloud = VoxelCloud(0.5 * workspace.resolution)  # what the prior encodes
         self.prior_state: PriorState | None = None
+        self._slot: tuple[int | None, int, bool] = (None, 0, False)  # n, runs, skipped
         self._last: FrameResult | None = None
         self._updates = 0  # Hilbert updates so far: grids are recomputed only after a change
         self._outputs: tuple | None = None  # (key, grids, mesh) of the last output frame
@@ -112,8 +118,6 @@ class ReconPipeline:
         (tests, notebooks). The memory budget is checked before anything is allocated."""
         t = cfg.target
         if not t.given:
-            from hfrecon.errors import ConfigError
-
             raise ConfigError("no target box: set target.center and target.size")
         target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
         workspace = Workspace.from_config(target, cfg.workspace)
@@ -153,6 +157,7 @@ class ReconPipeline:
             count_scale=cfg.fusion.count_scale,
             gate=prior_gate(cfg, prior),
             threads=cfg.output.threads,
+            skip_unread=cfg.output.skip_unread_frames,
             free_pass=(cfg.fusion.free_pass_cells, cfg.fusion.free_pass_stop),
         )
 
@@ -173,11 +178,11 @@ class ReconPipeline:
             self.target_cloud.add(pts[self.target.inside(pts, self.workspace.margin)])
             if self.hit_counts is not None:
                 self.hit_counts.add(pts, weights=w, origin=frame.origin_world)
-        output = index % self.every == 0
-        # P_g is only read on output frames, so regrowth is only checked there
-        prior_ran = self._maybe_run_prior(t, final=False) if output else False
+        output = index % self.every == 0  # P_g is only read there, so regrowth is checked there
+        prior_ran = output and self._maybe_run_prior(t, final=False, skip=not self.frames_read)
+        output = output and self.frames_read
         result = FrameResult(index, frame, pts, t.step, prior_ran=prior_ran)
-        result.prior_gate = self._gate_line() if prior_ran else None
+        result.prior_gate = gate_line(self.gate_runs) if prior_ran else None
         if output:
             self._fill_outputs(result, t)
         self.counts["frames"] += 1
@@ -192,7 +197,7 @@ class ReconPipeline:
         prior_ran = self._maybe_run_prior(t, final=True)
         last = self._last
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
-        result.prior_gate = self._gate_line() if prior_ran else None
+        result.prior_gate = gate_line(self.gate_runs) if prior_ran else None
         self._fill_outputs(result, t, final=True)
         return result
 
@@ -211,17 +216,17 @@ class ReconPipeline:
 
     # --- the prior ---------------------------------------------------------------------------
 
-    def _maybe_run_prior(self, t: Timer, *, final: bool) -> bool:
+    def _maybe_run_prior(self, t: Timer, *, final: bool, skip: bool = False) -> bool:
         if self.prior is None:
             return False
         n = len(self.target_cloud)
-        last = self.prior_state.n_points if self.prior_state else None
-        due = self.schedule.due(n, last)
-        if final:  # at the end: whatever grew since the last run, once there is enough
-            due = n >= self.schedule.min_points and (last is None or n > last)
-        if not due:
+        runs = self.schedule.next_run(n, self._slot, final=final)
+        if runs is None:
             return False
-        runs = self.prior_state.runs if self.prior_state else 0
+        self._slot = (n, runs + 1, skip)
+        if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
+            self.counts["prior_skipped"] += 1
+            return False
         rng = np.random.default_rng([self.seed, runs])
         cloud = pts = self.target_cloud.points()  # the gate scores all of it: may be a tenth
         if len(pts) > self.schedule.encoder_points:
@@ -264,16 +269,7 @@ class ReconPipeline:
 
         return prior_grid(self.prior, latent, self.workspace, self.schedule, focus)
 
-    def _gate_line(self) -> str | None:
-        """The last prior run's gate decision as one line (for the recording)."""
-        if not self.gate_runs:
-            return None
-        from hfrecon.prior.gate import decision_line
-
-        return decision_line(self.gate_runs[-1])
-
     def _reflect(self, points_world: np.ndarray) -> np.ndarray:
-        from hfrecon.geometry import transform_points
         from hfrecon.mirror import reflection
 
         return transform_points(reflection(self.target, *self.symmetry), points_world)
@@ -357,6 +353,7 @@ class ReconPipeline:
         """Process `source` frame by frame into `sinks`, then the final result; on any error or
         interrupt the sinks are aborted (no partial outputs remain)."""
         t0, c0 = time.perf_counter(), time.process_time()
+        self.frames_read = not self.skip_unread or getattr(sinks, "reads_frames", True)
         first = last = None
         exhausted = True
         try:

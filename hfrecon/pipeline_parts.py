@@ -58,6 +58,30 @@ class PriorSchedule:
             return False
         return n_last is None or n_now >= n_last * (1.0 + self.regrow_fraction) and n_now > n_last
 
+    def next_run(self, n_now: int, slot: tuple[int | None, int, bool], *, final: bool):
+        """The index (its seed) of the run due now, or None. `slot` is the last due run's (target
+        points, runs due so far, skipped): a run due on a frame that no sink reads is skipped but
+        keeps its index, so no later run's seed depends on which frames were read. At the end,
+        whatever grew since the last run is run; a skipped run that nothing grew past since is
+        the final state, so it runs then, under its own index (the same bits as run on time)."""
+        last, runs, skipped = slot
+        if not final:
+            return runs if self.due(n_now, last) else None
+        if n_now < self.min_points:
+            return None
+        if last is not None and n_now <= last:
+            return runs - 1 if skipped else None
+        return runs
+
+
+def gate_line(gate_runs: list[dict]) -> str | None:
+    """The last prior run's gate decision as one line (for the recording)."""
+    if not gate_runs:
+        return None
+    from hfrecon.prior.gate import decision_line
+
+    return decision_line(gate_runs[-1])
+
 
 def prior_grid(
     prior: ShapePriorModel,

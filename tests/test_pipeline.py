@@ -195,6 +195,49 @@ def test_run_feeds_every_sink_then_the_final_result():
     assert set(sinks.timings_s) == {"rec", "null"}
 
 
+class _FinalOnly(_Recorder):
+    reads_frames = False  # as the grid files: only the final result is read
+
+
+@pytest.mark.parametrize("every", [1, 3, 100])
+def test_sinks_that_read_no_frames_get_the_same_final_result_from_one_prior_run(every):
+    runs = {}
+    for sink in (_Recorder(), _FinalOnly()):
+        pipe, prior = _pipe("prior.regrow_fraction=1.0", f"output.every={every}")
+        pipe.run(side_pass(9), CompositeSink({"only": sink}))
+        assert sink.written == list(range(9)) and sink.finished is not None
+        runs[type(sink).__name__] = (sink.finished, dict(pipe.counts), prior.encodes, pipe)
+    (full, c_full, e_full, p_full), (lean, c_lean, e_lean, p_lean) = runs.values()
+    assert c_full["prior_runs"] == e_full >= 1 and c_full["prior_skipped"] == 0
+    assert c_lean["prior_runs"] == e_lean == 1  # the final run only
+    assert c_lean["prior_runs"] + c_lean["prior_skipped"] in (c_full["prior_runs"],
+                                                              c_full["prior_runs"] + 1)  # fmt: skip
+    assert c_lean["output_frames"] == 1 and c_full["output_frames"] == 1 + len(range(0, 9, every))
+    assert full.grids is not None and lean.grids is not None and set(full.grids) == set(lean.grids)
+    for k in full.grids:
+        np.testing.assert_array_equal(full.grids[k], lean.grids[k])
+    np.testing.assert_array_equal(full.completion_world, lean.completion_world)  # same seed
+    assert p_full.prior_state.runs == p_lean.prior_state.runs
+    assert p_full.prior_state.n_points == p_lean.prior_state.n_points
+
+
+def test_a_skipped_run_nothing_grew_past_is_the_final_run_under_its_own_index():
+    s = PriorSchedule.from_config(load_config(overrides=SMALL).prior, load_config().fusion)
+    assert s.next_run(10, (None, 0, False), final=True) is None  # below min_points (50)
+    assert s.next_run(60, (None, 0, False), final=False) == 0
+    assert s.next_run(60, (60, 1, False), final=True) is None  # ran on time: nothing to do
+    assert s.next_run(60, (60, 1, True), final=True) == 0  # skipped: now, as run 0
+    assert s.next_run(61, (60, 1, True), final=True) == 1  # grew since: a run of its own
+    assert s.next_run(61, (60, 1, False), final=False) is None  # not grown enough to re-run
+
+
+def test_skip_unread_frames_off_computes_every_output_frame():
+    pipe, prior = _pipe("output.every=3", "output.skip_unread_frames=false")
+    sink = _FinalOnly()
+    pipe.run(side_pass(7), sink)
+    assert pipe.counts["output_frames"] == 4 and pipe.counts["prior_skipped"] == 0
+
+
 def test_interrupted_run_aborts_the_sinks():
     pipe, _ = _pipe()
     rec = _Recorder(fail_at=2)

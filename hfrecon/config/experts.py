@@ -325,6 +325,11 @@ class OutputConfig(Section):
         description="Run the prior's gate in a worker process beside its grid and samples (a"
         " second core without the GIL); the outputs are the same bytes either way.",
     )
+    skip_unread_frames: Bool = Field(
+        default=True,
+        description="When no sink reads a frame's grids (no .rrd, no .mcap), compute the outputs"
+        " and run the prior only for the final result; its files are the same bytes either way.",
+    )
     sink_thread: Bool = Field(
         default=True,
         description="Write the viewer files (.rrd, .mcap) on a thread of their own while the frame"

@@ -36,6 +36,10 @@ class Sink(Protocol):
         """Drop whatever was started; never raises."""
 
 
+# A sink may say `reads_frames = False`: it reads only the final result (the grid files). When
+# no sink reads frames, `ReconPipeline.run` computes no outputs before the final result.
+
+
 class NullSink:
     """A sink that ignores everything (what `--no-rerun` and tests use instead of branches)."""
 
@@ -64,6 +68,7 @@ class CompositeSink:
         flagged = [n for n, s in self.sinks.items() if getattr(s, "write_behind", False)]
         self.behind = flagged if behind else []
         self._writers: dict[str, _Writer] = {}
+        self.reads_frames = any(getattr(s, "reads_frames", True) for s in self.sinks.values())
 
     def _timed(self, name: str, call: Callable[[], None]) -> None:
         t0 = CLOCK()
@@ -186,6 +191,7 @@ class GridFileSink:
     it as `<stem>.scene.ply` (the final mesh less the target's faces)."""
 
     finish_beside = True  # CompositeSink finishes it on a thread beside the viewer sinks
+    reads_frames = False  # only the final result is written
 
     def __init__(
         self, npz_path: Path, ply_path: Path, workspace, *, mesher: Mesher,
