@@ -223,6 +223,8 @@ class ReconPipeline:
         runs = self.schedule.next_run(n, self._slot, final=final)
         if runs is None:
             return False
+        if runs < self._slot[1]:  # the skipped last run, run at the end after all
+            self.counts["prior_skipped"] -= 1
         self._slot = (n, runs + 1, skip)
         if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
             self.counts["prior_skipped"] += 1

@@ -7,7 +7,8 @@ RUNS_DIR holds one default-config run folder per dive (`hfrecon batch pipelines/
 or `hfrecon process`; each `.fused.npz` carries every expert grid). Per dive:
 1. the gate's decision on the run's LAST prior run, made exactly as `ReconPipeline` makes it:
    the target cloud rebuilt from the log (same crop, same voxel cloud), the same encoder draw
-   (seed [cfg.seed, prior_runs - 1]), `PriorGate` from the config and the weights' card;
+   (seed [cfg.seed, prior_runs + prior_skipped - 1]), `PriorGate` from the config and the
+   weights' card;
 2. the fused grid re-made from the run's own expert grids (`poe_x_prior` over hilbert, mirror
    and the prior at the gate's weight, `P_g ** w`; the Hilbert map outside the box; checked
    equal to the stored fused grid at weight 1), and for Hilbert + mirror (weight 0);
@@ -45,7 +46,8 @@ def gate_decision(run, cfg, prior):
         pts, _ = pipe._crop(frame)
         pipe.workspace.observe(pts)
         pipe.target_cloud.add(pts[pipe.target.inside(pts, pipe.workspace.margin)])
-    runs = int(run.summary["counts"]["prior_runs"])
+    counts = run.summary["counts"]  # runs skipped on unread frames keep their seed index
+    runs = int(counts["prior_runs"]) + int(counts.get("prior_skipped", 0))
     rng = np.random.default_rng([pipe.seed, runs - 1])
     pts = pipe.target_cloud.points()
     if len(pts) > cfg.prior.encoder_points:  # the pipeline's encoder draw, then the gate's

@@ -210,8 +210,8 @@ def test_sinks_that_read_no_frames_get_the_same_final_result_from_one_prior_run(
     (full, c_full, e_full, p_full), (lean, c_lean, e_lean, p_lean) = runs.values()
     assert c_full["prior_runs"] == e_full >= 1 and c_full["prior_skipped"] == 0
     assert c_lean["prior_runs"] == e_lean == 1  # the final run only
-    assert c_lean["prior_runs"] + c_lean["prior_skipped"] in (c_full["prior_runs"],
-                                                              c_full["prior_runs"] + 1)  # fmt: skip
+    # every run due has its seed index, run or skipped: the final one's is the same
+    assert c_lean["prior_runs"] + c_lean["prior_skipped"] == p_full.prior_state.runs
     assert c_lean["output_frames"] == 1 and c_full["output_frames"] == 1 + len(range(0, 9, every))
     assert full.grids is not None and lean.grids is not None and set(full.grids) == set(lean.grids)
     for k in full.grids:
