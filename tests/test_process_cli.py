@@ -233,7 +233,9 @@ def test_sigkill_leaves_only_partial_files_besides_complete_ones(log, tmp_path):
 def test_max_frames_and_every_flags(log, tmp_path):
     out = tmp_path / "short"
     args = _args(log, out, "--max-frames", "7", "--every", "3", "--no-rerun", "--no-mcap")
-    assert run([*args, "--set", 'fusion.experts=["hilbert", "mirror"]']) == 0
+    # without viewers no sink reads a frame's grids: output frames only when asked for anyway
+    keep = ["--set", "output.skip_unread_frames=false"]
+    assert run([*args, "--set", 'fusion.experts=["hilbert", "mirror"]', *keep]) == 0
     s = json.loads((out / f"{log[0].stem}.summary.json").read_text())
     assert s["counts"]["frames"] == 7 and s["config"]["max_frames"] == 7
     assert s["counts"]["output_frames"] == 4  # frames 0, 3, 6 and the final result
