@@ -18,6 +18,11 @@ show the warm cost); --best shows each preset's fastest run instead of its last 
 machine: the minimum is the run the others disturbed least). --profile N prints the N
 functions with the most own time (cProfile) over the last run of each preset.
 
+--baseline-trace REV runs the first preset with the prior's exact-trace ODE evaluation
+(`ODENet.forward_with_trace`) of git revision REV (scripts/bench_trace.py), labelled
+"PRESET [trace REV]": a before/after of that function in one process, e.g.
+`--presets default default --baseline-trace 1ac2f8a`.
+
 The baseline is the first preset; "default" is pipelines/default.toml alone. Outputs go to a
 temporary folder that is removed at the end.
 """
@@ -75,6 +80,7 @@ def main() -> None:
     ap.add_argument(
         "--best", action="store_true", help="Show each preset's fastest run (wall), not its last."
     )
+    ap.add_argument("--baseline-trace", metavar="REV", help="The first preset with REV's trace.")
     ap.add_argument(
         "--cpu", action="store_true", help="Per-stage and per-sink seconds as CPU (thread) time."
     )
@@ -87,15 +93,25 @@ def main() -> None:
 
         pipeline_parts.STAGE_CLOCK = sinks.CLOCK = time.thread_time
     results, profiles, walls = {}, {}, {}
+    labels = list(args.presets)
+    if args.baseline_trace:
+        from bench_trace import reference
+
+        from hfrecon.prior.pointflow import ODENet
+
+        traces = {"new": ODENet.forward_with_trace, "ref": reference(args.baseline_trace)}
+        labels[0] = f"{labels[0]} [trace {args.baseline_trace}]"
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):  # A B A B: the presets see the same load
-            for p in args.presets:
+            for i, (name, p) in enumerate(zip(labels, args.presets, strict=True)):
                 prof = cProfile.Profile() if args.profile and k == args.repeat - 1 else None
-                r = bench(args.log, p, Path(tmp), not args.no_sinks, prof)
-                walls.setdefault(p, []).append(r["wall"])
-                if not args.best or p not in results or r["wall"] < results[p]["wall"]:
-                    results[p] = r
-                profiles[p] = prof
+                if args.baseline_trace:
+                    ODENet.forward_with_trace = traces["ref" if i == 0 else "new"]  # pyright: ignore
+                r = bench(args.log, p, Path(tmp) / str(i), not args.no_sinks, prof)
+                walls.setdefault(name, []).append(r["wall"])
+                if not args.best or name not in results or r["wall"] < results[name]["wall"]:
+                    results[name] = r
+                profiles[name] = prof
     rows = list(results.items())
     base = rows[0][1]
     print(f"{args.log.name}: log / wall and log / CPU; ratios are wall times vs {rows[0][0]}")
