@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from hfrecon.batch import load_campaign
+from hfrecon.batch.runner import one_core
 from hfrecon.batch.summary import aggregate, lower_is_better
 from hfrecon.batch.task import finished
 from hfrecon.cli import run
@@ -118,6 +119,10 @@ def test_changed_config_is_not_finished(campaign, two_workers):
     spec = next(r for r in load_campaign(campaign).runs if r.name == "tiny")
     cfg = spec.config()
     assert finished(spec, cfg, two_workers / "tiny") is not None
+    # two runs at once: each without a second thread, said in its config (the same bytes)
+    stored = json.loads((two_workers / "tiny" / "tiny.summary.json").read_text())["config"]
+    assert cfg.output.threads and stored["output"]["threads"] is False
+    assert finished(spec, one_core(cfg), two_workers / "tiny") is not None
     cfg.seed = 7
     assert finished(spec, cfg, two_workers / "tiny") is None
 

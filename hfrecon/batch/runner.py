@@ -42,13 +42,21 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _prepare(campaign: Campaign, out: Path, force: bool):
-    """Each run's config (a bad one fails that run only) and whether it is already finished."""
+def one_core(cfg):
+    """A run's config when several runs share the cores at once (-j N > 1, each task one core's
+    work): no second thread of its own (`output.threads`: there is no idle core for it); the
+    same bytes either way, and the run's config says what ran."""
+    return cfg.model_copy(update={"output": cfg.output.model_copy(update={"threads": False})})
+
+
+def _prepare(campaign: Campaign, out: Path, force: bool, shared: bool):
+    """Each run's config (a bad one fails that run only) and whether it is already finished;
+    `shared`: the runs share the cores (`one_core`)."""
     todo, results = [], {}
     for spec in campaign.runs:
         folder = out / spec.name
         try:
-            cfg = spec.config()
+            cfg = one_core(spec.config()) if shared else spec.config()
         except HfreconError as e:
             results[spec.name] = {"name": spec.name, "status": "failed", "error": str(e)}
             continue
@@ -82,15 +90,15 @@ def run_campaign(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"--out {out}: cannot create folder ({e.strerror})") from None
-    todo, results = _prepare(campaign, out, force)
+    n = workers if workers is not None else default_workers()
+    if n < 1:
+        raise ConfigError(f"--workers {n}: must be at least 1")
+    todo, results = _prepare(campaign, out, force, shared=not serial and n > 1)
     if on_start:
         on_start(len(campaign.runs), len(todo))
     for r in results.values():
         if on_result:
             on_result(r)
-    n = workers if workers is not None else default_workers()
-    if n < 1:
-        raise ConfigError(f"--workers {n}: must be at least 1")
     engine: dict[str, Any] = {"serial": serial, "workers": None if serial else n}
     if todo and serial:
         for spec, cfg, folder in todo:

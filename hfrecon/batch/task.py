@@ -34,6 +34,18 @@ def _config_json(cfg) -> Any:
     return json.loads(json.dumps(cfg.model_dump(mode="json")))
 
 
+def _same_outputs(done: Any, wanted: Any) -> bool:
+    """The two configs make the same outputs: equal but for `output.threads`, which changes no
+    byte (and which `hfrecon batch -j N>1` turns off itself: `runner.one_core`)."""
+
+    def strip(c: Any) -> Any:
+        if not isinstance(c, dict) or not isinstance(c.get("output"), dict):
+            return c
+        return c | {"output": {k: v for k, v in c["output"].items() if k != "threads"}}
+
+    return strip(done) == strip(wanted)
+
+
 def finished(spec: RunSpec, cfg, folder: Path) -> dict[str, Any] | None:
     """The run's eval report (or {} without truth) when `folder` holds this run done with this
     exact config and log, with its evaluation when it has a truth; None when it must be (re)done."""
@@ -45,7 +57,7 @@ def finished(spec: RunSpec, cfg, folder: Path) -> dict[str, Any] | None:
         summary = json.loads(paths.summary.read_text())
     except (OSError, ValueError):
         return None
-    if summary.get("config") != _config_json(cfg):
+    if not _same_outputs(summary.get("config"), _config_json(cfg)):
         return None
     if summary.get("input", {}).get("log") != str(spec.log.resolve()):
         return None

@@ -316,9 +316,10 @@ class OutputConfig(Section):
     rerun: Bool = Field(default=True, description="Write the Rerun recording (.rrd).")
     mcap: Bool = Field(default=True, description="Write the Foxglove-viewable MCAP.")
     threads: Bool = Field(
-        default=False,  # no wall-clock gain measured yet (docs/dev-notes/issue-18-threads.md)
+        default=True,  # side pass x0.80 wall on a quiet 2-core machine (issue-18-speed-6.md)
         description="Overlap independent work on a second thread (the prior's gate beside its"
-        " grid and samples); the outputs are the same bytes either way.",
+        " grid and samples; off in `hfrecon batch -j N>1`, whose runs share the cores); the"
+        " outputs are the same bytes either way.",
     )
     gate_process: Bool = Field(
         default=False,
