@@ -10,6 +10,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from hfrecon import expert_calibration
 from hfrecon.errors import ConfigError
 
 # the registry's names as types, so the config validates them (tests keep them equal to RULES)
@@ -311,8 +312,8 @@ def rule_from_config(cfg) -> Rule:
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     if spatial or tie > 0:
-        return SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach)
-    return rule
+        rule = SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach)
+    return expert_calibration.wrap(rule, cfg)  # fusion.hilbert_weight, mirror_weight, blur
 
 
 def check_experts(names: list[str]) -> list[str]:
@@ -359,6 +360,7 @@ def fuse(
     (`counts.PassTally.free`; None: none) goes to a counts rule with the counts."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
+    grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m
     if isinstance(rule, SpatialRule):
         if rule.mirror_reach > 0 and "mirror" in grids and "hilbert" in grids:
             grids = dict(grids)
@@ -384,6 +386,7 @@ def order_ties(rule: Rule, grid: np.ndarray, grids: dict[str, np.ndarray], mask:
     """The grid `process` writes and meshes, from the one `Mesher.surface_grid` made of `fuse`'s:
     `tie_break` when the rule asks for it (`fusion.tie_break_cells`) and the count expert is
     there, else `grid` itself."""
+    rule = expert_calibration.inner(rule)
     if isinstance(rule, SpatialRule) and rule.tie > 0 and "counts" in grids:
         return tie_break(grid, grids["counts"], mask, rule.tie)
     return grid

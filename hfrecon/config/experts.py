@@ -276,6 +276,17 @@ class FusionConfig(Section):
     free_pass_stop: Float = Field(
         default=0.3, ge=0, description="A ray passes cells up to this short of its hit, m."
     )
+    hilbert_weight: Float = Field(
+        default=1.0, gt=0, description="The fusion reads the Hilbert map's log-odds times this."
+    )
+    mirror_weight: Float = Field(
+        default=1.0, gt=0, description="The fusion reads the mirror expert's log-odds times this."
+    )
+    expert_blur_cells: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Gaussian blur (cells) of the Hilbert and mirror log-odds the fusion reads.",
+    )
 
 
 class MeshConfig(Section):

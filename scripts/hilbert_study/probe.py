@@ -8,6 +8,9 @@ cache of `suite.py prepare` (the baseline run's grids) and the run folders.
         # the run's hilbert and mirror grids read at temperature T (sigmoid(logit P / T)),
         # re-fused with the run's rule, counts, P_g and gate weight; MW > 0 sets the unseen
         # mirror weight to MW * T (0: the run's); T = 1 reproduces the run's fused grid
+    probe.py calib CACHE GRIDS FREE OUT.json SPEC DIVE ...
+        # GRIDS' hilbert and mirror grids (a run folder, or `suite.py variant --save`'s) at
+        # temperature T, fused with the fusion's calibration: SPEC "T=2,hw=2,mw=2,blur=0"
     probe.py table RUNS QUICK.json        # hit counts and the run's Hilbert-only vs a variant's
     probe.py fused RUNS FULL.json [...]   # the run's fused map vs a variant's (suite.py full)
 """
@@ -138,6 +141,60 @@ def temper(cache: Path, runs_dir: Path, out: Path, Ts: list[float], mw: float, d
             print(key, {k: round(v["F"], 3) for k, v in res[key].items()}, flush=True)
 
 
+def _grid_file(grids: Path, d: str) -> Path:
+    run = grids / d / f"{d}.fused.npz"  # a run folder, else a `suite.py variant --save` folder
+    return run if run.exists() else grids / f"{d}.npz"
+
+
+def calib(cache: Path, grids: Path, free_dir: Path, out: Path, spec: str, dives: list[str]):
+    """The Hilbert and mirror grids of `grids` read at temperature T (spec "T=2"), fused by the
+    default rule with the fusion's calibration and overrides in `spec` (hw = hilbert_weight,
+    mw = mirror_weight, blur = expert_blur_cells, any other FusionConfig field by name), with
+    the cache's counts, P_g and gate weight and the pass tally's free grid of `free_dir`, ridge
+    and tie order as `process` writes them; scored: Hilbert-only, the fused map, the seed's
+    product (P_h P_g, ridge-thinned)."""
+    alias = {"hw": "hilbert_weight", "mw": "mirror_weight", "blur": "expert_blur_cells"}
+    kv = dict(x.split("=", 1) for x in spec.split(",") if x)
+    T = float(kv.pop("T", 1.0))
+    res = json.loads(out.read_text()) if out.exists() else {}
+    for d in dives:
+        key = f"{d}@{spec}"
+        if key in res:
+            continue
+        c, meta, cfg, gspec, truth = _load(cache, d)
+        for k, v in kv.items():
+            setattr(cfg.fusion, alias.get(k, k), json.loads(v))
+        z = np.load(_grid_file(grids, d))
+        free = np.load(free_dir / f"{d}.npz")["free"]
+        mask, w = c["mask"], float(meta.get("prior_weight", 1.0))
+        mesher = Mesher.from_config(cfg.meshing)
+        rule = fusion.rule_from_config(cfg.fusion)
+        g = {"hilbert": _temper(z["hilbert"], T), "mirror": _temper(z["mirror"], T),
+             "prior": c["prior"], "counts": c["counts"]}  # fmt: skip
+        fused = fusion.fuse(g, mask, rule, list(cfg.fusion.experts), prior_weight=w, free=free)
+        f = fusion.order_ties(rule, mesher.surface_grid(fused, mask), g, mask)
+        same = np.array_equal(f, z["fused"]) if "fused" in z else None
+        prod = fusion.get_rule("product")
+        seed = mesher.surface_grid(
+            fusion.fuse(g, mask, prod, ["hilbert", "prior"], prior_weight=1.0), mask
+        )
+        rg = runs.RunGrids(Path("."), d, gspec, {"hilbert": g["hilbert"], "fused": f}, mask)
+        ev = evaluate_grids(rg, truth, observed=c["observed"], level=float(cfg.meshing.level),
+                            mesher=mesher)  # fmt: skip
+        res[key] = {k: _numbers(m) for k, m in ev.report["methods"].items()}
+        sg = runs.RunGrids(Path("."), d, gspec, {"fused": seed}, mask)
+        ev = evaluate_grids(sg, truth, observed=c["observed"], level=float(cfg.meshing.level),
+                            mesher=mesher)  # fmt: skip
+        res[key]["seed"] = _numbers(ev.report["methods"]["fused"])
+        res[key]["same_fused"] = same
+        res[key]["fused_max_abs_diff"] = (
+            float(np.abs(f.astype(np.float64) - z["fused"]).max()) if "fused" in z else None
+        )
+        out.write_text(json.dumps(res, indent=1))
+        print(key, {k: round(v["F"], 3) for k, v in res[key].items() if isinstance(v, dict)},
+              "same fused:", same, flush=True)  # fmt: skip
+
+
 def _numbers(m: dict) -> dict:
     return {"F": m["surface"]["fscore"], "auc": m["occupancy"]["roc_auc"],
             "cellF": m["cell"]["fscore"], "unseen_recall": m["surface"]["unseen"]["recall"] or 0.0,
@@ -197,7 +254,7 @@ def fused_table(runs_dir: Path, paths: list[Path]) -> None:
 
 
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in ("profile", "levels", "temper", "table", "fused"):
+    if not argv or argv[0] not in ("profile", "levels", "temper", "table", "fused", "calib"):
         raise SystemExit(__doc__)
     cmd, a = argv[0], argv[1:]
     if cmd == "profile":
@@ -207,6 +264,8 @@ def main(argv: list[str]) -> None:
     elif cmd == "temper":
         Ts = [float(t) for t in a[3].split(",")]
         temper(Path(a[0]), Path(a[1]), Path(a[2]), Ts, float(a[4]), a[5:])
+    elif cmd == "calib":
+        calib(Path(a[0]), Path(a[1]), Path(a[2]), Path(a[3]), a[4], a[5:])
     elif cmd == "table":
         table(Path(a[0]), Path(a[1]))
     else:

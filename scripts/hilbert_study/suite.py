@@ -10,7 +10,9 @@ the seed's product, and scores Hilbert-only, the seed's product and the default 
 `hfrecon.evaluation.evaluate_grids`. With no override the fused grid equals the run's (checked).
 
     suite.py prepare RUNS CACHE [DIVE ...]
-    suite.py variant CACHE OUT.json [--dives a,b] [--levels 0.7,0.8] [-- hilbert.key=value ...]
+    suite.py variant CACHE OUT.json [--dives a,b] [--levels 0.7,0.8] [--save GRIDS]
+                                  [-- hilbert.key=value ...]  (GRIDS/<dive>.npz: hilbert,
+                                  mirror, free, fused grids of the variant, for probe.py calib)
                                   (fusion.key=value: the fused map's rule, e.g. its mirror weight)
     suite.py table OUT.json [OUT2.json ...]
     suite.py compare RUNS QUICK.json [FULL.json]   # the per-dive floors table of the dev note
@@ -85,11 +87,14 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
     hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
     pipe = ReconPipeline.from_config(cfg, hilbert=hm)
     t0 = time.process_time()
+    tally = pipe.hit_counts  # the pass tally the counts rule reads (its "free" grid)
     for frame in runs.log_frames(Path(meta["log"]), cfg):
-        pts, _ = pipe._crop(frame)
+        pts, w = pipe._crop(frame)
         if len(pts):
             hm.update(np.asarray(frame.origin_world, float), pts)
         pipe.workspace.observe(pts)
+        if tally is not None:
+            tally.add(pts, weights=w, origin=frame.origin_world)
     cpu = time.process_time() - t0
     wspec = pipe.workspace.spec()
     if wspec.shape != spec.shape or not np.allclose(wspec.origin, spec.origin):
@@ -101,15 +106,19 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
         grids["counts"] = counts
     weight = float(meta.get("prior_weight", 1.0))
     mesher = Mesher.from_config(cfg.meshing)
+    free = None if tally is None else tally.free(spec)
     fused = mesher.surface_grid(
-        fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight), mask
+        fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight, free=free), mask
     )
     fused = fusion.order_ties(pipe.rule, fused, grids, mask)
     product = fusion.get_rule("product")
     seed = mesher.surface_grid(
         fusion.fuse(grids, mask, product, ["hilbert", "prior"], prior_weight=1.0), mask
     )
-    return grids["hilbert"], fused, seed, cfg, cpu
+    keep = {k: grids[k] for k in ("hilbert", "mirror") if k in grids}
+    if free is not None:
+        keep["free"] = free
+    return keep, fused, seed, cfg, cpu
 
 
 def _score(spec, mask, grids, truth, observed, cfg, name):
@@ -144,7 +153,13 @@ def _levels(spec, mask, grid, truth, cfg, levels: list[float]) -> dict[str, floa
 
 
 def variant(
-    cache: Path, out: Path, dives: list[str], overrides: dict, quick: bool, levels=()
+    cache: Path,
+    out: Path,
+    dives: list[str],
+    overrides: dict,
+    quick: bool,
+    levels=(),
+    save: Path | None = None,
 ) -> None:
     from hfrecon.types import GridSpec
 
@@ -160,7 +175,11 @@ def variant(
         nx, ny, nz = (int(s) for s in c["shape"])
         spec = GridSpec(c["origin"], float(c["resolution"]), (nx, ny, nz))
         mask, observed, prior = c["mask"], c["observed"], c["prior"]
-        hil, fused, seed, cfg, cpu = _grids(meta, overrides, spec, mask, prior, c["counts"])
+        kept, fused, seed, cfg, cpu = _grids(meta, overrides, spec, mask, prior, c["counts"])
+        hil = kept["hilbert"]
+        if save is not None:  # the variant's experts, for offline re-fusion (probe.py calib)
+            save.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(save / f"{d}.npz", fused=fused, **kept)
         if not overrides:
             same = np.array_equal(hil, c["hilbert"]), np.array_equal(fused, c["fused"])
             print(f"  {d}: default reproduces the run's hilbert, fused grids: {same}", flush=True)
@@ -271,6 +290,7 @@ def main(argv: list[str]) -> None:
     v.add_argument("--dives", default="")
     v.add_argument("--quick", action="store_true", help="score the Hilbert map only")
     v.add_argument("--levels", default="", help="also Hilbert-only F at these levels: 0.7,0.8")
+    v.add_argument("--save", type=Path, default=None, help="write each dive's grids here")
     t = sub.add_parser("table")
     t.add_argument("results", type=Path, nargs="+")
     c = sub.add_parser("compare")
@@ -286,7 +306,8 @@ def main(argv: list[str]) -> None:
             key, val = kv.split("=", 1)
             overrides[key.removeprefix("hilbert.")] = json.loads(val)
         levels = [float(x) for x in a.levels.split(",") if x]
-        variant(a.cache, a.out, [d for d in a.dives.split(",") if d], overrides, a.quick, levels)
+        dives = [d for d in a.dives.split(",") if d]
+        variant(a.cache, a.out, dives, overrides, a.quick, levels, a.save)
     elif a.cmd == "compare":
         compare(a.runs, a.quick, a.full)
     else:
