@@ -113,9 +113,12 @@ def test_the_blur_smooths_the_log_odds_in_the_box_and_leaves_the_callers_grids()
 
 
 def test_bad_weights_are_config_errors():
-    for bad in ({"hilbert_weight": 0.0}, {"mirror_weight": -1.0}, {"expert_blur_cells": -0.5}):
-        with pytest.raises(ValidationError):
-            FusionConfig(**bad)
+    with pytest.raises(ValidationError):
+        FusionConfig(hilbert_weight=0.0)
+    with pytest.raises(ValidationError):
+        FusionConfig(mirror_weight=-1.0)
+    with pytest.raises(ValidationError):
+        FusionConfig(expert_blur_cells=-0.5)
     with pytest.raises(ConfigError):
         ec.Calibrated(lambda e: e["hilbert"], hilbert_weight=float("nan"), mirror_weight=1.0,
                       blur=0.0)  # fmt: skip

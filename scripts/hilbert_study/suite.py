@@ -179,7 +179,7 @@ def variant(
         hil = kept["hilbert"]
         if save is not None:  # the variant's experts, for offline re-fusion (probe.py calib)
             save.mkdir(parents=True, exist_ok=True)
-            np.savez_compressed(save / f"{d}.npz", fused=fused, **kept)
+            np.savez_compressed(save / f"{d}.npz", **(kept | {"fused": fused}))  # pyright: ignore[reportArgumentType]
         if not overrides:
             same = np.array_equal(hil, c["hilbert"]), np.array_equal(fused, c["fused"])
             print(f"  {d}: default reproduces the run's hilbert, fused grids: {same}", flush=True)
