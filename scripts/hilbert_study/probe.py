@@ -11,6 +11,7 @@ cache of `suite.py prepare` (the baseline run's grids) and the run folders.
     probe.py calib CACHE GRIDS FREE OUT.json SPEC DIVE ...
         # GRIDS' hilbert and mirror grids (a run folder, or `suite.py variant --save`'s) at
         # temperature T, fused with the fusion's calibration: SPEC "T=2,hw=2,mw=2,blur=0"
+    probe.py seed CACHE RUNS OUT.json DIVE ...   # the seed's product P_h P_g of a run's grids
     probe.py table RUNS QUICK.json        # hit counts and the run's Hilbert-only vs a variant's
     probe.py fused RUNS FULL.json [...]   # the run's fused map vs a variant's (suite.py full)
 """
@@ -195,6 +196,28 @@ def calib(cache: Path, grids: Path, free_dir: Path, out: Path, spec: str, dives:
               "same fused:", same, flush=True)  # fmt: skip
 
 
+def seed(cache: Path, runs_dir: Path, out: Path, dives: list[str]) -> None:
+    """The seed's product P_h P_g (the prior in full, ridge-thinned as `process` meshes) from a
+    run folder's grids, against the run's own Hilbert-only score (its eval.json)."""
+    res = json.loads(out.read_text()) if out.exists() else {}
+    for d in dives:
+        if d in res:
+            continue
+        c, _, cfg, spec, truth = _load(cache, d)
+        z = np.load(runs_dir / d / f"{d}.fused.npz")
+        mask, mesher = z["target_mask"], Mesher.from_config(cfg.meshing)
+        g = {"hilbert": z["hilbert"], "prior": z["prior"]}
+        prod = fusion.get_rule("product")
+        grid = mesher.surface_grid(fusion.fuse(g, mask, prod, list(g), prior_weight=1.0), mask)
+        rg = runs.RunGrids(Path("."), d, spec, {"fused": grid}, mask)
+        ev = evaluate_grids(rg, truth, observed=c["observed"], level=float(cfg.meshing.level),
+                            mesher=mesher)  # fmt: skip
+        h = _numbers(_eval(runs_dir, d)["hilbert"])
+        res[d] = {"seed": _numbers(ev.report["methods"]["fused"]), "hilbert": h}
+        out.write_text(json.dumps(res, indent=1))
+        print(d, f"seed F {res[d]['seed']['F']:.3f} hilbert F {h['F']:.3f}", flush=True)
+
+
 def _numbers(m: dict) -> dict:
     return {"F": m["surface"]["fscore"], "auc": m["occupancy"]["roc_auc"],
             "cellF": m["cell"]["fscore"], "unseen_recall": m["surface"]["unseen"]["recall"] or 0.0,
@@ -254,7 +277,15 @@ def fused_table(runs_dir: Path, paths: list[Path]) -> None:
 
 
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in ("profile", "levels", "temper", "table", "fused", "calib"):
+    if not argv or argv[0] not in (
+        "profile",
+        "levels",
+        "temper",
+        "table",
+        "fused",
+        "calib",
+        "seed",
+    ):
         raise SystemExit(__doc__)
     cmd, a = argv[0], argv[1:]
     if cmd == "profile":
@@ -264,6 +295,8 @@ def main(argv: list[str]) -> None:
     elif cmd == "temper":
         Ts = [float(t) for t in a[3].split(",")]
         temper(Path(a[0]), Path(a[1]), Path(a[2]), Ts, float(a[4]), a[5:])
+    elif cmd == "seed":
+        seed(Path(a[0]), Path(a[1]), Path(a[2]), a[3:])
     elif cmd == "calib":
         calib(Path(a[0]), Path(a[1]), Path(a[2]), Path(a[3]), a[4], a[5:])
     elif cmd == "table":
