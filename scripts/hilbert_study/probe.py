@@ -12,6 +12,7 @@ cache of `suite.py prepare` (the baseline run's grids) and the run folders.
         # GRIDS' hilbert and mirror grids (a run folder, or `suite.py variant --save`'s) at
         # temperature T, fused with the fusion's calibration: SPEC "T=2,hw=2,mw=2,blur=0"
     probe.py seed CACHE RUNS OUT.json DIVE ...   # the seed's product P_h P_g of a run's grids
+    probe.py floors BASE_RUNS NEW_RUNS [SEED.json]   # Hilbert-only floors, mirror F, seed F
     probe.py table RUNS QUICK.json        # hit counts and the run's Hilbert-only vs a variant's
     probe.py fused RUNS FULL.json [...]   # the run's fused map vs a variant's (suite.py full)
 """
@@ -218,6 +219,40 @@ def seed(cache: Path, runs_dir: Path, out: Path, dives: list[str]) -> None:
         print(d, f"seed F {res[d]['seed']['F']:.3f} hilbert F {h['F']:.3f}", flush=True)
 
 
+def floors(base: Path, new: Path, seed_json: Path | None) -> None:
+    """Per dive of `new` (a suite run): Hilbert-only F and ROC-AUC of `base` and `new` against
+    hit counts, the mirror expert's F, and the seed's product F (`probe.py seed` of the run
+    whose fused map the seed's product equals) against the new Hilbert-only F."""
+    sd = json.loads(seed_json.read_text()) if seed_json is not None else {}
+    print("| dive | counts F / AUC | Hilbert F base / new | Hilbert AUC base / new | floor base "
+          "/ new | mirror F base / new | seed F | seed >= Hilbert (new) |")  # fmt: skip
+    print("|---" * 8 + "|")
+    rows, ok = [], [0, 0, 0]
+    dives = sorted(p.parent.name for p in new.glob("*/*.eval.json"))
+    for d in dives:
+        a, b = _eval(base, d), _eval(new, d)
+        c = a["hit_counts"]
+        cf, ca = c["surface"]["fscore"], c["occupancy"]["roc_auc"]
+        h0, h1 = a["hilbert"], b["hilbert"]
+        f0, f1 = h0["surface"]["fscore"], h1["surface"]["fscore"]
+        a0, a1 = h0["occupancy"]["roc_auc"], h1["occupancy"]["roc_auc"]
+        m0, m1 = a["mirror"]["surface"]["fscore"], b["mirror"]["surface"]["fscore"]
+        sf = sd.get(d, {}).get("seed", {}).get("F", np.nan)
+        p0, p1 = f0 >= cf and a0 >= ca, f1 >= cf and a1 >= ca
+        ok = [ok[0] + p0, ok[1] + p1, ok[2] + bool(sf >= f1)]
+        rows.append([cf, ca, f0, f1, a0, a1, m0, m1, sf])
+        mark = " / ".join("yes" if x else "**no**" for x in (p0, p1))
+        print(
+            f"| {d} | {cf:.3f} / {ca:.3f} | {f0:.3f} / {f1:.3f} | {a0:.3f} / {a1:.3f} | {mark} "
+            f"| {m0:.3f} / {m1:.3f} | {sf:.3f} | {'yes' if sf >= f1 else '**no**'} |"
+        )  # noqa: E501
+    m = np.nanmean(np.array(rows), axis=0)
+    n = len(rows)
+    print(f"| mean of {n} | {m[0]:.3f} / {m[1]:.3f} | {m[2]:.3f} / {m[3]:.3f} | {m[4]:.3f} / "
+          f"{m[5]:.3f} | {ok[0]}/{n} / {ok[1]}/{n} | {m[6]:.3f} / {m[7]:.3f} | {m[8]:.3f} | "
+          f"{ok[2]}/{n} |")  # fmt: skip
+
+
 def _numbers(m: dict) -> dict:
     return {"F": m["surface"]["fscore"], "auc": m["occupancy"]["roc_auc"],
             "cellF": m["cell"]["fscore"], "unseen_recall": m["surface"]["unseen"]["recall"] or 0.0,
@@ -277,15 +312,8 @@ def fused_table(runs_dir: Path, paths: list[Path]) -> None:
 
 
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in (
-        "profile",
-        "levels",
-        "temper",
-        "table",
-        "fused",
-        "calib",
-        "seed",
-    ):
+    cmds = ("profile", "levels", "temper", "table", "fused", "calib", "seed", "floors")
+    if not argv or argv[0] not in cmds:
         raise SystemExit(__doc__)
     cmd, a = argv[0], argv[1:]
     if cmd == "profile":
@@ -295,6 +323,8 @@ def main(argv: list[str]) -> None:
     elif cmd == "temper":
         Ts = [float(t) for t in a[3].split(",")]
         temper(Path(a[0]), Path(a[1]), Path(a[2]), Ts, float(a[4]), a[5:])
+    elif cmd == "floors":
+        floors(Path(a[0]), Path(a[1]), Path(a[2]) if len(a) > 2 else None)
     elif cmd == "seed":
         seed(Path(a[0]), Path(a[1]), Path(a[2]), a[3:])
     elif cmd == "calib":
