@@ -88,6 +88,7 @@ def counts_x_fused_floor(
     count_floor: float,
     mirror_weight: float = 1.0,
     free_floor: float = 0.0,
+    free_temper: float = 1.0,
 ) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
     logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
@@ -100,7 +101,9 @@ def counts_x_fused_floor(
     counts only add. `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first.
     With a "free" entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
     a cell falls from `count_floor` towards `free_floor` as e falls: a cell many rays crossed
-    without a return (and so without hits) is free, not unknown (issue 16, fourth pass).
+    without a return (and so without hits) is free, not unknown (issue 16, fourth pass); with
+    `free_temper` t < 1 the others' log-odds are scaled by t + (1 - t) e: where rays crossed a
+    cell the counts are the measurement and the others' halo weighs less (sixth pass).
     Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
     experts = unseen_mirror(experts, mirror_weight)
     free = experts.get("free")
@@ -117,7 +120,10 @@ def counts_x_fused_floor(
     if not others:
         return c
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
-    z = np.log(c / (1.0 - c)) + np.log(f / (1.0 - f))
+    lf = np.log(f / (1.0 - f))
+    if free is not None and free_temper < 1.0:
+        lf = lf * (free_temper + (1.0 - free_temper) * np.asarray(free, np.float64))
+    z = np.log(c / (1.0 - c)) + lf
     return 1.0 / (1.0 + np.exp(-z))
 
 
@@ -152,16 +158,16 @@ def get_rule(name: RuleName) -> Rule:
         ) from None
 
 
-def make_rule(
-    name: RuleName, *, count_floor: float, mirror_weight: float = 1.0, free_floor: float = 0.0
-) -> Rule:
+def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
+              free_floor: float = 0.0, free_temper: float = 1.0) -> Rule:  # fmt: skip
     """The rule called `name` with its parameters (`fusion.count_floor`,
-    `fusion.mirror_weight_unseen` and `fusion.free_pass_floor` for `counts_x_fused`; a floor of
-    0 and a weight of 1 give the registry's function itself)."""
+    `fusion.mirror_weight_unseen`, `fusion.free_pass_floor` and `fusion.free_pass_temper` for
+    `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function itself)."""
     rule = get_rule(name)
-    if rule is counts_x_fused and (count_floor > 0 or mirror_weight != 1.0 or free_floor > 0):
+    if rule is counts_x_fused and (count_floor > 0 or free_floor > 0 or
+                                   1.0 != mirror_weight or 1.0 != free_temper):  # fmt: skip
         return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight,
-                       free_floor=free_floor)  # fmt: skip
+                       free_floor=free_floor, free_temper=free_temper)  # fmt: skip
     return rule
 
 
@@ -184,21 +190,16 @@ class PriorWeightedFloor:
     seen side but the counts, so a cell without hits costs more there (docs/fusion.md: on the
     suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
 
-    def __init__(
-        self,
-        *,
-        with_prior: float,
-        without_prior: float,
-        mirror_weight: float = 1.0,
-        free_floor: float = 0.0,
-    ):
+    def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
+                 free_floor: float = 0.0, free_temper: float = 1.0):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
+        self.free_temper = float(free_temper)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight,
-                         free_floor=self.free_floor)  # fmt: skip
+                         free_floor=self.free_floor, free_temper=self.free_temper)  # fmt: skip
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.for_prior_weight(1.0)(experts)
@@ -297,16 +298,20 @@ def rule_from_config(cfg) -> Rule:
     reach = int(getattr(cfg, "mirror_weight_reach", 0))
     tie = float(getattr(cfg, "tie_break_cells", 0.0))
     free = float(getattr(cfg, "free_pass_floor", 0.0))
-    free = free if float(getattr(cfg, "free_pass_cells", 0.0)) > 0 else 0.0
+    tally = float(getattr(cfg, "free_pass_cells", 0.0)) > 0
+    free = free if tally else 0.0
+    temper = float(getattr(cfg, "free_pass_temper", 1.0)) if tally else 1.0
     spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
     w_rule = 1.0 if spatial else w
-    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free)
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free,
+                     free_temper=temper)  # fmt: skip
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         rule = PriorWeightedFloor(
             with_prior=cfg.count_floor,
             without_prior=cfg.count_floor_unexplained,
             mirror_weight=w_rule,
             free_floor=free,
+            free_temper=temper,
         )
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were

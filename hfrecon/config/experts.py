@@ -276,6 +276,13 @@ class FusionConfig(Section):
     free_pass_stop: Float = Field(
         default=0.3, ge=0, description="A ray passes cells up to this short of its hit, m."
     )
+    free_pass_temper: Float = Field(
+        default=1.0,
+        ge=0,
+        le=1,
+        description="counts_x_fused: the other experts' log-odds times t + (1 - t) e, e the pass "
+        "tally's exp(-passes / free_pass_cells); 1: off.",
+    )
 
 
 class MeshConfig(Section):

@@ -1,0 +1,68 @@
+"""Issue 16, sixth pass: the other experts' log-odds tempered by the pass tally in
+`counts_x_fused` (`fusion.free_pass_temper`)."""
+
+import numpy as np
+import pytest
+
+from hfrecon.config import load_config
+from hfrecon.errors import ConfigError
+from hfrecon.fusion import PriorWeightedFloor, counts_x_fused_floor, poe_x_prior, rule_from_config
+
+
+def _experts(n=64, seed=3):
+    rng = np.random.default_rng(seed)
+    e = {k: rng.uniform(0.05, 0.95, n).astype(np.float32) for k in ("hilbert", "prior", "mirror")}
+    e["counts"] = (1 - np.exp(-rng.integers(0, 4, n) / 1.5)).astype(np.float32)
+    return e
+
+
+def _logit(p):
+    p = np.clip(np.asarray(p, np.float64), 1e-3, 1 - 1e-3)
+    return np.log(p / (1 - p))
+
+
+def test_temper_one_or_no_pass_is_the_rule_bit_for_bit():
+    e = _experts()
+    free = np.random.default_rng(0).uniform(0, 1, 64).astype(np.float32)
+    base = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05)
+    same = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05,
+                                free_temper=1.0)  # fmt: skip
+    np.testing.assert_array_equal(same, base)
+    ones = e | {"free": np.ones(64, np.float32)}
+    np.testing.assert_array_equal(  # no ray crossed a cell: e = 1, nothing tempered
+        counts_x_fused_floor(ones, count_floor=0.5, free_floor=0.05, free_temper=0.25),
+        counts_x_fused_floor(ones, count_floor=0.5, free_floor=0.05),
+    )
+    # without a free grid the temper does nothing either
+    np.testing.assert_array_equal(
+        counts_x_fused_floor(e, count_floor=0.5, free_temper=0.25),
+        counts_x_fused_floor(e, count_floor=0.5),
+    )
+
+
+@pytest.mark.parametrize("t", [0.0, 0.25, 0.6])
+def test_the_others_log_odds_scale_by_t_plus_one_minus_t_e(t):
+    e = _experts()
+    free = np.random.default_rng(1).uniform(0, 1, 64).astype(np.float32)
+    out = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05,
+                               free_temper=t)  # fmt: skip
+    floor = np.maximum(0.05 + 0.45 * free.astype(np.float64), 1e-3)
+    c = np.clip(np.maximum(e["counts"], floor), 1e-3, 1 - 1e-3)
+    others = {k: e[k] for k in ("hilbert", "prior", "mirror")}
+    z = _logit(c) + (t + (1 - t) * free.astype(np.float64)) * _logit(poe_x_prior(others))
+    np.testing.assert_allclose(out, 1 / (1 + np.exp(-z)), rtol=1e-12, atol=1e-12)
+    if t == 0.0:  # many passes, t = 0: the counts alone
+        zero = counts_x_fused_floor(e | {"free": np.zeros(64, np.float32)}, count_floor=0.5,
+                                    free_floor=0.05, free_temper=0.0)  # fmt: skip
+        np.testing.assert_allclose(zero, np.clip(e["counts"], 0.05, 1 - 1e-3), rtol=1e-6)
+
+
+def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
+    on = load_config(overrides=["fusion.free_pass_temper=0.25"])
+    rule = rule_from_config(on.fusion).rule  # the default's SpatialRule (tie-break)
+    assert isinstance(rule, PriorWeightedFloor) and rule.free_temper == 0.25
+    assert rule.for_prior_weight(1.0).keywords["free_temper"] == 0.25  # pyright: ignore
+    off = load_config(overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_cells=0"])
+    assert rule_from_config(off.fusion).rule.free_temper == 1.0  # pyright: ignore
+    with pytest.raises(ConfigError, match="free_pass_temper"):
+        load_config(overrides=["fusion.free_pass_temper=1.5"])
