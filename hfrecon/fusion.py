@@ -68,9 +68,8 @@ def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np
     never-seen side) and the mirror calls the cell occupied (P_m > 0.5): there the mirror image of
     the seen surface is the only measured evidence, and P_m, a Hilbert probability, is as diffuse
     as the fat shell it copies, so after `poe` and the prior's factor it often stays below the
-    level. Its claims of free space are left as they are (scaling them too cost ROC-AUC 0.003 on
-    the suite for the same recall, docs/fusion.md). Elsewhere, and with weight 1 or without a
-    Hilbert map or a mirror, the experts as they are (the same arrays)."""
+    level. Its claims of free space are left as they are (docs/fusion.md). Elsewhere, and with
+    weight 1 or without a Hilbert map or a mirror, the experts as they are (the same arrays)."""
     if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
         return experts
     m = experts["mirror"]
@@ -89,6 +88,7 @@ def counts_x_fused_floor(
     mirror_weight: float = 1.0,
     free_floor: float = 0.0,
     free_temper: float = 1.0,
+    free_temper_power: float = 1.0,
 ) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
     logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
@@ -102,8 +102,8 @@ def counts_x_fused_floor(
     With a "free" entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
     a cell falls from `count_floor` towards `free_floor` as e falls: a cell many rays crossed
     without a return (and so without hits) is free, not unknown (issue 16, fourth pass); with
-    `free_temper` t < 1 the others' log-odds are scaled by t + (1 - t) e: where rays crossed a
-    cell the counts are the measurement and the others' halo weighs less (sixth pass).
+    `free_temper` t < 1 the others' log-odds are scaled by t + (1 - t) e ** `free_temper_power`:
+    where rays crossed a cell the counts are the measurement, the others' halo weighs less.
     Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
     experts = unseen_mirror(experts, mirror_weight)
     free = experts.get("free")
@@ -122,14 +122,14 @@ def counts_x_fused_floor(
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
     lf = np.log(f / (1.0 - f))
     if free is not None and free_temper < 1.0:
-        lf = lf * (free_temper + (1.0 - free_temper) * np.asarray(free, np.float64))
+        ef = np.asarray(free, np.float64) ** float(free_temper_power)
+        lf = lf * (free_temper + (1.0 - free_temper) * ef)
     z = np.log(c / (1.0 - c)) + lf
     return 1.0 / (1.0 + np.exp(-z))
 
 
 def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
-    """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule.
-    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule."""
     return counts_x_fused_floor(experts, count_floor=0.0)
 
 
@@ -159,15 +159,17 @@ def get_rule(name: RuleName) -> Rule:
 
 
 def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
-              free_floor: float = 0.0, free_temper: float = 1.0) -> Rule:  # fmt: skip
+              free_floor: float = 0.0, free_temper: float = 1.0,
+              free_temper_power: float = 1.0) -> Rule:  # fmt: skip
     """The rule called `name` with its parameters (`fusion.count_floor`,
-    `fusion.mirror_weight_unseen`, `fusion.free_pass_floor` and `fusion.free_pass_temper` for
-    `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function itself)."""
+    `fusion.mirror_weight_unseen`, `fusion.free_pass_floor`, `fusion.free_pass_temper` (and its
+    power) for `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function)."""
     rule = get_rule(name)
     if rule is counts_x_fused and (count_floor > 0 or free_floor > 0 or
                                    1.0 != mirror_weight or 1.0 != free_temper):  # fmt: skip
         return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight,
-                       free_floor=free_floor, free_temper=free_temper)  # fmt: skip
+                       free_floor=free_floor, free_temper=free_temper,
+                       free_temper_power=free_temper_power)  # fmt: skip
     return rule
 
 
@@ -191,15 +193,17 @@ class PriorWeightedFloor:
     suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
 
     def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
-                 free_floor: float = 0.0, free_temper: float = 1.0):  # fmt: skip
+                 free_floor: float = 0.0, free_temper: float = 1.0,
+                 free_temper_power: float = 1.0):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
-        self.free_temper = float(free_temper)
+        self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight,
-                         free_floor=self.free_floor, free_temper=self.free_temper)  # fmt: skip
+                         free_floor=self.free_floor, free_temper=self.free_temper,
+                         free_temper_power=self.free_temper_power)  # fmt: skip
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.for_prior_weight(1.0)(experts)
@@ -292,19 +296,20 @@ class SpatialRule:
 
 
 def rule_from_config(cfg) -> Rule:
-    """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`,
-    `mirror_weight_unseen`, `mirror_weight_reach`, `tie_break_cells`)."""
+    """The rule of a FusionConfig (`rule`, `count_floor*`, `mirror_weight_*`, `free_pass_*`,
+    `tie_break_cells`)."""
     w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
     reach = int(getattr(cfg, "mirror_weight_reach", 0))
     tie = float(getattr(cfg, "tie_break_cells", 0.0))
-    free = float(getattr(cfg, "free_pass_floor", 0.0))
     tally = float(getattr(cfg, "free_pass_cells", 0.0)) > 0
-    free = free if tally else 0.0
+    free = float(getattr(cfg, "free_pass_floor", 0.0)) if tally else 0.0
     temper = float(getattr(cfg, "free_pass_temper", 1.0)) if tally else 1.0
+    cells = float(getattr(cfg, "free_pass_temper_cells", 0.0))  # 0: free_pass_cells's e itself
+    power = float(cfg.free_pass_cells) / cells if tally and cells > 0 else 1.0  # e ** power
     spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
     w_rule = 1.0 if spatial else w
     rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free,
-                     free_temper=temper)  # fmt: skip
+                     free_temper=temper, free_temper_power=power)  # fmt: skip
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         rule = PriorWeightedFloor(
             with_prior=cfg.count_floor,
@@ -312,6 +317,7 @@ def rule_from_config(cfg) -> Rule:
             mirror_weight=w_rule,
             free_floor=free,
             free_temper=temper,
+            free_temper_power=power,
         )
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were

@@ -40,16 +40,17 @@ def test_temper_one_or_no_pass_is_the_rule_bit_for_bit():
     )
 
 
-@pytest.mark.parametrize("t", [0.0, 0.25, 0.6])
-def test_the_others_log_odds_scale_by_t_plus_one_minus_t_e(t):
+@pytest.mark.parametrize(("t", "power"), [(0.0, 1.0), (0.25, 1.0), (0.6, 1.0), (0.25, 3.0)])
+def test_the_others_log_odds_scale_by_t_plus_one_minus_t_e(t, power):
     e = _experts()
     free = np.random.default_rng(1).uniform(0, 1, 64).astype(np.float32)
     out = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05,
-                               free_temper=t)  # fmt: skip
+                               free_temper=t, free_temper_power=power)  # fmt: skip
     floor = np.maximum(0.05 + 0.45 * free.astype(np.float64), 1e-3)
     c = np.clip(np.maximum(e["counts"], floor), 1e-3, 1 - 1e-3)
     others = {k: e[k] for k in ("hilbert", "prior", "mirror")}
-    z = _logit(c) + (t + (1 - t) * free.astype(np.float64)) * _logit(poe_x_prior(others))
+    a = t + (1 - t) * free.astype(np.float64) ** power  # the count floor keeps e itself
+    z = _logit(c) + a * _logit(poe_x_prior(others))
     np.testing.assert_allclose(out, 1 / (1 + np.exp(-z)), rtol=1e-12, atol=1e-12)
     if t == 0.0:  # many passes, t = 0: the counts alone
         zero = counts_x_fused_floor(e | {"free": np.zeros(64, np.float32)}, count_floor=0.5,
@@ -61,6 +62,11 @@ def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
     on = load_config(overrides=["fusion.free_pass_temper=0.25"])
     rule = rule_from_config(on.fusion).rule  # the default's SpatialRule (tie-break)
     assert isinstance(rule, PriorWeightedFloor) and rule.free_temper == 0.25
+    assert rule.free_temper_power == 3.0  # e over 10 passes from the tally's e over 30
+    same = load_config(
+        overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_temper_cells=0"]
+    )
+    assert rule_from_config(same.fusion).rule.free_temper_power == 1.0  # pyright: ignore
     assert rule.for_prior_weight(1.0).keywords["free_temper"] == 0.25  # pyright: ignore
     off = load_config(overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_cells=0"])
     assert rule_from_config(off.fusion).rule.free_temper == 1.0  # pyright: ignore

@@ -280,8 +280,14 @@ class FusionConfig(Section):
         default=1.0,
         ge=0,
         le=1,
-        description="counts_x_fused: the other experts' log-odds times t + (1 - t) e, e the pass "
-        "tally's exp(-passes / free_pass_cells); 1: off.",
+        description="counts_x_fused: the other experts' log-odds times t + (1 - t) e, e = "
+        "exp(-passes / free_pass_temper_cells) of the pass tally; 1: off.",
+    )
+    free_pass_temper_cells: Float = Field(
+        default=10.0,
+        ge=0,
+        description="Rays through a cell for free_pass_temper's e to fall to 1/e; 0: "
+        "free_pass_cells.",
     )
 
 
