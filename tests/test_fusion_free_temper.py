@@ -72,3 +72,28 @@ def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
     assert rule_from_config(off.fusion).rule.free_temper == 1.0  # pyright: ignore
     with pytest.raises(ConfigError, match="free_pass_temper"):
         load_config(overrides=["fusion.free_pass_temper=1.5"])
+
+
+def test_pipeline_tempers_only_the_fused_grid_and_as_the_rule_says():
+    from test_counts import _run
+
+    from hfrecon.fusion import fuse, order_ties
+
+    common = ('fusion.experts=["hilbert", "prior", "mirror", "counts"]', "meshing.ridge=false",
+              "fusion.free_pass_cells=5", "fusion.free_pass_stop=0.2")  # fmt: skip
+    _, g0, spec, _ = _run(*common)
+    pipe, g1, _, _ = _run(
+        *common, "fusion.free_pass_temper=0.25", "fusion.free_pass_temper_cells=2"
+    )
+    mask = pipe.workspace.target_mask(spec)
+    for k in ("hilbert", "prior", "mirror", "counts"):
+        np.testing.assert_array_equal(g1[k], g0[k])  # only the fused grid changes
+    assert np.abs(g1["fused"][mask] - g0["fused"][mask]).max() > 1e-3
+    np.testing.assert_array_equal(g1["fused"][~mask], g0["fused"][~mask])
+    assert pipe.hit_counts is not None
+    free = pipe.hit_counts.free(spec)
+    names = [n for n in pipe.experts if n in g1]
+    weight = float(getattr(pipe.prior_state, "weight", 1.0))
+    again = fuse(g1, mask, pipe.rule, names, prior_weight=weight, free=free)
+    again = order_ties(pipe.rule, again, g1, mask)  # the final grid's tie order (no ridge here)
+    np.testing.assert_allclose(g1["fused"], again, atol=2e-7)
