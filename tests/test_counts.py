@@ -155,6 +155,7 @@ def test_counts_x_fused_in_the_pipeline_and_counts_only_when_listed():
         "meshing.ridge=false",
         "fusion.tie_break_cells=0",  # the rule's own numbers (the tie-break: test_fusion_tie_break)
         "fusion.mirror_weight_unseen=1",  # ...at the plain mirror weight (counts_x_fused's own)
+        "fusion.free_pass_temper=1",  # ...and the others untempered (test_fusion_free_temper)
     )
     mask = pipe.workspace.target_mask(spec)
     others = {k: g[k][mask] for k in ("hilbert", "prior", "mirror")}

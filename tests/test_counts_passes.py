@@ -137,7 +137,11 @@ def test_config_on_by_default_off_at_zero_and_the_rule_takes_the_floor():
 
 
 def test_pipeline_tallies_passes_only_when_asked_and_the_other_grids_are_unchanged():
-    common = ('fusion.experts=["hilbert", "prior", "mirror", "counts"]', "meshing.ridge=false")
+    common = (
+        'fusion.experts=["hilbert", "prior", "mirror", "counts"]',
+        "meshing.ridge=false",
+        "fusion.free_pass_temper=1",
+    )  # the floor alone (the temper: test_fusion_free_temper)
     plain, g0, spec, _ = _run(*common, "fusion.free_pass_cells=0")
     assert plain.hit_counts is not None and plain.hit_counts.passes is None
     pipe, g1, _, _ = _run(*common, "fusion.free_pass_cells=5", "fusion.free_pass_stop=0.2")
