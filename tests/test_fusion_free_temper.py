@@ -59,8 +59,8 @@ def test_the_others_log_odds_scale_by_t_plus_one_minus_t_e(t, power):
 
 
 def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
-    d = load_config().fusion  # the default since the sixth pass (suite end to end)
-    assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (0.25, 10, 3.5)
+    d = load_config().fusion  # off by default: it fails the gates' orbit sample (dev note)
+    assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (1, 10, 3)
     on = load_config(overrides=["fusion.free_pass_temper=0.25"])
     rule = rule_from_config(on.fusion).rule  # the default's SpatialRule (tie-break)
     assert isinstance(rule, PriorWeightedFloor) and rule.free_temper == 0.25

@@ -248,7 +248,7 @@ class FusionConfig(Section):
         description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
     )
     mirror_weight_unseen: Float = Field(
-        default=3.5,
+        default=3.0,
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
@@ -277,7 +277,7 @@ class FusionConfig(Section):
         default=0.3, ge=0, description="A ray passes cells up to this short of its hit, m."
     )
     free_pass_temper: Float = Field(
-        default=0.25,
+        default=1.0,
         ge=0,
         le=1,
         description="counts_x_fused: the other experts' log-odds times t + (1 - t) e, e = "

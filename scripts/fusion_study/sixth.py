@@ -101,7 +101,10 @@ def _tempered(dive, v, opts) -> np.ndarray:
     o = fused_grid(dive, replace(v, experts=("hilbert", "prior", "mirror")))
     passes = dive.passes[0.3] if "tpr" not in opts else dive.passes["raw"]
     a = opts["tp"] + (1.0 - opts["tp"]) * np.exp(-passes / opts.get("k", 30.0))
-    z = _logit(c) + a * _logit(o)
+    lo = _logit(o)
+    if "pos" in opts:  # only the others' claims of occupancy (the halo), not of free space
+        a = np.where(lo > 0, a, 1.0)
+    z = _logit(c) + a * lo
     g = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
     return np.where(dive.mask, g, dive.grids["hilbert"]).astype(np.float32)
 
@@ -129,7 +132,7 @@ def parse(name: str) -> dict:
         "su": "su",
         "mwg": "mwg",
         "tpr": "tpr",
-        "tp": "tp",
+        "tp": "tp", "pos": "pos",
         "k": "k",
     }
     out: dict = {}
