@@ -89,22 +89,21 @@ def counts_x_fused_floor(
     free_floor: float = 0.0,
     free_temper: float = 1.0,
     free_temper_power: float = 1.0,
+    free_temper_occupied: bool = False,
 ) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
     logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
-    Counting hits per cell gives a thin, well-placed surface (the Hilbert map's high levels are a
-    fat shell) but is 0 wherever fewer hits fell, so alone it ranks cells badly; the sum of
-    log-odds keeps the counts' level set where the fused map is unsure and the fused map's order
-    where the counts tie (no hit). `count_floor` (`fusion.count_floor`) bounds what a cell
-    without hits costs: at the clip (1e-3) it is -6.9, which also erases the mirror's and the
-    prior's completions of the never-seen side where few (mirrored) hits fell; 0.5 lets the
-    counts only add. `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first.
-    With a "free" entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
+    Counting hits gives a thin, well-placed surface but ranks cells badly alone; the sum keeps
+    the counts' level set where the fused map is unsure and its order where the counts tie.
+    `count_floor` (`fusion.count_floor`) bounds what a cell without hits costs (the clip 1e-3:
+    -6.9, erasing the never-seen side's completions; 0.5 lets the counts only add).
+    `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first. With a "free"
+    entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
     a cell falls from `count_floor` towards `free_floor` as e falls: a cell many rays crossed
     without a return (and so without hits) is free, not unknown (issue 16, fourth pass); with
     `free_temper` t < 1 the others' log-odds are scaled by t + (1 - t) e ** `free_temper_power`:
-    where rays crossed a cell the counts are the measurement, the others' halo weighs less.
-    Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
+    where rays crossed a cell the counts are the measurement, the others' halo weighs less
+    (`free_temper_occupied`: only where their log-odds > 0). No counts: `poe_x_prior`."""
     experts = unseen_mirror(experts, mirror_weight)
     free = experts.get("free")
     others = {k: v for k, v in experts.items() if k not in ("counts", "free")}
@@ -123,7 +122,8 @@ def counts_x_fused_floor(
     lf = np.log(f / (1.0 - f))
     if free is not None and free_temper < 1.0:
         ef = np.asarray(free, np.float64) ** float(free_temper_power)
-        lf = lf * (free_temper + (1.0 - free_temper) * ef)
+        a = free_temper + (1.0 - free_temper) * ef
+        lf = lf * (np.where(lf > 0, a, 1.0) if free_temper_occupied else a)
     z = np.log(c / (1.0 - c)) + lf
     return 1.0 / (1.0 + np.exp(-z))
 
@@ -160,7 +160,8 @@ def get_rule(name: RuleName) -> Rule:
 
 def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
               free_floor: float = 0.0, free_temper: float = 1.0,
-              free_temper_power: float = 1.0) -> Rule:  # fmt: skip
+              free_temper_power: float = 1.0,
+              free_temper_occupied: bool = False) -> Rule:  # fmt: skip
     """The rule called `name` with its parameters (`fusion.count_floor`,
     `fusion.mirror_weight_unseen`, `fusion.free_pass_floor`, `fusion.free_pass_temper` (and its
     power) for `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function)."""
@@ -169,7 +170,8 @@ def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
                                    1.0 != mirror_weight or 1.0 != free_temper):  # fmt: skip
         return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight,
                        free_floor=free_floor, free_temper=free_temper,
-                       free_temper_power=free_temper_power)  # fmt: skip
+                       free_temper_power=free_temper_power,
+                       free_temper_occupied=free_temper_occupied)  # fmt: skip
     return rule
 
 
@@ -186,24 +188,24 @@ def takes_free(rule: Rule) -> bool:
 
 class PriorWeightedFloor:
     """`counts_x_fused` whose count floor follows the prior's fusion weight w (issue 17's gate):
-    floor = without_prior + w (with_prior - without_prior). The floor of 0.5 lets the counts only
-    add, so the prior's and the mirror's completions of the never-seen side survive; where the
-    gate leaves the prior out (a ship, a box) nothing trims the Hilbert map's noisy shell on the
-    seen side but the counts, so a cell without hits costs more there (docs/fusion.md: on the
-    suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
+    floor = without_prior + w (with_prior - without_prior): where the gate leaves the prior out
+    (a ship, a box) only the counts trim the Hilbert map's noisy shell on the seen side, so a
+    cell without hits costs more there (docs/fusion.md: non-aircraft dives F +0.04)."""
 
     def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
                  free_floor: float = 0.0, free_temper: float = 1.0,
-                 free_temper_power: float = 1.0):  # fmt: skip
+                 free_temper_power: float = 1.0, free_temper_occupied: bool = False):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
         self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
+        self.free_temper_occupied = bool(free_temper_occupied)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight,
                          free_floor=self.free_floor, free_temper=self.free_temper,
-                         free_temper_power=self.free_temper_power)  # fmt: skip
+                         free_temper_power=self.free_temper_power,
+                         free_temper_occupied=self.free_temper_occupied)  # fmt: skip
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.for_prior_weight(1.0)(experts)
@@ -222,10 +224,9 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     P (1 - TIE_EPS (1 - s)), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
     distance (cells) to the nearest cell with a (mirrored) hit (P_c > 0), d_box the depth inside
     the target box (distance to the nearest cell outside `mask`): near the measured surface and
-    deep in the a-priori box first. Applied to the grid `meshing.ridge_thin` made (`order_ties`),
-    and the cells within TIE_KEEP of a cell above 0.5 (the corners of every cube the surface can
-    cross) keep their P exactly, so the mesh is the same, bit for bit, and only the order of
-    (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
+    deep in the a-priori box first. Applied after `meshing.ridge_thin` (`order_ties`); the cells
+    within TIE_KEEP of a cell above 0.5 keep their P exactly, so the mesh is the same, bit for
+    bit, and only the ROC-AUC changes. No hit in the box: unchanged."""
     from scipy.ndimage import distance_transform_edt, maximum_filter
 
     where = np.argwhere(mask)
@@ -256,10 +257,8 @@ def local_unseen_mirror(
     grids: dict[str, np.ndarray], mask: np.ndarray, weight: float, reach: int
 ) -> np.ndarray:
     """The mirror grid with `unseen_mirror`'s weight only where, in the reach^3 cells around,
-    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is: the target's
-    never-seen side, where the mirror is the measured evidence. On the seen side, in the shadow
-    of what the sonar saw, a cell the Hilbert map did not reach keeps the mirror as it is (there
-    the boost mostly added occluded false positives, docs/fusion.md). Outside `mask`: as it is."""
+    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is (the target's
+    never-seen side, not the seen side's shadow; docs/fusion.md). Outside `mask`: as it is."""
     from scipy.ndimage import uniform_filter
 
     m = np.asarray(grids["mirror"], np.float32)
@@ -306,10 +305,12 @@ def rule_from_config(cfg) -> Rule:
     temper = float(getattr(cfg, "free_pass_temper", 1.0)) if tally else 1.0
     cells = float(getattr(cfg, "free_pass_temper_cells", 0.0))  # 0: free_pass_cells's e itself
     power = float(cfg.free_pass_cells) / cells if tally and cells > 0 else 1.0  # e ** power
+    occ = bool(getattr(cfg, "free_pass_temper_occupied", False))
     spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
     w_rule = 1.0 if spatial else w
     rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free,
-                     free_temper=temper, free_temper_power=power)  # fmt: skip
+                     free_temper=temper, free_temper_power=power,
+                     free_temper_occupied=occ)  # fmt: skip
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         rule = PriorWeightedFloor(
             with_prior=cfg.count_floor,
@@ -318,6 +319,7 @@ def rule_from_config(cfg) -> Rule:
             free_floor=free,
             free_temper=temper,
             free_temper_power=power,
+            free_temper_occupied=occ,
         )
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
@@ -341,11 +343,9 @@ def check_experts(names: list[str]) -> list[str]:
 
 
 def temper_prior(prior: np.ndarray, rule: Rule, weight: float) -> np.ndarray:
-    """The prior expert tempered by `weight` in (0, 1), the way `rule` uses it: in `poe` P_g
-    enters as log-odds, so its weight scales them (sigmoid(w logit P_g)); in the rules where it
-    is a factor (`product`, `poe_x_prior`, `counts_x_fused`) it enters as log P_g, so P_g ** w.
-    Either way w = 1 is the prior as it is and w -> 0 the prior left out (0.5 in a PoE, 1 in a
-    product), so the weight is a tempered product-of-experts exponent."""
+    """The prior expert tempered by `weight` in (0, 1), the way `rule` uses it: sigmoid(w logit
+    P_g) in `poe`, P_g ** w where it is a factor (`product`, `poe_x_prior`, `counts_x_fused`):
+    w = 1 is the prior as it is, w -> 0 the prior left out (a tempered PoE exponent)."""
     p = np.clip(np.asarray(prior, np.float64), _EPS, 1.0 - _EPS)
     if rule is poe:
         z = weight * np.log(p / (1.0 - p))

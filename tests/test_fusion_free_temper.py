@@ -99,3 +99,23 @@ def test_pipeline_tempers_only_the_fused_grid_and_as_the_rule_says():
     again = fuse(g1, mask, pipe.rule, names, prior_weight=weight, free=free)
     again = order_ties(pipe.rule, again, g1, mask)  # the final grid's tie order (no ridge here)
     np.testing.assert_allclose(g1["fused"], again, atol=2e-7)
+
+
+def test_occupied_only_tempers_the_others_claims_of_occupancy_and_leaves_free_space():
+    e = _experts()
+    free = np.random.default_rng(2).uniform(0, 1, 64).astype(np.float32)
+    kw = {"count_floor": 0.5, "free_floor": 0.05, "free_temper": 0.25, "free_temper_power": 3.0}
+    both = counts_x_fused_floor(e | {"free": free}, **kw)
+    occ = counts_x_fused_floor(e | {"free": free}, **kw, free_temper_occupied=True)
+    plain = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05)
+    lo = _logit(poe_x_prior({k: e[k] for k in ("hilbert", "prior", "mirror")}))
+    np.testing.assert_array_equal(occ[lo <= 0], plain[lo <= 0])  # "free" is not tempered
+    np.testing.assert_array_equal(occ[lo > 0], both[lo > 0])
+    assert (lo > 0).any() and (lo <= 0).any()
+    cfg = load_config(
+        overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_temper_occupied=true"]
+    )
+    rule = rule_from_config(cfg.fusion).rule
+    assert rule.free_temper_occupied  # pyright: ignore
+    assert rule.for_prior_weight(0.0).keywords["free_temper_occupied"]  # pyright: ignore
+    assert not load_config().fusion.free_pass_temper_occupied

@@ -289,6 +289,10 @@ class FusionConfig(Section):
         description="Rays through a cell for free_pass_temper's e to fall to 1/e; 0: "
         "free_pass_cells.",
     )
+    free_pass_temper_occupied: Bool = Field(
+        default=False,
+        description="free_pass_temper only where the other experts call a cell occupied.",
+    )
 
 
 class MeshConfig(Section):
