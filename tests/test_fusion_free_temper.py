@@ -104,9 +104,11 @@ def test_pipeline_tempers_only_the_fused_grid_and_as_the_rule_says():
 def test_occupied_only_tempers_the_others_claims_of_occupancy_and_leaves_free_space():
     e = _experts()
     free = np.random.default_rng(2).uniform(0, 1, 64).astype(np.float32)
-    kw = {"count_floor": 0.5, "free_floor": 0.05, "free_temper": 0.25, "free_temper_power": 3.0}
-    both = counts_x_fused_floor(e | {"free": free}, **kw)
-    occ = counts_x_fused_floor(e | {"free": free}, **kw, free_temper_occupied=True)
+    both = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05,
+                                free_temper=0.25, free_temper_power=3.0)  # fmt: skip
+    occ = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05,
+                               free_temper=0.25, free_temper_power=3.0,
+                               free_temper_occupied=True)  # fmt: skip
     plain = counts_x_fused_floor(e | {"free": free}, count_floor=0.5, free_floor=0.05)
     lo = _logit(poe_x_prior({k: e[k] for k in ("hilbert", "prior", "mirror")}))
     np.testing.assert_array_equal(occ[lo <= 0], plain[lo <= 0])  # "free" is not tempered

@@ -132,7 +132,8 @@ def parse(name: str) -> dict:
         "su": "su",
         "mwg": "mwg",
         "tpr": "tpr",
-        "tp": "tp", "pos": "pos",
+        "tp": "tp",
+        "pos": "pos",
         "k": "k",
     }
     out: dict = {}
