@@ -69,9 +69,8 @@ def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np
     never-seen side) and the mirror calls the cell occupied (P_m > 0.5): there the mirror image of
     the seen surface is the only measured evidence, and P_m, a Hilbert probability, is as diffuse
     as the fat shell it copies, so after `poe` and the prior's factor it often stays below the
-    level. Its claims of free space are left as they are (scaling them too cost ROC-AUC 0.003 on
-    the suite for the same recall, docs/fusion.md). Elsewhere, and with weight 1 or without a
-    Hilbert map or a mirror, the experts as they are (the same arrays)."""
+    level. Its claims of free space are left as they are (docs/fusion.md). Elsewhere, and with
+    weight 1 or without a Hilbert map or a mirror, the experts as they are (the same arrays)."""
     if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
         return experts
     m = experts["mirror"]
@@ -89,20 +88,23 @@ def counts_x_fused_floor(
     count_floor: float,
     mirror_weight: float = 1.0,
     free_floor: float = 0.0,
+    free_temper: float = 1.0,
+    free_temper_power: float = 1.0,
+    free_temper_occupied: bool = False,
 ) -> np.ndarray:
     """Issue 16: the hit-count expert places the surface, the other experts rank the rest:
     logit P = logit max(P_c, count_floor) + logit poe_x_prior(others), P_c from `count_expert`.
-    Counting hits per cell gives a thin, well-placed surface (the Hilbert map's high levels are a
-    fat shell) but is 0 wherever fewer hits fell, so alone it ranks cells badly; the sum of
-    log-odds keeps the counts' level set where the fused map is unsure and the fused map's order
-    where the counts tie (no hit). `count_floor` (`fusion.count_floor`) bounds what a cell
-    without hits costs: at the clip (1e-3) it is -6.9, which also erases the mirror's and the
-    prior's completions of the never-seen side where few (mirrored) hits fell; 0.5 lets the
-    counts only add. `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first.
-    With a "free" entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
+    Counting hits gives a thin, well-placed surface but ranks cells badly alone; the sum keeps
+    the counts' level set where the fused map is unsure and its order where the counts tie.
+    `count_floor` (`fusion.count_floor`) bounds what a cell without hits costs (the clip 1e-3:
+    -6.9, erasing the never-seen side's completions; 0.5 lets the counts only add).
+    `mirror_weight` (`fusion.mirror_weight_unseen`): `unseen_mirror` first. With a "free"
+    entry (e = exp(-passes / k) per cell, `counts.PassTally.free`), the floor of
     a cell falls from `count_floor` towards `free_floor` as e falls: a cell many rays crossed
-    without a return (and so without hits) is free, not unknown (issue 16, fourth pass).
-    Without a counts grid it is `poe_x_prior`, with counts alone P_c."""
+    without a return (and so without hits) is free, not unknown (issue 16, fourth pass); with
+    `free_temper` t < 1 the others' log-odds are scaled by t + (1 - t) e ** `free_temper_power`:
+    where rays crossed a cell the counts are the measurement, the others' halo weighs less
+    (`free_temper_occupied`: only where their log-odds > 0). No counts: `poe_x_prior`."""
     experts = unseen_mirror(experts, mirror_weight)
     free = experts.get("free")
     others = {k: v for k, v in experts.items() if k not in ("counts", "free")}
@@ -118,13 +120,17 @@ def counts_x_fused_floor(
     if not others:
         return c
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
-    z = np.log(c / (1.0 - c)) + np.log(f / (1.0 - f))
+    lf = np.log(f / (1.0 - f))
+    if free is not None and free_temper < 1.0:
+        ef = np.asarray(free, np.float64) ** float(free_temper_power)
+        a = free_temper + (1.0 - free_temper) * ef
+        lf = lf * (np.where(lf > 0, a, 1.0) if free_temper_occupied else a)
+    z = np.log(c / (1.0 - c)) + lf
     return 1.0 / (1.0 + np.exp(-z))
 
 
 def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
-    """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule.
-    7 dives, with ridge meshing: F 0.934 vs 0.894 for hits + mirror (issue-16-research.md)."""
+    """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule."""
     return counts_x_fused_floor(experts, count_floor=0.0)
 
 
@@ -153,16 +159,20 @@ def get_rule(name: RuleName) -> Rule:
         ) from None
 
 
-def make_rule(
-    name: RuleName, *, count_floor: float, mirror_weight: float = 1.0, free_floor: float = 0.0
-) -> Rule:
+def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
+              free_floor: float = 0.0, free_temper: float = 1.0,
+              free_temper_power: float = 1.0,
+              free_temper_occupied: bool = False) -> Rule:  # fmt: skip
     """The rule called `name` with its parameters (`fusion.count_floor`,
-    `fusion.mirror_weight_unseen` and `fusion.free_pass_floor` for `counts_x_fused`; a floor of
-    0 and a weight of 1 give the registry's function itself)."""
+    `fusion.mirror_weight_unseen`, `fusion.free_pass_floor`, `fusion.free_pass_temper` (and its
+    power) for `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function)."""
     rule = get_rule(name)
-    if rule is counts_x_fused and (count_floor > 0 or mirror_weight != 1.0 or free_floor > 0):
+    if rule is counts_x_fused and (count_floor > 0 or free_floor > 0 or
+                                   1.0 != mirror_weight or 1.0 != free_temper):  # fmt: skip
         return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight,
-                       free_floor=free_floor)  # fmt: skip
+                       free_floor=free_floor, free_temper=free_temper,
+                       free_temper_power=free_temper_power,
+                       free_temper_occupied=free_temper_occupied)  # fmt: skip
     return rule
 
 
@@ -179,27 +189,24 @@ def takes_free(rule: Rule) -> bool:
 
 class PriorWeightedFloor:
     """`counts_x_fused` whose count floor follows the prior's fusion weight w (issue 17's gate):
-    floor = without_prior + w (with_prior - without_prior). The floor of 0.5 lets the counts only
-    add, so the prior's and the mirror's completions of the never-seen side survive; where the
-    gate leaves the prior out (a ship, a box) nothing trims the Hilbert map's noisy shell on the
-    seen side but the counts, so a cell without hits costs more there (docs/fusion.md: on the
-    suite's non-aircraft dives F +0.04, seen precision +0.09, unseen recall -0.04)."""
+    floor = without_prior + w (with_prior - without_prior): where the gate leaves the prior out
+    (a ship, a box) only the counts trim the Hilbert map's noisy shell on the seen side, so a
+    cell without hits costs more there (docs/fusion.md: non-aircraft dives F +0.04)."""
 
-    def __init__(
-        self,
-        *,
-        with_prior: float,
-        without_prior: float,
-        mirror_weight: float = 1.0,
-        free_floor: float = 0.0,
-    ):
+    def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
+                 free_floor: float = 0.0, free_temper: float = 1.0,
+                 free_temper_power: float = 1.0, free_temper_occupied: bool = False):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
+        self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
+        self.free_temper_occupied = bool(free_temper_occupied)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight,
-                         free_floor=self.free_floor)  # fmt: skip
+                         free_floor=self.free_floor, free_temper=self.free_temper,
+                         free_temper_power=self.free_temper_power,
+                         free_temper_occupied=self.free_temper_occupied)  # fmt: skip
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.for_prior_weight(1.0)(experts)
@@ -218,10 +225,9 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     P (1 - TIE_EPS (1 - s)), s = (exp(-d_hit / length) + 1 - exp(-d_box / length)) / 2: d_hit the
     distance (cells) to the nearest cell with a (mirrored) hit (P_c > 0), d_box the depth inside
     the target box (distance to the nearest cell outside `mask`): near the measured surface and
-    deep in the a-priori box first. Applied to the grid `meshing.ridge_thin` made (`order_ties`),
-    and the cells within TIE_KEEP of a cell above 0.5 (the corners of every cube the surface can
-    cross) keep their P exactly, so the mesh is the same, bit for bit, and only the order of
-    (almost) tied cells, the ROC-AUC, changes. No hit in the box: unchanged."""
+    deep in the a-priori box first. Applied after `meshing.ridge_thin` (`order_ties`); the cells
+    within TIE_KEEP of a cell above 0.5 keep their P exactly, so the mesh is the same, bit for
+    bit, and only the ROC-AUC changes. No hit in the box: unchanged."""
     from scipy.ndimage import distance_transform_edt, maximum_filter
 
     where = np.argwhere(mask)
@@ -252,10 +258,8 @@ def local_unseen_mirror(
     grids: dict[str, np.ndarray], mask: np.ndarray, weight: float, reach: int
 ) -> np.ndarray:
     """The mirror grid with `unseen_mirror`'s weight only where, in the reach^3 cells around,
-    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is: the target's
-    never-seen side, where the mirror is the measured evidence. On the seen side, in the shadow
-    of what the sonar saw, a cell the Hilbert map did not reach keeps the mirror as it is (there
-    the boost mostly added occluded false positives, docs/fusion.md). Outside `mask`: as it is."""
+    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is (the target's
+    never-seen side, not the seen side's shadow; docs/fusion.md). Outside `mask`: as it is."""
     from scipy.ndimage import uniform_filter
 
     m = np.asarray(grids["mirror"], np.float32)
@@ -292,22 +296,31 @@ class SpatialRule:
 
 
 def rule_from_config(cfg) -> Rule:
-    """The rule of a FusionConfig (`rule`, `count_floor`, `count_floor_unexplained`,
-    `mirror_weight_unseen`, `mirror_weight_reach`, `tie_break_cells`)."""
+    """The rule of a FusionConfig (`rule`, `count_floor*`, `mirror_weight_*`, `free_pass_*`,
+    `tie_break_cells`)."""
     w = float(getattr(cfg, "mirror_weight_unseen", 1.0))
     reach = int(getattr(cfg, "mirror_weight_reach", 0))
     tie = float(getattr(cfg, "tie_break_cells", 0.0))
-    free = float(getattr(cfg, "free_pass_floor", 0.0))
-    free = free if float(getattr(cfg, "free_pass_cells", 0.0)) > 0 else 0.0
+    tally = float(getattr(cfg, "free_pass_cells", 0.0)) > 0
+    free = float(getattr(cfg, "free_pass_floor", 0.0)) if tally else 0.0
+    temper = float(getattr(cfg, "free_pass_temper", 1.0)) if tally else 1.0
+    cells = float(getattr(cfg, "free_pass_temper_cells", 0.0))  # 0: free_pass_cells's e itself
+    power = float(cfg.free_pass_cells) / cells if tally and cells > 0 else 1.0  # e ** power
+    occ = bool(getattr(cfg, "free_pass_temper_occupied", False))
     spatial = w != 1.0 and reach > 0  # the weight moves to fuse, the rule keeps 1
     w_rule = 1.0 if spatial else w
-    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free)
+    rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free,
+                     free_temper=temper, free_temper_power=power,
+                     free_temper_occupied=occ)  # fmt: skip
     if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
         rule = PriorWeightedFloor(
             with_prior=cfg.count_floor,
             without_prior=cfg.count_floor_unexplained,
             mirror_weight=w_rule,
             free_floor=free,
+            free_temper=temper,
+            free_temper_power=power,
+            free_temper_occupied=occ,
         )
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
@@ -331,11 +344,9 @@ def check_experts(names: list[str]) -> list[str]:
 
 
 def temper_prior(prior: np.ndarray, rule: Rule, weight: float) -> np.ndarray:
-    """The prior expert tempered by `weight` in (0, 1), the way `rule` uses it: in `poe` P_g
-    enters as log-odds, so its weight scales them (sigmoid(w logit P_g)); in the rules where it
-    is a factor (`product`, `poe_x_prior`, `counts_x_fused`) it enters as log P_g, so P_g ** w.
-    Either way w = 1 is the prior as it is and w -> 0 the prior left out (0.5 in a PoE, 1 in a
-    product), so the weight is a tempered product-of-experts exponent."""
+    """The prior expert tempered by `weight` in (0, 1), the way `rule` uses it: sigmoid(w logit
+    P_g) in `poe`, P_g ** w where it is a factor (`product`, `poe_x_prior`, `counts_x_fused`):
+    w = 1 is the prior as it is, w -> 0 the prior left out (a tempered PoE exponent)."""
     p = np.clip(np.asarray(prior, np.float64), _EPS, 1.0 - _EPS)
     if rule is poe:
         z = weight * np.log(p / (1.0 - p))

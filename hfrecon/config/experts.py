@@ -287,6 +287,23 @@ class FusionConfig(Section):
         ge=0,
         description="Gaussian blur (cells) of the Hilbert and mirror log-odds the fusion reads.",
     )
+    free_pass_temper: Float = Field(
+        default=1.0,
+        ge=0,
+        le=1,
+        description="counts_x_fused: the other experts' log-odds times t + (1 - t) e, e = "
+        "exp(-passes / free_pass_temper_cells) of the pass tally; 1: off.",
+    )
+    free_pass_temper_cells: Float = Field(
+        default=10.0,
+        ge=0,
+        description="Rays through a cell for free_pass_temper's e to fall to 1/e; 0: "
+        "free_pass_cells.",
+    )
+    free_pass_temper_occupied: Bool = Field(
+        default=False,
+        description="free_pass_temper only where the other experts call a cell occupied.",
+    )
 
 
 class MeshConfig(Section):
