@@ -187,6 +187,11 @@ class DetectConfig(Section):
         description="One-sided view: the plane of symmetry where the target stands highest "
         "across the heading (held between the seen middle and far edge); false: by free space.",
     )
+    ridge_yaw: Bool = Field(
+        default=True,
+        description="One-sided view: the heading turned onto the ridge's line (the fuselage's "
+        "top), at most 10 deg; false: the footprint's arm.",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

@@ -39,6 +39,7 @@ class Detector:
     line_bin: float
     heading_axes: int
     plane_ridge: bool
+    ridge_yaw: bool
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -63,14 +64,18 @@ class Detector:
             line_bin=cfg.line_bin,
             heading_axes=cfg.heading_axes,
             plane_ridge=cfg.plane_ridge,
+            ridge_yaw=cfg.ridge_yaw,
         )
 
-    def __call__(self, points, *, origins=None, near=None, radius=None, heading=None) -> Detection:
+    def __call__(
+        self, points, *, origins=None, near=None, radius=None, heading=None, roll=None
+    ) -> Detection:
         """The target in world points (N, 3) (sensor `origins` (N, 3) tell a one-sided view;
-        `heading`, yaw in rad: the axis a one-sided view uses, see `detect_target`)."""
+        `heading`, `roll` in rad: the axis and roll a one-sided view uses, see `detect_target`)."""
         return detect_target(
-            points, origins=origins, near=near, radius=radius, heading=heading, **asdict(self)
-        )
+            points, origins=origins, near=near, radius=radius, heading=heading, roll=roll,
+            **asdict(self),
+        )  # fmt: skip
 
     def above_seabed(self, points: np.ndarray) -> np.ndarray:
         """(N,) bool: the points above the seabed plane fitted to them (all of them when no

@@ -42,6 +42,7 @@ RIDGE_TOP = 95.0  # a strip's highest points: above this height percentile in th
 RIDGE_MIN = 20  # points a strip needs
 RIDGE_SPREAD = 0.12  # no ridge when the highest points spread wider (IQR) than this x the width
 RIDGE_FAR = 75.0  # a strip's ridge: this percentile of its highest points' y toward the far edge
+RIDGE_MIN_STRIPS = 8  # strips the ridge line's slope needs
 
 
 def free_cells(points, origins, lo, hi, voxel: float) -> np.ndarray:
@@ -77,29 +78,57 @@ def free_cells(points, origins, lo, hi, voxel: float) -> np.ndarray:
     return free & ~hit
 
 
-def ridge_y(local, toward: float = 1.0) -> float | None:
-    """The local y where the cluster (M, 3; x along the heading, z up) stands highest across
-    the heading: the median over strips along x of each strip's highest points' y (their
-    `RIDGE_FAR` percentile in the direction `toward` (+1: +y, -1: -y), the far side: the top
-    of a wide fuselage is seen from its near flank). None when no strip has `RIDGE_MIN`
-    points, or when the highest points are spread across (a flat top: their interquartile
-    range, median over the strips, > `RIDGE_SPREAD` x the seen width; on the suite: aircraft
-    0.017-0.066, the box 0.17, the hull 0.29)."""
+def ridge_strips(local, toward: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """(x, y) per strip along x of where the cluster (M, 3; x along the heading, z up) stands
+    highest across the heading: each strip's highest points' y (their `RIDGE_FAR` percentile in
+    the direction `toward` (+1: +y, -1: -y), the far side: the top of a wide fuselage is seen
+    from its near flank), at the strip's middle x. None when no strip has `RIDGE_MIN` points,
+    or when the highest points are spread across (a flat top: their interquartile range, median
+    over the strips, > `RIDGE_SPREAD` x the seen width; on the suite: aircraft 0.017-0.066, the
+    box 0.17, the hull 0.29)."""
     x, h = local[:, 0], local[:, 2]
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     edges = np.linspace(float(x.min()), float(x.max()), RIDGE_STRIPS + 1)
     strip = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, RIDGE_STRIPS - 1)
-    ys, spread = [], []
+    xs, ys, spread = [], [], []
     for k in range(RIDGE_STRIPS):
         m = strip == k
         if m.sum() < RIDGE_MIN:
             continue
         y_top = local[m][h[m] >= np.percentile(h[m], RIDGE_TOP), 1]
+        xs.append(0.5 * float(edges[k] + edges[k + 1]))
         ys.append(toward * float(np.percentile(toward * y_top, RIDGE_FAR)))
         spread.append(float(np.subtract(*np.percentile(y_top, [75, 25]))))
     if not ys or float(np.median(spread)) > RIDGE_SPREAD * max(float(y_hi - y_lo), 1e-9):
         return None
-    return float(np.median(ys))
+    return np.asarray(xs), np.asarray(ys)
+
+
+def ridge_y(local, toward: float = 1.0) -> float | None:
+    """The local y where the cluster (M, 3; x along the heading, z up) stands highest across
+    the heading: the median of `ridge_strips` (None where that is None)."""
+    r = ridge_strips(local, toward)
+    return None if r is None else float(np.median(r[1]))
+
+
+def ridge_slope(local, toward: float = 1.0) -> float | None:
+    """dy/dx of the ridge line (`ridge_strips`; the fuselage's top runs along the heading): the
+    Theil-Sen slope (median of the pairwise slopes) of the strips' ridge points. None without a
+    ridge or with fewer than `RIDGE_MIN_STRIPS` strips. On the suite's one-sided dives its angle
+    matched the true axis's in the detected frame within 0.5 deg on 10 of 13 (f18-stbd-far-high
+    -5.5 vs -6.0 deg, f16-port-roll-buried +3.3 vs +3.0)."""
+    r = ridge_strips(local, toward)
+    if r is None or len(r[0]) < RIDGE_MIN_STRIPS:
+        return None
+    x, y = r
+    i, j = np.triu_indices(len(x), 1)
+    return float(np.median((y[j] - y[i]) / (x[j] - x[i])))
+
+
+def far_side(local, origins_local) -> float:
+    """+1 when the far edge (away from the sensors) is the cluster's +y side, else -1."""
+    y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
+    return -1.0 if float(np.median(origins_local[:, 1])) > 0.5 * (y_lo + y_hi) else 1.0
 
 
 def plane_offset(local, scene_local, origins_local, *, voxel: float, ridge: bool = False) -> float:
