@@ -23,7 +23,8 @@ from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.height import censored_height, top_censored
 from hfrecon.target_detect.nose_tail import apply, resolve, turned
 from hfrecon.target_detect.refine import heading_deg, keep_nose, moved, search_circle
-from hfrecon.target_detect.unseen import ridge_y
+from hfrecon.target_detect.fit import along_ridge
+from hfrecon.target_detect.unseen import ridge_slope, ridge_y
 from hfrecon.types import Mesh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,6 +102,27 @@ def test_one_sided_view_plane_at_the_ridge():
     flat[:, 2] += np.where(np.abs(flat[:, 1] - 1.75) < 0.1, 1.0, 0.0)  # a rail stands higher
     for toward in (1.0, -1.0):  # the far side's quartile stays on the rail
         assert 1.6 <= (ridge_y(flat, toward) or 0.0) <= 1.9
+
+
+def test_one_sided_view_heading_turned_onto_the_ridge_line():
+    # the fuselage + low wing + fin side pass; a heading 6 deg off the fuselage is turned
+    # onto it by the line of the ridge (the fuselage's top), a flat-topped box's is kept
+    parts = [((0, 0, 1.2), (10, 1.6, 2.0)), ((0.5, 0, 0.6), (3, 12, 0.2))]
+    parts.append(((-4.5, 0, 2.8), (1.0, 0.2, 1.2)))
+    pts, org = _scene(parts, altitude=4.0)
+    cl = pts[pts[:, 2] > 0.3]
+    c0 = cl.mean(axis=0)
+    for off in (-6.0, 6.0):
+        yaw = along_ridge(cl, c0, math.radians(off), 0.0, org)
+        assert abs(math.degrees(yaw)) < 1.0, (off, math.degrees(yaw))
+    box_pts, box_org = _scene([((0, 0, 1.0), (8, 3, 2))])
+    top = box_pts[box_pts[:, 2] > 0.3]
+    yaw = along_ridge(top, top.mean(axis=0), math.radians(6.0), 0.0, box_org)
+    assert yaw == pytest.approx(math.radians(6.0))  # a flat top has no ridge: kept
+    x = np.linspace(-5, 5, 400)
+    rail = np.c_[np.r_[x, x], np.r_[0.1 * x + 0.5, np.zeros(400)], np.r_[np.ones(400), 0 * x]]
+    assert ridge_slope(rail) == pytest.approx(0.1, abs=0.02)  # the rail's line, not the floor
+    assert ridge_slope(rail[:30]) is None  # too few points for a strip
 
 
 def test_one_sided_view_of_a_box_seen_from_above_keeps_its_width():
