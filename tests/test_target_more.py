@@ -23,8 +23,7 @@ from hfrecon.target_detect.detector import Detector
 from hfrecon.target_detect.height import censored_height, top_censored
 from hfrecon.target_detect.nose_tail import apply, resolve, turned
 from hfrecon.target_detect.refine import heading_deg, keep_nose, moved, search_circle
-from hfrecon.target_detect.fit import along_ridge
-from hfrecon.target_detect.unseen import ridge_slope, ridge_y
+from hfrecon.target_detect.unseen import along_ridge, ridge_slope, ridge_y
 from hfrecon.types import Mesh
 
 ROOT = Path(__file__).resolve().parents[1]

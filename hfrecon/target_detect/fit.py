@@ -257,9 +257,9 @@ def detect_target(
     """Detect the target in world-frame `points` (N, 3); see the module docstring. The
     settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`).
     `heading` (yaw, rad): on a one-sided view, the heading axis to use instead of the footprint's
-    first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`); `roll` (rad):
-on a one-sided view, the box's roll about that axis (else 0: a side pass cannot tell it from
-mirror consistency; `hfrecon.target_detect.turn` searches it)."""
+    first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`); `roll`
+    (rad): on a one-sided view, the box's roll about it (else 0: mirror consistency cannot
+    tell a side pass's roll)."""
     roll_given = roll  # `roll` is the mirror search's below
     points = np.asarray(points, float)
     if len(points) < 10:
@@ -309,6 +309,8 @@ mirror consistency; `hfrecon.target_detect.turn` searches it)."""
         yaw = axes[0] if heading is None else float(heading)
         roll = 0.0 if roll_given is None else float(roll_given)
         if ridge_yaw and origins is not None:  # the heading along the ridge's line
+            from hfrecon.target_detect.unseen import along_ridge
+
             yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float))
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
@@ -381,30 +383,6 @@ mirror consistency; `hfrecon.target_detect.turn` searches it)."""
         axes_deg=tuple(round(math.degrees(a), 2) for a in axes) if one_sided else (),
         scene=(points, np.asarray(origins, float)) if origins is not None else None,
     )
-
-
-RIDGE_YAW_MAX_DEG = 10.0  # the ridge's line turns the heading by at most this
-RIDGE_YAW_ROUNDS = 2
-
-
-def along_ridge(cl, c0, yaw: float, roll: float, origins) -> float:
-    """The one-sided view's heading `yaw` (rad) turned onto the line of the ridge (the
-    fuselage's top, `hfrecon.target_detect.unseen.ridge_slope`): the footprint's arms are found
-    on a 1-degree grid and a side view's arms are skewed by what the sensor saw; the top of a
-    fuselage runs along the heading. Kept where there is no ridge (a flat top)."""
-    from hfrecon.target_detect.unseen import far_side, ridge_slope
-
-    for _ in range(RIDGE_YAW_ROUNDS):
-        R = _rot(yaw, roll)
-        local = (cl - c0) @ R
-        slope = ridge_slope(local, far_side(local, (origins - c0) @ R))
-        if slope is None:
-            break
-        turn = float(np.clip(math.atan(slope), *np.radians([-1, 1]) * RIDGE_YAW_MAX_DEG))
-        yaw += turn
-        if abs(turn) < math.radians(0.2):
-            break
-    return yaw
 
 
 def _rot(yaw, roll):

@@ -27,9 +27,16 @@ points (the fuselage's top, the fin; their upper quartile toward the far edge), 
 the strips. Held between the
 middle of the seen extent and its far edge (the free-space test's range). A flat top (a box, a
 hull's deck: the highest points spread across it) has no ridge: the free-space cost places it.
+
+The ridge is also a line along the heading (`ridge_slope`, `along_ridge`, `detect.ridge_yaw`):
+the footprint's arms of a side view come on a 1-degree grid, skewed by what the sensor saw
+(f18-stbd-far-high 6 deg off, f18-port-near 4, f16-port-roll-buried 3); the heading is turned
+onto the ridge's line (0.4-1.1 deg off on those three).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -129,6 +136,30 @@ def far_side(local, origins_local) -> float:
     """+1 when the far edge (away from the sensors) is the cluster's +y side, else -1."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     return -1.0 if float(np.median(origins_local[:, 1])) > 0.5 * (y_lo + y_hi) else 1.0
+
+
+RIDGE_YAW_MAX_DEG = 10.0  # the ridge's line turns the heading by at most this
+RIDGE_YAW_ROUNDS = 2
+
+
+def along_ridge(cl, c0, yaw: float, roll: float, origins) -> float:
+    """The one-sided view's heading `yaw` (rad) turned onto the line of the ridge (the
+    fuselage's top, `ridge_slope`): the footprint's arms are found
+    on a 1-degree grid and a side view's arms are skewed by what the sensor saw; the top of a
+    fuselage runs along the heading. Kept where there is no ridge (a flat top)."""
+    from hfrecon.target_detect.fit import _rot
+
+    for _ in range(RIDGE_YAW_ROUNDS):
+        R = _rot(yaw, roll)
+        local = (cl - c0) @ R
+        slope = ridge_slope(local, far_side(local, (origins - c0) @ R))
+        if slope is None:
+            break
+        turn = float(np.clip(math.atan(slope), *np.radians([-1, 1]) * RIDGE_YAW_MAX_DEG))
+        yaw += turn
+        if abs(turn) < math.radians(0.2):
+            break
+    return yaw
 
 
 def plane_offset(local, scene_local, origins_local, *, voxel: float, ridge: bool = False) -> float:
