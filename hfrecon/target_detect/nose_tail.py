@@ -210,16 +210,27 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
     prior = ShapePrior.from_config(cfg.prior)
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)  # as the run's gate
     others = []
-    if len(det.axes_deg) > 1 and det.scene is not None:
-        fit = Detector.from_config(cfg.detect)
-        pts, org = det.scene
-        others = [fit(pts, origins=org, heading=math.radians(a)) for a in det.axes_deg[1:]]
+    fit = Detector.from_config(cfg.detect)
+    several = len(det.axes_deg) > 1 and det.scene is not None
+    cands = [det]
+    if several:
+        # the axes are compared as the footprint's arms found them: the ridge's line (when on)
+        # turns the chosen one only (turned first, the prior's axis choice flipped on
+        # c182-stbd-near, and another axis's "ridge" is a wing's)
+        plain = dataclasses.replace(fit, ridge_yaw=False)
+        pts, org = det.scene  # pyright: ignore[reportGeneralTypeIssues]
+        cands = [plain(pts, origins=org, heading=math.radians(a)) for a in det.axes_deg]
+        others = cands[1:]
     dcfg = cfg.detect
     nt = resolve(
-        det, prior, gate, margin=dcfg.nose_tail_margin, others=others,
+        cands[0], prior, gate, margin=dcfg.nose_tail_margin, others=others,
         box_margin=cfg.workspace.margin, cue_margin=dcfg.nose_tail_cue,
     )  # fmt: skip
-    out = apply([det, *others][nt.axis], nt)
+    chosen = cands[nt.axis]
+    if several and fit.ridge_yaw:
+        pts, org = det.scene  # pyright: ignore[reportGeneralTypeIssues]
+        chosen = fit(pts, origins=org, heading=math.radians(det.axes_deg[nt.axis]))
+    out = apply(chosen, nt)
     note = _note(nt)
     k = int(nt.flipped)
     if det.axes_deg and dcfg.frame_step > 0 and nt.weights[k] > 0.0:
