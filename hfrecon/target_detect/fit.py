@@ -250,12 +250,17 @@ def detect_target(
     line_bin,
     heading_axes,
     plane_ridge=False,
+    ridge_yaw=False,
     heading=None,
+    roll=None,
 ) -> Detection:
     """Detect the target in world-frame `points` (N, 3); see the module docstring. The
     settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`).
     `heading` (yaw, rad): on a one-sided view, the heading axis to use instead of the footprint's
-    first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`)."""
+    first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`); `roll`
+    (rad): on a one-sided view, the box's roll about it (else 0: mirror consistency cannot
+    tell a side pass's roll)."""
+    roll_given = roll  # `roll` is the mirror search's below
     points = np.asarray(points, float)
     if len(points) < 10:
         raise InputError(f"only {len(points)} measured points: too few to find a target in")
@@ -301,7 +306,12 @@ def detect_target(
     if not symmetric:
         # no plane maps the seen surface onto itself clearly (one side seen, or no symmetry):
         # the footprint's long axis is the heading, the plane through the cluster's middle
-        yaw, roll = (axes[0] if heading is None else float(heading)), 0.0
+        yaw = axes[0] if heading is None else float(heading)
+        roll = 0.0 if roll_given is None else float(roll_given)
+        if ridge_yaw and origins is not None:  # the heading along the ridge's line
+            from hfrecon.target_detect.unseen import along_ridge
+
+            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float))
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
     local = (cl - c0) @ R  # target-frame coordinates about c0
