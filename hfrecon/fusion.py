@@ -66,11 +66,9 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
 
 def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:
     """The mirror expert's log-odds scaled by `weight` where the Hilbert map is unknown (the
-    never-seen side) and the mirror calls the cell occupied (P_m > 0.5): there the mirror image of
-    the seen surface is the only measured evidence, and P_m, a Hilbert probability, is as diffuse
-    as the fat shell it copies, so after `poe` and the prior's factor it often stays below the
-    level. Its claims of free space are left as they are (docs/fusion.md). Elsewhere, and with
-    weight 1 or without a Hilbert map or a mirror, the experts as they are (the same arrays)."""
+    never-seen side) and the mirror calls the cell occupied (P_m > 0.5): the only measured
+    evidence there, and as diffuse as the fat shell it copies (docs/fusion.md). Free claims,
+    weight 1 or no Hilbert map/mirror: the experts as they are (the same arrays)."""
     if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
         return experts
     m = experts["mirror"]
@@ -364,11 +362,10 @@ def fuse(
     free: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
-    `target_mask`, the Hilbert grid outside. Experts missing from `grids` (e.g. a prior that has
-    not run yet) are left out rather than guessed. `prior_weight` in [0, 1] tempers the prior
-    expert (`temper_prior`): 1 uses it as it is (bit for bit), 0 leaves it out (issue 17's gate
-    sets it per prior run). A `SpatialRule`'s local mirror weight is applied first. `free`
-    (`counts.PassTally.free`; None: none) goes to a counts rule with the counts."""
+    `target_mask` (a prior not run yet is left out, not guessed), the Hilbert grid outside.
+    `prior_weight` in [0, 1] (the gate's) tempers the prior (`temper_prior`; 1: as it is). A
+    `SpatialRule`'s mirror weight is applied first; `free` (`counts.PassTally.free`) goes to a
+    counts rule."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m

@@ -59,8 +59,10 @@ def test_the_others_log_odds_scale_by_t_plus_one_minus_t_e(t, power):
 
 
 def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
-    d = load_config().fusion  # off by default: it fails the gates' orbit sample (dev note)
-    assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (1, 10, 3)
+    d = load_config().fusion  # the default since the sixth pass: occupied cells only, weight 4
+    assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (0.25, 10, 4)
+    assert d.free_pass_temper_occupied
+    assert rule_from_config(d).rule.free_temper_occupied  # pyright: ignore
     on = load_config(overrides=["fusion.free_pass_temper=0.25"])
     rule = rule_from_config(on.fusion).rule  # the default's SpatialRule (tie-break)
     assert isinstance(rule, PriorWeightedFloor) and rule.free_temper == 0.25
@@ -120,4 +122,5 @@ def test_occupied_only_tempers_the_others_claims_of_occupancy_and_leaves_free_sp
     rule = rule_from_config(cfg.fusion).rule
     assert rule.free_temper_occupied  # pyright: ignore
     assert rule.for_prior_weight(0.0).keywords["free_temper_occupied"]  # pyright: ignore
-    assert not load_config().fusion.free_pass_temper_occupied
+    off = load_config(overrides=["fusion.free_pass_temper_occupied=false"])
+    assert not rule_from_config(off.fusion).rule.free_temper_occupied  # pyright: ignore

@@ -248,7 +248,7 @@ class FusionConfig(Section):
         description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
     )
     mirror_weight_unseen: Float = Field(
-        default=3.0,
+        default=4.0,
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
@@ -288,7 +288,7 @@ class FusionConfig(Section):
         description="Gaussian blur (cells) of the Hilbert and mirror log-odds the fusion reads.",
     )
     free_pass_temper: Float = Field(
-        default=1.0,
+        default=0.25,
         ge=0,
         le=1,
         description="counts_x_fused: the other experts' log-odds times t + (1 - t) e, e = "
@@ -301,7 +301,7 @@ class FusionConfig(Section):
         "free_pass_cells.",
     )
     free_pass_temper_occupied: Bool = Field(
-        default=False,
+        default=True,
         description="free_pass_temper only where the other experts call a cell occupied.",
     )
 
