@@ -17,6 +17,7 @@ from scipy import ndimage
 from scipy.spatial import KDTree
 
 from hfrecon.errors import InputError
+from hfrecon.target_detect.unseen import rot_yaw_roll as _rot
 
 
 @dataclass(frozen=True)
@@ -383,13 +384,6 @@ def detect_target(
         axes_deg=tuple(round(math.degrees(a), 2) for a in axes) if one_sided else (),
         scene=(points, np.asarray(origins, float)) if origins is not None else None,
     )
-
-
-def _rot(yaw, roll):
-    cy, sy, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(roll), math.sin(roll)
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return rz @ rx
 
 
 def _t3(v) -> tuple[float, float, float]:

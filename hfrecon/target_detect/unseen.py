@@ -142,15 +142,21 @@ RIDGE_YAW_MAX_DEG = 10.0  # the ridge's line turns the heading by at most this
 RIDGE_YAW_ROUNDS = 2
 
 
+def rot_yaw_roll(yaw: float, roll: float) -> np.ndarray:
+    """Rz(yaw) @ Rx(roll): the target's local frame (x along the heading) in the world."""
+    cy, sy, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(roll), math.sin(roll)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ rx
+
+
 def along_ridge(cl, c0, yaw: float, roll: float, origins) -> float:
     """The one-sided view's heading `yaw` (rad) turned onto the line of the ridge (the
     fuselage's top, `ridge_slope`): the footprint's arms are found
     on a 1-degree grid and a side view's arms are skewed by what the sensor saw; the top of a
     fuselage runs along the heading. Kept where there is no ridge (a flat top)."""
-    from hfrecon.target_detect.fit import _rot
-
     for _ in range(RIDGE_YAW_ROUNDS):
-        R = _rot(yaw, roll)
+        R = rot_yaw_roll(yaw, roll)
         local = (cl - c0) @ R
         slope = ridge_slope(local, far_side(local, (origins - c0) @ R))
         if slope is None:
