@@ -23,6 +23,7 @@ from collections.abc import Callable
 import numpy as np
 
 from hfrecon.errors import ConfigError
+from hfrecon.types import mask_box
 
 Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
 EXPERTS = ("hilbert", "mirror")
@@ -67,15 +68,6 @@ def inner(rule: Rule) -> Rule:
     return rule.rule if isinstance(rule, Calibrated) else rule
 
 
-def _box(mask: np.ndarray, pad: int) -> tuple[slice, ...] | None:
-    where = np.argwhere(mask)
-    if len(where) == 0:
-        return None
-    lo = np.maximum(where.min(axis=0) - pad, 0)
-    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(mask.shape))
-    return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
-
-
 def calibrate(p: np.ndarray, weight: float, blur: float, mask: np.ndarray) -> np.ndarray:
     """sigmoid(weight * (G_blur * logit p)) as float32, cells at exactly 0.5 kept at 0.5. The
     blur runs over the target box `mask` and `4 blur` cells around it (outside: weight only)."""
@@ -87,7 +79,7 @@ def calibrate(p: np.ndarray, weight: float, blur: float, mask: np.ndarray) -> np
     q = np.clip(p.astype(np.float64), _CLIP, 1.0 - _CLIP)
     z = np.log(q / (1.0 - q))
     if blur > 0:
-        box = _box(np.asarray(mask, bool), int(np.ceil(_PAD_SIGMAS * blur)))
+        box = mask_box(np.asarray(mask, bool), int(np.ceil(_PAD_SIGMAS * blur)))
         if box is not None:
             z[box] = gaussian_filter(z[box], blur, mode="nearest", truncate=_PAD_SIGMAS)
     out = (1.0 / (1.0 + np.exp(-float(weight) * z))).astype(np.float32)

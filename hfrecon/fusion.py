@@ -12,6 +12,7 @@ import numpy as np
 
 from hfrecon import expert_calibration
 from hfrecon.errors import ConfigError
+from hfrecon.types import mask_box
 
 # the registry's names as types, so the config validates them (tests keep them equal to RULES)
 RuleName = Literal["product", "poe", "poe_x_prior", "counts_x_fused"]
@@ -228,13 +229,10 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     bit, and only the ROC-AUC changes. No hit in the box: unchanged."""
     from scipy.ndimage import distance_transform_edt, maximum_filter
 
-    where = np.argwhere(mask)
-    if len(where) == 0 or not length > 0:
+    pad = int(np.ceil(6.0 * length)) + TIE_KEEP if length > 0 else 0  # beyond: < exp(-6)
+    box = mask_box(mask, pad)
+    if box is None or not length > 0:
         return fused
-    pad = int(np.ceil(6.0 * length)) + TIE_KEEP  # hits beyond: < exp(-6) of the step
-    lo = np.maximum(where.min(axis=0) - pad, 0)
-    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(fused.shape))
-    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
     inside = np.asarray(mask[box], bool)
     hits = np.asarray(counts[box]) > 0
     if not hits[inside].any():
@@ -261,13 +259,9 @@ def local_unseen_mirror(
     from scipy.ndimage import uniform_filter
 
     m = np.asarray(grids["mirror"], np.float32)
-    where = np.argwhere(mask)
-    if len(where) == 0 or weight == 1.0:
+    box = mask_box(mask, int(reach))
+    if box is None or weight == 1.0:
         return m
-    pad = int(reach)
-    lo = np.maximum(where.min(axis=0) - pad, 0)
-    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(m.shape))
-    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
     h = np.asarray(grids["hilbert"][box], np.float64)
     seen = uniform_filter((np.abs(h - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
     known = uniform_filter((np.abs(m[box] - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))

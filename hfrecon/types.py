@@ -78,6 +78,17 @@ class GridSpec:
         return self.origin + (np.asarray(self.shape) - 0.5) * self.resolution
 
 
+def mask_box(mask: np.ndarray, pad: int) -> tuple[slice, ...] | None:
+    """Index slices of the cells of a grid `mask` plus `pad` cells on every side (clipped to the
+    grid); None when the mask is empty."""
+    where = np.argwhere(mask)
+    if len(where) == 0:
+        return None
+    lo = np.maximum(where.min(axis=0) - pad, 0)
+    hi = np.minimum(where.max(axis=0) + 1 + pad, np.asarray(np.shape(mask)))
+    return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+
+
 @dataclass(frozen=True)
 class Mesh:
     """A triangle mesh: vertices (V, 3) float64, faces (F, 3) int64."""
