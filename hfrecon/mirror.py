@@ -225,7 +225,8 @@ def seabed_height(
     hilbert_map: OccupancyQuery, target: TargetFrame, resolution: float
 ) -> float | None:
     """World z of the seabed around the target box: per column on rings 0.5-1.5 m outside the
-    box, the height of the Hilbert map's most occupied cell (if > 0.6); the median over columns.
+    box, the height of the Hilbert map's most occupied cell (if > 0.6; the map read at
+    temperature 1, whatever `hilbert.temperature`); the median over columns.
     None when fewer than SEABED_MIN_COLUMNS columns saw the seabed."""
     half = 0.5 * np.asarray(target.size, float)
     ring = []
@@ -239,7 +240,9 @@ def seabed_height(
     corners_z = target.corners_world()[:, 2]
     zs = np.arange(corners_z.min() - 1.5, target.T_world_target[2, 3], 0.5 * resolution)
     pts = np.column_stack([np.repeat(xy, len(zs), axis=0), np.tile(zs, len(xy))])
-    p = np.asarray(hilbert_map.query(pts), float).reshape(len(xy), len(zs))
+    raw = getattr(hilbert_map, "untempered", None)  # the map the fusion reads (T = 1)
+    raw = hilbert_map if raw is None else raw()
+    p = np.asarray(raw.query(pts), float).reshape(len(xy), len(zs))
     seen = p.max(axis=1) > 0.6
     if int(seen.sum()) < SEABED_MIN_COLUMNS:
         return None

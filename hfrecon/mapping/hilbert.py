@@ -12,6 +12,7 @@ no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -297,6 +298,14 @@ class HilbertMap:
                 X[a:b], self._M, self.params.neighbours, self._norm, w, readout
             )
         return out
+
+    def untempered(self) -> HilbertMap:
+        """This map read at temperature 1 (the seed's readout, bit for bit; a view sharing its
+        state): what the fusion reads through `fusion.hilbert_weight` = T, and so the mirror's
+        seabed estimate too. `hilbert.temperature` then calibrates the Hilbert-only grid alone."""
+        view = copy.copy(self)
+        view._scale = 1.0
+        return view
 
     def _read(self) -> tuple[np.ndarray, tuple[float, float]]:
         """The weights and readout the queries use: `temperature` T reads the map whose weights
