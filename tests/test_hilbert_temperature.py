@@ -1,12 +1,16 @@
 """The Hilbert map's readout temperature (issue 16): P = sigmoid(w . phi / T), a calibration of
 the map's probability that moves its `meshing.level` surface off the noise shell without
-changing the order of the cells (the ROC-AUC); T = 1 is the seed's readout bit for bit."""
+changing the order of the cells (the ROC-AUC); T = 1 is the seed's readout bit for bit, and
+`untempered()` reads any map at T = 1 (the mirror's seabed estimate; the fusion reads it through
+fusion.hilbert_weight = T). The default is T = 4 with both fusion weights 4 (seventh pass)."""
 
 import numpy as np
 import pytest
 
-from hfrecon.config import HilbertConfig, PipelineConfig
+from hfrecon import mirror
+from hfrecon.config import FusionConfig, HilbertConfig, PipelineConfig
 from hfrecon.errors import ConfigError
+from hfrecon.geometry import TargetFrame
 from hfrecon.mapping import HilbertMap, Params
 from hfrecon.types import GridSpec
 
@@ -27,14 +31,45 @@ def _logit(p):
     return np.log(p / (1.0 - p))
 
 
-def test_temperature_one_is_the_seed_readout_bit_for_bit():
-    a, b = _map(), _map(temperature=1.0)
-    assert np.array_equal(a.query_grid(SPEC), b.query_grid(SPEC))
+def test_the_untempered_view_is_the_seed_readout_bit_for_bit():
+    seed, hot = _map(temperature=1.0), _map()  # the default: T = 4
+    assert hot.params.temperature == 4.0
+    x = SPEC.centres()
+    assert not np.array_equal(hot.query(x), seed.query(x))
+    assert np.array_equal(hot.untempered().query(x), seed.query(x))
+    assert np.array_equal(seed.untempered().query(x), seed.query(x))
+    assert hot.query(x[:1]).dtype == hot.untempered().query(x[:1]).dtype
+    assert hot._scale == 0.25  # the view does not change the map it reads
+
+
+def test_the_default_fusion_reads_the_map_untempered():
+    T = HilbertConfig().temperature
+    assert FusionConfig().hilbert_weight == FusionConfig().mirror_weight == T > 1
+
+
+def test_the_mirror_seabed_estimate_reads_the_map_untempered():
+    """A sparsely seen seabed (z = 0.3): the map read at T = 4 stays below 0.6 on it, so an
+    estimate reading the tempered map finds no seabed; it reads the map at T = 1 instead."""
+    target = TargetFrame.from_pose((2.0, 1.0, 1.5), (0.0, 0.0, 30.0), (6.0, 4.0, 2.0))
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-6, 10, (3000, 2)), np.full(3000, 0.3)])
+    maps = {T: HilbertMap(Params.from_config(HilbertConfig(), temperature=T), seed=0) for T in (1, 4)}
+    for m in maps.values():
+        m.update(np.array([2.0, 1.0, 8.0]), pts)
+    seed_height = mirror.seabed_height(maps[1], target, 0.1)
+    assert seed_height is not None and abs(seed_height - 0.3) < 0.1
+    assert mirror.seabed_height(maps[4], target, 0.1) == seed_height
+
+    class TemperedOnly:  # the map as the Hilbert-only grid reads it
+        def query(self, points):
+            return maps[4].query(points)
+
+    assert mirror.seabed_height(TemperedOnly(), target, 0.1) is None
 
 
 @pytest.mark.parametrize("T", [0.5, 2.0, 4.0])
 def test_temperature_divides_the_logit_and_keeps_the_order(T):
-    base, hot = _map(), _map(temperature=T)
+    base, hot = _map(temperature=1.0), _map(temperature=T)
     np.testing.assert_array_equal(base.weights, hot.weights)  # learning is unchanged
     x = SPEC.centres()
     p0, pT = base.query(x), hot.query(x)

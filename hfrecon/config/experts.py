@@ -90,9 +90,10 @@ class HilbertConfig(Section):
         default=0.02, gt=0, lt=0.5, description="Evidence readout: weak hits in (0.5, 0.5+band)."
     )
     temperature: Float = Field(
-        default=1.0,
+        default=4.0,
         gt=0,
-        description="Readout temperature T: P from w.phi / T (a calibration; 1 = the seed's).",
+        description="Readout temperature T: P from w.phi / T (a calibration; 1 = the seed's). "
+        "The fusion reads the map untempered through fusion.hilbert_weight = mirror_weight = T.",
     )
 
 
@@ -277,10 +278,10 @@ class FusionConfig(Section):
         default=0.3, ge=0, description="A ray passes cells up to this short of its hit, m."
     )
     hilbert_weight: Float = Field(
-        default=1.0, gt=0, description="The fusion reads the Hilbert map's log-odds times this."
+        default=4.0, gt=0, description="The fusion reads the Hilbert map's log-odds times this."
     )
     mirror_weight: Float = Field(
-        default=1.0, gt=0, description="The fusion reads the mirror expert's log-odds times this."
+        default=4.0, gt=0, description="The fusion reads the mirror expert's log-odds times this."
     )
     expert_blur_cells: Float = Field(
         default=0.0,
