@@ -107,6 +107,11 @@ SMALL = [
     "workspace.scene_padding=1.0",
     "prior.min_points=50",
     "meshing.min_component_faces=0",
+    # the fused grid checked against the rule on the grids as written: the seed's readout and
+    # the fusion's weights 1 (the default reads at T = 4 and weights 4, test_expert_calibration)
+    "hilbert.temperature=1",
+    "fusion.hilbert_weight=1",
+    "fusion.mirror_weight=1",
 ]
 
 

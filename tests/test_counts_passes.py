@@ -9,6 +9,7 @@ from test_counts import _run
 
 from hfrecon.config import load_config
 from hfrecon.counts import PassTally, trace_passes
+from hfrecon.expert_calibration import inner
 from hfrecon.fusion import (
     PriorWeightedFloor,
     counts_x_fused_floor,
@@ -126,13 +127,13 @@ def test_fuse_hands_free_evidence_to_counts_rules_only():
 def test_config_on_by_default_off_at_zero_and_the_rule_takes_the_floor():
     cfg = load_config()
     assert cfg.fusion.free_pass_cells == 30.0  # the default since the lead's suite run
-    rule = rule_from_config(cfg.fusion).rule  # the default's SpatialRule (tie-break)
+    rule = inner(rule_from_config(cfg.fusion)).rule  # the default's SpatialRule (tie-break)
     assert isinstance(rule, PriorWeightedFloor) and rule.free_floor == 0.05
     off = load_config(overrides=["fusion.free_pass_cells=0"])
-    rule = rule_from_config(off.fusion).rule
+    rule = inner(rule_from_config(off.fusion)).rule
     assert isinstance(rule, PriorWeightedFloor) and rule.free_floor == 0.0
     on = load_config(overrides=["fusion.free_pass_cells=30", "fusion.free_pass_floor=0.1"])
-    rule = rule_from_config(on.fusion).rule
+    rule = inner(rule_from_config(on.fusion)).rule
     assert isinstance(rule, PriorWeightedFloor) and rule.free_floor == 0.1
 
 

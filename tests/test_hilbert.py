@@ -11,7 +11,9 @@ from hfrecon.types import GridSpec
 
 def P(**overrides):
     """The default parameters with some changed."""
-    return Params.from_config(HilbertConfig(), **overrides)
+    # the seed's readout (T = 1): these tests pin the map's learning and kernel, not the default
+    # readout temperature (tests/test_hilbert_temperature.py)
+    return Params.from_config(HilbertConfig(), **({"temperature": 1.0} | overrides))
 
 
 CENTRE = np.array([0.0, 0.0, 1.0])

@@ -15,7 +15,9 @@ EVIDENCE = {"anchor_prior": -4.0, "readout": "evidence"}
 
 
 def P(**overrides):
-    return Params.from_config(HilbertConfig(), **overrides)
+    # the seed's readout (T = 1): these tests pin the map's learning and kernel, not the default
+    # readout temperature (tests/test_hilbert_temperature.py)
+    return Params.from_config(HilbertConfig(), **({"temperature": 1.0} | overrides))
 
 
 def _noisy_face(rng, n, noise):

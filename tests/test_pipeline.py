@@ -23,6 +23,10 @@ SMALL = TARGET + [
     "fusion.rule=product",
     'fusion.experts=["hilbert", "prior"]',
     "meshing.ridge=false",  # the written grid is the fused one itself (the default thins it)
+    # the fake maps are untempered: the fusion reads the experts as written (the default reads
+    # them at weight hilbert.temperature = 4, tests/test_expert_calibration.py)
+    "fusion.hilbert_weight=1",
+    "fusion.mirror_weight=1",
 ]
 
 
