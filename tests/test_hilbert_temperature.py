@@ -53,7 +53,9 @@ def test_the_mirror_seabed_estimate_reads_the_map_untempered():
     target = TargetFrame.from_pose((2.0, 1.0, 1.5), (0.0, 0.0, 30.0), (6.0, 4.0, 2.0))
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(-6, 10, (3000, 2)), np.full(3000, 0.3)])
-    maps = {T: HilbertMap(Params.from_config(HilbertConfig(), temperature=T), seed=0) for T in (1, 4)}
+    maps = {
+        T: HilbertMap(Params.from_config(HilbertConfig(), temperature=T), seed=0) for T in (1, 4)
+    }
     for m in maps.values():
         m.update(np.array([2.0, 1.0, 8.0]), pts)
     seed_height = mirror.seabed_height(maps[1], target, 0.1)

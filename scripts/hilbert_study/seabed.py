@@ -77,7 +77,10 @@ def main(argv: list[str]) -> None:
                             mesher=Mesher.from_config(cfg.meshing))  # fmt: skip
         m = ev.report["methods"]
         counts = json.loads((runs_dir / d / f"{d}.eval.json").read_text())["methods"]["hit_counts"]
-        res[d] = {"seabed": sea, "hit_counts": [counts["surface"]["fscore"], counts["occupancy"]["roc_auc"]]}
+        res[d] = {
+            "seabed": sea,
+            "hit_counts": [counts["surface"]["fscore"], counts["occupancy"]["roc_auc"]],
+        }
         res[d] |= {k: [m[k]["surface"]["fscore"], m[k]["occupancy"]["roc_auc"]] for k in grids}
         out.write_text(json.dumps(res, indent=1))
         print(d, {k: np.round(v, 3).tolist() for k, v in res[d].items() if k != "seabed"},

@@ -94,16 +94,16 @@ def score(runs_dir: Path, fit_json: Path, out: Path, T: float, dives: list[str])
         run, cfg, truth, zh, zg = _load(runs_dir / d)
         mask, mesher = run.target_mask, Mesher.from_config(cfg.meshing)
         h = run.grids["hilbert"]
-        prod = fusion.fuse({"hilbert": h, "prior": run.grids["prior"]}, mask,
-                           fusion.get_rule("product"), ["hilbert", "prior"], prior_weight=1.0)  # fmt: skip
+        two = {"hilbert": h, "prior": run.grids["prior"]}
+        prod = fusion.fuse(two, mask, fusion.get_rule("product"), list(two), prior_weight=1.0)
         fitted = np.array(h, np.float32)
         fitted[mask] = 1.0 / (1.0 + np.exp(-(a * zh[mask] + b * zg[mask] + c)))
         hT = (1.0 / (1.0 + np.exp(-zh / T))).astype(np.float32)
         hT[h == 0.5] = 0.5
         # the two products meshed as `process` meshes a fused grid (the ridge); the Hilbert-only
         # grids as `evaluate` scores the run's (at the level), slots named for evaluate_grids
-        grids = {"fused": mesher.surface_grid(prod, mask), "prior": mesher.surface_grid(fitted, mask),
-                 "mirror": hT, "hilbert": h}  # fmt: skip
+        grids = {"fused": mesher.surface_grid(prod, mask), "mirror": hT, "hilbert": h}
+        grids["prior"] = mesher.surface_grid(fitted, mask)
         rg = runs.RunGrids(runs_dir / d, d, run.spec, grids, mask)
         ev = evaluate_grids(rg, truth, level=float(cfg.meshing.level), mesher=mesher)
         m = ev.report["methods"]
