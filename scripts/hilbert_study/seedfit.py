@@ -43,13 +43,17 @@ def _load(run_dir: Path):
     return run, cfg, truth, _logit(run.grids["hilbert"]) * T, _logit(run.grids["prior"])
 
 
-def _irls(X: np.ndarray, y: np.ndarray, ridge: float = 1e-6, iters: int = 50) -> np.ndarray:
-    """Logistic regression by Newton's method (deterministic): weights of the columns of X."""
+def _irls(X: np.ndarray, y: np.ndarray, balanced: bool = False, iters: int = 50) -> np.ndarray:
+    """Logistic regression by Newton's method (deterministic): weights of the columns of X;
+    `balanced`: the classes weighted to equal total weight (the level then sits at the
+    balanced decision boundary instead of the occupied band's 2-5 % base rate)."""
+    ridge = 1e-6
+    sw = np.where(y > 0, 0.5 / y.mean(), 0.5 / (1 - y.mean())) if balanced else np.ones(len(y))
     w = np.zeros(X.shape[1])
     for _ in range(iters):
         p = 1.0 / (1.0 + np.exp(-(X @ w)))
-        g = X.T @ (p - y) + ridge * w
-        H = (X * (p * (1 - p))[:, None]).T @ X + ridge * np.eye(X.shape[1])
+        g = X.T @ (sw * (p - y)) + ridge * w
+        H = (X * (sw * p * (1 - p))[:, None]).T @ X + ridge * np.eye(X.shape[1])
         step = np.linalg.solve(H, g)
         w -= step
         if np.abs(step).max() < 1e-9:
@@ -74,8 +78,9 @@ def fit(train: Path, out: Path) -> None:
         Xs.append(X)
         ys.append(y)
         print(d, "a b c =", np.round(res[d], 3), f"cells {len(y)} occupied {int(y.sum())}")
-    res["pooled"] = _irls(np.concatenate(Xs), np.concatenate(ys)).tolist()
-    print("pooled a b c =", np.round(res["pooled"], 3))
+    X, y = np.concatenate(Xs), np.concatenate(ys)
+    res["pooled"], res["balanced"] = _irls(X, y).tolist(), _irls(X, y, balanced=True).tolist()
+    print("pooled a b c =", np.round(res["pooled"], 3), "balanced", np.round(res["balanced"], 3))
     out.write_text(json.dumps(res, indent=1))
 
 
@@ -85,7 +90,7 @@ def _numbers(m: dict) -> dict:
 
 
 def score(runs_dir: Path, fit_json: Path, out: Path, T: float, dives: list[str]) -> None:
-    a, b, c = json.loads(fit_json.read_text())["pooled"]
+    fits = json.loads(fit_json.read_text())
     res = json.loads(out.read_text()) if out.exists() else {}
     dives = dives or sorted(p.parent.name for p in runs_dir.glob("*/*.eval.json"))
     for d in dives:
@@ -96,19 +101,24 @@ def score(runs_dir: Path, fit_json: Path, out: Path, T: float, dives: list[str])
         h = run.grids["hilbert"]
         two = {"hilbert": h, "prior": run.grids["prior"]}
         prod = fusion.fuse(two, mask, fusion.get_rule("product"), list(two), prior_weight=1.0)
-        fitted = np.array(h, np.float32)
-        fitted[mask] = 1.0 / (1.0 + np.exp(-(a * zh[mask] + b * zg[mask] + c)))
+        fitted = {}
+        for key in ("pooled", "balanced"):
+            a, b, c = fits[key]
+            fitted[key] = np.array(h, np.float32)
+            fitted[key][mask] = 1.0 / (1.0 + np.exp(-(a * zh[mask] + b * zg[mask] + c)))
         hT = (1.0 / (1.0 + np.exp(-zh / T))).astype(np.float32)
         hT[h == 0.5] = 0.5
         # the two products meshed as `process` meshes a fused grid (the ridge); the Hilbert-only
         # grids as `evaluate` scores the run's (at the level), slots named for evaluate_grids
         grids = {"fused": mesher.surface_grid(prod, mask), "mirror": hT, "hilbert": h}
-        grids["prior"] = mesher.surface_grid(fitted, mask)
+        grids["prior"] = mesher.surface_grid(fitted["pooled"], mask)
+        grids["counts"] = mesher.surface_grid(fitted["balanced"], mask)
         rg = runs.RunGrids(runs_dir / d, d, run.spec, grids, mask)
         ev = evaluate_grids(rg, truth, level=float(cfg.meshing.level), mesher=mesher)
         m = ev.report["methods"]
         counts = json.loads((runs_dir / d / f"{d}.eval.json").read_text())["methods"]
         res[d] = {"seed": _numbers(m["fused"]), "fitted": _numbers(m["prior"]),
+                  "balanced": _numbers(m["counts"]),
                   "hilbert_T": _numbers(m["mirror"]), "hilbert_1": _numbers(m["hilbert"]),
                   "counts": _numbers(counts["hit_counts"])}  # fmt: skip
         out.write_text(json.dumps(res, indent=1))
