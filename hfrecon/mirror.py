@@ -25,6 +25,7 @@ import numpy as np
 
 from hfrecon.config import MirrorConfig
 from hfrecon.errors import ConfigError
+from hfrecon.expert_calibration import calibrate
 from hfrecon.geometry import TargetFrame, invert, transform_points
 from hfrecon.types import GridSpec
 
@@ -62,7 +63,8 @@ class Mirror:
         if flip is None:
             return self(hilbert_map, tspec, target, normal, offset)
         floor = self._floor(hilbert_map, target, spec.resolution)
-        return flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, floor)
+        out = flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, floor)
+        return seed_readout_grid(hilbert_map, out)  # the map's grid is read at its temperature
 
     def _floor(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
         if self.seabed_clearance is None:
@@ -135,6 +137,7 @@ def mirror_grid(
     reflect it into a phantom sheet through the box."""
     M = reflection(target, normal, offset)
     centres = spec.centres()
+    hilbert_map = seed_readout(hilbert_map)
     floor = None
     if seabed_clearance is not None:
         seabed = seabed_height(hilbert_map, target, spec.resolution)
@@ -148,6 +151,20 @@ def mirror_grid(
             p[(part[:, 2] < floor) | (source[:, 2] < floor)] = 0.5
         out[start : start + QUERY_CHUNK] = p
     return out.reshape(spec.shape)
+
+
+def seed_readout(hilbert_map: OccupancyQuery) -> OccupancyQuery:
+    """The Hilbert map read at temperature 1 (`HilbertMap.untempered`; any other map: itself):
+    the mirror expert and its seabed estimate read it, whatever `hilbert.temperature` (a
+    calibration of the Hilbert-only grid alone, issue 16)."""
+    raw = getattr(hilbert_map, "untempered", None)
+    return hilbert_map if raw is None else raw()
+
+
+def seed_readout_grid(hilbert_map: OccupancyQuery, p: np.ndarray) -> np.ndarray:
+    """`p`, read from `hilbert_map` at its temperature T, read at T = 1 (float32 rounding)."""
+    T = float(getattr(getattr(hilbert_map, "params", None), "temperature", 1.0))
+    return p if T == 1.0 else calibrate(p, T, 0.0, p)
 
 
 def sub_spec(spec: GridSpec, slices: tuple[slice, slice, slice]) -> GridSpec:
@@ -240,9 +257,7 @@ def seabed_height(
     corners_z = target.corners_world()[:, 2]
     zs = np.arange(corners_z.min() - 1.5, target.T_world_target[2, 3], 0.5 * resolution)
     pts = np.column_stack([np.repeat(xy, len(zs), axis=0), np.tile(zs, len(xy))])
-    raw = getattr(hilbert_map, "untempered", None)  # the map the fusion reads (T = 1)
-    raw = hilbert_map if raw is None else raw()
-    p = np.asarray(raw.query(pts), float).reshape(len(xy), len(zs))
+    p = np.asarray(seed_readout(hilbert_map).query(pts), float).reshape(len(xy), len(zs))
     seen = p.max(axis=1) > 0.6
     if int(seen.sum()) < SEABED_MIN_COLUMNS:
         return None

@@ -44,7 +44,8 @@ def test_the_untempered_view_is_the_seed_readout_bit_for_bit():
 
 def test_the_default_fusion_reads_the_map_untempered():
     T = HilbertConfig().temperature
-    assert FusionConfig().hilbert_weight == FusionConfig().mirror_weight == T > 1
+    assert FusionConfig().hilbert_weight == T > 1
+    assert FusionConfig().mirror_weight == 1.0  # the mirror expert reads the map untempered
 
 
 def test_the_mirror_seabed_estimate_reads_the_map_untempered():
@@ -103,3 +104,20 @@ def test_a_bad_temperature_is_a_config_error():
         HilbertMap(Params.from_config(HilbertConfig(), temperature=0.0), seed=0)
     with pytest.raises(ValueError):
         PipelineConfig.model_validate({"hilbert": {"temperature": -1.0}})
+
+
+def test_the_mirror_expert_reads_the_map_untempered():
+    """The mirror grid of a map at T = 4 is the seed readout's: exactly where it queries the map,
+    to float32 rounding where it flips the tempered Hilbert grid (`Mirror.from_grid`)."""
+    seed, hot = _map(temperature=1.0), _map()
+    target = TargetFrame.from_pose((5.0, 0.0, 0.0), (0.0, 0.0, 0.0), (2.0, 2.0, 2.0))
+    full = (slice(0, 40), slice(0, 20), slice(0, 20))
+    expert = mirror.Mirror(seabed_clearance=None)
+    plane = ((0.0, 1.0, 0.0), 0.0)
+    want = expert(seed, SPEC, target, *plane)
+    assert np.array_equal(expert(hot, SPEC, target, *plane), want)
+    assert mirror.lattice_flip(mirror.reflection(target, *plane), SPEC) is not None
+    flipped = expert.from_grid(hot, hot.query_grid(SPEC), SPEC, full, target, *plane)
+    np.testing.assert_allclose(flipped, want, rtol=0, atol=1e-6)
+    assert np.array_equal(flipped == 0.5, want == 0.5)
+    assert not np.allclose(hot.query_grid(SPEC), seed.query_grid(SPEC), atol=1e-3)

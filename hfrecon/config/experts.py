@@ -93,7 +93,7 @@ class HilbertConfig(Section):
         default=4.0,
         gt=0,
         description="Readout temperature T: P from w.phi / T (a calibration; 1 = the seed's). "
-        "The fusion reads the map untempered through fusion.hilbert_weight = mirror_weight = T.",
+        "The fusion reads it untempered through fusion.hilbert_weight = T (the mirror: itself).",
     )
 
 
@@ -281,7 +281,7 @@ class FusionConfig(Section):
         default=4.0, gt=0, description="The fusion reads the Hilbert map's log-odds times this."
     )
     mirror_weight: Float = Field(
-        default=4.0, gt=0, description="The fusion reads the mirror expert's log-odds times this."
+        default=1.0, gt=0, description="The fusion reads the mirror expert's log-odds times this."
     )
     expert_blur_cells: Float = Field(
         default=0.0,

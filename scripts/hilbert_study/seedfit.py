@@ -110,16 +110,19 @@ def score(runs_dir: Path, fit_json: Path, out: Path, T: float, dives: list[str])
         hT[h == 0.5] = 0.5
         # the two products meshed as `process` meshes a fused grid (the ridge); the Hilbert-only
         # grids as `evaluate` scores the run's (at the level), slots named for evaluate_grids
-        grids = {"fused": mesher.surface_grid(prod, mask), "mirror": hT, "hilbert": h}
+        grids = {"fused": mesher.surface_grid(prod, mask), "mirror": hT}
         grids["prior"] = mesher.surface_grid(fitted["pooled"], mask)
         grids["counts"] = mesher.surface_grid(fitted["balanced"], mask)
         rg = runs.RunGrids(runs_dir / d, d, run.spec, grids, mask)
-        ev = evaluate_grids(rg, truth, level=float(cfg.meshing.level), mesher=mesher)
+        every = np.ones(mask.shape, bool)  # F, cell F and ROC-AUC do not read `observed`
+        ev = evaluate_grids(
+            rg, truth, observed=every, level=float(cfg.meshing.level), mesher=mesher
+        )
         m = ev.report["methods"]
         counts = json.loads((runs_dir / d / f"{d}.eval.json").read_text())["methods"]
         res[d] = {"seed": _numbers(m["fused"]), "fitted": _numbers(m["prior"]),
                   "balanced": _numbers(m["counts"]),
-                  "hilbert_T": _numbers(m["mirror"]), "hilbert_1": _numbers(m["hilbert"]),
+                  "hilbert_T": _numbers(m["mirror"]), "hilbert_1": _numbers(counts["hilbert"]),
                   "counts": _numbers(counts["hit_counts"])}  # fmt: skip
         out.write_text(json.dumps(res, indent=1))
         r = res[d]
