@@ -40,15 +40,12 @@ def _temper(p, T):
     return _sigmoid(_logit(np.clip(p, 1e-7, 1 - 1e-7)) / T).astype(np.float32)
 
 
-RAW = {"hilbert_weight": 1.0, "mirror_weight": 1.0}  # the rule itself, no calibration
-
-
 def test_weights_one_and_no_blur_do_not_wrap_the_rule_and_the_default_does():
     default = rule_from_config(FusionConfig())
     assert isinstance(default, ec.Calibrated) and default.weights == {"hilbert": 4.0, "mirror": 1.0}
-    rule = rule_from_config(FusionConfig(**RAW))
+    rule = rule_from_config(FusionConfig(hilbert_weight=1.0, mirror_weight=1.0))
     assert not isinstance(rule, ec.Calibrated)
-    assert isinstance(ec.inner(default), type(rule))
+    assert type(ec.inner(default)) is type(rule)
     assert ec.inner(rule) is rule
     g, mask = _grids(), np.ones((16, 14, 12), bool)
     same, r = ec.unwrap(g, mask, rule)
@@ -77,7 +74,7 @@ def test_temperature_and_equal_weights_give_the_untempered_fused_map():
     g = _grids()
     mask = np.zeros(g["hilbert"].shape, bool)
     mask[1:-1, 1:-1, :] = True
-    base = rule_from_config(FusionConfig(**RAW))
+    base = rule_from_config(FusionConfig(hilbert_weight=1.0, mirror_weight=1.0))
     want = fuse(g, mask, base, NAMES, prior_weight=1.0)
     for T in (2.0, 4.0):
         hot = dict(g, hilbert=_temper(g["hilbert"], T), mirror=_temper(g["mirror"], T))
@@ -104,7 +101,9 @@ def test_the_blur_smooths_the_log_odds_in_the_box_and_leaves_the_callers_grids()
     mask = np.zeros(shape, bool)
     mask[8:22, 8:22, 8:22] = True
     keep = h.copy()
-    rule = rule_from_config(FusionConfig(expert_blur_cells=1.5, **RAW))
+    rule = rule_from_config(
+        FusionConfig(expert_blur_cells=1.5, hilbert_weight=1.0, mirror_weight=1.0)
+    )
     grids, inner = ec.unwrap({"hilbert": h, "mirror": h.copy()}, mask, rule)
     assert inner is ec.inner(rule)
     np.testing.assert_array_equal(h, keep)  # the caller's array is untouched

@@ -22,10 +22,6 @@ from hfrecon.fusion import (
     unseen_mirror,
 )
 
-# the rule itself, not read through the experts' calibration (the default weights 4: the
-# fusion reads the untempered map, hfrecon/expert_calibration.py)
-RAW = {"hilbert_weight": 1.0, "mirror_weight": 1.0}
-
 
 def _grids(shape=(26, 10, 9)) -> tuple[dict[str, np.ndarray], np.ndarray]:
     rng = np.random.default_rng(5)
@@ -82,9 +78,11 @@ def test_no_hit_or_zero_length_changes_nothing():
 
 
 def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_floor():
-    plain = rule_from_config(FusionConfig(tie_break_cells=0.0, **RAW))
+    plain = rule_from_config(
+        FusionConfig(tie_break_cells=0.0, hilbert_weight=1.0, mirror_weight=1.0)
+    )
     assert isinstance(plain, PriorWeightedFloor)
-    tb = rule_from_config(FusionConfig(tie_break_cells=4.0, **RAW))
+    tb = rule_from_config(FusionConfig(tie_break_cells=4.0, hilbert_weight=1.0, mirror_weight=1.0))
     assert isinstance(tb, SpatialRule) and isinstance(tb.rule, PriorWeightedFloor)
     assert tb.tie == 4.0 and tb.mirror_reach == 0
     g, mask = _grids()
@@ -95,7 +93,10 @@ def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_flo
     assert np.array_equal(a >= 0.5, b >= 0.5) and not np.array_equal(a, b)
     with pytest.raises(ValidationError):
         FusionConfig(tie_break_cells=-1.0)
-    assert not isinstance(rule_from_config(FusionConfig(rule="poe_x_prior", **RAW)), SpatialRule)
+    assert not isinstance(
+        rule_from_config(FusionConfig(rule="poe_x_prior", hilbert_weight=1.0, mirror_weight=1.0)),
+        SpatialRule,
+    )
 
 
 def test_local_unseen_mirror_weights_only_where_the_mirror_knows_more():
@@ -114,12 +115,16 @@ def test_local_unseen_mirror_weights_only_where_the_mirror_knows_more():
     assert np.array_equal(out[12:], sharp[12:]) and out[15, 4, 4] > 0.98  # the far side: boosted
     assert out[5, 4, 4] == m[5, 4, 4]  # the seen side's shadow: as it is
     assert np.array_equal(out[:10][h[:10] != 0.5], m[:10][h[:10] != 0.5])  # seen cells: as they are
-    cfg = FusionConfig(mirror_weight_unseen=3.0, mirror_weight_reach=5, **RAW)
+    cfg = FusionConfig(
+        mirror_weight_unseen=3.0, mirror_weight_reach=5, hilbert_weight=1.0, mirror_weight=1.0
+    )
     rule = rule_from_config(cfg)
     assert isinstance(rule, SpatialRule) and rule.mirror_weight == 3.0
     assert isinstance(rule.rule, PriorWeightedFloor) and rule.rule.mirror_weight == 1.0
     g = grids | {"counts": np.zeros(shape, np.float32), "prior": np.full(shape, 0.9, np.float32)}
     a = fuse(g, mask, rule, list(g), prior_weight=1.0)
-    plain = rule_from_config(FusionConfig(mirror_weight_unseen=1.0, **RAW))
+    plain = rule_from_config(
+        FusionConfig(mirror_weight_unseen=1.0, hilbert_weight=1.0, mirror_weight=1.0)
+    )
     b = fuse(g | {"mirror": out}, mask, plain, list(g), prior_weight=1.0)
     assert np.array_equal(a, b)  # fuse applies the local weight, then the rule with weight 1

@@ -113,7 +113,7 @@ def test_the_mirror_expert_reads_the_map_untempered():
     target = TargetFrame.from_pose((5.0, 0.0, 0.0), (0.0, 0.0, 0.0), (2.0, 2.0, 2.0))
     full = (slice(0, 40), slice(0, 20), slice(0, 20))
     expert = mirror.Mirror(seabed_clearance=None)
-    plane = ((0.0, 1.0, 0.0), 0.0)
+    plane = (np.array([0.0, 1.0, 0.0]), 0.0)
     want = expert(seed, SPEC, target, *plane)
     assert np.array_equal(expert(hot, SPEC, target, *plane), want)
     assert mirror.lattice_flip(mirror.reflection(target, *plane), SPEC) is not None
