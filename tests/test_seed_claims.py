@@ -7,11 +7,14 @@ with `hfrecon evaluate` (issue 7):
 
 Each claim is tested on the default pipeline (Hilbert + mirror by PoE, times the flow prior) and
 on the seed's own method (pipelines/seed.toml: the Hadamard product of Hilbert map and prior).
-Measured (docs/fusion.md): the seed's product holds 2 and 3 but cannot hold 1 (P_h * P_g <= P_h,
-so it never occupies a cell the Hilbert map does not); the default holds 1 and 2 but not 3 (its
-completion of the never-seen side puts cells there that miss the one-cell-wide true band, while
-our Hilbert map stays exactly 0.5, unknown, where it saw nothing). The two failing cases are
-strict xfails: they keep their assertions, and CI fails the day one of them starts to hold.
+Measured (docs/fusion.md): the default holds 1 and 2 but not 3 (its completion of the never-seen
+side puts cells there that miss the one-cell-wide true band, while our Hilbert map stays exactly
+0.5, unknown, where it saw nothing). Since the Hilbert-only grid is calibrated
+(`hilbert.temperature` 4, issue 16 seventh pass; the products read the map untempered through
+`fusion.hilbert_weight` 4) the seed's product holds 1 and 2 but not 3: its unseen recall 0.151 >
+Hilbert-only 0.087 (at T = 1 the product could not beat P_h, since P_h * P_g <= P_h), and both
+have 0 occluded false positives, so 3 (strictly fewer) cannot hold. The failing cases are strict
+xfails: they keep their assertions, and CI fails the day one of them starts to hold.
 
 Slow (processes the whole log, ~1-2 min on 2 cores). `.ci/quality-gates` runs these on its own
 runs: with HFRECON_EVAL_RUNS=<folder holding side_pass/side_pass.eval.json (default pipeline) and
@@ -75,7 +78,6 @@ def _get(report: dict, method: str, *path: str) -> float:
 
 
 def test_claim_1_fused_completes_the_unseen_side_better_than_hilbert(request, report):
-    _known_failure(request, report, "seed", "the product P_h * P_g never exceeds P_h")
     fused = _get(report, "fused", "surface", "unseen", "recall")
     hilbert = _get(report, "hilbert", "surface", "unseen", "recall")
     assert fused > hilbert, f"unseen recall: fused {fused:.3f} <= Hilbert-only {hilbert:.3f}"
@@ -91,6 +93,7 @@ def test_claim_3_fused_has_fewer_occluded_false_positives_than_hilbert(request, 
     _known_failure(
         request, report, "default", "completing the never-seen side adds cells off the true band"
     )
+    _known_failure(request, report, "seed", "the calibrated Hilbert-only grid has 0 here too")
     fused = _get(report, "fused", "occluded", "fp_cells")
     hilbert = _get(report, "hilbert", "occluded", "fp_cells")
     assert fused < hilbert, f"occluded false positives: fused {fused} >= Hilbert-only {hilbert}"
