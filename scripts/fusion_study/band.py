@@ -35,11 +35,11 @@ from .variants import fused_grid, prior_weight
 SKIP_KINDS = ("ship", "box")  # the gate gives the prior weight 0 there: P_g is not read
 
 
-def _tag(width: float, samples: int) -> str:
-    return f"w{width:g}-s{samples}"
+def _tag(width: float, samples: int, only_samples: bool = False) -> str:
+    return f"w{width:g}-s{samples}" + ("-ps" if only_samples else "")
 
 
-def compute_pg(npz: Path, out: Path, width: float, samples: int) -> None:
+def compute_pg(npz: Path, out: Path, width: float, samples: int, only_samples: bool) -> None:
     """Band and coarse P_g of one run, at the run's full grid (saved P_g outside the target
     box), and the mask of the cells the band evaluated exactly; CPU seconds of each."""
     import torch
@@ -56,7 +56,7 @@ def compute_pg(npz: Path, out: Path, width: float, samples: int) -> None:
     c0 = time.process_time()
     pts = prior.sample(z, samples, target, temperature=CFG.prior.temperature)
     t_samples = time.process_time() - c0
-    focus = np.concatenate([seen, mirrored(target, seen), pts])
+    focus = pts if only_samples else np.concatenate([seen, mirrored(target, seen), pts])
     c0 = time.process_time()
     band = prior.occupancy_band(
         z, spec, target, focus, coarse_resolution=CFG.fusion.prior_resolution, band=width,
@@ -112,6 +112,8 @@ def blind_band(
         thin = ridge_thin(pg, 0.6, opts["pr"], region=blind, field=_logit(pg))
         blind &= (thin == pg) & (pg > 0.5)
     pw = prior_weight(dive, DEFAULT)
+    if pw <= 0:  # the gate left the prior out (ships, boxes): nothing to let speak
+        return fused
     z = _logit(opts.get("bfloor", 0.5)) + opts["blind"] * pw * _logit(g["prior"])
     up = 1.0 / (1.0 + np.exp(-z))
     return np.where(blind, np.maximum(fused, up), fused).astype(np.float32)
@@ -149,9 +151,10 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--dives", default="")
     ap.add_argument("--width", type=float, default=0.1)
     ap.add_argument("--samples", type=int, default=8192)
+    ap.add_argument("--only-samples", action="store_true", help="band around the samples only")
     a = ap.parse_args(argv)
     sims = campaign_runs(CAMPAIGN)
-    tag = _tag(a.width, a.samples)
+    tag = _tag(a.width, a.samples, a.only_samples)
     stems = [d for d in a.dives.split(",") if d] or sorted(sims)
     for stem in stems:
         run_dir = a.runs / stem
@@ -161,7 +164,7 @@ def main(argv: list[str]) -> None:
         cache = a.results / "_pg" / f"{stem}-{tag}.npz"
         if a.cmd == "pg":
             if kind not in SKIP_KINDS and not cache.exists():
-                compute_pg(run_dir / f"{stem}.fused.npz", cache, a.width, a.samples)
+                compute_pg(run_dir / f"{stem}.fused.npz", cache, a.width, a.samples, a.only_samples)
             continue
         names = a.names.split(",")
         todo = [n for n in names if not (a.results / n.replace(":", "-") / f"{stem}.json").exists()]
