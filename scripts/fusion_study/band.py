@@ -10,11 +10,11 @@ mirrored and `--samples` completion points (the prior's own surface), evaluated 
 elsewhere the coarse sparse grid at `fusion.prior_resolution`, interpolated. The same latent's
 coarse grid alone is saved too ("coarse"), so the two differ only in where the flow is exact.
 
-`score`: SRC is the P_g the fusion reads (`saved`: the run's; `coarse`; `band`; `mix`: coarse in the fusion,
-the band in the blind-cell rule), NAME a
-`sixth` lever name (the default is `x_tp0.25_k10_mw4_pos1`), plus `_ex1` (the blind-cell prior
-only where the band evaluated P_g exactly) and `_th<p>` (there only where P_g >= p). Results go
-to RESULTS/<SRC>-<NAME>/<dive>.json like `study score`, so `study table` reads them."""
+`score`: SRC is the P_g the fusion reads (`saved`: the run's; `coarse`; `band`; `mix`: coarse
+in the fusion, the band in the blind-cell rule), NAME a `sixth` lever name (the default is
+`x_tp0.25_k10_mw4_pos1`), plus `_ex1` (the blind-cell prior only where the band evaluated P_g
+exactly) and `_th<p>` (there only where P_g >= p). Results go to RESULTS/<SRC>-<NAME>/<dive>.json
+like `study score`, so `study table` reads them."""
 
 from __future__ import annotations
 
