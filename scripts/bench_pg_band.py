@@ -84,7 +84,9 @@ def bench(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
     samples, t_samples = timed(
         lambda: prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
     )
-    focus = np.concatenate([seen, mirrored(target, seen), samples])
+    focus = (
+        samples if a.focus == "samples" else np.concatenate([seen, mirrored(target, seen), samples])
+    )
     dense_chunk, prior.chunk = prior.chunk, a.band_chunk or prior.chunk
     band, t_band = timed(
         lambda: prior.occupancy_band(
@@ -230,6 +232,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--samples", type=int, default=CFG.prior.num_samples, help="completion samples")
     ap.add_argument("--band-chunk", type=int, default=0, help="band's solver chunk (0: prior's)")
+    ap.add_argument(
+        "--focus", choices=("surface", "samples"), default="surface", help="band: + samples / only"
+    )
     ap.add_argument("--field", action="store_true", help="the P_g field and solver error only")
     ap.add_argument("--chunks", action="store_true", help="the flow's cost a cell by chunk only")
     a = ap.parse_args()
