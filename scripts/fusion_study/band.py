@@ -11,7 +11,8 @@ elsewhere the coarse sparse grid at `fusion.prior_resolution`, interpolated. The
 coarse grid alone is saved too ("coarse"), so the two differ only in where the flow is exact.
 
 `score`: SRC is the P_g the fusion reads (`saved`: the run's; `coarse`; `band`; `mix`: coarse
-in the fusion, the band in the blind-cell rule), NAME a `sixth` lever name (the default is
+in the fusion, the band in the blind-cell rule; `smix`: the run's own P_g in the fusion, the band
+in the blind-cell rule), NAME a `sixth` lever name (the default is
 `x_tp0.25_k10_mw4_pos1`), plus `_ex1` (the blind-cell prior only where the band evaluated P_g
 exactly) and `_th<p>` (there only where P_g >= p). Results go to RESULTS/<SRC>-<NAME>/<dive>.json
 like `study score`, so `study table` reads them."""
@@ -177,12 +178,15 @@ def main(argv: list[str]) -> None:
         for n in todo:
             src, name = n.split(":")
             exact, pg_blind = None, None
+            dive.grids["prior"] = saved
             if pg is not None and src != "saved":
-                dive.grids["prior"] = _crop(run_dir, dive, pg["coarse" if src == "mix" else src])
                 exact = _crop(run_dir, dive, pg["exact"])
-                pg_blind = _crop(run_dir, dive, pg["band"]) if src == "mix" else None
-            else:
-                dive.grids["prior"] = saved
+                if src in ("mix", "smix"):
+                    pg_blind = _crop(run_dir, dive, pg["band"])
+                if src != "smix":
+                    dive.grids["prior"] = _crop(
+                        run_dir, dive, pg["coarse" if src == "mix" else src]
+                    )
             t0 = time.perf_counter()
             s = score(dive, build(dive, name, exact, pg_blind))
             s |= {"kind": dive.kind, "trajectory": dive.trajectory, "fit": dive.fit}
