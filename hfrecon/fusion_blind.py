@@ -21,7 +21,7 @@ from hfrecon.errors import ConfigError
 _UNKNOWN_TOL = 1e-6  # as fusion: the Hilbert map / mirror are exactly 0.5 where nothing came
 
 
-def _logit(p: np.ndarray, eps: float = 1e-3) -> np.ndarray:
+def _logit(p: np.ndarray | float, eps: float = 1e-3) -> np.ndarray:
     q = np.clip(np.asarray(p, np.float64), eps, 1.0 - eps)
     return np.log(q / (1.0 - q))
 
