@@ -36,11 +36,15 @@ from .variants import fused_grid, prior_weight
 SKIP_KINDS = ("ship", "box")  # the gate gives the prior weight 0 there: P_g is not read
 
 
-def _tag(width: float, samples: int, only_samples: bool = False) -> str:
-    return f"w{width:g}-s{samples}" + ("-ps" if only_samples else "")
+def _tag(width: float, samples: int, only_samples: bool = False, seed: int = 0) -> str:
+    return (
+        f"w{width:g}-s{samples}" + ("-ps" if only_samples else "") + (f"-r{seed}" if seed else "")
+    )
 
 
-def compute_pg(npz: Path, out: Path, width: float, samples: int, only_samples: bool) -> None:
+def compute_pg(
+    npz: Path, out: Path, width: float, samples: int, only_samples: bool, seed: int = 0
+) -> None:
     """Band and coarse P_g of one run, at the run's full grid (saved P_g outside the target
     box), and the mask of the cells the band evaluated exactly; CPU seconds of each."""
     import torch
@@ -52,7 +56,7 @@ def compute_pg(npz: Path, out: Path, width: float, samples: int, only_samples: b
     torch.manual_seed(0)
     prior = ShapePrior.from_config(CFG.prior)
     target, spec, seen = load_run(npz)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)  # which hit cells the encoder sees (0: the bench's)
     z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
     c0 = time.process_time()
     pts = prior.sample(z, samples, target, temperature=CFG.prior.temperature)
@@ -153,9 +157,10 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--width", type=float, default=0.1)
     ap.add_argument("--samples", type=int, default=8192)
     ap.add_argument("--only-samples", action="store_true", help="band around the samples only")
+    ap.add_argument("--seed", type=int, default=0, help="the encoder's subset of hit cells")
     a = ap.parse_args(argv)
     sims = campaign_runs(CAMPAIGN)
-    tag = _tag(a.width, a.samples, a.only_samples)
+    tag = _tag(a.width, a.samples, a.only_samples, a.seed)
     stems = [d for d in a.dives.split(",") if d] or sorted(sims)
     for stem in stems:
         run_dir = a.runs / stem
@@ -165,7 +170,9 @@ def main(argv: list[str]) -> None:
         cache = a.results / "_pg" / f"{stem}-{tag}.npz"
         if a.cmd == "pg":
             if kind not in SKIP_KINDS and not cache.exists():
-                compute_pg(run_dir / f"{stem}.fused.npz", cache, a.width, a.samples, a.only_samples)
+                compute_pg(
+                    run_dir / f"{stem}.fused.npz", cache, a.width, a.samples, a.only_samples, a.seed
+                )
             continue
         names = a.names.split(",")
         todo = [n for n in names if not (a.results / n.replace(":", "-") / f"{stem}.json").exists()]
