@@ -51,8 +51,6 @@ def prior_in_blind(
     (`blind_cells`) that `cell` marks, where `pg_cell` >= `min_p` and on the ridge of `pg_cell`
     (`ridge_thin(pg_cell, level, ridge_sigma)`, its log-odds' ridge, restricted to those cells);
     g = `prior_weight` (the gate's; 0: `fused` unchanged). Float32, a new array."""
-    from hfrecon.meshing import ridge_thin
-
     if not 0.0 < floor < 1.0 or weight < 0 or not 0.5 <= min_p < 1.0:
         raise ConfigError(f"prior_in_blind: floor {floor}, weight {weight}, min_p {min_p}")
     out = np.array(fused, np.float32)
@@ -63,8 +61,23 @@ def prior_in_blind(
     if not where.any():
         return out
     if ridge_sigma > 0:
-        thin = ridge_thin(pg, level, ridge_sigma, region=where, field=_logit(pg))
-        where &= (thin == pg) & (pg > 0.5)
-    z = _logit(floor) + weight * prior_weight * _logit(pg[where])
-    out[where] = np.maximum(out[where], (1.0 / (1.0 + np.exp(-z))).astype(np.float32))
-    return out
+        where &= on_prior_ridge(pg, where, ridge_sigma, level)
+    return lift(out, where, pg, weight * prior_weight, floor)
+
+
+def on_prior_ridge(pg: np.ndarray, where: np.ndarray, sigma: float, level: float) -> np.ndarray:
+    """Cells of `where` on the ridge of P_g's log-odds (`meshing.ridge_thin` at `sigma` cells
+    inside `where`) with P_g > 0.5."""
+    from hfrecon.meshing import ridge_thin
+
+    pg = np.asarray(pg, np.float32)
+    thin = ridge_thin(pg, level, sigma, region=where, field=_logit(pg))
+    return where & (thin == pg) & (pg > 0.5)
+
+
+def lift(fused: np.ndarray, where: np.ndarray, pg: np.ndarray, gain: float, floor: float):
+    """`fused` (float32, in place) with P = max(P, sigmoid(logit floor + gain logit P_g)) on
+    `where`; returns it."""
+    z = _logit(floor) + gain * _logit(np.asarray(pg, np.float32)[where])
+    fused[where] = np.maximum(fused[where], (1.0 / (1.0 + np.exp(-z))).astype(np.float32))
+    return fused

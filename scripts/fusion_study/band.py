@@ -27,9 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hfrecon.fusion_blind import blind_cells, lift, on_prior_ridge
+
 from .dives import campaign_runs, load_dive, score
 from .passes import attach_passes
-from .sixth import DEFAULT, TOL, _finish, _logit, _tempered, parse
+from .sixth import DEFAULT, _finish, _tempered, parse
 from .study import CAMPAIGN, _write
 from .variants import fused_grid, prior_weight
 
@@ -105,23 +107,19 @@ def blind_band(
     g = dive.grids
     if pg_blind is not None:  # "mix": the fusion reads one P_g, the blind-cell rule another
         g = g | {"prior": pg_blind}
-    blind = (np.abs(g["hilbert"] - 0.5) <= TOL) & (np.abs(g["mirror"] - 0.5) <= TOL) & dive.mask
+    blind = blind_cells(g, dive.mask)
     if opts.get("ex") and exact is not None:
         blind &= exact
     if "th" in opts:
         blind &= g["prior"] >= opts["th"]
     if opts.get("pr", 0) > 0:  # only on the ridge of P_g itself (smoothed by pr cells)
-        from hfrecon.meshing import ridge_thin
-
-        pg = np.asarray(g["prior"], np.float32)
-        thin = ridge_thin(pg, 0.6, opts["pr"], region=blind, field=_logit(pg))
-        blind &= (thin == pg) & (pg > 0.5)
+        blind = on_prior_ridge(g["prior"], blind, opts["pr"], 0.6)
     pw = prior_weight(dive, DEFAULT)
     if pw <= 0:  # the gate left the prior out (ships, boxes): nothing to let speak
         return fused
-    z = _logit(opts.get("bfloor", 0.5)) + opts["blind"] * pw * _logit(g["prior"])
-    up = 1.0 / (1.0 + np.exp(-z))
-    return np.where(blind, np.maximum(fused, up), fused).astype(np.float32)
+    return lift(
+        np.array(fused, np.float32), blind, g["prior"], opts["blind"] * pw, opts.get("bfloor", 0.5)
+    )
 
 
 def build(
