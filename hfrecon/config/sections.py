@@ -192,6 +192,12 @@ class DetectConfig(Section):
         description="One-sided view: the heading turned onto the ridge's line (the fuselage's "
         "top), at most 10 deg; false: the footprint's arm.",
     )
+    span_cell: Float = Field(
+        default=0.5,
+        ge=0,
+        description="Seen from around: the box widened to the raised seabed cells (a low wing "
+        "under the noise cut) on a grid of this cell, m (0: off).",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

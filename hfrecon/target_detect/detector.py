@@ -40,6 +40,7 @@ class Detector:
     heading_axes: int
     plane_ridge: bool
     ridge_yaw: bool
+    span_cell: float
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -65,6 +66,7 @@ class Detector:
             heading_axes=cfg.heading_axes,
             plane_ridge=cfg.plane_ridge,
             ridge_yaw=cfg.ridge_yaw,
+            span_cell=cfg.span_cell,
         )
 
     def __call__(

@@ -252,6 +252,7 @@ def detect_target(
     heading_axes,
     plane_ridge=False,
     ridge_yaw=False,
+    span_cell=0.0,
     heading=None,
     roll=None,
 ) -> Detection:
@@ -335,6 +336,12 @@ def detect_target(
     hi = np.array([q[1, 0], off_local + half_y, q[1, 2]])
     if not symmetric:
         lo[1], hi[1] = q[0, 1], q[1, 1]
+    elif span_cell > 0 and not one_sided:  # a low wing under the cut (span.py)
+        from hfrecon.target_detect.span import raised_half_span
+
+        hs = raised_half_span((points - c0) @ R, points @ n + d, lo, hi, off_local, cell=span_cell)
+        if hs is not None and hs > half_y + span_cell:
+            lo[1], hi[1] = off_local - hs, off_local + hs
     # the cluster starts `cut` above the seabed: the box goes down to the seabed
     z = R[:, 2]
     lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))

@@ -1,0 +1,79 @@
+"""A low wing under the seabed-noise cut: the span from raised seabed cells.
+
+The cluster is what stands more than `cut` (max(min_height, 3 sigma of the seabed's spread))
+above the seabed. On a noisy log the cut is high (dr400-lawnmower-noisy: sigma 0.49 m, cut
+1.48 m) and a low wing, 0.5-1 m above the seabed, is left out: the box is the fuselage's width
+(3.1 m of an 8.8 m span). The wing is still in the points: where it is, the seabed "stands
+higher" than the open seabed around.
+
+Method (seen from around, where the plane of symmetry is known): the points in the box's
+frame on a grid of `cell` cells in (x, y); per cell (at least `MIN_POINTS` points) the
+`QUANTILE` percentile of the height above the seabed. The open seabed's level: the cells in
+front of the nose and behind the tail (`REF_GAP` beyond the box's length, where no wing is);
+a cell is raised when above their `REF_QUANTILE` percentile. A wing is symmetric: a cell counts
+only when its mirror cell across the plane is raised too (the noise is not). The raised cells
+connected (8-neighbours) to the box's own footprint, within its length, give the half span:
+the farthest one's outer edge from the plane. The box is widened to it when that is more than
+a cell beyond its half width (never narrowed).
+
+On the suite's seen-from-around dives (box width as found / raised span / true): dr400 3.1 /
+see docs/dev-notes/issue-17-detect-7.md; c172-orbit, c182-orbit, f16-lawnmower, box-orbit:
+the raised span within a cell of the box (their wings are above the cut): unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+MIN_POINTS = 5  # points a cell needs for its height statistic
+QUANTILE = 75.0  # a cell's height: this percentile of its points' heights above the seabed
+REF_GAP = 2.0  # m beyond the box's length: the open seabed's reference cells
+REF_QUANTILE = 95.0  # raised: above this percentile of the reference cells' heights
+REF_MIN = 50  # reference cells needed (else no widening)
+REACH = 8.0  # m beyond the box's half width searched
+
+
+def raised_half_span(local, height, lo, hi, off: float, *, cell: float) -> float | None:
+    """The half span (from the plane of symmetry at local y = `off`) of the raised cells
+    connected to the box's footprint, or None (too few reference cells, none raised).
+    `local` (N, 3): every measured point in the box's frame; `height` (N,): its height above
+    the seabed; `lo`, `hi`: the box's corners in that frame."""
+    half = max(abs(float(lo[1]) - off), abs(float(hi[1]) - off))
+    reach_y = half + REACH
+    x0, x1 = float(lo[0]) - REF_GAP - 4.0, float(hi[0]) + REF_GAP + 4.0
+    n_y = int(np.ceil(reach_y / cell))  # cells each side of the plane: symmetric grid
+    n_x = int(np.ceil((x1 - x0) / cell))
+    y = local[:, 1] - off
+    sel = (local[:, 0] >= x0) & (local[:, 0] < x0 + n_x * cell) & (np.abs(y) < n_y * cell)
+    if not sel.any():
+        return None
+    i = np.floor((local[sel, 0] - x0) / cell).astype(np.int64)
+    j = np.floor(y[sel] / cell).astype(np.int64) + n_y
+    key = i * (2 * n_y) + j
+    order = np.argsort(key, kind="stable")
+    key, h = key[order], height[sel][order]
+    cells, start, count = np.unique(key, return_index=True, return_counts=True)
+    stat = np.full(n_x * 2 * n_y, np.nan)
+    for k, s, c in zip(cells, start, count, strict=True):
+        if c >= MIN_POINTS:
+            stat[k] = np.percentile(h[s : s + c], QUANTILE)
+    stat = stat.reshape(n_x, 2 * n_y)
+    xc = x0 + (np.arange(n_x) + 0.5) * cell
+    yc = (np.arange(2 * n_y) - n_y + 0.5) * cell
+    ref_rows = (xc < float(lo[0]) - REF_GAP) | (xc > float(hi[0]) + REF_GAP)
+    ref = stat[ref_rows]
+    ref = ref[np.isfinite(ref)]
+    if len(ref) < REF_MIN:
+        return None
+    raised = np.isfinite(stat) & (stat > float(np.percentile(ref, REF_QUANTILE)))
+    raised &= raised[:, ::-1]  # its mirror cell across the plane too
+    in_len = (xc >= float(lo[0])) & (xc <= float(hi[0]))
+    raised[~in_len] = False
+    labels, _ = ndimage.label(raised, structure=np.ones((3, 3), bool))  # pyright: ignore[reportGeneralTypeIssues]
+    foot = np.abs(yc) <= half
+    touching = np.unique(labels[:, foot][raised[:, foot]])
+    keep = np.isin(labels, touching[touching > 0])
+    if not keep.any():
+        return None
+    return float(np.abs(yc[keep.any(axis=0)]).max() + 0.5 * cell)
