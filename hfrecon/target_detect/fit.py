@@ -336,12 +336,11 @@ def detect_target(
     hi = np.array([q[1, 0], off_local + half_y, q[1, 2]])
     if not symmetric:
         lo[1], hi[1] = q[0, 1], q[1, 1]
-    elif span_cell > 0 and not one_sided:  # a low wing under the cut (span.py)
-        from hfrecon.target_detect.span import raised_half_span
+    elif span_cell > 0:  # a low wing under the seabed-noise cut (span.py)
+        from hfrecon.target_detect.span import widen
 
-        hs = raised_half_span((points - c0) @ R, points @ n + d, lo, hi, off_local, cell=span_cell)
-        if hs is not None and hs > half_y + span_cell:
-            lo[1], hi[1] = off_local - hs, off_local + hs
+        org = np.asarray(origins, float) if one_sided and origins is not None else None
+        lo, hi = widen(points, n, d, c0, R, lo, hi, off_local, cell=span_cell, origins=org)
     # the cluster starts `cut` above the seabed: the box goes down to the seabed
     z = R[:, 2]
     lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))

@@ -32,9 +32,29 @@ REF_GAP = 2.0  # m beyond the box's length: the open seabed's reference cells
 REF_QUANTILE = 95.0  # raised: above this percentile of the reference cells' heights
 REF_MIN = 50  # reference cells needed (else no widening)
 REACH = 8.0  # m beyond the box's half width searched
+WIDEN_CELLS = 2  # the box is widened when the raised span is more than this many cells wider
 
 
-def raised_half_span(local, height, lo, hi, off: float, *, cell: float) -> float | None:
+def widen(points, n, d, c0, R, lo, hi, off: float, *, cell: float, origins=None):
+    """The box [lo, hi] (local frame: world = c0 + R @ local; plane at local y = `off`; seabed
+    n.x + d = 0) widened to the raised span (`raised_half_span`): seen from around when
+    `origins` is None, else one side seen (the sensors' side, from the origins (N, 3))."""
+    half = max(abs(float(lo[1]) - off), abs(float(hi[1]) - off))
+    side = 0.0
+    if origins is not None:
+        side = 1.0 if float(np.median((origins - c0) @ R[:, 1])) > off else -1.0
+    local = (points - c0) @ R
+    hs = raised_half_span(local, points @ n + d, lo, hi, off, cell=cell, side=side)
+    if hs is None or hs <= half + WIDEN_CELLS * cell:
+        return lo, hi
+    lo, hi = lo.copy(), hi.copy()
+    lo[1], hi[1] = off - hs, off + hs
+    return lo, hi
+
+
+def raised_half_span(
+    local, height, lo, hi, off: float, *, cell: float, side: float = 0.0
+) -> float | None:
     """The half span (from the plane of symmetry at local y = `off`) of the raised cells
     connected to the box's footprint, or None (too few reference cells, none raised).
     `local` (N, 3): every measured point in the box's frame; `height` (N,): its height above
@@ -67,7 +87,13 @@ def raised_half_span(local, height, lo, hi, off: float, *, cell: float) -> float
     if len(ref) < REF_MIN:
         return None
     raised = np.isfinite(stat) & (stat > float(np.percentile(ref, REF_QUANTILE)))
-    raised &= raised[:, ::-1]  # its mirror cell across the plane too
+    if not side:
+        raised &= raised[:, ::-1]  # its mirror cell across the plane too
+    else:  # one side seen: a wing has a chord, its raised neighbour along x too
+        along = np.zeros_like(raised)
+        along[1:] |= raised[:-1]
+        along[:-1] |= raised[1:]
+        raised &= along
     in_len = (xc >= float(lo[0])) & (xc <= float(hi[0]))
     raised[~in_len] = False
     labels, _ = ndimage.label(raised, structure=np.ones((3, 3), bool))  # pyright: ignore[reportGeneralTypeIssues]
@@ -76,4 +102,5 @@ def raised_half_span(local, height, lo, hi, off: float, *, cell: float) -> float
     keep = np.isin(labels, touching[touching > 0])
     if not keep.any():
         return None
-    return float(np.abs(yc[keep.any(axis=0)]).max() + 0.5 * cell)
+    cols = keep.any(axis=0) & (side * yc >= 0)  # one side seen (`side` +1: +y): that side's
+    return float(np.abs(yc[cols]).max() + 0.5 * cell) if cols.any() else None
