@@ -198,6 +198,12 @@ class DetectConfig(Section):
         description="Seen from around: the box widened to the raised seabed cells (a low wing "
         "under the noise cut) on a grid of this cell, m (0: off).",
     )
+    length_cell: Float = Field(
+        default=0.0,
+        ge=0,
+        description="The box's length out to the slices across the heading holding 2 cells of "
+        "this size (a tapering nose or tail), m (0: the points' 0.5-99.5 percentiles).",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

@@ -41,6 +41,7 @@ class Detector:
     plane_ridge: bool
     ridge_yaw: bool
     span_cell: float
+    length_cell: float
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -67,6 +68,7 @@ class Detector:
             plane_ridge=cfg.plane_ridge,
             ridge_yaw=cfg.ridge_yaw,
             span_cell=cfg.span_cell,
+            length_cell=cfg.length_cell,
         )
 
     def __call__(

@@ -17,6 +17,7 @@ from scipy import ndimage
 from scipy.spatial import KDTree
 
 from hfrecon.errors import InputError
+from hfrecon.target_detect.span import slice_extent
 from hfrecon.target_detect.unseen import rot_yaw_roll as _rot
 
 
@@ -253,6 +254,7 @@ def detect_target(
     plane_ridge=False,
     ridge_yaw=False,
     span_cell=0.0,
+    length_cell=0.0,
     heading=None,
     roll=None,
 ) -> Detection:
@@ -356,6 +358,8 @@ def detect_target(
             hi[2] = lo[2] + censored_height(
                 hi[2] - lo[2], hi[0] - lo[0], ratio=censored_height_ratio
             )
+    if length_cell > 0 and (ext := slice_extent(local, length_cell)) is not None:
+        lo[0], hi[0] = min(lo[0], ext[0]), max(hi[0], ext[1])  # tapering ends (span.py)
     center = c0 + R @ ((lo + hi) / 2)
     size = hi - lo + 2 * margin
     # nose-tail ambiguity: both headings are written as the one in (-90, 90]

@@ -104,3 +104,31 @@ def raised_half_span(
         return None
     cols = keep.any(axis=0) & (side * yc >= 0)  # one side seen (`side` +1: +y): that side's
     return float(np.abs(yc[cols]).max() + 0.5 * cell) if cols.any() else None
+
+
+SLICE_MIN_CELLS = 2  # a slice across the heading is the target's when it holds this many cells
+SLICE_GAP = 1  # empty slices bridged
+
+
+def slice_extent(local, cell: float) -> tuple[float, float] | None:
+    """(x_lo, x_hi) of the cluster (M, 3; box frame, x along the heading) from the slices
+    across the heading that hold at least `SLICE_MIN_CELLS` occupied `cell` cells, walked out
+    from the median's slice (gaps of `SLICE_GAP` slices bridged): a tapering nose or tail
+    holds few points (the points' 0.5-99.5 percentiles cut 4-10 % off the aircraft's length)
+    but still occupies cells."""
+    if len(local) == 0:
+        return None
+    ijk = np.unique(np.floor(np.asarray(local, float) / cell).astype(np.int64), axis=0)
+    x0 = int(ijk[:, 0].min())
+    ok = np.bincount(ijk[:, 0] - x0) >= SLICE_MIN_CELLS
+    start = int(np.floor(float(np.median(local[:, 0])) / cell)) - x0
+    ends = []
+    for step in (-1, 1):
+        i = end = start
+        gap = 0
+        while 0 <= i + step < len(ok) and gap <= SLICE_GAP:
+            i += step
+            gap = 0 if ok[i] else gap + 1
+            end = i if ok[i] else end
+        ends.append(end)
+    return (x0 + ends[0]) * cell, (x0 + ends[1] + 1) * cell
