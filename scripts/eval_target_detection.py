@@ -193,6 +193,9 @@ def _take(argv: list[str], flag: str) -> tuple[str | None, list[str]]:
 
 
 def main(argv: list[str]) -> int:
+    if {"-h", "--help"} & set(argv):
+        print(__doc__)
+        return 0
     sets: list[str] = []
     while "--set" in argv:
         s, argv = _take(argv, "--set")

@@ -8,7 +8,7 @@ import numpy as np
 
 from hfrecon.config import DetectConfig
 from hfrecon.target_detect.detector import Detector
-from hfrecon.target_detect.span import raised_half_span
+from hfrecon.target_detect.span import raised_half_span, slice_extent
 
 NOISE = 0.4  # m: the seabed's spread; the cut (3 sigma) is ~1.2 m, above the wing
 
@@ -80,3 +80,21 @@ def test_raised_half_span_one_side_and_mirrored():
     assert (raised_half_span(local, height, lo, hi, 0.0, cell=0.5, side=-1.0) or 0.0) < 1.6
     assert (raised_half_span(local, height, lo, hi, 0.0, cell=0.5) or 0.0) < 1.6
     assert math.isfinite(one)
+
+
+def test_slice_extent_reaches_a_tapering_nose_not_a_stray_hit():
+    """A fuselage 10 m long whose last 3 m taper to a point at each end: the points'
+    percentiles cut its ends, the slices holding 2 cells reach them; a lone stray hit 2 m
+    beyond the nose does not stretch it."""
+    rng = np.random.default_rng(6)
+    x = rng.uniform(-5, 5, 40_000)
+    r = 1.0 * np.clip((5.0 - np.abs(x)) / 3.0, 0.0, 1.0)  # radius: 1 m, tapering to 0
+    a = rng.uniform(0, 2 * math.pi, len(x))
+    local = np.column_stack([x, r * np.cos(a), r * np.sin(a)])
+    local = np.vstack([local, [[7.0, 0.0, 0.0]]])
+    q = np.percentile(local[:, 0], [0.5, 99.5])
+    ext = slice_extent(local, 0.2)
+    assert ext is not None
+    assert q[1] - q[0] < 9.95  # the percentiles
+    assert abs(ext[0] + 5.0) < 0.45 and abs(ext[1] - 5.0) < 0.45
+    assert slice_extent(np.zeros((0, 3)), 0.2) is None
