@@ -14,11 +14,17 @@ a cell is raised when above their `REF_QUANTILE` percentile. A wing is symmetric
 only when its mirror cell across the plane is raised too (the noise is not). The raised cells
 connected (8-neighbours) to the box's own footprint, within its length, give the half span:
 the farthest one's outer edge from the plane. The box is widened to it when that is more than
-a cell beyond its half width (never narrowed).
+`WIDEN_CELLS` cells beyond its half width (never narrowed).
 
-On the suite's seen-from-around dives (box width as found / raised span / true): dr400 3.1 /
-see docs/dev-notes/issue-17-detect-7.md; c172-orbit, c182-orbit, f16-lawnmower, box-orbit:
-the raised span within a cell of the box (their wings are above the cut): unchanged.
+One side seen (`side`): the sensors' side only (the far side is the fuselage's shadow), and a
+raised cell counts when a neighbour along x is raised too (a wing has a chord; single noisy
+cells do not). The box is symmetric about the plane: both sides take that half span.
+
+On the suite (box width as found -> widened, true): dr400-lawnmower-noisy 3.1 -> 9.1 m
+(8.8), citation-port-roll 7.1 -> 14.1 (15.0), e90-stbd-near-high 12.0 -> 15.1 (14.3),
+t38-port-far-noisy 5.1 -> 7.1 (7.4); the 16 others kept (their raised span within 2 cells of
+the box). Fused F with the detected box: dr400 +0.135, e90 +0.004, citation +0.000, t38-port
+-0.018 (docs/dev-notes/issue-17-detect-7.md).
 """
 
 from __future__ import annotations
