@@ -40,6 +40,8 @@ class Detector:
     heading_axes: int
     plane_ridge: bool
     ridge_yaw: bool
+    span_cell: float
+    length_cell: float
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -65,6 +67,8 @@ class Detector:
             heading_axes=cfg.heading_axes,
             plane_ridge=cfg.plane_ridge,
             ridge_yaw=cfg.ridge_yaw,
+            span_cell=cfg.span_cell,
+            length_cell=cfg.length_cell,
         )
 
     def __call__(

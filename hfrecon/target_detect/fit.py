@@ -17,6 +17,7 @@ from scipy import ndimage
 from scipy.spatial import KDTree
 
 from hfrecon.errors import InputError
+from hfrecon.target_detect.span import slice_extent
 from hfrecon.target_detect.unseen import rot_yaw_roll as _rot
 
 
@@ -252,6 +253,8 @@ def detect_target(
     heading_axes,
     plane_ridge=False,
     ridge_yaw=False,
+    span_cell=0.0,
+    length_cell=0.0,
     heading=None,
     roll=None,
 ) -> Detection:
@@ -335,6 +338,11 @@ def detect_target(
     hi = np.array([q[1, 0], off_local + half_y, q[1, 2]])
     if not symmetric:
         lo[1], hi[1] = q[0, 1], q[1, 1]
+    elif span_cell > 0:  # a low wing under the seabed-noise cut (span.py)
+        from hfrecon.target_detect.span import widen
+
+        org = np.asarray(origins, float) if one_sided and origins is not None else None
+        lo, hi = widen(points, n, d, c0, R, lo, hi, off_local, cell=span_cell, origins=org)
     # the cluster starts `cut` above the seabed: the box goes down to the seabed
     z = R[:, 2]
     lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))
@@ -350,6 +358,8 @@ def detect_target(
             hi[2] = lo[2] + censored_height(
                 hi[2] - lo[2], hi[0] - lo[0], ratio=censored_height_ratio
             )
+    if length_cell > 0 and (ext := slice_extent(local, length_cell)) is not None:
+        lo[0], hi[0] = min(lo[0], ext[0]), max(hi[0], ext[1])  # tapering ends (span.py)
     center = c0 + R @ ((lo + hi) / 2)
     size = hi - lo + 2 * margin
     # nose-tail ambiguity: both headings are written as the one in (-90, 90]
