@@ -181,3 +181,50 @@ def test_shipped_weights_carry_a_calibration_of_these_weights():
         zero_margin=cfg.prior.gate_zero_margin,
     )
     assert r.zero < r.full <= gate["quantiles"]["0.5"]
+
+
+class DrawPrior:
+    """Each encoder draw's points score `values[draw]` nats over the calibration level."""
+
+    def __init__(self, values):
+        self.values, self.encodes = list(values), 0
+
+    def encode(self, points, target):
+        self.encodes += 1
+        return np.zeros(4)
+
+    def log_density(self, latent, points, target):
+        return np.full(len(points), self.values[self.encodes - 1])
+
+    def log_scale(self, target):
+        return 0.0
+
+    def calibration(self, latent):
+        return OccupancyCalibration(level=0.0, width=1.0, mass=0.9), np.zeros((16, 3))
+
+
+@pytest.mark.parametrize(
+    "values, margin, draws, weight",
+    [
+        ([2.0, 0.2, 0.2], 0.2, 1, 1.0),  # settled above at once: the later draws never run
+        ([2.0, 0.2, 0.2], None, 3, 0.6),  # no margin: the mean of all draws (0.8), as before
+        ([1.1, 0.6, 0.6], 0.2, 3, 0.8 / 3 / 0.5),  # within the margin of the range: every draw
+        ([1.1, 1.5, 0.0], 0.2, 2, 1.0),  # the mean of two (1.3) is beyond 1.0 + 0.2
+        ([-1.0, 5.0, 5.0], 0.2, 1, 0.0),  # settled below (0.5 - 0.2)
+        ([0.45, 0.6, 0.6], 0.2, 3, 0.1),  # below the range but within the margin: goes on
+    ],
+)
+def test_gate_draws_stop_once_the_running_mean_is_settled(values, margin, draws, weight):
+    rng_ = GateRange(zero=0.5, full=1.0, quantiles={}, views=10)
+    gate = PriorGate(enabled=True, points=256, trim=0.0, encoder_points=16, range_=rng_,
+                     draws=3, stop_margin=margin)  # fmt: skip
+    prior = DrawPrior(values)
+    pts = np.random.default_rng(0).normal(size=(100, 3))
+    d = gate(prior, pts, None, np.random.default_rng(1))
+    assert d.draws == draws and prior.encodes == draws
+    assert d.score == pytest.approx(np.mean(values[:draws]))
+    assert d.weight == pytest.approx(weight)
+    # the score that other callers compare (the detection's nose/tail) never stops early
+    assert gate.mean_score(DrawPrior(values), pts, None, np.random.default_rng(1)) == (
+        pytest.approx(np.mean(values))
+    )

@@ -87,6 +87,7 @@ class GateDecision:
     range: tuple[float, float] | None  # (zero, full) of the calibrated range
     points: int
     train_median: float | None
+    draws: int | None = None  # encoder draws averaged (fewer than gate_draws: stopped early)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain values (summary.json)."""
@@ -144,11 +145,14 @@ class PriorGate:
         range_: GateRange | None,
         draws: int = 1,
         seabed=None,
+        stop_margin: float | None = None,
     ):
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
+        self.stop_margin = None if stop_margin is None else float(stop_margin)
+        self.last_draws = 0  # the draws the last mean_score averaged
 
     @classmethod
     def from_config(
@@ -182,6 +186,7 @@ class PriorGate:
             range_=rng,
             draws=cfg.gate_draws,
             seabed=seabed,
+            stop_margin=cfg.gate_stop_margin,
         )
 
     def target_points(self, points_world: np.ndarray) -> np.ndarray:
@@ -229,14 +234,26 @@ class PriorGate:
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
         p = self.target_points(points_world)
-        return self.decide(self.mean_score(prior, p, target, rng), min(len(p), self.points))
+        score = self.mean_score(prior, p, target, rng, stop=True)
+        return replace(self.decide(score, min(len(p), self.points)), draws=self.last_draws)
 
-    def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
+    def mean_score(self, prior, points_world, target: TargetFrame, rng, *, stop=False) -> float:
         """The score of the points, encoded on their own, averaged over `draws` encoder draws
-        (one draw when the encoder takes them all)."""
+        (one draw when the encoder takes them all). With `stop` (the decision's path) and a
+        `stop_margin`, the draws end early once their running mean lies that far beyond the
+        calibrated range (`settled`): the weight is then 0 or 1 whatever the later draws say,
+        unless they differ from the first by several times their spread."""
         p = np.asarray(points_world, np.float64)
         scores = []
         for _ in range(self.draws if len(p) > self.encoder_points else 1):
             latent = self.encode(prior, p, target, rng)
             scores.append(self.score(prior, latent, p, target, rng))
+            if stop and len(scores) < self.draws and self.settled(float(np.mean(scores))):
+                break
+        self.last_draws = len(scores)
         return float(np.mean(scores))
+
+    def settled(self, score: float) -> bool:
+        """Whether a running mean is `stop_margin` nats or more beyond the calibrated range."""
+        m, r = self.stop_margin, self.range
+        return m is not None and r is not None and (score >= r.full + m or score <= r.zero - m)

@@ -1,0 +1,109 @@
+"""The prior's gate at fewer encoder draws, offline on finished default runs: per dive the score
+of each draw, the decision and weight the gate gives with the first 1, 2, ... `draws` of them,
+and the gate's CPU seconds a draw.
+
+    python3 scripts/bench_gate_draws.py RUNS_DIR [--draws 3] [--only a,b] [--json OUT]
+
+Per dive the target cloud and the final run's random stream are rebuilt exactly as
+`scripts/eval_gate.py` rebuilds them (the log's frames cropped into the run's voxel cloud, the
+seed index counting skipped runs, the pipeline's encoder draw first); then `PriorGate.mean_score`'s
+loop is unrolled: draw k's latent and score come from the same stream, so the gate with
+`prior.gate_draws = k` scores the mean of the first k of them (its decision is `decide` of that
+mean). A dive whose weight stays 0 or 1 at k draws keeps the fused grid of the run bit for bit
+(the weight is the gate's only output the fusion reads); a down-weighted dive's fused grid moves
+with its weight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hfrecon.atomic import write_text
+
+
+def final_stream(run, cfg, prior):
+    """(target cloud, target frame, random stream) that the run's last gate received: the
+    log's frames cropped into the voxel cloud, the seed index counting skipped runs, and the
+    stream after the pipeline's own encoder draw."""
+    from hfrecon.io.mcap_source import FrameSource
+    from hfrecon.pipeline import ReconPipeline
+
+    pipe = ReconPipeline.from_config(cfg, prior=prior)
+    assert run.log_path is not None, f"{run.run_dir}: the summary names no log"
+    for frame in FrameSource.from_config(run.log_path, cfg.input):
+        pts, _ = pipe._crop(frame)
+        pipe.workspace.observe(pts)
+        pipe.target_cloud.add(pts[pipe.target.inside(pts, pipe.workspace.margin)])
+    counts = run.summary["counts"]
+    rng = np.random.default_rng(
+        [pipe.seed, int(counts["prior_runs"]) + int(counts.get("prior_skipped", 0)) - 1]
+    )
+    pts = pipe.target_cloud.points()
+    if len(pts) > cfg.prior.encoder_points:
+        rng.choice(len(pts), cfg.prior.encoder_points, replace=False)
+    return pipe.target_cloud.points(), pipe.target, rng
+
+
+def draw_scores(gate, prior, points, target, rng, draws: int):
+    """(score, CPU s) of each of `draws` encoder draws, in the order `mean_score` makes them."""
+    p = gate.target_points(np.asarray(points, np.float64))
+    out = []
+    for _ in range(draws if len(p) > gate.encoder_points else 1):
+        t0 = time.process_time()
+        latent = gate.encode(prior, p, target, rng)
+        out.append((gate.score(prior, latent, p, target, rng), time.process_time() - t0))
+    return out, min(len(p), gate.points)
+
+
+def main(argv=None) -> int:
+    from hfrecon.evaluation import runs
+    from hfrecon.prior import ShapePrior
+    from hfrecon.prior.gate import PriorGate
+
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("runs_dir", type=Path)
+    ap.add_argument("--draws", type=int, default=3)
+    ap.add_argument("--only", default="", help="comma-separated dive names")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    dirs = sorted(p for p in args.runs_dir.iterdir() if p.is_dir())
+    if args.only:
+        dirs = [p for p in dirs if p.name in args.only.split(",")]
+    prior, rows = None, []
+    ks = range(1, args.draws + 1)
+    print("| dive | run's weight | " + " | ".join(f"draw {k}" for k in ks) + " | "
+          + " | ".join(f"w @{k}" for k in ks) + " | CPU s a draw |")  # fmt: skip
+    print("|---" * (2 + 2 * args.draws + 1) + "|")
+    for d in dirs:
+        run = runs.load_run(d)
+        cfg = runs.run_config(run)
+        if prior is None:
+            prior = ShapePrior.from_config(cfg.prior)
+        gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+        cloud, target, rng = final_stream(run, cfg, prior)
+        scores, n = draw_scores(gate, prior, cloud, target, rng, args.draws)
+        decisions = [gate.decide(float(np.mean([s for s, _ in scores[:k]])), n) for k in ks]
+        stored = run.summary["prior_gate"]["final"]
+        assert abs(decisions[-1].score - stored["score"]) < 1e-9, (d.name, decisions[-1], stored)
+        cells = " | ".join(f"{s:.3f}" for s, _ in scores)
+        ws = " | ".join(f"{x.weight:.3f}" for x in decisions)
+        cpu = np.mean([c for _, c in scores])
+        print(f"| {d.name} | {stored['weight']:.3f} | {cells} | {ws} | {cpu:.2f} |", flush=True)
+        rows.append(
+            dict(dive=d.name, stored=stored, scores=[s for s, _ in scores],
+                 decisions=[x.as_dict() for x in decisions], cpu_s_draw=cpu)
+        )  # fmt: skip
+    if args.json is not None:
+        write_text(args.json, json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
