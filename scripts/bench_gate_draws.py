@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated dive names")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument(
-        "--stop-margin", type=float, default=0.2, help="prior.gate_stop_margin (< 0: None)"
+        "--stop-margin", type=float, default=0.2, help="prior.gate_stop_margin (0: off)"
     )
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
         # this tree's gate with the run's own config, on the same stream rebuilt
         cloud, target, rng = final_stream(run, cfg, prior)
         now = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
-        now.stop_margin = args.stop_margin if args.stop_margin >= 0 else None
+        now.stop_margin = args.stop_margin
         t0 = time.process_time()
         mine = now(prior, cloud, target, rng)
         gate_cpu = time.process_time() - t0

@@ -207,7 +207,7 @@ class DrawPrior:
     "values, margin, draws, weight",
     [
         ([2.0, 0.2, 0.2], 0.2, 1, 1.0),  # settled above at once: the later draws never run
-        ([2.0, 0.2, 0.2], None, 3, 0.6),  # no margin: the mean of all draws (0.8), as before
+        ([2.0, 0.2, 0.2], 0.0, 3, 0.6),  # margin 0 (off): the mean of all draws (0.8), as before
         ([1.1, 0.6, 0.6], 0.2, 3, 0.8 / 3 / 0.5),  # within the margin of the range: every draw
         ([1.1, 1.5, 0.0], 0.2, 2, 1.0),  # the mean of two (1.3) is beyond 1.0 + 0.2
         ([-1.0, 5.0, 5.0], 0.2, 1, 0.0),  # settled below (0.5 - 0.2)

@@ -184,11 +184,11 @@ class PriorConfig(Section):
     gate_draws: Int = Field(
         default=3, ge=1, description="Encoder draws the gate's score is averaged over."
     )
-    gate_stop_margin: Float | None = Field(
+    gate_stop_margin: Float = Field(
         default=0.2,  # 2.5x the 3-draw mean's spread; suite: no weight changed, x0.5 the gate
         ge=0,
         description="The gate's draws stop early once their running mean is this many nats"
-        " beyond the calibrated range (the weight is then 0 or 1); None: always gate_draws.",
+        " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
     )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."

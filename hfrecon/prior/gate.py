@@ -145,13 +145,13 @@ class PriorGate:
         range_: GateRange | None,
         draws: int = 1,
         seabed=None,
-        stop_margin: float | None = None,
+        stop_margin: float = 0.0,
     ):
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
-        self.stop_margin = None if stop_margin is None else float(stop_margin)
+        self.stop_margin = float(stop_margin)  # > 0: stop the draws once settled (0: off)
         self.last_draws = 0  # the draws the last mean_score averaged
 
     @classmethod
@@ -256,4 +256,4 @@ class PriorGate:
     def settled(self, score: float) -> bool:
         """Whether a running mean is `stop_margin` nats or more beyond the calibrated range."""
         m, r = self.stop_margin, self.range
-        return m is not None and r is not None and (score >= r.full + m or score <= r.zero - m)
+        return m > 0 and r is not None and (score >= r.full + m or score <= r.zero - m)
