@@ -7,6 +7,7 @@ from pipeline_fakes import FakeHilbert, FakePrior, side_pass
 
 from hfrecon.config import load_config
 from hfrecon.errors import CheckpointError
+from hfrecon.geometry import TargetFrame
 from hfrecon.pipeline import ReconPipeline
 from hfrecon.prior.calibration import OccupancyCalibration
 from hfrecon.prior.gate import (
@@ -220,11 +221,12 @@ def test_gate_draws_stop_once_the_running_mean_is_settled(values, margin, draws,
                      draws=3, stop_margin=margin)  # fmt: skip
     prior = DrawPrior(values)
     pts = np.random.default_rng(0).normal(size=(100, 3))
-    d = gate(prior, pts, None, np.random.default_rng(1))
+    box = TargetFrame(np.eye(4), np.ones(3))
+    d = gate(prior, pts, box, np.random.default_rng(1))
     assert d.draws == draws and prior.encodes == draws
     assert d.score == pytest.approx(np.mean(values[:draws]))
     assert d.weight == pytest.approx(weight)
     # the score that other callers compare (the detection's nose/tail) never stops early
-    assert gate.mean_score(DrawPrior(values), pts, None, np.random.default_rng(1)) == (
+    assert gate.mean_score(DrawPrior(values), pts, box, np.random.default_rng(1)) == (
         pytest.approx(np.mean(values))
     )
