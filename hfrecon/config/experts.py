@@ -130,14 +130,14 @@ class PriorConfig(Section):
     rtol: Float = Field(default=1e-3, gt=0, description="dopri5 relative tolerance (solver).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
     solver: str = Field(
-        default="rk4:5",
+        default="rk4:4",  # 16 evaluations; suite end to end: no mean worse than rk4:5 (speed-7)
         pattern=SOLVER,
         description="ODE solver of the gate's log-likelihood and the completion samples: "
         "'dopri5' (adaptive, atol/rtol) or 'NAME:STEPS', a fixed grid of STEPS equal steps "
         "(NAME rk4, heun3, heun2, midpoint or euler).",
     )
     occupancy_solver: str = Field(
-        default="rk4:5",
+        default="rk4:4",
         pattern=SOLVER,
         description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
         "occupancy_tol).",
@@ -184,6 +184,12 @@ class PriorConfig(Section):
     )
     gate_draws: Int = Field(
         default=3, ge=1, description="Encoder draws the gate's score is averaged over."
+    )
+    gate_stop_margin: Float = Field(
+        default=0.2,  # 2.5x the 3-draw mean's spread; suite: no weight changed, x0.5 the gate
+        ge=0,
+        description="The gate's draws stop early once their running mean is this many nats"
+        " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
     )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
