@@ -6,6 +6,7 @@ import pytest
 
 from hfrecon.config import load_config
 from hfrecon.errors import ConfigError
+from hfrecon.expert_calibration import inner
 from hfrecon.fusion import PriorWeightedFloor, counts_x_fused_floor, poe_x_prior, rule_from_config
 
 
@@ -62,18 +63,18 @@ def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
     d = load_config().fusion  # the default since the sixth pass: occupied cells only, weight 4
     assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (0.25, 10, 4)
     assert d.free_pass_temper_occupied
-    assert rule_from_config(d).rule.free_temper_occupied  # pyright: ignore
+    assert inner(rule_from_config(d)).rule.free_temper_occupied  # pyright: ignore
     on = load_config(overrides=["fusion.free_pass_temper=0.25"])
-    rule = rule_from_config(on.fusion).rule  # the default's SpatialRule (tie-break)
+    rule = inner(rule_from_config(on.fusion)).rule  # the default's SpatialRule (tie-break)
     assert isinstance(rule, PriorWeightedFloor) and rule.free_temper == 0.25
     assert rule.free_temper_power == 3.0  # e over 10 passes from the tally's e over 30
     same = load_config(
         overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_temper_cells=0"]
     )
-    assert rule_from_config(same.fusion).rule.free_temper_power == 1.0  # pyright: ignore
+    assert inner(rule_from_config(same.fusion)).rule.free_temper_power == 1.0  # pyright: ignore
     assert rule.for_prior_weight(1.0).keywords["free_temper"] == 0.25  # pyright: ignore
     off = load_config(overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_cells=0"])
-    assert rule_from_config(off.fusion).rule.free_temper == 1.0  # pyright: ignore
+    assert inner(rule_from_config(off.fusion)).rule.free_temper == 1.0  # pyright: ignore
     with pytest.raises(ConfigError, match="free_pass_temper"):
         load_config(overrides=["fusion.free_pass_temper=1.5"])
 
@@ -119,8 +120,8 @@ def test_occupied_only_tempers_the_others_claims_of_occupancy_and_leaves_free_sp
     cfg = load_config(
         overrides=["fusion.free_pass_temper=0.25", "fusion.free_pass_temper_occupied=true"]
     )
-    rule = rule_from_config(cfg.fusion).rule
+    rule = inner(rule_from_config(cfg.fusion)).rule
     assert rule.free_temper_occupied  # pyright: ignore
     assert rule.for_prior_weight(0.0).keywords["free_temper_occupied"]  # pyright: ignore
     off = load_config(overrides=["fusion.free_pass_temper_occupied=false"])
-    assert not rule_from_config(off.fusion).rule.free_temper_occupied  # pyright: ignore
+    assert not inner(rule_from_config(off.fusion)).rule.free_temper_occupied  # pyright: ignore

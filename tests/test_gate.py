@@ -34,6 +34,9 @@ SMALL = [
     # the fake card's range: weight 0 at its 0.01 quantile (0.5), weight 1 at its 0.05 (1.0)
     "prior.gate_full_quantile=0.05",
     "prior.gate_zero_margin=0.0",
+    # the fake map is untempered: the fusion reads it as written (the default reads the Hilbert
+    # map at weight hilbert.temperature = 4, tests/test_expert_calibration.py)
+    "fusion.hilbert_weight=1",
 ]
 
 

@@ -53,7 +53,8 @@ def compute_pg(
 
     from hfrecon.prior.shape_prior import ShapePrior
     from hfrecon.workspace import coarse_spec, upsample
-    from scripts.bench_pg_band import CFG, load_run, mirrored
+
+    from ..bench_pg_band import CFG, load_run, mirrored
 
     torch.manual_seed(0)
     prior = ShapePrior.from_config(CFG.prior)
