@@ -25,30 +25,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from eval_gate import final_gate_stream
 
 from hfrecon.atomic import write_text
 
 
 def final_stream(run, cfg, prior):
-    """(target cloud, target frame, random stream) that the run's last gate received: the
-    log's frames cropped into the voxel cloud, the seed index counting skipped runs, and the
-    stream after the pipeline's own encoder draw."""
-    from hfrecon.io.mcap_source import FrameSource
-    from hfrecon.pipeline import ReconPipeline
-
-    pipe = ReconPipeline.from_config(cfg, prior=prior)
-    assert run.log_path is not None, f"{run.run_dir}: the summary names no log"
-    for frame in FrameSource.from_config(run.log_path, cfg.input):
-        pts, _ = pipe._crop(frame)
-        pipe.workspace.observe(pts)
-        pipe.target_cloud.add(pts[pipe.target.inside(pts, pipe.workspace.margin)])
-    counts = run.summary["counts"]
-    rng = np.random.default_rng(
-        [pipe.seed, int(counts["prior_runs"]) + int(counts.get("prior_skipped", 0)) - 1]
-    )
-    pts = pipe.target_cloud.points()
-    if len(pts) > cfg.prior.encoder_points:
-        rng.choice(len(pts), cfg.prior.encoder_points, replace=False)
+    """(target cloud, target frame, random stream) that the run's last gate received
+    (`eval_gate.final_gate_stream`)."""
+    pipe, rng = final_gate_stream(run, cfg, prior)
     return pipe.target_cloud.points(), pipe.target, rng
 
 
@@ -97,7 +82,9 @@ def main(argv=None) -> int:
         scores, n = draw_scores(gate, prior, cloud, target, rng, args.draws)
         decisions = [gate.decide(float(np.mean([s for s, _ in scores[:k]])), n) for k in ks]
         stored = run.summary["prior_gate"]["final"]
-        assert abs(decisions[-1].score - stored["score"]) < 1e-9, (d.name, decisions[-1], stored)
+        k = int(stored.get("draws") or args.draws)  # a run with the gate's stop drew fewer
+        if k <= args.draws:
+            assert abs(decisions[k - 1].score - stored["score"]) < 1e-9, (d.name, k, stored)
         # this tree's gate with the run's own config, on the same stream rebuilt
         cloud, target, rng = final_stream(run, cfg, prior)
         now = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)

@@ -34,11 +34,12 @@ from hfrecon import fusion
 from hfrecon.atomic import write_text
 
 
-def gate_decision(run, cfg, prior):
-    """The gate's decision on the run's last prior run (see the module docstring)."""
+def final_gate_stream(run, cfg, prior):
+    """(pipeline, random stream) as the run's last gate received them: the log's frames cropped
+    into the pipeline's voxel cloud (`pipe.target_cloud`), the seed index counting the runs
+    skipped on unread frames, and the stream after the pipeline's own encoder draw."""
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.pipeline import ReconPipeline
-    from hfrecon.prior.gate import PriorGate
 
     pipe = ReconPipeline.from_config(cfg, prior=prior)
     assert run.log_path is not None, f"{run.run_dir}: the summary names no log"
@@ -49,9 +50,17 @@ def gate_decision(run, cfg, prior):
     counts = run.summary["counts"]  # runs skipped on unread frames keep their seed index
     runs = int(counts["prior_runs"]) + int(counts.get("prior_skipped", 0))
     rng = np.random.default_rng([pipe.seed, runs - 1])
-    pts = pipe.target_cloud.points()
-    if len(pts) > cfg.prior.encoder_points:  # the pipeline's encoder draw, then the gate's
-        pts = pts[np.sort(rng.choice(len(pts), cfg.prior.encoder_points, replace=False))]
+    n = len(pipe.target_cloud.points())
+    if n > cfg.prior.encoder_points:  # the pipeline's encoder draw, then the gate's
+        rng.choice(n, cfg.prior.encoder_points, replace=False)
+    return pipe, rng
+
+
+def gate_decision(run, cfg, prior):
+    """The gate's decision on the run's last prior run (see the module docstring)."""
+    from hfrecon.prior.gate import PriorGate
+
+    pipe, rng = final_gate_stream(run, cfg, prior)
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
     d = gate(prior, pipe.target_cloud.points(), pipe.target, rng).as_dict()
     d["target_points"] = len(pipe.target_cloud)
