@@ -152,7 +152,6 @@ class PriorGate:
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
         self.stop_margin = float(stop_margin)  # > 0: stop the draws once settled (0: off)
-        self.last_draws = 0  # the draws the last mean_score averaged
 
     @classmethod
     def from_config(
@@ -234,12 +233,17 @@ class PriorGate:
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
         p = self.target_points(points_world)
-        score = self.mean_score(prior, p, target, rng, stop=True)
-        return replace(self.decide(score, min(len(p), self.points)), draws=self.last_draws)
+        scores = self._draw_scores(prior, p, target, rng, stop=True)
+        decision = self.decide(float(np.mean(scores)), min(len(p), self.points))
+        return replace(decision, draws=len(scores))
 
-    def mean_score(self, prior, points_world, target: TargetFrame, rng, *, stop=False) -> float:
+    def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
         """The score of the points, encoded on their own, averaged over `draws` encoder draws
-        (one draw when the encoder takes them all). With `stop` (the decision's path) and a
+        (one draw when the encoder takes them all)."""
+        return float(np.mean(self._draw_scores(prior, points_world, target, rng, stop=False)))
+
+    def _draw_scores(self, prior, points_world, target: TargetFrame, rng, *, stop: bool):
+        """Each encoder draw's score, in order. With `stop` (the decision's path) and a
         `stop_margin`, the draws end early once their running mean lies that far beyond the
         calibrated range (`settled`): the weight is then 0 or 1 whatever the later draws say,
         unless they differ from the first by several times their spread."""
@@ -250,8 +254,7 @@ class PriorGate:
             scores.append(self.score(prior, latent, p, target, rng))
             if stop and len(scores) < self.draws and self.settled(float(np.mean(scores))):
                 break
-        self.last_draws = len(scores)
-        return float(np.mean(scores))
+        return scores
 
     def settled(self, score: float) -> bool:
         """Whether a running mean is `stop_margin` nats or more beyond the calibrated range."""
