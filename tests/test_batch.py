@@ -4,6 +4,7 @@ and 1 workers and in-process: summaries, resume, --force, a failing log, identic
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -82,6 +83,8 @@ def test_campaign_writes_runs_and_summary(two_workers):
     s = _summary(two_workers)
     assert s["counts"] == {"runs": 3, "done": 2, "skipped": 0, "failed": 1}
     assert s["failed"] == ["junk"] and s["engine"]["workers"] == 2
+    # Ray's default lowers its workers' priority by 15: the runs run at the batch's own
+    assert s["engine"]["worker_niceness"] == os.nice(0)
     junk = next(r for r in s["runs"] if r["name"] == "junk")
     assert "not an MCAP file" in junk["error"] and "traceback" not in junk
     assert not (two_workers / "junk").exists()  # nothing half-written left behind

@@ -138,12 +138,20 @@ def _on_ray(todo, results, workers: int, address: str | None, on_result) -> dict
             kwargs["address"] = address
         else:
             kwargs["num_cpus"] = min(workers, len(todo))
+        # Ray's raylet lowers its workers' priority by 15 by default: on a busy machine the
+        # runs then starve; a local Ray's workers run at the batch's own niceness instead
+        niceness = os.environ.get(_NICENESS)
+        os.environ[_NICENESS] = niceness if niceness is not None else "0"
         try:
             ray.init(**kwargs)
         except (ConnectionError, RuntimeError, ValueError) as e:
             raise ConfigError(f"cannot start or reach Ray ({e})") from None
+        finally:
+            if niceness is None:
+                os.environ.pop(_NICENESS, None)
     init_s = time.perf_counter() - t0
     try:
+        worker_nice = ray.get(ray.remote(num_cpus=1, max_retries=0)(_niceness).remote())
         task = ray.remote(num_cpus=1, max_retries=0)(run_task)
         pending = {task.remote(spec, cfg, folder): spec for spec, cfg, folder in todo}
         while pending:
@@ -164,4 +172,12 @@ def _on_ray(todo, results, workers: int, address: str | None, on_result) -> dict
             for sig, handler in handlers.items():
                 if handler is not None:
                     signal.signal(sig, handler)
-    return {"ray_init_s": init_s, "address": address or "local"}
+    return {"ray_init_s": init_s, "address": address or "local", "worker_niceness": worker_nice}
+
+
+_NICENESS = "RAY_worker_niceness"
+
+
+def _niceness() -> int:
+    """The niceness of the process this runs in (a Ray worker's, in `_on_ray`)."""
+    return os.nice(0)
