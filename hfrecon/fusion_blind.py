@@ -9,14 +9,20 @@ exactly), sure (P_g >= `min_p`) and on the ridge of P_g itself (`meshing.ridge_t
 `ridge_sigma` cells, inside those cells): the 1 m P_g there is about a metre off the surface and
 adds more false surface than true (docs/dev-notes/issue-16-band-7.md).
 
-Measured offline only (`scripts/fusion_study/band.py`, `smix` rows of the note): not wired into
-the pipeline, which keeps one P_g grid (the coarse one) today."""
+Wired (`prior.blind_prior`, eighth pass) for the final result only: `lift_final` evaluates the
+flow with the pipeline's own last latent (no re-encoding) only in the cells the rule can use
+(`band_cells`: blind, within `prior.blind_band` of `prior.blind_samples` completion samples and
+with the coarse P_g >= `prior.blind_coarse_min`), lifts the fused grid there, then re-meshes."""
 
 from __future__ import annotations
+
+import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from hfrecon.errors import ConfigError
+from hfrecon.types import Mesh
 
 _UNKNOWN_TOL = 1e-6  # as fusion: the Hilbert map / mirror are exactly 0.5 where nothing came
 
@@ -81,3 +87,84 @@ def lift(fused: np.ndarray, where: np.ndarray, pg: np.ndarray, gain: float, floo
     z = _logit(floor) + gain * _logit(np.asarray(pg, np.float32)[where])
     fused[where] = np.maximum(fused[where], (1.0 / (1.0 + np.exp(-z))).astype(np.float32))
     return fused
+
+
+@dataclass(frozen=True, kw_only=True)
+class BlindPrior:
+    """The final result's blind-cell prior (`prior.blind_*`; None when `prior.blind_prior` is
+    off): which cells get P_g at cell resolution and how `prior_in_blind` reads it."""
+
+    samples: int  # completion samples whose band is read (0: the run's own completion)
+    band: float  # half-width of the band around them, m
+    coarse_min: float  # the coarse P_g a cell needs before the flow is run there
+    floor: float
+    min_p: float
+    ridge_sigma: float
+
+    @classmethod
+    def from_config(cls, prior) -> BlindPrior | None:
+        """From a PriorConfig; None when `prior.blind_prior` is off."""
+        if not prior.blind_prior:
+            return None
+        return cls(
+            samples=prior.blind_samples,
+            band=prior.blind_band,
+            coarse_min=prior.blind_coarse_min,
+            floor=prior.blind_floor,
+            min_p=prior.blind_min_p,
+            ridge_sigma=prior.blind_ridge_sigma,
+        )
+
+
+def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, seed, temperature):
+    """(P_g over `spec` (float32: `grids["prior"]`, the flow's exact value at the evaluated
+    cells), the evaluated cells (bool), stats): the flow is run with `state.latent` only in the
+    blind cells of `mask` whose coarse P_g is >= `blind.coarse_min` and that lie within
+    `blind.band` of `blind.samples` completion samples (`seed`, `temperature`)."""
+    from hfrecon.prior import pg_grid
+
+    pg = np.array(grids["prior"], np.float32)
+    where = blind_cells(grids, mask) & (pg >= blind.coarse_min)
+    if blind.samples > 0 and where.any():
+        near = prior.sample(state.latent, blind.samples, target, seed=seed, temperature=temperature)
+    else:
+        near = np.asarray(state.completion_world, np.float64).reshape(-1, 3)
+    where &= pg_grid.focus_band(near, spec.origin, spec.resolution, spec.shape, blind.band)
+    idx = np.flatnonzero(where)
+    if len(idx):
+        ijk = np.stack(np.unravel_index(idx, spec.shape), axis=1)
+        pg.flat[idx] = prior.occupancy(state.latent, spec.origin + ijk * spec.resolution, target)
+    return pg, where, dict(blind_evaluated=len(idx), blind_samples=len(near))
+
+
+def lift_final(pipe, fused: np.ndarray, grids: dict, mesh: Mesh | None, spec, t):
+    """The final result's (grids, mesh) with `prior_in_blind` applied to the raw `fused` grid
+    of `pipe` (a ReconPipeline whose `schedule.blind` is set) and the result re-meshed; as given
+    when the prior is not a flow (no `occupancy`), has not run, is gated off, or lifts nothing.
+    Its seconds go to the stage `prior_blind` (the re-mesh to `meshing`; its CPU seconds to
+    `prior_blind_cpu`), its counts to
+    `blind_evaluated` (cells the flow ran at) and `blind_raised` (cells lifted)."""
+    state, blind = pipe.prior_state, pipe.schedule.blind
+    if state is None or state.weight <= 0 or not hasattr(pipe.prior, "occupancy"):
+        return grids, mesh
+    if "mirror" not in grids:
+        return grids, mesh  # blind means neither expert reached it: without a mirror, unused
+    cpu = time.thread_time()  # this thread's CPU seconds (the flow runs here): load-free
+    with t("prior_blind"):
+        mask = pipe.workspace.target_mask(spec)
+        seed, temp = pipe.seed + state.runs - 1, pipe.schedule.temperature  # the last run's
+        pg, cell, stats = band_cells(
+            pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp
+        )
+        lifted = prior_in_blind(
+            fused, grids, mask, pg, cell, prior_weight=state.weight, floor=blind.floor,
+            min_p=blind.min_p, ridge_sigma=blind.ridge_sigma, level=pipe.mesher.level,
+        )  # fmt: skip
+        raised = int(np.count_nonzero(lifted != np.asarray(fused, np.float32)))
+    t.totals["prior_blind_cpu"] = t.totals.get("prior_blind_cpu", 0.0) + time.thread_time() - cpu
+    pipe.counts.update(stats, blind_raised=raised)
+    if raised == 0:
+        return grids, mesh
+    with t("meshing"):
+        out = grids | {"fused": pipe.mesher.surface_grid(lifted, mask)}
+        return out, pipe.mesher(out["fused"], spec)

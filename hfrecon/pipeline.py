@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hfrecon import fusion
+from hfrecon import fusion, fusion_blind
 from hfrecon.config import PipelineConfig
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
@@ -261,8 +261,7 @@ class ReconPipeline:
         self.counts["prior_runs"] += 1
         return True
 
-    def _prior_grid(self, latent: np.ndarray) -> np.ndarray:
-        """P_g on the target sub-grid (`pipeline_parts.prior_grid`: coarse, or the band)."""
+    def _prior_grid(self, latent: np.ndarray) -> np.ndarray:  # pipeline_parts.prior_grid
         assert self.prior is not None
 
         def focus() -> np.ndarray:  # only the band needs it
@@ -283,7 +282,7 @@ class ReconPipeline:
         runs = self.prior_state.runs if self.prior_state else 0
         key = (self._updates, runs, spec.shape, tuple(spec.origin))
         if self._outputs is not None and self._outputs[0] == key:
-            grids, mesh = self._outputs[1:]  # nothing changed since the last output frame
+            grids, mesh, fused = self._outputs[1:]  # nothing changed since the last output
         else:
             grids, known = self._expert_grids(spec, t)
             with t("fusion"):
@@ -297,7 +296,9 @@ class ReconPipeline:
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
                 mesh = self.mesher(grids["fused"], spec)
-            self._outputs = (key, grids, mesh)
+            self._outputs = (key, grids, mesh, fused)
+        if final and self.schedule.blind is not None:  # the prior in the blind cells (issue 16)
+            grids, mesh = fusion_blind.lift_final(self, fused, grids, mesh, spec, t)
         if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hfrecon.config import FusionConfig, PipelineConfig, PriorConfig
+from hfrecon.fusion_blind import BlindPrior
 from hfrecon.types import ShapePriorModel
 from hfrecon.workspace import Workspace, coarse_spec, upsample
 
@@ -36,6 +37,7 @@ class PriorSchedule:
     grid_resolution: float  # P_g is evaluated this coarse, then interpolated
     grid_mode: str  # "coarse", or "band": cell resolution near the surfaces (PriorConfig)
     band_width: float
+    blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
     def from_config(cls, prior: PriorConfig, fusion_cfg: FusionConfig) -> PriorSchedule:
@@ -50,6 +52,7 @@ class PriorSchedule:
             grid_resolution=fusion_cfg.prior_resolution,
             grid_mode=prior.grid_mode,
             band_width=prior.band_width,
+            blind=BlindPrior.from_config(prior),
         )
 
     def due(self, n_now: int, n_last: int | None) -> bool:
