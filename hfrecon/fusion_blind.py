@@ -100,6 +100,7 @@ class BlindPrior:
     floor: float
     min_p: float
     ridge_sigma: float
+    stride: int = 1  # the flow at every stride-th cell per axis, trilinear between (pg_grid)
 
     @classmethod
     def from_config(cls, prior) -> BlindPrior | None:
@@ -113,6 +114,7 @@ class BlindPrior:
             floor=prior.blind_floor,
             min_p=prior.blind_min_p,
             ridge_sigma=prior.blind_ridge_sigma,
+            stride=prior.blind_stride,
         )
 
 
@@ -120,7 +122,9 @@ def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, se
     """(P_g over `spec` (float32: `grids["prior"]`, the flow's exact value at the evaluated
     cells), the evaluated cells (bool), stats): the flow is run with `state.latent` only in the
     blind cells of `mask` whose coarse P_g is >= `blind.coarse_min` and that lie within
-    `blind.band` of `blind.samples` completion samples (`seed`, `temperature`)."""
+    `blind.band` of `blind.samples` completion samples (`seed`, `temperature`); with
+    `blind.stride` > 1 the flow runs on a sparser lattice there and is interpolated
+    (`pg_grid.on_sublattice`)."""
     from hfrecon.prior import pg_grid
 
     pg = np.array(grids["prior"], np.float32)
@@ -131,10 +135,13 @@ def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, se
         near = np.asarray(state.completion_world, np.float64).reshape(-1, 3)
     where &= pg_grid.focus_band(near, spec.origin, spec.resolution, spec.shape, blind.band)
     idx = np.flatnonzero(where)
+    ran = 0
     if len(idx):
-        ijk = np.stack(np.unravel_index(idx, spec.shape), axis=1)
-        pg.flat[idx] = prior.occupancy(state.latent, spec.origin + ijk * spec.resolution, target)
-    return pg, where, dict(blind_evaluated=len(idx), blind_samples=len(near))
+        pg.flat[idx], ran = pg_grid.on_sublattice(
+            lambda x: prior.occupancy(state.latent, x, target),
+            where, spec.origin, spec.resolution, blind.stride,
+        )  # fmt: skip
+    return pg, where, dict(blind_cells=len(idx), blind_evaluated=ran, blind_samples=len(near))
 
 
 def lift_final(pipe, fused: np.ndarray, grids: dict, mesh: Mesh | None, spec, t):

@@ -136,3 +136,33 @@ def focus_band(points: np.ndarray, origin, resolution: float, shape, width: floa
         ball = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2) <= r * r
         mask = ndimage.binary_dilation(mask, ball)
     return mask
+
+
+_CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.int64)
+
+
+def on_sublattice(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    where: np.ndarray,
+    origin,
+    resolution: float,
+    stride: int,
+) -> tuple[np.ndarray, int]:
+    """(P_g at the cells of `where`, in np.flatnonzero order; how many points `evaluate`
+    (world points (M, 3) -> (M,)) ran at): with `stride` 1 the flow at every cell, otherwise
+    at the centres of every `stride`-th cell per axis (the lattice of cell 0) that some cell of
+    `where` interpolates from, trilinear in between (cells on the lattice: exact)."""
+    ijk = np.argwhere(np.asarray(where, bool))
+    origin = np.asarray(origin, np.float64)
+    if stride <= 1 or len(ijk) == 0:
+        return np.asarray(evaluate(origin + ijk * resolution), np.float64), len(ijk)
+    lo = ijk // stride
+    frac = (ijk - lo * stride) / float(stride)
+    w = np.prod(np.where(_CORNERS[None] == 1, frac[:, None], 1.0 - frac[:, None]), axis=2)
+    corner = lo[:, None, :] + _CORNERS[None]  # (N, 8, 3) lattice nodes
+    used = w > 0
+    nodes, inv = np.unique(corner[used], axis=0, return_inverse=True)
+    vals = np.asarray(evaluate(origin + nodes * (stride * resolution)), np.float64)
+    v = np.zeros(w.shape)
+    v[used] = vals[np.asarray(inv).reshape(-1)]
+    return (v * w).sum(axis=1), len(nodes)
