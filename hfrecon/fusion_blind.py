@@ -16,6 +16,7 @@ with the coarse P_g >= `prior.blind_coarse_min`), lifts the fused grid there, th
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
@@ -101,6 +102,7 @@ class BlindPrior:
     min_p: float
     ridge_sigma: float
     stride: int = 1  # the flow at every stride-th cell per axis, trilinear between (pg_grid)
+    solver: str = ""  # the flow's solver for these cells and samples ("": the prior's own)
 
     @classmethod
     def from_config(cls, prior) -> BlindPrior | None:
@@ -115,6 +117,7 @@ class BlindPrior:
             min_p=prior.blind_min_p,
             ridge_sigma=prior.blind_ridge_sigma,
             stride=prior.blind_stride,
+            solver=prior.blind_solver,
         )
 
 
@@ -124,9 +127,12 @@ def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, se
     blind cells of `mask` whose coarse P_g is >= `blind.coarse_min` and that lie within
     `blind.band` of `blind.samples` completion samples (`seed`, `temperature`); with
     `blind.stride` > 1 the flow runs on a sparser lattice there and is interpolated
-    (`pg_grid.on_sublattice`)."""
+    (`pg_grid.on_sublattice`); `blind.solver` replaces the prior's ODE solvers for both."""
     from hfrecon.prior import pg_grid
 
+    if blind.solver and hasattr(prior, "occupancy_solver"):
+        prior = copy.copy(prior)  # the same model and calibration (cached per latent)
+        prior.solver = prior.occupancy_solver = blind.solver
     pg = np.array(grids["prior"], np.float32)
     where = blind_cells(grids, mask) & (pg >= blind.coarse_min)
     if blind.samples > 0 and where.any():

@@ -185,6 +185,11 @@ class PriorConfig(Section):
     blind_min_p: Float = Field(default=0.9, ge=0.5, lt=1, description="Cell P_g at least.")
     blind_ridge_sigma: Float = Field(default=2.0, ge=0, description="P_g's ridge sigma, cells.")
     blind_stride: Int = Field(default=1, ge=1, description="Flow every n-th cell, trilinear.")
+    blind_solver: str = Field(
+        default="",
+        pattern=SOLVER.replace("^(", "^(|", 1),
+        description="Its ODE solver ('': the prior's)",
+    )
     gate: Bool = Field(
         default=True, description="Weigh the prior by how well it explains the measured points."
     )
