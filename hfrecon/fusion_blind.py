@@ -150,18 +150,18 @@ def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, se
     return pg, where, dict(blind_cells=len(idx), blind_evaluated=ran, blind_samples=len(near))
 
 
-def lift_final(pipe, fused: np.ndarray, grids: dict, mesh: Mesh | None, spec, t):
-    """The final result's (grids, mesh) with `prior_in_blind` applied to the raw `fused` grid
-    of `pipe` (a ReconPipeline whose `schedule.blind` is set) and the result re-meshed; as given
-    when the prior is not a flow (no `occupancy`), has not run, is gated off, or lifts nothing.
-    Its seconds go to the stage `prior_blind` (the re-mesh to `meshing`; its CPU seconds to
-    `prior_blind_cpu`), its counts to
-    `blind_evaluated` (cells the flow ran at) and `blind_raised` (cells lifted)."""
+def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
+    """The final result's raw `fused` grid of `pipe` (a ReconPipeline whose `schedule.blind` is
+    set) with `prior_in_blind` applied, or `fused` itself when the prior is not a flow (no
+    `occupancy`), has not run, is gated off, there is no mirror expert, or nothing is lifted.
+    Its seconds go to the stage `prior_blind` (its CPU seconds to `prior_blind_cpu`), its
+    counts to `blind_cells` (cells read), `blind_evaluated` (points the flow ran at: the cells,
+    or the lattice's nodes with `blind.stride` > 1), `blind_samples` and `blind_raised`."""
     state, blind = pipe.prior_state, pipe.schedule.blind
     if state is None or state.weight <= 0 or not hasattr(pipe.prior, "occupancy"):
-        return grids, mesh
+        return fused
     if "mirror" not in grids:
-        return grids, mesh  # blind means neither expert reached it: without a mirror, unused
+        return fused  # blind means neither expert reached it: without a mirror, unused
     cpu = time.thread_time()  # this thread's CPU seconds (the flow runs here): load-free
     with t("prior_blind"):
         mask = pipe.workspace.target_mask(spec)
@@ -169,15 +169,23 @@ def lift_final(pipe, fused: np.ndarray, grids: dict, mesh: Mesh | None, spec, t)
         pg, cell, stats = band_cells(
             pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp
         )
-        lifted = prior_in_blind(
+        out = prior_in_blind(
             fused, grids, mask, pg, cell, prior_weight=state.weight, floor=blind.floor,
             min_p=blind.min_p, ridge_sigma=blind.ridge_sigma, level=pipe.mesher.level,
         )  # fmt: skip
-        raised = int(np.count_nonzero(lifted != np.asarray(fused, np.float32)))
+        raised = int(np.count_nonzero(out != np.asarray(fused, np.float32)))
     t.totals["prior_blind_cpu"] = t.totals.get("prior_blind_cpu", 0.0) + time.thread_time() - cpu
     pipe.counts.update(stats, blind_raised=raised)
-    if raised == 0:
+    return out if raised else fused
+
+
+def lift_final(pipe, fused: np.ndarray, grids: dict, mesh: Mesh | None, spec, t):
+    """(grids, mesh) of a final result whose grids were meshed already (the last output
+    frame's): `lifted`, then re-meshed (stage `meshing`) when a cell was lifted."""
+    out = lifted(pipe, fused, grids, spec, t)
+    if out is fused:
         return grids, mesh
     with t("meshing"):
-        out = grids | {"fused": pipe.mesher.surface_grid(lifted, mask)}
-        return out, pipe.mesher(out["fused"], spec)
+        mask = pipe.workspace.target_mask(spec)
+        new = grids | {"fused": pipe.mesher.surface_grid(out, mask)}
+        return new, pipe.mesher(new["fused"], spec)

@@ -262,13 +262,10 @@ class ReconPipeline:
         return True
 
     def _prior_grid(self, latent: np.ndarray) -> np.ndarray:  # pipeline_parts.prior_grid
-        assert self.prior is not None
-
-        def focus() -> np.ndarray:  # only the band needs it
-            seen = self.target_cloud.points()
-            return np.concatenate([seen, self._reflect(seen)])
-
-        return prior_grid(self.prior, latent, self.workspace, self.schedule, focus)
+        assert self.prior is not None  # the band's focus (only it reads it): seen + mirrored
+        seen = self.target_cloud.points
+        return prior_grid(self.prior, latent, self.workspace, self.schedule,
+                          lambda: np.concatenate([p := seen(), self._reflect(p)]))  # fmt: skip
 
     def _reflect(self, points_world: np.ndarray) -> np.ndarray:
         from hfrecon.mirror import reflection
@@ -283,22 +280,23 @@ class ReconPipeline:
         key = (self._updates, runs, spec.shape, tuple(spec.origin))
         if self._outputs is not None and self._outputs[0] == key:
             grids, mesh, fused = self._outputs[1:]  # nothing changed since the last output
+            if final and self.schedule.blind is not None:  # the prior in the blind cells
+                grids, mesh = fusion_blind.lift_final(self, fused, grids, mesh, spec, t)
         else:
             grids, known = self._expert_grids(spec, t)
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
                 experts = [e for e in self.experts if e in known]
-                # issue 17's gate tempers the prior per run; without a gate it counts in full
-                weight = float(getattr(self.prior_state, "weight", 1.0))
+                weight = float(getattr(self.prior_state, "weight", 1.0))  # the gate's (issue 17)
                 free = None if self.hit_counts is None else self.hit_counts.free(spec)
                 fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight,
                                     free=free)  # fmt: skip
+            if final and self.schedule.blind is not None:  # issue 16, before the one mesh
+                fused = fusion_blind.lifted(self, fused, grids, spec, t)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
                 mesh = self.mesher(grids["fused"], spec)
             self._outputs = (key, grids, mesh, fused)
-        if final and self.schedule.blind is not None:  # the prior in the blind cells (issue 16)
-            grids, mesh = fusion_blind.lift_final(self, fused, grids, mesh, spec, t)
         if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)

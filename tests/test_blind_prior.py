@@ -120,3 +120,22 @@ def test_bad_settings_are_config_errors():
     for bad in ("prior.blind_stride=0", "prior.blind_floor=1.0", "prior.blind_min_p=0.4"):
         with pytest.raises(ConfigError):
             load_config(overrides=[bad])
+
+
+def test_a_final_result_from_the_last_output_frames_grids_is_lifted_and_remeshed():
+    cfg = load_config(
+        overrides=SETTINGS
+        + ["output.every=1", "prior.regrow_fraction=0.25", "prior.blind_prior=true"]
+    )
+    pipe = ReconPipeline.from_config(
+        cfg, hilbert=FakeHilbert(), prior=ShellPrior(), mirror=_unknown_mirror
+    )
+    for f in side_pass(4):
+        last = pipe.step(f)
+    final = pipe.finish()
+    assert not final.prior_ran and last.grids is not None and final.grids is not None
+    assert final.grid is not None and pipe.counts["blind_raised"] > 0
+    up = final.grids["fused"] > last.grids["fused"] + 1e-6
+    assert up.any() and final.mesh is not last.mesh
+    assert np.all(blind_cells(final.grids, pipe.workspace.target_mask(final.grid))[up])
+    np.testing.assert_array_equal(final.grids["hilbert"], last.grids["hilbert"])
