@@ -66,3 +66,23 @@ def test_bad_settings():
         prior_in_blind(pg, grids, ones, pg, ones, prior_weight=1.0, floor=1.0)
     with pytest.raises(ConfigError):
         prior_in_blind(pg, grids, ones, pg, ones, prior_weight=1.0, min_p=0.3)
+
+
+def test_the_ridge_at_the_cells_only_is_ridge_thins_to_the_bit():
+    from hfrecon.fusion_blind import _on_ridge_dense, on_prior_ridge
+
+    pg, _ = _shell()
+    rng = np.random.default_rng(3)
+    noisy = np.clip(pg + 0.05 * rng.standard_normal(pg.shape), 0, 0.999).astype(np.float32)
+    inner = np.zeros(pg.shape, bool)
+    inner[4:-4, 4:-4, 4:-4] = True
+    for field in (pg, noisy):
+        for where in (field >= 0.9, (field >= 0.7) & inner & (rng.random(pg.shape) < 0.5)):
+            sparse = on_prior_ridge(field, where, 2.0, 0.6)
+            assert sparse.any()
+            np.testing.assert_array_equal(sparse, _on_ridge_dense(field, where, 2.0, 0.6))
+    edge = np.zeros(pg.shape, bool)
+    edge[0, N // 2, N // 2] = True  # at the grid's face: ridge_thin itself
+    np.testing.assert_array_equal(
+        on_prior_ridge(noisy, edge, 2.0, 0.6), _on_ridge_dense(noisy, edge, 2.0, 0.6)
+    )
