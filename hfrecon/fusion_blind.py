@@ -53,18 +53,21 @@ def prior_in_blind(
     min_p: float = 0.9,
     ridge_sigma: float = 2.0,
     level: float = 0.6,
+    blind: np.ndarray | None = None,
 ) -> np.ndarray:
     """`fused` with P = max(P, sigmoid(logit floor + weight g logit P_g)) on the blind cells
     (`blind_cells`) that `cell` marks, where `pg_cell` >= `min_p` and on the ridge of `pg_cell`
     (`ridge_thin(pg_cell, level, ridge_sigma)`, its log-odds' ridge, restricted to those cells);
-    g = `prior_weight` (the gate's; 0: `fused` unchanged). Float32, a new array."""
+    g = `prior_weight` (the gate's; 0: `fused` unchanged); `blind`: the blind cells when the
+    caller has them. Float32, a new array."""
     if not 0.0 < floor < 1.0 or weight < 0 or not 0.5 <= min_p < 1.0:
         raise ConfigError(f"prior_in_blind: floor {floor}, weight {weight}, min_p {min_p}")
     out = np.array(fused, np.float32)
     if prior_weight <= 0 or weight == 0:
         return out
     pg = np.asarray(pg_cell, np.float32)
-    where = blind_cells(grids, mask) & np.asarray(cell, bool) & (pg >= min_p)
+    unseen = blind_cells(grids, mask) if blind is None else np.asarray(blind, bool)
+    where = unseen & np.asarray(cell, bool) & (pg >= min_p)
     if not where.any():
         return out
     if ridge_sigma > 0:
@@ -213,6 +216,7 @@ def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
         out = prior_in_blind(
             fused, grids, mask, pg, cell, prior_weight=state.weight, floor=blind.floor,
             min_p=blind.min_p, ridge_sigma=blind.ridge_sigma, level=pipe.mesher.level,
+            blind=cell,  # band_cells read blind cells only: not computed twice
         )  # fmt: skip
         raised = int(np.count_nonzero(out != np.asarray(fused, np.float32)))
     t.totals["prior_blind_cpu"] = t.totals.get("prior_blind_cpu", 0.0) + time.thread_time() - cpu
