@@ -33,6 +33,11 @@ def _logit(p: np.ndarray | float, eps: float = 1e-3) -> np.ndarray:
     return np.log(q / (1.0 - q))
 
 
+def _unknown(grid: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """`blind_cells`' test of one expert at the flat indices `idx`."""
+    return np.abs(np.asarray(grid).reshape(-1)[idx].astype(np.float64) - 0.5) <= _UNKNOWN_TOL
+
+
 def blind_cells(grids: dict[str, np.ndarray], mask: np.ndarray) -> np.ndarray:
     """Cells of `mask` where the Hilbert map and the mirror expert are both exactly unknown."""
     h = np.abs(np.asarray(grids["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
@@ -178,13 +183,18 @@ def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, se
         prior = copy.copy(prior)  # the same model and calibration (cached per latent)
         prior.solver = prior.occupancy_solver = blind.solver
     pg = np.array(grids["prior"], np.float32)
-    where = blind_cells(grids, mask) & (pg >= blind.coarse_min)
-    if blind.samples > 0 and where.any():
+    if blind.samples > 0:
         near = prior.sample(state.latent, blind.samples, target, seed=seed, temperature=temperature)
     else:
         near = np.asarray(state.completion_world, np.float64).reshape(-1, 3)
-    where &= pg_grid.focus_band(near, spec.origin, spec.resolution, spec.shape, blind.band)
-    idx = np.flatnonzero(where)
+    # the band's cells first (a few per sample), then the tests at those cells only: the same
+    # cells as blind_cells(grids, mask) & (pg >= coarse_min) & focus_band(near, ...)
+    idx = pg_grid.band_index(near, spec.origin, spec.resolution, spec.shape, blind.band)
+    idx = idx[np.asarray(mask, bool).reshape(-1)[idx]]
+    idx = idx[pg.reshape(-1)[idx] >= blind.coarse_min]
+    idx = idx[_unknown(grids["hilbert"], idx) & _unknown(grids["mirror"], idx)]
+    where = np.zeros(pg.shape, bool)
+    where.flat[idx] = True
     ran = 0
     if len(idx):
         pg.flat[idx], ran = pg_grid.on_sublattice(

@@ -139,3 +139,48 @@ def test_a_final_result_from_the_last_output_frames_grids_is_lifted_and_remeshed
     assert up.any() and final.mesh is not last.mesh
     assert np.all(blind_cells(final.grids, pipe.workspace.target_mask(final.grid))[up])
     np.testing.assert_array_equal(final.grids["hilbert"], last.grids["hilbert"])
+
+
+@pytest.mark.parametrize("width", [0.0, 0.1, 0.25])
+def test_band_index_is_focus_bands_cells(width):
+    from hfrecon.prior.pg_grid import band_index, focus_band
+
+    rng = np.random.default_rng(1)
+    shape, origin = (23, 17, 11), np.array([-1.0, 2.0, 0.5])
+    pts = origin + rng.uniform(-0.3, 2.6, (200, 3))  # some outside the grid
+    got = band_index(pts, origin, 0.1, shape, width)
+    np.testing.assert_array_equal(got, np.flatnonzero(focus_band(pts, origin, 0.1, shape, width)))
+    assert len(band_index(np.zeros((0, 3)), origin, 0.1, shape, width)) == 0
+
+
+def test_band_cells_reads_the_blind_coarse_high_cells_of_the_band():
+    from hfrecon.fusion_blind import BlindPrior, band_cells
+    from hfrecon.prior.pg_grid import focus_band
+    from hfrecon.types import GridSpec
+
+    rng = np.random.default_rng(2)
+    spec = GridSpec(np.array([-1.5, -1.5, -1.5]), 0.1, (31, 31, 31))
+    grids = {
+        "hilbert": np.where(rng.random(spec.shape) < 0.3, 0.7, 0.5).astype(np.float32),
+        "mirror": np.where(rng.random(spec.shape) < 0.3, 0.6, 0.5).astype(np.float32),
+        "prior": rng.random(spec.shape).astype(np.float32),
+    }
+    mask = np.zeros(spec.shape, bool)
+    mask[3:-3, 3:-3, 3:-3] = True
+    blind = BlindPrior(samples=300, band=0.1, coarse_min=0.3, floor=0.3, min_p=0.9, ridge_sigma=2)
+    prior = ShellPrior()
+
+    class State:
+        latent = np.zeros(4)
+        completion_world = np.zeros((0, 3))
+
+    pg, cell, stats = band_cells(
+        prior, State(), grids, mask, spec, None, blind, seed=5, temperature=1.0
+    )
+    near = prior.sample(None, 300, None, seed=5)
+    want = blind_cells(grids, mask) & (grids["prior"] >= 0.3)
+    want &= focus_band(near, spec.origin, spec.resolution, spec.shape, 0.1)
+    np.testing.assert_array_equal(cell, want)
+    assert stats["blind_cells"] == prior.asked == want.sum() > 0
+    np.testing.assert_array_equal(pg[~cell], grids["prior"][~cell])
+    np.testing.assert_allclose(pg[cell], prior.occupancy(None, spec.centres()[cell.ravel()], None))

@@ -138,6 +138,22 @@ def focus_band(points: np.ndarray, origin, resolution: float, shape, width: floa
     return mask
 
 
+def band_index(points: np.ndarray, origin, resolution: float, shape, width: float) -> np.ndarray:
+    """The sorted flat indices of `focus_band`'s cells, from the points' cells and the ball's
+    offsets (no pass over the whole grid: a few cells a point)."""
+    shape = np.asarray(shape, np.int64)
+    ijk = np.rint((np.asarray(points, np.float64) - origin) / resolution).astype(np.int64)
+    ijk = ijk[np.all((ijk >= 0) & (ijk < shape), axis=1)]
+    r = int(round(width / resolution))
+    g = np.arange(-r, r + 1)
+    off = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    off = off[(off**2).sum(axis=1) <= r * r]
+    cells = np.unique(ijk, axis=0).reshape(-1, 1, 3) + off[None]
+    cells = cells.reshape(-1, 3)
+    cells = cells[np.all((cells >= 0) & (cells < shape), axis=1)]
+    return np.unique(np.ravel_multi_index(tuple(cells.T), tuple(int(n) for n in shape)))
+
+
 _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.int64)
 
 
