@@ -296,7 +296,7 @@ class ReconPipeline:
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
                 mesh = self.mesher(grids["fused"], spec)
-            self._outputs = (key, grids, mesh, fused)
+            self._outputs = (key, grids, mesh, fused if self.schedule.blind else None)
         if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
