@@ -9,14 +9,21 @@ exactly), sure (P_g >= `min_p`) and on the ridge of P_g itself (`meshing.ridge_t
 `ridge_sigma` cells, inside those cells): the 1 m P_g there is about a metre off the surface and
 adds more false surface than true (docs/dev-notes/issue-16-band-7.md).
 
-Measured offline only (`scripts/fusion_study/band.py`, `smix` rows of the note): not wired into
-the pipeline, which keeps one P_g grid (the coarse one) today."""
+Wired (`prior.blind_prior`, eighth pass) for the final result only: `lift_final` evaluates the
+flow with the pipeline's own last latent (no re-encoding) only in the cells the rule can use
+(`band_cells`: blind, within `prior.blind_band` of `prior.blind_samples` completion samples and
+with the coarse P_g >= `prior.blind_coarse_min`), lifts the fused grid there, then re-meshes."""
 
 from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from hfrecon.errors import ConfigError
+from hfrecon.types import Mesh
 
 _UNKNOWN_TOL = 1e-6  # as fusion: the Hilbert map / mirror are exactly 0.5 where nothing came
 
@@ -24,6 +31,11 @@ _UNKNOWN_TOL = 1e-6  # as fusion: the Hilbert map / mirror are exactly 0.5 where
 def _logit(p: np.ndarray | float, eps: float = 1e-3) -> np.ndarray:
     q = np.clip(np.asarray(p, np.float64), eps, 1.0 - eps)
     return np.log(q / (1.0 - q))
+
+
+def _unknown(grid: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """`blind_cells`' test of one expert at the flat indices `idx`."""
+    return np.abs(np.asarray(grid).reshape(-1)[idx].astype(np.float64) - 0.5) <= _UNKNOWN_TOL
 
 
 def blind_cells(grids: dict[str, np.ndarray], mask: np.ndarray) -> np.ndarray:
@@ -46,18 +58,21 @@ def prior_in_blind(
     min_p: float = 0.9,
     ridge_sigma: float = 2.0,
     level: float = 0.6,
+    blind: np.ndarray | None = None,
 ) -> np.ndarray:
     """`fused` with P = max(P, sigmoid(logit floor + weight g logit P_g)) on the blind cells
     (`blind_cells`) that `cell` marks, where `pg_cell` >= `min_p` and on the ridge of `pg_cell`
     (`ridge_thin(pg_cell, level, ridge_sigma)`, its log-odds' ridge, restricted to those cells);
-    g = `prior_weight` (the gate's; 0: `fused` unchanged). Float32, a new array."""
+    g = `prior_weight` (the gate's; 0: `fused` unchanged); `blind`: the blind cells when the
+    caller has them. Float32, a new array."""
     if not 0.0 < floor < 1.0 or weight < 0 or not 0.5 <= min_p < 1.0:
         raise ConfigError(f"prior_in_blind: floor {floor}, weight {weight}, min_p {min_p}")
     out = np.array(fused, np.float32)
     if prior_weight <= 0 or weight == 0:
         return out
     pg = np.asarray(pg_cell, np.float32)
-    where = blind_cells(grids, mask) & np.asarray(cell, bool) & (pg >= min_p)
+    unseen = blind_cells(grids, mask) if blind is None else np.asarray(blind, bool)
+    where = unseen & np.asarray(cell, bool) & (pg >= min_p)
     if not where.any():
         return out
     if ridge_sigma > 0:
@@ -66,13 +81,54 @@ def prior_in_blind(
 
 
 def on_prior_ridge(pg: np.ndarray, where: np.ndarray, sigma: float, level: float) -> np.ndarray:
-    """Cells of `where` on the ridge of P_g's log-odds (`meshing.ridge_thin` at `sigma` cells
-    inside `where`) with P_g > 0.5."""
-    from hfrecon.meshing import ridge_thin
+    """Cells of `where` on the ridge of P_g's log-odds with P_g > 0.5: the cells that
+    `meshing.ridge_thin(pg, level, sigma, region=where, field=logit P_g)` keeps, with its
+    Hessian taken at those cells only (its central differences of the smoothed field, the same
+    operations: the same bits, tested) instead of on the whole box around them; near the
+    grid's faces (one-sided differences there) ridge_thin itself."""
+    from scipy.ndimage import gaussian_filter, map_coordinates
 
     pg = np.asarray(pg, np.float32)
+    cand = np.argwhere(np.asarray(where, bool) & (pg > 0.5))
+    keep = np.zeros(pg.shape, bool)
+    if len(cand) == 0:
+        return keep
+    pad = int(4.0 * sigma + 0.5) + 3  # as ridge_thin: its box, so its smoothing at the faces
+    lo = np.maximum(cand.min(axis=0) - pad, 0)
+    hi = np.minimum(cand.max(axis=0) + pad + 1, pg.shape)
+    c = cand - lo
+    if np.any(c < 2) or np.any(c > hi - lo - 3):
+        return _on_ridge_dense(pg, where, sigma, level)
+    f = _logit(pg[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))])
+    sm = gaussian_filter(f, sigma) if sigma > 0 else f
+    e = np.eye(3, dtype=np.int64)
+
+    def at(d: np.ndarray) -> np.ndarray:
+        return sm[tuple((c + d).T)]
+
+    def grad(i: int, d: np.ndarray) -> np.ndarray:  # np.gradient's interior difference
+        return (at(d + e[i]) - at(d - e[i])) / 2.0
+
+    H = np.empty((len(c), 3, 3))
+    for i in range(3):
+        for j in range(3):
+            H[:, i, j] = (grad(i, e[j]) - grad(i, -e[j])) / 2.0
+    val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
+    n = vec[:, :, 0]
+    here = sm[tuple(c.T)]
+    ahead = map_coordinates(sm, (c + n).T, order=1, mode="nearest")
+    behind = map_coordinates(sm, (c - n).T, order=1, mode="nearest")
+    on = (val[:, 0] < 0) & (here >= ahead) & (here >= behind)
+    keep[tuple(cand[on].T)] = True
+    return keep
+
+
+def _on_ridge_dense(pg: np.ndarray, where: np.ndarray, sigma: float, level: float) -> np.ndarray:
+    """`on_prior_ridge` through `meshing.ridge_thin` on the whole box."""
+    from hfrecon.meshing import ridge_thin
+
     thin = ridge_thin(pg, level, sigma, region=where, field=_logit(pg))
-    return where & (thin == pg) & (pg > 0.5)
+    return np.asarray(where, bool) & (thin == pg) & (pg > 0.5)
 
 
 def lift(fused: np.ndarray, where: np.ndarray, pg: np.ndarray, gain: float, floor: float):
@@ -81,3 +137,110 @@ def lift(fused: np.ndarray, where: np.ndarray, pg: np.ndarray, gain: float, floo
     z = _logit(floor) + gain * _logit(np.asarray(pg, np.float32)[where])
     fused[where] = np.maximum(fused[where], (1.0 / (1.0 + np.exp(-z))).astype(np.float32))
     return fused
+
+
+@dataclass(frozen=True, kw_only=True)
+class BlindPrior:
+    """The final result's blind-cell prior (`prior.blind_*`; None when `prior.blind_prior` is
+    off): which cells get P_g at cell resolution and how `prior_in_blind` reads it."""
+
+    samples: int  # completion samples whose band is read (0: the run's own completion)
+    band: float  # half-width of the band around them, m
+    coarse_min: float  # the coarse P_g a cell needs before the flow is run there
+    floor: float
+    min_p: float
+    ridge_sigma: float
+    stride: int = 1  # the flow at every stride-th cell per axis, trilinear between (pg_grid)
+    solver: str = ""  # the flow's solver for these cells and samples ("": the prior's own)
+
+    @classmethod
+    def from_config(cls, prior) -> BlindPrior | None:
+        """From a PriorConfig; None when `prior.blind_prior` is off."""
+        if not prior.blind_prior:
+            return None
+        return cls(
+            samples=prior.blind_samples,
+            band=prior.blind_band,
+            coarse_min=prior.blind_coarse_min,
+            floor=prior.blind_floor,
+            min_p=prior.blind_min_p,
+            ridge_sigma=prior.blind_ridge_sigma,
+            stride=prior.blind_stride,
+            solver=prior.blind_solver,
+        )
+
+
+def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, seed, temperature):
+    """(P_g over `spec` (float32: `grids["prior"]`, the flow's exact value at the evaluated
+    cells), the evaluated cells (bool), stats): the flow is run with `state.latent` only in the
+    blind cells of `mask` whose coarse P_g is >= `blind.coarse_min` and that lie within
+    `blind.band` of `blind.samples` completion samples (`seed`, `temperature`); with
+    `blind.stride` > 1 the flow runs on a sparser lattice there and is interpolated
+    (`pg_grid.on_sublattice`); `blind.solver` replaces the prior's ODE solvers for both."""
+    from hfrecon.prior import pg_grid
+
+    if blind.solver and hasattr(prior, "occupancy_solver"):
+        prior = copy.copy(prior)  # the same model and calibration (cached per latent)
+        prior.solver = prior.occupancy_solver = blind.solver
+    pg = np.array(grids["prior"], np.float32)
+    if blind.samples > 0:
+        near = prior.sample(state.latent, blind.samples, target, seed=seed, temperature=temperature)
+    else:
+        near = np.asarray(state.completion_world, np.float64).reshape(-1, 3)
+    # the band's cells first (a few per sample), then the tests at those cells only: the same
+    # cells as blind_cells(grids, mask) & (pg >= coarse_min) & focus_band(near, ...)
+    idx = pg_grid.band_index(near, spec.origin, spec.resolution, spec.shape, blind.band)
+    idx = idx[np.asarray(mask, bool).reshape(-1)[idx]]
+    idx = idx[pg.reshape(-1)[idx] >= blind.coarse_min]
+    idx = idx[_unknown(grids["hilbert"], idx) & _unknown(grids["mirror"], idx)]
+    where = np.zeros(pg.shape, bool)
+    where.flat[idx] = True
+    ran = 0
+    if len(idx):
+        pg.flat[idx], ran = pg_grid.on_sublattice(
+            lambda x: prior.occupancy(state.latent, x, target),
+            where, spec.origin, spec.resolution, blind.stride,
+        )  # fmt: skip
+    return pg, where, dict(blind_cells=len(idx), blind_evaluated=ran, blind_samples=len(near))
+
+
+def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
+    """The final result's raw `fused` grid of `pipe` (a ReconPipeline whose `schedule.blind` is
+    set) with `prior_in_blind` applied, or `fused` itself when the prior is not a flow (no
+    `occupancy`), has not run, is gated off, there is no mirror expert, or nothing is lifted.
+    Its seconds go to the stage `prior_blind` (its CPU seconds to `prior_blind_cpu`), its
+    counts to `blind_cells` (cells read), `blind_evaluated` (points the flow ran at: the cells,
+    or the lattice's nodes with `blind.stride` > 1), `blind_samples` and `blind_raised`."""
+    state, blind = pipe.prior_state, pipe.schedule.blind
+    if state is None or state.weight <= 0 or not hasattr(pipe.prior, "occupancy"):
+        return fused
+    if "mirror" not in grids:
+        return fused  # blind means neither expert reached it: without a mirror, unused
+    cpu = time.thread_time()  # this thread's CPU seconds (the flow runs here): load-free
+    with t("prior_blind"):
+        mask = pipe.workspace.target_mask(spec)
+        seed, temp = pipe.seed + state.runs - 1, pipe.schedule.temperature  # the last run's
+        pg, cell, stats = band_cells(
+            pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp
+        )
+        out = prior_in_blind(
+            fused, grids, mask, pg, cell, prior_weight=state.weight, floor=blind.floor,
+            min_p=blind.min_p, ridge_sigma=blind.ridge_sigma, level=pipe.mesher.level,
+            blind=cell,  # band_cells read blind cells only: not computed twice
+        )  # fmt: skip
+        raised = int(np.count_nonzero(out != np.asarray(fused, np.float32)))
+    t.totals["prior_blind_cpu"] = t.totals.get("prior_blind_cpu", 0.0) + time.thread_time() - cpu
+    pipe.counts.update(stats, blind_raised=raised)
+    return out if raised else fused
+
+
+def lift_final(pipe, fused: np.ndarray, grids: dict, mesh: Mesh | None, spec, t):
+    """(grids, mesh) of a final result whose grids were meshed already (the last output
+    frame's): `lifted`, then re-meshed (stage `meshing`) when a cell was lifted."""
+    out = lifted(pipe, fused, grids, spec, t)
+    if out is fused:
+        return grids, mesh
+    with t("meshing"):
+        mask = pipe.workspace.target_mask(spec)
+        new = grids | {"fused": pipe.mesher.surface_grid(out, mask)}
+        return new, pipe.mesher(new["fused"], spec)

@@ -136,3 +136,49 @@ def focus_band(points: np.ndarray, origin, resolution: float, shape, width: floa
         ball = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2) <= r * r
         mask = ndimage.binary_dilation(mask, ball)
     return mask
+
+
+def band_index(points: np.ndarray, origin, resolution: float, shape, width: float) -> np.ndarray:
+    """The sorted flat indices of `focus_band`'s cells, from the points' cells and the ball's
+    offsets (no pass over the whole grid: a few cells a point)."""
+    shape = np.asarray(shape, np.int64)
+    ijk = np.rint((np.asarray(points, np.float64) - origin) / resolution).astype(np.int64)
+    ijk = ijk[np.all((ijk >= 0) & (ijk < shape), axis=1)]
+    r = int(round(width / resolution))
+    g = np.arange(-r, r + 1)
+    off = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    off = off[(off**2).sum(axis=1) <= r * r]
+    cells = np.unique(ijk, axis=0).reshape(-1, 1, 3) + off[None]
+    cells = cells.reshape(-1, 3)
+    cells = cells[np.all((cells >= 0) & (cells < shape), axis=1)]
+    return np.unique(np.ravel_multi_index(tuple(cells.T), tuple(int(n) for n in shape)))
+
+
+_CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.int64)
+
+
+def on_sublattice(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    where: np.ndarray,
+    origin,
+    resolution: float,
+    stride: int,
+) -> tuple[np.ndarray, int]:
+    """(P_g at the cells of `where`, in np.flatnonzero order; how many points `evaluate`
+    (world points (M, 3) -> (M,)) ran at): with `stride` 1 the flow at every cell, otherwise
+    at the centres of every `stride`-th cell per axis (the lattice of cell 0) that some cell of
+    `where` interpolates from, trilinear in between (cells on the lattice: exact)."""
+    ijk = np.argwhere(np.asarray(where, bool))
+    origin = np.asarray(origin, np.float64)
+    if stride <= 1 or len(ijk) == 0:
+        return np.asarray(evaluate(origin + ijk * resolution), np.float64), len(ijk)
+    lo = ijk // stride
+    frac = (ijk - lo * stride) / float(stride)
+    w = np.prod(np.where(_CORNERS[None] == 1, frac[:, None], 1.0 - frac[:, None]), axis=2)
+    corner = lo[:, None, :] + _CORNERS[None]  # (N, 8, 3) lattice nodes
+    used = w > 0
+    nodes, inv = np.unique(corner[used], axis=0, return_inverse=True)
+    vals = np.asarray(evaluate(origin + nodes * (stride * resolution)), np.float64)
+    v = np.zeros(w.shape)
+    v[used] = vals[np.asarray(inv).reshape(-1)]
+    return (v * w).sum(axis=1), len(nodes)
