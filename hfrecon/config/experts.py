@@ -95,6 +95,21 @@ class HilbertConfig(Section):
         description="Readout temperature T: P from w.phi / T (a calibration; 1 = the seed's). "
         "The fusion reads it untempered through fusion.hilbert_weight = T (the mirror: itself).",
     )
+    seabed_free_per_hit: Float = Field(
+        default=0.0,
+        ge=0,
+        le=16,
+        description="Free samples below the map's own seabed estimate per seabed hit; 0 = off.",
+    )
+    seabed_free_cut: Float = Field(
+        default=0.15, ge=0, description="Seabed free samples start this far below the seabed, m."
+    )
+    seabed_free_depth: Float = Field(
+        default=0.6, gt=0, description="Seabed free samples span this far down from the cut, m."
+    )
+    seabed_free_band: Float = Field(
+        default=0.5, gt=0, description="Hits within this height of the seabed are seabed hits, m."
+    )
 
 
 class PriorConfig(Section):

@@ -24,15 +24,10 @@ import numpy as np
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
+from hfrecon.mapping import params as PM
 from hfrecon.mapping.anchors import AnchorStore
-from hfrecon.mapping.params import (
-    NORMS,
-    Params,
-    as_points,
-    as_weights,
-    check_params,
-    length_scale_inverse,
-)
+from hfrecon.mapping.params import NORMS, Params, as_points, as_weights, check_params
+from hfrecon.mapping.seabed_free import SeabedFree
 from hfrecon.types import FreeRays, GridSpec
 
 if TYPE_CHECKING:
@@ -43,6 +38,7 @@ __all__ = ["HilbertMap", "Params", "UpdateStats"]
 FORMAT = "hfrecon-hilbert/1"
 _QUERY_CHUNK = 1 << 20
 _NO_WEIGHTS = np.zeros(0)  # sgd's "every sample weight 1" (the unweighted steps, unchanged)
+SEABED_KEYS = ("per_hit", "cut", "depth", "band")
 
 
 @dataclass(frozen=True)
@@ -61,7 +57,7 @@ class HilbertMap:
         self.params = params
         check_params(self.params)
         self.seed = int(seed)
-        self._M = length_scale_inverse(self.params)
+        self._M = PM.length_scale_inverse(self.params)
         self._norm = NORMS[self.params.feature_norm]
         p = self.params
         self._readout = (p.anchor_prior, p.weak_band if p.readout == "evidence" else 0.0)
@@ -71,6 +67,7 @@ class HilbertMap:
         self._acc = np.zeros(0)
         self._grad = np.zeros(0)
         self._mark = np.zeros(0, dtype=np.bool_)
+        self._seabed = SeabedFree(*(getattr(p, "seabed_free_" + k) for k in SEABED_KEYS))
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
@@ -145,6 +142,11 @@ class HilbertMap:
         X = np.concatenate([P, free_pts])
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
+        if self._seabed.enabled:  # free below the seabed (seabed_free.py; its own draws)
+            self._seabed.observe(P)
+            sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]))
+            X, y = np.concatenate([X, sb]), np.concatenate([y, np.zeros(len(sb))])
+            sw = sw if sw is None or w is None else np.concatenate([sw, w[hit]])
         if free is None:
             return X, y, sw
         ends = as_points(free.ends, "free.ends")
@@ -308,19 +310,15 @@ class HilbertMap:
         return view
 
     def _read(self) -> tuple[np.ndarray, tuple[float, float]]:
-        """The weights and readout the queries use: `temperature` T reads the map whose weights
-        (and anchor prior) are divided by T, i.e. P = sigmoid(w . phi / T) for the logit
-        readout; T = 1 reads the weights themselves (bit for bit)."""
+        """The weights and readout the queries use: at `temperature` T the weights (and anchor
+        prior) divided by T, P = sigmoid(w . phi / T); T = 1 the weights themselves."""
         if self._scale == 1.0:
             return self._w, self._readout
         return self._w * self._scale, (self._readout[0] * self._scale, self._readout[1])
 
     def query_grid(self, spec: GridSpec) -> np.ndarray:
-        """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32.
-
-        With neighbours >= 27 every anchor in reach contributes, so the grid is filled by
-        splatting anchors (cost ~ anchors, not cells); otherwise cell by cell via `query`.
-        """
+        """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32: with neighbours >= 27
+        by splatting anchors (cost ~ anchors, not cells); otherwise cell by cell via `query`."""
         if self.params.neighbours < 27:
             return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
         st = self._store
@@ -353,7 +351,7 @@ class HilbertMap:
             "anchor_cells": self._store.cells[:n].copy(),
             "weights": self._w[:n].copy(),
             "adagrad": self._acc[:n].copy(),
-        }
+        } | ({"seabed_hist": self._seabed.hist.copy()} if self._seabed.enabled else {})
         from hfrecon.atomic import atomic_open
 
         with atomic_open(path) as f:
@@ -396,5 +394,7 @@ class HilbertMap:
         hm._fit_arrays()
         hm._w[:n] = w
         hm._acc[:n] = acc
+        if "seabed_hist" in s and s["seabed_hist"].shape == hm._seabed.hist.shape:
+            hm._seabed.hist[:] = s["seabed_hist"]
         hm.frames = int(s["frames"])
         return hm

@@ -43,6 +43,10 @@ class Params:
     readout: str
     weak_band: float
     temperature: float = 1.0
+    seabed_free_per_hit: float = 0.0  # seabed_free.py; 0 = off (maps saved before: off)
+    seabed_free_cut: float = 0.15
+    seabed_free_depth: float = 0.6
+    seabed_free_band: float = 0.5
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -103,6 +107,9 @@ def check_params(p: Params) -> None:
         (p.readout in ("logit", "evidence"), "readout must be logit or evidence"),
         (0 < p.weak_band < 0.5, "weak_band must be in (0, 0.5)"),
         (p.temperature > 0 and np.isfinite(p.temperature), "temperature must be > 0"),
+        (0 <= p.seabed_free_per_hit <= 16, "seabed_free_per_hit must be in [0, 16]"),
+        (p.seabed_free_cut >= 0 and p.seabed_free_depth > 0, "seabed_free cut >= 0, depth > 0"),
+        (p.seabed_free_band > 0, "seabed_free_band must be > 0"),
     ]
     for ok, msg in checks:
         if not ok:

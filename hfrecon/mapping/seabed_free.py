@@ -1,0 +1,74 @@
+"""Seabed-aware free space for the Hilbert map (issue 16): solid ground below the seabed is not
+the target, so the map learns it as free.
+
+A noisy sonar scatters its seabed hits above and below the seabed (elevation noise of 2 deg is
+0.35 m at 10 m range). No ray ever reaches the space below the seabed, so nothing contradicts
+the kernel of the hits that fell below it, and the map's shell reads occupied well under the
+seabed (on c172-orbit-noisy those cells read P 0.66 on average, the true surface 0.61).
+
+The map estimates the seabed from its own hits, online: a histogram of every hit's height
+(`BIN` m bins; the seabed fills most of a sonar image, so it is the histogram's densest layer),
+smoothed over +-`SMOOTH` m; the estimate is the median height of the hits within `band` of that
+mode. For each hit of a frame within `band` of the estimate, `per_hit` free samples are drawn
+straight below it, uniformly in [z_s - cut - depth, z_s - cut]: the column under a seen patch
+of seabed, never the space under the target (no seabed hit is there), so the hidden faces of a
+buried target stay unknown unless the seabed next to them is seen. No estimate (and no samples)
+until `MIN_HITS` hits lie in the mode's layer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["SeabedFree"]
+
+BIN = 0.05  # m, histogram bin of hit heights
+SMOOTH = 0.15  # m, half-width of the box smoothing the histogram before its mode
+LIMIT = 1024.0  # m, heights beyond +-LIMIT are left out of the histogram
+MIN_HITS = 500  # hits in the mode's layer before the first estimate
+
+
+class SeabedFree:
+    """Online seabed estimate from hit heights, and the free samples below it."""
+
+    def __init__(self, per_hit: float, cut: float, depth: float, band: float):
+        self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
+        self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
+
+    @property
+    def enabled(self) -> bool:
+        return self.per_hit > 0
+
+    def observe(self, points: np.ndarray) -> None:
+        """Add hits (N, 3) world to the height histogram."""
+        i = np.floor((points[:, 2] + LIMIT) / BIN).astype(np.int64)
+        i = i[(i >= 0) & (i < self.hist.size)]
+        self.hist += np.bincount(i, minlength=self.hist.size)
+
+    def estimate(self) -> float | None:
+        """World z of the seabed, or None before `MIN_HITS` hits lie in its layer."""
+        if not self.hist.any():
+            return None
+        k = int(round(SMOOTH / BIN))
+        smooth = np.convolve(self.hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
+        mode = int(np.argmax(smooth))
+        b = int(round(self.band / BIN))
+        lo, hi = max(mode - b, 0), min(mode + b + 1, self.hist.size)
+        layer = self.hist[lo:hi]
+        total = int(layer.sum())
+        if total < MIN_HITS:
+            return None
+        median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
+        return (median + 0.5) * BIN - LIMIT
+
+    def samples(self, points: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+        """Free points (n, 3) below this frame's seabed hits, and the index of each one's hit."""
+        z = self.estimate()
+        if z is None or len(points) == 0:
+            return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        near = np.flatnonzero(np.abs(points[:, 2] - z) <= self.band)
+        n = np.floor(self.per_hit + rng.random(len(near))).astype(np.int64)
+        hit = np.repeat(near, n)
+        out = points[hit].copy()
+        out[:, 2] = z - self.cut - self.depth * rng.random(len(hit))
+        return out, hit

@@ -1,0 +1,115 @@
+"""Seabed-aware free space in the Hilbert map (issue 16, eighth pass; hfrecon/mapping/
+seabed_free.py): the map estimates the seabed from its own hits and learns the ground below
+it as free, so the shell of a noisy seabed no longer reads occupied under the seabed."""
+
+import numpy as np
+import pytest
+
+from hfrecon.config import HilbertConfig
+from hfrecon.errors import ConfigError
+from hfrecon.mapping import HilbertMap, Params
+from hfrecon.mapping.seabed_free import MIN_HITS, SeabedFree
+
+SEABED_Z = -0.4
+
+
+def _frames(n_frames=6, noise=0.15, seed=3):
+    """A sonar 4 m above a noisy flat seabed at SEABED_Z with a 2 m box standing on it: hits
+    (world) seen from above, the box's top at SEABED_Z + 1 and its sides."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n_frames):
+        origin = np.array([-6.0 + k, 0.0, SEABED_Z + 4.0])
+        bed = np.column_stack([rng.uniform(-8, 8, (4000, 2)), np.full(4000, SEABED_Z)])
+        bed = bed[~((np.abs(bed[:, 0]) < 1) & (np.abs(bed[:, 1]) < 1))]
+        top = np.column_stack([rng.uniform(-1, 1, (800, 2)), np.full(800, SEABED_Z + 1.0)])
+        side = np.column_stack(
+            [np.full(400, -1.0), rng.uniform(-1, 1, 400), rng.uniform(SEABED_Z, SEABED_Z + 1, 400)]
+        )
+        pts = np.concatenate([bed, top, side])
+        d = pts - origin  # range noise along the ray: a fat seabed
+        pts = pts + d / np.linalg.norm(d, axis=1, keepdims=True) * rng.normal(0, noise, (len(d), 1))
+        out.append((origin, pts))
+    return out
+
+
+def _map(per_hit, **kw):
+    hm = HilbertMap(Params.from_config(HilbertConfig(), seabed_free_per_hit=per_hit, **kw), seed=0)
+    for origin, pts in _frames():
+        hm.update(origin, pts)
+    return hm
+
+
+def test_the_estimate_is_the_seabed_not_the_box_top():
+    sb = SeabedFree(1.0, 0.15, 0.6, 0.5)
+    assert sb.estimate() is None
+    for _, pts in _frames():
+        sb.observe(pts)
+    z = sb.estimate()
+    assert z is not None and abs(z - SEABED_Z) < 0.05
+
+
+def test_no_estimate_before_enough_hits():
+    sb = SeabedFree(1.0, 0.15, 0.6, 0.5)
+    sb.observe(np.column_stack([np.zeros((MIN_HITS - 1, 2)), np.full(MIN_HITS - 1, 2.0)]))
+    assert sb.estimate() is None
+    x, hit = sb.samples(np.zeros((10, 3)), np.random.default_rng(0))
+    assert x.shape == (0, 3) and hit.shape == (0,)
+
+
+def test_samples_lie_below_the_seabed_under_seabed_hits_only():
+    sb = SeabedFree(2.0, 0.15, 0.6, 0.5)
+    frames = _frames()
+    for _, pts in frames:
+        sb.observe(pts)
+    z = sb.estimate()
+    assert z is not None
+    pts = frames[0][1]
+    x, hit = sb.samples(pts, np.random.default_rng(1))
+    assert len(x) == len(hit) > 0
+    assert np.all(x[:, 2] <= z - 0.15 + 1e-12) and np.all(x[:, 2] >= z - 0.75 - 1e-12)
+    assert np.array_equal(x[:, :2], pts[hit, :2])  # straight below the hit
+    assert np.all(np.abs(pts[hit, 2] - z) <= 0.5)  # seabed hits only: not the box top
+    assert len(x) == 2 * len(np.unique(hit))
+
+
+def test_off_by_default_and_the_default_map_is_unchanged():
+    assert HilbertConfig().seabed_free_per_hit == 0.0
+    origin, pts = _frames(1)[0]
+    base = HilbertMap.from_config(HilbertConfig(), seed=0)
+    X, y = base.dataset(origin, pts, 0)
+    assert len(X) == len(y) and int(y.sum()) == len(pts)
+    on = HilbertMap(Params.from_config(HilbertConfig(), seabed_free_per_hit=1.0), seed=0)
+    on._seabed.observe(np.concatenate([p for _, p in _frames()]))
+    X2, y2 = on.dataset(origin, pts, 0)
+    # the same hits and ray samples first (the seabed's draws are its own), then the seabed's
+    assert np.array_equal(X2[: len(X)], X) and np.array_equal(y2[: len(y)], y)
+    assert len(X2) > len(X) and not y2[len(y) :].any()
+
+
+def test_the_ground_below_a_noisy_seabed_reads_less_occupied():
+    off, on = _map(0.0), _map(1.0)
+    xy = np.column_stack([np.linspace(-6, 6, 200), np.full(200, 3.0)])
+    below = np.column_stack([xy, np.full(200, SEABED_Z - 0.35)])
+    surface = np.column_stack([xy, np.full(200, SEABED_Z)])
+    u_off, u_on = off.untempered(), on.untempered()
+    assert u_on.query(below).mean() < u_off.query(below).mean() - 0.05
+    assert u_on.query(surface).mean() > 0.5  # the seabed itself still reads occupied
+    top = np.column_stack([np.zeros((20, 2)), np.full(20, SEABED_Z + 1.0)])
+    assert np.allclose(u_on.query(top), u_off.query(top), atol=0.05)  # the box top: untouched
+
+
+def test_the_estimate_survives_save_and_load(tmp_path):
+    on = _map(1.0)
+    back = HilbertMap.load(on.save(tmp_path / "m.npz"))
+    assert back._seabed.estimate() == on._seabed.estimate()
+    grid = np.array([[0.0, 3.0, SEABED_Z - 0.3], [2.0, 2.0, SEABED_Z]])
+    assert np.array_equal(back.query(grid), on.query(grid))
+
+
+@pytest.mark.parametrize(
+    "bad", [{"seabed_free_per_hit": -1.0}, {"seabed_free_depth": 0.0}, {"seabed_free_band": 0.0}]
+)
+def test_bad_settings_are_config_errors(bad):
+    with pytest.raises((ConfigError, ValueError)):
+        HilbertMap(Params.from_config(HilbertConfig(), **bad), seed=0)
