@@ -110,6 +110,12 @@ class HilbertConfig(Section):
     seabed_free_band: Float = Field(
         default=0.5, gt=0, description="Hits within this height of the seabed are seabed hits, m."
     )
+    seabed_free_above: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Also free on seabed hits' rays inside the free margin, this high over the "
+        "seabed estimate and up, m; 0 = off.",
+    )
 
 
 class PriorConfig(Section):

@@ -38,7 +38,6 @@ __all__ = ["HilbertMap", "Params", "UpdateStats"]
 FORMAT = "hfrecon-hilbert/1"
 _QUERY_CHUNK = 1 << 20
 _NO_WEIGHTS = np.zeros(0)  # sgd's "every sample weight 1" (the unweighted steps, unchanged)
-SEABED_KEYS = ("per_hit", "cut", "depth", "band")
 
 
 @dataclass(frozen=True)
@@ -67,7 +66,7 @@ class HilbertMap:
         self._acc = np.zeros(0)
         self._grad = np.zeros(0)
         self._mark = np.zeros(0, dtype=np.bool_)
-        self._seabed = SeabedFree(*(getattr(p, "seabed_free_" + k) for k in SEABED_KEYS))
+        self._seabed = SeabedFree.from_params(p)
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
@@ -142,9 +141,9 @@ class HilbertMap:
         X = np.concatenate([P, free_pts])
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
-        if self._seabed.enabled:  # free below the seabed (seabed_free.py; its own draws)
+        if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
             self._seabed.observe(P)
-            sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]))
+            sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]), o)
             X, y = np.concatenate([X, sb]), np.concatenate([y, np.zeros(len(sb))])
             sw = sw if sw is None or w is None else np.concatenate([sw, w[hit]])
         if free is None:

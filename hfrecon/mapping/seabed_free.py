@@ -18,6 +18,8 @@ until `MIN_HITS` hits lie in the mode's layer.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["SeabedFree"]
@@ -31,9 +33,18 @@ MIN_HITS = 500  # hits in the mode's layer before the first estimate
 class SeabedFree:
     """Online seabed estimate from hit heights, and the free samples below it."""
 
-    def __init__(self, per_hit: float, cut: float, depth: float, band: float):
+    def __init__(self, per_hit: float, cut: float, depth: float, band: float, above: float = 0.0,
+                 margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
         self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
+        self.above, self.margin = above, margin
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
+
+    @classmethod
+    def from_params(cls, p: Any) -> SeabedFree:
+        """From the map's Params (`seabed_free_*`; the margin: `free_margin(_range)`)."""
+        keys = ("per_hit", "cut", "depth", "band", "above")
+        args = [getattr(p, "seabed_free_" + k) for k in keys]
+        return cls(*args, margin=(p.free_margin, p.free_margin_range))
 
     @property
     def enabled(self) -> bool:
@@ -61,8 +72,13 @@ class SeabedFree:
         median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
         return (median + 0.5) * BIN - LIMIT
 
-    def samples(self, points: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
-        """Free points (n, 3) below this frame's seabed hits, and the index of each one's hit."""
+    def samples(
+        self, points: np.ndarray, rng, origin: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Free points (n, 3) below this frame's seabed hits, and the index of each one's hit.
+        With `above` > 0 and the sensor `origin`, also `per_hit` points on each seabed hit's
+        ray within the free margin short of the hit (where the map's own free samples stop) and more
+        than `above` over the estimate: the ray passed there to reach the seabed."""
         z = self.estimate()
         if z is None or len(points) == 0:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
@@ -71,4 +87,18 @@ class SeabedFree:
         hit = np.repeat(near, n)
         out = points[hit].copy()
         out[:, 2] = z - self.cut - self.depth * rng.random(len(hit))
-        return out, hit
+        if self.above <= 0 or origin is None:
+            return out, hit
+        origin = np.asarray(origin, np.float64).reshape(3)
+        d = points[near] - origin
+        r = np.linalg.norm(d, axis=1)
+        margin = self.margin[0] + self.margin[1] * r
+        down = d[:, 2] < -1e-9  # the ray descends to the seabed: z(t) = o_z + d_z t / r
+        t_up = np.where(down, r * (z + self.above - origin[2]) / np.where(down, d[:, 2], -1), 0)
+        t0, t1 = np.maximum(r - margin, 0.0), np.minimum(r, t_up)
+        ok = down & (t1 > t0)
+        m = np.where(ok, n, 0)
+        ray = np.repeat(np.arange(len(near)), m)
+        t = t0[ray] + rng.random(len(ray)) * (t1 - t0)[ray]
+        up = origin + d[ray] * (t / r[ray])[:, None]
+        return np.concatenate([out, up]), np.concatenate([hit, near[ray]])
