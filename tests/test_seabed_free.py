@@ -99,10 +99,30 @@ def test_the_ground_below_a_noisy_seabed_reads_less_occupied():
     assert np.allclose(u_on.query(top), u_off.query(top), atol=0.05)  # the box top: untouched
 
 
+def test_tiles_follow_a_sloping_seabed():
+    """Per tile (`seabed_free_tile`), the height under a hit is its tile's seabed: on a seabed
+    that slopes 0.1 m a metre, the samples follow the slope; the one plane does not."""
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(-6, 6, (20000, 2))
+    pts = np.column_stack([xy, 0.1 * xy[:, 0] + rng.normal(0, 0.05, len(xy))])
+    for tile, tol in ((1.0, 0.08), (0.0, None)):
+        sb = SeabedFree(1.0, 0.0, 1e-9, 0.8, tile=tile)
+        sb.observe(pts)
+        sb.observe(pts)  # the tiles start once the plane's estimate exists
+        x, hit = sb.samples(pts[:2000], np.random.default_rng(0))
+        err = np.abs(x[:, 2] - 0.1 * pts[hit, 0])
+        if tol is None:
+            assert np.median(err) > 0.15
+        else:
+            assert np.percentile(err, 95) < tol
+
+
 def test_the_estimate_survives_save_and_load(tmp_path):
-    on = _map(1.0)
+    on = _map(1.0, seabed_free_tile=1.0)
     back = HilbertMap.load(on.save(tmp_path / "m.npz"))
     assert back._seabed.estimate() == on._seabed.estimate()
+    assert back._seabed._tiles == on._seabed._tiles
+    assert np.array_equal(back._seabed._sums, on._seabed._sums) and len(on._seabed._tiles) > 10
     grid = np.array([[0.0, 3.0, SEABED_Z - 0.3], [2.0, 2.0, SEABED_Z]])
     assert np.array_equal(back.query(grid), on.query(grid))
 

@@ -116,6 +116,12 @@ class HilbertConfig(Section):
         description="Also free on seabed hits' rays inside the free margin, this high over the "
         "seabed estimate and up, m; 0 = off.",
     )
+    seabed_free_tile: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Seabed height per tile of this side (the mean of its seabed hits), m; "
+        "0 = one plane.",
+    )
 
 
 class PriorConfig(Section):

@@ -350,7 +350,7 @@ class HilbertMap:
             "anchor_cells": self._store.cells[:n].copy(),
             "weights": self._w[:n].copy(),
             "adagrad": self._acc[:n].copy(),
-        } | ({"seabed_hist": self._seabed.hist.copy()} if self._seabed.enabled else {})
+        } | self._seabed.state()
         from hfrecon.atomic import atomic_open
 
         with atomic_open(path) as f:
@@ -393,7 +393,6 @@ class HilbertMap:
         hm._fit_arrays()
         hm._w[:n] = w
         hm._acc[:n] = acc
-        if "seabed_hist" in s and s["seabed_hist"].shape == hm._seabed.hist.shape:
-            hm._seabed.hist[:] = s["seabed_hist"]
+        hm._seabed.restore(s)
         hm.frames = int(s["frames"])
         return hm

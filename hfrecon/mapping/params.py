@@ -48,6 +48,7 @@ class Params:
     seabed_free_depth: float = 0.6
     seabed_free_band: float = 0.5
     seabed_free_above: float = 0.0
+    seabed_free_tile: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -112,6 +113,7 @@ def check_params(p: Params) -> None:
         (p.seabed_free_cut >= 0 and p.seabed_free_depth > 0, "seabed_free cut >= 0, depth > 0"),
         (p.seabed_free_band > 0, "seabed_free_band must be > 0"),
         (p.seabed_free_above >= 0, "seabed_free_above must be >= 0"),
+        (p.seabed_free_tile >= 0, "seabed_free_tile must be >= 0"),
     ]
     for ok, msg in checks:
         if not ok:

@@ -28,23 +28,78 @@ BIN = 0.05  # m, histogram bin of hit heights
 SMOOTH = 0.15  # m, half-width of the box smoothing the histogram before its mode
 LIMIT = 1024.0  # m, heights beyond +-LIMIT are left out of the histogram
 MIN_HITS = 500  # hits in the mode's layer before the first estimate
+TILE_MIN = 20  # seabed hits in a tile before its own height replaces the estimate
 
 
 class SeabedFree:
     """Online seabed estimate from hit heights, and the free samples below it."""
 
     def __init__(self, per_hit: float, cut: float, depth: float, band: float, above: float = 0.0,
-                 margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
+                 tile: float = 0.0, margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
         self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
-        self.above, self.margin = above, margin
+        self.above, self.tile, self.margin = above, tile, margin
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
+        self._tiles: dict[tuple[int, int], int] = {}  # tile (ix, iy) -> row of _sums
+        self._sums = np.zeros((0, 2))  # per tile: sum of seabed-hit heights, their count
 
     @classmethod
     def from_params(cls, p: Any) -> SeabedFree:
         """From the map's Params (`seabed_free_*`; the margin: `free_margin(_range)`)."""
-        keys = ("per_hit", "cut", "depth", "band", "above")
+        keys = ("per_hit", "cut", "depth", "band", "above", "tile")
         args = [getattr(p, "seabed_free_" + k) for k in keys]
         return cls(*args, margin=(p.free_margin, p.free_margin_range))
+
+    def state(self) -> dict[str, Any]:
+        """What `restore` reads back (a saved map's extra arrays); empty when off."""
+        if not self.enabled:
+            return {}
+        keys = np.array(list(self._tiles), dtype=np.int64).reshape(-1, 2)
+        return {"seabed_hist": self.hist.copy(), "seabed_tiles": keys, "seabed_sums": self._sums}
+
+    def restore(self, s: dict[str, np.ndarray]) -> None:
+        """Read back `state` (ignored when off or absent or of another shape)."""
+        if not self.enabled or s.get("seabed_hist", self.hist[:0]).shape != self.hist.shape:
+            return
+        self.hist[:] = s["seabed_hist"]
+        keys, sums = s.get("seabed_tiles"), s.get("seabed_sums")
+        if keys is not None and sums is not None and len(keys) == len(sums):
+            self._tiles = {(int(a), int(b)): i for i, (a, b) in enumerate(keys)}
+            self._sums = np.asarray(sums, np.float64).reshape(-1, 2).copy()
+
+    def _keys(self, points: np.ndarray) -> np.ndarray:
+        return np.floor(points[:, :2] / self.tile).astype(np.int64)
+
+    def _observe_tiles(self, points: np.ndarray) -> None:
+        z = self.estimate()
+        if z is None or self.tile <= 0:
+            return
+        sel = points[np.abs(points[:, 2] - z) <= self.band]
+        keys, inv = np.unique(self._keys(sel), axis=0, return_inverse=True)
+        inv = inv.ravel()
+        add = np.column_stack([np.bincount(inv, sel[:, 2]), np.bincount(inv)])
+        rows = np.empty(len(keys), dtype=np.int64)
+        for j, (a, b) in enumerate(keys.tolist()):
+            rows[j] = self._tiles.setdefault((a, b), len(self._tiles))
+        if len(self._tiles) > len(self._sums):
+            self._sums = np.concatenate(
+                [self._sums, np.zeros((len(self._tiles) - len(self._sums), 2))]
+            )
+        self._sums[rows] += add
+
+    def local(self, points: np.ndarray, z: float) -> np.ndarray:
+        """The seabed height under each point (n,): its tile's mean seabed-hit height where
+        the tile has `TILE_MIN` of them, else the estimate `z`."""
+        out = np.full(len(points), z)
+        if self.tile <= 0 or not self._tiles or len(points) == 0:
+            return out
+        get = self._tiles.get
+        rows = np.array([get((a, b), -1) for a, b in self._keys(points).tolist()], np.int64)
+        ok = rows >= 0
+        sums = self._sums[rows[ok]]
+        good = sums[:, 1] >= TILE_MIN
+        idx = np.flatnonzero(ok)[good]
+        out[idx] = sums[good, 0] / sums[good, 1]
+        return out
 
     @property
     def enabled(self) -> bool:
@@ -55,6 +110,7 @@ class SeabedFree:
         i = np.floor((points[:, 2] + LIMIT) / BIN).astype(np.int64)
         i = i[(i >= 0) & (i < self.hist.size)]
         self.hist += np.bincount(i, minlength=self.hist.size)
+        self._observe_tiles(points)
 
     def estimate(self) -> float | None:
         """World z of the seabed, or None before `MIN_HITS` hits lie in its layer."""
@@ -86,7 +142,7 @@ class SeabedFree:
         n = np.floor(self.per_hit + rng.random(len(near))).astype(np.int64)
         hit = np.repeat(near, n)
         out = points[hit].copy()
-        out[:, 2] = z - self.cut - self.depth * rng.random(len(hit))
+        out[:, 2] = self.local(out, z) - self.cut - self.depth * rng.random(len(hit))
         if self.above <= 0 or origin is None:
             return out, hit
         origin = np.asarray(origin, np.float64).reshape(3)
