@@ -39,7 +39,8 @@ class SeabedFree:
         self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
         self.above, self.tile, self.margin = above, tile, margin
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
-        self._tiles: dict[tuple[int, int], int] = {}  # tile (ix, iy) -> row of _sums
+        self._tiles: dict[int, int] = {}  # tile key (`_keys`) -> row of _sums
+        self._z: float | None = None  # the estimate after the last `observe`
         self._sums = np.zeros((0, 2))  # per tile: sum of seabed-hit heights, their count
 
     @classmethod
@@ -53,7 +54,7 @@ class SeabedFree:
         """What `restore` reads back (a saved map's extra arrays); empty when off."""
         if not self.enabled:
             return {}
-        keys = np.array(list(self._tiles), dtype=np.int64).reshape(-1, 2)
+        keys = np.array(list(self._tiles), dtype=np.int64)
         return {"seabed_hist": self.hist.copy(), "seabed_tiles": keys, "seabed_sums": self._sums}
 
     def restore(self, s: dict[str, np.ndarray]) -> None:
@@ -61,25 +62,26 @@ class SeabedFree:
         if not self.enabled or s.get("seabed_hist", self.hist[:0]).shape != self.hist.shape:
             return
         self.hist[:] = s["seabed_hist"]
+        self._z = self._estimate()
         keys, sums = s.get("seabed_tiles"), s.get("seabed_sums")
         if keys is not None and sums is not None and len(keys) == len(sums):
-            self._tiles = {(int(a), int(b)): i for i, (a, b) in enumerate(keys)}
+            self._tiles = {int(k): i for i, k in enumerate(np.asarray(keys).ravel())}
             self._sums = np.asarray(sums, np.float64).reshape(-1, 2).copy()
 
     def _keys(self, points: np.ndarray) -> np.ndarray:
-        return np.floor(points[:, :2] / self.tile).astype(np.int64)
+        """One int64 per point: its tile (ix, iy) packed as ix * 2^32 + iy."""
+        ij = np.clip(np.floor(points[:, :2] / self.tile), -(2**30), 2**30).astype(np.int64)
+        return (ij[:, 0] << 32) + ij[:, 1]
 
     def _observe_tiles(self, points: np.ndarray) -> None:
         z = self.estimate()
         if z is None or self.tile <= 0:
             return
         sel = points[np.abs(points[:, 2] - z) <= self.band]
-        keys, inv = np.unique(self._keys(sel), axis=0, return_inverse=True)
-        inv = inv.ravel()
+        keys, inv = np.unique(self._keys(sel), return_inverse=True)
         add = np.column_stack([np.bincount(inv, sel[:, 2]), np.bincount(inv)])
-        rows = np.empty(len(keys), dtype=np.int64)
-        for j, (a, b) in enumerate(keys.tolist()):
-            rows[j] = self._tiles.setdefault((a, b), len(self._tiles))
+        tiles = self._tiles
+        rows = np.array([tiles.setdefault(k, len(tiles)) for k in keys.tolist()], np.int64)
         if len(self._tiles) > len(self._sums):
             self._sums = np.concatenate(
                 [self._sums, np.zeros((len(self._tiles) - len(self._sums), 2))]
@@ -92,8 +94,9 @@ class SeabedFree:
         out = np.full(len(points), z)
         if self.tile <= 0 or not self._tiles or len(points) == 0:
             return out
+        keys, inv = np.unique(self._keys(points), return_inverse=True)
         get = self._tiles.get
-        rows = np.array([get((a, b), -1) for a, b in self._keys(points).tolist()], np.int64)
+        rows = np.array([get(k, -1) for k in keys.tolist()], np.int64)[inv]
         ok = rows >= 0
         sums = self._sums[rows[ok]]
         good = sums[:, 1] >= TILE_MIN
@@ -110,10 +113,14 @@ class SeabedFree:
         i = np.floor((points[:, 2] + LIMIT) / BIN).astype(np.int64)
         i = i[(i >= 0) & (i < self.hist.size)]
         self.hist += np.bincount(i, minlength=self.hist.size)
+        self._z = self._estimate()
         self._observe_tiles(points)
 
     def estimate(self) -> float | None:
         """World z of the seabed, or None before `MIN_HITS` hits lie in its layer."""
+        return self._z
+
+    def _estimate(self) -> float | None:
         if not self.hist.any():
             return None
         k = int(round(SMOOTH / BIN))
@@ -133,8 +140,8 @@ class SeabedFree:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Free points (n, 3) below this frame's seabed hits, and the index of each one's hit.
         With `above` > 0 and the sensor `origin`, also `per_hit` points on each seabed hit's
-        ray within the free margin short of the hit (where the map's own free samples stop) and more
-        than `above` over the estimate: the ray passed there to reach the seabed."""
+        ray within the free margin short of the hit (where the map's own free samples
+        stop) and more than `above` over the estimate: the ray passed there to reach the seabed."""
         z = self.estimate()
         if z is None or len(points) == 0:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
@@ -142,7 +149,8 @@ class SeabedFree:
         n = np.floor(self.per_hit + rng.random(len(near))).astype(np.int64)
         hit = np.repeat(near, n)
         out = points[hit].copy()
-        out[:, 2] = self.local(out, z) - self.cut - self.depth * rng.random(len(hit))
+        floor = np.repeat(self.local(points[near], z), n)
+        out[:, 2] = floor - self.cut - self.depth * rng.random(len(hit))
         if self.above <= 0 or origin is None:
             return out, hit
         origin = np.asarray(origin, np.float64).reshape(3)
