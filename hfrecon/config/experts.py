@@ -122,6 +122,13 @@ class HilbertConfig(Section):
         description="Seabed height per tile of this side (the mean of its seabed hits), m; "
         "0 = one plane.",
     )
+    seabed_free_clear: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="No seabed free samples where a tile in the 3 x 3 around has this share of "
+        "its hits above the seabed band (a target stands there; needs a tile); 0 = everywhere.",
+    )
 
 
 class PriorConfig(Section):

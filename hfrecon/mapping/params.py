@@ -49,6 +49,7 @@ class Params:
     seabed_free_band: float = 0.5
     seabed_free_above: float = 0.0
     seabed_free_tile: float = 0.0
+    seabed_free_clear: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -114,6 +115,7 @@ def check_params(p: Params) -> None:
         (p.seabed_free_band > 0, "seabed_free_band must be > 0"),
         (p.seabed_free_above >= 0, "seabed_free_above must be >= 0"),
         (p.seabed_free_tile >= 0, "seabed_free_tile must be >= 0"),
+        (0 <= p.seabed_free_clear <= 1, "seabed_free_clear must be in [0, 1]"),
     ]
     for ok, msg in checks:
         if not ok:

@@ -35,18 +35,20 @@ class SeabedFree:
     """Online seabed estimate from hit heights, and the free samples below it."""
 
     def __init__(self, per_hit: float, cut: float, depth: float, band: float, above: float = 0.0,
-                 tile: float = 0.0, margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
+                 tile: float = 0.0, clear: float = 0.0,
+                 margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
         self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
-        self.above, self.tile, self.margin = above, tile, margin
+        self.above, self.tile, self.clear, self.margin = above, tile, clear, margin
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
         self._tiles: dict[int, int] = {}  # tile key (`_keys`) -> row of _sums
         self._z: float | None = None  # the estimate after the last `observe`
-        self._sums = np.zeros((0, 2))  # per tile: sum of seabed-hit heights, their count
+        self._sums = np.zeros((0, 3))  # per tile: sum of seabed-hit heights, their count, and
+        # the count of the hits above the seabed band (a target or anything standing there)
 
     @classmethod
     def from_params(cls, p: Any) -> SeabedFree:
         """From the map's Params (`seabed_free_*`; the margin: `free_margin(_range)`)."""
-        keys = ("per_hit", "cut", "depth", "band", "above", "tile")
+        keys = ("per_hit", "cut", "depth", "band", "above", "tile", "clear")
         args = [getattr(p, "seabed_free_" + k) for k in keys]
         return cls(*args, margin=(p.free_margin, p.free_margin_range))
 
@@ -66,7 +68,7 @@ class SeabedFree:
         keys, sums = s.get("seabed_tiles"), s.get("seabed_sums")
         if keys is not None and sums is not None and len(keys) == len(sums):
             self._tiles = {int(k): i for i, k in enumerate(np.asarray(keys).ravel())}
-            self._sums = np.asarray(sums, np.float64).reshape(-1, 2).copy()
+            self._sums = np.asarray(sums, np.float64).reshape(-1, 3).copy()
 
     def _keys(self, points: np.ndarray) -> np.ndarray:
         """One int64 per point: its tile (ix, iy) packed as ix * 2^32 + iy."""
@@ -77,16 +79,34 @@ class SeabedFree:
         z = self.estimate()
         if z is None or self.tile <= 0:
             return
-        sel = points[np.abs(points[:, 2] - z) <= self.band]
-        keys, inv = np.unique(self._keys(sel), return_inverse=True)
-        add = np.column_stack([np.bincount(inv, sel[:, 2]), np.bincount(inv)])
+        bed = np.abs(points[:, 2] - z) <= self.band
+        sel = bed | (points[:, 2] > z + self.band)
+        bed, pts = bed[sel].astype(np.float64), points[sel]
+        keys, inv = np.unique(self._keys(pts), return_inverse=True)
+        add = [np.bincount(inv, w) for w in (pts[:, 2] * bed, bed, 1.0 - bed)]
         tiles = self._tiles
         rows = np.array([tiles.setdefault(k, len(tiles)) for k in keys.tolist()], np.int64)
         if len(self._tiles) > len(self._sums):
-            self._sums = np.concatenate(
-                [self._sums, np.zeros((len(self._tiles) - len(self._sums), 2))]
-            )
-        self._sums[rows] += add
+            grow = np.zeros((len(self._tiles) - len(self._sums), 3))
+            self._sums = np.concatenate([self._sums, grow])
+        self._sums[rows] += np.column_stack(add)
+
+    def cleared(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: no tile in the 3 x 3 around the point's has `clear` of its hits (or more)
+        above the seabed band, i.e. no target stands near it (all True when `clear` is 0)."""
+        ok = np.ones(len(points), dtype=bool)
+        if self.clear <= 0 or self.tile <= 0 or not self._tiles or len(points) == 0:
+            return ok
+        keys, inv = np.unique(self._keys(points), return_inverse=True)
+        s, get = self._sums, self._tiles.get
+        up = np.zeros(len(keys), dtype=bool)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                rows = np.array([get(k, -1) for k in (keys + (dx << 32) + dy).tolist()])
+                has = rows >= 0
+                r = s[rows[has]]
+                up[has] |= r[:, 2] >= self.clear * np.maximum(r[:, 1] + r[:, 2], 1.0)
+        return ~up[inv]
 
     def local(self, points: np.ndarray, z: float) -> np.ndarray:
         """The seabed height under each point (n,): its tile's mean seabed-hit height where
@@ -147,6 +167,7 @@ class SeabedFree:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
         near = np.flatnonzero(np.abs(points[:, 2] - z) <= self.band)
         n = np.floor(self.per_hit + rng.random(len(near))).astype(np.int64)
+        n[~self.cleared(points[near])] = 0
         hit = np.repeat(near, n)
         out = points[hit].copy()
         floor = np.repeat(self.local(points[near], z), n)
