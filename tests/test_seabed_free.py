@@ -117,6 +117,24 @@ def test_tiles_follow_a_sloping_seabed():
             assert np.percentile(err, 95) < tol
 
 
+def test_no_samples_next_to_what_stands_on_the_seabed():
+    """`seabed_free_clear`: the tiles around the box (its top and sides stand above the seabed
+    band) get no samples, so a buried part beside it is left unknown; far seabed still does."""
+    sb = SeabedFree(1.0, 0.15, 0.6, 0.5, tile=1.0, clear=0.1)
+    frames = _frames()
+    for _, pts in frames:
+        sb.observe(pts)
+    pts = frames[0][1]
+    x, _ = sb.samples(pts, np.random.default_rng(1))
+    near_box = np.max(np.abs(x[:, :2]), axis=1) < 1.9  # the box's tiles and the ring around
+    assert len(x) > 0 and not near_box.any()
+    everywhere = SeabedFree(1.0, 0.15, 0.6, 0.5, tile=1.0)
+    for _, p in frames:
+        everywhere.observe(p)
+    y, _ = everywhere.samples(pts, np.random.default_rng(1))
+    assert (np.max(np.abs(y[:, :2]), axis=1) < 1.9).sum() > 100
+
+
 def test_the_estimate_survives_save_and_load(tmp_path):
     on = _map(1.0, seabed_free_tile=1.0)
     back = HilbertMap.load(on.save(tmp_path / "m.npz"))
