@@ -96,38 +96,25 @@ class HilbertConfig(Section):
         "The fusion reads it untempered through fusion.hilbert_weight = T (the mirror: itself).",
     )
     seabed_free_per_hit: Float = Field(
-        default=0.0,
-        ge=0,
-        le=16,
-        description="Free samples below the map's own seabed estimate per seabed hit; 0 = off.",
+        default=0.0, ge=0, le=16, description="Free samples below each seabed hit; 0 = off."
     )
     seabed_free_cut: Float = Field(
-        default=0.15, ge=0, description="Seabed free samples start this far below the seabed, m."
+        default=0.15, ge=0, description="They start this far below the seabed, m."
     )
     seabed_free_depth: Float = Field(
-        default=0.6, gt=0, description="Seabed free samples span this far down from the cut, m."
+        default=0.6, gt=0, description="They span this far down from the cut, m."
     )
     seabed_free_band: Float = Field(
-        default=0.5, gt=0, description="Hits within this height of the seabed are seabed hits, m."
+        default=0.5, gt=0, description="Hits this near the seabed estimate are seabed hits, m."
     )
     seabed_free_above: Float = Field(
-        default=0.0,
-        ge=0,
-        description="Also free on seabed hits' rays inside the free margin, this high over the "
-        "seabed estimate and up, m; 0 = off.",
+        default=0.0, ge=0, description="Free on seabed rays' margin above this, m; 0 = off."
     )
     seabed_free_tile: Float = Field(
-        default=0.0,
-        ge=0,
-        description="Seabed height per tile of this side (the mean of its seabed hits), m; "
-        "0 = one plane.",
+        default=0.0, ge=0, description="Seabed height per tile of this side, m; 0 = one plane."
     )
     seabed_free_clear: Float = Field(
-        default=0.0,
-        ge=0,
-        le=1,
-        description="No seabed free samples where a tile in the 3 x 3 around has this share of "
-        "its hits above the seabed band (a target stands there; needs a tile); 0 = everywhere.",
+        default=0.0, ge=0, le=1, description="Skip tiles near this share of raised hits; 0 = off."
     )
 
 
