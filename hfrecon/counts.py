@@ -96,7 +96,7 @@ class PassTally:
         self.region, self.stop, self.cells = region, float(stop), float(cells)
         self.reflection = None if reflection is None else np.asarray(reflection, np.float64)
         self._passes = np.zeros(region.shape, np.float32)
-        self._index: dict[tuple, list[tuple[np.ndarray, np.ndarray]]] = {}  # per sub-grid
+        self._index: dict[tuple, list[tuple]] = {}  # per sub-grid: `_lookup`'s
 
     def add(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
         """Trace the rays from `origin_world` (3,) to these (N, 3) world hits."""
@@ -107,32 +107,51 @@ class PassTally:
         """(nx, ny, nz) float64 passes over `spec` (same lattice), mirrored passes added, in
         the cells of the region (0 outside it: the target mask lies in it)."""
         out = np.zeros(spec.shape, np.float64)
+        found = self._region_passes(spec)
+        if found is not None:
+            out[found[0]] = found[1]
+        return out
+
+    def _region_passes(self, spec: GridSpec) -> tuple[tuple[slice, ...], np.ndarray] | None:
+        """Where in `spec` the region's cells lie (slices) and their passes there, mirrored
+        passes added (float64); None when they do not meet."""
         res = self.region.resolution
         start = np.rint((self.region.lower - spec.lower) / res).astype(np.int64)
         lo = np.maximum(start, 0)
         hi = np.minimum(start + np.asarray(self.region.shape), np.asarray(spec.shape))
         if np.any(hi <= lo):
-            return out
+            return None
         sub = GridSpec(spec.origin + lo * res, res, tuple(int(n) for n in hi - lo))  # pyright: ignore[reportArgumentType]
         key = (tuple(sub.origin.tolist()), sub.shape)
         if key not in self._index:  # the same cells every output frame: look them up once
             centres = sub.centres()
-            pts = [centres]
+            whole = not np.any(lo - start) and np.array_equal(hi - lo, self.region.shape)
+            # the sub-grid is the region, cell for cell (centres half a cell off every face)
+            found = [(None, np.zeros(0, np.int64)) if whole else _lookup(self.region, centres)]
             if self.reflection is not None:
                 R = self.reflection
-                pts.append(centres @ R[:3, :3].T + R[:3, 3])
-            self._index = {key: [_cells(self.region, p) for p in pts]}
+                found.append(_lookup(self.region, centres @ R[:3, :3].T + R[:3, 3]))
+            self._index = {key: found}
         flat = self._passes.reshape(-1)
         vals = np.zeros(int(np.prod(sub.shape)), np.float64)
         for ok, idx in self._index[key]:
-            vals[ok] += flat[idx]
-        out[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))] = vals.reshape(sub.shape)
-        return out
+            if ok is None:  # every cell, in order (the sub-grid is the region): no gather
+                vals += flat
+            elif ok is True:  # every cell inside: no mask
+                vals += flat[idx]
+            else:
+                vals[ok] += flat[idx]
+        return tuple(slice(a, b) for a, b in zip(lo, hi, strict=True)), vals.reshape(sub.shape)
 
     def free(self, spec: GridSpec) -> np.ndarray:
         """e = exp(-passes / cells) over `spec`, float32: 1 where no ray crossed a cell without
-        a return there, -> 0 where many did (the "free" grid of `fusion.counts_x_fused_floor`)."""
-        return np.exp(-self.passes(spec) / self.cells).astype(np.float32)
+        a return there, -> 0 where many did (the "free" grid of `fusion.counts_x_fused_floor`).
+        Only the region's cells are computed: e = exp(-0) = 1 exactly elsewhere."""
+        out = np.ones(spec.shape, np.float32)
+        found = self._region_passes(spec)
+        if found is not None:
+            out[found[0]] = np.exp(-found[1] / self.cells).astype(np.float32)
+        return out
 
 
 def tallies(
@@ -147,6 +166,21 @@ def tallies(
     if cells > 0:
         hits.passes = PassTally(workspace.target_spec(), stop, reflection, cells)
     return hits
+
+
+def _lookup(spec: GridSpec, points: np.ndarray) -> tuple[np.ndarray | bool | None, np.ndarray]:
+    """`_cells`, with the mask True when every point is inside and None when, moreover, point
+    k lies in cell k (so that `passes` adds the tally as it is: the same sums, no gather)."""
+    ok, idx = _cells(spec, points)
+    if not ok.all():
+        return ok, idx
+    if len(idx) == _size(spec) and np.array_equal(idx, np.arange(len(idx))):
+        return None, idx[:0]
+    return True, idx
+
+
+def _size(spec: GridSpec) -> int:
+    return int(np.prod(spec.shape))
 
 
 def _cells(spec: GridSpec, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

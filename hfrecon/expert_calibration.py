@@ -76,6 +76,12 @@ def calibrate(p: np.ndarray, weight: float, blur: float, mask: np.ndarray) -> np
     p = np.asarray(p)
     if weight == 1.0 and blur == 0:
         return p
+    if blur == 0:  # per cell: only the cells the map knows something of (often a quarter)
+        out = np.full(p.shape, 0.5, np.float32)
+        known = p != 0.5
+        q = np.clip(p[known].astype(np.float64), _CLIP, 1.0 - _CLIP)
+        out[known] = 1.0 / (1.0 + np.exp(-float(weight) * np.log(q / (1.0 - q))))
+        return out
     q = np.clip(p.astype(np.float64), _CLIP, 1.0 - _CLIP)
     z = np.log(q / (1.0 - q))
     if blur > 0:

@@ -72,12 +72,13 @@ def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np
     weight 1 or no Hilbert map/mirror: the experts as they are (the same arrays)."""
     if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
         return experts
-    m = experts["mirror"]
+    m = np.asarray(experts["mirror"])
     unseen = np.abs(np.asarray(experts["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
-    p = np.clip(np.asarray(m, np.float64), _EPS, 1.0 - _EPS)
-    sharp = 1.0 / (1.0 + np.exp(-float(weight) * np.log(p / (1.0 - p))))
+    sel = unseen & (m > 0.5)  # the clip below keeps which side of 0.5 a value is
+    p = np.clip(m[sel].astype(np.float64), _EPS, 1.0 - _EPS)  # only where it is used
     out = dict(experts)
-    out["mirror"] = np.where(unseen & (p > 0.5), sharp, m).astype(np.float32)
+    out["mirror"] = m.astype(np.float32)  # a copy
+    out["mirror"][sel] = 1.0 / (1.0 + np.exp(-float(weight) * np.log(p / (1.0 - p))))
     return out
 
 
@@ -109,21 +110,25 @@ def counts_x_fused_floor(
     others = {k: v for k, v in experts.items() if k not in ("counts", "free")}
     if "counts" not in experts:
         return poe_x_prior(others)
-    lo = max(float(count_floor), _LOGIT_EPS)
-    c = np.clip(experts["counts"].astype(np.float64), lo, 1.0 - _LOGIT_EPS)
     if free is not None and count_floor > free_floor:
         e = np.asarray(free, np.float64)
         cell = np.maximum(free_floor + (count_floor - free_floor) * e, _LOGIT_EPS)
         c = np.clip(np.maximum(experts["counts"].astype(np.float64), cell), _LOGIT_EPS,
                     1.0 - _LOGIT_EPS)  # fmt: skip
+    else:
+        lo = max(float(count_floor), _LOGIT_EPS)
+        c = np.clip(experts["counts"].astype(np.float64), lo, 1.0 - _LOGIT_EPS)
     if not others:
         return c
     f = np.clip(poe_x_prior(others), _LOGIT_EPS, 1.0 - _LOGIT_EPS)
     lf = np.log(f / (1.0 - f))
     if free is not None and free_temper < 1.0:
-        ef = np.asarray(free, np.float64) ** float(free_temper_power)
-        a = free_temper + (1.0 - free_temper) * ef
-        lf = lf * (np.where(lf > 0, a, 1.0) if free_temper_occupied else a)
+        free = np.asarray(free, np.float64)
+        if free_temper_occupied:  # x 1 elsewhere: only the cells called occupied change
+            pos = lf > 0
+            lf[pos] *= free_temper + (1.0 - free_temper) * free[pos] ** float(free_temper_power)
+        else:
+            lf = lf * (free_temper + (1.0 - free_temper) * free ** float(free_temper_power))
     z = np.log(c / (1.0 - c)) + lf
     return 1.0 / (1.0 + np.exp(-z))
 
@@ -137,7 +142,11 @@ def count_expert(hits: np.ndarray, scale: float) -> np.ndarray:
     """The hit-count expert P_c = 1 - exp(-hits / scale), float32 (`fusion.count_scale`)."""
     if not scale > 0:
         raise ConfigError(f"fusion.count_scale must be > 0, got {scale}")
-    return (1.0 - np.exp(-np.asarray(hits, np.float64) / scale)).astype(np.float32)
+    hits = np.asarray(hits)
+    out = np.zeros(hits.shape, np.float32)  # no hit: 1 - exp(-0) = 0 exactly
+    some = hits != 0
+    out[some] = 1.0 - np.exp(-hits[some].astype(np.float64) / scale)
+    return out
 
 
 RULES: dict[RuleName, Rule] = {
@@ -227,7 +236,9 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     deep in the a-priori box first. Applied after `meshing.ridge_thin` (`order_ties`); the cells
     within TIE_KEEP of a cell above 0.5 keep their P exactly, so the mesh is the same, bit for
     bit, and only the ROC-AUC changes. No hit in the box: unchanged."""
-    from scipy.ndimage import distance_transform_edt, maximum_filter
+    from scipy.ndimage import maximum_filter
+
+    from hfrecon.distance import distance_to_zero  # scipy's distance_transform_edt's values
 
     pad = int(np.ceil(6.0 * length)) + TIE_KEEP if length > 0 else 0  # beyond: < exp(-6)
     box = mask_box(mask, pad)
@@ -237,16 +248,13 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     hits = np.asarray(counts[box]) > 0
     if not hits[inside].any():
         return fused
-    sub = np.asarray(fused[box], np.float32)
-    near = np.asarray(
-        maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False), bool
-    )
-    low = inside & ~near & (sub < 0.5)
-    d_hit = np.asarray(distance_transform_edt(~hits), np.float64)
-    d_box = np.asarray(distance_transform_edt(inside), np.float64)
-    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))
     out = np.array(fused, dtype=np.float32)
-    out[box] = np.where(low, sub * (1.0 - TIE_EPS * (1.0 - s)), sub).astype(np.float32)
+    sub = out[box]  # a view: the low cells change in `out`
+    near = maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False)
+    low = inside & ~np.asarray(near, bool) & (sub < 0.5)
+    d_hit, d_box = distance_to_zero(~hits)[low], distance_to_zero(inside)[low]
+    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))  # at the low cells
+    sub[low] = sub[low] * (1.0 - TIE_EPS * (1.0 - s))
     return out
 
 

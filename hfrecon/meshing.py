@@ -56,8 +56,7 @@ class Mesher:
         `evaluate` scores it."""
         if not self.ridge:
             return grid
-        field = ridge_field(grid, self.ridge_space)
-        return ridge_thin(grid, self.level, self.ridge_sigma, region, field)
+        return ridge_thin(grid, self.level, self.ridge_sigma, region, space=self.ridge_space)
 
     def __call__(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray | None = None) -> Mesh:
         """Extract and clean the `level` iso-surface of `grid` (nx, ny, nz) laid out by `spec`
@@ -118,6 +117,8 @@ def ridge_thin(
     sigma: float,
     region: np.ndarray | None = None,
     field: np.ndarray | None = None,
+    *,
+    space: str = "p",
 ) -> np.ndarray:
     """Issue 16: the surface on the ridge of P instead of an iso-level of a fat shell.
 
@@ -128,15 +129,18 @@ def ridge_thin(
     one-cell sheet along the ridge, while the cells' order (the ROC-AUC) changes little. Cells at
     or below 0.5 are unchanged. With `region` (bool, like `grid`) only its cells are thinned (the
     target box: what is meshed as the target and scored), the rest is returned as it is.
-    `field` (like `grid`; None: P itself) is the field whose ridge is tested instead of P
-    (`ridge_field`: P's log-odds where `meshing.ridge_space` is "logit"). The work is done
-    on the bounding box of the cells to thin, padded by the reach of the smoothing, the two
-    differences and the interpolation, so each thinned cell gets the very values the whole grid
-    would give it (tested); cost: one Hessian at the cells above 0.5."""
+    `field` (like `grid`; None: `ridge_field(grid, space)`, P itself for "p") is the field
+    whose ridge is tested instead of P (`ridge_field`: P's log-odds where
+    `meshing.ridge_space` is "logit"). The work is done on the bounding box of the cells to
+    thin, padded by the reach of the smoothing, the two differences and the interpolation, so
+    each thinned cell gets the very values the whole grid would give it (tested); the second
+    differences only at the cells to thin (`_diff`: np.gradient's, at points). Cost: one
+    Hessian at the cells above 0.5."""
     from scipy.ndimage import gaussian_filter, map_coordinates
 
     if not 0.5 < level < 1.0:
         raise ConfigError(f"meshing.ridge needs meshing.level in (0.5, 1), got {level}")
+    ridge_field(np.zeros(0), space)  # a bad space is an error whatever the grid
     full = np.asarray(grid, np.float32)
     above = full > 0.5 if region is None else (full > 0.5) & np.asarray(region, bool)
     cand = np.argwhere(above)
@@ -146,16 +150,19 @@ def ridge_thin(
     lo = np.maximum(cand.min(axis=0) - pad, 0)
     hi = np.minimum(cand.max(axis=0) + pad + 1, full.shape)
     box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
-    p = full[box] if field is None else np.asarray(field)[box]
+    if field is None:  # the field on the box only: per cell, the same values
+        p = ridge_field(np.asarray(grid)[box], space)
+        p = full[box] if p is None else p
+    else:
+        p = np.asarray(field)[box]
     cand = cand - lo
     s = gaussian_filter(p.astype(np.float64), sigma) if sigma > 0 else p.astype(np.float64)
     grad = np.gradient(s)
     at = tuple(cand.T)
     H = np.empty((len(cand), 3, 3))
     for i in range(3):
-        gi = np.gradient(grad[i])
-        for j in range(3):
-            H[:, i, j] = gi[j][at]
+        for j in range(3):  # np.gradient(grad[i])[j][at], computed at `cand` alone
+            H[:, i, j] = _diff(grad[i], cand, j)
     val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
     n = vec[:, :, 0]  # eigh sorts ascending: the most negative curvature comes first
     here = s[at]
@@ -166,6 +173,19 @@ def ridge_thin(
     idx = tuple((cand[off] + lo).T)
     out[idx] = 0.5 + (level - 0.5) * (out[idx] - 0.5) / 0.5
     return out
+
+
+def _diff(f: np.ndarray, at: np.ndarray, axis: int) -> np.ndarray:
+    """np.gradient(f, axis=axis)[tuple(at.T)] (unit spacing, edge order 1) at the integer
+    points `at` (M, 3) alone, by the same operations: (f[i + 1] - f[i - 1]) / 2 inside, the
+    one-sided difference (divided by 1) at the first and last cell; f.shape[axis] >= 2."""
+    n = f.shape[axis]
+    i = at[:, axis]
+    ahead, behind = at.copy(), at.copy()
+    ahead[:, axis] = np.where(i < n - 1, i + 1, i)
+    behind[:, axis] = np.where(i > 0, i - 1, i)
+    step = np.where((i > 0) & (i < n - 1), 2.0, 1.0)
+    return (f[tuple(ahead.T)] - f[tuple(behind.T)]) / step
 
 
 LOGIT_EPS = 1e-3  # the fusion rules' clip: log-odds within +-6.9

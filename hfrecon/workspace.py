@@ -117,11 +117,13 @@ class Workspace:
         """(nx, ny, nz) bool: cells of `spec` whose centres lie in the target box + margin."""
         key = (tuple(np.round(spec.origin, 9)), spec.shape)
         if key not in self._mask_cache:
+            inside = self._mask_cache.get("target")
+            if inside is None:  # the target sub-grid's cells: the same in every spec
+                tspec = self.target_spec()
+                inside = self.target.inside(tspec.centres(), self.margin).reshape(tspec.shape)
             mask = np.zeros(spec.shape, bool)
-            tspec = self.target_spec()
-            inside = self.target.inside(tspec.centres(), self.margin).reshape(tspec.shape)
             mask[self.target_slices(spec)] = inside
-            self._mask_cache = {key: mask}  # one spec at a time: the grid only grows
+            self._mask_cache = {key: mask, "target": inside}  # one spec at a time: it grows
         return self._mask_cache[key]
 
 
