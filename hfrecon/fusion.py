@@ -10,7 +10,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from hfrecon import expert_calibration
+from hfrecon import expert_calibration, fusion_memo
 from hfrecon.errors import ConfigError
 from hfrecon.types import mask_box
 
@@ -76,8 +76,7 @@ def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np
     unseen = np.abs(np.asarray(experts["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
     sel = unseen & (m > 0.5)  # the clip below keeps which side of 0.5 a value is
     p = np.clip(m[sel].astype(np.float64), _EPS, 1.0 - _EPS)  # only where it is used
-    out = dict(experts)
-    out["mirror"] = m.astype(np.float32)  # a copy
+    out = dict(experts, mirror=m.astype(np.float32))  # a copy of the mirror grid
     out["mirror"][sel] = 1.0 / (1.0 + np.exp(-float(weight) * np.log(p / (1.0 - p))))
     return out
 
@@ -143,12 +142,12 @@ def count_expert(hits: np.ndarray, scale: float) -> np.ndarray:
     if not scale > 0:
         raise ConfigError(f"fusion.count_scale must be > 0, got {scale}")
     hits = np.asarray(hits)
-    out = np.zeros(hits.shape, np.float32)  # no hit: 1 - exp(-0) = 0 exactly
-    some = hits != 0
+    out, some = np.zeros(hits.shape, np.float32), hits != 0  # no hit: 1 - exp(-0) = 0 exactly
     out[some] = 1.0 - np.exp(-hits[some].astype(np.float64) / scale)
     return out
 
 
+_PER_CELL = (product, poe, poe_x_prior, counts_x_fused, counts_x_fused_floor)  # fusion_memo
 RULES: dict[RuleName, Rule] = {
     "product": product,
     "poe": poe,
@@ -373,10 +372,8 @@ def fuse(
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m
     if isinstance(rule, SpatialRule):
         if rule.mirror_reach > 0 and "mirror" in grids and "hilbert" in grids:
-            grids = dict(grids)
-            grids["mirror"] = local_unseen_mirror(
-                grids, target_mask, rule.mirror_weight, rule.mirror_reach
-            )
+            w, reach = rule.mirror_weight, rule.mirror_reach
+            grids = dict(grids, mirror=local_unseen_mirror(grids, target_mask, w, reach))
         rule = rule.rule
     if isinstance(rule, PriorWeightedFloor):
         rule = rule.for_prior_weight(prior_weight)
@@ -387,8 +384,9 @@ def fuse(
         present["prior"] = temper_prior(present["prior"], rule, prior_weight)
     if free is not None and "counts" in present and takes_free(rule):
         present["free"] = np.asarray(free)[target_mask]
-    if present:
-        fused[target_mask] = np.clip(rule(present), 0.0, 1.0)
+    if present:  # per cell: the cells whose inputs are as last time are copied (fusion_memo)
+        out = fusion_memo.apply(rule, present, target_mask, _PER_CELL)
+        fused[target_mask] = np.clip(out, 0.0, 1.0)
     return fused
 
 

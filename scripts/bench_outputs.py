@@ -123,11 +123,15 @@ def replay(folder: Path) -> tuple[dict[str, float], dict[str, str]]:
     shas: dict[str, str] = {}
     clock = time.perf_counter
 
-    def timed(name, call):
+    def timed(name, call, *args, **kwargs):
         t0 = clock()
-        out = call()
+        out = call(*args, **kwargs)
         secs[name] = secs.get(name, 0.0) + clock() - t0
         return out
+
+    def scene_cut(mesh):
+        inside = ws.target.inside(mesh.vertices, ws.margin)
+        return crop_faces(mesh, ~inside[mesh.faces].all(axis=1))
 
     for path in sorted(folder.glob("[0-9]*.pkl")):
         rec = pickle.loads(path.read_bytes())
@@ -138,35 +142,30 @@ def replay(folder: Path) -> tuple[dict[str, float], dict[str, str]]:
         hc._hits[...] = rec["hits"]
         if hc.passes is not None:
             hc.passes._passes[...] = rec["passes"]
-        hits = timed("counts", lambda: hc.counts(spec))
-        grids["counts"] = timed("counts", lambda h=hits: fusion.count_expert(h, cfg.fusion.count_scale))
+        hits = timed("counts", hc.counts, spec)
+        grids["counts"] = timed("counts", fusion.count_expert, hits, cfg.fusion.count_scale)
         shas[f"{i}.counts"] = _sha(grids["counts"])
-        free = timed("free", lambda: hc.free(spec))
-        mask = timed("mask", lambda: ws.target_mask(spec))
+        free = timed("free", hc.free, spec)
+        mask = timed("mask", ws.target_mask, spec)
         experts = [e for e in cfg.fusion.experts if e in rec["known"] or e == "counts"]
-        fused = timed("fuse", lambda: fusion.fuse(grids, mask, rule, experts,
-                                                   prior_weight=rec["weight"], free=free))  # fmt: skip
-        surface = timed("ridge", lambda: mesher.surface_grid(fused, mask))
+        fused = timed("fuse", fusion.fuse, grids, mask, rule, experts,
+                      prior_weight=rec["weight"], free=free)  # fmt: skip
+        surface = timed("ridge", mesher.surface_grid, fused, mask)
         shas[f"{i}.surface"] = _sha(surface)
-        mesh = timed("mesh", lambda: mesher(surface, spec))
+        mesh = timed("mesh", mesher, surface, spec)
         shas[f"{i}.verts"], shas[f"{i}.faces"] = _sha(mesh.vertices), _sha(mesh.faces)
         if not rec["final"]:
             continue
-        written = timed("ties", lambda: fusion.order_ties(rule, surface, grids, mask))
+        written = timed("ties", fusion.order_ties, rule, surface, grids, mask)
         shas[f"{i}.written"] = _sha(written)
-        tmesh = timed("target_mesh", lambda: mesher.target(written, spec, mask))
+        tmesh = timed("target_mesh", mesher.target, written, spec, mask)
         shas[f"{i}.target_faces"] = _sha(tmesh.faces)
-
-        def scene_cut(mesh=mesh):
-            inside = ws.target.inside(mesh.vertices, ws.margin)
-            return crop_faces(mesh, ~inside[mesh.faces].all(axis=1))
-
-        scene = timed("scene_cut", scene_cut)
+        scene = timed("scene_cut", scene_cut, mesh)
         shas[f"{i}.scene_faces"] = _sha(scene.faces)
-        normals = timed("normals", lambda: vertex_normals(tmesh))
+        normals = timed("normals", vertex_normals, tmesh)
         shas[f"{i}.normals"] = _sha(normals)
         arrays = {n: np.asarray(g, np.float32) for n, g in (grids | {"fused": written}).items()}
-        blob = timed("npz", lambda a=arrays: npz_bytes(a))
+        blob = timed("npz", npz_bytes, arrays)
         shas[f"{i}.npz_grids"] = _sha(blob)
     secs["total"] = sum(secs.values())
     return secs, shas

@@ -23,6 +23,11 @@ functions with the most own time (cProfile) over the last run of each preset.
 "PRESET [trace REV]": a before/after of that function in one process, e.g.
 `--presets default default --baseline-trace 1ac2f8a`.
 
+--baseline-code REV runs the first preset with REV's versions of every hfrecon file that
+differs from this tree (scripts/code_swap.py: swapped in for that run, in this process),
+labelled "PRESET [code REV]": a code change's before/after, A B A B, e.g.
+`--presets default default --baseline-code df4bfca --repeat 3`.
+
 The baseline is the first preset; "default" is pipelines/default.toml alone. Outputs go to a
 temporary folder that is removed at the end.
 """
@@ -70,6 +75,10 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None) -> di
 def main() -> None:
     import cProfile
     import pstats
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from code_swap import swapped
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
@@ -81,6 +90,7 @@ def main() -> None:
         "--best", action="store_true", help="Show each preset's fastest run (wall), not its last."
     )
     ap.add_argument("--baseline-trace", metavar="REV", help="The first preset with REV's trace.")
+    ap.add_argument("--baseline-code", metavar="REV", help="The first preset with REV's code.")
     ap.add_argument(
         "--cpu", action="store_true", help="Per-stage and per-sink seconds as CPU (thread) time."
     )
@@ -101,13 +111,22 @@ def main() -> None:
 
         traces = {"new": ODENet.forward_with_trace, "ref": reference(args.baseline_trace)}
         labels[0] = f"{labels[0]} [trace {args.baseline_trace}]"
+    swap_files: list[str] = []
+    if args.baseline_code:
+        from code_swap import changed_files
+
+        swap_files = changed_files(args.baseline_code)
+        labels[0] = f"{labels[0]} [code {args.baseline_code}]"
+        print(f"swapped in the first preset: {', '.join(swap_files) or 'nothing'}")
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):  # A B A B: the presets see the same load
             for i, (name, p) in enumerate(zip(labels, args.presets, strict=True)):
                 prof = cProfile.Profile() if args.profile and k == args.repeat - 1 else None
                 if args.baseline_trace:
                     ODENet.forward_with_trace = traces["ref" if i == 0 else "new"]  # pyright: ignore
-                r = bench(args.log, p, Path(tmp) / str(i), not args.no_sinks, prof)
+                rev = args.baseline_code if i == 0 else None
+                with swapped(rev, swap_files):
+                    r = bench(args.log, p, Path(tmp) / str(i), not args.no_sinks, prof)
                 walls.setdefault(name, []).append(r["wall"])
                 if not args.best or name not in results or r["wall"] < results[name]["wall"]:
                     results[name] = r

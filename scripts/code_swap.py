@@ -24,9 +24,10 @@ _TMP = Path(tempfile.mkdtemp(prefix="hfrecon-swap-"))
 
 
 def changed_files(rev: str, under: str = "hfrecon") -> list[str]:
-    """The .py files under `under` that differ between `rev` and the working tree."""
+    """The .py files under `under` that `rev` has and the working tree changed (a file new
+    since `rev` is left alone: the old modules do not import it)."""
     out = subprocess.run(
-        ["git", "diff", "--name-only", rev, "--", under],
+        ["git", "diff", "--name-only", "--diff-filter=M", rev, "--", under],
         cwd=ROOT, capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     return [p for p in out.split() if p.endswith(".py") and (ROOT / p).exists()]
