@@ -208,9 +208,12 @@ def vertex_normals(mesh: Mesh) -> np.ndarray:
     """Unit area-weighted vertex normals (V, 3), facing where the faces' winding points."""
     tri = mesh.vertices[mesh.faces]
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 x area
-    n = np.zeros_like(mesh.vertices, dtype=np.float64)
-    for k in range(3):
-        np.add.at(n, mesh.faces[:, k], cross)
+    # per vertex the sum in np.add.at's order (corner 0 of every face, then 1, then 2):
+    # bincount adds in index order from 0 too, so the same bits
+    idx = np.asarray(mesh.faces, np.int64).T.reshape(-1)
+    n = np.zeros((len(mesh.vertices), 3), np.float64)
+    for d in range(3):
+        n[:, d] = np.bincount(idx, np.tile(cross[:, d], 3), minlength=len(mesh.vertices))
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
 
@@ -236,16 +239,57 @@ def clean(mesh: Mesh, min_component_faces: int, smooth_iterations: int, decimate
 
 
 def _component_sizes(n_vertices: int, faces: np.ndarray) -> np.ndarray:
-    """For each face, the number of faces in its edge-connected component."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    """For each face, the number of faces in its edge-connected component (the components of
+    the graph of the edges (0, 1) and (1, 2) of every face: a union-find in numba; scipy's
+    connected components give the same sizes, ~10x slower with the sparse graph's set-up)."""
+    f = np.ascontiguousarray(faces, np.int64).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= n_vertices):
+        raise ValueError("a face refers to a vertex that does not exist")
+    return _components_kernel()(int(n_vertices), f)
 
-    rows = np.concatenate([faces[:, 0], faces[:, 1]])
-    cols = np.concatenate([faces[:, 1], faces[:, 2]])
-    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), (n_vertices, n_vertices))
-    _, labels = connected_components(graph, directed=False)
-    face_label = labels[faces[:, 0]]
-    return np.bincount(face_label)[face_label]
+
+_COMPONENTS = None
+
+
+def _components_kernel():
+    """The numba kernel of `_component_sizes`, compiled on first use (keeps import light)."""
+    global _COMPONENTS
+    if _COMPONENTS is None:
+        import numba
+
+        from hfrecon import jit_signals
+
+        jit_signals.install()  # before the kernel compiles: Ctrl-C waits for numba
+
+        @numba.njit(cache=True, nogil=True)
+        def sizes(n, faces):  # pragma: no cover (numba)
+            parent = np.arange(n)
+            for f in range(faces.shape[0]):
+                for e in range(2):  # the edges (0, 1) and (1, 2)
+                    a, b = faces[f, e], faces[f, e + 1]
+                    while parent[a] != a:
+                        parent[a] = parent[parent[a]]
+                        a = parent[a]
+                    while parent[b] != b:
+                        parent[b] = parent[parent[b]]
+                        b = parent[b]
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+            root = np.empty(faces.shape[0], np.int64)
+            count = np.zeros(n, np.int64)
+            for f in range(faces.shape[0]):
+                a = faces[f, 0]
+                while parent[a] != a:
+                    a = parent[a]
+                root[f] = a
+                count[a] += 1
+            out = np.empty(faces.shape[0], np.int64)
+            for f in range(faces.shape[0]):
+                out[f] = count[root[f]]
+            return out
+
+        _COMPONENTS = sizes
+    return _COMPONENTS
 
 
 def _compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
