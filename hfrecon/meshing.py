@@ -245,51 +245,9 @@ def _component_sizes(n_vertices: int, faces: np.ndarray) -> np.ndarray:
     f = np.ascontiguousarray(faces, np.int64).reshape(-1, 3)
     if len(f) and (f.min() < 0 or f.max() >= n_vertices):
         raise ValueError("a face refers to a vertex that does not exist")
-    return _components_kernel()(int(n_vertices), f)
+    from hfrecon.out_kernels import component_sizes
 
-
-_COMPONENTS = None
-
-
-def _components_kernel():
-    """The numba kernel of `_component_sizes`, compiled on first use (keeps import light)."""
-    global _COMPONENTS
-    if _COMPONENTS is None:
-        import numba
-
-        from hfrecon import jit_signals
-
-        jit_signals.install()  # before the kernel compiles: Ctrl-C waits for numba
-
-        @numba.njit(cache=True, nogil=True)
-        def sizes(n, faces):  # pragma: no cover (numba)
-            parent = np.arange(n)
-            for f in range(faces.shape[0]):
-                for e in range(2):  # the edges (0, 1) and (1, 2)
-                    a, b = faces[f, e], faces[f, e + 1]
-                    while parent[a] != a:
-                        parent[a] = parent[parent[a]]
-                        a = parent[a]
-                    while parent[b] != b:
-                        parent[b] = parent[parent[b]]
-                        b = parent[b]
-                    if a != b:
-                        parent[max(a, b)] = min(a, b)
-            root = np.empty(faces.shape[0], np.int64)
-            count = np.zeros(n, np.int64)
-            for f in range(faces.shape[0]):
-                a = faces[f, 0]
-                while parent[a] != a:
-                    a = parent[a]
-                root[f] = a
-                count[a] += 1
-            out = np.empty(faces.shape[0], np.int64)
-            for f in range(faces.shape[0]):
-                out[f] = count[root[f]]
-            return out
-
-        _COMPONENTS = sizes
-    return _COMPONENTS
+    return component_sizes(int(n_vertices), f)
 
 
 def _compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:

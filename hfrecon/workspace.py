@@ -158,7 +158,7 @@ class VoxelCloud:
 
     def __init__(self, voxel: float) -> None:
         self.voxel = float(voxel)
-        self._keys: set[int] = set()
+        self._keys = _KeySet()
         self._chunks: list[np.ndarray] = []
         self._n = 0
 
@@ -173,10 +173,9 @@ class VoxelCloud:
         keys = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
         uniq, first = np.unique(keys, return_index=True)
         # a hash set: O(points of this frame), however much was seen before
-        new = np.fromiter((k not in self._keys for k in uniq.tolist()), bool, len(uniq))
+        new = self._keys.add(uniq)
         if not new.any():
             return points[:0]
-        self._keys.update(uniq[new].tolist())
         fresh = points[np.sort(first[new])]
         self._chunks.append(fresh)
         self._n += len(fresh)
@@ -187,6 +186,32 @@ class VoxelCloud:
         if len(self._chunks) > 1:
             self._chunks = [np.concatenate(self._chunks)]
         return self._chunks[0] if self._chunks else np.zeros((0, 3))
+
+
+class _KeySet:
+    """A set of int64 keys in an open-addressing table (numba): `add(keys)` inserts distinct
+    keys and says which were new, at a few ns a key (a Python set: ~1 us a key)."""
+
+    def __init__(self) -> None:
+        self.keys = np.zeros(1 << 12, np.int64)
+        self.full = np.zeros(1 << 12, np.bool_)
+        self.n = 0
+
+    def add(self, keys: np.ndarray) -> np.ndarray:
+        """Insert these distinct keys; (len(keys),) bool: True where a key was not there."""
+        from hfrecon.out_kernels import set_insert
+
+        keys = np.ascontiguousarray(keys, np.int64)
+        if 2 * (self.n + len(keys)) > len(self.keys):  # load factor <= 1/2
+            size = len(self.keys)
+            while 2 * (self.n + len(keys)) > size:
+                size *= 2
+            old = self.keys[self.full]
+            self.keys, self.full = np.zeros(size, np.int64), np.zeros(size, np.bool_)
+            set_insert(self.keys, self.full, old, np.empty(len(old), np.bool_))
+        new = np.empty(len(keys), np.bool_)
+        self.n += set_insert(self.keys, self.full, keys, new)
+        return new
 
 
 def coarse_spec(spec: GridSpec, resolution: float) -> GridSpec:

@@ -137,3 +137,22 @@ def test_fusion_memo_goes_with_its_mask():
     assert key in fusion_memo._MEMOS
     del owner
     assert key not in fusion_memo._MEMOS
+
+
+def test_voxel_cloud_keeps_the_first_point_of_each_voxel_as_a_set_would():
+    from hfrecon.workspace import VoxelCloud
+
+    rng = np.random.default_rng(6)
+    cloud, seen, kept = VoxelCloud(0.1), set(), []
+    for step in range(40):  # the table grows from 4096 slots several times
+        pts = rng.normal(size=(int(rng.integers(0, 900)), 3)) * 2 + [0.05 * step, 0, 0]
+        fresh = cloud.add(pts)
+        want = []
+        for p in pts:
+            key = tuple(np.floor(p / 0.1).astype(np.int64))
+            if key not in seen:
+                seen.add(key)
+                want.append(p)
+        kept += want
+        assert np.array_equal(fresh, np.asarray(want).reshape(-1, 3))
+    assert len(cloud) == len(seen) and np.array_equal(cloud.points(), np.asarray(kept))

@@ -1,0 +1,142 @@
+"""Numba kernels of the output frames and the voxel clouds (issue 18), at module level so
+that numba's on-disk cache holds them across runs (a kernel defined inside a function that
+calls another one is compiled again in every process). Imported on first use by
+hfrecon.distance, hfrecon.meshing and hfrecon.workspace, so importing those stays light."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from hfrecon import jit_signals
+
+jit_signals.install()  # before the kernels compile: Ctrl-C waits for numba
+
+
+@numba.njit(cache=True, nogil=True)
+def envelope(f, n, out, v, z, inf):
+    # out[p] = min_q (p - q)^2 + f[q] over the finite f[q] (inf: none)
+    k = -1
+    for q in range(n):
+        fq = f[q]
+        if fq >= inf:
+            continue
+        while k >= 0:
+            r = v[k]
+            s = ((fq + q * q) - (f[r] + r * r)) / (2.0 * q - 2.0 * r)
+            if s <= z[k]:
+                k -= 1
+            else:
+                break
+        if k < 0:
+            k = 0
+            v[0] = q
+            z[0] = -np.inf
+        else:
+            r = v[k]
+            s = ((fq + q * q) - (f[r] + r * r)) / (2.0 * q - 2.0 * r)
+            k += 1
+            v[k] = q
+            z[k] = s
+        z[k + 1] = np.inf
+    if k < 0:
+        for p in range(n):
+            out[p] = inf
+        return
+    j = 0
+    for p in range(n):
+        while z[j + 1] < p:
+            j += 1
+        r = v[j]
+        out[p] = (p - r) * (p - r) + f[r]
+
+
+@numba.njit(cache=True, nogil=True)
+def edt_squared(zero):
+    nx, ny, nz = zero.shape
+    inf = np.int64(1) << 62
+    d = np.empty((nx, ny, nz), np.int64)
+    for i in range(nx):  # along z: the distance to the nearest zero on the line
+        for j in range(ny):
+            last = -1
+            for k in range(nz):
+                if zero[i, j, k]:
+                    last = k
+                    d[i, j, k] = 0
+                else:
+                    d[i, j, k] = k - last if last >= 0 else inf
+            last = -1
+            for k in range(nz - 1, -1, -1):
+                if zero[i, j, k]:
+                    last = k
+                elif last >= 0 and last - k < d[i, j, k]:
+                    d[i, j, k] = last - k
+            for k in range(nz):
+                if d[i, j, k] < inf:
+                    d[i, j, k] = d[i, j, k] * d[i, j, k]
+    m = max(nx, ny)
+    f = np.empty(m, np.int64)
+    out = np.empty(m, np.int64)
+    v = np.empty(m, np.int64)
+    z = np.empty(m + 1, np.float64)
+    for i in range(nx):  # along y
+        for k in range(nz):
+            for j in range(ny):
+                f[j] = d[i, j, k]
+            envelope(f, ny, out, v, z, inf)
+            for j in range(ny):
+                d[i, j, k] = out[j]
+    for j in range(ny):  # along x
+        for k in range(nz):
+            for i in range(nx):
+                f[i] = d[i, j, k]
+            envelope(f, nx, out, v, z, inf)
+            for i in range(nx):
+                d[i, j, k] = out[i]
+    return d
+
+
+@numba.njit(cache=True, nogil=True)
+def component_sizes(n, faces):
+    parent = np.arange(n)
+    for f in range(faces.shape[0]):
+        for e in range(2):  # the edges (0, 1) and (1, 2)
+            a, b = faces[f, e], faces[f, e + 1]
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    root = np.empty(faces.shape[0], np.int64)
+    count = np.zeros(n, np.int64)
+    for f in range(faces.shape[0]):
+        a = faces[f, 0]
+        while parent[a] != a:
+            a = parent[a]
+        root[f] = a
+        count[a] += 1
+    out = np.empty(faces.shape[0], np.int64)
+    for f in range(faces.shape[0]):
+        out[f] = count[root[f]]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def set_insert(table, full, keys, new):
+    mask = np.uint64(len(table) - 1)
+    added = 0
+    for i in range(len(keys)):
+        k = keys[i]
+        h = (np.uint64(k) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(29)
+        h &= mask
+        while full[h] and table[h] != k:
+            h = (h + np.uint64(1)) & mask
+        new[i] = not full[h]
+        if new[i]:
+            full[h] = True
+            table[h] = k
+            added += 1
+    return added
