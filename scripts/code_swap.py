@@ -7,7 +7,9 @@ timings of a code change: the old and the new code see the same load).
 Each file's source at REV is executed into a fresh namespace (written to a temporary file, so
 numba's cache and tracebacks have a path), and the live module's names are replaced by those
 for the duration; names other modules imported from it (`from hfrecon.meshing import Mesher`)
-are re-pointed too. Objects built inside are the old classes: build them inside."""
+are re-pointed too, and on the way out every hfrecon module's names that hold an old function
+or class (a module imported inside bound them) are pointed back at the live ones. Objects built
+inside are the old classes: build them inside."""
 
 from __future__ import annotations
 
@@ -63,6 +65,8 @@ def swapped(rev: str | None, paths: list[str]) -> Iterator[None]:
     import importlib
 
     saved: list[tuple[dict, dict]] = []
+    back: dict[int, object] = {}  # id of an old function or class -> the live one
+    keep: list[object] = []  # the old objects, alive until the end (their ids stay unique)
     try:
         for path in paths:
             live = importlib.import_module(_module_name(path))
@@ -83,7 +87,17 @@ def swapped(rev: str | None, paths: list[str]) -> Iterator[None]:
                     d.update(hits)
             saved.append((live.__dict__, new))
             live.__dict__.update(old)
+            for k, v in by_id.items():
+                back[id(v)] = next(n for n in new.values() if id(n) == k)
+                keep.append(v)
         yield
     finally:
         for d, values in reversed(saved):
             d.update(values)
+        # a module first imported inside (`from hfrecon.meshing import Mesher` at its top)
+        # bound the old objects: point it at the live ones
+        for m in list(sys.modules.values()):
+            d = getattr(m, "__dict__", None)
+            if d is None or not getattr(m, "__name__", "").startswith("hfrecon"):
+                continue
+            d.update({k: back[id(v)] for k, v in list(d.items()) if id(v) in back})
