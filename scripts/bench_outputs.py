@@ -60,9 +60,10 @@ def capture(log: Path, folder: Path, sets: list[str]) -> None:
     def fill_outputs(self, result, t, final=False):
         self._captured = None
         fill(self, result, t, final)
-        if self._captured is None:  # the last frame's outputs reused
+        captured = getattr(self, "_captured", None)
+        if captured is None:  # the last frame's outputs reused
             return
-        grids, known, counts = self._captured
+        grids, known, counts = captured
         hc = self.hit_counts
         rec = dict(
             index=len(calls),
@@ -131,7 +132,7 @@ def replay(folder: Path) -> tuple[dict[str, float], dict[str, str]]:
 
     def scene_cut(mesh):
         inside = ws.target.inside(mesh.vertices, ws.margin)
-        return crop_faces(mesh, ~inside[mesh.faces].all(axis=1))
+        return crop_faces(mesh, np.asarray(~inside[mesh.faces].all(axis=1), bool))
 
     for path in sorted(folder.glob("[0-9]*.pkl")):
         rec = pickle.loads(path.read_bytes())
@@ -205,6 +206,7 @@ def main() -> None:
     if args.baseline:
         print(f"swapped for {args.baseline}: {', '.join(files) or 'nothing'}")
     best: dict[str, dict[str, float]] = {}
+    npz: dict[str, str] = {}
     for _ in range(args.repeat):
         for label, rev in variants.items():
             with swapped(rev, files):
@@ -216,9 +218,8 @@ def main() -> None:
             for k, v in secs.items():
                 b[k] = min(b.get(k, v), v)
             best[label] = b
-            best[label]["_npz"] = shas.get(max((k for k in shas if k.endswith("npz_grids")),
-                                               default=""), "")  # type: ignore[assignment]  # fmt: skip
-    steps = [k for k in next(iter(best.values())) if not k.startswith("_")]
+            npz[label] = shas.get(max((k for k in shas if k.endswith("npz_grids")), default=""), "")
+    steps = list(next(iter(best.values())))
     print("best of each (s): " + " | ".join(["step"] + list(best)))
     base = next(iter(best.values()))
     for k in steps:
@@ -226,7 +227,6 @@ def main() -> None:
         ratio = best[list(best)[-1]].get(k, 0.0) / base[k] if base.get(k) else float("nan")
         print(f"  {k:12s} " + "  ".join(row) + (f"  x{ratio:.2f}" if len(best) > 1 else ""))
     if len(best) > 1:
-        npz = {v: best[v]["_npz"] for v in best}
         print("npz grids bytes: " + ("same" if len(set(npz.values())) == 1 else f"DIFFER {npz}"))
 
 

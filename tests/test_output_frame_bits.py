@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.ndimage import distance_transform_edt
+from scipy.ndimage import distance_transform_edt as _scipy_edt
 
 from hfrecon import expert_calibration, fusion, fusion_memo
 from hfrecon.counts import PassTally
@@ -16,6 +16,10 @@ from hfrecon.types import GridSpec
 
 
 @pytest.mark.parametrize("seed", range(6))
+def distance_transform_edt(grid) -> np.ndarray:
+    return np.asarray(_scipy_edt(grid), np.float64)
+
+
 def test_distance_to_zero_is_scipys_bit_for_bit(seed):
     rng = np.random.default_rng(seed)
     shape = tuple(int(n) for n in rng.integers(1, 24, 3))
