@@ -15,11 +15,11 @@ from hfrecon.meshing import _diff, ridge_field, ridge_thin
 from hfrecon.types import GridSpec
 
 
-@pytest.mark.parametrize("seed", range(6))
 def distance_transform_edt(grid) -> np.ndarray:
     return np.asarray(_scipy_edt(grid), np.float64)
 
 
+@pytest.mark.parametrize("seed", range(6))
 def test_distance_to_zero_is_scipys_bit_for_bit(seed):
     rng = np.random.default_rng(seed)
     shape = tuple(int(n) for n in rng.integers(1, 24, 3))
