@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import io
+import sys
 import tempfile
 import time
 import zipfile
@@ -97,7 +98,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--baseline-code", metavar="REV", help="Also `behind` with REV's code.")
     args = ap.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from code_swap import changed_files, swapped
+
+    modes = [(m, None) for m in MODES]
+    files = changed_files(args.baseline_code) if args.baseline_code else []
+    if args.baseline_code:
+        modes.insert(2, ("behind", args.baseline_code))
+        print(f"`behind [code {args.baseline_code}]` swaps {', '.join(files) or 'nothing'}")
     from hfrecon.config import load_config
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.io.run_folder import RunPaths
@@ -111,20 +121,22 @@ def main() -> None:
     shas: dict[str, set] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
-            for mode in MODES:
-                folder = Path(tmp) / f"{mode}{k}"
+            for mode, rev in modes:
+                label = mode if rev is None else f"{mode} [code {rev}]"
+                folder = Path(tmp) / f"{mode}{rev or ''}{k}"
                 folder.mkdir()
-                r = replay(cfg, RunPaths(folder, "run"), pipe, rec, mode)
-                b = best.setdefault(mode, {})
+                with swapped(rev, files):
+                    r = replay(cfg, RunPaths(folder, "run"), pipe, rec, mode)
+                b = best.setdefault(label, {})
                 for part in ("write", "finish"):
                     old = b.get(part, r[part])
                     b[part] = tuple(min(x, y) for x, y in zip(old, r[part], strict=True))
-                shas.setdefault(mode, set()).add(tuple(sorted(r["sha"].items())))
+                shas.setdefault(label, set()).add(tuple(sorted(r["sha"].items())))
     print(f"{args.log.name}: {len(rec.results)} frames; best of {args.repeat}, wall / CPU s")
     for mode, b in best.items():
         total = tuple(x + y for x, y in zip(b["write"], b["finish"], strict=True))
         print(
-            f"  {mode:7s} write {b['write'][0]:.3f} / {b['write'][1]:.3f}  finish "
+            f"  {mode:22s} write {b['write'][0]:.3f} / {b['write'][1]:.3f}  finish "
             f"{b['finish'][0]:.3f} / {b['finish'][1]:.3f}  total {total[0]:.3f} / {total[1]:.3f}"
         )
     every = set().union(*shas.values())
