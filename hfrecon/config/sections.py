@@ -187,6 +187,11 @@ class DetectConfig(Section):
         description="One-sided view: the plane of symmetry where the target stands highest "
         "across the heading (held between the seen middle and far edge); false: by free space.",
     )
+    plane_twin: Bool = Field(
+        default=False,
+        description="One-sided view: the plane between two parallel ridges (twin booms) when "
+        "the highest points are most symmetric 0.5 m or more from the ridge.",
+    )
     ridge_yaw: Bool = Field(
         default=True,
         description="One-sided view: the heading turned onto the ridge's line (the fuselage's "
@@ -203,6 +208,12 @@ class DetectConfig(Section):
         ge=0,
         description="The box's length out to the slices across the heading holding 2 cells of "
         "this size (a tapering nose or tail), m (0: the points' 0.5-99.5 percentiles).",
+    )
+    wing_roll_deg: Float = Field(
+        default=8.0,
+        ge=0,
+        description="One-sided view: the box rolled to its near wing's slope when that is at "
+        "least this, deg (0: roll 0).",
     )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."

@@ -3,6 +3,7 @@ defaults live), and the calls that use them."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
@@ -39,9 +40,11 @@ class Detector:
     line_bin: float
     heading_axes: int
     plane_ridge: bool
+    plane_twin: bool
     ridge_yaw: bool
     span_cell: float
     length_cell: float
+    wing_roll_deg: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -66,9 +69,11 @@ class Detector:
             line_bin=cfg.line_bin,
             heading_axes=cfg.heading_axes,
             plane_ridge=cfg.plane_ridge,
+            plane_twin=cfg.plane_twin,
             ridge_yaw=cfg.ridge_yaw,
             span_cell=cfg.span_cell,
             length_cell=cfg.length_cell,
+            wing_roll_deg=cfg.wing_roll_deg,
         )
 
     def __call__(
@@ -76,10 +81,22 @@ class Detector:
     ) -> Detection:
         """The target in world points (N, 3) (sensor `origins` (N, 3) tell a one-sided view;
         `heading`, `roll` in rad: the axis and roll a one-sided view uses, see `detect_target`)."""
-        return detect_target(
-            points, origins=origins, near=near, radius=radius, heading=heading, roll=roll,
-            **asdict(self),
-        )  # fmt: skip
+        kw = asdict(self)
+        min_roll = kw.pop("wing_roll_deg")
+        det = detect_target(
+            points, origins=origins, near=near, radius=radius, heading=heading, roll=roll, **kw
+        )
+        if roll is None and min_roll > 0 and origins is not None and det.axes_deg:
+            from hfrecon.target_detect.wing_roll import wing_roll
+
+            # a one-sided view fitted at roll 0: refitted at its near wing's roll
+            est = wing_roll(det, origins, min_roll)
+            if est is not None:
+                yaw = math.radians(det.rpy_deg[2]) if heading is None else heading
+                det = detect_target(
+                    points, origins=origins, near=near, radius=radius, heading=yaw, roll=est, **kw
+                )
+        return det
 
     def above_seabed(self, points: np.ndarray) -> np.ndarray:
         """(N,) bool: the points above the seabed plane fitted to them (all of them when no

@@ -252,6 +252,7 @@ def detect_target(
     line_bin,
     heading_axes,
     plane_ridge=False,
+    plane_twin=False,
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
@@ -328,7 +329,7 @@ def detect_target(
         org = np.asarray(origins, float)
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
-            ridge=plane_ridge,
+            ridge=plane_ridge, twin=plane_twin,
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0
@@ -362,7 +363,6 @@ def detect_target(
         lo[0], hi[0] = min(lo[0], ext[0]), max(hi[0], ext[1])  # tapering ends (span.py)
     center = c0 + R @ ((lo + hi) / 2)
     size = hi - lo + 2 * margin
-    # nose-tail ambiguity: both headings are written as the one in (-90, 90]
     conf = {
         "seabed": float(inl.mean() / max(1e-9, 1.0 - above.mean())),
         "cluster": float(mask.mean()),

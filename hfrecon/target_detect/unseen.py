@@ -168,11 +168,14 @@ def along_ridge(cl, c0, yaw: float, roll: float, origins) -> float:
     return yaw
 
 
-def plane_offset(local, scene_local, origins_local, *, voxel: float, ridge: bool = False) -> float:
+def plane_offset(
+    local, scene_local, origins_local, *, voxel: float, ridge: bool = False, twin: bool = False
+) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
     measured point and its sensor origin in that frame. `ridge`: at the ridge (held between the
-    middle and the far edge), else by the free-space cost."""
+    middle and the far edge), else by the free-space cost. `twin` (with `ridge`): between two
+    parallel ridges when the highest points say so (`hfrecon.target_detect.twin`)."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     mid = 0.5 * (y_lo + y_hi)
     width = y_hi - y_lo
@@ -181,7 +184,12 @@ def plane_offset(local, scene_local, origins_local, *, voxel: float, ridge: bool
     if ridge:
         y = ridge_y(local, 1.0 if far > mid else -1.0)
         if y is not None:
-            return float(np.clip(y, min(mid, far), max(mid, far)))
+            y = float(np.clip(y, min(mid, far), max(mid, far)))
+            if twin:
+                from hfrecon.target_detect.twin import between_ridges
+
+                y = between_ridges(local, float(far), y, RIDGE_TOP)
+            return y
     pad = np.array([1.0, width + 1.0, 0.5])
     lo = local.min(axis=0) - pad
     hi = local.max(axis=0) + pad

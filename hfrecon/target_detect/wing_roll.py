@@ -1,0 +1,65 @@
+"""The roll of a one-sided view from the near wing's slope.
+
+Mirror consistency cannot tell a side pass's roll (the unseen half is not measured), so a
+one-sided box is fitted at roll 0. The near wing is seen whole: its top rises away from the
+fuselage by the roll plus the dihedral (the side's sign on the roll: a port view sees the
+port wing, which a positive roll lifts). Method: in the roll-0 box's frame, the cluster's
+points on the sensors' side more than `INNER` m from the plane of symmetry, in `BIN` m bins
+across the heading; per bin (`MIN_POINTS` or more) the `QUANTILE` percentile of the height;
+the Theil-Sen slope of height against the distance from the plane. The roll is taken (as
+side x slope) only when the slope is at least `detect.wing_roll_deg`: a dihedral and the
+seen-from-one-side scatter read up to 6.3 deg on the suite's unrolled aircraft.
+
+Measured on the suite's 12 one-sided aircraft views (work/det/diag_wing8.py, the box on the
+axis nearest the true one; docs/dev-notes/issue-17-detect-8.md): f16-port-roll-buried +11.2
+(true +12), citation-port-roll -5.5 (true -10), the unrolled ten -2.9 .. +6.3 (b737 +6.3,
+a320-port +5.4).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+INNER = 1.5  # m from the plane: the fuselage's half width left out
+BIN = 0.5  # m
+MIN_POINTS = 10
+QUANTILE = 75.0
+MIN_BINS = 3
+
+
+def near_wing_slope(local, half_span: float, near: float) -> float | None:
+    """The slope (deg) of the near wing's top rising away from the plane of symmetry; `local`
+    (M, 3): the cluster in the box's frame (plane at y = 0, z up); `near` +1 when the sensors
+    are on the +y side, -1 else. None with fewer than `MIN_BINS` bins."""
+    u = near * np.asarray(local, float)[:, 1]
+    h = np.asarray(local, float)[:, 2]
+    ys, hs = [], []
+    for a in np.arange(INNER, half_span, BIN):
+        m = (u >= a) & (u < a + BIN)
+        if m.sum() >= MIN_POINTS:
+            ys.append(a + 0.5 * BIN)
+            hs.append(float(np.percentile(h[m], QUANTILE)))
+    if len(ys) < MIN_BINS:
+        return None
+    y, z = np.asarray(ys), np.asarray(hs)
+    i, j = np.triu_indices(len(y), 1)
+    return math.degrees(math.atan(float(np.median((z[j] - z[i]) / (y[j] - y[i])))))
+
+
+def wing_roll(det, origins, min_deg: float) -> float | None:
+    """The roll (rad) of the one-sided detection `det` (fitted at roll 0) from its near wing's
+    slope, or None when the slope is under `min_deg` (or not measured)."""
+    from hfrecon.geometry import rpy_matrix
+
+    R = rpy_matrix(det.rpy_deg)
+    c = np.asarray(det.center, float)
+    local = (np.asarray(det.points, float) - c) @ R
+    if len(local) < MIN_POINTS:
+        return None
+    near = 1.0 if float(np.median((np.asarray(origins, float) - c) @ R[:, 1])) > 0 else -1.0
+    slope = near_wing_slope(local, 0.5 * float(det.size[1]), near)
+    if slope is None or abs(slope) < min_deg:
+        return None
+    return math.radians(near * slope)
