@@ -209,6 +209,13 @@ class DetectConfig(Section):
         description="The box's length out to the slices across the heading holding 2 cells of "
         "this size (a tapering nose or tail), m (0: the points' 0.5-99.5 percentiles).",
     )
+    length_quantile: Float = Field(
+        default=0.5,
+        ge=0,
+        lt=50,
+        description="The box's length: the cluster's points between this percentile and "
+        "100 minus it along the heading.",
+    )
     wing_roll_deg: Float = Field(
         default=8.0,
         ge=0,

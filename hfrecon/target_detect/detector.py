@@ -44,6 +44,7 @@ class Detector:
     ridge_yaw: bool
     span_cell: float
     length_cell: float
+    length_quantile: float = 0.5
     wing_roll_deg: float = 0.0
 
     @classmethod
@@ -73,6 +74,7 @@ class Detector:
             ridge_yaw=cfg.ridge_yaw,
             span_cell=cfg.span_cell,
             length_cell=cfg.length_cell,
+            length_quantile=cfg.length_quantile,
             wing_roll_deg=cfg.wing_roll_deg,
         )
 

@@ -256,6 +256,7 @@ def detect_target(
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
+    length_quantile=0.5,
     heading=None,
     roll=None,
 ) -> Detection:
@@ -263,8 +264,7 @@ def detect_target(
     settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`).
     `heading` (yaw, rad): on a one-sided view, the heading axis to use instead of the footprint's
     first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`); `roll`
-    (rad): on a one-sided view, the box's roll about it (else 0: mirror consistency cannot
-    tell a side pass's roll)."""
+    (rad): on a one-sided view, the box's roll about it (else 0, or the near wing's: detector)."""
     roll_given = roll  # `roll` is the mirror search's below
     points = np.asarray(points, float)
     if len(points) < 10:
@@ -334,6 +334,7 @@ def detect_target(
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0
     q = np.percentile(local, [0.5, 99.5], axis=0)  # single stray hits do not stretch the box
+    q[:, 0] = np.percentile(local[:, 0], [length_quantile, 100.0 - length_quantile])
     half_y = float(max(abs(q[0, 1] - off_local), abs(q[1, 1] - off_local)))
     lo = np.array([q[0, 0], off_local - half_y, q[0, 2]])
     hi = np.array([q[1, 0], off_local + half_y, q[1, 2]])
@@ -364,7 +365,7 @@ def detect_target(
     center = c0 + R @ ((lo + hi) / 2)
     size = hi - lo + 2 * margin
     conf = {
-        "seabed": float(inl.mean() / max(1e-9, 1.0 - above.mean())),
+        "seabed": min(1.0, float(inl.mean() / max(1e-9, 1.0 - above.mean()))),
         "cluster": float(mask.mean()),
         "footprint_heading": float(1.0 - aspect),
         "symmetry": float(sym_margin) if symmetric and not one_sided else 0.0,
@@ -372,7 +373,6 @@ def detect_target(
         "view_coverage": float(1.0 - gap / 360.0),
         "top_seen": 0.0 if censored else 1.0,
     }
-    conf["seabed"] = min(1.0, conf["seabed"])
     step = max(1, int(inl.sum()) // 4000)
     return Detection(
         center=_t3(center),
