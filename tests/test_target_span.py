@@ -98,3 +98,18 @@ def test_slice_extent_reaches_a_tapering_nose_not_a_stray_hit():
     assert q[1] - q[0] < 9.95  # the percentiles
     assert abs(ext[0] + 5.0) < 0.45 and abs(ext[1] - 5.0) < 0.45
     assert slice_extent(np.zeros((0, 3)), 0.2) is None
+
+
+def test_length_quantile_reaches_a_thin_end():
+    """The box's length from the cluster's 0.1-99.9 percentiles along the heading reaches
+    further into a thin tail than the 0.5-99.5 ones; width and height are kept."""
+    rng = np.random.default_rng(6)
+    pts = _scene(rng, wing=False)
+    tail = np.column_stack(
+        [rng.uniform(-6.0, -4.0, 150), rng.uniform(-0.2, 0.2, 150), rng.uniform(1.5, 2.0, 150)]
+    )
+    pts = np.concatenate([pts, tail])
+    wide = Detector.from_config(DetectConfig(length_quantile=0.5))(pts)
+    far = Detector.from_config(DetectConfig(length_quantile=0.1))(pts)
+    assert far.size[0] > wide.size[0] + 0.3
+    assert (far.size[1], far.size[2]) == (wide.size[1], wide.size[2])
