@@ -1,5 +1,6 @@
-"""The sections of the experts and outputs: the Hilbert map, the shape prior, the mirror, the
-fusion, the mesh and the written files. Every default lives in hfrecon.config."""
+"""The sections of the experts: the Hilbert map, the shape prior, the mirror and the fusion
+(the mesh and the written files: hfrecon.config.outputs). Every default lives in
+hfrecon.config."""
 
 from __future__ import annotations
 
@@ -14,7 +15,6 @@ from hfrecon.config.fields import (
     Int,
     Matrix3,
     Size3,
-    Stem,
     removed_enabled,
 )
 from hfrecon.config.sections import Section
@@ -345,67 +345,4 @@ class FusionConfig(Section):
     free_pass_temper_occupied: Bool = Field(
         default=True,
         description="free_pass_temper only where the other experts call a cell occupied.",
-    )
-
-
-class MeshConfig(Section):
-    level: Float = Field(
-        default=0.6, gt=0, lt=1, description="Marching-cubes iso level on P(occupied)."
-    )
-    min_component_faces: Int = Field(
-        default=20, ge=0, description="Connected components with fewer faces are removed."
-    )
-    smooth_iterations: Int = Field(default=0, ge=0, description="Taubin smoothing iterations.")
-    decimate_faces: Int = Field(
-        default=0, ge=0, description="Decimate to this many faces; 0 keeps all."
-    )
-    ridge: Bool = Field(
-        default=True, description="Thin the fused grid to the ridge of P before meshing."
-    )
-    ridge_sigma: Float = Field(
-        default=1.2, ge=0, description="Gaussian smoothing of P for the ridge test, cells."
-    )
-    ridge_space: Literal["p", "logit"] = Field(
-        default="logit", description="The ridge test on P itself or on its log-odds."
-    )
-
-    @model_validator(mode="after")
-    def _ridge_level(self) -> MeshConfig:
-        if self.ridge and not 0.5 < self.level < 1.0:
-            raise ValueError(f"ridge needs level in (0.5, 1), got {self.level} (or ridge=false)")
-        return self
-
-
-class OutputConfig(Section):
-    name: Stem | None = Field(
-        default=None, description="Output file stem; None uses the log's name."
-    )
-    every: Int = Field(
-        default=50, ge=1, description="Query the grids, fuse, mesh and write them every N frames."
-    )
-    rerun: Bool = Field(default=True, description="Write the Rerun recording (.rrd).")
-    mcap: Bool = Field(default=True, description="Write the Foxglove-viewable MCAP.")
-    threads: Bool = Field(
-        default=True,  # side pass x0.80 wall on a quiet 2-core machine (issue-18-speed-6.md)
-        description="Overlap independent work on a second thread (the prior's gate beside its"
-        " grid and samples; off in `hfrecon batch -j N>1`, whose runs share the cores); the"
-        " outputs are the same bytes either way.",
-    )
-    gate_process: Bool = Field(
-        default=False,
-        description="Run the prior's gate in a worker process beside its grid and samples (a"
-        " second core without the GIL); the outputs are the same bytes either way.",
-    )
-    skip_unread_frames: Bool = Field(
-        default=True,
-        description="When no sink reads a frame's grids (no .rrd, no .mcap), compute the outputs"
-        " and run the prior only for the final result; its files are the same bytes either way.",
-    )
-    sink_thread: Bool = Field(
-        default=True,
-        description="Write the viewer files (.rrd, .mcap) on a thread of their own while the frame"
-        " loop goes on; the outputs are the same bytes either way.",
-    )
-    display_threshold: Float = Field(
-        default=0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )
