@@ -53,6 +53,8 @@ def _imports(folder: str) -> dict[str, set[str]]:
     local = {p.stem for f in (folder, "tests") for p in (ROOT / f).glob("*.py")} | {"hfrecon"}
     found: dict[str, set[str]] = {}
     for path in sorted((ROOT / folder).rglob("*.py")):
+        # a script run by path imports the modules beside it (scripts/hilbert_study/seabed.py)
+        beside = local | {p.stem for p in path.parent.glob("*.py")}
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
@@ -62,7 +64,7 @@ def _imports(folder: str) -> dict[str, set[str]]:
                 continue
             for name in names:
                 top = name.split(".")[0]
-                if top not in sys.stdlib_module_names and top not in local:
+                if top not in sys.stdlib_module_names and top not in beside:
                     found.setdefault(top, set()).add(str(path.relative_to(ROOT)))
     return found
 
