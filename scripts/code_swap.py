@@ -52,7 +52,11 @@ def _old_namespace(rev: str, path: str) -> dict:
     file.write_text(src)
     mod = types.ModuleType(name)
     mod.__dict__.update(__name__=name, __file__=str(file), __package__=live.__package__)
-    exec(compile(src, str(file), "exec"), mod.__dict__)  # noqa: S102 - our own repository
+    try:
+        exec(compile(src, str(file), "exec"), mod.__dict__)  # noqa: S102 - our own repository
+    except ImportError as e:  # the modules moved since rev: its code cannot run over this tree
+        why = f"--baseline-code {rev}: {path} does not import over this tree ({e})"
+        raise SystemExit(why) from None
     return mod.__dict__
 
 
