@@ -82,52 +82,12 @@ def prior_in_blind(
 
 def on_prior_ridge(pg: np.ndarray, where: np.ndarray, sigma: float, level: float) -> np.ndarray:
     """Cells of `where` on the ridge of P_g's log-odds with P_g > 0.5: the cells that
-    `meshing.ridge_thin(pg, level, sigma, region=where, field=logit P_g)` keeps, with its
-    Hessian taken at those cells only (its central differences of the smoothed field, the same
-    operations: the same bits, tested) instead of on the whole box around them; near the
-    grid's faces (one-sided differences there) ridge_thin itself."""
-    from scipy.ndimage import gaussian_filter, map_coordinates
-
-    pg = np.asarray(pg, np.float32)
-    cand = np.argwhere(np.asarray(where, bool) & (pg > 0.5))
-    keep = np.zeros(pg.shape, bool)
-    if len(cand) == 0:
-        return keep
-    pad = int(4.0 * sigma + 0.5) + 3  # as ridge_thin: its box, so its smoothing at the faces
-    lo = np.maximum(cand.min(axis=0) - pad, 0)
-    hi = np.minimum(cand.max(axis=0) + pad + 1, pg.shape)
-    c = cand - lo
-    if np.any(c < 2) or np.any(c > hi - lo - 3):
-        return _on_ridge_dense(pg, where, sigma, level)
-    f = _logit(pg[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))])
-    sm = gaussian_filter(f, sigma) if sigma > 0 else f
-    e = np.eye(3, dtype=np.int64)
-
-    def at(d: np.ndarray) -> np.ndarray:
-        return sm[tuple((c + d).T)]
-
-    def grad(i: int, d: np.ndarray) -> np.ndarray:  # np.gradient's interior difference
-        return (at(d + e[i]) - at(d - e[i])) / 2.0
-
-    H = np.empty((len(c), 3, 3))
-    for i in range(3):
-        for j in range(3):
-            H[:, i, j] = (grad(i, e[j]) - grad(i, -e[j])) / 2.0
-    val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
-    n = vec[:, :, 0]
-    here = sm[tuple(c.T)]
-    ahead = map_coordinates(sm, (c + n).T, order=1, mode="nearest")
-    behind = map_coordinates(sm, (c - n).T, order=1, mode="nearest")
-    on = (val[:, 0] < 0) & (here >= ahead) & (here >= behind)
-    keep[tuple(cand[on].T)] = True
-    return keep
-
-
-def _on_ridge_dense(pg: np.ndarray, where: np.ndarray, sigma: float, level: float) -> np.ndarray:
-    """`on_prior_ridge` through `meshing.ridge_thin` on the whole box."""
+    `meshing.ridge_thin(pg, level, sigma, region=where, space="logit")` keeps (it works on the
+    box around `where` and takes the Hessian at those cells only)."""
     from hfrecon.meshing import ridge_thin
 
-    thin = ridge_thin(pg, level, sigma, region=where, field=_logit(pg))
+    pg = np.asarray(pg, np.float32)
+    thin = ridge_thin(pg, level, sigma, region=where, space="logit")
     return np.asarray(where, bool) & (thin == pg) & (pg > 0.5)
 
 

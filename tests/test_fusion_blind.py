@@ -69,7 +69,12 @@ def test_bad_settings():
 
 
 def test_the_ridge_at_the_cells_only_is_ridge_thins_to_the_bit():
-    from hfrecon.fusion_blind import _on_ridge_dense, on_prior_ridge
+    from hfrecon.fusion_blind import _logit, on_prior_ridge
+    from hfrecon.meshing import ridge_thin
+
+    def dense(p, where):  # the definition: ridge_thin on the whole grid's log-odds
+        thin = ridge_thin(p, 0.6, 2.0, region=where, field=_logit(p))
+        return where & (thin == p) & (p > 0.5)
 
     pg, _ = _shell()
     rng = np.random.default_rng(3)
@@ -80,9 +85,7 @@ def test_the_ridge_at_the_cells_only_is_ridge_thins_to_the_bit():
         for where in (field >= 0.9, (field >= 0.7) & inner & (rng.random(pg.shape) < 0.5)):
             sparse = on_prior_ridge(field, where, 2.0, 0.6)
             assert sparse.any()
-            np.testing.assert_array_equal(sparse, _on_ridge_dense(field, where, 2.0, 0.6))
+            np.testing.assert_array_equal(sparse, dense(field, where))
     edge = np.zeros(pg.shape, bool)
-    edge[0, N // 2, N // 2] = True  # at the grid's face: ridge_thin itself
-    np.testing.assert_array_equal(
-        on_prior_ridge(noisy, edge, 2.0, 0.6), _on_ridge_dense(noisy, edge, 2.0, 0.6)
-    )
+    edge[0, N // 2, N // 2] = True  # at the grid's face
+    np.testing.assert_array_equal(on_prior_ridge(noisy, edge, 2.0, 0.6), dense(noisy, edge))
