@@ -136,7 +136,7 @@ def ridge_thin(
     each thinned cell gets the very values the whole grid would give it (tested); the second
     differences only at the cells to thin (`_diff`: np.gradient's, at points). Cost: one
     Hessian at the cells above 0.5."""
-    from scipy.ndimage import gaussian_filter, map_coordinates
+    from scipy.ndimage import gaussian_filter
 
     if not 0.5 < level < 1.0:
         raise ConfigError(f"meshing.ridge needs meshing.level in (0.5, 1), got {level}")
@@ -166,8 +166,7 @@ def ridge_thin(
     val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
     n = vec[:, :, 0]  # eigh sorts ascending: the most negative curvature comes first
     here = s[at]
-    ahead = map_coordinates(s, (cand + n).T, order=1, mode="nearest")
-    behind = map_coordinates(s, (cand - n).T, order=1, mode="nearest")
+    ahead, behind = _trilinear(s, (cand + n).T), _trilinear(s, (cand - n).T)
     off = ~((val[:, 0] < 0) & (here >= ahead) & (here >= behind))
     out = full.copy()
     idx = tuple((cand[off] + lo).T)
@@ -189,6 +188,19 @@ def _diff(f: np.ndarray, at: np.ndarray, axis: int) -> np.ndarray:
 
 
 LOGIT_EPS = 1e-3  # the fusion rules' clip: log-odds within +-6.9
+
+
+def _trilinear(values: np.ndarray, coords: np.ndarray) -> np.ndarray:
+    """map_coordinates(values, coords, order=1, mode="nearest"), the same bits (numba inside the
+    grid, scipy otherwise)."""
+    from hfrecon import out_kernels
+
+    c = np.ascontiguousarray(coords, np.float64)
+    if values.dtype == np.float64 and out_kernels.inside_lattice(values.shape, list(c)):
+        return out_kernels.trilinear_points(values, c)
+    from scipy.ndimage import map_coordinates
+
+    return map_coordinates(values, coords, order=1, mode="nearest")
 
 
 def ridge_field(grid: np.ndarray, space: str) -> np.ndarray | None:

@@ -140,3 +140,88 @@ def set_insert(table, full, keys, new):
             table[h] = k
             added += 1
     return added
+
+
+# Trilinear interpolation as scipy.ndimage.map_coordinates(order=1, mode="nearest") computes it,
+# to the bit, for coordinates inside [0, n - 1] on axes of n >= 2 cells (`inside_lattice`; the
+# callers send anything else to scipy): per axis i = floor(c), x = c - i, weights w0 = 1 - x and
+# w1 = 1 - w0 (the spline weights sum to 1 by construction), the second node i + 1 or, at c = n - 1,
+# n - 2 (its weight is then 0); the value is the sum over the 8 corners, the last axis fastest, of
+# ((v w_a) w_b) w_c in float64, from 0 (tested against scipy bit for bit).
+
+
+def inside_lattice(shape, axes) -> bool:
+    """Whether every coordinate of `axes` (one array per axis, any shape) lies in [0, n - 1] of
+    its axis of `shape`, and every axis has 2 cells or more (NaN: False)."""
+    return all(
+        n >= 2 and a.size > 0 and bool(np.all((a >= 0.0) & (a <= n - 1)))
+        for n, a in zip(shape, axes, strict=True)
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _axis(c, n):
+    i = int(np.floor(c))
+    w0 = 1.0 - (c - np.floor(c))
+    j = i + 1
+    if j >= n:
+        j = n - 2
+    return i, j, w0, 1.0 - w0
+
+
+@numba.njit(cache=True, nogil=True)
+def _corners(v, i0, j0, a0, b0, i1, j1, a1, b1, i2, j2, a2, b2):
+    t = 0.0
+    for p in range(2):
+        x, wx = (i0, a0) if p == 0 else (j0, b0)
+        for q in range(2):
+            y, wy = (i1, a1) if q == 0 else (j1, b1)
+            for r in range(2):
+                z, wz = (i2, a2) if r == 0 else (j2, b2)
+                coeff = np.float64(v[x, y, z])
+                coeff *= wx
+                coeff *= wy
+                coeff *= wz
+                t += coeff
+    return t
+
+
+@numba.njit(cache=True, nogil=True)
+def trilinear_points(v, coords):
+    """v (n0, n1, n2), coords (3, N) float64 index coordinates -> (N,) float64."""
+    n0, n1, n2 = v.shape
+    m = coords.shape[1]
+    out = np.empty(m, np.float64)
+    for k in range(m):
+        i0, j0, a0, b0 = _axis(coords[0, k], n0)
+        i1, j1, a1, b1 = _axis(coords[1, k], n1)
+        i2, j2, a2, b2 = _axis(coords[2, k], n2)
+        out[k] = _corners(v, i0, j0, a0, b0, i1, j1, a1, b1, i2, j2, a2, b2)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def trilinear_lattice(v, ax0, ax1, ax2):
+    """v (n0, n1, n2) at every (ax0[a], ax1[b], ax2[c]) index coordinate -> (len(ax0), len(ax1),
+    len(ax2)) float64: map_coordinates of their meshgrid (indexing "ij")."""
+    n0, n1, n2 = v.shape
+    out = np.empty((len(ax0), len(ax1), len(ax2)), np.float64)
+    k1 = np.empty((len(ax1), 2), np.int64)
+    w1 = np.empty((len(ax1), 2), np.float64)
+    for b in range(len(ax1)):
+        i, j, wa, wb = _axis(ax1[b], n1)
+        k1[b, 0], k1[b, 1], w1[b, 0], w1[b, 1] = i, j, wa, wb
+    k2 = np.empty((len(ax2), 2), np.int64)
+    w2 = np.empty((len(ax2), 2), np.float64)
+    for c in range(len(ax2)):
+        i, j, wa, wb = _axis(ax2[c], n2)
+        k2[c, 0], k2[c, 1], w2[c, 0], w2[c, 1] = i, j, wa, wb
+    for a in range(len(ax0)):
+        i0, j0, a0, b0 = _axis(ax0[a], n0)
+        for b in range(len(ax1)):
+            for c in range(len(ax2)):
+                out[a, b, c] = _corners(
+                    v, i0, j0, a0, b0, k1[b, 0], k1[b, 1], w1[b, 0], w1[b, 1],
+                    k2[c, 0], k2[c, 1], w2[c, 0], w2[c, 1],
+                )  # fmt: skip
+    return out
