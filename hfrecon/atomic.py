@@ -235,20 +235,34 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], compresslevel: int = 1)
 
 def npz_bytes(arrays: dict[str, np.ndarray], compresslevel: int = 1) -> bytes:
     """The .npz file of `arrays` (`np.load` reads it), deflated at `compresslevel`."""
-    members = []
-    for name, value in arrays.items():
-        f = io.BytesIO()
-        np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
-        members.append((f"{name}.npy", f.getvalue()))
-    streams = _deflate_all([data for _, data in members], compresslevel)
+    members = [(f"{name}.npy", _npy_parts(np.asanyarray(value))) for name, value in arrays.items()]
+    streams = _deflate_all([parts for _, parts in members], compresslevel)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
-        for (name, data), stream in zip(members, streams, strict=True):
+        for (name, parts), stream in zip(members, streams, strict=True):
             with zf.open(name, "w", force_zip64=True) as f:
                 if hasattr(f, "_compressor"):  # zipfile's own deflate, computed beforehand
                     f._compressor = _Deflated(stream)  # pyright: ignore[reportAttributeAccessIssue]
-                f.write(data)
+                for part in parts:
+                    f.write(part)
     return buf.getvalue()
+
+
+def _npy_parts(a: np.ndarray) -> tuple:
+    """The .npy file of `a` as (header, data) pieces: a C-ordered plain array's data is its
+    own buffer (no copy; the grids are 10 MB each), anything else `write_array`'s bytes."""
+    if a.dtype.hasobject or not a.flags.c_contiguous or a.itemsize == 0 or a.size == 0:
+        f = io.BytesIO()
+        np.lib.format.write_array(f, a, allow_pickle=False)
+        return (f.getvalue(),)
+    head = io.BytesIO()
+    try:  # version 1.0 is what write_array picks first, whenever the header fits it
+        np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(a))
+    except ValueError:
+        f = io.BytesIO()
+        np.lib.format.write_array(f, a, allow_pickle=False)
+        return (f.getvalue(),)
+    return head.getvalue(), memoryview(a.reshape(-1)).cast("B")
 
 
 class _Deflated:
@@ -265,24 +279,26 @@ class _Deflated:
         return b""
 
 
-def _deflate(data: bytes, level: int) -> bytes:
-    """The raw deflate stream zipfile writes for `data` (zlib's output does not depend on how
-    the input is split into calls)."""
+def _deflate(parts, level: int) -> bytes:
+    """The raw deflate stream zipfile writes for the concatenated `parts` (zlib's output does
+    not depend on how the input is split into calls)."""
     c = zlib.compressobj(level, zlib.DEFLATED, -15)
-    return c.compress(data) + c.flush()
+    return b"".join([c.compress(p) for p in parts]) + c.flush()
 
 
-def _deflate_all(blobs: list[bytes], level: int) -> list[bytes]:
-    """Each blob's deflate stream, on up to one thread per core (the biggest first)."""
+def _deflate_all(blobs: list[tuple], level: int) -> list[bytes]:
+    """Each blob's (its parts') deflate stream, on up to one thread per core (the biggest
+    first)."""
     workers = min(len(blobs), os.cpu_count() or 1)
     if workers < 2:
         return [_deflate(b, level) for b in blobs]
     from concurrent.futures import ThreadPoolExecutor
 
+    size = [sum(len(p) for p in b) for b in blobs]
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hfrecon-npz") as pool:
         futures = {
             i: pool.submit(_deflate, blobs[i], level)
-            for i in sorted(range(len(blobs)), key=lambda i: -len(blobs[i]))
+            for i in sorted(range(len(blobs)), key=lambda i: -size[i])
         }
         return [futures[i].result() for i in range(len(blobs))]
 
