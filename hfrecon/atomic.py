@@ -262,7 +262,7 @@ def _npy_parts(a: np.ndarray) -> tuple:
         f = io.BytesIO()
         np.lib.format.write_array(f, a, allow_pickle=False)
         return (f.getvalue(),)
-    return head.getvalue(), memoryview(a.reshape(-1)).cast("B")
+    return head.getvalue(), a.reshape(-1).data.cast("B")
 
 
 class _Deflated:
