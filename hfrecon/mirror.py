@@ -44,6 +44,8 @@ class Mirror:
     """The mirror expert as the pipeline calls it: `mirror_grid` with the seabed clearance."""
 
     seabed_clearance: float | None
+    seabed_source: str = "map"  # "hits": `seabed_from_hits` (mapping/seabed_hits.py)
+    seabed_quantile: float = 0.5
 
     def from_grid(
         self,
@@ -69,13 +71,27 @@ class Mirror:
     def _floor(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
         if self.seabed_clearance is None:
             return None
-        seabed = seabed_height(hilbert_map, target, resolution)
+        seabed = self.seabed(hilbert_map, target, resolution)
         return None if seabed is None else seabed + float(self.seabed_clearance)
+
+    def seabed(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
+        """The seabed height the clearance is measured from: `seabed_source` "hits" reads the
+        map's hit histogram (`seabed_from_hits`), falling back to the map's shell where that
+        has none; "map": `seabed_height`."""
+        if self.seabed_source == "hits":
+            z = seabed_from_hits(hilbert_map, target, self.seabed_quantile)
+            if z is not None:
+                return z
+        return seabed_height(hilbert_map, target, resolution)
 
     @classmethod
     def from_config(cls, cfg: MirrorConfig) -> Mirror:
         """From the mirror section."""
-        return cls(seabed_clearance=cfg.seabed_clearance)
+        return cls(
+            seabed_clearance=cfg.seabed_clearance,
+            seabed_source=cfg.seabed_source,
+            seabed_quantile=cfg.seabed_quantile,
+        )
 
     def __call__(
         self,
@@ -86,8 +102,9 @@ class Mirror:
         offset: float,
     ) -> np.ndarray:
         """(nx, ny, nz) float32 P_m over `spec`."""
+        floor = self._floor(hilbert_map, target, spec.resolution)
         return mirror_grid(
-            hilbert_map, spec, target, normal, offset, seabed_clearance=self.seabed_clearance
+            hilbert_map, spec, target, normal, offset, seabed_clearance=None, floor=floor
         )
 
 
@@ -128,17 +145,18 @@ def mirror_grid(
     offset: float,
     *,
     seabed_clearance: float | None,
+    floor: float | None = None,
 ) -> np.ndarray:
     """(nx, ny, nz) float32: the Hilbert map queried at the mirror image of every cell centre.
 
     With `seabed_clearance` (m), cells whose centre or mirror image lies less than that above the
     seabed (estimated from the Hilbert map around the target box) stay 0.5: the seabed is not
     part of the symmetric target, and a plane that is not vertical (a rolled wreck) would
-    reflect it into a phantom sheet through the box."""
+    reflect it into a phantom sheet through the box. `floor` (world z) instead: the same with
+    that height, the seabed plus the clearance (`Mirror` passes it)."""
     M = reflection(target, normal, offset)
     centres = spec.centres()
     hilbert_map = seed_readout(hilbert_map)
-    floor = None
     if seabed_clearance is not None:
         seabed = seabed_height(hilbert_map, target, spec.resolution)
         floor = None if seabed is None else seabed + float(seabed_clearance)
@@ -262,3 +280,11 @@ def seabed_height(
     if int(seen.sum()) < SEABED_MIN_COLUMNS:
         return None
     return float(np.median(zs[np.argmax(p[seen], axis=1)]))
+
+
+def seabed_from_hits(hilbert_map, target: TargetFrame, quantile: float = 0.5) -> float | None:
+    """World z of the seabed around the target box from the hits the map has learned (its
+    `seabed_hits`: mapping/seabed_hits.py), not from its shell; None for a map without them or
+    too few seabed tiles around the box."""
+    hits = getattr(hilbert_map, "seabed_hits", None)
+    return None if hits is None else hits.height(target, quantile)

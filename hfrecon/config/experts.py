@@ -255,6 +255,14 @@ class MirrorConfig(Section):
         description="Cells this close above the seabed (or mirrored from there) are not mirrored, "
         "m; None mirrors everything.",
     )
+    seabed_source: Literal["map", "hits"] = Field(
+        default="map",
+        description="Where the seabed height comes from: the Hilbert map's most occupied cell "
+        "per column ('map'), or the heights of its measured hits ('hits', mapping/seabed_hits.py).",
+    )
+    seabed_quantile: Float = Field(
+        default=0.5, ge=0, le=1, description="'hits': the quantile of each tile's seabed hits."
+    )
 
     @model_validator(mode="before")
     @classmethod

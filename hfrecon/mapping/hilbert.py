@@ -28,6 +28,7 @@ from hfrecon.mapping import params as PM
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.params import NORMS, Params, as_points, as_weights, check_params
 from hfrecon.mapping.seabed_free import SeabedFree
+from hfrecon.mapping.seabed_hits import SeabedHits
 from hfrecon.types import FreeRays, GridSpec
 
 if TYPE_CHECKING:
@@ -66,7 +67,7 @@ class HilbertMap:
         self._acc = np.zeros(0)
         self._grad = np.zeros(0)
         self._mark = np.zeros(0, dtype=np.bool_)
-        self._seabed = SeabedFree.from_params(p)
+        self._seabed, self.seabed_hits = SeabedFree.from_params(p), SeabedHits()
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
@@ -141,6 +142,7 @@ class HilbertMap:
         X = np.concatenate([P, free_pts])
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
+        self.seabed_hits.observe(P)  # the mirror's seabed height (mirror.seabed_source)
         if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
             self._seabed.observe(P)
             sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]), o)
@@ -222,12 +224,8 @@ class HilbertMap:
         return UpdateStats(hits=nh, free=len(y) - nh, new_anchors=new)
 
     def update_batch(self, frames: Iterable[tuple[Any, ...]]) -> UpdateStats:
-        """Learn several (origin (3,), points (N,3)[, weights (N,) or None]) frames at once.
-
-        The same per-frame datasets as frame-by-frame `update` calls, learned in the same order,
-        but every anchor of the batch exists before the first SGD step (so early frames already
-        train the weights of anchors that later frames create).
-        """
+        """Learn several (origin (3,), points (N,3)[, weights (N,) or None]) frames at once: the
+        datasets of `update`, in order, but every anchor of the batch exists before the first."""
         data = []
         for i, frame in enumerate(frames):
             if len(frame) not in (2, 3):
@@ -341,7 +339,7 @@ class HilbertMap:
     def save(self, path: str | Path) -> Path:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
-        n = self.num_anchors
+        n, extra = self.num_anchors, self._seabed.state() | self.seabed_hits.state()
         state = {
             "format": np.array(FORMAT),
             "params": np.array(json.dumps(self.params.__dict__)),
@@ -350,7 +348,7 @@ class HilbertMap:
             "anchor_cells": self._store.cells[:n].copy(),
             "weights": self._w[:n].copy(),
             "adagrad": self._acc[:n].copy(),
-        } | self._seabed.state()
+        } | extra
         from hfrecon.atomic import atomic_open
 
         with atomic_open(path) as f:
@@ -394,5 +392,6 @@ class HilbertMap:
         hm._w[:n] = w
         hm._acc[:n] = acc
         hm._seabed.restore(s)
+        hm.seabed_hits.restore(s)
         hm.frames = int(s["frames"])
         return hm
