@@ -46,6 +46,7 @@ class Mirror:
     seabed_clearance: float | None
     seabed_source: str = "map"  # "hits": `seabed_from_hits` (mapping/seabed_hits.py)
     seabed_quantile: float = 0.5
+    hull_clearance: float | None = None  # `hull_floor`: walls that stand on the seabed
 
     def from_grid(
         self,
@@ -65,8 +66,13 @@ class Mirror:
         if flip is None:
             return self(hilbert_map, tspec, target, normal, offset)
         floor = self._floor(hilbert_map, target, spec.resolution)
-        out = flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, floor)
-        return seed_readout_grid(hilbert_map, out)  # the map's grid is read at its temperature
+        hull = self.hull_clearance is not None and floor is not None and flip[0] != 2
+        out = flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, None if hull else floor)
+        out = seed_readout_grid(hilbert_map, out)  # the map's grid is read at its temperature
+        if hull and floor is not None and self.seabed_clearance is not None:
+            low = floor - float(self.seabed_clearance) + float(self.hull_clearance or 0.0)
+            out = hull_floor(out, sub_spec(spec, target_slices), low, floor)
+        return out
 
     def _floor(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
         if self.seabed_clearance is None:
@@ -91,6 +97,7 @@ class Mirror:
             seabed_clearance=cfg.seabed_clearance,
             seabed_source=cfg.seabed_source,
             seabed_quantile=cfg.seabed_quantile,
+            hull_clearance=cfg.hull_clearance,
         )
 
     def __call__(
@@ -246,6 +253,36 @@ def flipped_grid(
             z_img = float(M[2, 3]) - z
             low[:, :, z_img < floor] = True
         out[low] = 0.5
+    return out
+
+
+HULL_LEVEL = 0.6  # P_m (temperature 1) of a cell of a wall that `hull_floor` follows down
+
+
+def hull_floor(p: np.ndarray, spec: GridSpec, low: float, floor: float) -> np.ndarray:
+    """`p` (P_m over `spec`, a vertical mirror plane) with the seabed floor applied: cells below
+    `floor` are 0.5, except those in [`low`, `floor`) that continue a wall standing on the
+    seabed: a cell of the first layer at or above `floor` with P_m > HULL_LEVEL starts a run
+    that goes down layer by layer through cells > HULL_LEVEL within one cell sideways (a hull
+    that curves in by up to 45 degrees). A seabed shell under a target that does not reach
+    down (an aircraft's belly above the clearance) stops the run, so it stays 0.5."""
+    from scipy.ndimage import binary_dilation
+
+    z = spec.origin[2] + spec.resolution * np.arange(spec.shape[2])
+    out = np.array(p, np.float32)
+    keep = np.zeros(out.shape, bool)
+    top = int(np.searchsorted(z, floor - 1e-9))  # the first layer at or above the floor
+    if top < len(z):
+        run = out[:, :, top] > HULL_LEVEL
+        side = np.ones((3, 3), bool)
+        for k in range(top - 1, -1, -1):
+            if z[k] < low or not run.any():
+                break
+            run = np.asarray(binary_dilation(run, structure=side), bool) & (
+                out[:, :, k] > HULL_LEVEL
+            )
+            keep[:, :, k] = run
+    out[(z < floor)[None, None, :] & ~keep] = 0.5
     return out
 
 

@@ -263,6 +263,12 @@ class MirrorConfig(Section):
     seabed_quantile: Float = Field(
         default=0.5, ge=0, le=1, description="'hits': the quantile of each tile's seabed hits."
     )
+    hull_clearance: Float | None = Field(
+        default=None,
+        ge=0,
+        description="Cells from this high above the seabed up to seabed_clearance are mirrored "
+        "where they continue a wall that stands on the seabed, m; None: not.",
+    )
 
     @model_validator(mode="before")
     @classmethod

@@ -30,74 +30,82 @@ INNER, OUTER = 0.25, 1.75  # m, the ring of tile centres outside the box (the ma
 TILE_MIN = 5  # seabed hits in a ring tile before it counts
 MIN_TILES = 8  # ring tiles that must see the seabed (as the map's SEABED_MIN_COLUMNS)
 BITS = 21  # bits per packed index (+-2^20 tiles or bins: +-524 km, +-52 km)
+LIM = 2 ** (BITS - 1) - 1
+MERGE = 64  # frames between merges of the per-frame counts
 
 
 class SeabedHits:
     """Sparse counts of every hit per (tile, height bin), and the seabed height from them."""
 
     def __init__(self) -> None:
-        self._rows: dict[int, int] = {}  # packed key -> row
-        self._ijk = np.zeros((0, 3), np.int64)
-        self._n = np.zeros(0, np.int64)
+        self._keys = np.zeros(0, np.int64)  # packed (tile x, tile y, bin), sorted
+        self._n = np.zeros(0, np.int64)  # hits per key
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []  # frames not merged yet
 
     def observe(self, points: np.ndarray) -> None:
-        """Count hits (N, 3) world."""
+        """Count hits (N, 3) world (merged every `MERGE` frames and before a read)."""
         if len(points) == 0:
             return
         ijk = np.floor(points / np.array([TILE, TILE, BIN])).astype(np.int64)
-        lim = 2 ** (BITS - 1) - 1
-        ijk = ijk[(np.abs(ijk) <= lim).all(axis=1)] + lim
+        ijk = ijk[(np.abs(ijk) <= LIM).all(axis=1)] + LIM
         key = (ijk[:, 0] << (2 * BITS)) | (ijk[:, 1] << BITS) | ijk[:, 2]
-        keys, cnt = np.unique(key, return_counts=True)
-        rows, start = self._rows, len(self._rows)
-        idx = np.array([rows.setdefault(k, len(rows)) for k in keys.tolist()], np.int64)
-        new = len(rows) - start
-        if new:
-            nk = keys[idx >= start]
-            m = (1 << BITS) - 1
-            add = np.column_stack([nk >> (2 * BITS), (nk >> BITS) & m, nk & m]) - lim
-            self._ijk = np.concatenate([self._ijk, add])
-            self._n = np.concatenate([self._n, np.zeros(new, np.int64)])
-        self._n[idx] += cnt
+        self._pending.append(np.unique(key, return_counts=True))
+        if len(self._pending) >= MERGE:
+            self._merge()
+
+    def _merge(self) -> None:
+        if not self._pending:
+            return
+        keys = np.concatenate([self._keys] + [k for k, _ in self._pending])
+        n = np.concatenate([self._n] + [c for _, c in self._pending])
+        self._keys, inv = np.unique(keys, return_inverse=True)
+        self._n = np.bincount(inv.ravel(), n, len(self._keys)).astype(np.int64)
+        self._pending = []
 
     @property
     def hits(self) -> int:
+        self._merge()
         return int(self._n.sum())
+
+    def _ijk(self) -> np.ndarray:
+        m = (1 << BITS) - 1
+        k = self._keys
+        return np.column_stack([k >> (2 * BITS), (k >> BITS) & m, k & m]) - LIM
 
     def state(self) -> dict[str, Any]:
         """What `restore` reads back (a saved map's extra arrays)."""
-        return {"seabed_hit_bins": self._ijk.copy(), "seabed_hit_counts": self._n.copy()}
+        self._merge()
+        return {"seabed_hit_keys": self._keys.copy(), "seabed_hit_counts": self._n.copy()}
 
     def restore(self, s: dict[str, Any]) -> None:
         """Read back `state` (nothing when absent or inconsistent: the mirror reads the map)."""
-        ijk, n = s.get("seabed_hit_bins"), s.get("seabed_hit_counts")
-        if ijk is None or n is None:
+        keys, n = s.get("seabed_hit_keys"), s.get("seabed_hit_counts")
+        if keys is None or n is None:
             return
-        ijk, n = np.asarray(ijk), np.asarray(n)
-        if ijk.ndim != 2 or ijk.shape != (len(n), 3) or ijk.dtype.kind != "i" or n.ndim != 1:
-            return
-        lim = 2 ** (BITS - 1) - 1
-        k = ijk.astype(np.int64) + lim
-        keys = ((k[:, 0] << (2 * BITS)) | (k[:, 1] << BITS) | k[:, 2]).tolist()
-        self._rows = {int(key): i for i, key in enumerate(keys)}
-        self._ijk, self._n = ijk.astype(np.int64), n.astype(np.int64)
+        keys, n = np.asarray(keys), np.asarray(n)
+        ok = keys.ndim == n.ndim == 1 and len(keys) == len(n) and keys.dtype.kind == "i"
+        if ok and n.dtype.kind == "i" and np.all(np.diff(keys) > 0) and np.all(n >= 0):
+            self._keys, self._n = keys.astype(np.int64), n.astype(np.int64)
+            self._pending = []
 
     def height(self, target: Any, quantile: float = 0.5) -> float | None:
         """World z of the seabed around `target` (a TargetFrame), or None (too few tiles)."""
+        self._merge()
         if len(self._n) == 0:
             return None
         T = np.asarray(target.T_world_target, np.float64)
         A = T[:2, :2]  # world xy of the box's (x, y, 0): A @ (x, y) + t
         if abs(np.linalg.det(A)) < 1e-6:
             return None
-        xy = (self._ijk[:, :2] + 0.5) * TILE - T[:2, 3]
+        ijk = self._ijk()
+        xy = (ijk[:, :2] + 0.5) * TILE - T[:2, 3]
         local = np.linalg.solve(A, xy.T).T
         half = 0.5 * np.asarray(target.size, np.float64)[:2]
         d = (np.abs(local) - half).max(axis=1)
         ring = np.flatnonzero((d >= INNER) & (d <= OUTER))
         if len(ring) == 0:
             return None
-        z, n = self._ijk[ring, 2], self._n[ring]
+        z, n = ijk[ring, 2], self._n[ring]
         z0 = int(z.min())
         hist = np.bincount(z - z0, n)
         k = int(round(SMOOTH / BIN))
@@ -105,7 +113,7 @@ class SeabedHits:
         band = int(round(BAND / BIN))
         sel = np.abs(z - mode) <= band
         ring, z, n = ring[sel], z[sel], n[sel]
-        tile = self._ijk[ring, :2]
+        tile = ijk[ring, :2]
         order = np.lexsort((z, tile[:, 1], tile[:, 0]))
         tile, z, n = tile[order], z[order], n[order]
         cut = np.flatnonzero(np.any(np.diff(tile, axis=0) != 0, axis=1)) + 1
