@@ -257,31 +257,32 @@ def flipped_grid(
 
 
 HULL_LEVEL = 0.6  # P_m (temperature 1) of a cell of a wall that `hull_floor` follows down
+HULL_RISE = 0.2  # m: the wall must stand this far above the seabed floor
 
 
 def hull_floor(p: np.ndarray, spec: GridSpec, low: float, floor: float) -> np.ndarray:
     """`p` (P_m over `spec`, a vertical mirror plane) with the seabed floor applied: cells below
     `floor` are 0.5, except those in [`low`, `floor`) that continue a wall standing on the
-    seabed: a cell of the first layer at or above `floor` with P_m > HULL_LEVEL starts a run
-    that goes down layer by layer through cells > HULL_LEVEL within one cell sideways (a hull
-    that curves in by up to 45 degrees). A seabed shell under a target that does not reach
-    down (an aircraft's belly above the clearance) stops the run, so it stays 0.5."""
+    seabed: a cell with P_m > HULL_LEVEL at the first layer `HULL_RISE` or more above `floor`
+    starts a run that goes down layer by layer through cells > HULL_LEVEL within one cell
+    sideways (a hull that curves in by up to 45 degrees). A seabed shell (its top below
+    `floor` + HULL_RISE) starts none, and one under a target that does not reach down (an
+    aircraft's belly above the clearance) stops the run: both stay 0.5."""
     from scipy.ndimage import binary_dilation
 
     z = spec.origin[2] + spec.resolution * np.arange(spec.shape[2])
     out = np.array(p, np.float32)
     keep = np.zeros(out.shape, bool)
-    top = int(np.searchsorted(z, floor - 1e-9))  # the first layer at or above the floor
+    top = int(np.searchsorted(z, floor + HULL_RISE - 1e-9))
     if top < len(z):
-        run = out[:, :, top] > HULL_LEVEL
-        side = np.ones((3, 3), bool)
+        run, side = out[:, :, top] > HULL_LEVEL, np.ones((3, 3), bool)
         for k in range(top - 1, -1, -1):
             if z[k] < low or not run.any():
                 break
             run = np.asarray(binary_dilation(run, structure=side), bool) & (
                 out[:, :, k] > HULL_LEVEL
             )
-            keep[:, :, k] = run
+            keep[:, :, k] = run & (z[k] < floor)
     out[(z < floor)[None, None, :] & ~keep] = 0.5
     return out
 

@@ -140,3 +140,40 @@ def test_the_config_default_is_the_map_and_hits_is_a_choice():
         load_config(overrides=["mirror.seabed_source=shell"])
     with pytest.raises(ConfigError):
         load_config(overrides=["mirror.seabed_quantile=1.5"])
+
+
+def test_hull_floor_keeps_walls_that_stand_on_the_seabed_only():
+    spec = GridSpec(np.array([0.0, 0.0, 0.05]), 0.1, (30, 5, 15))  # z 0.05 .. 1.45
+    z = spec.origin[2] + 0.1 * np.arange(15)
+    p = np.full(spec.shape, 0.3, np.float32)
+    p[5] = 0.9  # a wall from the seabed up
+    p[15][:, z < 0.2] = 0.9  # a seabed shell under a belly that starts at 0.6 m
+    p[15][:, z > 0.6] = 0.9
+    for k, zk in enumerate(z):  # a hull that curves in by one cell a layer down to the seabed
+        p[25 - max(0, 8 - k), :, k] = 0.9
+    out = mirror.hull_floor(p, spec, low=0.15, floor=0.4)
+    band = (z >= 0.15) & (z < 0.4)
+    assert np.all(out[5][:, band] == 0.9) and np.all(out[5][:, z < 0.15] == 0.5)
+    assert np.all(out[15][:, z < 0.4] == 0.5) and np.all(out[15][:, z > 0.6] == 0.9)
+    for k in np.flatnonzero(band):
+        assert np.all(out[25 - max(0, 8 - k), :, k] == 0.9)
+    assert np.all(out[:, :, z < 0.4][p[:, :, z < 0.4] < 0.6] == 0.5)
+    assert np.array_equal(out[:, :, z >= 0.4], p[:, :, z >= 0.4])
+
+
+def test_the_mirror_with_hull_clearance_is_the_plain_floor_plus_the_kept_walls():
+    from hfrecon.workspace import Workspace
+
+    target = TargetFrame.from_pose((0.0, 0.0, 0.8), (0.0, 0.0, 0.0), (4.0, 2.0, 1.2))
+    cfg = load_config()
+    ws = Workspace.from_config(target, cfg.workspace)
+    spec = ws.target_spec()
+    sl = ws.target_slices(spec)
+    shell = _Shell()
+    grid = shell.query(spec.centres()).reshape(spec.shape).astype(np.float32)
+    normal = np.array([0.0, 1.0, 0.0])
+    plain = mirror.Mirror(seabed_clearance=0.4, seabed_source="hits")
+    hull = mirror.Mirror(seabed_clearance=0.4, seabed_source="hits", hull_clearance=0.1)
+    a = plain.from_grid(shell, grid, spec, sl, target, normal, 0.0)
+    b = hull.from_grid(shell, grid, spec, sl, target, normal, 0.0)
+    assert np.array_equal(a, b)  # a seabed shell only: no wall reaches the clearance
