@@ -69,10 +69,7 @@ class Mirror:
         hull = self.hull_clearance is not None and floor is not None and flip[0] != 2
         out = flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, None if hull else floor)
         out = seed_readout_grid(hilbert_map, out)  # the map's grid is read at its temperature
-        if hull and floor is not None and self.seabed_clearance is not None:
-            low = floor - float(self.seabed_clearance) + float(self.hull_clearance or 0.0)
-            out = hull_floor(out, sub_spec(spec, target_slices), low, floor)
-        return out
+        return self._hull(out, sub_spec(spec, target_slices), floor) if hull else out
 
     def _floor(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
         if self.seabed_clearance is None:
@@ -110,9 +107,20 @@ class Mirror:
     ) -> np.ndarray:
         """(nx, ny, nz) float32 P_m over `spec`."""
         floor = self._floor(hilbert_map, target, spec.resolution)
-        return mirror_grid(
-            hilbert_map, spec, target, normal, offset, seabed_clearance=None, floor=floor
-        )
+        M = reflection(target, normal, offset)
+        hull = self.hull_clearance is not None and floor is not None
+        hull = hull and abs(M[2, 2] - 1.0) < 1e-9  # a vertical plane: z is its image's z
+        out = mirror_grid(
+            hilbert_map, spec, target, normal, offset, seabed_clearance=None,
+            floor=None if hull else floor,
+        )  # fmt: skip
+        return self._hull(out, spec, floor) if hull else out
+
+    def _hull(self, p: np.ndarray, spec: GridSpec, floor: float | None) -> np.ndarray:
+        if floor is None or self.seabed_clearance is None:
+            return p
+        low = floor - float(self.seabed_clearance) + float(self.hull_clearance or 0.0)
+        return hull_floor(p, spec, low, floor)
 
 
 def unit_normal(normal) -> np.ndarray:
