@@ -149,7 +149,7 @@ def test_hull_floor_keeps_walls_that_stand_on_the_seabed_only():
     p[5] = 0.9  # a wall from the seabed up
     p[15][:, z < 0.2] = 0.9  # a seabed shell under a belly that starts at 0.6 m
     p[15][:, z > 0.6] = 0.9
-    for k, zk in enumerate(z):  # a hull that curves in by one cell a layer down to the seabed
+    for k in range(len(z)):  # a hull that curves in by one cell a layer down to the seabed
         p[25 - max(0, 8 - k), :, k] = 0.9
     out = mirror.hull_floor(p, spec, low=0.15, floor=0.4)
     band = (z >= 0.15) & (z < 0.4)
@@ -177,3 +177,44 @@ def test_the_mirror_with_hull_clearance_is_the_plain_floor_plus_the_kept_walls()
     a = plain.from_grid(shell, grid, spec, sl, target, normal, 0.0)
     b = hull.from_grid(shell, grid, spec, sl, target, normal, 0.0)
     assert np.array_equal(a, b)  # a seabed shell only: no wall reaches the clearance
+
+
+class _Wall(_Shell):
+    """`_Shell` plus a wall standing on the seabed at target y = +0.5 (P 0.95 up to 1.5 m)."""
+
+    def __init__(self, target):
+        super().__init__()
+        self.target = target
+
+    def query(self, points):
+        p = super().query(points)
+        local = self.target.to_target(points)
+        wall = (np.abs(local[:, 1] - 0.5) < 0.1) & (points[:, 2] > -0.2) & (points[:, 2] < 1.5)
+        return np.where(wall, 0.95, p)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 30.0])  # a lattice flip and the query of the images
+def test_hull_clearance_mirrors_a_wall_down_to_the_seabed(yaw):
+    from hfrecon.workspace import Workspace
+
+    target = TargetFrame.from_pose((0.0, 0.0, 0.4), (0.0, 0.0, yaw), (3.0, 2.0, 1.2))
+    ws = Workspace.from_config(target, load_config().workspace)
+    spec = ws.target_spec()
+    wall = _Wall(target)
+    normal = np.array([0.0, 1.0, 0.0])
+    out = {}
+    for hull in (None, 0.1):
+        e = mirror.Mirror(seabed_clearance=0.4, seabed_source="hits", hull_clearance=hull)
+        out[hull] = e(wall, spec, target, normal, 0.0)
+    c = spec.centres()
+    local = target.to_target(c).reshape(*spec.shape, 3)
+    z = c[:, 2].reshape(spec.shape)
+    image = np.abs(local[..., 1] + 0.5) < 0.05  # the wall's mirror image at y = -0.5
+    band = image & (z > -0.2 + 0.1 + 0.05) & (z < -0.2 + 0.4 - 0.05)
+    assert band.sum() > 20
+    assert np.all(out[None][band] == 0.5)  # the plain floor: not mirrored
+    assert np.all(out[0.1][band] > 0.9)  # the wall continues down to the hull clearance
+    # the seabed shell elsewhere stays unmirrored: the run spreads by <= 1 cell a layer, and
+    # from the first layer under `floor` + HULL_RISE (0.43 m) to the seabed there are 5
+    away = (z < 0.2 - 0.05) & ~(np.abs(local[..., 1] + 0.5) < 0.1 + 0.5 + 0.01)
+    assert np.all(out[0.1][away] == 0.5) and np.any(out[0.1][z < 0.15] != 0.5)
