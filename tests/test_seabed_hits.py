@@ -215,6 +215,7 @@ def test_hull_clearance_mirrors_a_wall_down_to_the_seabed(yaw):
     assert np.all(out[None][band] == 0.5)  # the plain floor: not mirrored
     assert np.all(out[0.1][band] > 0.9)  # the wall continues down to the hull clearance
     # the seabed shell elsewhere stays unmirrored: the run spreads by <= 1 cell a layer, and
-    # from the first layer under `floor` + HULL_RISE (0.43 m) to the seabed there are 5
-    away = (z < 0.2 - 0.05) & ~(np.abs(local[..., 1] + 0.5) < 0.1 + 0.5 + 0.01)
+    # from the first layer under `floor` + HULL_RISE (0.43 m) to the seabed there are 5 (a
+    # diagonal cell of the world grid is 1.42 cells across a wall at 30 deg)
+    away = (z < 0.2 - 0.05) & ~(np.abs(local[..., 1] + 0.5) < 0.1 + 0.5 * 1.42 + 0.01)
     assert np.all(out[0.1][away] == 0.5) and np.any(out[0.1][z < 0.15] != 0.5)
