@@ -116,6 +116,12 @@ class HilbertConfig(Section):
     seabed_free_clear: Float = Field(
         default=0.0, ge=0, le=1, description="Skip tiles near this share of raised hits; 0 = off."
     )
+    hit_gate: Float = Field(
+        default=0.0,
+        ge=0,
+        le=100,
+        description="Hit steps scaled by min(1, cell hits / this); 0 = off.",
+    )
 
 
 class PriorConfig(Section):

@@ -26,6 +26,7 @@ from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
 from hfrecon.mapping import params as PM
 from hfrecon.mapping.anchors import AnchorStore
+from hfrecon.mapping.hit_gate import HitGate
 from hfrecon.mapping.params import NORMS, Params, as_points, as_weights, check_params
 from hfrecon.mapping.seabed_free import SeabedFree
 from hfrecon.mapping.seabed_hits import SeabedHits
@@ -68,6 +69,7 @@ class HilbertMap:
         self._grad = np.zeros(0)
         self._mark = np.zeros(0, dtype=np.bool_)
         self._seabed, self.seabed_hits = SeabedFree.from_params(p), SeabedHits()
+        self._gate = HitGate(p.hit_gate, p.anchor_spacing)  # count-gated hits: hit_gate.py
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
@@ -142,6 +144,7 @@ class HilbertMap:
         X = np.concatenate([P, free_pts])
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
+        sw = self._gate.scale(P, sw, len(y))
         self.seabed_hits.observe(P)  # the mirror's seabed height (mirror.seabed_source)
         if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
             self._seabed.observe(P)
@@ -172,8 +175,7 @@ class HilbertMap:
         return self._along(o, d, r, start, length, rng)
 
     def _free_ray_samples(self, o: np.ndarray, free: FreeRays, rng):
-        """Free points on the whole of each free-only ray, from `free.starts` (0: the sensor)
-        to its end: no margin (no hit to stop short of) and no window, at the hits' density."""
+        """Free points on all of each free-only ray, `free.starts` (0: the sensor) to its end."""
         d = as_points(free.ends, "free.ends") - o
         r = np.linalg.norm(d, axis=1)
         s0 = np.zeros_like(r) if free.starts is None else np.asarray(free.starts, np.float64)
@@ -241,8 +243,7 @@ class HilbertMap:
 
     def _insert(self, X: np.ndarray, y: np.ndarray) -> int:
         """Anchors for a dataset: every hit's cell; free cells per `sparse_free_anchors`. New
-        anchors start at `anchor_prior`: below 0, space near few data leans free, so a cell
-        needs several hits (not one noise hit summed with its neighbours') to read occupied."""
+        anchors start at `anchor_prior` (below 0: a cell needs several hits to read occupied)."""
         before = self._store.size
         if not self.params.sparse_free_anchors:
             new = self._store.insert(X)
@@ -340,6 +341,7 @@ class HilbertMap:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
         n, extra = self.num_anchors, self._seabed.state() | self.seabed_hits.state()
+        extra |= self._gate.state()
         state = {
             "format": np.array(FORMAT),
             "params": np.array(json.dumps(self.params.__dict__)),
@@ -393,5 +395,6 @@ class HilbertMap:
         hm._acc[:n] = acc
         hm._seabed.restore(s)
         hm.seabed_hits.restore(s)
+        hm._gate.restore(s)
         hm.frames = int(s["frames"])
         return hm

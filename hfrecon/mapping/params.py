@@ -50,6 +50,7 @@ class Params:
     seabed_free_above: float = 0.0
     seabed_free_tile: float = 0.0
     seabed_free_clear: float = 0.0
+    hit_gate: float = 0.0  # hit_gate.py; 0 = off (maps saved before: off)
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -116,6 +117,7 @@ def check_params(p: Params) -> None:
         (p.seabed_free_above >= 0, "seabed_free_above must be >= 0"),
         (p.seabed_free_tile >= 0, "seabed_free_tile must be >= 0"),
         (0 <= p.seabed_free_clear <= 1, "seabed_free_clear must be in [0, 1]"),
+        (0 <= p.hit_gate <= 100 and np.isfinite(p.hit_gate), "hit_gate must be in [0, 100]"),
     ]
     for ok, msg in checks:
         if not ok:
