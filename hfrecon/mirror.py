@@ -47,6 +47,7 @@ class Mirror:
     seabed_source: str = "map"  # "hits": `seabed_from_hits` (mapping/seabed_hits.py)
     seabed_quantile: float = 0.5
     hull_clearance: float | None = None  # `hull_floor`: walls that stand on the seabed
+    hull_rolled: bool = False  # also where the plane is not vertical (a rolled target)
 
     def from_grid(
         self,
@@ -95,6 +96,7 @@ class Mirror:
             seabed_source=cfg.seabed_source,
             seabed_quantile=cfg.seabed_quantile,
             hull_clearance=cfg.hull_clearance,
+            hull_rolled=cfg.hull_rolled,
         )
 
     def __call__(
@@ -109,18 +111,24 @@ class Mirror:
         floor = self._floor(hilbert_map, target, spec.resolution)
         M = reflection(target, normal, offset)
         hull = self.hull_clearance is not None and floor is not None
-        hull = hull and abs(M[2, 2] - 1.0) < 1e-9  # a vertical plane: z is its image's z
+        vertical = abs(M[2, 2] - 1.0) < 1e-9  # a vertical plane: z is its image's z
+        hull = hull and (vertical or self.hull_rolled)
         out = mirror_grid(
             hilbert_map, spec, target, normal, offset, seabed_clearance=None,
             floor=None if hull else floor,
         )  # fmt: skip
-        return self._hull(out, spec, floor) if hull else out
+        if not hull:
+            return out
+        src = None
+        if not vertical:  # the image's z: row 2 of the affine M at every centre
+            src = (spec.centres() @ M[2, :3] + M[2, 3]).reshape(spec.shape)
+        return self._hull(out, spec, floor, src)
 
-    def _hull(self, p: np.ndarray, spec: GridSpec, floor: float | None) -> np.ndarray:
+    def _hull(self, p, spec: GridSpec, floor: float | None, src=None) -> np.ndarray:
         if floor is None or self.seabed_clearance is None:
             return p
         low = floor - float(self.seabed_clearance) + float(self.hull_clearance or 0.0)
-        return hull_floor(p, spec, low, floor)
+        return hull_floor(p, spec, low, floor, src)
 
 
 def unit_normal(normal) -> np.ndarray:
@@ -268,30 +276,35 @@ HULL_LEVEL = 0.6  # P_m (temperature 1) of a cell of a wall that `hull_floor` fo
 HULL_RISE = 0.2  # m: the wall must stand this far above the seabed floor
 
 
-def hull_floor(p: np.ndarray, spec: GridSpec, low: float, floor: float) -> np.ndarray:
-    """`p` (P_m over `spec`, a vertical mirror plane) with the seabed floor applied: cells below
-    `floor` are 0.5, except those in [`low`, `floor`) that continue a wall standing on the
-    seabed: a cell with P_m > HULL_LEVEL at the first layer `HULL_RISE` or more above `floor`
-    starts a run that goes down layer by layer through cells > HULL_LEVEL within one cell
-    sideways (a hull that curves in by up to 45 degrees). A seabed shell (its top below
+def hull_floor(
+    p: np.ndarray, spec: GridSpec, low: float, floor: float, source_z: np.ndarray | None = None
+) -> np.ndarray:
+    """`p` (P_m over `spec`) with the seabed floor applied: cells below `floor` (or whose mirror
+    image, at `source_z` (nx, ny, nz) where the plane is not vertical, is) are 0.5, except those
+    down to `low` that continue a wall standing on the seabed: a cell with P_m > HULL_LEVEL at
+    the first layer `HULL_RISE` or more above `floor` (its image above `floor`) starts a run
+    that goes down layer by layer through cells > HULL_LEVEL (images above `low`) within one
+    cell sideways (a hull that curves in by up to 45 degrees). A seabed shell (its top below
     `floor` + HULL_RISE) starts none, and one under a target that does not reach down (an
     aircraft's belly above the clearance) stops the run: both stay 0.5."""
     from scipy.ndimage import binary_dilation
 
     z = spec.origin[2] + spec.resolution * np.arange(spec.shape[2])
     out = np.array(p, np.float32)
+    src = np.broadcast_to(z, out.shape) if source_z is None else source_z
+    below = np.minimum(np.broadcast_to(z, out.shape), src) < floor
     keep = np.zeros(out.shape, bool)
     top = int(np.searchsorted(z, floor + HULL_RISE - 1e-9))
     if top < len(z):
-        run, side = out[:, :, top] > HULL_LEVEL, np.ones((3, 3), bool)
+        run = (out[:, :, top] > HULL_LEVEL) & (src[:, :, top] >= floor)
+        side = np.ones((3, 3), bool)
         for k in range(top - 1, -1, -1):
             if z[k] < low or not run.any():
                 break
-            run = np.asarray(binary_dilation(run, structure=side), bool) & (
-                out[:, :, k] > HULL_LEVEL
-            )
-            keep[:, :, k] = run & (z[k] < floor)
-    out[(z < floor)[None, None, :] & ~keep] = 0.5
+            grow = np.asarray(binary_dilation(run, structure=side), bool)
+            run = grow & (out[:, :, k] > HULL_LEVEL) & (src[:, :, k] >= low)
+            keep[:, :, k] = run
+    out[below & ~keep] = 0.5
     return out
 
 

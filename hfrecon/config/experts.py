@@ -275,6 +275,9 @@ class MirrorConfig(Section):
         description="Cells from this high above the seabed up to seabed_clearance are mirrored "
         "where they continue a wall that stands on the seabed, m; None: not.",
     )
+    hull_rolled: Bool = Field(
+        default=False, description="hull_clearance also where the mirror plane is not vertical."
+    )
 
     @model_validator(mode="before")
     @classmethod
