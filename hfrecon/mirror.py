@@ -282,7 +282,7 @@ def hull_floor(
     """`p` (P_m over `spec`) with the seabed floor applied: cells below `floor` (or whose mirror
     image, at `source_z` (nx, ny, nz) where the plane is not vertical, is) are 0.5, except those
     down to `low` that continue a wall standing on the seabed: a cell with P_m > HULL_LEVEL at
-    the first layer `HULL_RISE` or more above `floor` (its image above `floor`) starts a run
+    the first layer `HULL_RISE` or more above `floor` (its image too) starts a run
     that goes down layer by layer through cells > HULL_LEVEL (images above `low`) within one
     cell sideways (a hull that curves in by up to 45 degrees). A seabed shell (its top below
     `floor` + HULL_RISE) starts none, and one under a target that does not reach down (an
@@ -296,7 +296,7 @@ def hull_floor(
     keep = np.zeros(out.shape, bool)
     top = int(np.searchsorted(z, floor + HULL_RISE - 1e-9))
     if top < len(z):
-        run = (out[:, :, top] > HULL_LEVEL) & (src[:, :, top] >= floor)
+        run = (out[:, :, top] > HULL_LEVEL) & (src[:, :, top] >= floor + HULL_RISE - 1e-9)
         side = np.ones((3, 3), bool)
         for k in range(top - 1, -1, -1):
             if z[k] < low or not run.any():

@@ -219,3 +219,33 @@ def test_hull_clearance_mirrors_a_wall_down_to_the_seabed(yaw):
     # diagonal cell of the world grid is 1.42 cells across a wall at 30 deg)
     away = (z < 0.2 - 0.05) & ~(np.abs(local[..., 1] + 0.5) < 0.1 + 0.5 * 1.42 + 0.01)
     assert np.all(out[0.1][away] == 0.5) and np.any(out[0.1][z < 0.15] != 0.5)
+
+
+def test_hull_rolled_follows_the_wall_of_a_rolled_target_but_not_the_seabed_image():
+    from hfrecon.workspace import Workspace
+
+    target = TargetFrame.from_pose((0.0, 0.0, 0.4), (8.0, 0.0, 0.0), (3.0, 2.0, 1.2))
+    ws = Workspace.from_config(target, load_config().workspace)
+    spec = ws.target_spec()
+    wall = _Wall(target)
+    normal = np.array([0.0, 1.0, 0.0])
+    out = {}
+    for rolled in (False, True):
+        e = mirror.Mirror(
+            seabed_clearance=0.4, seabed_source="hits", hull_clearance=0.1, hull_rolled=rolled
+        )
+        out[rolled] = e(wall, spec, target, normal, 0.0)
+    plain = mirror.Mirror(seabed_clearance=0.4, seabed_source="hits")(
+        wall, spec, target, normal, 0.0
+    )
+    np.testing.assert_array_equal(out[False], plain)  # off for a rolled plane: the plain floor
+    c = spec.centres()
+    M = mirror.reflection(target, normal, 0.0)
+    src_z = (c @ M[2, :3] + M[2, 3]).reshape(spec.shape)
+    z = c[:, 2].reshape(spec.shape)
+    kept = (out[True] != 0.5) & (plain == 0.5)
+    assert kept.sum() > 20  # the wall's image below the floor
+    assert np.all(np.minimum(z, src_z)[kept] >= -0.175 + 0.1 - 1e-6)  # never below `low`
+    local = target.to_target(c).reshape(*spec.shape, 3)
+    near = np.abs(local[..., 1] + 0.5) < 0.1 + 0.5 * 1.42 + 0.01
+    assert np.all(near[kept])  # only at the wall's image (and its foot)
