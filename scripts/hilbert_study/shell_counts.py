@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from hfrecon.truth import Truth
 from hfrecon.types import GridSpec
@@ -32,13 +32,14 @@ def main() -> None:
     for d in a.dives:
         c = np.load(a.cache / f"{d}.npz")
         meta = json.loads((a.cache / f"{d}.json").read_text())
-        spec = GridSpec(c["origin"], float(c["resolution"]), tuple(int(s) for s in c["shape"]))
+        nx, ny, nz = (int(s) for s in c["shape"])
+        spec = GridSpec(c["origin"], float(c["resolution"]), (nx, ny, nz))
         truth = Truth.load(Path(meta["truth"]))
         mask = c["mask"]
         centres = spec.centres().reshape(*spec.shape, 3)[mask]
-        dist = cKDTree(truth.surface_points).query(centres)[0]
+        dist = KDTree(truth.surface_points).query(centres)[0]
         bed = np.asarray(truth.seabed.vertices)
-        zb = bed[cKDTree(bed[:, :2]).query(centres[:, :2])[1], 2]
+        zb = bed[KDTree(bed[:, :2]).query(centres[:, :2])[1], 2]
         keep = centres[:, 2] - zb > 0.3  # off the seabed and its band
         hits = c["hit_counts"][mask]
         hits = -3.0 * np.log(np.clip(1.0 - hits, 1e-9, 1.0)) if hits.max() <= 1.0 else hits
