@@ -44,6 +44,10 @@ class Mirror:
     """The mirror expert as the pipeline calls it: `mirror_grid` with the seabed clearance."""
 
     seabed_clearance: float | None
+    seabed_source: str = "map"  # "hits": `seabed_from_hits` (mapping/seabed_hits.py)
+    seabed_quantile: float = 0.5
+    hull_clearance: float | None = None  # `hull_floor`: walls that stand on the seabed
+    hull_rolled: bool = False  # also where the plane is not vertical (a rolled target)
 
     def from_grid(
         self,
@@ -63,19 +67,37 @@ class Mirror:
         if flip is None:
             return self(hilbert_map, tspec, target, normal, offset)
         floor = self._floor(hilbert_map, target, spec.resolution)
-        out = flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, floor)
-        return seed_readout_grid(hilbert_map, out)  # the map's grid is read at its temperature
+        hull = self.hull_clearance is not None and floor is not None and flip[0] != 2
+        out = flipped_grid(hilbert_map, grid, spec, target_slices, M, flip, None if hull else floor)
+        out = seed_readout_grid(hilbert_map, out)  # the map's grid is read at its temperature
+        return self._hull(out, sub_spec(spec, target_slices), floor) if hull else out
 
     def _floor(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
         if self.seabed_clearance is None:
             return None
-        seabed = seabed_height(hilbert_map, target, resolution)
+        seabed = self.seabed(hilbert_map, target, resolution)
         return None if seabed is None else seabed + float(self.seabed_clearance)
+
+    def seabed(self, hilbert_map, target: TargetFrame, resolution: float) -> float | None:
+        """The seabed height the clearance is measured from: `seabed_source` "hits" reads the
+        map's hit histogram (`seabed_from_hits`), falling back to the map's shell where that
+        has none; "map": `seabed_height`."""
+        if self.seabed_source == "hits":
+            z = seabed_from_hits(hilbert_map, target, self.seabed_quantile)
+            if z is not None:
+                return z
+        return seabed_height(hilbert_map, target, resolution)
 
     @classmethod
     def from_config(cls, cfg: MirrorConfig) -> Mirror:
         """From the mirror section."""
-        return cls(seabed_clearance=cfg.seabed_clearance)
+        return cls(
+            seabed_clearance=cfg.seabed_clearance,
+            seabed_source=cfg.seabed_source,
+            seabed_quantile=cfg.seabed_quantile,
+            hull_clearance=cfg.hull_clearance,
+            hull_rolled=cfg.hull_rolled,
+        )
 
     def __call__(
         self,
@@ -86,9 +108,27 @@ class Mirror:
         offset: float,
     ) -> np.ndarray:
         """(nx, ny, nz) float32 P_m over `spec`."""
-        return mirror_grid(
-            hilbert_map, spec, target, normal, offset, seabed_clearance=self.seabed_clearance
-        )
+        floor = self._floor(hilbert_map, target, spec.resolution)
+        M = reflection(target, normal, offset)
+        hull = self.hull_clearance is not None and floor is not None
+        vertical = abs(M[2, 2] - 1.0) < 1e-9  # a vertical plane: z is its image's z
+        hull = hull and (vertical or self.hull_rolled)
+        out = mirror_grid(
+            hilbert_map, spec, target, normal, offset, seabed_clearance=None,
+            floor=None if hull else floor,
+        )  # fmt: skip
+        if not hull:
+            return out
+        src = None
+        if not vertical:  # the image's z: row 2 of the affine M at every centre
+            src = (spec.centres() @ M[2, :3] + M[2, 3]).reshape(spec.shape)
+        return self._hull(out, spec, floor, src)
+
+    def _hull(self, p, spec: GridSpec, floor: float | None, src=None) -> np.ndarray:
+        if floor is None or self.seabed_clearance is None:
+            return p
+        low = floor - float(self.seabed_clearance) + float(self.hull_clearance or 0.0)
+        return hull_floor(p, spec, low, floor, src)
 
 
 def unit_normal(normal) -> np.ndarray:
@@ -128,17 +168,18 @@ def mirror_grid(
     offset: float,
     *,
     seabed_clearance: float | None,
+    floor: float | None = None,
 ) -> np.ndarray:
     """(nx, ny, nz) float32: the Hilbert map queried at the mirror image of every cell centre.
 
     With `seabed_clearance` (m), cells whose centre or mirror image lies less than that above the
     seabed (estimated from the Hilbert map around the target box) stay 0.5: the seabed is not
     part of the symmetric target, and a plane that is not vertical (a rolled wreck) would
-    reflect it into a phantom sheet through the box."""
+    reflect it into a phantom sheet through the box. `floor` (world z) instead: the same with
+    that height, the seabed plus the clearance (`Mirror` passes it)."""
     M = reflection(target, normal, offset)
     centres = spec.centres()
     hilbert_map = seed_readout(hilbert_map)
-    floor = None
     if seabed_clearance is not None:
         seabed = seabed_height(hilbert_map, target, spec.resolution)
         floor = None if seabed is None else seabed + float(seabed_clearance)
@@ -231,6 +272,42 @@ def flipped_grid(
     return out
 
 
+HULL_LEVEL = 0.6  # P_m (temperature 1) of a cell of a wall that `hull_floor` follows down
+HULL_RISE = 0.2  # m: the wall must stand this far above the seabed floor
+
+
+def hull_floor(
+    p: np.ndarray, spec: GridSpec, low: float, floor: float, source_z: np.ndarray | None = None
+) -> np.ndarray:
+    """`p` (P_m over `spec`) with the seabed floor applied: cells below `floor` (or whose mirror
+    image, at `source_z` (nx, ny, nz) where the plane is not vertical, is) are 0.5, except those
+    down to `low` that continue a wall standing on the seabed: a cell with P_m > HULL_LEVEL at
+    the first layer `HULL_RISE` or more above `floor` (its image too) starts a run
+    that goes down layer by layer through cells > HULL_LEVEL (images above `low`) within one
+    cell sideways (a hull that curves in by up to 45 degrees). A seabed shell (its top below
+    `floor` + HULL_RISE) starts none, and one under a target that does not reach down (an
+    aircraft's belly above the clearance) stops the run: both stay 0.5."""
+    from scipy.ndimage import binary_dilation
+
+    z = spec.origin[2] + spec.resolution * np.arange(spec.shape[2])
+    out = np.array(p, np.float32)
+    src = np.broadcast_to(z, out.shape) if source_z is None else source_z
+    below = np.minimum(np.broadcast_to(z, out.shape), src) < floor
+    keep = np.zeros(out.shape, bool)
+    top = int(np.searchsorted(z, floor + HULL_RISE - 1e-9))
+    if top < len(z):
+        run = (out[:, :, top] > HULL_LEVEL) & (src[:, :, top] >= floor + HULL_RISE - 1e-9)
+        side = np.ones((3, 3), bool)
+        for k in range(top - 1, -1, -1):
+            if z[k] < low or not run.any():
+                break
+            grow = np.asarray(binary_dilation(run, structure=side), bool)
+            run = grow & (out[:, :, k] > HULL_LEVEL) & (src[:, :, k] >= low)
+            keep[:, :, k] = run
+    out[below & ~keep] = 0.5
+    return out
+
+
 def _centres(spec: GridSpec, index: tuple) -> np.ndarray:
     """(..., 3) cell centres of `spec` at `index` (one slice or index array per axis)."""
     axes = [spec.origin[k] + spec.resolution * np.arange(spec.shape[k]) for k in range(3)]
@@ -262,3 +339,11 @@ def seabed_height(
     if int(seen.sum()) < SEABED_MIN_COLUMNS:
         return None
     return float(np.median(zs[np.argmax(p[seen], axis=1)]))
+
+
+def seabed_from_hits(hilbert_map, target: TargetFrame, quantile: float = 0.5) -> float | None:
+    """World z of the seabed around the target box from the hits the map has learned (its
+    `seabed_hits`: mapping/seabed_hits.py), not from its shell; None for a map without them or
+    too few seabed tiles around the box."""
+    hits = getattr(hilbert_map, "seabed_hits", None)
+    return None if hits is None else hits.height(target, quantile)

@@ -116,6 +116,12 @@ class HilbertConfig(Section):
     seabed_free_clear: Float = Field(
         default=0.0, ge=0, le=1, description="Skip tiles near this share of raised hits; 0 = off."
     )
+    hit_gate: Float = Field(
+        default=0.0,
+        ge=0,
+        le=100,
+        description="Hit steps scaled by min(1, cell hits / this); 0 = off.",
+    )
 
 
 class PriorConfig(Section):
@@ -254,6 +260,23 @@ class MirrorConfig(Section):
         ge=0,
         description="Cells this close above the seabed (or mirrored from there) are not mirrored, "
         "m; None mirrors everything.",
+    )
+    seabed_source: Literal["map", "hits"] = Field(
+        default="map",
+        description="Where the seabed height comes from: the Hilbert map's most occupied cell "
+        "per column ('map'), or the heights of its measured hits ('hits', mapping/seabed_hits.py).",
+    )
+    seabed_quantile: Float = Field(
+        default=0.5, ge=0, le=1, description="'hits': the quantile of each tile's seabed hits."
+    )
+    hull_clearance: Float | None = Field(
+        default=None,
+        ge=0,
+        description="Cells from this high above the seabed up to seabed_clearance are mirrored "
+        "where they continue a wall that stands on the seabed, m; None: not.",
+    )
+    hull_rolled: Bool = Field(
+        default=False, description="hull_clearance also where the mirror plane is not vertical."
     )
 
     @model_validator(mode="before")
