@@ -192,6 +192,11 @@ class DetectConfig(Section):
         description="One-sided view: the plane between two parallel ridges (twin booms) when "
         "the highest points are most symmetric 0.5 m or more from the ridge.",
     )
+    plane_fin: Bool = Field(
+        default=False,
+        description="One-sided view: the plane at the fin (the part standing above the "
+        "fuselage) when within 0.4 m of the ridge; false: at the ridge.",
+    )
     ridge_yaw: Bool = Field(
         default=True,
         description="One-sided view: the heading turned onto the ridge's line (the fuselage's "

@@ -41,6 +41,7 @@ class Detector:
     heading_axes: int
     plane_ridge: bool
     plane_twin: bool
+    plane_fin: bool
     ridge_yaw: bool
     span_cell: float
     length_cell: float
@@ -71,6 +72,7 @@ class Detector:
             heading_axes=cfg.heading_axes,
             plane_ridge=cfg.plane_ridge,
             plane_twin=cfg.plane_twin,
+            plane_fin=cfg.plane_fin,
             ridge_yaw=cfg.ridge_yaw,
             span_cell=cfg.span_cell,
             length_cell=cfg.length_cell,

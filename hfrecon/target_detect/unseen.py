@@ -169,13 +169,21 @@ def along_ridge(cl, c0, yaw: float, roll: float, origins) -> float:
 
 
 def plane_offset(
-    local, scene_local, origins_local, *, voxel: float, ridge: bool = False, twin: bool = False
+    local,
+    scene_local,
+    origins_local,
+    *,
+    voxel: float,
+    ridge: bool = False,
+    twin: bool = False,
+    fin: bool = False,
 ) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
     measured point and its sensor origin in that frame. `ridge`: at the ridge (held between the
     middle and the far edge), else by the free-space cost. `twin` (with `ridge`): between two
-    parallel ridges when the highest points say so (`hfrecon.target_detect.twin`)."""
+    parallel ridges when the highest points say so (`hfrecon.target_detect.twin`); `fin` (with
+    `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`)."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     mid = 0.5 * (y_lo + y_hi)
     width = y_hi - y_lo
@@ -189,6 +197,10 @@ def plane_offset(
                 from hfrecon.target_detect.twin import between_ridges
 
                 y = between_ridges(local, float(far), y, RIDGE_TOP)
+            if fin:
+                from hfrecon.target_detect.fin import at_fin
+
+                y = at_fin(local, y)
             return y
     pad = np.array([1.0, width + 1.0, 0.5])
     lo = local.min(axis=0) - pad

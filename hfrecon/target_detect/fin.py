@@ -1,0 +1,78 @@
+"""A one-sided view's plane of symmetry at the fin: the part that stands above the fuselage.
+
+On a side pass the plane is put at the ridge (`unseen.ridge_y`: where the target stands highest
+across the heading, strip by strip along it). On a wide fuselage the ridge is the top of what
+was SEEN, not the body's top: from a sensor below the top (a320-port-near, b737-port-far-yaw: the
+sensor 0.9 m above the seabed, the top 3 m) the highest seen points lie on the near flank, and
+the plane lands 0.18-0.25 m toward the sensor; from above (a320-stbd-far-high-noisy) the far
+flank of the top is seen and it lands 0.13 m beyond. The seen arc of a fuselage's cross-section
+is no help (a circle fitted to it, strip by strip, came out 1.3-1.8 m in radius against 1.1 and
+its centre 0.5-0.9 m off: the hits spread outward where the beam grazes the surface).
+
+The fin is a thin plate IN the plane, standing above the fuselage at one end: its seen face is
+half its thickness from the plane, whatever the fuselage's width. Method: in strips of `STRIP`
+along the heading (each with `STRIP_MIN` points or more), the strip's top (its `TOP` height
+percentile); the body's top is the median of the strips' tops (the fuselage runs most of the
+length); the strips whose top stands more than `max(RISE, RISE_SHARE x (highest - body))`
+above the body, the longest run of them (at least `MIN_STRIPS`) is the fin; its points more than
+`RISE` above the body top, their median across the heading, is the plane. Taken only within
+`MAX_MOVE` of the ridge: a twin fin (f18: 1.2-1.4 m off the plane) or a ship's superstructure
+(0.6 m) is not on the plane, and there the ridge is kept.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STRIP = 0.5  # m along the heading
+STRIP_MIN = 20  # points a strip needs
+TOP = 98.0  # a strip's top: this height percentile
+RISE = 0.3  # m: a fin stands at least this far above the body's top
+RISE_SHARE = 0.25  # ... and this share of the highest strip's rise above it
+MIN_STRIPS = 2  # strips the fin's run needs
+MIN_POINTS = 20  # fin points needed
+MAX_MOVE = 0.4  # m: the fin's plane replaces the ridge only this near it
+
+
+def fin_points(local) -> np.ndarray | None:
+    """Mask of the cluster's (M, 3; x along the heading, z up) fin points (see the module
+    docstring), None when there is no fin."""
+    x, z = local[:, 0], local[:, 2]
+    edges = np.arange(float(x.min()), float(x.max()) + STRIP, STRIP)
+    if len(edges) < 3:
+        return None
+    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    tops = np.full(len(edges) - 1, -np.inf)
+    for i in range(len(edges) - 1):
+        m = k == i
+        if m.sum() >= STRIP_MIN:
+            tops[i] = np.percentile(z[m], TOP)
+    good = np.isfinite(tops)
+    if good.sum() < 3:
+        return None
+    body = float(np.median(tops[good]))
+    cut = body + max(RISE, RISE_SHARE * (float(tops[good].max()) - body))
+    best, start, run, run_start = 0, 0, 0, 0
+    for i, over in enumerate(tops > cut):
+        run = run + 1 if over else 0
+        if run == 1:
+            run_start = i
+        if run > best:
+            best, start = run, run_start
+    if best < MIN_STRIPS:
+        return None
+    mask = (k >= start) & (k < start + best) & (z > body + RISE)
+    return mask if mask.sum() >= MIN_POINTS else None
+
+
+def fin_y(local) -> float | None:
+    """The local y of the fin (the median of `fin_points`), None without a fin."""
+    m = fin_points(local)
+    return None if m is None else float(np.median(local[m, 1]))
+
+
+def at_fin(local, ridge: float) -> float:
+    """The plane: the fin's (`fin_y`) when there is a fin within `MAX_MOVE` of the `ridge`,
+    else the ridge."""
+    y = fin_y(local)
+    return y if y is not None and abs(y - ridge) <= MAX_MOVE else ridge

@@ -1,0 +1,49 @@
+"""A one-sided view's plane of symmetry at the fin, not at the seen top of a wide fuselage."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hfrecon.target_detect.fin import at_fin, fin_y
+from hfrecon.target_detect.unseen import ridge_y
+
+
+def _side_view(rng, fins=(0.0,), n=20_000):
+    """A fuselage (radius 1.1 m, 16 m long, axis at y = 0, z = 1.5) seen from +y below its top
+    (the arc from the bottom to 75 deg above the horizontal), with fins over x -8 .. -6 up to
+    z 3.5 (each fin's near face, 0.08 m from its plane), in the box's frame."""
+    a = np.radians(rng.uniform(-90.0, 75.0, n))
+    body = np.column_stack([rng.uniform(-8, 8, n), 1.1 * np.cos(a), 1.5 + 1.1 * np.sin(a)])
+    parts = [body]
+    for y in fins:
+        m = n // 10
+        parts.append(
+            np.column_stack(
+                [rng.uniform(-8, -6, m), np.full(m, y + 0.08), rng.uniform(2.4, 3.5, m)]
+            )
+        )
+    return np.concatenate(parts) + rng.normal(0, 0.03, (sum(len(p) for p in parts), 3))
+
+
+def test_the_fin_puts_the_plane_where_the_ridge_misses_it():
+    rng = np.random.default_rng(1)
+    local = _side_view(rng)
+    ridge = ridge_y(local, -1.0)  # the far side is -y
+    assert ridge is not None and ridge > 0.15  # the seen top: on the near flank
+    got = fin_y(local)
+    assert got is not None and abs(got - 0.08) < 0.05
+    assert abs(at_fin(local, ridge) - 0.08) < 0.05
+
+
+def test_a_twin_fin_off_the_plane_keeps_the_ridge():
+    rng = np.random.default_rng(2)
+    local = _side_view(rng, fins=(1.3,))  # the near one of two fins
+    ridge = ridge_y(local, -1.0)
+    assert ridge is not None
+    assert at_fin(local, ridge) == ridge
+
+
+def test_no_fin_no_plane():
+    rng = np.random.default_rng(3)
+    local = _side_view(rng, fins=())
+    assert fin_y(local) is None
