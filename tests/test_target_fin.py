@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hfrecon.target_detect.fin import at_fin, fin_y
+from hfrecon.target_detect.fin import at_fin, fin_points
 from hfrecon.target_detect.unseen import ridge_y
 
 
@@ -30,9 +30,9 @@ def test_the_fin_puts_the_plane_where_the_ridge_misses_it():
     local = _side_view(rng)
     ridge = ridge_y(local, -1.0)  # the far side is -y
     assert ridge is not None and ridge > 0.15  # the seen top: on the near flank
-    got = fin_y(local)
-    assert got is not None and abs(got - 0.08) < 0.05
-    assert abs(at_fin(local, ridge) - 0.08) < 0.05
+    fin = fin_points(local)
+    assert fin is not None and abs(float(np.median(local[fin, 1])) - 0.08) < 0.05
+    assert abs(at_fin(local, ridge, -1.0) - 0.08) < 0.05
 
 
 def test_a_twin_fin_off_the_plane_keeps_the_ridge():
@@ -40,10 +40,10 @@ def test_a_twin_fin_off_the_plane_keeps_the_ridge():
     local = _side_view(rng, fins=(1.3,))  # the near one of two fins
     ridge = ridge_y(local, -1.0)
     assert ridge is not None
-    assert at_fin(local, ridge) == ridge
+    assert at_fin(local, ridge, -1.0) == ridge
 
 
 def test_no_fin_no_plane():
     rng = np.random.default_rng(3)
     local = _side_view(rng, fins=())
-    assert fin_y(local) is None
+    assert fin_points(local) is None

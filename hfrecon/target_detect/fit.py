@@ -254,6 +254,7 @@ def detect_target(
     plane_ridge=False,
     plane_twin=False,
     plane_fin=False,
+    plane_nose=False,
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
@@ -261,11 +262,9 @@ def detect_target(
     heading=None,
     roll=None,
 ) -> Detection:
-    """Detect the target in world-frame `points` (N, 3); see the module docstring. The
-    settings are `DetectConfig`'s (`hfrecon.target_detect.detector.Detector.from_config`).
-    `heading` (yaw, rad): on a one-sided view, the heading axis to use instead of the footprint's
-    first (the prior's choice among `axes_deg`, `hfrecon.target_detect.nose_tail`); `roll`
-    (rad): on a one-sided view, the box's roll about it (else 0, or the near wing's: detector)."""
+    """The target in world `points` (N, 3), settings `DetectConfig`'s (`Detector`). One-sided
+    view: `heading` (rad) the axis instead of the footprint's first (the prior's choice among
+    `axes_deg`, `nose_tail`), `roll` (rad) the box's roll (else 0 or the near wing's)."""
     roll_given = roll  # `roll` is the mirror search's below
     points = np.asarray(points, float)
     if len(points) < 10:
@@ -330,7 +329,7 @@ def detect_target(
         org = np.asarray(origins, float)
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
-            ridge=plane_ridge, twin=plane_twin, fin=plane_fin,
+            ridge=plane_ridge, twin=plane_twin, fin=plane_fin, nose=plane_nose,
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0
