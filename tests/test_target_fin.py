@@ -47,3 +47,15 @@ def test_no_fin_no_plane():
     rng = np.random.default_rng(3)
     local = _side_view(rng, fins=())
     assert fin_points(local) is None
+
+
+def test_the_fin_is_carried_to_the_middle_along_the_ridge_line():
+    rng = np.random.default_rng(4)
+    a = np.radians(4.0)  # the heading 4 deg off the body's axis
+    rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    local = _side_view(rng) @ rot.T
+    fin = fin_points(local)
+    assert fin is not None and float(np.median(local[fin, 1])) < -0.3  # the fin 7 m behind
+    ridge = ridge_y(local, -1.0)
+    assert ridge is not None
+    assert abs(at_fin(local, ridge, -1.0) - 0.08) < 0.06

@@ -197,11 +197,6 @@ class DetectConfig(Section):
         description="One-sided view: the plane at the fin (the part standing above the "
         "fuselage) when within 0.4 m of the ridge; false: at the ridge.",
     )
-    plane_nose: Bool = Field(
-        default=False,
-        description="With plane_fin: the plane at the nose end's ridge when that is 0.5 m or "
-        "more from the fin (twin booms: the fin and the ridge on one boom).",
-    )
     ridge_yaw: Bool = Field(
         default=True,
         description="One-sided view: the heading turned onto the ridge's line (the fuselage's "

@@ -42,7 +42,6 @@ class Detector:
     plane_ridge: bool
     plane_twin: bool
     plane_fin: bool
-    plane_nose: bool
     ridge_yaw: bool
     span_cell: float
     length_cell: float
@@ -74,7 +73,6 @@ class Detector:
             plane_ridge=cfg.plane_ridge,
             plane_twin=cfg.plane_twin,
             plane_fin=cfg.plane_fin,
-            plane_nose=cfg.plane_nose,
             ridge_yaw=cfg.ridge_yaw,
             span_cell=cfg.span_cell,
             length_cell=cfg.length_cell,

@@ -13,11 +13,13 @@ The fin is a thin plate IN the plane, standing above the fuselage at one end: it
 half its thickness from the plane, whatever the fuselage's width. Method: in strips of `STRIP`
 along the heading (each with `STRIP_MIN` points or more), the strip's top (its `TOP` height
 percentile); the body's top is the median of the strips' tops (the fuselage runs most of the
-length); the strips whose top stands more than `max(RISE, RISE_SHARE x (highest - body))`
-above the body, the longest run of them (at least `MIN_STRIPS`) is the fin; its points more than
-`RISE` above the body top, their median across the heading, is the plane (`at_fin`). Taken only within
-`MAX_MOVE` of the ridge: a twin fin (f18: 1.2-1.4 m off the plane) or a ship's superstructure
-(0.6 m) is not on the plane, and there the ridge is kept.
+length); of the strips whose top stands more than `max(RISE, RISE_SHARE x (highest - body))`
+above the body, the longest run (at least `MIN_STRIPS`) is the fin; its points more than `RISE`
+above the body's top, carried to the box's middle along the ridge's line (the heading may be a
+few degrees off the body's axis, and the fin stands 4-8 m behind the middle), their median
+across the heading is the plane (`at_fin`). Taken only within `MAX_MOVE` of the ridge: a twin
+fin (f18: 1.2-1.4 m off the plane) is not on the plane, and there the ridge is kept. A flat top
+(a box, a hull's deck) has no ridge and never reaches this (the free-space cost places it).
 """
 
 from __future__ import annotations
@@ -32,8 +34,6 @@ RISE_SHARE = 0.25  # ... and this share of the highest strip's rise above it
 MIN_STRIPS = 2  # strips the fin's run needs
 MIN_POINTS = 20  # fin points needed
 MAX_MOVE = 0.4  # m: the fin's plane replaces the ridge only this near it
-NOSE_SHARE = 0.25  # the nose end's ridge: this share of the ridge's strips, away from the fin
-TWIN = 0.5  # m: a nose end's ridge this far from the fin says the fin is off the plane
 
 
 def fin_points(local) -> np.ndarray | None:
@@ -67,28 +67,11 @@ def fin_points(local) -> np.ndarray | None:
     return mask if mask.sum() >= MIN_POINTS else None
 
 
-def nose_ridge(local, fin: np.ndarray, toward: float) -> float | None:
-    """The ridge (`unseen.ridge_strips`, far side `toward`) at the end away from the `fin`
-    (mask): the median over the `NOSE_SHARE` of its strips farthest from the fin; None without
-    a ridge."""
-    from hfrecon.target_detect.unseen import ridge_strips
-
-    r = ridge_strips(local, toward)
-    if r is None:
-        return None
-    xs, ys = r
-    away = -np.sign(float(np.median(local[fin, 0])) - float(np.median(xs))) * xs
-    q = max(2, int(round(NOSE_SHARE * len(xs))))
-    return float(np.median(ys[np.argsort(away)[-q:]]))
-
-
-def at_fin(local, ridge: float, toward: float, nose: bool = False) -> float:
+def at_fin(local, ridge: float, toward: float) -> float:
     """The plane at local x = 0: the fin's (`fin_points`' median y, carried to x = 0 along the
     ridge's line, `unseen.ridge_slope`: the heading may be a few degrees off the body's axis and
     the fin stands 4-8 m behind the middle) when within `MAX_MOVE` of the `ridge`, else the
-    ridge. `toward`: the far side's sign. `nose`: where the nose end's ridge (`nose_ridge`) is
-    more than `TWIN` from that fin, the fin is one of two (twin booms, the ridge on one of them:
-    c337) and the plane is the nose end's ridge."""
+    ridge. `toward`: the far side's sign."""
     from hfrecon.target_detect.unseen import ridge_slope
 
     m = fin_points(local)
@@ -98,8 +81,4 @@ def at_fin(local, ridge: float, toward: float, nose: bool = False) -> float:
     y = float(np.median(local[m, 1] - slope * local[m, 0]))
     if abs(y - ridge) > MAX_MOVE:
         return ridge
-    if nose:
-        y_nose = nose_ridge(local, m, toward)
-        if y_nose is not None and abs(y_nose - y) > TWIN:
-            return y_nose
     return y

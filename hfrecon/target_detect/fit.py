@@ -254,7 +254,6 @@ def detect_target(
     plane_ridge=False,
     plane_twin=False,
     plane_fin=False,
-    plane_nose=False,
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
@@ -329,7 +328,7 @@ def detect_target(
         org = np.asarray(origins, float)
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
-            ridge=plane_ridge, twin=plane_twin, fin=plane_fin, nose=plane_nose,
+            ridge=plane_ridge, twin=plane_twin, fin=plane_fin,
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0

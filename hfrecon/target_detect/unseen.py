@@ -177,15 +177,13 @@ def plane_offset(
     ridge: bool = False,
     twin: bool = False,
     fin: bool = False,
-    nose: bool = False,
 ) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
     measured point and its sensor origin in that frame. `ridge`: at the ridge (held between the
     middle and the far edge), else by the free-space cost. `twin` (with `ridge`): between two
     parallel ridges when the highest points say so (`hfrecon.target_detect.twin`); `fin` (with
-    `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`), `nose`
-    (with `fin`): at the nose end's ridge when the fin is one of two."""
+    `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`)."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     mid = 0.5 * (y_lo + y_hi)
     width = y_hi - y_lo
@@ -202,7 +200,7 @@ def plane_offset(
             if fin:
                 from hfrecon.target_detect.fin import at_fin
 
-                y = at_fin(local, y, 1.0 if far > mid else -1.0, nose)
+                y = at_fin(local, y, 1.0 if far > mid else -1.0)
             return y
     pad = np.array([1.0, width + 1.0, 0.5])
     lo = local.min(axis=0) - pad
