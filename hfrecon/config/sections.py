@@ -193,7 +193,7 @@ class DetectConfig(Section):
         "the highest points are most symmetric 0.5 m or more from the ridge.",
     )
     plane_fin: Bool = Field(
-        default=True,
+        default=False,
         description="One-sided view: the plane at the fin (the part standing above the "
         "fuselage) when within 0.4 m of the ridge; false: at the ridge.",
     )
