@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hfrecon.target_detect.fin import at_fin, fin_points
-from hfrecon.target_detect.unseen import ridge_y
+from hfrecon.target_detect.unseen import ridge_slope, ridge_y
 
 
 def _side_view(rng, fins=(0.0,), n=20_000):
@@ -32,7 +32,7 @@ def test_the_fin_puts_the_plane_where_the_ridge_misses_it():
     assert ridge is not None and ridge > 0.15  # the seen top: on the near flank
     fin = fin_points(local)
     assert fin is not None and abs(float(np.median(local[fin, 1])) - 0.08) < 0.05
-    assert abs(at_fin(local, ridge, -1.0) - 0.08) < 0.05
+    assert abs(at_fin(local, ridge, ridge_slope(local, -1.0)) - 0.08) < 0.05
 
 
 def test_a_twin_fin_off_the_plane_keeps_the_ridge():
@@ -40,7 +40,7 @@ def test_a_twin_fin_off_the_plane_keeps_the_ridge():
     local = _side_view(rng, fins=(1.3,))  # the near one of two fins
     ridge = ridge_y(local, -1.0)
     assert ridge is not None
-    assert at_fin(local, ridge, -1.0) == ridge
+    assert at_fin(local, ridge, ridge_slope(local, -1.0)) == ridge
 
 
 def test_no_fin_no_plane():
@@ -58,4 +58,4 @@ def test_the_fin_is_carried_to_the_middle_along_the_ridge_line():
     assert fin is not None and float(np.median(local[fin, 1])) < -0.3  # the fin 7 m behind
     ridge = ridge_y(local, -1.0)
     assert ridge is not None
-    assert abs(at_fin(local, ridge, -1.0) - 0.08) < 0.06
+    assert abs(at_fin(local, ridge, ridge_slope(local, -1.0)) - 0.08) < 0.06

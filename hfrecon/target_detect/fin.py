@@ -67,18 +67,15 @@ def fin_points(local) -> np.ndarray | None:
     return mask if mask.sum() >= MIN_POINTS else None
 
 
-def at_fin(local, ridge: float, toward: float) -> float:
+def at_fin(local, ridge: float, slope: float | None) -> float:
     """The plane at local x = 0: the fin's (`fin_points`' median y, carried to x = 0 along the
     ridge's line, `unseen.ridge_slope`: the heading may be a few degrees off the body's axis and
     the fin stands 4-8 m behind the middle) when within `MAX_MOVE` of the `ridge`, else the
-    ridge. `toward`: the far side's sign."""
-    from hfrecon.target_detect.unseen import ridge_slope
-
+    ridge. `slope`: the ridge line's dy/dx (None: none, 0 taken)."""
     m = fin_points(local)
     if m is None:
         return ridge
-    slope = ridge_slope(local, toward) or 0.0
-    y = float(np.median(local[m, 1] - slope * local[m, 0]))
+    y = float(np.median(local[m, 1] - (slope or 0.0) * local[m, 0]))
     if abs(y - ridge) > MAX_MOVE:
         return ridge
     return y

@@ -200,7 +200,7 @@ def plane_offset(
             if fin:
                 from hfrecon.target_detect.fin import at_fin
 
-                y = at_fin(local, y, 1.0 if far > mid else -1.0)
+                y = at_fin(local, y, ridge_slope(local, 1.0 if far > mid else -1.0))
             return y
     pad = np.array([1.0, width + 1.0, 0.5])
     lo = local.min(axis=0) - pad
