@@ -1,0 +1,61 @@
+"""A one-sided view's plane of symmetry at the fin, not at the seen top of a wide fuselage."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hfrecon.target_detect.fin import at_fin, fin_points
+from hfrecon.target_detect.unseen import ridge_slope, ridge_y
+
+
+def _side_view(rng, fins=(0.0,), n=20_000):
+    """A fuselage (radius 1.1 m, 16 m long, axis at y = 0, z = 1.5) seen from +y below its top
+    (the arc from the bottom to 75 deg above the horizontal), with fins over x -8 .. -6 up to
+    z 3.5 (each fin's near face, 0.08 m from its plane), in the box's frame."""
+    a = np.radians(rng.uniform(-90.0, 75.0, n))
+    body = np.column_stack([rng.uniform(-8, 8, n), 1.1 * np.cos(a), 1.5 + 1.1 * np.sin(a)])
+    parts = [body]
+    for y in fins:
+        m = n // 10
+        parts.append(
+            np.column_stack(
+                [rng.uniform(-8, -6, m), np.full(m, y + 0.08), rng.uniform(2.4, 3.5, m)]
+            )
+        )
+    return np.concatenate(parts) + rng.normal(0, 0.03, (sum(len(p) for p in parts), 3))
+
+
+def test_the_fin_puts_the_plane_where_the_ridge_misses_it():
+    rng = np.random.default_rng(1)
+    local = _side_view(rng)
+    ridge = ridge_y(local, -1.0)  # the far side is -y
+    assert ridge is not None and ridge > 0.15  # the seen top: on the near flank
+    fin = fin_points(local)
+    assert fin is not None and abs(float(np.median(local[fin, 1])) - 0.08) < 0.05
+    assert abs(at_fin(local, ridge, ridge_slope(local, -1.0)) - 0.08) < 0.05
+
+
+def test_a_twin_fin_off_the_plane_keeps_the_ridge():
+    rng = np.random.default_rng(2)
+    local = _side_view(rng, fins=(1.3,))  # the near one of two fins
+    ridge = ridge_y(local, -1.0)
+    assert ridge is not None
+    assert at_fin(local, ridge, ridge_slope(local, -1.0)) == ridge
+
+
+def test_no_fin_no_plane():
+    rng = np.random.default_rng(3)
+    local = _side_view(rng, fins=())
+    assert fin_points(local) is None
+
+
+def test_the_fin_is_carried_to_the_middle_along_the_ridge_line():
+    rng = np.random.default_rng(4)
+    a = np.radians(4.0)  # the heading 4 deg off the body's axis
+    rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    local = _side_view(rng) @ rot.T
+    fin = fin_points(local)
+    assert fin is not None and float(np.median(local[fin, 1])) < -0.3  # the fin 7 m behind
+    ridge = ridge_y(local, -1.0)
+    assert ridge is not None
+    assert abs(at_fin(local, ridge, ridge_slope(local, -1.0)) - 0.08) < 0.06
