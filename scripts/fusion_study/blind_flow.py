@@ -81,8 +81,9 @@ def main() -> None:
             sec, pg = timed(lambda p=p: p.occupancy(z, pts, target))
             err = np.abs(pg - ref)
             agree = np.mean((pg >= 0.9) == (ref >= 0.9))
-            print(f"  occupancy {s:11s} chunk {c:5d}: {sec:6.3f} s ({1e3 * sec / len(pts):.3f} ms a"
-                  f" cell)  |dP| max {err.max():.4f} mean {err.mean():.4f}  >=0.9 agree {agree:.4f}")  # fmt: skip
+            ms = 1e3 * sec / len(pts)
+            print(f"  occupancy {s:11s} chunk {c:5d}: {sec:6.3f} s ({ms:.3f} ms a cell)  |dP| max"
+                  f" {err.max():.4f} mean {err.mean():.4f}  >=0.9 agree {agree:.4f}")  # fmt: skip
     for s in args.solvers:
         for c in args.chunks:
             p = variant(s, c)

@@ -49,9 +49,10 @@ def main() -> None:
             top = ", ".join(
                 f"{k} {v:.2f}" for k, v in sorted(st.items(), key=lambda kv: -kv[1])[:7]
             )
+            staged = sum(v for k, v in st.items() if k not in ("sinks", "prior_blind_cpu"))
             print(
                 f"{i:2d} {dive:22s} {preset:24s} wall {s['wall_s']:5.2f} cpu {s['cpu_s']:5.2f}"
-                f" stages(sum) {sum(v for k, v in st.items() if k not in ('sinks', 'prior_blind_cpu')):5.2f} | {top}",
+                f" stages(sum) {staged:5.2f} | {top}",
                 flush=True,
             )
 

@@ -76,8 +76,9 @@ def main() -> None:
             if first is None:
                 first = raised
             both = int(np.count_nonzero(raised & first))
+            n, m = int(raised.sum()), int(first.sum())
             print(f"{dive:22s} {v or '(preset)':40s} CPU {sec:5.2f} s  cells {cells:6d}  lifted "
-                  f"{int(raised.sum()):5d}  of the first's {both}/{int(first.sum())}", flush=True)  # fmt: skip
+                  f"{n:5d}  of the first's {both}/{m}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
