@@ -79,6 +79,7 @@ def main() -> None:
         for c in args.chunks:
             p = variant(s, c)
             sec, pg = timed(lambda p=p: p.occupancy(z, pts, target))
+            pg = np.asarray(pg)
             err = np.abs(pg - ref)
             agree = np.mean((pg >= 0.9) == (ref >= 0.9))
             ms = 1e3 * sec / len(pts)
