@@ -23,6 +23,7 @@ SETTINGS = [
     "meshing.min_component_faces=0",
     'fusion.experts=["hilbert", "prior", "mirror"]',
     "fusion.rule=poe_x_prior",
+    "prior.blind_prior=false",  # off unless a test turns it on (the default is on)
     "prior.blind_coarse_min=0.05",
     "prior.blind_samples=2000",
     "meshing.ridge=false",  # the written grid is the fused one itself: the lift is seen as is

@@ -197,11 +197,12 @@ class PriorConfig(Section):
     threads: Int = Field(
         default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )
-    # issue 16: the final result's blind cells read P_g at cell resolution (fusion_blind.py)
-    blind_prior: Bool = Field(default=False, description="P_g in the final map's blind cells.")
-    blind_samples: Int = Field(default=4096, ge=0, description="Samples whose band it reads.")
+    # issue 16: the final result's blind cells read P_g at cell resolution (fusion_blind.py;
+    # the default since the ninth pass, docs/dev-notes/issue-16-blind-9.md)
+    blind_prior: Bool = Field(default=True, description="P_g in the final map's blind cells.")
+    blind_samples: Int = Field(default=8192, ge=0, description="Samples whose band it reads.")
     blind_band: Float = Field(default=0.1, ge=0, description="Half-width of that band, m.")
-    blind_coarse_min: Float = Field(default=0.7, ge=0, lt=1, description="Coarse P_g at least.")
+    blind_coarse_min: Float = Field(default=0.85, ge=0, lt=1, description="Coarse P_g at least.")
     blind_floor: Float = Field(default=0.3, gt=0, lt=1, description="Its log-odds offset's P.")
     blind_min_p: Float = Field(default=0.9, ge=0.5, lt=1, description="Cell P_g at least.")
     blind_ridge_sigma: Float = Field(default=2.0, ge=0, description="P_g's ridge sigma, cells.")
