@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scripts.fusion_study.blind_sequence import run_one
+from .blind_sequence import run_one
 
 
 def capture(dive: str, preset: str) -> dict:

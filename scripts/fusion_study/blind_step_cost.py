@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scripts.fusion_study.blind_sequence import run_one
+from .blind_sequence import run_one
 
 
 def _parse(spec: str, base):
