@@ -202,7 +202,7 @@ class PriorConfig(Section):
     blind_prior: Bool = Field(default=True, description="P_g in the final map's blind cells.")
     blind_samples: Int = Field(default=8192, ge=0, description="Samples whose band it reads.")
     blind_band: Float = Field(default=0.1, ge=0, description="Half-width of that band, m.")
-    blind_coarse_min: Float = Field(default=0.85, ge=0, lt=1, description="Coarse P_g at least.")
+    blind_coarse_min: Float = Field(default=0.9, ge=0, lt=1, description="Coarse P_g at least.")
     blind_floor: Float = Field(default=0.3, gt=0, lt=1, description="Its log-odds offset's P.")
     blind_min_p: Float = Field(default=0.9, ge=0.5, lt=1, description="Cell P_g at least.")
     blind_ridge_sigma: Float = Field(default=2.0, ge=0, description="P_g's ridge sigma, cells.")
