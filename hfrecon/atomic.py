@@ -251,18 +251,15 @@ def npz_bytes(arrays: dict[str, np.ndarray], compresslevel: int = 1) -> bytes:
 def _npy_parts(a: np.ndarray) -> tuple:
     """The .npy file of `a` as (header, data) pieces: a C-ordered plain array's data is its
     own buffer (no copy; the grids are 10 MB each), anything else `write_array`'s bytes."""
-    if a.dtype.hasobject or not a.flags.c_contiguous or a.itemsize == 0 or a.size == 0:
-        f = io.BytesIO()
-        np.lib.format.write_array(f, a, allow_pickle=False)
-        return (f.getvalue(),)
     head = io.BytesIO()
-    try:  # version 1.0 is what write_array picks first, whenever the header fits it
-        np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(a))
-    except ValueError:
-        f = io.BytesIO()
-        np.lib.format.write_array(f, a, allow_pickle=False)
-        return (f.getvalue(),)
-    return head.getvalue(), a.reshape(-1).data.cast("B")
+    if not (a.dtype.hasobject or not a.flags.c_contiguous or a.itemsize == 0 or a.size == 0):
+        try:  # version 1.0 is what write_array picks first, whenever the header fits it
+            np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(a))
+            return head.getvalue(), a.reshape(-1).data.cast("B")
+        except ValueError:
+            head = io.BytesIO()
+    np.lib.format.write_array(head, a, allow_pickle=False)
+    return (head.getvalue(),)
 
 
 class _Deflated:

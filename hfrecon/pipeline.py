@@ -127,7 +127,8 @@ class ReconPipeline:
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap
 
-            hilbert = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+            hits = cfg.mirror.seabed_source == "hits"  # the map keeps a hit histogram
+            hilbert = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed, seabed_hits=hits)
         if "prior" not in experts:
             prior = None
         elif prior is None:

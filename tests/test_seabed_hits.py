@@ -79,7 +79,8 @@ def test_too_few_seabed_tiles_around_the_box_is_none():
 
 
 def _map(per_hit):
-    hm = HilbertMap(Params.from_config(HilbertConfig(), seabed_free_per_hit=per_hit), seed=0)
+    params = Params.from_config(HilbertConfig(), seabed_free_per_hit=per_hit)
+    hm = HilbertMap(params, seed=0, seabed_hits=True)
     for origin, pts in _frames(TARGET, n_frames=3):
         hm.update(origin, pts)
     return hm
@@ -89,6 +90,7 @@ def test_the_map_counts_every_hit_and_the_seabed_free_samples_do_not_move_it(tmp
     off, on = _map(0.0), _map(2.0)
     z = mirror.seabed_from_hits(off, TARGET)
     assert z is not None and z == mirror.seabed_from_hits(on, TARGET)
+    assert off.seabed_hits is not None
     assert off.seabed_hits.hits == sum(len(p) for _, p in _frames(TARGET, n_frames=3))
     back = HilbertMap.load(off.save(tmp_path / "m.npz"))
     assert mirror.seabed_from_hits(back, TARGET) == z
@@ -249,3 +251,29 @@ def test_hull_rolled_follows_the_wall_of_a_rolled_target_but_not_the_seabed_imag
     local = target.to_target(c).reshape(*spec.shape, 3)
     near = np.abs(local[..., 1] + 0.5) < 0.1 + 0.5 * 1.42 + 0.01
     assert np.all(near[kept])  # only at the wall's image (and its foot)
+
+
+def test_a_map_keeps_the_hit_histogram_only_when_asked(tmp_path):
+    plain = HilbertMap(Params.from_config(HilbertConfig()), seed=0)
+    for origin, pts in _frames(TARGET, n_frames=2):
+        plain.update(origin, pts)
+    assert plain.seabed_hits is None and mirror.seabed_from_hits(plain, TARGET) is None
+    saved = dict(np.load(plain.save(tmp_path / "plain.npz")))
+    assert "seabed_hit_keys" not in saved
+    assert HilbertMap.load(tmp_path / "plain.npz").seabed_hits is None
+    kept = _map(0.0)
+    assert HilbertMap.load(kept.save(tmp_path / "kept.npz")).seabed_hits is not None
+
+
+def test_the_pipeline_asks_its_map_for_the_histogram_only_for_the_hits_seabed():
+    from hfrecon.pipeline import ReconPipeline
+
+    box = [
+        "target.center=[0,0,0.8]",
+        "target.size=[4,2,1.2]",
+        'fusion.experts=["hilbert", "mirror"]',
+    ]
+    plain = ReconPipeline.from_config(load_config(overrides=box))
+    hits = ReconPipeline.from_config(load_config(overrides=[*box, "mirror.seabed_source=hits"]))
+    assert getattr(plain.hilbert, "seabed_hits", 0) is None
+    assert getattr(hits.hilbert, "seabed_hits", None) is not None

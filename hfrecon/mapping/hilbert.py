@@ -54,7 +54,7 @@ class UpdateStats:
 class HilbertMap:
     """Online sparse Hilbert occupancy map; see the module docstring for the model."""
 
-    def __init__(self, params: Params, *, seed: int):
+    def __init__(self, params: Params, *, seed: int, seabed_hits: bool = False):
         self.params = params
         check_params(self.params)
         self.seed = int(seed)
@@ -64,18 +64,17 @@ class HilbertMap:
         self._readout = (p.anchor_prior, p.weak_band if p.readout == "evidence" else 0.0)
         self._scale = 1.0 / p.temperature  # the readout of the weights w / T (1: w itself)
         self._store = AnchorStore(self.params.anchor_spacing, self.params.neighbour_search)
-        self._w = np.zeros(0)
-        self._acc = np.zeros(0)
-        self._grad = np.zeros(0)
+        self._w, self._acc, self._grad = np.zeros(0), np.zeros(0), np.zeros(0)
         self._mark = np.zeros(0, dtype=np.bool_)
-        self._seabed, self.seabed_hits = SeabedFree.from_params(p), SeabedHits()
+        self._seabed = SeabedFree.from_params(p)
+        self.seabed_hits = SeabedHits() if seabed_hits else None  # mirror.seabed_source "hits"
         self._gate = HitGate(p.hit_gate, p.anchor_spacing)  # count-gated hits: hit_gate.py
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
-    def from_config(cls, cfg: HilbertConfig, *, seed: int) -> HilbertMap:
+    def from_config(cls, cfg: HilbertConfig, *, seed: int, seabed_hits: bool = False) -> HilbertMap:
         """Build from a `HilbertConfig` section (or anything with the same fields)."""
-        return cls(Params.from_config(cfg), seed=seed)
+        return cls(Params.from_config(cfg), seed=seed, seabed_hits=seabed_hits)
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -145,7 +144,8 @@ class HilbertMap:
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
         sw = self._gate.scale(P, sw, len(y))
-        self.seabed_hits.observe(P)  # the mirror's seabed height (mirror.seabed_source)
+        if self.seabed_hits is not None:  # the mirror's seabed height (mirror.seabed_source)
+            self.seabed_hits.observe(P)
         if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
             self._seabed.observe(P)
             sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]), o)
@@ -340,8 +340,8 @@ class HilbertMap:
     def save(self, path: str | Path) -> Path:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
-        n, extra = self.num_anchors, self._seabed.state() | self.seabed_hits.state()
-        extra |= self._gate.state()
+        n, extra = self.num_anchors, self._seabed.state() | self._gate.state()
+        extra |= self.seabed_hits.state() if self.seabed_hits else {}
         state = {
             "format": np.array(FORMAT),
             "params": np.array(json.dumps(self.params.__dict__)),
@@ -391,10 +391,9 @@ class HilbertMap:
         if hm._store.size != n or not np.array_equal(hm._store.cells[:n], cells):
             raise InputError(f"{path}: duplicate or corrupt anchor cells")
         hm._fit_arrays()
-        hm._w[:n] = w
-        hm._acc[:n] = acc
+        hm._w[:n], hm._acc[:n] = w, acc
         hm._seabed.restore(s)
-        hm.seabed_hits.restore(s)
+        hm.seabed_hits = SeabedHits.restored(s)
         hm._gate.restore(s)
         hm.frames = int(s["frames"])
         return hm

@@ -77,6 +77,15 @@ class SeabedHits:
         self._merge()
         return {"seabed_hit_keys": self._keys.copy(), "seabed_hit_counts": self._n.copy()}
 
+    @classmethod
+    def restored(cls, s: dict[str, Any]) -> SeabedHits | None:
+        """A saved map's histogram (`state`), or None when the map kept none."""
+        if "seabed_hit_keys" not in s:
+            return None
+        out = cls()
+        out.restore(s)
+        return out
+
     def restore(self, s: dict[str, Any]) -> None:
         """Read back `state` (nothing when absent or inconsistent: the mirror reads the map)."""
         keys, n = s.get("seabed_hit_keys"), s.get("seabed_hit_counts")
