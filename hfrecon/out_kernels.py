@@ -201,21 +201,23 @@ def trilinear_points(v, coords):
 
 
 @numba.njit(cache=True, nogil=True)
+def _axis_table(ax, n):
+    """`_axis` at every coordinate of `ax`: nodes (m, 2) int64 and weights (m, 2) float64."""
+    k = np.empty((len(ax), 2), np.int64)
+    w = np.empty((len(ax), 2), np.float64)
+    for b in range(len(ax)):
+        k[b, 0], k[b, 1], w[b, 0], w[b, 1] = _axis(ax[b], n)
+    return k, w
+
+
+@numba.njit(cache=True, nogil=True)
 def trilinear_lattice(v, ax0, ax1, ax2):
     """v (n0, n1, n2) at every (ax0[a], ax1[b], ax2[c]) index coordinate -> (len(ax0), len(ax1),
     len(ax2)) float64: map_coordinates of their meshgrid (indexing "ij")."""
     n0, n1, n2 = v.shape
     out = np.empty((len(ax0), len(ax1), len(ax2)), np.float64)
-    k1 = np.empty((len(ax1), 2), np.int64)
-    w1 = np.empty((len(ax1), 2), np.float64)
-    for b in range(len(ax1)):
-        i, j, wa, wb = _axis(ax1[b], n1)
-        k1[b, 0], k1[b, 1], w1[b, 0], w1[b, 1] = i, j, wa, wb
-    k2 = np.empty((len(ax2), 2), np.int64)
-    w2 = np.empty((len(ax2), 2), np.float64)
-    for c in range(len(ax2)):
-        i, j, wa, wb = _axis(ax2[c], n2)
-        k2[c, 0], k2[c, 1], w2[c, 0], w2[c, 1] = i, j, wa, wb
+    k1, w1 = _axis_table(ax1, n1)
+    k2, w2 = _axis_table(ax2, n2)
     for a in range(len(ax0)):
         i0, j0, a0, b0 = _axis(ax0[a], n0)
         for b in range(len(ax1)):
