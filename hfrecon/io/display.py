@@ -28,23 +28,55 @@ class CellPicker:
 
     def __call__(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
         """(centres (K, 3) float32, probabilities (K,) float32) of cells above the threshold."""
+        centres, p, _ = self.pick(grid, spec)
+        return centres, p
+
+    def pick(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As calling it, plus the picked cells' flat indices (K,) in C order."""
         flat = np.asarray(grid, np.float32).ravel()
         idx = np.flatnonzero(flat > self.threshold)
         ijk = np.unravel_index(idx, spec.shape)
         # the same arithmetic as GridSpec.centres (origin + resolution * index), in C order
-        centres = np.column_stack(
-            [spec.origin[a] + spec.resolution * ijk[a].astype(np.float64) for a in range(3)]
-        )
-        return centres.astype(np.float32).reshape(-1, 3), flat[idx]
+        centres = np.empty((len(idx), 3), np.float32)
+        for a in range(3):
+            centres[:, a] = spec.origin[a] + spec.resolution * ijk[a].astype(np.float64)
+        return centres, flat[idx], idx
+
+
+def surface_cells(shape: tuple[int, ...], idx: np.ndarray) -> np.ndarray:
+    """(K,) True where a picked cell (flat C-order `idx` of a grid of `shape`, sorted) has a
+    face neighbour that is not picked (a cell outside the grid counts as not picked): the
+    complement of `ndimage.binary_erosion(picked, border_value=0)` at the picked cells."""
+    if not len(idx):
+        return np.zeros(0, bool)
+    n = tuple(int(s) for s in shape)
+    padded = np.zeros(tuple(s + 2 for s in n), bool)  # one free layer around the grid
+    ijk = np.unravel_index(idx, n)
+    at = np.ravel_multi_index(tuple(i + 1 for i in ijk), padded.shape)
+    flat = padded.reshape(-1)
+    flat[at] = True
+    stride = (padded.shape[1] * padded.shape[2], padded.shape[2], 1)
+    inner = np.ones(len(idx), bool)
+    for s in stride:
+        inner &= flat[at - s]
+        inner &= flat[at + s]
+    return ~inner
 
 
 def vertex_normals(mesh: Mesh) -> np.ndarray:
     """Area-weighted unit vertex normals, (V, 3) float32."""
-    v, f = mesh.vertices, mesh.faces
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    idx = f.ravel()  # each face's normal goes to its three corners
-    out = np.stack(
-        [np.bincount(idx, np.repeat(n[:, d], 3), minlength=len(v)) for d in range(3)], axis=1
-    )
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    u, w = b - a, c - a
+    # np.cross's own arithmetic, component by component (the same bits)
+    n = np.empty_like(u)
+    n[:, 0] = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]
+    n[:, 1] = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
+    n[:, 2] = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+    idx = f.ravel()  # each face's normal goes to its three corners, in this order
+    out = np.empty((len(v), 3), np.float64)
+    for d in range(3):
+        out[:, d] = np.bincount(idx, np.repeat(n[:, d], 3), minlength=len(v))
     norm = np.linalg.norm(out, axis=1, keepdims=True)
     return (out / np.where(norm > 0, norm, 1.0)).astype(np.float32)

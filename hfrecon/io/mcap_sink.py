@@ -76,6 +76,15 @@ def _pose(T: np.ndarray) -> Pose:
     return Pose(position=position, orientation=orientation)
 
 
+_IDENTITY = tuple(float(q) for q in Rotation.from_matrix(np.eye(3)).as_quat())  # x, y, z, w
+
+
+def _identity_pose() -> Pose:
+    """`_pose(np.eye(4))` (the same numbers) without a rotation conversion per message."""
+    x, y, z, w = _IDENTITY
+    return Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=x, y=y, z=z, w=w))
+
+
 def point_cloud(ns: int, frame_id: str, xyz: np.ndarray, extra: dict | None = None) -> PointCloud:
     """A foxglove PointCloud of float32 x, y, z and any extra per-point float fields."""
     cols = [np.asarray(xyz, np.float32).reshape(-1, 3)]
@@ -87,7 +96,7 @@ def point_cloud(ns: int, frame_id: str, xyz: np.ndarray, extra: dict | None = No
     return PointCloud(
         timestamp=_stamp(ns),
         frame_id=frame_id,
-        pose=_pose(np.eye(4)),
+        pose=_identity_pose(),
         point_stride=4 * len(names),
         fields=[PackedElementField(name=n, offset=4 * i, type=_F32) for i, n in enumerate(names)],
         data=data.tobytes(),
@@ -127,7 +136,7 @@ def mesh_update(ns: int, frame_id: str, mesh: Mesh) -> bytes:
     rec["x"], rec["y"], rec["z"] = v[:, 0], v[:, 1], v[:, 2]
     idx = np.asarray(mesh.faces).reshape(-1).astype("<u4")
     # in field order, as the SDK writes it: pose (1), points (2), colour (3), indices (5)
-    body = TriangleListPrimitive(pose=_pose(np.eye(4))).encode() + rec.tobytes()
+    body = TriangleListPrimitive(pose=_identity_pose()).encode() + rec.tobytes()
     body += TriangleListPrimitive(color=Color(r=0.7, g=0.78, b=0.86, a=1.0)).encode()
     body += _field(_TRI_INDICES, idx.tobytes()) if len(idx) else b""
     entity = SceneEntity(timestamp=_stamp(ns), frame_id=frame_id, id="fused").encode()
@@ -142,7 +151,7 @@ def _same(a: np.ndarray, b) -> bool:
 def mesh_entity(ns: int, frame_id: str, mesh: Mesh) -> SceneEntity:
     """The mesh as one indexed TriangleListPrimitive."""
     tri = TriangleListPrimitive(
-        pose=_pose(np.eye(4)),
+        pose=_identity_pose(),
         points=[Point3(x=x, y=y, z=z) for x, y, z in mesh.vertices.tolist()],
         color=Color(r=0.7, g=0.78, b=0.86, a=1.0),
         indices=mesh.faces.ravel().tolist(),

@@ -25,11 +25,10 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-from scipy import ndimage
 
 from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
-from hfrecon.io.display import CellPicker, colours, vertex_normals
+from hfrecon.io.display import CellPicker, colours, surface_cells, vertex_normals
 from hfrecon.types import FrameResult, GridSpec
 from hfrecon.workspace import VoxelCloud
 
@@ -226,16 +225,10 @@ class RerunSink:
             )
 
     def _visible_cells(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
-        centres, p = self.pick(grid, spec)
-        occupied = np.asarray(grid) > self.pick.threshold
-        keep = np.ones(len(p), bool)
-        if len(p):
-            # inner: all 6 face neighbours occupied; eroded only over the occupied cells' bounds
-            # (border 0 outside the grid, as outside the box: no cell beyond it is occupied)
-            ijk = np.nonzero(occupied)
-            box = tuple(slice(int(ix.min()), int(ix.max()) + 1) for ix in ijk)
-            inner = np.asarray(ndimage.binary_erosion(occupied[box], border_value=0), bool)
-            keep = ~inner[occupied[box]]  # same C order as the picked cells
+        """The picked cells with a face neighbour that is not picked (the hidden interior, all
+        6 face neighbours picked, left out; beyond the grid nothing is picked)."""
+        centres, p, idx = self.pick.pick(grid, spec)
+        keep = surface_cells(spec.shape, idx)
         return centres[keep], p[keep]
 
     def finish(self, final: FrameResult) -> None:
