@@ -312,6 +312,7 @@ def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
                 pipe.target,
                 display_threshold=cfg.output.display_threshold,
                 world_frame=world_frame,
+                zstd_level=cfg.output.mcap_zstd_level,
             )
     except BaseException:
         for sink in sinks.values():

@@ -72,3 +72,10 @@ class OutputConfig(Section):
     display_threshold: Float = Field(
         default=0.5, ge=0, le=1, description="Cells above this probability are shown as voxels."
     )
+    mcap_zstd_level: Int = Field(
+        default=1,  # side pass: 1.55 -> 1.0 CPU s for the .mcap, 29.9 -> 33.6 MB (issue 18)
+        ge=1,
+        le=19,
+        description="zstd level of the MCAP's chunks (3 is zstd's own default: ~10% smaller"
+        " files for ~0.5 s more CPU on the side pass); the messages are the same at any level.",
+    )

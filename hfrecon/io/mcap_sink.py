@@ -23,6 +23,7 @@ from pathlib import Path
 import foxglove
 import numpy as np
 from foxglove.channels import FrameTransformsChannel, PointCloudChannel, SceneUpdateChannel
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import (
     Color,
     CubePrimitive,
@@ -172,6 +173,7 @@ class McapSink:
         display_threshold: float = 0.5,
         world_frame: str | Callable[[], str] = "map",
         sensor_frame: str = "sonar",
+        zstd_level: int = 1,
     ) -> None:
         self.path = Path(path)
         # a callable: the frame source picks its fixed frame only at the first frame, after the
@@ -181,8 +183,9 @@ class McapSink:
         self.target = target
         self.pick = CellPicker(display_threshold)
         self.ctx = foxglove.Context()
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=zstd_level)
         self.writer = foxglove.open_mcap(
-            begin_partial(self.path), allow_overwrite=True, context=self.ctx
+            begin_partial(self.path), allow_overwrite=True, context=self.ctx, writer_options=options
         )
         ctx = self.ctx
         self.tf = FrameTransformsChannel(TOPICS["tf"], context=ctx)
