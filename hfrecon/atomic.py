@@ -9,6 +9,8 @@ action would kill the process without any cleanup) unwind like Ctrl-C instead.
 
 Ways to write:
 - `write_bytes` / `write_text` / `write_json` / `write_npz` / `write_torch`: a whole file at once.
+- `write_partial` (each file, any thread) then `commit_written` (all of them, one folder fsync):
+  several whole files finished together (the run's grid files).
 - `atomic_open(path)`: a binary file object for writers that take one (np.save, torch.save,
   savefig); `atomic_path(path)`: the partial path itself for writers that take a file name.
 - `begin_partial` / `commit_partial` / `discard_partial`: streams that stay open across calls
@@ -213,6 +215,42 @@ def write_bytes(path: Path, data: bytes) -> None:
     """Write `data` to `path` atomically (temp file in the same folder, fsync, os.replace)."""
     with atomic_open(path) as f:
         f.write(data)
+
+
+def write_partial(path: Path, data: bytes) -> None:
+    """Write `data` to `path`'s registered `.partial` file and fsync it, leaving `path` as it is
+    until `commit_written` (several files finished together: one folder fsync). Any thread may
+    call it; on an error the partial file is removed and an OSError becomes an OutputError."""
+    path = Path(path)
+    tmp = begin_partial(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException as e:
+        discard_partial(path)
+        if isinstance(e, OSError):
+            raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
+        raise
+
+
+def commit_written(paths: list[Path]) -> None:
+    """Rename each path's complete, fsynced `.partial` (from `write_partial`) over it, then
+    fsync each folder once. If a rename fails, the partials not yet renamed are removed."""
+    paths = [Path(p) for p in paths]
+    for i, path in enumerate(paths):
+        tmp = partial_path(path)
+        try:
+            os.replace(tmp, path)
+        except OSError as e:
+            for rest in paths[i:]:
+                discard_partial(rest)
+            raise OutputError(f"{path}: cannot finish writing ({e.strerror})") from None
+        with _lock:
+            _open_partials.discard(tmp)
+    for folder in dict.fromkeys(p.parent for p in paths):
+        _fsync_dir(folder)
 
 
 def write_text(path: Path, text: str) -> None:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from hfrecon.atomic import write_npz
+from hfrecon.atomic import commit_written, discard_partial, npz_bytes, write_partial
 from hfrecon.types import FrameResult, Mesh
 
 if TYPE_CHECKING:
@@ -208,8 +208,11 @@ class GridFileSink:
         """Only the final result is written."""
 
     def finish(self, final: FrameResult) -> None:
-        """Write the npz (grids, lattice, target) and both PLYs, each atomically."""
-        from hfrecon.io.ply import write_ply
+        """Write the npz (grids, lattice, target) and both PLYs, each atomically: the npz is
+        deflated and written on a thread of its own while the meshes are made here, and the
+        three files are renamed into place together once all are complete (on an error or an
+        interrupt none is, and their partial files are removed)."""
+        from hfrecon.io.ply import ply_bytes
         from hfrecon.meshing import vertex_normals
 
         spec, grids = final.grid, final.grids
@@ -225,10 +228,33 @@ class GridFileSink:
             T_world_target=np.asarray(self.workspace.target.T_world_target, np.float64),
             target_size=np.asarray(self.workspace.target.size, np.float64),
         )
-        write_npz(self.npz_path, arrays)
-        target, scene = self._meshes(final, mask)
-        write_ply(self.ply_path, target, vertex_normals(target), comment="hfrecon target mesh")
-        write_ply(self.scene_ply_path, scene, comment="hfrecon scene mesh (target cut out)")
+        paths = [self.npz_path, self.ply_path, self.scene_ply_path]
+        errors: list[BaseException] = []
+
+        def npz() -> None:
+            try:
+                write_partial(self.npz_path, npz_bytes(arrays))
+            except BaseException as e:  # noqa: BLE001 - raised below, on the caller's thread
+                errors.append(e)
+
+        thread = threading.Thread(target=npz, name="hfrecon-npz-file")
+        thread.start()
+        try:
+            try:
+                target, scene = self._meshes(final, mask)
+                ply = ply_bytes(target, vertex_normals(target), comment="hfrecon target mesh")
+                write_partial(self.ply_path, ply)
+                ply = ply_bytes(scene, comment="hfrecon scene mesh (target cut out)")
+                write_partial(self.scene_ply_path, ply)
+            finally:
+                thread.join()
+            if errors:
+                raise errors[0]
+            commit_written(paths)
+        except BaseException:
+            for path in paths:
+                discard_partial(path)
+            raise
 
     def _meshes(self, final: FrameResult, mask: np.ndarray) -> tuple[Mesh, Mesh]:
         """(target mesh, scene mesh without the faces inside the target box + margin)."""
