@@ -200,7 +200,7 @@ class McapSink:
             schema=SceneUpdate.get_schema(),
             context=ctx,
         )
-        self._logged: dict[str, tuple] = {}  # topic -> copies of what it last showed
+        self._logged: dict[str, tuple] = {}  # topic -> what it last showed
         self._target_logged = False
         self._pending: FrameResult | None = None
 
@@ -246,12 +246,15 @@ class McapSink:
         self._target_logged = True
 
     def _changed(self, topic: str, *arrays) -> bool:
-        """True (and remembered) when `arrays` differ from what `topic` last showed."""
+        """True (and remembered) when `arrays` differ from what `topic` last showed. What is
+        remembered is the arrays themselves, not copies: a frame result is never changed after
+        it is handed to the sinks (CompositeSink), and an unchanged output is often the very
+        same array (the pipeline hands the last output frame's grids on)."""
         last = self._logged.get(topic)
         if last is not None and len(last) == len(arrays):
-            if all(_same(a, b) for a, b in zip(last, arrays, strict=True)):
+            if all(a is b or _same(a, b) for a, b in zip(last, arrays, strict=True)):
                 return False
-        self._logged[topic] = tuple(np.array(a, copy=True) for a in arrays)
+        self._logged[topic] = tuple(np.asarray(a) for a in arrays)
         return True
 
     def _log_outputs(self, result: FrameResult) -> None:
