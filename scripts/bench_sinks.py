@@ -53,16 +53,14 @@ class _Recorder:
         pass
 
 
-def _serial_npz(path, arrays, compresslevel=1) -> None:
+def _serial_npz(arrays, compresslevel=1) -> bytes:
     """The npz as one zipfile pass (the writer before issue 18's second session)."""
-    from hfrecon.atomic import write_bytes
-
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
         for name, value in arrays.items():
             with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
-    write_bytes(path, buf.getvalue())
+    return buf.getvalue()
 
 
 def replay(cfg, paths, pipe, rec: _Recorder, mode: str) -> dict:
@@ -73,10 +71,10 @@ def replay(cfg, paths, pipe, rec: _Recorder, mode: str) -> dict:
     serial = mode == "serial"
     cfg.output.sink_thread = mode == "behind"
     sinks = _sinks(cfg, paths, pipe, world_frame=lambda: "map")
-    files, saved = sinks.sinks["files"], sinks_mod.write_npz
+    files, saved = sinks.sinks["files"], sinks_mod.npz_bytes
     if serial:
         files.finish_beside = False  # pyright: ignore[reportAttributeAccessIssue]
-        sinks_mod.write_npz = _serial_npz  # pyright: ignore[reportAttributeAccessIssue]
+        sinks_mod.npz_bytes = _serial_npz  # pyright: ignore[reportAttributeAccessIssue]
     try:
         w0, c0 = time.perf_counter(), time.process_time()
         for r in rec.results:
@@ -86,7 +84,7 @@ def replay(cfg, paths, pipe, rec: _Recorder, mode: str) -> dict:
         sinks.finish(rec.final)
         w2, c2 = time.perf_counter(), time.process_time()
     finally:
-        sinks_mod.write_npz = saved
+        sinks_mod.npz_bytes = saved
     digest = {
         p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:12]
         for p in (paths.npz, paths.ply, paths.scene_ply, paths.mcap)

@@ -30,7 +30,7 @@ CFG = [
 def _eroded_surface(grid, threshold):
     """The definition: picked cells less `binary_erosion(picked, border_value=0)`."""
     occupied = grid.ravel() > threshold
-    inner = ndimage.binary_erosion(grid > threshold, border_value=0).ravel()
+    inner = np.asarray(ndimage.binary_erosion(grid > threshold, border_value=0), bool).ravel()
     return (occupied & ~inner)[occupied]
 
 
