@@ -105,21 +105,32 @@ def _final():
     return pipe, pipe.finish()
 
 
-@pytest.mark.parametrize("where", ["npz", "meshes"])
+@pytest.mark.parametrize("where", ["npz", "meshes", "interrupt"])
 def test_grid_files_failing_anywhere_leave_no_file(tmp_path, monkeypatch, where):
+    import time
+
     from hfrecon.io import sinks
 
     pipe, final = _final()
+    real = sinks.npz_bytes
 
     def boom(*a, **k):
         raise OutputError("disk full")
 
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    def slow_npz(*a, **k):  # the npz is still being deflated when the interrupt comes
+        time.sleep(0.3)
+        return real(*a, **k)
+
     if where == "npz":
         monkeypatch.setattr(sinks, "npz_bytes", boom)
     else:
-        monkeypatch.setattr(GridFileSink, "_meshes", boom)
+        monkeypatch.setattr(GridFileSink, "_meshes", boom if where == "meshes" else interrupted)
+        monkeypatch.setattr(sinks, "npz_bytes", slow_npz)
     sink = GridFileSink(tmp_path / "a.npz", tmp_path / "a.ply", pipe.workspace, mesher=pipe.mesher)
-    with pytest.raises(OutputError, match="disk full"):
+    with pytest.raises(KeyboardInterrupt if where == "interrupt" else OutputError):
         sink.finish(final)
     assert os.listdir(tmp_path) == []
 

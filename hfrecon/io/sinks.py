@@ -185,6 +185,15 @@ class _Writer:
             self.thread.join()
 
 
+def _join_through_interrupts(thread: threading.Thread) -> None:
+    """Wait for `thread` even through a second Ctrl-C (the run is unwinding from the first)."""
+    while thread.is_alive():
+        try:
+            thread.join()
+        except BaseException:  # noqa: BLE001, S112 - the first interrupt is the one raised
+            continue
+
+
 class GridFileSink:
     """Writes the final grids as `<stem>.fused.npz`, the target's mesh as `<stem>.fused.ply`
     (inside the target box + margin, small components dropped, vertex normals), the scene around
@@ -252,6 +261,7 @@ class GridFileSink:
                 raise errors[0]
             commit_written(paths)
         except BaseException:
+            _join_through_interrupts(thread)  # no partial may appear after the clean-up below
             for path in paths:
                 discard_partial(path)
             raise
