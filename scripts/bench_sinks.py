@@ -13,8 +13,9 @@ with the per-frame (`write`) and final (`finish`) parts:
   thread of their own (today's default, issue 18's third session). The `write` part is then
   the caller's time to queue the frames; `finish` includes waiting for the writer.
 
-Both modes write the same bytes (checked here for the npz and the PLYs; the .rrd has a random
-recording id).
+Every mode writes the same bytes (checked here for the npz, the PLYs and the .mcap; the .rrd
+has a random recording id); `--baseline-code REV` of a revision that wrote the .mcap at another
+zstd level (before issue 18's tenth session: zstd 3) gives other .mcap bytes, the same messages.
 
     nice python3 scripts/bench_sinks.py [--log sample_logs/side_pass.mcap] [--repeat 3]
 """
