@@ -23,6 +23,7 @@ from pathlib import Path
 import foxglove
 import numpy as np
 from foxglove.channels import FrameTransformsChannel, PointCloudChannel, SceneUpdateChannel
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import (
     Color,
     CubePrimitive,
@@ -76,6 +77,15 @@ def _pose(T: np.ndarray) -> Pose:
     return Pose(position=position, orientation=orientation)
 
 
+_IDENTITY = tuple(float(q) for q in Rotation.from_matrix(np.eye(3)).as_quat())  # x, y, z, w
+
+
+def _identity_pose() -> Pose:
+    """`_pose(np.eye(4))` (the same numbers) without a rotation conversion per message."""
+    x, y, z, w = _IDENTITY
+    return Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=x, y=y, z=z, w=w))
+
+
 def point_cloud(ns: int, frame_id: str, xyz: np.ndarray, extra: dict | None = None) -> PointCloud:
     """A foxglove PointCloud of float32 x, y, z and any extra per-point float fields."""
     cols = [np.asarray(xyz, np.float32).reshape(-1, 3)]
@@ -87,7 +97,7 @@ def point_cloud(ns: int, frame_id: str, xyz: np.ndarray, extra: dict | None = No
     return PointCloud(
         timestamp=_stamp(ns),
         frame_id=frame_id,
-        pose=_pose(np.eye(4)),
+        pose=_identity_pose(),
         point_stride=4 * len(names),
         fields=[PackedElementField(name=n, offset=4 * i, type=_F32) for i, n in enumerate(names)],
         data=data.tobytes(),
@@ -127,7 +137,7 @@ def mesh_update(ns: int, frame_id: str, mesh: Mesh) -> bytes:
     rec["x"], rec["y"], rec["z"] = v[:, 0], v[:, 1], v[:, 2]
     idx = np.asarray(mesh.faces).reshape(-1).astype("<u4")
     # in field order, as the SDK writes it: pose (1), points (2), colour (3), indices (5)
-    body = TriangleListPrimitive(pose=_pose(np.eye(4))).encode() + rec.tobytes()
+    body = TriangleListPrimitive(pose=_identity_pose()).encode() + rec.tobytes()
     body += TriangleListPrimitive(color=Color(r=0.7, g=0.78, b=0.86, a=1.0)).encode()
     body += _field(_TRI_INDICES, idx.tobytes()) if len(idx) else b""
     entity = SceneEntity(timestamp=_stamp(ns), frame_id=frame_id, id="fused").encode()
@@ -142,7 +152,7 @@ def _same(a: np.ndarray, b) -> bool:
 def mesh_entity(ns: int, frame_id: str, mesh: Mesh) -> SceneEntity:
     """The mesh as one indexed TriangleListPrimitive."""
     tri = TriangleListPrimitive(
-        pose=_pose(np.eye(4)),
+        pose=_identity_pose(),
         points=[Point3(x=x, y=y, z=z) for x, y, z in mesh.vertices.tolist()],
         color=Color(r=0.7, g=0.78, b=0.86, a=1.0),
         indices=mesh.faces.ravel().tolist(),
@@ -163,6 +173,7 @@ class McapSink:
         display_threshold: float = 0.5,
         world_frame: str | Callable[[], str] = "map",
         sensor_frame: str = "sonar",
+        zstd_level: int = 1,
     ) -> None:
         self.path = Path(path)
         # a callable: the frame source picks its fixed frame only at the first frame, after the
@@ -172,8 +183,9 @@ class McapSink:
         self.target = target
         self.pick = CellPicker(display_threshold)
         self.ctx = foxglove.Context()
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=zstd_level)
         self.writer = foxglove.open_mcap(
-            begin_partial(self.path), allow_overwrite=True, context=self.ctx
+            begin_partial(self.path), allow_overwrite=True, context=self.ctx, writer_options=options
         )
         ctx = self.ctx
         self.tf = FrameTransformsChannel(TOPICS["tf"], context=ctx)
@@ -188,7 +200,7 @@ class McapSink:
             schema=SceneUpdate.get_schema(),
             context=ctx,
         )
-        self._logged: dict[str, tuple] = {}  # topic -> copies of what it last showed
+        self._logged: dict[str, tuple] = {}  # topic -> what it last showed
         self._target_logged = False
         self._pending: FrameResult | None = None
 
@@ -234,12 +246,15 @@ class McapSink:
         self._target_logged = True
 
     def _changed(self, topic: str, *arrays) -> bool:
-        """True (and remembered) when `arrays` differ from what `topic` last showed."""
+        """True (and remembered) when `arrays` differ from what `topic` last showed. What is
+        remembered is the arrays themselves, not copies: a frame result is never changed after
+        it is handed to the sinks (CompositeSink), and an unchanged output is often the very
+        same array (the pipeline hands the last output frame's grids on)."""
         last = self._logged.get(topic)
         if last is not None and len(last) == len(arrays):
-            if all(_same(a, b) for a, b in zip(last, arrays, strict=True)):
+            if all(a is b or _same(a, b) for a, b in zip(last, arrays, strict=True)):
                 return False
-        self._logged[topic] = tuple(np.array(a, copy=True) for a in arrays)
+        self._logged[topic] = tuple(np.asarray(a) for a in arrays)
         return True
 
     def _log_outputs(self, result: FrameResult) -> None:
