@@ -16,6 +16,7 @@ from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
 from hfrecon.geometry import TargetFrame, transform_points
 from hfrecon.meshing import Mesher
+from hfrecon.pipeline_overlap import OutputQueue, run_jobs, take_grids, with_prior
 from hfrecon.pipeline_parts import (
     PriorSchedule,
     PriorState,
@@ -24,7 +25,7 @@ from hfrecon.pipeline_parts import (
     gate_line,
     prior_gate,
     prior_grid,
-    prior_parts,
+    prior_job,
 )
 from hfrecon.types import (
     Frame,
@@ -38,8 +39,6 @@ from hfrecon.workspace import VoxelCloud, Workspace, check_memory
 
 if TYPE_CHECKING:
     from hfrecon.io.sinks import Sink
-
-UNKNOWN = 0.5  # an expert's value where it knows nothing
 
 
 class ReconPipeline:
@@ -103,6 +102,9 @@ class ReconPipeline:
         self._last: FrameResult | None = None
         self._updates = 0  # Hilbert updates so far: grids are recomputed only after a change
         self._outputs: tuple | None = None  # (key, grids, mesh) of the last output frame
+        self._taken: tuple | None = None  # the key of the last output frame's snapshot grids
+        self._state_runs = 0  # prior_state.runs once every queued prior run has finished
+        self._queue: OutputQueue | None = None  # `run` with threads: the output frames' jobs
 
     @classmethod
     def from_config(
@@ -180,27 +182,39 @@ class ReconPipeline:
             if self.hit_counts is not None:
                 self.hit_counts.add(pts, weights=w, origin=frame.origin_world)
         output = index % self.every == 0  # P_g is only read there, so regrowth is checked there
-        prior_ran = output and self._maybe_run_prior(t, final=False, skip=not self.frames_read)
+        run = self._maybe_run_prior(t, final=False, skip=not self.frames_read) if output else None
         output = output and self.frames_read
-        result = FrameResult(index, frame, pts, t.step, prior_ran=prior_ran)
-        result.prior_gate = gate_line(self.gate_runs) if prior_ran else None
+        result = FrameResult(index, frame, pts, t.step, prior_ran=run is not None)
+        jobs = [run, self._gate_line(result)] if run is not None else []
         if output:
-            self._fill_outputs(result, t)
+            jobs.append(self._fill_outputs(result, t))
         self.counts["frames"] += 1
         self._last = result
+        if self._queue is None:
+            run_jobs(jobs)
+        else:  # on the worker, in order; `run` hands the result on when they have run
+            self._queue.submit(result, jobs)
         return result
 
     def finish(self) -> FrameResult:
         """The final result: the prior re-run on everything measured, all grids and the mesh."""
+        result, jobs = self._final_jobs()
+        run_jobs(jobs)
+        return result
+
+    def _final_jobs(self) -> tuple[FrameResult, list]:
         if self._last is None:
             raise InputError("no frames to process: the log yielded no usable point clouds")
         t = Timer(self.timings_s)
-        prior_ran = self._maybe_run_prior(t, final=True)
+        run = self._maybe_run_prior(t, final=True)
         last = self._last
+        prior_ran = run is not None
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
-        result.prior_gate = gate_line(self.gate_runs) if prior_ran else None
-        self._fill_outputs(result, t, final=True)
-        return result
+        jobs = [run, self._gate_line(result)] if prior_ran else []
+        return result, [*jobs, self._fill_outputs(result, t, final=True)]
+
+    def _gate_line(self, result: FrameResult) -> Callable[[], None]:  # after the prior's job
+        return lambda: setattr(result, "prior_gate", gate_line(self.gate_runs))
 
     def _crop(self, frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:
         """World points within the range limits and the workspace bounds, (N, 3), and their
@@ -217,56 +231,35 @@ class ReconPipeline:
 
     # --- the prior ---------------------------------------------------------------------------
 
-    def _maybe_run_prior(self, t: Timer, *, final: bool, skip: bool = False) -> bool:
+    def _maybe_run_prior(self, t: Timer, *, final: bool, skip: bool = False):
+        """The prior run due now as a job (its inputs taken now: the target cloud, the run's
+        seed and generator), or None."""
         if self.prior is None:
-            return False
+            return None
         n = len(self.target_cloud)
         runs = self.schedule.next_run(n, self._slot, final=final)
         if runs is None:
-            return False
+            return None
         if runs < self._slot[1]:  # the skipped last run, run at the end after all
             self.counts["prior_skipped"] -= 1
         self._slot = (n, runs + 1, skip)
         if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
             self.counts["prior_skipped"] += 1
-            return False
+            return None
         rng = np.random.default_rng([self.seed, runs])
         cloud = pts = self.target_cloud.points()  # the gate scores all of it: may be a tenth
         if len(pts) > self.schedule.encoder_points:
             pts = pts[np.sort(rng.choice(len(pts), self.schedule.encoder_points, replace=False))]
         if self.schedule.mirror_input:
             pts = np.concatenate([pts, self._reflect(pts)])
-        decision, latent, grid, completion = prior_parts(
-            self.prior,
-            self.gate,
-            t,
-            cloud=cloud,
-            points=pts,
-            target=self.target,
-            grid=self._prior_grid,
-            schedule=self.schedule,
-            seed=self.seed + runs,
-            rng=rng,
-            threads=self.threads,
-        )
-        self.gate_runs += [] if decision is None else [decision.as_dict() | {"target_points": n}]
-        self.prior_state = PriorState(
-            latent,
-            np.asarray(grid, np.float32),
-            np.asarray(completion, float),
-            n,
-            runs + 1,
-            weight=decision.weight if decision is not None else 1.0,
-            gate=decision.as_dict() if decision is not None else None,
-        )
+        self._state_runs = runs + 1
         self.counts["prior_runs"] += 1
-        return True
+        return lambda: prior_job(self, t, cloud=cloud, points=pts, runs=runs, rng=rng)
 
-    def _prior_grid(self, latent: np.ndarray) -> np.ndarray:  # pipeline_parts.prior_grid
+    def _prior_grid(self, latent: np.ndarray, seen: np.ndarray) -> np.ndarray:
         assert self.prior is not None  # the band's focus (only it reads it): seen + mirrored
-        seen = self.target_cloud.points
         return prior_grid(self.prior, latent, self.workspace, self.schedule,
-                          lambda: np.concatenate([p := seen(), self._reflect(p)]))  # fmt: skip
+                          lambda: np.concatenate([seen, self._reflect(seen)]))  # fmt: skip
 
     def _reflect(self, points_world: np.ndarray) -> np.ndarray:
         from hfrecon.mirror import reflection
@@ -275,21 +268,28 @@ class ReconPipeline:
 
     # --- grids, fusion, mesh -----------------------------------------------------------------
 
-    def _fill_outputs(self, result: FrameResult, t: Timer, final: bool = False) -> None:
+    def _fill_outputs(self, result: FrameResult, t: Timer, final: bool = False):
+        """The output frame's job: its grids that the frame loop changes are taken now (a
+        snapshot), the prior's grid, the fusion and the mesh when the job runs."""
         spec = self.workspace.spec()
-        runs = self.prior_state.runs if self.prior_state else 0
-        key = (self._updates, runs, spec.shape, tuple(spec.origin))
-        if self._outputs is not None and self._outputs[0] == key:
+        key = (self._updates, self._state_runs, spec.shape, tuple(spec.origin))
+        taken = None if self._taken == key else take_grids(self, spec, t)
+        self._taken = key
+        self.counts["output_frames"] += 1
+        return lambda: self._fuse_outputs(result, t, final, spec, key, taken)
+
+    def _fuse_outputs(self, result, t: Timer, final: bool, spec: GridSpec, key, taken) -> None:
+        if taken is None:
+            assert self._outputs is not None and self._outputs[0] == key
             grids, mesh, fused = self._outputs[1:]  # nothing changed since the last output
             if final and self.schedule.blind is not None:  # the prior in the blind cells
                 grids, mesh = fusion_blind.lift_final(self, fused, grids, mesh, spec, t)
         else:
-            grids, known = self._expert_grids(spec, t)
+            grids, known, free = with_prior(self, spec, taken)
             with t("fusion"):
                 mask = self.workspace.target_mask(spec)
                 experts = [e for e in self.experts if e in known]
                 weight = float(getattr(self.prior_state, "weight", 1.0))  # the gate's (issue 17)
-                free = None if self.hit_counts is None else self.hit_counts.free(spec)
                 fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight,
                                     free=free)  # fmt: skip
             if final and self.schedule.blind is not None:  # issue 16, before the one mesh
@@ -306,40 +306,11 @@ class ReconPipeline:
         result.grids, result.grid, result.mesh = grids, spec, mesh
         if self.prior_state is not None:
             result.completion_world = self.prior_state.completion_world
-        self.counts["output_frames"] += 1
 
     def _expert_grids(self, spec: GridSpec, t: Timer) -> tuple[dict[str, np.ndarray], set]:
-        """Every expert's (nx, ny, nz) float32 grid over `spec`, and the names of those that
-        carry information (a prior that has not run yet is all UNKNOWN and is not fused)."""
-        sl = self.workspace.target_slices(spec)
-        with t("hilbert_query"):
-            grids = {"hilbert": np.asarray(self.hilbert.query_grid(spec), np.float32)}
-        known = {"hilbert"}
-        prior = np.full(spec.shape, UNKNOWN, np.float32)
-        if self.prior_state is not None:
-            prior[:] = 0.0  # the target lies in its a-priori box, so not outside it
-            prior[sl] = self.prior_state.grid
-            known.add("prior")
-        grids["prior"] = prior
-        if self.mirror is not None:
-            from hfrecon.mirror import Mirror
-
-            with t("mirror"):
-                mirror = np.full(spec.shape, UNKNOWN, np.float32)
-                if isinstance(self.mirror, Mirror):  # reuses the Hilbert grid just queried
-                    mirror[sl] = self.mirror.from_grid(
-                        self.hilbert, grids["hilbert"], spec, sl, self.target, *self.symmetry
-                    )
-                else:
-                    tspec = self.workspace.target_spec()
-                    mirror[sl] = self.mirror(self.hilbert, tspec, self.target, *self.symmetry)
-            grids["mirror"] = mirror
-            known.add("mirror")
-        if self.hit_counts is not None:
-            hits = self.hit_counts.counts(spec)
-            grids["counts"] = fusion.count_expert(hits, self.count_scale)
-            known.add("counts")
-        return grids, known
+        """Every expert's (nx, ny, nz) float32 grid over `spec` now, and the names of those that
+        carry information (`pipeline_overlap.take_grids`, then `with_prior`)."""
+        return with_prior(self, spec, take_grids(self, spec, t))[:2]
 
     # --- the loop ----------------------------------------------------------------------------
 
@@ -353,11 +324,21 @@ class ReconPipeline:
         log_duration_s: float | None = None,
     ) -> RunReport:
         """Process `source` frame by frame into `sinks`, then the final result; on any error or
-        interrupt the sinks are aborted (no partial outputs remain)."""
+        interrupt the sinks are aborted (no partial outputs remain). With `threads`, the output
+        frames' prior runs, fusion and meshing run on a worker (`OutputQueue`) while the loop
+        goes on; the sinks and `on_frame` see every result in order, the same bytes."""
         t0, c0 = time.perf_counter(), time.process_time()
         self.frames_read = not self.skip_unread or getattr(sinks, "reads_frames", True)
         first = last = None
         exhausted = True
+        queue = self._queue = OutputQueue() if self.threads else None
+
+        def hand_on(results: Iterable[FrameResult]) -> None:
+            for r in results:
+                self._timed(sinks.write, r)
+                if on_frame is not None:
+                    on_frame(r)
+
         try:
             for frame in source:
                 if max_frames is not None and self.counts["frames"] >= max_frames:
@@ -366,14 +347,25 @@ class ReconPipeline:
                 result = self.step(frame)
                 first = frame.stamp_ns if first is None else first
                 last = frame.stamp_ns
-                self._timed(sinks.write, result)
-                if on_frame is not None:
-                    on_frame(result)
-            final = self.finish()
+                hand_on([result] if queue is None else queue.ready())
+            if queue is None:
+                final = self.finish()
+            else:  # the last frames go to the sinks while the final result is computed
+                final, jobs = self._final_jobs()
+                done = queue.run(jobs)
+                hand_on(queue.ready(wait=True))
+                done.result()
             self._timed(sinks.finish, final)
         except BaseException:
+            if queue is not None:
+                queue.close(cancel=True)  # the running job ends; no result reaches a sink
             sinks.abort()
             raise
+        finally:
+            self._queue = None
+            if queue is not None:
+                queue.close()
+                self.counts["output_waits"] = queue.waits
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         span = (last - first) * 1e-9 if first is not None and last is not None else 0.0
         return RunReport(

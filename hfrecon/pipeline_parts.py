@@ -274,3 +274,25 @@ def prior_parts(
         [gating if gate is not None else None, model], threads=threads
     )
     return decision, latent, p_g, completion
+
+
+def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator) -> None:
+    """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
+    when it was due: the target `cloud` then, the encoder's `points` and the generator after
+    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`."""
+    decision, latent, grid, completion = prior_parts(
+        pipe.prior, pipe.gate, t, cloud=cloud, points=points, target=pipe.target,
+        grid=lambda latent: pipe._prior_grid(latent, cloud), schedule=pipe.schedule,
+        seed=pipe.seed + runs, rng=rng, threads=pipe.threads,
+    )  # fmt: skip
+    n = len(cloud)
+    pipe.gate_runs += [] if decision is None else [decision.as_dict() | {"target_points": n}]
+    pipe.prior_state = PriorState(
+        latent,
+        np.asarray(grid, np.float32),
+        np.asarray(completion, float),
+        n,
+        runs + 1,
+        weight=decision.weight if decision is not None else 1.0,
+        gate=decision.as_dict() if decision is not None else None,
+    )

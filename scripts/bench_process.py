@@ -10,6 +10,10 @@ sample log, every run in this process (so the ratios hold while the machine's lo
 A preset may carry overrides after "@" (comma-separated KEY=VALUE, as `--set`), e.g.
 `default@output.threads=true`: the prior run on two threads against the serial default.
 
+--timeline PATH writes, for each preset's last run, every thread's CPU seconds and the run's
+wall time split by the stage the pipeline's thread was in, with the cores busy meanwhile
+(scripts/run_timeline.py): where a run uses one core.
+
 --cpu reports the per-stage and per-sink seconds as CPU time of the pipeline's thread (use it
 on a shared machine; the "sinks" stage stays wall time).
 --repeat runs the presets again in this process, alternating A B A B (the first run of a
@@ -41,7 +45,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None) -> dict:
+def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None, timeline=None) -> dict:
     """One run of `preset` on `log`: the summary's numbers plus set-up seconds."""
     from hfrecon.config import load_config
     from hfrecon.run import reconstruct
@@ -56,7 +60,11 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None) -> di
     if profile is not None:
         profile.enable()
     try:
-        s = reconstruct(log, cfg, out / name, force=True).summary
+        if timeline is not None:
+            with timeline.active():
+                s = reconstruct(log, cfg, out / name, force=True).summary
+        else:
+            s = reconstruct(log, cfg, out / name, force=True).summary
     finally:
         if profile is not None:
             profile.disable()
@@ -92,6 +100,9 @@ def main() -> None:
     ap.add_argument("--baseline-trace", metavar="REV", help="The first preset with REV's trace.")
     ap.add_argument("--baseline-code", metavar="REV", help="The first preset with REV's code.")
     ap.add_argument(
+        "--timeline", type=Path, help="Write each preset's last run's CPU-per-thread timeline."
+    )
+    ap.add_argument(
         "--cpu", action="store_true", help="Per-stage and per-sink seconds as CPU (thread) time."
     )
     args = ap.parse_args()
@@ -102,7 +113,7 @@ def main() -> None:
         from hfrecon.io import sinks
 
         pipeline_parts.STAGE_CLOCK = sinks.CLOCK = time.thread_time
-    results, profiles, walls = {}, {}, {}
+    results, profiles, walls, timelines = {}, {}, {}, {}
     labels = list(args.presets)
     if args.baseline_trace:
         from bench_trace import reference
@@ -125,8 +136,13 @@ def main() -> None:
                 if args.baseline_trace:
                     ODENet.forward_with_trace = traces["ref" if i == 0 else "new"]  # pyright: ignore
                 rev = args.baseline_code if i == 0 else None
+                tl = None
+                if args.timeline and k == args.repeat - 1:
+                    from run_timeline import Timeline
+
+                    tl = timelines[name] = Timeline()
                 with swapped(rev, swap_files):
-                    r = bench(args.log, p, Path(tmp) / str(i), not args.no_sinks, prof)
+                    r = bench(args.log, p, Path(tmp) / str(i), not args.no_sinks, prof, tl)
                 walls.setdefault(name, []).append(r["wall"])
                 if not args.best or name not in results or r["wall"] < results[name]["wall"]:
                     results[name] = r
@@ -145,6 +161,10 @@ def main() -> None:
         print("    wall of every run (s): " + ", ".join(f"{w:.1f}" for w in walls[name]))
         if r["sinks"]:
             print("    sinks (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["sinks"].items()))
+    if timelines:
+        text = "\n\n".join(f"--- {name} ---\n{tl.report()}" for name, tl in timelines.items())
+        args.timeline.write_text(text + "\n")
+        print(f"timeline: {args.timeline}")
     for name, prof in profiles.items():
         if prof is not None:
             print(f"\n--- {name}: top {args.profile} functions by own time ---")

@@ -1,0 +1,137 @@
+"""The output frames' late work on a thread of its own (issue 18: the second core in one run).
+
+An output frame's work splits in two. What reads the state the frame loop goes on changing (the
+Hilbert map's grid, the mirror's grid read from it, the hit counts, the pass tally, the target
+cloud that the prior is fed) is taken by the frame loop at that frame. What needs only those
+snapshots (the prior run: its gate, encoding, P_g and samples; the fusion and the meshing) is
+a job for `OutputQueue`'s one worker thread, which runs the jobs in frame order, while the loop
+goes on with the next frames' map updates. Results are handed on in frame order by the loop's
+own thread, each once its job (and every job before it) has finished, so the sinks and the
+`on_frame` callback see what they saw without the queue. Every input of a job is fixed when it
+is queued (snapshots, the run's seed and generator), and the jobs run one after another, so the
+outputs are the same bytes as the inline order (tests/test_pipeline_overlap.py).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from hfrecon import fusion
+from hfrecon.types import FrameResult, GridSpec
+
+if TYPE_CHECKING:
+    from hfrecon.pipeline_parts import Timer
+
+Job = Callable[[], object]
+UNKNOWN = 0.5  # an expert's value where it knows nothing
+
+
+def run_jobs(jobs: Sequence[Job | None]) -> None:
+    """Run each job in order (None is skipped)."""
+    for job in jobs:
+        if job is not None:
+            job()
+
+
+class OutputQueue:
+    """One worker thread for the output frames' jobs; frame results handed on in order.
+
+    `depth` bounds the output frames whose job is queued or running (each holds its snapshot
+    grids): the frame loop waits for the oldest when one more would exceed it."""
+
+    def __init__(self, depth: int = 2) -> None:
+        import torch
+
+        self.depth = max(1, int(depth))
+        n = torch.get_num_threads()  # OpenMP keeps the count per thread: the worker gets ours
+        self._pool = ThreadPoolExecutor(
+            max_workers=1,
+            thread_name_prefix="hfrecon-output",
+            initializer=torch.set_num_threads,
+            initargs=(n,),
+        )
+        self._pending: deque[tuple[FrameResult, Future | None]] = deque()
+        self.waits = 0  # times the frame loop waited for a job (the depth was reached)
+
+    def run(self, jobs: Sequence[Job | None]) -> Future:
+        """Queue `jobs` after every job queued so far; their future."""
+        return self._pool.submit(run_jobs, list(jobs))
+
+    def submit(self, result: FrameResult, jobs: Sequence[Job | None]) -> None:
+        """Queue a frame's result, to be handed on once its jobs (if any) have run."""
+        live = [j for j in jobs if j is not None]
+        self._pending.append((result, self.run(live) if live else None))
+
+    def ready(self, *, wait: bool = False) -> list[FrameResult]:
+        """The results that can be handed on now, in frame order: those whose own and earlier
+        jobs have finished (with `wait`, all of them). A job's error is raised here."""
+        out = []
+        while self._pending:
+            result, future = self._pending[0]
+            if future is not None and not future.done():
+                jobs = sum(f is not None for _, f in self._pending)
+                if not wait and jobs <= self.depth:
+                    break
+                self.waits += 1
+            if future is not None:
+                future.result()
+            self._pending.popleft()
+            out.append(result)
+        return out
+
+    def close(self, *, cancel: bool = False) -> None:
+        """Wait for the worker to end (with `cancel`, after the running job only); idempotent."""
+        if cancel:
+            self._pending.clear()
+        self._pool.shutdown(wait=True, cancel_futures=cancel)
+
+
+def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
+    """What the frame loop changes, over `spec`, now: the Hilbert grid, the mirror's and
+    the counts' (None: not an expert) and the pass tally's free grid."""
+    sl = pipe.workspace.target_slices(spec)
+    with t("hilbert_query"):
+        taken = {"hilbert": np.asarray(pipe.hilbert.query_grid(spec), np.float32)}
+    taken["mirror"] = taken["counts"] = taken["free"] = None
+    if pipe.mirror is not None:
+        from hfrecon.mirror import Mirror
+
+        with t("mirror"):
+            mirror = np.full(spec.shape, UNKNOWN, np.float32)
+            if isinstance(pipe.mirror, Mirror):  # reuses the Hilbert grid just queried
+                mirror[sl] = pipe.mirror.from_grid(
+                    pipe.hilbert, taken["hilbert"], spec, sl, pipe.target, *pipe.symmetry
+                )
+            else:
+                tspec = pipe.workspace.target_spec()
+                mirror[sl] = pipe.mirror(pipe.hilbert, tspec, pipe.target, *pipe.symmetry)
+        taken["mirror"] = mirror
+    if pipe.hit_counts is not None:
+        hits = pipe.hit_counts.counts(spec)
+        taken["counts"] = fusion.count_expert(hits, pipe.count_scale)
+        taken["free"] = pipe.hit_counts.free(spec)
+    return taken
+
+
+def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray | None]:
+    """Every expert's (nx, ny, nz) float32 grid over `spec` (the taken ones and the prior's
+    now), the names of those that carry information (a prior that has not run yet is all
+    UNKNOWN and is not fused), and the free grid."""
+    grids = {"hilbert": taken["hilbert"]}
+    known = {"hilbert"}
+    prior = np.full(spec.shape, UNKNOWN, np.float32)
+    if pipe.prior_state is not None:
+        prior[:] = 0.0  # the target lies in its a-priori box, so not outside it
+        prior[pipe.workspace.target_slices(spec)] = pipe.prior_state.grid
+        known.add("prior")
+    grids["prior"] = prior
+    for name in ("mirror", "counts"):
+        if taken[name] is not None:
+            grids[name] = taken[name]
+            known.add(name)
+    return grids, known, taken["free"]
