@@ -273,7 +273,9 @@ class ReconPipeline:
         snapshot), the prior's grid, the fusion and the mesh when the job runs."""
         spec = self.workspace.spec()
         key = (self._updates, self._state_runs, spec.shape, tuple(spec.origin))
-        taken = None if self._taken == key else take_grids(self, spec, t)
+        inline = self._outputs[0] if self._outputs else None  # all earlier jobs have run
+        last = inline if self._queue is None else self._taken
+        taken = None if last == key else take_grids(self, spec, t)  # None: the last's grids
         self._taken = key
         self.counts["output_frames"] += 1
         return lambda: self._fuse_outputs(result, t, final, spec, key, taken)

@@ -96,7 +96,8 @@ def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
     the counts' (None: not an expert) and the pass tally's free grid."""
     sl = pipe.workspace.target_slices(spec)
     with t("hilbert_query"):
-        taken = {"hilbert": np.asarray(pipe.hilbert.query_grid(spec), np.float32)}
+        hilbert = np.asarray(pipe.hilbert.query_grid(spec), np.float32)
+    taken: dict[str, np.ndarray | None] = {"hilbert": hilbert}
     taken["mirror"] = taken["counts"] = taken["free"] = None
     if pipe.mirror is not None:
         from hfrecon.mirror import Mirror
@@ -105,7 +106,7 @@ def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
             mirror = np.full(spec.shape, UNKNOWN, np.float32)
             if isinstance(pipe.mirror, Mirror):  # reuses the Hilbert grid just queried
                 mirror[sl] = pipe.mirror.from_grid(
-                    pipe.hilbert, taken["hilbert"], spec, sl, pipe.target, *pipe.symmetry
+                    pipe.hilbert, hilbert, spec, sl, pipe.target, *pipe.symmetry
                 )
             else:
                 tspec = pipe.workspace.target_spec()
@@ -114,7 +115,8 @@ def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
     if pipe.hit_counts is not None:
         hits = pipe.hit_counts.counts(spec)
         taken["counts"] = fusion.count_expert(hits, pipe.count_scale)
-        taken["free"] = pipe.hit_counts.free(spec)
+        with t("fusion"):  # the pass tally's part of the fusion
+            taken["free"] = pipe.hit_counts.free(spec)
     return taken
 
 

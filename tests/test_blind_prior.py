@@ -55,11 +55,17 @@ def _run(*extra, weight: float | None = None):
     if weight is not None:  # every run gated to `weight`, as the gate would
         run_prior = pipe._maybe_run_prior
 
-        def gated(t, **kw) -> bool:
-            ran = run_prior(t, **kw)
-            if pipe.prior_state is not None:
+        def gated(t, **kw):  # the run's job (pipeline: it may run on the output worker)
+            job = run_prior(t, **kw)
+            if job is None:
+                return None
+
+            def run() -> None:
+                job()
+                assert pipe.prior_state is not None
                 pipe.prior_state.weight = weight
-            return ran
+
+            return run
 
         pipe._maybe_run_prior = gated
     frames = [pipe.step(f) for f in side_pass(6)]

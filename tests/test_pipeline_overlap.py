@@ -115,8 +115,8 @@ def test_a_meshing_error_on_the_worker_aborts_the_run(threads):
             raise InputError("meshing failed")
         return mesher(grid, spec)
 
+    failing.surface_grid = mesher.surface_grid  # pyright: ignore[reportFunctionMemberAccess]
     pipe.mesher = failing  # pyright: ignore[reportAttributeAccessIssue]
-    pipe.mesher.surface_grid = mesher.surface_grid  # pyright: ignore[reportFunctionMemberAccess]
     sink = RecordingSink()
     with pytest.raises(InputError, match="meshing failed"):
         pipe.run(side_pass(16), sink)
