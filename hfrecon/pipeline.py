@@ -16,7 +16,7 @@ from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
 from hfrecon.geometry import TargetFrame, transform_points
 from hfrecon.meshing import Mesher
-from hfrecon.pipeline_overlap import OutputQueue, run_jobs, take_grids, with_prior
+from hfrecon.pipeline_overlap import OutputQueue, fuse_taken, run_jobs, take_grids, with_prior
 from hfrecon.pipeline_parts import (
     PriorSchedule,
     PriorState,
@@ -186,23 +186,22 @@ class ReconPipeline:
         output = output and self.frames_read
         result = FrameResult(index, frame, pts, t.step, prior_ran=run is not None)
         jobs = [run, self._gate_line(result)] if run is not None else []
-        if output:
-            jobs.append(self._fill_outputs(result, t))
+        fuse, mesh = self._fill_outputs(result, t) if output else (None, None)
         self.counts["frames"] += 1
         self._last = result
         if self._queue is None:
-            run_jobs(jobs)
-        else:  # on the worker, in order; `run` hands the result on when they have run
-            self._queue.submit(result, jobs)
+            run_jobs([*jobs, fuse, mesh])
+        else:  # on the workers, in order; `run` hands the result on when they have run
+            self._queue.submit(result, [*jobs, fuse], [mesh])
         return result
 
     def finish(self) -> FrameResult:
         """The final result: the prior re-run on everything measured, all grids and the mesh."""
-        result, jobs = self._final_jobs()
-        run_jobs(jobs)
+        result, jobs, late = self._final_jobs()
+        run_jobs([*jobs, *late])
         return result
 
-    def _final_jobs(self) -> tuple[FrameResult, list]:
+    def _final_jobs(self) -> tuple[FrameResult, list, list]:
         if self._last is None:
             raise InputError("no frames to process: the log yielded no usable point clouds")
         t = Timer(self.timings_s)
@@ -211,7 +210,8 @@ class ReconPipeline:
         prior_ran = run is not None
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
         jobs = [run, self._gate_line(result)] if prior_ran else []
-        return result, [*jobs, self._fill_outputs(result, t, final=True)]
+        fuse, mesh = self._fill_outputs(result, t, final=True)
+        return result, [*jobs, fuse], [mesh]
 
     def _gate_line(self, result: FrameResult) -> Callable[[], None]:  # after the prior's job
         return lambda: setattr(result, "prior_gate", gate_line(self.gate_runs))
@@ -269,8 +269,8 @@ class ReconPipeline:
     # --- grids, fusion, mesh -----------------------------------------------------------------
 
     def _fill_outputs(self, result: FrameResult, t: Timer, final: bool = False):
-        """The output frame's job: its grids that the frame loop changes are taken now (a
-        snapshot), the prior's grid, the fusion and the mesh when the job runs."""
+        """The output frame's two jobs: (the prior's grid and the fusion; the mesh), after its
+        grids that the frame loop changes are taken now (a snapshot)."""
         spec = self.workspace.spec()
         key = (self._updates, self._state_runs, spec.shape, tuple(spec.origin))
         inline = self._outputs[0] if self._outputs else None  # all earlier jobs have run
@@ -278,22 +278,23 @@ class ReconPipeline:
         taken = None if last == key else take_grids(self, spec, t)  # None: the last's grids
         self._taken = key
         self.counts["output_frames"] += 1
-        return lambda: self._fuse_outputs(result, t, final, spec, key, taken)
+        box: dict = {}  # the first job's answer to the second
+        return (
+            lambda: box.update(fuse_taken(self, t, spec, taken)),
+            lambda: self._mesh(result, t, final, spec, key, **box),
+        )
 
-    def _fuse_outputs(self, result, t: Timer, final: bool, spec: GridSpec, key, taken) -> None:
-        if taken is None:
+    def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None):
+        """The mesh of the fused grid (the last output frame's when nothing changed), the final
+        result's blind-cell prior and tie order, and `result` filled."""
+        if grids is None:
             assert self._outputs is not None and self._outputs[0] == key
             grids, mesh, fused = self._outputs[1:]  # nothing changed since the last output
             if final and self.schedule.blind is not None:  # the prior in the blind cells
                 grids, mesh = fusion_blind.lift_final(self, fused, grids, mesh, spec, t)
         else:
-            grids, known, free = with_prior(self, spec, taken)
-            with t("fusion"):
-                mask = self.workspace.target_mask(spec)
-                experts = [e for e in self.experts if e in known]
-                weight = float(getattr(self.prior_state, "weight", 1.0))  # the gate's (issue 17)
-                fused = fusion.fuse(grids, mask, self.rule, experts, prior_weight=weight,
-                                    free=free)  # fmt: skip
+            assert fused is not None
+            mask = self.workspace.target_mask(spec)
             if final and self.schedule.blind is not None:  # issue 16, before the one mesh
                 fused = fusion_blind.lifted(self, fused, grids, spec, t)
             with t("meshing"):
@@ -306,8 +307,8 @@ class ReconPipeline:
                 ordered = fusion.order_ties(self.rule, grids["fused"], grids, mask)
                 grids = grids if ordered is grids["fused"] else grids | {"fused": ordered}
         result.grids, result.grid, result.mesh = grids, spec, mesh
-        if self.prior_state is not None:
-            result.completion_world = self.prior_state.completion_world
+        if state is not None:
+            result.completion_world = state.completion_world
 
     def _expert_grids(self, spec: GridSpec, t: Timer) -> tuple[dict[str, np.ndarray], set]:
         """Every expert's (nx, ny, nz) float32 grid over `spec` now, and the names of those that
@@ -327,7 +328,7 @@ class ReconPipeline:
     ) -> RunReport:
         """Process `source` frame by frame into `sinks`, then the final result; on any error or
         interrupt the sinks are aborted (no partial outputs remain). With `threads`, the output
-        frames' prior runs, fusion and meshing run on a worker (`OutputQueue`) while the loop
+        frames' prior runs, fusion and meshing run on workers (`OutputQueue`) while the loop
         goes on; the sinks and `on_frame` see every result in order, the same bytes."""
         t0, c0 = time.perf_counter(), time.process_time()
         self.frames_read = not self.skip_unread or getattr(sinks, "reads_frames", True)
@@ -353,8 +354,9 @@ class ReconPipeline:
             if queue is None:
                 final = self.finish()
             else:  # the last frames go to the sinks while the final result is computed
-                final, jobs = self._final_jobs()
-                done = queue.run(jobs)
+                final, jobs, late = self._final_jobs()
+                done = queue.run(jobs, late)
+                assert done is not None
                 hand_on(queue.ready(wait=True))
                 done.result()
             self._timed(sinks.finish, final)

@@ -1,11 +1,12 @@
-"""The output frames' late work on a thread of its own (issue 18: the second core in one run).
+"""The output frames' late work on threads of their own (issue 18: the second core in one run).
 
 An output frame's work splits in two. What reads the state the frame loop goes on changing (the
 Hilbert map's grid, the mirror's grid read from it, the hit counts, the pass tally, the target
 cloud that the prior is fed) is taken by the frame loop at that frame. What needs only those
-snapshots (the prior run: its gate, encoding, P_g and samples; the fusion and the meshing) is
-a job for `OutputQueue`'s one worker thread, which runs the jobs in frame order, while the loop
-goes on with the next frames' map updates. Results are handed on in frame order by the loop's
+snapshots (the prior run: its gate, encoding, P_g and samples; the fusion; the meshing) is a
+job for `OutputQueue`'s two worker threads (the prior run and the fusion on one, the meshing
+on the other), which run the jobs in frame order, while the loop goes on with the next frames'
+map updates. Results are handed on in frame order by the loop's
 own thread, each once its job (and every job before it) has finished, so the sinks and the
 `on_frame` callback see what they saw without the queue. Every input of a job is fixed when it
 is queued (snapshots, the run's seed and generator), and the jobs run one after another, so the
@@ -39,33 +40,51 @@ def run_jobs(jobs: Sequence[Job | None]) -> None:
 
 
 class OutputQueue:
-    """One worker thread for the output frames' jobs; frame results handed on in order.
+    """Two worker threads for the output frames' jobs, one after the other in frame order: the
+    first runs each frame's early jobs (the prior run, the fusion), the second its late ones
+    (the meshing), each frame's after its own early ones, so that frame k is meshed while frame
+    k + 1 is fused. Frame results are handed on in order.
 
-    `depth` bounds the output frames whose job is queued or running (each holds its snapshot
+    `depth` bounds the output frames whose jobs are queued or running (each holds its snapshot
     grids): the frame loop waits for the oldest when one more would exceed it."""
 
-    def __init__(self, depth: int = 2) -> None:
+    def __init__(self, depth: int = 3) -> None:
         import torch
 
         self.depth = max(1, int(depth))
-        n = torch.get_num_threads()  # OpenMP keeps the count per thread: the worker gets ours
-        self._pool = ThreadPoolExecutor(
-            max_workers=1,
-            thread_name_prefix="hfrecon-output",
-            initializer=torch.set_num_threads,
-            initargs=(n,),
-        )
+        n = torch.get_num_threads()  # OpenMP keeps the count per thread: the workers get ours
+        self._pools = [
+            ThreadPoolExecutor(
+                max_workers=1,
+                thread_name_prefix=f"hfrecon-{name}",
+                initializer=torch.set_num_threads,
+                initargs=(n,),
+            )
+            for name in ("output", "mesh")
+        ]
         self._pending: deque[tuple[FrameResult, Future | None]] = deque()
         self.waits = 0  # times the frame loop waited for a job (the depth was reached)
 
-    def run(self, jobs: Sequence[Job | None]) -> Future:
-        """Queue `jobs` after every job queued so far; their future."""
-        return self._pool.submit(run_jobs, list(jobs))
+    def run(self, early: Sequence[Job | None], late: Sequence[Job | None] = ()) -> Future | None:
+        """Queue `early` after every early job so far, `late` after every late job so far and
+        after these early ones; the future of the last of them (None: no job)."""
+        early, late = [j for j in early if j is not None], [j for j in late if j is not None]
+        first = self._pools[0].submit(run_jobs, early) if early else None
+        if not late:
+            return first
 
-    def submit(self, result: FrameResult, jobs: Sequence[Job | None]) -> None:
+        def after() -> None:
+            if first is not None:
+                first.result()  # its error is this job's
+            run_jobs(late)
+
+        return self._pools[1].submit(after)
+
+    def submit(
+        self, result: FrameResult, early: Sequence[Job | None], late: Sequence[Job | None] = ()
+    ) -> None:
         """Queue a frame's result, to be handed on once its jobs (if any) have run."""
-        live = [j for j in jobs if j is not None]
-        self._pending.append((result, self.run(live) if live else None))
+        self._pending.append((result, self.run(early, late)))
 
     def ready(self, *, wait: bool = False) -> list[FrameResult]:
         """The results that can be handed on now, in frame order: those whose own and earlier
@@ -85,10 +104,12 @@ class OutputQueue:
         return out
 
     def close(self, *, cancel: bool = False) -> None:
-        """Wait for the worker to end (with `cancel`, after the running job only); idempotent."""
+        """Wait for the workers to end (with `cancel`, after their running jobs only); safe to
+        call again."""
         if cancel:
             self._pending.clear()
-        self._pool.shutdown(wait=True, cancel_futures=cancel)
+        for pool in self._pools:
+            pool.shutdown(wait=True, cancel_futures=cancel)
 
 
 def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
@@ -137,3 +158,17 @@ def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray
             grids[name] = taken[name]
             known.add(name)
     return grids, known, taken["free"]
+
+
+def fuse_taken(pipe, t: Timer, spec: GridSpec, taken) -> dict:
+    """The fusion of the taken grids with the prior's now (nothing when nothing changed)."""
+    state = pipe.prior_state  # the one this frame reads: a later job may replace it
+    if taken is None:
+        return dict(state=state)
+    grids, known, free = with_prior(pipe, spec, taken)
+    with t("fusion"):
+        mask = pipe.workspace.target_mask(spec)
+        experts = [e for e in pipe.experts if e in known]
+        weight = float(getattr(state, "weight", 1.0))  # the gate's (issue 17)
+        fused = fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight, free=free)
+    return dict(state=state, grids=grids, fused=fused)
