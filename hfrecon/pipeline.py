@@ -369,7 +369,6 @@ class ReconPipeline:
             self._queue = None
             if queue is not None:
                 queue.close()
-                self.counts["output_waits"] = queue.waits
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         span = (last - first) * 1e-9 if first is not None and last is not None else 0.0
         return RunReport(

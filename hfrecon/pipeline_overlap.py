@@ -46,9 +46,10 @@ class OutputQueue:
     k + 1 is fused. Frame results are handed on in order.
 
     `depth` bounds the output frames whose jobs are queued or running (each holds its snapshot
-    grids): the frame loop waits for the oldest when one more would exceed it."""
+    grids, ~16 bytes a workspace cell: 0.13 GB on b737-port-far-yaw's 8.3 M cells): the frame
+    loop waits for the oldest when one more would exceed it."""
 
-    def __init__(self, depth: int = 3) -> None:
+    def __init__(self, depth: int = 2) -> None:
         import torch
 
         self.depth = max(1, int(depth))
