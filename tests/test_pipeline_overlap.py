@@ -6,6 +6,7 @@ leaves no worker behind."""
 import hashlib
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -172,3 +173,40 @@ def test_the_queue_keeps_frame_order_and_bounds_the_jobs_in_flight():
             q.ready(wait=True)
     finally:
         q.close()
+
+
+TINY = Path(__file__).parents[1] / "sample_logs" / "tiny.mcap"
+
+
+@pytest.mark.skipif(not TINY.exists(), reason="needs the sample log")
+@pytest.mark.parametrize("where", ["on_frame", "meshing"])
+def test_an_interrupted_threaded_run_leaves_no_output_and_no_worker(tmp_path, monkeypatch, where):
+    from hfrecon.meshing import Mesher
+    from hfrecon.run import reconstruct
+
+    files = [TINY.with_suffix(".target.toml"), Path(__file__).parents[1] / "pipelines/ci.toml"]
+    cfg = load_config(files, overrides=["output.threads=true", "output.every=2"])
+    calls = []
+
+    def interrupt(result):
+        calls.append(result.index)
+        if where == "on_frame" and len(calls) == 4:
+            raise KeyboardInterrupt
+
+    if where == "meshing":  # on the mesh worker, the second output frame
+        mesh = Mesher.__call__
+
+        def failing(self, grid, spec):
+            calls.append("mesh")
+            if calls.count("mesh") == 2:
+                raise KeyboardInterrupt
+            return mesh(self, grid, spec)
+
+        monkeypatch.setattr(Mesher, "__call__", failing)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        reconstruct(TINY, cfg, out, on_frame=interrupt)
+    assert not out.exists() or list(out.iterdir()) == []
+    assert not [
+        t for t in threading.enumerate() if t.name.startswith(("hfrecon-output", "hfrecon-mesh"))
+    ]
