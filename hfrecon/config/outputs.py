@@ -49,10 +49,11 @@ class OutputConfig(Section):
     rerun: Bool = Field(default=True, description="Write the Rerun recording (.rrd).")
     mcap: Bool = Field(default=True, description="Write the Foxglove-viewable MCAP.")
     threads: Bool = Field(
-        default=True,  # side pass x0.80 wall on a quiet 2-core machine (issue-18-speed-6.md)
-        description="Overlap independent work on a second thread (the prior's gate beside its"
-        " grid and samples; off in `hfrecon batch -j N>1`, whose runs share the cores); the"
-        " outputs are the same bytes either way.",
+        default=True,  # side pass x0.80 wall (issue-18-speed-6.md), x0.64-0.78 more (-overlap-10)
+        description="Overlap independent work on other threads (the output frames' prior runs,"
+        " fusion and meshing beside the frame loop, the prior's gate beside its grid and samples;"
+        " off in `hfrecon batch -j N>1`, whose runs share the cores); the outputs are the same"
+        " bytes either way.",
     )
     gate_process: Bool = Field(
         default=False,
