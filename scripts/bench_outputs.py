@@ -7,13 +7,14 @@ gave it, step by step, with the same-bytes check against what the run itself pro
     # 2. replay (this tree), or A B A B against a revision's code in this process
     nice python3 scripts/bench_outputs.py replay --dir work/cap --baseline REV --repeat 3
 
-`capture` runs `hfrecon process`'s pipeline (viewer sinks on, so every output frame is made)
-and pickles, for each call of `ReconPipeline._fill_outputs` that computed its grids: the lattice,
-the experts' grids, the hit and pass tallies, the seen range, the prior's weight and the run's
-own outputs (surface grid, mesh, the final tie order). `replay` rebuilds the workspace and the
-tallies from them and runs the steps of the output path with this tree's modules (and, with
-`--baseline REV`, with REV's versions of the hfrecon files that differ, `scripts/code_swap.py`),
-printing each step's seconds and whether every output has the run's bytes.
+`capture` runs `hfrecon process`'s pipeline (viewer sinks on, so every output frame is made;
+threads off, so each frame's jobs run at it) and pickles, for each output frame whose grids were
+computed (`ReconPipeline._mesh`): the lattice, the experts' grids, the hit and pass tallies, the
+seen range, the prior's weight and the run's own outputs (surface grid, mesh, the final tie
+order). `replay` rebuilds the workspace and the tallies from them and runs the steps of the
+output path with this tree's modules (and, with `--baseline REV`, with REV's versions of the
+hfrecon files that differ, `scripts/code_swap.py`), printing each step's seconds and
+whether every output has the run's bytes.
 """
 
 from __future__ import annotations
@@ -43,41 +44,36 @@ def capture(log: Path, folder: Path, sets: list[str]) -> None:
     from hfrecon.pipeline import ReconPipeline
     from hfrecon.run import reconstruct
 
-    cfg = _config(log, sets)
+    cfg = _config(log, [*sets, "output.threads=false"])  # inline: each job at its frame
     folder.mkdir(parents=True, exist_ok=True)
-    fill, expert = ReconPipeline._fill_outputs, ReconPipeline._expert_grids
+    mesh_job = ReconPipeline._mesh
     calls = []
 
-    def expert_grids(self, spec, t):
-        grids, known = expert(self, spec, t)
-        self._captured = (
-            {k: v.copy() for k, v in grids.items() if k != "counts"},
-            known,
-            grids.get("counts"),
-        )
-        return grids, known
-
-    def fill_outputs(self, result, t, final=False):
-        self._captured = None
-        fill(self, result, t, final)
-        captured = getattr(self, "_captured", None)
-        if captured is None:  # the last frame's outputs reused
+    def capture_mesh(self, result, t, final, spec, key, *, state, grids=None, fused=None):
+        computed = grids is not None
+        if computed:  # the expert grids as fused (the mesh job adds "fused" to the dict)
+            known = {"hilbert", *(n for n in ("mirror", "counts") if n in grids)}
+            known |= {"prior"} if state is not None else set()
+            experts = {k: v.copy() for k, v in grids.items() if k != "counts"}
+            counts = grids.get("counts")
+        mesh_job(self, result, t, final, spec, key, state=state, grids=grids, fused=fused)
+        if not computed:  # the last frame's outputs reused
             return
-        grids, known, counts = captured
         hc = self.hit_counts
         rec = dict(
             index=len(calls),
             final=final,
             spec=(np.asarray(result.grid.origin), result.grid.resolution, result.grid.shape),
             seen=self.workspace._seen,
-            grids=grids,
+            grids=experts,
             known=sorted(known),
-            weight=float(getattr(self.prior_state, "weight", 1.0)),
+            weight=float(getattr(state, "weight", 1.0)),
             hits=None if hc is None else hc._hits.copy(),
             passes=None if hc is None or hc.passes is None else hc.passes._passes.copy(),
             ref=dict(
                 counts=counts,
                 surface=self._outputs[1]["fused"],
+                lifted=self._outputs[3] if final else None,  # the blind-cell prior's (or None)
                 written=result.grids["fused"],
                 verts=result.mesh.vertices,
                 faces=result.mesh.faces,
@@ -86,7 +82,7 @@ def capture(log: Path, folder: Path, sets: list[str]) -> None:
         (folder / f"{len(calls):02d}.pkl").write_bytes(pickle.dumps(rec, protocol=5))
         calls.append(len(calls))
 
-    ReconPipeline._expert_grids, ReconPipeline._fill_outputs = expert_grids, fill_outputs
+    ReconPipeline._mesh = capture_mesh
     with tempfile.TemporaryDirectory() as tmp:
         s = reconstruct(log, cfg, Path(tmp) / "run", force=True).summary
         files = {p.name: _sha(p.read_bytes()) for p in (Path(tmp) / "run").iterdir()}
@@ -151,6 +147,8 @@ def replay(folder: Path) -> tuple[dict[str, float], dict[str, str]]:
         experts = [e for e in cfg.fusion.experts if e in rec["known"] or e == "counts"]
         fused = timed("fuse", fusion.fuse, grids, mask, rule, experts,
                       prior_weight=rec["weight"], free=free)  # fmt: skip
+        if rec["ref"].get("lifted") is not None:  # the final blind-cell step: not replayed
+            fused = rec["ref"]["lifted"]
         surface = timed("ridge", mesher.surface_grid, fused, mask)
         shas[f"{i}.surface"] = _sha(surface)
         mesh = timed("mesh", mesher, surface, spec)
