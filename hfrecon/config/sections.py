@@ -245,6 +245,12 @@ class DetectConfig(Section):
         description="One-sided view: the box's plane offset and height searched by the gate "
         "score in steps of this x length (0: not searched; 0.05 lost F on the suite).",
     )
+    plane_likelihood: Float = Field(
+        default=0.0,
+        ge=0,
+        description="One-sided view, prior in: the plane offset (the ridge's, the fin's, within "
+        "0.3 m every this many m) by the prior's likelihood of the box's points (0: off).",
+    )
     frame_height: Bool = Field(
         default=True, description="The frame search moves the box's height too (after its plane)."
     )

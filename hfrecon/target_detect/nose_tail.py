@@ -34,8 +34,10 @@ or worse than the first by the margin (the prior cannot choose), the axis whose 
 and larger than every other's by `cue_margin` is taken (a wing seen from one side tapers less
 than a fuselage with its fin).
 
-Then, on a one-sided view, the box's frame (plane offset, height) is searched by the same
-gate score under the heading taken (`hfrecon.target_detect.frame`).
+Then, on a one-sided view, the plane's offset may be chosen by the prior's likelihood
+(`hfrecon.target_detect.plane_lik`, `detect.plane_likelihood`, off by default) and the box's
+frame (plane offset, height) searched by the same gate score under the heading taken
+(`hfrecon.target_detect.frame`, `detect.frame_step`, off by default).
 
 The points scored are the ones the run's gate scores: the measured points inside the box
 (grown by the workspace margin) above the seabed.
@@ -233,6 +235,20 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
     out = apply(chosen, nt)
     note = _note(nt)
     k = int(nt.flipped)
+    if det.axes_deg and dcfg.plane_likelihood > 0 and nt.weights[k] > 0.0:
+        from hfrecon.target_detect import plane_lik
+
+        fixed = gate.target_points(frame_points(out, cfg.workspace.margin))  # the same points
+
+        def lik(d: Detection) -> float:
+            tf = TargetFrame.from_pose(d.center, d.rpy_deg, d.size)
+            return gate.mean_score(prior, fixed, tf, np.random.default_rng(ENCODER_SEED))
+
+        out, dy, sc = plane_lik.choose(
+            out, lik, step=dcfg.plane_likelihood, fit_margin=dcfg.margin,
+            fin=plane_lik.fin_offset(out),
+        )  # fmt: skip
+        note = f"{note}; {plane_lik.note(dy, sc)}"
     if det.axes_deg and dcfg.frame_step > 0 and nt.weights[k] > 0.0:
         from hfrecon.target_detect.frame import search
 
