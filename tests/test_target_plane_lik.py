@@ -6,7 +6,7 @@ import numpy as np
 
 from hfrecon.config import load_config
 from hfrecon.target_detect.fit import Detection
-from hfrecon.target_detect.plane_lik import choose, fin_offset, offsets
+from hfrecon.target_detect.plane_lik import choose, fin_offset, offsets, scorer
 
 
 def _det(points=None, scene=True) -> Detection:
@@ -71,4 +71,32 @@ def test_no_fin_in_a_plain_slab():
 
 
 def test_off_by_default():
-    assert load_config([], []).detect.plane_likelihood == 0.0
+    assert load_config([], []).detect.plane_prior == "off"
+
+
+class _Prior:
+    """A stand-in prior whose completion is the slab |y| <= 0.45 of the frame whatever the points
+    (the encoder ignores them): the measured points (y 0.1 .. 1.0 about the plane 0) lie on it
+    when the frame's plane is at y = 0.55, beyond the offsets tried (0.3 at most)."""
+
+    def to_world(self, x, tf):
+        return tf.to_world(np.asarray(x, float))
+
+    def calibration(self, latent):
+        g = np.linspace(-0.45, 0.45, 19)
+        x, y, z = np.meshgrid(np.linspace(-4, 4, 33), g, np.linspace(-0.5, 0.5, 11))
+        return None, np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+
+
+class _Gate:
+    draws, encoder_points = 3, 2048
+
+    def encode(self, prior, pts, tf, rng):
+        return np.zeros(4)
+
+
+def test_the_chamfer_takes_the_frame_whose_completion_meets_the_points():
+    det = _det()
+    score = scorer("chamfer", _Prior(), _Gate(), det.points, 0)
+    _, dy, scores = choose(det, score, step=0.1, fit_margin=0.05)
+    assert dy == 0.3 and scores[0.3] > scores[0.2] > scores[0.0] > scores[-0.3]

@@ -3,6 +3,8 @@ the workspace is laid out, how the target is found. Every default lives in hfrec
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hfrecon.config.fields import (
@@ -245,11 +247,11 @@ class DetectConfig(Section):
         description="One-sided view: the box's plane offset and height searched by the gate "
         "score in steps of this x length (0: not searched; 0.05 lost F on the suite).",
     )
-    plane_likelihood: Float = Field(
-        default=0.0,
-        ge=0,
-        description="One-sided view, prior in: the plane offset (the ridge's, the fin's, within "
-        "0.3 m every this many m) by the prior's likelihood of the box's points (0: off).",
+    plane_prior: Literal["off", "likelihood", "chamfer"] = Field(
+        default="off",
+        description="One-sided view, prior in: the plane offset (the ridge's, the fin's, every "
+        "0.1 m within 0.3 m) by the prior's likelihood of the box's points, or by their distance "
+        "to its completion (chamfer); off: the ridge's.",
     )
     frame_height: Bool = Field(
         default=True, description="The frame search moves the box's height too (after its plane)."

@@ -35,7 +35,7 @@ and larger than every other's by `cue_margin` is taken (a wing seen from one sid
 than a fuselage with its fin).
 
 Then, on a one-sided view, the plane's offset may be chosen by the prior's likelihood
-(`hfrecon.target_detect.plane_lik`, `detect.plane_likelihood`, off by default) and the box's
+(`hfrecon.target_detect.plane_lik`, `detect.plane_prior`, off by default) and the box's
 frame (plane offset, height) searched by the same gate score under the heading taken
 (`hfrecon.target_detect.frame`, `detect.frame_step`, off by default).
 
@@ -235,20 +235,15 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
     out = apply(chosen, nt)
     note = _note(nt)
     k = int(nt.flipped)
-    if det.axes_deg and dcfg.plane_likelihood > 0 and nt.weights[k] > 0.0:
+    if det.axes_deg and dcfg.plane_prior != "off" and nt.weights[k] > 0.0:
         from hfrecon.target_detect import plane_lik
 
         fixed = gate.target_points(frame_points(out, cfg.workspace.margin))  # the same points
-
-        def lik(d: Detection) -> float:
-            tf = TargetFrame.from_pose(d.center, d.rpy_deg, d.size)
-            return gate.mean_score(prior, fixed, tf, np.random.default_rng(ENCODER_SEED))
-
+        by = plane_lik.scorer(dcfg.plane_prior, prior, gate, fixed, ENCODER_SEED)
         out, dy, sc = plane_lik.choose(
-            out, lik, step=dcfg.plane_likelihood, fit_margin=dcfg.margin,
-            fin=plane_lik.fin_offset(out),
-        )  # fmt: skip
-        note = f"{note}; {plane_lik.note(dy, sc)}"
+            out, by, step=plane_lik.STEP, fit_margin=dcfg.margin, fin=plane_lik.fin_offset(out)
+        )
+        note = f"{note}; {plane_lik.note(dy, sc, dcfg.plane_prior)}"
     if det.axes_deg and dcfg.frame_step > 0 and nt.weights[k] > 0.0:
         from hfrecon.target_detect.frame import search
 

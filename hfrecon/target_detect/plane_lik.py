@@ -1,22 +1,29 @@
-"""A one-sided view's plane offset chosen by the prior's likelihood (`detect.plane_likelihood`).
+"""A one-sided view's plane offset chosen by the prior (`detect.plane_prior`).
 
 The nose/tail step scores the measured target points under the prior in each heading's frame
-(`nose_tail`). The same score is tried here on the plane of symmetry's offset: among candidate
-planes (the box's own (the ridge's), the fin's (`fin.at_fin`) and offsets every `step` m within
-`SPAN` of it), the box is moved across (`frame.shifted`: the width refitted to hold the cluster
-and its mirror image) and the SAME points (the box's measured target points above the seabed,
-taken once, so that no candidate gains or loses points) are encoded in each candidate frame and
-scored by the gate (`PriorGate.mean_score`: the trimmed mean log-likelihood above the
-completion's level, its draws shared between the candidates). The candidate with the highest
-score wins when it beats the box's own by `MARGIN`. It runs only where the gate lets the prior
-in under the heading taken (aircraft); elsewhere the plane stays.
+(`nose_tail`). The same kind of score is tried here on the plane of symmetry's offset: among
+candidate planes (the box's own (the ridge's), the fin's (`fin.at_fin`) and offsets every
+`STEP` m within `SPAN` of it), the box is moved across (`frame.shifted`: the width refitted to
+hold the cluster and its mirror image) and the SAME points (the box's measured target points
+above the seabed, taken once, so that no candidate gains or loses points) are encoded in each
+candidate frame (the encoder's draws shared between the candidates) and scored:
 
-Off by default (`detect.plane_likelihood = 0`): measured offline on the suite's side passes
-(docs/dev-notes/issue-17-detect-10.md) the score rises monotonically as the plane moves toward
-the sensor (into the seen half), by 0.03-0.1 nats/point per 0.1 m, whatever the true offset
-(a320-port-near, b737-port-far-yaw, t38-port-far-noisy, e90-stbd-near-high), so its argmax is
-the edge of the range: the encoder adapts to each frame (a plane moved into the fuselage is
-explained as a narrower fuselage), and feeding it the mirrored points too gives the same trend.
+- "likelihood": the gate's score (`PriorGate.mean_score`: the trimmed mean log-likelihood of
+  the points above the completion's level);
+- "chamfer": minus the mean distance (m) from each point to the nearest of the completion's
+  samples (the calibration's decoded samples, `ShapePrior.calibration`, in the candidate frame),
+  averaged over the gate's encoder draws.
+
+The candidate with the highest score wins when it beats the box's own by `MARGIN`. It runs only
+where the gate lets the prior in under the heading taken (aircraft); elsewhere the plane stays.
+
+Off by default (`detect.plane_prior = "off"`): measured offline on the suite's side passes
+(docs/dev-notes/issue-17-detect-10.md) the likelihood rises monotonically as the plane moves
+toward the sensor (into the seen half), by 0.03-0.1 nats/point per 0.1 m, whatever the true
+offset (a320-port-near, b737-port-far-yaw, t38-port-far-noisy, e90-stbd-near-high), so its
+argmax is the edge of the range: the encoder adapts to each frame (a plane moved into the
+fuselage is explained as a narrower fuselage), and feeding it the mirrored points too gives the
+same trend. The chamfer: see the note.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from hfrecon.geometry import rpy_matrix
 from hfrecon.target_detect.fit import Detection
 from hfrecon.target_detect.frame import shifted
 
+STEP = 0.1  # m between the offsets tried
 SPAN = 0.3  # m: offsets tried on either side of the box's plane
 MARGIN = 0.0  # nats/point a candidate must beat the box's own score by
 
@@ -82,11 +90,41 @@ def choose(
     return boxes[best], best, scores
 
 
-def note(dy: float, scores: dict[float, float]) -> str:
+def scorer(kind: str, prior, gate, points, seed: int) -> Callable[[Detection], float]:
+    """The score of a box (higher: better) of the `kind` ("likelihood" or "chamfer", see the
+    module docstring) for the fixed world `points`; `gate`: the run's `PriorGate`; `seed`: the
+    encoder draws' seed, the same for every box."""
+    from scipy.spatial import KDTree
+
+    from hfrecon.geometry import TargetFrame
+
+    pts = np.asarray(points, float)
+
+    def likelihood(d: Detection) -> float:
+        tf = TargetFrame.from_pose(d.center, d.rpy_deg, d.size)
+        return float(gate.mean_score(prior, pts, tf, np.random.default_rng(seed)))
+
+    def chamfer(d: Detection) -> float:
+        tf = TargetFrame.from_pose(d.center, d.rpy_deg, d.size)
+        rng = np.random.default_rng(seed)
+        dist = []
+        for _ in range(gate.draws if len(pts) > gate.encoder_points else 1):
+            samples = prior.to_world(prior.calibration(gate.encode(prior, pts, tf, rng))[1], tf)
+            dist.append(float(np.mean(KDTree(samples).query(pts)[0])))
+        return -float(np.mean(dist))
+
+    if kind == "likelihood":
+        return likelihood
+    if kind == "chamfer":
+        return chamfer
+    raise ValueError(f"unknown plane score {kind!r}")
+
+
+def note(dy: float, scores: dict[float, float], kind: str) -> str:
     """One line for the detection's note."""
     if dy == 0.0:
-        return f"plane kept by the likelihood (score {scores[0.0]:.3f}, {len(scores)} offsets)"
+        return f"plane kept by the {kind} (score {scores[0.0]:.3f}, {len(scores)} offsets)"
     return (
-        f"plane moved by the likelihood: {dy:+.2f} m (score {scores[0.0]:.3f} -> "
+        f"plane moved by the {kind}: {dy:+.2f} m (score {scores[0.0]:.3f} -> "
         f"{scores[dy]:.3f}, {len(scores)} offsets)"
     )
