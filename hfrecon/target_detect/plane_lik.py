@@ -23,7 +23,10 @@ toward the sensor (into the seen half), by 0.03-0.1 nats/point per 0.1 m, whatev
 offset (a320-port-near, b737-port-far-yaw, t38-port-far-noisy, e90-stbd-near-high), so its
 argmax is the edge of the range: the encoder adapts to each frame (a plane moved into the
 fuselage is explained as a narrower fuselage), and feeding it the mirrored points too gives the
-same trend. The chamfer: see the note.
+same trend (F a320-port-near 0.750 -> 0.652). The chamfer is not biased that way, but it is
+shallow (its 512 samples lie farther apart than the 0.1 m steps) and its optimum is the range's
+edge on 8 of the 13 boxes it scored: the suite's mean F with the detected target 0.846 -> 0.835,
+within 0.02 of the true target's on 11 -> 7 of 20.
 """
 
 from __future__ import annotations
