@@ -34,8 +34,10 @@ or worse than the first by the margin (the prior cannot choose), the axis whose 
 and larger than every other's by `cue_margin` is taken (a wing seen from one side tapers less
 than a fuselage with its fin).
 
-Then, on a one-sided view, the box's frame (plane offset, height) is searched by the same
-gate score under the heading taken (`hfrecon.target_detect.frame`).
+Then, on a one-sided view, the plane's offset may be chosen by the prior's likelihood
+(`hfrecon.target_detect.plane_lik`, `detect.plane_prior`, off by default) and the box's
+frame (plane offset, height) searched by the same gate score under the heading taken
+(`hfrecon.target_detect.frame`, `detect.frame_step`, off by default).
 
 The points scored are the ones the run's gate scores: the measured points inside the box
 (grown by the workspace margin) above the seabed.
@@ -233,6 +235,15 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
     out = apply(chosen, nt)
     note = _note(nt)
     k = int(nt.flipped)
+    if det.axes_deg and dcfg.plane_prior != "off" and nt.weights[k] > 0.0:
+        from hfrecon.target_detect import plane_lik
+
+        fixed = gate.target_points(frame_points(out, cfg.workspace.margin))  # the same points
+        by = plane_lik.scorer(dcfg.plane_prior, prior, gate, fixed, ENCODER_SEED)
+        out, dy, sc = plane_lik.choose(
+            out, by, step=plane_lik.STEP, fit_margin=dcfg.margin, fin=plane_lik.fin_offset(out)
+        )
+        note = f"{note}; {plane_lik.note(dy, sc, dcfg.plane_prior)}"
     if det.axes_deg and dcfg.frame_step > 0 and nt.weights[k] > 0.0:
         from hfrecon.target_detect.frame import search
 
