@@ -122,6 +122,13 @@ class HilbertConfig(Section):
         le=100,
         description="Hit steps scaled by min(1, cell hits / this); 0 = off.",
     )
+    optimiser: Literal["sgd", "bayes"] = Field(
+        default="sgd",
+        description="Weight updates: SGD, or bayes = diagonal-Laplace Newton steps (mapping/_bayes).",
+    )
+    bayes_prior: Float = Field(
+        default=1.0, gt=0, description="bayes: a new anchor's weight precision (1 / variance)."
+    )
 
 
 class PriorConfig(Section):

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hfrecon.errors import ConfigError, InputError
+from hfrecon.mapping import _bayes as B
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
 from hfrecon.mapping import params as PM
@@ -64,7 +65,7 @@ class HilbertMap:
         self._readout = (p.anchor_prior, p.weak_band if p.readout == "evidence" else 0.0)
         self._scale = 1.0 / p.temperature  # the readout of the weights w / T (1: w itself)
         self._store = AnchorStore(self.params.anchor_spacing, self.params.neighbour_search)
-        self._w, self._acc, self._grad = np.zeros(0), np.zeros(0), np.zeros(0)
+        self._w, self._acc, self._grad, self._prec = (np.zeros(0) for _ in range(4))
         self._mark = np.zeros(0, dtype=np.bool_)
         self._seabed = SeabedFree.from_params(p)
         self.seabed_hits = SeabedHits() if seabed_hits else None  # mirror.seabed_source "hits"
@@ -86,11 +87,11 @@ class HilbertMap:
     def nbytes(self) -> int:
         """Bytes of the map's state: look-up structure, anchors, weights, optimiser state."""
         n = self._store.size
-        return self._store.nbytes() + 3 * 8 * n
+        return self._store.nbytes() + (3 + (self.params.optimiser == "bayes")) * 8 * n
 
     @property
     def weights(self) -> np.ndarray:
-        """Weights (num_anchors,) float64 (a copy)."""
+        """Weights (num_anchors,) float64 (a copy); the posterior means for "bayes"."""
         return self._w[: self.num_anchors].copy()
 
     def anchor_positions(self) -> np.ndarray:
@@ -102,7 +103,7 @@ class HilbertMap:
         if self._w.size >= n:
             return
         cap = max(n, 2 * self._w.size, 4096)
-        for name in ("_w", "_acc", "_grad"):
+        for name in ("_w", "_acc", "_grad", "_prec"):  # _prec: the "bayes" optimiser's
             old = getattr(self, name)
             new = np.zeros(cap)
             new[: old.size] = old
@@ -251,6 +252,7 @@ class HilbertMap:
             hit = y == 1.0
             new = self._store.insert(X[hit]) + self._store.insert_sparse(X[~hit])
         self._fit_arrays()
+        self._prec[before : self._store.size] = self.params.bayes_prior  # _bayes.py
         if self.params.anchor_prior != 0.0:
             self._w[before : self._store.size] = self.params.anchor_prior
         return new
@@ -263,6 +265,8 @@ class HilbertMap:
         orders = np.empty((p.epochs, len(X)), dtype=np.int64)
         for e in range(p.epochs):
             orders[e] = rng.permutation(len(X))
+        if p.optimiser == "bayes":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
+            return B.learn(self, X, y, _NO_WEIGHTS if sw is None else sw, orders)
         rest = (
             y,
             _NO_WEIGHTS if sw is None else sw,
@@ -300,23 +304,19 @@ class HilbertMap:
         return out
 
     def untempered(self) -> HilbertMap:
-        """This map read at temperature 1 (the seed's readout, bit for bit; a view sharing its
-        state): what the fusion reads through `fusion.hilbert_weight` = T, and so the mirror's
-        seabed estimate too. `hilbert.temperature` then calibrates the Hilbert-only grid alone."""
+        """This map read at T = 1 (a view sharing its state): what the fusion and mirror read."""
         view = copy.copy(self)
         view._scale = 1.0
         return view
 
     def _read(self) -> tuple[np.ndarray, tuple[float, float]]:
-        """The weights and readout the queries use: at `temperature` T the weights (and anchor
-        prior) divided by T, P = sigmoid(w . phi / T); T = 1 the weights themselves."""
+        """The weights and readout of the queries: at `temperature` T, w / T (and prior / T)."""
         if self._scale == 1.0:
             return self._w, self._readout
         return self._w * self._scale, (self._readout[0] * self._scale, self._readout[1])
 
     def query_grid(self, spec: GridSpec) -> np.ndarray:
-        """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32: with neighbours >= 27
-        by splatting anchors (cost ~ anchors, not cells); otherwise cell by cell via `query`."""
+        """P(occupied) at the cell centres of `spec` (float32): splatted anchors if k >= 27."""
         if self.params.neighbours < 27:
             return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
         st = self._store
@@ -341,7 +341,7 @@ class HilbertMap:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
         n, extra = self.num_anchors, self._seabed.state() | self._gate.state()
-        extra |= self.seabed_hits.state() if self.seabed_hits else {}
+        extra |= (self.seabed_hits.state() if self.seabed_hits else {}) | B.state(self)
         state = {
             "format": np.array(FORMAT),
             "params": np.array(json.dumps(self.params.__dict__)),
@@ -392,6 +392,7 @@ class HilbertMap:
             raise InputError(f"{path}: duplicate or corrupt anchor cells")
         hm._fit_arrays()
         hm._w[:n], hm._acc[:n] = w, acc
+        B.restore(hm, s, n)
         hm._seabed.restore(s)
         hm.seabed_hits = SeabedHits.restored(s)
         hm._gate.restore(s)

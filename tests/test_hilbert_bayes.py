@@ -1,0 +1,111 @@
+"""The Hilbert map's Bayesian optimiser (issue 16, tenth pass; hfrecon/mapping/_bayes.py,
+`hilbert.optimiser = "bayes"`): diagonal-Laplace Newton steps whose precision counts the evidence,
+the row-sum curvature that keeps a point's overlapping weights from over-counting it, the
+precision saved with the map, and the SGD map unchanged."""
+
+import numpy as np
+import pytest
+
+from hfrecon.config import HilbertConfig, load_config
+from hfrecon.errors import ConfigError, InputError
+from hfrecon.mapping import HilbertMap, Params
+
+
+def _frames(noise=0.05, n=8):
+    rng = np.random.default_rng(4)
+    out = []
+    for k in range(n):
+        origin = np.array([0.0, -5.0 + 0.2 * k, 4.0])
+        wall = np.column_stack([rng.uniform(-1, 1, 600), np.zeros(600), rng.uniform(0, 2, 600)])
+        d = wall - origin
+        u = d / np.linalg.norm(d, axis=1, keepdims=True)
+        out.append((origin, wall + u * rng.normal(0, noise, (600, 1))))
+    return out
+
+
+def _map(search="hash", neighbours=27, **kw):
+    p = Params.from_config(
+        HilbertConfig(), optimiser="bayes", neighbour_search=search, neighbours=neighbours, **kw
+    )
+    hm = HilbertMap(p, seed=0)
+    for o, pts in _frames():
+        hm.update(o, pts)
+    return hm
+
+
+def test_the_default_is_sgd_and_its_file_has_no_precision(tmp_path):
+    assert load_config().hilbert.optimiser == "sgd"
+    hm = HilbertMap(Params.from_config(HilbertConfig()), seed=0)
+    for o, pts in _frames(n=2):
+        hm.update(o, pts)
+    assert "precision" not in np.load(hm.save(tmp_path / "m.npz"))
+
+
+def test_bayes_learns_the_wall_and_the_free_space_before_it():
+    hm = _map()
+    wall = np.column_stack([np.linspace(-0.8, 0.8, 20), np.zeros(20), np.full(20, 1.0)])
+    o = _frames()[-1][0]
+    before = o + 0.6 * (wall - o)  # 2.4 m short of the wall on the last frame's rays
+    assert hm.query(wall).min() > 0.6
+    q = hm.query(before)  # free anchors are sparse: some of these points have none in reach
+    assert q.max() <= 0.5 and (q < 0.45).mean() > 0.5
+    assert hm.query(np.array([[30.0, 30.0, 30.0]]))[0] == 0.5
+
+
+def test_the_precision_counts_the_evidence():
+    hm = _map()
+    prec = hm._prec[: hm.num_anchors]
+    assert prec.min() >= 1.0  # the prior precision, never less
+    near = np.abs(hm.anchor_positions()[:, 1]) < 0.06  # the wall's anchors: every frame's hits
+    assert np.median(prec[near]) > 3 * np.median(prec[~near])
+    again = _map()
+    np.testing.assert_array_equal(hm.weights, again.weights)  # deterministic
+    np.testing.assert_array_equal(prec, again._prec[: again.num_anchors])
+
+
+def test_the_hash_and_table_paths_give_the_same_weights():
+    a, b = _map(), _map(search="kdtree")
+    np.testing.assert_allclose(a.weights, b.weights, rtol=0, atol=1e-12)
+
+
+def test_one_hit_moves_its_logit_no_further_than_a_newton_step():
+    # a pure diagonal curvature (sum s (1 - s) phi_a^2) would let each of the ~27 weights in
+    # reach take the whole step: the logit would move ~ m / s; the row sum keeps it <= 1 / s
+    p = Params.from_config(HilbertConfig(), optimiser="bayes", bayes_prior=1e-9, free_per_metre=0.0)
+    hm = HilbertMap(p, seed=0)
+    hm.update(np.zeros(3), np.array([[2.0, 0.0, 0.0]]))
+    hm.update(np.zeros(3), np.array([[2.0, 0.1, 0.0], [2.0, -0.1, 0.0], [2.0, 0.0, 0.1]]))
+    z = hm.untempered().query(np.array([[2.0, 0.0, 0.0]]))
+    logit = float(np.log(z[0] / (1.0 - z[0])))
+    assert 0.5 < logit <= 4 * 2.0 + 1e-9  # four hits, each at most 1 / s <= 2 in logit
+
+
+def test_save_load_keeps_the_precision_and_an_old_state_loads(tmp_path):
+    hm = _map()
+    path = hm.save(tmp_path / "b.npz")
+    back = HilbertMap.load(path)
+    np.testing.assert_array_equal(back._prec[: back.num_anchors], hm._prec[: hm.num_anchors])
+    pts = np.random.default_rng(1).uniform(-1, 2, (200, 3))
+    np.testing.assert_array_equal(back.query(pts), hm.query(pts))
+    o, f = _frames(n=9)[-1]
+    hm.update(o, f)
+    back.update(o, f)
+    np.testing.assert_array_equal(back.weights, hm.weights)  # learning goes on the same
+    state = dict(np.load(path))
+    del state["precision"]
+    np.savez(tmp_path / "old.npz", **state)
+    old = HilbertMap.load(tmp_path / "old.npz")
+    assert np.all(old._prec[: old.num_anchors] == old.params.bayes_prior)
+    state["precision"] = np.full(hm.num_anchors - 1, 2.0)
+    np.savez(tmp_path / "bad.npz", **state)
+    with pytest.raises(InputError, match="precision"):
+        HilbertMap.load(tmp_path / "bad.npz")
+
+
+def test_bad_options_are_config_errors():
+    with pytest.raises(ConfigError):
+        HilbertMap(Params.from_config(HilbertConfig(), optimiser="newton"), seed=0)
+    with pytest.raises(ConfigError):
+        HilbertMap(Params.from_config(HilbertConfig(), bayes_prior=0.0), seed=0)
+    with pytest.raises(Exception, match="bayes_prior"):
+        load_config(overrides=["hilbert.bayes_prior=-1"])
