@@ -109,3 +109,23 @@ def test_bad_options_are_config_errors():
         HilbertMap(Params.from_config(HilbertConfig(), bayes_prior=0.0), seed=0)
     with pytest.raises(Exception, match="bayes_prior"):
         load_config(overrides=["hilbert.bayes_prior=-1"])
+
+
+def test_the_moderated_readout_pulls_weak_evidence_to_half_and_grid_equals_query():
+    from hfrecon.types import GridSpec
+
+    p = Params.from_config(HilbertConfig(), optimiser="bayes_moderated")
+    hm = HilbertMap(p, seed=0)
+    for o, pts in _frames():
+        hm.update(o, pts)
+    plain = _map()
+    np.testing.assert_array_equal(hm.weights, plain.weights)  # the same posterior
+    pts = np.random.default_rng(2).uniform([-1, -2, 0], [1, 0.5, 2], (3000, 3))
+    qm, qp = hm.query(pts), plain.query(pts)
+    assert np.all(np.abs(qm - 0.5) <= np.abs(qp - 0.5) + 1e-12)  # never further from 0.5
+    seen = qp != 0.5  # points with an anchor in reach
+    assert seen.sum() > 300 and np.all(qm[~seen] == 0.5)
+    assert np.mean(np.abs(qm - 0.5)[seen] < np.abs(qp - 0.5)[seen] - 1e-6) > 0.9
+    spec = GridSpec(np.array([-1.0, -1.0, 0.0]), 0.1, (20, 15, 20))
+    g = hm.query_grid(spec)
+    np.testing.assert_allclose(g.ravel(), hm.query(spec.centres()), atol=1e-6)

@@ -122,9 +122,10 @@ class HilbertConfig(Section):
         le=100,
         description="Hit steps scaled by min(1, cell hits / this); 0 = off.",
     )
-    optimiser: Literal["sgd", "bayes"] = Field(
+    optimiser: Literal["sgd", "bayes", "bayes_moderated"] = Field(
         default="sgd",
-        description="Weight updates: SGD, or bayes = diagonal-Laplace Newton steps (mapping/_bayes).",
+        description="Weight updates: SGD, or bayes = diagonal-Laplace Newton steps "
+        "(mapping/_bayes.py); bayes_moderated also reads P through the predictive variance.",
     )
     bayes_prior: Float = Field(
         default=1.0, gt=0, description="bayes: a new anchor's weight precision (1 / variance)."

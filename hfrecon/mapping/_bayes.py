@@ -21,11 +21,17 @@ constant learning rate does. Deterministic and single-threaded, like the SGD.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numba import njit
 
 from hfrecon.errors import InputError
-from hfrecon.mapping._kernels import _hash_all, _normalise, new_cache
+from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
+
+if TYPE_CHECKING:
+    from hfrecon.mapping.hilbert import HilbertMap
+    from hfrecon.types import GridSpec
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
@@ -129,7 +135,7 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
             _newton(touched, nt, mu, prec, grad, curv, mark)
 
 
-def learn(hm, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) -> None:
+def learn(hm: HilbertMap, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) -> None:
     """One frame's dataset into `hm` (a HilbertMap with optimiser "bayes"): its means `_w`,
     precisions `_prec`; `_grad` and `_acc` (the AdaGrad sums, unused here) hold the per-minibatch
     gradient and curvature sums."""
@@ -142,14 +148,14 @@ def learn(hm, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) 
         bayes(*st.features(X, hm._M, p.neighbours, hm._norm), *rest)
 
 
-def state(hm) -> dict[str, np.ndarray]:
+def state(hm: HilbertMap) -> dict[str, np.ndarray]:
     """The precisions to save with a Bayesian map (nothing for an SGD map: its file unchanged)."""
-    if hm.params.optimiser != "bayes":
+    if hm.params.optimiser == "sgd":
         return {}
     return {"precision": hm._prec[: hm.num_anchors].copy()}
 
 
-def restore(hm, s: dict[str, np.ndarray], n: int) -> None:
+def restore(hm: HilbertMap, s: dict[str, np.ndarray], n: int) -> None:
     """The precisions of a saved state; a state without them (an SGD map's, or one saved before
     the optimiser) starts every anchor at the prior precision."""
     prec = s.get("precision")
@@ -159,3 +165,87 @@ def restore(hm, s: dict[str, np.ndarray], n: int) -> None:
     if prec.shape != (n,) or not np.all(np.isfinite(prec)) or not np.all(prec > 0):
         raise InputError("Hilbert map state: corrupt precision array")
     hm._prec[:n] = prec
+
+
+# -- the moderated readout (optimiser "bayes_moderated") ---------------------------------------
+# P = sigmoid(z / sqrt(1 + pi/8 v)), z = mu . phi, v = sum_a phi_a^2 / lambda_a (MacKay's probit
+# approximation of the predictive mean under the diagonal posterior): a logit built on little
+# evidence is pulled towards 0.5. At temperature T the means are mu / T, the variance is not.
+_PI8 = np.pi / 8.0
+
+
+@njit(cache=True, nogil=True)
+def predict_moderated(idx, val, w, prec, prior, band):
+    """The moderated P(occupied) (`_readout` of the moderated logit) for precomputed features."""
+    n, K = idx.shape
+    out = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        z = 0.0
+        mass = 0.0
+        var = 0.0
+        for j in range(K):
+            a = idx[i, j]
+            if a < 0:
+                break
+            z += w[a] * val[i, j]
+            mass += val[i, j]
+            var += val[i, j] * val[i, j] / prec[a]
+        out[i] = _readout(z / np.sqrt(1.0 + _PI8 * var), mass, prior, band)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def splat_moderated(anchor_cells, n, s, w, prec, M, cutoff2, origin, res, shape, norm, prior,
+                    band):  # fmt: skip
+    """`_learn.splat_grid`, moderated: each anchor splats w k, k and k^2 / lambda."""
+    num = np.zeros((shape[0], shape[1], shape[2]))
+    den = np.zeros((shape[0], shape[1], shape[2]))
+    var = np.zeros((shape[0], shape[1], shape[2]))
+    cutoff = np.sqrt(cutoff2)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for a in range(n):
+        for ax in range(3):
+            c = (anchor_cells[a, ax] + 0.5) * s
+            lo[ax] = max(0, np.int64(np.ceil((c - cutoff - origin[ax]) / res)) - 1)
+            hi[ax] = min(shape[ax] - 1, np.int64(np.floor((c + cutoff - origin[ax]) / res)) + 1)
+        for i in range(lo[0], hi[0] + 1):
+            d0 = origin[0] + res * i - (anchor_cells[a, 0] + 0.5) * s
+            for j in range(lo[1], hi[1] + 1):
+                d1 = origin[1] + res * j - (anchor_cells[a, 1] + 0.5) * s
+                for k in range(lo[2], hi[2] + 1):
+                    d2 = origin[2] + res * k - (anchor_cells[a, 2] + 0.5) * s
+                    q = _quad_d(d0, d1, d2, M, cutoff2)
+                    if q >= 0.0:
+                        kv = np.exp(-0.5 * q)
+                        num[i, j, k] += w[a] * kv
+                        den[i, j, k] += kv
+                        var[i, j, k] += kv * kv / prec[a]
+    out = np.empty((shape[0], shape[1], shape[2]), dtype=np.float32)
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            for k in range(shape[2]):
+                z, mass, v = num[i, j, k], den[i, j, k], var[i, j, k]
+                if norm == 1 and mass > 1.0:
+                    z /= mass
+                    v /= mass * mass
+                    mass = 1.0
+                out[i, j, k] = _readout(z / np.sqrt(1.0 + _PI8 * v), mass, prior, band)
+    return out
+
+
+def query_moderated(hm: HilbertMap, X: np.ndarray, w: np.ndarray, readout) -> np.ndarray:
+    """The moderated P(occupied) (n,) at points X (n,3) of `hm` with (scaled) means `w`."""
+    st, p = hm._store, hm.params
+    idx, val = st.features(np.ascontiguousarray(X, dtype=np.float64), hm._M, p.neighbours, hm._norm)
+    return predict_moderated(idx, val, w, hm._prec, *readout)
+
+
+def grid_moderated(hm: HilbertMap, w: np.ndarray, readout, spec: GridSpec) -> np.ndarray:
+    """The moderated P(occupied) at the cell centres of `spec` (float32), by splatting."""
+    st = hm._store
+    return splat_moderated(
+        st.cells, st.size, st.spacing, w, hm._prec, hm._M, st.cutoff**2,
+        np.asarray(spec.origin, dtype=np.float64), float(spec.resolution),
+        np.asarray(spec.shape, dtype=np.int64), hm._norm, *readout,
+    )  # fmt: skip

@@ -6,8 +6,8 @@ sensor origin to `free_margin` short of the hit (label 0). Anchors sit on a latt
 anchor is in the 27 cells around it (`sparse_free_anchors`), so anchors sit where data is and
 memory grows with the explored volume. phi(x) holds the RBF kernel k(x, t) = exp(-1/2 d^T L^-1 d) of
 the k nearest anchors t within 1.5 spacings of x; the weights are learned online by SGD on the
-regularised logistic NLL. There is no global bias: new anchors start at w = 0 and a point with
-no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
+regularised logistic NLL (or a diagonal-Laplace posterior: `optimiser`, _bayes.py). No global
+bias: new anchors start at w = 0, so unexplored space is exactly P = 0.5.
 """
 
 from __future__ import annotations
@@ -87,11 +87,11 @@ class HilbertMap:
     def nbytes(self) -> int:
         """Bytes of the map's state: look-up structure, anchors, weights, optimiser state."""
         n = self._store.size
-        return self._store.nbytes() + (3 + (self.params.optimiser == "bayes")) * 8 * n
+        return self._store.nbytes() + (3 + (self.params.optimiser != "sgd")) * 8 * n
 
     @property
     def weights(self) -> np.ndarray:
-        """Weights (num_anchors,) float64 (a copy); the posterior means for "bayes"."""
+        """Weights (num_anchors,) float64 (a copy); the posterior means for "bayes*"."""
         return self._w[: self.num_anchors].copy()
 
     def anchor_positions(self) -> np.ndarray:
@@ -113,8 +113,7 @@ class HilbertMap:
     # -- data ----------------------------------------------------------------------------
     def dataset(self, origin_world: Any, points_world: Any, frame_index: int):
         """One frame's training set: X (n,3) and labels y (n,) (hits 1, then free samples 0)."""
-        X, y, _ = self.weighted_dataset(origin_world, points_world, frame_index, None)
-        return X, y
+        return self.weighted_dataset(origin_world, points_world, frame_index, None)[:2]
 
     def weighted_dataset(
         self,
@@ -222,13 +221,11 @@ class HilbertMap:
         X, y, sw = self.weighted_dataset(origin_world, points_world, self.frames, weights, free)
         new = self._insert(X, y)
         self._learn(X, y, sw, self.frames)
-        self.frames += 1
-        nh = int(y.sum())
+        self.frames, nh = self.frames + 1, int(y.sum())
         return UpdateStats(hits=nh, free=len(y) - nh, new_anchors=new)
 
     def update_batch(self, frames: Iterable[tuple[Any, ...]]) -> UpdateStats:
-        """Learn several (origin (3,), points (N,3)[, weights (N,) or None]) frames at once: the
-        datasets of `update`, in order, but every anchor of the batch exists before the first."""
+        """Learn (origin, points[, weights]) frames as `update`, all their anchors made first."""
         data = []
         for i, frame in enumerate(frames):
             if len(frame) not in (2, 3):
@@ -243,8 +240,7 @@ class HilbertMap:
         return UpdateStats(hits=nh, free=sum(len(y) for _, y, _ in data) - nh, new_anchors=new)
 
     def _insert(self, X: np.ndarray, y: np.ndarray) -> int:
-        """Anchors for a dataset: every hit's cell; free cells per `sparse_free_anchors`. New
-        anchors start at `anchor_prior` (below 0: a cell needs several hits to read occupied)."""
+        """Anchors: every hit's cell, free cells per `sparse_free_anchors`; at `anchor_prior`."""
         before = self._store.size
         if not self.params.sparse_free_anchors:
             new = self._store.insert(X)
@@ -265,7 +261,7 @@ class HilbertMap:
         orders = np.empty((p.epochs, len(X)), dtype=np.int64)
         for e in range(p.epochs):
             orders[e] = rng.permutation(len(X))
-        if p.optimiser == "bayes":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
+        if p.optimiser != "sgd":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
             return B.learn(self, X, y, _NO_WEIGHTS if sw is None else sw, orders)
         rest = (
             y,
@@ -295,6 +291,8 @@ class HilbertMap:
         X = as_points(points, "query points")
         self._fit_arrays()
         w, readout = self._read()
+        if self.params.optimiser == "bayes_moderated":  # the predictive variance: _bayes.py
+            return B.query_moderated(self, X, w, readout)
         out = np.empty(len(X))
         for a in range(0, len(X), _QUERY_CHUNK):
             b = a + _QUERY_CHUNK
@@ -322,6 +320,8 @@ class HilbertMap:
         st = self._store
         self._fit_arrays()
         w, readout = self._read()
+        if self.params.optimiser == "bayes_moderated":
+            return B.grid_moderated(self, w, readout, spec)
         return L.splat_grid(
             st.cells,
             st.size,

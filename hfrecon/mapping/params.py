@@ -51,7 +51,7 @@ class Params:
     seabed_free_tile: float = 0.0
     seabed_free_clear: float = 0.0
     hit_gate: float = 0.0  # hit_gate.py; 0 = off (maps saved before: off)
-    optimiser: str = "sgd"  # "bayes": _bayes.py (maps saved before: sgd)
+    optimiser: str = "sgd"  # "bayes", "bayes_moderated": _bayes.py (maps saved before: sgd)
     bayes_prior: float = 1.0
 
     @classmethod
@@ -120,7 +120,7 @@ def check_params(p: Params) -> None:
         (p.seabed_free_tile >= 0, "seabed_free_tile must be >= 0"),
         (0 <= p.seabed_free_clear <= 1, "seabed_free_clear must be in [0, 1]"),
         (0 <= p.hit_gate <= 100 and np.isfinite(p.hit_gate), "hit_gate must be in [0, 100]"),
-        (p.optimiser in ("sgd", "bayes"), "optimiser must be sgd or bayes"),
+        (p.optimiser in ("sgd", "bayes", "bayes_moderated"), "optimiser: sgd or bayes[_moderated]"),
         (p.bayes_prior > 0 and np.isfinite(p.bayes_prior), "bayes_prior must be > 0"),
     ]
     for ok, msg in checks:
