@@ -37,7 +37,8 @@ def main() -> None:
         b, v = base[d], var[d]
         hc, hm, hb, hv = b["hit_counts"], b["hits_mirror"], b["hilbert"], v["hilbert"]
         fv_h = hv["F_at_level"][a.level] if a.level else hv["F"]
-        fb, fv = b["fused"], v["fused"]
+        fb, nan = b["fused"], dict.fromkeys(("F", "cellF", "auc", "unseen_recall"), np.nan)
+        fv = v.get("fused", nan)  # a --quick variant scores the Hilbert map only
         if a.calib:
             c = cal[f"{d}@{a.calib[1]}"]
             fv = {"F": c["fused"]["F"], "cellF": c["fused"]["cellF"], "auc": c["fused"]["auc"],
@@ -53,7 +54,7 @@ def main() -> None:
         cells += [("yes" if okv else "**no**") + ("" if okb else " (SGD: no)")]
         cells += ["/".join(f"{x:.4f}" for x in fus[:4]), "/".join(f"{x:.4f}" for x in fus[4:])]
         print(f"| {d} | " + " | ".join(cells) + " |")
-    m = np.mean(np.array(rows), axis=0)
+    m = np.nanmean(np.array(rows), axis=0)
     cells = [f"{m[i]:.3f}/{m[i + 1]:.3f}" for i in range(0, 8, 2)]
     cells += [f"{ok_var}/{len(dives)} (SGD {ok_base})"]
     cells += ["/".join(f"{x:.4f}" for x in m[8:12]), "/".join(f"{x:.4f}" for x in m[12:16])]
