@@ -6,8 +6,8 @@ sensor origin to `free_margin` short of the hit (label 0). Anchors sit on a latt
 anchor is in the 27 cells around it (`sparse_free_anchors`), so anchors sit where data is and
 memory grows with the explored volume. phi(x) holds the RBF kernel k(x, t) = exp(-1/2 d^T L^-1 d) of
 the k nearest anchors t within 1.5 spacings of x; the weights are learned online by SGD on the
-regularised logistic NLL. There is no global bias: new anchors start at w = 0 and a point with
-no anchor in reach has w . phi = 0, so unexplored space is exactly P = 0.5.
+regularised logistic NLL (or a diagonal-Laplace posterior: `optimiser`, _bayes.py). No global
+bias: new anchors start at w = 0, so unexplored space is exactly P = 0.5.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hfrecon.errors import ConfigError, InputError
+from hfrecon.mapping import _bayes as B
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
 from hfrecon.mapping import params as PM
@@ -64,7 +65,7 @@ class HilbertMap:
         self._readout = (p.anchor_prior, p.weak_band if p.readout == "evidence" else 0.0)
         self._scale = 1.0 / p.temperature  # the readout of the weights w / T (1: w itself)
         self._store = AnchorStore(self.params.anchor_spacing, self.params.neighbour_search)
-        self._w, self._acc, self._grad = np.zeros(0), np.zeros(0), np.zeros(0)
+        self._w, self._acc, self._grad, self._prec = (np.zeros(0) for _ in range(4))
         self._mark = np.zeros(0, dtype=np.bool_)
         self._seabed = SeabedFree.from_params(p)
         self.seabed_hits = SeabedHits() if seabed_hits else None  # mirror.seabed_source "hits"
@@ -86,11 +87,11 @@ class HilbertMap:
     def nbytes(self) -> int:
         """Bytes of the map's state: look-up structure, anchors, weights, optimiser state."""
         n = self._store.size
-        return self._store.nbytes() + 3 * 8 * n
+        return self._store.nbytes() + (3 + (self.params.optimiser != "sgd")) * 8 * n
 
     @property
     def weights(self) -> np.ndarray:
-        """Weights (num_anchors,) float64 (a copy)."""
+        """Weights (num_anchors,) float64 (a copy); the posterior means for "bayes*"."""
         return self._w[: self.num_anchors].copy()
 
     def anchor_positions(self) -> np.ndarray:
@@ -102,7 +103,7 @@ class HilbertMap:
         if self._w.size >= n:
             return
         cap = max(n, 2 * self._w.size, 4096)
-        for name in ("_w", "_acc", "_grad"):
+        for name in ("_w", "_acc", "_grad", "_prec"):  # _prec: the "bayes" optimiser's
             old = getattr(self, name)
             new = np.zeros(cap)
             new[: old.size] = old
@@ -112,8 +113,7 @@ class HilbertMap:
     # -- data ----------------------------------------------------------------------------
     def dataset(self, origin_world: Any, points_world: Any, frame_index: int):
         """One frame's training set: X (n,3) and labels y (n,) (hits 1, then free samples 0)."""
-        X, y, _ = self.weighted_dataset(origin_world, points_world, frame_index, None)
-        return X, y
+        return self.weighted_dataset(origin_world, points_world, frame_index, None)[:2]
 
     def weighted_dataset(
         self,
@@ -221,13 +221,11 @@ class HilbertMap:
         X, y, sw = self.weighted_dataset(origin_world, points_world, self.frames, weights, free)
         new = self._insert(X, y)
         self._learn(X, y, sw, self.frames)
-        self.frames += 1
-        nh = int(y.sum())
+        self.frames, nh = self.frames + 1, int(y.sum())
         return UpdateStats(hits=nh, free=len(y) - nh, new_anchors=new)
 
     def update_batch(self, frames: Iterable[tuple[Any, ...]]) -> UpdateStats:
-        """Learn several (origin (3,), points (N,3)[, weights (N,) or None]) frames at once: the
-        datasets of `update`, in order, but every anchor of the batch exists before the first."""
+        """Learn (origin, points[, weights]) frames as `update`, all their anchors made first."""
         data = []
         for i, frame in enumerate(frames):
             if len(frame) not in (2, 3):
@@ -242,8 +240,7 @@ class HilbertMap:
         return UpdateStats(hits=nh, free=sum(len(y) for _, y, _ in data) - nh, new_anchors=new)
 
     def _insert(self, X: np.ndarray, y: np.ndarray) -> int:
-        """Anchors for a dataset: every hit's cell; free cells per `sparse_free_anchors`. New
-        anchors start at `anchor_prior` (below 0: a cell needs several hits to read occupied)."""
+        """Anchors: every hit's cell, free cells per `sparse_free_anchors`; at `anchor_prior`."""
         before = self._store.size
         if not self.params.sparse_free_anchors:
             new = self._store.insert(X)
@@ -251,6 +248,7 @@ class HilbertMap:
             hit = y == 1.0
             new = self._store.insert(X[hit]) + self._store.insert_sparse(X[~hit])
         self._fit_arrays()
+        self._prec[before : self._store.size] = self.params.bayes_prior  # _bayes.py
         if self.params.anchor_prior != 0.0:
             self._w[before : self._store.size] = self.params.anchor_prior
         return new
@@ -263,6 +261,8 @@ class HilbertMap:
         orders = np.empty((p.epochs, len(X)), dtype=np.int64)
         for e in range(p.epochs):
             orders[e] = rng.permutation(len(X))
+        if p.optimiser != "sgd":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
+            return B.learn(self, X, y, _NO_WEIGHTS if sw is None else sw, orders)
         rest = (
             y,
             _NO_WEIGHTS if sw is None else sw,
@@ -291,6 +291,8 @@ class HilbertMap:
         X = as_points(points, "query points")
         self._fit_arrays()
         w, readout = self._read()
+        if self.params.optimiser == "bayes_moderated":  # the predictive variance: _bayes.py
+            return B.query_moderated(self, X, w, readout)
         out = np.empty(len(X))
         for a in range(0, len(X), _QUERY_CHUNK):
             b = a + _QUERY_CHUNK
@@ -300,28 +302,26 @@ class HilbertMap:
         return out
 
     def untempered(self) -> HilbertMap:
-        """This map read at temperature 1 (the seed's readout, bit for bit; a view sharing its
-        state): what the fusion reads through `fusion.hilbert_weight` = T, and so the mirror's
-        seabed estimate too. `hilbert.temperature` then calibrates the Hilbert-only grid alone."""
+        """This map read at T = 1 (a view sharing its state): what the fusion and mirror read."""
         view = copy.copy(self)
         view._scale = 1.0
         return view
 
     def _read(self) -> tuple[np.ndarray, tuple[float, float]]:
-        """The weights and readout the queries use: at `temperature` T the weights (and anchor
-        prior) divided by T, P = sigmoid(w . phi / T); T = 1 the weights themselves."""
+        """The weights and readout of the queries: at `temperature` T, w / T (and prior / T)."""
         if self._scale == 1.0:
             return self._w, self._readout
         return self._w * self._scale, (self._readout[0] * self._scale, self._readout[1])
 
     def query_grid(self, spec: GridSpec) -> np.ndarray:
-        """P(occupied) at every cell centre of `spec`, (nx,ny,nz) float32: with neighbours >= 27
-        by splatting anchors (cost ~ anchors, not cells); otherwise cell by cell via `query`."""
+        """P(occupied) at the cell centres of `spec` (float32): splatted anchors if k >= 27."""
         if self.params.neighbours < 27:
             return self.query(spec.centres()).astype(np.float32).reshape(spec.shape)
         st = self._store
         self._fit_arrays()
         w, readout = self._read()
+        if self.params.optimiser == "bayes_moderated":
+            return B.grid_moderated(self, w, readout, spec)
         return L.splat_grid(
             st.cells,
             st.size,
@@ -341,7 +341,7 @@ class HilbertMap:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
         n, extra = self.num_anchors, self._seabed.state() | self._gate.state()
-        extra |= self.seabed_hits.state() if self.seabed_hits else {}
+        extra |= (self.seabed_hits.state() if self.seabed_hits else {}) | B.state(self)
         state = {
             "format": np.array(FORMAT),
             "params": np.array(json.dumps(self.params.__dict__)),
@@ -392,6 +392,7 @@ class HilbertMap:
             raise InputError(f"{path}: duplicate or corrupt anchor cells")
         hm._fit_arrays()
         hm._w[:n], hm._acc[:n] = w, acc
+        B.restore(hm, s, n)
         hm._seabed.restore(s)
         hm.seabed_hits = SeabedHits.restored(s)
         hm._gate.restore(s)

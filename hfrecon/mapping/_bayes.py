@@ -1,0 +1,251 @@
+"""The Hilbert map's Bayesian optimiser (`hilbert.optimiser = "bayes"`, issue 16): an online
+diagonal-Laplace logistic regression over the same sparse RBF features as the SGD (`_learn`).
+
+Each weight w_a has a Gaussian posterior N(mu_a, 1 / lambda_a); a new anchor starts at
+N(anchor_prior, 1 / bayes_prior). A minibatch B of the frame's dataset (the SGD's order and size)
+takes one Newton step of its NLL plus the Gaussian of what came before, at the current means:
+
+    g_a = sum_{i in B} sw_i (s_i - y_i) phi_ia,           s_i = sigmoid(mu . phi_i)
+    h_a = sum_{i in B} sw_i s_i (1 - s_i) phi_ia m_i,     m_i = sum_b phi_ib
+    lambda_a <- lambda_a + h_a,   mu_a <- mu_a - g_a / lambda_a
+
+h_a is the row sum of the minibatch's Hessian H = sum_i s_i (1 - s_i) phi_i phi_i^T (all its
+entries are >= 0), so diag(h) >= H: a diagonal majorant (Gershgorin). A pure diagonal (h_a =
+sum s (1 - s) phi_ia^2) would let the ~27 overlapping weights of a point each take the full step
+and over-count its evidence ~m-fold; the row sum shares it among them, so a step never
+overshoots the minibatch's quadratic model. The precision counts the evidence: an anchor's step
+is 1 / (its evidence so far), so a few noise hits next to free samples move it less and less,
+and many consistent hits make it confident; the map does not saturate to the last frames as a
+constant learning rate does. Deterministic and single-threaded, like the SGD.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+
+from hfrecon.errors import InputError
+from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
+
+if TYPE_CHECKING:
+    from hfrecon.mapping.hilbert import HilbertMap
+    from hfrecon.types import GridSpec
+
+# numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
+# so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
+INLINED_SOURCES = {"_kernels.py": "23bc0d5728df0197"}
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _visit(z, mass, yi, swi, weighted):
+    """(gradient factor, curvature factor) of one point at logit z with kernel mass m."""
+    s = 1.0 / (1.0 + np.exp(-z))
+    err = s - yi
+    cur = s * (1.0 - s) * mass
+    if weighted:
+        err *= swi
+        cur *= swi
+    return err, cur
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _newton(touched, nt, mu, prec, grad, curv, mark):
+    """One minibatch's diagonal Newton step on the weights it touched; clears their sums."""
+    for t in range(nt):
+        a = touched[t]
+        prec[a] += curv[a]
+        mu[a] -= grad[a] / prec[a]
+        grad[a] = 0.0
+        curv[a] = 0.0
+        mark[a] = False
+
+
+@njit(cache=True, nogil=True)
+def bayes(idx, val, y, sw, orders, mu, prec, grad, curv, mark, minibatch):
+    """The module's update over precomputed sparse features (idx, val) (n, K)."""
+    weighted = sw.size > 0
+    n, K = idx.shape
+    touched = np.empty(min(n, minibatch) * K, dtype=np.int64)
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                z = 0.0
+                mass = 0.0
+                for j in range(K):
+                    a = idx[i, j]
+                    if a < 0:
+                        break
+                    z += mu[a] * val[i, j]
+                    mass += val[i, j]
+                err, cur = _visit(z, mass, y[i], sw[i] if weighted else 1.0, weighted)
+                for j in range(K):
+                    a = idx[i, j]
+                    if a < 0:
+                        break
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * val[i, j]
+                    curv[a] += cur * val[i, j]
+            _newton(touched, nt, mu, prec, grad, curv, mark)
+
+
+@njit(cache=True, nogil=True)
+def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, grad, curv,
+               mark, minibatch):  # fmt: skip
+    """`bayes` with each point's features computed as it is visited (as `_learn.sgd_hash`)."""
+    weighted = sw.size > 0
+    n = X.shape[0]
+    touched = np.empty(min(n, minibatch) * 27, dtype=np.int64)
+    top_v = np.empty(27, dtype=np.float64)
+    top_i = np.empty(27, dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
+    cache = new_cache()
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                m = _hash_all(
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax
+                )
+                _normalise(top_v, m, norm)
+                z = 0.0
+                mass = 0.0
+                for j in range(m):
+                    z += mu[top_i[j]] * top_v[j]
+                    mass += top_v[j]
+                err, cur = _visit(z, mass, y[i], sw[i] if weighted else 1.0, weighted)
+                for j in range(m):
+                    a = top_i[j]
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * top_v[j]
+                    curv[a] += cur * top_v[j]
+            _newton(touched, nt, mu, prec, grad, curv, mark)
+
+
+def learn(hm: HilbertMap, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) -> None:
+    """One frame's dataset into `hm` (a HilbertMap with optimiser "bayes"): its means `_w`,
+    precisions `_prec`; `_grad` and `_acc` (the AdaGrad sums, unused here) hold the per-minibatch
+    gradient and curvature sums."""
+    st, p = hm._store, hm.params
+    rest = (y, sw, orders, hm._w, hm._prec, hm._grad, hm._acc, hm._mark, p.minibatch)
+    if st.search == "hash" and p.neighbours >= 27 and orders.shape[0] == 1:
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        bayes_hash(X, st.spacing, hm._M, st.cutoff**2, hm._norm, *st.lookup(), *rest)
+    else:
+        bayes(*st.features(X, hm._M, p.neighbours, hm._norm), *rest)
+
+
+def state(hm: HilbertMap) -> dict[str, np.ndarray]:
+    """The precisions to save with a Bayesian map (nothing for an SGD map: its file unchanged)."""
+    if hm.params.optimiser == "sgd":
+        return {}
+    return {"precision": hm._prec[: hm.num_anchors].copy()}
+
+
+def restore(hm: HilbertMap, s: dict[str, np.ndarray], n: int) -> None:
+    """The precisions of a saved state; a state without them (an SGD map's, or one saved before
+    the optimiser) starts every anchor at the prior precision."""
+    prec = s.get("precision")
+    if prec is None:
+        hm._prec[:n] = hm.params.bayes_prior
+        return
+    if prec.shape != (n,) or not np.all(np.isfinite(prec)) or not np.all(prec > 0):
+        raise InputError("Hilbert map state: corrupt precision array")
+    hm._prec[:n] = prec
+
+
+# -- the moderated readout (optimiser "bayes_moderated") ---------------------------------------
+# P = sigmoid(z / sqrt(1 + pi/8 v)), z = mu . phi, v = sum_a phi_a^2 / lambda_a (MacKay's probit
+# approximation of the predictive mean under the diagonal posterior): a logit built on little
+# evidence is pulled towards 0.5. At temperature T the means are mu / T, the variance is not.
+_PI8 = np.pi / 8.0
+
+
+@njit(cache=True, nogil=True)
+def predict_moderated(idx, val, w, prec, prior, band):
+    """The moderated P(occupied) (`_readout` of the moderated logit) for precomputed features."""
+    n, K = idx.shape
+    out = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        z = 0.0
+        mass = 0.0
+        var = 0.0
+        for j in range(K):
+            a = idx[i, j]
+            if a < 0:
+                break
+            z += w[a] * val[i, j]
+            mass += val[i, j]
+            var += val[i, j] * val[i, j] / prec[a]
+        out[i] = _readout(z / np.sqrt(1.0 + _PI8 * var), mass, prior, band)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def splat_moderated(anchor_cells, n, s, w, prec, M, cutoff2, origin, res, shape, norm, prior,
+                    band):  # fmt: skip
+    """`_learn.splat_grid`, moderated: each anchor splats w k, k and k^2 / lambda."""
+    num = np.zeros((shape[0], shape[1], shape[2]))
+    den = np.zeros((shape[0], shape[1], shape[2]))
+    var = np.zeros((shape[0], shape[1], shape[2]))
+    cutoff = np.sqrt(cutoff2)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for a in range(n):
+        for ax in range(3):
+            c = (anchor_cells[a, ax] + 0.5) * s
+            lo[ax] = max(0, np.int64(np.ceil((c - cutoff - origin[ax]) / res)) - 1)
+            hi[ax] = min(shape[ax] - 1, np.int64(np.floor((c + cutoff - origin[ax]) / res)) + 1)
+        for i in range(lo[0], hi[0] + 1):
+            d0 = origin[0] + res * i - (anchor_cells[a, 0] + 0.5) * s
+            for j in range(lo[1], hi[1] + 1):
+                d1 = origin[1] + res * j - (anchor_cells[a, 1] + 0.5) * s
+                for k in range(lo[2], hi[2] + 1):
+                    d2 = origin[2] + res * k - (anchor_cells[a, 2] + 0.5) * s
+                    q = _quad_d(d0, d1, d2, M, cutoff2)
+                    if q >= 0.0:
+                        kv = np.exp(-0.5 * q)
+                        num[i, j, k] += w[a] * kv
+                        den[i, j, k] += kv
+                        var[i, j, k] += kv * kv / prec[a]
+    out = np.empty((shape[0], shape[1], shape[2]), dtype=np.float32)
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            for k in range(shape[2]):
+                z, mass, v = num[i, j, k], den[i, j, k], var[i, j, k]
+                if norm == 1 and mass > 1.0:
+                    z /= mass
+                    v /= mass * mass
+                    mass = 1.0
+                out[i, j, k] = _readout(z / np.sqrt(1.0 + _PI8 * v), mass, prior, band)
+    return out
+
+
+def query_moderated(hm: HilbertMap, X: np.ndarray, w: np.ndarray, readout) -> np.ndarray:
+    """The moderated P(occupied) (n,) at points X (n,3) of `hm` with (scaled) means `w`."""
+    st, p = hm._store, hm.params
+    idx, val = st.features(np.ascontiguousarray(X, dtype=np.float64), hm._M, p.neighbours, hm._norm)
+    return predict_moderated(idx, val, w, hm._prec, *readout)
+
+
+def grid_moderated(hm: HilbertMap, w: np.ndarray, readout, spec: GridSpec) -> np.ndarray:
+    """The moderated P(occupied) at the cell centres of `spec` (float32), by splatting."""
+    st = hm._store
+    return splat_moderated(
+        st.cells, st.size, st.spacing, w, hm._prec, hm._M, st.cutoff**2,
+        np.asarray(spec.origin, dtype=np.float64), float(spec.resolution),
+        np.asarray(spec.shape, dtype=np.int64), hm._norm, *readout,
+    )  # fmt: skip
