@@ -51,7 +51,7 @@ def capture(log: Path, folder: Path, sets: list[str]) -> None:
 
     def capture_mesh(self, result, t, final, spec, key, *, state, grids=None, fused=None):
         computed = grids is not None
-        if computed:  # the expert grids as fused (the mesh job adds "fused" to the dict)
+        if grids is not None:  # the expert grids as fused (the mesh job adds "fused" to them)
             known = {"hilbert", *(n for n in ("mirror", "counts") if n in grids)}
             known |= {"prior"} if state is not None else set()
             experts = {k: v.copy() for k, v in grids.items() if k != "counts"}
