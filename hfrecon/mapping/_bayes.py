@@ -21,7 +21,7 @@ constant learning rate does. Deterministic and single-threaded, like the SGD.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
@@ -30,8 +30,10 @@ from hfrecon.errors import InputError
 from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
 
 if TYPE_CHECKING:
-    from hfrecon.mapping.hilbert import HilbertMap
+    from hfrecon.mapping.anchors import AnchorStore
     from hfrecon.types import GridSpec
+
+Map = Any  # a HilbertMap: not imported, hilbert.py imports this module (no import cycle)
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
@@ -135,11 +137,12 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
             _newton(touched, nt, mu, prec, grad, curv, mark)
 
 
-def learn(hm: HilbertMap, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) -> None:
+def learn(hm: Map, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) -> None:
     """One frame's dataset into `hm` (a HilbertMap with optimiser "bayes"): its means `_w`,
     precisions `_prec`; `_grad` and `_acc` (the AdaGrad sums, unused here) hold the per-minibatch
     gradient and curvature sums."""
-    st, p = hm._store, hm.params
+    st: AnchorStore = hm._store
+    p = hm.params
     rest = (y, sw, orders, hm._w, hm._prec, hm._grad, hm._acc, hm._mark, p.minibatch)
     if st.search == "hash" and p.neighbours >= 27 and orders.shape[0] == 1:
         X = np.ascontiguousarray(X, dtype=np.float64)
@@ -148,14 +151,14 @@ def learn(hm: HilbertMap, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: 
         bayes(*st.features(X, hm._M, p.neighbours, hm._norm), *rest)
 
 
-def state(hm: HilbertMap) -> dict[str, np.ndarray]:
+def state(hm: Map) -> dict[str, np.ndarray]:
     """The precisions to save with a Bayesian map (nothing for an SGD map: its file unchanged)."""
     if hm.params.optimiser == "sgd":
         return {}
     return {"precision": hm._prec[: hm.num_anchors].copy()}
 
 
-def restore(hm: HilbertMap, s: dict[str, np.ndarray], n: int) -> None:
+def restore(hm: Map, s: dict[str, np.ndarray], n: int) -> None:
     """The precisions of a saved state; a state without them (an SGD map's, or one saved before
     the optimiser) starts every anchor at the prior precision."""
     prec = s.get("precision")
@@ -234,14 +237,14 @@ def splat_moderated(anchor_cells, n, s, w, prec, M, cutoff2, origin, res, shape,
     return out
 
 
-def query_moderated(hm: HilbertMap, X: np.ndarray, w: np.ndarray, readout) -> np.ndarray:
+def query_moderated(hm: Map, X: np.ndarray, w: np.ndarray, readout) -> np.ndarray:
     """The moderated P(occupied) (n,) at points X (n,3) of `hm` with (scaled) means `w`."""
     st, p = hm._store, hm.params
     idx, val = st.features(np.ascontiguousarray(X, dtype=np.float64), hm._M, p.neighbours, hm._norm)
     return predict_moderated(idx, val, w, hm._prec, *readout)
 
 
-def grid_moderated(hm: HilbertMap, w: np.ndarray, readout, spec: GridSpec) -> np.ndarray:
+def grid_moderated(hm: Map, w: np.ndarray, readout, spec: GridSpec) -> np.ndarray:
     """The moderated P(occupied) at the cell centres of `spec` (float32), by splatting."""
     st = hm._store
     return splat_moderated(
