@@ -124,7 +124,8 @@ class ReconPipeline:
         target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
         workspace = Workspace.from_config(target, cfg.workspace)
         experts = list(cfg.fusion.experts)
-        check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb)
+        queued = OutputQueue.DEPTH if cfg.output.threads else 0  # the workers' snapshots
+        check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb, snapshots=queued)
         rule = fusion.rule_from_config(cfg.fusion)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap

@@ -49,7 +49,9 @@ class OutputQueue:
     grids, ~16 bytes a workspace cell: 0.13 GB on b737-port-far-yaw's 8.3 M cells): the frame
     loop waits for the oldest when one more would exceed it."""
 
-    def __init__(self, depth: int = 2) -> None:
+    DEPTH = 2  # output frames queued or running at most (workspace.check_memory counts them)
+
+    def __init__(self, depth: int = DEPTH) -> None:
         import torch
 
         self.depth = max(1, int(depth))

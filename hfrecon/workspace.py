@@ -22,6 +22,9 @@ from hfrecon.types import GridSpec
 WORKSPACE_CELL_BYTES = 2 * 8 + 4 * 4 + 1
 TARGET_CELL_BYTES = 3 * 3 * 8 + 2 * 8
 COUNT_CELL_BYTES = 4 + 4 + 8  # the count expert: int32 hits, float32 P_c, float64 while made
+# an output frame queued for the workers (pipeline_overlap.OutputQueue) holds its own snapshot of
+# the grids the frame loop changes: Hilbert, mirror, count expert and free grid, float32 each
+SNAPSHOT_CELL_BYTES = 4 * 4
 
 
 @dataclass(kw_only=True)
@@ -132,14 +135,18 @@ def _shape3(values) -> tuple[int, int, int]:
     return nx, ny, nz
 
 
-def check_memory(ws: Workspace, fusion: FusionConfig, budget_gb: float) -> float:
-    """Estimated peak GB of the grids (from their shapes, nothing allocated); a ConfigError with
-    the numbers when it exceeds `budget_gb` (workspace.max_memory_gb)."""
+def check_memory(
+    ws: Workspace, fusion: FusionConfig, budget_gb: float, snapshots: int = 0
+) -> float:
+    """Estimated peak GB of the grids (from their shapes, nothing allocated), with `snapshots`
+    output frames' snapshot grids queued beside them (threads on); a ConfigError with the
+    numbers when it exceeds `budget_gb` (workspace.max_memory_gb)."""
     shape, tshape = ws.largest_shape(), ws.target_shape()
     cells, tcells = math.prod(shape), math.prod(tshape)  # Python ints: no overflow
     step = max(fusion.prior_resolution, ws.resolution)
     pcells = math.prod(math.ceil(n * ws.resolution / step) + 1 for n in tshape)
     per_cell = WORKSPACE_CELL_BYTES + (COUNT_CELL_BYTES if "counts" in fusion.experts else 0)
+    per_cell += max(0, int(snapshots)) * SNAPSHOT_CELL_BYTES
     gb = (cells * per_cell + (tcells + pcells) * TARGET_CELL_BYTES) / 1e9
     if gb > budget_gb:
         dims = " x ".join(str(n) for n in shape)

@@ -210,3 +210,25 @@ def test_an_interrupted_threaded_run_leaves_no_output_and_no_worker(tmp_path, mo
     assert not [
         t for t in threading.enumerate() if t.name.startswith(("hfrecon-output", "hfrecon-mesh"))
     ]
+
+
+def test_the_memory_budget_counts_the_queued_snapshots():
+    # each output frame queued for the workers holds its own Hilbert, mirror, count and free
+    # grids: the budget check counts them when the workers run (threads on), not otherwise
+    import math
+
+    from hfrecon.errors import ConfigError
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.workspace import SNAPSHOT_CELL_BYTES, Workspace, check_memory
+
+    cfg = load_config(overrides=SMALL)
+    t = cfg.target
+    ws = Workspace.from_config(TargetFrame.from_pose(t.center, t.rpy_deg, t.size), cfg.workspace)
+    plain = check_memory(ws, cfg.fusion, 1e3)
+    queued = check_memory(ws, cfg.fusion, 1e3, snapshots=OutputQueue.DEPTH)
+    cells = math.prod(ws.largest_shape())
+    assert queued - plain == pytest.approx(OutputQueue.DEPTH * cells * SNAPSHOT_CELL_BYTES / 1e9)
+    budget = f"workspace.max_memory_gb={(plain + queued) / 2}"  # between the two estimates
+    ReconPipeline.from_config(load_config(overrides=[*SMALL, budget, "output.threads=false"]))
+    with pytest.raises(ConfigError, match="over workspace.max_memory_gb"):
+        ReconPipeline.from_config(load_config(overrides=[*SMALL, budget, "output.threads=true"]))
