@@ -11,10 +11,12 @@ Measured (docs/fusion.md): the default holds 1 and 2 but not 3 (its completion o
 side puts cells there that miss the one-cell-wide true band, while our Hilbert map stays exactly
 0.5, unknown, where it saw nothing). Since the Hilbert-only grid is calibrated
 (`hilbert.temperature` 4, issue 16 seventh pass; the products read the map untempered through
-`fusion.hilbert_weight` 4) the seed's product holds 1 and 2 but not 3: its unseen recall 0.151 >
+`fusion.hilbert_weight` 4) the seed's product holds 1 and 2 but not 3: its unseen recall 0.159 >
 Hilbert-only 0.087 (at T = 1 the product could not beat P_h, since P_h * P_g <= P_h), and both
-have 0 occluded false positives, so 3 (strictly fewer) cannot hold. The failing cases are strict
-xfails: they keep their assertions, and CI fails the day one of them starts to hold.
+have 0 occluded false positives, so 3 (strictly fewer) cannot hold (pipelines/seed.toml since the
+eleventh pass: no gate, `prior.mass` 0.95; before, 0.151 > 0.087; docs/fusion.md). The failing
+cases are strict xfails: they keep their assertions, and CI fails the day one of them starts to
+hold.
 
 Slow (processes the whole log, ~1-2 min on 2 cores). `.ci/quality-gates` runs these on its own
 runs: with HFRECON_EVAL_RUNS=<folder holding side_pass/side_pass.eval.json (default pipeline) and

@@ -20,7 +20,7 @@ The prior enters at weight 1 (the seed has no gate); `--gate` takes the run's ga
                       [--gate] DIVE ...
     seedprod.py mass RUNS DIR M[,M...] DIVE ...   # the 1 m P_g at each prior.mass M
     seedprod.py add RUNS NAME OUT.json   # a batch run's fused map (its eval.json) as NAME
-    seedprod.py table OUT.json RUNS [H:SEED ...]
+    seedprod.py table OUT.json[,OUT2.json...] RUNS [H:SEED ...]
 """
 
 from __future__ import annotations
@@ -170,7 +170,10 @@ def table(out: Path, runs_dir: Path, pairs: list[str]) -> None:
     """Per dive: baselines (hit counts, hits + mirror, the run's Hilbert-only and default fused)
     and, for each pair H:SEED of variants, F / cell F / AUC and whether SEED >= H (F, AUC), and
     the three claims (1 unseen recall > H, 2 seen precision >= prior-only, 3 occluded FP < H)."""
-    res = json.loads(out.read_text())
+    res: dict = {}
+    for part in str(out).split(","):  # several results files: merged per dive
+        for d, row in json.loads(Path(part).read_text()).items():
+            res.setdefault(d, {}).update(row)
     for pair in pairs:
         h, s = pair.split(":")
         dives = [d for d in sorted(res) if h in res[d] and s in res[d]]
