@@ -157,21 +157,30 @@ def ridge_thin(
         p = np.asarray(field)[box]
     cand = cand - lo
     s = gaussian_filter(p.astype(np.float64), sigma) if sigma > 0 else p.astype(np.float64)
-    grad = np.gradient(s)
-    at = tuple(cand.T)
-    H = np.empty((len(cand), 3, 3))
-    for i in range(3):
-        for j in range(3):  # np.gradient(grad[i])[j][at], computed at `cand` alone
-            H[:, i, j] = _diff(grad[i], cand, j)
-    val, vec = np.linalg.eigh(0.5 * (H + H.transpose(0, 2, 1)))
-    n = vec[:, :, 0]  # eigh sorts ascending: the most negative curvature comes first
-    here = s[at]
-    ahead, behind = _trilinear(s, (cand + n).T), _trilinear(s, (cand - n).T)
-    off = ~((val[:, 0] < 0) & (here >= ahead) & (here >= behind))
+    if min(s.shape) < 2:  # np.gradient's own error
+        np.gradient(s)
+    from hfrecon import ridge_kernels as rk
+
+    hs = rk.hessians(s, cand)  # np.gradient(np.gradient(s)[i])[j] at `cand`, symmetrised
+    decided = rk.decide(s, cand, hs)  # eigh's answer where a bound proves it (ridge_kernels)
+    off = decided == rk.OFF
+    unsure = np.flatnonzero(decided == rk.UNSURE)
+    if len(unsure):
+        off[unsure] = _off_ridge(s, cand[unsure], hs[unsure])
     out = full.copy()
     idx = tuple((cand[off] + lo).T)
     out[idx] = 0.5 + (level - 0.5) * (out[idx] - 0.5) / 0.5
     return out
+
+
+def _off_ridge(s: np.ndarray, cand: np.ndarray, hs: np.ndarray) -> np.ndarray:
+    """Not on the ridge (numpy's eigh): the smallest eigenvalue of `hs` is not < 0, or `s` one
+    cell along its eigenvector, either way, is above `s` at the cell."""
+    val, vec = np.linalg.eigh(hs)
+    n = vec[:, :, 0]  # eigh sorts ascending: the most negative curvature comes first
+    here = s[tuple(cand.T)]
+    ahead, behind = _trilinear(s, (cand + n).T), _trilinear(s, (cand - n).T)
+    return ~((val[:, 0] < 0) & (here >= ahead) & (here >= behind))
 
 
 def _diff(f: np.ndarray, at: np.ndarray, axis: int) -> np.ndarray:
