@@ -25,6 +25,7 @@ from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import _bayes as B
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
+from hfrecon.mapping import _splat as S
 from hfrecon.mapping import params as PM
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.hit_gate import HitGate
@@ -322,19 +323,9 @@ class HilbertMap:
         w, readout = self._read()
         if self.params.optimiser == "bayes_moderated":
             return B.grid_moderated(self, w, readout, spec)
-        return L.splat_grid(
-            st.cells,
-            st.size,
-            st.spacing,
-            w,
-            self._M,
-            st.cutoff**2,
-            np.asarray(spec.origin, dtype=np.float64),
-            float(spec.resolution),
-            np.asarray(spec.shape, dtype=np.int64),
-            self._norm,
-            *readout,
-        )
+        origin, shape = np.asarray(spec.origin, np.float64), np.asarray(spec.shape, np.int64)
+        # L.splat_grid's bits, summed again only where the anchors changed (issue 18)
+        return S.grid(st, w, self._M, origin, float(spec.resolution), shape, self._norm, *readout)
 
     # -- persistence ---------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
