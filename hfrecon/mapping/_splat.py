@@ -49,6 +49,38 @@ def _touches(redo, lo, hi):
     return False
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _add(a, anchor_cells, s, w, M, cutoff2, origin, res, lo, hi, num, den, redo, only_redo):
+    """Anchor a's terms at the cells of its box (at the `redo` cells only with `only_redo`),
+    splat_grid's operations. A row (i) or column (i, j) whose partial sum of squared offsets
+    is already beyond the cut-off is skipped: _quad_d's sum only grows from there (with a
+    1e-12 margin against any rounding difference), so it would return -1 at every cell."""
+    prune = cutoff2 * (1.0 + 1e-12)
+    c0 = (anchor_cells[a, 0] + 0.5) * s
+    c1 = (anchor_cells[a, 1] + 0.5) * s
+    c2 = (anchor_cells[a, 2] + 0.5) * s
+    for i in range(lo[0], hi[0] + 1):
+        x0 = origin[0] + res * i
+        d0 = x0 - c0
+        q0 = d0 * d0
+        if q0 > prune:
+            continue
+        for j in range(lo[1], hi[1] + 1):
+            x1 = origin[1] + res * j
+            d1 = x1 - c1
+            if q0 + d1 * d1 > prune:
+                continue
+            for k in range(lo[2], hi[2] + 1):
+                if only_redo and not redo[i, j, k]:
+                    continue
+                x2 = origin[2] + res * k
+                q = _quad_d(d0, d1, x2 - c2, M, cutoff2)
+                if q >= 0.0:
+                    kv = np.exp(-0.5 * q)
+                    num[i, j, k] += w[a] * kv
+                    den[i, j, k] += kv
+
+
 @njit(cache=True, nogil=True)
 def resplat(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, num, den, dirty):
     """Sum again, in place, `num` / `den` at the cells in the box of every anchor with
@@ -73,25 +105,7 @@ def resplat(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, num, den, dir
         if not dirty[a]:
             if not _touches(redo, lo, hi):
                 continue
-        for i in range(lo[0], hi[0] + 1):
-            x0 = origin[0] + res * i
-            for j in range(lo[1], hi[1] + 1):
-                x1 = origin[1] + res * j
-                for k in range(lo[2], hi[2] + 1):
-                    if not redo[i, j, k]:
-                        continue
-                    x2 = origin[2] + res * k
-                    q = _quad_d(
-                        x0 - (anchor_cells[a, 0] + 0.5) * s,
-                        x1 - (anchor_cells[a, 1] + 0.5) * s,
-                        x2 - (anchor_cells[a, 2] + 0.5) * s,
-                        M,
-                        cutoff2,
-                    )
-                    if q >= 0.0:
-                        kv = np.exp(-0.5 * q)
-                        num[i, j, k] += w[a] * kv
-                        den[i, j, k] += kv
+        _add(a, anchor_cells, s, w, M, cutoff2, origin, res, lo, hi, num, den, redo, True)
     return redo
 
 
@@ -120,25 +134,10 @@ def sums(anchor_cells, n, s, w, M, cutoff2, origin, res, shape):
     cutoff = np.sqrt(cutoff2)
     lo = np.empty(3, dtype=np.int64)
     hi = np.empty(3, dtype=np.int64)
+    redo = np.zeros((1, 1, 1), dtype=np.bool_)  # not read
     for a in range(n):
         _box(anchor_cells[a], s, cutoff, origin, res, shape, lo, hi)
-        for i in range(lo[0], hi[0] + 1):
-            x0 = origin[0] + res * i
-            for j in range(lo[1], hi[1] + 1):
-                x1 = origin[1] + res * j
-                for k in range(lo[2], hi[2] + 1):
-                    x2 = origin[2] + res * k
-                    q = _quad_d(
-                        x0 - (anchor_cells[a, 0] + 0.5) * s,
-                        x1 - (anchor_cells[a, 1] + 0.5) * s,
-                        x2 - (anchor_cells[a, 2] + 0.5) * s,
-                        M,
-                        cutoff2,
-                    )
-                    if q >= 0.0:
-                        kv = np.exp(-0.5 * q)
-                        num[i, j, k] += w[a] * kv
-                        den[i, j, k] += kv
+        _add(a, anchor_cells, s, w, M, cutoff2, origin, res, lo, hi, num, den, redo, False)
     return num, den
 
 
