@@ -248,12 +248,16 @@ def clean(mesh: Mesh, min_component_faces: int, smooth_iterations: int, decimate
     """Drop triangles with a repeated vertex and components of fewer than `min_component_faces`
     faces (scipy connected components: open3d's clustering is ~10x slower on survey-sized
     meshes), then optionally Taubin-smooth and quadric-decimate with open3d."""
-    v, f = mesh.vertices, mesh.faces
-    # zero-area triangles stay: marching cubes' slivers keep the surface closed
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-    if min_component_faces > 0 and len(f):
-        f = f[_component_sizes(len(v), f) >= min_component_faces]
-    mesh = _compact(v, f)
+    from hfrecon.out_kernels import clean_faces
+
+    v = mesh.vertices
+    f = np.ascontiguousarray(mesh.faces, np.int64).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError("a face refers to a vertex that does not exist")
+    # zero-area triangles stay: marching cubes' slivers keep the surface closed; one numba
+    # pass (out_kernels.clean_faces) for the filter, the components and `_compact`'s numbering
+    used, f = clean_faces(len(v), f, int(min_component_faces))
+    mesh = Mesh(v[used], f)
     if (smooth_iterations > 0 or decimate > 0) and len(mesh.faces):
         mesh = _open3d_smooth_decimate(mesh, smooth_iterations, decimate)
     return mesh

@@ -125,6 +125,33 @@ def component_sizes(n, faces):
 
 
 @numba.njit(cache=True, nogil=True)
+def clean_faces(n, faces, min_faces):
+    # meshing.clean's faces: no repeated vertex, components of >= min_faces faces (if > 0),
+    # renumbered over the vertices they use, in order; and which vertices those are
+    keep = np.empty(faces.shape[0], np.bool_)
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        keep[f] = a != b and b != c and a != c
+    f1 = faces[keep]
+    if min_faces > 0 and f1.shape[0]:
+        f1 = f1[component_sizes(n, f1) >= min_faces]
+    used = np.zeros(n, np.bool_)
+    for f in range(f1.shape[0]):
+        for e in range(3):
+            used[f1[f, e]] = True
+    index = np.empty(n, np.int64)
+    k = 0
+    for v in range(n):
+        index[v] = k - 1 if not used[v] else k
+        k += used[v]
+    out = np.empty((f1.shape[0], 3), np.int64)
+    for f in range(f1.shape[0]):
+        for e in range(3):
+            out[f, e] = index[f1[f, e]]
+    return used, out
+
+
+@numba.njit(cache=True, nogil=True)
 def set_insert(table, full, keys, new):
     mask = np.uint64(len(table) - 1)
     added = 0
