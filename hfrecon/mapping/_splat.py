@@ -111,14 +111,19 @@ def resplat(anchor_cells, n, s, w, M, cutoff2, origin, res, shape, num, den, dir
 
 @njit(cache=True, nogil=True)
 def readout(num, den, norm, prior, band):
-    """splat_grid's read-out of the sums (its own loop)."""
+    """splat_grid's read-out of the sums (its own loop); a cell no anchor reaches (its sums
+    still the 0.0 they started at) gets the read-out of (0, 0), computed once."""
     n0, n1, n2 = num.shape
     out = np.empty((n0, n1, n2), dtype=np.float32)
+    unknown = np.float32(_readout(0.0, 0.0, prior, band))
     for i in range(n0):
         for j in range(n1):
             for k in range(n2):
                 z = num[i, j, k]
                 mass = den[i, j, k]
+                if mass == 0.0 and z == 0.0:
+                    out[i, j, k] = unknown
+                    continue
                 if norm == 1 and mass > 1.0:
                     z /= mass
                     mass = 1.0
