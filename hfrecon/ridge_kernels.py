@@ -15,8 +15,9 @@ with |E| a few ulps of |A|, allowed here 1e-10 |A|_F) can be from it:
 - the eigenvector: sin(v, v_0) <= |r| / (lambda_1 - rho) (Davis and Kahan), LAPACK's within
   |E| / (gap - 2|E|), so the two vectors (up to the sign, which the two-sided test ignores)
   are <= phi apart;
-- the trilinear field moves by <= R sqrt(3) phi where R is the field's range over the 5^3
-  nodes around the cell, plus a few ulps of rounding.
+- the trilinear field moves by <= R sqrt(3) phi where R is the field's range over the nodes
+  the points can read (the 3^3 around the cell while both vectors stay within one cell of it,
+  else the 5^3), plus a few ulps of rounding.
 
 A cell is decided (keep / off) only when its comparisons clear those bounds; every other cell
 is marked for numpy's eigh, so `ridge_thin` returns the very bytes it returned with eigh on all
@@ -210,10 +211,13 @@ def decide(s, cand, hs):
             out[m] = UNSURE
             continue
         c0, c1, c2 = cand[m, 0], cand[m, 1], cand[m, 2]
+        # the nodes the two vectors' points can read: the 3^3 around the cell while every
+        # coordinate stays within one cell of it (|v_i| + phi <= 1), else the 5^3
+        r = 1 if max(abs(v[0]), max(abs(v[1]), abs(v[2]))) + phi <= 1.0 - 1e-9 else 2
         lo_v, hi_v, big = np.inf, -np.inf, 0.0
-        for i in range(max(c0 - 2, 0), min(c0 + 3, n0)):
-            for j in range(max(c1 - 2, 0), min(c1 + 3, n1)):
-                for q in range(max(c2 - 2, 0), min(c2 + 3, n2)):
+        for i in range(max(c0 - r, 0), min(c0 + r + 1, n0)):
+            for j in range(max(c1 - r, 0), min(c1 + r + 1, n1)):
+                for q in range(max(c2 - r, 0), min(c2 + r + 1, n2)):
                     x = s[i, j, q]
                     lo_v, hi_v, big = min(lo_v, x), max(hi_v, x), max(big, abs(x))
         margin = (hi_v - lo_v) * math.sqrt(3.0) * phi * (1.0 + 1e-9) + 1e-12 * big + 1e-300
