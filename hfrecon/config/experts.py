@@ -130,6 +130,24 @@ class HilbertConfig(Section):
     bayes_prior: Float = Field(
         default=1.0, gt=0, description="bayes: a new anchor's weight precision (1 / variance)."
     )
+    hit_ratio: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="Hit steps scaled by clip(h / (h + passes) / this, floor, 1) of their cell "
+        "(mapping/hit_ratio.py); 0 = off.",
+    )
+    hit_ratio_floor: Float = Field(default=0.1, ge=0, le=1, description="hit_ratio: least scale.")
+    hit_ratio_stop: Float = Field(
+        default=0.3, ge=0, description="hit_ratio: rays pass cells up to this short of the hit, m."
+    )
+    hit_ratio_window: Float = Field(
+        default=1.0, gt=0, le=10, description="hit_ratio: passes on a ray's last this many m."
+    )
+    hit_ratio_free: Bool = Field(
+        default=False,
+        description="hit_ratio: a free sample at each pass through a hit cell below the ratio.",
+    )
 
 
 class PriorConfig(Section):

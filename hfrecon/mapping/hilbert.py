@@ -28,6 +28,7 @@ from hfrecon.mapping import _learn as L
 from hfrecon.mapping import params as PM
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.hit_gate import HitGate
+from hfrecon.mapping.hit_ratio import HitRatio
 from hfrecon.mapping.params import NORMS, Params, as_points, as_weights, check_params
 from hfrecon.mapping.seabed_free import SeabedFree
 from hfrecon.mapping.seabed_hits import SeabedHits
@@ -70,6 +71,7 @@ class HilbertMap:
         self._seabed = SeabedFree.from_params(p)
         self.seabed_hits = SeabedHits() if seabed_hits else None  # mirror.seabed_source "hits"
         self._gate = HitGate(p.hit_gate, p.anchor_spacing)  # count-gated hits: hit_gate.py
+        self._ratio = HitRatio.from_params(p)  # hits gated by their cell's passes: hit_ratio.py
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
@@ -144,6 +146,7 @@ class HilbertMap:
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
         sw = self._gate.scale(P, sw, len(y))
+        X, y, sw = self._ratio.apply(o[0], P, X, y, sw, w)
         if self.seabed_hits is not None:  # the mirror's seabed height (mirror.seabed_source)
             self.seabed_hits.observe(P)
         if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
@@ -263,20 +266,9 @@ class HilbertMap:
             orders[e] = rng.permutation(len(X))
         if p.optimiser != "sgd":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
             return B.learn(self, X, y, _NO_WEIGHTS if sw is None else sw, orders)
-        rest = (
-            y,
-            _NO_WEIGHTS if sw is None else sw,
-            orders,
-            self._w,
-            self._acc,
-            self._grad,
-            self._mark,
-            p.learning_rate,
-            p.preconditioner == "adagrad",
-            p.reg_lambda,
-            p.l1_ratio if p.regulariser == "elastic_net" else 0.0,
-            p.minibatch,
-        )
+        rest = (y, _NO_WEIGHTS if sw is None else sw, orders, self._w, self._acc, self._grad,
+                self._mark, p.learning_rate, p.preconditioner == "adagrad", p.reg_lambda,
+                p.l1_ratio if p.regulariser == "elastic_net" else 0.0, p.minibatch)  # fmt: skip
         st = self._store
         if st.search == "hash" and p.neighbours >= 27 and p.epochs == 1:
             # each point's features computed as it is visited: the same weights (issue 18)
@@ -340,7 +332,7 @@ class HilbertMap:
     def save(self, path: str | Path) -> Path:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
-        n, extra = self.num_anchors, self._seabed.state() | self._gate.state()
+        n, extra = self.num_anchors, self._seabed.state() | self._gate.state() | self._ratio.state()
         extra |= (self.seabed_hits.state() if self.seabed_hits else {}) | B.state(self)
         state = {
             "format": np.array(FORMAT),
@@ -396,5 +388,6 @@ class HilbertMap:
         hm._seabed.restore(s)
         hm.seabed_hits = SeabedHits.restored(s)
         hm._gate.restore(s)
+        hm._ratio.restore(s)
         hm.frames = int(s["frames"])
         return hm

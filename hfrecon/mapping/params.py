@@ -53,6 +53,11 @@ class Params:
     hit_gate: float = 0.0  # hit_gate.py; 0 = off (maps saved before: off)
     optimiser: str = "sgd"  # "bayes", "bayes_moderated": _bayes.py (maps saved before: sgd)
     bayes_prior: float = 1.0
+    hit_ratio: float = 0.0  # hit_ratio.py; 0 = off (maps saved before: off)
+    hit_ratio_floor: float = 0.1
+    hit_ratio_stop: float = 0.3
+    hit_ratio_window: float = 1.0
+    hit_ratio_free: bool = False
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -122,6 +127,8 @@ def check_params(p: Params) -> None:
         (0 <= p.hit_gate <= 100 and np.isfinite(p.hit_gate), "hit_gate must be in [0, 100]"),
         (p.optimiser in ("sgd", "bayes", "bayes_moderated"), "optimiser: sgd or bayes[_moderated]"),
         (p.bayes_prior > 0 and np.isfinite(p.bayes_prior), "bayes_prior must be > 0"),
+        (0 <= p.hit_ratio <= 1 and 0 <= p.hit_ratio_floor <= 1, "hit_ratio(_floor) in [0, 1]"),
+        (0 <= p.hit_ratio_stop < p.hit_ratio_window <= 10, "0 <= hit_ratio_stop < window <= 10"),
     ]
     for ok, msg in checks:
         if not ok:
