@@ -148,6 +148,15 @@ class HilbertConfig(Section):
         default=False,
         description="hit_ratio: a free sample at each pass through a hit cell below the ratio.",
     )
+    hit_ratio_count: Float = Field(
+        default=0.0,
+        ge=0,
+        le=100,
+        description="hit_ratio: a cell's hits / this also lifts its scale (hit_gate's); 0 = off.",
+    )
+    hit_ratio_power: Float = Field(
+        default=1.0, gt=0, le=16, description="hit_ratio: the scale is (r / hit_ratio) ** this."
+    )
 
 
 class PriorConfig(Section):

@@ -4,9 +4,10 @@ crossed it without a return there (OctoMap's misses): each ray is traced over it
 `hit_ratio_window` metres, up to `hit_ratio_stop` short of its hit (the range noise), a cell
 counted once a ray. A hit's SGD step is scaled by
 
-    g = clip(r / hit_ratio, hit_ratio_floor, 1),   r = h / (h + p)
+    g = clip(max((r / hit_ratio) ** hit_ratio_power, h / hit_ratio_count), hit_ratio_floor, 1)
 
-with h, p the cell's hits and passes so far (this frame's included), so a cell that rays cross
+with r = h / (h + p), h and p the cell's hits and passes so far (this frame's included; `hit_ratio_count` 0: no
+count term), so a cell that rays cross
 often and hit rarely (a noisy dive's shell: c172-orbit-noisy) stops reading occupied, while a
 cell seen once and never crossed (a sparse side pass) keeps its full step. OctoMap's default
 log-odds (+0.85 a hit, -0.4 a miss) call a cell occupied at r > 0.32.
@@ -117,8 +118,9 @@ class HitRatio:
     """Per-cell hits and passes (a hash table on the anchor lattice), and the gates they give."""
 
     def __init__(self, ratio: float, floor: float, stop: float, window: float, free: bool,
-                 spacing: float):  # fmt: skip
+                 spacing: float, count: float = 0.0, power: float = 1.0):  # fmt: skip
         self.ratio, self.floor, self.free = float(ratio), float(floor), bool(free)
+        self.count, self.power = float(count), float(power)
         self.stop, self.window, self.spacing = float(stop), float(window), float(spacing)
         self._keys = np.full(1024, _EMPTY, np.int64)
         self._h = np.zeros(1024)
@@ -128,7 +130,8 @@ class HitRatio:
     @classmethod
     def from_params(cls, p: Any) -> HitRatio:
         return cls(p.hit_ratio, p.hit_ratio_floor, p.hit_ratio_stop, p.hit_ratio_window,
-                   p.hit_ratio_free, p.anchor_spacing)  # fmt: skip
+                   p.hit_ratio_free, p.anchor_spacing, p.hit_ratio_count,
+                   p.hit_ratio_power)  # fmt: skip
 
     @property
     def enabled(self) -> bool:
@@ -170,14 +173,16 @@ class HitRatio:
         h, r = np.empty(len(P)), np.empty(len(P))
         _ratios(hk, self._keys, self._h, self._p, h, r)
         out = np.ones(len(y)) if sw is None else np.array(sw, np.float64)
-        out[: len(P)] *= np.clip(r / self.ratio, self.floor, 1.0)
+        g = r / self.ratio if self.power == 1 else (r / self.ratio) ** self.power
+        g = g if self.count <= 0 else np.maximum(g, h / self.count)
+        out[: len(P)] *= np.clip(g, self.floor, 1.0)
         if not self.free or n == 0:
             return X, y, out
         ph, pr = np.empty(n), np.empty(n)
         _ratios(pk[:n], self._keys, self._h, self._p, ph, pr)
         pick = (ph > 0) & (pr < self.ratio)
         extra = pts[:n][pick]
-        fw = np.ones(len(extra)) if w is None else w[ray[pick]]
+        fw = np.ones(len(extra)) if w is None else w[ray[:n][pick]]
         X = np.concatenate([X, extra])
         return X, np.concatenate([y, np.zeros(len(extra))]), np.concatenate([out, fw])
 
@@ -196,6 +201,11 @@ class HitRatio:
             return
         if not np.shape(k) == np.shape(h) == np.shape(p):
             return
-        self.__init__(self.ratio, self.floor, self.stop, self.window, self.free, self.spacing)
+        self._keys, self._h, self._p = (
+            np.full(1024, _EMPTY, np.int64),
+            np.zeros(1024),
+            np.zeros(1024),
+        )
+        self.size = 0
         self._reserve(len(k))
         self._put(np.asarray(k, np.int64), np.asarray(h, np.float64), np.asarray(p, np.float64))

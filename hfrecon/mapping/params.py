@@ -58,6 +58,8 @@ class Params:
     hit_ratio_stop: float = 0.3
     hit_ratio_window: float = 1.0
     hit_ratio_free: bool = False
+    hit_ratio_count: float = 0.0
+    hit_ratio_power: float = 1.0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -129,6 +131,8 @@ def check_params(p: Params) -> None:
         (p.bayes_prior > 0 and np.isfinite(p.bayes_prior), "bayes_prior must be > 0"),
         (0 <= p.hit_ratio <= 1 and 0 <= p.hit_ratio_floor <= 1, "hit_ratio(_floor) in [0, 1]"),
         (0 <= p.hit_ratio_stop < p.hit_ratio_window <= 10, "0 <= hit_ratio_stop < window <= 10"),
+        (0 <= p.hit_ratio_count <= 100, "hit_ratio_count must be in [0, 100]"),
+        (0 < p.hit_ratio_power <= 16, "hit_ratio_power must be in (0, 16]"),
     ]
     for ok, msg in checks:
         if not ok:
