@@ -6,11 +6,11 @@ counted once a ray. A hit's SGD step is scaled by
 
     g = clip(max((r / hit_ratio) ** hit_ratio_power, h / hit_ratio_count), hit_ratio_floor, 1)
 
-with r = h / (h + p), h and p the cell's hits and passes so far (this frame's included; `hit_ratio_count` 0: no
-count term), so a cell that rays cross
-often and hit rarely (a noisy dive's shell: c172-orbit-noisy) stops reading occupied, while a
-cell seen once and never crossed (a sparse side pass) keeps its full step. OctoMap's default
-log-odds (+0.85 a hit, -0.4 a miss) call a cell occupied at r > 0.32.
+with r = h / (h + p), h and p the cell's hits and passes so far (this frame's included;
+`hit_ratio_count` 0: no count term), so a cell that rays cross often and hit rarely (a noisy
+dive's shell: c172-orbit-noisy) stops reading occupied, while a cell seen once and never
+crossed (a sparse side pass) keeps its full step. OctoMap's default log-odds (+0.85 a hit,
+-0.4 a miss) call a cell occupied at r > 0.32.
 
 `hit_ratio_free`: also a free sample (label 0) at each traced pass through a cell that has had
 a hit and reads r < hit_ratio: the map's own free samples stop `free_margin` short of the hit,
