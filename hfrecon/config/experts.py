@@ -157,6 +157,26 @@ class HilbertConfig(Section):
     hit_ratio_power: Float = Field(
         default=1.0, gt=0, le=16, description="hit_ratio: the scale is (r / hit_ratio) ** this."
     )
+    hit_ratio_seen: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1e4,
+        description="hit_ratio_count's K grows from 1 to K as hits + passes of the cell reach "
+        "this; 0: K throughout.",
+    )
+    hit_support: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1000,
+        description="Hit steps scaled by clip(other hits in the 27 cells around / this, floor, 1) "
+        "(mapping/hit_support.py); 0 = off.",
+    )
+    hit_support_floor: Float = Field(
+        default=0.0, ge=0, le=1, description="hit_support: least scale."
+    )
+    hit_support_cell: Float = Field(
+        default=0.0, ge=0, le=10, description="hit_support: the cells' side, m; 0 = anchor_spacing."
+    )
 
 
 class PriorConfig(Section):

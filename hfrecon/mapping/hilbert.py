@@ -29,6 +29,7 @@ from hfrecon.mapping import params as PM
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.hit_gate import HitGate
 from hfrecon.mapping.hit_ratio import HitRatio
+from hfrecon.mapping.hit_support import HitSupport
 from hfrecon.mapping.params import NORMS, Params, as_points, as_weights, check_params
 from hfrecon.mapping.seabed_free import SeabedFree
 from hfrecon.mapping.seabed_hits import SeabedHits
@@ -72,6 +73,7 @@ class HilbertMap:
         self.seabed_hits = SeabedHits() if seabed_hits else None  # mirror.seabed_source "hits"
         self._gate = HitGate(p.hit_gate, p.anchor_spacing)  # count-gated hits: hit_gate.py
         self._ratio = HitRatio.from_params(p)  # hits gated by their cell's passes: hit_ratio.py
+        self._support = HitSupport.from_params(p)  # by the hits around them: hit_support.py
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
 
     @classmethod
@@ -146,7 +148,7 @@ class HilbertMap:
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
         sw = None if w is None else np.concatenate([w, w[ray]])
         sw = self._gate.scale(P, sw, len(y))
-        X, y, sw = self._ratio.apply(o[0], P, X, y, sw, w)
+        X, y, sw = self._ratio.apply(o[0], P, X, y, self._support.scale(P, sw, len(y)), w)
         if self.seabed_hits is not None:  # the mirror's seabed height (mirror.seabed_source)
             self.seabed_hits.observe(P)
         if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
@@ -333,6 +335,7 @@ class HilbertMap:
         """Write the state to an .npz (no pickle), atomically (hfrecon.atomic)."""
         path = Path(path)
         n, extra = self.num_anchors, self._seabed.state() | self._gate.state() | self._ratio.state()
+        extra |= self._support.state()
         extra |= (self.seabed_hits.state() if self.seabed_hits else {}) | B.state(self)
         state = {
             "format": np.array(FORMAT),
@@ -389,5 +392,6 @@ class HilbertMap:
         hm.seabed_hits = SeabedHits.restored(s)
         hm._gate.restore(s)
         hm._ratio.restore(s)
+        hm._support.restore(s)
         hm.frames = int(s["frames"])
         return hm

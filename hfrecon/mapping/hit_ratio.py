@@ -99,11 +99,11 @@ def _add_hits(P, s, keys, hits, lim, out_keys, size):
 
 
 @njit(cache=True, nogil=True)
-def _ratios(qkeys, keys, hits, passes, out_h, out_r):
+def _ratios(qkeys, keys, hits, passes, out_h, out_r, out_p):
     for q in range(qkeys.size):
         i = _slot(keys, qkeys[q])
         h, p = hits[i], passes[i]
-        out_h[q] = h
+        out_h[q], out_p[q] = h, p
         out_r[q] = h / (h + p) if h + p > 0 else 1.0
 
 
@@ -118,9 +118,10 @@ class HitRatio:
     """Per-cell hits and passes (a hash table on the anchor lattice), and the gates they give."""
 
     def __init__(self, ratio: float, floor: float, stop: float, window: float, free: bool,
-                 spacing: float, count: float = 0.0, power: float = 1.0):  # fmt: skip
+                 spacing: float, count: float = 0.0, power: float = 1.0,
+                 seen: float = 0.0):  # fmt: skip
         self.ratio, self.floor, self.free = float(ratio), float(floor), bool(free)
-        self.count, self.power = float(count), float(power)
+        self.count, self.power, self.seen = float(count), float(power), float(seen)
         self.stop, self.window, self.spacing = float(stop), float(window), float(spacing)
         self._keys = np.full(1024, _EMPTY, np.int64)
         self._h = np.zeros(1024)
@@ -131,11 +132,11 @@ class HitRatio:
     def from_params(cls, p: Any) -> HitRatio:
         return cls(p.hit_ratio, p.hit_ratio_floor, p.hit_ratio_stop, p.hit_ratio_window,
                    p.hit_ratio_free, p.anchor_spacing, p.hit_ratio_count,
-                   p.hit_ratio_power)  # fmt: skip
+                   p.hit_ratio_power, p.hit_ratio_seen)  # fmt: skip
 
     @property
     def enabled(self) -> bool:
-        return self.ratio > 0
+        return self.ratio > 0 or self.count > 0
 
     def _reserve(self, extra: int) -> None:
         if 2 * (self.size + extra) <= self._keys.size:
@@ -170,16 +171,18 @@ class HitRatio:
                               _LIM, pk, pts, ray, self.size)  # fmt: skip
         hk = np.empty(len(P), np.int64)
         self.size = _add_hits(P, self.spacing, self._keys, self._h, _LIM, hk, self.size)
-        h, r = np.empty(len(P)), np.empty(len(P))
-        _ratios(hk, self._keys, self._h, self._p, h, r)
+        h, r, p = np.empty(len(P)), np.empty(len(P)), np.empty(len(P))
+        _ratios(hk, self._keys, self._h, self._p, h, r, p)
         out = np.ones(len(y)) if sw is None else np.array(sw, np.float64)
-        g = r / self.ratio if self.power == 1 else (r / self.ratio) ** self.power
-        g = g if self.count <= 0 else np.maximum(g, h / self.count)
+        g = np.zeros(len(P)) if self.ratio <= 0 else (r / self.ratio) ** self.power
+        if self.count > 0:  # hit_gate's h / K, K growing from 1 with the rays that saw the cell
+            seen = 1.0 if self.seen <= 0 else np.minimum(1.0, (h + p) / self.seen)
+            g = np.maximum(g, h / (1.0 + (self.count - 1.0) * seen))
         out[: len(P)] *= np.clip(g, self.floor, 1.0)
         if not self.free or n == 0:
             return X, y, out
-        ph, pr = np.empty(n), np.empty(n)
-        _ratios(pk[:n], self._keys, self._h, self._p, ph, pr)
+        ph, pr, pp = np.empty(n), np.empty(n), np.empty(n)
+        _ratios(pk[:n], self._keys, self._h, self._p, ph, pr, pp)
         pick = (ph > 0) & (pr < self.ratio)
         extra = pts[:n][pick]
         fw = np.ones(len(extra)) if w is None else w[ray[:n][pick]]

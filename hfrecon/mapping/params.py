@@ -60,6 +60,10 @@ class Params:
     hit_ratio_free: bool = False
     hit_ratio_count: float = 0.0
     hit_ratio_power: float = 1.0
+    hit_ratio_seen: float = 0.0
+    hit_support: float = 0.0  # hit_support.py; 0 = off (maps saved before: off)
+    hit_support_floor: float = 0.0
+    hit_support_cell: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -133,6 +137,10 @@ def check_params(p: Params) -> None:
         (0 <= p.hit_ratio_stop < p.hit_ratio_window <= 10, "0 <= hit_ratio_stop < window <= 10"),
         (0 <= p.hit_ratio_count <= 100, "hit_ratio_count must be in [0, 100]"),
         (0 < p.hit_ratio_power <= 16, "hit_ratio_power must be in (0, 16]"),
+        (0 <= p.hit_ratio_seen <= 1e4, "hit_ratio_seen must be in [0, 1e4]"),
+        (p.hit_ratio_count == 0 or p.hit_ratio_count >= 1, "hit_ratio_count: 0 or >= 1"),
+        (0 <= p.hit_support <= 1000 and 0 <= p.hit_support_floor <= 1, "hit_support(_floor)"),
+        (0 <= p.hit_support_cell <= 10, "hit_support_cell must be in [0, 10] m"),
     ]
     for ok, msg in checks:
         if not ok:
