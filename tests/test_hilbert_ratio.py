@@ -16,7 +16,7 @@ ORIGIN = np.zeros(3)
 
 
 def _ratio(**kw):
-    args = {"ratio": 0.3, "floor": 0.1, "stop": 0.15, "window": 6.0, "free": False}
+    args = {"ratio": 0.3, "floor": 0.1, "stop": 0.15, "window": 6.0, "free": "off"}
     return HitRatio(spacing=0.1, **(args | kw))
 
 
@@ -67,7 +67,7 @@ def test_free_mode_adds_free_samples_at_low_ratio_passes():
     pts = _crossing()
     y = np.ones(len(pts))
     w = np.full(len(pts), 0.5)
-    X, y2, sw = _ratio(free=True).apply(ORIGIN, pts, pts, y, w.copy(), w)
+    X, y2, sw = _ratio(free="pass").apply(ORIGIN, pts, pts, y, w.copy(), w)
     assert sw is not None and len(X) == len(y2) == len(sw)
     extra = X[len(pts) :]
     assert len(extra) == 40  # one per ray through the crossed cell (h 1, r 1/41 < 0.3)
@@ -132,3 +132,13 @@ def test_bad_settings_are_config_errors():
     with pytest.raises(ConfigError):
         HilbertMap(Params.from_config(HilbertConfig(), hit_ratio_stop=2.0), seed=0)
     assert load_config().hilbert.hit_ratio == 0.0
+
+
+def test_free_cell_mode_adds_one_free_sample_a_cell_at_its_centre():
+    pts = _crossing()
+    X, y2, sw = _ratio(free="cell").apply(ORIGIN, pts, pts, np.ones(len(pts)), None, None)
+    assert sw is not None and len(X) == len(pts) + 1
+    np.testing.assert_allclose(X[-1], [4.05, 0.05, 0.05])
+    assert y2[-1] == 0 and sw[-1] == 1.0
+    X, _, _ = _ratio(free="cell", count=1.0).apply(ORIGIN, pts, pts, np.ones(len(pts)), None, None)
+    assert len(X) == len(pts)  # the cell has had 1 hit, not fewer than hit_ratio_count

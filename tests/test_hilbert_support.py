@@ -58,7 +58,7 @@ def _frames(outliers):
     for k in range(8):
         origin = np.array([0.0, -5.0 + 0.2 * k, 4.0])
         wall = np.column_stack([rng.uniform(-1, 1, 600), np.zeros(600), rng.uniform(0, 2, 600)])
-        speckle = rng.uniform([-3.0, -3.0, 0.0], [3.0, -0.5, 3.0], (outliers, 3))
+        speckle = rng.uniform([2.0, -3.0, 0.0], [6.0, -0.5, 3.0], (outliers, 3))  # off the rays
         out.append((origin, np.vstack([wall, speckle])))
     return out, speckle
 
@@ -81,8 +81,13 @@ def test_off_is_the_map_of_before_and_on_drops_the_speckle(tmp_path):
     on, _ = _map(hit_support=2.0)
     wall = np.column_stack([np.linspace(-0.8, 0.8, 50), np.zeros(50), np.linspace(0.2, 1.8, 50)])
     assert on.query(wall).mean() > 0.6  # the wall still reads occupied
-    assert (off.query(speckle) > 0.6).mean() > 0.5  # one hit: a blob that reads occupied
-    assert (on.query(speckle) > 0.6).mean() < 0.1
+
+    def logit(q):
+        return np.log(q / (1 - q))
+
+    lone = logit(off.query(speckle))
+    assert lone.min() > 0.0  # each speckle hit lifts the map where it lies
+    assert np.abs(logit(on.query(speckle))).mean() < 0.3 * lone.mean()  # hardly any now
     back = HilbertMap.load(on.save(tmp_path / "m.npz"))
     o, p = _frames(30)[0][0]
     back.update(o, p)

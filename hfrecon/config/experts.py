@@ -144,9 +144,10 @@ class HilbertConfig(Section):
     hit_ratio_window: Float = Field(
         default=1.0, gt=0, le=10, description="hit_ratio: passes on a ray's last this many m."
     )
-    hit_ratio_free: Bool = Field(
-        default=False,
-        description="hit_ratio: a free sample at each pass through a hit cell below the ratio.",
+    hit_ratio_free: Literal["off", "pass", "cell"] = Field(
+        default="off",
+        description="hit_ratio: free samples at each pass through a hit cell below the ratio "
+        "(and below hit_ratio_count hits), or one a frame at each such cell's centre.",
     )
     hit_ratio_count: Float = Field(
         default=0.0,

@@ -117,10 +117,10 @@ def _insert(new, nh, np_, keys, hits, passes):
 class HitRatio:
     """Per-cell hits and passes (a hash table on the anchor lattice), and the gates they give."""
 
-    def __init__(self, ratio: float, floor: float, stop: float, window: float, free: bool,
+    def __init__(self, ratio: float, floor: float, stop: float, window: float, free: str,
                  spacing: float, count: float = 0.0, power: float = 1.0,
                  seen: float = 0.0):  # fmt: skip
-        self.ratio, self.floor, self.free = float(ratio), float(floor), bool(free)
+        self.ratio, self.floor, self.free = float(ratio), float(floor), str(free)
         self.count, self.power, self.seen = float(count), float(power), float(seen)
         self.stop, self.window, self.spacing = float(stop), float(window), float(spacing)
         self._keys = np.full(1024, _EMPTY, np.int64)
@@ -179,13 +179,19 @@ class HitRatio:
             seen = 1.0 if self.seen <= 0 else np.minimum(1.0, (h + p) / self.seen)
             g = np.maximum(g, h / (1.0 + (self.count - 1.0) * seen))
         out[: len(P)] *= np.clip(g, self.floor, 1.0)
-        if not self.free or n == 0:
+        if self.free == "off" or n == 0:
             return X, y, out
         ph, pr, pp = np.empty(n), np.empty(n), np.empty(n)
         _ratios(pk[:n], self._keys, self._h, self._p, ph, pr, pp)
-        pick = (ph > 0) & (pr < self.ratio)
-        extra = pts[:n][pick]
-        fw = np.ones(len(extra)) if w is None else w[ray[:n][pick]]
+        pick = (ph > 0) & (pr < self.ratio) & ((ph < self.count) | (self.count <= 0))
+        if self.free == "cell":  # one a cell a frame, at its centre (whatever the rays' order)
+            cells = np.unique(pk[:n][pick])
+            m = (1 << 21) - 1
+            ijk = np.stack([(cells >> 42) & m, (cells >> 21) & m, cells & m], axis=1) - _LIM
+            extra, fw = (ijk + 0.5) * self.spacing, np.ones(len(cells))
+        else:
+            extra = pts[:n][pick]
+            fw = np.ones(len(extra)) if w is None else w[ray[:n][pick]]
         X = np.concatenate([X, extra])
         return X, np.concatenate([y, np.zeros(len(extra))]), np.concatenate([out, fw])
 

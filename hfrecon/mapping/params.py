@@ -57,7 +57,7 @@ class Params:
     hit_ratio_floor: float = 0.1
     hit_ratio_stop: float = 0.3
     hit_ratio_window: float = 1.0
-    hit_ratio_free: bool = False
+    hit_ratio_free: str = "off"
     hit_ratio_count: float = 0.0
     hit_ratio_power: float = 1.0
     hit_ratio_seen: float = 0.0
@@ -138,6 +138,7 @@ def check_params(p: Params) -> None:
         (0 <= p.hit_ratio_count <= 100, "hit_ratio_count must be in [0, 100]"),
         (0 < p.hit_ratio_power <= 16, "hit_ratio_power must be in (0, 16]"),
         (0 <= p.hit_ratio_seen <= 1e4, "hit_ratio_seen must be in [0, 1e4]"),
+        (p.hit_ratio_free in ("off", "pass", "cell"), "hit_ratio_free: off, pass or cell"),
         (p.hit_ratio_count == 0 or p.hit_ratio_count >= 1, "hit_ratio_count: 0 or >= 1"),
         (0 <= p.hit_support <= 1000 and 0 <= p.hit_support_floor <= 1, "hit_support(_floor)"),
         (0 <= p.hit_support_cell <= 10, "hit_support_cell must be in [0, 10] m"),
