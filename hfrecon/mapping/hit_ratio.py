@@ -127,6 +127,7 @@ class HitRatio:
         self._h = np.zeros(1024)
         self._p = np.zeros(1024)
         self.size = 0
+        self.frozen = False
 
     @classmethod
     def from_params(cls, p: Any) -> HitRatio:
@@ -167,12 +168,17 @@ class HitRatio:
         self._reserve(len(P) * (per_ray + 1))
         pk = np.empty(len(P) * per_ray, np.int64)
         pts, ray = np.empty((len(pk), 3)), np.empty(len(pk), np.int64)
+        kept = self._keys, self._h, self._p, self.size
+        if self.frozen:  # a study's oracle (scripts/hilbert_study): the tallies read, not kept
+            self._keys, self._h, self._p = self._keys.copy(), self._h.copy(), self._p.copy()
         n, self.size = _trace(o, P, self.spacing, self.stop, self.window, self._keys, self._p,
                               _LIM, pk, pts, ray, self.size)  # fmt: skip
         hk = np.empty(len(P), np.int64)
         self.size = _add_hits(P, self.spacing, self._keys, self._h, _LIM, hk, self.size)
         h, r, p = np.empty(len(P)), np.empty(len(P)), np.empty(len(P))
         _ratios(hk, self._keys, self._h, self._p, h, r, p)
+        if self.frozen:
+            self._keys, self._h, self._p, self.size = kept
         out = np.ones(len(y)) if sw is None else np.array(sw, np.float64)
         g = np.zeros(len(P)) if self.ratio <= 0 else (r / self.ratio) ** self.power
         if self.count > 0:  # hit_gate's h / K, K growing from 1 with the rays that saw the cell

@@ -78,6 +78,8 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
     from hfrecon.pipeline_parts import Timer
 
     data = json.loads(json.dumps(meta["config"]))
+    overrides = dict(overrides)
+    oracle = overrides.pop("oracle_ratio", False)  # hit_ratio read from the log's final tallies
     for key, val in overrides.items():  # "fusion.x" keys go to the fusion section
         section, _, name = key.rpartition(".")
         data[section or "hilbert"][name] = val
@@ -86,6 +88,14 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
     cfg.fusion.experts = [e for e in cfg.fusion.experts if e != "prior"]
     hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
     pipe = ReconPipeline.from_config(cfg, hilbert=hm)
+    if oracle:  # a first replay collects the tallies; the map's gates then read the final ones
+        first = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+        for frame in runs.log_frames(Path(meta["log"]), cfg):
+            pts, _ = pipe._crop(frame)
+            if len(pts):
+                first._ratio.apply(np.asarray(frame.origin_world, float), pts, pts,
+                                   np.ones(len(pts)), None, None)  # fmt: skip
+        hm._ratio, hm._ratio.frozen = first._ratio, True
     t0 = time.process_time()
     tally = pipe.hit_counts  # the pass tally the counts rule reads (its "free" grid)
     for frame in runs.log_frames(Path(meta["log"]), cfg):
