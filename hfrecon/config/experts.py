@@ -178,6 +178,13 @@ class HilbertConfig(Section):
     hit_support_cell: Float = Field(
         default=0.0, ge=0, le=10, description="hit_support: the cells' side, m; 0 = anchor_spacing."
     )
+    hit_support_peak: Int = Field(
+        default=0,
+        ge=0,
+        le=5,
+        description="hit_support's peak form: scale clip(h / (hit_support * the most hits of a "
+        "cell within this many cells), floor, 1); 0 = the neighbour-sum form.",
+    )
 
 
 class PriorConfig(Section):

@@ -28,6 +28,25 @@ _MASK = (1 << 21) - 1
 
 
 @njit(cache=True, nogil=True)
+def _peak(qkeys, keys, hits, reach, own, peak):
+    """Per key, its own cell's hits and the most hits of a cell within `reach` cells."""
+    for q in range(qkeys.size):
+        key = qkeys[q]
+        i, j, k = (key >> 42) & _MASK, (key >> 21) & _MASK, key & _MASK
+        s = _slot(keys, key)
+        own[q] = hits[s] if keys[s] != -1 else 0.0
+        top = own[q]
+        for a in range(-reach, reach + 1):
+            for b in range(-reach, reach + 1):
+                for c in range(-reach, reach + 1):
+                    nk = ((i + a) << 42) | ((j + b) << 21) | (k + c)
+                    s = _slot(keys, nk)
+                    if keys[s] != -1 and hits[s] > top:
+                        top = hits[s]
+        peak[q] = top
+
+
+@njit(cache=True, nogil=True)
 def _support(qkeys, keys, hits, out):
     """Per key, the hits of the 27 cells around it (its own included)."""
     for q in range(qkeys.size):
@@ -47,8 +66,9 @@ def _support(qkeys, keys, hits, out):
 class HitSupport:
     """Per-cell hit counts (a hash table) and the support gates they give."""
 
-    def __init__(self, support: float, floor: float, cell: float):
+    def __init__(self, support: float, floor: float, cell: float, peak: int = 0):
         self.support, self.floor, self.cell = float(support), float(floor), float(cell)
+        self.peak = int(peak)  # > 0: the "peak" form, this many cells around
         self._keys = np.full(1024, _EMPTY, np.int64)
         self._h = np.zeros(1024)
         self.size = 0
@@ -56,7 +76,7 @@ class HitSupport:
     @classmethod
     def from_params(cls, p: Any) -> HitSupport:
         cell = p.hit_support_cell if p.hit_support_cell > 0 else p.anchor_spacing
-        return cls(p.hit_support, p.hit_support_floor, cell)
+        return cls(p.hit_support, p.hit_support_floor, cell, p.hit_support_peak)
 
     @property
     def enabled(self) -> bool:
@@ -90,8 +110,13 @@ class HitSupport:
         hk = np.empty(len(P), np.int64)
         self.size = _add_hits(P, self.cell, self._keys, self._h, _LIM, hk, self.size)
         s = np.empty(len(P))
-        _support(hk, self._keys, self._h, s)
         out = np.ones(n) if sw is None else np.array(sw, np.float64)
+        if self.peak > 0:  # the cell's hits against the densest cell near it
+            top = np.empty(len(P))
+            _peak(hk, self._keys, self._h, self.peak, s, top)
+            out[: len(P)] *= np.clip(s / (self.support * top), self.floor, 1.0)
+            return out
+        _support(hk, self._keys, self._h, s)
         out[: len(P)] *= np.clip((s - 1.0) / self.support, self.floor, 1.0)
         return out
 

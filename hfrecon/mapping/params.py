@@ -64,6 +64,7 @@ class Params:
     hit_support: float = 0.0  # hit_support.py; 0 = off (maps saved before: off)
     hit_support_floor: float = 0.0
     hit_support_cell: float = 0.0
+    hit_support_peak: int = 0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -142,6 +143,7 @@ def check_params(p: Params) -> None:
         (p.hit_ratio_count == 0 or p.hit_ratio_count >= 1, "hit_ratio_count: 0 or >= 1"),
         (0 <= p.hit_support <= 1000 and 0 <= p.hit_support_floor <= 1, "hit_support(_floor)"),
         (0 <= p.hit_support_cell <= 10, "hit_support_cell must be in [0, 10] m"),
+        (0 <= p.hit_support_peak <= 5, "hit_support_peak must be in [0, 5]"),
     ]
     for ok, msg in checks:
         if not ok:
