@@ -100,3 +100,14 @@ def test_bad_settings_are_config_errors():
         with pytest.raises(ConfigError):
             load_config(overrides=[bad])
     assert load_config().hilbert.hit_support == 0.0
+
+
+def test_the_peak_form_scales_a_hit_by_its_cell_against_the_densest_cell_near_it():
+    g = HitSupport(0.5, 0.0, 0.1, peak=2)
+    dense = [[0.05, 0.05, 0.05]] * 4
+    pts = np.array(dense + [[0.25, 0.05, 0.05], [0.35, 0.05, 0.05], [0.95, 0.05, 0.05]])
+    w = g.scale(pts, None, 7)
+    assert w is not None
+    # 4 hits in cell 0; cell 2 (1 hit) within 2 cells of it: 1 / (0.5 * 4); cell 3 is 3 cells
+    # away (its densest neighbour: cell 2, 1 hit); cell 9 stands alone
+    np.testing.assert_allclose(w, [1, 1, 1, 1, 0.5, 1, 1])

@@ -25,30 +25,12 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from hfrecon.mapping._cellhash import _EMPTY, _LIM, _MASK, _add_hits, _insert, _key, _slot
+
+# numba caches a kernel on its own file's stamp only: these inline _cellhash's look-ups
+INLINED_SOURCES = {"_cellhash.py": "75899a7da5ad983b"}
+
 __all__ = ["HitRatio"]
-
-_EMPTY = np.int64(-1)
-_BITS = 21
-_LIM = 2 ** (_BITS - 1) - 1
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _slot(keys, key):
-    """The slot of `key` in the open-addressing table (its own, or the empty one it takes)."""
-    mask = keys.size - 1
-    h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
-    i = np.int64(h >> np.uint64(40)) & mask
-    while keys[i] != key and keys[i] != -1:
-        i = (i + 1) & mask
-    return i
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _key(x, y, z, s, lim):
-    i = min(max(np.int64(np.floor(x / s)), -lim), lim) + lim
-    j = min(max(np.int64(np.floor(y / s)), -lim), lim) + lim
-    k = min(max(np.int64(np.floor(z / s)), -lim), lim) + lim
-    return (i << 42) | (j << 21) | k
 
 
 @njit(cache=True, nogil=True)
@@ -86,32 +68,12 @@ def _trace(o, P, s, stop, window, keys, passes, lim, out_keys, out_pts, out_ray,
 
 
 @njit(cache=True, nogil=True)
-def _add_hits(P, s, keys, hits, lim, out_keys, size):
-    for r in range(P.shape[0]):
-        key = _key(P[r, 0], P[r, 1], P[r, 2], s, lim)
-        i = _slot(keys, key)
-        if keys[i] == -1:
-            keys[i] = key
-            size += 1
-        hits[i] += 1.0
-        out_keys[r] = key
-    return size
-
-
-@njit(cache=True, nogil=True)
 def _ratios(qkeys, keys, hits, passes, out_h, out_r, out_p):
     for q in range(qkeys.size):
         i = _slot(keys, qkeys[q])
         h, p = hits[i], passes[i]
         out_h[q], out_p[q] = h, p
         out_r[q] = h / (h + p) if h + p > 0 else 1.0
-
-
-@njit(cache=True, nogil=True)
-def _insert(new, nh, np_, keys, hits, passes):
-    for q in range(new.size):
-        i = _slot(keys, new[q])
-        keys[i], hits[i], passes[i] = new[q], nh[q], np_[q]
 
 
 class HitRatio:
@@ -192,7 +154,7 @@ class HitRatio:
         pick = (ph > 0) & (pr < self.ratio) & ((ph < self.count) | (self.count <= 0))
         if self.free == "cell":  # one a cell a frame, at its centre (whatever the rays' order)
             cells = np.unique(pk[:n][pick])
-            m = (1 << 21) - 1
+            m = _MASK
             ijk = np.stack([(cells >> 42) & m, (cells >> 21) & m, cells & m], axis=1) - _LIM
             extra, fw = (ijk + 0.5) * self.spacing, np.ones(len(cells))
         else:

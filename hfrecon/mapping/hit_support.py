@@ -20,11 +20,12 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from hfrecon.mapping.hit_ratio import _EMPTY, _LIM, _add_hits, _insert, _slot
+from hfrecon.mapping._cellhash import _EMPTY, _LIM, _MASK, _add_hits, _insert, _slot
+
+# numba caches a kernel on its own file's stamp only: these inline _cellhash's look-ups
+INLINED_SOURCES = {"_cellhash.py": "75899a7da5ad983b"}
 
 __all__ = ["HitSupport"]
-
-_MASK = (1 << 21) - 1
 
 
 @njit(cache=True, nogil=True)

@@ -20,7 +20,7 @@ from scipy.spatial import KDTree
 from hfrecon.config import PipelineConfig
 from hfrecon.evaluation import runs
 from hfrecon.mapping import HilbertMap
-from hfrecon.mapping.hit_ratio import _LIM
+from hfrecon.mapping._cellhash import _LIM
 from hfrecon.pipeline import ReconPipeline
 from hfrecon.truth import Truth
 
