@@ -111,3 +111,15 @@ def test_the_peak_form_scales_a_hit_by_its_cell_against_the_densest_cell_near_it
     # 4 hits in cell 0; cell 2 (1 hit) within 2 cells of it: 1 / (0.5 * 4); cell 3 is 3 cells
     # away (its densest neighbour: cell 2, 1 hit); cell 9 stands alone
     np.testing.assert_allclose(w, [1, 1, 1, 1, 0.5, 1, 1])
+
+
+def test_a_gate_with_the_seabed_free_samples_gives_every_sample_a_weight():
+    """hit_gate / hit_support / hit_ratio make step weights without per-hit weights; the seabed
+    free samples appended after them need theirs too (they were left off: numba read past sw)."""
+    hm = HilbertMap(Params.from_config(HilbertConfig(), hit_support=2.0, seabed_free_per_hit=2.0),
+                    seed=0)  # fmt: skip
+    rng = np.random.default_rng(3)
+    bed = np.column_stack([rng.uniform(-3, 3, (2, 800)).T, rng.normal(0, 0.02, 800)])
+    X, y, sw = hm.weighted_dataset(np.array([0.0, -6.0, 4.0]), bed, 0, None)
+    assert sw is not None and len(sw) == len(X) == len(y)
+    assert (y == 0).sum() > len(bed)  # the seabed's free samples are there

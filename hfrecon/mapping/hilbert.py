@@ -155,7 +155,8 @@ class HilbertMap:
             self._seabed.observe(P)
             sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]), o)
             X, y = np.concatenate([X, sb]), np.concatenate([y, np.zeros(len(sb))])
-            sw = sw if sw is None or w is None else np.concatenate([sw, w[hit]])
+            sbw = np.ones(len(sb)) if w is None else w[hit]  # (a gate's sw without weights too)
+            sw = sw if sw is None else np.concatenate([sw, sbw])
         if free is None:
             return X, y, sw
         ends = as_points(free.ends, "free.ends")
