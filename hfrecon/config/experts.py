@@ -130,6 +130,61 @@ class HilbertConfig(Section):
     bayes_prior: Float = Field(
         default=1.0, gt=0, description="bayes: a new anchor's weight precision (1 / variance)."
     )
+    hit_ratio: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="Hit steps scaled by clip(h / (h + passes) / this, floor, 1) of their cell "
+        "(mapping/hit_ratio.py); 0 = off.",
+    )
+    hit_ratio_floor: Float = Field(default=0.1, ge=0, le=1, description="hit_ratio: least scale.")
+    hit_ratio_stop: Float = Field(
+        default=0.3, ge=0, description="hit_ratio: rays pass cells up to this short of the hit, m."
+    )
+    hit_ratio_window: Float = Field(
+        default=1.0, gt=0, le=10, description="hit_ratio: passes on a ray's last this many m."
+    )
+    hit_ratio_free: Literal["off", "pass", "cell"] = Field(
+        default="off",
+        description="hit_ratio: free samples at each pass through a hit cell below the ratio "
+        "(and below hit_ratio_count hits), or one a frame at each such cell's centre.",
+    )
+    hit_ratio_count: Float = Field(
+        default=0.0,
+        ge=0,
+        le=100,
+        description="hit_ratio: a cell's hits / this also lifts its scale (hit_gate's); 0 = off.",
+    )
+    hit_ratio_power: Float = Field(
+        default=1.0, gt=0, le=16, description="hit_ratio: the scale is (r / hit_ratio) ** this."
+    )
+    hit_ratio_seen: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1e4,
+        description="hit_ratio_count's K grows from 1 to K as hits + passes of the cell reach "
+        "this; 0: K throughout.",
+    )
+    hit_support: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1000,
+        description="Hit steps scaled by clip(other hits in the 27 cells around / this, floor, 1) "
+        "(mapping/hit_support.py); 0 = off.",
+    )
+    hit_support_floor: Float = Field(
+        default=0.0, ge=0, le=1, description="hit_support: least scale."
+    )
+    hit_support_cell: Float = Field(
+        default=0.0, ge=0, le=10, description="hit_support: the cells' side, m; 0 = anchor_spacing."
+    )
+    hit_support_peak: Int = Field(
+        default=0,
+        ge=0,
+        le=5,
+        description="hit_support's peak form: scale clip(h / (hit_support * the most hits of a "
+        "cell within this many cells), floor, 1); 0 = the neighbour-sum form.",
+    )
 
 
 class PriorConfig(Section):

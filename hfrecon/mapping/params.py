@@ -53,6 +53,18 @@ class Params:
     hit_gate: float = 0.0  # hit_gate.py; 0 = off (maps saved before: off)
     optimiser: str = "sgd"  # "bayes", "bayes_moderated": _bayes.py (maps saved before: sgd)
     bayes_prior: float = 1.0
+    hit_ratio: float = 0.0  # hit_ratio.py; 0 = off (maps saved before: off)
+    hit_ratio_floor: float = 0.1
+    hit_ratio_stop: float = 0.3
+    hit_ratio_window: float = 1.0
+    hit_ratio_free: str = "off"
+    hit_ratio_count: float = 0.0
+    hit_ratio_power: float = 1.0
+    hit_ratio_seen: float = 0.0
+    hit_support: float = 0.0  # hit_support.py; 0 = off (maps saved before: off)
+    hit_support_floor: float = 0.0
+    hit_support_cell: float = 0.0
+    hit_support_peak: int = 0
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, **overrides: Any) -> Params:
@@ -122,6 +134,16 @@ def check_params(p: Params) -> None:
         (0 <= p.hit_gate <= 100 and np.isfinite(p.hit_gate), "hit_gate must be in [0, 100]"),
         (p.optimiser in ("sgd", "bayes", "bayes_moderated"), "optimiser: sgd or bayes[_moderated]"),
         (p.bayes_prior > 0 and np.isfinite(p.bayes_prior), "bayes_prior must be > 0"),
+        (0 <= p.hit_ratio <= 1 and 0 <= p.hit_ratio_floor <= 1, "hit_ratio(_floor) in [0, 1]"),
+        (0 <= p.hit_ratio_stop < p.hit_ratio_window <= 10, "0 <= hit_ratio_stop < window <= 10"),
+        (0 <= p.hit_ratio_count <= 100, "hit_ratio_count must be in [0, 100]"),
+        (0 < p.hit_ratio_power <= 16, "hit_ratio_power must be in (0, 16]"),
+        (0 <= p.hit_ratio_seen <= 1e4, "hit_ratio_seen must be in [0, 1e4]"),
+        (p.hit_ratio_free in ("off", "pass", "cell"), "hit_ratio_free: off, pass or cell"),
+        (p.hit_ratio_count == 0 or p.hit_ratio_count >= 1, "hit_ratio_count: 0 or >= 1"),
+        (0 <= p.hit_support <= 1000 and 0 <= p.hit_support_floor <= 1, "hit_support(_floor)"),
+        (0 <= p.hit_support_cell <= 10, "hit_support_cell must be in [0, 10] m"),
+        (0 <= p.hit_support_peak <= 5, "hit_support_peak must be in [0, 5]"),
     ]
     for ok, msg in checks:
         if not ok:
