@@ -199,6 +199,20 @@ class DetectConfig(Section):
         description="One-sided view: the plane at the fin (the part standing above the "
         "fuselage) when within 0.4 m of the ridge; false: at the ridge.",
     )
+    plane_mirror: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="One-sided view: the plane where the cluster's mirror image lands on "
+        "measured points most, when that share is at least this (a view seeing both sides; "
+        "0: off, the ridge's).",
+    )
+    axis_mirror: Float = Field(
+        default=0.0,
+        ge=0,
+        description="One-sided view: another heading axis than the prior's when its cluster's "
+        "best mirror support is higher by this (0: off).",
+    )
     ridge_yaw: Bool = Field(
         default=True,
         description="One-sided view: the heading turned onto the ridge's line (the fuselage's "

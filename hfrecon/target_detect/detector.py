@@ -47,6 +47,7 @@ class Detector:
     length_cell: float
     length_quantile: float = 0.5
     wing_roll_deg: float = 0.0
+    plane_mirror: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -78,6 +79,7 @@ class Detector:
             length_cell=cfg.length_cell,
             length_quantile=cfg.length_quantile,
             wing_roll_deg=cfg.wing_roll_deg,
+            plane_mirror=cfg.plane_mirror,
         )
 
     def __call__(

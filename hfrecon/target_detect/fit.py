@@ -254,6 +254,7 @@ def detect_target(
     plane_ridge=False,
     plane_twin=False,
     plane_fin=False,
+    plane_mirror=0.0,
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
@@ -328,7 +329,7 @@ def detect_target(
         org = np.asarray(origins, float)
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
-            ridge=plane_ridge, twin=plane_twin, fin=plane_fin,
+            ridge=plane_ridge, twin=plane_twin, fin=plane_fin, mirror=plane_mirror,
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0

@@ -72,6 +72,7 @@ class NoseTail:
     axis_scores: tuple[float, ...] = ()  # each axis's better score
     cue: float = 0.0  # the taper cue of the axis taken (> 0: nose at the detection's +x)
     axis_cues: tuple[float, ...] = ()  # each axis's taper cue
+    axis_supports: tuple[float, ...] = ()  # each axis's mirror support (when asked)
 
 
 def frame_points(det: Detection, box_margin: float | None) -> np.ndarray:
@@ -104,8 +105,21 @@ def turned(rpy_deg) -> tuple[float, float, float]:
     return (round(float(r[0]), 4), round(float(r[1]), 4), round(float(r[2]), 4))
 
 
-def _axis(best_of, weights_of, cues, margin: float, cue_margin: float) -> tuple[int, str]:
-    """Which candidate axis (see the module docstring) and why."""
+def _axis(
+    best_of, weights_of, cues, margin: float, cue_margin: float, supports=(), mirror=0.0
+) -> tuple[int, str]:
+    """Which candidate axis (see the module docstring) and why; `supports` (each axis's best
+    mirror support, `mirror_plane.axis_support`) with `mirror` > 0: another axis whose support
+    is higher by `mirror` than the one chosen is taken (the gate letting the prior in)."""
+    axis, why = _axis_prior(best_of, weights_of, cues, margin, cue_margin)
+    if mirror > 0 and len(supports) == len(best_of):
+        k = int(np.argmax(supports))
+        if k != axis and supports[k] - supports[axis] >= mirror and max(weights_of[k]) > 0.0:
+            return k, "the mirror's"
+    return axis, why
+
+
+def _axis_prior(best_of, weights_of, cues, margin: float, cue_margin: float) -> tuple[int, str]:
     axis = int(np.argmax(best_of))
     if axis and best_of[axis] - best_of[0] >= margin and max(weights_of[axis]) > 0.0:
         return axis, "the prior's"
@@ -135,23 +149,26 @@ def resolve(
     others=(),
     box_margin: float | None = None,
     cue_margin: float = 0.05,
+    mirror: float = 0.0,
 ) -> NoseTail:
     """Score the detection (and the `others`: the same target fitted on other heading axes)
     under both headings, read each one's taper (see the module docstring); `axis` says which
-    box won."""
+    box won; `mirror` > 0: the axis by the mirror's support too (`_axis`)."""
+    from hfrecon.target_detect.mirror_plane import axis_support
     from hfrecon.target_detect.taper import detection_cue
 
     cands = [det, *others]
     per = [_scores(c, prior, gate, box_margin) for c in cands]
     cues = [detection_cue(c) for c in cands]
     best_of = [max(sc) for sc, _ in per]
-    axis, why_axis = _axis(best_of, [w for _, w in per], cues, margin, cue_margin)
+    sup = tuple(axis_support(c) for c in cands) if mirror > 0 and len(cands) > 1 else ()
+    axis, why_axis = _axis(best_of, [w for _, w in per], cues, margin, cue_margin, sup, mirror)
     scores, weights = per[axis]
     cue = cues[axis]
     gain = abs(scores[1] - scores[0])
     best = int(scores[1] > scores[0])
     extra: dict[str, Any] = {"axis": axis, "axis_scores": tuple(best_of), "cue": cue,
-                             "axis_cues": tuple(cues)}  # fmt: skip
+                             "axis_cues": tuple(cues), "axis_supports": sup}  # fmt: skip
     sc, wt = (scores[0], scores[1]), (weights[0], weights[1])
     axis_note = f"{why_axis} axis" if len(cands) > 1 else ""
     if weights[best] <= 0.0:
@@ -226,7 +243,7 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
     dcfg = cfg.detect
     nt = resolve(
         cands[0], prior, gate, margin=dcfg.nose_tail_margin, others=others,
-        box_margin=cfg.workspace.margin, cue_margin=dcfg.nose_tail_cue,
+        box_margin=cfg.workspace.margin, cue_margin=dcfg.nose_tail_cue, mirror=dcfg.axis_mirror,
     )  # fmt: skip
     chosen = cands[nt.axis]
     if several and fit.ridge_yaw:
@@ -265,7 +282,9 @@ def _note(nt: NoseTail) -> str:
     if len(nt.axis_scores) > 1:
         a = ", ".join(f"{v:.3f}" for v in nt.axis_scores)
         c = ", ".join(f"{v:+.3f}" for v in nt.axis_cues)
-        axes = f"; heading axes' best scores {a}, tapers {c}, axis {nt.axis} taken"
+        m = ", ".join(f"{v:.3f}" for v in nt.axis_supports)
+        m = f", mirror supports {m}" if m else ""
+        axes = f"; heading axes' best scores {a}, tapers {c}{m}, axis {nt.axis} taken"
     return (
         f"{nt.reason}; scores (detected, turned) {s} nats/point; gate weights {w}; "
         f"taper {nt.cue:+.3f}{axes}"

@@ -177,13 +177,16 @@ def plane_offset(
     ridge: bool = False,
     twin: bool = False,
     fin: bool = False,
+    mirror: float = 0.0,
 ) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
     measured point and its sensor origin in that frame. `ridge`: at the ridge (held between the
     middle and the far edge), else by the free-space cost. `twin` (with `ridge`): between two
     parallel ridges when the highest points say so (`hfrecon.target_detect.twin`); `fin` (with
-    `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`)."""
+    `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`); `mirror`
+    (with `ridge`, > 0): at the mirror's best-supported plane when its support is at least this
+    (a view that sees both sides, `hfrecon.target_detect.mirror_plane`)."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     mid = 0.5 * (y_lo + y_hi)
     width = y_hi - y_lo
@@ -201,6 +204,10 @@ def plane_offset(
                 from hfrecon.target_detect.fin import at_fin
 
                 y = at_fin(local, y, ridge_slope(local, 1.0 if far > mid else -1.0))
+            if mirror > 0:
+                from hfrecon.target_detect.mirror_plane import mirror_offset
+
+                y = mirror_offset(local, float(far), y, mirror)
             return y
     pad = np.array([1.0, width + 1.0, 0.5])
     lo = local.min(axis=0) - pad

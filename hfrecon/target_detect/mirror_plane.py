@@ -1,0 +1,101 @@
+"""A one-sided view's plane of symmetry (and heading axis) by the mirror's support, where the
+view sees both sides.
+
+On a side pass the seen half mirrored across any plane lands mostly where nothing was measured
+(`hfrecon.target_detect.unseen`): mirror consistency cannot place the plane, and the ridge (the
+fuselage's top) does. A view from high above a low, wide target (the suite's twin-boom
+c337-port-far-high, c182-stbd-near's high wing) sees the far side too: there, the cluster
+mirrored across the true plane lands on measured points (the far boom on the near one, the far
+wing on the near one) while across the ridge (one boom's top, 1.35 m off on c337) much of it
+does not. The ridge is then replaced by the mirror's best plane.
+
+Method: the cluster in the box's frame (x along the heading, y across, z up); for candidate
+planes y = o every `STEP` m from the seen far edge to `EXT` x the seen width beyond the seen
+middle (the ridge's and the twin-boom test's range widened toward the sensor), the **support**:
+the share of (a fixed sample of) the cluster's points whose mirror image lies within `RADIUS`
+of a measured cluster point. The best candidate (the first of the ties) replaces the ridge only
+when its support is at least `detect.plane_mirror` (the view sees both sides); side passes of
+the suite's aircraft stay far under (0.5-0.75 at their best, itself 0.3-0.5 m toward the
+sensor, where the seen flank maps onto itself), the two high views over 0.89.
+
+The same support tells the heading AXIS (`axis_support`, `detect.axis_mirror`): an aircraft's
+cluster mirrored across the plane through the wing's line (the wrong axis: front onto back)
+lands on less of itself than across the fuselage's plane. On c337 the prior takes the wing's
+axis (1.23 vs 0.90 nats/point) where the support says 0.70 against 0.90.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import KDTree
+
+RADIUS = 0.3  # m: a mirrored point within this of a measured one is supported
+STEP = 0.05  # m between candidate planes
+EXT = 0.1  # candidates reach this share of the seen width beyond the seen middle
+SAMPLE = 4000  # cluster points mirrored (a fixed subsample)
+SEED = 0
+
+
+def support(local, offsets, *, radius: float = RADIUS, sample: int = SAMPLE) -> np.ndarray:
+    """(len(offsets),) share of the cluster's points (M, 3; x along the heading, y across)
+    whose mirror image across y = o lies within `radius` of a cluster point, per offset o."""
+    local = np.asarray(local, float)
+    rng = np.random.default_rng(SEED)
+    p = local if len(local) <= sample else local[rng.choice(len(local), sample, replace=False)]
+    tree = KDTree(local)
+    out = np.empty(len(offsets))
+    for i, o in enumerate(offsets):
+        m = p.copy()
+        m[:, 1] = 2.0 * float(o) - m[:, 1]
+        dist, _ = tree.query(m, distance_upper_bound=radius)
+        out[i] = float(np.mean(dist <= radius))
+    return out
+
+
+def candidates(local, far: float) -> np.ndarray:
+    """The candidate planes' y: from the seen far edge `far` to `EXT` x the seen width beyond
+    the seen middle (toward the sensor)."""
+    lo, hi = (float(v) for v in np.percentile(np.asarray(local, float)[:, 1], [0.5, 99.5]))
+    mid = 0.5 * (lo + hi)
+    beyond = mid + EXT * (hi - lo) * float(np.sign(mid - far) or 1.0)
+    a, b = sorted((float(far), beyond))
+    return np.arange(a, b + 1e-9, STEP)
+
+
+def best_plane(local, far: float) -> tuple[float, float] | None:
+    """(y of the best-supported plane, its support) of a one-sided cluster (None: too few
+    points)."""
+    if len(local) < 10:
+        return None
+    offs = candidates(local, far)
+    if len(offs) == 0:
+        return None
+    s = support(local, offs)
+    k = int(np.argmax(s))
+    return float(offs[k]), float(s[k])
+
+
+def mirror_offset(local, far: float, y: float, min_support: float) -> float:
+    """The plane `y` (the ridge's) replaced by the best-supported one when its support is at
+    least `min_support` (0: off)."""
+    if min_support <= 0:
+        return y
+    best = best_plane(local, far)
+    return best[0] if best is not None and best[1] >= min_support else y
+
+
+def axis_support(det) -> float:
+    """The best support (`best_plane`) of a one-sided detection's cluster in its box's frame:
+    how well the view's cluster maps onto itself across a plane along this heading."""
+    from hfrecon.geometry import rpy_matrix
+
+    R = rpy_matrix(det.rpy_deg)
+    c = np.asarray(det.center, float)
+    local = (np.asarray(det.points, float) - c) @ R
+    if len(local) < 10 or det.scene is None:
+        return 0.0
+    org = (np.asarray(det.scene[1], float) - c) @ R
+    lo, hi = np.percentile(local[:, 1], [0.5, 99.5])
+    far = float(lo if float(np.median(org[:, 1])) > 0.5 * (lo + hi) else hi)
+    best = best_plane(local, far)
+    return 0.0 if best is None else best[1]
