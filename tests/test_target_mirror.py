@@ -64,6 +64,13 @@ def test_a_side_view_keeps_the_ridge():
     assert mirror_offset(local, -1.1, 0.3, 0.0) == 0.3  # off
 
 
+def test_a_small_move_keeps_the_ridge():
+    rng = np.random.default_rng(4)
+    local = _twin_boom(rng)
+    assert abs(mirror_offset(local, -6.0, 1.4, 0.85)) < 0.15  # the far boom's ridge: moved
+    assert mirror_offset(local, -6.0, 0.3, 0.85) == 0.3  # 0.3 m off: under MIN_MOVE, kept
+
+
 def _det(points, yaw_deg, origins):
     return Detection(
         center=(0.0, 0.0, 1.0), rpy_deg=(0.0, 0.0, yaw_deg), size=(10.0, 12.0, 2.0),

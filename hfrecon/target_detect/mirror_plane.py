@@ -14,9 +14,15 @@ planes y = o every `STEP` m from the seen far edge to `EXT` x the seen width bey
 middle (the ridge's and the twin-boom test's range widened toward the sensor), the **support**:
 the share of (a fixed sample of) the cluster's points whose mirror image lies within `RADIUS`
 of a measured cluster point. The best candidate (the first of the ties) replaces the ridge only
-when its support is at least `detect.plane_mirror` (the view sees both sides); side passes of
-the suite's aircraft stay far under (0.5-0.75 at their best, itself 0.3-0.5 m toward the
-sensor, where the seen flank maps onto itself), the two high views over 0.89.
+when its support is at least `detect.plane_mirror` (the view sees both sides) AND it lies
+`MIN_MOVE` or more from the ridge (the ridge on one of two booms). Measured on the suite's
+one-sided views (the box's own axis; docs/dev-notes/issue-17-detect-11.md): the best support
+lies 0.2-0.5 m toward the sensor from the ridge on every aircraft (the seen flank maps onto
+itself there), at support 0.52-0.81 on the side passes of the airliners, e90, f16, f18 and
+citation, but 0.885 on t38-port-far-noisy (+0.3 m, the truth at +0.04: a small fuselage is
+"supported" within 0.3 m anyway) and 0.938 on c182-stbd-near (-0.2 m, the truth at -0.15); on
+c337 0.899 at 1.5 m from the ridge (the truth at 1.35). Support alone does not tell t38's
+wrong move from c182's right one; the move's size does (only the twin boom moves 0.5 m).
 
 The same support tells the heading AXIS (`axis_support`, `detect.axis_mirror`): an aircraft's
 cluster mirrored across the plane through the wing's line (the wrong axis: front onto back)
@@ -33,6 +39,7 @@ RADIUS = 0.3  # m: a mirrored point within this of a measured one is supported
 STEP = 0.05  # m between candidate planes
 EXT = 0.1  # candidates reach this share of the seen width beyond the seen middle
 SAMPLE = 4000  # cluster points mirrored (a fixed subsample)
+MIN_MOVE = 0.5  # m: the mirror's plane replaces the ridge only when this far from it
 SEED = 0
 
 
@@ -77,11 +84,13 @@ def best_plane(local, far: float) -> tuple[float, float] | None:
 
 def mirror_offset(local, far: float, y: float, min_support: float) -> float:
     """The plane `y` (the ridge's) replaced by the best-supported one when its support is at
-    least `min_support` (0: off)."""
+    least `min_support` (0: off) and it lies `MIN_MOVE` or more from `y`."""
     if min_support <= 0:
         return y
     best = best_plane(local, far)
-    return best[0] if best is not None and best[1] >= min_support else y
+    if best is None or best[1] < min_support or abs(best[0] - y) < MIN_MOVE:
+        return y
+    return best[0]
 
 
 def axis_support(det) -> float:
