@@ -92,6 +92,17 @@ class Detector:
         det = detect_target(
             points, origins=origins, near=near, radius=radius, heading=heading, roll=roll, **kw
         )
+        if self.plane_mirror > 0 and origins is not None and det.axes_deg:
+            from hfrecon.target_detect.mirror_plane import refine_yaw
+
+            # a view that sees both sides (the mirror placed the plane): the heading by it too
+            yaw = refine_yaw(det, origins, self.plane_mirror)
+            if yaw is not None:
+                kw["ridge_yaw"], heading = False, yaw
+                det = detect_target(
+                    points, origins=origins, near=near, radius=radius, heading=yaw, roll=roll,
+                    **kw,
+                )  # fmt: skip
         if roll is None and min_roll > 0 and origins is not None and det.axes_deg:
             from hfrecon.target_detect.wing_roll import wing_roll
 

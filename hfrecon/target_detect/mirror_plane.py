@@ -108,3 +108,41 @@ def axis_support(det) -> float:
     far = float(lo if float(np.median(org[:, 1])) > 0.5 * (lo + hi) else hi)
     best = best_plane(local, far)
     return 0.0 if best is None else best[1]
+
+
+YAW_SPAN_DEG = 6.0  # the heading searched within this of the box's (a view seeing both sides)
+YAW_STEP_DEG = 1.0
+
+
+def refine_yaw(det, origins, min_support: float) -> float | None:
+    """The heading (rad) of a one-sided detection whose plane the mirror placed (support at
+    least `min_support`, `MIN_MOVE` or more from the ridge): the yaw within `YAW_SPAN_DEG` of
+    the box's whose best plane has the highest support (the ridge's line, which turns the
+    heading otherwise, is a boom's there); None where the mirror does not place the plane."""
+    from hfrecon.target_detect.unseen import ridge_y, rot_yaw_roll
+
+    if min_support <= 0 or len(det.points) < 10:
+        return None
+    c = np.asarray(det.center, float)
+    yaw0, roll = np.radians(det.rpy_deg[2]), np.radians(det.rpy_deg[0])
+
+    def frame(yaw):
+        R = rot_yaw_roll(float(yaw), float(roll))
+        local = (np.asarray(det.points, float) - c) @ R
+        org = (np.asarray(origins, float) - c) @ R
+        lo, hi = np.percentile(local[:, 1], [0.5, 99.5])
+        mid = 0.5 * (lo + hi)
+        far = float(lo if float(np.median(org[:, 1])) > mid else hi)
+        return local, far, float(mid)
+
+    local, far, mid = frame(yaw0)
+    ridge = ridge_y(local, 1.0 if far > mid else -1.0)
+    best = best_plane(local, far)
+    if ridge is None or best is None or best[1] < min_support:
+        return None
+    ridge = float(np.clip(ridge, min(mid, far), max(mid, far)))
+    if abs(best[0] - ridge) < MIN_MOVE:
+        return None
+    yaws = yaw0 + np.radians(np.arange(-YAW_SPAN_DEG, YAW_SPAN_DEG + 1e-9, YAW_STEP_DEG))
+    scores = [(b[1] if (b := best_plane(*frame(y)[:2])) else 0.0) for y in yaws]
+    return float(yaws[int(np.argmax(scores))])
