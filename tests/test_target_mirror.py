@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hfrecon.target_detect.fit import Detection
-from hfrecon.target_detect.mirror_plane import axis_support, mirror_offset, support
+from hfrecon.target_detect.mirror_plane import axis_support, mirror_offset, refine_yaw, support
 from hfrecon.target_detect.nose_tail import _axis
 from hfrecon.target_detect.unseen import plane_offset
 
@@ -94,3 +94,22 @@ def test_the_mirror_overrides_the_priors_axis_only_by_its_margin_and_with_the_pr
     assert _axis(best_of, weights, cues, 0.2, 0.05, (0.70, 0.90), 0.1)[0] == 1
     assert _axis(best_of, weights, cues, 0.2, 0.05, (0.70, 0.75), 0.1)[0] == 0  # under margin
     assert _axis(best_of, [[0.1, 1.0], [0.0, 0.0]], cues, 0.2, 0.05, (0.7, 0.9), 0.1)[0] == 0
+
+
+def test_the_heading_by_the_mirror_where_it_placed_the_plane():
+    rng = np.random.default_rng(5)
+    a = np.radians(4.0)  # the target turned 4 deg from the box's heading
+    rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    pts = _twin_boom(rng) @ rot.T + np.array([0.0, 1.4, 0.0])  # the box's centre on a boom
+    org = np.tile([0.0, 20.0, 8.0], (len(pts), 1))
+    det = _det(pts, 0.0, org)
+    yaw = refine_yaw(det, org, 0.85)
+    assert yaw is not None and abs(np.degrees(yaw) - 4.0) <= 1.0
+    assert refine_yaw(det, org, 0.0) is None  # off
+
+
+def test_no_heading_from_the_mirror_on_a_side_view():
+    rng = np.random.default_rng(6)
+    pts = _half_fuselage(rng)
+    org = np.tile([0.0, 20.0, 1.0], (len(pts), 1))
+    assert refine_yaw(_det(pts, 0.0, org), org, 0.85) is None
