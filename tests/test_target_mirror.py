@@ -53,22 +53,22 @@ def test_the_ridge_on_a_boom_is_replaced_by_the_mirrors_plane():
     origins = np.tile([0.0, 20.0, 8.0], (len(local), 1))  # the sensor on +y, high up
     old = plane_offset(local, scene, origins, voxel=0.2, ridge=True)
     assert abs(old) > 1.0  # the ridge: the far boom's top (the old code)
-    new = plane_offset(local, scene, origins, voxel=0.2, ridge=True, mirror=0.85)
+    new = plane_offset(local, scene, origins, voxel=0.2, ridge=True, mirror=0.9)
     assert abs(new) < 0.15
 
 
 def test_a_side_view_keeps_the_ridge():
     rng = np.random.default_rng(2)
     local = _half_fuselage(rng)
-    assert mirror_offset(local, -1.1, 0.3, 0.85) == 0.3  # too little support: the ridge stays
+    assert mirror_offset(local, -1.1, 0.3, 0.9) == 0.3  # too little support: the ridge stays
     assert mirror_offset(local, -1.1, 0.3, 0.0) == 0.3  # off
 
 
-def test_a_small_move_keeps_the_ridge():
+def test_the_plane_needs_the_support():
     rng = np.random.default_rng(4)
     local = _twin_boom(rng)
-    assert abs(mirror_offset(local, -6.0, 1.4, 0.85)) < 0.15  # the far boom's ridge: moved
-    assert mirror_offset(local, -6.0, 0.3, 0.85) == 0.3  # 0.3 m off: under MIN_MOVE, kept
+    assert abs(mirror_offset(local, -6.0, 1.4, 0.9)) < 0.15  # the far boom's ridge: moved
+    assert mirror_offset(local, -6.0, 1.4, 0.99) == 1.4  # support under the threshold: kept
 
 
 def _det(points, yaw_deg, origins):
@@ -103,7 +103,7 @@ def test_the_heading_by_the_mirror_where_it_placed_the_plane():
     pts = _twin_boom(rng) @ rot.T + np.array([0.0, 1.4, 0.0])  # the box's centre on a boom
     org = np.tile([0.0, 20.0, 8.0], (len(pts), 1))
     det = _det(pts, 0.0, org)
-    yaw = refine_yaw(det, org, 0.85)
+    yaw = refine_yaw(det, org, 0.9)
     assert yaw is not None and abs(np.degrees(yaw) - 4.0) <= 1.0
     assert refine_yaw(det, org, 0.0) is None  # off
 
@@ -112,4 +112,4 @@ def test_no_heading_from_the_mirror_on_a_side_view():
     rng = np.random.default_rng(6)
     pts = _half_fuselage(rng)
     org = np.tile([0.0, 20.0, 1.0], (len(pts), 1))
-    assert refine_yaw(_det(pts, 0.0, org), org, 0.85) is None
+    assert refine_yaw(_det(pts, 0.0, org), org, 0.9) is None

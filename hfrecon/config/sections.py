@@ -200,7 +200,7 @@ class DetectConfig(Section):
         "fuselage) when within 0.4 m of the ridge; false: at the ridge.",
     )
     plane_mirror: Float = Field(
-        default=0.0,
+        default=0.9,
         ge=0,
         le=1,
         description="One-sided view: the plane where the cluster's mirror image lands on "
@@ -208,7 +208,7 @@ class DetectConfig(Section):
         "0: off, the ridge's).",
     )
     axis_mirror: Float = Field(
-        default=0.0,
+        default=0.1,
         ge=0,
         description="One-sided view: another heading axis than the prior's when its cluster's "
         "best mirror support is higher by this (0: off).",

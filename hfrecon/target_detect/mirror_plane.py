@@ -14,15 +14,19 @@ planes y = o every `STEP` m from the seen far edge to `EXT` x the seen width bey
 middle (the ridge's and the twin-boom test's range widened toward the sensor), the **support**:
 the share of (a fixed sample of) the cluster's points whose mirror image lies within `RADIUS`
 of a measured cluster point. The best candidate (the first of the ties) replaces the ridge only
-when its support is at least `detect.plane_mirror` (the view sees both sides) AND it lies
-`MIN_MOVE` or more from the ridge (the ridge on one of two booms). Measured on the suite's
-one-sided views (the box's own axis; docs/dev-notes/issue-17-detect-11.md): the best support
-lies 0.2-0.5 m toward the sensor from the ridge on every aircraft (the seen flank maps onto
-itself there), at support 0.52-0.81 on the side passes of the airliners, e90, f16, f18 and
-citation, but 0.885 on t38-port-far-noisy (+0.3 m, the truth at +0.04: a small fuselage is
-"supported" within 0.3 m anyway) and 0.938 on c182-stbd-near (-0.2 m, the truth at -0.15); on
-c337 0.899 at 1.5 m from the ridge (the truth at 1.35). Support alone does not tell t38's
-wrong move from c182's right one; the move's size does (only the twin boom moves 0.5 m).
+when its support is at least `detect.plane_mirror` (0.9: the view sees both sides). Measured
+on the suite's one-sided views (the box of the axis taken; docs/dev-notes/issue-17-detect-11.md):
+the best plane lies 0.2-0.7 m toward the sensor from the ridge on every aircraft (the seen
+flank maps onto itself there), at support 0.52-0.79 on the side passes of the airliners, e90,
+f16, f18, citation and t38-stbd, 0.887 on t38-port-far-noisy (+0.28 m, the truth at +0.03: a
+small fuselage is "supported" within 0.3 m anyway; it stays under 0.9), 0.934 on
+c182-stbd-near (-0.22 m, the truth at -0.15) and 0.957 on c337's fuselage axis (1.5 m from the
+ridge, the truth at 1.35). The threshold separates t38-port from c182 by 0.013 only: a small
+margin, set on this suite.
+
+Where the mirror placed the plane, the heading is taken by it too (`refine_yaw`): the yaw
+within 6 deg of the box's whose best plane has the highest support, instead of the ridge's
+line (on c337 a boom's, which turned the heading 2 deg the wrong way).
 
 The same support tells the heading AXIS (`axis_support`, `detect.axis_mirror`): an aircraft's
 cluster mirrored across the plane through the wing's line (the wrong axis: front onto back)
@@ -39,7 +43,6 @@ RADIUS = 0.3  # m: a mirrored point within this of a measured one is supported
 STEP = 0.05  # m between candidate planes
 EXT = 0.1  # candidates reach this share of the seen width beyond the seen middle
 SAMPLE = 4000  # cluster points mirrored (a fixed subsample)
-MIN_MOVE = 0.5  # m: the mirror's plane replaces the ridge only when this far from it
 SEED = 0
 
 
@@ -84,13 +87,11 @@ def best_plane(local, far: float) -> tuple[float, float] | None:
 
 def mirror_offset(local, far: float, y: float, min_support: float) -> float:
     """The plane `y` (the ridge's) replaced by the best-supported one when its support is at
-    least `min_support` (0: off) and it lies `MIN_MOVE` or more from `y`."""
+    least `min_support` (0: off)."""
     if min_support <= 0:
         return y
     best = best_plane(local, far)
-    if best is None or best[1] < min_support or abs(best[0] - y) < MIN_MOVE:
-        return y
-    return best[0]
+    return best[0] if best is not None and best[1] >= min_support else y
 
 
 def axis_support(det) -> float:
@@ -115,10 +116,10 @@ YAW_STEP_DEG = 1.0
 
 
 def refine_yaw(det, origins, min_support: float) -> float | None:
-    """The heading (rad) of a one-sided detection whose plane the mirror placed (support at
-    least `min_support`, `MIN_MOVE` or more from the ridge): the yaw within `YAW_SPAN_DEG` of
-    the box's whose best plane has the highest support (the ridge's line, which turns the
-    heading otherwise, is a boom's there); None where the mirror does not place the plane."""
+    """The heading (rad) of a one-sided detection whose plane the mirror placed (a ridge, and
+    support at least `min_support`, as `mirror_offset`): the yaw within `YAW_SPAN_DEG` of the
+    box's whose best plane has the highest support (the ridge's line, which turns the heading
+    otherwise, is a boom's on c337); None where the mirror does not place the plane."""
     from hfrecon.target_detect.unseen import ridge_y, rot_yaw_roll
 
     if min_support <= 0 or len(det.points) < 10:
@@ -136,13 +137,9 @@ def refine_yaw(det, origins, min_support: float) -> float | None:
         return local, far, float(mid)
 
     local, far, mid = frame(yaw0)
-    ridge = ridge_y(local, 1.0 if far > mid else -1.0)
     best = best_plane(local, far)
-    if ridge is None or best is None or best[1] < min_support:
-        return None
-    ridge = float(np.clip(ridge, min(mid, far), max(mid, far)))
-    if abs(best[0] - ridge) < MIN_MOVE:
-        return None
+    if ridge_y(local, 1.0 if far > mid else -1.0) is None or best is None or best[1] < min_support:
+        return None  # no ridge: the plane is free space's (mirror_offset is not asked there)
     yaws = yaw0 + np.radians(np.arange(-YAW_SPAN_DEG, YAW_SPAN_DEG + 1e-9, YAW_STEP_DEG))
     scores = [(b[1] if (b := best_plane(*frame(y)[:2])) else 0.0) for y in yaws]
     return float(yaws[int(np.argmax(scores))])

@@ -32,7 +32,11 @@ better heading beats the first axis's better heading by `margin` (the prior tell
 from an aircraft turned by 90 degrees more surely than nose from tail); when no axis is better
 or worse than the first by the margin (the prior cannot choose), the axis whose taper is clear
 and larger than every other's by `cue_margin` is taken (a wing seen from one side tapers less
-than a fuselage with its fin).
+than a fuselage with its fin). With `detect.axis_mirror` > 0, an axis whose box's cluster maps
+onto itself better across a plane along it (`mirror_plane.axis_support`) by that margin than
+the axis so chosen's is taken instead, when the gate lets the prior in under it (c337: the
+prior took the wing by 1.23 to 0.90 nats/point; the mirror's supports 0.73 wing, 0.96
+fuselage).
 
 Then, on a one-sided view, the plane's offset may be chosen by the prior's likelihood
 (`hfrecon.target_detect.plane_lik`, `detect.plane_prior`, off by default) and the box's
