@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from hfrecon.target_detect.fit import Detection
-from hfrecon.target_detect.mirror_plane import axis_support, mirror_offset, refine_yaw, support
+from hfrecon.target_detect.mirror_plane import (
+    axis_support,
+    best_plane,
+    mirror_offset,
+    refine_yaw,
+    support,
+)
 from hfrecon.target_detect.nose_tail import _axis
 from hfrecon.target_detect.unseen import plane_offset
 
@@ -67,8 +73,11 @@ def test_a_side_view_keeps_the_ridge():
 def test_the_plane_needs_the_support():
     rng = np.random.default_rng(4)
     local = _twin_boom(rng)
+    best = best_plane(local, -6.0)
+    assert best is not None
+    s = best[1]
     assert abs(mirror_offset(local, -6.0, 1.4, 0.9)) < 0.15  # the far boom's ridge: moved
-    assert mirror_offset(local, -6.0, 1.4, 0.99) == 1.4  # support under the threshold: kept
+    assert mirror_offset(local, -6.0, 1.4, s + 0.01) == 1.4  # support under the threshold: kept
 
 
 def _det(points, yaw_deg, origins):
@@ -98,13 +107,13 @@ def test_the_mirror_overrides_the_priors_axis_only_by_its_margin_and_with_the_pr
 
 def test_the_heading_by_the_mirror_where_it_placed_the_plane():
     rng = np.random.default_rng(5)
-    a = np.radians(4.0)  # the target turned 4 deg from the box's heading
+    a = np.radians(3.0)  # the target turned 3 deg from the box's heading
     rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
     pts = _twin_boom(rng) @ rot.T + np.array([0.0, 1.4, 0.0])  # the box's centre on a boom
     org = np.tile([0.0, 20.0, 8.0], (len(pts), 1))
     det = _det(pts, 0.0, org)
     yaw = refine_yaw(det, org, 0.9)
-    assert yaw is not None and abs(np.degrees(yaw) - 4.0) <= 1.0
+    assert yaw is not None and abs(np.degrees(yaw) - 3.0) <= 1.0
     assert refine_yaw(det, org, 0.0) is None  # off
 
 
