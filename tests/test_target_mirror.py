@@ -13,7 +13,7 @@ from hfrecon.target_detect.mirror_plane import (
     support,
 )
 from hfrecon.target_detect.nose_tail import _axis
-from hfrecon.target_detect.unseen import plane_offset
+from hfrecon.target_detect.unseen import plane_offset, ridge_y
 
 
 def _twin_boom(rng, n=30_000):
@@ -112,13 +112,13 @@ def test_the_heading_by_the_mirror_where_it_placed_the_plane():
     pts = _twin_boom(rng) @ rot.T + np.array([0.0, 1.4, 0.0])  # the box's centre on a boom
     org = np.tile([0.0, 20.0, 8.0], (len(pts), 1))
     det = _det(pts, 0.0, org)
-    yaw = refine_yaw(det, org, 0.9)
+    yaw = refine_yaw(det, org, 0.9, ridge_y)
     assert yaw is not None and abs(np.degrees(yaw) - 3.0) <= 1.0
-    assert refine_yaw(det, org, 0.0) is None  # off
+    assert refine_yaw(det, org, 0.0, ridge_y) is None  # off
 
 
 def test_no_heading_from_the_mirror_on_a_side_view():
     rng = np.random.default_rng(6)
     pts = _half_fuselage(rng)
     org = np.tile([0.0, 20.0, 1.0], (len(pts), 1))
-    assert refine_yaw(_det(pts, 0.0, org), org, 0.9) is None
+    assert refine_yaw(_det(pts, 0.0, org), org, 0.9, ridge_y) is None

@@ -94,9 +94,10 @@ class Detector:
         )
         if self.plane_mirror > 0 and origins is not None and det.axes_deg:
             from hfrecon.target_detect.mirror_plane import refine_yaw
+            from hfrecon.target_detect.unseen import ridge_y
 
             # a view that sees both sides (the mirror placed the plane): the heading by it too
-            yaw = refine_yaw(det, origins, self.plane_mirror)
+            yaw = refine_yaw(det, origins, self.plane_mirror, ridge_y)
             if yaw is not None:
                 kw["ridge_yaw"], heading = False, yaw
                 det = detect_target(

@@ -115,12 +115,13 @@ YAW_SPAN_DEG = 6.0  # the heading searched within this of the box's (a view seei
 YAW_STEP_DEG = 1.0
 
 
-def refine_yaw(det, origins, min_support: float) -> float | None:
+def refine_yaw(det, origins, min_support: float, ridge_y) -> float | None:
     """The heading (rad) of a one-sided detection whose plane the mirror placed (a ridge, and
     support at least `min_support`, as `mirror_offset`): the yaw within `YAW_SPAN_DEG` of the
     box's whose best plane has the highest support (the ridge's line, which turns the heading
-    otherwise, is a boom's on c337); None where the mirror does not place the plane."""
-    from hfrecon.target_detect.unseen import ridge_y, rot_yaw_roll
+    otherwise, is a boom's on c337); None where the mirror does not place the plane.
+    `ridge_y`: `unseen.ridge_y` (passed in: unseen imports this module)."""
+    from hfrecon.geometry import rpy_matrix
 
     if min_support <= 0 or len(det.points) < 10:
         return None
@@ -128,7 +129,7 @@ def refine_yaw(det, origins, min_support: float) -> float | None:
     yaw0, roll = np.radians(det.rpy_deg[2]), np.radians(det.rpy_deg[0])
 
     def frame(yaw):
-        R = rot_yaw_roll(float(yaw), float(roll))
+        R = rpy_matrix((float(np.degrees(roll)), 0.0, float(np.degrees(yaw))))
         local = (np.asarray(det.points, float) - c) @ R
         org = (np.asarray(origins, float) - c) @ R
         lo, hi = np.percentile(local[:, 1], [0.5, 99.5])
