@@ -96,8 +96,16 @@ class Detector:
             from hfrecon.target_detect.mirror_plane import refine_yaw
             from hfrecon.target_detect.unseen import ridge_y
 
-            # a view that sees both sides (the mirror placed the plane): the heading by it too
+            # a view that sees both sides (the mirror places the plane): the heading by it too,
+            # tried on the box before the ridge's turn as well (c337: the turn onto a boom's
+            # line, 2 deg the wrong way, takes the support under the threshold)
             yaw = refine_yaw(det, origins, self.plane_mirror, ridge_y)
+            if yaw is None and self.ridge_yaw:
+                unturned = detect_target(
+                    points, origins=origins, near=near, radius=radius, heading=heading,
+                    roll=roll, **(kw | {"ridge_yaw": False}),
+                )  # fmt: skip
+                yaw = refine_yaw(unturned, origins, self.plane_mirror, ridge_y)
             if yaw is not None:
                 kw["ridge_yaw"], heading = False, yaw
                 det = detect_target(
