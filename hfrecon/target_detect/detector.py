@@ -47,6 +47,7 @@ class Detector:
     length_cell: float
     length_quantile: float = 0.5
     wing_roll_deg: float = 0.0
+    plane_mirror: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -78,6 +79,7 @@ class Detector:
             length_cell=cfg.length_cell,
             length_quantile=cfg.length_quantile,
             wing_roll_deg=cfg.wing_roll_deg,
+            plane_mirror=cfg.plane_mirror,
         )
 
     def __call__(
@@ -90,6 +92,26 @@ class Detector:
         det = detect_target(
             points, origins=origins, near=near, radius=radius, heading=heading, roll=roll, **kw
         )
+        if self.plane_mirror > 0 and origins is not None and det.axes_deg:
+            from hfrecon.target_detect.mirror_plane import refine_yaw
+            from hfrecon.target_detect.unseen import ridge_y
+
+            # a view that sees both sides (the mirror places the plane): the heading by it too,
+            # tried on the box before the ridge's turn as well (c337: the turn onto a boom's
+            # line, 2 deg the wrong way, takes the support under the threshold)
+            yaw = refine_yaw(det, origins, self.plane_mirror, ridge_y)
+            if yaw is None and self.ridge_yaw:
+                unturned = detect_target(
+                    points, origins=origins, near=near, radius=radius, heading=heading,
+                    roll=roll, **(kw | {"ridge_yaw": False}),
+                )  # fmt: skip
+                yaw = refine_yaw(unturned, origins, self.plane_mirror, ridge_y)
+            if yaw is not None:
+                kw["ridge_yaw"], heading = False, yaw
+                det = detect_target(
+                    points, origins=origins, near=near, radius=radius, heading=yaw, roll=roll,
+                    **kw,
+                )  # fmt: skip
         if roll is None and min_roll > 0 and origins is not None and det.axes_deg:
             from hfrecon.target_detect.wing_roll import wing_roll
 
