@@ -195,22 +195,25 @@ def takes_free(rule: Rule) -> bool:
 
 
 class PriorWeightedFloor:
-    """`counts_x_fused` whose count floor follows the prior's fusion weight w (issue 17's gate):
-    floor = without_prior + w (with_prior - without_prior): where the gate leaves the prior out
-    (a ship, a box) only the counts trim the Hilbert map's noisy shell on the seen side, so a
-    cell without hits costs more there (docs/fusion.md: non-aircraft dives F +0.04)."""
+    """`counts_x_fused` whose count floor (and unseen mirror weight, from `mirror_without`) follows
+    the prior's fusion weight w (issue 17's gate): floor = without_prior + w (with_prior -
+    without_prior): where the gate leaves the prior out (a ship, a box) only the counts trim the
+    Hilbert map's noisy shell on the seen side (docs/fusion.md: non-aircraft dives F +0.04)."""
 
     def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
                  free_floor: float = 0.0, free_temper: float = 1.0,
-                 free_temper_power: float = 1.0, free_temper_occupied: bool = False):  # fmt: skip
+                 free_temper_power: float = 1.0, free_temper_occupied: bool = False,
+                 mirror_without: float | None = None):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
+        self.mirror_without = self.mirror_weight if mirror_without is None else mirror_without
         self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
         self.free_temper_occupied = bool(free_temper_occupied)
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
-        return make_rule("counts_x_fused", count_floor=floor, mirror_weight=self.mirror_weight,
+        mirror = self.mirror_without + weight * (self.mirror_weight - self.mirror_without)
+        return make_rule("counts_x_fused", count_floor=floor, mirror_weight=mirror,
                          free_floor=self.free_floor, free_temper=self.free_temper,
                          free_temper_power=self.free_temper_power,
                          free_temper_occupied=self.free_temper_occupied)  # fmt: skip
@@ -219,8 +222,7 @@ class PriorWeightedFloor:
         return self.for_prior_weight(1.0)(experts)
 
 
-TIE_EPS = 2e-4  # the tie-break's largest relative step: far below any level's margin, far
-# above float32's resolution (6e-8), and never a new tie at 0
+TIE_EPS = 2e-4  # the tie-break's largest step: far below any level's margin, above float32's
 TIE_KEEP = 1  # cells: every corner of a cube marching cubes can cross (a level above 0.5)
 
 
@@ -311,16 +313,14 @@ def rule_from_config(cfg) -> Rule:
     rule = make_rule(cfg.rule, count_floor=cfg.count_floor, mirror_weight=w_rule, free_floor=free,
                      free_temper=temper, free_temper_power=power,
                      free_temper_occupied=occ)  # fmt: skip
-    if get_rule(cfg.rule) is counts_x_fused and cfg.count_floor_unexplained != cfg.count_floor:
-        rule = PriorWeightedFloor(
-            with_prior=cfg.count_floor,
-            without_prior=cfg.count_floor_unexplained,
-            mirror_weight=w_rule,
-            free_floor=free,
-            free_temper=temper,
-            free_temper_power=power,
-            free_temper_occupied=occ,
-        )
+    w_out = None if spatial else getattr(cfg, "mirror_weight_unseen_unexplained", None)
+    if get_rule(cfg.rule) is counts_x_fused and (
+        cfg.count_floor_unexplained != cfg.count_floor or w_out not in (None, w_rule)
+    ):
+        rule = PriorWeightedFloor(with_prior=cfg.count_floor,
+                                  without_prior=cfg.count_floor_unexplained, mirror_weight=w_rule,
+                                  free_floor=free, free_temper=temper, free_temper_power=power,
+                                  free_temper_occupied=occ, mirror_without=w_out)  # fmt: skip
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     if spatial or tie > 0:

@@ -98,3 +98,35 @@ def test_the_weight_must_be_positive():
     with pytest.raises(ValidationError):
         FusionConfig(mirror_weight_unseen=0.0)
     assert FusionConfig(mirror_weight_unseen=2.0).mirror_weight_unseen == 2.0
+
+
+def test_the_weight_where_the_prior_is_out_follows_the_gate():
+    """mirror_weight_unseen_unexplained: the unseen mirror weight interpolates by the prior's
+    weight as the count floor does; unset, the rule is the one of a single weight, bit for bit."""
+    base = dict(rule="counts_x_fused", count_floor=0.5, count_floor_unexplained=0.35)
+    rule = rule_from_config(SimpleNamespace(**base, mirror_weight_unseen=6.0,
+                                            mirror_weight_unseen_unexplained=4.0))  # fmt: skip
+    assert isinstance(rule, PriorWeightedFloor) and rule.mirror_without == 4.0
+    g = _grids()
+    mask = np.ones(g["hilbert"].shape, bool)
+    names = ["hilbert", "prior", "mirror", "counts"]
+    for w, floor, weight in ((1.0, 0.5, 6.0), (0.0, 0.35, 4.0), (0.5, 0.425, 5.0)):
+        want = make_rule("counts_x_fused", count_floor=floor, mirror_weight=weight)
+        np.testing.assert_array_equal(
+            fuse(g, mask, rule, names, prior_weight=w), fuse(g, mask, want, names, prior_weight=w)
+        )
+    assert not np.array_equal(
+        fuse(g, mask, rule, names, prior_weight=0.0),
+        fuse(g, mask, make_rule("counts_x_fused", count_floor=0.35, mirror_weight=6.0), names,
+             prior_weight=0.0),
+    )  # fmt: skip
+    single = rule_from_config(SimpleNamespace(**base, mirror_weight_unseen=6.0,
+                                              mirror_weight_unseen_unexplained=None))  # fmt: skip
+    assert single.mirror_without == single.mirror_weight == 6.0
+    # the same weight on both sides and equal floors: no prior-weighted rule at all
+    same = dict(base, count_floor_unexplained=0.5)
+    flat = rule_from_config(SimpleNamespace(**same, mirror_weight_unseen=6.0,
+                                            mirror_weight_unseen_unexplained=6.0))  # fmt: skip
+    assert not isinstance(flat, PriorWeightedFloor)
+    with pytest.raises(ValidationError):
+        FusionConfig(mirror_weight_unseen_unexplained=0.0)

@@ -216,6 +216,12 @@ class FusionConfig(Section):
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
+    mirror_weight_unseen_unexplained: Float | None = Field(
+        default=None,
+        gt=0,
+        description="counts_x_fused: mirror_weight_unseen where the gate leaves the prior out "
+        "(by weight, as count_floor_unexplained); None: the same weight.",
+    )
     mirror_weight_reach: Int = Field(
         default=0,
         ge=0,
