@@ -6,6 +6,7 @@ and off (0, the default) the map is the same as before, bit for bit."""
 
 import numpy as np
 import pytest
+from test_hit_gate import _frames  # the noisy wall seen from 8 poses
 
 from hfrecon.config import HilbertConfig, load_config
 from hfrecon.errors import ConfigError
@@ -73,18 +74,6 @@ def test_free_mode_adds_free_samples_at_low_ratio_passes():
     assert len(extra) == 40  # one per ray through the crossed cell (h 1, r 1/41 < 0.3)
     assert np.all(np.floor(extra / 0.1).astype(int) == [40, 0, 0])
     assert np.all(y2[len(pts) :] == 0) and np.all(sw[len(pts) :] == 0.5)
-
-
-def _frames(noise):
-    rng = np.random.default_rng(4)
-    out = []
-    for k in range(8):
-        origin = np.array([0.0, -5.0 + 0.2 * k, 4.0])
-        wall = np.column_stack([rng.uniform(-1, 1, 600), np.zeros(600), rng.uniform(0, 2, 600)])
-        d = wall - origin
-        u = d / np.linalg.norm(d, axis=1, keepdims=True)
-        out.append((origin, wall + u * rng.normal(0, noise, (600, 1))))
-    return out
 
 
 def _map(**kw):
