@@ -29,6 +29,21 @@ SMOOTH = 0.15  # m, half-width of the box smoothing the histogram before its mod
 LIMIT = 1024.0  # m, heights beyond +-LIMIT are left out of the histogram
 MIN_HITS = 500  # hits in the mode's layer before the first estimate
 TILE_MIN = 20  # seabed hits in a tile before its own height replaces the estimate
+BELOW_ABOVE = 1.0  # a seabed layer has at most this many hits below it per hit above it ...
+BELOW_LAYER = 0.15  # ... or this many per hit in it (the noise's share on a bare seabed)
+SEPARATE = 2.0  # a lower layer's peak is this many times the dip between it and the one above
+
+
+def _peak_below(smooth: np.ndarray, lo: int) -> int | None:
+    """The bin of the densest peak of `smooth` below bin `lo` that stands `SEPARATE` times
+    over the lowest value between it and `lo` (a layer of its own, not the foot of the layer
+    above), or None."""
+    if lo <= 0:
+        return None
+    s = smooth[:lo]
+    dip = np.minimum.accumulate(s[::-1])[::-1]  # the lowest value from each bin up to lo
+    ok = np.flatnonzero(s > SEPARATE * dip)
+    return int(ok[np.argmax(s[ok])]) if len(ok) else None
 
 
 class SeabedFree:
@@ -39,6 +54,8 @@ class SeabedFree:
                  margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
         self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
         self.above, self.tile, self.clear, self.margin = above, tile, clear, margin
+        self.lowest = True  # the estimate's layer must be the lowest (`_estimate`); False: the
+        # densest layer whatever lies below it (the eleventh session's rule, for comparisons)
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
         self._tiles: dict[int, int] = {}  # tile key (`_keys`) -> row of _sums
         self._z: float | None = None  # the estimate after the last `observe`
@@ -145,15 +162,20 @@ class SeabedFree:
             return None
         k = int(round(SMOOTH / BIN))
         smooth = np.convolve(self.hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
-        mode = int(np.argmax(smooth))
+        mode: int | None = int(np.argmax(smooth))
         b = int(round(self.band / BIN))
-        lo, hi = max(mode - b, 0), min(mode + b + 1, self.hist.size)
-        layer = self.hist[lo:hi]
-        total = int(layer.sum())
-        if total < MIN_HITS:
-            return None
-        median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
-        return (median + 0.5) * BIN - LIMIT
+        while mode is not None:
+            lo, hi = max(mode - b, 0), min(mode + b + 1, self.hist.size)
+            layer = self.hist[lo:hi]
+            total = int(layer.sum())
+            if total < MIN_HITS:
+                return None
+            below, above = int(self.hist[:lo].sum()), int(self.hist[hi:].sum())
+            if not self.lowest or below <= max(BELOW_ABOVE * above, BELOW_LAYER * total):
+                median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
+                return (median + 0.5) * BIN - LIMIT
+            mode = _peak_below(smooth, lo)
+        return None
 
     def samples(
         self, points: np.ndarray, rng, origin: np.ndarray | None = None

@@ -80,6 +80,7 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
     data = json.loads(json.dumps(meta["config"]))
     overrides = dict(overrides)
     oracle = overrides.pop("oracle_ratio", False)  # hit_ratio read from the log's final tallies
+    lowest = overrides.pop("seabed_lowest", True)  # False: the seabed is the densest layer (11th)
     for key, val in overrides.items():  # "fusion.x" keys go to the fusion section
         section, _, name = key.rpartition(".")
         data[section or "hilbert"][name] = val
@@ -87,6 +88,7 @@ def _grids(meta: dict, overrides: dict, spec, mask, prior, counts):
     experts: list[str] = list(cfg.fusion.experts)
     cfg.fusion.experts = [e for e in cfg.fusion.experts if e != "prior"]
     hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    hm._seabed.lowest = bool(lowest)
     pipe = ReconPipeline.from_config(cfg, hilbert=hm)
     if oracle:  # a first replay collects the tallies; the map's gates then read the final ones
         first = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
