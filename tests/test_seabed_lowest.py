@@ -66,7 +66,8 @@ def test_a_target_on_a_seabed_keeps_every_seabed_sample():
             xs.append(sb.samples(pts, np.random.default_rng(i), origin)[0])
         assert new.estimate() == old.estimate() and np.array_equal(xs[0], xs[1])
         n += len(xs[0])
-    assert n > 10000 and new.estimate() is not None and abs(new.estimate() - SEABED_Z) < 0.05
+    z = new.estimate()
+    assert n > 10000 and z is not None and abs(z - SEABED_Z) < 0.05
     hm = HilbertMap(P(**PRESET), seed=0)
     off = HilbertMap(P(**(PRESET | {"seabed_free_per_hit": 0.0})), seed=0)
     for origin, pts in seabed_frames():
@@ -129,7 +130,9 @@ def test_too_few_hits_in_a_lower_layer_is_no_seabed():
     rng = np.random.default_rng(3)
     top = np.column_stack([rng.uniform(-3, 3, (5000, 2)), rng.normal(3.0, 0.05, 5000)])
     low = np.column_stack([rng.uniform(-3, 3, (MIN_HITS // 2, 2)), np.zeros(MIN_HITS // 2)])
-    under = np.column_stack([np.full(1000, 3.0), rng.uniform(-3, 3, 1000), rng.uniform(0.5, 3, 1000)])
+    under = np.column_stack(
+        [np.full(1000, 3.0), rng.uniform(-3, 3, 1000), rng.uniform(0.5, 3, 1000)]
+    )
     sb = SeabedFree(1.0, 0.15, 0.6, 0.5)
     sb.observe(np.concatenate([top, low, under]))
     assert sb.estimate() is None

@@ -14,6 +14,15 @@ straight below it, uniformly in [z_s - cut - depth, z_s - cut]: the column under
 of seabed, never the space under the target (no seabed hit is there), so the hidden faces of a
 buried target stay unknown unless the seabed next to them is seen. No estimate (and no samples)
 until `MIN_HITS` hits lie in the mode's layer.
+
+Only where there is a seabed (twelfth pass): a seabed hides what lies below it, so the hits
+below its layer are noise, and noise scatters as many hits above it (a target on the seabed
+adds more above). The densest layer is the seabed only when the hits below its band are at most
+`BELOW_ABOVE` times those above it, or `BELOW_LAYER` times its own (a bare, noisy seabed's
+share). Else (a floating target's middle, a box top over a seabed) the densest layer below it
+that stands apart from it (its peak `SEPARATE` times the dip between them) is tried in turn;
+none: no seabed, no samples. On the suite: the same samples on 19 of 20 dives; the test's
+ratio at most 0.78 where it passes (1 rejects), a floating sphere's at least 1.45.
 """
 
 from __future__ import annotations
