@@ -241,7 +241,9 @@ def test_the_pipeline_fuses_the_prior_with_the_prior_states_weight():
     pipe._outputs = None
     out = pipe.finish().grids
     assert out is not None
-    without = fuse(grids, mask, pipe.rule, ["hilbert", "mirror"], prior_weight=1.0)
+    # at the gate's weight 0: the prior left out, and the rule's values without it (the unseen
+    # mirror weight `fusion.mirror_weight_unseen_unexplained`, the count floor's)
+    without = fuse(grids, mask, pipe.rule, ["hilbert", "mirror"], prior_weight=0.0)
     np.testing.assert_array_equal(out["fused"], without)
     assert not np.array_equal(without, full)
 

@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pytest
 from mcap_factory import Ros2LogWriter
+from sgd_preset import sgd_hilbert
 from test_fls import STORE, TYPE, encode, fan, front_end, synthetic_ping
 from test_fls_pipeline import CI, WEIGHTS, dive  # noqa: F401  (the module fixture)
 
@@ -150,18 +151,27 @@ def test_free_rays_carve_free_space_without_a_hit():
     assert hm.query(np.array([[0.5, 0.0, 0.0]]))[0] == 0.5  # before the start: not learned
 
 
-def test_no_free_rays_is_the_dataset_of_before():
-    hm = _map()
+@pytest.mark.parametrize("sgd", [True, False], ids=["sgd", "default"])
+def test_no_free_rays_is_the_dataset_of_before(sgd):
+    """The SGD map (pipelines/sgd.toml: no hit gate, so no step weights) and the default (the
+    peak hit-support gate weighs the hits): no free rays, the same dataset; a free ray's
+    samples come after the hits' at its weight, the hits' weights unchanged."""
+    hm = HilbertMap.from_config(sgd_hilbert(), seed=1) if sgd else _map()
     pts = np.array([[5.0, 0.0, 0.0], [6.0, 1.0, 0.0]])
     X0, y0, s0 = hm.weighted_dataset(np.zeros(3), pts, 0, None)
     X1, y1, s1 = hm.weighted_dataset(np.zeros(3), pts, 0, None, None)
-    assert X0.tobytes() == X1.tobytes() and y0.tobytes() == y1.tobytes() and s0 is s1 is None
+    assert X0.tobytes() == X1.tobytes() and y0.tobytes() == y1.tobytes()
+    if sgd:
+        assert s0 is s1 is None
+    else:
+        assert s0 is not None and s1 is not None and np.array_equal(s0, s1)
     X2, y2, s2 = hm.weighted_dataset(
         np.zeros(3), pts, 0, None, FreeRays(np.array([[0.0, 8.0, 0.0]]), np.array([0.25]))
     )
     n = len(X0)  # the hits' samples first, unchanged; the free ray's after, at its weight
     assert X2[:n].tobytes() == X0.tobytes() and np.all(y2[n:] == 0) and len(X2) > n
-    assert s2 is not None and np.all(s2[:n] == 1) and np.all(s2[n:] == 0.25)
+    assert s2 is not None and np.all(s2[:n] == (1 if s0 is None else s0))
+    assert np.all(s2[n:] == 0.25)
 
 
 def test_bad_free_rays_are_one_line_errors():

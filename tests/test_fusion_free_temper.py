@@ -60,8 +60,10 @@ def test_the_others_log_odds_scale_by_t_plus_one_minus_t_e(t, power):
 
 
 def test_config_passes_the_temper_to_the_rule_and_needs_the_tally():
-    d = load_config().fusion  # the default since the sixth pass: occupied cells only, weight 4
-    assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (0.25, 10, 4)
+    d = load_config().fusion  # the default since the sixth pass: occupied cells only; the
+    # unseen mirror weight 8 with the prior, 4 without it since the twelfth (4 and 4 before)
+    assert (d.free_pass_temper, d.free_pass_temper_cells, d.mirror_weight_unseen) == (0.25, 10, 8)
+    assert d.mirror_weight_unseen_unexplained == 4
     assert d.free_pass_temper_occupied
     assert inner(rule_from_config(d)).rule.free_temper_occupied  # pyright: ignore
     on = load_config(overrides=["fusion.free_pass_temper=0.25"])

@@ -5,6 +5,7 @@ precision saved with the map, and the SGD map unchanged."""
 
 import numpy as np
 import pytest
+from sgd_preset import sgd_hilbert
 
 from hfrecon.config import HilbertConfig, load_config
 from hfrecon.errors import ConfigError, InputError
@@ -33,9 +34,9 @@ def _map(search="hash", neighbours=27, **kw):
     return hm
 
 
-def test_the_default_is_sgd_and_its_file_has_no_precision(tmp_path):
-    assert load_config().hilbert.optimiser == "sgd"
-    hm = HilbertMap(Params.from_config(HilbertConfig()), seed=0)
+def test_the_default_is_bayes_and_an_sgd_file_has_no_precision(tmp_path):
+    assert load_config().hilbert.optimiser == "bayes"  # since the twelfth pass
+    hm = HilbertMap(Params.from_config(sgd_hilbert()), seed=0)  # pipelines/sgd.toml
     for o, pts in _frames(n=2):
         hm.update(o, pts)
     assert "precision" not in np.load(hm.save(tmp_path / "m.npz"))

@@ -4,6 +4,7 @@ weak hits read just above UNKNOWN and never-seen space stays exactly 0.5."""
 
 import numpy as np
 import pytest
+from sgd_preset import sgd_hilbert
 
 from hfrecon.config import HilbertConfig
 from hfrecon.errors import ConfigError
@@ -16,8 +17,9 @@ EVIDENCE = {"anchor_prior": -4.0, "readout": "evidence"}
 
 def P(**overrides):
     # the seed's readout (T = 1): these tests pin the map's learning and kernel, not the default
-    # readout temperature (tests/test_hilbert_temperature.py)
-    return Params.from_config(HilbertConfig(), **({"temperature": 1.0} | overrides))
+    # readout temperature (tests/test_hilbert_temperature.py); the SGD map (pipelines/sgd.toml,
+    # the seed's learning; the default's since the twelfth pass is bayes)
+    return Params.from_config(sgd_hilbert(), **({"temperature": 1.0} | overrides))
 
 
 def _noisy_face(rng, n, noise):

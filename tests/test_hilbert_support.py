@@ -1,11 +1,13 @@
 """Neighbour-supported hit steps in the Hilbert map (issue 16, eleventh pass;
 hfrecon/mapping/hit_support.py, `hilbert.hit_support`): an isolated hit steps by its support
 (the other hits in the 27 cells around it) / S, floored; a hit among others keeps its full step;
-the gates do not depend on the order of a frame's hits, survive save/load, and off (the
-default) the map is the same as before, bit for bit."""
+the gates do not depend on the order of a frame's hits, survive save/load, and off (the SGD
+map of pipelines/sgd.toml) the map is the same as before, bit for bit; on in the default since
+the twelfth pass (the peak form)."""
 
 import numpy as np
 import pytest
+from sgd_preset import sgd_hilbert
 
 from hfrecon.config import HilbertConfig, load_config
 from hfrecon.errors import ConfigError
@@ -64,7 +66,7 @@ def _frames(outliers):
 
 
 def _map(**kw):
-    hm = HilbertMap(Params.from_config(HilbertConfig(), **kw), seed=0)
+    hm = HilbertMap(Params.from_config(sgd_hilbert(), **kw), seed=0)  # pipelines/sgd.toml
     frames, speckle = _frames(30)
     for o, p in frames:
         hm.update(o, p)
@@ -74,7 +76,7 @@ def _map(**kw):
 def test_off_is_the_map_of_before_and_on_drops_the_speckle(tmp_path):
     off, speckle = _map()
     assert off._support.state() == {}
-    ref = HilbertMap(Params.from_config(HilbertConfig(), hit_ratio=0.0), seed=0)
+    ref = HilbertMap(Params.from_config(sgd_hilbert(), hit_ratio=0.0), seed=0)
     for o, p in _frames(30)[0]:
         ref.update(o, p)
     np.testing.assert_array_equal(off.weights, ref.weights)
@@ -99,7 +101,9 @@ def test_bad_settings_are_config_errors():
     for bad in ("hilbert.hit_support=-1", "hilbert.hit_support_floor=2"):
         with pytest.raises(ConfigError):
             load_config(overrides=[bad])
-    assert load_config().hilbert.hit_support == 0.0
+    h = load_config().hilbert  # the default since the twelfth pass: the peak form
+    assert (h.hit_support, h.hit_support_peak, h.hit_support_cell) == (0.5, 1, 0.2)
+    assert sgd_hilbert().hit_support == 0.0
 
 
 def test_the_peak_form_scales_a_hit_by_its_cell_against_the_densest_cell_near_it():

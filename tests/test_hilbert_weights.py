@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from sgd_preset import sgd_hilbert
 
 from hfrecon.config import HilbertConfig
 from hfrecon.errors import InputError
@@ -92,7 +93,8 @@ def test_an_arc_of_n_points_weighted_one_over_n_moves_the_map_like_one_hit():
 def test_weights_scale_free_samples_too():
     origin = np.zeros(3)
     hit = np.array([[5.0, 0.0, 0.0]])
-    params = P(free_per_ray=20, free_margin=0.3)
+    # the SGD map (pipelines/sgd.toml): a Newton step (bayes) is not linear in the weights
+    params = Params.from_config(sgd_hilbert(), free_per_ray=20, free_margin=0.3)
     full, half = HilbertMap(params, seed=1), HilbertMap(params, seed=1)
     full.update(origin, hit)
     half.update(origin, hit, weights=[0.5])

@@ -4,6 +4,7 @@ it as free, so the shell of a noisy seabed no longer reads occupied under the se
 
 import numpy as np
 import pytest
+from sgd_preset import sgd_hilbert
 
 from hfrecon.config import HilbertConfig
 from hfrecon.errors import ConfigError
@@ -73,13 +74,14 @@ def test_samples_lie_below_the_seabed_under_seabed_hits_only():
     assert len(x) == 2 * len(np.unique(hit))
 
 
-def test_off_by_default_and_the_default_map_is_unchanged():
-    assert HilbertConfig().seabed_free_per_hit == 0.0
+def test_off_in_the_sgd_map_and_the_map_without_it_is_unchanged():
+    assert HilbertConfig().seabed_free_per_hit == 1.0  # on in the default since the twelfth pass
+    assert sgd_hilbert().seabed_free_per_hit == 0.0  # off in pipelines/sgd.toml
     origin, pts = _frames(1)[0]
-    base = HilbertMap.from_config(HilbertConfig(), seed=0)
+    base = HilbertMap.from_config(sgd_hilbert(), seed=0)
     X, y = base.dataset(origin, pts, 0)
     assert len(X) == len(y) and int(y.sum()) == len(pts)
-    on = HilbertMap(Params.from_config(HilbertConfig(), seabed_free_per_hit=1.0), seed=0)
+    on = HilbertMap(Params.from_config(sgd_hilbert(), seabed_free_per_hit=1.0), seed=0)
     on._seabed.observe(np.concatenate([p for _, p in _frames()]))
     X2, y2 = on.dataset(origin, pts, 0)
     # the same hits and ray samples first (the seabed's draws are its own), then the seabed's

@@ -212,12 +212,12 @@ class FusionConfig(Section):
         description="counts_x_fused: the floor where the gate leaves the prior out (by weight).",
     )
     mirror_weight_unseen: Float = Field(
-        default=4.0,
+        default=8.0,
         gt=0,
         description="counts_x_fused: mirror log-odds times this where P_h is unknown, P_m > 0.5.",
     )
     mirror_weight_unseen_unexplained: Float | None = Field(
-        default=None,
+        default=4.0,
         gt=0,
         description="counts_x_fused: mirror_weight_unseen where the gate leaves the prior out "
         "(by weight, as count_floor_unexplained); None: the same weight.",

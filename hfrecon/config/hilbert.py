@@ -83,7 +83,7 @@ class HilbertConfig(Section):
         "The fusion reads it untempered through fusion.hilbert_weight = T (the mirror: itself).",
     )
     seabed_free_per_hit: Float = Field(
-        default=0.0, ge=0, le=16, description="Free samples below each seabed hit; 0 = off."
+        default=1.0, ge=0, le=16, description="Free samples below each seabed hit; 0 = off."
     )
     seabed_free_cut: Float = Field(
         default=0.15, ge=0, description="They start this far below the seabed, m."
@@ -98,7 +98,7 @@ class HilbertConfig(Section):
         default=0.0, ge=0, description="Free on seabed rays' margin above this, m; 0 = off."
     )
     seabed_free_tile: Float = Field(
-        default=0.0, ge=0, description="Seabed height per tile of this side, m; 0 = one plane."
+        default=1.0, ge=0, description="Seabed height per tile of this side, m; 0 = one plane."
     )
     seabed_free_clear: Float = Field(
         default=0.0, ge=0, le=1, description="Skip tiles near this share of raised hits; 0 = off."
@@ -110,12 +110,12 @@ class HilbertConfig(Section):
         description="Hit steps scaled by min(1, cell hits / this); 0 = off.",
     )
     optimiser: Literal["sgd", "bayes", "bayes_moderated"] = Field(
-        default="sgd",
+        default="bayes",
         description="Weight updates: SGD, or bayes = diagonal-Laplace Newton steps "
         "(mapping/_bayes.py); bayes_moderated also reads P through the predictive variance.",
     )
     bayes_prior: Float = Field(
-        default=1.0, gt=0, description="bayes: a new anchor's weight precision (1 / variance)."
+        default=1.5, gt=0, description="bayes: a new anchor's weight precision (1 / variance)."
     )
     hit_ratio: Float = Field(
         default=0.0,
@@ -153,7 +153,7 @@ class HilbertConfig(Section):
         "this; 0: K throughout.",
     )
     hit_support: Float = Field(
-        default=0.0,
+        default=0.5,
         ge=0,
         le=1000,
         description="Hit steps scaled by clip(other hits in the 27 cells around / this, floor, 1) "
@@ -163,10 +163,10 @@ class HilbertConfig(Section):
         default=0.0, ge=0, le=1, description="hit_support: least scale."
     )
     hit_support_cell: Float = Field(
-        default=0.0, ge=0, le=10, description="hit_support: the cells' side, m; 0 = anchor_spacing."
+        default=0.2, ge=0, le=10, description="hit_support: the cells' side, m; 0 = anchor_spacing."
     )
     hit_support_peak: Int = Field(
-        default=0,
+        default=1,
         ge=0,
         le=5,
         description="hit_support's peak form: scale clip(h / (hit_support * the most hits of a "
