@@ -14,6 +14,15 @@ straight below it, uniformly in [z_s - cut - depth, z_s - cut]: the column under
 of seabed, never the space under the target (no seabed hit is there), so the hidden faces of a
 buried target stay unknown unless the seabed next to them is seen. No estimate (and no samples)
 until `MIN_HITS` hits lie in the mode's layer.
+
+Only where there is a seabed (twelfth pass): a seabed hides what lies below it, so the hits
+below its layer are noise, and noise scatters as many hits above it (a target on the seabed
+adds more above). The densest layer is the seabed only when the hits below its band are at most
+`BELOW_ABOVE` times those above it, or `BELOW_LAYER` times its own (a bare, noisy seabed's
+share). Else (a floating target's middle, a box top over a seabed) the densest layer below it
+that stands apart from it (its peak `SEPARATE` times the dip between them) is tried in turn;
+none: no seabed, no samples. On the suite: the same samples on 19 of 20 dives; the test's
+ratio at most 0.78 where it passes (1 rejects), a floating sphere's at least 1.45.
 """
 
 from __future__ import annotations
@@ -29,6 +38,21 @@ SMOOTH = 0.15  # m, half-width of the box smoothing the histogram before its mod
 LIMIT = 1024.0  # m, heights beyond +-LIMIT are left out of the histogram
 MIN_HITS = 500  # hits in the mode's layer before the first estimate
 TILE_MIN = 20  # seabed hits in a tile before its own height replaces the estimate
+BELOW_ABOVE = 1.0  # a seabed layer has at most this many hits below it per hit above it ...
+BELOW_LAYER = 0.15  # ... or this many per hit in it (the noise's share on a bare seabed)
+SEPARATE = 2.0  # a lower layer's peak is this many times the dip between it and the one above
+
+
+def _peak_below(smooth: np.ndarray, lo: int) -> int | None:
+    """The bin of the densest peak of `smooth` below bin `lo` that stands `SEPARATE` times
+    over the lowest value between it and `lo` (a layer of its own, not the foot of the layer
+    above), or None."""
+    if lo <= 0:
+        return None
+    s = smooth[:lo]
+    dip = np.minimum.accumulate(s[::-1])[::-1]  # the lowest value from each bin up to lo
+    ok = np.flatnonzero(s > SEPARATE * dip)
+    return int(ok[np.argmax(s[ok])]) if len(ok) else None
 
 
 class SeabedFree:
@@ -39,6 +63,8 @@ class SeabedFree:
                  margin: tuple[float, float] = (1.0, 0.0)):  # fmt: skip
         self.per_hit, self.cut, self.depth, self.band = per_hit, cut, depth, band
         self.above, self.tile, self.clear, self.margin = above, tile, clear, margin
+        self.lowest = True  # the estimate's layer must be the lowest (`_estimate`); False: the
+        # densest layer whatever lies below it (the eleventh session's rule, for comparisons)
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
         self._tiles: dict[int, int] = {}  # tile key (`_keys`) -> row of _sums
         self._z: float | None = None  # the estimate after the last `observe`
@@ -145,15 +171,20 @@ class SeabedFree:
             return None
         k = int(round(SMOOTH / BIN))
         smooth = np.convolve(self.hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
-        mode = int(np.argmax(smooth))
+        mode: int | None = int(np.argmax(smooth))
         b = int(round(self.band / BIN))
-        lo, hi = max(mode - b, 0), min(mode + b + 1, self.hist.size)
-        layer = self.hist[lo:hi]
-        total = int(layer.sum())
-        if total < MIN_HITS:
-            return None
-        median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
-        return (median + 0.5) * BIN - LIMIT
+        while mode is not None:
+            lo, hi = max(mode - b, 0), min(mode + b + 1, self.hist.size)
+            layer = self.hist[lo:hi]
+            total = int(layer.sum())
+            if total < MIN_HITS:
+                return None
+            below, above = int(self.hist[:lo].sum()), int(self.hist[hi:].sum())
+            if not self.lowest or below <= max(BELOW_ABOVE * above, BELOW_LAYER * total):
+                median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
+                return (median + 0.5) * BIN - LIMIT
+            mode = _peak_below(smooth, lo)
+        return None
 
     def samples(
         self, points: np.ndarray, rng, origin: np.ndarray | None = None
