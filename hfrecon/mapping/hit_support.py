@@ -18,61 +18,29 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from hfrecon.mapping._cellhash import _EMPTY, _LIM, _MASK, _add_hits, _insert, _slot
-
-# numba caches a kernel on its own file's stamp only: these inline _cellhash's look-ups
-INLINED_SOURCES = {"_cellhash.py": "75899a7da5ad983b"}
+from hfrecon.errors import InputError
+from hfrecon.mapping import _cellblocks as CB
+from hfrecon.mapping._cellhash import _LIM
 
 __all__ = ["HitSupport"]
 
 
-@njit(cache=True, nogil=True)
-def _peak(qkeys, keys, hits, reach, own, peak):
-    """Per key, its own cell's hits and the most hits of a cell within `reach` cells."""
-    for q in range(qkeys.size):
-        key = qkeys[q]
-        i, j, k = (key >> 42) & _MASK, (key >> 21) & _MASK, key & _MASK
-        s = _slot(keys, key)
-        own[q] = hits[s] if keys[s] != -1 else 0.0
-        top = own[q]
-        for a in range(-reach, reach + 1):
-            for b in range(-reach, reach + 1):
-                for c in range(-reach, reach + 1):
-                    nk = ((i + a) << 42) | ((j + b) << 21) | (k + c)
-                    s = _slot(keys, nk)
-                    if keys[s] != -1 and hits[s] > top:
-                        top = hits[s]
-        peak[q] = top
-
-
-@njit(cache=True, nogil=True)
-def _support(qkeys, keys, hits, out):
-    """Per key, the hits of the 27 cells around it (its own included)."""
-    for q in range(qkeys.size):
-        key = qkeys[q]
-        i, j, k = (key >> 42) & _MASK, (key >> 21) & _MASK, key & _MASK
-        total = 0.0
-        for a in range(-1, 2):
-            for b in range(-1, 2):
-                for c in range(-1, 2):
-                    nk = ((i + a) << 42) | ((j + b) << 21) | (k + c)
-                    s = _slot(keys, nk)
-                    if keys[s] != -1:
-                        total += hits[s]
-        out[q] = total
-
-
 class HitSupport:
-    """Per-cell hit counts (a hash table) and the support gates they give."""
+    """Per-cell hit counts (a blocked grid, `_cellblocks`) and the support gates they give."""
 
     def __init__(self, support: float, floor: float, cell: float, peak: int = 0):
         self.support, self.floor, self.cell = float(support), float(floor), float(cell)
         self.peak = int(peak)  # > 0: the "peak" form, this many cells around
-        self._keys = np.full(1024, _EMPTY, np.int64)
-        self._h = np.zeros(1024)
-        self.size = 0
+        self._empty(1024)
+
+    def _empty(self, slots: int) -> None:
+        self._keys = np.full(slots, -1, np.int64)  # the block table: block keys, -1 empty
+        self._rows = np.zeros(slots, np.int32)  # each block's row of _tally
+        self._tally = np.zeros((slots // 2, CB.CELLS))  # per block, the hits of its 64 cells
+        self._present = np.zeros(slots // 2, np.uint64)  # per block, its cells ever hit
+        self._blocks = 0
+        self.size = 0  # cells with hits
 
     @classmethod
     def from_params(cls, p: Any) -> HitSupport:
@@ -84,22 +52,27 @@ class HitSupport:
         return self.support > 0
 
     def _reserve(self, extra: int) -> None:
-        if 2 * (self.size + extra) <= self._keys.size:
+        """Room for `extra` more blocks (the table at most half full)."""
+        if 2 * (self._blocks + extra) <= self._keys.size:
             return
         cap = self._keys.size
-        while 2 * (self.size + extra) > cap:
+        while 2 * (self._blocks + extra) > cap:
             cap *= 2
-        keys, h = self._keys, self._h
-        keep = keys != _EMPTY
-        self._keys, self._h = np.full(cap, _EMPTY, np.int64), np.zeros(cap)
-        self._put(keys[keep], h[keep])
+        keys, hits = self.cells()
+        self._empty(cap)
+        self._put(keys, hits)
+
+    def cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every cell with hits: packed keys (`_cellhash._key`) and hits, in no order."""
+        return CB.cells(self._keys, self._rows, self._tally, self._present)
 
     def _put(self, keys: np.ndarray, h: np.ndarray) -> None:
-        """Insert cells with their counts (the keys distinct and not in the table)."""
+        """Insert cells with their counts (the keys distinct and not in the grid; room made
+        for one block a key)."""
         keys = np.ascontiguousarray(keys, np.int64)
-        _insert(keys, np.asarray(h, np.float64), np.zeros(len(keys)), self._keys, self._h,
-                np.zeros(self._keys.size))  # fmt: skip
-        self.size = int(np.count_nonzero(self._keys != _EMPTY))
+        grid = (self._keys, self._rows, self._tally, self._present, self._blocks)
+        self._blocks, added = CB.put_cells(keys, np.asarray(h, np.float64), *grid)
+        self.size += added
 
     def scale(self, points: np.ndarray, sw: np.ndarray | None, n: int) -> np.ndarray | None:
         """The step weights (n,) with the first len(points) (the hits) scaled by their
@@ -109,30 +82,29 @@ class HitSupport:
         P = np.ascontiguousarray(points, np.float64)
         self._reserve(len(P))
         hk = np.empty(len(P), np.int64)
-        self.size = _add_hits(P, self.cell, self._keys, self._h, _LIM, hk, self.size)
-        s = np.empty(len(P))
+        grid = (self._keys, self._rows, self._tally, self._present, self._blocks)
+        self._blocks, added = CB.add_hits(P, self.cell, _LIM, *grid, hk)
+        self.size += added
         out = np.ones(n) if sw is None else np.array(sw, np.float64)
-        if self.peak > 0:  # the cell's hits against the densest cell near it
-            top = np.empty(len(P))
-            _peak(hk, self._keys, self._h, self.peak, s, top)
-            out[: len(P)] *= np.clip(s / (self.support * top), self.floor, 1.0)
-            return out
-        _support(hk, self._keys, self._h, s)
-        out[: len(P)] *= np.clip((s - 1.0) / self.support, self.floor, 1.0)
+        CB.gates(hk, self.peak, self.support, self.floor, self._keys, self._rows, self._tally, out)
         return out
 
     def state(self) -> dict[str, Any]:
         """What `restore` reads back (a saved map's extra arrays); empty when off."""
         if not self.enabled:
             return {}
-        keep = self._keys != _EMPTY
-        order = np.argsort(self._keys[keep], kind="stable")
-        return {"support_keys": self._keys[keep][order], "support_hits": self._h[keep][order]}
+        keys, hits = self.cells()
+        order = np.argsort(keys, kind="stable")
+        return {"support_keys": keys[order], "support_hits": hits[order]}
 
     def restore(self, s: dict[str, Any]) -> None:
         k, h = s.get("support_keys"), s.get("support_hits")
         if not self.enabled or k is None or h is None or np.shape(k) != np.shape(h):
             return
-        self._keys, self._h, self.size = np.full(1024, _EMPTY, np.int64), np.zeros(1024), 0
-        self._reserve(len(k))
-        self._put(np.asarray(k, np.int64), np.asarray(h, np.float64))
+        k, h = np.asarray(k).ravel(), np.asarray(h).ravel()
+        ok = k.dtype.kind == "i" and h.dtype.kind == "f" and np.all(np.isfinite(h))
+        if not (ok and np.all(h >= 0) and np.all(k >= 0) and np.unique(k).size == k.size):
+            raise InputError("Hilbert map state: corrupt hit-support counts")
+        self._empty(1024)
+        self._reserve(k.size)
+        self._put(k.astype(np.int64), h.astype(np.float64))
