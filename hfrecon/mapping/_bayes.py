@@ -99,14 +99,21 @@ def bayes(idx, val, y, sw, orders, mu, prec, grad, curv, mark, minibatch):
 
 
 @njit(cache=True, nogil=True)
-def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, grad, curv,
-               mark, minibatch):  # fmt: skip
-    """`bayes` with each point's features computed as it is visited (as `_learn.sgd_hash`)."""
+def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot,
+               minibatch):  # fmt: skip
+    """`bayes` with each point's features computed as it is visited (as `_learn.sgd_hash`), and
+    the minibatch's sums kept beside the weights it touched (issue 18): `slot` (>= the anchors,
+    all 0 on entry and on return) holds 1 + an anchor's row in the minibatch's table of (mean,
+    gradient sum, curvature sum), so a visit reads and writes that small table, not four arrays
+    the size of the map. The same sums in the same order as `bayes`: the same bits."""
     weighted = sw.size > 0
     n = X.shape[0]
-    touched = np.empty(min(n, minibatch) * 27, dtype=np.int64)
+    cap = min(n, minibatch) * 27
+    touched = np.empty(cap, dtype=np.int64)
+    loc = np.empty((cap, 3), dtype=np.float64)  # per touched anchor: mu, gradient, curvature
     top_v = np.empty(27, dtype=np.float64)
     top_i = np.empty(27, dtype=np.int32)
+    top_t = np.empty(27, dtype=np.int64)
     ax = np.empty((3, 3, 3), dtype=np.float64)
     diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
     cache = new_cache()
@@ -123,31 +130,45 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
                 z = 0.0
                 mass = 0.0
                 for j in range(m):
-                    z += mu[top_i[j]] * top_v[j]
+                    a = top_i[j]
+                    t = slot[a] - 1
+                    if t < 0:  # the minibatch's first visit of anchor a
+                        t = nt
+                        slot[a] = nt + 1
+                        touched[nt] = a
+                        loc[nt, 0] = mu[a]
+                        loc[nt, 1] = 0.0
+                        loc[nt, 2] = 0.0
+                        nt += 1
+                    top_t[j] = t
+                    z += loc[t, 0] * top_v[j]
                     mass += top_v[j]
                 err, cur = _visit(z, mass, y[i], sw[i] if weighted else 1.0, weighted)
                 for j in range(m):
-                    a = top_i[j]
-                    if not mark[a]:
-                        mark[a] = True
-                        touched[nt] = a
-                        nt += 1
-                    grad[a] += err * top_v[j]
-                    curv[a] += cur * top_v[j]
-            _newton(touched, nt, mu, prec, grad, curv, mark)
+                    t = top_t[j]
+                    loc[t, 1] += err * top_v[j]
+                    loc[t, 2] += cur * top_v[j]
+            for t in range(nt):  # `_newton` on the table
+                a = touched[t]
+                prec[a] += loc[t, 2]
+                mu[a] -= loc[t, 1] / prec[a]
+                slot[a] = 0
 
 
 def learn(hm: Map, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndarray) -> None:
     """One frame's dataset into `hm` (a HilbertMap with optimiser "bayes"): its means `_w`,
-    precisions `_prec`; `_grad` and `_acc` (the AdaGrad sums, unused here) hold the per-minibatch
-    gradient and curvature sums."""
+    precisions `_prec`. `bayes`: `_grad` and `_acc` (the AdaGrad sums, unused here) hold the
+    per-minibatch gradient and curvature sums; `bayes_hash`: `_grad`'s zeros, read as int32,
+    are its `slot` (its sums stay in its own table, and it leaves the zeros as it found them)."""
     st: AnchorStore = hm._store
     p = hm.params
-    rest = (y, sw, orders, hm._w, hm._prec, hm._grad, hm._acc, hm._mark, p.minibatch)
     if st.search == "hash" and p.neighbours >= 27 and orders.shape[0] == 1:
         X = np.ascontiguousarray(X, dtype=np.float64)
-        bayes_hash(X, st.spacing, hm._M, st.cutoff**2, hm._norm, *st.lookup(), *rest)
+        slot = hm._grad.view(np.int32)  # 2 int32 an anchor, all 0 (float 0.0) between calls
+        bayes_hash(X, st.spacing, hm._M, st.cutoff**2, hm._norm, *st.lookup(), y, sw, orders,
+                   hm._w, hm._prec, slot, p.minibatch)  # fmt: skip
     else:
+        rest = (y, sw, orders, hm._w, hm._prec, hm._grad, hm._acc, hm._mark, p.minibatch)
         bayes(*st.features(X, hm._M, p.neighbours, hm._norm), *rest)
 
 
