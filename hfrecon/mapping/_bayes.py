@@ -27,7 +27,16 @@ import numpy as np
 from numba import njit
 
 from hfrecon.errors import InputError
-from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, new_cache
+from hfrecon.mapping._kernels import (
+    BLOCK_BITS,
+    _fill_cache,
+    _kernel,
+    _local,
+    _normalise,
+    _quad_d,
+    _readout,
+    new_cache,
+)
 
 if TYPE_CHECKING:
     from hfrecon.mapping.anchors import AnchorStore
@@ -98,6 +107,70 @@ def bayes(idx, val, y, sw, orders, mu, prec, grad, curv, mark, minibatch):
             _newton(touched, nt, mu, prec, grad, curv, mark)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _features(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, cache, ax, done):
+    """`_kernels._hash_all` (every anchor in reach, in its scan order, with its values) with a
+    diagonal L's nine axis factors exp(-M_aa d^2 / 2) computed when an anchor first needs
+    them (`done`), not all nine up front: most free samples have a few anchors in reach. The
+    same expressions, so the same bits."""
+    cx0 = np.int64(np.floor(x[0] / s))
+    cy0 = np.int64(np.floor(x[1] / s))
+    cz0 = np.int64(np.floor(x[2] / s))
+    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
+    m = 0
+    if cache[11] == 0:
+        return m
+    for a in range(3):  # `_axes` without the factors
+        d = x[0] - (cx0 + (a - 1) + 0.5) * s
+        ax[0, 0, a], ax[1, 0, a] = d, d * d
+        d = x[1] - (cy0 + (a - 1) + 0.5) * s
+        ax[0, 1, a], ax[1, 1, a] = d, d * d
+        d = x[2] - (cz0 + (a - 1) + 0.5) * s
+        ax[0, 2, a], ax[1, 2, a] = d, d * d
+        done[0, a] = done[1, a] = done[2, a] = False
+    for i in range(3):
+        r0 = ax[1, 0, i]
+        if r0 > cutoff2:
+            continue
+        cx = cx0 + i - 1
+        ix = (cx >> BLOCK_BITS) - bx
+        for j in range(3):
+            r1 = r0 + ax[1, 1, j]
+            if r1 > cutoff2:
+                continue
+            cy = cy0 + j - 1
+            iy = (cy >> BLOCK_BITS) - by
+            for k in range(3):
+                if r1 + ax[1, 2, k] > cutoff2:
+                    continue
+                cz = cz0 + k - 1
+                b = cache[3 + 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)]
+                if b < 0:
+                    continue
+                aid = blocks[b, _local(cx, cy, cz)]
+                if aid < 0:
+                    continue
+                if diagonal:
+                    if not done[0, i]:
+                        d = ax[0, 0, i]
+                        ax[2, 0, i] = np.exp(-0.5 * M[0, 0] * d * d)
+                        done[0, i] = True
+                    if not done[1, j]:
+                        d = ax[0, 1, j]
+                        ax[2, 1, j] = np.exp(-0.5 * M[1, 1] * d * d)
+                        done[1, j] = True
+                    if not done[2, k]:
+                        d = ax[0, 2, k]
+                        ax[2, 2, k] = np.exp(-0.5 * M[2, 2] * d * d)
+                        done[2, k] = True
+                    out_v[m] = ax[2, 0, i] * ax[2, 1, j] * ax[2, 2, k]
+                else:
+                    out_v[m] = _kernel(ax, i, j, k, M, False)
+                out_i[m] = aid
+                m += 1
+    return m
+
+
 @njit(cache=True, nogil=True)
 def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot,
                minibatch):  # fmt: skip
@@ -105,7 +178,8 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
     the minibatch's sums kept beside the weights it touched (issue 18): `slot` (>= the anchors,
     all 0 on entry and on return) holds 1 + an anchor's row in the minibatch's table of (mean,
     gradient sum, curvature sum), so a visit reads and writes that small table, not four arrays
-    the size of the map. The same sums in the same order as `bayes`: the same bits."""
+    the size of the map; the features by `_features`. The same sums in the same order as
+    `bayes`: the same bits."""
     weighted = sw.size > 0
     n = X.shape[0]
     cap = min(n, minibatch) * 27
@@ -115,6 +189,7 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
     top_i = np.empty(27, dtype=np.int32)
     top_t = np.empty(27, dtype=np.int64)
     ax = np.empty((3, 3, 3), dtype=np.float64)
+    done = np.zeros((3, 3), dtype=np.bool_)
     diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
     cache = new_cache()
     for e in range(orders.shape[0]):
@@ -123,8 +198,8 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
             nt = 0
             for ii in range(b0, b1):
                 i = orders[e, ii]
-                m = _hash_all(
-                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax
+                m = _features(
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax, done
                 )
                 _normalise(top_v, m, norm)
                 z = 0.0
