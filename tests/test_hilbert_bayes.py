@@ -3,6 +3,8 @@
 the row-sum curvature that keeps a point's overlapping weights from over-counting it, the
 precision saved with the map, and the SGD map unchanged."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -129,3 +131,61 @@ def test_the_moderated_readout_pulls_weak_evidence_to_half_and_grid_equals_query
     spec = GridSpec(np.array([-1.0, -1.0, 0.0]), 0.1, (20, 15, 20))
     g = hm.query_grid(spec)
     np.testing.assert_allclose(g.ravel(), hm.query(spec.centres()), atol=1e-6)
+
+
+def _side_pass_frames(n):
+    """The side-pass sample log's first n frames, cropped as the pipeline crops them."""
+    from itertools import islice
+
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.io.mcap_source import open_frames
+    from hfrecon.workspace import Workspace
+
+    log = Path(__file__).parents[1] / "sample_logs" / "side_pass.mcap"
+    cfg = load_config([log.with_suffix(".target.toml")], [])
+    t, w = cfg.target, cfg.workspace
+    ws = Workspace.from_config(TargetFrame.from_pose(t.center, t.rpy_deg, t.size), w)
+    out = []
+    for f in islice(open_frames(log), n):
+        r = np.linalg.norm(f.points, axis=1)
+        pts = f.points_world()[(r >= w.min_range) & (r <= w.max_range)]
+        out.append((np.array(f.origin_world), pts[ws.inside(pts)]))
+    return out
+
+
+def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkeypatch):
+    """pipelines/bayes-seabed.toml's map on the side pass's frames: the Bayesian update with
+    each point's features on the fly and the minibatch's sums in their own table (issue 18),
+    and the hit support's blocked grid, against the table path (`features_hash` + `bayes`)
+    and the hit support's former table (test_hilbert_speed._RefSupport): the same means,
+    precisions and hit counts, bit for bit."""
+    from test_hilbert_speed import _RefSupport
+
+    from hfrecon.mapping import _bayes as B
+    from hfrecon.mapping import _kernels as K
+
+    cfg = load_config([Path(__file__).parents[1] / "pipelines" / "bayes-seabed.toml"], [])
+    frames = _side_pass_frames(70)
+    new = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    for o, p in frames:
+        new.update(o, p)
+
+    def table_path(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot, mb):
+        assert not slot.any()  # the fused kernel's slots are 0 between calls
+        idx, val = K.features_hash(X, s, M, c2, 27, norm, keys, vals, blocks)
+        n = mu.size
+        B.bayes(idx, val, y, sw, orders, mu, prec, np.zeros(n), np.zeros(n), np.zeros(n, bool), mb)
+
+    monkeypatch.setattr(B, "bayes_hash", table_path)
+    ref = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    h = cfg.hilbert
+    ref._support = _RefSupport(h.hit_support, h.hit_support_floor, h.hit_support_cell,
+                               h.hit_support_peak)  # fmt: skip
+    for o, p in frames:
+        ref.update(o, p)
+    n = new.num_anchors
+    assert n == ref.num_anchors > 10000 and new._seabed.estimate() is not None
+    assert np.array_equal(new._w[:n], ref._w[:n]) and np.array_equal(new._prec[:n], ref._prec[:n])
+    assert np.any(new._prec[:n] > 1.5) and not new._grad.any()
+    for name, value in ref._support.state().items():
+        assert np.array_equal(new._support.state()[name], value)
