@@ -179,13 +179,13 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
     monkeypatch.setattr(B, "bayes_hash", table_path)
     ref = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
     h = cfg.hilbert
-    ref._support = _RefSupport(h.hit_support, h.hit_support_floor, h.hit_support_cell,
-                               h.hit_support_peak)  # fmt: skip
+    gate = _RefSupport(h.hit_support, h.hit_support_floor, h.hit_support_cell, h.hit_support_peak)
+    setattr(ref, "_support", gate)  # noqa: B010 (another class than HitSupport)
     for o, p in frames:
         ref.update(o, p)
     n = new.num_anchors
     assert n == ref.num_anchors > 10000 and new._seabed.estimate() is not None
     assert np.array_equal(new._w[:n], ref._w[:n]) and np.array_equal(new._prec[:n], ref._prec[:n])
     assert np.any(new._prec[:n] > 1.5) and not new._grad.any()
-    for name, value in ref._support.state().items():
+    for name, value in gate.state().items():
         assert np.array_equal(new._support.state()[name], value)

@@ -199,7 +199,8 @@ def test_the_blocked_hit_support_gives_the_tables_gates_and_state_bit_for_bit(
     back = HitSupport(support, floor, cell, peak)
     back.restore(s_new)  # and on from a saved state: the same gates again
     P = _clouds(rng, cell, 1)[0]
-    assert back.scale(P, None, len(P)).tobytes() == ref.scale(P, None, len(P)).tobytes()
+    a = back.scale(P, None, len(P))
+    assert a is not None and a.tobytes() == ref.scale(P, None, len(P)).tobytes()
 
 
 def test_a_corrupt_hit_support_state_is_an_input_error():
