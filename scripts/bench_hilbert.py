@@ -13,8 +13,12 @@ is excluded (a warm-up map is built and queried before any timing).
 
     nice python3 scripts/bench_hilbert.py [--frames 200] [--set hilbert.key=value ...]
     nice python3 scripts/bench_hilbert.py --log SUITE/f18-port-near.mcap --repeat 3
+    nice python3 scripts/bench_hilbert.py -p pipelines/bayes-seabed.toml --also-default
 
 With --repeat N each map is built N times from scratch and its fastest build (CPU) is kept.
+`-p FILE` (repeatable) layers pipeline files under the `--set`s; `--also-default` also builds
+the default map in the same process (the builds alternate) and prints its update ratio and
+the variant's CPU against it (x the default's).
 """
 
 from __future__ import annotations
@@ -192,6 +196,8 @@ def main() -> None:
         help="An MCAP log with <stem>.target.toml and <stem>.truth.npz beside it (a suite dive).",
     )
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("-p", "--pipeline", dest="pipelines", action="append", default=[], type=Path)
+    ap.add_argument("--also-default", action="store_true", help="Also time the default map.")
     ap.add_argument("--skip-octomap", action="store_true", help="Hilbert map only (tuning).")
     ap.add_argument(
         "--repeat",
@@ -201,7 +207,7 @@ def main() -> None:
         " (a shared machine: the least disturbed run).",
     )
     args = ap.parse_args()
-    cfg = load_config(overrides=args.overrides)
+    cfg = load_config(args.pipelines, overrides=args.overrides)
     res = cfg.workspace.resolution
 
     if args.log.exists() and not args.synthetic:
@@ -220,9 +226,15 @@ def main() -> None:
         f"grid: {spec.shape} at {res} m; {keep.sum()} cells scored, {band[keep].sum()} in the band"
     )
 
+    base = load_config()
     _warm_up(cfg.hilbert)
-    u_h = (np.inf, np.inf)
+    if args.also_default:
+        _warm_up(base.hilbert)
+    u_h = u_d = (np.inf, np.inf)
     for _ in range(max(1, args.repeat)):
+        if args.also_default:
+            hd = HilbertMap.from_config(base.hilbert, seed=base.seed)
+            u_d = min(u_d, _timed(lambda hd=hd: [hd.update(o, p) for o, p in frames]), key=_cpu)
         hm = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
         u_h = min(u_h, _timed(lambda hm=hm: [hm.update(o, p) for o, p in frames]), key=_cpu)
     q = spec.centres()
@@ -256,6 +268,13 @@ def main() -> None:
         f"{q_o[1] / q_h[1]:.2f}x (need >= 3 on cpu), query_grid {q_o[0] / g_h[0]:.1f}x; "
         f"AUC {auc_h:.4f} vs {auc_o:.4f}"
     )
+    if args.also_default:
+        print(
+            f"default map: update {_rate(n_in, u_d)} input pts/s"
+            f" ({1e3 * u_d[0] / len(frames):.1f} ms/frame), ratio hilbert/octomap (wall | cpu)"
+            f" {u_o[0] / u_d[0]:.1f}x | {u_o[1] / u_d[1]:.1f}x; this map's update CPU"
+            f" x{u_h[1] / u_d[1]:.2f} the default's"
+        )
     omp = os.environ.get("OMP_NUM_THREADS", "unset")
     print(f"OMP_NUM_THREADS={omp} (OctoMap's insertPointCloud uses OpenMP)")
     print(f"cores: {os.cpu_count()}; {_versions()}; JIT compile time excluded (warm-up first)")
