@@ -4,9 +4,9 @@ finaliser, linear probing, at most half full) from a block's key to its row of 6
 tallies, and a bit mask per block of the cells that were ever inserted.
 
 The gate reads, for every hit of a frame, the tallies of the (2R + 1)^3 cells around the hit's
-cell. In `_cellhash`'s table each of those reads was a probe at a random slot of two large
-arrays (a cache miss each); here the cells around a cell lie in at most W^3 blocks (W = 2 for
-R = 1), found once per cell through a small block cache, and read from one 512-byte row each.
+cell. In `_cellhash`'s table each of those reads was a probe at a hashed slot of two arrays of
+the table's size; here the cells around a cell lie in at most W^3 blocks (W = 2 for R = 1),
+found once per cell through a small block cache, and read from one 512-byte row each.
 The tallies and the cells are those of `_cellhash`'s table (the packed cell keys of `_key`),
 so every gate is the same bits; only the memory layout differs.
 """

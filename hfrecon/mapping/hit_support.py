@@ -32,7 +32,7 @@ class HitSupport:
     def __init__(self, support: float, floor: float, cell: float, peak: int = 0):
         self.support, self.floor, self.cell = float(support), float(floor), float(cell)
         self.peak = int(peak)  # > 0: the "peak" form, this many cells around
-        self._empty(1024)
+        self._empty(256 if self.enabled else 2)  # (off: every map has one)
 
     def _empty(self, slots: int) -> None:
         self._keys = np.full(slots, -1, np.int64)  # the block table: block keys, -1 empty
@@ -105,6 +105,6 @@ class HitSupport:
         ok = k.dtype.kind == "i" and h.dtype.kind == "f" and np.all(np.isfinite(h))
         if not (ok and np.all(h >= 0) and np.all(k >= 0) and np.unique(k).size == k.size):
             raise InputError("Hilbert map state: corrupt hit-support counts")
-        self._empty(1024)
+        self._empty(256)
         self._reserve(k.size)
         self._put(k.astype(np.int64), h.astype(np.float64))
