@@ -7,10 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import njit
 
 from hfrecon.config import HilbertConfig, load_config
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import HilbertMap, Params
+from hfrecon.mapping import _bayes as B
+from hfrecon.mapping import _kernels as K
 
 
 def _frames(noise=0.05, n=8):
@@ -133,6 +136,52 @@ def test_the_moderated_readout_pulls_weak_evidence_to_half_and_grid_equals_query
     np.testing.assert_allclose(g.ravel(), hm.query(spec.centres()), atol=1e-6)
 
 
+@njit(cache=False)
+def _former_bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, grad,
+                       curv, mark, minibatch):  # fmt: skip
+    """`_bayes.bayes_hash` as it was before issue 18's pass (main 8446160): the reference."""
+    weighted = sw.size > 0
+    n = X.shape[0]
+    touched = np.empty(min(n, minibatch) * 27, dtype=np.int64)
+    top_v = np.empty(27, dtype=np.float64)
+    top_i = np.empty(27, dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
+    cache = K.new_cache()
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                m = K._hash_all(
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax
+                )
+                K._normalise(top_v, m, norm)
+                z = 0.0
+                mass = 0.0
+                for j in range(m):
+                    z += mu[top_i[j]] * top_v[j]
+                    mass += top_v[j]
+                err, cur = B._visit(z, mass, y[i], sw[i] if weighted else 1.0, weighted)
+                for j in range(m):
+                    a = top_i[j]
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * top_v[j]
+                    curv[a] += cur * top_v[j]
+            B._newton(touched, nt, mu, prec, grad, curv, mark)
+
+
+def former_kernel(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot, mb):
+    """The former kernel behind the new one's signature (its map-sized sums made here)."""
+    n = mu.size
+    _former_bayes_hash(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec,
+                       np.zeros(n), np.zeros(n), np.zeros(n, np.bool_), mb)  # fmt: skip
+
+
 def _side_pass_frames(n):
     """The side-pass sample log's first n frames, cropped as the pipeline crops them."""
     from itertools import islice
@@ -157,12 +206,9 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
     """pipelines/bayes-seabed.toml's map on the side pass's frames: the Bayesian update with
     each point's features on the fly and the minibatch's sums in their own table (issue 18),
     and the hit support's blocked grid, against the table path (`features_hash` + `bayes`)
-    and the hit support's former table (test_hilbert_speed._RefSupport): the same means,
-    precisions and hit counts, bit for bit."""
+    and the hit support's former table (test_hilbert_speed._RefSupport), and against the
+    former kernel: the same means, precisions and hit counts, bit for bit."""
     from test_hilbert_speed import _RefSupport
-
-    from hfrecon.mapping import _bayes as B
-    from hfrecon.mapping import _kernels as K
 
     cfg = load_config([Path(__file__).parents[1] / "pipelines" / "bayes-seabed.toml"], [])
     frames = _side_pass_frames(70)
@@ -189,3 +235,8 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
     assert np.any(new._prec[:n] > 1.5) and not new._grad.any()
     for name, value in gate.state().items():
         assert np.array_equal(new._support.state()[name], value)
+    monkeypatch.setattr(B, "bayes_hash", former_kernel)  # and the kernel it replaced
+    old = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    for o, p in frames:
+        old.update(o, p)
+    assert np.array_equal(new._w[:n], old._w[:n]) and np.array_equal(new._prec[:n], old._prec[:n])
