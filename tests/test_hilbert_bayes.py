@@ -203,14 +203,17 @@ def _side_pass_frames(n):
 
 
 def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkeypatch):
-    """pipelines/bayes-seabed.toml's map on the side pass's frames: the Bayesian update with
-    each point's features on the fly and the minibatch's sums in their own table (issue 18),
-    and the hit support's blocked grid, against the table path (`features_hash` + `bayes`)
+    """pipelines/bayes-seabed.toml's map (its values of 2026-12-24) on the side pass's frames:
+    the Bayesian update with each point's features on the fly and the minibatch's sums in their
+    own table (issue 18), and the hit support's blocked grid, against the table path (`features_hash` + `bayes`)
     and the hit support's former table (test_hilbert_speed._RefSupport), and against the
     former kernel: the same means, precisions and hit counts, bit for bit."""
     from test_hilbert_speed import _RefSupport
 
-    cfg = load_config([Path(__file__).parents[1] / "pipelines" / "bayes-seabed.toml"], [])
+    preset = {"optimiser": '"bayes"', "bayes_prior": 1.5, "seabed_free_per_hit": 1.0,
+              "seabed_free_tile": 1.0, "hit_support": 0.5, "hit_support_peak": 1,
+              "hit_support_cell": 0.2}  # fmt: skip
+    cfg = load_config(overrides=[f"hilbert.{k}={v}" for k, v in preset.items()])
     frames = _side_pass_frames(70)
     new = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
     for o, p in frames:
