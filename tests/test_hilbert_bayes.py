@@ -205,9 +205,10 @@ def _side_pass_frames(n):
 def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkeypatch):
     """pipelines/bayes-seabed.toml's map (its values of 2026-12-24) on the side pass's frames:
     the Bayesian update with each point's features on the fly and the minibatch's sums in their
-    own table (issue 18), and the hit support's blocked grid, against the table path (`features_hash` + `bayes`)
-    and the hit support's former table (test_hilbert_speed._RefSupport), and against the
-    former kernel: the same means, precisions and hit counts, bit for bit."""
+    own table (issue 18), and the hit support's blocked grid, against the table path
+    (`features_hash` + `bayes`) with the hit support's former table
+    (test_hilbert_speed._RefSupport), and against the former kernel: the same means,
+    precisions and hit counts, bit for bit."""
     from test_hilbert_speed import _RefSupport
 
     preset = {"optimiser": '"bayes"', "bayes_prior": 1.5, "seabed_free_per_hit": 1.0,
