@@ -3,13 +3,18 @@
 the row-sum curvature that keeps a point's overlapping weights from over-counting it, the
 precision saved with the map, and the SGD map unchanged."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from numba import njit
 from sgd_preset import sgd_hilbert
 
 from hfrecon.config import HilbertConfig, load_config
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.mapping import HilbertMap, Params
+from hfrecon.mapping import _bayes as B
+from hfrecon.mapping import _kernels as K
 
 
 def _frames(noise=0.05, n=8):
@@ -130,3 +135,113 @@ def test_the_moderated_readout_pulls_weak_evidence_to_half_and_grid_equals_query
     spec = GridSpec(np.array([-1.0, -1.0, 0.0]), 0.1, (20, 15, 20))
     g = hm.query_grid(spec)
     np.testing.assert_allclose(g.ravel(), hm.query(spec.centres()), atol=1e-6)
+
+
+@njit(cache=False)
+def _former_bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, grad,
+                       curv, mark, minibatch):  # fmt: skip
+    """`_bayes.bayes_hash` as it was before issue 18's pass (main 8446160): the reference."""
+    weighted = sw.size > 0
+    n = X.shape[0]
+    touched = np.empty(min(n, minibatch) * 27, dtype=np.int64)
+    top_v = np.empty(27, dtype=np.float64)
+    top_i = np.empty(27, dtype=np.int32)
+    ax = np.empty((3, 3, 3), dtype=np.float64)
+    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
+    cache = K.new_cache()
+    for e in range(orders.shape[0]):
+        for b0 in range(0, n, minibatch):
+            b1 = min(n, b0 + minibatch)
+            nt = 0
+            for ii in range(b0, b1):
+                i = orders[e, ii]
+                m = K._hash_all(
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax
+                )
+                K._normalise(top_v, m, norm)
+                z = 0.0
+                mass = 0.0
+                for j in range(m):
+                    z += mu[top_i[j]] * top_v[j]
+                    mass += top_v[j]
+                err, cur = B._visit(z, mass, y[i], sw[i] if weighted else 1.0, weighted)
+                for j in range(m):
+                    a = top_i[j]
+                    if not mark[a]:
+                        mark[a] = True
+                        touched[nt] = a
+                        nt += 1
+                    grad[a] += err * top_v[j]
+                    curv[a] += cur * top_v[j]
+            B._newton(touched, nt, mu, prec, grad, curv, mark)
+
+
+def former_kernel(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot, mb):
+    """The former kernel behind the new one's signature (its map-sized sums made here)."""
+    n = mu.size
+    _former_bayes_hash(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec,
+                       np.zeros(n), np.zeros(n), np.zeros(n, np.bool_), mb)  # fmt: skip
+
+
+def _side_pass_frames(n):
+    """The side-pass sample log's first n frames, cropped as the pipeline crops them."""
+    from itertools import islice
+
+    from hfrecon.geometry import TargetFrame
+    from hfrecon.io.mcap_source import open_frames
+    from hfrecon.workspace import Workspace
+
+    log = Path(__file__).parents[1] / "sample_logs" / "side_pass.mcap"
+    cfg = load_config([log.with_suffix(".target.toml")], [])
+    t, w = cfg.target, cfg.workspace
+    ws = Workspace.from_config(TargetFrame.from_pose(t.center, t.rpy_deg, t.size), w)
+    out = []
+    for f in islice(open_frames(log), n):
+        r = np.linalg.norm(f.points, axis=1)
+        pts = f.points_world()[(r >= w.min_range) & (r <= w.max_range)]
+        out.append((np.array(f.origin_world), pts[ws.inside(pts)]))
+    return out
+
+
+def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkeypatch):
+    """pipelines/bayes-seabed.toml's map (its values of 2026-12-24) on the side pass's frames:
+    the Bayesian update with each point's features on the fly and the minibatch's sums in their
+    own table (issue 18), and the hit support's blocked grid, against the table path
+    (`features_hash` + `bayes`) with the hit support's former table
+    (test_hilbert_speed._RefSupport), and against the former kernel: the same means,
+    precisions and hit counts, bit for bit."""
+    from test_hilbert_speed import _RefSupport
+
+    preset = {"optimiser": '"bayes"', "bayes_prior": 1.5, "seabed_free_per_hit": 1.0,
+              "seabed_free_tile": 1.0, "hit_support": 0.5, "hit_support_peak": 1,
+              "hit_support_cell": 0.2}  # fmt: skip
+    cfg = load_config(overrides=[f"hilbert.{k}={v}" for k, v in preset.items()])
+    frames = _side_pass_frames(70)
+    new = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    for o, p in frames:
+        new.update(o, p)
+
+    def table_path(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot, mb):
+        assert not slot.any()  # the fused kernel's slots are 0 between calls
+        idx, val = K.features_hash(X, s, M, c2, 27, norm, keys, vals, blocks)
+        n = mu.size
+        B.bayes(idx, val, y, sw, orders, mu, prec, np.zeros(n), np.zeros(n), np.zeros(n, bool), mb)
+
+    monkeypatch.setattr(B, "bayes_hash", table_path)
+    ref = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    h = cfg.hilbert
+    gate = _RefSupport(h.hit_support, h.hit_support_floor, h.hit_support_cell, h.hit_support_peak)
+    setattr(ref, "_support", gate)  # noqa: B010 (another class than HitSupport)
+    for o, p in frames:
+        ref.update(o, p)
+    n = new.num_anchors
+    assert n == ref.num_anchors > 10000 and new._seabed.estimate() is not None
+    assert np.array_equal(new._w[:n], ref._w[:n]) and np.array_equal(new._prec[:n], ref._prec[:n])
+    assert np.any(new._prec[:n] > 1.5) and not new._grad.any()
+    for name, value in gate.state().items():
+        assert np.array_equal(new._support.state()[name], value)
+    monkeypatch.setattr(B, "bayes_hash", former_kernel)  # and the kernel it replaced
+    old = HilbertMap.from_config(cfg.hilbert, seed=cfg.seed)
+    for o, p in frames:
+        old.update(o, p)
+    assert np.array_equal(new._w[:n], old._w[:n]) and np.array_equal(new._prec[:n], old._prec[:n])
