@@ -141,7 +141,7 @@ def test_the_estimate_survives_save_and_load(tmp_path):
     on = _map(1.0, seabed_free_tile=1.0)
     back = HilbertMap.load(on.save(tmp_path / "m.npz"))
     assert back._seabed.estimate() == on._seabed.estimate()
-    assert back._seabed._tiles == on._seabed._tiles
+    assert np.array_equal(back._seabed._tiles.keys, on._seabed._tiles.keys)
     assert np.array_equal(back._seabed._sums, on._seabed._sums) and len(on._seabed._tiles) > 10
     grid = np.array([[0.0, 3.0, SEABED_Z - 0.3], [2.0, 2.0, SEABED_Z]])
     assert np.array_equal(back.query(grid), on.query(grid))
@@ -153,3 +153,53 @@ def test_the_estimate_survives_save_and_load(tmp_path):
 def test_bad_settings_are_config_errors(bad):
     with pytest.raises((ConfigError, ValueError)):
         HilbertMap(Params.from_config(HilbertConfig(), **bad), seed=0)
+
+
+def _full_estimate(sb):
+    """The estimate with the whole histogram smoothed (the code before the twelfth session's
+    trimmed smoothing), the reference for `SeabedFree._estimate`."""
+    from hfrecon.mapping import seabed_free as S
+
+    hist = sb.hist
+    if not hist.any():
+        return None
+    k = int(round(S.SMOOTH / S.BIN))
+    smooth = np.convolve(hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
+    mode, b = int(np.argmax(smooth)), int(round(sb.band / S.BIN))
+    while mode is not None:
+        lo, hi = max(mode - b, 0), min(mode + b + 1, hist.size)
+        total = int(hist[lo:hi].sum())
+        if total < S.MIN_HITS:
+            return None
+        below, above = int(hist[:lo].sum()), int(hist[hi:].sum())
+        if below <= max(S.BELOW_ABOVE * above, S.BELOW_LAYER * total):
+            median = lo + int(np.searchsorted(np.cumsum(hist[lo:hi]), 0.5 * total))
+            return (median + 0.5) * S.BIN - S.LIMIT
+        mode = S._peak_below(smooth, lo)
+    return None
+
+
+def test_the_trimmed_histogram_and_the_bulk_tile_index_give_the_same_answers():
+    """The estimate smoothed over the occupied bins only, and the tiles found by `searchsorted`
+    (issue 18), against the whole histogram's smoothing and a dict: layers floating, stacked,
+    at the histogram's ends."""
+    rng = np.random.default_rng(3)
+    found = tiled = 0
+    for trial in range(60):
+        sb, ref = SeabedFree(1, 0.15, 0.6, 0.5, tile=1.0), {}
+        for _ in range(4):
+            zs = rng.uniform(-5, 5, rng.integers(1, 4)) if trial % 5 else [-1023.95, 1023.9]
+            P = np.concatenate([
+                np.column_stack([rng.uniform(-9, 9, (n, 2)), z + rng.normal(0, 0.2, n)])
+                for z, n in zip(zs, rng.integers(50, 900, len(zs)), strict=True)
+            ])  # fmt: skip
+            sb.observe(P)
+            assert sb.estimate() == _full_estimate(sb)
+            found += sb.estimate() is not None
+        for i, k in enumerate(sb._tiles.keys.tolist()):
+            ref.setdefault(k, i)
+        q = sb._keys(rng.uniform(-11, 11, (300, 3)))
+        assert np.array_equal(sb._tiles.find(q), [ref.get(k, -1) for k in q.tolist()])
+        assert len(ref) == len(sb._tiles) == len(sb._sums)
+        tiled += len(sb._tiles) > 100
+    assert found > 50 and tiled > 20

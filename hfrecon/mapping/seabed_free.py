@@ -55,6 +55,37 @@ def _peak_below(smooth: np.ndarray, lo: int) -> int | None:
     return int(ok[np.argmax(s[ok])]) if len(ok) else None
 
 
+class _TileIndex:
+    """Tile keys -> rows of `SeabedFree._sums` (rows in the order the keys were first seen),
+    looked up in bulk by a sorted copy (`searchsorted`) instead of one dict access a key."""
+
+    def __init__(self, keys: np.ndarray | None = None):
+        self.keys = np.zeros(0, np.int64) if keys is None else keys.copy()  # row i's key
+        self._order = np.argsort(self.keys, kind="stable")
+        self._sorted = self.keys[self._order]
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def find(self, keys: np.ndarray) -> np.ndarray:
+        """The row of each key (int64), -1 where a key has none."""
+        if not len(self.keys):
+            return np.full(len(keys), -1, np.int64)
+        pos = np.minimum(np.searchsorted(self._sorted, keys), len(self.keys) - 1)
+        return np.where(self._sorted[pos] == keys, self._order[pos], -1)
+
+    def add(self, keys: np.ndarray) -> np.ndarray:
+        """The rows of sorted unique `keys`, new keys appended in their (sorted) order."""
+        rows = self.find(keys)
+        new = rows < 0
+        if new.any():
+            rows[new] = len(self.keys) + np.arange(int(new.sum()))
+            self.keys = np.concatenate([self.keys, keys[new]])
+            self._order = np.argsort(self.keys, kind="stable")
+            self._sorted = self.keys[self._order]
+        return rows
+
+
 class SeabedFree:
     """Online seabed estimate from hit heights, and the free samples below it."""
 
@@ -66,7 +97,8 @@ class SeabedFree:
         self.lowest = True  # the estimate's layer must be the lowest (`_estimate`); False: the
         # densest layer whatever lies below it (the eleventh session's rule, for comparisons)
         self.hist = np.zeros(int(2 * LIMIT / BIN), dtype=np.int64)
-        self._tiles: dict[int, int] = {}  # tile key (`_keys`) -> row of _sums
+        self._span = (0, 0)  # the bins [a, b) outside which `hist` is 0 (a = b: empty)
+        self._tiles = _TileIndex()  # tile key (`_keys`) -> row of _sums
         self._z: float | None = None  # the estimate after the last `observe`
         self._sums = np.zeros((0, 3))  # per tile: sum of seabed-hit heights, their count, and
         # the count of the hits above the seabed band (a target or anything standing there)
@@ -82,7 +114,7 @@ class SeabedFree:
         """What `restore` reads back (a saved map's extra arrays); empty when off."""
         if not self.enabled:
             return {}
-        keys = np.array(list(self._tiles), dtype=np.int64)
+        keys = self._tiles.keys.copy()
         return {"seabed_hist": self.hist.copy(), "seabed_tiles": keys, "seabed_sums": self._sums}
 
     def restore(self, s: dict[str, np.ndarray]) -> None:
@@ -90,10 +122,12 @@ class SeabedFree:
         if not self.enabled or s.get("seabed_hist", self.hist[:0]).shape != self.hist.shape:
             return
         self.hist[:] = s["seabed_hist"]
+        nz = np.flatnonzero(self.hist)
+        self._span = (int(nz[0]), int(nz[-1]) + 1) if len(nz) else (0, 0)
         self._z = self._estimate()
         keys, sums = s.get("seabed_tiles"), s.get("seabed_sums")
         if keys is not None and sums is not None and len(keys) == len(sums):
-            self._tiles = {int(k): i for i, k in enumerate(np.asarray(keys).ravel())}
+            self._tiles = _TileIndex(np.asarray(keys, np.int64).ravel())
             self._sums = np.asarray(sums, np.float64).reshape(-1, 3).copy()
 
     def _keys(self, points: np.ndarray) -> np.ndarray:
@@ -110,8 +144,7 @@ class SeabedFree:
         bed, pts = bed[sel].astype(np.float64), points[sel]
         keys, inv = np.unique(self._keys(pts), return_inverse=True)
         add = [np.bincount(inv, w) for w in (pts[:, 2] * bed, bed, 1.0 - bed)]
-        tiles = self._tiles
-        rows = np.array([tiles.setdefault(k, len(tiles)) for k in keys.tolist()], np.int64)
+        rows = self._tiles.add(keys)
         if len(self._tiles) > len(self._sums):
             grow = np.zeros((len(self._tiles) - len(self._sums), 3))
             self._sums = np.concatenate([self._sums, grow])
@@ -124,11 +157,11 @@ class SeabedFree:
         if self.clear <= 0 or self.tile <= 0 or not self._tiles or len(points) == 0:
             return ok
         keys, inv = np.unique(self._keys(points), return_inverse=True)
-        s, get = self._sums, self._tiles.get
+        s = self._sums
         up = np.zeros(len(keys), dtype=bool)
         for dx in (-1, 0, 1):
             for dy in (-1, 0, 1):
-                rows = np.array([get(k, -1) for k in (keys + (dx << 32) + dy).tolist()])
+                rows = self._tiles.find(keys + (dx << 32) + dy)
                 has = rows >= 0
                 r = s[rows[has]]
                 up[has] |= r[:, 2] >= self.clear * np.maximum(r[:, 1] + r[:, 2], 1.0)
@@ -141,8 +174,7 @@ class SeabedFree:
         if self.tile <= 0 or not self._tiles or len(points) == 0:
             return out
         keys, inv = np.unique(self._keys(points), return_inverse=True)
-        get = self._tiles.get
-        rows = np.array([get(k, -1) for k in keys.tolist()], np.int64)[inv]
+        rows = self._tiles.find(keys)[inv]
         ok = rows >= 0
         sums = self._sums[rows[ok]]
         good = sums[:, 1] >= TILE_MIN
@@ -158,7 +190,11 @@ class SeabedFree:
         """Add hits (N, 3) world to the height histogram."""
         i = np.floor((points[:, 2] + LIMIT) / BIN).astype(np.int64)
         i = i[(i >= 0) & (i < self.hist.size)]
-        self.hist += np.bincount(i, minlength=self.hist.size)
+        if len(i):  # only the bins the frame touches (integers: the same counts)
+            lo, hi = int(i.min()), int(i.max()) + 1
+            self.hist[lo:hi] += np.bincount(i - lo, minlength=hi - lo)
+            a, b = self._span
+            self._span = (lo, hi) if a == b else (min(a, lo), max(b, hi))
         self._z = self._estimate()
         self._observe_tiles(points)
 
@@ -167,21 +203,28 @@ class SeabedFree:
         return self._z
 
     def _estimate(self) -> float | None:
-        if not self.hist.any():
+        a, b = self._span
+        if a == b:
             return None
+        # the smoothing on the occupied bins and k either side only: 0 elsewhere (integers, so
+        # the same sums; `argmax`'s first maximum and `_peak_below` see the same values)
         k = int(round(SMOOTH / BIN))
-        smooth = np.convolve(self.hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
+        off = max(a - k, 0)
+        hist = self.hist[off : min(b + k, self.hist.size)]
+        if hist.size < 2 * k + 1:  # "same" would return the kernel's length
+            off, hist = 0, self.hist
+        smooth = np.convolve(hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
         mode: int | None = int(np.argmax(smooth))
-        b = int(round(self.band / BIN))
+        w = int(round(self.band / BIN))
         while mode is not None:
-            lo, hi = max(mode - b, 0), min(mode + b + 1, self.hist.size)
-            layer = self.hist[lo:hi]
+            lo, hi = max(mode - w, 0), min(mode + w + 1, hist.size)
+            layer = hist[lo:hi]
             total = int(layer.sum())
             if total < MIN_HITS:
                 return None
-            below, above = int(self.hist[:lo].sum()), int(self.hist[hi:].sum())
+            below, above = int(hist[:lo].sum()), int(hist[hi:].sum())
             if not self.lowest or below <= max(BELOW_ABOVE * above, BELOW_LAYER * total):
-                median = lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
+                median = off + lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
                 return (median + 0.5) * BIN - LIMIT
             mode = _peak_below(smooth, lo)
         return None
