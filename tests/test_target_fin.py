@@ -59,3 +59,34 @@ def test_the_fin_is_carried_to_the_middle_along_the_ridge_line():
     ridge = ridge_y(local, -1.0)
     assert ridge is not None
     assert abs(at_fin(local, ridge, ridge_slope(local, -1.0)) - 0.08) < 0.06
+
+
+def _origins(n, y, z):
+    return np.tile([0.0, y, z], (n, 1))
+
+
+def test_the_view_elevation_over_the_bodys_top():
+    from hfrecon.target_detect.fin import view_elevation
+
+    rng = np.random.default_rng(5)
+    local = _side_view(rng, fins=())  # the body's top at z 1.5 + 1.1 (its 95th percentile)
+    low = view_elevation(local, _origins(len(local), 14.0, 3.0), 0.2)
+    high = view_elevation(local, _origins(len(local), 14.0, 6.0), 0.2)
+    assert 0.5 < low < 3.0  # atan(0.4 / 13.8): 1.7 deg
+    assert 11.0 < high < 16.0  # atan(3.4 / 13.8): 13.8 deg
+    assert view_elevation(local, _origins(len(local), 14.0, 1.0), 0.2) < 0  # from below the top
+
+
+def test_the_fin_takes_the_plane_only_where_the_view_grazes_the_top():
+    from hfrecon.target_detect.unseen import plane_offset
+
+    rng = np.random.default_rng(6)
+    local = _side_view(rng)
+    ridge = ridge_y(local, -1.0)
+    assert ridge is not None and ridge > 0.15
+    for z, fin_taken in ((3.0, True), (6.0, False)):
+        org = _origins(len(local), 14.0, z)
+        y = plane_offset(local, local, org, voxel=0.2, ridge=True, fin_elevation=5.0)
+        assert (abs(y - 0.08) < 0.05) if fin_taken else (abs(y - ridge) < 1e-9)
+        off = plane_offset(local, local, org, voxel=0.2, ridge=True)  # off: the ridge
+        assert abs(off - ridge) < 1e-9

@@ -122,3 +122,18 @@ def test_no_heading_from_the_mirror_on_a_side_view():
     pts = _half_fuselage(rng)
     org = np.tile([0.0, 20.0, 1.0], (len(pts), 1))
     assert refine_yaw(_det(pts, 0.0, org), org, 0.9, ridge_y) is None
+
+
+def test_the_threshold_leaves_out_the_points_near_the_plane():
+    from hfrecon.target_detect.mirror_plane import BAND, both_sides
+
+    rng = np.random.default_rng(7)
+    side = _half_fuselage(rng)  # one flank: a plane inside it maps the points near it on themselves
+    best = best_plane(side, -1.1)
+    assert best is not None
+    assert both_sides(side, best[0]) < best[1] - 0.2
+    boom = _twin_boom(rng)  # both sides seen: the far side's points land on the near side's
+    assert both_sides(boom, 0.0) > 0.9
+    s = support(boom, [0.0], band=BAND)[0]
+    assert s == both_sides(boom, 0.0)
+    assert support(side, [5.0], band=20.0)[0] == 0.0  # no point outside the band

@@ -199,13 +199,20 @@ class DetectConfig(Section):
         description="One-sided view: the plane at the fin (the part standing above the "
         "fuselage) when within 0.4 m of the ridge; false: at the ridge.",
     )
+    plane_fin_elevation: Float = Field(
+        default=5.0,
+        ge=0,
+        le=90,
+        description="One-sided view: the plane at the fin (as plane_fin) where the sensor "
+        "sees the body's top from less than this elevation, deg (0: off).",
+    )
     plane_mirror: Float = Field(
-        default=0.9,
+        default=0.8,
         ge=0,
         le=1,
         description="One-sided view: the plane where the cluster's mirror image lands on "
-        "measured points most, when that share is at least this (a view seeing both sides; "
-        "0: off, the ridge's).",
+        "measured points most, when that share of the points more than 0.3 m from the plane "
+        "is at least this (a view seeing both sides; 0: off, the ridge's).",
     )
     axis_mirror: Float = Field(
         default=0.1,

@@ -48,6 +48,7 @@ class Detector:
     length_quantile: float = 0.5
     wing_roll_deg: float = 0.0
     plane_mirror: float = 0.0
+    plane_fin_elevation: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -80,6 +81,7 @@ class Detector:
             length_quantile=cfg.length_quantile,
             wing_roll_deg=cfg.wing_roll_deg,
             plane_mirror=cfg.plane_mirror,
+            plane_fin_elevation=cfg.plane_fin_elevation,
         )
 
     def __call__(

@@ -79,3 +79,30 @@ def at_fin(local, ridge: float, slope: float | None) -> float:
     if abs(y - ridge) > MAX_MOVE:
         return ridge
     return y
+
+
+ELEV_STRIPS = 24  # strips along the heading for the body's top (`view_elevation`)
+ELEV_TOP = 95.0  # a strip's top: this height percentile
+
+
+def view_elevation(local, origins_local, ridge: float) -> float:
+    """The sensor's elevation (deg) above the body's top, seen from the ridge: atan of the
+    sensors' median height above the body's top (the median over `ELEV_STRIPS` strips along
+    the heading of each strip's `ELEV_TOP` height percentile) over their median distance
+    across the heading from the ridge `ridge`. `local`: the cluster (M, 3; x along the
+    heading, z up); `origins_local`: the sensor origin of every measured point, same frame.
+
+    Low (a few degrees), the beam grazes the fuselage's top: no hits come back from its far
+    half, the ridge (the top of what was seen) lies on the near flank and the plane with it
+    (a320-port-near 3.4 deg: 0.18 m toward the sensor, b737-port-far-yaw 4.5 deg: 0.24 m;
+    from 5.8 deg up, the suite's ridges are within 0.06 m on every fuselage): the fin, a plate
+    seen face on, holds the plane there."""
+    x, z = local[:, 0], local[:, 2]
+    edges = np.linspace(float(x.min()), float(x.max()), ELEV_STRIPS + 1)
+    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, ELEV_STRIPS - 1)
+    tops = [np.percentile(z[k == i], ELEV_TOP) for i in range(ELEV_STRIPS) if (k == i).sum() > 20]
+    if not tops:
+        return 90.0
+    up = float(np.median(origins_local[:, 2])) - float(np.median(tops))
+    across = float(np.median(np.abs(origins_local[:, 1] - ridge)))
+    return float(np.degrees(np.arctan2(up, max(across, 1e-9))))

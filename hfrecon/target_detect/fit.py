@@ -3,9 +3,8 @@ plane of bilateral symmetry, and the oriented box that the symmetry plane implie
 
 The heading comes from the symmetry plane, not from the footprint's long axis: an aircraft's
 wingspan is often longer than its fuselage, so the footprint's long axis is the wing half the
-time, while the mirror plane always holds the fuselage axis. The footprint's aspect ratio is still
-reported (a square footprint is where the two disagree most). The nose/tail direction is not
-observable from a mirror plane: the heading is known modulo 180 degrees."""
+time, while the mirror plane always holds the fuselage axis (the footprint's aspect ratio is still
+reported). The nose/tail direction is not observable from a mirror plane: modulo 180 degrees."""
 
 from __future__ import annotations
 
@@ -169,8 +168,7 @@ def _normal(yaw, roll):
 
 def mirror_score(points, tree, normal, offset, cap):
     """Mean cost of the points mirrored in the plane n.x = offset: their distance to the nearest
-    measured point (truncated at `cap`): low when the plane maps the seen surface onto itself.
-    """
+    measured point (truncated at `cap`): low when the plane maps the seen surface onto it."""
     s = points @ normal - offset
     mirrored = points - 2.0 * s[:, None] * normal[None, :]
     dist, _ = tree.query(mirrored, distance_upper_bound=cap)
@@ -255,6 +253,7 @@ def detect_target(
     plane_twin=False,
     plane_fin=False,
     plane_mirror=0.0,
+    plane_fin_elevation=0.0,
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
@@ -330,6 +329,7 @@ def detect_target(
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
             ridge=plane_ridge, twin=plane_twin, fin=plane_fin, mirror=plane_mirror,
+            fin_elevation=plane_fin_elevation,
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0

@@ -40,22 +40,28 @@ import numpy as np
 from scipy.spatial import KDTree
 
 RADIUS = 0.3  # m: a mirrored point within this of a measured one is supported
+BAND = 0.3  # m: the threshold's support leaves out the points this near the plane
 STEP = 0.05  # m between candidate planes
 EXT = 0.1  # candidates reach this share of the seen width beyond the seen middle
 SAMPLE = 4000  # cluster points mirrored (a fixed subsample)
 SEED = 0
 
 
-def support(local, offsets, *, radius: float = RADIUS, sample: int = SAMPLE) -> np.ndarray:
+def support(
+    local, offsets, *, radius: float = RADIUS, sample: int = SAMPLE, band: float = 0.0
+) -> np.ndarray:
     """(len(offsets),) share of the cluster's points (M, 3; x along the heading, y across)
-    whose mirror image across y = o lies within `radius` of a cluster point, per offset o."""
+    whose mirror image across y = o lies within `radius` of a cluster point, per offset o;
+    with `band` > 0, of the points more than `band` from the plane only (0 where none)."""
     local = np.asarray(local, float)
     rng = np.random.default_rng(SEED)
     p = local if len(local) <= sample else local[rng.choice(len(local), sample, replace=False)]
     tree = KDTree(local)
-    out = np.empty(len(offsets))
+    out = np.zeros(len(offsets))
     for i, o in enumerate(offsets):
-        m = p.copy()
+        m = p[np.abs(p[:, 1] - float(o)) >= band] if band > 0 else p.copy()
+        if len(m) == 0:
+            continue
         m[:, 1] = 2.0 * float(o) - m[:, 1]
         dist, _ = tree.query(m, distance_upper_bound=radius)
         out[i] = float(np.mean(dist <= radius))
@@ -85,13 +91,19 @@ def best_plane(local, far: float) -> tuple[float, float] | None:
     return float(offs[k]), float(s[k])
 
 
+def both_sides(local, y: float) -> float:
+    """The threshold's support of the plane `y`: `support` of the points more than `BAND`
+    from it (a plane inside the seen flank maps the points near it onto themselves)."""
+    return float(support(local, [y], band=BAND)[0])
+
+
 def mirror_offset(local, far: float, y: float, min_support: float) -> float:
-    """The plane `y` (the ridge's) replaced by the best-supported one when its support is at
-    least `min_support` (0: off)."""
+    """The plane `y` (the ridge's) replaced by the best-supported one when its support away
+    from the plane (`both_sides`) is at least `min_support` (0: off)."""
     if min_support <= 0:
         return y
     best = best_plane(local, far)
-    return best[0] if best is not None and best[1] >= min_support else y
+    return best[0] if best is not None and both_sides(local, best[0]) >= min_support else y
 
 
 def axis_support(det) -> float:
@@ -139,7 +151,11 @@ def refine_yaw(det, origins, min_support: float, ridge_y) -> float | None:
 
     local, far, mid = frame(yaw0)
     best = best_plane(local, far)
-    if ridge_y(local, 1.0 if far > mid else -1.0) is None or best is None or best[1] < min_support:
+    if (
+        ridge_y(local, 1.0 if far > mid else -1.0) is None
+        or best is None
+        or both_sides(local, best[0]) < min_support
+    ):
         return None  # no ridge: the plane is free space's (mirror_offset is not asked there)
     yaws = yaw0 + np.radians(np.arange(-YAW_SPAN_DEG, YAW_SPAN_DEG + 1e-9, YAW_STEP_DEG))
     scores = [(b[1] if (b := best_plane(*frame(y)[:2])) else 0.0) for y in yaws]
