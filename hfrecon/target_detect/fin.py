@@ -85,24 +85,26 @@ ELEV_STRIPS = 24  # strips along the heading for the body's top (`view_elevation
 ELEV_TOP = 95.0  # a strip's top: this height percentile
 
 
-def view_elevation(local, origins_local, ridge: float) -> float:
+def view_elevation(local, origins_local, ridge: float, up=None) -> float:
     """The sensor's elevation (deg) above the body's top, seen from the ridge: atan of the
     sensors' median height above the body's top (the median over `ELEV_STRIPS` strips along
     the heading of each strip's `ELEV_TOP` height percentile) over their median distance
     across the heading from the ridge `ridge`. `local`: the cluster (M, 3; x along the
-    heading, z up); `origins_local`: the sensor origin of every measured point, same frame.
+    heading, z up); `origins_local`: the sensor origin of every measured point, same frame;
+    `up`: the world's up in that frame (a rolled box's z is not; None: z).
 
     Low (a few degrees), the beam grazes the fuselage's top: no hits come back from its far
     half, the ridge (the top of what was seen) lies on the near flank and the plane with it
-    (a320-port-near 3.4 deg: 0.18 m toward the sensor, b737-port-far-yaw 4.5 deg: 0.24 m;
-    from 5.8 deg up, the suite's ridges are within 0.06 m on every fuselage): the fin, a plate
-    seen face on, holds the plane there."""
-    x, z = local[:, 0], local[:, 2]
+    (a320-port-near 3.9 deg: 0.18 m toward the sensor, b737-port-far-yaw 4.1 deg: 0.24 m;
+    the suite's other side passes are seen from 6.2 deg up or more, their ridges within
+    0.06 m): the fin, a plate seen face on, holds the plane there."""
+    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float)
+    x, z, z_org = local[:, 0], local @ up, origins_local @ up
     edges = np.linspace(float(x.min()), float(x.max()), ELEV_STRIPS + 1)
     k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, ELEV_STRIPS - 1)
     tops = [np.percentile(z[k == i], ELEV_TOP) for i in range(ELEV_STRIPS) if (k == i).sum() > 20]
     if not tops:
         return 90.0
-    up = float(np.median(origins_local[:, 2])) - float(np.median(tops))
+    rise = float(np.median(z_org)) - float(np.median(tops))
     across = float(np.median(np.abs(origins_local[:, 1] - ridge)))
-    return float(np.degrees(np.arctan2(up, max(across, 1e-9))))
+    return float(np.degrees(np.arctan2(rise, max(across, 1e-9))))

@@ -329,7 +329,7 @@ def detect_target(
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
             ridge=plane_ridge, twin=plane_twin, fin=plane_fin, mirror=plane_mirror,
-            fin_elevation=plane_fin_elevation,
+            fin_elevation=plane_fin_elevation, up=R[2],
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0

@@ -14,15 +14,16 @@ planes y = o every `STEP` m from the seen far edge to `EXT` x the seen width bey
 middle (the ridge's and the twin-boom test's range widened toward the sensor), the **support**:
 the share of (a fixed sample of) the cluster's points whose mirror image lies within `RADIUS`
 of a measured cluster point. The best candidate (the first of the ties) replaces the ridge only
-when its support is at least `detect.plane_mirror` (0.9: the view sees both sides). Measured
-on the suite's one-sided views (the box of the axis taken; docs/dev-notes/issue-17-detect-11.md):
-the best plane lies 0.2-0.7 m toward the sensor from the ridge on every aircraft (the seen
-flank maps onto itself there), at support 0.52-0.79 on the side passes of the airliners, e90,
-f16, f18, citation and t38-stbd, 0.887 on t38-port-far-noisy (+0.28 m, the truth at +0.03: a
-small fuselage is "supported" within 0.3 m anyway; it stays under 0.9), 0.934 on
-c182-stbd-near (-0.22 m, the truth at -0.15) and 0.957 on c337's fuselage axis (1.5 m from the
-ridge, the truth at 1.35). The threshold separates t38-port from c182 by 0.013 only: a small
-margin, set on this suite.
+when the view sees both sides: the support of the points more than `BAND` from that plane
+(`both_sides`) at least `detect.plane_mirror` (0.8). Measured on the suite's one-sided views
+(docs/dev-notes/issue-17-detect-11.md, -12.md): the best plane lies 0.2-0.7 m toward the sensor
+from the ridge on every aircraft (the seen flank maps onto itself there), its support (all
+points) 0.52-0.79 on the side passes of the airliners, e90, f16, f18, citation and t38-stbd,
+0.887 on t38-port-far-noisy (the truth 0.25 m away: a small fuselage is "supported" within
+0.3 m anyway), 0.934-0.958 on c182-stbd-near and 0.957 on c337's fuselage axis. A plane inside
+the seen flank supports the points near it by themselves (an image within `RADIUS` of its own
+point); without the points within `BAND` of the plane the side passes fall to 0.64 at most
+(t38-port, f18-stbd 0.71) and the two views from high stay at 0.88-0.95.
 
 Where the mirror placed the plane, the heading is taken by it too (`refine_yaw`): the yaw
 within 6 deg of the box's whose best plane has the highest support, instead of the ridge's

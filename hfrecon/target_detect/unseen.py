@@ -179,6 +179,7 @@ def plane_offset(
     fin: bool = False,
     mirror: float = 0.0,
     fin_elevation: float = 0.0,
+    up=None,
 ) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
@@ -187,7 +188,8 @@ def plane_offset(
     parallel ridges when the highest points say so (`hfrecon.target_detect.twin`); `fin` (with
     `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`), or, with
     `fin_elevation` > 0, where the sensor looks at the body's top from under that many degrees
-    (`fin.view_elevation`: the far half of the top unseen); `mirror`
+    (`fin.view_elevation`, heights along `up`, the world's up in this frame (None: z): the far
+    half of the top unseen); `mirror`
     (with `ridge`, > 0): at the mirror's best-supported plane when its support is at least this
     (a view that sees both sides, `hfrecon.target_detect.mirror_plane`)."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
@@ -206,7 +208,7 @@ def plane_offset(
             if fin or fin_elevation > 0:
                 from hfrecon.target_detect.fin import at_fin, view_elevation
 
-                if fin or view_elevation(local, origins_local, y) < fin_elevation:
+                if fin or view_elevation(local, origins_local, y, up) < fin_elevation:
                     y = at_fin(local, y, ridge_slope(local, 1.0 if far > mid else -1.0))
             if mirror > 0:
                 from hfrecon.target_detect.mirror_plane import mirror_offset
