@@ -22,8 +22,8 @@ points) 0.52-0.79 on the side passes of the airliners, e90, f16, f18, citation a
 0.887 on t38-port-far-noisy (the truth 0.25 m away: a small fuselage is "supported" within
 0.3 m anyway), 0.934-0.958 on c182-stbd-near and 0.957 on c337's fuselage axis. A plane inside
 the seen flank supports the points near it by themselves (an image within `RADIUS` of its own
-point); without the points within `BAND` of the plane the side passes fall to 0.64 at most
-(t38-port, f18-stbd 0.71) and the two views from high stay at 0.88-0.95.
+point); without the points within `BAND` of the plane the side passes fall to 0.71 at most
+(f18-stbd-far-high; t38-port 0.64) and the two views from high stay at 0.88-0.95.
 
 Where the mirror placed the plane, the heading is taken by it too (`refine_yaw`): the yaw
 within 6 deg of the box's whose best plane has the highest support, instead of the ridge's
