@@ -182,8 +182,8 @@ class ODENet(nn.Module):
                 return a, torch.einsum("mjh,jh->m", dh, Wg)
             h = torch.tanh(a)
             slope = (1.0 - h * h).unsqueeze(1)
-            if dh is None:
-                dh = (W.t().unsqueeze(0) * gate) * slope
+            if dh is None:  # contiguous (the products' bits are layout-free): no copy in @
+                dh = (W.t().contiguous().unsqueeze(0) * gate) * slope
             else:
                 dh = mul(mul(dh @ W.t(), gate), slope)
         raise RuntimeError("ODENet has no layers")  # unreachable: __init__ makes >= 1 layer

@@ -1,0 +1,135 @@
+"""The prior's gate with other flow settings, offline on every dive's final gate stream (issue 18):
+which weights would move, and at what CPU cost, before any suite run.
+
+    nice python3 scripts/screen_gate.py capture RUNS_DIR --out work/gate_streams.pkl
+    nice python3 scripts/screen_gate.py screen work/gate_streams.pkl [--set prior.X=V ...]
+        [--side work/cap_side/parts.pkl] [--draws 3]
+
+`capture` rebuilds, per dive of a finished default suite run, the target cloud, target frame and
+random stream that its last (in `batch`: only) gate received (`eval_gate.final_gate_stream`), and
+the run's stored decision; `screen` runs the gate built from the default config with the `--set`
+overrides on each stream, printing each encoder draw's score (up to `--draws`, the gate's draws
+without its stop), the decision with the stop rule (`prior.gate_stop_margin`), the weight against
+the run's, the score's difference from the run's at the same number of draws, and the gate's CPU
+seconds (this thread). `--side` adds the side pass's gate runs captured by
+`scripts/bench_flow_parts.py capture`. A dive whose weight is unchanged keeps its fused grid
+bit for bit (the weight is the only gate output the fusion reads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import pickle
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+
+def capture(runs_dir: Path, out: Path) -> None:
+    """Each dive's final gate stream and stored decision, pickled."""
+    import torch
+    from eval_gate import final_gate_stream
+
+    from hfrecon.evaluation import runs
+    from hfrecon.prior import ShapePrior
+
+    torch.set_num_threads(1)
+    prior, rows = None, []
+    for d in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
+        run = runs.load_run(d)
+        cfg = runs.run_config(run)
+        if prior is None:
+            prior = ShapePrior.from_config(cfg.prior)
+        pipe, rng = final_gate_stream(run, cfg, prior)
+        stored = run.summary["prior_gate"]["final"]
+        rows.append(dict(dive=d.name, cloud=pipe.target_cloud.points(), target=pipe.target,
+                         rng=rng, stored=stored))  # fmt: skip
+        print(d.name, stored["weight"], stored.get("draws"), flush=True)
+    with open(out, "wb") as f:
+        pickle.dump(rows, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _side_rows(path: Path) -> list[dict]:
+    with open(path, "rb") as f:
+        rec = pickle.load(f)
+    return [
+        dict(dive=f"side-pass run {i + 1}", cloud=g["cloud"], target=g["target"], rng=g["rng"],
+             stored=g["out"].as_dict())
+        for i, g in enumerate(rec["gate"])
+    ]  # fmt: skip
+
+
+def screen(streams: Path, sets: list[str], side: Path | None, draws: int) -> None:
+    """The gate with `sets` on each stream: per-draw scores, the decision, the CPU seconds."""
+    import torch
+
+    from hfrecon.config import load_config
+    from hfrecon.pipeline_parts import thread_view
+    from hfrecon.prior.gate import PriorGate
+    from hfrecon.prior.shape_prior import ShapePrior
+
+    with open(streams, "rb") as f:
+        rows = pickle.load(f)
+    if side is not None:
+        rows += _side_rows(side)
+    cfg = load_config([ROOT / "pipelines/default.toml"], overrides=sets)
+    torch.set_num_threads(max(cfg.prior.threads, 1))
+    prior = ShapePrior.from_config(cfg.prior)
+    gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+    free = copy.copy(gate)
+    free.draws = draws
+    print(f"sets: {sets or ['(default)']}")
+    print("| dive | draw scores | score @stop (run's, diff) | draws | weight (run's) | CPU s |")
+    print("|---|---|---|---|---|---|")
+    moved, cpu_total, worst = 0, 0.0, 0.0
+    for r in rows:
+        p = free.target_points(r["cloud"])
+        scores = free._draw_scores(thread_view(prior), p, r["target"], copy.deepcopy(r["rng"]),
+                                   stop=False)  # fmt: skip
+        t0 = time.thread_time()
+        d = gate(thread_view(prior), r["cloud"], r["target"], copy.deepcopy(r["rng"]))
+        cpu = time.thread_time() - t0
+        cpu_total += cpu
+        st = r["stored"]
+        same_n = st.get("draws") == d.draws
+        diff = d.score - st["score"] if same_n else float("nan")
+        if same_n:
+            worst = max(worst, abs(diff))
+        w_same = d.weight == st["weight"]
+        moved += not w_same
+        print(
+            f"| {r['dive']} | {' '.join(f'{s:.3f}' for s in scores)} | {d.score:.4f} "
+            f"({st['score']:.4f}, {diff:+.4f}) | {d.draws} ({st.get('draws')}) | "
+            f"{d.weight:.3f} ({st['weight']:.3f}{'' if w_same else ' CHANGED'}) | {cpu:.2f} |",
+            flush=True,
+        )
+    print(f"weights moved: {moved} of {len(rows)}; max |score diff| at the run's draws "
+          f"{worst:.4f} nats; gate CPU {cpu_total:.2f} s in all")  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("capture")
+    c.add_argument("runs_dir", type=Path)
+    c.add_argument("--out", type=Path, required=True)
+    s = sub.add_parser("screen")
+    s.add_argument("streams", type=Path)
+    s.add_argument("--set", action="append", default=[], dest="sets")
+    s.add_argument("--side", type=Path, default=None)
+    s.add_argument("--draws", type=int, default=3)
+    a = ap.parse_args()
+    if a.cmd == "capture":
+        capture(a.runs_dir, a.out)
+    else:
+        screen(a.streams, a.sets, a.side, a.draws)
+
+
+if __name__ == "__main__":
+    main()
