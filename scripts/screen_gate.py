@@ -90,7 +90,7 @@ def screen(streams: Path, sets: list[str], side: Path | None, draws: int) -> Non
     moved, cpu_total, worst = 0, 0.0, 0.0
     for r in rows:
         p = free.target_points(r["cloud"])
-        scores = free._draw_scores(thread_view(prior), p, r["target"], copy.deepcopy(r["rng"]),
+        scores = free._draw_scores(free.flow(thread_view(prior)), p, r["target"], copy.deepcopy(r["rng"]),
                                    stop=False)  # fmt: skip
         t0 = time.thread_time()
         d = gate(thread_view(prior), r["cloud"], r["target"], copy.deepcopy(r["rng"]))

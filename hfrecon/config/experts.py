@@ -131,6 +131,12 @@ class PriorConfig(Section):
         description="The gate's draws stop early once their running mean is this many nats"
         " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
     )
+    gate_solver: str = Field(
+        default="",
+        pattern=SOLVER.replace("^(", "^(|", 1),
+        description="ODE solver of the gate's log-likelihoods and their completion level ('': the"
+        " prior's solver and occupancy_solver)",
+    )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
     )

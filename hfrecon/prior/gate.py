@@ -28,6 +28,8 @@ that stops explaining a growing cloud drops out.
 
 from __future__ import annotations
 
+import copy
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -146,12 +148,14 @@ class PriorGate:
         draws: int = 1,
         seabed=None,
         stop_margin: float = 0.0,
+        solver: str = "",
     ):
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
         self.stop_margin = float(stop_margin)  # > 0: stop the draws once settled (0: off)
+        self.solver = str(solver)  # the flow's solver for the gate's likelihoods ("": the prior's)
 
     @classmethod
     def from_config(
@@ -186,7 +190,19 @@ class PriorGate:
             draws=cfg.gate_draws,
             seabed=seabed,
             stop_margin=cfg.gate_stop_margin,
+            solver=cfg.gate_solver,
         )
+
+    def flow(self, prior):
+        """The prior the gate scores with: `prior` itself, or with `solver` a copy of it whose
+        solvers (the likelihoods' and their completion level's) are that one, with a
+        calibration cache of its own (its levels are not the P_g grid's)."""
+        if not self.solver or not hasattr(prior, "occupancy_solver"):
+            return prior
+        view = copy.copy(prior)
+        view.solver = view.occupancy_solver = self.solver
+        view._cal_cache = OrderedDict()
+        return view
 
     def target_points(self, points_world: np.ndarray) -> np.ndarray:
         """The measured points above the seabed (all of them without a seabed fit, or when
@@ -233,14 +249,15 @@ class PriorGate:
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
         p = self.target_points(points_world)
-        scores = self._draw_scores(prior, p, target, rng, stop=True)
+        scores = self._draw_scores(self.flow(prior), p, target, rng, stop=True)
         decision = self.decide(float(np.mean(scores)), min(len(p), self.points))
         return replace(decision, draws=len(scores))
 
     def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
         """The score of the points, encoded on their own, averaged over `draws` encoder draws
         (one draw when the encoder takes them all)."""
-        return float(np.mean(self._draw_scores(prior, points_world, target, rng, stop=False)))
+        scores = self._draw_scores(self.flow(prior), points_world, target, rng, stop=False)
+        return float(np.mean(scores))
 
     def _draw_scores(self, prior, points_world, target: TargetFrame, rng, *, stop: bool):
         """Each encoder draw's score, in order. With `stop` (the decision's path) and a

@@ -179,7 +179,7 @@ class ODENet(nn.Module):
                 Wg = W * gate.reshape(-1, 1)
                 if dh is None:  # a single layer: the Jacobian is W g itself
                     return a, torch.diagonal(Wg).sum().expand(x.shape[0])
-                return a, torch.einsum("mjh,jh->m", dh, Wg)
+                return a, dh.reshape(dh.shape[0], -1) @ Wg.reshape(-1)  # dh is contiguous
             h = torch.tanh(a)
             slope = (1.0 - h * h).unsqueeze(1)
             if dh is None:  # contiguous (the products' bits are layout-free): no copy in @
