@@ -4,15 +4,18 @@ the flow's settings changed, timed on this thread's CPU clock (load-free), with 
 difference from the captured run's.
 
     nice python3 scripts/bench_flow_parts.py capture --log sample_logs/side_pass.mcap --out work/cap
-    nice python3 scripts/bench_flow_parts.py replay --cap work/cap [--set prior.X=V ...] [--repeat 2]
+    nice python3 scripts/bench_flow_parts.py replay --cap work/cap \
+        [--variant prior.X=V,prior.Y=W ...] [--repeat 3] [--parts gate,grid,sample,blind]
 
 `capture` runs `hfrecon process`'s default (threads off, every sink) and pickles what each flow
 part received (the gate's cloud, target and random stream; the P_g grid's latent and spec; the
 samples' latent and seed; the blind step's state, grids and spec) and what it returned. `replay`
-builds the prior and the gate from the default config with the `--set` overrides, runs each part
-on the captured inputs and prints its CPU seconds and how far its output is from the captured
-one (the gate: score difference in nats, the weight; P_g: max |difference|, cells >= 0.5 that
-changed side; the blind step: cells evaluated, max |P_g difference|). With no `--set` every
+builds the prior and the gate from the default config (and from it with each `--variant`'s
+overrides), runs each part on the captured inputs, the variants in turn `--repeat` times in this
+process, and prints each part's best CPU seconds (and its ratio to the default's) and how far
+its output is from the captured one (the gate: score difference in nats, the weight; P_g: max
+|difference|, cells >= 0.5 that changed side; the blind step: cells evaluated, max |P_g
+difference|). The default's every
 output must equal the capture (the bits: a check of the replay itself).
 """
 
@@ -102,8 +105,39 @@ def _cpu(fn):
     return r, time.thread_time() - t0
 
 
-def replay(cap: Path, sets: list[str], repeat: int, parts: list[str]) -> None:
-    """Each captured part again with the config's `sets`: CPU s and the difference."""
+def replay(cap: Path, variants: list[list[str]], repeat: int, parts: list[str]) -> None:
+    """Each captured part again under each variant's config `sets`, the variants in turn
+    `repeat` times in this process (A B A B): CPU s and the difference from the capture."""
+    runs = [_Replay(cap, sets, parts) for sets in variants]
+    for r in range(repeat):
+        for v in runs:
+            v.once(last=r == repeat - 1)
+    base = runs[0].best
+    for v in runs:
+        each = ", ".join(f"{k} {t:.3f} (x{t / base[k]:.2f})" for k, t in v.best.items())
+        total, ref = sum(v.best.values()), sum(base.values())
+        print(f"sets {v.sets or ['(default)']}: best CPU s of {repeat}: {each}, "
+              f"total {total:.3f} (x{total / ref:.2f})")  # fmt: skip
+
+
+class _Replay:
+    """One variant's prior, gate and blind settings over the captured parts."""
+
+    def __init__(self, cap: Path, sets: list[str], parts: list[str]):
+        self.cap, self.sets, self.parts = cap, sets, parts
+        self.best: dict[str, float] = {}
+
+    def once(self, last: bool) -> None:
+        totals = _replay_once(self.cap, self.sets, self.parts, last)
+        for k, v in totals.items():
+            self.best[k] = min(self.best.get(k, float("inf")), v)
+
+
+_CACHE: dict = {}
+
+
+def _replay_once(cap: Path, sets: list[str], parts: list[str], last: bool) -> dict[str, float]:
+    """The captured parts once with `sets`: their CPU s (printed per call when `last`)."""
     import torch
 
     from hfrecon.fusion_blind import BlindPrior, band_cells
@@ -112,77 +146,78 @@ def replay(cap: Path, sets: list[str], repeat: int, parts: list[str]) -> None:
     from hfrecon.prior.shape_prior import ShapePrior
     from hfrecon.workspace import coarse_spec, upsample
 
-    with open(cap / "parts.pkl", "rb") as f:
-        rec = pickle.load(f)
+    if cap not in _CACHE:
+        with open(cap / "parts.pkl", "rb") as f:
+            _CACHE[cap] = pickle.load(f)
+    rec = _CACHE[cap]
     cfg = _config(None, sets)
     torch.set_num_threads(max(cfg.prior.threads, 1))
     prior = ShapePrior.from_config(cfg.prior)
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
     blind_cfg = BlindPrior.from_config(cfg.prior)
     totals: dict[str, float] = {}
-    for r in range(repeat):
-        prior._cal_cache.clear()
-        lines = []
-        if "gate" in parts:
-            for i, g in enumerate(rec["gate"]):
-                d, s = _cpu(lambda g=g: gate(thread_view(prior), g["cloud"], g["target"],
-                                              copy.deepcopy(g["rng"])))  # fmt: skip
-                totals["gate"] = totals.get("gate", 0.0) + s / repeat
-                ref = g["out"]
-                lines.append(
-                    f"gate {i}: {s:6.3f} s  draws {d.draws} (run {ref.draws})  score {d.score:.4f}"
-                    f" ({d.score - ref.score:+.4f})  weight {d.weight:.3f} (run {ref.weight:.3f})"
-                )
-        if "grid" in parts:
-            for i, g in enumerate(rec["grid"]):
-                cspec = coarse_spec(g["tspec"], g["resolution"])
+    lines: list[str] = []
+    if "gate" in parts:
+        for i, g in enumerate(rec["gate"]):
+            d, s = _cpu(lambda g=g: gate(thread_view(prior), g["cloud"], g["target"],
+                                          copy.deepcopy(g["rng"])))  # fmt: skip
+            totals["gate"] = totals.get("gate", 0.0) + s
+            ref = g["out"]
+            lines.append(
+                f"gate {i}: {s:6.3f} s  draws {d.draws} (run {ref.draws})  score {d.score:.4f}"
+                f" ({d.score - ref.score:+.4f})  weight {d.weight:.3f} (run {ref.weight:.3f})"
+            )
+    if "grid" in parts:
+        for i, g in enumerate(rec["grid"]):
+            cspec = coarse_spec(g["tspec"], g["resolution"])
 
-                def grid(g=g, cspec=cspec):
-                    c = prior.occupancy_grid(g["latent"], cspec, g["target"])
-                    return upsample(c, cspec, g["tspec"])
+            def grid(g=g, cspec=cspec):
+                c = prior.occupancy_grid(g["latent"], cspec, g["target"])
+                return upsample(c, cspec, g["tspec"])
 
-                p, s = _cpu(grid)
-                totals["grid"] = totals.get("grid", 0.0) + s / repeat
-                ref = g["out"]
-                flip = int(np.count_nonzero((p >= 0.5) != (ref >= 0.5)))
-                st = prior.last_grid_stats
-                lines.append(
-                    f"grid {i}: {s:6.3f} s  evaluated {st.get('evaluated')} of {st.get('cells')}"
-                    f"  max|dP| {float(np.abs(p - ref).max()):.2e}  side flips {flip}"
-                    f"  bits {'=' if np.array_equal(p, ref) else 'differ'}"
-                )
-        if "sample" in parts:
-            for i, g in enumerate(rec["sample"]):
-                x, s = _cpu(lambda g=g: prior.sample(g["latent"], g["n"], g["target"],
-                                                     seed=g["seed"], temperature=g["temperature"]))  # fmt: skip
-                totals["sample"] = totals.get("sample", 0.0) + s / repeat
-                d = float(np.abs(x - g["out"]).max())
-                lines.append(f"sample {i}: {s:6.3f} s  max|dx| {d:.2e} m")
-        if "blind" in parts and blind_cfg is not None:
-            for i, g in enumerate(rec["blind"]):
-                prior.calibration(g["state"].latent)  # cached in the run by its P_g grid
+            p, s = _cpu(grid)
+            totals["grid"] = totals.get("grid", 0.0) + s
+            ref = g["out"]
+            flip = int(np.count_nonzero((p >= 0.5) != (ref >= 0.5)))
+            st = prior.last_grid_stats
+            lines.append(
+                f"grid {i}: {s:6.3f} s  evaluated {st.get('evaluated')} of {st.get('cells')}"
+                f"  max|dP| {float(np.abs(p - ref).max()):.2e}  side flips {flip}"
+                f"  bits {'=' if np.array_equal(p, ref) else 'differ'}"
+            )
+    if "sample" in parts:
+        for i, g in enumerate(rec["sample"]):
+            x, s = _cpu(lambda g=g: prior.sample(
+                g["latent"], g["n"], g["target"], seed=g["seed"], temperature=g["temperature"]
+            ))  # fmt: skip
+            totals["sample"] = totals.get("sample", 0.0) + s
+            d = float(np.abs(x - g["out"]).max())
+            lines.append(f"sample {i}: {s:6.3f} s  max|dx| {d:.2e} m")
+    if "blind" in parts and blind_cfg is not None:
+        for i, g in enumerate(rec["blind"]):
+            prior.calibration(g["state"].latent)  # cached in the run by its P_g grid
 
-                def blind(g=g):
-                    return band_cells(prior, g["state"], g["grids"], g["mask"], g["spec"],
-                                      g["target"], blind_cfg, seed=g["seed"],
-                                      temperature=g["temperature"])  # fmt: skip
+            def blind(g=g):
+                return band_cells(prior, g["state"], g["grids"], g["mask"], g["spec"],
+                                  g["target"], blind_cfg, seed=g["seed"],
+                                  temperature=g["temperature"])  # fmt: skip
 
-                (pg, cell, stats), s = _cpu(blind)
-                totals["blind"] = totals.get("blind", 0.0) + s / repeat
-                rpg, rcell, rstats = g["out"]
-                both = cell & rcell
-                d = float(np.abs(pg[both] - rpg[both]).max()) if both.any() else 0.0
-                flip = int(np.count_nonzero((pg[both] >= 0.9) != (rpg[both] >= 0.9)))
-                lines.append(
-                    f"blind {i}: {s:6.3f} s  cells {stats['blind_cells']} (run "
-                    f"{rstats['blind_cells']})  max|dP| {d:.2e}  >=0.9 flips {flip}"
-                    f"  bits {'=' if np.array_equal(pg, rpg) and np.array_equal(cell, rcell) else 'differ'}"
-                )
-        if r == repeat - 1:
-            print("\n".join(lines))
-    print(f"sets {sets or ['(default)']}: CPU s a replay " +
-          ", ".join(f"{k} {v:.3f}" for k, v in totals.items()) +
-          f", total {sum(totals.values()):.3f}")  # fmt: skip
+            (pg, cell, stats), s = _cpu(blind)
+            totals["blind"] = totals.get("blind", 0.0) + s
+            rpg, rcell, rstats = g["out"]
+            both = cell & rcell
+            same = np.array_equal(pg, rpg) and np.array_equal(cell, rcell)
+            d = float(np.abs(pg[both] - rpg[both]).max()) if both.any() else 0.0
+            flip = int(np.count_nonzero((pg[both] >= 0.9) != (rpg[both] >= 0.9)))
+            lines.append(
+                f"blind {i}: {s:6.3f} s  cells {stats['blind_cells']} (run "
+                f"{rstats['blind_cells']})  max|dP| {d:.2e}  >=0.9 flips {flip}"
+                f"  bits {'=' if same else 'differ'}"
+            )
+    if last:
+        print(f"sets {sets or ['(default)']}:")
+        print("\n".join(lines))
+    return totals
 
 
 def main() -> None:
@@ -193,14 +228,18 @@ def main() -> None:
     c.add_argument("--out", type=Path, required=True)
     r = sub.add_parser("replay")
     r.add_argument("--cap", type=Path, required=True)
-    r.add_argument("--set", action="append", default=[], dest="sets")
+    r.add_argument(
+        "--variant", action="append", default=[],
+        help="comma-separated KEY=VALUE overrides of one variant (repeatable; the default first)",
+    )  # fmt: skip
     r.add_argument("--repeat", type=int, default=1)
     r.add_argument("--parts", default="gate,grid,sample,blind")
     a = ap.parse_args()
     if a.cmd == "capture":
         capture(a.log, a.out)
     else:
-        replay(a.cap, a.sets, max(1, a.repeat), a.parts.split(","))
+        variants = [[]] + [[kv for kv in v.split(",") if kv] for v in a.variant]
+        replay(a.cap, variants, max(1, a.repeat), a.parts.split(","))
 
 
 if __name__ == "__main__":

@@ -25,8 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
@@ -90,8 +88,8 @@ def screen(streams: Path, sets: list[str], side: Path | None, draws: int) -> Non
     moved, cpu_total, worst = 0, 0.0, 0.0
     for r in rows:
         p = free.target_points(r["cloud"])
-        scores = free._draw_scores(free.flow(thread_view(prior)), p, r["target"], copy.deepcopy(r["rng"]),
-                                   stop=False)  # fmt: skip
+        view = free.flow(thread_view(prior))
+        scores = free._draw_scores(view, p, r["target"], copy.deepcopy(r["rng"]), stop=False)
         t0 = time.thread_time()
         d = gate(thread_view(prior), r["cloud"], r["target"], copy.deepcopy(r["rng"]))
         cpu = time.thread_time() - t0
