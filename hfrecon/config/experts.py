@@ -126,7 +126,10 @@ class PriorConfig(Section):
         default=3, ge=1, description="Encoder draws the gate's score is averaged over."
     )
     gate_stop_margin: Float = Field(
-        default=0.2,  # 2.5x the 3-draw mean's spread; suite: no weight changed, x0.5 the gate
+        # 0.2 (2.5x the 3-draw mean's spread): 17 of 20 suite dives after one draw; 0.1: no
+        # weight moved on the 20 dives nor the side pass's 3 runs (its draws 7 -> 4), the same
+        # fused bytes (scripts/screen_gate.py, docs/dev-notes/issue-18-flow-12.md)
+        default=0.1,
         ge=0,
         description="The gate's draws stop early once their running mean is this many nats"
         " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
