@@ -1,5 +1,7 @@
 """Exact log-density: batch/chunk independence and the calibrated occupancy map."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -71,3 +73,25 @@ def test_calibration_rejects_bad_input():
         calibrate(np.full(100, np.nan), 0.9)
     with pytest.raises(ConfigError, match="mass"):
         calibrate(np.zeros(100), 1.5)
+
+
+def test_trace_in_place_path_is_the_autograd_path_bit_for_bit(small):
+    """`forward_with_trace` without autograd (in place, the run's path: its first tangent made
+    contiguous, its last layer one mv) gives the bits of the path with autograd, float32 and
+    float64, for any number of points; and the trace is the Jacobian's."""
+    model = small[0]
+    net = model.point_cnf.cnfs()[0].odefunc.diffeq
+    gen = torch.Generator().manual_seed(3)
+    for dtype in (torch.float32, torch.float64):
+        m = copy.deepcopy(net).to(dtype)
+        for n in (1, 5, 300):
+            x = torch.randn(n, 3, generator=gen, dtype=dtype)
+            c = torch.randn(m.layers[0]._hyper_gate.in_features, generator=gen, dtype=dtype)
+            with torch.no_grad():
+                f, tr = m.forward_with_trace(c, x)
+            f2, tr2 = m.forward_with_trace(c, x)
+            assert torch.equal(f, f2.detach()) and torch.equal(tr, tr2.detach())
+            J = torch.func.vmap(torch.func.jacrev(lambda p, m=m, c=c: m(c, p)))(x)
+            want = J.diagonal(dim1=1, dim2=2).sum(-1).detach()
+            tol = 1e-4 if dtype == torch.float32 else 1e-10
+            assert torch.allclose(tr, want, atol=tol, rtol=tol)
