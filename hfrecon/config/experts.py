@@ -55,14 +55,14 @@ class PriorConfig(Section):
     rtol: Float = Field(default=1e-3, gt=0, description="dopri5 relative tolerance (solver).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
     solver: str = Field(
-        default="rk4:4",  # 16 evaluations; suite end to end: no mean worse than rk4:5 (speed-7)
+        default="rk4:3",  # 12 evaluations; suite end to end: mean F -0.0001 against rk4:4 (flow-12)
         pattern=SOLVER,
         description="ODE solver of the gate's log-likelihood and the completion samples: "
         "'dopri5' (adaptive, atol/rtol) or 'NAME:STEPS', a fixed grid of STEPS equal steps "
         "(NAME rk4, heun3, heun2, midpoint or euler).",
     )
     occupancy_solver: str = Field(
-        default="rk4:4",
+        default="rk4:3",  # P_g within 0.024 of rk4:4's, x0.70 of its grid's CPU (flow-12)
         pattern=SOLVER,
         description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
         "occupancy_tol).",
