@@ -246,18 +246,22 @@ def test_gate_solver_scores_with_its_own_solver_and_cache():
     cfg = load_config(overrides=["prior.calibration_samples=64", "prior.gate_points=64"])
     prior = ShapePrior.from_config(cfg.prior)
     rng_ = GateRange(zero=-5.0, full=5.0, quantiles={}, views=10)
-    kw = dict(enabled=True, points=64, trim=0.1, encoder_points=64, range_=rng_, draws=2)
+
+    def gate_of(solver: str = "") -> PriorGate:
+        return PriorGate(enabled=True, points=64, trim=0.1, encoder_points=64, range_=rng_,
+                         draws=2, solver=solver)  # fmt: skip
+
     box = TargetFrame(np.eye(4), np.array([10.0, 10.0, 3.0]))
     pts = np.random.default_rng(0).normal(size=(300, 3)) * [3.0, 0.5, 0.3]
-    assert PriorGate(**kw).flow(prior) is prior
-    fast = PriorGate(**kw, solver="midpoint:1")
+    assert gate_of().flow(prior) is prior
+    fast = gate_of("midpoint:1")
     d = fast(prior, pts, box, np.random.default_rng(1))
     assert prior.solver == cfg.prior.solver and prior.occupancy_solver == cfg.prior.occupancy_solver
     assert len(prior._cal_cache) == 0  # the gate's levels never land in the P_g cache
     same = copy.copy(prior)
     same.solver = same.occupancy_solver = "midpoint:1"
     same._cal_cache = type(prior._cal_cache)()
-    ref = PriorGate(**kw)(same, pts, box, np.random.default_rng(1))
+    ref = gate_of()(same, pts, box, np.random.default_rng(1))
     assert d.score == ref.score and d.draws == ref.draws == 2
-    full = PriorGate(**kw)(prior, pts, box, np.random.default_rng(1))
+    full = gate_of()(prior, pts, box, np.random.default_rng(1))
     assert full.score != d.score  # another solver: another (nearby) score
