@@ -55,14 +55,14 @@ class PriorConfig(Section):
     rtol: Float = Field(default=1e-3, gt=0, description="dopri5 relative tolerance (solver).")
     chunk: Int = Field(default=8192, ge=1, description="Query points per solver call.")
     solver: str = Field(
-        default="rk4:4",  # 16 evaluations; suite end to end: no mean worse than rk4:5 (speed-7)
+        default="rk4:3",  # 12 evaluations; suite end to end: mean F -0.0001 against rk4:4 (flow-12)
         pattern=SOLVER,
         description="ODE solver of the gate's log-likelihood and the completion samples: "
         "'dopri5' (adaptive, atol/rtol) or 'NAME:STEPS', a fixed grid of STEPS equal steps "
         "(NAME rk4, heun3, heun2, midpoint or euler).",
     )
     occupancy_solver: str = Field(
-        default="rk4:4",
+        default="rk4:3",  # P_g within 0.024 of rk4:4's, x0.70 of its grid's CPU (flow-12)
         pattern=SOLVER,
         description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
         "occupancy_tol).",
@@ -126,10 +126,19 @@ class PriorConfig(Section):
         default=3, ge=1, description="Encoder draws the gate's score is averaged over."
     )
     gate_stop_margin: Float = Field(
-        default=0.2,  # 2.5x the 3-draw mean's spread; suite: no weight changed, x0.5 the gate
+        # 0.2 (2.5x the 3-draw mean's spread): 17 of 20 suite dives after one draw; 0.1: no
+        # weight moved on the 20 dives nor the side pass's 3 runs (its draws 7 -> 4), the same
+        # fused bytes (scripts/screen_gate.py, docs/dev-notes/issue-18-flow-12.md)
+        default=0.1,
         ge=0,
         description="The gate's draws stop early once their running mean is this many nats"
         " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
+    )
+    gate_solver: str = Field(
+        default="",
+        pattern=SOLVER.replace("^(", "^(|", 1),
+        description="ODE solver of the gate's log-likelihoods and their completion level ('': the"
+        " prior's solver and occupancy_solver)",
     )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
