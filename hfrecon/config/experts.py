@@ -62,7 +62,8 @@ class PriorConfig(Section):
         "(NAME rk4, heun3, heun2, midpoint or euler).",
     )
     occupancy_solver: str = Field(
-        default="rk4:3",  # P_g within 0.024 of rk4:4's, x0.70 of its grid's CPU (flow-12)
+        default="rk4:4",  # rk4:3 (flow-12): P_g within 0.024, x0.70 of the grid's CPU, but
+        # the orbit's fused F 0.9719 -> 0.9714 under its Bayesian Hilbert map's 0.9718 (lead)
         pattern=SOLVER,
         description="ODE solver of P_g and its calibration samples (as solver; 'dopri5' runs at "
         "occupancy_tol).",
