@@ -42,7 +42,7 @@ def _temper(p, T):
 
 def test_weights_one_and_no_blur_do_not_wrap_the_rule_and_the_default_does():
     default = rule_from_config(FusionConfig())
-    assert isinstance(default, ec.Calibrated) and default.weights == {"hilbert": 4.0, "mirror": 1.0}
+    assert isinstance(default, ec.Calibrated) and default.weights == {"hilbert": 6.0, "mirror": 1.0}
     rule = rule_from_config(FusionConfig(hilbert_weight=1.0, mirror_weight=1.0))
     assert not isinstance(rule, ec.Calibrated)
     assert type(ec.inner(default)) is type(rule)

@@ -4,15 +4,19 @@ changing the order of the cells (the ROC-AUC); T = 1 is the seed's readout bit f
 `untempered()` reads any map at T = 1 (the mirror's seabed estimate; the fusion reads it through
 fusion.hilbert_weight = T). The default is T = 4 with both fusion weights 4 (seventh pass)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from hfrecon import mirror
-from hfrecon.config import FusionConfig, HilbertConfig, PipelineConfig
+from hfrecon.config import FusionConfig, HilbertConfig, PipelineConfig, load_config
 from hfrecon.errors import ConfigError
 from hfrecon.geometry import TargetFrame
 from hfrecon.mapping import HilbertMap, Params
 from hfrecon.types import GridSpec
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _map(**overrides) -> HilbertMap:
@@ -42,9 +46,16 @@ def test_the_untempered_view_is_the_seed_readout_bit_for_bit():
     assert hot._scale == 0.25  # the view does not change the map it reads
 
 
-def test_the_default_fusion_reads_the_map_untempered():
+@pytest.mark.parametrize(
+    "preset", ["seed", "mirror", "sgd", "hilbert-only", "poe-x-prior", "mirror-prior", "prior-poe"]
+)
+def test_the_method_presets_read_the_map_untempered_and_the_default_sharper(preset):
+    """The presets of earlier methods read the untempered map (weight = T, as measured then); the
+    default since the thirteenth pass reads its log-odds 1.5 x (issue 16, docs/fusion.md)."""
     T = HilbertConfig().temperature
-    assert FusionConfig().hilbert_weight == T > 1
+    assert FusionConfig().hilbert_weight == 1.5 * T and T > 1
+    cfg = load_config([REPO / "pipelines" / f"{preset}.toml"])
+    assert cfg.fusion.hilbert_weight == cfg.hilbert.temperature == T
     assert FusionConfig().mirror_weight == 1.0  # the mirror expert reads the map untempered
 
 

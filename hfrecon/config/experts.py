@@ -257,7 +257,10 @@ class FusionConfig(Section):
         default=0.3, ge=0, description="A ray passes cells up to this short of its hit, m."
     )
     hilbert_weight: Float = Field(
-        default=4.0, gt=0, description="The fusion reads the Hilbert map's log-odds times this."
+        default=6.0,
+        gt=0,
+        description="The fusion reads the Hilbert map's log-odds times this (the untempered map's: "
+        "times this / hilbert.temperature).",
     )
     mirror_weight: Float = Field(
         default=1.0, gt=0, description="The fusion reads the mirror expert's log-odds times this."
