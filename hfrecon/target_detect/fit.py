@@ -315,7 +315,7 @@ def detect_target(
         if ridge_yaw and origins is not None:  # the heading along the ridge's line
             from hfrecon.target_detect.unseen import along_ridge
 
-            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float))
+            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float), plane_fin_elevation)
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
     local = (cl - c0) @ R  # target-frame coordinates about c0

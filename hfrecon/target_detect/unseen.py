@@ -85,14 +85,18 @@ def free_cells(points, origins, lo, hi, voxel: float) -> np.ndarray:
     return free & ~hit
 
 
-def ridge_strips(local, toward: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
+def ridge_strips(
+    local, toward: float = 1.0, body_only: bool = False
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(x, y) per strip along x of where the cluster (M, 3; x along the heading, z up) stands
     highest across the heading: each strip's highest points' y (their `RIDGE_FAR` percentile in
     the direction `toward` (+1: +y, -1: -y), the far side: the top of a wide fuselage is seen
     from its near flank), at the strip's middle x. None when no strip has `RIDGE_MIN` points,
     or when the highest points are spread across (a flat top: their interquartile range, median
     over the strips, > `RIDGE_SPREAD` x the seen width; on the suite: aircraft 0.017-0.066, the
-    box 0.17, the hull 0.29)."""
+    box 0.17, the hull 0.29). `body_only`: without the strips that overlap the fin
+    (`fin.fin_points`' extent along x): where the view grazes the body's top, the fin stands at
+    the plane and the seen top of the body beside it, so a line through both is skewed."""
     x, h = local[:, 0], local[:, 2]
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
     edges = np.linspace(float(x.min()), float(x.max()), RIDGE_STRIPS + 1)
@@ -108,7 +112,16 @@ def ridge_strips(local, toward: float = 1.0) -> tuple[np.ndarray, np.ndarray] | 
         spread.append(float(np.subtract(*np.percentile(y_top, [75, 25]))))
     if not ys or float(np.median(spread)) > RIDGE_SPREAD * max(float(y_hi - y_lo), 1e-9):
         return None
-    return np.asarray(xs), np.asarray(ys)
+    xs_a, ys_a = np.asarray(xs), np.asarray(ys)
+    if body_only:
+        from hfrecon.target_detect.fin import fin_points
+
+        m = fin_points(local)
+        if m is not None:
+            half = 0.5 * float(edges[1] - edges[0])
+            keep = (xs_a < float(x[m].min()) - half) | (xs_a > float(x[m].max()) + half)
+            xs_a, ys_a = xs_a[keep], ys_a[keep]
+    return xs_a, ys_a
 
 
 def ridge_y(local, toward: float = 1.0) -> float | None:
@@ -118,13 +131,13 @@ def ridge_y(local, toward: float = 1.0) -> float | None:
     return None if r is None else float(np.median(r[1]))
 
 
-def ridge_slope(local, toward: float = 1.0) -> float | None:
+def ridge_slope(local, toward: float = 1.0, body_only: bool = False) -> float | None:
     """dy/dx of the ridge line (`ridge_strips`; the fuselage's top runs along the heading): the
     Theil-Sen slope (median of the pairwise slopes) of the strips' ridge points. None without a
     ridge or with fewer than `RIDGE_MIN_STRIPS` strips. On the suite's one-sided dives its angle
     matched the true axis's in the detected frame within 0.5 deg on 10 of 13 (f18-stbd-far-high
-    -5.5 vs -6.0 deg, f16-port-roll-buried +3.3 vs +3.0)."""
-    r = ridge_strips(local, toward)
+    -5.5 vs -6.0 deg, f16-port-roll-buried +3.3 vs +3.0). `body_only`: as `ridge_strips`."""
+    r = ridge_strips(local, toward, body_only)
     if r is None or len(r[0]) < RIDGE_MIN_STRIPS:
         return None
     x, y = r
@@ -150,15 +163,35 @@ def rot_yaw_roll(yaw: float, roll: float) -> np.ndarray:
     return rz @ rx
 
 
-def along_ridge(cl, c0, yaw: float, roll: float, origins) -> float:
+def grazing(local, origins_local, toward: float, fin_elevation: float, up=None) -> bool:
+    """Whether the sensor sees the body's top from under `fin_elevation` deg
+    (`fin.view_elevation` from the ridge; False without a ridge or with 0)."""
+    if fin_elevation <= 0:
+        return False
+    y = ridge_y(local, toward)
+    if y is None:
+        return False
+    from hfrecon.target_detect.fin import view_elevation
+
+    return view_elevation(local, origins_local, y, up) < fin_elevation
+
+
+def along_ridge(cl, c0, yaw: float, roll: float, origins, fin_elevation: float = 0.0) -> float:
     """The one-sided view's heading `yaw` (rad) turned onto the line of the ridge (the
     fuselage's top, `ridge_slope`): the footprint's arms are found
     on a 1-degree grid and a side view's arms are skewed by what the sensor saw; the top of a
-    fuselage runs along the heading. Kept where there is no ridge (a flat top)."""
+    fuselage runs along the heading. Kept where there is no ridge (a flat top). Where the view
+    grazes the top (`grazing`, `detect.plane_fin_elevation`), the line of the body's top
+    without the fin's strips (`ridge_slope(body_only=True)`: b737-port-far-yaw's fin lies on
+    the plane, its seen fuselage top 0.35 m toward the sensor, and the line through both
+    turned the heading 1.1 deg off)."""
     for _ in range(RIDGE_YAW_ROUNDS):
         R = rot_yaw_roll(yaw, roll)
         local = (cl - c0) @ R
-        slope = ridge_slope(local, far_side(local, (origins - c0) @ R))
+        org = (origins - c0) @ R
+        toward = far_side(local, org)
+        body = grazing(local, org, toward, fin_elevation, R[2])
+        slope = ridge_slope(local, toward, body_only=body)
         if slope is None:
             break
         turn = float(np.clip(math.atan(slope), *np.radians([-1, 1]) * RIDGE_YAW_MAX_DEG))
@@ -208,8 +241,11 @@ def plane_offset(
             if fin or fin_elevation > 0:
                 from hfrecon.target_detect.fin import at_fin, view_elevation
 
-                if fin or view_elevation(local, origins_local, y, up) < fin_elevation:
-                    y = at_fin(local, y, ridge_slope(local, 1.0 if far > mid else -1.0))
+                toward = 1.0 if far > mid else -1.0
+                if fin:
+                    y = at_fin(local, y, ridge_slope(local, toward))
+                elif view_elevation(local, origins_local, y, up) < fin_elevation:
+                    y = at_fin(local, y, ridge_slope(local, toward, body_only=True))
             if mirror > 0:
                 from hfrecon.target_detect.mirror_plane import mirror_offset
 
