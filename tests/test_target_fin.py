@@ -90,3 +90,31 @@ def test_the_fin_takes_the_plane_only_where_the_view_grazes_the_top():
         assert (abs(y - 0.08) < 0.05) if fin_taken else (abs(y - ridge) < 1e-9)
         off = plane_offset(local, local, org, voxel=0.2, ridge=True)  # off: the ridge
         assert abs(off - ridge) < 1e-9
+
+
+def test_where_the_view_grazes_the_top_the_body_line_leaves_the_fin_out():
+    import math
+
+    from hfrecon.target_detect.unseen import along_ridge, grazing
+
+    rng = np.random.default_rng(7)
+    local = _side_view(rng)  # the body's seen top on the near flank, the fin on the plane
+    m = 6000  # and a fin (with its dorsal part) over a quarter of the length, as b737's
+    fin = np.column_stack([rng.uniform(-8, -4, m), np.full(m, 0.08), rng.uniform(2.4, 3.5, m)])
+    local = np.concatenate([local, fin + rng.normal(0, 0.03, fin.shape)])
+    skewed = ridge_slope(local, -1.0)
+    body = ridge_slope(local, -1.0, body_only=True)
+    assert skewed is not None and body is not None
+    assert abs(math.degrees(math.atan(skewed))) > 0.5  # the line through the fin and the top
+    assert abs(math.degrees(math.atan(body))) < 0.2  # the body's top alone runs along x
+    low, high = _origins(len(local), 14.0, 3.0), _origins(len(local), 14.0, 6.0)
+    assert grazing(local, low, -1.0, 5.0) and not grazing(local, high, -1.0, 5.0)
+    assert not grazing(local, low, -1.0, 0.0)  # off
+    c0 = np.zeros(3)
+    yaw = along_ridge(local, c0, 0.0, 0.0, low, fin_elevation=5.0)
+    assert abs(math.degrees(yaw)) < 0.2  # the heading stays on the body's axis
+    assert abs(math.degrees(along_ridge(local, c0, 0.0, 0.0, low))) > 0.5  # without: turned
+    assert along_ridge(local, c0, 0.0, 0.0, high, fin_elevation=5.0) == along_ridge(
+        local, c0, 0.0, 0.0, high
+    )  # seen from higher: the line as before
+    assert ridge_slope(_side_view(rng, fins=()), -1.0, body_only=True) is not None  # no fin
