@@ -95,7 +95,7 @@ def test_the_fin_takes_the_plane_only_where_the_view_grazes_the_top():
 def test_where_the_view_grazes_the_top_the_body_line_leaves_the_fin_out():
     import math
 
-    from hfrecon.target_detect.unseen import along_ridge, grazing
+    from hfrecon.target_detect.unseen import along_ridge, grazing, plane_offset
 
     rng = np.random.default_rng(7)
     local = _side_view(rng)  # the body's seen top on the near flank, the fin on the plane
@@ -118,3 +118,10 @@ def test_where_the_view_grazes_the_top_the_body_line_leaves_the_fin_out():
         local, c0, 0.0, 0.0, high
     )  # seen from higher: the line as before
     assert ridge_slope(_side_view(rng, fins=()), -1.0, body_only=True) is not None  # no fin
+    turned = along_ridge(local, c0, 0.0, 0.0, low)  # the old line's heading: the fin carried
+    a = np.array([[np.cos(turned), np.sin(turned), 0.0], [-np.sin(turned), np.cos(turned), 0.0]])
+    rot = np.vstack([a, [0.0, 0.0, 1.0]])  # the points in the turned frame
+    kw = {"voxel": 0.2, "ridge": True, "fin_elevation": 5.0}
+    body = plane_offset(local @ rot.T, local @ rot.T, low, **kw, body_line=True)
+    skew = plane_offset(local @ rot.T, local @ rot.T, low, **kw)
+    assert abs(body - skew) > 0.05  # the fin carried along the body's line, not the skewed one

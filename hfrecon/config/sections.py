@@ -206,6 +206,12 @@ class DetectConfig(Section):
         description="One-sided view: the plane at the fin (as plane_fin) where the sensor "
         "sees the body's top from less than this elevation, deg (0: off).",
     )
+    plane_fin_heading: Bool = Field(
+        default=False,
+        description="One-sided view, where the sensor sees the body's top from under "
+        "plane_fin_elevation: the heading and the fin's carry to the middle along the ridge's "
+        "line without the fin's strips (b737-port-far-yaw +0.063 F, a320-port-near -0.039).",
+    )
     plane_mirror: Float = Field(
         default=0.8,
         ge=0,

@@ -49,6 +49,7 @@ class Detector:
     wing_roll_deg: float = 0.0
     plane_mirror: float = 0.0
     plane_fin_elevation: float = 0.0
+    plane_fin_heading: bool = False
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -82,6 +83,7 @@ class Detector:
             wing_roll_deg=cfg.wing_roll_deg,
             plane_mirror=cfg.plane_mirror,
             plane_fin_elevation=cfg.plane_fin_elevation,
+            plane_fin_heading=cfg.plane_fin_heading,
         )
 
     def __call__(

@@ -1,10 +1,8 @@
 """The target from measured points alone: seabed plane, the largest cluster above it, the
 plane of bilateral symmetry, and the oriented box that the symmetry plane implies.
 
-The heading comes from the symmetry plane, not from the footprint's long axis: an aircraft's
-wingspan is often longer than its fuselage, so the footprint's long axis is the wing half the
-time, while the mirror plane always holds the fuselage axis (the footprint's aspect ratio is still
-reported). The nose/tail direction is not observable from a mirror plane: modulo 180 degrees."""
+Seen from around, the heading is the symmetry plane's (the footprint's long axis is an aircraft's
+wing half the time); the nose/tail direction is not observable from a mirror plane: modulo 180."""
 
 from __future__ import annotations
 
@@ -254,6 +252,7 @@ def detect_target(
     plane_fin=False,
     plane_mirror=0.0,
     plane_fin_elevation=0.0,
+    plane_fin_heading=False,
     ridge_yaw=False,
     span_cell=0.0,
     length_cell=0.0,
@@ -315,7 +314,8 @@ def detect_target(
         if ridge_yaw and origins is not None:  # the heading along the ridge's line
             from hfrecon.target_detect.unseen import along_ridge
 
-            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float), plane_fin_elevation)
+            graze = plane_fin_elevation if plane_fin_heading else 0.0  # the body's line
+            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float), graze)
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
     local = (cl - c0) @ R  # target-frame coordinates about c0
@@ -329,7 +329,7 @@ def detect_target(
         off_local = plane_offset(
             local, (points - c0) @ R, (org - c0) @ R, voxel=0.5 * cluster_voxel,
             ridge=plane_ridge, twin=plane_twin, fin=plane_fin, mirror=plane_mirror,
-            fin_elevation=plane_fin_elevation, up=R[2],
+            fin_elevation=plane_fin_elevation, up=R[2], body_line=plane_fin_heading,
         )  # fmt: skip
         offset = off_local + float(nrm @ c0)
         symmetric = True  # the box is symmetric about that plane; its confidence stays 0

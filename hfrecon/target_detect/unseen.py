@@ -181,7 +181,8 @@ def along_ridge(cl, c0, yaw: float, roll: float, origins, fin_elevation: float =
     fuselage's top, `ridge_slope`): the footprint's arms are found
     on a 1-degree grid and a side view's arms are skewed by what the sensor saw; the top of a
     fuselage runs along the heading. Kept where there is no ridge (a flat top). Where the view
-    grazes the top (`grazing`, `detect.plane_fin_elevation`), the line of the body's top
+    grazes the top (`grazing` under `fin_elevation` deg, 0: never; `detect.plane_fin_heading`
+    passes `detect.plane_fin_elevation`), the line of the body's top
     without the fin's strips (`ridge_slope(body_only=True)`: b737-port-far-yaw's fin lies on
     the plane, its seen fuselage top 0.35 m toward the sensor, and the line through both
     turned the heading 1.1 deg off)."""
@@ -213,6 +214,7 @@ def plane_offset(
     mirror: float = 0.0,
     fin_elevation: float = 0.0,
     up=None,
+    body_line: bool = False,
 ) -> float:
     """The local y of the plane of symmetry for a one-sided view. `local`: the cluster (M, 3)
     in the target's local frame (x along the heading); `scene_local`, `origins_local`: every
@@ -222,7 +224,8 @@ def plane_offset(
     `ridge`): at the fin when it stands near the ridge (`hfrecon.target_detect.fin`), or, with
     `fin_elevation` > 0, where the sensor looks at the body's top from under that many degrees
     (`fin.view_elevation`, heights along `up`, the world's up in this frame (None: z): the far
-    half of the top unseen); `mirror`
+    half of the top unseen), carried along the body's line without the fin's strips with
+    `body_line` (`ridge_slope(body_only=True)`, `detect.plane_fin_heading`); `mirror`
     (with `ridge`, > 0): at the mirror's best-supported plane when its support is at least this
     (a view that sees both sides, `hfrecon.target_detect.mirror_plane`)."""
     y_lo, y_hi = np.percentile(local[:, 1], [0.5, 99.5])
@@ -245,7 +248,7 @@ def plane_offset(
                 if fin:
                     y = at_fin(local, y, ridge_slope(local, toward))
                 elif view_elevation(local, origins_local, y, up) < fin_elevation:
-                    y = at_fin(local, y, ridge_slope(local, toward, body_only=True))
+                    y = at_fin(local, y, ridge_slope(local, toward, body_only=body_line))
             if mirror > 0:
                 from hfrecon.target_detect.mirror_plane import mirror_offset
 
