@@ -23,7 +23,8 @@ the higher weight (the prior in under one heading and out under the other is a l
 difference; the nose under a prior used either way a small one: side_pass's true box turned
 180 degrees, F 0.9606 vs 0.9597); when the weights are equal (within `WEIGHT_TIE`), the
 taper's heading if the taper is clear, else the prior's better one. When the prior applies
-under neither heading, the heading stays as found. Confidence: 1 - exp(-gain / margin) when resolved, 0 otherwise.
+under neither heading, the heading stays as found. Confidence: 1 - exp(-gain / margin) when
+resolved, 0 otherwise.
 
 A one-sided view has more than one heading AXIS (`Detection.axes_deg`: the footprint's arms,
 e.g. fuselage and wing, `hfrecon.target_detect.heading`): the box is fitted on each, and each
