@@ -150,18 +150,3 @@ def test_the_frame_moves_only_when_the_gate_score_rises_by_the_margin():
     # a gain below the margin: the frame stays
     best, fs = search(det, score, step=0.05, margin=2.0, fit_margin=0.05, start=score(det))
     assert best is det and fs.dy == 0.0 and "frame kept" in fs.note()
-
-
-def test_near_equal_gate_weights_leave_the_nose_to_a_clear_taper():
-    from hfrecon.target_detect.nose_tail import WEIGHT_TIE
-
-    det = shaped_detection(0.0, "-x")  # the fin at -x: the taper says the nose is at +x
-    # down-weighted under both headings, the turned one by 0.002 nats/point better (as
-    # ship-stbd-far-noisy): the weights differ by less than WEIGHT_TIE, the taper decides
-    nt = resolve(det, AxisPrior(0.694, 0.696, 0.0), fake_gate(0.0, 1.6), margin=0.2)
-    w0, w1 = nt.weights
-    assert 0.0 < abs(w0 - w1) <= WEIGHT_TIE and 0.3 < w0 < 0.6
-    assert nt.verdict == "ambiguous" and not nt.flipped
-    # clearly different weights: the heading the prior explains better
-    nt = resolve(det, AxisPrior(0.3, 0.9, 0.0), fake_gate(0.0, 1.6), margin=0.2)
-    assert abs(nt.weights[0] - nt.weights[1]) > WEIGHT_TIE and nt.flipped

@@ -21,10 +21,9 @@ wrong nose "resolved" on 4 of the 9 dives it resolved (gains 0.32-1.03 nats/poin
 The heading `process` runs with when ambiguous: the one under which the gate gives the prior
 the higher weight (the prior in under one heading and out under the other is a large F
 difference; the nose under a prior used either way a small one: side_pass's true box turned
-180 degrees, F 0.9606 vs 0.9597); when the weights are equal (within `WEIGHT_TIE`), the
-taper's heading if the taper is clear, else the prior's better one. When the prior applies
-under neither heading, the heading stays as found. Confidence: 1 - exp(-gain / margin) when
-resolved, 0 otherwise.
+180 degrees, F 0.9606 vs 0.9597); when the weights are equal, the taper's heading if the
+taper is clear, else the prior's better one. When the prior applies under neither heading,
+the heading stays as found. Confidence: 1 - exp(-gain / margin) when resolved, 0 otherwise.
 
 A one-sided view has more than one heading AXIS (`Detection.axes_deg`: the footprint's arms,
 e.g. fuselage and wing, `hfrecon.target_detect.heading`): the box is fitted on each, and each
@@ -61,10 +60,6 @@ from hfrecon.geometry import TargetFrame, rpy_matrix
 from hfrecon.target_detect.fit import Detection
 
 ENCODER_SEED = 0  # the same subsample of the cloud is encoded under both headings
-# the gate's weights under the two headings are "the same" (the taper breaks the tie) within
-# this: ship-stbd-far-noisy, down-weighted 0.44 under both (scores 0.694 / 0.696 nats/point),
-# kept the prior's better heading by 0.002 nats/point against a clear taper (+0.155)
-WEIGHT_TIE = 0.05
 
 
 @dataclass(frozen=True)
@@ -194,7 +189,7 @@ def resolve(
         why = (f"likelihood gain {gain:.3f} nats/point and taper {cue:+.3f} agree on the "
                f"{name[best]} heading")  # fmt: skip
         return NoseTail("resolved", bool(best), sc, wt, conf, _join(why, axis_note), **extra)
-    if abs(weights[0] - weights[1]) <= WEIGHT_TIE and cue_clear:
+    if weights[0] == weights[1] and cue_clear:
         keep, how = cue_nose, "the taper's (the gate's weight is the same under both)"
     else:
         keep, how = best, "the one the prior explains better"
