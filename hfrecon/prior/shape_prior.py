@@ -27,7 +27,7 @@ from scipy.spatial import KDTree  # scipy's KDTree is its cKDTree (same queries)
 from hfrecon.errors import CheckpointError, InputError
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import density as D
-from hfrecon.prior import pg_grid
+from hfrecon.prior import pg_adaptive, pg_grid
 from hfrecon.prior.calibration import OccupancyCalibration, calibrate
 from hfrecon.prior.checkpoint import load_prior_weights, resolve_weights
 from hfrecon.types import GridSpec
@@ -290,6 +290,39 @@ class ShapePrior:
             grow=grow,
         )
         stats["coarse_evaluated"] = coarse_stats.get("evaluated", 0)
+        self.last_grid_stats = stats
+        return p.astype(np.float32)
+
+    @_with_threads
+    def occupancy_adaptive(
+        self,
+        latent,
+        spec: GridSpec,
+        target: TargetFrame,
+        *,
+        stride: int,
+        tol: float,
+        focus: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the log-density on a lattice
+        of every `stride`-th cell, tricubic at the cells, and the flow itself in the blocks where
+        the lattice's own check puts the interpolation's error in P_g above `tol` and where the
+        (shape) bool `focus` holds a cell (`pg_adaptive.refine`)."""
+        cal, _ = self.calibration(latent)
+        z = self._latent(latent)
+        origin, res = np.asarray(spec.origin, np.float64), float(spec.resolution)
+
+        def logp(ijk: np.ndarray) -> np.ndarray:
+            x = self.to_model(origin + ijk * res, target)
+            return self._model_logp(z, x, self.occupancy_tol)
+
+        def slope(lp: np.ndarray) -> np.ndarray:
+            q = cal(lp)
+            return q * (1.0 - q) / cal.width
+
+        p, stats = pg_adaptive.refine(
+            logp, cal, slope, spec.shape, stride=stride, tol=tol, focus=focus
+        )
         self.last_grid_stats = stats
         return p.astype(np.float32)
 
