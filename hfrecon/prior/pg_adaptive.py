@@ -68,11 +68,16 @@ def tricubic(lattice: np.ndarray, mats: list[np.ndarray]) -> np.ndarray:
     return np.tensordot(out, mats[2], axes=(2, 1))
 
 
-def coarse_miss(lattice: np.ndarray) -> np.ndarray:
-    """|cubic from the even nodes - the value| at every node (0 at the even nodes themselves)."""
-    even = lattice[::2, ::2, ::2]
-    mats = [cubic_weights(np.arange(m) / 2.0, e) for m, e in zip(lattice.shape, even.shape)]
-    return np.abs(tricubic(even, mats) - lattice)
+def axis_miss(lattice: np.ndarray, axis: int) -> np.ndarray:
+    """|the cubic along `axis` from its even nodes - the value| at every node (0 at the even
+    nodes; 0 everywhere when the axis has fewer than 5 nodes: no coarser cubic to test)."""
+    m = lattice.shape[axis]
+    if m < 5:
+        return np.zeros(lattice.shape)
+    even = np.take(lattice, np.arange(0, m, 2), axis=axis)
+    w = cubic_weights(np.arange(m) / 2.0, even.shape[axis])
+    pred = np.moveaxis(np.tensordot(w, np.moveaxis(even, axis, 0), axes=(1, 0)), 0, axis)
+    return np.abs(pred - lattice)
 
 
 def refine(
@@ -81,38 +86,39 @@ def refine(
     slope: Callable[[np.ndarray], np.ndarray],
     shape,
     *,
-    stride: int,
+    stride,
     tol: float,
     focus: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(P_g (shape) float64, stats). `evaluate(ijk (M, 3) int) -> log-density (M,)` at integer
     cell coordinates (possibly past the last cell), `to_p(logp) -> P_g`, `slope(logp) -> dP_g /
-    dlogp` (to put the log-density's miss in P_g)."""
-    if stride < 1:
-        raise ValueError(f"stride must be >= 1, got {stride}")
+    dlogp` (to put the log-density's miss in P_g); `stride` one int or one an axis."""
+    st = [int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,))]
+    if min(st) < 1:
+        raise ValueError(f"strides must be >= 1, got {stride}")
     shape = tuple(int(n) for n in shape)
-    m = [-(-(n - 1) // stride) + 1 for n in shape]  # nodes an axis, the last at or past n - 1
-    nodes = _Nodes(evaluate, [(k - 1) * stride + 1 for k in m])
-    g = np.stack(np.meshgrid(*[np.arange(k) * stride for k in m], indexing="ij"), -1)
+    m = [-(-(n - 1) // s) + 1 for n, s in zip(shape, st)]  # nodes an axis, the last >= n - 1
+    nodes = _Nodes(evaluate, [(k - 1) * s + 1 for k, s in zip(m, st)])
+    g = np.stack(np.meshgrid(*[np.arange(k) * s for k, s in zip(m, st)], indexing="ij"), -1)
     lat = nodes.get(g.reshape(-1, 3)).reshape(m)
-    mats = [cubic_weights(np.arange(n) / float(stride), k) for n, k in zip(shape, m)]
+    mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, st, m)]
     p = to_p(tricubic(lat, mats).reshape(-1)).reshape(shape)
     nb = [max(k - 1, 1) for k in m]  # blocks an axis
     # the stride's own miss near each node: the coarser lattice's / 16, in P_g, the steepest
     # slope of the block's corners; a block takes the worst of its corners' 3^3 neighbourhoods
-    est = coarse_miss(lat) / 16.0 * slope(lat)
+    miss = np.max([axis_miss(lat, a) if st[a] > 1 else np.zeros(m) for a in range(3)], axis=0)
+    est = miss / 16.0 * slope(lat)
     est = ndimage.maximum_filter(est, size=3, mode="nearest")
     est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)[tuple(slice(b) for b in nb)]
     bad = est > tol
     if focus is not None:
         f = np.asarray(focus, bool)
-        pad = [(0, b * stride - n) if b * stride >= n else (0, 0) for b, n in zip(nb, shape)]
-        f = np.pad(f, pad)[tuple(slice(b * stride) for b in nb)]
-        bad |= f.reshape(nb[0], stride, nb[1], stride, nb[2], stride).any(axis=(1, 3, 5))
+        pad = [(0, max(b * s - n, 0)) for b, s, n in zip(nb, st, shape)]
+        f = np.pad(f, pad)[tuple(slice(b * s) for b, s in zip(nb, st))]
+        bad |= f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).any(axis=(1, 3, 5))
     blocks = np.argwhere(bad)
-    t = np.arange(stride)
-    off = np.stack(np.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3)
-    cells = (blocks[:, None, :] * stride + off[None]).reshape(-1, 3)
+    off = np.stack(np.meshgrid(*[np.arange(s) for s in st], indexing="ij"), -1).reshape(-1, 3)
+    cells = (blocks[:, None, :] * np.asarray(st) + off[None]).reshape(-1, 3)
     cells = cells[np.all(cells < np.asarray(shape), axis=1)]
     if len(cells):
         p[tuple(cells.T)] = to_p(nodes.get(cells))
@@ -125,4 +131,5 @@ def refine(
         exact_cells=len(cells),
         est_max=float(est.max()) if est.size else 0.0,
     )
+    refine.last_est = est  # type: ignore[attr-defined]  # the blocks' estimates (diagnostics)
     return p, stats

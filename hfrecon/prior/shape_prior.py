@@ -300,7 +300,7 @@ class ShapePrior:
         spec: GridSpec,
         target: TargetFrame,
         *,
-        stride: int,
+        stride: int | tuple[int, int, int],
         tol: float,
         focus: np.ndarray | None = None,
     ) -> np.ndarray:

@@ -1,0 +1,124 @@
+"""P_g from a lattice, tricubic, refined where the lattice's own check says (issue 18)."""
+
+import numpy as np
+import pytest
+from prior_fakes import DATA, TIGHT, save_small_prior
+
+from hfrecon.config import PriorConfig
+from hfrecon.geometry import TargetFrame
+from hfrecon.prior import ShapePrior, pg_adaptive
+from hfrecon.prior.shape_prior import settings
+from hfrecon.types import GridSpec
+
+SHAPE = (41, 30, 19)
+
+
+def _cells(shape):
+    return np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1).reshape(-1, 3)
+
+
+def _sigmoid(v):
+    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(v, np.float64)))
+
+
+def _slope(v):
+    q = _sigmoid(v)
+    return q * (1.0 - q)
+
+
+def _blob(ijk, bump=0.0):
+    """A smooth log-density: a wide anisotropic Gaussian (thin along z), plus an optional narrow
+    bump (sigma 2 cells: narrower than a stride-4 block, wide enough for its nodes to see it; one
+    of 1.2 cells slips between the nodes and is missed: the check is a measurement)."""
+    x = np.asarray(ijk, np.float64) - np.array([20.0, 15.0, 9.0])
+    lp = 2.0 - 0.5 * ((x[:, 0] / 9.0) ** 2 + (x[:, 1] / 7.0) ** 2 + (x[:, 2] / 3.5) ** 2)
+    y = np.asarray(ijk, np.float64) - np.array([10.0, 10.0, 6.0])
+    return lp + bump * np.exp(-0.5 * (y**2).sum(axis=1) / 2.0**2)
+
+
+def test_cubic_weights_reproduce_cubics_and_nodes():
+    """Lagrange weights: every cubic exactly, at the ends (one-sided) too; nodes are themselves."""
+    for m, step in ((9, 4), (4, 3), (3, 2)):
+        t = np.arange((m - 1) * step + 1) / float(step)
+        w = pg_adaptive.cubic_weights(t, m)
+        nodes = np.arange(m, dtype=np.float64)
+        for f in (lambda u: 1.0 + 0 * u, lambda u: u, lambda u: u**2 - 3 * u):
+            np.testing.assert_allclose(w @ f(nodes), f(t), atol=1e-9)
+        if m >= 4:
+            np.testing.assert_allclose(w @ nodes**3, t**3, atol=1e-9)
+        np.testing.assert_allclose(w[::step], np.eye(m), atol=1e-12)
+
+
+def test_smooth_field_from_the_lattice_alone():
+    """A smooth field: within 0.01 of the dense grid everywhere, no block refined, only the
+    lattice evaluated (a share of the cells), each node once."""
+    calls = []
+
+    def evaluate(ijk):
+        calls.append(len(ijk))
+        return _blob(ijk)
+
+    dense = _sigmoid(_blob(_cells(SHAPE))).reshape(SHAPE)
+    p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, stride=(4, 4, 2), tol=0.002)
+    assert np.abs(p - dense).max() <= 0.01
+    assert stats["refined_blocks"] == 0 and stats["evaluated"] == stats["lattice"] == sum(calls)
+    assert stats["evaluated"] * 15 < stats["cells"]
+
+
+def test_a_bump_finer_than_the_lattice_is_found_and_evaluated():
+    """A narrow bump the lattice cannot follow: without refinement the grid is far off there;
+    with it, the blocks around the bump are evaluated at every cell (exact), the rest is
+    interpolated, and the whole grid is within 0.01."""
+    dense = _sigmoid(_blob(_cells(SHAPE), bump=3.0)).reshape(SHAPE)
+
+    def evaluate(ijk):
+        return _blob(ijk, bump=3.0)
+
+    loose, _ = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, stride=4, tol=1.0)
+    assert np.abs(loose - dense).max() > 0.05
+    p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, stride=4, tol=0.002)
+    assert stats["refined_blocks"] > 0 and stats["exact_cells"] < 0.5 * stats["cells"]
+    assert np.abs(p - dense).max() <= 0.01
+    assert p[10, 10, 6] == dense[10, 10, 6]  # the bump's cell: evaluated, not interpolated
+
+
+def test_focus_blocks_are_exact():
+    """Every cell of a block holding a focus cell is the flow's own value."""
+    dense = _sigmoid(_blob(_cells(SHAPE), bump=3.0)).reshape(SHAPE)
+    focus = np.zeros(SHAPE, bool)
+    focus[37, 27, 17] = True  # a corner block (the last, partial one)
+    focus[5, 22, 3] = True
+    p, stats = pg_adaptive.refine(
+        lambda ijk: _blob(ijk, bump=3.0), _sigmoid, _slope, SHAPE, stride=4, tol=1.0, focus=focus
+    )
+    assert stats["refined_blocks"] == 2
+    np.testing.assert_array_equal(p[36:, 24:28, 16:], dense[36:, 24:28, 16:])
+    np.testing.assert_array_equal(p[4:8, 20:24, 0:4], dense[4:8, 20:24, 0:4])
+    assert np.abs(p - dense)[20:30, 15:25, 5:10].max() > 0  # elsewhere: interpolated
+
+
+def test_bad_stride():
+    with pytest.raises(ValueError, match="stride"):
+        pg_adaptive.refine(_blob, _sigmoid, _slope, SHAPE, stride=0, tol=0.01)
+
+
+@pytest.mark.usefixtures("torch_one_thread")
+def test_flow_against_dense_grid(tmp_path):
+    """The flow (pf_small, float64, tight solver): within 0.01 of the dense grid over the whole
+    grid, from a share of its cells; the same grid again at another solver chunk."""
+    path = save_small_prior(tmp_path)
+    cfg = settings(PriorConfig()) | TIGHT | dict(occupancy_solver="rk4:6")  # fixed steps
+    prior = ShapePrior.load(path, dtype="float64", **cfg)
+    latent = np.load(DATA / "pf_small_fixture.npz")["enc_mean"][0]
+    target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (10.0, 8.0, 4.0))
+    n, half = 28, 3.0
+    h = 2 * half / n
+    spec = GridSpec(origin=np.full(3, -half + h / 2), resolution=h, shape=(n, n, n))
+    dense = prior.occupancy_grid(latent, spec, target, dense=True).astype(np.float64)
+    p = prior.occupancy_adaptive(latent, spec, target, stride=3, tol=0.002)
+    stats = dict(prior.last_grid_stats)
+    assert np.abs(p - dense).max() <= 0.01
+    assert stats["evaluated"] <= 0.25 * stats["cells"]
+    prior.chunk = 97
+    again = prior.occupancy_adaptive(latent, spec, target, stride=3, tol=0.002)
+    np.testing.assert_allclose(again, p, atol=1e-6)  # fixed steps: no batch dependence
