@@ -35,8 +35,10 @@ class PriorSchedule:
     temperature: float
     mirror_input: bool
     grid_resolution: float  # P_g is evaluated this coarse, then interpolated
-    grid_mode: str  # "coarse", or "band": cell resolution near the surfaces (PriorConfig)
+    grid_mode: str  # "coarse", "band" (cell resolution near the surfaces) or "adaptive"
     band_width: float
+    grid_strides: tuple[int, int, int] = (5, 5, 2)  # grid_mode "adaptive" (PriorConfig)
+    grid_tol: float = 0.002
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -52,6 +54,8 @@ class PriorSchedule:
             grid_resolution=fusion_cfg.prior_resolution,
             grid_mode=prior.grid_mode,
             band_width=prior.band_width,
+            grid_strides=prior.grid_strides,
+            grid_tol=prior.grid_tol,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -97,6 +101,12 @@ def prior_grid(
     interpolated, or with grid_mode "band" (a ShapePrior only) at cell resolution near the
     `focus()` world points (the measured and mirrored target points) and the prior's surface."""
     tspec, target = workspace.target_spec(), workspace.target
+    if schedule.grid_mode == "adaptive":
+        from hfrecon.prior.shape_prior import ShapePrior
+
+        if isinstance(prior, ShapePrior):
+            s, tol = schedule.grid_strides, schedule.grid_tol
+            return prior.occupancy_adaptive(latent, tspec, target, stride=s, tol=tol)
     if schedule.grid_mode == "band":
         from hfrecon.prior.shape_prior import ShapePrior
 

@@ -224,6 +224,72 @@ def chunks(path: Path, prior: ShapePrior, a: argparse.Namespace) -> None:
             )
 
 
+def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
+    """`ShapePrior.occupancy_adaptive` against the dense grid at cell resolution: its CPU (best of
+    --repeat) against the dense grid's (the flow's CPU a cell, best of --repeat, alternating with
+    it: a contiguous block of --k cells and --k random cells, at the pipeline's chunk, times the
+    cells); its error over --k random cells of the whole box and (--band-error) at every cell
+    of the band (measured + mirrored + --samples completion samples, +- --width)."""
+    target, spec, seen = load_run(path)
+    rng = np.random.default_rng(a.seed)
+    z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
+    cal, _ = prior.calibration(z)
+    x = prior.to_model(spec.centres(), target)
+    n = len(x)
+
+    def flow(idx):
+        return cal(prior._model_logp(z, x[idx], prior.occupancy_tol))
+
+    start = int(rng.integers(0, n - a.k))
+    block = np.arange(start, start + a.k)
+    rand = np.sort(rng.choice(n, a.k, replace=False))
+    flow(block[:256])  # warm
+    strides = tuple(int(v) for v in a.strides.split(","))
+    rates, t_ad, ref = [], [], None
+    grid = None
+    for _ in range(a.repeat):
+        _, tb = timed(lambda: flow(block))
+        ref, tr = timed(lambda: flow(rand))
+        rates.append(min(tb, tr) / a.k)
+        grid, t = timed(
+            lambda: prior.occupancy_adaptive(z, spec, target, stride=strides, tol=a.tol)
+        )
+        t_ad.append(t)
+    assert grid is not None and ref is not None
+    stats = dict(prior.last_grid_stats)
+    g = grid.ravel().astype(np.float64)
+    e = np.abs(g[rand] - ref)
+    out = dict(
+        log=path.name.replace(".fused.npz", ""),
+        strides=a.strides,
+        tol=a.tol,
+        cells=n,
+        evaluated=stats["evaluated"],
+        lattice=stats["lattice"],
+        exact_cells=stats["exact_cells"],
+        by_cells=n / stats["evaluated"],
+        ms_per_cell=1e3 * min(rates),
+        dense_cpu_s=min(rates) * n,
+        adaptive_cpu_s=min(t_ad),
+        ratio_cpu=min(rates) * n / min(t_ad),
+        err_rand_max=float(e.max()),
+        err_rand_p99=float(np.quantile(e, 0.99)),
+        rand_over=int((e > 0.01).sum()),
+    )
+    if a.band_error:
+        samples = prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
+        focus = np.concatenate([seen, mirrored(target, seen), samples])
+        band = pg_grid.band_index(focus, spec.origin, spec.resolution, spec.shape, a.width)
+        eb = np.abs(g[band] - flow(band))
+        out |= dict(
+            band_cells=len(band),
+            err_band_max=float(eb.max()),
+            err_band_p99=float(np.quantile(eb, 0.99)),
+            band_over=int((eb > 0.01).sum()),
+        )
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="P_g band mode against the dense grid")
     ap.add_argument("runs", nargs="+", type=Path, help="fused.npz files of finished runs")
@@ -237,6 +303,11 @@ def main() -> None:
     )
     ap.add_argument("--field", action="store_true", help="the P_g field and solver error only")
     ap.add_argument("--chunks", action="store_true", help="the flow's cost a cell by chunk only")
+    ap.add_argument("--adaptive", action="store_true", help="the lattice + tricubic grid instead")
+    ap.add_argument("--strides", default="6,6,2", help="--adaptive: lattice strides, cells")
+    ap.add_argument("--tol", type=float, default=0.002, help="--adaptive: the check's tol, P_g")
+    ap.add_argument("--repeat", type=int, default=2, help="--adaptive: best of N (alternating)")
+    ap.add_argument("--band-error", action="store_true", help="--adaptive: every band cell too")
     a = ap.parse_args()
     torch.manual_seed(0)
     prior = ShapePrior.from_config(CFG.prior)
@@ -247,7 +318,7 @@ def main() -> None:
         if a.field:
             field(p, prior, a)
             continue
-        r = bench(p, prior, a)
+        r = adaptive(p, prior, a) if a.adaptive else bench(p, prior, a)
         if i == 0:
             print("| " + " | ".join(r) + " |")
             print("|" + "---|" * len(r))

@@ -91,10 +91,18 @@ class PriorConfig(Section):
         ge=0,
         description="Seed of the decoded samples that calibrate P_g (same seed, same P_g).",
     )
-    grid_mode: Literal["coarse", "band"] = Field(
+    grid_mode: Literal["coarse", "band", "adaptive"] = Field(
         default="coarse",
         description="P_g grid: 'coarse' at fusion.prior_resolution, interpolated; 'band' adds the "
-        "flow at cell resolution near the measured/mirrored surface and the prior's own surface.",
+        "flow at cell resolution near the measured/mirrored surface and the prior's own surface; "
+        "'adaptive' every cell within ~0.01 of the dense grid (a lattice of grid_strides cells, "
+        "tricubic, the flow in the blocks its check flags; hfrecon/prior/pg_adaptive.py).",
+    )
+    grid_strides: tuple[Int, Int, Int] = Field(
+        default=(5, 5, 2), description="grid_mode 'adaptive': lattice strides (x, y, z), cells."
+    )
+    grid_tol: Float = Field(
+        default=0.002, gt=0, description="grid_mode 'adaptive': the check's tolerance, P_g."
     )
     band_width: Float = Field(
         default=0.3, gt=0, description="Half-width of grid_mode 'band' around measured points, m."
