@@ -244,7 +244,8 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
     block = np.arange(start, start + a.k)
     rand = np.sort(rng.choice(n, a.k, replace=False))
     flow(block[:256])  # warm
-    strides = tuple(int(v) for v in a.strides.split(","))
+    sx, sy, sz = (int(v) for v in a.strides.split(","))
+    strides = (sx, sy, sz)
     rates, t_ad, ref = [], [], None
     grid = None
     for _ in range(a.repeat):

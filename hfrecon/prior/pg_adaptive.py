@@ -36,7 +36,7 @@ class _Nodes:
         self.count = 0
 
     def get(self, ijk: np.ndarray) -> np.ndarray:
-        flat = np.ravel_multi_index(tuple(ijk.T), self.padded)
+        flat = np.asarray(np.ravel_multi_index(tuple(ijk.T), self.padded), np.int64)
         need = np.unique(flat[np.isnan(self.val.flat[flat])])
         if len(need):
             pts = np.stack(np.unravel_index(need, self.padded), axis=1)
@@ -97,11 +97,12 @@ def refine(
     if min(st) < 1:
         raise ValueError(f"strides must be >= 1, got {stride}")
     shape = tuple(int(n) for n in shape)
-    m = [-(-(n - 1) // s) + 1 for n, s in zip(shape, st)]  # nodes an axis, the last >= n - 1
-    nodes = _Nodes(evaluate, [(k - 1) * s + 1 for k, s in zip(m, st)])
-    g = np.stack(np.meshgrid(*[np.arange(k) * s for k, s in zip(m, st)], indexing="ij"), -1)
+    m = [-(-(n - 1) // s) + 1 for n, s in zip(shape, st, strict=True)]  # nodes an axis, last >= n-1
+    nodes = _Nodes(evaluate, [(k - 1) * s + 1 for k, s in zip(m, st, strict=True)])
+    axes = [np.arange(k) * s for k, s in zip(m, st, strict=True)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
     lat = nodes.get(g.reshape(-1, 3)).reshape(m)
-    mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, st, m)]
+    mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, st, m, strict=True)]
     p = to_p(tricubic(lat, mats).reshape(-1)).reshape(shape)
     nb = [max(k - 1, 1) for k in m]  # blocks an axis
     # the stride's own miss near each node: the coarser lattice's / 16, in P_g, the steepest
@@ -109,12 +110,13 @@ def refine(
     miss = np.max([axis_miss(lat, a) if st[a] > 1 else np.zeros(m) for a in range(3)], axis=0)
     est = miss / 16.0 * slope(lat)
     est = ndimage.maximum_filter(est, size=3, mode="nearest")
-    est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)[tuple(slice(b) for b in nb)]
+    est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)
+    est = est[tuple(slice(b) for b in nb)]
     bad = est > tol
     if focus is not None:
         f = np.asarray(focus, bool)
-        pad = [(0, max(b * s - n, 0)) for b, s, n in zip(nb, st, shape)]
-        f = np.pad(f, pad)[tuple(slice(b * s) for b, s in zip(nb, st))]
+        pad = [(0, max(b * s - n, 0)) for b, s, n in zip(nb, st, shape, strict=True)]
+        f = np.pad(f, pad)[tuple(slice(b * s) for b, s in zip(nb, st, strict=True))]
         bad |= f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).any(axis=(1, 3, 5))
     blocks = np.argwhere(bad)
     off = np.stack(np.meshgrid(*[np.arange(s) for s in st], indexing="ij"), -1).reshape(-1, 3)
