@@ -80,6 +80,21 @@ def axis_miss(lattice: np.ndarray, axis: int) -> np.ndarray:
     return np.abs(pred - lattice)
 
 
+def block_estimate(lattice: np.ndarray, strides, slope, *, reach: int = 3) -> np.ndarray:
+    """(blocks an axis): the estimated error in P_g of the cubic inside each block: near each
+    node the coarser lattice's miss along the worst axis / 16 (a cubic's error goes with the
+    spacing's fourth power) times the slope of P_g there, the worst over the `reach`^3 nodes
+    around, and a block takes the worst of its eight corners."""
+    m = lattice.shape
+    zero = np.zeros(m)
+    miss = np.max([axis_miss(lattice, a) if strides[a] > 1 else zero for a in range(3)], axis=0)
+    est = miss / 16.0 * slope(lattice)
+    if reach > 1:
+        est = ndimage.maximum_filter(est, size=reach, mode="nearest")
+    est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)
+    return est[tuple(slice(max(k - 1, 1)) for k in m)]
+
+
 def refine(
     evaluate: Callable[[np.ndarray], np.ndarray],
     to_p: Callable[[np.ndarray], np.ndarray],
@@ -105,13 +120,7 @@ def refine(
     mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, st, m, strict=True)]
     p = to_p(tricubic(lat, mats).reshape(-1)).reshape(shape)
     nb = [max(k - 1, 1) for k in m]  # blocks an axis
-    # the stride's own miss near each node: the coarser lattice's / 16, in P_g, the steepest
-    # slope of the block's corners; a block takes the worst of its corners' 3^3 neighbourhoods
-    miss = np.max([axis_miss(lat, a) if st[a] > 1 else np.zeros(m) for a in range(3)], axis=0)
-    est = miss / 16.0 * slope(lat)
-    est = ndimage.maximum_filter(est, size=3, mode="nearest")
-    est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)
-    est = est[tuple(slice(b) for b in nb)]
+    est = block_estimate(lat, st, slope)
     bad = est > tol
     if focus is not None:
         f = np.asarray(focus, bool)
@@ -133,5 +142,4 @@ def refine(
         exact_cells=len(cells),
         est_max=float(est.max()) if est.size else 0.0,
     )
-    refine.last_est = est  # type: ignore[attr-defined]  # the blocks' estimates (diagnostics)
     return p, stats
