@@ -122,3 +122,30 @@ def test_flow_against_dense_grid(tmp_path):
     prior.chunk = 97
     again = prior.occupancy_adaptive(latent, spec, target, stride=3, tol=0.002)
     np.testing.assert_allclose(again, p, atol=1e-6)  # fixed steps: no batch dependence
+
+
+def test_pipeline_grid_mode_adaptive():
+    """prior.grid_mode 'adaptive': the pipeline's P_g is occupancy_adaptive on the target
+    sub-grid, with the configured strides and tolerance (the default stays 'coarse')."""
+    from hfrecon.config import FusionConfig
+    from hfrecon.pipeline_parts import PriorSchedule, prior_grid
+    from hfrecon.workspace import Workspace
+
+    target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (2.0, 1.0, 1.0))
+    ws = Workspace(target=target, resolution=0.1, margin=0.2, scene_padding=0.2)
+
+    class Adaptive(ShapePrior):
+        def __init__(self):  # no weights: only the call is checked
+            self.calls = []
+
+        def occupancy_adaptive(self, latent, spec, target, *, stride, tol, focus=None):
+            self.calls.append((spec.shape, stride, tol))
+            return np.ones(spec.shape, np.float32)
+
+    cfg = PriorConfig(grid_mode="adaptive", grid_strides=(3, 4, 2), grid_tol=0.004)
+    schedule = PriorSchedule.from_config(cfg, FusionConfig())
+    a = Adaptive()
+    g = prior_grid(a, np.zeros(3), ws, schedule, lambda: np.zeros((0, 3)))
+    assert g.shape == ws.target_shape() and np.all(g == 1.0)
+    assert a.calls == [(ws.target_shape(), (3, 4, 2), 0.004)]
+    assert PriorConfig().grid_mode == "coarse"
