@@ -38,7 +38,7 @@ class PriorSchedule:
     grid_mode: str  # "coarse", "band" (cell resolution near the surfaces) or "adaptive"
     band_width: float
     grid_strides: tuple[int, int, int] = (5, 5, 2)  # grid_mode "adaptive" (PriorConfig)
-    grid_tol: float = 0.002
+    grid_tol: float = 0.005
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod

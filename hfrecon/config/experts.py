@@ -102,7 +102,7 @@ class PriorConfig(Section):
         default=(5, 5, 2), description="grid_mode 'adaptive': lattice strides (x, y, z), cells."
     )
     grid_tol: Float = Field(
-        default=0.002, gt=0, description="grid_mode 'adaptive': the check's tolerance, P_g."
+        default=0.005, gt=0, description="grid_mode 'adaptive': the check's tolerance, P_g."
     )
     band_width: Float = Field(
         default=0.3, gt=0, description="Half-width of grid_mode 'band' around measured points, m."
