@@ -311,6 +311,9 @@ def main() -> None:
     ap.add_argument("--band-error", action="store_true", help="--adaptive: every band cell too")
     a = ap.parse_args()
     torch.manual_seed(0)
+    # the prior's methods run on CFG.prior.threads (1); so must the bench's own flow calls (the
+    # dense grid's cost a cell): on torch's default (2 here) they cost up to 2x the CPU a cell
+    torch.set_num_threads(max(CFG.prior.threads, 1))
     prior = ShapePrior.from_config(CFG.prior)
     for i, p in enumerate(a.runs):
         if a.chunks:
