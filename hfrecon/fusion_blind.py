@@ -130,23 +130,24 @@ class BlindPrior:
         )
 
 
-def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, seed, temperature):
+def band_cells(
+    prior, state, grids, mask, spec, target, blind: BlindPrior, *, seed, temperature,
+    near: np.ndarray | None = None, threads: bool = False,
+):  # fmt: skip
     """(P_g over `spec` (float32: `grids["prior"]`, the flow's exact value at the evaluated
     cells), the evaluated cells (bool), stats): the flow is run with `state.latent` only in the
     blind cells of `mask` whose coarse P_g is >= `blind.coarse_min` and that lie within
-    `blind.band` of `blind.samples` completion samples (`seed`, `temperature`); with
-    `blind.stride` > 1 the flow runs on a sparser lattice there and is interpolated
-    (`pg_grid.on_sublattice`); `blind.solver` replaces the prior's ODE solvers for both."""
+    `blind.band` of `blind.samples` completion samples (`seed`, `temperature`; `near`: those
+    samples when the caller has them, `blind_samples`); with `blind.stride` > 1 the flow runs on
+    a sparser lattice there and is interpolated (`pg_grid.on_sublattice`); `blind.solver`
+    replaces the prior's ODE solvers for both. The cells are evaluated in two halves split at
+    a multiple of SPLIT points (`split_occupancy`; with `threads` on two threads)."""
     from hfrecon.prior import pg_grid
 
-    if blind.solver and hasattr(prior, "occupancy_solver"):
-        prior = copy.copy(prior)  # the same model and calibration (cached per latent)
-        prior.solver = prior.occupancy_solver = blind.solver
+    prior = _with_solver(prior, blind)
     pg = np.array(grids["prior"], np.float32)
-    if blind.samples > 0:
-        near = prior.sample(state.latent, blind.samples, target, seed=seed, temperature=temperature)
-    else:
-        near = np.asarray(state.completion_world, np.float64).reshape(-1, 3)
+    if near is None:
+        near = blind_samples(prior, state, blind, target, seed=seed, temperature=temperature)
     # the band's cells first (a few per sample), then the tests at those cells only: the same
     # cells as blind_cells(grids, mask) & (pg >= coarse_min) & focus_band(near, ...)
     idx = pg_grid.band_index(near, spec.origin, spec.resolution, spec.shape, blind.band)
@@ -158,10 +159,91 @@ def band_cells(prior, state, grids, mask, spec, target, blind: BlindPrior, *, se
     ran = 0
     if len(idx):
         pg.flat[idx], ran = pg_grid.on_sublattice(
-            lambda x: prior.occupancy(state.latent, x, target),
+            lambda x: split_occupancy(prior, state.latent, x, target, threads=threads),
             where, spec.origin, spec.resolution, blind.stride,
         )  # fmt: skip
     return pg, where, dict(blind_cells=len(idx), blind_evaluated=ran, blind_samples=len(near))
+
+
+SPLIT = 512  # the halves' boundary is a multiple of this many points (a BLAS block's rows)
+
+
+def split_occupancy(prior, latent, x: np.ndarray, target, *, threads: bool) -> np.ndarray:
+    """`prior.occupancy(latent, x, target)` as two halves split at a multiple of SPLIT points
+    (fewer than 2 SPLIT: one call), with `threads` the first on a thread beside the caller.
+    The split is the same in either mode, so the bits do not depend on `threads`; a point's
+    flow does not depend on the other points of its call (rows of the same matrix products:
+    on this machine's BLAS the same bits as one call, tests/test_fusion_blind_ahead.py). The
+    calibration is read (cached) first, so the two halves only read the prior's cache."""
+    from hfrecon.pipeline_parts import overlapped
+
+    x = np.asarray(x, np.float64)
+    half = (len(x) // 2) // SPLIT * SPLIT
+    if half == 0 or not hasattr(prior, "calibration"):
+        return np.asarray(prior.occupancy(latent, x, target))
+    prior.calibration(latent)
+    a, b = overlapped(
+        [lambda: prior.occupancy(latent, x[:half], target),
+         lambda: prior.occupancy(latent, x[half:], target)],
+        threads=threads,
+    )  # fmt: skip
+    return np.concatenate([np.asarray(a), np.asarray(b)])
+
+
+def _with_solver(prior, blind: BlindPrior):
+    """The prior with `blind.solver` as its ODE solvers (the same model and calibration)."""
+    if blind.solver and hasattr(prior, "occupancy_solver"):
+        prior = copy.copy(prior)  # the same model and calibration (cached per latent)
+        prior.solver = prior.occupancy_solver = blind.solver
+    return prior
+
+
+def blind_samples(prior, state, blind: BlindPrior, target, *, seed, temperature) -> np.ndarray:
+    """The completion samples whose band `band_cells` reads, (n, 3) world: `blind.samples`
+    decoded from `state.latent` (`seed`, `temperature`, `blind.solver`), or with 0 samples the
+    run's own completion."""
+    if blind.samples > 0:
+        prior = _with_solver(prior, blind)
+        return prior.sample(state.latent, blind.samples, target, seed=seed, temperature=temperature)
+    return np.asarray(state.completion_world, np.float64).reshape(-1, 3)
+
+
+def _ahead_key(latent, seed: int, temperature: float) -> tuple:
+    return np.asarray(latent, np.float64).tobytes(), int(seed), float(temperature)
+
+
+def ahead(pipe, prior, decision, latent, seed: int) -> None:
+    """The final prior run's blind-cell samples, computed on the gate's thread once the gate has
+    decided (`pipeline_parts.prior_parts`' `then`), while the run's P_g grid is still being
+    evaluated on the other core: `lifted` then finds them (`pipe._blind_ahead`, keyed by the
+    latent, seed and temperature) instead of decoding them after the fusion. The same call as
+    `band_cells` would make, so the same bits; nothing when the gate leaves the prior out."""
+    blind = pipe.schedule.blind
+    weight = 1.0 if decision is None else decision.weight
+    if blind is None or blind.samples <= 0 or weight <= 0 or pipe.mirror is None:
+        return
+    temperature = pipe.schedule.temperature
+    state = _Latent(latent)
+    near = blind_samples(prior, state, blind, pipe.target, seed=seed, temperature=temperature)
+    pipe._blind_ahead = (_ahead_key(latent, seed, temperature), near)
+
+
+def ahead_job(pipe, t, runs: int):
+    """`then` for the final prior run number `runs` of `pipe` (`pipeline_parts.prior_job`):
+    `ahead` in the stage `prior_blind`; None without the blind-cell prior or threads."""
+    if pipe.schedule.blind is None or not pipe.threads:
+        return None
+
+    def then(decision, latent) -> None:
+        with t("prior_blind"):
+            ahead(pipe, pipe.prior, decision, latent, pipe.seed + runs)
+
+    return then
+
+
+@dataclass(frozen=True)
+class _Latent:
+    latent: np.ndarray
 
 
 def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
@@ -180,9 +262,12 @@ def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
     with t("prior_blind"):
         mask = pipe.workspace.target_mask(spec)
         seed, temp = pipe.seed + state.runs - 1, pipe.schedule.temperature  # the last run's
+        memo = getattr(pipe, "_blind_ahead", None)  # `ahead`'s samples, if it ran for this
+        near = memo[1] if memo is not None and memo[0] == _ahead_key(state.latent, seed, temp) else None
         pg, cell, stats = band_cells(
-            pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp
-        )
+            pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp,
+            near=near, threads=bool(getattr(pipe, "threads", False)),
+        )  # fmt: skip
         out = prior_in_blind(
             fused, grids, mask, pg, cell, prior_weight=state.weight, floor=blind.floor,
             min_p=blind.min_p, ridge_sigma=blind.ridge_sigma, level=pipe.mesher.level,

@@ -105,6 +105,7 @@ class ReconPipeline:
         self._taken: tuple | None = None  # the key of the last output frame's snapshot grids
         self._state_runs = 0  # prior_state.runs once every queued prior run has finished
         self._queue: OutputQueue | None = None  # `run` with threads: the output frames' jobs
+        self._blind_ahead: tuple | None = None  # (key, samples): fusion_blind.ahead's
 
     @classmethod
     def from_config(
@@ -255,7 +256,8 @@ class ReconPipeline:
             pts = np.concatenate([pts, self._reflect(pts)])
         self._state_runs = runs + 1
         self.counts["prior_runs"] += 1
-        return lambda: prior_job(self, t, cloud=cloud, points=pts, runs=runs, rng=rng)
+        then = fusion_blind.ahead_job(self, t, runs) if final else None
+        return lambda: prior_job(self, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then)
 
     def _prior_grid(self, latent: np.ndarray, seen: np.ndarray) -> np.ndarray:
         assert self.prior is not None  # the band's focus (only it reads it): seen + mirrored

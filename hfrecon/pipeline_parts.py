@@ -8,7 +8,7 @@ import copy
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -241,19 +241,31 @@ def prior_parts(
     seed: int,
     rng: np.random.Generator,
     threads: bool,
+    then: Callable[[object, np.ndarray], None] | None = None,
 ) -> tuple:
     """One prior run: (the gate's decision or None, latent, P_g grid, completion). The gate
     (its own latents of `cloud`, and what is left of `rng`) and the model's part (encode
     `points`, P_g, the completion samples of `seed`) share nothing, so with `threads` the gate
-    runs beside the rest (`overlapped`): the same bits as one after the other."""
+    runs beside the rest (`overlapped`): the same bits as one after the other. With `threads`,
+    `then(decision, latent)` runs on the gate's thread after it (the final run's blind-cell
+    samples, `fusion_blind.ahead`)."""
+    encoded: Future = Future()
 
     def gating():
         with t("prior_gate"):
-            return gate(thread_view(prior), cloud, target, rng)
+            decision = gate(thread_view(prior), cloud, target, rng)
+        if then is not None and threads:
+            then(decision, encoded.result())
+        return decision
 
     def model():
         with t("prior_encode"):
-            latent = np.asarray(prior.encode(points, target))
+            try:
+                latent = np.asarray(prior.encode(points, target))
+            except BaseException as e:
+                encoded.set_exception(e)
+                raise
+            encoded.set_result(latent)
         with t("prior_grid"):
             p_g = grid(latent)
         with t("prior_sample"):
@@ -276,14 +288,14 @@ def prior_parts(
     return decision, latent, p_g, completion
 
 
-def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator) -> None:
+def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None):
     """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
     when it was due: the target `cloud` then, the encoder's `points` and the generator after
     their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`."""
     decision, latent, grid, completion = prior_parts(
         pipe.prior, pipe.gate, t, cloud=cloud, points=points, target=pipe.target,
         grid=lambda latent: pipe._prior_grid(latent, cloud), schedule=pipe.schedule,
-        seed=pipe.seed + runs, rng=rng, threads=pipe.threads,
+        seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
     )  # fmt: skip
     n = len(cloud)
     pipe.gate_runs += [] if decision is None else [decision.as_dict() | {"target_points": n}]
