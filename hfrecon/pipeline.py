@@ -16,7 +16,9 @@ from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
 from hfrecon.geometry import TargetFrame, transform_points
 from hfrecon.meshing import Mesher
-from hfrecon.pipeline_overlap import OutputQueue, fuse_taken, run_jobs, take_grids, with_prior
+from hfrecon.pipeline_overlap import (
+    OutputQueue, fuse_taken, retake, run_jobs, take_grids, with_prior,
+)  # fmt: skip
 from hfrecon.pipeline_parts import (
     PriorSchedule,
     PriorState,
@@ -278,7 +280,7 @@ class ReconPipeline:
         key = (self._updates, self._state_runs, spec.shape, tuple(spec.origin))
         inline = self._outputs[0] if self._outputs else None  # all earlier jobs have run
         last = inline if self._queue is None else self._taken
-        taken = None if last == key else take_grids(self, spec, t)  # None: the last's grids
+        taken = None if last == key else retake(self, spec, t)  # None: the last's grids
         self._taken = key
         self.counts["output_frames"] += 1
         box: dict = {}  # the first job's answer to the second

@@ -144,6 +144,20 @@ def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
     return taken
 
 
+def retake(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
+    """`take_grids` now, or the last output frame's taken grids when the map has not changed
+    since (the same Hilbert updates and lattice: only a prior run came in between, as at the
+    final result right after the last output frame). Those arrays are the same values and are
+    never written to after they are taken, so the outputs are the same bytes."""
+    key = (pipe._updates, spec.shape, tuple(spec.origin))
+    last = getattr(pipe, "_last_taken", None)
+    if last is not None and last[0] == key:
+        return last[1]
+    taken = take_grids(pipe, spec, t)
+    pipe._last_taken = (key, taken)
+    return taken
+
+
 def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray | None]:
     """Every expert's (nx, ny, nz) float32 grid over `spec` (the taken ones and the prior's
     now), the names of those that carry information (a prior that has not run yet is all
