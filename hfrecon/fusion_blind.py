@@ -212,6 +212,12 @@ def _ahead_key(latent, seed: int, temperature: float) -> tuple:
     return np.asarray(latent, np.float64).tobytes(), int(seed), float(temperature)
 
 
+def _ahead_of(pipe, key: tuple) -> np.ndarray | None:
+    """`ahead`'s samples for `key`, if it ran for them."""
+    memo = getattr(pipe, "_blind_ahead", None)
+    return memo[1] if memo is not None and memo[0] == key else None
+
+
 def ahead(pipe, prior, decision, latent, seed: int) -> None:
     """The final prior run's blind-cell samples, computed on the gate's thread once the gate has
     decided (`pipeline_parts.prior_parts`' `then`), while the run's P_g grid is still being
@@ -262,8 +268,7 @@ def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
     with t("prior_blind"):
         mask = pipe.workspace.target_mask(spec)
         seed, temp = pipe.seed + state.runs - 1, pipe.schedule.temperature  # the last run's
-        memo = getattr(pipe, "_blind_ahead", None)  # `ahead`'s samples, if it ran for this
-        near = memo[1] if memo is not None and memo[0] == _ahead_key(state.latent, seed, temp) else None
+        near = _ahead_of(pipe, _ahead_key(state.latent, seed, temp))
         pg, cell, stats = band_cells(
             pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp,
             near=near, threads=bool(getattr(pipe, "threads", False)),

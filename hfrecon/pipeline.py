@@ -10,15 +10,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hfrecon import fusion, fusion_blind
+from hfrecon import fusion, fusion_blind, pipeline_overlap
 from hfrecon.config import PipelineConfig
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
 from hfrecon.geometry import TargetFrame, transform_points
 from hfrecon.meshing import Mesher
-from hfrecon.pipeline_overlap import (
-    OutputQueue, fuse_taken, retake, run_jobs, take_grids, with_prior,
-)  # fmt: skip
+from hfrecon.pipeline_overlap import OutputQueue, fuse_taken, retake, run_jobs, with_prior
 from hfrecon.pipeline_parts import (
     PriorSchedule,
     PriorState,
@@ -318,7 +316,7 @@ class ReconPipeline:
     def _expert_grids(self, spec: GridSpec, t: Timer) -> tuple[dict[str, np.ndarray], set]:
         """Every expert's (nx, ny, nz) float32 grid over `spec` now, and the names of those that
         carry information (`pipeline_overlap.take_grids`, then `with_prior`)."""
-        return with_prior(self, spec, take_grids(self, spec, t))[:2]
+        return with_prior(self, spec, pipeline_overlap.take_grids(self, spec, t))[:2]
 
     # --- the loop ----------------------------------------------------------------------------
 

@@ -1,7 +1,8 @@
 """The final result's tail made shorter with the same bits (issue 18, thirteenth pass): the
 final prior run's blind-cell samples decoded on the gate's thread (`fusion_blind.ahead`), the
-blind cells' flow in two halves (`fusion_blind.split_occupancy`), and the final result's map
-grids reused from the last output frame when only the prior ran since (`pipeline_overlap.retake`)."""
+blind cells' flow in two halves (`fusion_blind.split_occupancy`), and the final result's
+map grids reused from the last output frame when only the prior ran since
+(`pipeline_overlap.retake`)."""
 
 from __future__ import annotations
 
