@@ -188,6 +188,7 @@ class ReconPipeline:
         output = output and self.frames_read
         result = FrameResult(index, frame, pts, t.step, prior_ran=run is not None)
         jobs = [run, self._gate_line(result)] if run is not None else []
+        jobs = jobs if self._queue is None else self._queue.started(jobs)  # before the snapshot
         fuse, mesh = self._fill_outputs(result, t) if output else (None, None)
         self.counts["frames"] += 1
         self._last = result
@@ -212,6 +213,7 @@ class ReconPipeline:
         prior_ran = run is not None
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
         jobs = [run, self._gate_line(result)] if prior_ran else []
+        jobs = jobs if self._queue is None else self._queue.started(jobs)  # before the snapshot
         fuse, mesh = self._fill_outputs(result, t, final=True)
         return result, [*jobs, fuse], [mesh]
 

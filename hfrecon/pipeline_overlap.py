@@ -83,6 +83,13 @@ class OutputQueue:
 
         return self._pools[1].submit(after)
 
+    def started(self, jobs: Sequence[Job | None]) -> list[Job]:
+        """`jobs` queued on the first worker now (a prior run, before the frame loop takes the
+        frame's snapshot grids), as a job for the frame's early list that returns when they
+        have run (their error is its error); nothing when there is no job."""
+        future = self.run(jobs)
+        return [] if future is None else [future.result]
+
     def submit(
         self, result: FrameResult, early: Sequence[Job | None], late: Sequence[Job | None] = ()
     ) -> None:
