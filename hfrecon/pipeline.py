@@ -292,6 +292,7 @@ class ReconPipeline:
     def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None):
         """The mesh of the fused grid (the last output frame's when nothing changed), the final
         result's blind-cell prior and tie order, and `result` filled."""
+        ordered = None  # the final grid's tie order, when made beside its meshing
         if grids is None:
             assert self._outputs is not None and self._outputs[0] == key
             grids, mesh, fused = self._outputs[1:]  # nothing changed since the last output
@@ -304,13 +305,10 @@ class ReconPipeline:
                 fused = fusion_blind.lifted(self, fused, grids, spec, t)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
-                mesh = self.mesher(grids["fused"], spec)
+            mesh, ordered = pipeline_overlap.mesh_and_order(self, t, grids, spec, final)
             self._outputs = (key, grids, mesh, fused if self.schedule.blind else None)
         if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
-            with t("fusion"):
-                mask = self.workspace.target_mask(spec)
-                ordered = fusion.order_ties(self.rule, grids["fused"], grids, mask)
-                grids = grids if ordered is grids["fused"] else grids | {"fused": ordered}
+            grids = pipeline_overlap.tie_ordered(self, t, grids, spec, ordered)
         result.grids, result.grid, result.mesh = grids, spec, mesh
         if state is not None:
             result.completion_world = state.completion_world

@@ -165,6 +165,34 @@ def retake(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
     return taken
 
 
+def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> tuple:
+    """(the mesh of `grids["fused"]`, its tie order `fusion.order_ties` when `final`, else
+    None): with `pipe.threads` the order on a thread beside the meshing. Neither reads what the
+    other makes (the order changes no mesh), so the bits are the same either way."""
+    from hfrecon.pipeline_parts import overlapped
+
+    def mesh():
+        with t("meshing"):
+            return pipe.mesher(grids["fused"], spec)
+
+    def order():
+        with t("fusion"):
+            mask = pipe.workspace.target_mask(spec)
+            return fusion.order_ties(pipe.rule, grids["fused"], grids, mask)
+
+    ordered, mesh = overlapped([order if final else None, mesh], threads=pipe.threads)
+    return mesh, ordered
+
+
+def tie_ordered(pipe, t: Timer, grids: dict, spec: GridSpec, ordered=None) -> dict:
+    """`grids` with the fused grid in its tie order (`ordered`: made already)."""
+    if ordered is None:
+        with t("fusion"):
+            mask = pipe.workspace.target_mask(spec)
+            ordered = fusion.order_ties(pipe.rule, grids["fused"], grids, mask)
+    return grids if ordered is grids["fused"] else grids | {"fused": ordered}
+
+
 def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray | None]:
     """Every expert's (nx, ny, nz) float32 grid over `spec` (the taken ones and the prior's
     now), the names of those that carry information (a prior that has not run yet is all

@@ -170,3 +170,33 @@ def test_the_final_result_reuses_the_map_grids_taken_at_the_last_output_frame(mo
     for name, g in final2.grids.items():
         np.testing.assert_array_equal(g, final0.grids[name])
         np.testing.assert_array_equal(g, final1.grids[name])
+
+
+@pytest.mark.parametrize("threads", [False, True])
+def test_the_final_tie_order_is_made_beside_the_meshing_with_the_same_bits(threads):
+    from hfrecon import fusion
+    from hfrecon.pipeline_parts import Timer
+
+    pipe, _, final = _run(threads, frames=4)
+    assert final.grids is not None and final.grid is not None
+    grids = dict(final.grids)
+    t = Timer({})
+    on = []
+    original = fusion.order_ties
+
+    def recorded(*a, **k):
+        on.append(threading.get_ident())
+        return original(*a, **k)
+
+    fusion.order_ties = recorded
+    try:
+        mesh, ordered = pipeline_overlap.mesh_and_order(pipe, t, grids, final.grid, True)
+        none = pipeline_overlap.mesh_and_order(pipe, t, grids, final.grid, False)[1]
+    finally:
+        fusion.order_ties = original
+    mask = pipe.workspace.target_mask(final.grid)
+    np.testing.assert_array_equal(ordered, original(pipe.rule, grids["fused"], grids, mask))
+    np.testing.assert_array_equal(mesh.vertices, pipe.mesher(grids["fused"], final.grid).vertices)
+    assert none is None and len(on) == 1
+    assert (on[0] != threading.get_ident()) == threads  # beside the meshing with threads
+    assert set(t.totals) == {"meshing", "fusion"}
