@@ -271,10 +271,16 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], compresslevel: int = 1)
     write_bytes(path, npz_bytes(arrays, compresslevel))
 
 
-def npz_bytes(arrays: dict[str, np.ndarray], compresslevel: int = 1) -> bytes:
-    """The .npz file of `arrays` (`np.load` reads it), deflated at `compresslevel`."""
+def npz_bytes(
+    arrays: dict[str, np.ndarray], compresslevel: int = 1, deflated: dict[str, bytes] | None = None
+) -> bytes:
+    """The .npz file of `arrays` (`np.load` reads it), deflated at `compresslevel`; `deflated`:
+    members deflated already (`npy_deflated` of that same array at that level), by name."""
     members = [(f"{name}.npy", _npy_parts(np.asanyarray(value))) for name, value in arrays.items()]
-    streams = _deflate_all([parts for _, parts in members], compresslevel)
+    known = deflated or {}
+    todo = [parts for (_, parts), key in zip(members, arrays, strict=True) if key not in known]
+    done = iter(_deflate_all(todo, compresslevel))
+    streams = [known[key] if key in known else next(done) for key in arrays]
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
         for (name, parts), stream in zip(members, streams, strict=True):
@@ -284,6 +290,11 @@ def npz_bytes(arrays: dict[str, np.ndarray], compresslevel: int = 1) -> bytes:
                 for part in parts:
                     f.write(part)
     return buf.getvalue()
+
+
+def npy_deflated(array: np.ndarray, compresslevel: int = 1) -> bytes:
+    """The deflate stream `npz_bytes` writes for `array` as a member (for its `deflated`)."""
+    return _deflate(_npy_parts(np.asanyarray(array)), compresslevel)
 
 
 def _npy_parts(a: np.ndarray) -> tuple:

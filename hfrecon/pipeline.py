@@ -285,7 +285,7 @@ class ReconPipeline:
         self.counts["output_frames"] += 1
         box: dict = {}  # the first job's answer to the second
         return (
-            lambda: box.update(fuse_taken(self, t, spec, taken)),
+            lambda: box.update(fuse_taken(self, t, spec, taken, final=final)),
             lambda: self._mesh(result, t, final, spec, key, **box),
         )
 
@@ -338,6 +338,7 @@ class ReconPipeline:
         first = last = None
         exhausted = True
         queue = self._queue = OutputQueue() if self.threads else None
+        self._prepare = getattr(sinks, "prepare", None) if queue else None  # the final's grids
 
         def hand_on(results: Iterable[FrameResult]) -> None:
             for r in results:

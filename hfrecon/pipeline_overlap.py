@@ -212,8 +212,10 @@ def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray
     return grids, known, taken["free"]
 
 
-def fuse_taken(pipe, t: Timer, spec: GridSpec, taken) -> dict:
-    """The fusion of the taken grids with the prior's now (nothing when nothing changed)."""
+def fuse_taken(pipe, t: Timer, spec: GridSpec, taken, *, final: bool = False) -> dict:
+    """The fusion of the taken grids with the prior's now (nothing when nothing changed); for
+    the `final` result its experts' grids go to `pipe._prepare` (the sinks' `prepare`, set by
+    `run` with threads: the files' writer deflates them while the final result is made)."""
     state = pipe.prior_state  # the one this frame reads: a later job may replace it
     if taken is None:
         return dict(state=state)
@@ -223,4 +225,7 @@ def fuse_taken(pipe, t: Timer, spec: GridSpec, taken) -> dict:
         experts = [e for e in pipe.experts if e in known]
         weight = float(getattr(state, "weight", 1.0))  # the gate's (issue 17)
         fused = fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight, free=free)
+    prepare = getattr(pipe, "_prepare", None)
+    if final and prepare is not None:
+        prepare(dict(grids))
     return dict(state=state, grids=grids, fused=fused)

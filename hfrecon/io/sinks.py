@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from hfrecon.atomic import commit_written, discard_partial, npz_bytes, write_partial
+from hfrecon.atomic import commit_written, discard_partial, npy_deflated, npz_bytes, write_partial
 from hfrecon.types import FrameResult, Mesh
 
 if TYPE_CHECKING:
@@ -89,6 +89,14 @@ class CompositeSink:
         for name, sink in self.sinks.items():
             if name not in self.behind:
                 self._timed(name, lambda sink=sink: sink.write(result))
+
+    def prepare(self, grids: Mapping[str, np.ndarray]) -> None:
+        """Hand the final result's grids known before it (`GridFileSink.prepare`) to every sink
+        that takes them; may be called from another thread than the other calls."""
+        for sink in self.sinks.values():
+            prepare = getattr(sink, "prepare", None)
+            if prepare is not None:
+                prepare(grids)
 
     def finish(self, final: FrameResult) -> None:
         """Finish every sink: the write-behind ones on their writer thread, the ones marked
@@ -212,9 +220,32 @@ class GridFileSink:
         self.scene_ply_path = Path(scene_ply_path or self.ply_path.with_name(name + ".scene.ply"))
         self.workspace = workspace
         self.mesher = mesher  # the run's (Mesher.from_config(cfg.meshing))
+        self._early: dict[str, tuple[np.ndarray, bytes]] = {}  # name -> (array, its deflate)
+        self._early_thread: threading.Thread | None = None
 
     def write(self, result: FrameResult) -> None:
         """Only the final result is written."""
+
+    def prepare(self, grids: Mapping[str, np.ndarray]) -> None:
+        """Deflate some of the final result's grids before it comes (the map's and the prior's,
+        once the final fusion has them), on a thread of its own: `finish` then writes the
+        streams of those that are the very same arrays in the final result (the same bytes)."""
+        arrays = {n: np.asarray(g, np.float32) for n, g in grids.items()}
+        self._join_early()
+
+        def run() -> None:
+            for name, a in arrays.items():
+                self._early[name] = (a, npy_deflated(a))
+
+        self._early_thread = threading.Thread(target=run, name="hfrecon-npz-early")
+        self._early_thread.start()
+
+    def _join_early(self) -> dict[str, bytes]:
+        """Wait for `prepare`'s thread; its streams by name (those it finished)."""
+        if self._early_thread is not None:
+            _join_through_interrupts(self._early_thread)
+            self._early_thread = None
+        return {name: stream for name, (_, stream) in self._early.items()}
 
     def finish(self, final: FrameResult) -> None:
         """Write the npz (grids, lattice, target) and both PLYs, each atomically: the npz is
@@ -240,9 +271,12 @@ class GridFileSink:
         paths = [self.npz_path, self.ply_path, self.scene_ply_path]
         errors: list[BaseException] = []
 
+        early = self._join_early()  # streams only of the very arrays written now
+        early = {n: b for n, b in early.items() if n in arrays and arrays[n] is self._early[n][0]}
+
         def npz() -> None:
             try:
-                write_partial(self.npz_path, npz_bytes(arrays))
+                write_partial(self.npz_path, npz_bytes(arrays, deflated=early))
             except BaseException as e:  # noqa: BLE001 - raised below, on the caller's thread
                 errors.append(e)
 
@@ -282,4 +316,5 @@ class GridFileSink:
         return target, scene
 
     def abort(self) -> None:
-        """Nothing streamed, so nothing to drop."""
+        """Nothing streamed, so nothing to drop (`prepare`'s thread is waited for)."""
+        self._join_early()
