@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 from skimage.measure import marching_cubes as _skimage_marching_cubes
 
 from hfrecon.config import MeshConfig
@@ -284,6 +283,8 @@ def _compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
 
 
 def _open3d_smooth_decimate(mesh: Mesh, smooth_iterations: int, decimate: int) -> Mesh:
+    import open3d as o3d  # here only: a process that never smooths or decimates skips its import
+
     m = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(np.ascontiguousarray(mesh.vertices, np.float64)),
         o3d.utility.Vector3iVector(np.ascontiguousarray(mesh.faces, np.int32)),
