@@ -71,10 +71,12 @@ def swapped(rev: str | None, paths: list[str]) -> Iterator[None]:
     saved: list[tuple[dict, dict]] = []
     back: dict[int, object] = {}  # id of an old function or class -> the live one
     keep: list[object] = []  # the old objects, alive until the end (their ids stay unique)
+    spaces: list[dict] = []  # the old modules' namespaces so far (their functions' globals)
     try:
         for path in paths:
             live = importlib.import_module(_module_name(path))
-            old = {k: v for k, v in _old_namespace(rev, path).items() if not k.startswith("__")}
+            space = _old_namespace(rev, path)
+            old = {k: v for k, v in space.items() if not k.startswith("__")}
             new = dict(live.__dict__)
             by_id = {  # functions and classes only (small ints and strings are shared objects)
                 id(v): old[k]
@@ -89,6 +91,9 @@ def swapped(rev: str | None, paths: list[str]) -> Iterator[None]:
                 if hits:
                     saved.append((d, {k: d[k] for k in hits}))
                     d.update(hits)
+            for d in spaces:  # an old module swapped earlier bound this one's live names
+                d.update({k: by_id[id(v)] for k, v in d.items() if id(v) in by_id})
+            spaces.append(space)
             saved.append((live.__dict__, new))
             live.__dict__.update(old)
             for k, v in by_id.items():
