@@ -127,7 +127,25 @@ class Timeline:
                 top = max(longest.items(), key=lambda kv: kv[1])[0]
                 row.append(f"{k:6.2f} {c / w:4.2f} {'#' * round(10 * c / w):<20} {top}")
             k += bucket
-        return "\n".join(lines + row)
+        return "\n".join(lines + row + self.spans(ta))
+
+    def spans(self, t0: float, min_s: float = 0.03) -> list[str]:
+        """Every thread's stages in time order (start, end, wall s; a stage's adjacent spans
+        merged): what each worker ran while the frame loop went on and after it (the tail)."""
+        names = dict(self.names) | {self.main: "main"}
+        by: dict[str, list[list]] = {}
+        for tid, stage, a, b in sorted(self.stages, key=lambda s: s[2]):
+            rows = by.setdefault(names.get(tid, str(tid)), [])
+            if rows and rows[-1][2] == stage and a - rows[-1][1] < 0.05:
+                rows[-1][1] = max(rows[-1][1], b)
+            else:
+                rows.append([a, b, stage])
+        out = ["stages by thread (s from the start: start end wall)"]
+        for name, rows in by.items():
+            out.append(f"  {name}")
+            out += [f"    {a - t0:7.2f} {b - t0:7.2f} {b - a:6.2f} {st}" for a, b, st in rows
+                    if b - a >= min_s]  # fmt: skip
+        return out
 
     def _stage_at(self, tid: int, t: float) -> str:
         found = [s for s in self.stages if s[0] == tid and s[2] <= t < s[3]]
