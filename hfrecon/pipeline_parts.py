@@ -259,19 +259,24 @@ def prior_parts(
         return decision
 
     def model():
-        with t("prior_encode"):
-            try:
+        try:
+            with t("prior_encode"):
                 latent = np.asarray(prior.encode(points, target))
-            except BaseException as e:
-                encoded.set_exception(e)
-                raise
             encoded.set_result(latent)
-        with t("prior_grid"):
-            p_g = grid(latent)
-        with t("prior_sample"):
-            completion = prior.sample(
-                latent, schedule.num_samples, target, seed=seed, temperature=schedule.temperature
-            )
+            with t("prior_grid"):
+                p_g = grid(latent)
+            with t("prior_sample"):
+                completion = prior.sample(
+                    latent,
+                    schedule.num_samples,
+                    target,
+                    seed=seed,
+                    temperature=schedule.temperature,
+                )
+        except BaseException as e:  # the gate's thread may wait for the latent: it gets this
+            if not encoded.done():
+                encoded.set_exception(e)
+            raise
         return latent, p_g, completion
 
     if hasattr(gate, "submit"):  # a GateWorker: the gate runs on its process meanwhile
