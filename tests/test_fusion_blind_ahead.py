@@ -200,3 +200,31 @@ def test_the_final_tie_order_is_made_beside_the_meshing_with_the_same_bits(threa
     assert none is None and len(on) == 1
     assert (on[0] != threading.get_ident()) == threads  # beside the meshing with threads
     assert set(t.totals) == {"meshing", "fusion"}
+
+
+def test_a_failed_encoding_reaches_the_gates_then_instead_of_leaving_it_waiting():
+    from hfrecon.pipeline_parts import Timer, prior_parts
+
+    class Broken(ShellPrior):
+        def encode(self, points_world, target):
+            raise RuntimeError("no latent")
+
+    seen = []
+    errors = []
+
+    def call():
+        try:
+            prior_parts(
+                Broken(), lambda prior, cloud, target, rng: "decided", Timer({}),
+                cloud=np.zeros((3, 3)), points=np.zeros((3, 3)), target=None,
+                grid=lambda latent: latent, schedule=None, seed=0,
+                rng=np.random.default_rng(0), threads=True,
+                then=lambda decision, latent: seen.append((decision, latent)),
+            )  # fmt: skip
+        except RuntimeError as e:
+            errors.append(str(e))
+
+    th = threading.Thread(target=call, daemon=True)
+    th.start()
+    th.join(timeout=30)
+    assert not th.is_alive() and errors == ["no latent"] and seen == []
