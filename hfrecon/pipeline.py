@@ -370,7 +370,7 @@ class ReconPipeline:
             sinks.abort()
             raise
         finally:
-            self._queue = None
+            self._queue = self._prepare = None
             if queue is not None:
                 queue.close()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
