@@ -175,19 +175,36 @@ def split_occupancy(prior, latent, x: np.ndarray, target, *, threads: bool) -> n
     flow does not depend on the other points of its call (rows of the same matrix products:
     on this machine's BLAS the same bits as one call, tests/test_fusion_blind_ahead.py). The
     calibration is read (cached) first, so the two halves only read the prior's cache."""
-    from hfrecon.pipeline_parts import overlapped
-
     x = np.asarray(x, np.float64)
     half = (len(x) // 2) // SPLIT * SPLIT
     if half == 0 or not hasattr(prior, "calibration"):
         return np.asarray(prior.occupancy(latent, x, target))
     prior.calibration(latent)
-    a, b = overlapped(
-        [lambda: prior.occupancy(latent, x[:half], target),
-         lambda: prior.occupancy(latent, x[half:], target)],
+    a, b = _beside(
+        lambda: prior.occupancy(latent, x[:half], target),
+        lambda: prior.occupancy(latent, x[half:], target),
         threads=threads,
-    )  # fmt: skip
+    )
     return np.concatenate([np.asarray(a), np.asarray(b)])
+
+
+def _beside(first, second, *, threads: bool) -> tuple:
+    """(first(), second()): with `threads` the first on a thread of its own (torch's thread
+    count the caller's: OpenMP keeps it per thread) while the caller runs the second; both have
+    finished when this returns or raises."""
+    if not threads:
+        return first(), second()
+    from concurrent.futures import ThreadPoolExecutor
+
+    import torch
+
+    n = torch.get_num_threads()
+    with ThreadPoolExecutor(
+        1, "hfrecon-blind", initializer=torch.set_num_threads, initargs=(n,)
+    ) as pool:
+        future = pool.submit(first)
+        mine = second()
+        return future.result(), mine
 
 
 def _with_solver(prior, blind: BlindPrior):

@@ -1,11 +1,14 @@
 """scripts/run_timeline.py's per-thread stage spans (issue 18: where the tail of a run is)."""
 
-import sys
+import importlib.util
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-
-from run_timeline import Timeline  # noqa: E402
+_PATH = Path(__file__).resolve().parents[1] / "scripts" / "run_timeline.py"
+_SPEC = importlib.util.spec_from_file_location("run_timeline_script", _PATH)
+assert _SPEC is not None and _SPEC.loader is not None
+_MOD = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(_MOD)
+Timeline = _MOD.Timeline
 
 
 def test_spans_list_each_threads_stages_in_order_with_adjacent_ones_merged():
