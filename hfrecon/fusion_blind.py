@@ -17,7 +17,9 @@ with the coarse P_g >= `prior.blind_coarse_min`), lifts the fused grid there, th
 from __future__ import annotations
 
 import copy
+import threading
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
@@ -230,25 +232,41 @@ def _ahead_key(latent, seed: int, temperature: float) -> tuple:
 
 
 def _ahead_of(pipe, key: tuple) -> np.ndarray | None:
-    """`ahead`'s samples for `key`, if it ran for them."""
+    """`ahead`'s samples for `key` (waited for), if it started them."""
     memo = getattr(pipe, "_blind_ahead", None)
-    return memo[1] if memo is not None and memo[0] == key else None
+    return memo[1].result() if memo is not None and memo[0] == key else None
 
 
 def ahead(pipe, prior, decision, latent, seed: int) -> None:
-    """The final prior run's blind-cell samples, computed on the gate's thread once the gate has
-    decided (`pipeline_parts.prior_parts`' `then`), while the run's P_g grid is still being
-    evaluated on the other core: `lifted` then finds them (`pipe._blind_ahead`, keyed by the
-    latent, seed and temperature) instead of decoding them after the fusion. The same call as
-    `band_cells` would make, so the same bits; nothing when the gate leaves the prior out."""
+    """The final prior run's blind-cell samples, started once the gate has decided
+    (`pipeline_parts.prior_parts`' `then`, on the gate's thread) on a thread of their own, while
+    the run's P_g grid is still being evaluated on the other core and, should they take longer,
+    while the final fusion runs: `lifted` then waits for them (`pipe._blind_ahead`: the key of
+    the latent, seed and temperature, the future) instead of decoding them after the fusion.
+    The same call as `band_cells` would make, so the same bits; nothing when the gate leaves
+    the prior out."""
+    import torch
+
     blind = pipe.schedule.blind
     weight = 1.0 if decision is None else decision.weight
     if blind is None or blind.samples <= 0 or weight <= 0 or pipe.mirror is None:
         return
-    temperature = pipe.schedule.temperature
-    state = _Latent(latent)
-    near = blind_samples(prior, state, blind, pipe.target, seed=seed, temperature=temperature)
-    pipe._blind_ahead = (_ahead_key(latent, seed, temperature), near)
+    temperature, n = pipe.schedule.temperature, torch.get_num_threads()
+    future: Future = Future()
+
+    def run() -> None:
+        torch.set_num_threads(n)  # OpenMP keeps the count per thread: the gate's
+        try:
+            near = blind_samples(
+                prior, _Latent(latent), blind, pipe.target, seed=seed, temperature=temperature
+            )
+        except BaseException as e:  # noqa: BLE001 - raised where `lifted` waits for them
+            future.set_exception(e)
+        else:
+            future.set_result(near)
+
+    pipe._blind_ahead = (_ahead_key(latent, seed, temperature), future)
+    threading.Thread(target=run, name="hfrecon-blind-samples", daemon=True).start()
 
 
 def ahead_job(pipe, t, runs: int):

@@ -84,12 +84,12 @@ def test_the_final_runs_blind_samples_are_decoded_on_the_gate_thread_with_the_sa
     blind0 = [t for n, t in prior0.sampled if n == 2000]
     blind1 = [t for n, t in prior1.sampled if n == 2000]
     assert blind0 == [main]  # threads off: after the fusion, on the caller's thread
-    assert len(blind1) == 1 and blind1[0] != main  # threads: once, on the gate's thread
+    assert len(blind1) == 1 and blind1[0] != main  # threads: once, beside the P_g grid
     assert p0._blind_ahead is None and p1._blind_ahead is not None
     state = p1.prior_state
     assert state is not None
     want = prior1.sample(state.latent, 2000, None, seed=p1.seed + state.runs - 1, temperature=0.8)
-    np.testing.assert_array_equal(p1._blind_ahead[1], want)
+    np.testing.assert_array_equal(p1._blind_ahead[1].result(), want)
 
 
 def test_a_gate_that_leaves_the_prior_out_decodes_no_blind_samples():
@@ -104,7 +104,9 @@ def test_a_gate_that_leaves_the_prior_out_decodes_no_blind_samples():
     assert pipe._blind_ahead is None and len(prior.sampled) == before
     Out.weight = 0.5
     fusion_blind.ahead(pipe, prior, Out(), np.zeros(4), 0)
-    assert pipe._blind_ahead is not None and len(prior.sampled) == before + 1
+    assert pipe._blind_ahead is not None
+    pipe._blind_ahead[1].result()  # decoded on a thread of its own
+    assert len(prior.sampled) == before + 1
 
 
 @pytest.mark.parametrize("n", [0, 1023, 1024, 1500, 5000])
