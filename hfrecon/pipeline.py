@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hfrecon import fusion, fusion_blind
+from hfrecon import fusion, fusion_blind, pipeline_overlap
 from hfrecon.config import PipelineConfig
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
 from hfrecon.geometry import TargetFrame, transform_points
 from hfrecon.meshing import Mesher
-from hfrecon.pipeline_overlap import OutputQueue, fuse_taken, run_jobs, take_grids, with_prior
+from hfrecon.pipeline_overlap import OutputQueue, fuse_taken, retake, run_jobs, with_prior
 from hfrecon.pipeline_parts import (
     PriorSchedule,
     PriorState,
@@ -105,6 +105,7 @@ class ReconPipeline:
         self._taken: tuple | None = None  # the key of the last output frame's snapshot grids
         self._state_runs = 0  # prior_state.runs once every queued prior run has finished
         self._queue: OutputQueue | None = None  # `run` with threads: the output frames' jobs
+        self._blind_ahead: tuple | None = None  # (key, samples): fusion_blind.ahead's
 
     @classmethod
     def from_config(
@@ -187,6 +188,7 @@ class ReconPipeline:
         output = output and self.frames_read
         result = FrameResult(index, frame, pts, t.step, prior_ran=run is not None)
         jobs = [run, self._gate_line(result)] if run is not None else []
+        jobs = jobs if self._queue is None else self._queue.started(jobs)  # before the snapshot
         fuse, mesh = self._fill_outputs(result, t) if output else (None, None)
         self.counts["frames"] += 1
         self._last = result
@@ -211,6 +213,7 @@ class ReconPipeline:
         prior_ran = run is not None
         result = FrameResult(last.index, last.frame, last.points_world, t.step, prior_ran=prior_ran)
         jobs = [run, self._gate_line(result)] if prior_ran else []
+        jobs = jobs if self._queue is None else self._queue.started(jobs)  # before the snapshot
         fuse, mesh = self._fill_outputs(result, t, final=True)
         return result, [*jobs, fuse], [mesh]
 
@@ -255,7 +258,8 @@ class ReconPipeline:
             pts = np.concatenate([pts, self._reflect(pts)])
         self._state_runs = runs + 1
         self.counts["prior_runs"] += 1
-        return lambda: prior_job(self, t, cloud=cloud, points=pts, runs=runs, rng=rng)
+        then = fusion_blind.ahead_job(self, t, runs) if final else None
+        return lambda: prior_job(self, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then)
 
     def _prior_grid(self, latent: np.ndarray, seen: np.ndarray) -> np.ndarray:
         assert self.prior is not None  # the band's focus (only it reads it): seen + mirrored
@@ -276,18 +280,19 @@ class ReconPipeline:
         key = (self._updates, self._state_runs, spec.shape, tuple(spec.origin))
         inline = self._outputs[0] if self._outputs else None  # all earlier jobs have run
         last = inline if self._queue is None else self._taken
-        taken = None if last == key else take_grids(self, spec, t)  # None: the last's grids
+        taken = None if last == key else retake(self, spec, t)  # None: the last's grids
         self._taken = key
         self.counts["output_frames"] += 1
         box: dict = {}  # the first job's answer to the second
         return (
-            lambda: box.update(fuse_taken(self, t, spec, taken)),
+            lambda: box.update(fuse_taken(self, t, spec, taken, final=final)),
             lambda: self._mesh(result, t, final, spec, key, **box),
         )
 
     def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None):
         """The mesh of the fused grid (the last output frame's when nothing changed), the final
         result's blind-cell prior and tie order, and `result` filled."""
+        ordered = None  # the final grid's tie order, when made beside its meshing
         if grids is None:
             assert self._outputs is not None and self._outputs[0] == key
             grids, mesh, fused = self._outputs[1:]  # nothing changed since the last output
@@ -300,13 +305,10 @@ class ReconPipeline:
                 fused = fusion_blind.lifted(self, fused, grids, spec, t)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
-                mesh = self.mesher(grids["fused"], spec)
+            mesh, ordered = pipeline_overlap.mesh_and_order(self, t, grids, spec, final)
             self._outputs = (key, grids, mesh, fused if self.schedule.blind else None)
         if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
-            with t("fusion"):
-                mask = self.workspace.target_mask(spec)
-                ordered = fusion.order_ties(self.rule, grids["fused"], grids, mask)
-                grids = grids if ordered is grids["fused"] else grids | {"fused": ordered}
+            grids = pipeline_overlap.tie_ordered(self, t, grids, spec, ordered)
         result.grids, result.grid, result.mesh = grids, spec, mesh
         if state is not None:
             result.completion_world = state.completion_world
@@ -314,7 +316,7 @@ class ReconPipeline:
     def _expert_grids(self, spec: GridSpec, t: Timer) -> tuple[dict[str, np.ndarray], set]:
         """Every expert's (nx, ny, nz) float32 grid over `spec` now, and the names of those that
         carry information (`pipeline_overlap.take_grids`, then `with_prior`)."""
-        return with_prior(self, spec, take_grids(self, spec, t))[:2]
+        return with_prior(self, spec, pipeline_overlap.take_grids(self, spec, t))[:2]
 
     # --- the loop ----------------------------------------------------------------------------
 
@@ -336,6 +338,7 @@ class ReconPipeline:
         first = last = None
         exhausted = True
         queue = self._queue = OutputQueue() if self.threads else None
+        self._prepare = getattr(sinks, "prepare", None) if queue else None  # the final's grids
 
         def hand_on(results: Iterable[FrameResult]) -> None:
             for r in results:
@@ -367,7 +370,7 @@ class ReconPipeline:
             sinks.abort()
             raise
         finally:
-            self._queue = None
+            self._queue = self._prepare = None
             if queue is not None:
                 queue.close()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0

@@ -83,6 +83,13 @@ class OutputQueue:
 
         return self._pools[1].submit(after)
 
+    def started(self, jobs: Sequence[Job | None]) -> list[Job]:
+        """`jobs` queued on the first worker now (a prior run, before the frame loop takes the
+        frame's snapshot grids), as a job for the frame's early list that returns when they
+        have run (their error is its error); nothing when there is no job."""
+        future = self.run(jobs)
+        return [] if future is None else [future.result]
+
     def submit(
         self, result: FrameResult, early: Sequence[Job | None], late: Sequence[Job | None] = ()
     ) -> None:
@@ -144,6 +151,48 @@ def take_grids(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
     return taken
 
 
+def retake(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
+    """`take_grids` now, or the last output frame's taken grids when the map has not changed
+    since (the same Hilbert updates and lattice: only a prior run came in between, as at the
+    final result right after the last output frame). Those arrays are the same values and are
+    never written to after they are taken, so the outputs are the same bytes."""
+    key = (pipe._updates, spec.shape, tuple(spec.origin))
+    last = getattr(pipe, "_last_taken", None)
+    if last is not None and last[0] == key:
+        return last[1]
+    taken = take_grids(pipe, spec, t)
+    pipe._last_taken = (key, taken)
+    return taken
+
+
+def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> tuple:
+    """(the mesh of `grids["fused"]`, its tie order `fusion.order_ties` when `final`, else
+    None): with `pipe.threads` the order on a thread beside the meshing. Neither reads what the
+    other makes (the order changes no mesh), so the bits are the same either way."""
+    from hfrecon.pipeline_parts import overlapped
+
+    def mesh():
+        with t("meshing"):
+            return pipe.mesher(grids["fused"], spec)
+
+    def order():
+        with t("fusion"):
+            mask = pipe.workspace.target_mask(spec)
+            return fusion.order_ties(pipe.rule, grids["fused"], grids, mask)
+
+    ordered, mesh = overlapped([order if final else None, mesh], threads=pipe.threads)
+    return mesh, ordered
+
+
+def tie_ordered(pipe, t: Timer, grids: dict, spec: GridSpec, ordered=None) -> dict:
+    """`grids` with the fused grid in its tie order (`ordered`: made already)."""
+    if ordered is None:
+        with t("fusion"):
+            mask = pipe.workspace.target_mask(spec)
+            ordered = fusion.order_ties(pipe.rule, grids["fused"], grids, mask)
+    return grids if ordered is grids["fused"] else grids | {"fused": ordered}
+
+
 def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray | None]:
     """Every expert's (nx, ny, nz) float32 grid over `spec` (the taken ones and the prior's
     now), the names of those that carry information (a prior that has not run yet is all
@@ -163,8 +212,10 @@ def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray
     return grids, known, taken["free"]
 
 
-def fuse_taken(pipe, t: Timer, spec: GridSpec, taken) -> dict:
-    """The fusion of the taken grids with the prior's now (nothing when nothing changed)."""
+def fuse_taken(pipe, t: Timer, spec: GridSpec, taken, *, final: bool = False) -> dict:
+    """The fusion of the taken grids with the prior's now (nothing when nothing changed); for
+    the `final` result its experts' grids go to `pipe._prepare` (the sinks' `prepare`, set by
+    `run` with threads: the files' writer deflates them while the final result is made)."""
     state = pipe.prior_state  # the one this frame reads: a later job may replace it
     if taken is None:
         return dict(state=state)
@@ -174,4 +225,7 @@ def fuse_taken(pipe, t: Timer, spec: GridSpec, taken) -> dict:
         experts = [e for e in pipe.experts if e in known]
         weight = float(getattr(state, "weight", 1.0))  # the gate's (issue 17)
         fused = fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight, free=free)
+    prepare = getattr(pipe, "_prepare", None)
+    if final and prepare is not None:
+        prepare(dict(grids))
     return dict(state=state, grids=grids, fused=fused)
