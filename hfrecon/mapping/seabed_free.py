@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from hfrecon.mapping import _seabed_kernels as SK
+
 __all__ = ["SeabedFree"]
 
 BIN = 0.05  # m, histogram bin of hit heights
@@ -41,6 +43,7 @@ TILE_MIN = 20  # seabed hits in a tile before its own height replaces the estima
 BELOW_ABOVE = 1.0  # a seabed layer has at most this many hits below it per hit above it ...
 BELOW_LAYER = 0.15  # ... or this many per hit in it (the noise's share on a bare seabed)
 SEPARATE = 2.0  # a lower layer's peak is this many times the dip between it and the one above
+_ALL = np.zeros(0, dtype=np.bool_)  # `_seabed_kernels.below`'s "keep every hit"
 
 
 def _peak_below(smooth: np.ndarray, lo: int) -> int | None:
@@ -61,8 +64,8 @@ class _TileIndex:
 
     def __init__(self, keys: np.ndarray | None = None):
         self.keys = np.zeros(0, np.int64) if keys is None else keys.copy()  # row i's key
-        self._order = np.argsort(self.keys, kind="stable")
-        self._sorted = self.keys[self._order]
+        self.order = np.argsort(self.keys, kind="stable")
+        self.sorted_keys = self.keys[self.order]
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -71,8 +74,8 @@ class _TileIndex:
         """The row of each key (int64), -1 where a key has none."""
         if not len(self.keys):
             return np.full(len(keys), -1, np.int64)
-        pos = np.minimum(np.searchsorted(self._sorted, keys), len(self.keys) - 1)
-        return np.where(self._sorted[pos] == keys, self._order[pos], -1)
+        pos = np.minimum(np.searchsorted(self.sorted_keys, keys), len(self.keys) - 1)
+        return np.where(self.sorted_keys[pos] == keys, self.order[pos], -1)
 
     def add(self, keys: np.ndarray) -> np.ndarray:
         """The rows of sorted unique `keys`, new keys appended in their (sorted) order."""
@@ -81,8 +84,8 @@ class _TileIndex:
         if new.any():
             rows[new] = len(self.keys) + np.arange(int(new.sum()))
             self.keys = np.concatenate([self.keys, keys[new]])
-            self._order = np.argsort(self.keys, kind="stable")
-            self._sorted = self.keys[self._order]
+            self.order = np.argsort(self.keys, kind="stable")
+            self.sorted_keys = self.keys[self.order]
         return rows
 
 
@@ -139,16 +142,13 @@ class SeabedFree:
         z = self.estimate()
         if z is None or self.tile <= 0:
             return
-        bed = np.abs(points[:, 2] - z) <= self.band
-        sel = bed | (points[:, 2] > z + self.band)
-        bed, pts = bed[sel].astype(np.float64), points[sel]
-        keys, inv = np.unique(self._keys(pts), return_inverse=True)
-        add = [np.bincount(inv, w) for w in (pts[:, 2] * bed, bed, 1.0 - bed)]
+        pts = np.ascontiguousarray(points, np.float64)
+        keys, add = SK.frame_tiles(pts, float(z), float(self.band), float(self.tile))
         rows = self._tiles.add(keys)
         if len(self._tiles) > len(self._sums):
             grow = np.zeros((len(self._tiles) - len(self._sums), 3))
             self._sums = np.concatenate([self._sums, grow])
-        self._sums[rows] += np.column_stack(add)
+        self._sums[rows] += add
 
     def cleared(self, points: np.ndarray) -> np.ndarray:
         """(n,) bool: no tile in the 3 x 3 around the point's has `clear` of its hits (or more)
@@ -239,12 +239,14 @@ class SeabedFree:
         z = self.estimate()
         if z is None or len(points) == 0:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
-        near = np.flatnonzero(np.abs(points[:, 2] - z) <= self.band)
-        n = np.floor(self.per_hit + rng.random(len(near))).astype(np.int64)
-        n[~self.cleared(points[near])] = 0
-        hit = np.repeat(near, n)
-        out = points[hit].copy()
-        floor = np.repeat(self.local(points[near], z), n)
+        pts = np.ascontiguousarray(points, np.float64)
+        near = SK.near_bed(pts, float(z), float(self.band))
+        draws = rng.random(len(near))
+        keep = self.cleared(pts[near]) if self.clear > 0 else _ALL
+        ti = self._tiles
+        n, hit, out, floor = SK.below(pts, near, draws, float(self.per_hit), keep, float(z),
+                                      float(self.tile), ti.sorted_keys, ti.order, self._sums,
+                                      TILE_MIN)  # fmt: skip
         out[:, 2] = floor - self.cut - self.depth * rng.random(len(hit))
         if self.above <= 0 or origin is None:
             return out, hit
