@@ -29,13 +29,13 @@ from numba import njit
 from hfrecon.errors import InputError
 from hfrecon.mapping._kernels import (
     BLOCK_BITS,
-    _fill_cache,
+    _block_key,
+    _find_block,
     _kernel,
     _local,
     _normalise,
     _quad_d,
     _readout,
-    new_cache,
 )
 
 if TYPE_CHECKING:
@@ -46,7 +46,7 @@ Map = Any  # a HilbertMap: not imported, hilbert.py imports this module (no impo
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
-INLINED_SOURCES = {"_kernels.py": "23bc0d5728df0197"}
+INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb"}
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -108,18 +108,25 @@ def bayes(idx, val, y, sw, orders, mu, prec, grad, curv, mark, minibatch):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _features(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, cache, ax, done):
+def _features(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, found, ax, done):
     """`_kernels._hash_all` (every anchor in reach, in its scan order, with its values) with a
     diagonal L's nine axis factors exp(-M_aa d^2 / 2) computed when an anchor first needs
     them (`done`), not all nine up front: most free samples have a few anchors in reach. The
-    same expressions, so the same bits."""
+    blocks of the 27 cells are looked up when a cell in reach first needs one (`found` (8,),
+    -2: not yet), the point's own block first, not all eight of `_fill_cache` (the minibatch's
+    shuffled points share no block with the point before: ~2 of 8 look-ups are needed).
+    The same expressions and the same anchors in the same order, so the same bits."""
     cx0 = np.int64(np.floor(x[0] / s))
     cy0 = np.int64(np.floor(x[1] / s))
     cz0 = np.int64(np.floor(x[2] / s))
-    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
+    bx = (cx0 - 1) >> BLOCK_BITS
+    by = (cy0 - 1) >> BLOCK_BITS
+    bz = (cz0 - 1) >> BLOCK_BITS
+    for q in range(8):
+        found[q] = -2
+    q = 4 * ((cx0 >> BLOCK_BITS) - bx) + 2 * ((cy0 >> BLOCK_BITS) - by) + (cz0 >> BLOCK_BITS) - bz
+    found[q] = _find_block(keys, vals, _block_key(cx0, cy0, cz0))
     m = 0
-    if cache[11] == 0:
-        return m
     for a in range(3):  # `_axes` without the factors
         d = x[0] - (cx0 + (a - 1) + 0.5) * s
         ax[0, 0, a], ax[1, 0, a] = d, d * d
@@ -144,7 +151,11 @@ def _features(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, cach
                 if r1 + ax[1, 2, k] > cutoff2:
                     continue
                 cz = cz0 + k - 1
-                b = cache[3 + 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)]
+                q = 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)
+                b = found[q]
+                if b == -2:
+                    b = _find_block(keys, vals, _block_key(cx, cy, cz))
+                    found[q] = b
                 if b < 0:
                     continue
                 aid = blocks[b, _local(cx, cy, cz)]
@@ -191,7 +202,7 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
     ax = np.empty((3, 3, 3), dtype=np.float64)
     done = np.zeros((3, 3), dtype=np.bool_)
     diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
-    cache = new_cache()
+    found = np.empty(8, dtype=np.int64)
     for e in range(orders.shape[0]):
         for b0 in range(0, n, minibatch):
             b1 = min(n, b0 + minibatch)
@@ -199,7 +210,7 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
             for ii in range(b0, b1):
                 i = orders[e, ii]
                 m = _features(
-                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, cache, ax, done
+                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, found, ax, done
                 )
                 _normalise(top_v, m, norm)
                 z = 0.0

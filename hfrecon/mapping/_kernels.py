@@ -12,7 +12,9 @@ from hfrecon.mapping._lattice import (  # noqa: F401  (EMPTY, BLOCK_CELLS, ...: 
     BLOCK_CELLS,
     EMPTY,
     MAX_CELL,
+    _block_key,
     _fill_cache,
+    _find_block,
     _local,
     insert_cells,
     insert_cells_sparse,
@@ -22,7 +24,7 @@ from hfrecon.mapping._lattice import (  # noqa: F401  (EMPTY, BLOCK_CELLS, ...: 
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _lattice's look-ups,
 # so this file must change whenever _lattice.py does (tests/test_numba_stamps.py checks)
-INLINED_SOURCES = {"_lattice.py": "003f9463d5e7ef14"}
+INLINED_SOURCES = {"_lattice.py": "ce50605e37b72ac1"}
 
 
 @njit(cache=True, nogil=True, inline="always")

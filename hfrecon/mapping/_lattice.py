@@ -3,8 +3,8 @@ lattice cells to anchor ids, and anchor insertion (every cell, or sparse for fre
 
 Anchors live on a lattice of spacing `s`: anchor a sits at the centre (cell + 0.5) * s of its
 integer cell. Cells are grouped in blocks of 8^3; an open-addressing hash maps a block key to a
-block row of `blocks` (512 anchor ids, -1 where a cell has no anchor). Single-threaded, so
-results are bitwise reproducible.
+block row of `blocks` (512 anchor ids, -1 where a cell has no anchor) and of `bits` (the same
+cells' presence, one bit each). Single-threaded, so results are bitwise reproducible.
 
 Numba's on-disk cache (`cache=True`) keys a kernel on its own file's stamp only: the kernels
 of `_kernels` and `_learn` inline the look-ups below, so any change here must also change those
@@ -91,8 +91,16 @@ def rehash(keys, vals, new_size):
     return nk, nv
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _has(bits, b, loc):
+    """Whether cell `loc` of block row b holds an anchor: its bit in `bits` (n_blocks, 8) uint64,
+    the blocks' presence masks (64 bytes a block against 2 KiB of ids: the sparse insertion's
+    look-ups stay in the core's cache)."""
+    return (bits[b, loc >> 6] >> np.uint64(loc & 63)) & np.uint64(1) != 0
+
+
 @njit(cache=True, nogil=True)
-def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
+def insert_cells(cells, start, keys, vals, blocks, bits, n_blocks, anchor_cells, n_anchors):
     """Add an anchor for every cell of `cells` (n,3) int64 from `start` on that has none.
 
     Stops early when the table, the block store or the anchor store is full and returns
@@ -109,6 +117,7 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
             keys[j] = key
             vals[j] = n_blocks
             blocks[n_blocks, :] = -1
+            bits[n_blocks, :] = 0
             n_blocks += 1
         b = vals[j]
         loc = _local(cx, cy, cz)
@@ -116,6 +125,7 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
             if n_anchors == anchor_cells.shape[0]:
                 return i, n_blocks, n_anchors
             blocks[b, loc] = n_anchors
+            bits[b, loc >> 6] |= np.uint64(1) << np.uint64(loc & 63)
             anchor_cells[n_anchors, 0] = cx
             anchor_cells[n_anchors, 1] = cy
             anchor_cells[n_anchors, 2] = cz
@@ -124,37 +134,61 @@ def insert_cells(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anc
 
 
 @njit(cache=True, nogil=True)
-def _any_anchor_near(cx0, cy0, cz0, keys, vals, blocks, cache):
-    """True when one of the 27 cells around cell c0 holds an anchor (block cache as below)."""
+def _any_anchor_near(cx0, cy0, cz0, keys, vals, bits, found):
+    """True when one of the 27 cells around cell c0 holds an anchor. The cell's own block first
+    (one probe; the common case: an anchor in the part of the 27 cells it holds), then each
+    other block of the 27 cells only when one of its cells is reached (`found` (8,): the
+    blocks looked up so far, -2 not yet), from the presence masks `bits`. Only whether one
+    exists is asked, so the order of the look-ups does not change the answer."""
+    bx0, by0, bz0 = cx0 >> BLOCK_BITS, cy0 >> BLOCK_BITS, cz0 >> BLOCK_BITS
     own = _find_block(keys, vals, _block_key(cx0, cy0, cz0))
-    if own >= 0 and blocks[own, _local(cx0, cy0, cz0)] >= 0:
-        return True  # the common case first (one probe, no cache fill): the cell holds one
-    bx, by, bz = _fill_cache(cache, cx0, cy0, cz0, keys, vals)
-    if cache[11] == 0:
-        return False
+    if own >= 0:
+        for dx in range(-1, 2):
+            cx = cx0 + dx
+            if (cx >> BLOCK_BITS) != bx0:
+                continue
+            for dy in range(-1, 2):
+                cy = cy0 + dy
+                if (cy >> BLOCK_BITS) != by0:
+                    continue
+                for dz in range(-1, 2):
+                    cz = cz0 + dz
+                    if (cz >> BLOCK_BITS) == bz0 and _has(bits, own, _local(cx, cy, cz)):
+                        return True
+    ax, ay, az = (cx0 - 1) >> BLOCK_BITS, (cy0 - 1) >> BLOCK_BITS, (cz0 - 1) >> BLOCK_BITS
+    for j in range(8):
+        found[j] = -2
     for dx in range(-1, 2):
         cx = cx0 + dx
-        ix = (cx >> BLOCK_BITS) - bx
+        ix = (cx >> BLOCK_BITS) - ax
         for dy in range(-1, 2):
             cy = cy0 + dy
-            iy = (cy >> BLOCK_BITS) - by
+            iy = (cy >> BLOCK_BITS) - ay
             for dz in range(-1, 2):
                 cz = cz0 + dz
-                b = cache[3 + 4 * ix + 2 * iy + ((cz >> BLOCK_BITS) - bz)]
-                if b >= 0 and blocks[b, _local(cx, cy, cz)] >= 0:
+                iz = (cz >> BLOCK_BITS) - az
+                if ax + ix == bx0 and ay + iy == by0 and az + iz == bz0:
+                    continue  # the own block: read above
+                j = 4 * ix + 2 * iy + iz
+                b = found[j]
+                if b == -2:
+                    b = _find_block(keys, vals, _block_key(cx, cy, cz))
+                    found[j] = b
+                if b >= 0 and _has(bits, b, _local(cx, cy, cz)):
                     return True
     return False
 
 
 @njit(cache=True, nogil=True)
-def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells, n_anchors):
+def insert_cells_sparse(cells, start, keys, vals, blocks, bits, n_blocks, anchor_cells,
+                        n_anchors):  # fmt: skip
     """As insert_cells, but a cell gets an anchor only if none of its 27 cells has one yet.
 
     Used for free samples: free space needs no anchor per cell, and this bounds its anchors by
     the explored volume / 8..27 (a point is never more than one empty cell from an anchor).
     """
     n = cells.shape[0]
-    cache = new_cache()
+    found = np.empty(8, dtype=np.int64)
     for i in range(start, n):
         if (
             i > start
@@ -163,16 +197,13 @@ def insert_cells_sparse(cells, start, keys, vals, blocks, n_blocks, anchor_cells
             and cells[i, 2] == cells[i - 1, 2]
         ):
             continue  # the previous sample's cell: an anchor is near it by now
-        if _any_anchor_near(cells[i, 0], cells[i, 1], cells[i, 2], keys, vals, blocks, cache):
+        if _any_anchor_near(cells[i, 0], cells[i, 1], cells[i, 2], keys, vals, bits, found):
             continue
-        before = n_blocks
         stop, n_blocks, n_anchors = insert_cells(
-            cells[i : i + 1], 0, keys, vals, blocks, n_blocks, anchor_cells, n_anchors
+            cells[i : i + 1], 0, keys, vals, blocks, bits, n_blocks, anchor_cells, n_anchors
         )
         if stop == 0:
             return i, n_blocks, n_anchors
-        if n_blocks != before:  # a new block: the cached "no block here" entries are stale
-            cache[0] = _NO_CORNER
     return n, n_blocks, n_anchors
 
 

@@ -11,7 +11,7 @@ from hfrecon.mapping._kernels import _hash_all, _normalise, _quad_d, _readout, n
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
-INLINED_SOURCES = {"_kernels.py": "23bc0d5728df0197"}
+INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb"}
 
 
 @njit(cache=True, nogil=True)

@@ -24,7 +24,7 @@ from hfrecon.mapping._kernels import _quad_d, _readout
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
-INLINED_SOURCES = {"_kernels.py": "23bc0d5728df0197"}
+INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb"}
 
 _MEMOS: dict[int, tuple[weakref.ref, tuple, dict]] = {}
 FULL_SHARE = 0.5  # above this share of dirty anchors every cell is summed again (faster)

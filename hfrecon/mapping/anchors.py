@@ -29,6 +29,7 @@ class AnchorStore:
         self.keys = np.full(1024, K.EMPTY, dtype=np.int64)
         self.vals = np.full(1024, -1, dtype=np.int32)
         self.blocks = np.empty((64, K.BLOCK_CELLS), dtype=np.int32)
+        self.bits = np.zeros((64, K.BLOCK_CELLS // 64), dtype=np.uint64)  # the cells' presence
         self.cells = np.empty((4096, 3), dtype=np.int64)
         self.n_blocks = 0
         self.size = 0
@@ -55,9 +56,8 @@ class AnchorStore:
         fn = K.insert_cells_sparse if sparse else K.insert_cells
         i = 0
         while i < len(cells):
-            i, self.n_blocks, self.size = fn(
-                cells, i, self.keys, self.vals, self.blocks, self.n_blocks, self.cells, self.size
-            )
+            look = (self.keys, self.vals, self.blocks, self.bits)
+            i, self.n_blocks, self.size = fn(cells, i, *look, self.n_blocks, self.cells, self.size)
             if i < len(cells):
                 self._grow()
         return self.size - before
@@ -67,7 +67,7 @@ class AnchorStore:
         if 2 * (self.n_blocks + 1) > self.keys.size:
             self.keys, self.vals = K.rehash(self.keys, self.vals, 2 * self.keys.size)
         if self.n_blocks == self.blocks.shape[0]:
-            self.blocks = _grown(self.blocks)
+            self.blocks, self.bits = _grown(self.blocks), _grown(self.bits)
         if self.size == self.cells.shape[0]:
             self.cells = _grown(self.cells)
 
@@ -77,7 +77,8 @@ class AnchorStore:
 
     def nbytes(self) -> int:
         """Bytes held by the look-up structure and the anchor cells."""
-        return int(self.keys.nbytes + self.vals.nbytes + self.blocks.nbytes + self.cells.nbytes)
+        look = self.keys.nbytes + self.vals.nbytes + self.blocks.nbytes + self.bits.nbytes
+        return int(look + self.cells.nbytes)
 
     def lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The hash's arrays as the kernels take them: (keys, vals, blocks)."""
