@@ -116,3 +116,74 @@ def below(points, near, draws, per_hit, keep, z, tile, sorted_keys, order, sums,
             floor[q] = h
             q += 1
     return cnt, hit, out, floor
+
+
+@njit(cache=True, nogil=True)
+def add_heights(points, hist, limit, bin_):
+    """Count each point's height bin floor((z + limit) / bin_) into `hist` (bins outside it
+    left out); returns the bins [lo, hi) the frame touched ((0, 0): none)."""
+    lo = hist.size
+    hi = 0
+    for r in range(points.shape[0]):
+        i = np.int64(np.floor((points[r, 2] + limit) / bin_))
+        if 0 <= i < hist.size:
+            hist[i] += 1
+            lo = min(lo, i)
+            hi = max(hi, i + 1)
+    return (lo, hi) if hi > 0 else (0, 0)
+
+
+@njit(cache=True, nogil=True)
+def _peak_below(smooth, lo, separate):
+    """`seabed_free._peak_below`: the densest bin below `lo` standing `separate` times over the
+    lowest value between it and `lo` (the first of equal ones), or -1."""
+    best = -1
+    dip = np.iinfo(np.int64).max
+    for t in range(lo - 1, -1, -1):  # dip: the lowest value of smooth[t:lo]
+        dip = min(dip, smooth[t])
+        if smooth[t] > separate * dip and (best < 0 or smooth[t] >= smooth[best]):
+            best = t
+    return best
+
+
+@njit(cache=True, nogil=True)
+def estimate(hist, a, b, k, w, lowest, min_hits, below_above, below_layer, separate):
+    """`SeabedFree._estimate` on the occupied bins [a, b) of `hist` (int64): the bin (an integer,
+    from which the caller makes the height) of the median hit of the seabed's layer, or -1.
+    Integer sums throughout: the same numbers as its numpy code."""
+    off = max(a - k, 0)
+    end = min(b + k, hist.size)
+    if end - off < 2 * k + 1:  # "same" would return the kernel's length
+        off, end = 0, hist.size
+    n = end - off
+    h = hist[off:end]
+    smooth = np.empty(n, np.int64)  # np.convolve(h, ones(2k + 1), "same")
+    for i in range(n):
+        acc = 0
+        for j in range(max(0, i - k), min(n, i + k + 1)):
+            acc += h[j]
+        smooth[i] = acc
+    mode = np.int64(np.argmax(smooth))
+    while mode >= 0:
+        lo, hi = max(mode - w, 0), min(mode + w + 1, n)
+        total = 0
+        for j in range(lo, hi):
+            total += h[j]
+        if total < min_hits:
+            return -1
+        below = 0
+        for j in range(lo):
+            below += h[j]
+        above = 0
+        for j in range(hi, n):
+            above += h[j]
+        if not lowest or below <= max(below_above * above, below_layer * total):
+            half = 0.5 * total
+            acc = 0
+            for j in range(lo, hi):  # np.searchsorted(np.cumsum(layer), half) (side left)
+                acc += h[j]
+                if acc >= half:
+                    return off + j
+            return off + hi
+        mode = _peak_below(smooth, lo, separate)
+    return -1

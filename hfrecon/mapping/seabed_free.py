@@ -188,15 +188,13 @@ class SeabedFree:
 
     def observe(self, points: np.ndarray) -> None:
         """Add hits (N, 3) world to the height histogram."""
-        i = np.floor((points[:, 2] + LIMIT) / BIN).astype(np.int64)
-        i = i[(i >= 0) & (i < self.hist.size)]
-        if len(i):  # only the bins the frame touches (integers: the same counts)
-            lo, hi = int(i.min()), int(i.max()) + 1
-            self.hist[lo:hi] += np.bincount(i - lo, minlength=hi - lo)
+        pts = np.ascontiguousarray(points, np.float64)
+        lo, hi = SK.add_heights(pts, self.hist, LIMIT, BIN)  # integers: the same counts
+        if hi > lo:
             a, b = self._span
             self._span = (lo, hi) if a == b else (min(a, lo), max(b, hi))
         self._z = self._estimate()
-        self._observe_tiles(points)
+        self._observe_tiles(pts)
 
     def estimate(self) -> float | None:
         """World z of the seabed, or None before `MIN_HITS` hits lie in its layer."""
@@ -207,7 +205,18 @@ class SeabedFree:
         if a == b:
             return None
         # the smoothing on the occupied bins and k either side only: 0 elsewhere (integers, so
-        # the same sums; `argmax`'s first maximum and `_peak_below` see the same values)
+        # the same sums; the first maximum and `_peak_below` see the same values): the numba
+        # kernel of `_estimate_numpy`, the same bins
+        k, w = int(round(SMOOTH / BIN)), int(round(self.band / BIN))
+        rule = (self.lowest, MIN_HITS, BELOW_ABOVE, BELOW_LAYER, SEPARATE)
+        median = SK.estimate(self.hist, a, b, k, w, *rule)
+        return None if median < 0 else (median + 0.5) * BIN - LIMIT
+
+    def _estimate_numpy(self) -> float | None:
+        """`_estimate` in numpy (the reference of tests/test_seabed_free.py)."""
+        a, b = self._span
+        if a == b:
+            return None
         k = int(round(SMOOTH / BIN))
         off = max(a - k, 0)
         hist = self.hist[off : min(b + k, self.hist.size)]
