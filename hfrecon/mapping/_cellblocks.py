@@ -154,54 +154,60 @@ def gates(hk, reach, support, floor, bkeys, brows, tally, out):
     """Scale out[r] (the hits' step weights) by hit r's gate, as hit_support's `scale` did with
     `_cellhash`'s table: reach > 0: clip(h_cell / (support * the most hits of a cell within
     `reach` cells), floor, 1); reach 0: clip((hits of the 27 cells around - 1) / support,
-    floor, 1). The frame's hits are all counted before; each distinct cell's gate is computed
-    once. A cell without hits reads 0 (the tallies are >= 0), so a cell missing from the
-    maximum or the sum (as the table skipped absent keys) is the same number."""
+    floor, 1). The frame's hits are all counted before, so a gate depends on its cell only:
+    the hits are visited in their order (neighbours along a scan share the block cache), a
+    hit in the previous one's cell reusing its gate (issue 18, thirteenth pass: no sort; a
+    frame's hits are ~96 % distinct cells). A cell without hits reads 0 (the tallies are
+    >= 0), so a cell missing from the maximum or the sum (as the table skipped absent keys)
+    is the same number."""
     n = hk.size
     peak = reach > 0
     R = reach if peak else 1
     W = (2 * R + 3) // 4 + 1  # blocks a side of the (2R + 1)^3 cells around a cell
     cache = np.full(3 + W * W * W, -1, np.int64)
     cache[0] = cache[1] = cache[2] = np.iinfo(np.int64).min
-    order = np.argsort(hk)
-    r0 = 0
-    while r0 < n:
-        key = hk[order[r0]]
-        r1 = r0 + 1
-        while r1 < n and hk[order[r1]] == key:
-            r1 += 1
-        i, j, k = (key >> 42) & _M21, (key >> 21) & _M21, key & _M21
-        own = _tally_of(key, bkeys, brows, tally)
-        acc = own if peak else 0.0
-        if j + R > _M21 or k + R > _M21:
-            acc = _packed_scan(i, j, k, R, peak, bkeys, brows, tally, acc)
-        else:
-            _fill(cache, W, i, j, k, R, bkeys, brows)
-            b0, b1, b2 = cache[0], cache[1], cache[2]
-            for a in range(-R, R + 1):
-                ii = i + a
-                oa = 3 + W * W * ((ii >> SIDE_BITS) - b0)
-                la = (ii & 3) << 4
-                for b in range(-R, R + 1):
-                    jj = j + b
-                    ob = oa + W * ((jj >> SIDE_BITS) - b1)
-                    lb = la | ((jj & 3) << 2)
-                    for c in range(-R, R + 1):
-                        kk = k + c
-                        row = cache[ob + ((kk >> SIDE_BITS) - b2)]
-                        if row < 0:
-                            continue
-                        h = tally[row, lb | (kk & 3)]
-                        if peak:
-                            if h > acc:
-                                acc = h
-                        else:
-                            acc += h
-        g = own / (support * acc) if peak else (acc - 1.0) / support
-        g = min(max(g, floor), 1.0)
-        for q in range(r0, r1):
-            out[order[q]] *= g
-        r0 = r1
+    last = np.int64(-1)  # no cell has a negative key
+    g = 1.0
+    for r in range(n):
+        key = hk[r]
+        if key != last:
+            last = key
+            g = _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W)
+        out[r] *= g
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
+    """The gate of the cell of packed key `key` (see `gates`)."""
+    i, j, k = (key >> 42) & _M21, (key >> 21) & _M21, key & _M21
+    own = _tally_of(key, bkeys, brows, tally)
+    acc = own if peak else 0.0
+    if j + R > _M21 or k + R > _M21:
+        acc = _packed_scan(i, j, k, R, peak, bkeys, brows, tally, acc)
+    else:
+        _fill(cache, W, i, j, k, R, bkeys, brows)
+        b0, b1, b2 = cache[0], cache[1], cache[2]
+        for a in range(-R, R + 1):
+            ii = i + a
+            oa = 3 + W * W * ((ii >> SIDE_BITS) - b0)
+            la = (ii & 3) << 4
+            for b in range(-R, R + 1):
+                jj = j + b
+                ob = oa + W * ((jj >> SIDE_BITS) - b1)
+                lb = la | ((jj & 3) << 2)
+                for c in range(-R, R + 1):
+                    kk = k + c
+                    row = cache[ob + ((kk >> SIDE_BITS) - b2)]
+                    if row < 0:
+                        continue
+                    h = tally[row, lb | (kk & 3)]
+                    if peak:
+                        if h > acc:
+                            acc = h
+                    else:
+                        acc += h
+    g = own / (support * acc) if peak else (acc - 1.0) / support
+    return min(max(g, floor), 1.0)
 
 
 @njit(cache=True, nogil=True)
