@@ -9,6 +9,7 @@ from sgd_preset import sgd_hilbert
 from hfrecon.config import HilbertConfig
 from hfrecon.errors import ConfigError
 from hfrecon.mapping import HilbertMap, Params
+from hfrecon.mapping import seabed_free as S
 from hfrecon.mapping.seabed_free import MIN_HITS, SeabedFree
 
 SEABED_Z = -0.4
@@ -203,3 +204,79 @@ def test_the_trimmed_histogram_and_the_bulk_tile_index_give_the_same_answers():
         assert len(ref) == len(sb._tiles) == len(sb._sums)
         tiled += len(sb._tiles) > 100
     assert found > 50 and tiled > 20
+
+
+class _NumpySeabed(SeabedFree):
+    """The numpy code that `_seabed_kernels` replaced (issue 18, thirteenth pass): the
+    reference of its bits."""
+
+    def observe(self, points):
+        i = np.floor((points[:, 2] + S.LIMIT) / S.BIN).astype(np.int64)
+        i = i[(i >= 0) & (i < self.hist.size)]
+        if len(i):
+            lo, hi = int(i.min()), int(i.max()) + 1
+            self.hist[lo:hi] += np.bincount(i - lo, minlength=hi - lo)
+            a, b = self._span
+            self._span = (lo, hi) if a == b else (min(a, lo), max(b, hi))
+        self._z = self._estimate_numpy()
+        self._observe_tiles(points)
+
+    def _observe_tiles(self, points):
+        z = self.estimate()
+        if z is None or self.tile <= 0:
+            return
+        bed = np.abs(points[:, 2] - z) <= self.band
+        sel = bed | (points[:, 2] > z + self.band)
+        bed, pts = bed[sel].astype(np.float64), points[sel]
+        keys, inv = np.unique(self._keys(pts), return_inverse=True)
+        add = [np.bincount(inv, w) for w in (pts[:, 2] * bed, bed, 1.0 - bed)]
+        rows = self._tiles.add(keys)
+        if len(self._tiles) > len(self._sums):
+            grow = np.zeros((len(self._tiles) - len(self._sums), 3))
+            self._sums = np.concatenate([self._sums, grow])
+        self._sums[rows] += np.column_stack(add)
+
+    def samples(self, points, rng, origin=None):
+        assert self.above <= 0
+        z = self.estimate()
+        if z is None or len(points) == 0:
+            return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        near = np.flatnonzero(np.abs(points[:, 2] - z) <= self.band)
+        n = np.floor(self.per_hit + rng.random(len(near))).astype(np.int64)
+        n[~self.cleared(points[near])] = 0
+        hit = np.repeat(near, n)
+        out = points[hit].copy()
+        floor = np.repeat(self.local(points[near], z), n)
+        out[:, 2] = floor - self.cut - self.depth * rng.random(len(hit))
+        return out, hit
+
+
+@pytest.mark.parametrize("tile, clear, per_hit, lowest", [
+    (1.0, 0.0, 1.0, True), (0.5, 0.3, 2.5, True), (0.0, 0.0, 1.0, True), (1.0, 0.0, 0.7, False),
+])  # fmt: skip
+def test_the_kernels_give_the_bits_of_the_numpy_code(tile, clear, per_hit, lowest):
+    """The seabed's numba kernels (the histogram, the estimate, the tiles' tallies, the
+    samples) against the numpy code they replaced, frame by frame: the same state arrays, the
+    same samples and the same random draws taken. A seabed with a box on it, a floating layer,
+    tiles across 0 (negative keys) and tiles that reach `TILE_MIN` hits."""
+    rng = np.random.default_rng(11)
+    args = dict(per_hit=per_hit, cut=0.15, depth=0.6, band=0.5, tile=tile, clear=clear)
+    new, ref = SeabedFree(**args), _NumpySeabed(**args)
+    new.lowest = ref.lowest = lowest
+    seen = 0
+    for f, (_, pts) in enumerate(_frames(n_frames=8, seed=5)):
+        if f % 3 == 2:  # a floating layer over the seabed: the lowest-layer rule's other paths
+            layer = np.column_stack([rng.uniform(-3, 3, (700, 2)), rng.normal(2.0, 0.1, 700)])
+            pts = np.concatenate([pts, layer])
+        new.observe(pts)
+        ref.observe(pts)
+        assert new.estimate() == ref.estimate() == new._estimate_numpy()
+        for k in ("seabed_hist", "seabed_tiles", "seabed_sums"):
+            assert np.array_equal(new.state()[k], ref.state()[k]), k
+        r1, r2 = np.random.default_rng([f, 2]), np.random.default_rng([f, 2])
+        (a, ha), (b, hb) = new.samples(pts, r1), ref.samples(pts, r2)
+        assert np.array_equal(a, b) and np.array_equal(ha, hb)
+        assert r1.random() == r2.random()  # the same draws taken
+        seen += len(a)
+    assert seen > 1000
+    assert tile == 0 or (new._sums[:, 1] >= S.TILE_MIN).sum() > 10
