@@ -260,8 +260,9 @@ def test_the_kernels_give_the_bits_of_the_numpy_code(tile, clear, per_hit, lowes
     same samples and the same random draws taken. A seabed with a box on it, a floating layer,
     tiles across 0 (negative keys) and tiles that reach `TILE_MIN` hits."""
     rng = np.random.default_rng(11)
-    args = dict(per_hit=per_hit, cut=0.15, depth=0.6, band=0.5, tile=tile, clear=clear)
-    new, ref = SeabedFree(**args), _NumpySeabed(**args)
+    new, ref = (
+        c(per_hit, 0.15, 0.6, 0.5, tile=tile, clear=clear) for c in (SeabedFree, _NumpySeabed)
+    )
     new.lowest = ref.lowest = lowest
     seen = 0
     for f, (_, pts) in enumerate(_frames(n_frames=8, seed=5)):
