@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib
 import sys
 import time
 from collections import defaultdict
@@ -26,11 +27,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_hilbert import log_frames  # noqa: E402
-from hfrecon_base.config import load_config as base_config  # type: ignore  # noqa: E402
-from hfrecon_base.mapping import HilbertMap as BaseMap  # type: ignore  # noqa: E402
-from hfrecon_base.mapping import hilbert as BH  # type: ignore  # noqa: E402
-from hfrecon_base.mapping import hit_support as BHS  # type: ignore  # noqa: E402
-from hfrecon_base.mapping import seabed_free as BSF  # type: ignore  # noqa: E402
 
 from hfrecon.config import load_config  # noqa: E402
 from hfrecon.mapping import HilbertMap  # noqa: E402
@@ -38,6 +34,12 @@ from hfrecon.mapping import hilbert as H  # noqa: E402
 from hfrecon.mapping import hit_support as HS  # noqa: E402
 from hfrecon.mapping import seabed_free as SF  # noqa: E402
 
+# the other code (a path on PYTHONPATH, not a dependency: imported by name)
+base_config = importlib.import_module("hfrecon_base.config").load_config
+BH = importlib.import_module("hfrecon_base.mapping.hilbert")
+BHS = importlib.import_module("hfrecon_base.mapping.hit_support")
+BSF = importlib.import_module("hfrecon_base.mapping.seabed_free")
+BaseMap = BH.HilbertMap
 SPENT: dict[str, dict[str, float]] = {"base": defaultdict(float), "new": defaultdict(float)}
 
 
