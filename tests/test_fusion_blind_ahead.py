@@ -7,6 +7,7 @@ map grids reused from the last output frame when only the prior ran since
 from __future__ import annotations
 
 import threading
+from typing import cast
 
 import numpy as np
 import pytest
@@ -78,6 +79,7 @@ def test_the_final_runs_blind_samples_are_decoded_on_the_gate_thread_with_the_sa
     assert inline.grids is not None and ahead.grids is not None
     for name, g in inline.grids.items():
         np.testing.assert_array_equal(g, ahead.grids[name])
+    assert inline.mesh is not None and ahead.mesh is not None
     np.testing.assert_array_equal(inline.mesh.vertices, ahead.mesh.vertices)
     assert p0.counts == p1.counts and p1.counts["blind_raised"] > 0
     main = threading.get_ident()
@@ -205,7 +207,7 @@ def test_the_final_tie_order_is_made_beside_the_meshing_with_the_same_bits(threa
 
 
 def test_a_failed_encoding_reaches_the_gates_then_instead_of_leaving_it_waiting():
-    from hfrecon.pipeline_parts import Timer, prior_parts
+    from hfrecon.pipeline_parts import PriorSchedule, Timer, prior_parts
 
     class Broken(ShellPrior):
         def encode(self, points_world, target):
@@ -219,7 +221,7 @@ def test_a_failed_encoding_reaches_the_gates_then_instead_of_leaving_it_waiting(
             prior_parts(
                 Broken(), lambda prior, cloud, target, rng: "decided", Timer({}),
                 cloud=np.zeros((3, 3)), points=np.zeros((3, 3)), target=None,
-                grid=lambda latent: latent, schedule=None, seed=0,
+                grid=lambda latent: latent, schedule=cast(PriorSchedule, None), seed=0,
                 rng=np.random.default_rng(0), threads=True,
                 then=lambda decision, latent: seen.append((decision, latent)),
             )  # fmt: skip
