@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hfrecon.errors import ConfigError
+from hfrecon.threads import overlapped
 from hfrecon.types import Mesh
 
 _UNKNOWN_TOL = 1e-6  # as fusion: the Hilbert map / mirror are exactly 0.5 where nothing came
@@ -182,31 +183,14 @@ def split_occupancy(prior, latent, x: np.ndarray, target, *, threads: bool) -> n
     if half == 0 or not hasattr(prior, "calibration"):
         return np.asarray(prior.occupancy(latent, x, target))
     prior.calibration(latent)
-    a, b = _beside(
-        lambda: prior.occupancy(latent, x[:half], target),
-        lambda: prior.occupancy(latent, x[half:], target),
+    a, b = overlapped(
+        [
+            lambda: prior.occupancy(latent, x[:half], target),
+            lambda: prior.occupancy(latent, x[half:], target),
+        ],
         threads=threads,
     )
     return np.concatenate([np.asarray(a), np.asarray(b)])
-
-
-def _beside(first, second, *, threads: bool) -> tuple:
-    """(first(), second()): with `threads` the first on a thread of its own (torch's thread
-    count the caller's: OpenMP keeps it per thread) while the caller runs the second; both have
-    finished when this returns or raises."""
-    if not threads:
-        return first(), second()
-    from concurrent.futures import ThreadPoolExecutor
-
-    import torch
-
-    n = torch.get_num_threads()
-    with ThreadPoolExecutor(
-        1, "hfrecon-blind", initializer=torch.set_num_threads, initargs=(n,)
-    ) as pool:
-        future = pool.submit(first)
-        mine = second()
-        return future.result(), mine
 
 
 def _with_solver(prior, blind: BlindPrior):

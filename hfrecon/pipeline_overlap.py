@@ -169,7 +169,7 @@ def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> 
     """(the mesh of `grids["fused"]`, its tie order `fusion.order_ties` when `final`, else
     None): with `pipe.threads` the order on a thread beside the meshing. Neither reads what the
     other makes (the order changes no mesh), so the bits are the same either way."""
-    from hfrecon.pipeline_parts import overlapped
+    from hfrecon.threads import overlapped
 
     def mesh():
         with t("meshing"):
