@@ -156,6 +156,43 @@ def test_bad_settings_are_config_errors(bad):
         HilbertMap(Params.from_config(HilbertConfig(), **bad), seed=0)
 
 
+def _peak_below(smooth, lo):
+    """The numpy code of `_seabed_kernels._peak_below` (None for its -1), the references' own."""
+    if lo <= 0:
+        return None
+    s = smooth[:lo]
+    dip = np.minimum.accumulate(s[::-1])[::-1]  # the lowest value from each bin up to lo
+    ok = np.flatnonzero(s > S.SEPARATE * dip)
+    return int(ok[np.argmax(s[ok])]) if len(ok) else None
+
+
+def _numpy_estimate(sb):
+    """`SeabedFree._estimate` in numpy (its code before the thirteenth pass's kernel)."""
+    a, b = sb._span
+    if a == b:
+        return None
+    k = int(round(S.SMOOTH / S.BIN))
+    off = max(a - k, 0)
+    hist = sb.hist[off : min(b + k, sb.hist.size)]
+    if hist.size < 2 * k + 1:  # "same" would return the kernel's length
+        off, hist = 0, sb.hist
+    smooth = np.convolve(hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
+    mode: int | None = int(np.argmax(smooth))
+    w = int(round(sb.band / S.BIN))
+    while mode is not None:
+        lo, hi = max(mode - w, 0), min(mode + w + 1, hist.size)
+        layer = hist[lo:hi]
+        total = int(layer.sum())
+        if total < MIN_HITS:
+            return None
+        below, above = int(hist[:lo].sum()), int(hist[hi:].sum())
+        if not sb.lowest or below <= max(S.BELOW_ABOVE * above, S.BELOW_LAYER * total):
+            median = off + lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
+            return (median + 0.5) * S.BIN - S.LIMIT
+        mode = _peak_below(smooth, lo)
+    return None
+
+
 def _full_estimate(sb):
     """The estimate with the whole histogram smoothed (the code before the twelfth session's
     trimmed smoothing), the reference for `SeabedFree._estimate`."""
@@ -176,7 +213,7 @@ def _full_estimate(sb):
         if below <= max(S.BELOW_ABOVE * above, S.BELOW_LAYER * total):
             median = lo + int(np.searchsorted(np.cumsum(hist[lo:hi]), 0.5 * total))
             return (median + 0.5) * S.BIN - S.LIMIT
-        mode = S._peak_below(smooth, lo)
+        mode = _peak_below(smooth, lo)
     return None
 
 
@@ -218,7 +255,7 @@ class _NumpySeabed(SeabedFree):
             self.hist[lo:hi] += np.bincount(i - lo, minlength=hi - lo)
             a, b = self._span
             self._span = (lo, hi) if a == b else (min(a, lo), max(b, hi))
-        self._z = self._estimate_numpy()
+        self._z = _numpy_estimate(self)
         self._observe_tiles(points)
 
     def _observe_tiles(self, points):
@@ -271,7 +308,7 @@ def test_the_kernels_give_the_bits_of_the_numpy_code(tile, clear, per_hit, lowes
             pts = np.concatenate([pts, layer])
         new.observe(pts)
         ref.observe(pts)
-        assert new.estimate() == ref.estimate() == new._estimate_numpy()
+        assert new.estimate() == ref.estimate() == _numpy_estimate(new)
         for k in ("seabed_hist", "seabed_tiles", "seabed_sums"):
             assert np.array_equal(new.state()[k], ref.state()[k]), k
         r1, r2 = np.random.default_rng([f, 2]), np.random.default_rng([f, 2])

@@ -12,8 +12,8 @@ from test_hilbert import CENTRE, RADIUS, P, sphere_frames, sphere_grid, sphere_h
 from test_seabed_free import SEABED_Z
 from test_seabed_free import _frames as seabed_frames  # a 2 m box on a noisy flat seabed
 
-from hfrecon.mapping import HilbertMap
-from hfrecon.mapping.seabed_free import MIN_HITS, SeabedFree, _peak_below
+from hfrecon.mapping import HilbertMap, _seabed_kernels
+from hfrecon.mapping.seabed_free import MIN_HITS, SEPARATE, SeabedFree
 
 # pipelines/bayes-seabed.toml's Hilbert map (the eleventh pass's candidate)
 PRESET = {"optimiser": "bayes", "bayes_prior": 1.5, "seabed_free_per_hit": 1.0,
@@ -114,6 +114,12 @@ def test_a_bare_noisy_seabed_is_the_seabed(sigma):
     tail = np.column_stack([rng.uniform(-6, 6, (2400, 2)), rng.uniform(-2.0, -0.6, 2400)])
     sb.observe(tail)
     assert sb.estimate() is not None
+
+
+def _peak_below(smooth, lo):
+    """The estimate's kernel (`_seabed_kernels._peak_below`), None for its -1."""
+    best = _seabed_kernels._peak_below(smooth, lo, SEPARATE)
+    return None if best < 0 else best
 
 
 def test_a_peak_below_must_stand_apart_from_the_layer_above():

@@ -135,7 +135,7 @@ def add_heights(points, hist, limit, bin_):
 
 @njit(cache=True, nogil=True)
 def _peak_below(smooth, lo, separate):
-    """`seabed_free._peak_below`: the densest bin below `lo` standing `separate` times over the
+    """The densest bin below `lo` standing `separate` times over the
     lowest value between it and `lo` (the first of equal ones), or -1."""
     best = -1
     dip = np.iinfo(np.int64).max

@@ -46,18 +46,6 @@ SEPARATE = 2.0  # a lower layer's peak is this many times the dip between it and
 _ALL = np.zeros(0, dtype=np.bool_)  # `_seabed_kernels.below`'s "keep every hit"
 
 
-def _peak_below(smooth: np.ndarray, lo: int) -> int | None:
-    """The bin of the densest peak of `smooth` below bin `lo` that stands `SEPARATE` times
-    over the lowest value between it and `lo` (a layer of its own, not the foot of the layer
-    above), or None."""
-    if lo <= 0:
-        return None
-    s = smooth[:lo]
-    dip = np.minimum.accumulate(s[::-1])[::-1]  # the lowest value from each bin up to lo
-    ok = np.flatnonzero(s > SEPARATE * dip)
-    return int(ok[np.argmax(s[ok])]) if len(ok) else None
-
-
 class _TileIndex:
     """Tile keys -> rows of `SeabedFree._sums` (rows in the order the keys were first seen),
     looked up in bulk by a sorted copy (`searchsorted`) instead of one dict access a key."""
@@ -205,38 +193,12 @@ class SeabedFree:
         if a == b:
             return None
         # the smoothing on the occupied bins and k either side only: 0 elsewhere (integers, so
-        # the same sums; the first maximum and `_peak_below` see the same values): the numba
-        # kernel of `_estimate_numpy`, the same bins
+        # the same sums; the first maximum and the peak below see the same values): a numba
+        # kernel, the same bins as its numpy reference (tests/test_seabed_free.py)
         k, w = int(round(SMOOTH / BIN)), int(round(self.band / BIN))
         rule = (self.lowest, MIN_HITS, BELOW_ABOVE, BELOW_LAYER, SEPARATE)
         median = SK.estimate(self.hist, a, b, k, w, *rule)
         return None if median < 0 else (median + 0.5) * BIN - LIMIT
-
-    def _estimate_numpy(self) -> float | None:
-        """`_estimate` in numpy (the reference of tests/test_seabed_free.py)."""
-        a, b = self._span
-        if a == b:
-            return None
-        k = int(round(SMOOTH / BIN))
-        off = max(a - k, 0)
-        hist = self.hist[off : min(b + k, self.hist.size)]
-        if hist.size < 2 * k + 1:  # "same" would return the kernel's length
-            off, hist = 0, self.hist
-        smooth = np.convolve(hist, np.ones(2 * k + 1, dtype=np.int64), mode="same")
-        mode: int | None = int(np.argmax(smooth))
-        w = int(round(self.band / BIN))
-        while mode is not None:
-            lo, hi = max(mode - w, 0), min(mode + w + 1, hist.size)
-            layer = hist[lo:hi]
-            total = int(layer.sum())
-            if total < MIN_HITS:
-                return None
-            below, above = int(hist[:lo].sum()), int(hist[hi:].sum())
-            if not self.lowest or below <= max(BELOW_ABOVE * above, BELOW_LAYER * total):
-                median = off + lo + int(np.searchsorted(np.cumsum(layer), 0.5 * total))
-                return (median + 0.5) * BIN - LIMIT
-            mode = _peak_below(smooth, lo)
-        return None
 
     def samples(
         self, points: np.ndarray, rng, origin: np.ndarray | None = None
