@@ -225,6 +225,29 @@ def _block_max(cell_est: np.ndarray, st) -> np.ndarray:
     return f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).max(axis=(1, 3, 5))
 
 
+def _d4(src: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
+    """(B,) the largest, over a block's 8 corner nodes, of the sum over the axes (stride > 1) of
+    |the lattice's 4th difference| along the axis there (5 nodes, shifted inwards at the ends):
+    h^4 times the 4th derivative the cubic's error goes with."""
+    corners = blocks[:, None, :] + np.stack(np.meshgrid(*[[0, 1]] * 3, indexing="ij"), -1).reshape(-1, 3)
+    total = np.zeros(corners.shape[:2])
+    for a in range(3):
+        if st[a] == 1 or m[a] < 5:
+            continue
+        c = np.clip(corners[..., a], 2, m[a] - 3)
+        pos = [np.broadcast_to(corners[..., b, None] * st[b], c.shape + (5,)) for b in range(3)]
+        pos[a] = (c[..., None] + np.arange(-2, 3)) * st[a]
+        v = src[tuple(pos)]
+        total += np.abs(v[..., 0] - 4 * v[..., 1] + 6 * v[..., 2] - 4 * v[..., 3] + v[..., 4])
+    return total.max(axis=1)
+
+
+def _mark(shape, idx: np.ndarray) -> np.ndarray:
+    out = np.zeros(shape, bool)
+    out[tuple(idx.T)] = True
+    return out
+
+
 def refine_levels(
     evaluate: Callable[[np.ndarray], np.ndarray],
     to_p: Callable[[np.ndarray], np.ndarray],
@@ -234,84 +257,113 @@ def refine_levels(
     stride,
     tol: float,
     focus: np.ndarray | None = None,
+    gain: float = 1.0 / 16.0,
+    screen: float | None = None,
+    grow: bool = False,
+    spread: float = np.inf,
     order: float = 4.0,
-    reach: int = 1,
 ) -> tuple[np.ndarray, dict]:
-    """(P_g (shape) float64, stats): the log-density on the lattice of `stride`, tricubic, then,
-    in each block where the estimated error in P_g exceeds `tol`, on the next finer lattice
-    (`level_strides`), and so on down to the cells themselves (exact). A lattice's error in a
-    block is estimated from the next coarser one: their interpolants' largest difference over
-    the block's cells (the coarser one's error, measured with the finer one's nodes) over the
-    cubic's gain from the finer spacing (r^4 for r times the nodes an axis), times the slope of
-    P_g there; for the first lattice the coarser one is its own nodes at twice the stride.
-    Blocks holding a `focus` cell go down to the cells. Arguments as `refine`."""
+    """(P_g (shape) float64, stats): the log-density on the lattice of `stride`, tricubic; then,
+    in each block whose estimated error in P_g exceeds `tol`, on the next finer lattice
+    (`level_strides`: the flow at its nodes in the block, the coarser interpolant's values at
+    its nodes outside, which the block's cubics read with small weights), and so on down to the
+    cells themselves (exact). A block's estimate: `gain` x the lattice's 4th differences at its
+    corners (`_d4`) x the largest slope of P_g in it. Blocks holding a `focus` cell go down to
+    the cells. Arguments as `refine`."""
     levels = level_strides(stride)
     shape = tuple(int(n) for n in shape)
-
-    def nodes_an_axis(st):
-        return [-(-(n - 1) // s) + 1 for n, s in zip(shape, st, strict=True)]
-
-    m = nodes_an_axis(levels[0])
-    nodes = _Nodes(evaluate, [(k - 1) * s + 1 for k, s in zip(m, levels[0], strict=True)])
+    n = np.asarray(shape)
+    m = [(k - 1) // s + 2 for k, s in zip(shape, levels[0], strict=True)]  # last node > n - 1
+    padded = [(k - 1) * s + 1 for k, s in zip(m, levels[0], strict=True)]
+    nodes = _Nodes(evaluate, padded)
     axes = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
     lat = nodes.get(g.reshape(-1, 3)).reshape(m)
-    mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, levels[0], m)]
-    cur = tricubic(lat, mats)
-    # the first lattice's check: its nodes at twice the stride (where it is > 1 and >= 5 nodes)
-    sel, cmats = [], []
-    for n, s, k in zip(shape, levels[0], m, strict=True):
-        two = s > 1 and k >= 5
-        sel.append(np.arange(0, k, 2) if two else np.arange(k))
-        cmats.append(cubic_weights(np.arange(n) / float(2 * s if two else s), len(sel[-1])))
-    coarse = tricubic(lat[np.ix_(*sel)], cmats)
-    cell_est = np.abs(cur - coarse) / 2.0**order * slope(cur)
-    est = _block_max(cell_est, levels[0])
-    if reach > 1:
-        est = ndimage.maximum_filter(est, size=reach, mode="nearest")
-    forced = np.zeros(est.shape, bool)
+    mats = [cubic_weights(np.arange(p) / float(s), k) for p, s, k in zip(padded, levels[0], m)]
+    cur = tricubic(lat, mats)  # (padded): the current log-density, nodes and cells
+    nb = [-(-k // s) for k, s in zip(shape, levels[0], strict=True)]
+    flagged = np.argwhere(np.ones(nb, bool))
+    sl = _block_max(slope(cur[: shape[0], : shape[1], : shape[2]]), levels[0])
+    est = gain * _d4(cur, flagged, levels[0], m) * sl[tuple(flagged.T)]
+    forced = np.zeros(len(flagged), bool)
     if focus is not None:
-        forced = _block_max(np.asarray(focus, np.float64), levels[0]) > 0
-    flagged = np.argwhere((est > tol) | forced)
-    forced_set = forced[tuple(flagged.T)]
-    counts, est_max = [], float(est.max()) if est.size else 0.0
-    exact = 0
+        forced = (_block_max(np.asarray(focus, np.float64), levels[0]) > 0)[tuple(flagged.T)]
+    est_max = float(est.max()) if len(est) else 0.0
+    probes = 0
+    if screen is None:
+        hot = (est > tol) | forced
+    else:  # the flow at the centres of the blocks the screen passes: the cubic's miss there
+        grid_shape = tuple(nb)
+        probed = np.zeros(grid_shape, bool)
+        hot_grid = np.zeros(grid_shape, bool)
+        if focus is not None:
+            hot_grid[tuple(flagged[forced].T)] = True
+        step = np.asarray(levels[0])
+
+        def probe(blocks: np.ndarray) -> np.ndarray:
+            c = np.minimum(blocks * step + step // 2, n - 1)
+            probed[tuple(blocks.T)] = True
+            return np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c)))
+
+        todo = flagged[(est > screen) & ~forced]
+        while len(todo):
+            probes += len(todo)
+            miss = probe(todo)
+            new = todo[miss > tol]
+            hot_grid[tuple(new.T)] = True
+            big = todo[miss > spread * tol]  # a miss this large rings into the neighbours
+            hot_grid |= ndimage.binary_dilation(_mark(grid_shape, big), np.ones((3, 3, 3), bool))
+            if not grow:
+                break
+            ring = ndimage.binary_dilation(np.zeros(grid_shape, bool) | _mark(grid_shape, new), np.ones((3, 3, 3), bool))
+            todo = np.argwhere(ring & ~probed & ~hot_grid)
+        hot = hot_grid[tuple(flagged.T)]
+    flagged, forced = flagged[hot], forced[hot]
+    counts, exact = [], 0
     for st, nxt in zip(levels[:-1], levels[1:], strict=False):
         counts.append(len(flagged))
         if not len(flagged):
             break
         r = np.asarray(st) // np.asarray(nxt)
-        nb = np.asarray([-(-n // s) for n, s in zip(shape, nxt, strict=True)])
+        if max(nxt) == 1:  # the cells themselves
+            off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1)
+            cells = (flagged[:, None, :] * r + off.reshape(-1, 3)[None]).reshape(-1, 3)
+            cells = cells[np.all(cells < n, axis=1)]
+            cur[tuple(cells.T)] = nodes.get(cells)
+            exact = len(cells)
+            break
+        # the finer lattice's nodes in the flagged blocks (their closed hulls): the flow
+        hull = np.stack(np.meshgrid(*[np.arange(v + 1) for v in r], indexing="ij"), -1)
+        real = ((flagged[:, None, :] * r + hull.reshape(-1, 3)[None]) * np.asarray(nxt)).reshape(-1, 3)
+        nodes.get_flat(np.unique(np.ravel_multi_index(tuple(real.T), nodes.padded)))
+        src = np.where(np.isnan(nodes.val), cur, nodes.val)
         off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1).reshape(-1, 3)
         sub = (flagged[:, None, :] * r + off[None]).reshape(-1, 3)
-        sub_forced = np.repeat(forced_set, len(off))
-        keep = np.all(sub < nb, axis=1)
+        sub_forced = np.repeat(forced, len(off))
+        keep = np.all(sub * np.asarray(nxt) < n, axis=1)
         sub, sub_forced = sub[keep], sub_forced[keep]
-        if max(nxt) == 1:  # the cells themselves
-            cur[tuple(sub.T)] = nodes.get(sub)
-            exact = len(sub)
-            break
-        mn = nodes_an_axis(nxt)
-        nodes.get_flat(_stencil_nodes(sub, nxt, mn, nodes.padded))
-        vals = _block_cubic(nodes.val, sub, nxt, mn)
+        mn = [(p - 1) // s + 1 for p, s in zip(padded, nxt, strict=True)]
+        vals = _block_cubic(src, sub, nxt, mn)
         old = _scatter(cur, sub, nxt, vals)
-        gain = float(min(v for v, s in zip(r, st, strict=True) if s > 1)) ** order
-        e = np.abs(vals - old) / gain * slope(vals)
-        e = np.nanmax(np.where(np.isnan(old), 0.0, e).reshape(len(sub), -1), axis=1)
-        if reach > 1:
-            grid = np.zeros(tuple(nb))
-            grid[tuple(sub.T)] = e
-            e = ndimage.maximum_filter(grid, size=reach, mode="nearest")[tuple(sub.T)]
+        if screen is None:
+            src = np.where(np.isnan(nodes.val), cur, nodes.val)
+            e = gain * _d4(src, sub, nxt, mn) * slope(vals).reshape(len(sub), -1).max(axis=1)
+        else:  # the coarser interpolant's miss (measured) over the cubic's gain at r x the nodes
+            r_min = float(min(v for v, s0 in zip(r, st, strict=True) if s0 > 1))
+            d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals) / r_min**order
+            e = d.reshape(len(sub), -1).max(axis=1)
         est_max = max(est_max, float(e.max()))
         hot = (e > tol) | sub_forced
-        flagged, forced_set = sub[hot], sub_forced[hot]
+        flagged, forced = sub[hot], sub_forced[hot]
     stats = dict(
         cells=int(np.prod(shape)),
         evaluated=nodes.count,
         lattice=int(np.prod(m)),
-        levels=[list(s) for s in levels],
+        levels=[list(v) for v in levels],
         refined_blocks=counts,
         exact_cells=exact,
+        probes=probes,
         est_max=est_max,
     )
-    return to_p(cur.reshape(-1)).reshape(shape), stats
+    box = cur[: shape[0], : shape[1], : shape[2]]
+    return to_p(box.reshape(-1)).reshape(shape), stats
