@@ -1,23 +1,31 @@
-"""P_g at cell resolution from a lattice (issue 18): the flow's log-density at every `stride`-th
-cell per axis, tricubic (Lagrange, 4 nodes an axis) at every cell, and the flow itself at the
-cells of the blocks where that interpolation is measured to be off.
+"""P_g at cell resolution from a hierarchy of lattices (issue 18): the flow's log-density at every
+`stride`-th cell per axis, tricubic (Lagrange, 4 nodes an axis) at every cell; in the blocks
+where that is measured to be off, a finer lattice, and so on down to the cells themselves.
 
-The log-density is smooth at the lattice's scale (the prior is blurry; its fourth differences at
-0.1 m are ~1e-4 nats inside an aircraft), so a cubic is far closer than trilinear interpolation
-of P_g (40x on a 3.3 m cube of f18-port-near's interior at stride 2, docs/dev-notes/
-issue-18-pg-band-13.md); the edges use one-sided stencils (no node outside the lattice), and a
-lattice node past the grid's last cell is evaluated where it lies (a little outside the box).
+The log-density is smooth at the lattice's scale almost everywhere (the prior is blurry; a cubic
+is far closer than trilinear interpolation of P_g, docs/dev-notes/issue-18-pg-band-13.md), but
+not at thin parts (a fin, a twin boom: a few cells across), so one lattice is either too coarse
+there or too fine elsewhere (issue-18-pg-14.md). The lattices (`level_strides`): every axis
+with a stride > 2 goes to its largest divisor <= half of it, then all go to 1; (6, 6, 2) ->
+(3, 3, 2) -> cells. Every lattice's nodes are nodes of the next, and the lattice covers the
+grid with its last node past the last cell (evaluated where it lies, a little outside the box).
 
-The check: the lattice of stride 2 x `stride` is part of the lattice, and the cubic from it
-predicts the other nodes; its miss there, e, is measured with the flow's own values. A cubic's
-error scales with the fourth power of the spacing, so the stride's error near a node is about
-e / 16; every block (a cube of stride^3 cells between lattice nodes) whose corners (and their
-neighbours) hold an estimate, in P_g, above `tol` is evaluated whole at cell resolution, as are
-the blocks that hold a `focus` cell. The estimate is a measurement, not a bound, so the error
-against the dense grid is measured over the whole box (`scripts/bench_pg_band.py --adaptive`).
+The check, a measurement: a block (stride^3 cells between nodes) is screened by the lattice's
+own 4th differences at its corners (what a cubic's error goes with) times the slope of P_g
+there; the flow is evaluated at the centre of each block the screen passes (a node of the
+next lattice), and a block whose cubic misses P_g there by more than `tol` goes to the next
+lattice, with its 26 neighbours where the miss exceeds `spread` x `tol` (a cubic's miss rings
+into the blocks whose stencils share its nodes). On a finer lattice the flow is evaluated at
+its nodes in the flagged blocks only; the nodes its cubics read outside them take the coarser
+cubic's values (small weights, and the coarser cubic is within `tol` there by the check). A
+finer block goes on down where the coarser cubic's measured miss over it, divided by r^`order`
+for r times the nodes an axis, exceeds `tol` in P_g (a cubic's gain is r^4 where it resolves
+the field, less where it does not). Blocks holding a `focus` cell go down to the cells. The
+error against the dense grid is measured over every cell of the box (`scripts/bench_pg_band.py
+--adaptive --dense`).
 
-The same inputs give the same grid: the evaluations run in a fixed order (sorted lattice
-indices), and with a fixed-step solver a point's value does not depend on its batch."""
+The same inputs give the same grid: the evaluations run in a fixed order (sorted node indices),
+and with a fixed-step solver a point's value does not depend on its batch."""
 
 from __future__ import annotations
 
@@ -70,98 +78,20 @@ def tricubic(lattice: np.ndarray, mats: list[np.ndarray]) -> np.ndarray:
     return np.tensordot(out, mats[2], axes=(2, 1))
 
 
-def axis_miss(lattice: np.ndarray, axis: int) -> np.ndarray:
-    """|the cubic along `axis` from its even nodes - the value| at every node (0 at the even
-    nodes; 0 everywhere when the axis has fewer than 5 nodes: no coarser cubic to test)."""
-    m = lattice.shape[axis]
-    if m < 5:
-        return np.zeros(lattice.shape)
-    even = np.take(lattice, np.arange(0, m, 2), axis=axis)
-    w = cubic_weights(np.arange(m) / 2.0, even.shape[axis])
-    pred = np.moveaxis(np.tensordot(w, np.moveaxis(even, axis, 0), axes=(1, 0)), 0, axis)
-    return np.abs(pred - lattice)
-
-
-def block_estimate(lattice: np.ndarray, strides, slope, *, reach: int = 3) -> np.ndarray:
-    """(blocks an axis): the estimated error in P_g of the cubic inside each block: near each
-    node the coarser lattice's miss along the worst axis / 16 (a cubic's error goes with the
-    spacing's fourth power) times the slope of P_g there, the worst over the `reach`^3 nodes
-    around, and a block takes the worst of its eight corners."""
-    m = lattice.shape
-    zero = np.zeros(m)
-    miss = np.max([axis_miss(lattice, a) if strides[a] > 1 else zero for a in range(3)], axis=0)
-    est = miss / 16.0 * slope(lattice)
-    if reach > 1:
-        est = ndimage.maximum_filter(est, size=reach, mode="nearest")
-    est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)
-    return est[tuple(slice(max(k - 1, 1)) for k in m)]
-
-
-def refine(
-    evaluate: Callable[[np.ndarray], np.ndarray],
-    to_p: Callable[[np.ndarray], np.ndarray],
-    slope: Callable[[np.ndarray], np.ndarray],
-    shape,
-    *,
-    stride,
-    tol: float,
-    focus: np.ndarray | None = None,
-) -> tuple[np.ndarray, dict]:
-    """(P_g (shape) float64, stats). `evaluate(ijk (M, 3) int) -> log-density (M,)` at integer
-    cell coordinates (possibly past the last cell), `to_p(logp) -> P_g`, `slope(logp) -> dP_g /
-    dlogp` (to put the log-density's miss in P_g); `stride` one int or one an axis."""
-    st = [int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,))]
-    if min(st) < 1:
-        raise ValueError(f"strides must be >= 1, got {stride}")
-    shape = tuple(int(n) for n in shape)
-    m = [-(-(n - 1) // s) + 1 for n, s in zip(shape, st, strict=True)]  # nodes an axis, last >= n-1
-    nodes = _Nodes(evaluate, [(k - 1) * s + 1 for k, s in zip(m, st, strict=True)])
-    axes = [np.arange(k) * s for k, s in zip(m, st, strict=True)]
-    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
-    lat = nodes.get(g.reshape(-1, 3)).reshape(m)
-    mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, st, m, strict=True)]
-    p = to_p(tricubic(lat, mats).reshape(-1)).reshape(shape)
-    nb = [max(k - 1, 1) for k in m]  # blocks an axis
-    est = block_estimate(lat, st, slope)
-    bad = est > tol
-    if focus is not None:
-        f = np.asarray(focus, bool)
-        pad = [(0, max(b * s - n, 0)) for b, s, n in zip(nb, st, shape, strict=True)]
-        f = np.pad(f, pad)[tuple(slice(b * s) for b, s in zip(nb, st, strict=True))]
-        bad |= f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).any(axis=(1, 3, 5))
-    blocks = np.argwhere(bad)
-    off = np.stack(np.meshgrid(*[np.arange(s) for s in st], indexing="ij"), -1).reshape(-1, 3)
-    cells = (blocks[:, None, :] * np.asarray(st) + off[None]).reshape(-1, 3)
-    cells = cells[np.all(cells < np.asarray(shape), axis=1)]
-    if len(cells):
-        p[tuple(cells.T)] = to_p(nodes.get(cells))
-    stats = dict(
-        cells=int(np.prod(shape)),
-        evaluated=nodes.count,
-        lattice=int(np.prod(m)),
-        blocks=int(np.prod(nb)),
-        refined_blocks=len(blocks),
-        exact_cells=len(cells),
-        est_max=float(est.max()) if est.size else 0.0,
-    )
-    return p, stats
-
-
-# ---- the hierarchy: a lattice refined to finer lattices where the coarser one misses -----------
-
-
 def level_strides(stride) -> list[tuple[int, int, int]]:
-    """The lattices' strides, coarsest first, down to (1, 1, 1): each axis's next stride is its
-    largest divisor <= half of it (8 -> 4 -> 2 -> 1, 6 -> 3 -> 1, 5 -> 1), so every lattice's
-    nodes are nodes of the next one."""
-    st = [int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,))]
+    """The lattices' strides, coarsest first, down to (1, 1, 1): every axis with a stride > 2
+    goes to its largest divisor <= half of it (8 -> 4 -> 2, 6 -> 3), and where that would be 1
+    (5, 3) or no axis is > 2 the next is the cells; so every lattice's nodes are nodes of the
+    next. (6, 6, 2) -> (3, 3, 2) -> (1, 1, 1)."""
+    st = tuple(int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,)))
     if min(st) < 1:
         raise ValueError(f"strides must be >= 1, got {stride}")
-    out = [tuple(st)]
+    out = [st]
     while max(out[-1]) > 1:
-        nxt = [max([d for d in range(1, s // 2 + 1) if s % d == 0], default=1) for s in out[-1]]
-        out.append(tuple(nxt))
-    return out  # type: ignore[return-value]
+        half = [max(d for d in range(1, v // 2 + 1) if v % d == 0) if v > 2 else v for v in out[-1]]
+        done = max(out[-1]) <= 2 or any(h == 1 < v for h, v in zip(half, out[-1], strict=True))
+        out.append((1, 1, 1) if done else (half[0], half[1], half[2]))
+    return out
 
 
 def _lagrange4(u: np.ndarray, k: int) -> np.ndarray:
@@ -191,17 +121,6 @@ def _block_cubic(cache: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
     return np.einsum("nia,najk->nijk", ws[0], v)
 
 
-def _stencil_nodes(blocks: np.ndarray, st, m, padded) -> np.ndarray:
-    """(N,) the distinct lattice nodes the blocks' cubics read, as flat indices of `padded`."""
-    flat = np.zeros((len(blocks), 1, 1, 1), np.int64)
-    for a in range(3):
-        k = min(4, m[a])
-        base = np.clip(blocks[:, a] - (k - 1) // 2, 0, m[a] - k)
-        pos = (base[:, None] + np.arange(k)[None, :]) * st[a]
-        flat = flat * int(padded[a]) + np.expand_dims(pos, tuple(d for d in (1, 2, 3) if d != a + 1))
-    return np.unique(flat)
-
-
 def _scatter(grid: np.ndarray, blocks: np.ndarray, st, vals: np.ndarray) -> np.ndarray:
     """Write (B, s0, s1, s2) block values into `grid` (cells past its end dropped); returns the
     old values at the same cells, (B, s0, s1, s2), NaN past the end."""
@@ -229,7 +148,9 @@ def _d4(src: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
     """(B,) the largest, over a block's 8 corner nodes, of the sum over the axes (stride > 1) of
     |the lattice's 4th difference| along the axis there (5 nodes, shifted inwards at the ends):
     h^4 times the 4th derivative the cubic's error goes with."""
-    corners = blocks[:, None, :] + np.stack(np.meshgrid(*[[0, 1]] * 3, indexing="ij"), -1).reshape(-1, 3)
+    corners = blocks[:, None, :] + np.stack(np.meshgrid(*[[0, 1]] * 3, indexing="ij"), -1).reshape(
+        -1, 3
+    )
     total = np.zeros(corners.shape[:2])
     for a in range(3):
         if st[a] == 1 or m[a] < 5:
@@ -248,7 +169,14 @@ def _mark(shape, idx: np.ndarray) -> np.ndarray:
     return out
 
 
-def refine_levels(
+def _hull(blocks: np.ndarray, r: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(N,) the nodes of the lattice `step` in the closed blocks (r nodes an axis a block), as
+    cell coordinates (N, 3)."""
+    g = np.stack(np.meshgrid(*[np.arange(v + 1) for v in r], indexing="ij"), -1).reshape(-1, 3)
+    return ((blocks[:, None, :] * r + g[None]) * step).reshape(-1, 3)
+
+
+def refine(
     evaluate: Callable[[np.ndarray], np.ndarray],
     to_p: Callable[[np.ndarray], np.ndarray],
     slope: Callable[[np.ndarray], np.ndarray],
@@ -256,114 +184,76 @@ def refine_levels(
     *,
     stride,
     tol: float,
+    screen: float,
+    spread: float,
+    order: float,
     focus: np.ndarray | None = None,
-    gain: float = 1.0 / 16.0,
-    screen: float | None = None,
-    grow: bool = False,
-    spread: float = np.inf,
-    order: float = 4.0,
 ) -> tuple[np.ndarray, dict]:
-    """(P_g (shape) float64, stats): the log-density on the lattice of `stride`, tricubic; then,
-    in each block whose estimated error in P_g exceeds `tol`, on the next finer lattice
-    (`level_strides`: the flow at its nodes in the block, the coarser interpolant's values at
-    its nodes outside, which the block's cubics read with small weights), and so on down to the
-    cells themselves (exact). A block's estimate: `gain` x the lattice's 4th differences at its
-    corners (`_d4`) x the largest slope of P_g in it. Blocks holding a `focus` cell go down to
-    the cells. Arguments as `refine`."""
+    """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
+    log-density (M,)` at integer cell coordinates (possibly past the last cell), `to_p(logp) ->
+    P_g`, `slope(logp) -> dP_g / dlogp`; `stride` one int or one an axis; `tol` (P_g) the
+    probes' and the finer lattices' threshold, `screen` the 4th-difference screen's (P_g, 1/16
+    of the differences times the slope), `spread` and `order` as in the module's text."""
     levels = level_strides(stride)
-    shape = tuple(int(n) for n in shape)
+    shape = tuple(int(v) for v in shape)
     n = np.asarray(shape)
+    s0 = np.asarray(levels[0])
     m = [(k - 1) // s + 2 for k, s in zip(shape, levels[0], strict=True)]  # last node > n - 1
     padded = [(k - 1) * s + 1 for k, s in zip(m, levels[0], strict=True)]
     nodes = _Nodes(evaluate, padded)
     axes = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
-    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
-    lat = nodes.get(g.reshape(-1, 3)).reshape(m)
-    mats = [cubic_weights(np.arange(p) / float(s), k) for p, s, k in zip(padded, levels[0], m)]
-    cur = tricubic(lat, mats)  # (padded): the current log-density, nodes and cells
-    nb = [-(-k // s) for k, s in zip(shape, levels[0], strict=True)]
-    flagged = np.argwhere(np.ones(nb, bool))
-    sl = _block_max(slope(cur[: shape[0], : shape[1], : shape[2]]), levels[0])
-    est = gain * _d4(cur, flagged, levels[0], m) * sl[tuple(flagged.T)]
-    forced = np.zeros(len(flagged), bool)
+    lat = nodes.get(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)).reshape(m)
+    mats = [
+        cubic_weights(np.arange(p) / float(s), k)
+        for p, s, k in zip(padded, levels[0], m, strict=True)
+    ]
+    cur = tricubic(lat, mats)  # (padded): the current log-density at every node and cell
+    nb = tuple(-(-k // s) for k, s in zip(shape, levels[0], strict=True))
+    box = (slice(shape[0]), slice(shape[1]), slice(shape[2]))
+    blocks = np.argwhere(np.ones(nb, bool))
+    est = _d4(cur, blocks, levels[0], m) / 16.0 * _block_max(slope(cur[box]), levels[0]).ravel()
+    forced = np.zeros(nb, bool)
     if focus is not None:
-        forced = (_block_max(np.asarray(focus, np.float64), levels[0]) > 0)[tuple(flagged.T)]
-    est_max = float(est.max()) if len(est) else 0.0
-    probes = 0
-    if screen is None:
-        hot = (est > tol) | forced
-    else:  # the flow at the centres of the blocks the screen passes: the cubic's miss there
-        grid_shape = tuple(nb)
-        probed = np.zeros(grid_shape, bool)
-        hot_grid = np.zeros(grid_shape, bool)
-        if focus is not None:
-            hot_grid[tuple(flagged[forced].T)] = True
-        step = np.asarray(levels[0])
-
-        def probe(blocks: np.ndarray) -> np.ndarray:
-            c = np.minimum(blocks * step + step // 2, n - 1)
-            probed[tuple(blocks.T)] = True
-            return np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c)))
-
-        todo = flagged[(est > screen) & ~forced]
-        while len(todo):
-            probes += len(todo)
-            miss = probe(todo)
-            new = todo[miss > tol]
-            hot_grid[tuple(new.T)] = True
-            big = todo[miss > spread * tol]  # a miss this large rings into the neighbours
-            hot_grid |= ndimage.binary_dilation(_mark(grid_shape, big), np.ones((3, 3, 3), bool))
-            if not grow:
-                break
-            ring = ndimage.binary_dilation(np.zeros(grid_shape, bool) | _mark(grid_shape, new), np.ones((3, 3, 3), bool))
-            todo = np.argwhere(ring & ~probed & ~hot_grid)
-        hot = hot_grid[tuple(flagged.T)]
-    flagged, forced = flagged[hot], forced[hot]
-    counts, exact = [], 0
+        forced = _block_max(np.asarray(focus, np.float64), levels[0]) > 0
+    todo = blocks[(est > screen) & ~forced.ravel()]
+    c = np.minimum(todo * s0 + s0 // 2, n - 1)  # the centres (a node of the next lattice)
+    miss = np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c))) if len(c) else np.zeros(0)
+    hot = forced | _mark(nb, todo[miss > tol])
+    hot |= ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
+    flagged = np.argwhere(hot)
+    forced_set = forced[tuple(flagged.T)]
+    counts, exact, probes = [], 0, len(c)
     for st, nxt in zip(levels[:-1], levels[1:], strict=False):
         counts.append(len(flagged))
         if not len(flagged):
             break
         r = np.asarray(st) // np.asarray(nxt)
-        if max(nxt) == 1:  # the cells themselves
-            off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1)
-            cells = (flagged[:, None, :] * r + off.reshape(-1, 3)[None]).reshape(-1, 3)
-            cells = cells[np.all(cells < n, axis=1)]
-            cur[tuple(cells.T)] = nodes.get(cells)
-            exact = len(cells)
-            break
-        # the finer lattice's nodes in the flagged blocks (their closed hulls): the flow
-        hull = np.stack(np.meshgrid(*[np.arange(v + 1) for v in r], indexing="ij"), -1)
-        real = ((flagged[:, None, :] * r + hull.reshape(-1, 3)[None]) * np.asarray(nxt)).reshape(-1, 3)
-        nodes.get_flat(np.unique(np.ravel_multi_index(tuple(real.T), nodes.padded)))
-        src = np.where(np.isnan(nodes.val), cur, nodes.val)
         off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1).reshape(-1, 3)
         sub = (flagged[:, None, :] * r + off[None]).reshape(-1, 3)
-        sub_forced = np.repeat(forced, len(off))
-        keep = np.all(sub * np.asarray(nxt) < n, axis=1)
+        sub_forced = np.repeat(forced_set, len(off))
+        keep = np.all(sub * np.asarray(nxt) < n, axis=1)  # blocks holding a cell of the box
         sub, sub_forced = sub[keep], sub_forced[keep]
+        if max(nxt) == 1:  # the cells themselves
+            cur[tuple(sub.T)] = nodes.get(sub)
+            exact = len(sub)
+            break
+        hull = _hull(flagged, r, np.asarray(nxt))
+        nodes.get_flat(np.unique(np.ravel_multi_index(tuple(hull.T), nodes.padded)))
+        src = np.where(np.isnan(nodes.val), cur, nodes.val)  # outside the blocks: the coarser cubic
         mn = [(p - 1) // s + 1 for p, s in zip(padded, nxt, strict=True)]
         vals = _block_cubic(src, sub, nxt, mn)
         old = _scatter(cur, sub, nxt, vals)
-        if screen is None:
-            src = np.where(np.isnan(nodes.val), cur, nodes.val)
-            e = gain * _d4(src, sub, nxt, mn) * slope(vals).reshape(len(sub), -1).max(axis=1)
-        else:  # the coarser interpolant's miss (measured) over the cubic's gain at r x the nodes
-            r_min = float(min(v for v, s0 in zip(r, st, strict=True) if s0 > 1))
-            d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals) / r_min**order
-            e = d.reshape(len(sub), -1).max(axis=1)
-        est_max = max(est_max, float(e.max()))
-        hot = (e > tol) | sub_forced
-        flagged, forced = sub[hot], sub_forced[hot]
+        d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals)
+        e = d.reshape(len(sub), -1).max(axis=1) / float(min(v for v in r if v > 1)) ** order
+        down = (e > tol) | sub_forced
+        flagged, forced_set = sub[down], sub_forced[down]
     stats = dict(
         cells=int(np.prod(shape)),
         evaluated=nodes.count,
         lattice=int(np.prod(m)),
+        probes=probes,
         levels=[list(v) for v in levels],
         refined_blocks=counts,
         exact_cells=exact,
-        probes=probes,
-        est_max=est_max,
     )
-    box = cur[: shape[0], : shape[1], : shape[2]]
-    return to_p(box.reshape(-1)).reshape(shape), stats
+    return to_p(cur[box].reshape(-1)).reshape(shape), stats
