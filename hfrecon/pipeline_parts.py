@@ -38,8 +38,11 @@ class PriorSchedule:
     grid_resolution: float  # P_g is evaluated this coarse, then interpolated
     grid_mode: str  # "coarse", "band" (cell resolution near the surfaces) or "adaptive"
     band_width: float
-    grid_strides: tuple[int, int, int] = (5, 5, 2)  # grid_mode "adaptive" (PriorConfig)
-    grid_tol: float = 0.005
+    grid_strides: tuple[int, int, int] = (6, 6, 2)  # grid_mode "adaptive" (PriorConfig)
+    grid_tol: float = 0.003
+    grid_screen: float = 0.005
+    grid_spread: float = 3.0
+    grid_order: float = 2.5
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -57,6 +60,9 @@ class PriorSchedule:
             band_width=prior.band_width,
             grid_strides=prior.grid_strides,
             grid_tol=prior.grid_tol,
+            grid_screen=prior.grid_screen,
+            grid_spread=prior.grid_spread,
+            grid_order=prior.grid_order,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -106,8 +112,17 @@ def prior_grid(
         from hfrecon.prior.shape_prior import ShapePrior
 
         if isinstance(prior, ShapePrior):
-            s, tol = schedule.grid_strides, schedule.grid_tol
-            return prior.occupancy_adaptive(latent, tspec, target, stride=s, tol=tol)
+            sc = schedule
+            return prior.occupancy_adaptive(
+                latent,
+                tspec,
+                target,
+                stride=sc.grid_strides,
+                tol=sc.grid_tol,
+                screen=sc.grid_screen,
+                spread=sc.grid_spread,
+                order=sc.grid_order,
+            )
     if schedule.grid_mode == "band":
         from hfrecon.prior.shape_prior import ShapePrior
 

@@ -1,4 +1,4 @@
-"""P_g from a lattice, tricubic, refined where the lattice's own check says (issue 18)."""
+"""P_g from a hierarchy of lattices, tricubic, refined where the probes say (issue 18)."""
 
 import numpy as np
 import pytest
@@ -11,6 +11,9 @@ from hfrecon.prior.shape_prior import settings
 from hfrecon.types import GridSpec
 
 SHAPE = (41, 30, 19)
+# a low screen (the fields here are small) and order 2 (bumps of 2 cells: the prior's finest
+# parts are wider; the shipped 2.5 is chosen on the dives' dense grids, issue-18-pg-14.md)
+OPTS = dict(screen=0.0005, spread=3.0, order=2.0)
 
 
 def _cells(shape):
@@ -49,9 +52,22 @@ def test_cubic_weights_reproduce_cubics_and_nodes():
         np.testing.assert_allclose(w[::step], np.eye(m), atol=1e-12)
 
 
+def test_level_strides():
+    """Every lattice's nodes are nodes of the next; the last is the cells."""
+    assert pg_adaptive.level_strides((6, 6, 2)) == [(6, 6, 2), (3, 3, 2), (1, 1, 1)]
+    assert pg_adaptive.level_strides((8, 8, 2)) == [(8, 8, 2), (4, 4, 2), (2, 2, 2), (1, 1, 1)]
+    assert pg_adaptive.level_strides(5) == [(5, 5, 5), (1, 1, 1)]
+    assert pg_adaptive.level_strides((4, 4, 1)) == [(4, 4, 1), (2, 2, 1), (1, 1, 1)]
+    for st in ((6, 6, 2), (8, 8, 2), (12, 9, 4)):
+        lv = pg_adaptive.level_strides(st)
+        assert all(
+            np.all(np.asarray(a) % np.asarray(b) == 0) for a, b in zip(lv[:-1], lv[1:], strict=True)
+        )
+
+
 def test_smooth_field_from_the_lattice_alone():
     """A smooth field: within 0.01 of the dense grid everywhere, no block refined, only the
-    lattice evaluated (a share of the cells), each node once."""
+    lattice and the screened probes evaluated (a share of the cells), each point once."""
     calls = []
 
     def evaluate(ijk):
@@ -59,25 +75,51 @@ def test_smooth_field_from_the_lattice_alone():
         return _blob(ijk)
 
     dense = _sigmoid(_blob(_cells(SHAPE))).reshape(SHAPE)
-    p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, stride=(4, 4, 2), tol=0.002)
+    p, stats = pg_adaptive.refine(
+        evaluate, _sigmoid, _slope, SHAPE, stride=(4, 4, 2), tol=0.002, **OPTS
+    )
     assert np.abs(p - dense).max() <= 0.01
-    assert stats["refined_blocks"] == 0 and stats["evaluated"] == stats["lattice"] == sum(calls)
+    assert stats["refined_blocks"] == [0] and stats["exact_cells"] == 0
+    assert stats["evaluated"] == stats["lattice"] + stats["probes"] == sum(calls)
     assert stats["evaluated"] * 15 < stats["cells"]
+
+
+def test_the_probe_finds_what_the_lattice_misses():
+    """A bump narrower than a block, between the lattice's nodes: the lattice alone is far off,
+    the screen passes its blocks, the probe at a block's centre catches the miss, and the finer
+    lattice (3, 3, 2) then the cells bring the whole grid within 0.01; the bump's cell is the
+    flow's own value."""
+    y0 = np.array([9.0, 9.0, 6.0])  # the centre of block (1, 1, 3) of (6, 6, 2): a probe
+
+    def evaluate(ijk):
+        y = np.asarray(ijk, np.float64) - y0
+        return _blob(ijk) + 3.0 * np.exp(-0.5 * (y**2).sum(axis=1) / 2.0**2)
+
+    dense = _sigmoid(evaluate(_cells(SHAPE))).reshape(SHAPE)
+    kw = dict(stride=(6, 6, 2), tol=0.003, **OPTS)
+    loose, st0 = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, **(kw | dict(tol=10.0)))
+    assert np.abs(loose - dense).max() > 0.05 and st0["refined_blocks"] == [0]
+    p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, **kw)
+    assert stats["refined_blocks"][0] > 0 and stats["exact_cells"] > 0
+    assert np.abs(p - dense).max() <= 0.01
+    assert p[9, 9, 6] == dense[9, 9, 6]
+    assert stats["evaluated"] < 0.5 * stats["cells"]
 
 
 def test_a_bump_finer_than_the_lattice_is_found_and_evaluated():
     """A narrow bump the lattice cannot follow: without refinement the grid is far off there;
-    with it, the blocks around the bump are evaluated at every cell (exact), the rest is
-    interpolated, and the whole grid is within 0.01."""
+    with it, the blocks around the bump go to the finer lattices, and the whole grid is within
+    0.01 from under half of its cells."""
     dense = _sigmoid(_blob(_cells(SHAPE), bump=3.0)).reshape(SHAPE)
 
     def evaluate(ijk):
         return _blob(ijk, bump=3.0)
 
-    loose, _ = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, stride=4, tol=1.0)
+    kw = dict(stride=4, **OPTS)
+    loose, _ = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, tol=10.0, **kw)
     assert np.abs(loose - dense).max() > 0.05
-    p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, stride=4, tol=0.002)
-    assert stats["refined_blocks"] > 0 and stats["exact_cells"] < 0.5 * stats["cells"]
+    p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, tol=0.002, **kw)
+    assert stats["refined_blocks"][0] > 0 and stats["evaluated"] < 0.5 * stats["cells"]
     assert np.abs(p - dense).max() <= 0.01
     assert p[10, 10, 6] == dense[10, 10, 6]  # the bump's cell: evaluated, not interpolated
 
@@ -89,9 +131,16 @@ def test_focus_blocks_are_exact():
     focus[37, 27, 17] = True  # a corner block (the last, partial one)
     focus[5, 22, 3] = True
     p, stats = pg_adaptive.refine(
-        lambda ijk: _blob(ijk, bump=3.0), _sigmoid, _slope, SHAPE, stride=4, tol=1.0, focus=focus
+        lambda ijk: _blob(ijk, bump=3.0),
+        _sigmoid,
+        _slope,
+        SHAPE,
+        stride=4,
+        tol=10.0,
+        focus=focus,
+        **OPTS,
     )
-    assert stats["refined_blocks"] == 2
+    assert stats["refined_blocks"][0] == 2
     np.testing.assert_array_equal(p[36:, 24:28, 16:], dense[36:, 24:28, 16:])
     np.testing.assert_array_equal(p[4:8, 20:24, 0:4], dense[4:8, 20:24, 0:4])
     assert np.abs(p - dense)[20:30, 15:25, 5:10].max() > 0  # elsewhere: interpolated
@@ -99,7 +148,7 @@ def test_focus_blocks_are_exact():
 
 def test_bad_stride():
     with pytest.raises(ValueError, match="stride"):
-        pg_adaptive.refine(_blob, _sigmoid, _slope, SHAPE, stride=0, tol=0.01)
+        pg_adaptive.refine(_blob, _sigmoid, _slope, SHAPE, stride=0, tol=0.01, **OPTS)
 
 
 @pytest.mark.usefixtures("torch_one_thread")
@@ -115,12 +164,13 @@ def test_flow_against_dense_grid(tmp_path):
     h = 2 * half / n
     spec = GridSpec(origin=np.full(3, -half + h / 2), resolution=h, shape=(n, n, n))
     dense = prior.occupancy_grid(latent, spec, target, dense=True).astype(np.float64)
-    p = prior.occupancy_adaptive(latent, spec, target, stride=3, tol=0.002)
+    kw = dict(stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5)
+    p = prior.occupancy_adaptive(latent, spec, target, **kw)
     stats = dict(prior.last_grid_stats)
     assert np.abs(p - dense).max() <= 0.01
     assert stats["evaluated"] <= 0.25 * stats["cells"]
     prior.chunk = 97
-    again = prior.occupancy_adaptive(latent, spec, target, stride=3, tol=0.002)
+    again = prior.occupancy_adaptive(latent, spec, target, **kw)
     np.testing.assert_allclose(again, p, atol=1e-6)  # fixed steps: no batch dependence
 
 
@@ -138,14 +188,22 @@ def test_pipeline_grid_mode_adaptive():
         def __init__(self):  # no weights: only the call is checked
             self.calls = []
 
-        def occupancy_adaptive(self, latent, spec, target, *, stride, tol, focus=None):
-            self.calls.append((spec.shape, stride, tol))
+        def occupancy_adaptive(self, latent, spec, target, *, focus=None, **kw):
+            self.calls.append((spec.shape, kw))
             return np.ones(spec.shape, np.float32)
 
-    cfg = PriorConfig(grid_mode="adaptive", grid_strides=(3, 4, 2), grid_tol=0.004)
+    cfg = PriorConfig(
+        grid_mode="adaptive",
+        grid_strides=(3, 4, 2),
+        grid_tol=0.004,
+        grid_screen=0.006,
+        grid_spread=2.0,
+        grid_order=3.0,
+    )
     schedule = PriorSchedule.from_config(cfg, FusionConfig())
     a = Adaptive()
     g = prior_grid(a, np.zeros(3), ws, schedule, lambda: np.zeros((0, 3)))
     assert g.shape == ws.target_shape() and np.all(g == 1.0)
-    assert a.calls == [(ws.target_shape(), (3, 4, 2), 0.004)]
+    kw = dict(stride=(3, 4, 2), tol=0.004, screen=0.006, spread=2.0, order=3.0)
+    assert a.calls == [(ws.target_shape(), kw)]
     assert PriorConfig().grid_mode == "coarse"

@@ -96,13 +96,35 @@ class PriorConfig(Section):
         description="P_g grid: 'coarse' at fusion.prior_resolution, interpolated; 'band' adds the "
         "flow at cell resolution near the measured/mirrored surface and the prior's own surface; "
         "'adaptive' every cell within ~0.01 of the dense grid (a lattice of grid_strides cells, "
-        "tricubic, the flow in the blocks its check flags; hfrecon/prior/pg_adaptive.py).",
+        "tricubic, finer lattices down to the cells where its probes miss; "
+        "hfrecon/prior/pg_adaptive.py).",
     )
     grid_strides: tuple[Int, Int, Int] = Field(
-        default=(5, 5, 2), description="grid_mode 'adaptive': lattice strides (x, y, z), cells."
+        default=(6, 6, 2), description="grid_mode 'adaptive': lattice strides (x, y, z), cells."
     )
     grid_tol: Float = Field(
-        default=0.005, gt=0, description="grid_mode 'adaptive': the check's tolerance, P_g."
+        default=0.003,
+        gt=0,
+        description="grid_mode 'adaptive': a block goes to the finer lattice where its cubic "
+        "misses the flow at its centre (or the finer lattice's estimate exceeds this), P_g.",
+    )
+    grid_screen: Float = Field(
+        default=0.005,
+        gt=0,
+        description="grid_mode 'adaptive': blocks whose 4th-difference estimate is below this "
+        "(P_g) are not probed.",
+    )
+    grid_spread: Float = Field(
+        default=3.0,
+        gt=0,
+        description="grid_mode 'adaptive': a probe missing by more than this x grid_tol sends "
+        "the block's 26 neighbours to the finer lattice too.",
+    )
+    grid_order: Float = Field(
+        default=2.5,
+        gt=0,
+        description="grid_mode 'adaptive': a finer lattice's error = the coarser one's measured "
+        "miss / r^this (r times the nodes an axis).",
     )
     band_width: Float = Field(
         default=0.3, gt=0, description="Half-width of grid_mode 'band' around measured points, m."

@@ -233,6 +233,7 @@ def refine(
         sub_forced = np.repeat(forced_set, len(off))
         keep = np.all(sub * np.asarray(nxt) < n, axis=1)  # blocks holding a cell of the box
         sub, sub_forced = sub[keep], sub_forced[keep]
+        parent = np.repeat(np.arange(len(flagged)), len(off))[keep]
         if max(nxt) == 1:  # the cells themselves
             cur[tuple(sub.T)] = nodes.get(sub)
             exact = len(sub)
@@ -245,6 +246,12 @@ def refine(
         old = _scatter(cur, sub, nxt, vals)
         d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals)
         e = d.reshape(len(sub), -1).max(axis=1) / float(min(v for v in r if v > 1)) ** order
+        # and the finer cubic's own miss at the coarser block's probe, where that is not a node
+        # of it (an axis the finer lattice keeps, z in (6, 6, 2) -> (3, 3, 2)): measured
+        c = np.minimum(flagged * np.asarray(st) + np.asarray(st) // 2, n - 1)
+        flow = nodes.val[tuple(c.T)]
+        pm = np.where(np.isnan(flow), 0.0, np.abs(to_p(cur[tuple(c.T)]) - to_p(flow)))
+        e = np.maximum(e, pm[parent])
         down = (e > tol) | sub_forced
         flagged, forced_set = sub[down], sub_forced[down]
     stats = dict(

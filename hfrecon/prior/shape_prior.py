@@ -302,12 +302,15 @@ class ShapePrior:
         *,
         stride: int | tuple[int, int, int],
         tol: float,
+        screen: float,
+        spread: float,
+        order: float,
         focus: np.ndarray | None = None,
     ) -> np.ndarray:
         """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the log-density on a lattice
-        of every `stride`-th cell, tricubic at the cells, and the flow itself in the blocks where
-        the lattice's own check puts the interpolation's error in P_g above `tol` and where the
-        (shape) bool `focus` holds a cell (`pg_adaptive.refine`)."""
+        of every `stride`-th cell, tricubic, and finer lattices down to the cells in the blocks
+        where the flow at their centres says the cubic misses by more than `tol`, and where the
+        (shape) bool `focus` holds a cell (`pg_adaptive.refine`, the `prior.grid_*` settings)."""
         cal, _ = self.calibration(latent)
         z = self._latent(latent)
         origin, res = np.asarray(spec.origin, np.float64), float(spec.resolution)
@@ -321,7 +324,16 @@ class ShapePrior:
             return q * (1.0 - q) / cal.width
 
         p, stats = pg_adaptive.refine(
-            logp, cal, slope, spec.shape, stride=stride, tol=tol, focus=focus
+            logp,
+            cal,
+            slope,
+            spec.shape,
+            stride=stride,
+            tol=tol,
+            screen=screen,
+            spread=spread,
+            order=order,
+            focus=focus,
         )
         self.last_grid_stats = stats
         return p.astype(np.float32)
