@@ -224,12 +224,14 @@ def chunks(path: Path, prior: ShapePrior, a: argparse.Namespace) -> None:
             )
 
 
-def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
+def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path | None) -> dict:
     """`ShapePrior.occupancy_adaptive` against the dense grid at cell resolution: its CPU (best of
     --repeat) against the dense grid's (the flow's CPU a cell, best of --repeat, alternating with
     it: a contiguous block of --k cells and --k random cells, at the pipeline's chunk, times the
-    cells); its error over --k random cells of the whole box and (--band-error) at every cell
-    of the band (measured + mirrored + --samples completion samples, +- --width)."""
+    cells); its error over --k random cells of the whole box, with `dense` (the flow's
+    log-density at every cell for this run's latent, from --make-dense) over every cell, and
+    (--band-error) at every cell of the band (measured + mirrored + --samples completion
+    samples, +- --width)."""
     target, spec, seen = load_run(path)
     rng = np.random.default_rng(a.seed)
     z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
@@ -244,17 +246,15 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
     block = np.arange(start, start + a.k)
     rand = np.sort(rng.choice(n, a.k, replace=False))
     flow(block[:256])  # warm
-    sx, sy, sz = (int(v) for v in a.strides.split(","))
-    strides = (sx, sy, sz)
+    strides = tuple(int(v) for v in a.strides.split(","))
+    opts = dict(stride=strides, tol=a.tol, screen=a.screen, spread=a.spread, order=a.order)
     rates, t_ad, ref = [], [], None
     grid = None
     for _ in range(a.repeat):
         _, tb = timed(lambda: flow(block))
         ref, tr = timed(lambda: flow(rand))
         rates.append(min(tb, tr) / a.k)
-        grid, t = timed(
-            lambda: prior.occupancy_adaptive(z, spec, target, stride=strides, tol=a.tol)
-        )
+        grid, t = timed(lambda: prior.occupancy_adaptive(z, spec, target, **opts))
         t_ad.append(t)
     assert grid is not None and ref is not None
     stats = dict(prior.last_grid_stats)
@@ -267,6 +267,7 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
         cells=n,
         evaluated=stats["evaluated"],
         lattice=stats["lattice"],
+        probes=stats["probes"],
         exact_cells=stats["exact_cells"],
         by_cells=n / stats["evaluated"],
         ms_per_cell=1e3 * min(rates),
@@ -274,9 +275,18 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
         adaptive_cpu_s=min(t_ad),
         ratio_cpu=min(rates) * n / min(t_ad),
         err_rand_max=float(e.max()),
-        err_rand_p99=float(np.quantile(e, 0.99)),
         rand_over=int((e > 0.01).sum()),
     )
+    if dense is not None:
+        d = np.load(dense)
+        if not np.array_equal(d["z"], z):
+            raise SystemExit(f"{dense}: another latent than this run's")
+        ea = np.abs(g - cal(d["logp"].reshape(-1)))
+        out |= dict(
+            err_all_max=float(ea.max()),
+            err_all_p999=float(np.quantile(ea, 0.999)),
+            all_over=int((ea > 0.01).sum()),
+        )
     if a.band_error:
         samples = prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
         focus = np.concatenate([seen, mirrored(target, seen), samples])
@@ -289,6 +299,21 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace) -> dict:
             band_over=int((eb > 0.01).sum()),
         )
     return out
+
+
+def dense_grid(path: Path, prior: ShapePrior, out: Path) -> None:
+    """The flow's log-density at every cell of a run's target box, for this bench's latent (the
+    --dense reference of --adaptive): `logp` (shape), `z`, and its CPU seconds."""
+    target, spec, seen = load_run(path)
+    rng = np.random.default_rng(0)
+    z = prior.encode(seen[rng.choice(len(seen), min(len(seen), 4096), replace=False)], target)
+    x = prior.to_model(spec.centres(), target)
+    lp = np.empty(len(x))
+    t0 = time.process_time()
+    for i in range(0, len(x), 65536):
+        lp[i : i + 65536] = prior._model_logp(z, x[i : i + 65536], prior.occupancy_tol)
+    np.savez(out, logp=lp.reshape(spec.shape), z=z, cpu=time.process_time() - t0)
+    print(f"{out}: {len(x)} cells, {time.process_time() - t0:.0f} CPU s", flush=True)
 
 
 def main() -> None:
@@ -305,8 +330,19 @@ def main() -> None:
     ap.add_argument("--field", action="store_true", help="the P_g field and solver error only")
     ap.add_argument("--chunks", action="store_true", help="the flow's cost a cell by chunk only")
     ap.add_argument("--adaptive", action="store_true", help="the lattice + tricubic grid instead")
-    ap.add_argument("--strides", default="6,6,2", help="--adaptive: lattice strides, cells")
-    ap.add_argument("--tol", type=float, default=0.002, help="--adaptive: the check's tol, P_g")
+    pc = CFG.prior
+    strides = ",".join(str(v) for v in pc.grid_strides)
+    ap.add_argument("--strides", default=strides, help="--adaptive: lattice strides, cells")
+    ap.add_argument("--tol", type=float, default=pc.grid_tol, help="--adaptive: grid_tol")
+    ap.add_argument("--screen", type=float, default=pc.grid_screen, help="--adaptive: grid_screen")
+    ap.add_argument("--spread", type=float, default=pc.grid_spread, help="--adaptive: grid_spread")
+    ap.add_argument("--order", type=float, default=pc.grid_order, help="--adaptive: grid_order")
+    ap.add_argument(
+        "--dense", type=Path, nargs="*", default=None, help="--adaptive: a dense logp file a run"
+    )
+    ap.add_argument(
+        "--make-dense", type=Path, nargs="*", default=None, help="write a dense logp file a run"
+    )
     ap.add_argument("--repeat", type=int, default=2, help="--adaptive: best of N (alternating)")
     ap.add_argument("--band-error", action="store_true", help="--adaptive: every band cell too")
     a = ap.parse_args()
@@ -315,6 +351,12 @@ def main() -> None:
     # dense grid's cost a cell): on torch's default (2 here) they cost up to 2x the CPU a cell
     torch.set_num_threads(max(CFG.prior.threads, 1))
     prior = ShapePrior.from_config(CFG.prior)
+    if a.dense is not None and len(a.dense) != len(a.runs):
+        raise SystemExit("--dense: one file a run")
+    if a.make_dense is not None:
+        for p, out in zip(a.runs, a.make_dense, strict=True):
+            dense_grid(p, prior, out)
+        return
     for i, p in enumerate(a.runs):
         if a.chunks:
             chunks(p, prior, a)
@@ -322,7 +364,8 @@ def main() -> None:
         if a.field:
             field(p, prior, a)
             continue
-        r = adaptive(p, prior, a) if a.adaptive else bench(p, prior, a)
+        dense = a.dense[i] if a.dense else None
+        r = adaptive(p, prior, a, dense) if a.adaptive else bench(p, prior, a)
         if i == 0:
             print("| " + " | ".join(r) + " |")
             print("|" + "---|" * len(r))
