@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -247,7 +248,9 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
     rand = np.sort(rng.choice(n, a.k, replace=False))
     flow(block[:256])  # warm
     strides = tuple(int(v) for v in a.strides.split(","))
-    opts = dict(stride=strides, tol=a.tol, screen=a.screen, spread=a.spread, order=a.order)
+    opts: dict[str, Any] = dict(
+        stride=strides, tol=a.tol, screen=a.screen, spread=a.spread, order=a.order
+    )
     rates, t_ad, ref = [], [], None
     grid = None
     for _ in range(a.repeat):

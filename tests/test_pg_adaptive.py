@@ -1,5 +1,7 @@
 """P_g from a hierarchy of lattices, tricubic, refined where the probes say (issue 18)."""
 
+from typing import Any
+
 import numpy as np
 import pytest
 from prior_fakes import DATA, TIGHT, save_small_prior
@@ -13,7 +15,7 @@ from hfrecon.types import GridSpec
 SHAPE = (41, 30, 19)
 # a low screen (the fields here are small) and order 2 (bumps of 2 cells: the prior's finest
 # parts are wider; the shipped 2.5 is chosen on the dives' dense grids, issue-18-pg-14.md)
-OPTS = dict(screen=0.0005, spread=3.0, order=2.0)
+OPTS: dict[str, Any] = dict(screen=0.0005, spread=3.0, order=2.0)
 
 
 def _cells(shape):
@@ -96,8 +98,9 @@ def test_the_probe_finds_what_the_lattice_misses():
         return _blob(ijk) + 3.0 * np.exp(-0.5 * (y**2).sum(axis=1) / 2.0**2)
 
     dense = _sigmoid(evaluate(_cells(SHAPE))).reshape(SHAPE)
-    kw = dict(stride=(6, 6, 2), tol=0.003, **OPTS)
-    loose, st0 = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, **(kw | dict(tol=10.0)))
+    kw: dict[str, Any] = dict(stride=(6, 6, 2), tol=0.003, **OPTS)
+    loose_kw: dict[str, Any] = kw | dict(tol=10.0)
+    loose, st0 = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, **loose_kw)
     assert np.abs(loose - dense).max() > 0.05 and st0["refined_blocks"] == [0]
     p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, **kw)
     assert stats["refined_blocks"][0] > 0 and stats["exact_cells"] > 0
@@ -115,7 +118,7 @@ def test_a_bump_finer_than_the_lattice_is_found_and_evaluated():
     def evaluate(ijk):
         return _blob(ijk, bump=3.0)
 
-    kw = dict(stride=4, **OPTS)
+    kw: dict[str, Any] = dict(stride=4, **OPTS)
     loose, _ = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, tol=10.0, **kw)
     assert np.abs(loose - dense).max() > 0.05
     p, stats = pg_adaptive.refine(evaluate, _sigmoid, _slope, SHAPE, tol=0.002, **kw)
@@ -164,7 +167,7 @@ def test_flow_against_dense_grid(tmp_path):
     h = 2 * half / n
     spec = GridSpec(origin=np.full(3, -half + h / 2), resolution=h, shape=(n, n, n))
     dense = prior.occupancy_grid(latent, spec, target, dense=True).astype(np.float64)
-    kw = dict(stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5)
+    kw: dict[str, Any] = dict(stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5)
     p = prior.occupancy_adaptive(latent, spec, target, **kw)
     stats = dict(prior.last_grid_stats)
     assert np.abs(p - dense).max() <= 0.01

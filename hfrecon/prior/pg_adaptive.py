@@ -83,10 +83,10 @@ def level_strides(stride) -> list[tuple[int, int, int]]:
     goes to its largest divisor <= half of it (8 -> 4 -> 2, 6 -> 3), and where that would be 1
     (5, 3) or no axis is > 2 the next is the cells; so every lattice's nodes are nodes of the
     next. (6, 6, 2) -> (3, 3, 2) -> (1, 1, 1)."""
-    st = tuple(int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,)))
-    if min(st) < 1:
+    v3 = [int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,))]
+    if min(v3) < 1:
         raise ValueError(f"strides must be >= 1, got {stride}")
-    out = [st]
+    out: list[tuple[int, int, int]] = [(v3[0], v3[1], v3[2])]
     while max(out[-1]) > 1:
         half = [max(d for d in range(1, v // 2 + 1) if v % d == 0) if v > 2 else v for v in out[-1]]
         done = max(out[-1]) <= 2 or any(h == 1 < v for h, v in zip(half, out[-1], strict=True))
@@ -219,7 +219,8 @@ def refine(
     c = np.minimum(todo * s0 + s0 // 2, n - 1)  # the centres (a node of the next lattice)
     miss = np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c))) if len(c) else np.zeros(0)
     hot = forced | _mark(nb, todo[miss > tol])
-    hot |= ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
+    ring = ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
+    hot |= np.asarray(ring, bool)
     flagged = np.argwhere(hot)
     forced_set = forced[tuple(flagged.T)]
     counts, exact, probes = [], 0, len(c)
