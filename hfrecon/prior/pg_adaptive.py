@@ -13,16 +13,18 @@ grid with its last node past the last cell (evaluated where it lies, a little ou
 The check, a measurement: a block (stride^3 cells between nodes) is screened by the lattice's
 own 4th differences at its corners (what a cubic's error goes with) times the slope of P_g
 there; the flow is evaluated at the centre of each block the screen passes (a node of the
-next lattice), and a block whose cubic misses P_g there by more than `tol` goes to the next
+next lattice where that halves every axis; with (3, 3, 2) the point where the finer cubic's z
+is checked, below), and a block whose cubic misses P_g there by more than `tol` goes to the next
 lattice, with its 26 neighbours where the miss exceeds `spread` x `tol` (a cubic's miss rings
 into the blocks whose stencils share its nodes). On a finer lattice the flow is evaluated at
 its nodes in the flagged blocks only; the nodes its cubics read outside them take the coarser
 cubic's values (small weights, and the coarser cubic is within `tol` there by the check). A
 finer block goes on down where the coarser cubic's measured miss over it, divided by r^`order`
-for r times the nodes an axis, exceeds `tol` in P_g (a cubic's gain is r^4 where it resolves
-the field, less where it does not). Blocks holding a `focus` cell go down to the cells. The
-error against the dense grid is measured over every cell of the box (`scripts/bench_pg_band.py
---adaptive --dense`).
+for r times the nodes an axis, or the finer cubic's own miss at the coarser block's probe,
+exceeds `tol` in P_g (a cubic's gain is r^4 where it resolves the field, less where it does
+not; the probe's miss covers an axis the finer lattice keeps). Blocks holding a `focus` cell
+go down to the cells. The error against the dense grid is measured over every cell of the box
+(`scripts/bench_pg_band.py --adaptive --dense`).
 
 The same inputs give the same grid: the evaluations run in a fixed order (sorted node indices),
 and with a fixed-step solver a point's value does not depend on its batch."""
@@ -216,7 +218,7 @@ def refine(
     if focus is not None:
         forced = _block_max(np.asarray(focus, np.float64), levels[0]) > 0
     todo = blocks[(est > screen) & ~forced.ravel()]
-    c = np.minimum(todo * s0 + s0 // 2, n - 1)  # the centres (a node of the next lattice)
+    c = np.minimum(todo * s0 + s0 // 2, n - 1)  # the blocks' centres
     miss = np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c))) if len(c) else np.zeros(0)
     hot = forced | _mark(nb, todo[miss > tol])
     ring = ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
