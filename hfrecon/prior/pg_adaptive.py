@@ -4,8 +4,8 @@ where that is measured to be off, a finer lattice, and so on down to the cells t
 
 The log-density is smooth at the lattice's scale almost everywhere (the prior is blurry; a cubic
 is far closer than trilinear interpolation of P_g, docs/dev-notes/issue-18-pg-band-13.md), but
-not at thin parts (a fin, the tail's thin parts: a few cells across), so one lattice is either too coarse
-there or too fine elsewhere (issue-18-pg-14.md). The lattices (`level_strides`): every axis
+not at thin parts (a fin: a few cells across), so one lattice is either too coarse there or too
+fine elsewhere (issue-18-pg-14.md). The lattices (`level_strides`): every axis
 with a stride > 2 goes to its largest divisor <= half of it, then all go to 1; (6, 6, 2) ->
 (3, 3, 2) -> cells. Every lattice's nodes are nodes of the next, and the lattice covers the
 grid with its last node past the last cell (evaluated where it lies, a little outside the box).
