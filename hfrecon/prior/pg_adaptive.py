@@ -1,23 +1,33 @@
-"""P_g at cell resolution from a lattice (issue 18): the flow's log-density at every `stride`-th
-cell per axis, tricubic (Lagrange, 4 nodes an axis) at every cell, and the flow itself at the
-cells of the blocks where that interpolation is measured to be off.
+"""P_g at cell resolution from a hierarchy of lattices (issue 18): the flow's log-density at every
+`stride`-th cell per axis, tricubic (Lagrange, 4 nodes an axis) at every cell; in the blocks
+where that is measured to be off, a finer lattice, and so on down to the cells themselves.
 
-The log-density is smooth at the lattice's scale (the prior is blurry; its fourth differences at
-0.1 m are ~1e-4 nats inside an aircraft), so a cubic is far closer than trilinear interpolation
-of P_g (40x on a 3.3 m cube of f18-port-near's interior at stride 2, docs/dev-notes/
-issue-18-pg-band-13.md); the edges use one-sided stencils (no node outside the lattice), and a
-lattice node past the grid's last cell is evaluated where it lies (a little outside the box).
+The log-density is smooth at the lattice's scale almost everywhere (the prior is blurry; a cubic
+is far closer than trilinear interpolation of P_g, docs/dev-notes/issue-18-pg-band-13.md), but
+not at thin parts (a fin: a few cells across), so one lattice is either too coarse there or too
+fine elsewhere (issue-18-pg-14.md). The lattices (`level_strides`): every axis
+with a stride > 2 goes to its largest divisor <= half of it, then all go to 1; (6, 6, 2) ->
+(3, 3, 2) -> cells. Every lattice's nodes are nodes of the next, and the lattice covers the
+grid with its last node past the last cell (evaluated where it lies, a little outside the box).
 
-The check: the lattice of stride 2 x `stride` is part of the lattice, and the cubic from it
-predicts the other nodes; its miss there, e, is measured with the flow's own values. A cubic's
-error scales with the fourth power of the spacing, so the stride's error near a node is about
-e / 16; every block (a cube of stride^3 cells between lattice nodes) whose corners (and their
-neighbours) hold an estimate, in P_g, above `tol` is evaluated whole at cell resolution, as are
-the blocks that hold a `focus` cell. The estimate is a measurement, not a bound, so the error
-against the dense grid is measured over the whole box (`scripts/bench_pg_band.py --adaptive`).
+The check, a measurement: a block (stride^3 cells between nodes) is screened by the lattice's
+own 4th differences at its corners (what a cubic's error goes with) times the slope of P_g
+there; the flow is evaluated at the centre of each block the screen passes (a node of the
+next lattice where that halves every axis; with (3, 3, 2) the point where the finer cubic's z
+is checked, below), and a block whose cubic misses P_g there by more than `tol` goes to the next
+lattice, with its 26 neighbours where the miss exceeds `spread` x `tol` (a cubic's miss rings
+into the blocks whose stencils share its nodes). On a finer lattice the flow is evaluated at
+its nodes in the flagged blocks only; the nodes its cubics read outside them take the coarser
+cubic's values (small weights, and the coarser cubic is within `tol` there by the check). A
+finer block goes on down where the coarser cubic's measured miss over it, divided by r^`order`
+for r times the nodes an axis, or the finer cubic's own miss at the coarser block's probe,
+exceeds `tol` in P_g (a cubic's gain is r^4 where it resolves the field, less where it does
+not; the probe's miss covers an axis the finer lattice keeps). Blocks holding a `focus` cell
+go down to the cells. The error against the dense grid is measured over every cell of the box
+(`scripts/bench_pg_band.py --adaptive --dense`).
 
-The same inputs give the same grid: the evaluations run in a fixed order (sorted lattice
-indices), and with a fixed-step solver a point's value does not depend on its batch."""
+The same inputs give the same grid: the evaluations run in a fixed order (sorted node indices),
+and with a fixed-step solver a point's value does not depend on its batch."""
 
 from __future__ import annotations
 
@@ -36,7 +46,9 @@ class _Nodes:
         self.count = 0
 
     def get(self, ijk: np.ndarray) -> np.ndarray:
-        flat = np.asarray(np.ravel_multi_index(tuple(ijk.T), self.padded), np.int64)
+        return self.get_flat(np.asarray(np.ravel_multi_index(tuple(ijk.T), self.padded), np.int64))
+
+    def get_flat(self, flat: np.ndarray) -> np.ndarray:
         need = np.unique(flat[np.isnan(self.val.flat[flat])])
         if len(need):
             pts = np.stack(np.unravel_index(need, self.padded), axis=1)
@@ -68,31 +80,102 @@ def tricubic(lattice: np.ndarray, mats: list[np.ndarray]) -> np.ndarray:
     return np.tensordot(out, mats[2], axes=(2, 1))
 
 
-def axis_miss(lattice: np.ndarray, axis: int) -> np.ndarray:
-    """|the cubic along `axis` from its even nodes - the value| at every node (0 at the even
-    nodes; 0 everywhere when the axis has fewer than 5 nodes: no coarser cubic to test)."""
-    m = lattice.shape[axis]
-    if m < 5:
-        return np.zeros(lattice.shape)
-    even = np.take(lattice, np.arange(0, m, 2), axis=axis)
-    w = cubic_weights(np.arange(m) / 2.0, even.shape[axis])
-    pred = np.moveaxis(np.tensordot(w, np.moveaxis(even, axis, 0), axes=(1, 0)), 0, axis)
-    return np.abs(pred - lattice)
+def level_strides(stride) -> list[tuple[int, int, int]]:
+    """The lattices' strides, coarsest first, down to (1, 1, 1): every axis with a stride > 2
+    goes to its largest divisor <= half of it (8 -> 4 -> 2, 6 -> 3), and where that would be 1
+    (5, 3) or no axis is > 2 the next is the cells; so every lattice's nodes are nodes of the
+    next. (6, 6, 2) -> (3, 3, 2) -> (1, 1, 1)."""
+    v3 = [int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,))]
+    if min(v3) < 1:
+        raise ValueError(f"strides must be >= 1, got {stride}")
+    out: list[tuple[int, int, int]] = [(v3[0], v3[1], v3[2])]
+    while max(out[-1]) > 1:
+        half = [max(d for d in range(1, v // 2 + 1) if v % d == 0) if v > 2 else v for v in out[-1]]
+        done = max(out[-1]) <= 2 or any(h == 1 < v for h, v in zip(half, out[-1], strict=True))
+        out.append((1, 1, 1) if done else (half[0], half[1], half[2]))
+    return out
 
 
-def block_estimate(lattice: np.ndarray, strides, slope, *, reach: int = 3) -> np.ndarray:
-    """(blocks an axis): the estimated error in P_g of the cubic inside each block: near each
-    node the coarser lattice's miss along the worst axis / 16 (a cubic's error goes with the
-    spacing's fourth power) times the slope of P_g there, the worst over the `reach`^3 nodes
-    around, and a block takes the worst of its eight corners."""
-    m = lattice.shape
-    zero = np.zeros(m)
-    miss = np.max([axis_miss(lattice, a) if strides[a] > 1 else zero for a in range(3)], axis=0)
-    est = miss / 16.0 * slope(lattice)
-    if reach > 1:
-        est = ndimage.maximum_filter(est, size=reach, mode="nearest")
-    est = ndimage.maximum_filter(est, size=2, mode="nearest", origin=-1)
-    return est[tuple(slice(max(k - 1, 1)) for k in m)]
+def _lagrange4(u: np.ndarray, k: int) -> np.ndarray:
+    """(..., k): Lagrange weights at offsets u from nodes 0..k-1."""
+    w = np.ones(u.shape + (k,))
+    for a in range(k):
+        for b in range(k):
+            if b != a:
+                w[..., a] *= (u - b) / float(a - b)
+    return w
+
+
+def _block_cubic(cache: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
+    """(B, s0, s1, s2) log-density at the cells of `blocks` (B, 3) of the lattice of strides `st`
+    (m nodes an axis), from its 4^3 nodes around each block (one-sided at the ends), read from
+    `cache` (padded, at cell coordinates; they must be evaluated)."""
+    ws, idx = [], []
+    for a in range(3):
+        k = min(4, m[a])
+        base = np.clip(blocks[:, a] - (k - 1) // 2, 0, m[a] - k)
+        u = (blocks[:, a] - base)[:, None] + np.arange(st[a])[None, :] / float(st[a])
+        ws.append(_lagrange4(u, k))  # (B, s, k)
+        idx.append((base[:, None] + np.arange(k)[None, :]) * st[a])  # (B, k) cells
+    v = cache[idx[0][:, :, None, None], idx[1][:, None, :, None], idx[2][:, None, None, :]]
+    v = np.einsum("nkc,nabc->nabk", ws[2], v)
+    v = np.einsum("njb,nabk->najk", ws[1], v)
+    return np.einsum("nia,najk->nijk", ws[0], v)
+
+
+def _scatter(grid: np.ndarray, blocks: np.ndarray, st, vals: np.ndarray) -> np.ndarray:
+    """Write (B, s0, s1, s2) block values into `grid` (cells past its end dropped); returns the
+    old values at the same cells, (B, s0, s1, s2), NaN past the end."""
+    n = grid.shape
+    off = [np.arange(s) for s in st]
+    c = [blocks[:, a][:, None] * st[a] + off[a][None, :] for a in range(3)]  # (B, s)
+    ci = np.broadcast_arrays(c[0][:, :, None, None], c[1][:, None, :, None], c[2][:, None, None, :])
+    inside = (ci[0] < n[0]) & (ci[1] < n[1]) & (ci[2] < n[2])
+    old = np.full(vals.shape, np.nan)
+    sel = tuple(x[inside] for x in ci)
+    old[inside] = grid[sel]
+    grid[sel] = vals[inside]
+    return old
+
+
+def _block_max(cell_est: np.ndarray, st) -> np.ndarray:
+    """(blocks an axis): the max of a (shape) field over each block of `st` cells."""
+    nb = [-(-n // s) for n, s in zip(cell_est.shape, st, strict=True)]
+    pad = [(0, b * s - n) for b, s, n in zip(nb, st, cell_est.shape, strict=True)]
+    f = np.pad(cell_est, pad, constant_values=0.0)
+    return f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).max(axis=(1, 3, 5))
+
+
+def _d4(src: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
+    """(B,) the largest, over a block's 8 corner nodes, of the sum over the axes (stride > 1) of
+    |the lattice's 4th difference| along the axis there (5 nodes, shifted inwards at the ends):
+    h^4 times the 4th derivative the cubic's error goes with."""
+    corners = blocks[:, None, :] + np.stack(np.meshgrid(*[[0, 1]] * 3, indexing="ij"), -1).reshape(
+        -1, 3
+    )
+    total = np.zeros(corners.shape[:2])
+    for a in range(3):
+        if st[a] == 1 or m[a] < 5:
+            continue
+        c = np.clip(corners[..., a], 2, m[a] - 3)
+        pos = [np.broadcast_to(corners[..., b, None] * st[b], c.shape + (5,)) for b in range(3)]
+        pos[a] = (c[..., None] + np.arange(-2, 3)) * st[a]
+        v = src[tuple(pos)]
+        total += np.abs(v[..., 0] - 4 * v[..., 1] + 6 * v[..., 2] - 4 * v[..., 3] + v[..., 4])
+    return total.max(axis=1)
+
+
+def _mark(shape, idx: np.ndarray) -> np.ndarray:
+    out = np.zeros(shape, bool)
+    out[tuple(idx.T)] = True
+    return out
+
+
+def _hull(blocks: np.ndarray, r: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(N,) the nodes of the lattice `step` in the closed blocks (r nodes an axis a block), as
+    cell coordinates (N, 3)."""
+    g = np.stack(np.meshgrid(*[np.arange(v + 1) for v in r], indexing="ij"), -1).reshape(-1, 3)
+    return ((blocks[:, None, :] * r + g[None]) * step).reshape(-1, 3)
 
 
 def refine(
@@ -103,43 +186,84 @@ def refine(
     *,
     stride,
     tol: float,
+    screen: float,
+    spread: float,
+    order: float,
     focus: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
-    """(P_g (shape) float64, stats). `evaluate(ijk (M, 3) int) -> log-density (M,)` at integer
-    cell coordinates (possibly past the last cell), `to_p(logp) -> P_g`, `slope(logp) -> dP_g /
-    dlogp` (to put the log-density's miss in P_g); `stride` one int or one an axis."""
-    st = [int(v) for v in np.broadcast_to(np.asarray(stride, np.int64), (3,))]
-    if min(st) < 1:
-        raise ValueError(f"strides must be >= 1, got {stride}")
-    shape = tuple(int(n) for n in shape)
-    m = [-(-(n - 1) // s) + 1 for n, s in zip(shape, st, strict=True)]  # nodes an axis, last >= n-1
-    nodes = _Nodes(evaluate, [(k - 1) * s + 1 for k, s in zip(m, st, strict=True)])
-    axes = [np.arange(k) * s for k, s in zip(m, st, strict=True)]
-    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
-    lat = nodes.get(g.reshape(-1, 3)).reshape(m)
-    mats = [cubic_weights(np.arange(n) / float(s), k) for n, s, k in zip(shape, st, m, strict=True)]
-    p = to_p(tricubic(lat, mats).reshape(-1)).reshape(shape)
-    nb = [max(k - 1, 1) for k in m]  # blocks an axis
-    est = block_estimate(lat, st, slope)
-    bad = est > tol
+    """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
+    log-density (M,)` at integer cell coordinates (possibly past the last cell), `to_p(logp) ->
+    P_g`, `slope(logp) -> dP_g / dlogp`; `stride` one int or one an axis; `tol` (P_g) the
+    probes' and the finer lattices' threshold, `screen` the 4th-difference screen's (P_g, 1/16
+    of the differences times the slope), `spread` and `order` as in the module's text."""
+    levels = level_strides(stride)
+    shape = tuple(int(v) for v in shape)
+    n = np.asarray(shape)
+    s0 = np.asarray(levels[0])
+    m = [(k - 1) // s + 2 for k, s in zip(shape, levels[0], strict=True)]  # last node > n - 1
+    padded = [(k - 1) * s + 1 for k, s in zip(m, levels[0], strict=True)]
+    nodes = _Nodes(evaluate, padded)
+    axes = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
+    lat = nodes.get(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)).reshape(m)
+    mats = [
+        cubic_weights(np.arange(p) / float(s), k)
+        for p, s, k in zip(padded, levels[0], m, strict=True)
+    ]
+    cur = tricubic(lat, mats)  # (padded): the current log-density at every node and cell
+    nb = tuple(-(-k // s) for k, s in zip(shape, levels[0], strict=True))
+    box = (slice(shape[0]), slice(shape[1]), slice(shape[2]))
+    blocks = np.argwhere(np.ones(nb, bool))
+    est = _d4(cur, blocks, levels[0], m) / 16.0 * _block_max(slope(cur[box]), levels[0]).ravel()
+    forced = np.zeros(nb, bool)
     if focus is not None:
-        f = np.asarray(focus, bool)
-        pad = [(0, max(b * s - n, 0)) for b, s, n in zip(nb, st, shape, strict=True)]
-        f = np.pad(f, pad)[tuple(slice(b * s) for b, s in zip(nb, st, strict=True))]
-        bad |= f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).any(axis=(1, 3, 5))
-    blocks = np.argwhere(bad)
-    off = np.stack(np.meshgrid(*[np.arange(s) for s in st], indexing="ij"), -1).reshape(-1, 3)
-    cells = (blocks[:, None, :] * np.asarray(st) + off[None]).reshape(-1, 3)
-    cells = cells[np.all(cells < np.asarray(shape), axis=1)]
-    if len(cells):
-        p[tuple(cells.T)] = to_p(nodes.get(cells))
+        forced = _block_max(np.asarray(focus, np.float64), levels[0]) > 0
+    todo = blocks[(est > screen) & ~forced.ravel()]
+    c = np.minimum(todo * s0 + s0 // 2, n - 1)  # the blocks' centres
+    miss = np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c))) if len(c) else np.zeros(0)
+    hot = forced | _mark(nb, todo[miss > tol])
+    ring = ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
+    hot |= np.asarray(ring, bool)
+    flagged = np.argwhere(hot)
+    forced_set = forced[tuple(flagged.T)]
+    counts, exact, probes = [], 0, len(c)
+    for st, nxt in zip(levels[:-1], levels[1:], strict=False):
+        counts.append(len(flagged))
+        if not len(flagged):
+            break
+        r = np.asarray(st) // np.asarray(nxt)
+        off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1).reshape(-1, 3)
+        sub = (flagged[:, None, :] * r + off[None]).reshape(-1, 3)
+        sub_forced = np.repeat(forced_set, len(off))
+        keep = np.all(sub * np.asarray(nxt) < n, axis=1)  # blocks holding a cell of the box
+        sub, sub_forced = sub[keep], sub_forced[keep]
+        parent = np.repeat(np.arange(len(flagged)), len(off))[keep]
+        if max(nxt) == 1:  # the cells themselves
+            cur[tuple(sub.T)] = nodes.get(sub)
+            exact = len(sub)
+            break
+        hull = _hull(flagged, r, np.asarray(nxt))
+        nodes.get_flat(np.unique(np.ravel_multi_index(tuple(hull.T), nodes.padded)))
+        src = np.where(np.isnan(nodes.val), cur, nodes.val)  # outside the blocks: the coarser cubic
+        mn = [(p - 1) // s + 1 for p, s in zip(padded, nxt, strict=True)]
+        vals = _block_cubic(src, sub, nxt, mn)
+        old = _scatter(cur, sub, nxt, vals)
+        d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals)
+        e = d.reshape(len(sub), -1).max(axis=1) / float(min(v for v in r if v > 1)) ** order
+        # and the finer cubic's own miss at the coarser block's probe, where that is not a node
+        # of it (an axis the finer lattice keeps, z in (6, 6, 2) -> (3, 3, 2)): measured
+        c = np.minimum(flagged * np.asarray(st) + np.asarray(st) // 2, n - 1)
+        flow = nodes.val[tuple(c.T)]
+        pm = np.where(np.isnan(flow), 0.0, np.abs(to_p(cur[tuple(c.T)]) - to_p(flow)))
+        e = np.maximum(e, pm[parent])
+        down = (e > tol) | sub_forced
+        flagged, forced_set = sub[down], sub_forced[down]
     stats = dict(
         cells=int(np.prod(shape)),
         evaluated=nodes.count,
         lattice=int(np.prod(m)),
-        blocks=int(np.prod(nb)),
-        refined_blocks=len(blocks),
-        exact_cells=len(cells),
-        est_max=float(est.max()) if est.size else 0.0,
+        probes=probes,
+        levels=[list(v) for v in levels],
+        refined_blocks=counts,
+        exact_cells=exact,
     )
-    return p, stats
+    return to_p(cur[box].reshape(-1)).reshape(shape), stats
