@@ -256,6 +256,13 @@ class DetectConfig(Section):
         description="One-sided view: the box rolled to its near wing's slope when that is at "
         "least this, deg (0: roll 0).",
     )
+    wing_droop_deg: Float = Field(
+        default=0.0,
+        ge=0,
+        description="One-sided view: the box rolled to its near wing's slope also when the wing "
+        "falls away from the fuselage by at least this, deg (a dihedral only lifts the tip; "
+        "0: off).",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

@@ -50,6 +50,7 @@ class Detector:
     plane_mirror: float = 0.0
     plane_fin_elevation: float = 0.0
     plane_fin_heading: bool = False
+    wing_droop_deg: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -84,6 +85,7 @@ class Detector:
             plane_mirror=cfg.plane_mirror,
             plane_fin_elevation=cfg.plane_fin_elevation,
             plane_fin_heading=cfg.plane_fin_heading,
+            wing_droop_deg=cfg.wing_droop_deg,
         )
 
     def __call__(
@@ -93,6 +95,7 @@ class Detector:
         `heading`, `roll` in rad: the axis and roll a one-sided view uses, see `detect_target`)."""
         kw = asdict(self)
         min_roll = kw.pop("wing_roll_deg")
+        droop = kw.pop("wing_droop_deg")
         det = detect_target(
             points, origins=origins, near=near, radius=radius, heading=heading, roll=roll, **kw
         )
@@ -116,11 +119,11 @@ class Detector:
                     points, origins=origins, near=near, radius=radius, heading=yaw, roll=roll,
                     **kw,
                 )  # fmt: skip
-        if roll is None and min_roll > 0 and origins is not None and det.axes_deg:
+        if roll is None and (min_roll > 0 or droop > 0) and origins is not None and det.axes_deg:
             from hfrecon.target_detect.wing_roll import wing_roll
 
             # a one-sided view fitted at roll 0: refitted at its near wing's roll
-            est = wing_roll(det, origins, min_roll)
+            est = wing_roll(det, origins, min_roll if min_roll > 0 else float("inf"), droop)
             if est is not None:
                 yaw = math.radians(det.rpy_deg[2]) if heading is None else heading
                 det = detect_target(
