@@ -240,7 +240,9 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
         # the axes are compared as the footprint's arms found them: the ridge's line (when on)
         # turns the chosen one only (turned first, the prior's axis choice flipped on
         # c182-stbd-near, and another axis's "ridge" is a wing's)
-        plain = dataclasses.replace(fit, ridge_yaw=False)
+        # and without the wing's droop: an axis along the wing reads the fuselage's ends as a
+        # "wing" falling away (f18-stbd-far-high -5.3 deg, box-port -6.5): the chosen one only
+        plain = dataclasses.replace(fit, ridge_yaw=False, wing_droop_deg=0.0)
         pts, org = det.scene  # pyright: ignore[reportGeneralTypeIssues]
         cands = [plain(pts, origins=org, heading=math.radians(a)) for a in det.axes_deg]
         others = cands[1:]
@@ -250,7 +252,7 @@ def resolve_with_prior(det: Detection, cfg) -> Detection:
         box_margin=cfg.workspace.margin, cue_margin=dcfg.nose_tail_cue, mirror=dcfg.axis_mirror,
     )  # fmt: skip
     chosen = cands[nt.axis]
-    if several and fit.ridge_yaw:
+    if several and (fit.ridge_yaw or fit.wing_droop_deg > 0):
         pts, org = det.scene  # pyright: ignore[reportGeneralTypeIssues]
         chosen = fit(pts, origins=org, heading=math.radians(det.axes_deg[nt.axis]))
     out = apply(chosen, nt)
