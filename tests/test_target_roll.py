@@ -86,3 +86,35 @@ def test_wing_roll_taken_only_above_the_threshold():
     low = dataclasses.replace(base, points=_wing(rng, 12.0, -1.0, n=8000) + c)
     got = wing_roll(low, starboard, 8.0)
     assert got is not None and abs(math.degrees(got) - 12.0) < 1.5
+
+
+def test_a_drooping_wing_rolls_the_box_only_with_the_droop_on():
+    import dataclasses
+
+    from pipeline_fakes import fake_detection
+
+    from hfrecon.target_detect.wing_roll import wing_roll
+
+    rng = np.random.default_rng(6)
+    base = fake_detection(0.0)
+    c = np.asarray(base.center)
+    port = np.tile([0.0, 12.0, 5.0], (10, 1))
+    starboard = np.tile([0.0, -12.0, 5.0], (10, 1))
+    # port view, rolled -7 deg: the near (port) wing falls away from the fuselage
+    down = dataclasses.replace(base, points=_wing(rng, -7.0, 1.0, n=8000) + c)
+    assert wing_roll(down, port, 8.0) is None  # under the threshold in size: roll 0
+    got = wing_roll(down, port, 8.0, droop_deg=5.0)
+    assert got is not None and abs(math.degrees(got) + 7.0) < 1.5
+    assert wing_roll(down, port, 8.0, droop_deg=8.0) is None  # falls by less than 8
+    # starboard view, rolled +7 deg: the near (starboard) wing falls: roll +7
+    low = dataclasses.replace(base, points=_wing(rng, 7.0, -1.0, n=8000) + c)
+    got = wing_roll(low, starboard, 8.0, droop_deg=5.0)
+    assert got is not None and abs(math.degrees(got) - 7.0) < 1.5
+    # a 7 deg dihedral (tip up) at roll 0 is never taken for a droop
+    level = dataclasses.replace(base, points=_wing(rng, 0.0, 1.0, 7.0, n=8000) + c)
+    assert wing_roll(level, port, 8.0, droop_deg=5.0) is None
+    # droop only (wing_roll_deg 0 in the config: min_deg inf): a rising 12 deg is not taken
+    up = dataclasses.replace(base, points=_wing(rng, 12.0, 1.0, n=8000) + c)
+    assert wing_roll(up, port, math.inf, droop_deg=5.0) is None
+    got = wing_roll(down, port, math.inf, droop_deg=5.0)
+    assert got is not None and abs(math.degrees(got) + 7.0) < 1.5
