@@ -118,3 +118,11 @@ def test_a_drooping_wing_rolls_the_box_only_with_the_droop_on():
     assert wing_roll(up, port, math.inf, droop_deg=5.0) is None
     got = wing_roll(down, port, math.inf, droop_deg=5.0)
     assert got is not None and abs(math.degrees(got) + 7.0) < 1.5
+    # the dihedral assumed where the droop is taken: the roll lowered the wing by that much more
+    got = wing_roll(down, port, 8.0, droop_deg=5.0, dihedral_deg=2.5)
+    assert got is not None and abs(math.degrees(got) + 9.5) < 1.5
+    got = wing_roll(low, starboard, 8.0, droop_deg=5.0, dihedral_deg=2.5)
+    assert got is not None and abs(math.degrees(got) - 9.5) < 1.5
+    rolled = dataclasses.replace(base, points=_wing(rng, 12.0, 1.0, n=8000) + c)
+    got = wing_roll(rolled, port, 8.0, droop_deg=5.0, dihedral_deg=2.5)  # not a droop: as read
+    assert got is not None and abs(math.degrees(got) - 12.0) < 1.5

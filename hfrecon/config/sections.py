@@ -263,6 +263,12 @@ class DetectConfig(Section):
         "falls away from the fuselage by at least this, deg (a dihedral only lifts the tip; "
         "0: off).",
     )
+    wing_dihedral_deg: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Where the wing's droop rolls the box (wing_droop_deg): the roll is the "
+        "slope less this, the near wing's dihedral assumed, deg.",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

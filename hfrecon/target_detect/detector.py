@@ -51,6 +51,7 @@ class Detector:
     plane_fin_elevation: float = 0.0
     plane_fin_heading: bool = False
     wing_droop_deg: float = 0.0
+    wing_dihedral_deg: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -86,6 +87,7 @@ class Detector:
             plane_fin_elevation=cfg.plane_fin_elevation,
             plane_fin_heading=cfg.plane_fin_heading,
             wing_droop_deg=cfg.wing_droop_deg,
+            wing_dihedral_deg=cfg.wing_dihedral_deg,
         )
 
     def __call__(
@@ -95,7 +97,7 @@ class Detector:
         `heading`, `roll` in rad: the axis and roll a one-sided view uses, see `detect_target`)."""
         kw = asdict(self)
         min_roll = kw.pop("wing_roll_deg")
-        droop = kw.pop("wing_droop_deg")
+        droop, dihedral = kw.pop("wing_droop_deg"), kw.pop("wing_dihedral_deg")
         det = detect_target(
             points, origins=origins, near=near, radius=radius, heading=heading, roll=roll, **kw
         )
@@ -123,7 +125,8 @@ class Detector:
             from hfrecon.target_detect.wing_roll import wing_roll
 
             # a one-sided view fitted at roll 0: refitted at its near wing's roll
-            est = wing_roll(det, origins, min_roll if min_roll > 0 else float("inf"), droop)
+            min_deg = min_roll if min_roll > 0 else float("inf")
+            est = wing_roll(det, origins, min_deg, droop, dihedral)
             if est is not None:
                 yaw = math.radians(det.rpy_deg[2]) if heading is None else heading
                 det = detect_target(

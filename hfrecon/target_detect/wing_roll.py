@@ -48,11 +48,15 @@ def near_wing_slope(local, half_span: float, near: float) -> float | None:
     return math.degrees(math.atan(float(np.median((z[j] - z[i]) / (y[j] - y[i])))))
 
 
-def wing_roll(det, origins, min_deg: float, droop_deg: float = 0.0) -> float | None:
+def wing_roll(
+    det, origins, min_deg: float, droop_deg: float = 0.0, dihedral_deg: float = 0.0
+) -> float | None:
     """The roll (rad) of the one-sided detection `det` (fitted at roll 0) from its near wing's
     slope, or None when the slope is under `min_deg` in size (or not measured); with
     `droop_deg` > 0, also taken when the wing falls away from the fuselage by at least
-    `droop_deg` (a slope of -`droop_deg` or less: a dihedral only ever lifts the tip)."""
+    `droop_deg` (a slope of -`droop_deg` or less: a dihedral only ever lifts the tip), then
+    as the slope less `dihedral_deg` (the wing's dihedral assumed: the roll lowered it by that
+    much more than it reads)."""
     from hfrecon.geometry import rpy_matrix
 
     R = rpy_matrix(det.rpy_deg)
@@ -64,4 +68,6 @@ def wing_roll(det, origins, min_deg: float, droop_deg: float = 0.0) -> float | N
     slope = near_wing_slope(local, 0.5 * float(det.size[1]), near)
     if slope is None or (abs(slope) < min_deg and not (0.0 < droop_deg <= -slope)):
         return None
+    if abs(slope) < min_deg:  # taken for the droop
+        slope -= dihedral_deg
     return math.radians(near * slope)
