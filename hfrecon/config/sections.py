@@ -257,17 +257,17 @@ class DetectConfig(Section):
         "least this, deg (0: roll 0).",
     )
     wing_droop_deg: Float = Field(
-        default=0.0,
+        default=5.0,
         ge=0,
         description="One-sided view: the box rolled to its near wing's slope also when the wing "
         "falls away from the fuselage by at least this, deg (a dihedral only lifts the tip; "
-        "0: off; 5: citation-port-roll F +0.050, the unrolled read -2.9 at most).",
+        "0: off; the ten unrolled one-sided suite aircraft read -2.9 at most).",
     )
     wing_dihedral_deg: Float = Field(
         default=0.0,
         ge=0,
         description="Where the wing's droop rolls the box (wing_droop_deg): the roll is the "
-        "slope less this, the near wing's dihedral assumed, deg (2.5: citation F +0.071 more).",
+        "slope less this, the near wing's dihedral assumed, deg (one suite dive only: 0).",
     )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
