@@ -176,7 +176,7 @@ def _former_bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders
             B._newton(touched, nt, mu, prec, grad, curv, mark)
 
 
-def former_kernel(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot, mb):
+def former_kernel(X, s, M, c2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot, mb):
     """The former kernel behind the new one's signature (its map-sized sums made here)."""
     n = mu.size
     _former_bayes_hash(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec,
@@ -221,7 +221,7 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
     for o, p in frames:
         new.update(o, p)
 
-    def table_path(X, s, M, c2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot, mb):
+    def table_path(X, s, M, c2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot, mb):
         assert not slot.any()  # the fused kernel's slots are 0 between calls
         idx, val = K.features_hash(X, s, M, c2, 27, norm, keys, vals, blocks)
         n = mu.size

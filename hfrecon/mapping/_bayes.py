@@ -37,6 +37,7 @@ from hfrecon.mapping._kernels import (
     _quad_d,
     _readout,
 )
+from hfrecon.mapping._scan import features_bits
 
 if TYPE_CHECKING:
     from hfrecon.mapping.anchors import AnchorStore
@@ -46,7 +47,7 @@ Map = Any  # a HilbertMap: not imported, hilbert.py imports this module (no impo
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
-INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb"}
+INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb", "_scan.py": "043e574a685968fa"}
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -183,14 +184,15 @@ def _features(x, s, M, diagonal, cutoff2, keys, vals, blocks, out_v, out_i, foun
 
 
 @njit(cache=True, nogil=True)
-def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, prec, slot,
+def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot,
                minibatch):  # fmt: skip
     """`bayes` with each point's features computed as it is visited (as `_learn.sgd_hash`), and
     the minibatch's sums kept beside the weights it touched (issue 18): `slot` (>= the anchors,
     all 0 on entry and on return) holds 1 + an anchor's row in the minibatch's table of (mean,
     gradient sum, curvature sum), so a visit reads and writes that small table, not four arrays
-    the size of the map; the features by `_features`. The same sums in the same order as
-    `bayes`: the same bits."""
+    the size of the map; the features by `_scan.features_bits` (a diagonal L: from the presence
+    bits `bits`) or `_features`. A point with no anchor in reach adds to no sum and is skipped.
+    The same sums in the same order as `bayes`: the same bits."""
     weighted = sw.size > 0
     n = X.shape[0]
     cap = min(n, minibatch) * 27
@@ -209,9 +211,16 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, y, sw, orders, mu, pr
             nt = 0
             for ii in range(b0, b1):
                 i = orders[e, ii]
-                m = _features(
-                    X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, found, ax, done
-                )
+                if diag:
+                    m = features_bits(
+                        X[i], s, M, cutoff2, keys, vals, blocks, bits, top_v, top_i, found, ax
+                    )
+                else:
+                    m = _features(
+                        X[i], s, M, diag, cutoff2, keys, vals, blocks, top_v, top_i, found, ax, done
+                    )
+                if m == 0:  # no anchor in reach: no sum changes (z = 0, nothing to add to)
+                    continue
                 _normalise(top_v, m, norm)
                 z = 0.0
                 mass = 0.0
@@ -251,8 +260,8 @@ def learn(hm: Map, X: np.ndarray, y: np.ndarray, sw: np.ndarray, orders: np.ndar
     if st.search == "hash" and p.neighbours >= 27 and orders.shape[0] == 1:
         X = np.ascontiguousarray(X, dtype=np.float64)
         slot = hm._grad.view(np.int32)  # 2 int32 an anchor, all 0 (float 0.0) between calls
-        bayes_hash(X, st.spacing, hm._M, st.cutoff**2, hm._norm, *st.lookup(), y, sw, orders,
-                   hm._w, hm._prec, slot, p.minibatch)  # fmt: skip
+        bayes_hash(X, st.spacing, hm._M, st.cutoff**2, hm._norm, *st.lookup(), st.bits, y, sw,
+                   orders, hm._w, hm._prec, slot, p.minibatch)  # fmt: skip
     else:
         rest = (y, sw, orders, hm._w, hm._prec, hm._grad, hm._acc, hm._mark, p.minibatch)
         bayes(*st.features(X, hm._M, p.neighbours, hm._norm), *rest)
