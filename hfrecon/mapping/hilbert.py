@@ -27,6 +27,7 @@ from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
 from hfrecon.mapping import _splat as S
 from hfrecon.mapping import params as PM
+from hfrecon.mapping._perm import permutations
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.hit_gate import HitGate
 from hfrecon.mapping.hit_ratio import HitRatio
@@ -264,10 +265,8 @@ class HilbertMap:
         p = self.params
         if len(X) == 0:
             return
-        rng = np.random.default_rng([self.seed, frame_index, 1])
-        orders = np.empty((p.epochs, len(X)), dtype=np.int64)
-        for e in range(p.epochs):
-            orders[e] = rng.permutation(len(X))
+        # each epoch's rng.permutation(len(X)), numpy's bits in a kernel (_perm.py, issue 18)
+        orders = permutations(np.random.default_rng([self.seed, frame_index, 1]), p.epochs, len(X))
         if p.optimiser != "sgd":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
             return B.learn(self, X, y, _NO_WEIGHTS if sw is None else sw, orders)
         rest = (y, _NO_WEIGHTS if sw is None else sw, orders, self._w, self._acc, self._grad,

@@ -1,0 +1,113 @@
+"""`Generator.permutation(n)` of numpy's PCG64 generator in a numba kernel, the same bits
+(issue 18, fourteenth pass): the Hilbert map's learning step draws a permutation of its ~5000
+points a frame (hilbert.py `_learn`), which numpy's own shuffle makes at ~14 ns a point (~7 %
+of the default map's update on the side pass).
+
+numpy (random/_generator.pyx `shuffle`, `_shuffle_raw`; distributions.c `random_interval`;
+pcg64.h) shuffles `arange(n)` from the end: for i = n-1 .. 1 it swaps a[i] with a[j], j =
+random_interval(i): the smallest all-ones mask >= i, then 32-bit draws (i < 2^32) ANDed with
+it until one is <= i. A 32-bit draw is the low half of a 64-bit PCG64 output, the next one its
+high half (`has_uint32`, `uinteger`). PCG64 (XSL-RR 128/64): state = state * MULT + inc mod
+2^128, output rotr64(hi ^ lo, hi >> 58) of the new state. This module does the same in 128-bit
+integers (an LLVM intrinsic) on the generator's state, and writes the state back, so the
+generator's next draw is the one numpy's permutation would have left (tests/test_perm.py).
+Any other generator than PCG64, or n >= 2^32, takes numpy's own permutation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.core.extending import intrinsic
+
+_MULT_HI = np.uint64(0x2360ED051FC65DA4)  # PCG_DEFAULT_MULTIPLIER_128
+_MULT_LO = np.uint64(0x4385DF649FCCF645)
+_M64 = (1 << 64) - 1
+
+
+@intrinsic
+def _step(typingctx, hi, lo, inc_hi, inc_lo):
+    """(hi, lo) of (hi:lo) * MULT + (inc_hi:inc_lo) mod 2^128, in LLVM's i128."""
+    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64, types.uint64)
+
+    def codegen(context, builder, signature, args):
+        i128 = ir.IntType(128)
+        i64 = ir.IntType(64)
+        sixty_four = ir.Constant(i128, 64)
+
+        def wide(h, low):
+            high = builder.shl(builder.zext(h, i128), sixty_four)
+            return builder.or_(high, builder.zext(low, i128))
+
+        mult = ir.Constant(i128, (int(_MULT_HI) << 64) | int(_MULT_LO))
+        r = builder.add(builder.mul(wide(args[0], args[1]), mult), wide(args[2], args[3]))
+        out_hi = builder.trunc(builder.lshr(r, sixty_four), i64)
+        out_lo = builder.trunc(r, i64)
+        return context.make_tuple(builder, signature.return_type, (out_hi, out_lo))
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True)
+def _shuffled(orders, st):
+    """Each row of `orders` (rows, n) int64 := numpy's permutation(n), the rows drawn in turn
+    from the PCG64 state st (6,) uint64 = (state hi, state lo, inc hi, inc lo, has_uint32,
+    uinteger), which is left as the generator's state after them."""
+    hi, lo, inc_hi, inc_lo = st[0], st[1], st[2], st[3]
+    has32, u32 = st[4], st[5]
+    n = orders.shape[1]
+    low32 = np.uint64(0xFFFFFFFF)
+    for e in range(orders.shape[0]):
+        a = orders[e]
+        for i in range(n):
+            a[i] = i
+        for i in range(n - 1, 0, -1):
+            mask = np.uint64(i)
+            mask |= mask >> np.uint64(1)
+            mask |= mask >> np.uint64(2)
+            mask |= mask >> np.uint64(4)
+            mask |= mask >> np.uint64(8)
+            mask |= mask >> np.uint64(16)
+            while True:
+                if has32:
+                    has32 = np.uint64(0)
+                    v = u32
+                else:
+                    hi, lo = _step(hi, lo, inc_hi, inc_lo)
+                    x = hi ^ lo
+                    rot = hi >> np.uint64(58)
+                    out = (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+                    has32 = np.uint64(1)
+                    u32 = out >> np.uint64(32)
+                    v = out & low32
+                v &= mask
+                if v <= np.uint64(i):
+                    break
+            j = np.int64(v)
+            t = a[i]
+            a[i] = a[j]
+            a[j] = t
+    st[0], st[1], st[4], st[5] = hi, lo, has32, u32
+
+
+def permutations(rng: np.random.Generator, rows: int, n: int) -> np.ndarray:
+    """(rows, n) int64: `rng.permutation(n)` drawn `rows` times, with numpy's bits; `rng` left
+    as numpy leaves it."""
+    orders = np.empty((rows, n), dtype=np.int64)
+    bg = rng.bit_generator
+    if type(bg) is not np.random.PCG64 or n >= 2**32:
+        for e in range(rows):
+            orders[e] = rng.permutation(n)
+        return orders
+    s = bg.state
+    state, inc = s["state"]["state"], s["state"]["inc"]
+    st = np.array(
+        [state >> 64, state & _M64, inc >> 64, inc & _M64, s["has_uint32"], s["uinteger"]],
+        dtype=np.uint64,
+    )
+    _shuffled(orders, st)
+    s["state"]["state"] = (int(st[0]) << 64) | int(st[1])
+    s["has_uint32"], s["uinteger"] = int(st[4]), int(st[5])
+    bg.state = s
+    return orders
