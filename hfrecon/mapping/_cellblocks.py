@@ -198,14 +198,9 @@ def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
                 for c in range(-R, R + 1):
                     kk = k + c
                     row = cache[ob + ((kk >> SIDE_BITS) - b2)]
-                    if row < 0:
-                        continue
-                    h = tally[row, lb | (kk & 3)]
-                    if peak:
-                        if h > acc:
-                            acc = h
-                    else:
-                        acc += h
+                    # a cell of no block reads 0 (row 0 read instead: no branch on the data)
+                    h = tally[max(row, 0), lb | (kk & 3)] if row >= 0 else 0.0
+                    acc = max(acc, h) if peak else acc + h
     g = own / (support * acc) if peak else (acc - 1.0) / support
     return min(max(g, floor), 1.0)
 
