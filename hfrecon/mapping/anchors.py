@@ -11,6 +11,7 @@ import numpy as np
 
 from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
+from hfrecon.mapping._insert import insert_labelled
 
 #: Every anchor within this many spacings of a point lies in the 27 cells around the point's
 #: cell (anchors sit at cell centres), so the hash's look-up is exact up to this radius.
@@ -48,6 +49,22 @@ class AnchorStore:
         """Add anchors only for cells of `points` with no anchor in their 27 cells; how many."""
         cells = self.cells_of(np.ascontiguousarray(points, dtype=np.float64))
         return self.insert_cells(cells, sparse=True)
+
+    def insert_labelled(self, X: np.ndarray, y: np.ndarray) -> int:
+        """`insert(X[y == 1])` then `insert_sparse(X[y != 1])` in one kernel (_insert.py): the
+        same anchors, the same ids; returns how many were added."""
+        before = self.size
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        phase, i = 0, 0
+        while phase < 2:
+            look = (self.keys, self.vals, self.blocks, self.bits)
+            phase, i, self.n_blocks, self.size = insert_labelled(
+                X, y, self.spacing, phase, i, *look, self.n_blocks, self.cells, self.size
+            )
+            if phase < 2:
+                self._grow()
+        return self.size - before
 
     def insert_cells(self, cells: np.ndarray, sparse: bool = False) -> int:
         """Add anchors for the lattice cells (n,3) int64 that have none; returns how many."""

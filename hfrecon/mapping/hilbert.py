@@ -253,8 +253,7 @@ class HilbertMap:
         if not self.params.sparse_free_anchors:
             new = self._store.insert(X)
         else:
-            hit = y == 1.0
-            new = self._store.insert(X[hit]) + self._store.insert_sparse(X[~hit])
+            new = self._store.insert_labelled(X, y)  # X[y == 1]'s cells, then X[y != 1]'s sparse
         self._fit_arrays()
         self._prec[before : self._store.size] = self.params.bayes_prior  # _bayes.py
         if self.params.anchor_prior != 0.0:
