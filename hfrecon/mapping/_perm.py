@@ -111,3 +111,76 @@ def permutations(rng: np.random.Generator, rows: int, n: int) -> np.ndarray:
     s["has_uint32"], s["uinteger"] = int(st[4]), int(st[5])
     bg.state = s
     return orders
+
+
+# -- default_rng([a, b, ...]) without its objects: SeedSequence and PCG64's seeding -------------
+# numpy/random/bit_generator.pyx (SeedSequence: `mix_entropy`, `generate_state`) and pcg64.c
+# (`pcg64_set_seed`: state 0, inc = 2 initseq + 1, a step, state += initstate, a step): the
+# same state as `np.random.default_rng(entropy)` for words in [0, 2^32), at ~1/10 of its
+# ~10 us (three a frame in the map's update).
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R, _M32 = 0xCA01F9DD, 0x4973F715, 0xFFFFFFFF
+
+
+@njit(cache=True, nogil=True)
+def _seed_state(words, out):
+    """out (4,) uint64 := PCG64's (state hi, state lo, inc hi, inc lo) seeded by SeedSequence
+    (entropy `words` (k,) uint64, each < 2^32, pool size 4, no spawn key)."""
+    pool = np.zeros(4, dtype=np.uint64)
+    h = np.uint64(_INIT_A)
+    m32 = np.uint64(_M32)
+    for i in range(4):  # hashmix of the entropy (or of 0) into the pool
+        v = words[i] if i < words.size else np.uint64(0)
+        v ^= h
+        h = (h * np.uint64(_MULT_A)) & m32
+        v = (v * h) & m32
+        pool[i] = v ^ (v >> np.uint64(16))
+    for i_src in range(4):
+        for i_dst in range(4):
+            if i_src != i_dst:
+                v = pool[i_src] ^ h
+                h = (h * np.uint64(_MULT_A)) & m32
+                v = (v * h) & m32
+                v ^= v >> np.uint64(16)
+                r = (np.uint64(_MIX_L) * pool[i_dst] - np.uint64(_MIX_R) * v) & m32
+                pool[i_dst] = r ^ (r >> np.uint64(16))
+    for i_src in range(4, words.size):
+        for i_dst in range(4):
+            v = words[i_src] ^ h
+            h = (h * np.uint64(_MULT_A)) & m32
+            v = (v * h) & m32
+            v ^= v >> np.uint64(16)
+            r = (np.uint64(_MIX_L) * pool[i_dst] - np.uint64(_MIX_R) * v) & m32
+            pool[i_dst] = r ^ (r >> np.uint64(16))
+    hb = np.uint64(_INIT_B)
+    w = np.zeros(8, dtype=np.uint64)  # generate_state(4, uint64): 8 words, 2 a uint64 (LE)
+    for i in range(8):
+        v = pool[i % 4] ^ hb
+        hb = (hb * np.uint64(_MULT_B)) & m32
+        v = (v * hb) & m32
+        w[i] = v ^ (v >> np.uint64(16))
+    s_hi, s_lo = w[0] | (w[1] << np.uint64(32)), w[2] | (w[3] << np.uint64(32))
+    q_hi, q_lo = w[4] | (w[5] << np.uint64(32)), w[6] | (w[7] << np.uint64(32))
+    inc_hi = (q_hi << np.uint64(1)) | (q_lo >> np.uint64(63))
+    inc_lo = (q_lo << np.uint64(1)) | np.uint64(1)
+    hi, lo = _step(np.uint64(0), np.uint64(0), inc_hi, inc_lo)
+    lo2 = lo + s_lo
+    hi = hi + s_hi + (np.uint64(1) if lo2 < lo else np.uint64(0))
+    hi, lo = _step(hi, lo2, inc_hi, inc_lo)
+    out[0], out[1], out[2], out[3] = hi, lo, inc_hi, inc_lo
+
+
+def reseed(rng: np.random.Generator, entropy: list[int]) -> np.random.Generator:
+    """`rng` (a PCG64 Generator) put in the state of `np.random.default_rng(entropy)` and
+    returned; a new `default_rng(entropy)` where a word is not in [0, 2^32) or rng not PCG64."""
+    if type(rng.bit_generator) is not np.random.PCG64 or not all(
+        isinstance(e, int) and 0 <= e <= _M32 for e in entropy
+    ):
+        return np.random.default_rng(entropy)
+    st = np.empty(4, dtype=np.uint64)
+    _seed_state(np.array(entropy, dtype=np.uint64), st)
+    state = {"state": (int(st[0]) << 64) | int(st[1]), "inc": (int(st[2]) << 64) | int(st[3])}
+    rng.bit_generator.state = {
+        "bit_generator": "PCG64", "state": state, "has_uint32": 0, "uinteger": 0
+    }  # fmt: skip
+    return rng

@@ -27,7 +27,7 @@ from hfrecon.mapping import _kernels as K
 from hfrecon.mapping import _learn as L
 from hfrecon.mapping import _splat as S
 from hfrecon.mapping import params as PM
-from hfrecon.mapping._perm import permutations
+from hfrecon.mapping._perm import permutations, reseed
 from hfrecon.mapping.anchors import AnchorStore
 from hfrecon.mapping.hit_gate import HitGate
 from hfrecon.mapping.hit_ratio import HitRatio
@@ -77,6 +77,9 @@ class HilbertMap:
         self._ratio = HitRatio.from_params(p)  # hits gated by their cell's passes: hit_ratio.py
         self._support = HitSupport.from_params(p)  # by the hits around them: hit_support.py
         self.frames = 0  # frames learned so far; seeds each frame's free-sample draw
+        # default_rng([seed, frame, ...])'s states set on two generators (_perm.reseed): the
+        # frame's free samples' (drawn from to the dataset's end), the seabed's and learning's
+        self._rng = tuple(np.random.Generator(np.random.PCG64(0)) for _ in range(2))
 
     @classmethod
     def from_config(cls, cfg: HilbertConfig, *, seed: int, seabed_hits: bool = False) -> HilbertMap:
@@ -144,7 +147,7 @@ class HilbertMap:
         if span >= 2**19:
             raise InputError(f"points_world: a frame spans {span:.0f} cells; crop the far points")
         w = None if weights is None else as_weights(weights, len(P))
-        rng = np.random.default_rng([self.seed, frame_index])
+        rng = reseed(self._rng[0], [self.seed, frame_index])  # default_rng([seed, frame])
         free_pts, ray = self._free_samples(o[0], P, rng)
         X = np.concatenate([P, free_pts])
         y = np.concatenate([np.ones(len(P)), np.zeros(len(free_pts))])
@@ -155,7 +158,7 @@ class HilbertMap:
             self.seabed_hits.observe(P)
         if self._seabed.enabled:  # free below (and above) the seabed: seabed_free.py
             self._seabed.observe(P)
-            sb, hit = self._seabed.samples(P, np.random.default_rng([self.seed, frame_index, 2]), o)
+            sb, hit = self._seabed.samples(P, reseed(self._rng[1], [self.seed, frame_index, 2]), o)
             X, y = np.concatenate([X, sb]), np.concatenate([y, np.zeros(len(sb))])
             sbw = np.ones(len(sb)) if w is None else w[hit]  # (a gate's sw without weights too)
             sw = sw if sw is None else np.concatenate([sw, sbw])
@@ -265,7 +268,7 @@ class HilbertMap:
         if len(X) == 0:
             return
         # each epoch's rng.permutation(len(X)), numpy's bits in a kernel (_perm.py, issue 18)
-        orders = permutations(np.random.default_rng([self.seed, frame_index, 1]), p.epochs, len(X))
+        orders = permutations(reseed(self._rng[1], [self.seed, frame_index, 1]), p.epochs, len(X))
         if p.optimiser != "sgd":  # diagonal-Laplace Newton steps instead of SGD: _bayes.py
             return B.learn(self, X, y, _NO_WEIGHTS if sw is None else sw, orders)
         rest = (y, _NO_WEIGHTS if sw is None else sw, orders, self._w, self._acc, self._grad,
