@@ -6,8 +6,7 @@ tallies, and a bit mask per block of the cells that were ever inserted.
 The gate reads, for every hit of a frame, the tallies of the (2R + 1)^3 cells around the hit's
 cell. In `_cellhash`'s table each of those reads was a probe at a hashed slot of two arrays of
 the table's size; here the cells around a cell lie in at most W^3 blocks (W = 2 for R = 1),
-found through a small block cache (each block when a cell of it is first read), and read from
-one 512-byte row each.
+found once per cell through a small block cache, and read from one 512-byte row each.
 The tallies and the cells are those of `_cellhash`'s table (the packed cell keys of `_key`),
 so every gate is the same bits; only the memory layout differs.
 """
@@ -107,26 +106,19 @@ def add_hits(P, s, lim, bkeys, brows, tally, present, nblocks, out_keys):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _fill(cache, W, i, j, k, reach):
-    """Point the block cache (3 + W^3) at the blocks around cell (i, j, k) within `reach`:
-    their corner, and each block's row -2 (not looked up yet: `_cached_row`)."""
+def _fill(cache, W, i, j, k, reach, bkeys, brows):
+    """Point the block cache (3 + W^3) at the blocks around cell (i, j, k) within `reach`."""
     b0, b1, b2 = (i - reach) >> SIDE_BITS, (j - reach) >> SIDE_BITS, (k - reach) >> SIDE_BITS
     if b0 == cache[0] and b1 == cache[1] and b2 == cache[2]:
         return
     cache[0], cache[1], cache[2] = b0, b1, b2
-    for q in range(3, 3 + W * W * W):
-        cache[q] = -2
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _cached_row(cache, q, bkeys, brows, i, j, k):
-    """The row of cell (i, j, k)'s block, cache entry q: looked up when first needed (a
-    frame's hits move the corner at ~93 % of them; ~3.4 of the 8 blocks hold a cell read)."""
-    row = cache[q]
-    if row == -2:
-        row = _row_of(bkeys, brows, i, j, k)
-        cache[q] = row
-    return row
+    q = 3
+    for a in range(W):
+        for b in range(W):
+            for c in range(W):
+                s = _bslot(bkeys, _bkey(b0 + a, b1 + b, b2 + c))
+                cache[q] = brows[s] if bkeys[s] != -1 else -1
+                q += 1
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -192,7 +184,7 @@ def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
         own = _tally_of(key, bkeys, brows, tally)
         acc = _packed_scan(i, j, k, R, peak, bkeys, brows, tally, own if peak else 0.0)
     else:
-        _fill(cache, W, i, j, k, R)
+        _fill(cache, W, i, j, k, R, bkeys, brows)
         b0, b1, b2 = cache[0], cache[1], cache[2]
         q = (
             3
@@ -201,8 +193,8 @@ def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
             + (k >> SIDE_BITS)
             - b2
         )
-        row = _cached_row(cache, q, bkeys, brows, i, j, k)
-        own = tally[row, _loc(i, j, k)] if row >= 0 else 0.0  # (a hit's cell: in the grid)
+        row = cache[q]  # the own cell's block, from the cache (not a look-up of its own)
+        own = tally[row, _loc(i, j, k)] if row >= 0 else 0.0
         acc = own if peak else 0.0
         for a in range(-R, R + 1):
             ii = i + a
@@ -214,9 +206,7 @@ def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
                 lb = la | ((jj & 3) << 2)
                 for c in range(-R, R + 1):
                     kk = k + c
-                    row = _cached_row(
-                        cache, ob + ((kk >> SIDE_BITS) - b2), bkeys, brows, ii, jj, kk
-                    )
+                    row = cache[ob + ((kk >> SIDE_BITS) - b2)]
                     # a cell of no block reads 0 (row 0 read instead: no branch on the data)
                     h = tally[max(row, 0), lb | (kk & 3)] if row >= 0 else 0.0
                     acc = max(acc, h) if peak else acc + h
