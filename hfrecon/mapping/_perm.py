@@ -9,7 +9,7 @@ random_interval(i): the smallest all-ones mask >= i, then 32-bit draws (i < 2^32
 it until one is <= i. A 32-bit draw is the low half of a 64-bit PCG64 output, the next one its
 high half (`has_uint32`, `uinteger`). PCG64 (XSL-RR 128/64): state = state * MULT + inc mod
 2^128, output rotr64(hi ^ lo, hi >> 58) of the new state. This module does the same in 128-bit
-integers (an LLVM intrinsic) on the generator's state, and writes the state back, so the
+integers (two uint64 halves) on the generator's state, and writes the state back, so the
 generator's next draw is the one numpy's permutation would have left (tests/test_perm.py).
 Any other generator than PCG64, or n >= 2^32, takes numpy's own permutation.
 """
@@ -17,36 +17,31 @@ Any other generator than PCG64, or n >= 2^32, takes numpy's own permutation.
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.core.extending import intrinsic
+from numba import njit
 
 _MULT_HI = np.uint64(0x2360ED051FC65DA4)  # PCG_DEFAULT_MULTIPLIER_128
 _MULT_LO = np.uint64(0x4385DF649FCCF645)
 _M64 = (1 << 64) - 1
 
 
-@intrinsic
-def _step(typingctx, hi, lo, inc_hi, inc_lo):
-    """(hi, lo) of (hi:lo) * MULT + (inc_hi:inc_lo) mod 2^128, in LLVM's i128."""
-    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64, types.uint64)
+_U32 = np.uint64(0xFFFFFFFF)
+_S32 = np.uint64(32)
 
-    def codegen(context, builder, signature, args):
-        i128 = ir.IntType(128)
-        i64 = ir.IntType(64)
-        sixty_four = ir.Constant(i128, 64)
 
-        def wide(h, low):
-            high = builder.shl(builder.zext(h, i128), sixty_four)
-            return builder.or_(high, builder.zext(low, i128))
-
-        mult = ir.Constant(i128, (int(_MULT_HI) << 64) | int(_MULT_LO))
-        r = builder.add(builder.mul(wide(args[0], args[1]), mult), wide(args[2], args[3]))
-        out_hi = builder.trunc(builder.lshr(r, sixty_four), i64)
-        out_lo = builder.trunc(r, i64)
-        return context.make_tuple(builder, signature.return_type, (out_hi, out_lo))
-
-    return sig, codegen
+@njit(cache=True, nogil=True, inline="always")
+def _step(hi, lo, inc_hi, inc_lo):
+    """(hi, lo) of (hi:lo) * MULT + (inc_hi:inc_lo) mod 2^128, in uint64 halves: lo * MULT_LO
+    in full (32-bit limbs), the cross products mod 2^64, then the increment with its carry."""
+    a0, a1 = lo & _U32, lo >> _S32
+    b0, b1 = _MULT_LO & _U32, _MULT_LO >> _S32
+    ll, lh, hl = a0 * b0, a0 * b1, a1 * b0
+    mid = (ll >> _S32) + (lh & _U32) + (hl & _U32)
+    p_lo = (ll & _U32) | (mid << _S32)
+    p_hi = a1 * b1 + (lh >> _S32) + (hl >> _S32) + (mid >> _S32)
+    p_hi += hi * _MULT_LO + lo * _MULT_HI
+    n_lo = p_lo + inc_lo
+    n_hi = p_hi + inc_hi + (np.uint64(1) if n_lo < p_lo else np.uint64(0))
+    return n_hi, n_lo
 
 
 @njit(cache=True, nogil=True)
