@@ -47,7 +47,7 @@ Map = Any  # a HilbertMap: not imported, hilbert.py imports this module (no impo
 
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
-INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb", "_scan.py": "043e574a685968fa"}
+INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb", "_scan.py": "42e1fe6dee6eaba7"}
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -16,6 +16,8 @@ Any other generator than PCG64, or n >= 2^32, takes numpy's own permutation.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -175,7 +177,6 @@ def reseed(rng: np.random.Generator, entropy: list[int]) -> np.random.Generator:
     st = np.empty(4, dtype=np.uint64)
     _seed_state(np.array(entropy, dtype=np.uint64), st)
     state = {"state": (int(st[0]) << 64) | int(st[1]), "inc": (int(st[2]) << 64) | int(st[3])}
-    rng.bit_generator.state = {
-        "bit_generator": "PCG64", "state": state, "has_uint32": 0, "uinteger": 0
-    }  # fmt: skip
+    new: Any = {"bit_generator": "PCG64", "state": state, "has_uint32": 0, "uinteger": 0}
+    rng.bit_generator.state = new
     return rng

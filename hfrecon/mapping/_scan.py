@@ -97,7 +97,7 @@ def features_bits(x, s, M, cutoff2, keys, vals, blocks, bits, out_v, out_i, foun
             ax[2, 2, a] = np.exp(-0.5 * M[2, 2] * d * d)
     m = 0
     while mask:  # the set bits, lowest first: the scan order
-        t = trailing_zeros(mask)
+        t = trailing_zeros(mask)  # pyright: ignore[reportCallIssue] (a numba intrinsic)
         mask &= mask - 1
         i, j, k = t // 9, (t // 3) % 3, t % 3
         cx, cy, cz = cx0 + i - 1, cy0 + j - 1, cz0 + k - 1
