@@ -1,7 +1,7 @@
 """`Generator.permutation(n)` of numpy's PCG64 generator in a numba kernel, the same bits
 (issue 18, fourteenth pass): the Hilbert map's learning step draws a permutation of its ~5000
-points a frame (hilbert.py `_learn`), which numpy's own shuffle makes at ~14 ns a point (~7 %
-of the default map's update on the side pass).
+points a frame (hilbert.py `_learn`), which numpy's own shuffle makes at ~9-16 ns a point
+(45-77 us, 4-7 % of the default map's update on the side pass).
 
 numpy (random/_generator.pyx `shuffle`, `_shuffle_raw`; distributions.c `random_interval`;
 pcg64.h) shuffles `arange(n)` from the end: for i = n-1 .. 1 it swaps a[i] with a[j], j =
