@@ -180,13 +180,22 @@ def gates(hk, reach, support, floor, bkeys, brows, tally, out):
 def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
     """The gate of the cell of packed key `key` (see `gates`)."""
     i, j, k = (key >> 42) & _M21, (key >> 21) & _M21, key & _M21
-    own = _tally_of(key, bkeys, brows, tally)
-    acc = own if peak else 0.0
     if j + R > _M21 or k + R > _M21:
-        acc = _packed_scan(i, j, k, R, peak, bkeys, brows, tally, acc)
+        own = _tally_of(key, bkeys, brows, tally)
+        acc = _packed_scan(i, j, k, R, peak, bkeys, brows, tally, own if peak else 0.0)
     else:
         _fill(cache, W, i, j, k, R, bkeys, brows)
         b0, b1, b2 = cache[0], cache[1], cache[2]
+        q = (
+            3
+            + W * W * ((i >> SIDE_BITS) - b0)
+            + W * ((j >> SIDE_BITS) - b1)
+            + (k >> SIDE_BITS)
+            - b2
+        )
+        row = cache[q]  # the own cell's block, from the cache (not a look-up of its own)
+        own = tally[row, _loc(i, j, k)] if row >= 0 else 0.0
+        acc = own if peak else 0.0
         for a in range(-R, R + 1):
             ii = i + a
             oa = 3 + W * W * ((ii >> SIDE_BITS) - b0)
@@ -198,14 +207,9 @@ def _gate(key, R, peak, support, floor, bkeys, brows, tally, cache, W):
                 for c in range(-R, R + 1):
                     kk = k + c
                     row = cache[ob + ((kk >> SIDE_BITS) - b2)]
-                    if row < 0:
-                        continue
-                    h = tally[row, lb | (kk & 3)]
-                    if peak:
-                        if h > acc:
-                            acc = h
-                    else:
-                        acc += h
+                    # a cell of no block reads 0 (row 0 read instead: no branch on the data)
+                    h = tally[max(row, 0), lb | (kk & 3)] if row >= 0 else 0.0
+                    acc = max(acc, h) if peak else acc + h
     g = own / (support * acc) if peak else (acc - 1.0) / support
     return min(max(g, floor), 1.0)
 
