@@ -192,7 +192,34 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, 
     gradient sum, curvature sum), so a visit reads and writes that small table, not four arrays
     the size of the map; the features by `_scan.features_bits` (a diagonal L: from the presence
     bits `bits`) or `_features`. A point with no anchor in reach adds to no sum and is skipped.
-    The same sums in the same order as `bayes`: the same bits."""
+    The same sums in the same order as `bayes`: the same bits. Each case is its own compiled
+    loop (`_steps` with `diag` a constant): with both feature paths in one loop the diagonal
+    case ran ~8 % slower (issue 18, fifteenth pass; the same code and bits)."""
+    args = (X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot)
+    if M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0:
+        _steps_diagonal(*args, minibatch)
+    else:
+        _steps_full(*args, minibatch)
+
+
+@njit(cache=True, nogil=True)
+def _steps_diagonal(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec,
+                    slot, minibatch):  # fmt: skip
+    _steps(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot,
+           minibatch, True)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _steps_full(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot,
+                minibatch):  # fmt: skip
+    _steps(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot,
+           minibatch, False)  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _steps(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot,
+           minibatch, diag):  # fmt: skip
+    """`bayes_hash`'s loop; `diag` (a constant): M is diagonal."""
     weighted = sw.size > 0
     n = X.shape[0]
     cap = min(n, minibatch) * 27
@@ -203,7 +230,6 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, 
     top_t = np.empty(27, dtype=np.int64)
     ax = np.empty((3, 3, 3), dtype=np.float64)
     done = np.zeros((3, 3), dtype=np.bool_)
-    diag = M[0, 1] == 0.0 and M[0, 2] == 0.0 and M[1, 2] == 0.0
     found = np.empty(8, dtype=np.int64)
     for e in range(orders.shape[0]):
         for b0 in range(0, n, minibatch):
