@@ -159,11 +159,25 @@ def gates(hk, reach, support, floor, bkeys, brows, tally, out):
     hit in the previous one's cell reusing its gate (issue 18, thirteenth pass: no sort; a
     frame's hits are ~96 % distinct cells). A cell without hits reads 0 (the tallies are
     >= 0), so a cell missing from the maximum or the sum (as the table skipped absent keys)
-    is the same number."""
+    is the same number. The default's reach 1 is its own compiled loop (R, W constants: the
+    27 cells' loops unrolled; issue 18, fifteenth pass)."""
+    if reach == 1:
+        _gates_reach1(hk, support, floor, bkeys, brows, tally, out)
+    else:
+        peak = reach > 0
+        R = reach if peak else 1
+        _gates(hk, R, peak, (2 * R + 3) // 4 + 1, support, floor, bkeys, brows, tally, out)
+
+
+@njit(cache=True, nogil=True)
+def _gates_reach1(hk, support, floor, bkeys, brows, tally, out):
+    _gates(hk, 1, True, 2, support, floor, bkeys, brows, tally, out)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _gates(hk, R, peak, W, support, floor, bkeys, brows, tally, out):
+    """`gates`' loop; W: the blocks a side of the (2R + 1)^3 cells around a cell."""
     n = hk.size
-    peak = reach > 0
-    R = reach if peak else 1
-    W = (2 * R + 3) // 4 + 1  # blocks a side of the (2R + 1)^3 cells around a cell
     cache = np.full(3 + W * W * W, -1, np.int64)
     cache[0] = cache[1] = cache[2] = np.iinfo(np.int64).min
     last = np.int64(-1)  # no cell has a negative key
