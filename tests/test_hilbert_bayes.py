@@ -245,3 +245,26 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
     for o, p in frames:
         old.update(o, p)
     assert np.array_equal(new._w[:n], old._w[:n]) and np.array_equal(new._prec[:n], old._prec[:n])
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_each_compiled_loop_gives_the_table_paths_bits(monkeypatch, full):
+    """`bayes_hash` runs a diagonal L and a full one each in its own compiled loop (issue 18,
+    fifteenth pass): both against the table path (`features_hash` + `bayes`), bit for bit; the
+    full L's off-diagonal terms move the weights (a loop taking the diagonal's features for it
+    would not match)."""
+    L = [[0.03, 0.01, 0.0], [0.01, 0.02, 0.004], [0.0, 0.004, 0.025]] if full else None
+    kw = {"length_scale_full": L} if full else {"length_scale": (0.15, 0.12, 0.18)}
+    new = _map(**kw)
+
+    def table_path(X, s, M, c2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot, mb):
+        assert (M[0, 1] != 0.0) == full
+        idx, val = K.features_hash(X, s, M, c2, 27, norm, keys, vals, blocks)
+        n = mu.size
+        B.bayes(idx, val, y, sw, orders, mu, prec, np.zeros(n), np.zeros(n), np.zeros(n, bool), mb)
+
+    monkeypatch.setattr(B, "bayes_hash", table_path)
+    ref = _map(**kw)
+    n = new.num_anchors
+    assert n == ref.num_anchors > 100 and np.any(new._prec[:n] != new.params.bayes_prior)
+    assert np.array_equal(new._w[:n], ref._w[:n]) and np.array_equal(new._prec[:n], ref._prec[:n])
