@@ -254,8 +254,10 @@ def test_each_compiled_loop_gives_the_table_paths_bits(monkeypatch, full):
     full L's off-diagonal terms move the weights (a loop taking the diagonal's features for it
     would not match)."""
     L = [[0.03, 0.01, 0.0], [0.01, 0.02, 0.004], [0.0, 0.004, 0.025]] if full else None
-    kw = {"length_scale_full": L} if full else {"length_scale": (0.15, 0.12, 0.18)}
-    new = _map(**kw)
+    kw: dict[str, object] = (
+        {"length_scale_full": L} if full else {"length_scale": (0.15, 0.12, 0.18)}
+    )
+    new = _map(**kw)  # pyright: ignore[reportArgumentType]
 
     def table_path(X, s, M, c2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot, mb):
         assert (M[0, 1] != 0.0) == full
@@ -264,7 +266,7 @@ def test_each_compiled_loop_gives_the_table_paths_bits(monkeypatch, full):
         B.bayes(idx, val, y, sw, orders, mu, prec, np.zeros(n), np.zeros(n), np.zeros(n, bool), mb)
 
     monkeypatch.setattr(B, "bayes_hash", table_path)
-    ref = _map(**kw)
+    ref = _map(**kw)  # pyright: ignore[reportArgumentType]
     n = new.num_anchors
     assert n == ref.num_anchors > 100 and np.any(new._prec[:n] != new.params.bayes_prior)
     assert np.array_equal(new._w[:n], ref._w[:n]) and np.array_equal(new._prec[:n], ref._prec[:n])
