@@ -247,16 +247,18 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
     assert np.array_equal(new._w[:n], old._w[:n]) and np.array_equal(new._prec[:n], old._prec[:n])
 
 
-@pytest.mark.parametrize("full", [False, True])
-def test_each_compiled_loop_gives_the_table_paths_bits(monkeypatch, full):
-    """`bayes_hash` runs a diagonal L and a full one each in its own compiled loop (issue 18,
-    fifteenth pass): both against the table path (`features_hash` + `bayes`), bit for bit; the
-    full L's off-diagonal terms move the weights (a loop taking the diagonal's features for it
-    would not match)."""
+@pytest.mark.parametrize(("full", "norm"), [(False, "none"), (False, "sum"), (True, "none")])
+def test_each_compiled_loop_gives_the_table_paths_bits(monkeypatch, full, norm):
+    """`bayes_hash` runs a full L, a diagonal one and a diagonal one without normalisation
+    (the default: `_bayes_fused`, written out) each in its own kernel
+    (issue 18, fifteenth pass): all three against the table path (`features_hash` + `bayes`),
+    bit for bit; the full L's off-diagonal terms and the sum normalisation move the weights (a
+    loop taking another case's features would not match)."""
     L = [[0.03, 0.01, 0.0], [0.01, 0.02, 0.004], [0.0, 0.004, 0.025]] if full else None
     kw: dict[str, object] = (
         {"length_scale_full": L} if full else {"length_scale": (0.15, 0.12, 0.18)}
     )
+    kw["feature_norm"] = norm
     new = _map(**kw)  # pyright: ignore[reportArgumentType]
 
     def table_path(X, s, M, c2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot, mb):
