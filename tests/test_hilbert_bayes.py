@@ -251,7 +251,7 @@ def test_the_fused_kernels_give_the_bits_of_the_table_path_on_real_frames(monkey
 def test_each_compiled_loop_gives_the_table_paths_bits(monkeypatch, full, norm):
     """`bayes_hash` runs a full L, a diagonal one and a diagonal one without normalisation
     (the default: `_bayes_fused`, written out) each in its own kernel
-    (issue 18, fifteenth pass): all three against the table path (`features_hash` + `bayes`),
+    (issue 18, fourteenth pass): all three against the table path (`features_hash` + `bayes`),
     bit for bit; the full L's off-diagonal terms and the sum normalisation move the weights (a
     loop taking another case's features would not match)."""
     L = [[0.03, 0.01, 0.0], [0.01, 0.02, 0.004], [0.0, 0.004, 0.025]] if full else None

@@ -49,7 +49,7 @@ Map = Any  # a HilbertMap: not imported, hilbert.py imports this module (no impo
 # numba caches a kernel on its own file's stamp only; these kernels inline _kernels' code,
 # so this file must change whenever _kernels.py does (tests/test_numba_stamps.py checks)
 INLINED_SOURCES = {"_kernels.py": "a76be3d70c4ff5cb", "_scan.py": "42e1fe6dee6eaba7",
-                   "_bayes_fused.py": "ca04915ecb700008"}  # fmt: skip
+                   "_bayes_fused.py": "157275a26433375d"}  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -195,7 +195,7 @@ def bayes_hash(X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, 
     the size of the map; the features by `_scan.features_bits` (a diagonal L: from the presence
     bits `bits`) or `_features`. A point with no anchor in reach adds to no sum and is skipped.
     The same sums in the same order as `bayes`: the same bits. Each case its own kernel (one loop
-    for all ran the default's slower; issue 18, fifteenth pass), the default's `_bayes_fused`."""
+    for all ran the default's slower; issue 18, fourteenth pass), the default's `_bayes_fused`."""
     args = (X, s, M, cutoff2, norm, keys, vals, blocks, bits, y, sw, orders, mu, prec, slot)
     if M[0, 1] != 0.0 or M[0, 2] != 0.0 or M[1, 2] != 0.0:
         _steps_full(*args, minibatch)

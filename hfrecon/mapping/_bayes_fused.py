@@ -1,4 +1,4 @@
-"""The default's Bayesian step in one written-out kernel (issue 18, fifteenth pass): a diagonal
+"""The default's Bayesian step in one written-out kernel (issue 18, fourteenth pass): a diagonal
 L, no feature normalisation. `_bayes.bayes_hash` stores each point's anchors and values
 (`_scan.features_bits`) and then walks them; here each anchor's minibatch row, z and mass are
 taken as the mask's bit is found, the store and the second walk gone (x0.89 of the kernel on

@@ -160,7 +160,7 @@ def gates(hk, reach, support, floor, bkeys, brows, tally, out):
     frame's hits are ~96 % distinct cells). A cell without hits reads 0 (the tallies are
     >= 0), so a cell missing from the maximum or the sum (as the table skipped absent keys)
     is the same number. The default's reach 1 is its own compiled loop (R, W constants: the
-    27 cells' loops unrolled; issue 18, fifteenth pass)."""
+    27 cells' loops unrolled; issue 18, fourteenth pass)."""
     if reach == 1:
         _gates_reach1(hk, support, floor, bkeys, brows, tally, out)
     else:
