@@ -38,11 +38,11 @@ class PriorSchedule:
     grid_resolution: float  # P_g is evaluated this coarse, then interpolated
     grid_mode: str  # "coarse", "band" (cell resolution near the surfaces) or "adaptive"
     band_width: float
-    grid_strides: tuple[int, int, int] = (6, 6, 2)  # grid_mode "adaptive" (PriorConfig)
-    grid_tol: float = 0.003
-    grid_screen: float = 0.005
-    grid_spread: float = 3.0
-    grid_order: float = 2.5
+    grid_strides: tuple[int, int, int]  # grid_mode "adaptive" (PriorConfig's grid_*)
+    grid_tol: float
+    grid_screen: float
+    grid_spread: float
+    grid_order: float
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
