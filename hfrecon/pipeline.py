@@ -22,10 +22,10 @@ from hfrecon.pipeline_parts import (
     PriorState,
     RunReport,
     Timer,
+    due_job,
     gate_line,
     prior_gate,
     prior_grid,
-    prior_job,
 )
 from hfrecon.types import (
     Frame,
@@ -95,6 +95,7 @@ class ReconPipeline:
         self.timings_s: dict[str, float] = {}
         self.counts = dict(frames=0, points_in=0, points_kept=0, output_frames=0, prior_runs=0)
         self.counts["prior_skipped"] = 0  # runs due on frames nobody read (`_maybe_run_prior`)
+        self.counts |= dict(prior_previews=0, prior_rerun=0)  # previews; the last one in full
         self.scene = VoxelCloud(workspace.resolution)  # what the sonar has seen, for display
         self.target_cloud = VoxelCloud(0.5 * workspace.resolution)  # what the prior encodes
         self.prior_state: PriorState | None = None
@@ -103,7 +104,8 @@ class ReconPipeline:
         self._updates = 0  # Hilbert updates so far: grids are recomputed only after a change
         self._outputs: tuple | None = None  # (key, grids, mesh) of the last output frame
         self._taken: tuple | None = None  # the key of the last output frame's snapshot grids
-        self._state_runs = 0  # prior_state.runs once every queued prior run has finished
+        self._state_runs: object = 0  # prior_state's (runs, preview) once every queued run ran
+        self._preview: tuple | None = None  # the last run's inputs when it was a preview
         self._queue: OutputQueue | None = None  # `run` with threads: the output frames' jobs
         self._blind_ahead: tuple | None = None  # (key, samples): fusion_blind.ahead's
 
@@ -236,30 +238,9 @@ class ReconPipeline:
     # --- the prior ---------------------------------------------------------------------------
 
     def _maybe_run_prior(self, t: Timer, *, final: bool, skip: bool = False):
-        """The prior run due now as a job (its inputs taken now: the target cloud, the run's
-        seed and generator), or None."""
-        if self.prior is None:
-            return None
-        n = len(self.target_cloud)
-        runs = self.schedule.next_run(n, self._slot, final=final)
-        if runs is None:
-            return None
-        if runs < self._slot[1]:  # the skipped last run, run at the end after all
-            self.counts["prior_skipped"] -= 1
-        self._slot = (n, runs + 1, skip)
-        if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
-            self.counts["prior_skipped"] += 1
-            return None
-        rng = np.random.default_rng([self.seed, runs])
-        cloud = pts = self.target_cloud.points()  # the gate scores all of it: may be a tenth
-        if len(pts) > self.schedule.encoder_points:
-            pts = pts[np.sort(rng.choice(len(pts), self.schedule.encoder_points, replace=False))]
-        if self.schedule.mirror_input:
-            pts = np.concatenate([pts, self._reflect(pts)])
-        self._state_runs = runs + 1
-        self.counts["prior_runs"] += 1
-        then = fusion_blind.ahead_job(self, t, runs) if final else None
-        return lambda: prior_job(self, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then)
+        """The prior run due now as a job, or None (`pipeline_parts.due_job`: a preview before
+        the final run; at the end a last preview again in full)."""
+        return due_job(self, t, final=final, skip=skip)
 
     def _prior_grid(self, latent: np.ndarray, seen: np.ndarray) -> np.ndarray:
         assert self.prior is not None  # the band's focus (only it reads it): seen + mirrored

@@ -10,10 +10,11 @@ from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from hfrecon import fusion_blind
 from hfrecon.config import FusionConfig, PipelineConfig, PriorConfig
 from hfrecon.fusion_blind import BlindPrior
 from hfrecon.threads import overlapped
@@ -43,6 +44,9 @@ class PriorSchedule:
     grid_screen: float
     grid_spread: float
     grid_order: float
+    preview: bool  # the runs before the final one (the live view's) are previews (prior.preview)
+    preview_resolution: float  # a preview's P_g lattice, m (prior.preview_resolution)
+    preview_gate_draws: int  # a preview's gate's encoder draws (prior.preview_gate_draws)
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -63,6 +67,9 @@ class PriorSchedule:
             grid_screen=prior.grid_screen,
             grid_spread=prior.grid_spread,
             grid_order=prior.grid_order,
+            preview=prior.preview,
+            preview_resolution=prior.preview_resolution or fusion_cfg.prior_resolution,
+            preview_gate_draws=prior.preview_gate_draws,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -89,12 +96,18 @@ class PriorSchedule:
 
 
 def gate_line(gate_runs: list[dict]) -> str | None:
-    """The last prior run's gate decision as one line (for the recording)."""
+    """The last prior run's gate decision as one line (for the recording), saying so when the
+    run was a preview (its P_g's lattice and the gate's draws)."""
     if not gate_runs:
         return None
     from hfrecon.prior.gate import decision_line
 
-    return decision_line(gate_runs[-1])
+    line, preview = decision_line(gate_runs[-1]), gate_runs[-1].get("preview")
+    if not preview:
+        return line
+    draws = preview.get("gate_draws")
+    gate = "" if draws is None else f", {draws} gate draw{'s' if draws != 1 else ''}"
+    return f"{line} [preview: P_g on a {preview['resolution_m']:g} m lattice{gate}; final run full]"
 
 
 def prior_grid(
@@ -150,6 +163,7 @@ class PriorState:
     runs: int
     weight: float = 1.0  # the applicability gate's weight of the prior in the fusion (0..1)
     gate: dict | None = None  # the gate's decision on this run (GateDecision.as_dict())
+    preview: bool = False  # a preview run's (`prior_job`): only the live view reads it
 
 
 @dataclass
@@ -286,17 +300,86 @@ def prior_parts(
     return decision, latent, p_g, completion
 
 
-def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None):
+def due_job(pipe, t: Timer, *, final: bool, skip: bool = False):
+    """The prior run of `pipe` (a ReconPipeline) due now as a job (its inputs taken now: the
+    target cloud, the run's seed and generator), or None. A run before the final one is a
+    preview (`schedule.preview`: only the live view reads it). At the end, when no run is due
+    and the last run was a preview, that preview runs again in full on its own inputs (its
+    cloud, seed and generator): the same bits as had it run in full on time."""
+    if pipe.prior is None:
+        return None
+    n = len(pipe.target_cloud)
+    runs = pipe.schedule.next_run(n, pipe._slot, final=final)
+    if runs is None:
+        again, pipe._preview = (pipe._preview, None) if final else (None, pipe._preview)
+        if again is None:
+            return None
+        pipe.counts["prior_rerun"] += 1
+        return _job(pipe, t, *again, final=True)
+    if runs < pipe._slot[1]:  # the skipped last run, run at the end after all
+        pipe.counts["prior_skipped"] -= 1
+    pipe._slot, pipe._preview = (n, runs + 1, skip), None
+    if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
+        pipe.counts["prior_skipped"] += 1
+        return None
+    rng = np.random.default_rng([pipe.seed, runs])
+    cloud = pts = pipe.target_cloud.points()  # the gate scores all of it: may be a tenth
+    if len(pts) > pipe.schedule.encoder_points:
+        pts = pts[np.sort(rng.choice(len(pts), pipe.schedule.encoder_points, replace=False))]
+    if pipe.schedule.mirror_input:
+        pts = np.concatenate([pts, pipe._reflect(pts)])
+    pipe.counts["prior_runs"] += 1
+    if pipe.schedule.preview and not final:
+        pipe._preview = (cloud, pts, runs, copy.deepcopy(rng))  # its inputs, untouched
+        pipe.counts["prior_previews"] += 1
+    return _job(pipe, t, cloud, pts, runs, rng, final=final)
+
+
+def _job(pipe, t: Timer, cloud, pts, runs: int, rng, *, final: bool):
+    preview = pipe.schedule.preview and not final
+    pipe._state_runs = (runs + 1, preview)  # a preview's state and its full run's differ
+    then = fusion_blind.ahead_job(pipe, t, runs) if final else None
+    return lambda: prior_job(
+        pipe, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then, preview=preview
+    )
+
+
+def preview_gate(gate, draws: int):
+    """`gate` with at most `draws` encoder draws (a PriorGate; any other gate as it is)."""
+    if not isinstance(getattr(gate, "draws", None), int) or gate.draws <= draws:
+        return gate
+    view = copy.copy(gate)
+    view.draws = int(draws)
+    return view
+
+
+def prior_job(
+    pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None,
+    preview: bool = False,
+):  # fmt: skip
     """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
     when it was due: the target `cloud` then, the encoder's `points` and the generator after
-    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`."""
+    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`. A
+    `preview` evaluates P_g on the coarse lattice of `schedule.preview_resolution` and gates
+    with `schedule.preview_gate_draws` encoder draws (its record says so)."""
+    sc = pipe.schedule
+    if preview:
+        pv = replace(sc, grid_mode="coarse", grid_resolution=sc.preview_resolution)
+        grid = lambda latent: prior_grid(pipe.prior, latent, pipe.workspace, pv, lambda: cloud)  # noqa: E731
+        gate = preview_gate(pipe.gate, sc.preview_gate_draws)
+    else:
+        grid, gate = (lambda latent: pipe._prior_grid(latent, cloud)), pipe.gate
     decision, latent, grid, completion = prior_parts(
-        pipe.prior, pipe.gate, t, cloud=cloud, points=points, target=pipe.target,
-        grid=lambda latent: pipe._prior_grid(latent, cloud), schedule=pipe.schedule,
-        seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
+        pipe.prior, gate, t, cloud=cloud, points=points, target=pipe.target, grid=grid,
+        schedule=sc, seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
     )  # fmt: skip
     n = len(cloud)
-    pipe.gate_runs += [] if decision is None else [decision.as_dict() | {"target_points": n}]
+    if decision is not None:
+        record = decision.as_dict() | {"target_points": n}
+        if preview:
+            record["preview"] = {"resolution_m": sc.preview_resolution}
+            record["preview"]["gate_draws"] = getattr(gate, "draws", None)
+        pipe.gate_runs.append(record)
     pipe.prior_state = PriorState(
         latent,
         np.asarray(grid, np.float32),
@@ -305,4 +388,5 @@ def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Genera
         runs + 1,
         weight=decision.weight if decision is not None else 1.0,
         gate=decision.as_dict() if decision is not None else None,
+        preview=preview,
     )

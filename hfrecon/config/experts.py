@@ -132,6 +132,26 @@ class PriorConfig(Section):
     threads: Int = Field(
         default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )
+    # issue 18 (fifteenth pass): a prior run that only the live view reads (every run before
+    # the final one: the .rrd/.mcap's output frames) is a preview. The final run (or, when the
+    # cloud did not grow after the last preview, that preview again in full under its own
+    # seed) makes the written files, so they are the same bytes with or without previews.
+    preview: Bool = Field(
+        default=True,
+        description="The prior runs before the final one (read by the live view only) are "
+        "previews: P_g on preview_resolution's lattice, preview_gate_draws gate draws.",
+    )
+    preview_resolution: Float = Field(
+        default=2.0,  # side pass: 8x fewer flow points than 1 m a preview; coarser live P_g
+        ge=0,
+        description="A preview's P_g lattice (coarse grid, then trilinear), m; 0: "
+        "fusion.prior_resolution.",
+    )
+    preview_gate_draws: Int = Field(
+        default=1,  # one encoder draw: +-0.2 nats/point noisier live weight, 1/3 of its CPU
+        ge=1,
+        description="Encoder draws a preview's gate averages (gate_draws: the final run's).",
+    )
     # issue 16: the final result's blind cells read P_g at cell resolution (fusion_blind.py;
     # the default since the ninth pass, docs/dev-notes/issue-16-blind-9.md)
     blind_prior: Bool = Field(default=True, description="P_g in the final map's blind cells.")

@@ -1,0 +1,156 @@
+"""Preview prior runs (issue 18, fifteenth pass; `prior.preview`): the runs before the final one
+feed only the live view, so they evaluate P_g on a coarser lattice and gate with fewer encoder
+draws, while the final result (the files) is the same bits as with every run in full."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+
+from hfrecon.cli import run
+from hfrecon.config import load_config
+from hfrecon.io.sinks import CompositeSink, NullSink
+from hfrecon.pipeline import ReconPipeline
+from hfrecon.pipeline_parts import preview_gate
+from hfrecon.prior.gate import PriorGate
+
+ROOT = Path(__file__).parents[1]
+TINY = ROOT / "sample_logs" / "tiny.mcap"
+WEIGHTS = ROOT / "hfrecon" / "prior" / "weights" / "aircraft.pt"
+SMALL = [
+    "target.center=[0, 0, 0]",
+    "target.size=[2.0, 2.0, 2.0]",
+    "workspace.resolution=0.2",
+    "workspace.margin=0.2",
+    "workspace.scene_padding=1.0",
+    "prior.min_points=50",
+    "prior.regrow_fraction=0.5",
+    "fusion.prior_resolution=0.25",
+    "prior.preview_resolution=0.5",
+    'fusion.experts=["hilbert", "prior"]',
+    "output.every=1",
+]
+
+
+class CountingPrior(FakePrior):
+    """FakePrior that records the cells of every P_g lattice it is asked for."""
+
+    def __init__(self) -> None:
+        self.cells: list[int] = []
+
+    def occupancy_grid(self, latent, spec, target) -> np.ndarray:
+        self.cells.append(int(np.prod(spec.shape)))
+        return super().occupancy_grid(latent, spec, target)
+
+
+class FinalSink(NullSink):
+    """Keeps the final result."""
+
+    final = None
+
+    def finish(self, final) -> None:
+        self.final = final
+
+
+def _run(frames, *extra, threads: bool = False):
+    """(pipeline, prior, the frames' results, then the final result) of a run of `frames`."""
+    cfg = load_config(overrides=[*SMALL, f"output.threads={str(threads).lower()}", *extra])
+    prior = CountingPrior()
+    pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=prior)
+    results: list = []
+    sink = FinalSink()
+    pipe.run(frames, CompositeSink({"final": sink}), on_frame=results.append)
+    assert sink.final is not None
+    return pipe, prior, [*results, sink.final]
+
+
+def _final(pipe):
+    state = pipe.prior_state
+    assert state is not None
+    return state
+
+
+@pytest.mark.parametrize("threads", [False, True])
+def test_previews_evaluate_a_coarser_lattice_and_the_final_run_is_full(threads):
+    pipe, prior, results = _run(side_pass(9), threads=threads)
+    runs, previews = pipe.counts["prior_runs"], pipe.counts["prior_previews"]
+    assert runs >= 3 and previews == runs - 1 and pipe.counts["prior_rerun"] == 0
+    assert len(prior.cells) == runs
+    assert max(prior.cells[:-1]) < prior.cells[-1]  # every preview's lattice below the final's
+    assert 4 * max(prior.cells[:-1]) <= prior.cells[-1]  # 0.5 m against 0.25 m: ~8x fewer
+    assert not _final(pipe).preview
+    assert [("preview" in r) for r in pipe.gate_runs] == [True] * previews + [False]
+    assert pipe.gate_runs[0]["preview"]["resolution_m"] == 0.5
+    lines = [r.prior_gate for r in results[:-1] if r.prior_ran and r.prior_gate]
+    assert lines and all("preview: P_g on a 0.5 m lattice" in line for line in lines)
+    assert results[-1].prior_gate and "preview" not in results[-1].prior_gate
+
+
+@pytest.mark.parametrize("threads", [False, True])
+def test_the_final_result_is_the_same_bits_with_and_without_previews(threads):
+    _, off_prior, off = _run(side_pass(9), "prior.preview=false", threads=threads)
+    pipe, _, on = _run(side_pass(9), threads=threads)
+    assert len(set(off_prior.cells)) == 1  # without previews every run is full
+    a, b = off[-1], on[-1]  # the final results
+    assert a.grids is not None and b.grids is not None and set(a.grids) == set(b.grids)
+    for k in a.grids:
+        np.testing.assert_array_equal(a.grids[k], b.grids[k])
+    np.testing.assert_array_equal(a.completion_world, b.completion_world)
+    mid = [(x, y) for x, y in zip(off[:-1], on[:-1], strict=True) if x.prior_ran]
+    assert mid and any(  # the live view did see the coarser previews
+        not np.array_equal(x.grids["prior"], y.grids["prior"]) for x, y in mid
+    )
+    assert pipe.counts["prior_previews"] >= 1
+
+
+@pytest.mark.parametrize("threads", [False, True])
+def test_a_last_preview_the_cloud_did_not_outgrow_runs_again_in_full(threads):
+    frames = side_pass(9)
+    frames += [frames[-1]] * 3  # the same hits again: the target cloud does not grow
+    again = "prior.regrow_fraction=0"  # a run on every frame that grew the cloud: the last too
+    off_pipe, off_prior, off = _run(frames, again, "prior.preview=false", threads=threads)
+    pipe, prior, on = _run(frames, again, threads=threads)
+    assert off_pipe.counts["prior_rerun"] == 0 and pipe.counts["prior_rerun"] == 1
+    assert pipe.counts["prior_runs"] == off_pipe.counts["prior_runs"]  # one index, run twice
+    assert len(prior.cells) == len(off_prior.cells) + 1
+    assert prior.cells[-1] == off_prior.cells[-1] > prior.cells[-2]
+    assert _final(pipe).runs == _final(off_pipe).runs and not _final(pipe).preview
+    a, b = off[-1], on[-1]
+    assert a.grids is not None and b.grids is not None
+    for k in a.grids:
+        np.testing.assert_array_equal(a.grids[k], b.grids[k])
+    np.testing.assert_array_equal(a.completion_world, b.completion_world)
+    assert pipe.gate_runs[-1] | {"target_points": 0} == off_pipe.gate_runs[-1] | {
+        "target_points": 0
+    }
+
+
+def test_a_preview_gate_draws_fewer_encoder_draws():
+    gate = PriorGate(enabled=True, points=64, trim=0.1, encoder_points=16, range_=None, draws=3)
+    one = preview_gate(gate, 1)
+    assert one is not gate and one.draws == 1 and gate.draws == 3
+    assert preview_gate(gate, 5) is gate  # never more than the final run's
+    assert preview_gate(None, 1) is None
+
+
+@pytest.mark.skipif(not (TINY.exists() and WEIGHTS.exists()), reason="needs the sample log")
+def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path):
+    """The shipped prior with its calibrated gate, the .rrd and .mcap on (previews run)."""
+    digests, summaries = {}, {}
+    for name, preview in (("on", "true"), ("off", "false")):
+        out = tmp_path / name
+        args = ["process", str(TINY), "-p", str(TINY.with_suffix(".target.toml"))]
+        args += ["-p", str(ROOT / "pipelines" / "ci.toml"), "--out", str(out)]
+        args += ["--set", "prior.regrow_fraction=1.0", "--set", f"prior.preview={preview}"]
+        assert run(args) == 0
+        digests[name] = {p.name: p.read_bytes() for p in out.iterdir() if "fused" in p.name}
+        summaries[name] = json.loads((out / "tiny.summary.json").read_text())
+    assert {"tiny.fused.npz", "tiny.fused.ply"} <= set(digests["on"])
+    assert digests["on"] == digests["off"]
+    on, off = summaries["on"]["counts"], summaries["off"]["counts"]
+    assert on["prior_previews"] >= 1 and off["prior_previews"] == 0
+    gate_runs = summaries["on"]["prior_gate"]["runs"]
+    assert gate_runs[0]["preview"] and gate_runs[0]["draws"] <= 1
+    assert summaries["on"]["prior_gate"]["final"] == summaries["off"]["prior_gate"]["final"]
