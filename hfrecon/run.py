@@ -43,8 +43,9 @@ class RunStart:
 
     start_ns: int  # first log time of the file
     duration_s: float  # the log's span: what a progress bar runs over
-    setup_s: float  # reading the log's index, loading the prior
+    setup_s: float  # reading the log's index, loading the prior (the imports not included)
     folder: Path
+    imports_s: float = 0.0  # the run's first imports of its modules (torch, numba, the SDKs)
 
 
 def reconstruct(
@@ -74,6 +75,8 @@ def reconstruct(
     log = Path(log)
     if not log.exists():
         raise InputError(f"{log}: no such file")
+    imports_s = _import_modules(cfg)  # the set-up's seconds do not count them
+    t0 += imports_s
     with _numpy_warnings_counted() as numeric:  # from the set-up on
         _check_out(out)
         source = FrameSource.from_config(log, cfg.input, cfg.sonar)  # a bad log: said first
@@ -86,8 +89,8 @@ def reconstruct(
         try:
             with interrupts_remove_partials():
                 summary = _run(
-                    log, cfg, paths, pipe, source, t0, (target_file, detected), on_frame,
-                    on_start, numeric,
+                    log, cfg, paths, pipe, source, (t0, imports_s), (target_file, detected),
+                    on_frame, on_start, numeric,
                 )  # fmt: skip
         except BaseException:
             _remove_unfinished(paths, before, created)
@@ -96,10 +99,30 @@ def reconstruct(
     return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
 
 
+def _import_modules(cfg: PipelineConfig) -> float:
+    """Import the modules the run will use (the pipeline, numba, torch with the prior, the
+    viewers' SDKs) and return the seconds that took: the first run of a process pays them,
+    later ones ~0; the set-up's seconds (`setup_s`) are the rest."""
+    import importlib
+
+    t0 = time.perf_counter()
+    names = ["hfrecon.atomic", "hfrecon.io.mcap_source", "hfrecon.io.run_folder"]
+    names += ["hfrecon.io.sinks", "hfrecon.pipeline", "numba", "hfrecon.mapping"]
+    if "prior" in cfg.fusion.experts:
+        names += ["hfrecon.prior.shape_prior", "hfrecon.prior.gate"]
+        names += ["hfrecon.target_detect.detector"]
+    names += ["hfrecon.io.rerun_sink"] if cfg.output.rerun else []
+    names += ["hfrecon.io.mcap_sink"] if cfg.output.mcap else []
+    for name in names:
+        importlib.import_module(name)
+    return time.perf_counter() - t0
+
+
 def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric) -> dict:
     """The run's outline: sinks, the frame loop, then config and summary (last, so a folder with
-    a summary is a finished run)."""
+    a summary is a finished run). `t0` is (the set-up's start, the imports' seconds)."""
     target_file, detected = target
+    t0, imports_s = t0
     from hfrecon.atomic import write_text
     from hfrecon.config import to_toml
     from hfrecon.io.run_folder import write_summary
@@ -109,7 +132,7 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
     sinks = _sinks(cfg, paths, pipe, world_frame=lambda: source.stats.fixed_frame or "map")
     setup_s = time.perf_counter() - t0
     if on_start is not None:
-        on_start(RunStart(source.start_ns, source.duration_s, setup_s, paths.folder))
+        on_start(RunStart(source.start_ns, source.duration_s, setup_s, paths.folder, imports_s))
     report = pipe.run(
         source,
         sinks,
@@ -131,6 +154,7 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
         sink_timings=sinks.timings_s,
         outputs=outputs,
         setup_s=setup_s,
+        imports_s=imports_s,
         target_file=target_file,
         target_detected=detected,
         warnings=warnings,

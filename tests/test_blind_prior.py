@@ -133,6 +133,7 @@ def test_a_final_result_from_the_last_output_frames_grids_is_lifted_and_remeshed
     cfg = load_config(
         overrides=SETTINGS
         + ["output.every=1", "prior.regrow_fraction=0.25", "prior.blind_prior=true"]
+        + ["prior.preview=false"]  # the last run is full: the final result takes its grids
     )
     pipe = ReconPipeline.from_config(
         cfg, hilbert=FakeHilbert(), prior=ShellPrior(), mirror=_unknown_mirror

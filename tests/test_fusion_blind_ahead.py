@@ -62,8 +62,8 @@ def _unknown_mirror(hilbert_map, spec, target, normal, offset):
     return np.full(spec.shape, 0.5, np.float32)
 
 
-def _run(threads: bool, frames: int = 6):
-    cfg = load_config(overrides=[*SETTINGS, f"output.threads={str(threads).lower()}"])
+def _run(threads: bool, frames: int = 6, *extra: str):
+    cfg = load_config(overrides=[*SETTINGS, f"output.threads={str(threads).lower()}", *extra])
     prior = ShellPrior()
     pipe = ReconPipeline.from_config(
         cfg, hilbert=FakeHilbert(), prior=prior, mirror=_unknown_mirror
@@ -95,7 +95,8 @@ def test_the_final_runs_blind_samples_are_decoded_on_the_gate_thread_with_the_sa
 
 
 def test_a_gate_that_leaves_the_prior_out_decodes_no_blind_samples():
-    pipe, prior, _ = _run(True, frames=1)  # one prior run, on the frame: no final run
+    # one prior run, on the frame: no final run (a preview would run again in full at the end)
+    pipe, prior, _ = _run(True, 1, "prior.preview=false")
     assert pipe.counts["prior_runs"] == 1 and pipe._blind_ahead is None
     before = len(prior.sampled)
 

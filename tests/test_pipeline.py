@@ -264,7 +264,8 @@ def test_frame_with_no_points_in_range_is_fine():
 
 
 def test_final_result_reuses_the_grids_when_nothing_changed():
-    pipe, prior = _pipe("output.every=1", "prior.regrow_fraction=0.25")
+    # previews off: the run on the last frame is full, so the final result takes its grids
+    pipe, prior = _pipe("output.every=1", "prior.regrow_fraction=0.25", "prior.preview=false")
     for f in side_pass(4):
         last = pipe.step(f)
     grids_before = prior.grids
@@ -288,7 +289,7 @@ def test_coarse_prior_grid_is_interpolated_exactly_for_linear_fields():
 
 
 def test_prior_is_evaluated_on_the_coarse_grid(monkeypatch):
-    pipe, prior = _pipe("fusion.prior_resolution=0.6", "output.every=1")
+    pipe, prior = _pipe("fusion.prior_resolution=0.6", "output.every=1", "prior.preview=false")
     shapes = []
     orig = prior.occupancy_grid
     monkeypatch.setattr(

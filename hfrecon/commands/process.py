@@ -180,11 +180,15 @@ def _rows(run) -> list[tuple[str, str]]:
         ("skipped / warnings", ", ".join(f"{k}={v}" for k, v in skipped.items()) or "none"),
         *table_rows(src),
         ("points", f"{counts['points_kept']} kept of {counts['points_in']}"),
-        ("target cloud", f"{counts['target_points']} voxels, prior ran {counts['prior_runs']}x"),
+        ("target cloud", f"{counts['target_points']} voxels, prior ran {_prior_runs(counts)}"),
         *_gate_rows(summary),
         ("hilbert anchors", str(counts["anchors"])),
         ("log duration", f"{summary['input']['duration_s']:.1f} s"),
-        ("wall time", f"{summary['wall_s']:.1f} s (+ {summary['setup_s']:.1f} s set-up)"),
+        (
+            "wall time",
+            f"{summary['wall_s']:.1f} s (+ {summary['setup_s']:.1f} s set-up, "
+            f"{summary.get('imports_s', 0.0):.1f} s imports)",
+        ),
         (
             "real-time factor",
             f"{summary['real_time_factor']:.2f} (log / wall; "
@@ -194,6 +198,13 @@ def _rows(run) -> list[tuple[str, str]]:
     ]
     rows += [(name, path) for name, path in summary["outputs"].items()]
     return rows
+
+
+def _prior_runs(counts: dict) -> str:
+    """'3x (2 previews)': the prior runs, the live view's previews among them."""
+    previews = counts.get("prior_previews", 0)
+    rerun = ", the last again in full" if counts.get("prior_rerun") else ""
+    return f"{counts['prior_runs']}x" + (f" ({previews} previews{rerun})" if previews else "")
 
 
 def _gate_rows(summary: dict) -> list[tuple[str, str]]:

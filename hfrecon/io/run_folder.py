@@ -203,6 +203,7 @@ def write_summary(
     outputs,
     setup_s: float,
     target_file: Path | None,
+    imports_s: float = 0.0,
     warnings: list[str],
     target_detected: dict | None = None,
     prior_gate: dict | None = None,
@@ -221,7 +222,8 @@ def write_summary(
         "counts": report.counts,
         "timings_s": {k: round(v, 6) for k, v in report.timings_s.items()},
         "sink_timings_s": {k: round(v, 6) for k, v in sink_timings.items()},
-        "setup_s": round(setup_s, 6),
+        "setup_s": round(setup_s, 6),  # log index, prior load, ... (the imports not included)
+        "imports_s": round(imports_s, 6),  # the run's first imports (torch, numba, the SDKs)
         "wall_s": round(report.wall_s, 6),
         "real_time_factor": round(report.real_time_factor, 4),  # log duration / wall_s
         "cpu_s": round(report.cpu_s, 6),
