@@ -47,6 +47,7 @@ class PriorSchedule:
     preview: bool  # the runs before the final one (the live view's) are previews (prior.preview)
     preview_resolution: float  # a preview's P_g lattice, m (prior.preview_resolution)
     preview_gate_draws: int  # a preview's gate's encoder draws (prior.preview_gate_draws)
+    preview_calibration: int  # a preview's calibration samples (prior.preview_calibration_samples)
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -70,6 +71,7 @@ class PriorSchedule:
             preview=prior.preview,
             preview_resolution=prior.preview_resolution or fusion_cfg.prior_resolution,
             preview_gate_draws=prior.preview_gate_draws,
+            preview_calibration=prior.preview_calibration_samples,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -105,8 +107,9 @@ def gate_line(gate_runs: list[dict]) -> str | None:
     line, preview = decision_line(gate_runs[-1]), gate_runs[-1].get("preview")
     if not preview:
         return line
-    draws = preview.get("gate_draws")
+    draws, cal = preview.get("gate_draws"), preview.get("calibration_samples")
     gate = "" if draws is None else f", {draws} gate draw{'s' if draws != 1 else ''}"
+    gate += "" if cal is None else f", level of {cal} samples"
     return f"{line} [preview: P_g on a {preview['resolution_m']:g} m lattice{gate}; final run full]"
 
 
@@ -304,8 +307,7 @@ def due_job(pipe, t: Timer, *, final: bool, skip: bool = False):
     """The prior run of `pipe` (a ReconPipeline) due now as a job (its inputs taken now: the
     target cloud, the run's seed and generator), or None. A run before the final one is a
     preview (`schedule.preview`: only the live view reads it). At the end, when no run is due
-    and the last run was a preview, that preview runs again in full on its own inputs (its
-    cloud, seed and generator): the same bits as had it run in full on time."""
+    and the last run was a preview, it runs again in full on its own inputs: the same bits."""
     if pipe.prior is None:
         return None
     n = len(pipe.target_cloud)
@@ -344,13 +346,18 @@ def _job(pipe, t: Timer, cloud, pts, runs: int, rng, *, final: bool):
     )
 
 
-def preview_gate(gate, draws: int):
-    """`gate` with at most `draws` encoder draws (a PriorGate; any other gate as it is)."""
-    if not isinstance(getattr(gate, "draws", None), int) or gate.draws <= draws:
-        return gate
-    view = copy.copy(gate)
-    view.draws = int(draws)
-    return view
+def preview_parts(prior, gate, schedule: PriorSchedule) -> tuple:
+    """(prior, gate) of a preview: a ShapePrior calibrating on `schedule.preview_calibration`
+    samples (a view with a cache of its own), a PriorGate with `preview_gate_draws` draws (at
+    most as many as the final run's; any other prior or gate as it is)."""
+    samples, draws = schedule.preview_calibration, schedule.preview_gate_draws
+    if getattr(prior, "calibration_samples", samples) > samples:
+        prior = thread_view(copy.copy(prior))  # a copy even without a calibration cache
+        prior.calibration_samples = int(samples)  # pyright: ignore[reportAttributeAccessIssue]
+    if isinstance(getattr(gate, "draws", None), int) and gate.draws > draws:
+        gate = copy.copy(gate)
+        gate.draws = int(draws)
+    return prior, gate
 
 
 def prior_job(
@@ -360,25 +367,26 @@ def prior_job(
     """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
     when it was due: the target `cloud` then, the encoder's `points` and the generator after
     their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`. A
-    `preview` evaluates P_g on the coarse lattice of `schedule.preview_resolution` and gates
-    with `schedule.preview_gate_draws` encoder draws (its record says so)."""
-    sc = pipe.schedule
+    `preview` evaluates P_g on the coarse lattice of `schedule.preview_resolution`, with the
+    prior and gate of `preview_parts` (its record says so)."""
+    sc, prior = pipe.schedule, pipe.prior
     if preview:
         pv = replace(sc, grid_mode="coarse", grid_resolution=sc.preview_resolution)
-        grid = lambda latent: prior_grid(pipe.prior, latent, pipe.workspace, pv, lambda: cloud)  # noqa: E731
-        gate = preview_gate(pipe.gate, sc.preview_gate_draws)
+        prior, gate = preview_parts(prior, pipe.gate, sc)
+        grid = lambda latent: prior_grid(prior, latent, pipe.workspace, pv, lambda: cloud)  # noqa: E731
     else:
         grid, gate = (lambda latent: pipe._prior_grid(latent, cloud)), pipe.gate
     decision, latent, grid, completion = prior_parts(
-        pipe.prior, gate, t, cloud=cloud, points=points, target=pipe.target, grid=grid,
+        prior, gate, t, cloud=cloud, points=points, target=pipe.target, grid=grid,
         schedule=sc, seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
     )  # fmt: skip
     n = len(cloud)
     if decision is not None:
         record = decision.as_dict() | {"target_points": n}
-        if preview:
-            record["preview"] = {"resolution_m": sc.preview_resolution}
-            record["preview"]["gate_draws"] = getattr(gate, "draws", None)
+        if preview:  # what the live view's P_g and weight were made with
+            cal, draws = getattr(prior, "calibration_samples", None), getattr(gate, "draws", None)
+            record["preview"] = dict(resolution_m=sc.preview_resolution, gate_draws=draws)
+            record["preview"] |= dict(calibration_samples=cal)
         pipe.gate_runs.append(record)
     pipe.prior_state = PriorState(
         latent,

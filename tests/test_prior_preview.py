@@ -13,7 +13,7 @@ from hfrecon.cli import run
 from hfrecon.config import load_config
 from hfrecon.io.sinks import CompositeSink, NullSink
 from hfrecon.pipeline import ReconPipeline
-from hfrecon.pipeline_parts import preview_gate
+from hfrecon.pipeline_parts import PriorSchedule, preview_parts
 from hfrecon.prior.gate import PriorGate
 
 ROOT = Path(__file__).parents[1]
@@ -52,6 +52,10 @@ class FinalSink(NullSink):
 
     def finish(self, final) -> None:
         self.final = final
+
+
+class Calibrated(CountingPrior):
+    calibration_samples = 512  # as a ShapePrior's
 
 
 def _run(frames, *extra, threads: bool = False):
@@ -127,12 +131,18 @@ def test_a_last_preview_the_cloud_did_not_outgrow_runs_again_in_full(threads):
     }
 
 
-def test_a_preview_gate_draws_fewer_encoder_draws():
+def test_a_preview_gate_draws_fewer_encoder_draws_and_calibrates_on_fewer_samples():
+    cfg = load_config(overrides=["prior.preview_gate_draws=1", "prior.gate_draws=3"])
+    schedule = PriorSchedule.from_config(cfg.prior, cfg.fusion)
     gate = PriorGate(enabled=True, points=64, trim=0.1, encoder_points=16, range_=None, draws=3)
-    one = preview_gate(gate, 1)
+    prior = Calibrated()
+    view, one = preview_parts(prior, gate, schedule)
     assert one is not gate and one.draws == 1 and gate.draws == 3
-    assert preview_gate(gate, 5) is gate  # never more than the final run's
-    assert preview_gate(None, 1) is None
+    assert isinstance(view, Calibrated) and view is not prior and view.calibration_samples == 128
+    assert prior.calibration_samples == 512  # the final run's prior is untouched
+    few = PriorGate(enabled=True, points=64, trim=0.1, encoder_points=16, range_=None, draws=1)
+    assert preview_parts(None, few, schedule) == (None, few)  # never more than the final's
+    assert preview_parts(FakePrior, None, schedule) == (FakePrior, None)
 
 
 @pytest.mark.skipif(not (TINY.exists() and WEIGHTS.exists()), reason="needs the sample log")
@@ -153,4 +163,5 @@ def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path):
     assert on["prior_previews"] >= 1 and off["prior_previews"] == 0
     gate_runs = summaries["on"]["prior_gate"]["runs"]
     assert gate_runs[0]["preview"] and gate_runs[0]["draws"] <= 1
+    assert gate_runs[0]["preview"]["calibration_samples"] == 128
     assert summaries["on"]["prior_gate"]["final"] == summaries["off"]["prior_gate"]["final"]

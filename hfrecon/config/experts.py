@@ -152,6 +152,12 @@ class PriorConfig(Section):
         ge=1,
         description="Encoder draws a preview's gate averages (gate_draws: the final run's).",
     )
+    preview_calibration_samples: Int = Field(
+        default=128,  # a calibration is ~0.2 CPU s at 512 (side pass): ~0.4 s of a preview's 0.7
+        ge=16,
+        description="Decoded samples that calibrate a preview's P_g and gate level "
+        "(calibration_samples: the final run's).",
+    )
     # issue 16: the final result's blind cells read P_g at cell resolution (fusion_blind.py;
     # the default since the ninth pass, docs/dev-notes/issue-16-blind-9.md)
     blind_prior: Bool = Field(default=True, description="P_g in the final map's blind cells.")
