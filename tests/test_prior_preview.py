@@ -19,6 +19,9 @@ from hfrecon.prior.gate import PriorGate
 ROOT = Path(__file__).parents[1]
 TINY = ROOT / "sample_logs" / "tiny.mcap"
 WEIGHTS = ROOT / "hfrecon" / "prior" / "weights" / "aircraft.pt"
+# tiny.mcap's 31 frames: output frames 0, 10, 20, 30 and a run on each that grew the cloud, the
+# last on the last frame
+AGAIN = ["output.every=10", "prior.regrow_fraction=0"]
 SMALL = [
     "target.center=[0, 0, 0]",
     "target.size=[2.0, 2.0, 2.0]",
@@ -146,14 +149,17 @@ def test_a_preview_gate_draws_fewer_encoder_draws_and_calibrates_on_fewer_sample
 
 
 @pytest.mark.skipif(not (TINY.exists() and WEIGHTS.exists()), reason="needs the sample log")
-def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path):
-    """The shipped prior with its calibrated gate, the .rrd and .mcap on (previews run)."""
+@pytest.mark.parametrize("sets, rerun", [(["prior.regrow_fraction=1.0"], 0), (AGAIN, 1)])
+def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path, sets, rerun):
+    """The shipped prior with its calibrated gate, the .rrd and .mcap on (previews run); with
+    AGAIN the last run is a preview on the last frame, run again in full at the end."""
     digests, summaries = {}, {}
     for name, preview in (("on", "true"), ("off", "false")):
         out = tmp_path / name
         args = ["process", str(TINY), "-p", str(TINY.with_suffix(".target.toml"))]
         args += ["-p", str(ROOT / "pipelines" / "ci.toml"), "--out", str(out)]
-        args += ["--set", "prior.regrow_fraction=1.0", "--set", f"prior.preview={preview}"]
+        for s in [*sets, f"prior.preview={preview}"]:
+            args += ["--set", s]
         assert run(args) == 0
         digests[name] = {p.name: p.read_bytes() for p in out.iterdir() if "fused" in p.name}
         summaries[name] = json.loads((out / "tiny.summary.json").read_text())
@@ -161,6 +167,7 @@ def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path):
     assert digests["on"] == digests["off"]
     on, off = summaries["on"]["counts"], summaries["off"]["counts"]
     assert on["prior_previews"] >= 1 and off["prior_previews"] == 0
+    assert on["prior_rerun"] == rerun and off["prior_rerun"] == 0
     gate_runs = summaries["on"]["prior_gate"]["runs"]
     assert gate_runs[0]["preview"] and gate_runs[0]["draws"] <= 1
     assert gate_runs[0]["preview"]["calibration_samples"] == 128
