@@ -139,7 +139,8 @@ class PriorConfig(Section):
     preview: Bool = Field(
         default=True,
         description="The prior runs before the final one (read by the live view only) are "
-        "previews: P_g on preview_resolution's lattice, preview_gate_draws gate draws.",
+        "previews: P_g on preview_resolution's lattice, preview_gate_draws gate draws, "
+        "preview_calibration_samples calibration samples.",
     )
     preview_resolution: Float = Field(
         default=2.0,  # side pass: 8x fewer flow points than 1 m a preview; coarser live P_g
@@ -148,7 +149,7 @@ class PriorConfig(Section):
         "fusion.prior_resolution.",
     )
     preview_gate_draws: Int = Field(
-        default=1,  # one encoder draw: +-0.2 nats/point noisier live weight, 1/3 of its CPU
+        default=1,  # at most 1/3 of the gate's flow (a settled score stops at one draw anyway)
         ge=1,
         description="Encoder draws a preview's gate averages (gate_draws: the final run's).",
     )
