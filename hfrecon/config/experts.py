@@ -143,7 +143,7 @@ class PriorConfig(Section):
         "preview_calibration_samples calibration samples.",
     )
     preview_resolution: Float = Field(
-        default=2.0,  # side pass: 5.6x fewer nodes than 1 m (P_g 0.71 -> 0.13 CPU s); coarser live P_g
+        default=2.0,  # side pass: 5.6x fewer nodes than 1 m (P_g 0.71 -> 0.13 CPU s), coarser
         ge=0,
         description="A preview's P_g lattice (coarse grid, then trilinear), m; 0: "
         "fusion.prior_resolution.",
