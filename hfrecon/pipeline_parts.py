@@ -10,10 +10,11 @@ from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from hfrecon import fusion_blind
 from hfrecon.config import FusionConfig, PipelineConfig, PriorConfig
 from hfrecon.fusion_blind import BlindPrior
 from hfrecon.threads import overlapped
@@ -43,6 +44,10 @@ class PriorSchedule:
     grid_screen: float
     grid_spread: float
     grid_order: float
+    preview: bool  # the runs before the final one (the live view's) are previews (prior.preview)
+    preview_resolution: float  # a preview's P_g lattice, m (prior.preview_resolution)
+    preview_gate_draws: int  # a preview's gate's encoder draws (prior.preview_gate_draws)
+    preview_calibration: int  # a preview's calibration samples (prior.preview_calibration_samples)
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -63,6 +68,10 @@ class PriorSchedule:
             grid_screen=prior.grid_screen,
             grid_spread=prior.grid_spread,
             grid_order=prior.grid_order,
+            preview=prior.preview,
+            preview_resolution=prior.preview_resolution or fusion_cfg.prior_resolution,
+            preview_gate_draws=prior.preview_gate_draws,
+            preview_calibration=prior.preview_calibration_samples,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -89,12 +98,19 @@ class PriorSchedule:
 
 
 def gate_line(gate_runs: list[dict]) -> str | None:
-    """The last prior run's gate decision as one line (for the recording)."""
+    """The last prior run's gate decision as one line (for the recording), saying so when the
+    run was a preview (its P_g's lattice and the gate's draws)."""
     if not gate_runs:
         return None
     from hfrecon.prior.gate import decision_line
 
-    return decision_line(gate_runs[-1])
+    line, preview = decision_line(gate_runs[-1]), gate_runs[-1].get("preview")
+    if not preview:
+        return line
+    draws, cal = preview.get("gate_draws"), preview.get("calibration_samples")
+    gate = "" if draws is None else f", {draws} gate draw{'s' if draws != 1 else ''}"
+    gate += "" if cal is None else f", level of {cal} samples"
+    return f"{line} [preview: P_g on a {preview['resolution_m']:g} m lattice{gate}; final run full]"
 
 
 def prior_grid(
@@ -150,6 +166,7 @@ class PriorState:
     runs: int
     weight: float = 1.0  # the applicability gate's weight of the prior in the fusion (0..1)
     gate: dict | None = None  # the gate's decision on this run (GateDecision.as_dict())
+    preview: bool = False  # a preview run's (`prior_job`): only the live view reads it
 
 
 @dataclass
@@ -286,17 +303,91 @@ def prior_parts(
     return decision, latent, p_g, completion
 
 
-def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None):
+def due_job(pipe, t: Timer, *, final: bool, skip: bool = False):
+    """The prior run of `pipe` (a ReconPipeline) due now as a job (its inputs taken now: the
+    target cloud, the run's seed and generator), or None. A run before the final one is a
+    preview (`schedule.preview`: only the live view reads it). At the end, when no run is due
+    and the last run was a preview, it runs again in full on its own inputs: the same bits."""
+    if pipe.prior is None:
+        return None
+    n = len(pipe.target_cloud)
+    runs = pipe.schedule.next_run(n, pipe._slot, final=final)
+    if runs is None:
+        again, pipe._preview = (pipe._preview, None) if final else (None, pipe._preview)
+        if again is None:
+            return None
+        pipe.counts["prior_rerun"] += 1
+        return _job(pipe, t, *again, final=True)
+    if runs < pipe._slot[1]:  # the skipped last run, run at the end after all
+        pipe.counts["prior_skipped"] -= 1
+    pipe._slot, pipe._preview = (n, runs + 1, skip), None
+    if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
+        pipe.counts["prior_skipped"] += 1
+        return None
+    rng = np.random.default_rng([pipe.seed, runs])
+    cloud = pts = pipe.target_cloud.points()  # the gate scores all of it: may be a tenth
+    if len(pts) > pipe.schedule.encoder_points:
+        pts = pts[np.sort(rng.choice(len(pts), pipe.schedule.encoder_points, replace=False))]
+    if pipe.schedule.mirror_input:
+        pts = np.concatenate([pts, pipe._reflect(pts)])
+    pipe.counts["prior_runs"] += 1
+    if pipe.schedule.preview and not final:
+        pipe._preview = (cloud, pts, runs, copy.deepcopy(rng))  # its inputs, untouched
+        pipe.counts["prior_previews"] += 1
+    return _job(pipe, t, cloud, pts, runs, rng, final=final)
+
+
+def _job(pipe, t: Timer, cloud, pts, runs: int, rng, *, final: bool):
+    preview = pipe.schedule.preview and not final
+    pipe._state_runs = (runs + 1, preview)  # a preview's state and its full run's differ
+    then = fusion_blind.ahead_job(pipe, t, runs) if final else None
+    return lambda: prior_job(
+        pipe, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then, preview=preview
+    )
+
+
+def preview_parts(prior, gate, schedule: PriorSchedule) -> tuple:
+    """(prior, gate) of a preview: a ShapePrior calibrating on `schedule.preview_calibration`
+    samples (a view with a cache of its own), a PriorGate with `preview_gate_draws` draws (at
+    most as many as the final run's; any other prior or gate as it is)."""
+    samples, draws = schedule.preview_calibration, schedule.preview_gate_draws
+    if getattr(prior, "calibration_samples", samples) > samples:
+        prior = thread_view(copy.copy(prior))  # a copy even without a calibration cache
+        prior.calibration_samples = int(samples)  # pyright: ignore[reportAttributeAccessIssue]
+    if isinstance(getattr(gate, "draws", None), int) and gate.draws > draws:
+        gate = copy.copy(gate)
+        gate.draws = int(draws)
+    return prior, gate
+
+
+def prior_job(
+    pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None,
+    preview: bool = False,
+):  # fmt: skip
     """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
     when it was due: the target `cloud` then, the encoder's `points` and the generator after
-    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`."""
+    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`. A
+    `preview` evaluates P_g on the coarse lattice of `schedule.preview_resolution`, with the
+    prior and gate of `preview_parts` (its record says so)."""
+    sc, prior = pipe.schedule, pipe.prior
+    if preview:
+        pv = replace(sc, grid_mode="coarse", grid_resolution=sc.preview_resolution)
+        prior, gate = preview_parts(prior, pipe.gate, sc)
+        grid = lambda latent: prior_grid(prior, latent, pipe.workspace, pv, lambda: cloud)  # noqa: E731
+    else:
+        grid, gate = (lambda latent: pipe._prior_grid(latent, cloud)), pipe.gate
     decision, latent, grid, completion = prior_parts(
-        pipe.prior, pipe.gate, t, cloud=cloud, points=points, target=pipe.target,
-        grid=lambda latent: pipe._prior_grid(latent, cloud), schedule=pipe.schedule,
-        seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
+        prior, gate, t, cloud=cloud, points=points, target=pipe.target, grid=grid,
+        schedule=sc, seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
     )  # fmt: skip
     n = len(cloud)
-    pipe.gate_runs += [] if decision is None else [decision.as_dict() | {"target_points": n}]
+    if decision is not None:
+        record = decision.as_dict() | {"target_points": n}
+        if preview:  # what the live view's P_g and weight were made with
+            cal, draws = getattr(prior, "calibration_samples", None), getattr(gate, "draws", None)
+            record["preview"] = dict(resolution_m=sc.preview_resolution, gate_draws=draws)
+            record["preview"] |= dict(calibration_samples=cal)
+        pipe.gate_runs.append(record)
     pipe.prior_state = PriorState(
         latent,
         np.asarray(grid, np.float32),
@@ -305,4 +396,5 @@ def prior_job(pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Genera
         runs + 1,
         weight=decision.weight if decision is not None else 1.0,
         gate=decision.as_dict() if decision is not None else None,
+        preview=preview,
     )

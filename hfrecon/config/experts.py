@@ -132,6 +132,33 @@ class PriorConfig(Section):
     threads: Int = Field(
         default=1, ge=0, description="Torch threads for the prior; 0 = torch's default (all cores)."
     )
+    # issue 18 (fifteenth pass): a prior run that only the live view reads (every run before
+    # the final one: the .rrd/.mcap's output frames) is a preview. The final run (or, when the
+    # cloud did not grow after the last preview, that preview again in full under its own
+    # seed) makes the written files, so they are the same bytes with or without previews.
+    preview: Bool = Field(
+        default=True,
+        description="The prior runs before the final one (read by the live view only) are "
+        "previews: P_g on preview_resolution's lattice, preview_gate_draws gate draws, "
+        "preview_calibration_samples calibration samples.",
+    )
+    preview_resolution: Float = Field(
+        default=2.0,  # side pass: 5.6x fewer nodes than 1 m (P_g 0.71 -> 0.13 CPU s), coarser
+        ge=0,
+        description="A preview's P_g lattice (coarse grid, then trilinear), m; 0: "
+        "fusion.prior_resolution.",
+    )
+    preview_gate_draws: Int = Field(
+        default=1,  # at most 1/3 of the gate's flow (a settled score stops at one draw anyway)
+        ge=1,
+        description="Encoder draws a preview's gate averages (gate_draws: the final run's).",
+    )
+    preview_calibration_samples: Int = Field(
+        default=128,  # a calibration is ~0.2 CPU s at 512 (side pass): ~0.4 s of a preview's 0.7
+        ge=16,
+        description="Decoded samples that calibrate a preview's P_g and gate level "
+        "(calibration_samples: the final run's).",
+    )
     # issue 16: the final result's blind cells read P_g at cell resolution (fusion_blind.py;
     # the default since the ninth pass, docs/dev-notes/issue-16-blind-9.md)
     blind_prior: Bool = Field(default=True, description="P_g in the final map's blind cells.")
