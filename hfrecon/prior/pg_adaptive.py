@@ -146,7 +146,7 @@ def _block_max(cell_est: np.ndarray, st) -> np.ndarray:
     return f.reshape(nb[0], st[0], nb[1], st[1], nb[2], st[2]).max(axis=(1, 3, 5))
 
 
-def _d4(src: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
+def _d4(src: np.ndarray, blocks: np.ndarray, st, m, only: int | None = None) -> np.ndarray:
     """(B,) the largest, over a block's 8 corner nodes, of the sum over the axes (stride > 1) of
     |the lattice's 4th difference| along the axis there (5 nodes, shifted inwards at the ends):
     h^4 times the 4th derivative the cubic's error goes with."""
@@ -154,7 +154,7 @@ def _d4(src: np.ndarray, blocks: np.ndarray, st, m) -> np.ndarray:
         -1, 3
     )
     total = np.zeros(corners.shape[:2])
-    for a in range(3):
+    for a in range(3) if only is None else (only,):
         if st[a] == 1 or m[a] < 5:
             continue
         c = np.clip(corners[..., a], 2, m[a] - 3)
@@ -189,6 +189,7 @@ def refine(
     screen: float,
     spread: float,
     order: float,
+    axes: float = 0.0,
     focus: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
@@ -203,8 +204,8 @@ def refine(
     m = [(k - 1) // s + 2 for k, s in zip(shape, levels[0], strict=True)]  # last node > n - 1
     padded = [(k - 1) * s + 1 for k, s in zip(m, levels[0], strict=True)]
     nodes = _Nodes(evaluate, padded)
-    axes = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
-    lat = nodes.get(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)).reshape(m)
+    ax = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
+    lat = nodes.get(np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)).reshape(m)
     mats = [
         cubic_weights(np.arange(p) / float(s), k)
         for p, s, k in zip(padded, levels[0], m, strict=True)
@@ -224,39 +225,21 @@ def refine(
     ring = ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
     hot |= np.asarray(ring, bool)
     flagged = np.argwhere(hot)
-    forced_set = forced[tuple(flagged.T)]
-    counts, exact, probes = [], 0, len(c)
-    for st, nxt in zip(levels[:-1], levels[1:], strict=False):
-        counts.append(len(flagged))
-        if not len(flagged):
-            break
-        r = np.asarray(st) // np.asarray(nxt)
-        off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1).reshape(-1, 3)
-        sub = (flagged[:, None, :] * r + off[None]).reshape(-1, 3)
-        sub_forced = np.repeat(forced_set, len(off))
-        keep = np.all(sub * np.asarray(nxt) < n, axis=1)  # blocks holding a cell of the box
-        sub, sub_forced = sub[keep], sub_forced[keep]
-        parent = np.repeat(np.arange(len(flagged)), len(off))[keep]
-        if max(nxt) == 1:  # the cells themselves
-            cur[tuple(sub.T)] = nodes.get(sub)
-            exact = len(sub)
-            break
-        hull = _hull(flagged, r, np.asarray(nxt))
-        nodes.get_flat(np.unique(np.ravel_multi_index(tuple(hull.T), nodes.padded)))
-        src = np.where(np.isnan(nodes.val), cur, nodes.val)  # outside the blocks: the coarser cubic
-        mn = [(p - 1) // s + 1 for p, s in zip(padded, nxt, strict=True)]
-        vals = _block_cubic(src, sub, nxt, mn)
-        old = _scatter(cur, sub, nxt, vals)
-        d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals)
-        e = d.reshape(len(sub), -1).max(axis=1) / float(min(v for v in r if v > 1)) ** order
-        # and the finer cubic's own miss at the coarser block's probe, where that is not a node
-        # of it (an axis the finer lattice keeps, z in (6, 6, 2) -> (3, 3, 2)): measured
-        c = np.minimum(flagged * np.asarray(st) + np.asarray(st) // 2, n - 1)
-        flow = nodes.val[tuple(c.T)]
-        pm = np.where(np.isnan(flow), 0.0, np.abs(to_p(cur[tuple(c.T)]) - to_p(flow)))
-        e = np.maximum(e, pm[parent])
-        down = (e > tol) | sub_forced
-        flagged, forced_set = sub[down], sub_forced[down]
+    counts, exact = _descend(
+        nodes,
+        cur,
+        flagged,
+        forced[tuple(flagged.T)],
+        levels[0],
+        padded,
+        shape,
+        to_p,
+        slope,
+        tol=tol,
+        order=order,
+        axes=axes,
+    )
+    probes = len(c)
     stats = dict(
         cells=int(np.prod(shape)),
         evaluated=nodes.count,
@@ -267,3 +250,85 @@ def refine(
         exact_cells=exact,
     )
     return to_p(cur[box].reshape(-1)).reshape(shape), stats
+
+
+def _next_stride(st) -> tuple[int, int, int]:
+    """The lattice after `st` in `level_strides` (every axis at once)."""
+    nxt = level_strides(st)[1]
+    return (nxt[0], nxt[1], nxt[2])
+
+
+def _split(src: np.ndarray, blocks: np.ndarray, st, m, axes: float) -> np.ndarray:
+    """(B, 3) bool: the axes a block's next lattice refines. `axes` 0: every axis `level_strides`
+    refines; else only those whose 4th difference (the largest over the block's corners) is at
+    least `axes` x the block's largest (the axis across a thin part; always the largest)."""
+    full = np.asarray(_next_stride(st)) < np.asarray(st)
+    out = np.broadcast_to(full, blocks.shape).copy()
+    if axes <= 0.0 or not len(blocks):
+        return out
+    d = np.stack([_d4(src, blocks, st, m, only=a) for a in range(3)], axis=1)
+    return out & (d >= axes * d.max(axis=1, keepdims=True))
+
+
+def _descend(nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *, tol, order, axes):
+    """Refine the flagged blocks of the lattice `st0` down the lattices (module text); `cur`
+    (padded) is updated in place. Returns (flagged blocks a level, exact cells)."""
+    n = np.asarray(shape)
+    groups = {tuple(st0): (flagged, forced_set)}
+    counts, exact = [], 0
+    while groups:
+        counts.append(sum(len(f) for f, _ in groups.values()))
+        new: dict[tuple, list] = {}
+        for st, (fl, fs) in sorted(groups.items(), reverse=True):
+            src = np.where(np.isnan(nodes.val), cur, nodes.val)  # elsewhere: the coarser cubic
+            m = [(p - 1) // s + 1 for p, s in zip(padded, st, strict=True)]
+            split = _split(src, fl, st, m, axes)
+            split[fs] = np.asarray(_next_stride(st)) < np.asarray(st)
+            full = np.asarray(_next_stride(st))
+            for key in sorted({tuple(r) for r in split.tolist()}, reverse=True):
+                sel = np.all(split == np.asarray(key), axis=1)
+                nxt = np.where(np.asarray(key), full, np.asarray(st))
+                sub, sub_fs, down = _step(
+                    nodes, cur, fl[sel], fs[sel], st, nxt, padded, n, to_p, slope, tol, order
+                )
+                if max(nxt) == 1:
+                    exact += len(sub)
+                    continue
+                t = (int(nxt[0]), int(nxt[1]), int(nxt[2]))
+                new.setdefault(t, []).append((sub[down], sub_fs[down]))
+        groups = {
+            k: (np.concatenate([a for a, _ in v]), np.concatenate([b for _, b in v]))
+            for k, v in new.items()
+            if sum(len(a) for a, _ in v)
+        }
+    return counts, exact
+
+
+def _step(nodes, cur, flagged, forced_set, st, nxt, padded, n, to_p, slope, tol, order):
+    """One lattice down: the sub-blocks (stride `nxt`) of the `flagged` blocks (stride `st`),
+    their cubic written into `cur`; returns (sub-blocks, their forced flags, which go on)."""
+    r = np.asarray(st) // np.asarray(nxt)
+    off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1).reshape(-1, 3)
+    sub = (flagged[:, None, :] * r + off[None]).reshape(-1, 3)
+    sub_forced = np.repeat(forced_set, len(off))
+    keep = np.all(sub * np.asarray(nxt) < n, axis=1)  # blocks holding a cell of the box
+    sub, sub_forced = sub[keep], sub_forced[keep]
+    parent = np.repeat(np.arange(len(flagged)), len(off))[keep]
+    if max(nxt) == 1:  # the cells themselves
+        cur[tuple(sub.T)] = nodes.get(sub)
+        return sub, sub_forced, np.zeros(len(sub), bool)
+    hull = _hull(flagged, r, np.asarray(nxt))
+    nodes.get_flat(np.unique(np.ravel_multi_index(tuple(hull.T), nodes.padded)))
+    src = np.where(np.isnan(nodes.val), cur, nodes.val)  # outside the blocks: the coarser cubic
+    mn = [(p - 1) // s + 1 for p, s in zip(padded, nxt, strict=True)]
+    vals = _block_cubic(src, sub, nxt, mn)
+    old = _scatter(cur, sub, nxt, vals)
+    d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals)
+    e = d.reshape(len(sub), -1).max(axis=1) / float(min(v for v in r if v > 1)) ** order
+    # and the finer cubic's own miss at the coarser block's probe, where that is not a node
+    # of it (an axis the finer lattice keeps, z in (6, 6, 2) -> (3, 3, 2)): measured
+    c = np.minimum(flagged * np.asarray(st) + np.asarray(st) // 2, n - 1)
+    flow = nodes.val[tuple(c.T)]
+    pm = np.where(np.isnan(flow), 0.0, np.abs(to_p(cur[tuple(c.T)]) - to_p(flow)))
+    e = np.maximum(e, pm[parent])
+    return sub, sub_forced, (e > tol) | sub_forced
