@@ -249,7 +249,12 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
     flow(block[:256])  # warm
     strides = tuple(int(v) for v in a.strides.split(","))
     opts: dict[str, Any] = dict(
-        stride=strides, tol=a.tol, screen=a.screen, spread=a.spread, order=a.order
+        stride=strides,
+        tol=a.tol,
+        screen=a.screen,
+        spread=a.spread,
+        order=a.order,
+        axes=a.axes,
     )
     rates, t_ad, ref = [], [], None
     grid = None
@@ -340,6 +345,7 @@ def main() -> None:
     ap.add_argument("--screen", type=float, default=pc.grid_screen, help="--adaptive: grid_screen")
     ap.add_argument("--spread", type=float, default=pc.grid_spread, help="--adaptive: grid_spread")
     ap.add_argument("--order", type=float, default=pc.grid_order, help="--adaptive: grid_order")
+    ap.add_argument("--axes", type=float, default=pc.grid_axes, help="--adaptive: grid_axes")
     ap.add_argument(
         "--dense", type=Path, nargs="*", default=None, help="--adaptive: a dense logp file a run"
     )

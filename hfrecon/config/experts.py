@@ -126,6 +126,13 @@ class PriorConfig(Section):
         description="grid_mode 'adaptive': a finer lattice's error = the coarser one's measured "
         "miss / r^this (r times the nodes an axis).",
     )
+    grid_axes: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="grid_mode 'adaptive': a refined block's next lattice halves only the axes "
+        "whose 4th difference is >= this x the block's largest; 0: every axis.",
+    )
     band_width: Float = Field(
         default=0.3, gt=0, description="Half-width of grid_mode 'band' around measured points, m."
     )

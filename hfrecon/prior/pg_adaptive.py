@@ -190,7 +190,6 @@ def refine(
     spread: float,
     order: float,
     axes: float = 0.0,
-    recheck: bool = False,
     focus: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
@@ -239,7 +238,6 @@ def refine(
         tol=tol,
         order=order,
         axes=axes,
-        recheck=(screen, spread) if recheck else None,
     )
     probes = len(c)
     stats = dict(
@@ -272,9 +270,7 @@ def _split(src: np.ndarray, blocks: np.ndarray, st, m, axes: float) -> np.ndarra
     return out & (d >= axes * d.max(axis=1, keepdims=True))
 
 
-def _descend(
-    nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *, tol, order, axes, recheck
-):
+def _descend(nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *, tol, order, axes):
     """Refine the flagged blocks of the lattice `st0` down the lattices (module text); `cur`
     (padded) is updated in place. Returns (flagged blocks a level, exact cells)."""
     n = np.asarray(shape)
@@ -298,8 +294,6 @@ def _descend(
                 if max(nxt) == 1:
                     exact += len(sub)
                     continue
-                if recheck is not None:  # the first lattice's check, on this one too
-                    down |= _recheck(nodes, cur, sub, nxt, padded, n, to_p, slope, tol, *recheck)
                 t = (int(nxt[0]), int(nxt[1]), int(nxt[2]))
                 new.setdefault(t, []).append((sub[down], sub_fs[down]))
         groups = {
@@ -338,23 +332,3 @@ def _step(nodes, cur, flagged, forced_set, st, nxt, padded, n, to_p, slope, tol,
     pm = np.where(np.isnan(flow), 0.0, np.abs(to_p(cur[tuple(c.T)]) - to_p(flow)))
     e = np.maximum(e, pm[parent])
     return sub, sub_forced, (e > tol) | sub_forced
-
-
-def _recheck(nodes, cur, sub, st, padded, n, to_p, slope, tol, screen, spread) -> np.ndarray:
-    """(B,) bool: the sub-blocks (stride `st`) whose screened centre probe misses by > `tol`, and
-    those next to one missing by > `spread` x `tol` (the first lattice's check)."""
-    src = np.where(np.isnan(nodes.val), cur, nodes.val)
-    m = [(p - 1) // s + 1 for p, s in zip(padded, st, strict=True)]
-    box = tuple(slice(int(k)) for k in n)
-    s0 = np.asarray(st)
-    est = _d4(src, sub, st, m) / 16.0 * _block_max(slope(cur[box]), st)[tuple(sub.T)]
-    todo = np.flatnonzero(est > screen)
-    c = np.minimum(sub[todo] * s0 + s0 // 2, n - 1)
-    miss = np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c))) if len(c) else np.zeros(0)
-    nb = tuple(-(-int(k) // s) for k, s in zip(n, st, strict=True))
-    out = np.zeros(len(sub), bool)
-    out[todo[miss > tol]] = True
-    ring = ndimage.binary_dilation(
-        _mark(nb, sub[todo[miss > spread * tol]]), np.ones((3,) * 3, bool)
-    )
-    return out | np.asarray(ring, bool)[tuple(sub.T)]
