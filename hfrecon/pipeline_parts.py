@@ -43,6 +43,7 @@ class PriorSchedule:
     grid_screen: float
     grid_spread: float
     grid_order: float
+    grid_axes: float
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -63,6 +64,7 @@ class PriorSchedule:
             grid_screen=prior.grid_screen,
             grid_spread=prior.grid_spread,
             grid_order=prior.grid_order,
+            grid_axes=prior.grid_axes,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -122,6 +124,7 @@ def prior_grid(
                 screen=sc.grid_screen,
                 spread=sc.grid_spread,
                 order=sc.grid_order,
+                axes=sc.grid_axes,
             )
     if schedule.grid_mode == "band":
         from hfrecon.prior.shape_prior import ShapePrior

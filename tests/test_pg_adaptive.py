@@ -127,6 +127,28 @@ def test_a_bump_finer_than_the_lattice_is_found_and_evaluated():
     assert p[10, 10, 6] == dense[10, 10, 6]  # the bump's cell: evaluated, not interpolated
 
 
+def _fin(ijk):
+    """The blob plus a fin: a ridge thin across y (sigma 1.5 cells), wide along x and z."""
+    c = np.asarray(ijk, np.float64)
+    ridge = np.exp(-0.5 * ((c[:, 1] - 15.3) / 1.5) ** 2 - 0.5 * ((c[:, 0] - 20.0) / 9.0) ** 2)
+    return _blob(ijk) + 3.0 * ridge
+
+
+def test_axes_refine_across_a_thin_part_only():
+    """A fin thin in y: refining every axis and refining only the axes whose 4th differences
+    are large (y here) both bring the grid within 0.01; the second from fewer evaluations, and
+    no cell needs the flow itself."""
+    dense = _sigmoid(_fin(_cells(SHAPE))).reshape(SHAPE)
+    kw: dict[str, Any] = dict(stride=(6, 6, 2), tol=0.003, **OPTS)
+    loose, _ = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, **kw | dict(tol=10.0))
+    assert np.abs(loose - dense).max() > 0.05
+    every, s_every = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, **kw)
+    some, s_some = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, axes=0.5, **kw)
+    assert np.abs(every - dense).max() <= 0.01 and np.abs(some - dense).max() <= 0.01
+    assert s_some["evaluated"] < s_every["evaluated"]
+    assert s_every["exact_cells"] > 0 and s_some["exact_cells"] < s_every["exact_cells"]
+
+
 def test_focus_blocks_are_exact():
     """Every cell of a block holding a focus cell is the flow's own value."""
     dense = _sigmoid(_blob(_cells(SHAPE), bump=3.0)).reshape(SHAPE)
@@ -167,7 +189,7 @@ def test_flow_against_dense_grid(tmp_path):
     h = 2 * half / n
     spec = GridSpec(origin=np.full(3, -half + h / 2), resolution=h, shape=(n, n, n))
     dense = prior.occupancy_grid(latent, spec, target, dense=True).astype(np.float64)
-    kw: dict[str, Any] = dict(stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5)
+    kw: dict[str, Any] = dict(stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5, axes=0.0)
     p = prior.occupancy_adaptive(latent, spec, target, **kw)
     stats = dict(prior.last_grid_stats)
     assert np.abs(p - dense).max() <= 0.01
@@ -175,6 +197,13 @@ def test_flow_against_dense_grid(tmp_path):
     prior.chunk = 97
     again = prior.occupancy_adaptive(latent, spec, target, **kw)
     np.testing.assert_allclose(again, p, atol=1e-6)  # fixed steps: no batch dependence
+    kw |= dict(axes=0.3)
+    some = prior.occupancy_adaptive(latent, spec, target, **kw)
+    assert np.abs(some - dense).max() <= 0.01
+    prior.chunk = 1000
+    np.testing.assert_allclose(
+        prior.occupancy_adaptive(latent, spec, target, **kw), some, atol=1e-6
+    )
 
 
 def test_pipeline_grid_mode_adaptive():
@@ -202,11 +231,12 @@ def test_pipeline_grid_mode_adaptive():
         grid_screen=0.006,
         grid_spread=2.0,
         grid_order=3.0,
+        grid_axes=0.25,
     )
     schedule = PriorSchedule.from_config(cfg, FusionConfig())
     a = Adaptive()
     g = prior_grid(a, np.zeros(3), ws, schedule, lambda: np.zeros((0, 3)))
     assert g.shape == ws.target_shape() and np.all(g == 1.0)
-    kw = dict(stride=(3, 4, 2), tol=0.004, screen=0.006, spread=2.0, order=3.0)
+    kw = dict(stride=(3, 4, 2), tol=0.004, screen=0.006, spread=2.0, order=3.0, axes=0.25)
     assert a.calls == [(ws.target_shape(), kw)]
     assert PriorConfig().grid_mode == "coarse"

@@ -305,6 +305,7 @@ class ShapePrior:
         screen: float,
         spread: float,
         order: float,
+        axes: float,
         focus: np.ndarray | None = None,
     ) -> np.ndarray:
         """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the log-density on a lattice
@@ -333,6 +334,7 @@ class ShapePrior:
             screen=screen,
             spread=spread,
             order=order,
+            axes=axes,
             focus=focus,
         )
         self.last_grid_stats = stats
