@@ -44,6 +44,7 @@ class PriorSchedule:
     grid_spread: float
     grid_order: float
     grid_axes: float
+    grid_fine_tol: float
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -65,6 +66,7 @@ class PriorSchedule:
             grid_spread=prior.grid_spread,
             grid_order=prior.grid_order,
             grid_axes=prior.grid_axes,
+            grid_fine_tol=prior.grid_fine_tol,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -125,6 +127,7 @@ def prior_grid(
                 spread=sc.grid_spread,
                 order=sc.grid_order,
                 axes=sc.grid_axes,
+                fine_tol=sc.grid_fine_tol,
             )
     if schedule.grid_mode == "band":
         from hfrecon.prior.shape_prior import ShapePrior

@@ -255,6 +255,7 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
         spread=a.spread,
         order=a.order,
         axes=a.axes,
+        fine_tol=a.fine_tol,
     )
     rates, t_ad, ref = [], [], None
     grid = None
@@ -346,6 +347,9 @@ def main() -> None:
     ap.add_argument("--spread", type=float, default=pc.grid_spread, help="--adaptive: grid_spread")
     ap.add_argument("--order", type=float, default=pc.grid_order, help="--adaptive: grid_order")
     ap.add_argument("--axes", type=float, default=pc.grid_axes, help="--adaptive: grid_axes")
+    ap.add_argument(
+        "--fine-tol", type=float, default=pc.grid_fine_tol, help="--adaptive: grid_fine_tol"
+    )
     ap.add_argument(
         "--dense", type=Path, nargs="*", default=None, help="--adaptive: a dense logp file a run"
     )

@@ -189,7 +189,9 @@ def test_flow_against_dense_grid(tmp_path):
     h = 2 * half / n
     spec = GridSpec(origin=np.full(3, -half + h / 2), resolution=h, shape=(n, n, n))
     dense = prior.occupancy_grid(latent, spec, target, dense=True).astype(np.float64)
-    kw: dict[str, Any] = dict(stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5, axes=0.0)
+    kw: dict[str, Any] = dict(
+        stride=3, tol=0.002, screen=0.002, spread=3.0, order=2.5, axes=0.0, fine_tol=0.002
+    )
     p = prior.occupancy_adaptive(latent, spec, target, **kw)
     stats = dict(prior.last_grid_stats)
     assert np.abs(p - dense).max() <= 0.01
@@ -232,11 +234,14 @@ def test_pipeline_grid_mode_adaptive():
         grid_spread=2.0,
         grid_order=3.0,
         grid_axes=0.25,
+        grid_fine_tol=0.005,
     )
     schedule = PriorSchedule.from_config(cfg, FusionConfig())
     a = Adaptive()
     g = prior_grid(a, np.zeros(3), ws, schedule, lambda: np.zeros((0, 3)))
     assert g.shape == ws.target_shape() and np.all(g == 1.0)
-    kw = dict(stride=(3, 4, 2), tol=0.004, screen=0.006, spread=2.0, order=3.0, axes=0.25)
+    kw = dict(
+        stride=(3, 4, 2), tol=0.004, screen=0.006, spread=2.0, order=3.0, axes=0.25, fine_tol=0.005
+    )
     assert a.calls == [(ws.target_shape(), kw)]
     assert PriorConfig().grid_mode == "coarse"

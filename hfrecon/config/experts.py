@@ -127,11 +127,17 @@ class PriorConfig(Section):
         "miss / r^this (r times the nodes an axis).",
     )
     grid_axes: Float = Field(
-        default=0.0,
+        default=0.2,
         ge=0,
         le=1,
         description="grid_mode 'adaptive': a refined block's next lattice halves only the axes "
         "whose 4th difference is >= this x the block's largest; 0: every axis.",
+    )
+    grid_fine_tol: Float = Field(
+        default=0.004,
+        gt=0,
+        description="grid_mode 'adaptive': grid_tol on the finer lattices (a refined block's "
+        "estimate, P_g); grid_tol stays the first lattice's probes'.",
     )
     band_width: Float = Field(
         default=0.3, gt=0, description="Half-width of grid_mode 'band' around measured points, m."

@@ -26,6 +26,13 @@ not; the probe's miss covers an axis the finer lattice keeps). Blocks holding a 
 go down to the cells. The error against the dense grid is measured over every cell of the box
 (`scripts/bench_pg_band.py --adaptive --dense`).
 
+Axis-wise (`axes` > 0, issue-18-pg-15.md): a refined block's next lattice halves only the axes
+whose 4th difference at its corners (the largest over them) is at least `axes` x the block's
+largest, the others keep their stride (a fin thin in y: (6, 6, 2) -> (6, 3, 2), then (6, 1, 2),
+not the cells); so blocks of one level may have different strides, each group refined alike.
+`axes` 0 is the scheme above, bit for bit. `fine_tol` (default `tol`) is the finer lattices'
+threshold, `tol` the first lattice's probes'.
+
 The same inputs give the same grid: the evaluations run in a fixed order (sorted node indices),
 and with a fixed-step solver a point's value does not depend on its batch."""
 
@@ -190,6 +197,7 @@ def refine(
     spread: float,
     order: float,
     axes: float = 0.0,
+    fine_tol: float | None = None,
     focus: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
@@ -235,7 +243,7 @@ def refine(
         shape,
         to_p,
         slope,
-        tol=tol,
+        tol=tol if fine_tol is None else fine_tol,
         order=order,
         axes=axes,
     )

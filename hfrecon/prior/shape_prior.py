@@ -306,6 +306,7 @@ class ShapePrior:
         spread: float,
         order: float,
         axes: float,
+        fine_tol: float,
         focus: np.ndarray | None = None,
     ) -> np.ndarray:
         """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the log-density on a lattice
@@ -335,6 +336,7 @@ class ShapePrior:
             spread=spread,
             order=order,
             axes=axes,
+            fine_tol=fine_tol,
             focus=focus,
         )
         self.last_grid_stats = stats
