@@ -136,11 +136,12 @@ def _fin(ijk):
 
 def test_axes_refine_across_a_thin_part_only():
     """A fin thin in y: refining every axis and refining only the axes whose 4th differences
-    are large (y here) both bring the grid within 0.01; the second from fewer evaluations, and
-    no cell needs the flow itself."""
+    are large (y here) both bring the grid within 0.01; the second from fewer evaluations and
+    fewer cells evaluated themselves."""
     dense = _sigmoid(_fin(_cells(SHAPE))).reshape(SHAPE)
     kw: dict[str, Any] = dict(stride=(6, 6, 2), tol=0.003, **OPTS)
-    loose, _ = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, **kw | dict(tol=10.0))
+    loose_kw: dict[str, Any] = kw | dict(tol=10.0)
+    loose, _ = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, **loose_kw)
     assert np.abs(loose - dense).max() > 0.05
     every, s_every = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, **kw)
     some, s_some = pg_adaptive.refine(_fin, _sigmoid, _slope, SHAPE, axes=0.5, **kw)
