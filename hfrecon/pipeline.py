@@ -22,11 +22,11 @@ from hfrecon.pipeline_parts import (
     PriorState,
     RunReport,
     Timer,
-    due_job,
     gate_line,
     prior_gate,
     prior_grid,
 )
+from hfrecon.prior_runs import due_job
 from hfrecon.types import (
     Frame,
     FrameResult,
@@ -238,7 +238,7 @@ class ReconPipeline:
     # --- the prior ---------------------------------------------------------------------------
 
     def _maybe_run_prior(self, t: Timer, *, final: bool, skip: bool = False):
-        """The prior run due now as a job, or None (`pipeline_parts.due_job`: a preview before
+        """The prior run due now as a job, or None (`prior_runs.due_job`: a preview before
         the final run; at the end a last preview again in full)."""
         return due_job(self, t, final=final, skip=skip)
 

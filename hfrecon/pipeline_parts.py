@@ -10,11 +10,10 @@ from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from hfrecon import fusion_blind
 from hfrecon.config import FusionConfig, PipelineConfig, PriorConfig
 from hfrecon.fusion_blind import BlindPrior
 from hfrecon.threads import overlapped
@@ -48,6 +47,8 @@ class PriorSchedule:
     preview_resolution: float  # a preview's P_g lattice, m (prior.preview_resolution)
     preview_gate_draws: int  # a preview's gate's encoder draws (prior.preview_gate_draws)
     preview_calibration: int  # a preview's calibration samples (prior.preview_calibration_samples)
+    grid_axes: float
+    grid_fine_tol: float
     blind: BlindPrior | None = None  # the final result's blind-cell prior (prior.blind_prior)
 
     @classmethod
@@ -72,6 +73,8 @@ class PriorSchedule:
             preview_resolution=prior.preview_resolution or fusion_cfg.prior_resolution,
             preview_gate_draws=prior.preview_gate_draws,
             preview_calibration=prior.preview_calibration_samples,
+            grid_axes=prior.grid_axes,
+            grid_fine_tol=prior.grid_fine_tol,
             blind=BlindPrior.from_config(prior),
         )
 
@@ -138,6 +141,8 @@ def prior_grid(
                 screen=sc.grid_screen,
                 spread=sc.grid_spread,
                 order=sc.grid_order,
+                axes=sc.grid_axes,
+                fine_tol=sc.grid_fine_tol,
             )
     if schedule.grid_mode == "band":
         from hfrecon.prior.shape_prior import ShapePrior
@@ -301,100 +306,3 @@ def prior_parts(
         [gating if gate is not None else None, model], threads=threads
     )
     return decision, latent, p_g, completion
-
-
-def due_job(pipe, t: Timer, *, final: bool, skip: bool = False):
-    """The prior run of `pipe` (a ReconPipeline) due now as a job (its inputs taken now: the
-    target cloud, the run's seed and generator), or None. A run before the final one is a
-    preview (`schedule.preview`: only the live view reads it). At the end, when no run is due
-    and the last run was a preview, it runs again in full on its own inputs: the same bits."""
-    if pipe.prior is None:
-        return None
-    n = len(pipe.target_cloud)
-    runs = pipe.schedule.next_run(n, pipe._slot, final=final)
-    if runs is None:
-        again, pipe._preview = (pipe._preview, None) if final else (None, pipe._preview)
-        if again is None:
-            return None
-        pipe.counts["prior_rerun"] += 1
-        return _job(pipe, t, *again, final=True)
-    if runs < pipe._slot[1]:  # the skipped last run, run at the end after all
-        pipe.counts["prior_skipped"] -= 1
-    pipe._slot, pipe._preview = (n, runs + 1, skip), None
-    if skip:  # no sink reads this frame: the run keeps its place (the later runs' seeds)
-        pipe.counts["prior_skipped"] += 1
-        return None
-    rng = np.random.default_rng([pipe.seed, runs])
-    cloud = pts = pipe.target_cloud.points()  # the gate scores all of it: may be a tenth
-    if len(pts) > pipe.schedule.encoder_points:
-        pts = pts[np.sort(rng.choice(len(pts), pipe.schedule.encoder_points, replace=False))]
-    if pipe.schedule.mirror_input:
-        pts = np.concatenate([pts, pipe._reflect(pts)])
-    pipe.counts["prior_runs"] += 1
-    if pipe.schedule.preview and not final:
-        pipe._preview = (cloud, pts, runs, copy.deepcopy(rng))  # its inputs, untouched
-        pipe.counts["prior_previews"] += 1
-    return _job(pipe, t, cloud, pts, runs, rng, final=final)
-
-
-def _job(pipe, t: Timer, cloud, pts, runs: int, rng, *, final: bool):
-    preview = pipe.schedule.preview and not final
-    pipe._state_runs = (runs + 1, preview)  # a preview's state and its full run's differ
-    then = fusion_blind.ahead_job(pipe, t, runs) if final else None
-    return lambda: prior_job(
-        pipe, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then, preview=preview
-    )
-
-
-def preview_parts(prior, gate, schedule: PriorSchedule) -> tuple:
-    """(prior, gate) of a preview: a ShapePrior calibrating on `schedule.preview_calibration`
-    samples (a view with a cache of its own), a PriorGate with `preview_gate_draws` draws (at
-    most as many as the final run's; any other prior or gate as it is)."""
-    samples, draws = schedule.preview_calibration, schedule.preview_gate_draws
-    if getattr(prior, "calibration_samples", samples) > samples:
-        prior = thread_view(copy.copy(prior))  # a copy even without a calibration cache
-        prior.calibration_samples = int(samples)  # pyright: ignore[reportAttributeAccessIssue]
-    if isinstance(getattr(gate, "draws", None), int) and gate.draws > draws:
-        gate = copy.copy(gate)
-        gate.draws = int(draws)
-    return prior, gate
-
-
-def prior_job(
-    pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None,
-    preview: bool = False,
-):  # fmt: skip
-    """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
-    when it was due: the target `cloud` then, the encoder's `points` and the generator after
-    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`. A
-    `preview` evaluates P_g on the coarse lattice of `schedule.preview_resolution`, with the
-    prior and gate of `preview_parts` (its record says so)."""
-    sc, prior = pipe.schedule, pipe.prior
-    if preview:
-        pv = replace(sc, grid_mode="coarse", grid_resolution=sc.preview_resolution)
-        prior, gate = preview_parts(prior, pipe.gate, sc)
-        grid = lambda latent: prior_grid(prior, latent, pipe.workspace, pv, lambda: cloud)  # noqa: E731
-    else:
-        grid, gate = (lambda latent: pipe._prior_grid(latent, cloud)), pipe.gate
-    decision, latent, grid, completion = prior_parts(
-        prior, gate, t, cloud=cloud, points=points, target=pipe.target, grid=grid,
-        schedule=sc, seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
-    )  # fmt: skip
-    n = len(cloud)
-    if decision is not None:
-        record = decision.as_dict() | {"target_points": n}
-        if preview:  # what the live view's P_g and weight were made with
-            cal, draws = getattr(prior, "calibration_samples", None), getattr(gate, "draws", None)
-            record["preview"] = dict(resolution_m=sc.preview_resolution, gate_draws=draws)
-            record["preview"] |= dict(calibration_samples=cal)
-        pipe.gate_runs.append(record)
-    pipe.prior_state = PriorState(
-        latent,
-        np.asarray(grid, np.float32),
-        np.asarray(completion, float),
-        n,
-        runs + 1,
-        weight=decision.weight if decision is not None else 1.0,
-        gate=decision.as_dict() if decision is not None else None,
-        preview=preview,
-    )

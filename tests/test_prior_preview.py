@@ -13,8 +13,9 @@ from hfrecon.cli import run
 from hfrecon.config import load_config
 from hfrecon.io.sinks import CompositeSink, NullSink
 from hfrecon.pipeline import ReconPipeline
-from hfrecon.pipeline_parts import PriorSchedule, preview_parts
+from hfrecon.pipeline_parts import PriorSchedule
 from hfrecon.prior.gate import PriorGate
+from hfrecon.prior_runs import preview_parts
 
 ROOT = Path(__file__).parents[1]
 TINY = ROOT / "sample_logs" / "tiny.mcap"
