@@ -269,6 +269,13 @@ class DetectConfig(Section):
         description="Where the wing's droop rolls the box (wing_droop_deg): the roll is the "
         "slope less this, the near wing's dihedral assumed, deg (one suite dive only: 0).",
     )
+    flank_yaw: Float = Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="A flat-topped one-sided view (no ridge; with ridge_yaw): the heading along "
+        "the seen flank over this middle share of the length (0: off).",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

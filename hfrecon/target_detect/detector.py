@@ -52,6 +52,7 @@ class Detector:
     plane_fin_heading: bool = False
     wing_droop_deg: float = 0.0
     wing_dihedral_deg: float = 0.0
+    flank_yaw: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -88,6 +89,7 @@ class Detector:
             plane_fin_heading=cfg.plane_fin_heading,
             wing_droop_deg=cfg.wing_droop_deg,
             wing_dihedral_deg=cfg.wing_dihedral_deg,
+            flank_yaw=cfg.flank_yaw,
         )
 
     def __call__(

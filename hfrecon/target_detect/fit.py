@@ -254,6 +254,7 @@ def detect_target(
     plane_fin_elevation=0.0,
     plane_fin_heading=False,
     ridge_yaw=False,
+    flank_yaw=0.0,
     span_cell=0.0,
     length_cell=0.0,
     length_quantile=0.5,
@@ -315,7 +316,7 @@ def detect_target(
             from hfrecon.target_detect.unseen import along_ridge
 
             graze = plane_fin_elevation if plane_fin_heading else 0.0  # the body's line
-            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float), graze)
+            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float), graze, flank_yaw)
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
     local = (cl - c0) @ R  # target-frame coordinates about c0
@@ -345,8 +346,7 @@ def detect_target(
 
         org = np.asarray(origins, float) if one_sided and origins is not None else None
         lo, hi = widen(points, n, d, c0, R, lo, hi, off_local, cell=span_cell, origins=org)
-    # the cluster starts `cut` above the seabed: the box goes down to the seabed
-    z = R[:, 2]
+    z = R[:, 2]  # the cluster starts `cut` above the seabed: the box goes down to the seabed
     lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))
     censored = False
     if origins is not None and censored_height_ratio > 0:
