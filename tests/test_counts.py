@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from tiny_scene import TINY_SCENE
 
 from hfrecon.config import load_config
 from hfrecon.counts import HitCountGrid
@@ -100,12 +101,7 @@ def test_fuse_with_counts_keeps_the_hilbert_map_outside_the_box():
 
 
 SMALL = [
-    "target.center=[0, 0, 0]",
-    "target.size=[2.0, 2.0, 2.0]",
-    "workspace.resolution=0.2",
-    "workspace.margin=0.2",
-    "workspace.scene_padding=1.0",
-    "prior.min_points=50",
+    *TINY_SCENE,
     "meshing.min_component_faces=0",
     # the fused grid checked against the rule on the grids as written: the seed's readout and
     # the fusion's weights 1 (the default reads at T = 4 and weights 4, test_expert_calibration)

@@ -4,6 +4,7 @@ decision per prior run, its wiring into the pipeline and the shipped weights' ca
 import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from tiny_scene import TINY_SCENE
 
 from hfrecon.config import load_config
 from hfrecon.errors import CheckpointError
@@ -21,12 +22,7 @@ from hfrecon.prior.gate import (
 )
 
 SMALL = [
-    "target.center=[0, 0, 0]",
-    "target.size=[2.0, 2.0, 2.0]",
-    "workspace.resolution=0.2",
-    "workspace.margin=0.2",
-    "workspace.scene_padding=1.0",
-    "prior.min_points=50",
+    *TINY_SCENE,
     "meshing.min_component_faces=0",
     'fusion.experts=["hilbert", "prior"]',
     "fusion.rule=poe_x_prior",

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from tiny_scene import TINY_SCENE
 
 from hfrecon.config import load_config
 from hfrecon.errors import InputError
@@ -19,12 +20,7 @@ from hfrecon.pipeline_overlap import OutputQueue
 from hfrecon.types import FrameResult
 
 SMALL = [
-    "target.center=[0, 0, 0]",
-    "target.size=[2.0, 2.0, 2.0]",
-    "workspace.resolution=0.2",
-    "workspace.margin=0.2",
-    "workspace.scene_padding=1.0",
-    "prior.min_points=50",
+    *TINY_SCENE,
     "prior.regrow_fraction=0.5",
     "output.every=2",
     'fusion.experts=["hilbert", "prior", "mirror", "counts"]',

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from tiny_scene import TINY_SCENE
 
 from hfrecon.cli import run
 from hfrecon.config import load_config
@@ -24,12 +25,7 @@ WEIGHTS = ROOT / "hfrecon" / "prior" / "weights" / "aircraft.pt"
 # last on the last frame
 AGAIN = ["output.every=10", "prior.regrow_fraction=0"]
 SMALL = [
-    "target.center=[0, 0, 0]",
-    "target.size=[2.0, 2.0, 2.0]",
-    "workspace.resolution=0.2",
-    "workspace.margin=0.2",
-    "workspace.scene_padding=1.0",
-    "prior.min_points=50",
+    *TINY_SCENE,
     "prior.regrow_fraction=0.5",
     "fusion.prior_resolution=0.25",
     "prior.preview_resolution=0.5",

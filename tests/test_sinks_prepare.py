@@ -8,6 +8,7 @@ import threading
 
 import numpy as np
 from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from tiny_scene import TINY_SCENE
 
 from hfrecon import atomic
 from hfrecon.config import load_config
@@ -15,12 +16,7 @@ from hfrecon.io.sinks import CompositeSink, GridFileSink
 from hfrecon.pipeline import ReconPipeline
 
 CFG = [
-    "target.center=[0, 0, 0]",
-    "target.size=[2.0, 2.0, 2.0]",
-    "workspace.resolution=0.2",
-    "workspace.margin=0.2",
-    "workspace.scene_padding=1.0",
-    "prior.min_points=50",
+    *TINY_SCENE,
     "output.every=2",
 ]
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, output_digests, side_pass
+from tiny_scene import TINY_SCENE
 
 from hfrecon.cli import run
 from hfrecon.config import load_config
@@ -19,12 +20,7 @@ ROOT = Path(__file__).parents[1]
 TINY = ROOT / "sample_logs" / "tiny.mcap"
 WEIGHTS = ROOT / "hfrecon" / "prior" / "weights" / "aircraft.pt"
 SMALL = [
-    "target.center=[0, 0, 0]",
-    "target.size=[2.0, 2.0, 2.0]",
-    "workspace.resolution=0.2",
-    "workspace.margin=0.2",
-    "workspace.scene_padding=1.0",
-    "prior.min_points=50",
+    *TINY_SCENE,
     'fusion.experts=["hilbert", "prior"]',
 ]
 
