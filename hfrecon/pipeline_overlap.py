@@ -43,7 +43,8 @@ class OutputQueue:
     """Two worker threads for the output frames' jobs, one after the other in frame order: the
     first runs each frame's early jobs (the prior run, the fusion), the second its late ones
     (the meshing), each frame's after its own early ones, so that frame k is meshed while frame
-    k + 1 is fused. Frame results are handed on in order.
+    k + 1 is fused. Frame results are handed on in order. A third runs the final prior run
+    (`ahead`) beside the last frames' fusions; its answer is applied in its place in order.
 
     `depth` bounds the output frames whose jobs are queued or running (each holds its snapshot
     grids, ~16 bytes a workspace cell: 0.13 GB on b737-port-far-yaw's 8.3 M cells): the frame
@@ -63,9 +64,10 @@ class OutputQueue:
                 initializer=torch.set_num_threads,
                 initargs=(n,),
             )
-            for name in ("output", "mesh")
+            for name in ("output", "mesh", "prior")
         ]
         self._pending: deque[tuple[FrameResult, Future | None]] = deque()
+        self._runs: Future | None = None  # the last prior run queued (`started`)
         self.waits = 0  # times the frame loop waited for a job (the depth was reached)
 
     def run(self, early: Sequence[Job | None], late: Sequence[Job | None] = ()) -> Future | None:
@@ -88,7 +90,24 @@ class OutputQueue:
         frame's snapshot grids), as a job for the frame's early list that returns when they
         have run (their error is its error); nothing when there is no job."""
         future = self.run(jobs)
-        return [] if future is None else [future.result]
+        if future is None:
+            return []
+        self._runs = future
+        return [future.result]
+
+    def ahead(self, job: Callable[[], object]) -> Callable[[], object]:
+        """`job` (the final prior run's answer, which reads nothing that a fusion or a meshing
+        writes) started now on the third worker, once the prior runs queued so far have run
+        (never two runs at once), instead of behind the output frames' fusions on the first:
+        a call that waits for its answer (its error is the call's)."""
+        before = self._runs
+
+        def after() -> object:
+            if before is not None:
+                before.result()  # its error is this job's
+            return job()
+
+        return self._pools[2].submit(after).result
 
     def submit(
         self, result: FrameResult, early: Sequence[Job | None], late: Sequence[Job | None] = ()

@@ -57,9 +57,13 @@ def _job(pipe, t: Timer, cloud, pts, runs: int, rng, *, final: bool):
     preview = pipe.schedule.preview and not final
     pipe._state_runs = (runs + 1, preview)  # a preview's state and its full run's differ
     then = fusion_blind.ahead_job(pipe, t, runs) if final else None
-    return lambda: prior_job(
+    run = lambda: prior_result(  # noqa: E731
         pipe, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then, preview=preview
     )
+    queue = getattr(pipe, "_queue", None)
+    if final and queue is not None:  # started now, beside the last output frame's fusion
+        run = queue.ahead(run)  # its answer, waited for in the final run's place
+    return lambda: apply(pipe, *run())
 
 
 def preview_parts(prior, gate, schedule: PriorSchedule) -> tuple:
@@ -76,15 +80,29 @@ def preview_parts(prior, gate, schedule: PriorSchedule) -> tuple:
     return prior, gate
 
 
-def prior_job(
+def apply(pipe, record: dict | None, state: PriorState) -> None:
+    """A prior run's answer (`prior_result`) made `pipe`'s: the gate's `record` added to
+    `pipe.gate_runs` (None: no gate) and `state` set as `pipe.prior_state`."""
+    if record is not None:
+        pipe.gate_runs.append(record)
+    pipe.prior_state = state
+
+
+def prior_job(pipe, t: Timer, **inputs) -> None:
+    """`prior_result` on `inputs`, applied to `pipe` (`apply`)."""
+    apply(pipe, *prior_result(pipe, t, **inputs))
+
+
+def prior_result(
     pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None,
     preview: bool = False,
-):  # fmt: skip
+) -> tuple[dict | None, PriorState]:  # fmt: skip
     """Prior run number `runs` (`prior_parts`) of `pipe` (a ReconPipeline), on inputs taken
     when it was due: the target `cloud` then, the encoder's `points` and the generator after
-    their draw. Sets `pipe.prior_state` and adds the gate's decision to `pipe.gate_runs`. A
-    `preview` evaluates P_g on the coarse lattice of `schedule.preview_resolution`, with the
-    prior and gate of `preview_parts` (its record says so)."""
+    their draw: (the gate's record for `pipe.gate_runs` or None, the PriorState). It reads
+    nothing that a fusion, a meshing or `apply` writes. A `preview` evaluates P_g on the
+    coarse lattice of `schedule.preview_resolution`, with the prior and gate of
+    `preview_parts` (its record says so)."""
     sc, prior = pipe.schedule, pipe.prior
     if preview:
         pv = replace(sc, grid_mode="coarse", grid_resolution=sc.preview_resolution)
@@ -96,15 +114,14 @@ def prior_job(
         prior, gate, t, cloud=cloud, points=points, target=pipe.target, grid=grid,
         schedule=sc, seed=pipe.seed + runs, rng=rng, threads=pipe.threads, then=then,
     )  # fmt: skip
-    n = len(cloud)
+    n, record = len(cloud), None
     if decision is not None:
         record = decision.as_dict() | {"target_points": n}
         if preview:  # what the live view's P_g and weight were made with
             cal, draws = getattr(prior, "calibration_samples", None), getattr(gate, "draws", None)
             record["preview"] = dict(resolution_m=sc.preview_resolution, gate_draws=draws)
             record["preview"] |= dict(calibration_samples=cal)
-        pipe.gate_runs.append(record)
-    pipe.prior_state = PriorState(
+    return record, PriorState(
         latent,
         np.asarray(grid, np.float32),
         np.asarray(completion, float),
