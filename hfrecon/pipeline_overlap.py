@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
     from hfrecon.pipeline_parts import Timer
 
 Job = Callable[[], object]
+T = TypeVar("T")
 UNKNOWN = 0.5  # an expert's value where it knows nothing
 
 
@@ -95,14 +96,14 @@ class OutputQueue:
         self._runs = future
         return [future.result]
 
-    def ahead(self, job: Callable[[], object]) -> Callable[[], object]:
+    def ahead(self, job: Callable[[], T]) -> Callable[[], T]:
         """`job` (the final prior run's answer, which reads nothing that a fusion or a meshing
         writes) started now on the third worker, once the prior runs queued so far have run
         (never two runs at once), instead of behind the output frames' fusions on the first:
         a call that waits for its answer (its error is the call's)."""
         before = self._runs
 
-        def after() -> object:
+        def after() -> T:
             if before is not None:
                 before.result()  # its error is this job's
             return job()

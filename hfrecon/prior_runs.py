@@ -57,9 +57,12 @@ def _job(pipe, t: Timer, cloud, pts, runs: int, rng, *, final: bool):
     preview = pipe.schedule.preview and not final
     pipe._state_runs = (runs + 1, preview)  # a preview's state and its full run's differ
     then = fusion_blind.ahead_job(pipe, t, runs) if final else None
-    run = lambda: prior_result(  # noqa: E731
-        pipe, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then, preview=preview
-    )
+
+    def run() -> tuple[dict | None, PriorState]:
+        return prior_result(
+            pipe, t, cloud=cloud, points=pts, runs=runs, rng=rng, then=then, preview=preview
+        )
+
     queue = getattr(pipe, "_queue", None)
     if final and queue is not None:  # started now, beside the last output frame's fusion
         run = queue.ahead(run)  # its answer, waited for in the final run's place

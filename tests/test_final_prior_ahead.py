@@ -21,7 +21,11 @@ def _run(monkeypatch, threads: bool, hold_fusion: int | None = None, frames: int
     pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=FakePrior())
     ended, final_run = threading.Event(), threading.Event()
     events, fusions = [], []
-    real_parts, real_fuse, real_final = prior_runs.prior_parts, pipeline.fuse_taken, None
+    real_parts, real_fuse, real_final = (
+        prior_runs.prior_parts,
+        pipeline.fuse_taken,
+        pipe._final_jobs,
+    )
 
     def parts(*args, **kw):
         if ended.is_set():
@@ -42,7 +46,6 @@ def _run(monkeypatch, threads: bool, hold_fusion: int | None = None, frames: int
         ended.set()
         return real_final()
 
-    real_final = pipe._final_jobs
     monkeypatch.setattr(prior_runs, "prior_parts", parts)
     monkeypatch.setattr(pipeline, "fuse_taken", fuse)
     monkeypatch.setattr(pipe, "_final_jobs", final_jobs)
