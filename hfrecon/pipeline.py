@@ -332,13 +332,17 @@ class ReconPipeline:
                 if max_frames is not None and self.counts["frames"] >= max_frames:
                     exhausted = False
                     break
+                if queue is not None:  # the earlier frames' results, once the next frame is
+                    hand_on(queue.ready())  # read: after the last one, the final run starts
                 result = self.step(frame)
                 first = frame.stamp_ns if first is None else first
                 last = frame.stamp_ns
-                hand_on([result] if queue is None else queue.ready())
+                if queue is None:
+                    hand_on([result])
             if queue is None:
                 final = self.finish()
-            else:  # the last frames go to the sinks while the final result is computed
+            else:  # the last frames go to the sinks while the final result is computed (its
+                # prior run on a worker of its own now, beside the last frame's fusion)
                 final, jobs, late = self._final_jobs()
                 done = queue.run(jobs, late)
                 assert done is not None
