@@ -5,9 +5,10 @@ Hilbert map's grid, the mirror's grid read from it, the hit counts, the pass tal
 cloud that the prior is fed) is taken by the frame loop at that frame. What needs only those
 snapshots (the prior run: its gate, encoding, P_g and samples; the fusion; the meshing) is a
 job for `OutputQueue`'s two worker threads (the prior run and the fusion on one, the meshing
-on the other), which run the jobs in frame order, while the loop goes on with the next frames'
-map updates. Results are handed on in frame order by the loop's
-own thread, each once its job (and every job before it) has finished, so the sinks and the
+on the other; the final prior run on a third, applied in its place), which run the jobs in
+frame order, while the loop goes on with the next frames' map updates. Results are handed on
+in frame order by the loop's own thread, each once its job (and every job before it) has
+finished, so the sinks and the
 `on_frame` callback see what they saw without the queue. Every input of a job is fixed when it
 is queued (snapshots, the run's seed and generator), and the jobs run one after another, so the
 outputs are the same bytes as the inline order (tests/test_pipeline_overlap.py).
