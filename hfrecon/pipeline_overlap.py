@@ -5,9 +5,10 @@ Hilbert map's grid, the mirror's grid read from it, the hit counts, the pass tal
 cloud that the prior is fed) is taken by the frame loop at that frame. What needs only those
 snapshots (the prior run: its gate, encoding, P_g and samples; the fusion; the meshing) is a
 job for `OutputQueue`'s two worker threads (the prior run and the fusion on one, the meshing
-on the other), which run the jobs in frame order, while the loop goes on with the next frames'
-map updates. Results are handed on in frame order by the loop's
-own thread, each once its job (and every job before it) has finished, so the sinks and the
+on the other; the final prior run on a third, applied in its place), which run the jobs in
+frame order, while the loop goes on with the next frames' map updates. Results are handed on
+in frame order by the loop's own thread, each once its job (and every job before it) has
+finished, so the sinks and the
 `on_frame` callback see what they saw without the queue. Every input of a job is fixed when it
 is queued (snapshots, the run's seed and generator), and the jobs run one after another, so the
 outputs are the same bytes as the inline order (tests/test_pipeline_overlap.py).
@@ -18,7 +19,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -29,6 +30,7 @@ if TYPE_CHECKING:
     from hfrecon.pipeline_parts import Timer
 
 Job = Callable[[], object]
+T = TypeVar("T")
 UNKNOWN = 0.5  # an expert's value where it knows nothing
 
 
@@ -43,7 +45,8 @@ class OutputQueue:
     """Two worker threads for the output frames' jobs, one after the other in frame order: the
     first runs each frame's early jobs (the prior run, the fusion), the second its late ones
     (the meshing), each frame's after its own early ones, so that frame k is meshed while frame
-    k + 1 is fused. Frame results are handed on in order.
+    k + 1 is fused. Frame results are handed on in order. A third runs the final prior run
+    (`ahead`) beside the last frames' fusions; its answer is applied in its place in order.
 
     `depth` bounds the output frames whose jobs are queued or running (each holds its snapshot
     grids, ~16 bytes a workspace cell: 0.13 GB on b737-port-far-yaw's 8.3 M cells): the frame
@@ -63,9 +66,10 @@ class OutputQueue:
                 initializer=torch.set_num_threads,
                 initargs=(n,),
             )
-            for name in ("output", "mesh")
+            for name in ("output", "mesh", "prior")
         ]
         self._pending: deque[tuple[FrameResult, Future | None]] = deque()
+        self._runs: Future | None = None  # the last prior run queued (`started`)
         self.waits = 0  # times the frame loop waited for a job (the depth was reached)
 
     def run(self, early: Sequence[Job | None], late: Sequence[Job | None] = ()) -> Future | None:
@@ -88,7 +92,24 @@ class OutputQueue:
         frame's snapshot grids), as a job for the frame's early list that returns when they
         have run (their error is its error); nothing when there is no job."""
         future = self.run(jobs)
-        return [] if future is None else [future.result]
+        if future is None:
+            return []
+        self._runs = future
+        return [future.result]
+
+    def ahead(self, job: Callable[[], T]) -> Callable[[], T]:
+        """`job` (the final prior run's answer, which reads nothing that a fusion or a meshing
+        writes) started now on the third worker, once the prior runs queued so far have run
+        (never two runs at once), instead of behind the output frames' fusions on the first:
+        a call that waits for its answer (its error is the call's)."""
+        before = self._runs
+
+        def after() -> T:
+            if before is not None:
+                before.result()  # its error is this job's
+            return job()
+
+        return self._pools[2].submit(after).result
 
     def submit(
         self, result: FrameResult, early: Sequence[Job | None], late: Sequence[Job | None] = ()
