@@ -254,7 +254,7 @@ def ahead(pipe, prior, decision, latent, seed: int) -> None:
 
 
 def ahead_job(pipe, t, runs: int):
-    """`then` for the final prior run number `runs` of `pipe` (`prior_runs.prior_job`):
+    """`then` for the final prior run number `runs` of `pipe` (`prior_runs.prior_result`):
     `ahead` in the stage `prior_blind`; None without the blind-cell prior or threads."""
     if pipe.schedule.blind is None or not pipe.threads:
         return None

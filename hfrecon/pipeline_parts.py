@@ -171,7 +171,7 @@ class PriorState:
     runs: int
     weight: float = 1.0  # the applicability gate's weight of the prior in the fusion (0..1)
     gate: dict | None = None  # the gate's decision on this run (GateDecision.as_dict())
-    preview: bool = False  # a preview run's (`prior_job`): only the live view reads it
+    preview: bool = False  # a preview's (`prior_runs.prior_result`): only the live view reads it
 
 
 @dataclass

@@ -91,11 +91,6 @@ def apply(pipe, record: dict | None, state: PriorState) -> None:
     pipe.prior_state = state
 
 
-def prior_job(pipe, t: Timer, **inputs) -> None:
-    """`prior_result` on `inputs`, applied to `pipe` (`apply`)."""
-    apply(pipe, *prior_result(pipe, t, **inputs))
-
-
 def prior_result(
     pipe, t: Timer, *, cloud, points, runs: int, rng: np.random.Generator, then=None,
     preview: bool = False,
