@@ -191,5 +191,11 @@ def run(argv: list[str] | None = None) -> int:
 
 
 def main() -> None:
-    """Console-script entry point."""
-    sys.exit(run())
+    """Console-script (and `python -m hfrecon`) entry point."""
+    code = run()
+    # CPython marks a KeyboardInterrupt that leaves code evaluated from a string (`exec` of
+    # source, as dataclasses, namedtuple and numba do while a run imports or compiles) as
+    # unhandled even when it is caught later, and `python -m` then ends the process by SIGINT
+    # (-2) instead of exiting with our code. Every string evaluation first clears that mark.
+    exec("pass")
+    sys.exit(code)

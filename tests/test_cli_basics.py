@@ -258,3 +258,23 @@ def test_an_error_without_an_interrupt_behind_it_is_not_hidden(monkeypatch, tmp_
     log.write_bytes(b"")
     with pytest.raises(RuntimeError, match="a bug"):
         run(["process", str(log), "--out", str(tmp_path / "o")])
+
+
+def test_python_m_exits_130_after_an_interrupt_caught_in_string_code(tmp_path):
+    # a Ctrl-C that lands in code evaluated from a string (dataclasses, namedtuple and numba
+    # exec source) and is caught by the CLI made `python -m hfrecon` die of SIGINT (-2), not
+    # exit 130: CPython keeps a mark of it until the next string evaluation
+    (tmp_path / "interrupted_cli.py").write_text(
+        "from hfrecon import cli\n"
+        "def run(argv=None):\n"
+        "    try:\n"
+        "        exec('raise KeyboardInterrupt', {})\n"
+        "    except KeyboardInterrupt:\n"
+        "        return 130\n"
+        "cli.run = run\n"
+        "cli.main()\n"
+    )
+    path = os.pathsep.join([str(tmp_path), str(Path(__file__).parents[1])])
+    env = dict(os.environ, PYTHONPATH=path)
+    done = subprocess.run([sys.executable, "-m", "interrupted_cli"], env=env, cwd=tmp_path)
+    assert done.returncode == 130
