@@ -100,10 +100,12 @@ def reconstruct(
 
 
 def _import_modules(cfg: PipelineConfig) -> float:
-    """Import the modules the run will use (the pipeline, numba, torch with the prior, the
-    viewers' SDKs) and return the seconds that took: the first run of a process pays them,
-    later ones ~0; the set-up's seconds (`setup_s`) are the rest."""
+    """Import the run's modules (the pipeline, numba, torch for the prior and the output workers,
+    the viewers' SDKs); the seconds that took (a process's first run pays them; `setup_s` is the
+    rest). Ctrl-C in an import is raised after it (a half imported torch aborted a run)."""
     import importlib
+
+    from hfrecon import jit_signals
 
     t0 = time.perf_counter()
     names = ["hfrecon.atomic", "hfrecon.io.mcap_source", "hfrecon.io.run_folder"]
@@ -111,10 +113,12 @@ def _import_modules(cfg: PipelineConfig) -> float:
     if "prior" in cfg.fusion.experts:
         names += ["hfrecon.prior.shape_prior", "hfrecon.prior.gate"]
         names += ["hfrecon.target_detect.detector"]
+    names += ["torch"] if cfg.output.threads else []  # OutputQueue sets its workers' threads
     names += ["hfrecon.io.rerun_sink"] if cfg.output.rerun else []
     names += ["hfrecon.io.mcap_sink"] if cfg.output.mcap else []
-    for name in names:
-        importlib.import_module(name)
+    with jit_signals.deferred():
+        for name in names:
+            importlib.import_module(name)
     return time.perf_counter() - t0
 
 
@@ -127,8 +131,7 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
     from hfrecon.config import to_toml
     from hfrecon.io.run_folder import write_summary
 
-    # the frame the source picks (input.fixed_frame, else the root of the TF tree at the first
-    # frame), which the summary records as input.source.fixed_frame
+    # the source's frame (input.fixed_frame, else the TF tree's root; input.source.fixed_frame)
     sinks = _sinks(cfg, paths, pipe, world_frame=lambda: source.stats.fixed_frame or "map")
     setup_s = time.perf_counter() - t0
     if on_start is not None:
@@ -145,7 +148,8 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
         log_.warning("%s", line)
         warnings.append(line)
     write_text(paths.config, to_toml(cfg))
-    outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
+    outputs = paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
+    outputs = {name: path for name, path in outputs.items() if path.exists()}
     summary = write_summary(
         paths,
         log=log,
@@ -306,10 +310,6 @@ def _source_warnings(source: CountedSource, report: RunReport, name: str) -> lis
             log_.warning("%s: %s", name, w)
     report.source_stats = dataclasses.asdict(stats) | source_record(source)  # FLS: its counts
     return list(stats.warnings)
-
-
-def _outputs(cfg, paths) -> dict[str, Path]:
-    return paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
 
 
 def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
