@@ -67,20 +67,36 @@ def prior_in_blind(
     (`blind_cells`) that `cell` marks, where `pg_cell` >= `min_p` and on the ridge of `pg_cell`
     (`ridge_thin(pg_cell, level, ridge_sigma)`, its log-odds' ridge, restricted to those cells);
     g = `prior_weight` (the gate's; 0: `fused` unchanged); `blind`: the blind cells when the
-    caller has them. Float32, a new array."""
+    caller has them. Float32, a new array (`lift_cells`, then `lift`)."""
     if not 0.0 < floor < 1.0 or weight < 0 or not 0.5 <= min_p < 1.0:
         raise ConfigError(f"prior_in_blind: floor {floor}, weight {weight}, min_p {min_p}")
     out = np.array(fused, np.float32)
     if prior_weight <= 0 or weight == 0:
         return out
+    where = lift_cells(
+        grids, mask, pg_cell, cell, min_p=min_p, ridge_sigma=ridge_sigma, level=level,
+        blind=blind,
+    )  # fmt: skip
+    if where is None:
+        return out
+    return lift(out, where, np.asarray(pg_cell, np.float32), weight * prior_weight, floor)
+
+
+def lift_cells(
+    grids, mask, pg_cell, cell, *, min_p: float, ridge_sigma: float, level: float,
+    blind: np.ndarray | None = None,
+) -> np.ndarray | None:  # fmt: skip
+    """The cells `prior_in_blind` lifts (bool) with a positive gain, None when none: it reads
+    P_g and the experts' grids, not the fused grid (so they may be found while the fusion
+    runs)."""
     pg = np.asarray(pg_cell, np.float32)
     unseen = blind_cells(grids, mask) if blind is None else np.asarray(blind, bool)
     where = unseen & np.asarray(cell, bool) & (pg >= min_p)
     if not where.any():
-        return out
+        return None
     if ridge_sigma > 0:
         where &= on_prior_ridge(pg, where, ridge_sigma, level)
-    return lift(out, where, pg, weight * prior_weight, floor)
+    return where
 
 
 def on_prior_ridge(pg: np.ndarray, where: np.ndarray, sigma: float, level: float) -> np.ndarray:
@@ -271,34 +287,74 @@ class _Latent:
     latent: np.ndarray
 
 
-def lifted(pipe, fused: np.ndarray, grids: dict, spec, t) -> np.ndarray:
+def _lifts(pipe, state, grids: dict) -> bool:
+    """Whether `lifted` reads the flow: a flow prior that ran, not gated off, and a mirror
+    (blind means neither expert reached a cell: without a mirror, unused)."""
+    ok = state is not None and state.weight > 0 and hasattr(pipe.prior, "occupancy")
+    return ok and "mirror" in grids
+
+
+def lift_plan(pipe, state, grids: dict, spec) -> tuple:
+    """(P_g with the flow's values at the band's cells, the cells `prior_in_blind` lifts or
+    None, the counts, this thread's CPU seconds) of `pipe`'s final result: `band_cells` and
+    `lift_cells`, which read P_g and the experts' grids but not the fused grid."""
+    cpu = time.thread_time()  # this thread's CPU seconds (the flow runs here): load-free
+    blind = pipe.schedule.blind
+    mask = pipe.workspace.target_mask(spec)
+    seed, temp = pipe.seed + state.runs - 1, pipe.schedule.temperature  # the last run's
+    near = _ahead_of(pipe, _ahead_key(state.latent, seed, temp))
+    pg, cell, stats = band_cells(
+        pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp,
+        near=near, threads=bool(getattr(pipe, "threads", False)),
+    )  # fmt: skip
+    where = lift_cells(
+        grids, mask, pg, cell, min_p=blind.min_p, ridge_sigma=blind.ridge_sigma,
+        level=pipe.mesher.level, blind=cell,  # band_cells read blind cells only
+    )  # fmt: skip
+    return pg, where, stats, time.thread_time() - cpu
+
+
+def plan_ahead(pipe, state, grids: dict, spec, t):
+    """With threads, `lift_plan` of the final result started now on a thread of its own (stage
+    `prior_blind`), while the final fusion runs: (`state`, a call that waits for it), or None
+    (no blind-cell prior, no threads, or `lifted` reads no flow)."""
+    if pipe.schedule.blind is None or not pipe.threads or not _lifts(pipe, state, grids):
+        return None
+    import torch
+
+    n, future = torch.get_num_threads(), Future()
+
+    def run() -> None:
+        torch.set_num_threads(n)  # OpenMP keeps the count per thread: the caller's
+        try:
+            with t("prior_blind"):
+                future.set_result(lift_plan(pipe, state, grids, spec))
+        except BaseException as e:  # noqa: BLE001 - raised where `lifted` waits for it
+            future.set_exception(e)
+
+    threading.Thread(target=run, name="hfrecon-blind-cells", daemon=True).start()
+    return state, future.result
+
+
+def lifted(pipe, fused: np.ndarray, grids: dict, spec, t, plan=None) -> np.ndarray:
     """The final result's raw `fused` grid of `pipe` (a ReconPipeline whose `schedule.blind` is
     set) with `prior_in_blind` applied, or `fused` itself when the prior is not a flow (no
     `occupancy`), has not run, is gated off, there is no mirror expert, or nothing is lifted.
-    Its seconds go to the stage `prior_blind` (its CPU seconds to `prior_blind_cpu`), its
-    counts to `blind_cells` (cells read), `blind_evaluated` (points the flow ran at: the cells,
-    or the lattice's nodes with `blind.stride` > 1), `blind_samples` and `blind_raised`."""
+    `plan`: `plan_ahead`'s (its cells, made beside the fusion; the same bits). Its seconds go
+    to the stage `prior_blind` (its CPU seconds to `prior_blind_cpu`), its counts to
+    `blind_cells` (cells read), `blind_evaluated` (points the flow ran at: the cells, or the
+    lattice's nodes with `blind.stride` > 1), `blind_samples` and `blind_raised`."""
     state, blind = pipe.prior_state, pipe.schedule.blind
-    if state is None or state.weight <= 0 or not hasattr(pipe.prior, "occupancy"):
+    if not _lifts(pipe, state, grids):
         return fused
-    if "mirror" not in grids:
-        return fused  # blind means neither expert reached it: without a mirror, unused
-    cpu = time.thread_time()  # this thread's CPU seconds (the flow runs here): load-free
     with t("prior_blind"):
-        mask = pipe.workspace.target_mask(spec)
-        seed, temp = pipe.seed + state.runs - 1, pipe.schedule.temperature  # the last run's
-        near = _ahead_of(pipe, _ahead_key(state.latent, seed, temp))
-        pg, cell, stats = band_cells(
-            pipe.prior, state, grids, mask, spec, pipe.target, blind, seed=seed, temperature=temp,
-            near=near, threads=bool(getattr(pipe, "threads", False)),
-        )  # fmt: skip
-        out = prior_in_blind(
-            fused, grids, mask, pg, cell, prior_weight=state.weight, floor=blind.floor,
-            min_p=blind.min_p, ridge_sigma=blind.ridge_sigma, level=pipe.mesher.level,
-            blind=cell,  # band_cells read blind cells only: not computed twice
-        )  # fmt: skip
+        ahead = plan is not None and plan[0] is state
+        pg, where, stats, cpu = plan[1]() if ahead else lift_plan(pipe, state, grids, spec)
+        out = np.array(fused, np.float32)
+        if where is not None:  # prior_in_blind's lift, its weight 1
+            out = lift(out, where, pg, 1.0 * state.weight, blind.floor)
         raised = int(np.count_nonzero(out != np.asarray(fused, np.float32)))
-    t.totals["prior_blind_cpu"] = t.totals.get("prior_blind_cpu", 0.0) + time.thread_time() - cpu
+    t.totals["prior_blind_cpu"] = t.totals.get("prior_blind_cpu", 0.0) + cpu
     pipe.counts.update(stats, blind_raised=raised)
     return out if raised else fused
 

@@ -270,7 +270,8 @@ class ReconPipeline:
             lambda: self._mesh(result, t, final, spec, key, **box),
         )
 
-    def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None):
+    def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None,
+              plan=None):  # fmt: skip
         """The mesh of the fused grid (the last output frame's when nothing changed), the final
         result's blind-cell prior and tie order, and `result` filled."""
         ordered = None  # the final grid's tie order, when made beside its meshing
@@ -283,7 +284,7 @@ class ReconPipeline:
             assert fused is not None
             mask = self.workspace.target_mask(spec)
             if final and self.schedule.blind is not None:  # issue 16, before the one mesh
-                fused = fusion_blind.lifted(self, fused, grids, spec, t)
+                fused = fusion_blind.lifted(self, fused, grids, spec, t, plan)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
             mesh, ordered = pipeline_overlap.mesh_and_order(self, t, grids, spec, final)

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
-from hfrecon import fusion
+from hfrecon import fusion, fusion_blind
 from hfrecon.types import FrameResult, GridSpec
 
 if TYPE_CHECKING:
@@ -189,12 +189,19 @@ def retake(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
 def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> tuple:
     """(the mesh of `grids["fused"]`, its tie order `fusion.order_ties` when `final`, else
     None): with `pipe.threads` the order on a thread beside the meshing. Neither reads what the
-    other makes (the order changes no mesh), so the bits are the same either way."""
+    other makes (the order changes no mesh), so the bits are the same either way. When `final`
+    and the grid files' sink meshes through `pipe._target_meshes` (`final_mesh.for_files`),
+    the target's mesh is made after the scene's, still beside the order (the same mesh)."""
     from hfrecon.threads import overlapped
+
+    meshes = getattr(pipe, "_target_meshes", None) if final else None
 
     def mesh():
         with t("meshing"):
-            return pipe.mesher(grids["fused"], spec)
+            scene = pipe.mesher(grids["fused"], spec)
+            if meshes is not None:
+                meshes.make(grids["fused"], spec, pipe.workspace.target_mask(spec))
+            return scene
 
     def order():
         with t("fusion"):
@@ -202,6 +209,8 @@ def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> 
             return fusion.order_ties(pipe.rule, grids["fused"], grids, mask)
 
     ordered, mesh = overlapped([order if final else None, mesh], threads=pipe.threads)
+    if meshes is not None and ordered is not None:
+        meshes.same_mesh(grids["fused"], ordered)
     return mesh, ordered
 
 
@@ -236,11 +245,13 @@ def with_prior(pipe, spec: GridSpec, taken: dict) -> tuple[dict, set, np.ndarray
 def fuse_taken(pipe, t: Timer, spec: GridSpec, taken, *, final: bool = False) -> dict:
     """The fusion of the taken grids with the prior's now (nothing when nothing changed); for
     the `final` result its experts' grids go to `pipe._prepare` (the sinks' `prepare`, set by
-    `run` with threads: the files' writer deflates them while the final result is made)."""
+    `run` with threads: the files' writer deflates them while the final result is made), and
+    the blind cells' flow starts beside the fusion (`fusion_blind.plan_ahead`, with threads)."""
     state = pipe.prior_state  # the one this frame reads: a later job may replace it
     if taken is None:
         return dict(state=state)
     grids, known, free = with_prior(pipe, spec, taken)
+    plan = fusion_blind.plan_ahead(pipe, state, grids, spec, t) if final else None
     with t("fusion"):
         mask = pipe.workspace.target_mask(spec)
         experts = [e for e in pipe.experts if e in known]
@@ -249,4 +260,4 @@ def fuse_taken(pipe, t: Timer, spec: GridSpec, taken, *, final: bool = False) ->
     prepare = getattr(pipe, "_prepare", None)
     if final and prepare is not None:
         prepare(dict(grids))
-    return dict(state=state, grids=grids, fused=fused)
+    return dict(state=state, grids=grids, fused=fused, plan=plan)

@@ -145,7 +145,8 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
         log_.warning("%s", line)
         warnings.append(line)
     write_text(paths.config, to_toml(cfg))
-    outputs = {name: path for name, path in _outputs(cfg, paths).items() if path.exists()}
+    outputs = paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
+    outputs = {name: path for name, path in outputs.items() if path.exists()}
     summary = write_summary(
         paths,
         log=log,
@@ -308,12 +309,9 @@ def _source_warnings(source: CountedSource, report: RunReport, name: str) -> lis
     return list(stats.warnings)
 
 
-def _outputs(cfg, paths) -> dict[str, Path]:
-    return paths.outputs(rerun=cfg.output.rerun, mcap=cfg.output.mcap)
-
-
 def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
     """The configured sinks as one CompositeSink (viewer sinks import their SDKs lazily)."""
+    from hfrecon.final_mesh import for_files
     from hfrecon.io.sinks import CompositeSink, GridFileSink
 
     sinks = {}
@@ -342,8 +340,9 @@ def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
         for sink in sinks.values():
             sink.abort()
         raise
+    mesher = for_files(pipe)  # its final target mesh made beside the tie order
     sinks["files"] = GridFileSink(
-        paths.npz, paths.ply, pipe.workspace, mesher=pipe.mesher, scene_ply_path=paths.scene_ply
+        paths.npz, paths.ply, pipe.workspace, mesher=mesher, scene_ply_path=paths.scene_ply
     )
     return CompositeSink(sinks, behind=cfg.output.sink_thread)
 
