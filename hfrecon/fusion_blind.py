@@ -348,8 +348,10 @@ def lifted(pipe, fused: np.ndarray, grids: dict, spec, t, plan=None) -> np.ndarr
     if not _lifts(pipe, state, grids):
         return fused
     with t("prior_blind"):
-        ahead = plan is not None and plan[0] is state
-        pg, where, stats, cpu = plan[1]() if ahead else lift_plan(pipe, state, grids, spec)
+        if plan is not None and plan[0] is state:  # made beside the fusion
+            pg, where, stats, cpu = plan[1]()
+        else:
+            pg, where, stats, cpu = lift_plan(pipe, state, grids, spec)
         out = np.array(fused, np.float32)
         if where is not None:  # prior_in_blind's lift, its weight 1
             out = lift(out, where, pg, 1.0 * state.weight, blind.floor)

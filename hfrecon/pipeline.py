@@ -38,6 +38,7 @@ from hfrecon.types import (
 from hfrecon.workspace import VoxelCloud, Workspace, check_memory
 
 if TYPE_CHECKING:
+    from hfrecon.final_mesh import TargetMeshes
     from hfrecon.io.sinks import Sink
 
 
@@ -108,6 +109,7 @@ class ReconPipeline:
         self._preview: tuple | None = None  # the last run's inputs when it was a preview
         self._queue: OutputQueue | None = None  # `run` with threads: the output frames' jobs
         self._blind_ahead: tuple | None = None  # (key, samples): fusion_blind.ahead's
+        self._target_meshes: TargetMeshes | None = None  # the files' mesher (run.py)
 
     @classmethod
     def from_config(

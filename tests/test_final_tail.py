@@ -79,7 +79,7 @@ def _files(tmp_path, monkeypatch, threads: bool, ahead: bool):
     out.mkdir()
     paths = [out / "t.fused.npz", out / "t.fused.ply", out / "t.scene.ply"]
     mesher = final_mesh.for_files(pipe) if ahead else pipe.mesher
-    files = GridFileSink(*paths[:2], pipe.workspace, mesher=mesher, scene_ply_path=paths[2])
+    files = GridFileSink(paths[0], paths[1], pipe.workspace, mesher=mesher, scene_ply_path=paths[2])
     where, in_sink = [], threading.local()
     real_target, real_finish = REAL
 
