@@ -38,6 +38,7 @@ from hfrecon.types import (
 from hfrecon.workspace import VoxelCloud, Workspace, check_memory
 
 if TYPE_CHECKING:
+    from hfrecon.final_mesh import TargetMeshes
     from hfrecon.io.sinks import Sink
 
 
@@ -108,6 +109,7 @@ class ReconPipeline:
         self._preview: tuple | None = None  # the last run's inputs when it was a preview
         self._queue: OutputQueue | None = None  # `run` with threads: the output frames' jobs
         self._blind_ahead: tuple | None = None  # (key, samples): fusion_blind.ahead's
+        self._target_meshes: TargetMeshes | None = None  # the files' mesher (run.py)
 
     @classmethod
     def from_config(
@@ -270,7 +272,8 @@ class ReconPipeline:
             lambda: self._mesh(result, t, final, spec, key, **box),
         )
 
-    def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None):
+    def _mesh(self, result, t: Timer, final: bool, spec, key, *, state, grids=None, fused=None,
+              plan=None):  # fmt: skip
         """The mesh of the fused grid (the last output frame's when nothing changed), the final
         result's blind-cell prior and tie order, and `result` filled."""
         ordered = None  # the final grid's tie order, when made beside its meshing
@@ -283,7 +286,7 @@ class ReconPipeline:
             assert fused is not None
             mask = self.workspace.target_mask(spec)
             if final and self.schedule.blind is not None:  # issue 16, before the one mesh
-                fused = fusion_blind.lifted(self, fused, grids, spec, t)
+                fused = fusion_blind.lifted(self, fused, grids, spec, t, plan)
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
             mesh, ordered = pipeline_overlap.mesh_and_order(self, t, grids, spec, final)

@@ -314,6 +314,7 @@ def _source_warnings(source: CountedSource, report: RunReport, name: str) -> lis
 
 def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
     """The configured sinks as one CompositeSink (viewer sinks import their SDKs lazily)."""
+    from hfrecon.final_mesh import for_files
     from hfrecon.io.sinks import CompositeSink, GridFileSink
 
     sinks = {}
@@ -342,8 +343,9 @@ def _sinks(cfg, paths, pipe, *, world_frame: Callable[[], str]):
         for sink in sinks.values():
             sink.abort()
         raise
+    mesher = for_files(pipe)  # its final target mesh made beside the tie order
     sinks["files"] = GridFileSink(
-        paths.npz, paths.ply, pipe.workspace, mesher=pipe.mesher, scene_ply_path=paths.scene_ply
+        paths.npz, paths.ply, pipe.workspace, mesher=mesher, scene_ply_path=paths.scene_ply
     )
     return CompositeSink(sinks, behind=cfg.output.sink_thread)
 
