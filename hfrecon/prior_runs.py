@@ -129,3 +129,13 @@ def prior_result(
         gate=decision.as_dict() if decision is not None else None,
         preview=preview,
     )
+
+
+def gate_record(pipe) -> dict | None:
+    """summary.json's `prior_gate`: the last prior run's decision and every run's (None when the
+    prior is not fused)."""
+    runs = getattr(pipe, "gate_runs", [])
+    if getattr(pipe, "gate", None) is None:
+        return None
+    last = runs[-1] if runs else {"decision": "not run", "weight": 0.0}
+    return {"final": last, "runs": runs}

@@ -130,6 +130,7 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
     from hfrecon.atomic import write_text
     from hfrecon.config import to_toml
     from hfrecon.io.run_folder import write_summary
+    from hfrecon.prior_runs import gate_record
 
     # the source's frame (input.fixed_frame, else the TF tree's root; input.source.fixed_frame)
     sinks = _sinks(cfg, paths, pipe, world_frame=lambda: source.stats.fixed_frame or "map")
@@ -162,19 +163,9 @@ def _run(log, cfg, paths, pipe, source, t0, target, on_frame, on_start, numeric)
         target_file=target_file,
         target_detected=detected,
         warnings=warnings,
-        prior_gate=prior_gate_record(pipe),
+        prior_gate=gate_record(pipe),
     )
     return summary
-
-
-def prior_gate_record(pipe) -> dict | None:
-    """summary.json's `prior_gate`: the last prior run's decision and every run's (None when the
-    prior is not fused)."""
-    runs = getattr(pipe, "gate_runs", [])
-    if getattr(pipe, "gate", None) is None:
-        return None
-    last = runs[-1] if runs else {"decision": "not run", "weight": 0.0}
-    return {"final": last, "runs": runs}
 
 
 def target_beside(log: Path, cfg: PipelineConfig) -> tuple[PipelineConfig, Path | None]:
