@@ -158,17 +158,14 @@ RULES: dict[RuleName, Rule] = {
 
 def get_rule(name: RuleName) -> Rule:
     """The fusion rule called `name`; ConfigError listing the valid names otherwise."""
-    try:
-        return RULES[name]
-    except KeyError:
-        raise ConfigError(
-            f"fusion.rule {name!r} is unknown; valid rules: {', '.join(sorted(RULES))}"
-        ) from None
+    if name not in RULES:
+        valid = ", ".join(sorted(RULES))
+        raise ConfigError(f"fusion.rule {name!r} is unknown; valid rules: {valid}")
+    return RULES[name]
 
 
 def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
-              free_floor: float = 0.0, free_temper: float = 1.0,
-              free_temper_power: float = 1.0,
+              free_floor: float = 0.0, free_temper: float = 1.0, free_temper_power: float = 1.0,
               free_temper_occupied: bool = False) -> Rule:  # fmt: skip
     """The rule called `name` with its parameters (`fusion.count_floor`,
     `fusion.mirror_weight_unseen`, `fusion.free_pass_floor`, `fusion.free_pass_temper` (and its
@@ -364,11 +361,14 @@ def fuse(
 ) -> np.ndarray:
     """Fused (nx, ny, nz) float32 grid: `rule` over the `experts` present in `grids` inside
     `target_mask` (a prior not run yet is left out, not guessed), the Hilbert grid outside.
-    `prior_weight` in [0, 1] (the gate's) tempers the prior (`temper_prior`; 1: as it is). A
-    `SpatialRule`'s mirror weight is applied first; `free` (`counts.PassTally.free`) goes to a
-    counts rule."""
+    `prior_weight` in [0, 1] (the gate's) tempers the prior (`temper_prior`; 1: as it is); a
+    `SpatialRule`'s mirror weight first; `free` (`counts.PassTally.free`) goes to a counts rule."""
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
+    from hfrecon.fuse_kernels import fuse as one_pass  # the counts rules (issue 18): same bits
+
+    if (out := one_pass(grids, target_mask, rule, experts, prior_weight, free)) is not None:
+        return out  # else (other rules, a blur, a mirror reach): numpy's code below
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m
     if isinstance(rule, SpatialRule):
         if rule.mirror_reach > 0 and "mirror" in grids and "hilbert" in grids:
