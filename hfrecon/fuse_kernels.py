@@ -16,6 +16,7 @@ dtypes); `fusion.fuse` then runs its numpy code."""
 
 from __future__ import annotations
 
+import sys
 import threading
 import weakref
 from functools import partial
@@ -177,8 +178,11 @@ def fuse_grid(out, inside, h, m, c, g, e, bits, opt, prm, last_h, last_out, last
 def _plan(grids, rule, experts, prior_weight, free):
     """(the names of the present inputs, opt, prm) of the kernel for `fusion.fuse`'s arguments;
     None when it does not cover them."""
-    from hfrecon import expert_calibration, fusion
+    from hfrecon import expert_calibration
 
+    fusion = sys.modules.get("hfrecon.fusion")  # the caller's module, not imported: no cycle
+    if fusion is None:
+        return None
     hw = mw = 1.0
     if isinstance(rule, expert_calibration.Calibrated):
         if rule.blur != 0:
