@@ -10,6 +10,31 @@ from hfrecon.config import load_config
 SHAPE = (23, 19, 17)
 
 
+def _numpy_uses_libm() -> bool:
+    """Whether numpy's float64 exp, log and pow give the C library's bits here, as numba's do
+    (no AVX-512: numpy's own SIMD float64 exp/log/pow run only there, and may differ by an ulp)."""
+    import math
+
+    x = np.random.default_rng(0).uniform(-30.0, 30.0, 20000)
+    y = np.abs(x) + 1e-3
+    exp_ok = np.exp(x).tolist() == [math.exp(v) for v in x.tolist()]
+    log_ok = np.log(y).tolist() == [math.log(v) for v in y.tolist()]
+    return exp_ok and log_ok and (y**0.97).tolist() == [math.pow(v, 0.97) for v in y.tolist()]
+
+
+LIBM = _numpy_uses_libm()
+
+
+def _same(got: np.ndarray, ref: np.ndarray, what=None) -> None:
+    """The numpy path's bits where numpy's exp/log are the C library's (this project's machines);
+    elsewhere within an ulp or two of float32 (the run's output is then this kernel's)."""
+    assert got.dtype == ref.dtype and got.shape == ref.shape, what
+    if LIBM:
+        assert got.tobytes() == ref.tobytes(), what
+    else:
+        np.testing.assert_array_max_ulp(got, ref, maxulp=2)
+
+
 def _grids(seed: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """Expert grids like a run's: many cells exactly unknown (0.5), without hits (0) or passes
     (free 1), repeated values, a P_g that underflows in places."""
@@ -76,10 +101,8 @@ def test_the_kernel_gives_numpys_bits(monkeypatch, overrides, weight):
             assert kernel is None
             continue
         assert kernel is not None, "the counts rules are the kernel's"
-        assert kernel.dtype == ref.dtype and kernel.shape == ref.shape
-        assert kernel.tobytes() == ref.tobytes(), (overrides, weight, experts)
-        assert fusion.fuse(grids, mask, rule, experts, prior_weight=weight, free=free).tobytes() \
-            == ref.tobytes()  # fmt: skip
+        _same(kernel, ref, (overrides, weight, experts))
+        _same(fusion.fuse(grids, mask, rule, experts, prior_weight=weight, free=free), ref)
 
 
 def test_the_memo_reuses_only_what_did_not_change(monkeypatch):
@@ -99,12 +122,11 @@ def test_the_memo_reuses_only_what_did_not_change(monkeypatch):
             grids["prior"] = (grids["prior"] * np.float32(0.9)).astype(np.float32)
         got = fusion.fuse(grids, mask, rule, experts, prior_weight=weight, free=free)
         ref = _numpy_fuse(monkeypatch, grids, mask, rule, experts, prior_weight=weight, free=free)
-        assert got.tobytes() == ref.tobytes(), step
+        _same(got, ref, step)
     assert id(mask) in fuse_kernels._MEMOS
     other = mask.copy()  # another mask (a grown workspace's): its own memo
     got = fusion.fuse(grids, other, rule, experts, prior_weight=1.0, free=free)
-    assert got.tobytes() == _numpy_fuse(monkeypatch, grids, other, rule, experts,
-                                        prior_weight=1.0, free=free).tobytes()  # fmt: skip
+    _same(got, _numpy_fuse(monkeypatch, grids, other, rule, experts, prior_weight=1.0, free=free))
     key = id(other)
     assert key in fuse_kernels._MEMOS
     del other  # its memo goes with it
