@@ -168,6 +168,12 @@ class DetectConfig(Section):
     censored_height_ratio: Float = Field(
         default=0.33, ge=0, description="Top unseen: box height = this x length (0: seen height)."
     )
+    censored_flat_ratio: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Top unseen on a flat top (no ridge: a hull, a box): box height = this x "
+        "length (0: censored_height_ratio).",
+    )
     footprint_height_quantile: Float = Field(
         default=30.0,
         ge=0,

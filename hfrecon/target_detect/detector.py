@@ -53,6 +53,7 @@ class Detector:
     wing_droop_deg: float = 0.0
     wing_dihedral_deg: float = 0.0
     flank_yaw: float = 0.0
+    censored_flat_ratio: float = 0.0
 
     @classmethod
     def from_config(cls, cfg: DetectConfig) -> Detector:
@@ -90,6 +91,7 @@ class Detector:
             wing_droop_deg=cfg.wing_droop_deg,
             wing_dihedral_deg=cfg.wing_dihedral_deg,
             flank_yaw=cfg.flank_yaw,
+            censored_flat_ratio=cfg.censored_flat_ratio,
         )
 
     def __call__(

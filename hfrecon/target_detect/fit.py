@@ -255,6 +255,7 @@ def detect_target(
     plane_fin_heading=False,
     ridge_yaw=False,
     flank_yaw=0.0,
+    censored_flat_ratio=0.0,
     span_cell=0.0,
     length_cell=0.0,
     length_quantile=0.5,
@@ -350,16 +351,15 @@ def detect_target(
     lo[2] = min(lo[2], -(float(n @ c0) + d) / float(n @ z))
     censored = False
     if origins is not None and censored_height_ratio > 0:
-        from hfrecon.target_detect.height import censored_height, top_censored
+        from hfrecon.target_detect.height import censored_height, censored_ratio, top_censored
 
         org_all = np.asarray(origins, float)
         censored = top_censored(
             cl, org_all[above][mask], points, org_all, band=censor_band, share=censor_share
         )
-        if censored:  # the top was not seen: the height from the length
-            hi[2] = lo[2] + censored_height(
-                hi[2] - lo[2], hi[0] - lo[0], ratio=censored_height_ratio
-            )
+        if censored:  # the top was not seen: the height from the length (a flat top's own)
+            ratio = censored_ratio(local, censored_height_ratio, censored_flat_ratio)
+            hi[2] = lo[2] + censored_height(hi[2] - lo[2], hi[0] - lo[0], ratio=ratio)
     if length_cell > 0 and (ext := slice_extent(local, length_cell)) is not None:
         lo[0], hi[0] = min(lo[0], ext[0]), max(hi[0], ext[1])  # tapering ends (span.py)
     center = c0 + R @ ((lo + hi) / 2)

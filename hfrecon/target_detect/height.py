@@ -28,3 +28,16 @@ def top_censored(cluster, cluster_origins, all_points, all_origins, *, band, sha
 def censored_height(seen_height, length, *, ratio):
     """The height of a box whose top was not seen: at least the seen one, else `ratio` x length."""
     return max(float(seen_height), ratio * float(length))
+
+
+def censored_ratio(local, ratio: float, flat_ratio: float) -> float:
+    """The height-to-length ratio of a censored box: `flat_ratio` where the target has a flat
+    top (no ridge: a hull's deck, a box; `unseen.ridge_strips` finds the highest points spread
+    across it; `local` the cluster in the box frame, x along the heading, z up) and
+    `flat_ratio` > 0, else `ratio`. On the suite's detected boxes a hull needs 0.27 x the
+    detected length (ship-port), the censored aircraft 0.29-0.41."""
+    if flat_ratio <= 0:
+        return ratio
+    from hfrecon.target_detect.unseen import ridge_strips
+
+    return flat_ratio if ridge_strips(local) is None else ratio
