@@ -49,14 +49,16 @@ def capture(log: Path, folder: Path, sets: list[str]) -> None:
     mesh_job = ReconPipeline._mesh
     calls = []
 
-    def capture_mesh(self, result, t, final, spec, key, *, state, grids=None, fused=None):
+    def capture_mesh(self, result, t, final, spec, key, *, state, grids=None, fused=None,
+                     plan=None):  # fmt: skip
         computed = grids is not None
         if grids is not None:  # the expert grids as fused (the mesh job adds "fused" to them)
             known = {"hilbert", *(n for n in ("mirror", "counts") if n in grids)}
             known |= {"prior"} if state is not None else set()
             experts = {k: v.copy() for k, v in grids.items() if k != "counts"}
             counts = grids.get("counts")
-        mesh_job(self, result, t, final, spec, key, state=state, grids=grids, fused=fused)
+        mesh_job(self, result, t, final, spec, key, state=state, grids=grids, fused=fused,
+                 plan=plan)  # fmt: skip
         if not computed:  # the last frame's outputs reused
             return
         hc = self.hit_counts
