@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hfrecon.tally_index import add_box, axis_boxes
 from hfrecon.types import GridSpec
 
 
@@ -96,7 +97,7 @@ class PassTally:
         self.region, self.stop, self.cells = region, float(stop), float(cells)
         self.reflection = None if reflection is None else np.asarray(reflection, np.float64)
         self._passes = np.zeros(region.shape, np.float32)
-        self._index: dict[tuple, list[tuple]] = {}  # per sub-grid: `_lookup`'s
+        self._index: dict[tuple, list[tuple]] = {}  # per sub-grid: `_look_up`'s
 
     def add(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
         """Trace the rays from `origin_world` (3,) to these (N, 3) world hits."""
@@ -124,24 +125,40 @@ class PassTally:
         sub = GridSpec(spec.origin + lo * res, res, tuple(int(n) for n in hi - lo))  # pyright: ignore[reportArgumentType]
         key = (tuple(sub.origin.tolist()), sub.shape)
         if key not in self._index:  # the same cells every output frame: look them up once
-            centres = sub.centres()
             whole = not np.any(lo - start) and np.array_equal(hi - lo, self.region.shape)
-            # the sub-grid is the region, cell for cell (centres half a cell off every face)
-            found = [(None, np.zeros(0, np.int64)) if whole else _lookup(self.region, centres)]
-            if self.reflection is not None:
-                R = self.reflection
-                found.append(_lookup(self.region, centres @ R[:3, :3].T + R[:3, 3]))
-            self._index = {key: found}
+            self._index = {key: self._look_up(sub, whole)}
         flat = self._passes.reshape(-1)
         vals = np.zeros(int(np.prod(sub.shape)), np.float64)
         for ok, idx in self._index[key]:
-            if ok is None:  # every cell, in order (the sub-grid is the region): no gather
+            if isinstance(ok, str):  # "box" (`tally_index.axis_boxes`): the same sums by slices
+                add_box(vals.reshape(sub.shape), self._passes, idx)
+            elif ok is None:  # every cell, in order (the sub-grid is the region): no gather
                 vals += flat
             elif ok is True:  # every cell inside: no mask
                 vals += flat[idx]
             else:
                 vals[ok] += flat[idx]
         return tuple(slice(a, b) for a, b in zip(lo, hi, strict=True)), vals.reshape(sub.shape)
+
+    def _look_up(self, sub: GridSpec, whole: bool) -> list[tuple]:
+        """Per term (the cells themselves, then their mirror images), where the tally is read
+        for `sub`'s cells: box slices where `axis_boxes` finds them, else `_lookup`'s."""
+        maps = [(np.eye(3), np.zeros(3))]
+        if self.reflection is not None:
+            maps.append((self.reflection[:3, :3], self.reflection[:3, 3]))
+        found: list[tuple] = []
+        centres = None
+        for n, (R, t) in enumerate(maps):
+            box = axis_boxes(sub, self.region, R, t)
+            if box is not None:
+                found.append(("box", box))
+                continue
+            if n == 0 and whole:  # the sub-grid is the region, cell for cell
+                found.append((None, np.zeros(0, np.int64)))
+                continue
+            centres = sub.centres() if centres is None else centres
+            found.append(_lookup(self.region, centres if n == 0 else centres @ R.T + t))
+        return found
 
     def free(self, spec: GridSpec) -> np.ndarray:
         """e = exp(-passes / cells) over `spec`, float32: 1 where no ray crossed a cell without
