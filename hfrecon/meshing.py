@@ -82,13 +82,15 @@ def marching_cubes(
     mask cells are meshed, so every vertex lies between two mask cell centres."""
     grid = np.asarray(grid, dtype=np.float32)
     iso = float(level) + LEVEL_EPS
-    inside = grid > iso if mask is None else grid[mask] > iso
+    above = grid > iso
+    inside = above if mask is None else above[np.asarray(mask, bool)]
     if min(grid.shape) < 2 or not inside.any() or inside.all():
         return empty_mesh()
-    vol = np.pad(grid, 1, constant_values=0.0)
+    keep = _high_cut(above)  # the cubes past it have no corner above iso: no vertex there
+    vol = np.pad(grid[keep], 1, constant_values=0.0)
     cubes = None
     if mask is not None:
-        m = np.pad(np.asarray(mask, bool), 1, constant_values=False)
+        m = np.pad(np.asarray(mask, bool)[keep], 1, constant_values=False)
         # skimage meshes, for a True cell (x, y, z), the cube whose highest corner it is
         cubes = np.zeros_like(m)
         cubes[1:, 1:, 1:] = m[1:, 1:, 1:]
@@ -108,6 +110,19 @@ def marching_cubes(
     verts = verts.astype(np.float64) - spec.resolution + np.asarray(spec.origin, np.float64)
     # scikit-image winds triangles towards rising values; flip so normals face free space
     return Mesh(verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64))
+
+
+def _high_cut(above: np.ndarray) -> tuple[slice, slice, slice]:
+    """Issue 18: the grid up to one cell past the last cell `above` the level on each axis's
+    high side. Marching cubes of the cut grid (padded) visits the same cubes at the same
+    indices up to there, and the cubes it no longer visits have no corner above the level, so
+    it makes the same vertices (the same bits) and triangles in the same order, in less time.
+    The low side is not cut: shifted indices would round the vertices differently."""
+    stop = []
+    for a in range(3):
+        along = np.flatnonzero(above.any(axis=tuple(b for b in range(3) if b != a)))
+        stop.append(min(int(along[-1]) + 2, above.shape[a]))
+    return slice(0, stop[0]), slice(0, stop[1]), slice(0, stop[2])
 
 
 def ridge_thin(
