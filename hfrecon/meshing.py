@@ -83,7 +83,7 @@ def marching_cubes(
     grid = np.asarray(grid, dtype=np.float32)
     iso = float(level) + LEVEL_EPS
     above = grid > iso
-    inside = above if mask is None else above[np.asarray(mask, bool)]
+    inside = above if mask is None else above[mask]
     if min(grid.shape) < 2 or not inside.any() or inside.all():
         return empty_mesh()
     keep = _high_cut(above)  # the cubes past it have no corner above iso: no vertex there
