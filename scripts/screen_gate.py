@@ -14,6 +14,19 @@ the run's, the score's difference from the run's at the same number of draws, an
 seconds (this thread). `--side` adds the side pass's gate runs captured by
 `scripts/bench_flow_parts.py capture`. A dive whose weight is unchanged keeps its fused grid
 bit for bit (the weight is the only gate output the fusion reads).
+
+    nice python3 scripts/screen_gate.py boxes work/gate_streams.pkl [--only a,b]
+        [--boxes true,yaw2,cy0.3,...] [--draws 3] [--json OUT]
+
+`boxes` (issue 17: is the gate's decision robust to the box?) runs the default gate on each
+captured stream under perturbed target boxes (`perturbed`: heading +-deg about the box's own
+z, the top moved with the bottom kept, the centre moved along the box's x / y), the cloud
+cropped to that box (+ the workspace margin) as the pipeline crops it, and prints per box the
+points above the seabed, the decision (weight, score, draws) and, over `--draws` encoder draws
+without the stop, the per-point values' statistics: the trimmed mean (the score) and its spread
+over the draws, the share of points below the completion's mass level, their median and 0.25
+quantile. A box changed less than its detection's error (det-16: 2 deg, 0.3 m, 0.6 m) should
+not flip a decision.
 """
 
 from __future__ import annotations
@@ -24,6 +37,8 @@ import pickle
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -111,6 +126,95 @@ def screen(streams: Path, sets: list[str], side: Path | None, draws: int) -> Non
           f"{worst:.4f} nats; gate CPU {cpu_total:.2f} s in all")  # fmt: skip
 
 
+BOXES = "true,yaw2,yaw-2,yaw180,top0.6,top-0.6,cy0.3,cy-0.3,cx0.3,cx-0.3"
+
+
+def perturbed(target, kind: str):
+    """`target` changed by `kind`: "true" (unchanged), "yawD" (heading +D deg about the box's
+    own z through its centre), "topD" (the top D m higher, the bottom kept), "cxD" / "cyD" (the
+    centre D m along the box's x / y)."""
+    from hfrecon.geometry import TargetFrame, make_T, rpy_matrix
+
+    if kind == "true":
+        return target
+    T, size = target.T_world_target, np.array(target.size, np.float64)
+    R, c = T[:3, :3], T[:3, 3].copy()
+    for head in ("yaw", "top", "cx", "cy"):
+        if kind.startswith(head):
+            d = float(kind[len(head) :])
+            break
+    else:
+        raise ValueError(f"unknown box change {kind!r}")
+    if head == "yaw":
+        R = R @ rpy_matrix((0.0, 0.0, d))
+    elif head == "top":
+        size[2] += d
+        c = c + R[:, 2] * d / 2
+    else:
+        c = c + R[:, 0 if head == "cx" else 1] * d
+    return TargetFrame(make_T(R, c), size)
+
+
+def point_stats(gate, prior, p, target, rng, draws: int) -> dict:
+    """Over `draws` encoder draws: the per-point values (log-likelihood minus the completion's
+    level) of the gate's subsample, summarised."""
+    from hfrecon.prior.gate import model_log_likelihood, trimmed_mean
+
+    rows = []
+    for _ in range(draws):
+        z = gate.encode(prior, p, target, rng)
+        q = (
+            p[np.sort(rng.choice(len(p), gate.points, replace=False))]
+            if len(p) > gate.points
+            else p
+        )
+        v = model_log_likelihood(prior, z, q, target) - prior.calibration(z)[0].level
+        rows.append(
+            (trimmed_mean(v, gate.trim), np.mean(v < 0), np.median(v), np.quantile(v, 0.25))
+        )
+    a = np.asarray(rows)
+    m = [float(v) for v in a.mean(0)]
+    return dict(mean=m[0], spread=float(a[:, 0].std()), below=m[1], median=m[2], q25=m[3])
+
+
+def boxes(streams: Path, only: list[str], kinds: list[str], draws: int, out: Path | None) -> None:
+    """The default gate on each stream under perturbed boxes (the module note)."""
+    import json
+
+    import torch
+
+    from hfrecon.config import load_config
+    from hfrecon.prior.gate import PriorGate
+    from hfrecon.prior.shape_prior import ShapePrior
+
+    with open(streams, "rb") as f:
+        rows = [r for r in pickle.load(f) if not only or r["dive"] in only]
+    cfg = load_config([ROOT / "pipelines/default.toml"])
+    torch.set_num_threads(max(cfg.prior.threads, 1))
+    prior = ShapePrior.from_config(cfg.prior)
+    gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+    print(
+        "| dive | box | points | weight | score (draws) | mean +- spread | below | median | q25 |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    recs = []
+    for r in rows:
+        for kind in kinds:
+            t = perturbed(r["target"], kind)
+            cloud = r["cloud"][t.inside(r["cloud"], cfg.workspace.margin)]
+            d = gate(prior, cloud, t, copy.deepcopy(r["rng"]))
+            s = point_stats(
+                gate, prior, gate.target_points(cloud), t, copy.deepcopy(r["rng"]), draws
+            )
+            n = len(gate.target_points(cloud))
+            recs.append(dict(dive=r["dive"], box=kind, points=n, decision=d.as_dict(), **s))
+            print(f"| {r['dive']} | {kind} | {n} | {d.weight:.2f} | {d.score:.3f} ({d.draws}) | "
+                  f"{s['mean']:.3f} +- {s['spread']:.3f} | {s['below']:.3f} | {s['median']:.3f} | "
+                  f"{s['q25']:.3f} |", flush=True)  # fmt: skip
+    if out is not None:
+        out.write_text(json.dumps(recs, indent=1))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -122,9 +226,18 @@ def main() -> None:
     s.add_argument("--set", action="append", default=[], dest="sets")
     s.add_argument("--side", type=Path, default=None)
     s.add_argument("--draws", type=int, default=3)
+    b = sub.add_parser("boxes")
+    b.add_argument("streams", type=Path)
+    b.add_argument("--only", default="", help="comma-separated dive names")
+    b.add_argument("--boxes", default=BOXES, help=f"comma-separated box changes ({BOXES})")
+    b.add_argument("--draws", type=int, default=3)
+    b.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     if a.cmd == "capture":
         capture(a.runs_dir, a.out)
+    elif a.cmd == "boxes":
+        only = [v for v in a.only.split(",") if v]
+        boxes(a.streams, only, a.boxes.split(","), a.draws, a.json)
     else:
         screen(a.streams, a.sets, a.side, a.draws)
 

@@ -261,3 +261,38 @@ def test_gate_solver_scores_with_its_own_solver_and_cache():
     assert d.score == ref.score and d.draws == ref.draws == 2
     full = gate_of()(prior, pts, box, np.random.default_rng(1))
     assert full.score != d.score  # another solver: another (nearby) score
+
+
+def _screen_gate():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "screen_gate.py"
+    spec = importlib.util.spec_from_file_location("screen_gate", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_screen_gate_box_changes_move_the_box_as_named():
+    """scripts/screen_gate.py `boxes`: the perturbed boxes of the gate's robustness table."""
+    sg = _screen_gate()
+    t = TargetFrame.from_pose((1.0, 2.0, 3.0), (0.0, 0.0, 90.0), (10.0, 4.0, 2.0))
+    assert sg.perturbed(t, "true") is t
+    up = sg.perturbed(t, "top0.6")  # the top 0.6 m higher, the bottom where it was
+    bottom = lambda f: f.to_world(np.array([[0.0, 0.0, -f.size[2] / 2]]))[0]  # noqa: E731
+    top = lambda f: f.to_world(np.array([[0.0, 0.0, f.size[2] / 2]]))[0]  # noqa: E731
+    np.testing.assert_allclose(bottom(up), bottom(t), atol=1e-12)
+    np.testing.assert_allclose(top(up) - top(t), [0.0, 0.0, 0.6], atol=1e-12)
+    # the box's own y is the world's -x at heading 90 degrees
+    moved = sg.perturbed(t, "cy0.3").T_world_target[:3, 3] - t.T_world_target[:3, 3]
+    np.testing.assert_allclose(moved, [-0.3, 0.0, 0.0], atol=1e-12)
+    moved = sg.perturbed(t, "cx-0.3").T_world_target[:3, 3] - t.T_world_target[:3, 3]
+    np.testing.assert_allclose(moved, [0.0, -0.3, 0.0], atol=1e-12)
+    turned = sg.perturbed(t, "yaw2")  # about the box's own centre: the centre stays
+    np.testing.assert_allclose(turned.T_world_target[:3, 3], t.T_world_target[:3, 3])
+    nose = turned.to_world(np.array([[1.0, 0.0, 0.0]]))[0] - turned.T_world_target[:3, 3]
+    assert np.degrees(np.arctan2(nose[1], nose[0])) == pytest.approx(92.0)
+    with pytest.raises(ValueError):
+        sg.perturbed(t, "roll3")
