@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hfrecon import fusion, fusion_blind, pipeline_overlap
+from hfrecon import fusion, fusion_blind, pipeline_overlap, tie_ahead
 from hfrecon.config import PipelineConfig
 from hfrecon.errors import ConfigError, InputError
 from hfrecon.fls_mapping import learn_frame
@@ -287,9 +287,10 @@ class ReconPipeline:
             mask = self.workspace.target_mask(spec)
             if final and self.schedule.blind is not None:  # issue 16, before the one mesh
                 fused = fusion_blind.lifted(self, fused, grids, spec, t, plan)
+            ties = tie_ahead.start(self, grids, mask) if final else None  # beside the surface
             with t("meshing"):
                 grids["fused"] = self.mesher.surface_grid(fused, mask)  # written as meshed
-            mesh, ordered = pipeline_overlap.mesh_and_order(self, t, grids, spec, final)
+            mesh, ordered = pipeline_overlap.mesh_and_order(self, t, grids, spec, final, ties)
             self._outputs = (key, grids, mesh, fused if self.schedule.blind else None)
         if final:  # the tie order changes no mesh and no P by 1e-4: the final grid only (files)
             grids = pipeline_overlap.tie_ordered(self, t, grids, spec, ordered)

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
-from hfrecon import fusion, fusion_blind
+from hfrecon import fusion, fusion_blind, tie_ahead
 from hfrecon.types import FrameResult, GridSpec
 
 if TYPE_CHECKING:
@@ -186,12 +186,15 @@ def retake(pipe, spec: GridSpec, t: Timer) -> dict[str, np.ndarray | None]:
     return taken
 
 
-def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> tuple:
+def mesh_and_order(
+    pipe, t: Timer, grids: dict, spec: GridSpec, final: bool, ties: tie_ahead.Ahead | None = None
+) -> tuple:
     """(the mesh of `grids["fused"]`, its tie order `fusion.order_ties` when `final`, else
     None): with `pipe.threads` the order on a thread beside the meshing. Neither reads what the
     other makes (the order changes no mesh), so the bits are the same either way. When `final`
     and the grid files' sink meshes through `pipe._target_meshes` (`final_mesh.for_files`),
-    the target's mesh is made after the scene's, still beside the order (the same mesh)."""
+    the target's mesh is made after the scene's, still beside the order (the same mesh).
+    `ties`: the order's parts that read no fused grid, started ahead (`tie_ahead.start`)."""
     from hfrecon.threads import overlapped
 
     meshes = getattr(pipe, "_target_meshes", None) if final else None
@@ -206,7 +209,7 @@ def mesh_and_order(pipe, t: Timer, grids: dict, spec: GridSpec, final: bool) -> 
     def order():
         with t("fusion"):
             mask = pipe.workspace.target_mask(spec)
-            return fusion.order_ties(pipe.rule, grids["fused"], grids, mask)
+            return tie_ahead.order_ties(pipe.rule, grids["fused"], grids, mask, ties)
 
     ordered, mesh = overlapped([order if final else None, mesh], threads=pipe.threads)
     if meshes is not None and ordered is not None:

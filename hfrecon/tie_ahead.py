@@ -1,0 +1,112 @@
+"""The final tie order's parts that do not read the fused grid, made ahead (issue 18, the tail).
+
+`fusion.order_ties` (`fusion.tie_break`) reads the final fused grid, the count grid and the target
+mask. Most of its time goes to two distance transforms (to the nearest cell with a hit, to the
+nearest cell outside the target box) over the mask's box, and neither reads the fused grid: they
+are fixed once the final result's grids are taken. With `output.threads`, `start` computes them
+(and the box, the hits) on a thread of its own while the final grid is lifted and made a surface
+(`Mesher.surface_grid`: one thread, the other core idle), and `order_ties` does the rest of
+`fusion.tie_break` with them: its own steps on the fused grid, in its order, so the same bits
+(tests/test_tie_ahead.py checks it against `fusion.tie_break`). Anything else (no parts, another
+count grid, rule or mask) goes to `fusion.order_ties` itself."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass
+
+import numpy as np
+
+from hfrecon import expert_calibration, fusion
+from hfrecon.types import mask_box
+
+
+@dataclass(frozen=True)
+class TieParts:
+    """What `fusion.tie_break` reads besides the fused grid; `box` None: the order leaves the
+    grid as it is (no tie-break rule, no count expert, an empty mask or no hit in it)."""
+
+    box: tuple[slice, ...] | None
+    length: float = 0.0
+    inside: np.ndarray | None = None
+    d_hit: np.ndarray | None = None  # distance (cells) to the nearest hit, over the box
+    d_box: np.ndarray | None = None  # distance (cells) to the nearest cell outside the mask
+
+
+def tie_parts(rule, grids: dict, mask: np.ndarray) -> TieParts:
+    """`fusion.order_ties`' and `fusion.tie_break`'s steps that read no fused grid."""
+    from hfrecon.distance import distance_to_zero
+
+    rule = expert_calibration.inner(rule)
+    if not (isinstance(rule, fusion.SpatialRule) and rule.tie > 0 and "counts" in grids):
+        return TieParts(None)
+    length = rule.tie
+    pad = int(np.ceil(6.0 * length)) + fusion.TIE_KEEP if length > 0 else 0
+    box = mask_box(mask, pad)
+    if box is None or not length > 0:
+        return TieParts(None)
+    inside = np.asarray(mask[box], bool)
+    hits = np.asarray(grids["counts"][box]) > 0
+    if not hits[inside].any():
+        return TieParts(None)
+    return TieParts(box, length, inside, distance_to_zero(~hits), distance_to_zero(inside))
+
+
+def apply(fused: np.ndarray, parts: TieParts) -> np.ndarray:
+    """`fusion.tie_break(fused, ...)` from its parts (`tie_parts`): the same steps on `fused`."""
+    from scipy.ndimage import maximum_filter
+
+    if parts.box is None:
+        return fused
+    assert parts.inside is not None and parts.d_hit is not None and parts.d_box is not None
+    keep, length, inside = fusion.TIE_KEEP, parts.length, parts.inside
+    out = np.array(fused, dtype=np.float32)
+    sub = out[parts.box]  # a view: the low cells change in `out`
+    near = maximum_filter(sub > 0.5, size=2 * keep + 1, mode="constant", cval=False)
+    low = inside & ~np.asarray(near, bool) & (sub < 0.5)
+    d_hit, d_box = parts.d_hit[low], parts.d_box[low]
+    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))  # at the low cells
+    sub[low] = sub[low] * (1.0 - fusion.TIE_EPS * (1.0 - s))
+    return out
+
+
+@dataclass(frozen=True)
+class Ahead:
+    """`tie_parts` of (`rule`, `grids["counts"]`, `mask`) being made: `result` waits for it."""
+
+    rule: object
+    counts: object
+    mask: np.ndarray
+    result: Callable[[], TieParts]
+
+    def fits(self, rule, grids: dict, mask: np.ndarray) -> bool:
+        """Made from this very rule and count grid (the same objects) and an equal mask."""
+        same = self.rule is rule and self.counts is grids.get("counts")
+        return same and np.array_equal(self.mask, np.asarray(mask, bool))
+
+
+def start(pipe, grids: dict, mask: np.ndarray) -> Ahead | None:
+    """With `pipe.threads`, `tie_parts` of the final grids started now on a thread of its own
+    (`hfrecon-tie-ahead`); None without threads (the order then runs `fusion.order_ties`)."""
+    if not pipe.threads:
+        return None
+    future: Future = Future()
+    mask, grids = np.asarray(mask, bool), dict(grids)  # the caller goes on writing its dict
+
+    def run() -> None:
+        try:
+            future.set_result(tie_parts(pipe.rule, grids, mask))
+        except BaseException as e:  # noqa: BLE001 - raised where `order_ties` waits for it
+            future.set_exception(e)
+
+    threading.Thread(target=run, name="hfrecon-tie-ahead", daemon=True).start()
+    return Ahead(pipe.rule, grids.get("counts"), mask, future.result)
+
+
+def order_ties(rule, grid: np.ndarray, grids: dict, mask: np.ndarray, ahead: Ahead | None):
+    """`fusion.order_ties(rule, grid, grids, mask)`: with `ahead`'s parts when they fit."""
+    if ahead is None or not ahead.fits(rule, grids, mask):
+        return fusion.order_ties(rule, grid, grids, mask)
+    return apply(grid, ahead.result())
