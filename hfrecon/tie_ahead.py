@@ -6,7 +6,8 @@ nearest cell outside the target box) over the mask's box, and neither reads the 
 are fixed once the final result's grids are taken. With `output.threads`, `start` computes them
 (and the box, the hits) on a thread of its own while the final grid is lifted and made a surface
 (`Mesher.surface_grid`: one thread, the other core idle), and `order_ties` does the rest of
-`fusion.tie_break` with them: its own steps on the fused grid, in its order, so the same bits
+`fusion.tie_break` with them: its own steps on the fused grid, in its order (those before the
+transforms are read run while they may still be made), so the same bits
 (tests/test_tie_ahead.py checks it against `fusion.tie_break`). Anything else (no parts, another
 count grid, rule or mask) goes to `fusion.order_ties` itself."""
 
@@ -25,20 +26,18 @@ from hfrecon.types import mask_box
 
 @dataclass(frozen=True)
 class TieParts:
-    """What `fusion.tie_break` reads besides the fused grid; `box` None: the order leaves the
-    grid as it is (no tie-break rule, no count expert, an empty mask or no hit in it)."""
+    """What `fusion.tie_break` reads besides the fused grid, but its distance transforms
+    (`distances`); `box` None: the order leaves the grid as it is (no tie-break rule, no count
+    expert, an empty mask or no hit in it)."""
 
     box: tuple[slice, ...] | None
     length: float = 0.0
-    inside: np.ndarray | None = None
-    d_hit: np.ndarray | None = None  # distance (cells) to the nearest hit, over the box
-    d_box: np.ndarray | None = None  # distance (cells) to the nearest cell outside the mask
+    inside: np.ndarray | None = None  # the mask over the box
+    hits: np.ndarray | None = None  # the cells with a hit over the box
 
 
 def tie_parts(rule, grids: dict, mask: np.ndarray) -> TieParts:
-    """`fusion.order_ties`' and `fusion.tie_break`'s steps that read no fused grid."""
-    from hfrecon.distance import distance_to_zero
-
+    """`fusion.order_ties`' and `fusion.tie_break`'s first steps, which read no fused grid."""
     rule = expert_calibration.inner(rule)
     if not (isinstance(rule, fusion.SpatialRule) and rule.tie > 0 and "counts" in grids):
         return TieParts(None)
@@ -51,22 +50,34 @@ def tie_parts(rule, grids: dict, mask: np.ndarray) -> TieParts:
     hits = np.asarray(grids["counts"][box]) > 0
     if not hits[inside].any():
         return TieParts(None)
-    return TieParts(box, length, inside, distance_to_zero(~hits), distance_to_zero(inside))
+    return TieParts(box, length, inside, hits)
 
 
-def apply(fused: np.ndarray, parts: TieParts) -> np.ndarray:
-    """`fusion.tie_break(fused, ...)` from its parts (`tie_parts`): the same steps on `fused`."""
+def distances(parts: TieParts) -> tuple[np.ndarray, np.ndarray]:
+    """`fusion.tie_break`'s two distance transforms over the box (cells): to the nearest hit,
+    to the nearest cell outside the mask."""
+    from hfrecon.distance import distance_to_zero  # scipy's distance_transform_edt's values
+
+    assert parts.hits is not None and parts.inside is not None
+    return distance_to_zero(~parts.hits), distance_to_zero(parts.inside)
+
+
+def apply(fused: np.ndarray, parts: TieParts, dist: Callable[[], tuple] | None = None):
+    """`fusion.tie_break(fused, ...)` from its parts (`tie_parts`) and `dist` (a call that
+    gives `distances(parts)`, made ahead; None: made here, when they are read): the same steps
+    on `fused`, in the same order."""
     from scipy.ndimage import maximum_filter
 
     if parts.box is None:
         return fused
-    assert parts.inside is not None and parts.d_hit is not None and parts.d_box is not None
+    assert parts.inside is not None
     keep, length, inside = fusion.TIE_KEEP, parts.length, parts.inside
     out = np.array(fused, dtype=np.float32)
     sub = out[parts.box]  # a view: the low cells change in `out`
     near = maximum_filter(sub > 0.5, size=2 * keep + 1, mode="constant", cval=False)
     low = inside & ~np.asarray(near, bool) & (sub < 0.5)
-    d_hit, d_box = parts.d_hit[low], parts.d_box[low]
+    d_hit, d_box = distances(parts) if dist is None else dist()
+    d_hit, d_box = d_hit[low], d_box[low]
     s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))  # at the low cells
     sub[low] = sub[low] * (1.0 - fusion.TIE_EPS * (1.0 - s))
     return out
@@ -74,12 +85,14 @@ def apply(fused: np.ndarray, parts: TieParts) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Ahead:
-    """`tie_parts` of (`rule`, `grids["counts"]`, `mask`) being made: `result` waits for it."""
+    """`tie_parts` and `distances` of (`rule`, `grids["counts"]`, `mask`) being made: `parts`
+    and `dist` wait for them."""
 
     rule: object
     counts: object
     mask: np.ndarray
-    result: Callable[[], TieParts]
+    parts: Callable[[], TieParts]
+    dist: Callable[[], tuple]
 
     def fits(self, rule, grids: dict, mask: np.ndarray) -> bool:
         """Made from this very rule and count grid (the same objects) and an equal mask."""
@@ -88,25 +101,31 @@ class Ahead:
 
 
 def start(pipe, grids: dict, mask: np.ndarray) -> Ahead | None:
-    """With `pipe.threads`, `tie_parts` of the final grids started now on a thread of its own
-    (`hfrecon-tie-ahead`); None without threads (the order then runs `fusion.order_ties`)."""
+    """With `pipe.threads`, `tie_parts` then `distances` of the final grids started now on a
+    thread of its own (`hfrecon-tie-ahead`); None without threads (the order then runs
+    `fusion.order_ties`)."""
     if not pipe.threads:
         return None
-    future: Future = Future()
+    parts, dist = Future(), Future()
     mask, grids = np.asarray(mask, bool), dict(grids)  # the caller goes on writing its dict
 
     def run() -> None:
         try:
-            future.set_result(tie_parts(pipe.rule, grids, mask))
+            head = tie_parts(pipe.rule, grids, mask)
+            parts.set_result(head)
+            dist.set_result(distances(head) if head.box is not None else None)
         except BaseException as e:  # noqa: BLE001 - raised where `order_ties` waits for it
-            future.set_exception(e)
+            for f in (parts, dist):
+                if not f.done():
+                    f.set_exception(e)
 
     threading.Thread(target=run, name="hfrecon-tie-ahead", daemon=True).start()
-    return Ahead(pipe.rule, grids.get("counts"), mask, future.result)
+    return Ahead(pipe.rule, grids.get("counts"), mask, parts.result, dist.result)
 
 
 def order_ties(rule, grid: np.ndarray, grids: dict, mask: np.ndarray, ahead: Ahead | None):
-    """`fusion.order_ties(rule, grid, grids, mask)`: with `ahead`'s parts when they fit."""
+    """`fusion.order_ties(rule, grid, grids, mask)`: with `ahead`'s parts when they fit (the
+    steps on `grid` run before its distance transforms are waited for)."""
     if ahead is None or not ahead.fits(rule, grids, mask):
         return fusion.order_ties(rule, grid, grids, mask)
-    return apply(grid, ahead.result())
+    return apply(grid, ahead.parts(), ahead.dist)

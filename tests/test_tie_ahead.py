@@ -40,9 +40,12 @@ def test_the_parts_give_the_tie_orders_bits(seed):
     fused, grids, mask = _grids(seed)
     want = fusion.order_ties(rule, fused, grids, mask)
     assert not np.array_equal(want, fused)  # the order changed cells here
-    got = tie_ahead.apply(fused, tie_ahead.tie_parts(rule, grids, mask))
+    parts = tie_ahead.tie_parts(rule, grids, mask)
+    got = tie_ahead.apply(fused, parts)
     assert got.dtype == want.dtype
     np.testing.assert_array_equal(got, want)
+    made = tie_ahead.distances(parts)  # made ahead: the same bits
+    np.testing.assert_array_equal(tie_ahead.apply(fused, parts, lambda: made), want)
 
 
 def test_no_hit_or_no_mask_leaves_the_grid_itself():
