@@ -234,26 +234,9 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     deep in the a-priori box first. Applied after `meshing.ridge_thin` (`order_ties`); the cells
     within TIE_KEEP of a cell above 0.5 keep their P exactly, so the mesh is the same, bit for
     bit, and only the ROC-AUC changes. No hit in the box: unchanged."""
-    from scipy.ndimage import maximum_filter
+    from hfrecon import tie_ahead  # its steps (`tie_ahead.apply`: also made ahead, issue 18)
 
-    from hfrecon.distance import distance_to_zero  # scipy's distance_transform_edt's values
-
-    pad = int(np.ceil(6.0 * length)) + TIE_KEEP if length > 0 else 0  # beyond: < exp(-6)
-    box = mask_box(mask, pad)
-    if box is None or not length > 0:
-        return fused
-    inside = np.asarray(mask[box], bool)
-    hits = np.asarray(counts[box]) > 0
-    if not hits[inside].any():
-        return fused
-    out = np.array(fused, dtype=np.float32)
-    sub = out[box]  # a view: the low cells change in `out`
-    near = maximum_filter(sub > 0.5, size=2 * TIE_KEEP + 1, mode="constant", cval=False)
-    low = inside & ~np.asarray(near, bool) & (sub < 0.5)
-    d_hit, d_box = distance_to_zero(~hits)[low], distance_to_zero(inside)[low]
-    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))  # at the low cells
-    sub[low] = sub[low] * (1.0 - TIE_EPS * (1.0 - s))
-    return out
+    return tie_ahead.apply(fused, tie_ahead.parts_of(counts, mask, length))
 
 
 def local_unseen_mirror(

@@ -5,11 +5,11 @@ mask. Most of its time goes to two distance transforms (to the nearest cell with
 nearest cell outside the target box) over the mask's box, and neither reads the fused grid: they
 are fixed once the final result's grids are taken. With `output.threads`, `start` computes them
 (and the box, the hits) on a thread of its own while the final grid is lifted and made a surface
-(`Mesher.surface_grid`: one thread, the other core idle), and `order_ties` does the rest of
-`fusion.tie_break` with them: its own steps on the fused grid, in its order (those before the
-transforms are read run while they may still be made), so the same bits
-(tests/test_tie_ahead.py checks it against `fusion.tie_break`). Anything else (no parts, another
-count grid, rule or mask) goes to `fusion.order_ties` itself."""
+(`Mesher.surface_grid`: one thread, the other core idle), and `order_ties` does the rest with
+them (`apply`: the steps on the fused grid before the transforms are read run while they may
+still be made). `fusion.tie_break` is `apply` of `parts_of` with the transforms made in line,
+so both paths are one implementation and give the same bits (tests/test_tie_ahead.py). Anything
+else (no parts, another count grid, rule or mask) goes to `fusion.order_ties` itself."""
 
 from __future__ import annotations
 
@@ -37,20 +37,25 @@ class TieParts:
 
 
 def tie_parts(rule, grids: dict, mask: np.ndarray) -> TieParts:
-    """`fusion.order_ties`' and `fusion.tie_break`'s first steps, which read no fused grid."""
+    """`fusion.order_ties`' first steps and `parts_of`, which read no fused grid."""
     rule = expert_calibration.inner(rule)
     if not (isinstance(rule, fusion.SpatialRule) and rule.tie > 0 and "counts" in grids):
         return TieParts(None)
-    length = rule.tie
+    return parts_of(grids["counts"], mask, rule.tie)
+
+
+def parts_of(counts: np.ndarray, mask: np.ndarray, length: float) -> TieParts:
+    """`fusion.tie_break`'s parts: the mask's box padded by 6 `length` + TIE_KEEP cells (beyond:
+    < exp(-6)), the mask and the hits over it; `box` None when it leaves the grid as it is."""
     pad = int(np.ceil(6.0 * length)) + fusion.TIE_KEEP if length > 0 else 0
     box = mask_box(mask, pad)
     if box is None or not length > 0:
         return TieParts(None)
     inside = np.asarray(mask[box], bool)
-    hits = np.asarray(grids["counts"][box]) > 0
+    hits = np.asarray(counts[box]) > 0
     if not hits[inside].any():
         return TieParts(None)
-    return TieParts(box, length, inside, hits)
+    return TieParts(box, float(length), inside, hits)
 
 
 def distances(parts: TieParts) -> tuple[np.ndarray, np.ndarray]:
@@ -63,9 +68,9 @@ def distances(parts: TieParts) -> tuple[np.ndarray, np.ndarray]:
 
 
 def apply(fused: np.ndarray, parts: TieParts, dist: Callable[[], tuple] | None = None):
-    """`fusion.tie_break(fused, ...)` from its parts (`tie_parts`) and `dist` (a call that
-    gives `distances(parts)`, made ahead; None: made here, when they are read): the same steps
-    on `fused`, in the same order."""
+    """`fusion.tie_break`'s order of `fused` from its parts (`parts_of`) and `dist` (a call that
+    gives `distances(parts)`, made ahead; None: made here, when they are read). The one
+    implementation: `fusion.tie_break` calls it with `dist` None."""
     from scipy.ndimage import maximum_filter
 
     if parts.box is None:
