@@ -74,9 +74,9 @@ def capture(log: Path, out: Path) -> None:
         )  # fmt: skip
         return res
 
-    def band_cells(prior, state, grids, mask, spec, target, blind, *, seed, temperature):
+    def band_cells(prior, state, grids, mask, spec, target, blind, *, seed, temperature, **kw):
         res = band_fn(prior, state, grids, mask, spec, target, blind, seed=seed,
-                      temperature=temperature)  # fmt: skip
+                      temperature=temperature, **kw)  # fmt: skip
         keep = {k: grids[k] for k in ("prior", "hilbert", "mirror")}
         rec["blind"].append(
             dict(state=state, grids=keep, mask=mask, spec=spec, target=target, blind=blind,
