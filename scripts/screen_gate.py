@@ -16,7 +16,7 @@ seconds (this thread). `--side` adds the side pass's gate runs captured by
 bit for bit (the weight is the only gate output the fusion reads).
 
     nice python3 scripts/screen_gate.py boxes work/gate_streams.pkl [--only a,b]
-        [--boxes true,yaw2,cy0.3,...] [--draws 3] [--json OUT]
+        [--boxes true,yaw2,cy0.3,...] [--draws 3] [--json OUT] [--set prior.X=V ...]
 
 `boxes` (issue 17: is the gate's decision robust to the box?) runs the default gate on each
 captured stream under perturbed target boxes (`perturbed`: heading +-deg about the box's own
@@ -177,8 +177,59 @@ def point_stats(gate, prior, p, target, rng, draws: int) -> dict:
     return dict(mean=m[0], spread=float(a[:, 0].std()), below=m[1], median=m[2], q25=m[3])
 
 
-def boxes(streams: Path, only: list[str], kinds: list[str], draws: int, out: Path | None) -> None:
-    """The default gate on each stream under perturbed boxes (the module note)."""
+class FixedSeabed:
+    """The seabed plane and cut of the gate's fit on a whole captured cloud, applied to any
+    crop of it (`boxes --fixed-seabed`: a seabed that does not move with the box)."""
+
+    def __init__(self, gate, cloud: np.ndarray):
+        from hfrecon.target_detect.detector import SEABED_FIT_POINTS
+        from hfrecon.target_detect.fit import above_plane, fit_seabed
+
+        sb, p = gate.seabed, np.asarray(cloud, np.float64)
+        self.plane = None
+        if hasattr(sb, "seabed_iterations"):  # the detector's fit (the default)
+            fit = p[:: max(1, len(p) // SEABED_FIT_POINTS)]
+            try:
+                n, d, _ = fit_seabed(
+                    fit, threshold=sb.seabed_threshold, iterations=sb.seabed_iterations
+                )
+            except Exception:  # InputError: no plane, every point is target
+                return
+            cut = above_plane(p, n, d, min_height=sb.min_height, fallback=sb.seabed_threshold)[1]
+            self.plane = (n, d, cut)
+        else:  # hfrecon.prior.gate_seabed.GateSeabed
+            from hfrecon.prior.gate_seabed import level_plane
+
+            fit = p[:: max(1, len(p) // SEABED_FIT_POINTS)]
+            r = level_plane(
+                fit, threshold=sb.threshold, iterations=sb.iterations, max_tilt=sb.max_tilt
+            )
+            if r is not None:
+                n, d = r
+                cut = sb.cut
+                if cut is None:
+                    cut = above_plane(p, n, d, min_height=sb.min_height, fallback=sb.threshold)[1]
+                self.plane = (n, d, cut)
+
+    def above_seabed(self, points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, np.float64)
+        if self.plane is None:
+            return np.ones(len(p), bool)
+        n, d, cut = self.plane
+        return p @ n + d > cut
+
+
+def boxes(
+    streams: Path,
+    only: list[str],
+    kinds: list[str],
+    draws: int,
+    out: Path | None,
+    sets=(),
+    fixed_seabed: bool = False,
+) -> None:
+    """The default gate (with the `--set` overrides) on each stream under perturbed boxes (the
+    module note)."""
     import json
 
     import torch
@@ -189,16 +240,20 @@ def boxes(streams: Path, only: list[str], kinds: list[str], draws: int, out: Pat
 
     with open(streams, "rb") as f:
         rows = [r for r in pickle.load(f) if not only or r["dive"] in only]
-    cfg = load_config([ROOT / "pipelines/default.toml"])
+    cfg = load_config([ROOT / "pipelines/default.toml"], overrides=list(sets))
     torch.set_num_threads(max(cfg.prior.threads, 1))
     prior = ShapePrior.from_config(cfg.prior)
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+    print(f"sets: {list(sets) or ['(default)']}")
     print(
         "| dive | box | points | weight | score (draws) | mean +- spread | below | median | q25 |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    recs = []
+    recs, base = [], gate
     for r in rows:
+        if fixed_seabed:
+            gate = copy.copy(base)
+            gate.seabed = FixedSeabed(base, r["cloud"])
         for kind in kinds:
             t = perturbed(r["target"], kind)
             cloud = r["cloud"][t.inside(r["cloud"], cfg.workspace.margin)]
@@ -232,12 +287,18 @@ def main() -> None:
     b.add_argument("--boxes", default=BOXES, help=f"comma-separated box changes ({BOXES})")
     b.add_argument("--draws", type=int, default=3)
     b.add_argument("--json", type=Path, default=None)
+    b.add_argument("--set", action="append", default=[], dest="sets")
+    b.add_argument(
+        "--fixed-seabed",
+        action="store_true",
+        help="the gate's seabed fitted once per dive on the whole captured cloud",
+    )
     a = ap.parse_args()
     if a.cmd == "capture":
         capture(a.runs_dir, a.out)
     elif a.cmd == "boxes":
         only = [v for v in a.only.split(",") if v]
-        boxes(a.streams, only, a.boxes.split(","), a.draws, a.json)
+        boxes(a.streams, only, a.boxes.split(","), a.draws, a.json, a.sets, a.fixed_seabed)
     else:
         screen(a.streams, a.sets, a.side, a.draws)
 

@@ -223,6 +223,19 @@ class PriorConfig(Section):
     gate_seabed_threshold: Float = Field(
         default=0.15, gt=0, description="Seabed inlier distance of the gate's seabed fit, m."
     )
+    gate_seabed_tilt: Float = Field(
+        default=30.0,
+        gt=0,
+        le=30,
+        description="Steepest plane the gate's seabed fit takes, degrees (30: the detector's fit; "
+        "a hull side or a box face steeper than this is not seabed).",
+    )
+    gate_seabed_cut: Float | None = Field(
+        default=None,
+        gt=0,
+        description="Height above the gate's seabed plane from which a point is scored, m "
+        "(None: the detector's cut, max(detect.min_height, 3 sigma of the points below it)).",
+    )
     gate_zero_margin: Float = Field(
         default=0.5, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."
     )

@@ -181,6 +181,16 @@ class PriorGate:
             seabed = replace(
                 Detector.from_config(detect), seabed_threshold=cfg.gate_seabed_threshold
             )
+            if cfg.gate_seabed_tilt != 30.0 or cfg.gate_seabed_cut is not None:
+                from hfrecon.prior.gate_seabed import GateSeabed
+
+                seabed = GateSeabed(
+                    threshold=cfg.gate_seabed_threshold,
+                    iterations=detect.seabed_iterations,
+                    max_tilt=cfg.gate_seabed_tilt,
+                    cut=cfg.gate_seabed_cut,
+                    min_height=detect.min_height,
+                )
         return cls(
             enabled=cfg.gate,
             points=cfg.gate_points,

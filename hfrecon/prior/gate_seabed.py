@@ -1,0 +1,82 @@
+"""The gate's own seabed plane (issue 17, seabed-17): which measured points the gate scores.
+
+The detector's fit (`Detector.above_seabed`) takes any plane up to 30 degrees from level and
+cuts at max(min_height, 3 sigma of the points under it). Inside a target box the seabed is a
+minority of the points: a hull side (27 degrees on ship-stbd-far-noisy) or a slab of the
+target can win the fit, and the 3-sigma cut of a noisy seabed swings with it, so the points
+scored jump with box changes smaller than the detection's error (15,091 -> 35,476 points for
+0.3 m). This fit takes planes up to `max_tilt` from level only and, with `cut`, scores the
+points from a fixed height above the plane.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hfrecon.target_detect.detector import SEABED_FIT_POINTS
+from hfrecon.target_detect.fit import above_plane
+
+
+def level_plane(points: np.ndarray, *, threshold: float, iterations: int, max_tilt: float, seed=0):
+    """RANSAC plane (unit normal up, offset d) within `max_tilt` degrees of level, scored as the
+    detector's fit scores (inliers minus the points far under it), least-squares refitted on
+    its inliers when the refit stays that level; None when no level plane is drawn."""
+    p = np.asarray(points, np.float64)
+    if len(p) < 3:
+        return None
+    rng = np.random.default_rng(seed)
+    cos = math.cos(math.radians(max_tilt))
+    best, best_count = None, -math.inf
+    for _ in range(iterations):
+        a, b, c = p[rng.choice(len(p), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = float(np.linalg.norm(n))
+        if norm < 1e-9:
+            continue
+        n = n / norm if n[2] >= 0 else -n / norm
+        if n[2] < cos:
+            continue
+        d = -float(n @ a)
+        dist = p @ n + d
+        count = int((np.abs(dist) < threshold).sum()) - int((dist < -3 * threshold).sum())
+        if count > best_count:
+            best_count, best = count, (n, d)
+    if best is None:
+        return None
+    n, d = best
+    q = p[np.abs(p @ n + d) < threshold]
+    if len(q) >= 3:
+        centroid = q.mean(axis=0)
+        vt = np.linalg.svd(q - centroid, full_matrices=False)[2]
+        refit = vt[2] if vt[2][2] > 0 else -vt[2]
+        if refit[2] >= cos:
+            n, d = refit, -float(refit @ centroid)
+    return n, d
+
+
+@dataclass(frozen=True)
+class GateSeabed:
+    """`above_seabed(points)` as the detector's, with the gate's tilt limit and cut."""
+
+    threshold: float
+    iterations: int
+    max_tilt: float
+    cut: float | None  # None: max(min_height, 3 sigma of the points below the plane)
+    min_height: float
+
+    def above_seabed(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool: the points above the seabed plane (all of them when none is found)."""
+        p = np.asarray(points, np.float64)
+        fit = p[:: max(1, len(p) // SEABED_FIT_POINTS)]
+        plane = level_plane(
+            fit, threshold=self.threshold, iterations=self.iterations, max_tilt=self.max_tilt
+        )
+        if len(p) < 10 or plane is None:
+            return np.ones(len(p), bool)
+        n, d = plane
+        if self.cut is None:
+            return above_plane(p, n, d, min_height=self.min_height, fallback=self.threshold)[0]
+        return p @ n + d > self.cut
