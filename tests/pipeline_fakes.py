@@ -102,3 +102,14 @@ def fake_gate(zero: float = 0.0, full: float = 1.0) -> PriorGate:
     """A prior gate with a given calibrated range (weight 0 at `zero`, 1 at `full` nats/point)."""
     r = GateRange(zero=zero, full=full, quantiles={"0.5": 1.5}, views=10)
     return PriorGate(enabled=True, points=64, trim=0.1, encoder_points=1000, range_=r)
+
+
+def assert_same_result(a, b) -> None:
+    """Two pipeline results with the same grids and mesh, bit for bit."""
+    assert a.grids is not None and b.grids is not None
+    assert set(a.grids) == set(b.grids)
+    for name, g in a.grids.items():
+        np.testing.assert_array_equal(g, b.grids[name])
+    assert a.mesh is not None and b.mesh is not None
+    np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+    np.testing.assert_array_equal(a.mesh.faces, b.mesh.faces)

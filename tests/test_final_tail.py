@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import pytest
-from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from pipeline_fakes import FakeHilbert, FakePrior, assert_same_result, side_pass
 from test_fusion_blind_ahead import SETTINGS, ShellPrior, _unknown_mirror
 from test_pipeline_overlap import SMALL
 
@@ -60,13 +60,7 @@ def test_the_blind_cells_flow_starts_beside_the_final_fusion(monkeypatch):
     assert events0 == ["final fusion", "blind cells"]  # inline: one after the other
     events, ahead, p1 = _blind(monkeypatch, threads=True, hold=True)
     assert events == ["blind cells", "final fusion"]  # not after that fusion
-    assert inline.grids is not None and ahead.grids is not None
-    assert set(inline.grids) == set(ahead.grids)
-    for name, g in inline.grids.items():
-        np.testing.assert_array_equal(g, ahead.grids[name])
-    assert inline.mesh is not None and ahead.mesh is not None
-    np.testing.assert_array_equal(inline.mesh.vertices, ahead.mesh.vertices)
-    np.testing.assert_array_equal(inline.mesh.faces, ahead.mesh.faces)
+    assert_same_result(inline, ahead)
     assert p0.counts == p1.counts and p1.counts["blind_raised"] > 0
 
 

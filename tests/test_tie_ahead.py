@@ -8,7 +8,7 @@ import threading
 
 import numpy as np
 import pytest
-from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from pipeline_fakes import FakeHilbert, FakePrior, assert_same_result, side_pass
 from test_pipeline_overlap import SMALL
 
 from hfrecon import distance, fusion, meshing, tie_ahead
@@ -108,10 +108,4 @@ def test_the_tie_orders_transforms_start_beside_the_final_surface_grid(monkeypat
     events, ahead = _final(monkeypatch, threads=True, hold=True)
     assert events[0] == "distance" and events.count("distance") == 2  # before the surface
     assert "surface grid" in events
-    assert inline.grids is not None and ahead.grids is not None
-    assert set(inline.grids) == set(ahead.grids)
-    for name, g in inline.grids.items():
-        np.testing.assert_array_equal(g, ahead.grids[name])
-    assert inline.mesh is not None and ahead.mesh is not None
-    np.testing.assert_array_equal(inline.mesh.vertices, ahead.mesh.vertices)
-    np.testing.assert_array_equal(inline.mesh.faces, ahead.mesh.faces)
+    assert_same_result(inline, ahead)
