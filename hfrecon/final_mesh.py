@@ -4,7 +4,7 @@ The grid files' sink meshes the target (`Mesher.target`: the surface between the
 cells) from the final grid, the one in its tie order (`fusion.order_ties`), once it has the
 final result: after the order, which is the longest step of the final meshing (it runs beside
 the scene's mesh, `pipeline_overlap.mesh_and_order`). The order leaves every cell within
-`fusion.TIE_KEEP` (1) cell of a cell above 0.5 as it is and only lowers cells below 0.5
+`tie_order.TIE_KEEP` (1) cell of a cell above 0.5 as it is and only lowers cells below 0.5
 (`fusion.tie_break`), so with a mesh level above 0.5 no cube that marching cubes can cross
 has a changed corner: the target mesh of the grid before the order is the same, bit for bit,
 as that of the ordered grid (the scene's mesh is made before the order already). So it is
@@ -34,9 +34,9 @@ class TargetMeshes(Mesher):
 
     def tie_safe(self) -> bool:
         """Whether the tie order leaves this mesher's meshes unchanged: a level above 0.5."""
-        from hfrecon import fusion
+        from hfrecon import tie_order
 
-        return self.level + LEVEL_EPS > 0.5 and fusion.TIE_KEEP >= 1
+        return self.level + LEVEL_EPS > 0.5 and tie_order.TIE_KEEP >= 1
 
     def make(self, grid: np.ndarray, spec: GridSpec, mask: np.ndarray) -> Mesh:
         """The target mesh of `grid` (`Mesher.target`), kept for `target`."""

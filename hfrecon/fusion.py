@@ -10,8 +10,10 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from hfrecon import expert_calibration, fusion_memo
+from hfrecon import expert_calibration, fusion_memo, tie_order
 from hfrecon.errors import ConfigError
+from hfrecon.tie_order import TIE_EPS as TIE_EPS  # re-exported: the tie order's constants
+from hfrecon.tie_order import TIE_KEEP as TIE_KEEP
 from hfrecon.types import mask_box
 
 # the registry's names as types, so the config validates them (tests keep them equal to RULES)
@@ -219,10 +221,6 @@ class PriorWeightedFloor:
         return self.for_prior_weight(1.0)(experts)
 
 
-TIE_EPS = 2e-4  # the tie-break's largest step: far below any level's margin, above float32's
-TIE_KEEP = 1  # cells: every corner of a cube marching cubes can cross (a level above 0.5)
-
-
 def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: float) -> np.ndarray:
     """Issue 16: an order for the cells no expert has information on. Where the gate leaves the
     prior out (a ship, a box) a third to two thirds of the target box's cells tie at the count
@@ -234,9 +232,7 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     deep in the a-priori box first. Applied after `meshing.ridge_thin` (`order_ties`); the cells
     within TIE_KEEP of a cell above 0.5 keep their P exactly, so the mesh is the same, bit for
     bit, and only the ROC-AUC changes. No hit in the box: unchanged."""
-    from hfrecon import tie_ahead  # its steps (`tie_ahead.apply`: also made ahead, issue 18)
-
-    return tie_ahead.apply(fused, tie_ahead.parts_of(counts, mask, length))
+    return tie_order.apply(fused, tie_order.parts_of(counts, mask, length))
 
 
 def local_unseen_mirror(

@@ -6,9 +6,10 @@ nearest cell outside the target box) over the mask's box, and neither reads the 
 are fixed once the final result's grids are taken. With `output.threads`, `start` computes them
 (and the box, the hits) on a thread of its own while the final grid is lifted and made a surface
 (`Mesher.surface_grid`: one thread, the other core idle), and `order_ties` does the rest with
-them (`apply`: the steps on the fused grid before the transforms are read run while they may
-still be made). `fusion.tie_break` is `apply` of `parts_of` with the transforms made in line,
-so both paths are one implementation and give the same bits (tests/test_tie_ahead.py). Anything
+them (`tie_order.apply`: the steps on the fused grid before the transforms are read run while
+they may still be made). `fusion.tie_break` is `tie_order.apply` of `tie_order.parts_of` with the
+transforms made in line, so both paths are one implementation and give the same bits
+(tests/test_tie_ahead.py). Anything
 else (no parts, another count grid, rule or mask) goes to `fusion.order_ties` itself."""
 
 from __future__ import annotations
@@ -21,19 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hfrecon import expert_calibration, fusion
-from hfrecon.types import mask_box
-
-
-@dataclass(frozen=True)
-class TieParts:
-    """What `fusion.tie_break` reads besides the fused grid, but its distance transforms
-    (`distances`); `box` None: the order leaves the grid as it is (no tie-break rule, no count
-    expert, an empty mask or no hit in it)."""
-
-    box: tuple[slice, ...] | None
-    length: float = 0.0
-    inside: np.ndarray | None = None  # the mask over the box
-    hits: np.ndarray | None = None  # the cells with a hit over the box
+from hfrecon.tie_order import TieParts, apply, distances, parts_of
 
 
 def tie_parts(rule, grids: dict, mask: np.ndarray) -> TieParts:
@@ -42,50 +31,6 @@ def tie_parts(rule, grids: dict, mask: np.ndarray) -> TieParts:
     if not (isinstance(rule, fusion.SpatialRule) and rule.tie > 0 and "counts" in grids):
         return TieParts(None)
     return parts_of(grids["counts"], mask, rule.tie)
-
-
-def parts_of(counts: np.ndarray, mask: np.ndarray, length: float) -> TieParts:
-    """`fusion.tie_break`'s parts: the mask's box padded by 6 `length` + TIE_KEEP cells (beyond:
-    < exp(-6)), the mask and the hits over it; `box` None when it leaves the grid as it is."""
-    pad = int(np.ceil(6.0 * length)) + fusion.TIE_KEEP if length > 0 else 0
-    box = mask_box(mask, pad)
-    if box is None or not length > 0:
-        return TieParts(None)
-    inside = np.asarray(mask[box], bool)
-    hits = np.asarray(counts[box]) > 0
-    if not hits[inside].any():
-        return TieParts(None)
-    return TieParts(box, float(length), inside, hits)
-
-
-def distances(parts: TieParts) -> tuple[np.ndarray, np.ndarray]:
-    """`fusion.tie_break`'s two distance transforms over the box (cells): to the nearest hit,
-    to the nearest cell outside the mask."""
-    from hfrecon.distance import distance_to_zero  # scipy's distance_transform_edt's values
-
-    assert parts.hits is not None and parts.inside is not None
-    return distance_to_zero(~parts.hits), distance_to_zero(parts.inside)
-
-
-def apply(fused: np.ndarray, parts: TieParts, dist: Callable[[], tuple] | None = None):
-    """`fusion.tie_break`'s order of `fused` from its parts (`parts_of`) and `dist` (a call that
-    gives `distances(parts)`, made ahead; None: made here, when they are read). The one
-    implementation: `fusion.tie_break` calls it with `dist` None."""
-    from scipy.ndimage import maximum_filter
-
-    if parts.box is None:
-        return fused
-    assert parts.inside is not None
-    keep, length, inside = fusion.TIE_KEEP, parts.length, parts.inside
-    out = np.array(fused, dtype=np.float32)
-    sub = out[parts.box]  # a view: the low cells change in `out`
-    near = maximum_filter(sub > 0.5, size=2 * keep + 1, mode="constant", cval=False)
-    low = inside & ~np.asarray(near, bool) & (sub < 0.5)
-    d_hit, d_box = distances(parts) if dist is None else dist()
-    d_hit, d_box = d_hit[low], d_box[low]
-    s = 0.5 * (np.exp(-d_hit / length) + 1.0 - np.exp(-d_box / length))  # at the low cells
-    sub[low] = sub[low] * (1.0 - fusion.TIE_EPS * (1.0 - s))
-    return out
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import pytest
 from pipeline_fakes import FakeHilbert, FakePrior, assert_same_result, side_pass
 from test_pipeline_overlap import SMALL
 
-from hfrecon import distance, fusion, meshing, tie_ahead
+from hfrecon import distance, fusion, meshing, tie_ahead, tie_order
 from hfrecon.config import load_config
 from hfrecon.pipeline import ReconPipeline
 
@@ -41,23 +41,23 @@ def test_the_parts_give_the_tie_orders_bits(seed):
     want = fusion.order_ties(rule, fused, grids, mask)
     assert not np.array_equal(want, fused)  # the order changed cells here
     parts = tie_ahead.tie_parts(rule, grids, mask)
-    got = tie_ahead.apply(fused, parts)
+    got = tie_order.apply(fused, parts)
     assert got.dtype == want.dtype
     np.testing.assert_array_equal(got, want)
-    made = tie_ahead.distances(parts)  # made ahead: the same bits
-    np.testing.assert_array_equal(tie_ahead.apply(fused, parts, lambda: made), want)
+    made = tie_order.distances(parts)  # made ahead: the same bits
+    np.testing.assert_array_equal(tie_order.apply(fused, parts, lambda: made), want)
 
 
 def test_no_hit_or_no_mask_leaves_the_grid_itself():
     rule = _pipe(False).rule
     fused, grids, mask = _grids(3)
     none = grids | {"counts": np.zeros_like(grids["counts"])}
-    assert tie_ahead.apply(fused, tie_ahead.tie_parts(rule, none, mask)) is fused
+    assert tie_order.apply(fused, tie_ahead.tie_parts(rule, none, mask)) is fused
     assert fusion.order_ties(rule, fused, none, mask) is fused
     empty = np.zeros_like(mask)
-    assert tie_ahead.apply(fused, tie_ahead.tie_parts(rule, grids, empty)) is fused
+    assert tie_order.apply(fused, tie_ahead.tie_parts(rule, grids, empty)) is fused
     no_counts = {"fused": fused}
-    assert tie_ahead.apply(fused, tie_ahead.tie_parts(rule, no_counts, mask)) is fused
+    assert tie_order.apply(fused, tie_ahead.tie_parts(rule, no_counts, mask)) is fused
 
 
 def test_parts_of_another_count_grid_or_mask_are_not_used():

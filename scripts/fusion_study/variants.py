@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hfrecon import fusion
+from hfrecon import fusion, tie_order
 from hfrecon.meshing import ridge_thin
 
 from .dives import Dive
@@ -226,13 +226,13 @@ def build(dive: Dive, v: Variant) -> np.ndarray:
         seen = observed(dive)
         thin = np.where(seen, thin, fused)
     if v.tie and v.tie[0] in ("hit", "hitpost"):  # hfrecon's own (fusion.order_ties)
-        keep = fusion.TIE_KEEP
+        keep = tie_order.TIE_KEEP
         tie = list(v.tie)
-        fusion.TIE_KEEP = int(tie[2]) if len(tie) > 2 else keep
+        tie_order.TIE_KEEP = int(tie[2]) if len(tie) > 2 else keep
         try:
             thin = fusion.tie_break(thin, dive.grids["hits"], dive.mask, float(tie[1]))
         finally:
-            fusion.TIE_KEEP = keep
+            tie_order.TIE_KEEP = keep
     elif v.tie and str(v.tie[0]).endswith("post"):
         from .levers import tie_signal
 
