@@ -18,35 +18,23 @@ import numpy as np
 
 from hfrecon.target_detect.detector import SEABED_FIT_POINTS
 from hfrecon.target_detect.fit import above_plane
+from hfrecon.target_detect.ransac import ransac_plane
 
 
 def level_plane(points: np.ndarray, *, threshold: float, iterations: int, max_tilt: float, seed=0):
-    """RANSAC plane (unit normal up, offset d) within `max_tilt` degrees of level, scored as the
-    detector's fit scores (inliers minus the points far under it), least-squares refitted on
-    its inliers when the refit stays that level; None when no level plane is drawn."""
+    """The detector's RANSAC plane (`fit.ransac_plane`: unit normal up, offset d) within
+    `max_tilt` degrees of level, least-squares refitted on its inliers when the refit stays that
+    level; None when no level plane is drawn."""
     p = np.asarray(points, np.float64)
     if len(p) < 3:
         return None
-    rng = np.random.default_rng(seed)
-    cos = math.cos(math.radians(max_tilt))
-    best, best_count = None, -math.inf
-    for _ in range(iterations):
-        a, b, c = p[rng.choice(len(p), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = float(np.linalg.norm(n))
-        if norm < 1e-9:
-            continue
-        n = n / norm if n[2] >= 0 else -n / norm
-        if n[2] < cos:
-            continue
-        d = -float(n @ a)
-        dist = p @ n + d
-        count = int((np.abs(dist) < threshold).sum()) - int((dist < -3 * threshold).sum())
-        if count > best_count:
-            best_count, best = count, (n, d)
-    if best is None:
+    found = ransac_plane(
+        p, threshold=threshold, iterations=iterations, seed=seed, max_tilt=max_tilt
+    )
+    if found is None:
         return None
-    n, d = best
+    n, d, _ = found
+    cos = math.cos(math.radians(max_tilt))
     q = p[np.abs(p @ n + d) < threshold]
     if len(q) >= 3:
         centroid = q.mean(axis=0)

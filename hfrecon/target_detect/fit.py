@@ -14,6 +14,7 @@ from scipy import ndimage
 from scipy.spatial import KDTree
 
 from hfrecon.errors import InputError
+from hfrecon.target_detect.ransac import ransac_plane
 from hfrecon.target_detect.span import slice_extent
 from hfrecon.target_detect.unseen import rot_yaw_roll as _rot
 
@@ -44,33 +45,14 @@ class Detection:
 
 
 def fit_seabed(points, *, threshold, iterations, seed=0):
-    """RANSAC plane through the lowest points: (unit normal pointing up, offset d, inlier mask)
-    with n.x + d = 0. Only near-horizontal planes count (a hull side is a plane too)."""
-    rng = np.random.default_rng(seed)
-    n_pts = len(points)
-    best = (None, 0.0, np.zeros(n_pts, bool))
-    best_count = -1
-    for _ in range(iterations):
-        a, b, c = points[rng.choice(n_pts, 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n)
-        if norm < 1e-9:
-            continue
-        n = n / norm
-        if n[2] < 0:
-            n = -n
-        if n[2] < math.cos(math.radians(30)):
-            continue
-        d = -float(n @ a)
-        dist = points @ n + d
-        inl = np.abs(dist) < threshold
-        # a plane below everything scores its inliers; one cutting through the target scores
-        # fewer, since points far under it are impossible for a seabed
-        count = int(inl.sum()) - int((dist < -3 * threshold).sum())
-        if count > best_count:
-            best_count, best = count, (n, d, inl)
-    n, d, inl = best
-    if n is None or inl.sum() < 3:
+    """RANSAC plane through the lowest points (`ransac_plane`, up to 30 degrees: a hull side is a
+    plane too), refitted on its inliers: (unit normal pointing up, offset d, inlier mask)."""
+    found = ransac_plane(points, threshold=threshold, iterations=iterations, seed=seed)
+    if found is None or found[2] <= -1:
+        raise InputError("no seabed plane found in the measured points")
+    n, d, _ = found
+    inl = np.abs(points @ n + d) < threshold
+    if inl.sum() < 3:
         raise InputError("no seabed plane found in the measured points")
     # least-squares refit on the inliers
     q = points[inl]
