@@ -4,6 +4,7 @@
     nice python3 scripts/screen_free.py table work/gate17/streams.pkl work/fg/free.pkl
         [--boxes-json work/gate17/boxes.json] [--boxes true,cy0.3,...] [--only a,b]
         [--draws 1] [--json OUT]
+    python3 scripts/screen_free.py summary OUT
 
 `capture` replays each dive's log (the run's config, the pipeline's crop: range limits and the
 workspace) into a `hfrecon.prior.gate_free.FreeSpace` over the run's box plus `--pad` m: per
@@ -31,7 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
-SETTINGS = ((1.0, 1), (3.0, 1), (3.0, 2), (10.0, 2), (3.0, 5), (10.0, 5), (10.0, 10))  # (min passes, margin cells)
+# (min passes, margin cells)
+SETTINGS = ((1.0, 1), (3.0, 1), (3.0, 2), (10.0, 2), (3.0, 5), (10.0, 5), (10.0, 10))
 
 
 def capture(runs_dir: Path, out: Path, pad: float, only: list[str]) -> None:
@@ -107,9 +109,38 @@ def table(streams: Path, free: Path, kinds: list[str], only: list[str], draws: i
             recs.append(dict(dive=r["dive"], box=kind, weight=w, score=s,
                              shares=sh.tolist(), ratio=ratio))  # fmt: skip
             cols = " | ".join(f"{v:.3f}" for v in sh)
-            print(f"| {r['dive']} | {kind} | {w:.2f} | {s:.3f} | {cols} | {ratio:.3f} |", flush=True)
+            line = f"| {r['dive']} | {kind} | {w:.2f} | {s:.3f} | {cols} | {ratio:.3f} |"
+            print(line, flush=True)
     if out is not None:
         out.write_text(json.dumps(dict(settings=SETTINGS, rows=recs), indent=1))
+
+
+def summary(path: Path) -> None:
+    """Per setting: the range of the free share on the aircraft, the hulls and the boxes over
+    every box change, and whether a threshold puts all hulls on one side of all aircraft."""
+    rec = json.loads(path.read_text())
+    rows, settings = rec["rows"], [tuple(s) for s in rec["settings"]]
+    names = [f"free p>={p:g} m{m}" for p, m in settings] + ["near m1", "free / (free + near)"]
+
+    def group(r):
+        return "hull" if r["dive"].startswith("ship-") else "box" if r["dive"].startswith(
+            "box-") else "aircraft"  # fmt: skip
+
+    print("| statistic | aircraft (true box) | aircraft (all boxes) | hulls (all boxes) | "
+          "boxes (all boxes) | hulls vs aircraft |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for i, name in enumerate(names):
+        val = [r["shares"][i] if i < len(r["shares"]) else r["ratio"] for r in rows]
+        by = {g: [v for v, r in zip(val, rows, strict=True) if group(r) == g]
+              for g in ("aircraft", "hull", "box")}  # fmt: skip
+        true = [v for v, r in zip(val, rows, strict=True)
+                if group(r) == "aircraft" and r["box"] == "true"]  # fmt: skip
+        a, h, b = by["aircraft"], by["hull"], by["box"]
+        sep = ("hulls above" if min(h) > max(a) else "hulls below" if max(h) < min(a)
+               else f"overlap ({sum(min(h) <= v <= max(h) for v in a)} aircraft cases in the "
+               "hulls' range)")  # fmt: skip
+        print(f"| {name} | {min(true):.3f} .. {max(true):.3f} | {min(a):.3f} .. {max(a):.3f} | "
+              f"{min(h):.3f} .. {max(h):.3f} | {min(b):.3f} .. {max(b):.3f} | {sep} |")  # fmt: skip
 
 
 def main() -> None:
@@ -130,10 +161,14 @@ def main() -> None:
     t.add_argument("--only", default="")
     t.add_argument("--draws", type=int, default=1)
     t.add_argument("--json", type=Path, default=None)
+    m = sub.add_parser("summary")
+    m.add_argument("json", type=Path)
     a = ap.parse_args()
-    only = [v for v in a.only.split(",") if v]
+    only = [v for v in getattr(a, "only", "").split(",") if v]
     if a.cmd == "capture":
         capture(a.runs_dir, a.out, a.pad, only)
+    elif a.cmd == "summary":
+        summary(a.json)
     else:
         table(a.streams, a.free, a.boxes.split(","), only, a.draws, a.boxes_json, a.json)
 

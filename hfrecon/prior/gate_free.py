@@ -70,7 +70,8 @@ class FreeSpace:
         near = self.hits > 0
         if margin <= 0 or not near.any():
             return near
-        return distance_transform_cdt(~near, metric="chessboard") <= int(margin)
+        d = np.asarray(distance_transform_cdt(~near, metric="chessboard"))
+        return d <= int(margin)
 
     def free_mask(self, *, min_passes: float, margin: int) -> np.ndarray:
         """Cells crossed by >= `min_passes` rays and more than `margin` cells from a hit."""
