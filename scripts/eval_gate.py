@@ -27,6 +27,7 @@ counts and prior grids and the free grid do not depend on the prior's weight.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 from pathlib import Path
@@ -49,7 +50,8 @@ def final_gate_stream(run, cfg, prior, *, tally: bool = False):
 
     pipe = ReconPipeline.from_config(cfg, prior=prior)
     assert run.log_path is not None, f"{run.run_dir}: the summary names no log"
-    for frame in FrameSource.from_config(run.log_path, cfg.input):
+    frames = FrameSource.from_config(run.log_path, cfg.input)
+    for frame in itertools.islice(frames, cfg.max_frames):  # a --max-frames run: its frames
         pts, w = pipe._crop(frame)
         pipe.workspace.observe(pts)
         if tally and pipe.hit_counts is not None:
