@@ -85,9 +85,13 @@ def table(streams: Path, free: Path, kinds: list[str], only: list[str], draws: i
     torch.set_num_threads(max(cfg.prior.threads, 1))
     prior = ShapePrior.from_config(cfg.prior)
     gate = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+    from hfrecon.mirror import mirror_points, reflection
+
+    sym = (cfg.target.symmetry_normal, cfg.target.symmetry_offset)
     heads = " | ".join(f"free p>={p:g} m{m}" for p, m in SETTINGS)
-    print(f"| dive | box | weight | score | {heads} | near m1 | free / (free + near) |")
-    print("|---|---|---|---|" + "---|" * (len(SETTINGS) + 2))
+    print(f"| dive | box | weight | score | {heads} | near m1 | mirrored p>=1 m1 | "
+          "free / (free + near) |")  # fmt: skip
+    print("|---|---|---|---|" + "---|" * (len(SETTINGS) + 3))
     recs = []
     for r in rows:
         fs = spaces[r["dive"]]
@@ -97,15 +101,17 @@ def table(streams: Path, free: Path, kinds: list[str], only: list[str], draws: i
             cloud = r["cloud"][t.inside(r["cloud"], cfg.workspace.margin)]
             p = gate.target_points(cloud)
             rng = copy.deepcopy(r["rng"])
-            shares = np.zeros((draws, len(masks)))
+            shares = np.zeros((draws, len(masks) + 1))
             for i in range(draws):
                 z = gate.encode(prior, p, t, rng)
                 c = completion_world(prior, z, t)
-                shares[i] = [fs.free_share(c, mask=mk) for mk in masks]
+                cm = mirror_points(reflection(t, *sym), c)  # the completion's mirror image
+                shares[i, :-1] = [fs.free_share(c, mask=mk) for mk in masks]
+                shares[i, -1] = fs.free_share(cm, mask=masks[0])
             k = known.get((r["dive"], kind), {}).get("decision", {})
             w, s = k.get("weight", float("nan")), k.get("score", float("nan"))
             sh = shares.mean(0)
-            ratio = sh[1] / max(sh[1] + sh[-1], 1e-9)  # among the completion's observed cells
+            ratio = sh[1] / max(sh[1] + sh[-2], 1e-9)  # among the completion's observed cells
             recs.append(dict(dive=r["dive"], box=kind, weight=w, score=s,
                              shares=sh.tolist(), ratio=ratio))  # fmt: skip
             cols = " | ".join(f"{v:.3f}" for v in sh)
@@ -120,7 +126,9 @@ def summary(path: Path) -> None:
     every box change, and whether a threshold puts all hulls on one side of all aircraft."""
     rec = json.loads(path.read_text())
     rows, settings = rec["rows"], [tuple(s) for s in rec["settings"]]
-    names = [f"free p>={p:g} m{m}" for p, m in settings] + ["near m1", "free / (free + near)"]
+    names = [f"free p>={p:g} m{m}" for p, m in settings] + ["near m1"]
+    names += ["mirrored p>=1 m1"] if len(rows[0]["shares"]) > len(names) else []
+    names += ["free / (free + near)"]
 
     def group(r):
         return "hull" if r["dive"].startswith("ship-") else "box" if r["dive"].startswith(
