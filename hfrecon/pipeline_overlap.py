@@ -194,16 +194,25 @@ def mesh_and_order(
     other makes (the order changes no mesh), so the bits are the same either way. When `final`
     and the grid files' sink meshes through `pipe._target_meshes` (`final_mesh.for_files`),
     the target's mesh is made after the scene's, still beside the order (the same mesh).
-    `ties`: the order's parts that read no fused grid, started ahead (`tie_ahead.start`)."""
+    `ties`: the order's parts that read no fused grid, started ahead (`tie_ahead.start`).
+    With `pipe._prepare` (the sinks' `prepare`, threads on) the final surface grid and scene
+    mesh, then the target mesh, are handed to the sinks as soon as they are made, before the
+    order ends (`io.final_ahead`: the sinks make their finish's parts of them ahead)."""
     from hfrecon.threads import overlapped
 
     meshes = getattr(pipe, "_target_meshes", None) if final else None
+    prepare = getattr(pipe, "_prepare", None) if final else None
 
     def mesh():
         with t("meshing"):
             scene = pipe.mesher(grids["fused"], spec)
+            if prepare is not None:  # the viewers' final layer and mesh, ahead of the order
+                prepare({"fused": grids["fused"]}, spec=spec, mesh=scene)
             if meshes is not None:
-                meshes.make(grids["fused"], spec, pipe.workspace.target_mask(spec))
+                mask = pipe.workspace.target_mask(spec)
+                target = meshes.make(grids["fused"], spec, mask)
+                if prepare is not None:  # the grid files' PLYs, ahead of the order
+                    prepare({}, spec=spec, mesh=scene, target=target, mask=mask)
             return scene
 
     def order():
@@ -262,5 +271,5 @@ def fuse_taken(pipe, t: Timer, spec: GridSpec, taken, *, final: bool = False) ->
         fused = fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight, free=free)
     prepare = getattr(pipe, "_prepare", None)
     if final and prepare is not None:
-        prepare(dict(grids))
+        prepare(dict(grids), spec=spec)
     return dict(state=state, grids=grids, fused=fused, plan=plan)

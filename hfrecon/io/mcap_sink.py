@@ -46,6 +46,7 @@ from scipy.spatial.transform import Rotation
 from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
 from hfrecon.io.display import CellPicker
+from hfrecon.io.final_ahead import Background, Part, Picks, sync_partial
 from hfrecon.types import FrameResult, Mesh
 
 TOPICS = {
@@ -182,6 +183,8 @@ class McapSink:
         self.sensor = sensor_frame
         self.target = target
         self.pick = CellPicker(display_threshold)
+        self._picks = Picks(self.pick, lambda centres, p, idx, spec: (centres, p))
+        self._ahead = Background("mcap")  # the final grids' picks (`ahead`)
         self.ctx = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=zstd_level)
         self.writer = foxglove.open_mcap(
@@ -257,7 +260,7 @@ class McapSink:
         self._logged[topic] = tuple(np.asarray(a) for a in arrays)
         return True
 
-    def _log_outputs(self, result: FrameResult) -> None:
+    def _log_outputs(self, result: FrameResult, *, final: bool = False) -> None:
         ns = int(result.frame.stamp_ns)
         spec = result.grid
         if result.grids is not None and spec is not None:
@@ -268,7 +271,7 @@ class McapSink:
                 if name not in self.grids:
                     topic = OCCUPANCY_TOPIC.format(name)
                     self.grids[name] = PointCloudChannel(topic, context=self.ctx)
-                centres, p = self.pick(grid, spec)
+                centres, p = self._picks.get(grid, spec) if final else self.pick(grid, spec)
                 self.grids[name].log(
                     point_cloud(ns, self.world, centres, {"probability": p}), log_time=ns
                 )
@@ -282,15 +285,32 @@ class McapSink:
     def finish(self, final: FrameResult) -> None:
         """Log the final outputs at the last stamp (in place of a held-back output frame of the
         same index), close the file, rename it."""
+        self._ahead.join()
         if self._pending is not None and self._pending.index != final.index:
             self._log_outputs(self._pending)
         self._pending = None
-        self._log_outputs(final)
+        self._log_outputs(final, final=True)
         self.writer.close()
         commit_partial(self.path)
 
+    def ahead(self, part: Part) -> None:
+        """The picks of `part`'s grids made on a thread of its own (`final_ahead`: the final
+        result's, when its grids pick the same cells); the partial file fsynced so far."""
+        if part.target is not None:
+            return  # the grid files' part: nothing new for the viewers
+        grids, spec = list(part.grids.values()), part.spec
+
+        def run() -> None:
+            if spec is not None:
+                for grid in grids:
+                    self._picks.add(grid, spec)
+            sync_partial(self.path)
+
+        self._ahead.start(run)
+
     def abort(self) -> None:
         """Close the writer and remove the partial file."""
+        self._ahead.join()
         try:
             self.writer.close()
         except Exception:  # noqa: BLE001 - abort must not mask the original error

@@ -29,6 +29,7 @@ import rerun.blueprint as rrb
 from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
 from hfrecon.io.display import CellPicker, colours, surface_cells, vertex_normals
+from hfrecon.io.final_ahead import Background, Part, Picks, sync_partial
 from hfrecon.types import FrameResult, GridSpec
 from hfrecon.workspace import VoxelCloud
 
@@ -95,6 +96,9 @@ class RerunSink:
         self.path = Path(path)
         self.resolution = float(resolution)
         self.pick = CellPicker(display_threshold)
+        self._picks = Picks(self.pick, self._derive)  # the final layers' cells, made ahead
+        self._normals: list[tuple] = []  # (mesh, its vertex normals) made ahead
+        self._ahead = Background("rerun")
         self.accumulated = VoxelCloud(resolution)
         self._fresh: list[np.ndarray] = []  # new accumulated points since the last output frame
         self._chunk = 0
@@ -207,8 +211,9 @@ class RerunSink:
         grids, spec = result.grids or {}, result.grid
         for layer in OCCUPANCY_LAYERS:
             if layer in grids and spec is not None and (final or layer in EVERY_OUTPUT_FRAME):
-                centres, p = self._visible_cells(grids[layer], spec)
-                log(f"world/occupancy/{layer}", rr.Points3D(centres, colors=colours(p)))
+                grid = grids[layer]
+                centres, rgb = self._picks.get(grid, spec) if final else self._visible(grid, spec)
+                log(f"world/occupancy/{layer}", rr.Points3D(centres, colors=rgb))
         if result.prior_gate:  # the prior's applicability gate on this prior run
             log("prior/gate", rr.TextLog(result.prior_gate))
         if result.completion_world is not None and (result.prior_ran or final):
@@ -219,7 +224,7 @@ class RerunSink:
                 rr.Mesh3D(
                     vertex_positions=result.mesh.vertices.astype(np.float32),
                     triangle_indices=result.mesh.faces.astype(np.uint32),
-                    vertex_normals=vertex_normals(result.mesh),
+                    vertex_normals=self._vertex_normals(result.mesh),
                     albedo_factor=[180, 200, 220],
                 ),
             )
@@ -231,9 +236,44 @@ class RerunSink:
         keep = surface_cells(spec.shape, idx)
         return centres[keep], p[keep]
 
+    def _visible(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+        """The visible cells' centres and colours (what a layer logs)."""
+        return self._derive(*self.pick.pick(grid, spec), spec)
+
+    @staticmethod
+    def _derive(centres, p, idx, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+        keep = surface_cells(spec.shape, idx)
+        return centres[keep], colours(p[keep])
+
+    def _vertex_normals(self, mesh) -> np.ndarray:
+        """`vertex_normals(mesh)`, made ahead when `mesh` is the very mesh (and arrays)."""
+        for m, v, f, normals in self._normals:
+            if m is mesh and mesh.vertices is v and mesh.faces is f:
+                return normals
+        return vertex_normals(mesh)
+
+    def ahead(self, part: Part) -> None:
+        """The final layers' visible cells of `part`'s grids and its mesh's normals, made on a
+        thread of its own (`final_ahead`); the partial file fsynced so far."""
+        if part.target is not None:
+            return  # the grid files' part: its scene mesh came before, alone
+        grids = [g for n, g in part.grids.items() if n in OCCUPANCY_LAYERS]
+        spec, mesh = part.spec, part.mesh
+
+        def run() -> None:
+            if spec is not None:
+                for grid in grids:
+                    self._picks.add(grid, spec)
+            if mesh is not None:
+                self._normals.append((mesh, mesh.vertices, mesh.faces, vertex_normals(mesh)))
+            sync_partial(self.path)
+
+        self._ahead.start(run)
+
     def finish(self, final: FrameResult) -> None:
         """Send what is buffered, log the final outputs (they replace a held-back output frame of
         the same index), close the file and rename it."""
+        self._ahead.join()
         self._send_columns()
         if self._pending is not None and self._pending.result.index == final.index:
             new_points = self._pending.new_points
@@ -249,6 +289,7 @@ class RerunSink:
 
     def abort(self) -> None:
         """Close the stream and remove the partial file."""
+        self._ahead.join()
         try:
             self.rec.disconnect()
         finally:

@@ -14,10 +14,13 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 
 from hfrecon.atomic import commit_written, discard_partial, npy_deflated, npz_bytes, write_partial
+from hfrecon.io.final_ahead import Background
 from hfrecon.types import FrameResult, Mesh
 
 if TYPE_CHECKING:
+    from hfrecon.io.final_ahead import Part
     from hfrecon.meshing import Mesher
+    from hfrecon.types import GridSpec
 
 CLOCK = time.perf_counter  # of `CompositeSink.timings_s`; benchmarks may set time.thread_time
 
@@ -90,13 +93,26 @@ class CompositeSink:
             if name not in self.behind:
                 self._timed(name, lambda sink=sink: sink.write(result))
 
-    def prepare(self, grids: Mapping[str, np.ndarray]) -> None:
-        """Hand the final result's grids known before it (`GridFileSink.prepare`) to every sink
-        that takes them; may be called from another thread than the other calls."""
+    def prepare(
+        self, grids: Mapping[str, np.ndarray], *, spec: GridSpec | None = None,
+        mesh: Mesh | None = None, target: Mesh | None = None, mask: np.ndarray | None = None,
+    ) -> None:  # fmt: skip
+        """Hand parts of the final result known before it to the sinks; may be called from
+        another thread than the other calls. The final fusion's experts' grids (no mesh) go
+        to each sink's `prepare` (`GridFileSink.prepare`); every part (the grids over `spec`,
+        the final scene mesh, the files' target mesh and its mask) to each sink's `ahead`
+        (`final_ahead.Part`: what its finish computes of them, made ahead)."""
+        from hfrecon.io.final_ahead import Part
+
+        meshes = mesh is not None or target is not None
+        part = Part(grids=dict(grids), spec=spec, mesh=mesh, target=target, mask=mask)
         for sink in self.sinks.values():
             prepare = getattr(sink, "prepare", None)
-            if prepare is not None:
+            if prepare is not None and not meshes:
                 prepare(grids)
+            ahead = getattr(sink, "ahead", None)
+            if ahead is not None:
+                ahead(part)
 
     def finish(self, final: FrameResult) -> None:
         """Finish every sink: the write-behind ones on their writer thread, the ones marked
@@ -202,6 +218,13 @@ def _join_through_interrupts(thread: threading.Thread) -> None:
             continue
 
 
+def _same_npy(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two arrays have the same .npy bytes (dtype, shape, C order, values)."""
+    a, b = np.asarray(a), np.asarray(b)
+    same = a.dtype == b.dtype and a.shape == b.shape
+    return same and a.flags.c_contiguous and b.flags.c_contiguous and np.array_equal(a, b)
+
+
 class GridFileSink:
     """Writes the final grids as `<stem>.fused.npz`, the target's mesh as `<stem>.fused.ply`
     (inside the target box + margin, small components dropped, vertex normals), the scene around
@@ -222,6 +245,10 @@ class GridFileSink:
         self.mesher = mesher  # the run's (Mesher.from_config(cfg.meshing))
         self._early: dict[str, tuple[np.ndarray, bytes]] = {}  # name -> (array, its deflate)
         self._early_thread: threading.Thread | None = None
+        self._ahead = Background("files")  # `ahead`'s PLYs
+        self._mask_ahead = Background("mask")  # `ahead`'s deflate of the target mask
+        self._plys: tuple | None = None  # (scene, target, mask) whose PLY partials are written
+        self._mask: tuple[np.ndarray, bytes] | None = None  # the target mask and its deflate
 
     def write(self, result: FrameResult) -> None:
         """Only the final result is written."""
@@ -241,20 +268,61 @@ class GridFileSink:
         self._early_thread.start()
 
     def _join_early(self) -> dict[str, bytes]:
-        """Wait for `prepare`'s thread; its streams by name (those it finished)."""
+        """Wait for the deflates made ahead (`prepare`'s, `ahead`'s mask); `prepare`'s streams
+        by name (those it finished)."""
         if self._early_thread is not None:
             _join_through_interrupts(self._early_thread)
             self._early_thread = None
+        self._mask_ahead.join()
         return {name: stream for name, (_, stream) in self._early.items()}
+
+    def ahead(self, part: Part) -> None:
+        """With the final scene mesh, the target mesh and its mask (`final_ahead.Part`), the
+        two PLYs written as partial files and the mask deflated, on a thread of its own:
+        `finish` keeps them when the final result has that very scene mesh, the mesher hands
+        it that very target mesh and the mask is equal (else it writes them again)."""
+        scene, target, mask = part.mesh, part.target, part.mask
+        if scene is None or target is None or mask is None:
+            return
+        mask = np.asarray(mask, bool)
+
+        def deflate() -> None:
+            self._mask = (mask, npy_deflated(mask))
+
+        def plys() -> None:
+            self._write_plys(target, self._scene(scene))
+            self._plys = (scene, target, mask)
+
+        self._mask_ahead.start(deflate)
+        self._ahead.start(plys)
+
+    def _write_plys(self, target: Mesh, scene: Mesh) -> None:
+        """Both PLYs' partial files (fsynced; renamed by `commit_written`)."""
+        from hfrecon.io.ply import ply_bytes
+        from hfrecon.meshing import vertex_normals
+
+        ply = ply_bytes(target, vertex_normals(target), comment="hfrecon target mesh")
+        write_partial(self.ply_path, ply)
+        ply = ply_bytes(scene, comment="hfrecon scene mesh (target cut out)")
+        write_partial(self.scene_ply_path, ply)
+
+    def _plys_written(self, final: FrameResult, mask: np.ndarray) -> bool:
+        """Whether `ahead` wrote the PLYs of `final` (its scene mesh and the mesher's target
+        mesh of its grid, the same objects, with an equal mask)."""
+        made = self._plys
+        if made is None or final.mesh is not made[0] or not np.array_equal(made[2], mask):
+            return False
+        assert final.grids is not None and final.grid is not None
+        if "fused" not in final.grids:
+            return False
+        return self.mesher.target(final.grids["fused"], final.grid, mask) is made[1]
 
     def finish(self, final: FrameResult) -> None:
         """Write the npz (grids, lattice, target) and both PLYs, each atomically: the npz is
         deflated and written on a thread of its own while the meshes are made here, and the
         three files are renamed into place together once all are complete (on an error or an
-        interrupt none is, and their partial files are removed)."""
-        from hfrecon.io.ply import ply_bytes
-        from hfrecon.meshing import vertex_normals
-
+        interrupt none is, and their partial files are removed). The PLYs `ahead` wrote are
+        kept when they are the final result's."""
         spec, grids = final.grid, final.grids
         if spec is None or grids is None:
             raise ValueError("GridFileSink.finish needs the final result (grids and their lattice)")
@@ -273,6 +341,8 @@ class GridFileSink:
 
         early = self._join_early()  # streams only of the very arrays written now
         early = {n: b for n, b in early.items() if n in arrays and arrays[n] is self._early[n][0]}
+        if self._mask is not None and _same_npy(self._mask[0], mask):
+            early["target_mask"] = self._mask[1]  # an equal grid: the same npy bytes
 
         def npz() -> None:
             try:
@@ -284,11 +354,9 @@ class GridFileSink:
         thread.start()
         try:
             try:
-                target, scene = self._meshes(final, mask)
-                ply = ply_bytes(target, vertex_normals(target), comment="hfrecon target mesh")
-                write_partial(self.ply_path, ply)
-                ply = ply_bytes(scene, comment="hfrecon scene mesh (target cut out)")
-                write_partial(self.scene_ply_path, ply)
+                self._ahead.join()  # the PLYs `ahead` wrote, while the npz is written
+                if not self._plys_written(final, mask):
+                    self._write_plys(*self._meshes(final, mask))
             finally:
                 thread.join()
             if errors:
@@ -302,19 +370,26 @@ class GridFileSink:
 
     def _meshes(self, final: FrameResult, mask: np.ndarray) -> tuple[Mesh, Mesh]:
         """(target mesh, scene mesh without the faces inside the target box + margin)."""
-        from hfrecon.meshing import crop_faces
-
         empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
         target = empty
         if final.grids is not None and final.grid is not None and "fused" in final.grids:
             target = self.mesher.target(final.grids["fused"], final.grid, mask)
-        scene = final.mesh if final.mesh is not None else empty
+        return target, self._scene(final.mesh if final.mesh is not None else empty)
+
+    def _scene(self, scene: Mesh) -> Mesh:
+        """`scene` without the faces inside the target box + margin."""
+        from hfrecon.meshing import crop_faces
+
         if len(scene.faces):
             inside = self.workspace.target.inside(scene.vertices, self.workspace.margin)
             keep = ~inside[scene.faces].all(axis=1)
             scene = crop_faces(scene, keep)
-        return target, scene
+        return scene
 
     def abort(self) -> None:
-        """Nothing streamed, so nothing to drop (`prepare`'s thread is waited for)."""
+        """Wait for `prepare`'s and `ahead`'s threads, then remove the PLYs' partial files that
+        `ahead` wrote (nothing else was streamed)."""
         self._join_early()
+        self._ahead.join()
+        for path in (self.ply_path, self.scene_ply_path):
+            discard_partial(path)
