@@ -13,15 +13,18 @@ order of every write and rename are the finish's own, unchanged."""
 
 from __future__ import annotations
 
+import io
 import os
 import threading
+import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hfrecon.atomic import partial_path
+from hfrecon.atomic import begin_partial, discard_partial, partial_path
+from hfrecon.errors import OutputError
 
 if TYPE_CHECKING:
     from hfrecon.io.display import CellPicker
@@ -136,3 +139,49 @@ def sync_partial(path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+@dataclass(frozen=True)
+class Prefix:
+    """The first bytes of a file's registered partial, written ahead and fsynced."""
+
+    data: bytes
+
+    def extend(self, path, whole: bytes) -> bool:
+        """Complete `path`'s partial to `whole` (the rest appended, fsynced) when `whole`
+        begins with these bytes; False (nothing written) when it does not."""
+        if not whole.startswith(self.data):
+            return False
+        tmp = begin_partial(path)
+        try:
+            with open(tmp, "r+b") as f:
+                f.seek(len(self.data))
+                f.write(memoryview(whole)[len(self.data) :])
+                f.truncate()
+                f.flush()
+                os.fsync(f.fileno())
+        except BaseException as e:
+            discard_partial(path)
+            if isinstance(e, OSError):
+                raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
+            raise
+        return True
+
+
+def write_prefix(path, arrays: Mapping[str, np.ndarray], streams: Mapping) -> Prefix | None:
+    """The local entries of `arrays`' members (in order; `streams`: name -> (array, its
+    deflate), `GridFileSink.prepare`'s), as `atomic.npz_bytes` writes them at the start of
+    an npz whose first members they are, written to `path`'s partial file (fsynced); None
+    (no partial file) when one is not the very array deflated or the write fails."""
+    from hfrecon import atomic
+
+    if any(n not in streams or streams[n][0] is not a for n, a in arrays.items()):
+        return None
+    whole = atomic.npz_bytes(dict(arrays), deflated={n: streams[n][1] for n in arrays})
+    with zipfile.ZipFile(io.BytesIO(whole)) as zf:
+        start = int(getattr(zf, "start_dir"))  # noqa: B009 - the central directory's offset
+    try:
+        atomic.write_partial(path, whole[:start])
+    except Exception:  # noqa: BLE001 - the finish writes the whole file instead
+        return None
+    return Prefix(whole[:start])

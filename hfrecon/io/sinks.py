@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 
 from hfrecon.atomic import commit_written, discard_partial, npy_deflated, npz_bytes, write_partial
-from hfrecon.io.final_ahead import Background
+from hfrecon.io.final_ahead import Background, Prefix, write_prefix
 from hfrecon.types import FrameResult, Mesh
 
 if TYPE_CHECKING:
@@ -249,6 +249,7 @@ class GridFileSink:
         self._mask_ahead = Background("mask")  # `ahead`'s deflate of the target mask
         self._plys: tuple | None = None  # (scene, target, mask) whose PLY partials are written
         self._mask: tuple[np.ndarray, bytes] | None = None  # the target mask and its deflate
+        self._prefix: Prefix | None = None  # the npz's first members, written ahead
 
     def write(self, result: FrameResult) -> None:
         """Only the final result is written."""
@@ -256,13 +257,16 @@ class GridFileSink:
     def prepare(self, grids: Mapping[str, np.ndarray]) -> None:
         """Deflate some of the final result's grids before it comes (the map's and the prior's,
         once the final fusion has them), on a thread of its own: `finish` then writes the
-        streams of those that are the very same arrays in the final result (the same bytes)."""
+        streams of those that are the very same arrays in the final result (the same bytes).
+        The npz's first members, these, are written to its partial file then (`write_prefix`):
+        `finish` appends the rest when its bytes begin with them (else writes it whole)."""
         arrays = {n: np.asarray(g, np.float32) for n, g in grids.items()}
         self._join_early()
 
         def run() -> None:
             for name, a in arrays.items():
                 self._early[name] = (a, npy_deflated(a))
+            self._prefix = write_prefix(self.npz_path, arrays, self._early)
 
         self._early_thread = threading.Thread(target=run, name="hfrecon-npz-early")
         self._early_thread.start()
@@ -346,7 +350,9 @@ class GridFileSink:
 
         def npz() -> None:
             try:
-                write_partial(self.npz_path, npz_bytes(arrays, deflated=early))
+                data = npz_bytes(arrays, deflated=early)
+                if self._prefix is None or not self._prefix.extend(self.npz_path, data):
+                    write_partial(self.npz_path, data)
             except BaseException as e:  # noqa: BLE001 - raised below, on the caller's thread
                 errors.append(e)
 
@@ -387,9 +393,9 @@ class GridFileSink:
         return scene
 
     def abort(self) -> None:
-        """Wait for `prepare`'s and `ahead`'s threads, then remove the PLYs' partial files that
-        `ahead` wrote (nothing else was streamed)."""
+        """Wait for `prepare`'s and `ahead`'s threads, then remove the partial files they wrote
+        (the npz's first members, the PLYs)."""
         self._join_early()
         self._ahead.join()
-        for path in (self.ply_path, self.scene_ply_path):
+        for path in (self.npz_path, self.ply_path, self.scene_ply_path):
             discard_partial(path)
