@@ -108,6 +108,7 @@ class Background:
     def start(self, task: Callable[[], None]) -> None:
         def run() -> None:
             try:
+                lower_priority()
                 task()
             except BaseException as e:  # noqa: BLE001 - the finish makes the part instead
                 self.errors.append(e)
@@ -124,6 +125,21 @@ class Background:
                 except BaseException:  # noqa: BLE001, S112 - the first interrupt is raised
                     continue
         self.threads.clear()
+
+
+AHEAD_NICE = 5  # how much nicer a thread making parts ahead is than the run's own threads
+
+
+def lower_priority(by: int = AHEAD_NICE) -> None:
+    """Make the calling thread `by` nicer (Linux: a thread has a niceness of its own), so that
+    work made ahead takes the cores the run's own steps leave (the final meshing, the tie
+    order's distance transforms); nothing where that cannot be done."""
+    try:
+        tid = threading.get_native_id()
+        nice = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, nice + by))
+    except (AttributeError, OSError):
+        pass
 
 
 def sync_partial(path) -> None:
