@@ -96,19 +96,22 @@ class Picks:
 
 
 class Background:
-    """Tasks started ahead on daemon threads of their own; `join` waits for all of them (through
-    a second Ctrl-C too). A task's error is kept (`errors`), not raised: what it made is then
-    missing and the finish makes it."""
+    """Tasks started ahead on daemon threads of their own, `nice` nicer than the run's threads
+    (`lower_priority`); `join` waits for all of them (through a second Ctrl-C too). A task's
+    error is kept (`errors`), not raised: what it made is then missing and the finish makes
+    it. The viewers do not wait for theirs (what is not made yet, their finish makes), so
+    theirs run nicer; the grid files' finish waits for its PLYs (their partial files)."""
 
-    def __init__(self, name: str) -> None:
-        self.name = name
+    def __init__(self, name: str, nice: int = 0) -> None:
+        self.name, self.nice = name, nice
         self.threads: list[threading.Thread] = []
         self.errors: list[BaseException] = []
 
     def start(self, task: Callable[[], None]) -> None:
         def run() -> None:
             try:
-                lower_priority()
+                if self.nice:
+                    lower_priority(self.nice)
                 task()
             except BaseException as e:  # noqa: BLE001 - the finish makes the part instead
                 self.errors.append(e)

@@ -46,7 +46,7 @@ from scipy.spatial.transform import Rotation
 from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
 from hfrecon.io.display import CellPicker
-from hfrecon.io.final_ahead import Background, Part, Picks, sync_partial
+from hfrecon.io.final_ahead import AHEAD_NICE, Background, Part, Picks, sync_partial
 from hfrecon.types import FrameResult, Mesh
 
 TOPICS = {
@@ -184,7 +184,7 @@ class McapSink:
         self.target = target
         self.pick = CellPicker(display_threshold)
         self._picks = Picks(self.pick, lambda centres, p, idx, spec: (centres, p))
-        self._ahead = Background("mcap")  # the final grids' picks (`ahead`)
+        self._ahead = Background("mcap", nice=AHEAD_NICE)  # the final grids' picks (`ahead`)
         self.ctx = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=zstd_level)
         self.writer = foxglove.open_mcap(
@@ -285,7 +285,6 @@ class McapSink:
     def finish(self, final: FrameResult) -> None:
         """Log the final outputs at the last stamp (in place of a held-back output frame of the
         same index), close the file, rename it."""
-        self._ahead.join()
         if self._pending is not None and self._pending.index != final.index:
             self._log_outputs(self._pending)
         self._pending = None
@@ -295,7 +294,8 @@ class McapSink:
 
     def ahead(self, part: Part) -> None:
         """The picks of `part`'s grids made on a thread of its own (`final_ahead`: the final
-        result's, when its grids pick the same cells); the partial file fsynced so far."""
+        result's, when its grids pick the same cells; the finish does not wait for them: what
+        is not made yet it makes itself); the partial file fsynced so far."""
         if part.target is not None:
             return  # the grid files' part: nothing new for the viewers
         grids, spec = list(part.grids.values()), part.spec
@@ -310,7 +310,6 @@ class McapSink:
 
     def abort(self) -> None:
         """Close the writer and remove the partial file."""
-        self._ahead.join()
         try:
             self.writer.close()
         except Exception:  # noqa: BLE001 - abort must not mask the original error

@@ -29,7 +29,7 @@ import rerun.blueprint as rrb
 from hfrecon.atomic import begin_partial, commit_partial, discard_partial
 from hfrecon.geometry import TargetFrame
 from hfrecon.io.display import CellPicker, colours, surface_cells, vertex_normals
-from hfrecon.io.final_ahead import Background, Part, Picks, sync_partial
+from hfrecon.io.final_ahead import AHEAD_NICE, Background, Part, Picks, sync_partial
 from hfrecon.types import FrameResult, GridSpec
 from hfrecon.workspace import VoxelCloud
 
@@ -98,7 +98,7 @@ class RerunSink:
         self.pick = CellPicker(display_threshold)
         self._picks = Picks(self.pick, self._derive)  # the final layers' cells, made ahead
         self._normals: list[tuple] = []  # (mesh, its vertex normals) made ahead
-        self._ahead = Background("rerun")
+        self._ahead = Background("rerun", nice=AHEAD_NICE)
         self.accumulated = VoxelCloud(resolution)
         self._fresh: list[np.ndarray] = []  # new accumulated points since the last output frame
         self._chunk = 0
@@ -254,7 +254,8 @@ class RerunSink:
 
     def ahead(self, part: Part) -> None:
         """The final layers' visible cells of `part`'s grids and its mesh's normals, made on a
-        thread of its own (`final_ahead`); the partial file fsynced so far."""
+        thread of its own (`final_ahead`; the finish does not wait for it: what is not made
+        yet it makes itself); the partial file fsynced so far."""
         if part.target is not None:
             return  # the grid files' part: its scene mesh came before, alone
         grids = [g for n, g in part.grids.items() if n in OCCUPANCY_LAYERS]
@@ -273,7 +274,6 @@ class RerunSink:
     def finish(self, final: FrameResult) -> None:
         """Send what is buffered, log the final outputs (they replace a held-back output frame of
         the same index), close the file and rename it."""
-        self._ahead.join()
         self._send_columns()
         if self._pending is not None and self._pending.result.index == final.index:
             new_points = self._pending.new_points
@@ -289,7 +289,6 @@ class RerunSink:
 
     def abort(self) -> None:
         """Close the stream and remove the partial file."""
-        self._ahead.join()
         try:
             self.rec.disconnect()
         finally:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 
 from hfrecon.atomic import commit_written, discard_partial, npy_deflated, npz_bytes, write_partial
-from hfrecon.io.final_ahead import Background, Prefix, lower_priority, write_prefix
+from hfrecon.io.final_ahead import Background, Prefix, write_prefix
 from hfrecon.types import FrameResult, Mesh
 
 if TYPE_CHECKING:
@@ -264,7 +264,6 @@ class GridFileSink:
         self._join_early()
 
         def run() -> None:
-            lower_priority()  # made ahead: the run's own steps first
             for name, a in arrays.items():
                 self._early[name] = (a, npy_deflated(a))
             self._prefix = write_prefix(self.npz_path, arrays, self._early)
