@@ -28,7 +28,8 @@ REAL = tie_ahead.order_ties, sinks_module.write_partial, CellPicker.pick
 def _run(tmp_path, monkeypatch, threads: bool, hold: bool):
     """(the events in order, the files' bytes, the final result, the picks after the order)
     of a run into the viewers and the grid files; with `hold`, the final tie order waits
-    (WAIT_S at most) until both PLYs' partial files are written."""
+    (WAIT_S at most) until both PLYs' partial files are written, then for the viewers' parts
+    made ahead (their finish does not wait for them)."""
     from hfrecon.io.mcap_sink import McapSink
     from hfrecon.io.rerun_sink import RerunSink
 
@@ -60,6 +61,10 @@ def _run(tmp_path, monkeypatch, threads: bool, hold: bool):
         out = real_order(*a, **k)
         if hold:
             plys.wait(WAIT_S)
+            for sink in viewers.values():  # their parts made ahead, started before the PLYs
+                ahead = getattr(sink, "_ahead", None)
+                if ahead is not None:
+                    ahead.join()
         events.append("order ends")
         ended.set()
         return out
