@@ -221,8 +221,8 @@ def _join_through_interrupts(thread: threading.Thread) -> None:
 def _same_npy(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether two arrays have the same .npy bytes (dtype, shape, C order, values)."""
     a, b = np.asarray(a), np.asarray(b)
-    same = a.dtype == b.dtype and a.shape == b.shape
-    return same and a.flags.c_contiguous and b.flags.c_contiguous and np.array_equal(a, b)
+    same = a.dtype == b.dtype and a.shape == b.shape and a.flags.c_contiguous
+    return same and b.flags.c_contiguous and np.array_equal(a, b)
 
 
 class GridFileSink:
@@ -258,8 +258,7 @@ class GridFileSink:
         """Deflate some of the final result's grids before it comes (the map's and the prior's,
         once the final fusion has them), on a thread of its own: `finish` then writes the
         streams of those that are the very same arrays in the final result (the same bytes).
-        The npz's first members, these, are written to its partial file then (`write_prefix`):
-        `finish` appends the rest when its bytes begin with them (else writes it whole)."""
+        These first members are written to the npz's partial file then (`write_prefix`)."""
         arrays = {n: np.asarray(g, np.float32) for n, g in grids.items()}
         self._join_early()
 
