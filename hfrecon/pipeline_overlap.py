@@ -268,6 +268,8 @@ def fuse_taken(pipe, t: Timer, spec: GridSpec, taken, *, final: bool = False) ->
         mask = pipe.workspace.target_mask(spec)
         experts = [e for e in pipe.experts if e in known]
         weight = float(getattr(state, "weight", 1.0))  # the gate's (issue 17)
+        if "prior" not in pipe.experts:  # the user left it out: fused as the gate leaves it out
+            weight = 0.0
         fused = fusion.fuse(grids, mask, pipe.rule, experts, prior_weight=weight, free=free)
     prepare = getattr(pipe, "_prepare", None)
     if final and prepare is not None:

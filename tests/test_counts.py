@@ -2,6 +2,7 @@
 counts_x_fused rule and the pipeline wiring."""
 
 import dataclasses
+import json
 from typing import Any
 
 import numpy as np
@@ -278,3 +279,19 @@ def test_the_count_floor_follows_the_prior_weight_where_the_gate_leaves_the_prio
     # equal floors: the plain rule, as before
     same = SimpleNamespace(rule="counts_x_fused", count_floor=0.5, count_floor_unexplained=0.5)
     assert not isinstance(rule_from_config(same), PriorWeightedFloor)
+
+
+def test_experts_without_the_prior_fuse_as_the_gate_leaves_it_out():
+    """`fusion.experts` without "prior" (the README's way to leave an aircraft prior out of a
+    target known not to be one) fuses as the gate's weight 0 does: the rule's "unexplained" count
+    floor and unseen mirror weight (`fusion.*_unexplained`), not the aircraft's."""
+    names = ["hilbert", "mirror", "counts"]
+    pipe, grids, spec, _ = _run(
+        f"fusion.experts={json.dumps(names)}", "meshing.ridge=false", "fusion.tie_break_cells=0"
+    )
+    mask = pipe.workspace.target_mask(spec)
+    free = pipe.hit_counts.free(spec) if pipe.hit_counts is not None else None
+    left_out = fuse(grids, mask, pipe.rule, names, prior_weight=0.0, free=free)
+    np.testing.assert_array_equal(grids["fused"], left_out)
+    aircraft = fuse(grids, mask, pipe.rule, names, prior_weight=1.0, free=free)
+    assert not np.array_equal(left_out, aircraft)
