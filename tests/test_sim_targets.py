@@ -44,3 +44,18 @@ def test_simulate_accepts_a_primitive_name(tmp_path):
     assert out.stat().st_size > 0
     target = (tmp_path / "box.target.toml").read_text()
     assert "from box-structure" in target and "size = [" in target
+
+
+@pytest.mark.parametrize("name", ["tug-boat", "barge", "domed-cylinder", "container-pile"])
+def test_new_primitives_face_outwards_and_are_not_the_old_shapes(name):
+    # issue 17's held-out shapes (pipelines/suite-nonair.toml): every closed part encloses a
+    # positive volume (outward faces), and the box's proportions differ from both old targets
+    mesh = named_target(name, 1.0)
+    assert mesh is not None
+    parts = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).split(only_watertight=False)
+    assert all(part.volume > 0 for part in parts)
+    extent = mesh.vertices.max(0) - mesh.vertices.min(0)
+    for old in ("ship-hull", "box-structure"):
+        ref = named_target(old, 1.0)
+        assert ref is not None
+        assert np.abs(extent - (ref.vertices.max(0) - ref.vertices.min(0))).max() > 0.05

@@ -199,7 +199,91 @@ def box_structure() -> Mesh:
     return _merge(parts)
 
 
-NAMED_TARGETS = {"ship-hull": ship_hull, "box-structure": box_structure}
+def _ring(radius_y: float, radius_z: float, z0: float = 0.0, n: int = 16) -> np.ndarray:
+    """An elliptic cross-section ring in y-z, counter-clockwise seen from +x, symmetric about
+    y = 0 (every point's mirror image is on it: the angles are k * 2 pi / n, n even)."""
+    a = np.arange(n) * (2 * np.pi / n)
+    return np.column_stack([radius_y * np.cos(a), radius_z * np.sin(a) + z0])
+
+
+def tug_boat() -> Mesh:
+    """A tug / trawler, length 1 along x (bow at +x), symmetric about y = 0: short and beamy
+    (beam 0.34, unlike ship_hull's 0.16), a deep round bilge, the sheer rising to the bow, a
+    tall deckhouse forward of midships with a wheelhouse on it, and a mast."""
+    xs = np.linspace(-0.5, 0.5, 21)
+    u = xs + 0.5  # 0 at the stern, 1 at the bow
+    beam = 0.34 * np.sqrt(np.clip(np.where(u > 0.55, (1 - u) / 0.45, 1.0), 0.02, 1.0))
+    beam *= np.where(u < 0.15, 0.8 + 4 / 3 * u, 1.0)  # a round, full stern
+    draught = 0.14 * np.where(u > 0.7, 0.5 + 0.5 * (1 - u) / 0.3, 1.0)
+    sheer = 0.06 + 0.08 * u**2  # the deck rises to the bow
+    t = np.linspace(0, np.pi, 13)
+    rings = []
+    for b, d, f in zip(beam, draught, sheer, strict=True):
+        side = np.column_stack([b / 2 * np.cos(t), -d * np.sin(t)])
+        deck = np.array([[-b / 2, f], [b / 2, f]])
+        rings.append(np.concatenate([side, deck])[::-1])  # outward faces (volume > 0)
+    hull = _loft(xs, rings)
+    house = _box([-0.05, -0.11, 0.05], [0.22, 0.11, 0.22])
+    wheel = _box([0.02, -0.09, 0.22], [0.2, 0.09, 0.3])
+    mast = _vertical_cylinder(0.1, 0.0, 0.012, 0.3, 0.52)
+    winch = _box([-0.38, -0.06, 0.05], [-0.28, 0.06, 0.11])
+    return _merge([hull, house, wheel, mast, winch])
+
+
+def barge() -> Mesh:
+    """A deck barge, length 1 along x, symmetric about y = 0: a flat box hull (beam 0.3,
+    depth 0.08) whose bottom rakes up over the last 15 % at both ends (a raked bow and stern),
+    flat decks and vertical sides, with a low coaming box amidships."""
+    xs = np.array([-0.5, -0.35, 0.35, 0.5])
+    bottom = np.array([-0.02, -0.08, -0.08, -0.03])
+    half = 0.15
+    rings = [np.array([[half, b], [half, 0.0], [-half, 0.0], [-half, b]]) for b in bottom]
+    hull = _loft(xs, rings)
+    coaming = _box([-0.25, -0.1, 0.0], [0.25, 0.1, 0.035])
+    return _merge([hull, coaming])
+
+
+def domed_cylinder() -> Mesh:
+    """A horizontal cylinder with domed (half-ellipsoid) ends, length 1 along x, symmetric about
+    y = 0: a tank, a pipe section or a submarine-like body (radius 0.09, domes 0.12 long), resting
+    on two saddles."""
+    radius, dome = 0.09, 0.12
+    cap = np.linspace(0.0, 1.0, 7)[1:]  # the dome's stations, 0 at the tip excluded
+    x_dome = dome * (1 - cap)  # distance in from the cylinder's end
+    xs = np.concatenate([-(0.5 - dome) - x_dome, (0.5 - dome) + x_dome[::-1]])
+    r = radius * np.sqrt(1 - (1 - cap) ** 2)
+    radii = np.concatenate([r, r[::-1]])
+    # the tips: the first and last stations at +-0.5 with a tiny ring, so the caps close them
+    xs = np.concatenate([[-0.5], xs, [0.5]])
+    radii = np.concatenate([[0.01 * radius], radii, [0.01 * radius]])
+    body = _loft(xs, [_ring(q, q, z0=radius + 0.04) for q in radii])
+    saddles = [_box([x - 0.03, -0.07, 0.0], [x + 0.03, 0.07, 0.07]) for x in (-0.22, 0.22)]
+    return _merge([body, *saddles])
+
+
+def container_pile() -> Mesh:
+    """A pile of shipping containers, length 1 along x, symmetric about y = 0: two rows of two
+    (each 0.48 x 0.2 x 0.2, a gap of 0.04 between them) with one on top, crosswise at one end,
+    and one lengthwise in the middle: sharp edges, flat faces and hollows a hull never has."""
+    size = np.array([0.48, 0.2, 0.2])
+    parts = []
+    for x in (-0.26, 0.26):
+        for y in (-0.12, 0.12):
+            c = np.array([x, y, 0.1])
+            parts.append(_box(c - size / 2, c + size / 2))
+    parts.append(_box([-0.2, -0.1, 0.2], [0.28, 0.1, 0.4]))  # on top, lengthwise
+    parts.append(_box([-0.5, -0.24, 0.2], [-0.3, 0.24, 0.4]))  # on top, crosswise at the stern
+    return _merge(parts)
+
+
+NAMED_TARGETS = {
+    "ship-hull": ship_hull,
+    "box-structure": box_structure,
+    "tug-boat": tug_boat,
+    "barge": barge,
+    "domed-cylinder": domed_cylinder,
+    "container-pile": container_pile,
+}
 
 
 def named_target(name: str | Path, length: float | None = None) -> Mesh | None:
