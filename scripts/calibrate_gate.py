@@ -10,7 +10,8 @@ samples and `--views` partial views made as the sonar makes them (`hfrecon.prior
 random_pass_views`: view 0 the side pass, the others random passes / viewpoints, exact ray
 casting). The seen points get Gaussian jitter, its std drawn per view in `--noise` target
 lengths (sonar noise and the pipeline's 5 cm voxel cloud on a 7-20 m target), and are encoded
-and scored with the gate's own `PriorGate.encode` / `PriorGate.score` (`prior.encoder_points`,
+and scored with the gate's own `PriorGate.encode` / `PriorGate.score` (its `prior.gate_solver`,
+recorded in the card's `solvers` with the prior's; `prior.encoder_points`,
 `prior.gate_points`, `prior.gate_trim`; no mirror image, as the gate encodes). The quantiles
 of those scores go to
 `card["gate"]`; the weights file is rewritten with the SAME model weights, normalisation and
@@ -95,6 +96,7 @@ def main(argv=None) -> int:
         trim=cfg.prior.gate_trim,
         encoder_points=cfg.prior.encoder_points,
         range_=None,
+        solver=cfg.prior.gate_solver,  # the pipeline's gate scores with this solver: so here
     )
     paths = flightgear_split(args.split, args.data_root)["train"]
     if args.only:
@@ -122,6 +124,9 @@ def main(argv=None) -> int:
         gate_points=cfg.prior.gate_points,
         gate_trim=cfg.prior.gate_trim,
         encoder_points=cfg.prior.encoder_points,
+        solvers=dict(
+            gate=cfg.prior.gate_solver, prior=cfg.prior.solver, occupancy=cfg.prior.occupancy_solver
+        ),  # fmt: skip
         split=f"{args.split.name} train",
         state_sha256=state_sha(w["model"].state_dict()),
         command="python3 scripts/calibrate_gate.py " + " ".join(argv or sys.argv[1:]),
