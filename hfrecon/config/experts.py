@@ -206,9 +206,10 @@ class PriorConfig(Section):
         " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
     )
     gate_solver: str = Field(
-        # rk4:2 (eighteenth session, docs/dev-notes/issue-18-knobs-18.md): the side pass's gate
-        # CPU -0.2..-0.34 s, its fused.npz (and orbit's, tiny's) the same bytes; on the suite
-        # 18 of 20 dives the same bytes, c172-orbit-noisy F -0.0022, c337 +0.0015, mean F -4e-5
+        # rk4:2 (eighteenth session, docs/dev-notes/issue-18-knobs-18.md): the side pass's
+        # gate thread CPU -0.27..-0.46 s, its fused.npz (and orbit's, tiny's) the same bytes;
+        # suite: 18 of 20 dives the same bytes, c172-orbit-noisy F -0.0022, c337 +0.0015,
+        # mean F -4e-5
         default="rk4:2",
         pattern=SOLVER.replace("^(", "^(|", 1),
         description="ODE solver of the gate's log-likelihoods and their completion level ('': the"
