@@ -3,6 +3,7 @@
     python3 scripts/calibrate_gate.py [--weights hfrecon/prior/weights/aircraft.pt]
         [--data-root /tmp/fg/data] [--split pipelines/flightgear_aircraft.json]
         [--views 4] [--surface-points 4000] [--noise 0.002,0.02] [--only N] [--dry-run]
+        [--set KEY=VALUE ...]
         [--out WEIGHTS] [--json FILE]
 
 Each train mesh (canonical target frame, length 1) gets `--surface-points` area-weighted surface
@@ -32,7 +33,7 @@ import numpy as np
 import torch
 
 from hfrecon.atomic import write_text
-from hfrecon.config import PipelineConfig
+from hfrecon.config import PipelineConfig, load_config
 from hfrecon.geometry import TargetFrame
 from hfrecon.meshes import load_target, sample_surface
 from hfrecon.prior import ShapePrior
@@ -82,13 +83,15 @@ def main(argv=None) -> int:
         help="jitter std range LO,HI (target lengths), uniform per view",
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override (as --set), e.g. prior.gate_solver=rk4:2")  # fmt: skip
     ap.add_argument("--only", type=int, default=0, help="first N train meshes (0: all)")
     ap.add_argument("--out", type=Path, default=None, help="weights file to write (--weights)")
     ap.add_argument("--json", type=Path, default=None, help="also write the per-view scores")
     ap.add_argument("--dry-run", action="store_true", help="print, write no weights file")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    cfg = PipelineConfig()
+    cfg = load_config(overrides=args.set)
     prior = ShapePrior.load(args.weights, dtype=cfg.prior.dtype, **_settings(cfg))
     gate = PriorGate(
         enabled=True,
@@ -101,9 +104,10 @@ def main(argv=None) -> int:
     paths = flightgear_split(args.split, args.data_root)["train"]
     if args.only:
         paths = paths[: args.only]
+    scoring = gate.flow(prior)  # the prior under the gate's solver, as the pipeline's gate
     scores, names, t0 = [], [], time.perf_counter()
     for i, p in enumerate(paths):
-        s = view_scores(prior, gate, cfg, p, args, i)
+        s = view_scores(scoring, gate, cfg, p, args, i)
         scores += s
         names += [p.name] * len(s)
         print(f"{i + 1}/{len(paths)} {p.name}: {' '.join(f'{v:.2f}' for v in s)}", flush=True)

@@ -206,7 +206,9 @@ class PriorConfig(Section):
         " beyond the calibrated range (the weight is then 0 or 1); 0: always gate_draws.",
     )
     gate_solver: str = Field(
-        default="",
+        # rk4:2 (eighteenth session, docs/dev-notes/issue-18-knobs-18.md) with the card
+        # recalibrated at it: the gate's CPU -0.3..-0.46 s a side pass; suite F -1e-4
+        default="rk4:2",
         pattern=SOLVER.replace("^(", "^(|", 1),
         description="ODE solver of the gate's log-likelihoods and their completion level ('': the"
         " prior's solver and occupancy_solver)",
