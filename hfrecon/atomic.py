@@ -113,10 +113,11 @@ def _fsync_file(path: Path) -> None:
         os.close(fd)
 
 
-def _fsync_dir(folder: Path) -> None:
-    """Make a rename in `folder` durable; file systems that cannot fsync a folder are skipped."""
+def fsync_quietly(path: Path) -> None:
+    """fsync a folder (a rename in it durable) or a file (what any writer wrote to it so far);
+    nothing where it cannot be opened or the file system cannot fsync it."""
     try:
-        fd = os.open(folder, os.O_RDONLY)
+        fd = os.open(path, os.O_RDONLY)
     except OSError:
         return
     try:
@@ -140,7 +141,7 @@ def commit_partial(path: Path) -> None:
     finally:
         with _lock:
             _open_partials.discard(tmp)
-    _fsync_dir(path.parent)
+    fsync_quietly(path.parent)
 
 
 def discard_partial(path: Path) -> None:
@@ -217,15 +218,19 @@ def write_bytes(path: Path, data: bytes) -> None:
         f.write(data)
 
 
-def write_partial(path: Path, data: bytes) -> None:
+def write_partial(path: Path, data: bytes, *, keep: int = 0) -> None:
     """Write `data` to `path`'s registered `.partial` file and fsync it, leaving `path` as it is
     until `commit_written` (several files finished together: one folder fsync). Any thread may
-    call it; on an error the partial file is removed and an OSError becomes an OutputError."""
+    call it; on an error the partial file is removed and an OSError becomes an OutputError.
+    `keep` > 0: the partial's first `keep` bytes are `data`'s already (written before): only
+    the rest is written after them."""
     path = Path(path)
     tmp = begin_partial(path)
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
+        with open(tmp, "r+b" if keep else "wb") as f:
+            f.seek(keep)
+            f.write(memoryview(data)[keep:])
+            f.truncate()
             f.flush()
             os.fsync(f.fileno())
     except BaseException as e:
@@ -250,7 +255,7 @@ def commit_written(paths: list[Path]) -> None:
         with _lock:
             _open_partials.discard(tmp)
     for folder in dict.fromkeys(p.parent for p in paths):
-        _fsync_dir(folder)
+        fsync_quietly(folder)
 
 
 def write_text(path: Path, text: str) -> None:

@@ -23,8 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hfrecon.atomic import begin_partial, discard_partial, partial_path
-from hfrecon.errors import OutputError
+from hfrecon.atomic import fsync_quietly, partial_path, write_partial
 
 if TYPE_CHECKING:
     from hfrecon.io.display import CellPicker
@@ -148,16 +147,7 @@ def lower_priority(by: int = AHEAD_NICE) -> None:
 def sync_partial(path) -> None:
     """fsync what a streaming writer has written to `path`'s `.partial` so far (the finish's
     own fsync then has only the rest to flush); nothing when it cannot."""
-    try:
-        fd = os.open(partial_path(path), os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+    fsync_quietly(partial_path(path))
 
 
 @dataclass(frozen=True)
@@ -171,19 +161,7 @@ class Prefix:
         begins with these bytes; False (nothing written) when it does not."""
         if not whole.startswith(self.data):
             return False
-        tmp = begin_partial(path)
-        try:
-            with open(tmp, "r+b") as f:
-                f.seek(len(self.data))
-                f.write(memoryview(whole)[len(self.data) :])
-                f.truncate()
-                f.flush()
-                os.fsync(f.fileno())
-        except BaseException as e:
-            discard_partial(path)
-            if isinstance(e, OSError):
-                raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
-            raise
+        write_partial(path, whole, keep=len(self.data))
         return True
 
 
