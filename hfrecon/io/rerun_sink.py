@@ -229,15 +229,10 @@ class RerunSink:
                 ),
             )
 
-    def _visible_cells(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
-        """The picked cells with a face neighbour that is not picked (the hidden interior, all
-        6 face neighbours picked, left out; beyond the grid nothing is picked)."""
-        centres, p, idx = self.pick.pick(grid, spec)
-        keep = surface_cells(spec.shape, idx)
-        return centres[keep], p[keep]
-
     def _visible(self, grid: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
-        """The visible cells' centres and colours (what a layer logs)."""
+        """Centres and colours of the picked cells with a face neighbour that is not picked
+        (the hidden interior, all 6 face neighbours picked, left out; beyond the grid nothing
+        is picked): what a layer logs."""
         return self._derive(*self.pick.pick(grid, spec), spec)
 
     @staticmethod
