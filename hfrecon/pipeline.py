@@ -130,7 +130,13 @@ class ReconPipeline:
         workspace = Workspace.from_config(target, cfg.workspace)
         experts = list(cfg.fusion.experts)
         queued = OutputQueue.DEPTH if cfg.output.threads else 0  # the workers' snapshots
-        check_memory(workspace, cfg.fusion, cfg.workspace.max_memory_gb, snapshots=queued)
+        check_memory(
+            workspace,
+            cfg.fusion,
+            cfg.workspace.max_memory_gb,
+            snapshots=queued,
+            tie_ahead=cfg.output.threads,  # tie_ahead.start runs only with the threads
+        )
         rule = fusion.rule_from_config(cfg.fusion)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap

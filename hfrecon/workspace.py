@@ -25,6 +25,11 @@ COUNT_CELL_BYTES = 4 + 4 + 8  # the count expert: int32 hits, float32 P_c, float
 # an output frame queued for the workers (pipeline_overlap.OutputQueue) holds its own snapshot of
 # the grids the frame loop changes: Hilbert, mirror, count expert and free grid, float32 each
 SNAPSHOT_CELL_BYTES = 4 * 4
+# with output.threads the final tie order's two distance transforms over the mask's box are made
+# beside the final surface grid (hfrecon/tie_ahead.py): the first transform's float64 result
+# held while the second runs (out_kernels.edt_squared's int64, its float64 copy and sqrt) and the
+# three bool grids they read (hits, inside, zero)
+TIE_AHEAD_CELL_BYTES = 4 * 8 + 3
 
 
 @dataclass(kw_only=True)
@@ -136,10 +141,15 @@ def _shape3(values) -> tuple[int, int, int]:
 
 
 def check_memory(
-    ws: Workspace, fusion: FusionConfig, budget_gb: float, snapshots: int = 0
+    ws: Workspace,
+    fusion: FusionConfig,
+    budget_gb: float,
+    snapshots: int = 0,
+    tie_ahead: bool = False,
 ) -> float:
     """Estimated peak GB of the grids (from their shapes, nothing allocated), with `snapshots`
-    output frames' snapshot grids queued beside them (threads on); a ConfigError with the
+    output frames' snapshot grids queued beside them and, with `tie_ahead`, the tie order's
+    distance transforms made beside the final grid (both threads on); a ConfigError with the
     numbers when it exceeds `budget_gb` (workspace.max_memory_gb)."""
     shape, tshape = ws.largest_shape(), ws.target_shape()
     cells, tcells = math.prod(shape), math.prod(tshape)  # Python ints: no overflow
@@ -147,7 +157,8 @@ def check_memory(
     pcells = math.prod(math.ceil(n * ws.resolution / step) + 1 for n in tshape)
     per_cell = WORKSPACE_CELL_BYTES + (COUNT_CELL_BYTES if "counts" in fusion.experts else 0)
     per_cell += max(0, int(snapshots)) * SNAPSHOT_CELL_BYTES
-    gb = (cells * per_cell + (tcells + pcells) * TARGET_CELL_BYTES) / 1e9
+    tie = tcells * TIE_AHEAD_CELL_BYTES if tie_ahead else 0
+    gb = (cells * per_cell + (tcells + pcells) * TARGET_CELL_BYTES + tie) / 1e9
     if gb > budget_gb:
         dims = " x ".join(str(n) for n in shape)
         raise ConfigError(

@@ -215,7 +215,12 @@ def test_the_memory_budget_counts_the_queued_snapshots():
 
     from hfrecon.errors import ConfigError
     from hfrecon.geometry import TargetFrame
-    from hfrecon.workspace import SNAPSHOT_CELL_BYTES, Workspace, check_memory
+    from hfrecon.workspace import (
+        SNAPSHOT_CELL_BYTES,
+        TIE_AHEAD_CELL_BYTES,
+        Workspace,
+        check_memory,
+    )
 
     cfg = load_config(overrides=SMALL)
     t = cfg.target
@@ -224,6 +229,10 @@ def test_the_memory_budget_counts_the_queued_snapshots():
     queued = check_memory(ws, cfg.fusion, 1e3, snapshots=OutputQueue.DEPTH)
     cells = math.prod(ws.largest_shape())
     assert queued - plain == pytest.approx(OutputQueue.DEPTH * cells * SNAPSHOT_CELL_BYTES / 1e9)
+    # the tie order's distance transforms, made beside the final grid with the threads
+    tied = check_memory(ws, cfg.fusion, 1e3, snapshots=OutputQueue.DEPTH, tie_ahead=True)
+    tcells = math.prod(ws.target_shape())
+    assert tied - queued == pytest.approx(tcells * TIE_AHEAD_CELL_BYTES / 1e9)
     budget = f"workspace.max_memory_gb={(plain + queued) / 2}"  # between the two estimates
     ReconPipeline.from_config(load_config(overrides=[*SMALL, budget, "output.threads=false"]))
     with pytest.raises(ConfigError, match="over workspace.max_memory_gb"):
