@@ -25,6 +25,7 @@ from hfrecon.pipeline_parts import (
     gate_line,
     prior_gate,
     prior_grid,
+    with_last,
 )
 from hfrecon.prior_runs import due_job
 from hfrecon.types import (
@@ -317,7 +318,9 @@ class ReconPipeline:
         """Process `source` frame by frame into `sinks`, then the final result; on any error or
         interrupt the sinks are aborted (no partial outputs remain). With `threads`, the output
         frames' prior runs, fusion and meshing run on workers (`OutputQueue`) while the loop
-        goes on; the sinks and `on_frame` see every result in order, the same bytes."""
+        goes on; the sinks and `on_frame` see every result in order, the same bytes. When
+        the sinks replace the last frame's outputs with the final result's (`replaces_last`)
+        and `skip_unread`, the last frame is not an output frame (as a frame no sink reads)."""
         t0, c0 = time.perf_counter(), time.process_time()
         self.frames_read = not self.skip_unread or getattr(sinks, "reads_frames", True)
         first = last = None
@@ -331,13 +334,17 @@ class ReconPipeline:
                 if on_frame is not None:
                     on_frame(r)
 
+        replaced = self.skip_unread and getattr(sinks, "replaces_last", False)
         try:
-            for frame in source:
+            for frame, at_end in with_last(source):
                 if max_frames is not None and self.counts["frames"] >= max_frames:
                     exhausted = False
                     break
                 if queue is not None:  # the earlier frames' results, once the next frame is
                     hand_on(queue.ready())  # read: after the last one, the final run starts
+                at_end = at_end or self.counts["frames"] + 1 == max_frames
+                if at_end and replaced:  # its outputs are the final result's: not read
+                    self.frames_read = False
                 result = self.step(frame)
                 first = frame.stamp_ns if first is None else first
                 last = frame.stamp_ns

@@ -7,10 +7,11 @@ from __future__ import annotations
 import copy
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -98,6 +99,19 @@ class PriorSchedule:
         if last is not None and n_now <= last:
             return runs - 1 if skipped else None
         return runs
+
+
+T = TypeVar("T")
+
+
+def with_last(items: Iterable[T]) -> Iterator[tuple[T, bool]]:
+    """Each of `items` with whether it is the last one (the next one read ahead)."""
+    it = iter(items)
+    for item in it:
+        for after in it:
+            yield item, False
+            item = after
+        yield item, True
 
 
 def gate_line(gate_runs: list[dict]) -> str | None:

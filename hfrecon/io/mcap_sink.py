@@ -165,6 +165,7 @@ class McapSink:
     """Streams the MCAP into `<path>.partial` and renames it to `path` in `finish`."""
 
     write_behind = True  # CompositeSink writes and finishes it on its writer thread
+    replaces_last = True  # the last frame's outputs are held back, then the final's logged
 
     def __init__(
         self,

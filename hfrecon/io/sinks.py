@@ -39,8 +39,8 @@ class Sink(Protocol):
         """Drop whatever was started; never raises."""
 
 
-# A sink may say `reads_frames = False`: it reads only the final result (the grid files). When
-# no sink reads frames, `ReconPipeline.run` computes no outputs before the final result.
+# A sink may say `reads_frames = False` (it reads only the final result, as the grid files: with
+# none reading frames, no outputs before the final) or `replaces_last` (none on the last frame).
 
 
 class NullSink:
@@ -71,7 +71,9 @@ class CompositeSink:
         flagged = [n for n, s in self.sinks.items() if getattr(s, "write_behind", False)]
         self.behind = flagged if behind else []
         self._writers: dict[str, _Writer] = {}
-        self.reads_frames = any(getattr(s, "reads_frames", True) for s in self.sinks.values())
+        kinds = [(s, getattr(s, "reads_frames", True)) for s in self.sinks.values()]
+        self.reads_frames = any(r for _, r in kinds)
+        self.replaces_last = all(getattr(s, "replaces_last", not r) for s, r in kinds)
 
     def _timed(self, name: str, call: Callable[[], None]) -> None:
         t0 = CLOCK()
@@ -375,8 +377,7 @@ class GridFileSink:
 
     def _meshes(self, final: FrameResult, mask: np.ndarray) -> tuple[Mesh, Mesh]:
         """(target mesh, scene mesh without the faces inside the target box + margin)."""
-        empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
-        target = empty
+        target = empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
         if final.grids is not None and final.grid is not None and "fused" in final.grids:
             target = self.mesher.target(final.grids["fused"], final.grid, mask)
         return target, self._scene(final.mesh if final.mesh is not None else empty)
@@ -392,8 +393,7 @@ class GridFileSink:
         return scene
 
     def abort(self) -> None:
-        """Wait for `prepare`'s and `ahead`'s threads, then remove the partial files they wrote
-        (the npz's first members, the PLYs)."""
+        """Wait for `prepare`'s and `ahead`'s threads; remove the partials they wrote."""
         self._join_early()
         self._ahead.join()
         for path in (self.npz_path, self.ply_path, self.scene_ply_path):
