@@ -320,7 +320,8 @@ class ReconPipeline:
         frames' prior runs, fusion and meshing run on workers (`OutputQueue`) while the loop
         goes on; the sinks and `on_frame` see every result in order, the same bytes. When
         the sinks replace the last frame's outputs with the final result's (`replaces_last`)
-        and `skip_unread`, the last frame is not an output frame (as a frame no sink reads)."""
+        and `skip_unread`, none are made for it (as for a frame no sink reads): its grids are
+        empty when it is an output frame."""
         t0, c0 = time.perf_counter(), time.process_time()
         self.frames_read = not self.skip_unread or getattr(sinks, "reads_frames", True)
         first = last = None
@@ -343,9 +344,11 @@ class ReconPipeline:
                 if queue is not None:  # the earlier frames' results, once the next frame is
                     hand_on(queue.ready())  # read: after the last one, the final run starts
                 at_end = at_end or self.counts["frames"] + 1 == max_frames
-                if at_end and replaced:  # its outputs are the final result's: not read
-                    self.frames_read = False
+                shown = at_end and replaced and self.frames_read  # the final's in its place
+                self.frames_read = self.frames_read and not shown
                 result = self.step(frame)
+                if shown and result.index % self.every == 0:  # an output frame without outputs
+                    result.grids = {}  # (the viewers hold it back, then drop it at the end)
                 first = frame.stamp_ns if first is None else first
                 last = frame.stamp_ns
                 if queue is None:

@@ -1,8 +1,8 @@
 """The last frame's outputs (issue 18, nineteenth session): the viewers hold an output frame's
 outputs back until the next one and show the final result's in place of the last frame's, so
-when every sink does (`replaces_last`) the last frame is not an output frame (no fusion, no
-meshing for it; its prior run, if one is due, keeps its index and runs as the final one). The
-files are the same bytes as when its outputs are made and dropped."""
+when every sink does (`replaces_last`) no outputs are made for the last frame (no fusion, no
+meshing; its grids are empty; its prior run, if one is due, keeps its index and runs as the
+final one). The files are the same bytes as when its outputs are made and dropped."""
 
 from __future__ import annotations
 
@@ -57,9 +57,9 @@ def test_the_last_output_frame_is_not_made_and_the_files_are_the_same_bytes(
     assert seen0[-1].index == FRAMES - 1 and seen0[-1].grids is not None
     got, seen, pipe = _run(tmp_path, threads, "replaced")
     assert [r.index for r in seen] == list(range(FRAMES))
-    assert seen[-1].grids is None and seen[-1].mesh is None  # not an output frame
+    assert seen[-1].grids == {} and seen[-1].mesh is None  # an output frame without outputs
     outputs = [r.grids is not None for r in seen]
-    assert outputs[:-1] == [r.grids is not None for r in seen0][:-1] and sum(outputs) >= 3
+    assert outputs == [r.grids is not None for r in seen0] and sum(outputs) >= 3
     assert pipe.counts["output_frames"] == pipe0.counts["output_frames"] - 1
     assert pipe.prior_state is not None and pipe0.prior_state is not None
     assert pipe.prior_state.runs == pipe0.prior_state.runs  # the same seed index at the end
