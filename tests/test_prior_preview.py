@@ -146,10 +146,12 @@ def test_a_preview_gate_draws_fewer_encoder_draws_and_calibrates_on_fewer_sample
 
 
 @pytest.mark.skipif(not (TINY.exists() and WEIGHTS.exists()), reason="needs the sample log")
-@pytest.mark.parametrize("sets, rerun", [(["prior.regrow_fraction=1.0"], 0), (AGAIN, 1)])
-def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path, sets, rerun):
+@pytest.mark.parametrize("sets", [["prior.regrow_fraction=1.0"], AGAIN])
+def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path, sets):
     """The shipped prior with its calibrated gate, the .rrd and .mcap on (previews run); with
-    AGAIN the last run is a preview on the last frame, run again in full at the end."""
+    AGAIN the last run is due on the last frame, whose outputs the viewers replace with the
+    final result's (tests/test_last_frame.py): it is not made as a preview, but kept for the
+    end, where it runs once, in full, under its own index."""
     digests, summaries = {}, {}
     for name, preview in (("on", "true"), ("off", "false")):
         out = tmp_path / name
@@ -164,7 +166,8 @@ def test_tiny_log_writes_the_same_files_with_and_without_previews(tmp_path, sets
     assert digests["on"] == digests["off"]
     on, off = summaries["on"]["counts"], summaries["off"]["counts"]
     assert on["prior_previews"] >= 1 and off["prior_previews"] == 0
-    assert on["prior_rerun"] == rerun and off["prior_rerun"] == 0
+    assert on["prior_rerun"] == off["prior_rerun"] == 0 and on["prior_skipped"] == 0
+    assert on["prior_runs"] == off["prior_runs"]  # the same index at the end
     gate_runs = summaries["on"]["prior_gate"]["runs"]
     assert gate_runs[0]["preview"] and gate_runs[0]["draws"] <= 1
     assert gate_runs[0]["preview"]["calibration_samples"] == 128
