@@ -67,19 +67,24 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
     return poe(observed) * p if observed else p
 
 
-def unseen_mirror(experts: dict[str, np.ndarray], weight: float) -> dict[str, np.ndarray]:
+def unseen_mirror(
+    experts: dict[str, np.ndarray], weight: float, nohit: float | None = None
+) -> dict[str, np.ndarray]:
     """The mirror expert's log-odds scaled by `weight` where the Hilbert map is unknown (the
     never-seen side) and the mirror calls the cell occupied (P_m > 0.5): the only measured
-    evidence there, and as diffuse as the fat shell it copies (docs/fusion.md). Free claims,
+    evidence there, and as diffuse as the fat shell it copies (docs/fusion.md); by `nohit`
+    instead where the count expert has no (mirrored) hit (P_c = 0; None: `weight`). Free claims,
     weight 1 or no Hilbert map/mirror: the experts as they are (the same arrays)."""
-    if weight == 1.0 or "mirror" not in experts or "hilbert" not in experts:
+    nohit = None if nohit is None or "counts" not in experts else float(nohit)
+    if "mirror" not in experts or "hilbert" not in experts or weight == 1.0 == (nohit or 1.0):
         return experts
     m = np.asarray(experts["mirror"])
     unseen = np.abs(np.asarray(experts["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
     sel = unseen & (m > 0.5)  # the clip below keeps which side of 0.5 a value is
     p = np.clip(m[sel].astype(np.float64), _EPS, 1.0 - _EPS)  # only where it is used
+    w = float(weight) if nohit is None else np.where(experts["counts"][sel] > 0, weight, nohit)
     out = dict(experts, mirror=m.astype(np.float32))  # a copy of the mirror grid
-    out["mirror"][sel] = 1.0 / (1.0 + np.exp(-float(weight) * np.log(p / (1.0 - p))))
+    out["mirror"][sel] = 1.0 / (1.0 + np.exp(-w * np.log(p / (1.0 - p))))
     return out
 
 
@@ -134,6 +139,15 @@ def counts_x_fused_floor(
     return 1.0 / (1.0 + np.exp(-z))
 
 
+def counts_x_fused_nohit(experts: dict[str, np.ndarray], *, mirror_weight_nohit: float,
+                         mirror_weight: float = 1.0, **floor) -> np.ndarray:  # fmt: skip
+    """`counts_x_fused_floor` with the unseen mirror weight `mirror_weight_nohit` in the cells
+    without a (mirrored) hit (per cell: `unseen_mirror`'s `nohit`; issue 17, heldout-19): a noisy
+    dive's mirrored shell is fatter than its mirrored hits and, weighted, outranks the seen side."""
+    experts = unseen_mirror(experts, mirror_weight, mirror_weight_nohit)
+    return counts_x_fused_floor(experts, mirror_weight=1.0, **floor)
+
+
 def counts_x_fused(experts: dict[str, np.ndarray]) -> np.ndarray:
     """`counts_x_fused_floor` without a floor (P_c only clipped at 1e-3), the registry's rule."""
     return counts_x_fused_floor(experts, count_floor=0.0)
@@ -149,7 +163,7 @@ def count_expert(hits: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
-_PER_CELL = (product, poe, poe_x_prior, counts_x_fused, counts_x_fused_floor)  # fusion_memo
+_PER_CELL = (product, poe, poe_x_prior, counts_x_fused, counts_x_fused_floor, counts_x_fused_nohit)
 RULES: dict[RuleName, Rule] = {
     "product": product,
     "poe": poe,
@@ -168,17 +182,21 @@ def get_rule(name: RuleName) -> Rule:
 
 def make_rule(name: RuleName, *, count_floor: float, mirror_weight: float = 1.0,
               free_floor: float = 0.0, free_temper: float = 1.0, free_temper_power: float = 1.0,
-              free_temper_occupied: bool = False) -> Rule:  # fmt: skip
+              free_temper_occupied: bool = False, mirror_weight_nohit: float | None = None,
+              ) -> Rule:  # fmt: skip
     """The rule called `name` with its parameters (`fusion.count_floor`,
     `fusion.mirror_weight_unseen`, `fusion.free_pass_floor`, `fusion.free_pass_temper` (and its
-    power) for `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function)."""
+    power) for `counts_x_fused`; a floor of 0 and weights of 1 give the registry's function;
+    a `mirror_weight_nohit` other than `mirror_weight`: `counts_x_fused_nohit`)."""
     rule = get_rule(name)
+    kw = dict(count_floor=count_floor, mirror_weight=mirror_weight, free_floor=free_floor,
+              free_temper=free_temper, free_temper_power=free_temper_power,
+              free_temper_occupied=free_temper_occupied)  # fmt: skip
+    if rule is counts_x_fused and mirror_weight_nohit not in (None, mirror_weight):
+        return partial(counts_x_fused_nohit, mirror_weight_nohit=float(mirror_weight_nohit), **kw)
     if rule is counts_x_fused and (count_floor > 0 or free_floor > 0 or
                                    1.0 != mirror_weight or 1.0 != free_temper):  # fmt: skip
-        return partial(counts_x_fused_floor, count_floor=count_floor, mirror_weight=mirror_weight,
-                       free_floor=free_floor, free_temper=free_temper,
-                       free_temper_power=free_temper_power,
-                       free_temper_occupied=free_temper_occupied)  # fmt: skip
+        return partial(counts_x_fused_floor, **kw)
     return rule
 
 
@@ -189,32 +207,34 @@ def takes_free(rule: Rule) -> bool:
     if isinstance(rule, PriorWeightedFloor):
         return True
     return rule is counts_x_fused or (
-        isinstance(rule, partial) and rule.func is counts_x_fused_floor
+        isinstance(rule, partial) and rule.func in (counts_x_fused_floor, counts_x_fused_nohit)
     )
 
 
 class PriorWeightedFloor:
-    """`counts_x_fused` whose count floor (and unseen mirror weight, from `mirror_without`) follows
-    the prior's fusion weight w (issue 17's gate): floor = without_prior + w (with_prior -
-    without_prior): where the gate leaves the prior out (a ship, a box) only the counts trim the
-    Hilbert map's noisy shell on the seen side (docs/fusion.md: non-aircraft dives F +0.04)."""
+    """`counts_x_fused` whose count floor (and unseen mirror weights: `mirror_without`,
+    `nohit_without`) follows the prior's fusion weight w (issue 17's gate): floor = without_prior
+    + w (with_prior - without_prior): where the gate leaves the prior out (a ship, a box) only
+    the counts trim the Hilbert map's noisy shell (docs/fusion.md: non-aircraft dives F +0.04)."""
 
     def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
-                 free_floor: float = 0.0, free_temper: float = 1.0,
-                 free_temper_power: float = 1.0, free_temper_occupied: bool = False,
-                 mirror_without: float | None = None):  # fmt: skip
+                 free_floor: float = 0.0, free_temper: float = 1.0, free_temper_power: float = 1.0,
+                 free_temper_occupied: bool = False, mirror_without: float | None = None,
+                 nohit_without: float | None = None):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
         self.mirror_without = self.mirror_weight if mirror_without is None else mirror_without
         self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
-        self.free_temper_occupied = bool(free_temper_occupied)
+        self.free_temper_occupied, self.nohit_without = bool(free_temper_occupied), nohit_without
 
     def for_prior_weight(self, weight: float) -> Rule:
         floor = self.without_prior + weight * (self.with_prior - self.without_prior)
         mirror = self.mirror_without + weight * (self.mirror_weight - self.mirror_without)
+        n = self.nohit_without  # None: as the hit cells' weight
+        nohit = None if n is None else n + weight * (self.mirror_weight - n)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=mirror,
                          free_floor=self.free_floor, free_temper=self.free_temper,
-                         free_temper_power=self.free_temper_power,
+                         free_temper_power=self.free_temper_power, mirror_weight_nohit=nohit,
                          free_temper_occupied=self.free_temper_occupied)  # fmt: skip
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
@@ -290,13 +310,14 @@ def rule_from_config(cfg) -> Rule:
                      free_temper=temper, free_temper_power=power,
                      free_temper_occupied=occ)  # fmt: skip
     w_out = None if spatial else getattr(cfg, "mirror_weight_unseen_unexplained", None)
-    if get_rule(cfg.rule) is counts_x_fused and (
-        cfg.count_floor_unexplained != cfg.count_floor or w_out not in (None, w_rule)
-    ):
+    nohit = None if spatial else getattr(cfg, "mirror_weight_unseen_nohit_unexplained", None)
+    other = cfg.count_floor_unexplained != cfg.count_floor or nohit is not None
+    if get_rule(cfg.rule) is counts_x_fused and (other or w_out not in (None, w_rule)):
         rule = PriorWeightedFloor(with_prior=cfg.count_floor,
                                   without_prior=cfg.count_floor_unexplained, mirror_weight=w_rule,
                                   free_floor=free, free_temper=temper, free_temper_power=power,
-                                  free_temper_occupied=occ, mirror_without=w_out)  # fmt: skip
+                                  free_temper_occupied=occ, mirror_without=w_out,
+                                  nohit_without=nohit)  # fmt: skip
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     if spatial or tie > 0:

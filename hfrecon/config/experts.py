@@ -317,6 +317,13 @@ class FusionConfig(Section):
         description="counts_x_fused: mirror_weight_unseen where the gate leaves the prior out "
         "(by weight, as count_floor_unexplained); None: the same weight.",
     )
+    mirror_weight_unseen_nohit_unexplained: Float | None = Field(
+        default=None,
+        gt=0,
+        description="counts_x_fused: where the gate leaves the prior out, the unseen mirror "
+        "weight in cells without a (mirrored) hit (by weight, towards mirror_weight_unseen); "
+        "None: as in the cells with hits.",
+    )
     mirror_weight_reach: Int = Field(
         default=0,
         ge=0,
