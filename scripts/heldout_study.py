@@ -109,7 +109,7 @@ def unsupported_weight_one(cfg, grids, weight: float, reach: int) -> dict[str, n
     h, m = grids["hilbert"], np.array(grids["mirror"], np.float32)
     hit = grids["counts"] > 0
     if reach > 0:
-        hit = binary_dilation(hit, np.ones((3, 3, 3), bool), iterations=reach)
+        hit = np.asarray(binary_dilation(hit, np.ones((3, 3, 3), bool), iterations=reach), bool)
     sel = (np.abs(h.astype(np.float64) - 0.5) <= 1e-6) & (m > 0.5) & ~hit
     p = np.clip(m[sel].astype(np.float64), 1e-12, 1 - 1e-12)
     m[sel] = 1.0 / (1.0 + np.exp(-np.log(p / (1 - p)) / w))
@@ -133,11 +133,22 @@ def split(grid: np.ndarray, t: float, ci: cellm.CellIndex, observed, hits) -> di
     where they lie (occluded; observed, no (mirrored) hit; observed with a hit)."""
     p = grid.ravel()[ci.cells] > t
     far = p & ~ci.near_target
-    occ = ~observed.ravel()[ci.cells]
+    occ = ~np.asarray(observed, bool).ravel()[ci.cells]
     hit = hits.ravel()[ci.cells] > 0
     return dict(pred=int(p.sum()), near=int((p & ci.near_target).sum()),
                 far_occluded=int((far & occ).sum()), far_seen_nohit=int((far & ~occ & ~hit).sum()),
                 far_seen_hit=int((far & ~occ & hit).sum()))  # fmt: skip
+
+
+def f_at(grid: np.ndarray, ci: cellm.CellIndex, t: float) -> float:
+    """The cell F-score of `grid` at the one threshold `t` (`cells.cell_scores`'s terms)."""
+    p = np.asarray(grid, np.float64).ravel()[ci.cells]
+    best = np.full(ci.n_samples, -np.inf)
+    np.maximum.at(best, ci.owner, p[ci.pos])
+    pred = p > t
+    precision = float(ci.near_target[pred].mean()) if pred.any() else 0.0
+    recall = float((best > t).mean()) if ci.n_samples else 0.0
+    return 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
 
 
 def diagnose(args) -> None:
@@ -156,13 +167,7 @@ def diagnose(args) -> None:
                   f"R {s['recall']:.3f} t {s['threshold']:.2f} {sp}")  # fmt: skip
         if args.curve:
             for name in ("fused", "hits_mirror"):
-                row = []
-                for t in cellm.THRESHOLDS[::2]:
-                    one = dict(THRESHOLDS=[t])
-                    old = cellm.THRESHOLDS
-                    cellm.THRESHOLDS = np.asarray(one["THRESHOLDS"])
-                    row.append(f"{t:.2f}:{cellm.cell_scores(g[name], ci)['fscore']:.3f}")
-                    cellm.THRESHOLDS = old
+                row = [f"{t:.2f}:{f_at(g[name], ci, t):.3f}" for t in cellm.THRESHOLDS[::2]]
                 print(f"  {name} by threshold: " + " ".join(row))
 
 
@@ -181,7 +186,9 @@ def refuse(args) -> None:
         same = int(np.count_nonzero(base != run.grids["fused"]))
         if args.set:
             cfg = with_overrides(cfg, args.set)
-        new = refused(cfg, run, free, w, mesher, args.reach) if args.set or args.reach >= 0 else base
+        new = (
+            refused(cfg, run, free, w, mesher, args.reach) if args.set or args.reach >= 0 else base
+        )
         ci = cellm.CellIndex.build(TruthIndex.build(truth), run.spec, run.target_mask)
         row = dict(dive=d.name, weight=w, base_cells_differ=same,
                    cell_base=cellm.cell_scores(run.grids["fused"], ci)["fscore"],
