@@ -184,8 +184,9 @@ def refuse(args) -> None:
         mesher = Mesher.from_config(cfg.meshing)
         base = refused(cfg, run, free, w, mesher)
         same = int(np.count_nonzero(base != run.grids["fused"]))
-        if args.set:
+        if args.set:  # the overrides' mesher too (a preset without the ridge)
             cfg = with_overrides(cfg, args.set)
+            mesher = Mesher.from_config(cfg.meshing)
         new = (
             refused(cfg, run, free, w, mesher, args.reach) if args.set or args.reach >= 0 else base
         )
