@@ -73,7 +73,8 @@ def _load(run_dir: Path, cap: Path):
     from hfrecon.truth import Truth
 
     run = runs.load_run(run_dir)
-    c = np.load(cap / f"{run_dir.name}.npz")
+    f = cap / f"{run_dir.name}.npz"
+    c = dict(np.load(f)) if f.is_file() else {}  # not captured: no free grid, no rays
     truth = Truth.load(runs.default_truth_path(run))
     return run, runs.run_config(run), c, truth
 
@@ -173,6 +174,7 @@ def diagnose(args) -> None:
 
 def refuse(args) -> None:
     from hfrecon.evaluation.metrics import TruthIndex
+    from hfrecon.evaluation.observed import observed_from_hilbert
     from hfrecon.evaluation.scoring import evaluate_grids
     from hfrecon.meshing import Mesher
 
@@ -180,7 +182,7 @@ def refuse(args) -> None:
     for d in _runs(args.runs_dir, args.only):
         run, cfg, c, truth = _load(d, args.cap)
         w = float(run.summary["prior_gate"]["final"]["weight"])
-        free = c["free"] if bool(c["has_free"]) else None
+        free = c["free"] if bool(c.get("has_free", False)) else None
         mesher = Mesher.from_config(cfg.meshing)
         base = refused(cfg, run, free, w, mesher)
         same = int(np.count_nonzero(base != run.grids["fused"]))
@@ -194,11 +196,13 @@ def refuse(args) -> None:
         row = dict(dive=d.name, weight=w, base_cells_differ=same,
                    cell_base=cellm.cell_scores(run.grids["fused"], ci)["fscore"],
                    cell_new=cellm.cell_scores(new, ci)["fscore"],
-                   cell_hm=cellm.cell_scores(c["hits_mirror"], ci)["fscore"],
+                   cell_hm=cellm.cell_scores(c["hits_mirror"], ci)["fscore"] if c else np.nan,
                    changed_cells=int(np.count_nonzero(new != run.grids["fused"])))  # fmt: skip
         if args.surface:
+            seen = c.get("observed")  # not captured: the Hilbert map's (evaluate's fallback)
+            seen = observed_from_hilbert(run.grids["hilbert"]) if seen is None else seen
             run.grids = {"fused": new}
-            ev = evaluate_grids(run, truth, observed=c["observed"], level=cfg.meshing.level,
+            ev = evaluate_grids(run, truth, observed=seen, level=cfg.meshing.level,
                                 mesher=mesher)  # fmt: skip
             row["f_new"] = ev.report["methods"]["fused"]["surface"]["fscore"]
         rows.append(row)
