@@ -97,7 +97,9 @@ def with_overrides(cfg, items: list[str]):
     return PipelineConfig.model_validate(data)
 
 
-def unsupported_weight_one(cfg, grids, weight: float, reach: int) -> dict[str, np.ndarray]:
+def unsupported_weight_one(
+    cfg, grids, weight: float, reach: int, free: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """A prototype: the mirror grid pre-divided in log-odds by the unseen weight where the
     Hilbert map is unknown, P_m > 0.5 and no (mirrored) hit lies within `reach` cells, so the
     rule's weight leaves P_m as it is there (weight 1 away from the mirrored hits)."""
@@ -112,16 +114,20 @@ def unsupported_weight_one(cfg, grids, weight: float, reach: int) -> dict[str, n
     if reach > 0:
         hit = np.asarray(binary_dilation(hit, np.ones((3, 3, 3), bool), iterations=reach), bool)
     sel = (np.abs(h.astype(np.float64) - 0.5) <= 1e-6) & (m > 0.5) & ~hit
+    if free is not None:  # only where rays crossed the cell's mirror image without a return
+        sel &= free < 1.0
     p = np.clip(m[sel].astype(np.float64), 1e-12, 1 - 1e-12)
     m[sel] = 1.0 / (1.0 + np.exp(-np.log(p / (1 - p)) / w))
     return dict(grids, mirror=m)
 
 
-def refused(cfg, run, free, weight: float, mesher, reach: int = -1) -> np.ndarray:
+def refused(
+    cfg, run, free, weight: float, mesher, reach: int = -1, crossed: bool = False
+) -> np.ndarray:
     """The run's fusion of its stored experts at `weight`, as `process` writes it."""
     grids, mask = run.grids, run.target_mask
     if reach >= 0:
-        grids = unsupported_weight_one(cfg, grids, weight, reach)
+        grids = unsupported_weight_one(cfg, grids, weight, reach, free if crossed else None)
     rule = fusion.rule_from_config(cfg.fusion)
     experts = [e for e in cfg.fusion.experts if e in grids]
     fused = fusion.fuse(grids, mask, rule, experts, prior_weight=weight, free=free)
@@ -190,7 +196,9 @@ def refuse(args) -> None:
             cfg = with_overrides(cfg, args.set)
             mesher = Mesher.from_config(cfg.meshing)
         new = (
-            refused(cfg, run, free, w, mesher, args.reach) if args.set or args.reach >= 0 else base
+            refused(cfg, run, free, w, mesher, args.reach, args.crossed)
+            if args.set or args.reach >= 0
+            else base
         )
         ci = cellm.CellIndex.build(TruthIndex.build(truth), run.spec, run.target_mask)
         row = dict(dive=d.name, weight=w, base_cells_differ=same,
@@ -230,6 +238,7 @@ def main(argv=None) -> int:
         b.add_argument("--surface", action="store_true")
         b.add_argument("--curve", action="store_true")
         b.add_argument("--reach", type=int, default=-1, help="prototype: unsupported_weight_one")
+        b.add_argument("--crossed", action="store_true", help="prototype: and free < 1 only")
     args = ap.parse_args(argv)
     if args.cmd == "capture":
         args.out.mkdir(parents=True, exist_ok=True)
