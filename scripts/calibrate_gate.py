@@ -3,7 +3,7 @@
     python3 scripts/calibrate_gate.py [--weights hfrecon/prior/weights/aircraft.pt]
         [--data-root /tmp/fg/data] [--split pipelines/flightgear_aircraft.json]
         [--views 4] [--surface-points 4000] [--noise 0.002,0.02] [--only N] [--dry-run]
-        [--set KEY=VALUE ...]
+        [--set KEY=VALUE ...] [--lengths 7,20]
         [--out WEIGHTS] [--json FILE]
 
 Each train mesh (canonical target frame, length 1) gets `--surface-points` area-weighted surface
@@ -16,13 +16,17 @@ recorded in the card's `solvers` with the prior's; `prior.encoder_points`,
 `prior.gate_points`, `prior.gate_trim`; no mirror image, as the gate encodes). The quantiles
 of those scores go to
 `card["gate"]`; the weights file is rewritten with the SAME model weights, normalisation and
-calibration dict (only the card changes). Everything is seeded: the same mesh set, arguments
-and weights give the same card.
+calibration dict (only the card changes). With `--set prior.gate_shift=D` each view's score
+is, as the pipeline's, the minimum over the box and the box moved +-D m along its y (`PriorGate.
+shift_scores`; D / L target lengths, L drawn per view in `--lengths`, on a generator of its own,
+so the views themselves are the unshifted calibration's). Everything is seeded: the same mesh
+set, arguments and weights give the same card.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import sys
@@ -61,11 +65,18 @@ def view_scores(prior, gate, cfg, path: Path, args, index: int) -> list[float]:
     ext = pts.max(0) - pts.min(0)
     target = TargetFrame.from_pose((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, ext[1], ext[2]))
     out = []
-    for m in masks:
+    for j, m in enumerate(masks):
         sigma = rng.uniform(*args.noise)
         seen = pts[m] + rng.normal(0.0, sigma, (int(m.sum()), 3))
         z = gate.encode(prior, seen, target, rng)
-        out.append(gate.score(prior, z, seen, target, rng))
+        s = gate.score(prior, z, seen, target, rng)
+        if cfg.prior.gate_shift > 0:  # the pipeline's minimum over the box moved along its y
+            own = np.random.default_rng([args.seed, index, j, 1])  # the other views' draws kept
+            length = own.uniform(*args.lengths)  # the view's target length, m
+            shifted = copy.copy(gate)
+            shifted.shift = cfg.prior.gate_shift / length  # in the view's target lengths
+            s = min(s, *shifted.shift_scores(prior, seen, target, own).values())
+        out.append(s)
     return out
 
 
@@ -81,6 +92,13 @@ def main(argv=None) -> int:
         type=lambda t: tuple(float(v) for v in t.split(",")),
         default=(0.002, 0.02),
         help="jitter std range LO,HI (target lengths), uniform per view",
+    )
+    ap.add_argument(
+        "--lengths",
+        type=lambda t: tuple(float(v) for v in t.split(",")),
+        default=(7.0, 20.0),
+        help="with prior.gate_shift: a view's target length range LO,HI, m (uniform per view; "
+        "the shift in target lengths is gate_shift / length)",
     )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -128,6 +146,11 @@ def main(argv=None) -> int:
         gate_points=cfg.prior.gate_points,
         gate_trim=cfg.prior.gate_trim,
         encoder_points=cfg.prior.encoder_points,
+        **(
+            {"shift": cfg.prior.gate_shift, "lengths": list(args.lengths)}
+            if cfg.prior.gate_shift > 0
+            else {}
+        ),  # fmt: skip
         solvers=dict(
             gate=cfg.prior.gate_solver, prior=cfg.prior.solver, occupancy=cfg.prior.occupancy_solver
         ),  # fmt: skip

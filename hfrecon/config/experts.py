@@ -213,6 +213,13 @@ class PriorConfig(Section):
         description="ODE solver of the gate's log-likelihoods and their completion level ('': the"
         " prior's solver and occupancy_solver)",
     )
+    gate_shift: Float = Field(
+        default=0.0,
+        ge=0,
+        description="Also score the box moved this many m either way along its y and take the "
+        "lowest score (a one-sided view does not fix the plane of symmetry; the weights' card "
+        "must be calibrated with the same shift: scripts/calibrate_gate.py); 0: off.",
+    )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
     )

@@ -90,11 +90,16 @@ class GateDecision:
     points: int
     train_median: float | None
     draws: int | None = None  # encoder draws averaged (fewer than gate_draws: stopped early)
+    # with prior.gate_shift: the score at the given box and at each lateral shift ("+0.3": the
+    # box's centre 0.3 m along its y); `score` is their minimum. None: no shift scored.
+    box_scores: dict[str, float] | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain values (summary.json)."""
+        """Plain values (summary.json; `box_scores` only where shifts were scored)."""
         d = asdict(self)
         d["range"] = list(self.range) if self.range is not None else None
+        if d["box_scores"] is None:
+            del d["box_scores"]
         return d
 
     def line(self) -> str:
@@ -134,6 +139,14 @@ def gate_range(card_gate: dict, *, full_quantile: float, zero_quantile: float, z
     return GateRange(zero=zero, full=full, quantiles=qs, views=views)
 
 
+def lateral(target: TargetFrame, d: float) -> TargetFrame:
+    """`target` with its centre moved `d` m along its own y (heading and size kept)."""
+    from hfrecon.geometry import TargetFrame, make_T
+
+    T = np.asarray(target.T_world_target, np.float64)
+    return TargetFrame(make_T(T[:3, :3], T[:3, 3] + T[:3, 1] * d), np.asarray(target.size))
+
+
 class PriorGate:
     """Scores the measured target points under the prior and decides the prior's weight."""
 
@@ -149,7 +162,9 @@ class PriorGate:
         seabed=None,
         stop_margin: float = 0.0,
         solver: str = "",
+        shift: float = 0.0,
     ):
+        self.shift = float(shift)  # > 0: also score the box moved +-shift m along its y (min)
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
@@ -201,6 +216,7 @@ class PriorGate:
             seabed=seabed,
             stop_margin=cfg.gate_stop_margin,
             solver=cfg.gate_solver,
+            shift=cfg.gate_shift,
         )
 
     def flow(self, prior):
@@ -259,9 +275,29 @@ class PriorGate:
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
         p = self.target_points(points_world)
-        scores = self._draw_scores(self.flow(prior), p, target, rng, stop=True)
-        decision = self.decide(float(np.mean(scores)), min(len(p), self.points))
-        return replace(decision, draws=len(scores))
+        view = self.flow(prior)
+        scores = self._draw_scores(view, p, target, rng, stop=True)
+        score, boxes = float(np.mean(scores)), None
+        if self.shift > 0 and self.range.weight(score) > 0:
+            boxes = {"0": score} | self.shift_scores(view, p, target, rng)
+            score = min(boxes.values())
+        decision = self.decide(score, min(len(p), self.points))
+        return replace(decision, draws=len(scores), box_scores=boxes)
+
+    def shift_scores(self, prior, points_world, target: TargetFrame, rng) -> dict[str, float]:
+        """The score of the same points with the box moved +-`shift` m along its own y (each
+        frame encodes the points afresh, with the decision's draws and stop rule). A one-sided
+        view does not show where the target's plane of symmetry lies; the prior (an aircraft's,
+        mirror-symmetric about the box's y = 0) reads the seen flank nearer that plane as a
+        narrower body: a hull's flank 0.3 m nearer scores as a fuselage (issue-17-boxgate-19.md).
+        The minimum over the shifts is the score of the widest reading within the box's error."""
+        out = {}
+        for d in (self.shift, -self.shift):
+            t = lateral(target, d)
+            out[f"{d:+g}"] = float(
+                np.mean(self._draw_scores(prior, points_world, t, rng, stop=True))
+            )
+        return out
 
     def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
         """The score of the points, encoded on their own, averaged over `draws` encoder draws

@@ -1,0 +1,163 @@
+"""Issue 17 (boxgate): the prior's gate under a rough box, end to end.
+
+    python3 scripts/boxgate_probe.py campaign --logs work/suite-dev --dives a,b,... \
+        [--boxes cy0.3,cy-0.3,...] [--set KEY=VALUE ...] --out work/bg/probe.toml
+    python3 scripts/boxgate_probe.py table RUNS_DIR [RUNS_DIR_B] [--base BASE_RUNS]
+
+`campaign` writes a campaign for `hfrecon batch` with one run per dive x moved box: each run's
+`set` moves the dive's own target preset (`<stem>.target.toml` beside its log) by
+`screen_gate.perturbed` (`cyD` / `cxD`: the centre D m along the box's y / x, `yawD`: the heading
+D deg about the box's z, `topD`: the top D m higher, the bottom kept), named `<stem>+<box>`. The
+true boxes are the baseline run's (r42). `table` prints per run the gate's final decision
+(summary.json: weight, score, draws) and the evaluation's surface F, cell F and hits + mirror
+F; with a second folder, the two side by side (the weight / F of B and B - A); `--base` adds the
+dive's true-box row from that folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+BOXES = "cy0.3,cy-0.3,cx0.3,cx-0.3,yaw3,yaw-3,top0.3,top-0.3"
+COMMON = ["output.rerun=false", "output.mcap=false", "output.every=1000000"]
+
+
+def _fmt(v) -> str:
+    return "[" + ", ".join(f"{float(x):.6f}" for x in v) + "]"
+
+
+def moved_sets(target_toml: Path, kind: str) -> list[str]:
+    """The `set` lines that put the dive's box at `kind` (screen_gate.perturbed)."""
+    from scipy.spatial.transform import Rotation
+    from screen_gate import perturbed
+
+    from hfrecon.geometry import TargetFrame, make_T, rpy_matrix
+
+    t = tomllib.loads(target_toml.read_text())["target"]
+    frame = TargetFrame(make_T(rpy_matrix(t["rpy_deg"]), t["center"]), np.asarray(t["size"]))
+    m = perturbed(frame, kind)
+    R, c = m.T_world_target[:3, :3], m.T_world_target[:3, 3]
+    rpy = Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    return [
+        f"target.center={_fmt(c)}",
+        f"target.rpy_deg={_fmt(rpy)}",
+        f"target.size={_fmt(m.size)}",
+    ]
+
+
+def campaign(logs: Path, dives: list[str], kinds: list[str], sets: list[str], out: Path) -> None:
+    """The moved-box campaign file (module note)."""
+    lines = [
+        "# issue 17 (boxgate): moved boxes, made by scripts/boxgate_probe.py campaign",
+        "[campaign]",
+        f'logs = "{logs.resolve()}"',
+        f'pipelines = ["{(ROOT / "pipelines/default.toml").resolve()}"]',
+        "set = " + json.dumps(COMMON + sets),
+        "octomap = false",
+        "plots = false",
+        "",
+    ]
+    for d in dives:
+        for kind in kinds:
+            lines += [
+                "[[run]]",
+                f'log = "{d}.mcap"',
+                f'name = "{d}+{kind}"',
+                "set = " + json.dumps(moved_sets(logs / f"{d}.target.toml", kind)),
+                "",
+            ]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines))
+    print(f"{out}: {len(dives) * len(kinds)} runs")
+
+
+def row(run_dir: Path) -> dict | None:
+    """The gate's final decision and the F numbers of one run folder (None: not finished)."""
+    found = sorted(run_dir.glob("*.summary.json"))  # named after the log, not the run
+    if not found:
+        return None
+    s = found[0]
+    e = s.with_name(s.name.replace(".summary.json", ".eval.json"))
+    if not e.exists():
+        return None
+    g = json.loads(s.read_text())["prior_gate"]["final"]
+    m = json.loads(e.read_text())["methods"]
+    return dict(
+        weight=float(g["weight"]),
+        score=g.get("score"),
+        draws=g.get("draws"),
+        f=m["fused"]["surface"]["fscore"],
+        cell=m["fused"]["cell"]["fscore"],
+        hm=m["hits_mirror"]["surface"]["fscore"],
+        extra=g.get("box_scores"),
+    )
+
+
+def table(a: Path, b: Path | None, base: Path | None) -> None:
+    """Per run: weight, score, F, cell F, hits + mirror (module note)."""
+    names = sorted(p.name for p in a.iterdir() if p.is_dir())
+    head = "| run | weight | score | F | cell F | hits + mirror |"
+    if b is not None:
+        head += " weight B | score B | F B | F B - A | cell F B - A |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    if base is not None:
+        for d in sorted({n.split("+")[0] for n in names}):
+            r = row(base / d)
+            if r is not None:
+                print(f"| {d} (true, base) | {r['weight']:.2f} | {r['score']:.3f} | "
+                      f"{r['f']:.4f} | {r['cell']:.4f} | {r['hm']:.4f} |")  # fmt: skip
+    fa, fb = [], []
+    for n in names:
+        r = row(a / n)
+        if r is None:
+            continue
+        sc = f"{r['score']:.3f}" if r["score"] is not None else "-"
+        line = (
+            f"| {n} | {r['weight']:.2f} | {sc} | {r['f']:.4f} | {r['cell']:.4f} | {r['hm']:.4f} |"
+        )
+        if b is not None:
+            q = row(b / n)
+            if q is None:
+                continue
+            fa.append(r["f"])
+            fb.append(q["f"])
+            sq = f"{q['score']:.3f}" if q["score"] is not None else "-"
+            line += (f" {q['weight']:.2f} | {sq} | {q['f']:.4f} | {q['f'] - r['f']:+.4f} | "
+                     f"{q['cell'] - r['cell']:+.4f} |")  # fmt: skip
+        print(line)
+    if fa:
+        print(f"\nmean F over {len(fa)}: A {np.mean(fa):.4f}, B {np.mean(fb):.4f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("campaign")
+    c.add_argument("--logs", type=Path, default=ROOT / "work/suite-dev")
+    c.add_argument("--dives", required=True, help="comma-separated log stems")
+    c.add_argument("--boxes", default=BOXES)
+    c.add_argument("--set", action="append", default=[], dest="sets")
+    c.add_argument("--out", type=Path, required=True)
+    t = sub.add_parser("table")
+    t.add_argument("runs", type=Path)
+    t.add_argument("runs_b", type=Path, nargs="?", default=None)
+    t.add_argument("--base", type=Path, default=None)
+    a = ap.parse_args()
+    if a.cmd == "campaign":
+        campaign(a.logs, a.dives.split(","), a.boxes.split(","), a.sets, a.out)
+    else:
+        table(a.runs, a.runs_b, a.base)
+
+
+if __name__ == "__main__":
+    main()
