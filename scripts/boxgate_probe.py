@@ -54,8 +54,10 @@ def moved_sets(target_toml: Path, kind: str) -> list[str]:
     ]
 
 
-def campaign(logs: Path, dives: list[str], kinds: list[str], sets: list[str], out: Path) -> None:
-    """The moved-box campaign file (module note)."""
+def campaign(
+    logs: Path, dives: list[str], kinds: list[str], sets: list[str], out: Path, only=()
+) -> None:
+    """The moved-box campaign file (module note); `only`: just these run names."""
     lines = [
         "# issue 17 (boxgate): moved boxes, made by scripts/boxgate_probe.py campaign",
         "[campaign]",
@@ -66,18 +68,18 @@ def campaign(logs: Path, dives: list[str], kinds: list[str], sets: list[str], ou
         "plots = false",
         "",
     ]
-    for d in dives:
-        for kind in kinds:
-            lines += [
-                "[[run]]",
-                f'log = "{d}.mcap"',
-                f'name = "{d}+{kind}"',
-                "set = " + json.dumps(moved_sets(logs / f"{d}.target.toml", kind)),
-                "",
-            ]
+    runs = [(d, k) for d in dives for k in kinds if not only or f"{d}+{k}" in only]
+    for d, kind in runs:
+        lines += [
+            "[[run]]",
+            f'log = "{d}.mcap"',
+            f'name = "{d}+{kind}"',
+            "set = " + json.dumps(moved_sets(logs / f"{d}.target.toml", kind)),
+            "",
+        ]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))
-    print(f"{out}: {len(dives) * len(kinds)} runs")
+    print(f"{out}: {len(runs)} runs")
 
 
 def row(run_dir: Path) -> dict | None:
@@ -148,13 +150,15 @@ def main() -> None:
     c.add_argument("--boxes", default=BOXES)
     c.add_argument("--set", action="append", default=[], dest="sets")
     c.add_argument("--out", type=Path, required=True)
+    c.add_argument("--only", default="", help="comma-separated run names (<stem>+<box>) to keep")
     t = sub.add_parser("table")
     t.add_argument("runs", type=Path)
     t.add_argument("runs_b", type=Path, nargs="?", default=None)
     t.add_argument("--base", type=Path, default=None)
     a = ap.parse_args()
     if a.cmd == "campaign":
-        campaign(a.logs, a.dives.split(","), a.boxes.split(","), a.sets, a.out)
+        only = [v for v in a.only.split(",") if v]
+        campaign(a.logs, a.dives.split(","), a.boxes.split(","), a.sets, a.out, only)
     else:
         table(a.runs, a.runs_b, a.base)
 
