@@ -8,7 +8,11 @@
 `set` moves the dive's own target preset (`<stem>.target.toml` beside its log) by
 `screen_gate.perturbed` (`cyD` / `cxD`: the centre D m along the box's y / x, `yawD`: the heading
 D deg about the box's z, `topD`: the top D m higher, the bottom kept), named `<stem>+<box>`. The
-true boxes are the baseline run's (r42). `table` prints per run the gate's final decision
+true boxes are the baseline run's (r42). `decide` replays each captured gate stream
+(`screen_gate.py capture` of the runs: the cloud, box and generator the run's gate received)
+through the default gate and the gate with `--set` (and `--card`'s range); `instrument` puts the
+default's runs beside a candidate's weights (`decide --json`) and its runs where they differ.
+`table` prints per run the gate's final decision
 (summary.json: weight, score, draws) and the evaluation's surface F, cell F and hits + mirror
 F; with a second folder, the two side by side (the weight / F of B and B - A); `--base` adds the
 dive's true-box row from that folder.
@@ -141,6 +145,88 @@ def table(a: Path, b: Path | None, base: Path | None) -> None:
         print(f"\nmean F over {len(fa)}: A {np.mean(fa):.4f}, B {np.mean(fb):.4f}")
 
 
+def decide(streams: list[Path], sets: list[str], card: Path | None, out: Path | None) -> None:
+    """Per captured gate stream (`screen_gate.py capture` of a run folder: what the run's gate
+    received): the default gate's decision and the gate's with `sets` (and `card`'s range)."""
+    import copy
+    import pickle
+
+    import torch
+
+    from hfrecon.config import load_config
+    from hfrecon.prior.checkpoint import load_prior_weights
+    from hfrecon.prior.gate import PriorGate, gate_range
+    from hfrecon.prior.shape_prior import ShapePrior
+
+    torch.set_num_threads(1)
+    base_cfg = load_config([ROOT / "pipelines/default.toml"])
+    cfg = load_config([ROOT / "pipelines/default.toml"], overrides=sets)
+    prior = ShapePrior.from_config(base_cfg.prior)
+    base = PriorGate.from_config(base_cfg.prior, prior.card, base_cfg.detect)
+    cand = PriorGate.from_config(cfg.prior, prior.card, cfg.detect)
+    if card is not None:
+        p = cfg.prior
+        cand.range = gate_range(
+            load_prior_weights(card)["card"]["gate"],
+            full_quantile=p.gate_full_quantile,
+            zero_quantile=p.gate_zero_quantile,
+            zero_margin=p.gate_zero_margin,
+        )
+    assert base.range is not None and cand.range is not None
+    print(f"sets {sets}; range {cand.range.zero:.3f} .. {cand.range.full:.3f} "
+          f"(default {base.range.zero:.3f} .. {base.range.full:.3f})")  # fmt: skip
+    print(
+        "| run | weight (stored) | default: weight, score | candidate: weight, score | box scores |"
+    )
+    print("|---|---|---|---|---|")
+    recs = []
+    for path in streams:
+        with open(path, "rb") as f:
+            rows = pickle.load(f)
+        for r in rows:
+            d0 = base(prior, r["cloud"], r["target"], copy.deepcopy(r["rng"]))
+            d1 = cand(prior, r["cloud"], r["target"], copy.deepcopy(r["rng"]))
+            bs = " ".join(f"{k}:{v:.2f}" for k, v in (d1.box_scores or {}).items())
+            flag = "" if d0.weight == d1.weight else " CHANGED"
+            print(f"| {r['dive']} | {r['stored']['weight']:.2f} | {d0.weight:.2f} {d0.score:.3f} | "
+                  f"{d1.weight:.2f} {d1.score:.3f} | {bs} |{flag}", flush=True)  # fmt: skip
+            recs.append(dict(dive=r["dive"], w0=d0.weight, s0=d0.score, w1=d1.weight, s1=d1.score,
+                             boxes=d1.box_scores))  # fmt: skip
+    if out is not None:
+        out.write_text(json.dumps(recs, indent=1))
+
+
+def instrument(a: Path, b: Path, decisions: list[Path]) -> None:
+    """The default's runs `a` against a candidate: its weight per run from `decide`'s json, its
+    run in `b` where that weight differs (elsewhere the fused grid is `a`'s)."""
+    dec = {r["dive"]: r for p in decisions for r in json.loads(p.read_text())}
+    print("| run | weight | score | F | cell F | hits + mirror | weight B | score B | F B | "
+          "F B - A | cell F B - A |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    groups: dict[bool, list] = {False: [], True: []}
+    for d in sorted(p for p in a.iterdir() if p.is_dir()):
+        r, q = row(d), dec.get(d.name)
+        if r is None or q is None:
+            continue
+        changed = q["w1"] != r["weight"]
+        rb = row(b / d.name) if changed else r
+        if rb is None:
+            print(f"| {d.name} | pending |")
+            continue
+        air = not d.name.startswith(("ship", "box"))
+        groups[air].append((rb["f"] - r["f"], rb["cell"] - r["cell"], changed, r["f"], rb["f"]))
+        print(f"| {d.name} | {r['weight']:.2f} | {r['score']:.3f} | {r['f']:.4f} | {r['cell']:.4f} "
+              f"| {r['hm']:.4f} | {q['w1']:.2f} | {q['s1']:.3f} | {rb['f']:.4f} | "
+              f"{rb['f'] - r['f']:+.4f} | {rb['cell'] - r['cell']:+.4f} |")  # fmt: skip
+    for air, g in groups.items():
+        if g:
+            v = np.asarray(g, float)
+            print(f"\n{'aircraft' if air else 'non-aircraft'}: {len(g)} runs, {int(v[:, 2].sum())} "
+                  f"weights changed; mean F {v[:, 3].mean():.4f} -> {v[:, 4].mean():.4f} "
+                  f"({v[:, 0].mean():+.4f}), worst {v[:, 0].min():+.4f}, "
+                  f"best {v[:, 0].max():+.4f}; mean cell F {v[:, 1].mean():+.4f}")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -155,8 +241,21 @@ def main() -> None:
     t.add_argument("runs", type=Path)
     t.add_argument("runs_b", type=Path, nargs="?", default=None)
     t.add_argument("--base", type=Path, default=None)
+    d = sub.add_parser("decide")
+    d.add_argument("streams", type=Path, nargs="+")
+    d.add_argument("--set", action="append", default=[], dest="sets")
+    d.add_argument("--card", type=Path, default=None, help="weights file whose gate card to use")
+    d.add_argument("--json", type=Path, default=None)
+    i = sub.add_parser("instrument")
+    i.add_argument("runs", type=Path)
+    i.add_argument("runs_b", type=Path)
+    i.add_argument("decisions", type=Path, nargs="+")
     a = ap.parse_args()
-    if a.cmd == "campaign":
+    if a.cmd == "decide":
+        decide(a.streams, a.sets, a.card, a.json)
+    elif a.cmd == "instrument":
+        instrument(a.runs, a.runs_b, a.decisions)
+    elif a.cmd == "campaign":
         only = [v for v in a.only.split(",") if v]
         campaign(a.logs, a.dives.split(","), a.boxes.split(","), a.sets, a.out, only)
     else:
