@@ -130,14 +130,9 @@ class ReconPipeline:
         target = TargetFrame.from_pose(t.center, t.rpy_deg, t.size)
         workspace = Workspace.from_config(target, cfg.workspace)
         experts = list(cfg.fusion.experts)
-        queued = OutputQueue.DEPTH if cfg.output.threads else 0  # the workers' snapshots
-        check_memory(
-            workspace,
-            cfg.fusion,
-            cfg.workspace.max_memory_gb,
-            snapshots=queued,
-            tie_ahead=cfg.output.threads,  # tie_ahead.start runs only with the threads
-        )
+        threads, budget = cfg.output.threads, cfg.workspace.max_memory_gb
+        queued = OutputQueue.DEPTH if threads else 0  # the workers' snapshots (and tie_ahead)
+        check_memory(workspace, cfg.fusion, budget, snapshots=queued, tie_ahead=threads)
         rule = fusion.rule_from_config(cfg.fusion)
         if hilbert is None:
             from hfrecon.mapping.hilbert import HilbertMap
