@@ -107,7 +107,10 @@ def _cell(h, m, c, g, e, opt, prm, memo):
     h = _calibrated(h, prm[0], memo, 0)
     m = _calibrated(m, prm[1], memo, 1)
     if opt[7] and np.abs(np.float64(h) - 0.5) <= 1e-6 and m > np.float32(0.5):
-        m = np.float32(_sigmoid_w(_poe_term(m), prm[7], memo, 2))
+        if opt[15] and not c > 0:  # counts_x_fused_nohit: no (mirrored) hit in the cell
+            m = np.float32(_sigmoid_w(_poe_term(m), prm[11], memo, 8))
+        else:
+            m = np.float32(_sigmoid_w(_poe_term(m), prm[7], memo, 2))
     gp = np.float64(g)
     if opt[10]:
         gp = _power_memo(_poe_term(g), prm[2], memo, 3)
@@ -147,7 +150,7 @@ def fuse_grid(out, inside, h, m, c, g, e, bits, opt, prm, last_h, last_out, last
     the last call's value where the inputs' bits (`bits`: h, m, c, g, e as uint32) are the
     same (`reuse`); `store`: keep this call's inputs and values for the next one."""
     hb, mb, cb, gb, eb = bits
-    memo = np.full((8, 2), np.nan)  # NaN: equal to no argument
+    memo = np.full((9, 2), np.nan)  # NaN: equal to no argument
     i = -1
     for j in range(out.size):
         if not inside[j]:
@@ -197,7 +200,15 @@ def _plan(grids, rule, experts, prior_weight, free):
         rule = rule.for_prior_weight(prior_weight)
     if rule is fusion.counts_x_fused:
         kw = {"count_floor": 0.0}
-    elif isinstance(rule, partial) and rule.func is fusion.counts_x_fused_floor and not rule.args:
+    elif (
+        isinstance(rule, partial)
+        and not rule.args
+        and rule.func
+        in (
+            fusion.counts_x_fused_floor,
+            fusion.counts_x_fused_nohit,
+        )
+    ):
         kw = rule.keywords
     else:
         return None
@@ -209,19 +220,22 @@ def _plan(grids, rule, experts, prior_weight, free):
     mirror_w, temper = float(kw.get("mirror_weight", 1.0)), float(kw.get("free_temper", 1.0))
     power, occupied = float(kw.get("free_temper_power", 1.0)), kw.get("free_temper_occupied")
     observed = [0 if n == "hilbert" else 1 for n in names if n in ("hilbert", "mirror")]
-    opt = np.zeros(15, np.int64)
+    nohit = kw.get("mirror_weight_nohit") if "counts" in names else None  # unseen_mirror's
+    opt = np.zeros(16, np.int64)
     opt[0], opt[1:1 + len(observed)] = len(observed), observed  # fmt: skip
     opt[3], opt[4] = "prior" in names, "counts" in names
     opt[5] = has_free and floor > free_floor
     opt[6] = 0 if not (has_free and temper < 1.0) else (2 if occupied else 1)
-    opt[7] = mirror_w != 1.0 and "mirror" in names and "hilbert" in names
+    sharpen = mirror_w != 1.0 or (nohit is not None and float(nohit) != 1.0)
+    opt[7] = sharpen and "mirror" in names and "hilbert" in names
+    opt[15] = nohit is not None
     opt[10] = "prior" in names and prior_weight < 1.0
     used = {"hilbert": True, "mirror": "mirror" in names, "counts": "counts" in names,
             "prior": "prior" in names, "free": bool(opt[5] or opt[6])}  # fmt: skip
     opt[11:15] = [used[n] for n in _IN[1:]]
     prm = np.array([hw, mw, prior_weight, floor, free_floor,
                     floor - free_floor, max(floor, 1e-3), mirror_w, temper, 1.0 - temper,
-                    power], np.float64)  # fmt: skip
+                    power, 1.0 if nohit is None else float(nohit)], np.float64)  # fmt: skip
     return [n for n in _IN if used[n]], opt, prm
 
 

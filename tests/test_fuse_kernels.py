@@ -69,6 +69,8 @@ CONFIGS = [
     ["fusion.count_floor_unexplained=0.5", "fusion.mirror_weight_unseen_unexplained=8"],
     ["fusion.mirror_weight_unseen=1", "fusion.mirror_weight_unseen_unexplained=1"],
     ["fusion.hilbert_weight=1", "fusion.mirror_weight=2.5"],
+    ["fusion.mirror_weight_unseen_nohit_unexplained=1.0"],  # counts_x_fused_nohit below weight 1
+    ["fusion.mirror_weight_unseen_nohit_unexplained=2.5", "fusion.mirror_weight_unseen=1"],
     [
         "fusion.count_floor=0",
         "fusion.count_floor_unexplained=0",

@@ -83,7 +83,7 @@ def test_unset_the_rule_is_the_one_before():
         assert isinstance(rule, PriorWeightedFloor) and rule.nohit_without is None
         r0 = rule.for_prior_weight(0.0)
         assert r0.func is counts_x_fused_floor  # pyright: ignore[reportAttributeAccessIssue]
-    assert FusionConfig().mirror_weight_unseen_nohit_unexplained is None
+    assert FusionConfig().mirror_weight_unseen_nohit_unexplained == 1.0  # the default since 19
     with pytest.raises(ValidationError):
         FusionConfig(mirror_weight_unseen_nohit_unexplained=0.0)
 

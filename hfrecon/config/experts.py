@@ -325,7 +325,7 @@ class FusionConfig(Section):
         "(by weight, as count_floor_unexplained); None: the same weight.",
     )
     mirror_weight_unseen_nohit_unexplained: Float | None = Field(
-        default=None,
+        default=1.0,  # issue 17, nineteenth session: docs/dev-notes/issue-17-heldout-19.md
         gt=0,
         description="counts_x_fused: where the gate leaves the prior out, the unseen mirror "
         "weight in cells without a (mirrored) hit (by weight, towards mirror_weight_unseen); "
