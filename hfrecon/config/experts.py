@@ -329,7 +329,8 @@ class FusionConfig(Section):
         gt=0,
         description="counts_x_fused: where the gate leaves the prior out, the unseen mirror "
         "weight in cells without a (mirrored) hit (by weight, towards mirror_weight_unseen); "
-        "None: as in the cells with hits.",
+        "None (or mirror_weight_unseen_unexplained's value): as in the cells with hits, the "
+        "rule before the nineteenth session.",
     )
     mirror_weight_reach: Int = Field(
         default=0,
