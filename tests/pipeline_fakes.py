@@ -79,6 +79,20 @@ class FakePrior:
         return SPHERE_R * d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def grid_files(pipe, out: Path):
+    """(the four files' paths: fused.npz, fused.ply, scene.ply, .mcap; the grid files' sink) of
+    a run of `pipe` into the new folder `out`, as `process` makes them."""
+    from hfrecon import final_mesh
+    from hfrecon.io.sinks import GridFileSink
+
+    out.mkdir()
+    paths = [out / "t.fused.npz", out / "t.fused.ply", out / "t.scene.ply", out / "t.mcap"]
+    mesher = final_mesh.for_files(pipe)
+    return paths, GridFileSink(
+        paths[0], paths[1], pipe.workspace, mesher=mesher, scene_ply_path=paths[2]
+    )
+
+
 def output_digests(folder: Path) -> dict[str, str]:
     """sha256 of every output file of a run folder but those that differ between equal runs (the
     .rrd holds a random recording id, the summary its timings)."""

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from pipeline_fakes import FakeHilbert, FakePrior, grid_files, side_pass
 from test_pipeline_overlap import SMALL
 
-from hfrecon import final_mesh
 from hfrecon.config import load_config
 from hfrecon.io.mcap_sink import McapSink
 from hfrecon.io.rerun_sink import RerunSink
-from hfrecon.io.sinks import CompositeSink, GridFileSink, NullSink
+from hfrecon.io.sinks import CompositeSink, NullSink
 from hfrecon.pipeline import ReconPipeline
 from hfrecon.pipeline_parts import with_last
 
@@ -28,12 +27,7 @@ def _run(tmp_path, threads: bool, name: str, frames: int = FRAMES):
     cfg = load_config(overrides=[*SMALL, f"output.threads={str(threads).lower()}"])
     pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=FakePrior())
     out = tmp_path / name
-    out.mkdir()
-    paths = [out / "t.fused.npz", out / "t.fused.ply", out / "t.scene.ply", out / "t.mcap"]
-    files = GridFileSink(
-        paths[0], paths[1], pipe.workspace, mesher=final_mesh.for_files(pipe),
-        scene_ply_path=paths[2],
-    )  # fmt: skip
+    paths, files = grid_files(pipe, out)
     sinks = CompositeSink(
         {
             "rerun": RerunSink(out / "t.rrd", pipe.target, resolution=0.2),

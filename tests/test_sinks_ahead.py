@@ -10,7 +10,7 @@ import threading
 
 import numpy as np
 import pytest
-from pipeline_fakes import FakeHilbert, FakePrior, side_pass
+from pipeline_fakes import FakeHilbert, FakePrior, grid_files, side_pass
 from test_pipeline_overlap import SMALL
 
 from hfrecon import final_mesh, tie_ahead
@@ -36,12 +36,7 @@ def _run(tmp_path, monkeypatch, threads: bool, hold: bool):
     cfg = load_config(overrides=[*SMALL, f"output.threads={str(threads).lower()}"])
     pipe = ReconPipeline.from_config(cfg, hilbert=FakeHilbert(), prior=FakePrior())
     out = tmp_path / str(threads)
-    out.mkdir()
-    paths = [out / "t.fused.npz", out / "t.fused.ply", out / "t.scene.ply", out / "t.mcap"]
-    files = GridFileSink(
-        paths[0], paths[1], pipe.workspace, mesher=final_mesh.for_files(pipe),
-        scene_ply_path=paths[2],
-    )  # fmt: skip
+    paths, files = grid_files(pipe, out)
     viewers = {
         "rerun": RerunSink(out / "t.rrd", pipe.target, resolution=0.2),
         "mcap": McapSink(paths[3], pipe.target),
