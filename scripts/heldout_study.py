@@ -125,14 +125,12 @@ def refused(
     cfg, run, free, weight: float, mesher, reach: int = -1, crossed: bool = False
 ) -> np.ndarray:
     """The run's fusion of its stored experts at `weight`, as `process` writes it."""
-    grids, mask = run.grids, run.target_mask
+    from eval_gate import refuse  # scripts/eval_gate.py: the one re-fusion of a run's grids
+
+    grids = run.grids
     if reach >= 0:
         grids = unsupported_weight_one(cfg, grids, weight, reach, free if crossed else None)
-    rule = fusion.rule_from_config(cfg.fusion)
-    experts = [e for e in cfg.fusion.experts if e in grids]
-    fused = fusion.fuse(grids, mask, rule, experts, prior_weight=weight, free=free)
-    surface = mesher.surface_grid(fused, mask)
-    return np.asarray(fusion.order_ties(rule, surface, grids, mask), np.float32)
+    return refuse(cfg, mesher, grids, run.target_mask, weight, free)
 
 
 def split(grid: np.ndarray, t: float, ci: cellm.CellIndex, observed, hits) -> dict[str, int]:
