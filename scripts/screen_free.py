@@ -112,7 +112,7 @@ def table(streams: Path, free: Path, kinds: list[str], only: list[str], draws: i
             w, s = k.get("weight", float("nan")), k.get("score", float("nan"))
             sh = shares.mean(0)
             ratio = sh[1] / max(sh[1] + sh[-2], 1e-9)  # among the completion's observed cells
-            recs.append(dict(dive=r["dive"], box=kind, weight=w, score=s,
+            recs.append(dict(dive=r["dive"], box=kind, weight=w, score=s, shape=_shape(r),
                              shares=sh.tolist(), ratio=ratio))  # fmt: skip
             cols = " | ".join(f"{v:.3f}" for v in sh)
             line = f"| {r['dive']} | {kind} | {w:.2f} | {s:.3f} | {cols} | {ratio:.3f} |"
@@ -121,34 +121,48 @@ def table(streams: Path, free: Path, kinds: list[str], only: list[str], draws: i
         out.write_text(json.dumps(dict(settings=SETTINGS, rows=recs), indent=1))
 
 
+def _shape(row: dict) -> str:
+    """The dive's simulated target as `screen_gate.py capture` recorded it; a capture made before
+    it recorded shapes is told by the suite's name prefixes (ship-, box-: suite-dev's only)."""
+    if "shape" in row:
+        return row["shape"]
+    prefix = {"ship-": "ship-hull", "box-": "box-structure"}
+    return next((s for p, s in prefix.items() if row["dive"].startswith(p)), "aircraft")
+
+
 def summary(path: Path) -> None:
-    """Per setting: the range of the free share on the aircraft, the hulls and the boxes over
-    every box change, and whether a threshold puts all hulls on one side of all aircraft."""
+    """Per setting: the range of the free share on the aircraft (at the true box and over every
+    box change) and on each non-aircraft shape (every box change), and whether a threshold puts
+    all non-aircraft cases on one side of all aircraft."""
     rec = json.loads(path.read_text())
     rows, settings = rec["rows"], [tuple(s) for s in rec["settings"]]
     names = [f"free p>={p:g} m{m}" for p, m in settings] + ["near m1"]
     names += ["mirrored p>=1 m1"] if len(rows[0]["shares"]) > len(names) else []
     names += ["free / (free + near)"]
-
-    def group(r):
-        return "hull" if r["dive"].startswith("ship-") else "box" if r["dive"].startswith(
-            "box-") else "aircraft"  # fmt: skip
-
-    print("| statistic | aircraft (true box) | aircraft (all boxes) | hulls (all boxes) | "
-          "boxes (all boxes) | hulls vs aircraft |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+    shapes = sorted({_shape(r) for r in rows} - {"aircraft"})
+    print(
+        "| statistic | aircraft (true box) | aircraft (all boxes) | "
+        + " | ".join(f"{s} (all boxes)" for s in shapes)
+        + " | others vs aircraft |"
+    )
+    print("|---|---|---|" + "---|" * (len(shapes) + 1))
     for i, name in enumerate(names):
         val = [r["shares"][i] if i < len(r["shares"]) else r["ratio"] for r in rows]
-        by = {g: [v for v, r in zip(val, rows, strict=True) if group(r) == g]
-              for g in ("aircraft", "hull", "box")}  # fmt: skip
+        by: dict[str, list[float]] = {}
+        for v, r in zip(val, rows, strict=True):
+            by.setdefault(_shape(r), []).append(v)
         true = [v for v, r in zip(val, rows, strict=True)
-                if group(r) == "aircraft" and r["box"] == "true"]  # fmt: skip
-        a, h, b = by["aircraft"], by["hull"], by["box"]
-        sep = ("hulls above" if min(h) > max(a) else "hulls below" if max(h) < min(a)
-               else f"overlap ({sum(min(h) <= v <= max(h) for v in a)} aircraft cases in the "
-               "hulls' range)")  # fmt: skip
-        print(f"| {name} | {min(true):.3f} .. {max(true):.3f} | {min(a):.3f} .. {max(a):.3f} | "
-              f"{min(h):.3f} .. {max(h):.3f} | {min(b):.3f} .. {max(b):.3f} | {sep} |")  # fmt: skip
+                if _shape(r) == "aircraft" and r["box"] == "true"]  # fmt: skip
+        a, o = by.get("aircraft", []), [v for s in shapes for v in by[s]]
+        if not a or not o:
+            sep = "-"
+        else:
+            sep = ("others above" if min(o) > max(a) else "others below" if max(o) < min(a)
+                   else f"overlap ({sum(min(o) <= v <= max(o) for v in a)} aircraft cases in "
+                   "the others' range)")  # fmt: skip
+        span = [f"{min(by[s]):.3f} .. {max(by[s]):.3f}" for s in shapes]
+        rng = [f"{min(x):.3f} .. {max(x):.3f}" if x else "-" for x in (true, a)]
+        print(f"| {name} | " + " | ".join(rng + span) + f" | {sep} |")
 
 
 def main() -> None:

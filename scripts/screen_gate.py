@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import pickle
 import sys
 import time
@@ -42,6 +43,20 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
+
+
+def source_shape(run) -> str:
+    """The dive's simulated target: a primitive's name (hfrecon.sim.targets.NAMED_TARGETS) or
+    "aircraft" for a mesh file; "unknown" when the log has no truth file beside it."""
+    from hfrecon.evaluation import runs
+    from hfrecon.sim.targets import NAMED_TARGETS
+
+    path = runs.default_truth_path(run)
+    if not path.exists():
+        return "unknown"
+    with np.load(path) as t:
+        source = json.loads(str(t["meta"])).get("source_mesh", "")
+    return source if source in NAMED_TARGETS else "aircraft"
 
 
 def capture(runs_dir: Path, out: Path) -> None:
@@ -62,7 +77,7 @@ def capture(runs_dir: Path, out: Path) -> None:
         pipe, rng = final_gate_stream(run, cfg, prior)
         stored = run.summary["prior_gate"]["final"]
         rows.append(dict(dive=d.name, cloud=pipe.target_cloud.points(), target=pipe.target,
-                         rng=rng, stored=stored))  # fmt: skip
+                         rng=rng, stored=stored, shape=source_shape(run)))  # fmt: skip
         print(d.name, stored["weight"], stored.get("draws"), flush=True)
     with open(out, "wb") as f:
         pickle.dump(rows, f, protocol=pickle.HIGHEST_PROTOCOL)
@@ -73,7 +88,7 @@ def _side_rows(path: Path) -> list[dict]:
         rec = pickle.load(f)
     return [
         dict(dive=f"side-pass run {i + 1}", cloud=g["cloud"], target=g["target"], rng=g["rng"],
-             stored=g["out"].as_dict())
+             stored=g["out"].as_dict(), shape="aircraft")
         for i, g in enumerate(rec["gate"])
     ]  # fmt: skip
 
@@ -230,7 +245,6 @@ def boxes(
 ) -> None:
     """The default gate (with the `--set` overrides) on each stream under perturbed boxes (the
     module note)."""
-    import json
 
     import torch
 
