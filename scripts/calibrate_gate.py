@@ -75,6 +75,7 @@ def view_scores(prior, gate, cfg, path: Path, args, index: int) -> list[float]:
             length = own.uniform(*args.lengths)  # the view's target length, m
             shifted = copy.copy(gate)
             shifted.shift = cfg.prior.gate_shift / length  # in the view's target lengths
+            # (the view's box is 1 long: shift_for caps it at gate_shift_share, in lengths too)
             s = min(s, *shifted.shift_scores(prior, seen, target, own).values())
         out.append(s)
     return out
@@ -147,7 +148,11 @@ def main(argv=None) -> int:
         gate_trim=cfg.prior.gate_trim,
         encoder_points=cfg.prior.encoder_points,
         **(
-            {"shift": cfg.prior.gate_shift, "lengths": list(args.lengths)}
+            {
+                "shift": cfg.prior.gate_shift,
+                "shift_share": cfg.prior.gate_shift_share,
+                "lengths": list(args.lengths),
+            }
             if cfg.prior.gate_shift > 0
             else {}
         ),  # fmt: skip

@@ -86,3 +86,21 @@ def test_gate_shift_comes_from_the_config_and_is_off_by_default():
     assert load_config().prior.gate_shift == 0.0
     cfg = load_config(overrides=["prior.gate_shift=0.3"])
     assert PriorGate.from_config(cfg.prior, None).shift == 0.3
+
+
+@pytest.mark.parametrize("share, moved", [(0.02, 0.2), (0.05, 0.3)])  # BOX is 10 m long
+def test_shift_share_caps_the_shift_at_a_share_of_the_box_length(share, moved):
+    prior = OffsetPrior(BOX, {0.0: 2.0, 0.2: 1.8, -0.2: 0.9, 0.3: 0.6, -0.3: 0.6})
+    g = PriorGate(enabled=True, points=256, trim=0.0, encoder_points=200, range_=RANGE,
+                  draws=1, shift=0.3, shift_share=share)  # fmt: skip
+    d = g(prior, PTS, BOX, np.random.default_rng(1))
+    assert prior.frames == [0.0, moved, -moved]
+    assert d.score == pytest.approx(0.9 if moved == 0.2 else 0.6)
+    assert set(d.box_scores or {}) == {"0", f"{moved:+g}", f"{-moved:+g}"}
+
+
+def test_gate_shift_share_comes_from_the_config_and_is_off_by_default():
+    assert load_config().prior.gate_shift_share is None
+    cfg = load_config(overrides=["prior.gate_shift=0.3", "prior.gate_shift_share=0.025"])
+    g = PriorGate.from_config(cfg.prior, None)
+    assert g.shift_share == 0.025 and g.shift_for(BOX) == pytest.approx(0.25)

@@ -220,6 +220,12 @@ class PriorConfig(Section):
         "lowest score (a one-sided view does not fix the plane of symmetry; the weights' card "
         "must be calibrated with the same shift: scripts/calibrate_gate.py); 0: off.",
     )
+    gate_shift_share: Float | None = Field(
+        default=None,
+        gt=0,
+        description="Cap gate_shift at this share of the box's length (size x): a metre is more"
+        " of a small target's frame (issue-17-shiftcap-20.md); None: no cap.",
+    )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
     )

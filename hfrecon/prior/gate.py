@@ -163,8 +163,10 @@ class PriorGate:
         stop_margin: float = 0.0,
         solver: str = "",
         shift: float = 0.0,
+        shift_share: float | None = None,
     ):
         self.shift = float(shift)  # > 0: also score the box moved +-shift m along its y (min)
+        self.shift_share = shift_share  # the shift at most this share of the box's length
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
@@ -217,6 +219,7 @@ class PriorGate:
             stop_margin=cfg.gate_stop_margin,
             solver=cfg.gate_solver,
             shift=cfg.gate_shift,
+            shift_share=cfg.gate_shift_share,
         )
 
     def flow(self, prior):
@@ -278,7 +281,7 @@ class PriorGate:
         view = self.flow(prior)
         scores = self._draw_scores(view, p, target, rng, stop=True)
         score, boxes = float(np.mean(scores)), None
-        if self.shift > 0 and self.range.weight(score) > 0:
+        if self.shift_for(target) > 0 and self.range.weight(score) > 0:
             boxes = {"0": score} | self.shift_scores(view, p, target, rng)
             score = min(boxes.values())
         decision = self.decide(score, min(len(p), self.points))
@@ -291,13 +294,21 @@ class PriorGate:
         mirror-symmetric about the box's y = 0) reads the seen flank nearer that plane as a
         narrower body: a hull's flank 0.3 m nearer scores as a fuselage (issue-17-boxgate-19.md).
         The minimum over the shifts is the score of the widest reading within the box's error."""
-        out = {}
-        for d in (self.shift, -self.shift):
+        out, shift = {}, self.shift_for(target)
+        for d in (shift, -shift):
             t = lateral(target, d)
             out[f"{d:+g}"] = float(
                 np.mean(self._draw_scores(prior, points_world, t, rng, stop=True))
             )
         return out
+
+    def shift_for(self, target: TargetFrame) -> float:
+        """The lateral shift for this box: `shift`, at most `shift_share` of its length (the
+        prior reads the points in box lengths, so a shift's effect on the score scales as
+        shift / L: 0.3 m is 0.015 L of a 20 m hull, 0.043 L of a 7 m aircraft)."""
+        if self.shift_share is None:
+            return self.shift
+        return min(self.shift, self.shift_share * float(np.asarray(target.size)[0]))
 
     def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
         """The score of the points, encoded on their own, averaged over `draws` encoder draws
