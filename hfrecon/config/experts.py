@@ -221,10 +221,7 @@ class PriorConfig(Section):
         "must be calibrated with the same shift: scripts/calibrate_gate.py); 0: off.",
     )
     gate_shift_share: Float | None = Field(
-        default=None,
-        gt=0,
-        description="Cap gate_shift at this share of the box's length (size x): a metre is more"
-        " of a small target's frame (issue-17-shiftcap-20.md); None: no cap.",
+        default=None, gt=0, description="gate_shift at most this share of the box's length."
     )
     gate_trim: Float = Field(
         default=0.1, ge=0, lt=0.5, description="Share trimmed off each end of the gate's mean."
@@ -250,6 +247,12 @@ class PriorConfig(Section):
         gt=0,
         description="Height above the gate's seabed plane from which a point is scored, m "
         "(None: the detector's cut, max(detect.min_height, 3 sigma of the points below it)).",
+    )
+    gate_seabed_band: Float | None = Field(
+        default=None,
+        gt=0,
+        description="Fit the gate's seabed on the points below the box's bottom face + this, m"
+        " (a hull's flank or a deck above it cannot win the fit); None: on the whole crop.",
     )
     gate_zero_margin: Float = Field(
         default=0.5, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."

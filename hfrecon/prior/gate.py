@@ -164,6 +164,7 @@ class PriorGate:
         solver: str = "",
         shift: float = 0.0,
         shift_share: float | None = None,
+        seabed_band=None,
     ):
         self.shift = float(shift)  # > 0: also score the box moved +-shift m along its y (min)
         self.shift_share = shift_share  # the shift at most this share of the box's length
@@ -171,6 +172,7 @@ class PriorGate:
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
+        self.seabed_band = seabed_band  # has above_seabed_in(points, target) -> mask | None
         self.stop_margin = float(stop_margin)  # > 0: stop the draws once settled (0: off)
         self.solver = str(solver)  # the flow's solver for the gate's likelihoods ("": the prior's)
 
@@ -208,6 +210,18 @@ class PriorGate:
                     cut=cfg.gate_seabed_cut,
                     min_height=detect.min_height,
                 )
+        band = None
+        if detect is not None and cfg.gate_seabed_band is not None:
+            from hfrecon.prior.gate_seabed import BandSeabed
+
+            band = BandSeabed(
+                threshold=cfg.gate_seabed_threshold,
+                iterations=detect.seabed_iterations,
+                max_tilt=cfg.gate_seabed_tilt,
+                cut=cfg.gate_seabed_cut,
+                min_height=detect.min_height,
+                band=cfg.gate_seabed_band,
+            )
         return cls(
             enabled=cfg.gate,
             points=cfg.gate_points,
@@ -220,6 +234,7 @@ class PriorGate:
             solver=cfg.gate_solver,
             shift=cfg.gate_shift,
             shift_share=cfg.gate_shift_share,
+            seabed_band=band,
         )
 
     def flow(self, prior):
@@ -233,12 +248,17 @@ class PriorGate:
         view._cal_cache = OrderedDict()
         return view
 
-    def target_points(self, points_world: np.ndarray) -> np.ndarray:
+    def target_points(self, points_world: np.ndarray, target: TargetFrame | None = None):
         """The measured points above the seabed (all of them without a seabed fit, or when
-        fewer than MIN_SCORED are above it)."""
+        fewer than MIN_SCORED are above it); with `seabed_band` and the box, the seabed fitted
+        near the box's bottom (the whole crop's fit where none is found there)."""
         p = np.asarray(points_world, np.float64)
         if self.seabed is not None:
-            up = self.seabed.above_seabed(p)
+            up = None
+            if self.seabed_band is not None and target is not None:
+                up = self.seabed_band.above_seabed_in(p, target)
+            if up is None:
+                up = self.seabed.above_seabed(p)
             if up.sum() >= MIN_SCORED:
                 p = p[up]
         return p
@@ -277,7 +297,7 @@ class PriorGate:
             return GateDecision("off", 1.0, None, None, 0, None)
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
-        p = self.target_points(points_world)
+        p = self.target_points(points_world, target)
         view = self.flow(prior)
         scores = self._draw_scores(view, p, target, rng, stop=True)
         score, boxes = float(np.mean(scores)), None

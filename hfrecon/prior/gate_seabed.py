@@ -68,3 +68,43 @@ class GateSeabed:
         if self.cut is None:
             return above_plane(p, n, d, min_height=self.min_height, fallback=self.threshold)[0]
         return p @ n + d > self.cut
+
+
+@dataclass(frozen=True)
+class BandSeabed:
+    """The seabed fitted on the points near the box's bottom only (prior.gate_seabed_band,
+    issue-17-shiftcap-20.md). The box says where the target starts (a detected box's bottom is
+    the survey's seabed plane, `target_detect/frame.py`; a hand-written one the target's
+    underside), so the seabed lies within `band` m of that face. In the whole crop a one-sided
+    view shows only a strip of seabed, and a hull's flank (27 deg on ship-stbd-far-noisy) or a
+    barge's deck outnumbers it; below the band's top only the flank's lowest `band` m is left
+    and no deck. A strip does not fix its own roll (any plane within ~30 deg through its middle
+    holds its inliers), so the plane is `level_plane`'s, within `max_tilt` (prior.
+    gate_seabed_tilt) of level, and the cut `GateSeabed`'s (the detector's without `cut`)."""
+
+    threshold: float
+    iterations: int
+    max_tilt: float
+    cut: float | None
+    min_height: float
+    band: float
+
+    def above_seabed_in(self, points: np.ndarray, target) -> np.ndarray | None:
+        """(N,) bool: the points above the band's seabed plane; None when no plane is found
+        among the band's points (fewer than 10 of them, or none within `max_tilt`)."""
+        p = np.asarray(points, np.float64)
+        T = np.asarray(target.T_world_target, np.float64)
+        z = (p - T[:3, 3]) @ T[:3, 2]  # height along the box's own z, from its centre
+        low = p[z < self.band - 0.5 * float(np.asarray(target.size)[2])]
+        if len(low) < 10:
+            return None
+        fit = low[:: max(1, len(low) // SEABED_FIT_POINTS)]
+        plane = level_plane(
+            fit, threshold=self.threshold, iterations=self.iterations, max_tilt=self.max_tilt
+        )
+        if plane is None:
+            return None
+        n, d = plane
+        if self.cut is None:
+            return above_plane(p, n, d, min_height=self.min_height, fallback=self.threshold)[0]
+        return p @ n + d > self.cut
