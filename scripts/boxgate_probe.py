@@ -218,6 +218,10 @@ def instrument(a: Path, b: Path, decisions: list[Path]) -> None:
         print(f"| {d.name} | {r['weight']:.2f} | {r['score']:.3f} | {r['f']:.4f} | {r['cell']:.4f} "
               f"| {r['hm']:.4f} | {q['w1']:.2f} | {q['s1']:.3f} | {rb['f']:.4f} | "
               f"{rb['f'] - r['f']:+.4f} | {rb['cell'] - r['cell']:+.4f} |")  # fmt: skip
+    # runs `decide` replayed but `a` does not hold, with the default's weight: B - A is 0 there
+    # (the weight is the only gate output the fusion reads), so `a` may hold the changed runs only
+    held = {d.name for d in a.iterdir() if d.is_dir()}
+    same = [n for n, q in dec.items() if n not in held and q["w1"] == q["w0"]]
     for air, g in groups.items():
         if g:
             v = np.asarray(g, float)
@@ -225,6 +229,11 @@ def instrument(a: Path, b: Path, decisions: list[Path]) -> None:
                   f"weights changed; mean F {v[:, 3].mean():.4f} -> {v[:, 4].mean():.4f} "
                   f"({v[:, 0].mean():+.4f}), worst {v[:, 0].min():+.4f}, "
                   f"best {v[:, 0].max():+.4f}; mean cell F {v[:, 1].mean():+.4f}")  # fmt: skip
+            k = sum(1 for n in same if (not n.startswith(("ship", "box"))) == air)
+            if k:
+                print(f"  with the {k} unchanged runs not in {a.name} (B - A = 0): mean F "
+                      f"{v[:, 0].sum() / (len(g) + k):+.4f}, cell F "
+                      f"{v[:, 1].sum() / (len(g) + k):+.4f} over {len(g) + k}")  # fmt: skip
 
 
 def main() -> None:
