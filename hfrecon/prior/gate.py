@@ -163,12 +163,16 @@ class PriorGate:
         stop_margin: float = 0.0,
         solver: str = "",
         shift: float = 0.0,
+        shift_share: float | None = None,
+        seabed_band=None,
     ):
         self.shift = float(shift)  # > 0: also score the box moved +-shift m along its y (min)
+        self.shift_share = shift_share  # the shift at most this share of the box's length
         self.enabled, self.points, self.trim = bool(enabled), int(points), float(trim)
         self.encoder_points, self.draws = int(encoder_points), int(draws)
         self.range = range_
         self.seabed = seabed  # has above_seabed(points) -> mask; None: every point is target
+        self.seabed_band = seabed_band  # has above_seabed_in(points, target) -> mask | None
         self.stop_margin = float(stop_margin)  # > 0: stop the draws once settled (0: off)
         self.solver = str(solver)  # the flow's solver for the gate's likelihoods ("": the prior's)
 
@@ -206,6 +210,18 @@ class PriorGate:
                     cut=cfg.gate_seabed_cut,
                     min_height=detect.min_height,
                 )
+        band = None
+        if detect is not None and cfg.gate_seabed_band is not None:
+            from hfrecon.prior.gate_seabed import BandSeabed
+
+            band = BandSeabed(
+                threshold=cfg.gate_seabed_threshold,
+                iterations=detect.seabed_iterations,
+                max_tilt=cfg.gate_seabed_tilt,
+                cut=cfg.gate_seabed_cut,
+                min_height=detect.min_height,
+                band=cfg.gate_seabed_band,
+            )
         return cls(
             enabled=cfg.gate,
             points=cfg.gate_points,
@@ -217,6 +233,8 @@ class PriorGate:
             stop_margin=cfg.gate_stop_margin,
             solver=cfg.gate_solver,
             shift=cfg.gate_shift,
+            shift_share=cfg.gate_shift_share,
+            seabed_band=band,
         )
 
     def flow(self, prior):
@@ -230,12 +248,17 @@ class PriorGate:
         view._cal_cache = OrderedDict()
         return view
 
-    def target_points(self, points_world: np.ndarray) -> np.ndarray:
+    def target_points(self, points_world: np.ndarray, target: TargetFrame | None = None):
         """The measured points above the seabed (all of them without a seabed fit, or when
-        fewer than MIN_SCORED are above it)."""
+        fewer than MIN_SCORED are above it); with `seabed_band` and the box, the seabed fitted
+        near the box's bottom (the whole crop's fit where none is found there)."""
         p = np.asarray(points_world, np.float64)
         if self.seabed is not None:
-            up = self.seabed.above_seabed(p)
+            up = None
+            if self.seabed_band is not None and target is not None:
+                up = self.seabed_band.above_seabed_in(p, target)
+            if up is None:
+                up = self.seabed.above_seabed(p)
             if up.sum() >= MIN_SCORED:
                 p = p[up]
         return p
@@ -274,11 +297,11 @@ class PriorGate:
             return GateDecision("off", 1.0, None, None, 0, None)
         if self.range is None or not hasattr(prior, "calibration"):
             return GateDecision("uncalibrated", 1.0, None, None, 0, None)
-        p = self.target_points(points_world)
+        p = self.target_points(points_world, target)
         view = self.flow(prior)
         scores = self._draw_scores(view, p, target, rng, stop=True)
         score, boxes = float(np.mean(scores)), None
-        if self.shift > 0 and self.range.weight(score) > 0:
+        if self.shift_for(target) > 0 and self.range.weight(score) > 0:
             boxes = {"0": score} | self.shift_scores(view, p, target, rng)
             score = min(boxes.values())
         decision = self.decide(score, min(len(p), self.points))
@@ -291,13 +314,21 @@ class PriorGate:
         mirror-symmetric about the box's y = 0) reads the seen flank nearer that plane as a
         narrower body: a hull's flank 0.3 m nearer scores as a fuselage (issue-17-boxgate-19.md).
         The minimum over the shifts is the score of the widest reading within the box's error."""
-        out = {}
-        for d in (self.shift, -self.shift):
+        out, shift = {}, self.shift_for(target)
+        for d in (shift, -shift):
             t = lateral(target, d)
             out[f"{d:+g}"] = float(
                 np.mean(self._draw_scores(prior, points_world, t, rng, stop=True))
             )
         return out
+
+    def shift_for(self, target: TargetFrame) -> float:
+        """The lateral shift for this box: `shift`, at most `shift_share` of its length (the
+        prior reads the points in box lengths, so a shift's effect on the score scales as
+        shift / L: 0.3 m is 0.015 L of a 20 m hull, 0.043 L of a 7 m aircraft)."""
+        if self.shift_share is None:
+            return self.shift
+        return min(self.shift, self.shift_share * float(np.asarray(target.size)[0]))
 
     def mean_score(self, prior, points_world, target: TargetFrame, rng) -> float:
         """The score of the points, encoded on their own, averaged over `draws` encoder draws
