@@ -12,9 +12,11 @@ import numpy as np
 
 from hfrecon import expert_calibration, fusion_memo, tie_order
 from hfrecon.errors import ConfigError
+from hfrecon.fusion_mirror import local_unseen_mirror as local_unseen_mirror  # re-exported
+from hfrecon.fusion_mirror import sheet_mirror
+from hfrecon.fusion_mirror import unseen_mirror as unseen_mirror
 from hfrecon.tie_order import TIE_EPS as TIE_EPS  # re-exported: the tie order's constants
 from hfrecon.tie_order import TIE_KEEP as TIE_KEEP
-from hfrecon.types import mask_box
 
 # the registry's names as types, so the config validates them (tests keep them equal to RULES)
 RuleName = Literal["product", "poe", "poe_x_prior", "counts_x_fused"]
@@ -65,27 +67,6 @@ def poe_x_prior(experts: dict[str, np.ndarray]) -> np.ndarray:
         return poe(observed)
     p = experts["prior"].astype(np.float64)
     return poe(observed) * p if observed else p
-
-
-def unseen_mirror(
-    experts: dict[str, np.ndarray], weight: float, nohit: float | None = None
-) -> dict[str, np.ndarray]:
-    """The mirror expert's log-odds scaled by `weight` where the Hilbert map is unknown (the
-    never-seen side) and the mirror calls the cell occupied (P_m > 0.5): the only measured
-    evidence there, and as diffuse as the fat shell it copies (docs/fusion.md); by `nohit`
-    instead where the count expert has no (mirrored) hit (P_c = 0; None: `weight`). Free claims,
-    weight 1 or no Hilbert map/mirror: the experts as they are (the same arrays)."""
-    nohit = None if nohit is None or "counts" not in experts else float(nohit)
-    if "mirror" not in experts or "hilbert" not in experts or weight == 1.0 == (nohit or 1.0):
-        return experts
-    m = np.asarray(experts["mirror"])
-    unseen = np.abs(np.asarray(experts["hilbert"], np.float64) - 0.5) <= _UNKNOWN_TOL
-    sel = unseen & (m > 0.5)  # the clip below keeps which side of 0.5 a value is
-    p = np.clip(m[sel].astype(np.float64), _EPS, 1.0 - _EPS)  # only where it is used
-    w = float(weight) if nohit is None else np.where(experts["counts"][sel] > 0, weight, nohit)
-    out = dict(experts, mirror=m.astype(np.float32))  # a copy of the mirror grid
-    out["mirror"][sel] = 1.0 / (1.0 + np.exp(-w * np.log(p / (1.0 - p))))
-    return out
 
 
 def counts_x_fused_floor(
@@ -255,37 +236,16 @@ def tie_break(fused: np.ndarray, counts: np.ndarray, mask: np.ndarray, length: f
     return tie_order.apply(fused, tie_order.parts_of(counts, mask, length))
 
 
-def local_unseen_mirror(
-    grids: dict[str, np.ndarray], mask: np.ndarray, weight: float, reach: int
-) -> np.ndarray:
-    """The mirror grid with `unseen_mirror`'s weight only where, in the reach^3 cells around,
-    the mirror image is known (P_m not 0.5) in more cells than the Hilbert map is (the target's
-    never-seen side, not the seen side's shadow; docs/fusion.md). Outside `mask`: as it is."""
-    from scipy.ndimage import uniform_filter
-
-    m = np.asarray(grids["mirror"], np.float32)
-    box = mask_box(mask, int(reach))
-    if box is None or weight == 1.0:
-        return m
-    h = np.asarray(grids["hilbert"][box], np.float64)
-    seen = uniform_filter((np.abs(h - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
-    known = uniform_filter((np.abs(m[box] - 0.5) > _UNKNOWN_TOL).astype(np.float32), int(reach))
-    sharp = unseen_mirror({"hilbert": h, "mirror": m[box]}, weight)["mirror"]
-    out = m.copy()
-    out[box] = np.where((known > seen) & np.asarray(mask[box], bool), sharp, m[box])
-    return out
-
-
 class SpatialRule:
     """A rule with the steps `fuse` does on the whole grid: the mirror's weight on the unseen
     side only where the mirror knows more (`fusion.mirror_weight_reach`, `local_unseen_mirror`;
     the inner rule then has weight 1), and, after the ridge, the `tie_break` of the grid
-    (`fusion.tie_break_cells`, `order_ties`)."""
+    (`fusion.tie_break_cells`, `order_ties`); `sheet`: the hit-less cells on the mirrored
+    hits' sheet take the hit cells' unseen weight (`fusion.mirror_nohit_sheet`, `_sheet_factor`)."""
 
-    def __init__(
-        self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0, mirror_reach: int = 0
-    ):
-        self.rule, self.tie = rule, float(tie)
+    def __init__(self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0,
+                 mirror_reach: int = 0, sheet: bool = False):  # fmt: skip
+        self.rule, self.tie, self.sheet = rule, float(tie), bool(sheet)
         self.mirror_weight, self.mirror_reach = float(mirror_weight), int(mirror_reach)
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
@@ -320,8 +280,10 @@ def rule_from_config(cfg) -> Rule:
                                   nohit_without=nohit)  # fmt: skip
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
-    if spatial or tie > 0:
-        rule = SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach)
+    sheet = bool(getattr(cfg, "mirror_nohit_sheet", False)) and isinstance(rule, PriorWeightedFloor)
+    if spatial or tie > 0 or sheet:
+        rule = SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach,
+                           sheet=sheet)  # fmt: skip
     return expert_calibration.wrap(rule, cfg)  # fusion.hilbert_weight, mirror_weight, blur
 
 
@@ -350,6 +312,20 @@ def temper_prior(prior: np.ndarray, rule: Rule, weight: float) -> np.ndarray:
     return p**weight
 
 
+def _sheet_factor(rule: Rule, prior_weight: float) -> float:
+    """A `SpatialRule` with `sheet`: its inner rule's unseen mirror weight in the cells with a
+    hit over the one without, at `prior_weight` (1: no sheet, or the two weights equal)."""
+    rule = expert_calibration.inner(rule)
+    if not (isinstance(rule, SpatialRule) and rule.sheet):
+        return 1.0
+    inner = rule.rule
+    if isinstance(inner, PriorWeightedFloor):
+        inner = inner.for_prior_weight(prior_weight)
+    if isinstance(inner, partial) and inner.func is counts_x_fused_nohit:
+        return float(inner.keywords["mirror_weight"]) / float(inner.keywords["mirror_weight_nohit"])
+    return 1.0
+
+
 def fuse(
     grids: dict[str, np.ndarray],
     target_mask: np.ndarray,
@@ -366,6 +342,9 @@ def fuse(
     if not 0.0 <= prior_weight <= 1.0:
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     from hfrecon.fuse_kernels import fuse as one_pass  # the counts rules (issue 18): same bits
+
+    if (k := _sheet_factor(rule, prior_weight)) != 1.0 and {"counts", "mirror"} <= set(experts):
+        grids = dict(grids, mirror=sheet_mirror(grids, target_mask, k))  # hilbert_mirror's sheet
 
     if (out := one_pass(grids, target_mask, rule, experts, prior_weight, free)) is not None:
         return out  # else (other rules, a blur, a mirror reach): numpy's code below

@@ -332,6 +332,12 @@ class FusionConfig(Section):
         "None (or mirror_weight_unseen_unexplained's value): as in the cells with hits, the "
         "rule before the nineteenth session.",
     )
+    mirror_nohit_sheet: Bool = Field(
+        default=False,
+        description="counts_x_fused, with mirror_weight_unseen_nohit_unexplained: the cells "
+        "without a hit on the mirrored hits' thin sheet (hfrecon/fusion_mirror.py hit_sheet) "
+        "take the hit cells' unseen weight; false: only the cells with a hit.",
+    )
     mirror_weight_reach: Int = Field(
         default=0,
         ge=0,
