@@ -121,7 +121,7 @@ def hit_sheet(
         return out
     hb = hit[box]
     cand = mask[box] & ~hb & unseen_cells({k: grids[k][box] for k in ("hilbert", "mirror")})
-    cand &= binary_dilation(hb, np.ones((3, 3, 3), bool))
+    cand &= np.asarray(binary_dilation(hb, np.ones((3, 3, 3), bool)), bool)
     if not cand.any():
         return out
     w = np.where(hb, np.asarray(grids["counts"][box], np.float64), 0.0)
