@@ -313,10 +313,11 @@ def temper_prior(prior: np.ndarray, rule: Rule, weight: float) -> np.ndarray:
 
 
 def _sheet_factor(rule: Rule, prior_weight: float) -> float:
-    """A `SpatialRule` with `sheet`: its inner rule's unseen mirror weight in the cells with a
-    hit over the one without, at `prior_weight` (1: no sheet, or the two weights equal)."""
+    """A `SpatialRule` with `sheet` and the prior left out (`prior_weight` 0; in, even in part,
+    its completion is the prior's: c337-port-far-high F -0.0009 at 0.61): its inner rule's unseen
+    mirror weight in the cells with a hit over the one without (1: none, or the two equal)."""
     rule = expert_calibration.inner(rule)
-    if not (isinstance(rule, SpatialRule) and rule.sheet):
+    if not (isinstance(rule, SpatialRule) and rule.sheet) or prior_weight > 0.0:
         return 1.0
     inner = rule.rule
     if isinstance(inner, PriorWeightedFloor):

@@ -96,10 +96,11 @@ def test_fused_the_hole_reads_as_the_hit_cells_and_the_rest_as_before():
     sharp = unseen_mirror(g, 4.0)["mirror"][8, 8, 8]
     lo = np.log(0.35 / 0.65) + np.log(sharp / (1.0 - sharp))
     np.testing.assert_allclose(a[8, 8, 8], 1.0 / (1.0 + np.exp(-lo)), rtol=1e-5)
-    # the prior in at weight 1: both weights 8, nothing to move (the same bits)
-    np.testing.assert_array_equal(
-        fuse(g, mask, on, NAMES, prior_weight=1.0), fuse(g, mask, off, NAMES, prior_weight=1.0)
-    )
+    # the prior in, at weight 1 (both weights 8) or in part: as without the sheet (the same bits)
+    for w in (1.0, 0.5):
+        np.testing.assert_array_equal(
+            fuse(g, mask, on, NAMES, prior_weight=w), fuse(g, mask, off, NAMES, prior_weight=w)
+        )
 
 
 def test_off_by_default_and_only_with_the_nohit_weight():
