@@ -79,12 +79,17 @@ def local_unseen_mirror(
     return out
 
 
-def _moments(w: np.ndarray, sigma: float) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+def _moments(
+    w: np.ndarray, sigma: float, origin: tuple[int, ...] = (0, 0, 0)
+) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """(window weight, centroid per axis, 3x3 covariance) of the weights `w` in a Gaussian
-    window of `sigma` cells around every cell, in the cells' index coordinates."""
+    window of `sigma` cells around every cell, in index coordinates (`w`'s first cell at
+    `origin`)."""
     from scipy.ndimage import gaussian_filter
 
-    axes = np.meshgrid(*[np.arange(n, dtype=np.float64) for n in w.shape], indexing="ij")
+    axes = np.meshgrid(*[np.arange(n, dtype=np.float64) + o for n, o in zip(w.shape, origin,
+                                                                            strict=True)],
+                       indexing="ij")  # fmt: skip
     s0 = gaussian_filter(w, sigma)
     safe = np.where(s0 > 0, s0, 1.0)
     mu = [gaussian_filter(w * a, sigma) / safe for a in axes]
@@ -125,16 +130,23 @@ def hit_sheet(
     if not cand.any():
         return out
     w = np.where(hb, np.asarray(grids["counts"][box], np.float64), 0.0)
-    s0, mu, cov = _moments(w, float(sigma))
+    # the moments on the candidates' box and the filter's reach (truncate 4) only: at the
+    # candidates every value the three passes read lies inside it, so the same bits as on `box`
+    near = mask_box(cand, int(4.0 * float(sigma) + 0.5))
+    assert near is not None
+    cand = cand[near]
+    s0, mu, cov = _moments(w[near], float(sigma), tuple(int(q.start) for q in near))
     cand &= s0 > 0
     ev, vec = np.linalg.eigh(cov[cand])  # ascending: column 0 the normal of the least spread
-    ijk = np.argwhere(cand).astype(np.float64)
+    ijk = np.argwhere(cand).astype(np.float64) + [q.start for q in near]
     centre = np.stack([m[cand] for m in mu], axis=1)
     across = np.abs(np.einsum("ij,ij->i", ijk - centre, vec[:, :, 0]))
     on = (across <= offset) & (np.sqrt(np.maximum(ev[:, 0], 0.0)) < thick)
     sub = np.zeros(cand.shape, bool)
     sub[cand] = on
-    out[box] = sub
+    whole = np.zeros(hb.shape, bool)
+    whole[near] = sub
+    out[box] = whole
     return out
 
 
