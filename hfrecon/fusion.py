@@ -327,6 +327,15 @@ def _sheet_factor(rule: Rule, prior_weight: float) -> float:
     return 1.0
 
 
+def sheeted(grids: dict[str, np.ndarray], target_mask: np.ndarray, rule: Rule, experts: list[str],
+            prior_weight: float) -> dict[str, np.ndarray]:  # fmt: skip
+    """`grids` with the mirror's hit sheet sharpened (`fusion.mirror_nohit_sheet`, `_sheet_factor`)
+    where the rule asks for it: the first step of `fuse`, before either of its paths."""
+    if (k := _sheet_factor(rule, prior_weight)) != 1.0 and {"counts", "mirror"} <= set(experts):
+        return dict(grids, mirror=sheet_mirror(grids, target_mask, k))
+    return grids
+
+
 def fuse(
     grids: dict[str, np.ndarray],
     target_mask: np.ndarray,
@@ -344,9 +353,7 @@ def fuse(
         raise ConfigError(f"the prior's fusion weight must be in [0, 1], got {prior_weight}")
     from hfrecon.fuse_kernels import fuse as one_pass  # the counts rules (issue 18): same bits
 
-    if (k := _sheet_factor(rule, prior_weight)) != 1.0 and {"counts", "mirror"} <= set(experts):
-        grids = dict(grids, mirror=sheet_mirror(grids, target_mask, k))  # hilbert_mirror's sheet
-
+    grids = sheeted(grids, target_mask, rule, experts, prior_weight)
     if (out := one_pass(grids, target_mask, rule, experts, prior_weight, free)) is not None:
         return out  # else (other rules, a blur, a mirror reach): numpy's code below
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m

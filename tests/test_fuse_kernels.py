@@ -71,6 +71,7 @@ CONFIGS = [
     ["fusion.hilbert_weight=1", "fusion.mirror_weight=2.5"],
     ["fusion.mirror_weight_unseen_nohit_unexplained=1.0"],  # counts_x_fused_nohit below weight 1
     ["fusion.mirror_weight_unseen_nohit_unexplained=2.5", "fusion.mirror_weight_unseen=1"],
+    ["fusion.mirror_nohit_sheet=false"],  # the default: the hit sheet on (weight 0)
     [
         "fusion.count_floor=0",
         "fusion.count_floor_unexplained=0",
@@ -97,7 +98,8 @@ def test_the_kernel_gives_numpys_bits(monkeypatch, overrides, weight):
     rule = fusion.rule_from_config(load_config(overrides=overrides).fusion)
     grids, mask, free = _grids(len(overrides))
     for experts in EXPERT_SETS:
-        kernel = fuse_kernels.fuse(grids, mask, rule, experts, weight, free)
+        sheeted = fusion.sheeted(grids, mask, rule, experts, weight)  # fuse's first step
+        kernel = fuse_kernels.fuse(sheeted, mask, rule, experts, weight, free)
         ref = _numpy_fuse(monkeypatch, grids, mask, rule, experts, prior_weight=weight, free=free)
         if experts == ["prior"] and weight == 0.0:  # no expert left: the Hilbert map, numpy's
             assert kernel is None

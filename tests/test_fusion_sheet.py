@@ -103,8 +103,8 @@ def test_fused_the_hole_reads_as_the_hit_cells_and_the_rest_as_before():
         )
 
 
-def test_off_by_default_and_only_with_the_nohit_weight():
-    assert FusionConfig().mirror_nohit_sheet is False
+def test_on_by_default_and_only_with_the_nohit_weight():
+    assert FusionConfig().mirror_nohit_sheet is True
     rule = rule_from_config(_cfg(mirror_nohit_sheet=True, count_floor_unexplained=0.5,
                                  mirror_weight_unseen_unexplained=None,
                                  mirror_weight_unseen_nohit_unexplained=None))  # fmt: skip

@@ -78,11 +78,10 @@ def test_no_hit_or_zero_length_changes_nothing():
 
 
 def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_floor():
-    plain = rule_from_config(
-        FusionConfig(tie_break_cells=0.0, hilbert_weight=1.0, mirror_weight=1.0)
-    )
+    unit = dict(hilbert_weight=1.0, mirror_weight=1.0, mirror_nohit_sheet=False)
+    plain = rule_from_config(FusionConfig(tie_break_cells=0.0, **unit))
     assert isinstance(plain, PriorWeightedFloor)
-    tb = rule_from_config(FusionConfig(tie_break_cells=4.0, hilbert_weight=1.0, mirror_weight=1.0))
+    tb = rule_from_config(FusionConfig(tie_break_cells=4.0, **unit))
     assert isinstance(tb, SpatialRule) and isinstance(tb.rule, PriorWeightedFloor)
     assert tb.tie == 4.0 and tb.mirror_reach == 0
     g, mask = _grids()

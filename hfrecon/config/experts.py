@@ -249,11 +249,9 @@ class PriorConfig(Section):
         "(None: the detector's cut, max(detect.min_height, 3 sigma of the points below it)).",
     )
     gate_seabed_band: Float | None = Field(
-        default=None,
-        gt=0,
-        description="Fit the gate's seabed on the points below the box's bottom face + this, m"
-        " (a hull's flank or a deck above it cannot win the fit); None: on the whole crop.",
-    )
+        default=None, gt=0, description="Fit the gate's seabed on the points below the box's "
+        "bottom face + this, m (a hull's flank or deck cannot win the fit); None: the whole crop.",
+    )  # fmt: skip
     gate_zero_margin: Float = Field(
         default=0.5, ge=0, description="Weight 0 this many nats below gate_zero_quantile's score."
     )
@@ -338,14 +336,12 @@ class FusionConfig(Section):
         gt=0,
         description="counts_x_fused: where the gate leaves the prior out, the unseen mirror "
         "weight in cells without a (mirrored) hit (by weight, towards mirror_weight_unseen); "
-        "None (or mirror_weight_unseen_unexplained's value): as in the cells with hits, the "
-        "rule before the nineteenth session.",
+        "None (or mirror_weight_unseen_unexplained's value): as in the cells with hits.",
     )
     mirror_nohit_sheet: Bool = Field(
-        default=False,
-        description="counts_x_fused, with mirror_weight_unseen_nohit_unexplained: the cells "
-        "without a hit on the mirrored hits' thin sheet (hfrecon/fusion_mirror.py hit_sheet) "
-        "take the hit cells' unseen weight; false: only the cells with a hit.",
+        default=True,  # issue 17, twentieth session: docs/dev-notes/issue-17-hmfloor-20.md
+        description="With the setting above, prior left out: the hit-less cells on the mirrored "
+        "hits' thin sheet (fusion_mirror.hit_sheet) take the hit cells' weight; false: none.",
     )
     mirror_weight_reach: Int = Field(
         default=0,
