@@ -198,4 +198,38 @@ def main() -> None:
     # unhandled even when it is caught later, and `python -m` then ends the process by SIGINT
     # (-2) instead of exiting with our code. Every string evaluation first clears that mark.
     exec("pass")
-    sys.exit(code)
+    exit_now(code)
+
+
+def exit_now(code: int) -> None:
+    """End the process with `code` without the interpreter's teardown. After a run that
+    teardown frees torch's, numba's and the SDKs' modules and objects one by one: 0.5-0.9 s
+    of a `process` command's wall, and nothing of it reaches a file (every output is closed
+    and under its final name before `run` returns). The exit handlers still run (atexit:
+    logging's flush, temporary folders, a coverage tool's data) and the standard streams are
+    flushed. The interpreter's own exit is kept where it does more than free: a non-daemon
+    thread still running (it waits for it), or a stream that cannot be flushed (a closed
+    pipe: Python's own message and code)."""
+    import atexit
+    import os
+    import threading
+
+    me = threading.current_thread()
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not me):
+        sys.exit(code)
+    if not _flushed():
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    if not _flushed():
+        sys.exit(code)
+    os._exit(code)
+
+
+def _flushed() -> bool:
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except (OSError, ValueError):  # a closed pipe or stream
+        return False
+    return True
