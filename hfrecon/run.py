@@ -66,6 +66,7 @@ def reconstruct(
     the target in the log's points (the summary's target.detected); with `refine_target`, a
     given box is detected again near where it is (target.detected.moved says how far it moved).
     Errors are HfreconErrors."""
+    from hfrecon import warmup
     from hfrecon.atomic import interrupts_remove_partials
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.io.run_folder import RunPaths, make_run_folder
@@ -83,6 +84,7 @@ def reconstruct(
         cfg, target_file, detected = _target_for(log, cfg, detect_target, refine_target)
         stem = cfg.output.name or _log_stem(log)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
+        warmup.load_cached()  # numba's cached kernels: in the set-up, not in the first frames
         created = out is None or not Path(out).exists()
         paths = RunPaths(make_run_folder(out, stem, force=force), stem)
         before = _final_files(paths)
