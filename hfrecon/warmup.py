@@ -7,9 +7,9 @@ factor is counted. `load_cached` loads them during the set-up instead (the issue
 "log index, prior load, numba JIT"): every signature that numba's on-disk cache holds for
 today's source of each kernel, exactly what the first call would load (the same cache entry, so
 the same machine code and bits); an entry of other code (a stale index) is skipped, and a
-signature the cache lacks compiles at its first call as before. A signature loaded but never called is harmless: numba
-compiles or loads an exact match for every new argument type while it may compile (tested), so
-an extra overload never serves a call that another signature would have served.
+signature the cache lacks compiles at its first call as before. A signature loaded but never
+called is harmless: numba compiles or loads an exact match for every new argument type while it
+may compile (tested), so an extra overload never serves a call meant for another signature.
 
 It runs on the calling thread on purpose: the loads hold the GIL nearly all the time (the
 registries are Python imports, the entries unpickle in Python), so a thread beside the imports
