@@ -70,6 +70,7 @@ def bench(log: Path, preset: str, out: Path, sinks_on: bool, profile=None, timel
             profile.disable()
     return dict(
         setup=s["setup_s"],
+        imports=s.get("imports_s", 0.0),
         wall=s["wall_s"],
         cpu=s["cpu_s"],
         rtf=s["real_time_factor"],

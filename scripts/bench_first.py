@@ -1,0 +1,130 @@
+"""A process's first run and the whole command, A B A B in fresh processes (issue 18: a user
+runs one process per dive, so the first run of a process is the user's run).
+
+    nice python3 scripts/bench_first.py runs --baseline-code fe85b22 --pairs 4
+    nice python3 scripts/bench_first.py cli --baseline-code fe85b22 --pairs 3 --archive /tmp/a
+
+`runs`: each pair is two fresh processes, each making one run of the preset (default:
+"default", as scripts/bench_process.py names presets) on the log: A with REV's versions of the
+hfrecon files this tree changed (scripts/code_swap.py, as `bench_process.py --baseline-code`),
+B with this tree's. Printed per process: the run's wall, set-up and imports (its summary) and
+the process's wall from its start to the run's end (it then ends at once, so no teardown is
+counted). `cli`: `python3 -m hfrecon process LOG --out TMP --force` timed whole, from the
+start of the process to its exit, in a `git archive REV` copy of the repository (A, in
+--archive, made when missing; its first run is untimed: numba's cache is per source path) and
+in this tree (B), alternated. Each pair's ratio B/A and the spread are printed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parent
+
+
+def _child(preset: str, rev: str, log: Path) -> None:
+    """One fresh process's first run (`rev` "-": this tree); its numbers as JSON on stdout."""
+    t0 = time.perf_counter()
+    sys.path.insert(0, str(HERE))
+    from bench_process import bench
+    from code_swap import changed_files, swapped
+
+    rev_or_none = None if rev == "-" else rev
+    files = changed_files(rev) if rev_or_none else []
+    with tempfile.TemporaryDirectory() as tmp, swapped(rev_or_none, files):
+        r = bench(log, preset, Path(tmp), True)
+    keep = {k: r[k] for k in ("wall", "setup", "imports")}
+    print(json.dumps(keep | {"to_end": time.perf_counter() - t0}))
+    sys.stdout.flush()
+    os._exit(0)
+
+
+def _first_run(preset: str, rev: str, log: Path) -> dict:
+    t0 = time.perf_counter()
+    args = [sys.executable, __file__, "_child", preset, rev, str(log)]
+    done = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, check=False)
+    wall = time.perf_counter() - t0
+    if done.returncode:
+        raise SystemExit(done.stderr[-3000:])
+    r = json.loads(done.stdout.strip().splitlines()[-1])
+    return r | {"process": wall}
+
+
+def _cli(tree: Path, log: Path) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        args = [sys.executable, "-m", "hfrecon", "process", str(log), "--out", tmp, "--force"]
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        t0 = time.perf_counter()
+        done = subprocess.run(args, cwd=tree, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    if done.returncode:
+        raise SystemExit(done.stderr[-3000:])
+    return wall
+
+
+def _archive(rev: str, where: Path) -> Path:
+    if not (where / "hfrecon").is_dir():
+        where.mkdir(parents=True, exist_ok=True)
+        tar = subprocess.run(["git", "archive", rev], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(where)], input=tar.stdout, check=True)
+    return where
+
+
+def _spread(name: str, values: list[float]) -> str:
+    return (
+        f"{name}: mean {statistics.mean(values):.3f}, min {min(values):.3f}, "
+        f"max {max(values):.3f} (n={len(values)})"
+    )
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "_child":
+        _child(sys.argv[2], sys.argv[3], Path(sys.argv[4]))
+        return
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("what", choices=["runs", "cli"])
+    ap.add_argument("--baseline-code", metavar="REV", required=True)
+    ap.add_argument("--pairs", type=int, default=3)
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--log", type=Path, default=ROOT / "sample_logs/side_pass.mcap")
+    ap.add_argument("--archive", type=Path, help="`cli`: the folder of REV's copy (kept).")
+    args = ap.parse_args()
+    rev = args.baseline_code
+    log = args.log.resolve()
+    ratios: list[float] = []
+    if args.what == "runs":
+        print(
+            "pair: A (REV) | B (this tree): run wall, set-up, imports, to the run's end (process)"
+        )
+        for k in range(args.pairs):
+            a, b = _first_run(args.preset, rev, log), _first_run(args.preset, "-", log)
+            ratios.append(b["to_end"] / a["to_end"])
+            cells = [
+                f"{r['wall']:.2f} {r['setup']:.2f} {r['imports']:.2f} {r['to_end']:.2f} "
+                f"({r['process']:.2f})"
+                for r in (a, b)
+            ]
+            print(f"{k + 1}: {cells[0]} | {cells[1]}  B/A to the end x{ratios[-1]:.3f}", flush=True)
+    else:
+        where = args.archive or Path(tempfile.mkdtemp(prefix=f"hfrecon-{rev}-"))
+        tree = _archive(rev, where)
+        _cli(tree, log)  # numba's cache for the copy's paths (compiles on a new copy)
+        print(f"pair: A (`git archive {rev}` in {tree}) | B (this tree): whole command (s)")
+        for k in range(args.pairs):
+            a, b = _cli(tree, log), _cli(ROOT, log)
+            ratios.append(b / a)
+            print(f"{k + 1}: {a:.2f} | {b:.2f}  B/A x{ratios[-1]:.3f}", flush=True)
+    print(_spread("B/A", ratios))
+
+
+if __name__ == "__main__":
+    main()
