@@ -7,12 +7,15 @@ runs one process per dive, so the first run of a process is the user's run).
 `runs`: each pair is two fresh processes, each making one run of the preset (default:
 "default", as scripts/bench_process.py names presets) on the log: A with REV's versions of the
 hfrecon files this tree changed (scripts/code_swap.py, as `bench_process.py --baseline-code`),
-B with this tree's. Printed per process: the run's wall, set-up and imports (its summary) and
-the process's wall from its start to the run's end (it then ends at once, so no teardown is
-counted). `cli`: `python3 -m hfrecon process LOG --out TMP --force` timed whole, from the
-start of the process to its exit, in a `git archive REV` copy of the repository (A, in
---archive, made when missing; its first run is untimed: numba's cache is per source path) and
-in this tree (B), alternated. Each pair's ratio B/A and the spread are printed at the end.
+B with this tree's. Printed per process: the first run's wall, set-up and imports (its
+summary), the process's wall from its start to that run's end, and the wall of a second run
+in the same process (the first run's extra over it reads through the machine's load better
+than walls of different processes).
+
+`cli`: `python3 -m hfrecon process LOG --out TMP --force` timed whole, from the start of the
+process to its exit, in a `git archive REV` copy of the repository (A, in --archive, made when
+missing; its first run is untimed: numba's cache is per source path) and in this tree (B),
+alternated. Each pair's ratio B/A and the spread are printed at the end.
 """
 
 from __future__ import annotations
@@ -42,8 +45,11 @@ def _child(preset: str, rev: str, log: Path) -> None:
     files = changed_files(rev) if rev_or_none else []
     with tempfile.TemporaryDirectory() as tmp, swapped(rev_or_none, files):
         r = bench(log, preset, Path(tmp), True)
-    keep = {k: r[k] for k in ("wall", "setup", "imports")}
-    print(json.dumps(keep | {"to_end": time.perf_counter() - t0}))
+        to_end = time.perf_counter() - t0
+        again = bench(log, preset, Path(tmp), True)  # the same process's second run
+    keep = {k: r[k] for k in ("wall", "setup", "imports", "cpu")}
+    keep |= {"to_end": to_end, "wall2": again["wall"], "setup2": again["setup"]}
+    print(json.dumps(keep))
     sys.stdout.flush()
     os._exit(0)
 
