@@ -43,7 +43,7 @@ class RunStart:
 
     start_ns: int  # first log time of the file
     duration_s: float  # the log's span: what a progress bar runs over
-    setup_s: float  # reading the log's index, loading the prior (the imports not included)
+    setup_s: float  # the log's index, the prior, numba's cached kernels (not the imports)
     folder: Path
     imports_s: float = 0.0  # the run's first imports of its modules (torch, numba, the SDKs)
 
