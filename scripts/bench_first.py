@@ -108,18 +108,22 @@ def main() -> None:
     log = args.log.resolve()
     ratios: list[float] = []
     if args.what == "runs":
-        print(
-            "pair: A (REV) | B (this tree): run wall, set-up, imports, to the run's end (process)"
-        )
+        print("pair: A (REV) | B (this tree): first run's wall, set-up, imports, to its end;")
+        print("      the second run's wall; the first's extra wall over it")
+        extra: dict[str, list[float]] = {"A": [], "B": []}
         for k in range(args.pairs):
             a, b = _first_run(args.preset, rev, log), _first_run(args.preset, "-", log)
             ratios.append(b["to_end"] / a["to_end"])
-            cells = [
-                f"{r['wall']:.2f} {r['setup']:.2f} {r['imports']:.2f} {r['to_end']:.2f} "
-                f"({r['process']:.2f})"
-                for r in (a, b)
-            ]
+            cells = []
+            for side, r in (("A", a), ("B", b)):
+                extra[side].append(r["wall"] - r["wall2"])
+                cells.append(
+                    f"{r['wall']:.2f} {r['setup']:.2f} {r['imports']:.2f} {r['to_end']:.2f}; "
+                    f"{r['wall2']:.2f}; {extra[side][-1]:+.2f}"
+                )
             print(f"{k + 1}: {cells[0]} | {cells[1]}  B/A to the end x{ratios[-1]:.3f}", flush=True)
+        for side, values in extra.items():
+            print(_spread(f"{side}'s first-run extra wall (s)", values))
     else:
         where = args.archive or Path(tempfile.mkdtemp(prefix=f"hfrecon-{rev}-"))
         tree = _archive(rev, where)
