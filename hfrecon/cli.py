@@ -205,12 +205,11 @@ def exit_now(code: int) -> None:
     """End the process with `code` without the interpreter's teardown. After a run that
     teardown frees torch's, numba's and the SDKs' modules and objects one by one (0.9-1.0 s
     of the side pass's `process` at load 2, more under load), and nothing of it reaches a
-    file (every output is closed and under its final name before `run` returns). The exit
-    handlers still run (atexit:
-    logging's flush, temporary folders, a coverage tool's data) and the standard streams are
-    flushed. The interpreter's own exit is kept where it does more than free: a non-daemon
-    thread still running (it waits for it), or a stream that cannot be flushed (a closed
-    pipe: Python's own message and code)."""
+    file: every output is closed and under its final name before `run` returns. The exit
+    handlers still run (atexit: logging's flush, temporary folders, a coverage tool's data)
+    and the standard streams are flushed. The interpreter's own exit is kept where it does
+    more than free: a non-daemon thread still running (it waits for it), or a stream that
+    cannot be flushed (a closed pipe: Python's own message and code)."""
     import atexit
     import os
     import threading
