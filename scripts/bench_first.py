@@ -3,6 +3,7 @@ runs one process per dive, so the first run of a process is the user's run).
 
     nice python3 scripts/bench_first.py runs --baseline-code fe85b22 --pairs 4
     nice python3 scripts/bench_first.py cli --baseline-code fe85b22 --pairs 3 --archive /tmp/a
+    nice python3 scripts/bench_first.py phases --baseline-code fe85b22 --pairs 3 --archive /tmp/a
 
 `runs`: each pair is two fresh processes, each making one run of the preset (default:
 "default", as scripts/bench_process.py names presets) on the log: A with REV's versions of the
@@ -15,7 +16,10 @@ than walls of different processes).
 `cli`: `python3 -m hfrecon process LOG --out TMP --force` timed whole, from the start of the
 process to its exit, in a `git archive REV` copy of the repository (A, in --archive, made when
 missing; its first run is untimed: numba's cache is per source path) and in this tree (B),
-alternated. Each pair's ratio B/A and the spread are printed at the end.
+alternated. `phases`: the same two commands with their phases stamped (the CLI's import, the
+config, the run's imports, set-up, run, the table and the exit: from the last exit handler
+to the process's end), alternated. Each pair's ratio B/A and the spread are printed at the
+end (`runs`, `cli`).
 """
 
 from __future__ import annotations
@@ -32,6 +36,37 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 HERE = Path(__file__).resolve().parent
+
+# `phases`: the command run by the CLI's own code, its phases stamped (time.time(), so that the
+# parent can stamp the process's end); the last stamp is taken in an exit handler
+PHASES = r"""
+import atexit, json, os, sys, time
+stamps = [("start", time.time())]
+import hfrecon.cli as cli
+stamps.append(("cli_import", time.time()))
+import hfrecon.run as run
+plain = run.reconstruct
+def reconstruct(*a, on_start=None, **k):
+    stamps.append(("config", time.time()))
+    def started(s):
+        stamps.append(("imports", stamps[-1][1] + s.imports_s))
+        stamps.append(("setup", time.time()))
+        on_start(s)
+    r = plain(*a, on_start=started, **k)
+    stamps.append(("run", time.time()))
+    return r
+run.reconstruct = reconstruct
+def dump():
+    stamps.append(("table", time.time()))
+    with open(os.environ["PHASES_OUT"], "w") as f:
+        json.dump(stamps, f)
+atexit.register(dump)
+if hasattr(cli, "exit_now"):
+    cli.main()
+code = cli.run(sys.argv[1:])  # a main without exit_now: its way out
+exec("pass")
+sys.exit(code)
+"""
 
 
 def _child(preset: str, rev: str, log: Path) -> None:
@@ -77,6 +112,25 @@ def _cli(tree: Path, log: Path) -> float:
     return wall
 
 
+def _phases(tree: Path, log: Path) -> dict[str, float]:
+    """The command's phases in `tree` (s): the CLI's import, the config, the run's imports,
+    its set-up, the run, the table, the exit (the last exit handler to the process's end)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "phases.json"
+        env = dict(os.environ, PYTHONPATH=str(tree), PHASES_OUT=str(out))
+        args = [sys.executable, "-c", PHASES, "process", str(log), "--out", f"{tmp}/o", "--force"]
+        t0 = time.time()
+        done = subprocess.run(args, cwd=tree, env=env, capture_output=True, text=True)
+        t1 = time.time()
+        if done.returncode:
+            raise SystemExit(done.stderr[-3000:])
+        stamps = json.loads(out.read_text())
+    got, last = {}, t0
+    for name, t in stamps:
+        got[name], last = t - last, t
+    return got | {"exit": t1 - last, "total": t1 - t0}
+
+
 def _archive(rev: str, where: Path) -> Path:
     if not (where / "hfrecon").is_dir():
         where.mkdir(parents=True, exist_ok=True)
@@ -97,7 +151,7 @@ def main() -> None:
         _child(sys.argv[2], sys.argv[3], Path(sys.argv[4]))
         return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("what", choices=["runs", "cli"])
+    ap.add_argument("what", choices=["runs", "cli", "phases"])
     ap.add_argument("--baseline-code", metavar="REV", required=True)
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--preset", default="default")
@@ -124,6 +178,17 @@ def main() -> None:
             print(f"{k + 1}: {cells[0]} | {cells[1]}  B/A to the end x{ratios[-1]:.3f}", flush=True)
         for side, values in extra.items():
             print(_spread(f"{side}'s first-run extra wall (s)", values))
+    elif args.what == "phases":
+        where = args.archive or Path(tempfile.mkdtemp(prefix=f"hfrecon-{rev}-"))
+        tree = _archive(rev, where)
+        _cli(tree, log)  # numba's cache for the copy's paths (compiles on a new copy)
+        print(f"pair: A (`git archive {rev}` in {tree}) | B (this tree): phases (s)")
+        for k in range(args.pairs):
+            for side, t in (("A", tree), ("B", ROOT)):
+                got = _phases(t, log)
+                print(f"{k + 1} {side}: " + " ".join(f"{n} {v:.2f}" for n, v in got.items()))
+            sys.stdout.flush()
+        return
     else:
         where = args.archive or Path(tempfile.mkdtemp(prefix=f"hfrecon-{rev}-"))
         tree = _archive(rev, where)
