@@ -84,7 +84,7 @@ def reconstruct(
         cfg, target_file, detected = _target_for(log, cfg, detect_target, refine_target)
         stem = cfg.output.name or _log_stem(log)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
-        warmup.load_cached()  # numba's cached kernels: in the set-up, not in the first frames
+        warm = warmup.load_cached()  # numba's kernels runs call: here, not in the first frames
         created = out is None or not Path(out).exists()
         paths = RunPaths(make_run_folder(out, stem, force=force), stem)
         before = _final_files(paths)
@@ -97,6 +97,7 @@ def reconstruct(
         except BaseException:
             _remove_unfinished(paths, before, created)
             raise
+        warm.remember()  # the kernels this run called first: the next process loads them here
     outputs = {k: Path(v) for k, v in summary["outputs"].items()} | {"summary": paths.summary}
     return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
 

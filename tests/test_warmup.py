@@ -1,5 +1,7 @@
-"""numba's cached kernels are loaded in the run's set-up (hfrecon.warmup), never compiled there."""
+"""The cached kernels that runs called are loaded in a run's set-up (hfrecon.warmup), never
+compiled there."""
 
+import json
 import re
 import signal
 import subprocess
@@ -32,35 +34,46 @@ import json, sys
 sys.path.insert(0, sys.argv[1])
 from hfrecon import warmup
 import kern
-n, _ = warmup.load_cached(("kern",))
+warm = warmup.load_cached(("kern",))
+n = warm.loaded
+if sys.argv[2:] == ["call"]:  # a run's calls, remembered at its end
+    kern.twice(1.5), kern.twice(3)
+    warm.remember()
 d = kern.twice
 hits, misses = sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values())
 print(json.dumps({"n": n, "sigs": [str(s) for s in d.signatures], "hits": hits, "misses": misses}))
 """
 
 
-def _probe(folder: Path) -> dict:
+def _probe(folder: Path, *call: str) -> dict:
     import json
 
     done = subprocess.run(
-        [sys.executable, "-c", PROBE, str(folder)], capture_output=True, text=True, cwd=ROOT
+        [sys.executable, "-c", PROBE, str(folder), *call],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
     )
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_the_cached_signatures_are_loaded_and_nothing_is_compiled(tmp_path):
+def test_the_signatures_runs_called_are_loaded_and_nothing_is_compiled(tmp_path):
     (tmp_path / "kern.py").write_text(KERNEL.format(factor=2))
-    assert _probe(tmp_path) == {"n": 0, "sigs": [], "hits": 0, "misses": 0}  # no cache yet
-    fill = (
-        "import sys; sys.path.insert(0, sys.argv[1]); import kern; kern.twice(1.5), kern.twice(3)"
-    )
-    subprocess.run([sys.executable, "-c", fill, str(tmp_path)], check=True)
-    got = _probe(tmp_path)  # a fresh process: both signatures from the cache, none compiled
+    none = {"n": 0, "sigs": [], "hits": 0, "misses": 0}
+    assert _probe(tmp_path) == none  # no cache yet
+    called = _probe(tmp_path, "call")  # compiles both, caches them, records them
+    assert called["n"] == 0 and called["misses"] == 2
+    record = tmp_path / "__pycache__" / warmup.RECORD
+    assert sorted(json.loads(record.read_text())["kern.twice"]) == ["(float64,)", "(int64,)"]
+    got = _probe(tmp_path)  # a fresh process: both from the cache in the set-up, none compiled
     assert got["n"] == 2 and sorted(got["sigs"]) == ["(float64,)", "(int64,)"]
     assert got["hits"] == 2 and got["misses"] == 0
+    record.write_text(json.dumps({"kern.twice": ["(int64,)"]}))  # cached, but one recorded
+    assert _probe(tmp_path)["sigs"] == ["(int64,)"]
     (tmp_path / "kern.py").write_text(KERNEL.format(factor=3))  # the source changed: stale
-    assert _probe(tmp_path) == {"n": 0, "sigs": [], "hits": 0, "misses": 0}
+    record.write_text(json.dumps({"kern.twice": ["(float64,)", "(int64,)"]}))
+    assert _probe(tmp_path) == none
 
 
 def test_a_loaded_signature_never_serves_a_call_of_other_types():
@@ -100,13 +113,15 @@ def test_another_numbas_internals_load_nothing_and_the_run_goes_on(monkeypatch):
         _enabled = True
 
     monkeypatch.setattr(_perm._shuffled, "_cache", Bare())
-    n, _ = warmup.load_cached(("hfrecon.mapping._perm",))
-    assert n == 0
+    warm = warmup.load_cached(("hfrecon.mapping._perm",))
+    assert warm.loaded == 0
+    warm.remember()  # nothing to record, nothing raised
 
 
 def test_the_frame_loop_loads_no_kernel_after_the_set_up(tmp_path):
-    # two fresh processes: the first fills numba's cache where it is cold; in the second every
-    # kernel load happens before on_start (counts' pass kernel, made on first use, aside)
+    # two fresh processes: the first fills numba's cache where it is cold and records what it
+    # called; in the second every kernel load happens before on_start (counts' pass kernel,
+    # made on first use, aside)
     code = textwrap.dedent(
         """
         import sys, time
@@ -149,7 +164,7 @@ def test_ctrl_c_in_the_warm_up_waits_for_the_load_and_leaves_no_folder(tmp_path,
             for _ in range(1000):
                 pass
             seen.append("loaded")
-        return 1, 0.0
+        return warmup.Warm(1, 0.0)
 
     monkeypatch.setattr(warmup, "load_cached", load_cached)
     out = tmp_path / "o"
@@ -162,7 +177,7 @@ def test_bad_weights_still_fail_in_one_line_before_any_file(tmp_path, capsys, mo
     from hfrecon.cli import run
 
     calls = []
-    monkeypatch.setattr(warmup, "load_cached", lambda: calls.append(1) or (0, 0.0))
+    monkeypatch.setattr(warmup, "load_cached", lambda: calls.append(1) or warmup.Warm(0, 0.0))
     (tmp_path / "bad.pt").write_bytes(b"not a weights file")
     out = tmp_path / "o"
     argv = ["process", str(TINY), "--set", f'prior.weights="{tmp_path / "bad.pt"}"']
