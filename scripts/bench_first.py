@@ -92,7 +92,8 @@ def _child(preset: str, rev: str, log: Path) -> None:
 def _first_run(preset: str, rev: str, log: Path) -> dict:
     t0 = time.perf_counter()
     args = [sys.executable, __file__, "_child", preset, rev, str(log)]
-    done = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, check=False)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))  # this tree's hfrecon, not an installed one
+    done = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, env=env, check=False)
     wall = time.perf_counter() - t0
     if done.returncode:
         raise SystemExit(done.stderr[-3000:])
