@@ -64,7 +64,8 @@ RECORD = "hfrecon-run-kernels.json"  # in each cache folder: {"module.qualname":
 def load_cached(modules: tuple[str, ...] = KERNEL_MODULES) -> Warm:
     """Load the recorded, cached signatures of every kernel of `modules` into its dispatcher.
     The result counts them and `remember`s, after the run, what the run called besides. A numba
-    without the cache internals used here loads nothing (the first calls load as before)."""
+    without the cache internals used here, or a file it cannot read, loads nothing more (the
+    first calls load as before)."""
     t0 = time.perf_counter()
     n = 0
     try:
@@ -74,7 +75,9 @@ def load_cached(modules: tuple[str, ...] = KERNEL_MODULES) -> Warm:
             folder = Path(d._cache._cache_path)
             wanted = _record(records, folder).get(_name(d), ())
             n += _load(d, set(wanted)) if wanted else 0
-    except (AttributeError, TypeError) as e:  # another numba's internals
+    except Exception as e:  # another numba's internals, an unreadable file: as before
+        if _interrupted(e):  # numba turned a Ctrl-C into its own error: still the Ctrl-C
+            raise
         log_.debug("kernel warm-up skipped: %s", e)
         return Warm(n, time.perf_counter() - t0, {})
     before = {d: set(d.overloads) for d in kernels}
@@ -94,16 +97,27 @@ class Warm:
         of their cache folder (an atomic replace; a folder that cannot be written keeps none:
         those load at their first call, as before)."""
         new: dict[Path, dict[str, set[str]]] = {}
-        for d, had in self.before.items():
-            called = {str(sig) for sig in d.overloads if sig not in had}
-            if called:
-                folder = Path(d._cache._cache_path)
-                new.setdefault(folder, {}).setdefault(_name(d), set()).update(called)
-        for folder, names in new.items():
-            try:
+        try:
+            for d, had in self.before.items():
+                called = {str(sig) for sig in list(d.overloads) if sig not in had}
+                if called:
+                    folder = Path(d._cache._cache_path)
+                    new.setdefault(folder, {}).setdefault(_name(d), set()).update(called)
+            for folder, names in new.items():
                 _write(folder, names)
-            except (OSError, ValueError) as e:
-                log_.debug("kernel record not written: %s", e)
+        except Exception as e:  # a record is a help, never a reason for a finished run to fail
+            log_.debug("kernel record not written: %s", e)
+
+
+def _interrupted(e: BaseException) -> bool:
+    seen: set[int] = set()
+    link: BaseException | None = e
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return True
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return False
 
 
 def _dispatchers(modules: tuple[str, ...]) -> Iterator:

@@ -118,6 +118,22 @@ def test_another_numbas_internals_load_nothing_and_the_run_goes_on(monkeypatch):
     warm.remember()  # nothing to record, nothing raised
 
 
+def test_an_interrupt_that_numba_wrapped_is_not_swallowed(monkeypatch):
+    def load(dispatcher, wanted):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise RuntimeError("numba cleaning up") from e
+
+    monkeypatch.setattr(warmup, "_record", lambda records, folder: {"x": ["y"]})
+    monkeypatch.setattr(warmup, "_name", lambda d: "x")
+    monkeypatch.setattr(warmup, "_load", load)
+    with pytest.raises(RuntimeError, match="cleaning up"):
+        warmup.load_cached(("hfrecon.mapping._perm",))
+    monkeypatch.setattr(warmup, "_load", lambda d, w: 1 / 0)  # any other error: none loaded
+    assert warmup.load_cached(("hfrecon.mapping._perm",)).loaded == 0
+
+
 def test_the_frame_loop_loads_no_kernel_after_the_set_up(tmp_path):
     # two fresh processes: the first fills numba's cache where it is cold and records what it
     # called; in the second every kernel load happens before on_start (counts' pass kernel,
