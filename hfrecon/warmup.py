@@ -149,8 +149,14 @@ def _write(folder: Path, names: dict[str, set[str]]) -> None:
     old = _record({}, folder)
     data = {k: sorted(set(old.get(k, ())) | names.get(k, set())) for k in {*old, *names}}
     with tempfile.NamedTemporaryFile("w", dir=folder, suffix=".partial", delete=False) as f:
-        json.dump(data, f, indent=0, sort_keys=True)
-    os.replace(f.name, folder / RECORD)
+        try:
+            json.dump(data, f, indent=0, sort_keys=True)
+            f.close()
+            os.replace(f.name, folder / RECORD)
+        except BaseException:
+            f.close()
+            os.unlink(f.name)
+            raise
 
 
 def _load(dispatcher, wanted: set[str]) -> int:
