@@ -43,7 +43,7 @@ class RunStart:
 
     start_ns: int  # first log time of the file
     duration_s: float  # the log's span: what a progress bar runs over
-    setup_s: float  # the log's index, the prior, numba's cached kernels (not the imports)
+    setup_s: float  # reading the log's index, loading the prior (the imports not included)
     folder: Path
     imports_s: float = 0.0  # the run's first imports of its modules (torch, numba, the SDKs)
 
@@ -66,7 +66,6 @@ def reconstruct(
     the target in the log's points (the summary's target.detected); with `refine_target`, a
     given box is detected again near where it is (target.detected.moved says how far it moved).
     Errors are HfreconErrors."""
-    from hfrecon import warmup
     from hfrecon.atomic import interrupts_remove_partials
     from hfrecon.io.mcap_source import FrameSource
     from hfrecon.io.run_folder import RunPaths, make_run_folder
@@ -84,7 +83,6 @@ def reconstruct(
         cfg, target_file, detected = _target_for(log, cfg, detect_target, refine_target)
         stem = cfg.output.name or _log_stem(log)
         pipe = ReconPipeline.from_config(cfg)  # checks the memory budget, loads the prior
-        warm = warmup.load_cached()  # numba's kernels runs call: here, not in the first frames
         created = out is None or not Path(out).exists()
         paths = RunPaths(make_run_folder(out, stem, force=force), stem)
         before = _final_files(paths)
@@ -97,7 +95,6 @@ def reconstruct(
         except BaseException:
             _remove_unfinished(paths, before, created)
             raise
-        warm.remember()  # the kernels this run called first: the next process loads them here
     outputs = {k: Path(v) for k, v in summary["outputs"].items()} | {"summary": paths.summary}
     return RunSummary(folder=paths.folder, stem=stem, summary=summary, outputs=outputs)
 

@@ -131,10 +131,7 @@ class _progress:
         )
         self.progress.__enter__()
         self.task = self.progress.add_task(
-            "reading the log's index, loading the prior and the kernels",
-            total=None,
-            frames=0,
-            fps=0.0,
+            "reading the log's index, loading the prior", total=None, frames=0, fps=0.0
         )
         return self
 
