@@ -78,10 +78,13 @@ def test_no_hit_or_zero_length_changes_nothing():
 
 
 def test_rule_from_config_wraps_only_when_asked_and_keeps_the_prior_weighted_floor():
-    unit = dict(hilbert_weight=1.0, mirror_weight=1.0, mirror_nohit_sheet=False)
-    plain = rule_from_config(FusionConfig(tie_break_cells=0.0, **unit))
+    def unit(tie: float) -> FusionConfig:  # the hit sheet off: it wraps the rule too
+        return FusionConfig(tie_break_cells=tie, hilbert_weight=1.0, mirror_weight=1.0,
+                            mirror_nohit_sheet=False)  # fmt: skip
+
+    plain = rule_from_config(unit(0.0))
     assert isinstance(plain, PriorWeightedFloor)
-    tb = rule_from_config(FusionConfig(tie_break_cells=4.0, **unit))
+    tb = rule_from_config(unit(4.0))
     assert isinstance(tb, SpatialRule) and isinstance(tb.rule, PriorWeightedFloor)
     assert tb.tie == 4.0 and tb.mirror_reach == 0
     g, mask = _grids()
