@@ -192,6 +192,7 @@ class PriorGate:
                 zero_margin=cfg.gate_zero_margin,
             )
         seabed = None
+        band = None
         if detect is not None:
             from hfrecon.target_detect.detector import Detector
 
@@ -200,28 +201,15 @@ class PriorGate:
             seabed = replace(
                 Detector.from_config(detect), seabed_threshold=cfg.gate_seabed_threshold
             )
+            from hfrecon.prior.gate_seabed import BandSeabed, GateSeabed
+
+            fit = GateSeabed(threshold=cfg.gate_seabed_threshold, max_tilt=cfg.gate_seabed_tilt,
+                             iterations=detect.seabed_iterations, cut=cfg.gate_seabed_cut,
+                             min_height=detect.min_height)  # fmt: skip
             if cfg.gate_seabed_tilt != 30.0 or cfg.gate_seabed_cut is not None:
-                from hfrecon.prior.gate_seabed import GateSeabed
-
-                seabed = GateSeabed(
-                    threshold=cfg.gate_seabed_threshold,
-                    iterations=detect.seabed_iterations,
-                    max_tilt=cfg.gate_seabed_tilt,
-                    cut=cfg.gate_seabed_cut,
-                    min_height=detect.min_height,
-                )
-        band = None
-        if detect is not None and cfg.gate_seabed_band is not None:
-            from hfrecon.prior.gate_seabed import BandSeabed
-
-            band = BandSeabed(
-                threshold=cfg.gate_seabed_threshold,
-                iterations=detect.seabed_iterations,
-                max_tilt=cfg.gate_seabed_tilt,
-                cut=cfg.gate_seabed_cut,
-                min_height=detect.min_height,
-                band=cfg.gate_seabed_band,
-            )
+                seabed = fit
+            if cfg.gate_seabed_band is not None:
+                band = BandSeabed(**asdict(fit), band=cfg.gate_seabed_band)
         return cls(
             enabled=cfg.gate,
             points=cfg.gate_points,
