@@ -11,13 +11,27 @@ def ransac_plane(points, *, threshold, iterations, seed=0, max_tilt=30.0):
     """The RANSAC plane within `max_tilt` degrees of level, before any refit: (unit normal up,
     offset d, score) with n.x + d = 0, or None when no such plane was drawn. Score: inliers
     minus the points more than 3 `threshold` under it (a plane below everything scores its
-    inliers; one cutting through the target fewer: points far under a seabed are impossible)."""
+    inliers; one cutting through the target fewer: points far under a seabed are impossible).
+
+    Issue 18: the draws come first (the generator serves nothing else here, so they are the
+    same triples), their normals are crossed in one call (elementwise: the same bits as one by
+    one), and each candidate's score is counted in one pass of a numba kernel
+    (`_ransac_kernels.plane_score`) instead of numpy's temporaries and a threaded BLAS product
+    per draw (0.05 -> ~0.015 CPU s a fit of 20,000 points, 400 draws: one per gate run)."""
+    from hfrecon.target_detect._ransac_kernels import plane_score
+
     rng = np.random.default_rng(seed)
     cos = math.cos(math.radians(max_tilt))
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    m = len(points)
+    picks = [rng.choice(m, 3, replace=False) for _ in range(iterations)]
+    if not picks:
+        return None
+    a, b, c = np.moveaxis(points[np.asarray(picks)], 1, 0)
+    normals = np.cross(b - a, c - a)
     best, best_count = None, -math.inf
-    for _ in range(iterations):
-        a, b, c = points[rng.choice(len(points), 3, replace=False)]
-        n = np.cross(b - a, c - a)
+    for k in range(len(normals)):
+        n = normals[k]
         norm = np.linalg.norm(n)
         if norm < 1e-9:
             continue
@@ -26,9 +40,8 @@ def ransac_plane(points, *, threshold, iterations, seed=0, max_tilt=30.0):
             n = -n
         if n[2] < cos:
             continue
-        d = -float(n @ a)
-        dist = points @ n + d
-        count = int((np.abs(dist) < threshold).sum()) - int((dist < -3 * threshold).sum())
+        d = -float(n @ a[k])
+        count = plane_score(points, float(n[0]), float(n[1]), float(n[2]), d, float(threshold))
         if count > best_count:
             best_count, best = count, (n, d)
     return None if best is None else (*best, best_count)
