@@ -37,6 +37,9 @@ from hfrecon.types import GridSpec
 from hfrecon.workspace import coarse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
+# --adaptive --band-only: the screen and the finer lattices' tolerance chosen for the band on
+# five dives (issue-18-pg-21.md; only the band's cells need 0.01, so fewer blocks are probed)
+BAND_SCREEN, BAND_FINE_TOL = 0.015, 0.005
 CFG = load_config([ROOT / "pipelines/default.toml"])
 
 
@@ -240,13 +243,19 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
     x = prior.to_model(spec.centres(), target)
     n = len(x)
 
-    def flow(idx):
-        return cal(prior._model_logp(z, x[idx], prior.occupancy_tol))
+    def flow(idx, logp=False):
+        lp = prior._model_logp(z, x[idx], prior.occupancy_tol)
+        return lp if logp else cal(lp)
 
     start = int(rng.integers(0, n - a.k))
     block = np.arange(start, start + a.k)
     rand = np.sort(rng.choice(n, a.k, replace=False))
     flow(block[:256])  # warm
+    band = None
+    if a.band_only:  # the floor's band: measured + mirrored + the prior's completion samples
+        samples = prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
+        focus = np.concatenate([seen, mirrored(target, seen), samples])
+        band = pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, a.width)
     strides = tuple(int(v) for v in a.strides.split(","))
     opts: dict[str, Any] = dict(
         stride=strides,
@@ -256,6 +265,7 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
         order=a.order,
         axes=a.axes,
         fine_tol=a.fine_tol,
+        band=band,
     )
     rates, t_ad, ref = [], [], None
     grid = None
@@ -296,18 +306,38 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
             err_all_p999=float(np.quantile(ea, 0.999)),
             all_over=int((ea > 0.01).sum()),
         )
-    if a.band_error:
-        samples = prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
-        focus = np.concatenate([seen, mirrored(target, seen), samples])
-        band = pg_grid.band_index(focus, spec.origin, spec.resolution, spec.shape, a.width)
-        eb = np.abs(g[band] - flow(band))
+    if a.band_error or band is not None:
+        if band is None:
+            samples = prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
+            focus = np.concatenate([seen, mirrored(target, seen), samples])
+            band = pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, a.width)
+        idx = np.flatnonzero(band.ravel())
+        eb = np.abs(g[idx] - cal(band_ref(a.band_ref, z, idx, lambda i: flow(i, logp=True))))
+        br = np.sort(rng.choice(idx, min(a.k, len(idx)), replace=False))
+        er = np.abs(g[br] - flow(br))  # random band cells, evaluated again in their own batch
         out |= dict(
-            band_cells=len(band),
+            band_cells=len(idx),
+            by_band=len(idx) / stats["evaluated"],
             err_band_max=float(eb.max()),
-            err_band_p99=float(np.quantile(eb, 0.99)),
+            err_band_p999=float(np.quantile(eb, 0.999)),
             band_over=int((eb > 0.01).sum()),
+            err_band_rand=float(er.max()),
+            err_box_max=out.get("err_all_max", out["err_rand_max"]),
         )
     return out
+
+
+def band_ref(path: Path | None, z: np.ndarray, idx: np.ndarray, logp) -> np.ndarray:
+    """The flow's log-density at the band's cells `idx` (flat, sorted), read from `path` where
+    it holds them for this latent, else evaluated (and written there)."""
+    if path is not None and path.exists():
+        d = np.load(path)
+        if np.array_equal(d["z"], z) and np.array_equal(d["idx"], idx):
+            return d["logp"]
+    lp = np.concatenate([logp(idx[i : i + 65536]) for i in range(0, len(idx), 65536)])
+    if path is not None:
+        np.savez(path, logp=lp, z=z, idx=idx)
+    return lp
 
 
 def dense_grid(path: Path, prior: ShapePrior, out: Path) -> None:
@@ -343,13 +373,11 @@ def main() -> None:
     strides = ",".join(str(v) for v in pc.grid_strides)
     ap.add_argument("--strides", default=strides, help="--adaptive: lattice strides, cells")
     ap.add_argument("--tol", type=float, default=pc.grid_tol, help="--adaptive: grid_tol")
-    ap.add_argument("--screen", type=float, default=pc.grid_screen, help="--adaptive: grid_screen")
+    ap.add_argument("--screen", type=float, default=None, help="--adaptive: grid_screen")
     ap.add_argument("--spread", type=float, default=pc.grid_spread, help="--adaptive: grid_spread")
     ap.add_argument("--order", type=float, default=pc.grid_order, help="--adaptive: grid_order")
     ap.add_argument("--axes", type=float, default=pc.grid_axes, help="--adaptive: grid_axes")
-    ap.add_argument(
-        "--fine-tol", type=float, default=pc.grid_fine_tol, help="--adaptive: grid_fine_tol"
-    )
+    ap.add_argument("--fine-tol", type=float, default=None, help="--adaptive: grid_fine_tol")
     ap.add_argument(
         "--dense", type=Path, nargs="*", default=None, help="--adaptive: a dense logp file a run"
     )
@@ -358,7 +386,18 @@ def main() -> None:
     )
     ap.add_argument("--repeat", type=int, default=2, help="--adaptive: best of N (alternating)")
     ap.add_argument("--band-error", action="store_true", help="--adaptive: every band cell too")
+    ap.add_argument(
+        "--band-only", action="store_true", help="--adaptive: cell resolution in the band only"
+    )
+    ap.add_argument(
+        "--band-ref", type=Path, nargs="*", default=None, help="--adaptive: band logp cache a run"
+    )
     a = ap.parse_args()
+    a.band_refs = a.band_ref
+    if a.screen is None:  # the config's, or with --band-only the band's (docs/dev-notes/...-21)
+        a.screen = BAND_SCREEN if a.band_only else pc.grid_screen
+    if a.fine_tol is None:
+        a.fine_tol = BAND_FINE_TOL if a.band_only else pc.grid_fine_tol
     torch.manual_seed(0)
     # the prior's methods run on CFG.prior.threads (1); so must the bench's own flow calls (the
     # dense grid's cost a cell): on torch's default (2 here) they cost up to 2x the CPU a cell
@@ -378,6 +417,7 @@ def main() -> None:
             field(p, prior, a)
             continue
         dense = a.dense[i] if a.dense else None
+        a.band_ref = a.band_refs[i] if a.band_refs else None
         r = adaptive(p, prior, a, dense) if a.adaptive else bench(p, prior, a)
         if i == 0:
             print("| " + " | ".join(r) + " |")

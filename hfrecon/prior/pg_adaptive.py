@@ -43,6 +43,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy import ndimage
 
+from hfrecon.prior.pg_band import band_lattice, gather
+
 
 class _Nodes:
     """Values at integer points of a padded grid, each evaluated once, in sorted order."""
@@ -199,12 +201,14 @@ def refine(
     axes: float = 0.0,
     fine_tol: float | None = None,
     focus: np.ndarray | None = None,
+    band: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
     log-density (M,)` at integer cell coordinates (possibly past the last cell), `to_p(logp) ->
     P_g`, `slope(logp) -> dP_g / dlogp`; `stride` one int or one an axis; `tol` (P_g) the
     probes' and the finer lattices' threshold, `screen` the 4th-difference screen's (P_g, 1/16
-    of the differences times the slope), `spread` and `order` as in the module's text."""
+    of the differences times the slope), `spread` and `order` as in the module's text; `band`
+    (shape) bool: only its cells need P_g at cell resolution (`band_lattice`)."""
     levels = level_strides(stride)
     shape = tuple(int(v) for v in shape)
     n = np.asarray(shape)
@@ -212,26 +216,33 @@ def refine(
     m = [(k - 1) // s + 2 for k, s in zip(shape, levels[0], strict=True)]  # last node > n - 1
     padded = [(k - 1) * s + 1 for k, s in zip(m, levels[0], strict=True)]
     nodes = _Nodes(evaluate, padded)
-    ax = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
-    lat = nodes.get(np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)).reshape(m)
+    nb = tuple(-(-k // s) for k, s in zip(shape, levels[0], strict=True))
+    inb = None if band is None else _block_max(np.asarray(band, np.float64), levels[0]) > 0
+    if inb is None:
+        ax = [np.arange(k) * s for k, s in zip(m, levels[0], strict=True)]
+        lat = nodes.get(np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)).reshape(m)
+    else:
+        lat = band_lattice(nodes.get, m, levels[0], inb)
+    lattice = nodes.count
     mats = [
         cubic_weights(np.arange(p) / float(s), k)
         for p, s, k in zip(padded, levels[0], m, strict=True)
     ]
     cur = tricubic(lat, mats)  # (padded): the current log-density at every node and cell
-    nb = tuple(-(-k // s) for k, s in zip(shape, levels[0], strict=True))
     box = (slice(shape[0]), slice(shape[1]), slice(shape[2]))
     blocks = np.argwhere(np.ones(nb, bool))
     est = _d4(cur, blocks, levels[0], m) / 16.0 * _block_max(slope(cur[box]), levels[0]).ravel()
     forced = np.zeros(nb, bool)
     if focus is not None:
         forced = _block_max(np.asarray(focus, np.float64), levels[0]) > 0
-    todo = blocks[(est > screen) & ~forced.ravel()]
+    todo = blocks[(est > screen) & ~forced.ravel() & (True if inb is None else inb.ravel())]
     c = np.minimum(todo * s0 + s0 // 2, n - 1)  # the blocks' centres
     miss = np.abs(to_p(cur[tuple(c.T)]) - to_p(nodes.get(c))) if len(c) else np.zeros(0)
     hot = forced | _mark(nb, todo[miss > tol])
     ring = ndimage.binary_dilation(_mark(nb, todo[miss > spread * tol]), np.ones((3, 3, 3), bool))
     hot |= np.asarray(ring, bool)
+    if inb is not None:
+        hot &= inb | forced
     flagged = np.argwhere(hot)
     counts, exact = _descend(
         nodes,
@@ -246,16 +257,18 @@ def refine(
         tol=tol if fine_tol is None else fine_tol,
         order=order,
         axes=axes,
+        band=band,
     )
     probes = len(c)
     stats = dict(
         cells=int(np.prod(shape)),
         evaluated=nodes.count,
-        lattice=int(np.prod(m)),
+        lattice=int(np.prod(m)) if inb is None else lattice,
         probes=probes,
         levels=[list(v) for v in levels],
         refined_blocks=counts,
         exact_cells=exact,
+        band_blocks=int(np.prod(nb)) if inb is None else int(inb.sum()),
     )
     return to_p(cur[box].reshape(-1)).reshape(shape), stats
 
@@ -278,7 +291,9 @@ def _split(src: np.ndarray, blocks: np.ndarray, st, m, axes: float) -> np.ndarra
     return out & (d >= axes * d.max(axis=1, keepdims=True))
 
 
-def _descend(nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *, tol, order, axes):
+def _descend(
+    nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *, tol, order, axes, band
+):
     """Refine the flagged blocks of the lattice `st0` down the lattices (module text); `cur`
     (padded) is updated in place. Returns (flagged blocks a level, exact cells)."""
     n = np.asarray(shape)
@@ -297,7 +312,7 @@ def _descend(nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *
                 sel = np.all(split == np.asarray(key), axis=1)
                 nxt = np.where(np.asarray(key), full, np.asarray(st))
                 sub, sub_fs, down = _step(
-                    nodes, cur, fl[sel], fs[sel], st, nxt, padded, n, to_p, slope, tol, order
+                    nodes, cur, fl[sel], fs[sel], st, nxt, padded, n, to_p, slope, tol, order, band
                 )
                 if max(nxt) == 1:
                     exact += len(sub)
@@ -312,26 +327,35 @@ def _descend(nodes, cur, flagged, forced_set, st0, padded, shape, to_p, slope, *
     return counts, exact
 
 
-def _step(nodes, cur, flagged, forced_set, st, nxt, padded, n, to_p, slope, tol, order):
+def _step(nodes, cur, flagged, forced_set, st, nxt, padded, n, to_p, slope, tol, order, band):
     """One lattice down: the sub-blocks (stride `nxt`) of the `flagged` blocks (stride `st`),
-    their cubic written into `cur`; returns (sub-blocks, their forced flags, which go on)."""
+    their cubic written into `cur`; returns (sub-blocks, their forced flags, which go on). With
+    a `band`, only the sub-blocks meeting it (or forced), their nodes from their own hulls."""
     r = np.asarray(st) // np.asarray(nxt)
     off = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1).reshape(-1, 3)
     sub = (flagged[:, None, :] * r + off[None]).reshape(-1, 3)
     sub_forced = np.repeat(forced_set, len(off))
     keep = np.all(sub * np.asarray(nxt) < n, axis=1)  # blocks holding a cell of the box
+    if band is not None:
+        meets = _block_max(np.asarray(band, np.float64), nxt) > 0
+        keep[keep] &= meets[tuple(sub[keep].T)] | sub_forced[keep]
     sub, sub_forced = sub[keep], sub_forced[keep]
     parent = np.repeat(np.arange(len(flagged)), len(off))[keep]
     if max(nxt) == 1:  # the cells themselves
         cur[tuple(sub.T)] = nodes.get(sub)
         return sub, sub_forced, np.zeros(len(sub), bool)
-    hull = _hull(flagged, r, np.asarray(nxt))
+    if band is None:
+        hull = _hull(flagged, r, np.asarray(nxt))
+    else:
+        hull = _hull(sub, np.ones(3, np.int64), np.asarray(nxt))
     nodes.get_flat(np.unique(np.ravel_multi_index(tuple(hull.T), nodes.padded)))
     src = np.where(np.isnan(nodes.val), cur, nodes.val)  # outside the blocks: the coarser cubic
     mn = [(p - 1) // s + 1 for p, s in zip(padded, nxt, strict=True)]
     vals = _block_cubic(src, sub, nxt, mn)
     old = _scatter(cur, sub, nxt, vals)
     d = np.where(np.isnan(old), 0.0, np.abs(vals - old)) * slope(vals)
+    if band is not None:  # the band's cells only
+        d = np.where(gather(band, sub, nxt), d, 0.0)
     e = d.reshape(len(sub), -1).max(axis=1) / float(min(v for v in r if v > 1)) ** order
     # and the finer cubic's own miss at the coarser block's probe, where that is not a node
     # of it (an axis the finer lattice keeps, z in (6, 6, 2) -> (3, 3, 2)): measured

@@ -308,11 +308,13 @@ class ShapePrior:
         axes: float,
         fine_tol: float,
         focus: np.ndarray | None = None,
+        band: np.ndarray | None = None,
     ) -> np.ndarray:
         """P_g on the cell centres of `spec`, (nx, ny, nz) float32: the log-density on a lattice
         of every `stride`-th cell, tricubic, and finer lattices down to the cells in the blocks
         where the flow at their centres says the cubic misses by more than `tol`, and where the
-        (shape) bool `focus` holds a cell (`pg_adaptive.refine`, the `prior.grid_*` settings)."""
+        (shape) bool `focus` holds a cell (`pg_adaptive.refine`, the `prior.grid_*` settings);
+        with a (shape) bool `band`, at cell resolution only there (coarser elsewhere)."""
         cal, _ = self.calibration(latent)
         z = self._latent(latent)
         origin, res = np.asarray(spec.origin, np.float64), float(spec.resolution)
@@ -338,6 +340,7 @@ class ShapePrior:
             axes=axes,
             fine_tol=fine_tol,
             focus=focus,
+            band=band,
         )
         self.last_grid_stats = stats
         return p.astype(np.float32)

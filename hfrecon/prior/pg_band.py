@@ -1,0 +1,65 @@
+"""The band of `pg_adaptive.refine` (issue 18, docs/dev-notes/issue-18-pg-21.md): P_g needed at
+cell resolution only in a band (the measured and mirrored surface and the prior's completion
+samples, grown by a ball), the hierarchy of lattices evaluated and refined only where its blocks
+meet it.
+
+- The first lattice: the flow at the corners of the blocks that meet the band, and at every 2nd
+  node an axis (and the last), whose cubic across gives the other nodes (`band_lattice`): the
+  blocks outside the band get a coarser P_g, and a band block's cubic reads its outer stencil
+  nodes from it (its probe measures what that costs).
+- The first lattice's probes only in the blocks that meet the band (at the block's centre, as
+  for the whole box: a cubic misses most there; a probe at the band's cell the nearest the
+  centre measured less and let a band error of 0.015 through on the pf_small flow).
+- On the finer lattices only the sub-blocks that meet the band, their nodes from their own
+  corners, and a sub-block's estimate over its band cells only (`gather`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+
+def gather(mask: np.ndarray, blocks: np.ndarray, st) -> np.ndarray:
+    """(B, s0, s1, s2) bool: `mask` at the cells of `blocks` (B, 3) of `st` cells (False past
+    its end)."""
+    c = [blocks[:, a][:, None] * st[a] + np.arange(st[a])[None, :] for a in range(3)]
+    ci = np.broadcast_arrays(c[0][:, :, None, None], c[1][:, None, :, None], c[2][:, None, None, :])
+    inside = (ci[0] < mask.shape[0]) & (ci[1] < mask.shape[1]) & (ci[2] < mask.shape[2])
+    out = np.zeros(inside.shape, bool)
+    out[inside] = mask[tuple(x[inside] for x in ci)]
+    return out
+
+
+def weights_at(t: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """(len(t), len(pos)): Lagrange weights at t from the 4 nearest of the sorted node positions
+    `pos` (not evenly spaced; one-sided at the ends)."""
+    t, pos = np.asarray(t, np.float64), np.asarray(pos, np.float64)
+    k = min(4, len(pos))
+    base = np.clip(np.searchsorted(pos, t, side="right") - 1 - (k - 1) // 2, 0, len(pos) - k)
+    w, rows = np.zeros((len(t), len(pos))), np.arange(len(t))
+    for a in range(k):
+        wa = np.ones(len(t))
+        for b in range(k):
+            if b != a:
+                wa *= (t - pos[base + b]) / (pos[base + a] - pos[base + b])
+        w[rows, base + a] += wa
+    return w
+
+
+def band_lattice(get: Callable[[np.ndarray], np.ndarray], m, st, inb: np.ndarray) -> np.ndarray:
+    """(m) the first lattice's values (the module's text): the flow at the corners of the blocks
+    `inb` (bool, blocks an axis) and at every 2nd node an axis and the last, the cubic of the
+    latter at the other nodes. `get(cell coordinates (M, 3)) -> values (M,)`."""
+    need = np.zeros(m, bool)
+    b = np.argwhere(inb)
+    for d in np.ndindex(2, 2, 2):
+        need[b[:, 0] + d[0], b[:, 1] + d[1], b[:, 2] + d[2]] = True
+    pos = [np.unique(np.r_[np.arange(0, v, 2), v - 1]) for v in m]
+    sub = np.stack(np.meshgrid(*pos, indexing="ij"), -1).reshape(-1, 3)
+    vals = get(sub * np.asarray(st)).reshape([len(p) for p in pos])
+    w = [weights_at(np.arange(v), p) for v, p in zip(m, pos, strict=True)]
+    lat = np.einsum("ia,jb,kc,abc->ijk", w[0], w[1], w[2], vals, optimize=True)
+    idx = np.argwhere(need)
+    lat[tuple(idx.T)] = get(idx * np.asarray(st))
+    return lat
