@@ -251,11 +251,13 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
     block = np.arange(start, start + a.k)
     rand = np.sort(rng.choice(n, a.k, replace=False))
     flow(block[:256])  # warm
-    band = None
+    band, t_mask = None, 0.0
     if a.band_only:  # the floor's band: measured + mirrored + the prior's completion samples
         samples = prior.sample(z, a.samples, target, temperature=CFG.prior.temperature)
         focus = np.concatenate([seen, mirrored(target, seen), samples])
-        band = pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, a.width)
+        band, t_mask = timed(
+            lambda: pg_grid.focus_band(focus, spec.origin, spec.resolution, spec.shape, a.width)
+        )
     strides = tuple(int(v) for v in a.strides.split(","))
     opts: dict[str, Any] = dict(
         stride=strides,
@@ -293,6 +295,7 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
         dense_cpu_s=min(rates) * n,
         adaptive_cpu_s=min(t_ad),
         ratio_cpu=min(rates) * n / min(t_ad),
+        band_mask_cpu_s=t_mask,
         err_rand_max=float(e.max()),
         rand_over=int((e > 0.01).sum()),
     )

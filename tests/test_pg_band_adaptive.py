@@ -102,6 +102,9 @@ def test_no_band_is_the_box_scheme():
     b, sb = pg_adaptive.refine(_field, _sigmoid, _slope, SHAPE, band=None, **kw)
     np.testing.assert_array_equal(a, b)
     assert sa == sb
+    c, sc = pg_adaptive.refine(_field, _sigmoid, _slope, SHAPE, band=np.ones(SHAPE, bool), **kw)
+    np.testing.assert_array_equal(a, c)
+    assert sc["evaluated"] == sa["evaluated"] and sc["refined_blocks"] == sa["refined_blocks"]
 
 
 @pytest.mark.usefixtures("torch_one_thread")
