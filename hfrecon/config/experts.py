@@ -8,13 +8,7 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
-from hfrecon.config.fields import (
-    Bool,
-    Experts,
-    Float,
-    Int,
-    removed_enabled,
-)
+from hfrecon.config.fields import Bool, Experts, Float, Int, removed_enabled
 from hfrecon.config.sections import Section
 from hfrecon.fusion import RuleName
 
@@ -397,4 +391,10 @@ class FusionConfig(Section):
     free_pass_temper_occupied: Bool = Field(
         default=True,
         description="free_pass_temper only where the other experts call a cell occupied.",
+    )
+    free_pass_temper_unexplained: Float | None = Field(
+        default=None,  # issue 17, floor-21: docs/dev-notes/issue-17-floor-21.md
+        ge=0,
+        le=1,
+        description="free_pass_temper where the gate leaves the prior out (weight 0); None: same.",
     )

@@ -1,0 +1,74 @@
+"""fusion.free_pass_temper_unexplained (issue 17, floor-21): the pass tally's temper of the other
+experts' log-odds where the gate leaves the prior out (prior weight 0 only); elsewhere, and
+unset, the rule is `fusion.free_pass_temper`'s, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hfrecon.config import load_config
+from hfrecon.expert_calibration import inner
+from hfrecon.fusion import PriorWeightedFloor, fuse, rule_from_config
+
+NAMES = ["hilbert", "prior", "mirror", "counts"]
+SHAPE = (12, 12, 12)
+
+
+def _grids(seed: int = 5) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    g = {k: rng.uniform(0.05, 0.95, SHAPE).astype(np.float32) for k in NAMES}
+    g["hilbert"][:, :4] = 0.5  # a never-seen side
+    g["counts"] = (1 - np.exp(-rng.integers(0, 4, SHAPE) / 1.5)).astype(np.float32)
+    free = rng.uniform(0.0, 1.0, SHAPE).astype(np.float32)  # e of the pass tally
+    mask = np.zeros(SHAPE, bool)
+    mask[1:-1, 1:-1, 1:-1] = True
+    return g, mask, free
+
+
+def _rule(*overrides: str):
+    cfg = load_config(overrides=list(overrides)).fusion
+    return rule_from_config(cfg), cfg
+
+
+def _floor(rule) -> PriorWeightedFloor:
+    r = inner(rule)
+    r = getattr(r, "rule", r)  # the default's SpatialRule (tie-break, sheet)
+    assert isinstance(r, PriorWeightedFloor)
+    return r
+
+
+def test_off_by_default_and_the_temper_is_the_one_setting_everywhere():
+    rule, cfg = _rule()
+    assert cfg.free_pass_temper_unexplained is None
+    floor = _floor(rule)
+    assert floor.temper_without is None
+    for w in (0.0, 0.5, 1.0):
+        assert floor.for_prior_weight(w).keywords["free_temper"] == 0.25  # pyright: ignore
+
+
+@pytest.mark.parametrize("t", [1.0, 0.75])
+def test_the_setting_moves_the_temper_at_prior_weight_zero_only(t):
+    floor = _floor(_rule(f"fusion.free_pass_temper_unexplained={t}")[0])
+    assert floor.for_prior_weight(0.0).keywords["free_temper"] == t  # pyright: ignore
+    for w in (1e-6, 0.61, 1.0):  # the prior in, even in part: the temper as it was
+        assert floor.for_prior_weight(w).keywords["free_temper"] == 0.25  # pyright: ignore
+    # no pass tally (free_pass_cells 0): no temper, with or without the setting
+    off = _rule(f"fusion.free_pass_temper_unexplained={t}", "fusion.free_pass_cells=0")[0]
+    assert _floor(off).temper_without is None
+
+
+@pytest.mark.parametrize("t", [1.0, 0.75])
+def test_fused_at_weight_zero_is_the_temper_set_and_elsewhere_the_same_bits(t):
+    g, mask, free = _grids()
+    base, _ = _rule()
+    new, _ = _rule(f"fusion.free_pass_temper_unexplained={t}")
+    plain, _ = _rule(f"fusion.free_pass_temper={t}")
+    out0 = fuse(g, mask, new, NAMES, prior_weight=0.0, free=free)
+    np.testing.assert_array_equal(out0, fuse(g, mask, plain, NAMES, prior_weight=0.0, free=free))
+    assert not np.array_equal(out0, fuse(g, mask, base, NAMES, prior_weight=0.0, free=free))
+    for w in (0.5, 1.0):
+        np.testing.assert_array_equal(
+            fuse(g, mask, new, NAMES, prior_weight=w, free=free),
+            fuse(g, mask, base, NAMES, prior_weight=w, free=free),
+        )
