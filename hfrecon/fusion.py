@@ -13,7 +13,7 @@ import numpy as np
 from hfrecon import expert_calibration, fusion_memo, tie_order
 from hfrecon.errors import ConfigError
 from hfrecon.fusion_mirror import local_unseen_mirror as local_unseen_mirror  # re-exported
-from hfrecon.fusion_mirror import sheet_mirror
+from hfrecon.fusion_mirror import sheet_mirror, unseen_unpassed
 from hfrecon.fusion_mirror import unseen_mirror as unseen_mirror
 from hfrecon.tie_order import TIE_EPS as TIE_EPS  # re-exported: the tie order's constants
 from hfrecon.tie_order import TIE_KEEP as TIE_KEEP
@@ -246,11 +246,12 @@ class SpatialRule:
     side only where the mirror knows more (`fusion.mirror_weight_reach`, `local_unseen_mirror`;
     the inner rule then has weight 1), and, after the ridge, the `tie_break` of the grid
     (`fusion.tie_break_cells`, `order_ties`); `sheet`: the hit-less cells on the mirrored
-    hits' sheet take the hit cells' unseen weight (`fusion.mirror_nohit_sheet`, `_sheet_factor`)."""
+    hits' sheet take the hit cells' unseen weight (`fusion.mirror_nohit_sheet`, `_sheet_factor`);
+    `unpassed`: at weight 0 no passes on the never-seen side (`free_pass_unseen_unexplained`)."""
 
     def __init__(self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0,
-                 mirror_reach: int = 0, sheet: bool = False):  # fmt: skip
-        self.rule, self.tie, self.sheet = rule, float(tie), bool(sheet)
+                 mirror_reach: int = 0, sheet: bool = False, unpassed: bool = False):  # fmt: skip
+        self.rule, self.tie, self.sheet, self.unpassed = rule, float(tie), bool(sheet), unpassed
         self.mirror_weight, self.mirror_reach = float(mirror_weight), int(mirror_reach)
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
@@ -287,9 +288,11 @@ def rule_from_config(cfg) -> Rule:
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     sheet = bool(getattr(cfg, "mirror_nohit_sheet", False)) and isinstance(rule, PriorWeightedFloor)
-    if spatial or tie > 0 or sheet:
+    unpassed = tally and isinstance(rule, PriorWeightedFloor)  # free_pass_unseen_unexplained:
+    unpassed = bool(unpassed and not getattr(cfg, "free_pass_unseen_unexplained", True))
+    if spatial or tie > 0 or sheet or unpassed:
         rule = SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach,
-                           sheet=sheet)  # fmt: skip
+                           sheet=sheet, unpassed=unpassed)  # fmt: skip
     return expert_calibration.wrap(rule, cfg)  # fusion.hilbert_weight, mirror_weight, blur
 
 
@@ -360,6 +363,9 @@ def fuse(
     from hfrecon.fuse_kernels import fuse as one_pass  # the counts rules (issue 18): same bits
 
     grids = sheeted(grids, target_mask, rule, experts, prior_weight)
+    unpassed = getattr(expert_calibration.inner(rule), "unpassed", False)  # at weight 0 only
+    if unpassed and free is not None and prior_weight == 0.0:
+        free = unseen_unpassed(free, grids["hilbert"])  # fusion.free_pass_unseen_unexplained
     if (out := one_pass(grids, target_mask, rule, experts, prior_weight, free)) is not None:
         return out  # else (other rules, a blur, a mirror reach): numpy's code below
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m

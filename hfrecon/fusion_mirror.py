@@ -163,3 +163,11 @@ def sheet_mirror(grids: dict[str, np.ndarray], mask: np.ndarray, factor: float) 
     out = np.array(m, np.float32)
     out[sheet] = sharpened(m[sheet], float(factor))
     return out
+
+
+def unseen_unpassed(free: np.ndarray, hilbert: np.ndarray) -> np.ndarray:
+    """The pass tally's e (`counts.PassTally.free`) with no passes (e = 1) where the Hilbert map
+    is unknown (the never-seen side): its passes there are the seen side's, mirrored, and on a far
+    noisy pass they cross the true surface (`fusion.free_pass_unseen_unexplained`, floor-21)."""
+    unknown = np.abs(np.asarray(hilbert, np.float64) - 0.5) <= _UNKNOWN_TOL
+    return np.where(unknown, np.float32(1.0), np.asarray(free, np.float32)).astype(np.float32)

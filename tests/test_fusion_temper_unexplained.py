@@ -72,3 +72,27 @@ def test_fused_at_weight_zero_is_the_temper_set_and_elsewhere_the_same_bits(t):
             fuse(g, mask, new, NAMES, prior_weight=w, free=free),
             fuse(g, mask, base, NAMES, prior_weight=w, free=free),
         )
+
+
+def test_unseen_passes_off_at_weight_zero_is_no_pass_on_the_never_seen_side():
+    """fusion.free_pass_unseen_unexplained false: at prior weight 0 the never-seen side's cells
+    (P_h = 0.5) read e = 1 (the count floor and the temper as without passes); elsewhere, at
+    weight > 0, and by default (true), the fused grid keeps its bits."""
+    g, mask, free = _grids()
+    base, cfg = _rule()
+    assert cfg.free_pass_unseen_unexplained is True
+    new, _ = _rule("fusion.free_pass_unseen_unexplained=false")
+    unknown = g["hilbert"] == np.float32(0.5)
+    ones = np.where(unknown, np.float32(1.0), free).astype(np.float32)
+    out0 = fuse(g, mask, new, NAMES, prior_weight=0.0, free=free)
+    np.testing.assert_array_equal(out0, fuse(g, mask, base, NAMES, prior_weight=0.0, free=ones))
+    old0 = fuse(g, mask, base, NAMES, prior_weight=0.0, free=free)
+    np.testing.assert_array_equal(out0[~unknown], old0[~unknown])  # the seen side: the same
+    assert not np.array_equal(out0[unknown & mask], old0[unknown & mask])
+    for w in (0.5, 1.0):
+        np.testing.assert_array_equal(
+            fuse(g, mask, new, NAMES, prior_weight=w, free=free),
+            fuse(g, mask, base, NAMES, prior_weight=w, free=free),
+        )
+    off = _rule("fusion.free_pass_unseen_unexplained=false", "fusion.free_pass_cells=0")[0]
+    assert not getattr(inner(off), "unpassed", False)  # no pass tally: nothing to remove
