@@ -197,15 +197,15 @@ class PriorWeightedFloor:
     `nohit_without`) follows the prior's fusion weight w (issue 17's gate): floor = without_prior
     + w (with_prior - without_prior): where the gate leaves the prior out (a ship, a box) only
     the counts trim the Hilbert map's noisy shell (docs/fusion.md: non-aircraft dives F +0.04).
-    `temper_without`: the pass temper at w = 0 only (None: `free_temper`; issue 17, floor-21)."""
+    `floor_zero`: the count floor at w = 0 only (None: `without_prior`; issue 17, floor-21)."""
 
     def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
                  free_floor: float = 0.0, free_temper: float = 1.0, free_temper_power: float = 1.0,
                  free_temper_occupied: bool = False, mirror_without: float | None = None,
-                 nohit_without: float | None = None, temper_without: float | None = None,
+                 nohit_without: float | None = None, floor_zero: float | None = None,
                  ):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
-        self.temper_without = temper_without
+        self.floor_zero = floor_zero
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
         self.mirror_without = self.mirror_weight if mirror_without is None else mirror_without
         self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
@@ -216,10 +216,10 @@ class PriorWeightedFloor:
         mirror = self.mirror_without + weight * (self.mirror_weight - self.mirror_without)
         n = self.nohit_without  # None: as the hit cells' weight
         nohit = None if n is None else n + weight * (self.mirror_weight - n)
-        t = self.temper_without
-        temper = self.free_temper if t is None or weight > 0.0 else float(t)
+        if self.floor_zero is not None and weight == 0.0:
+            floor = float(self.floor_zero)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=mirror,
-                         free_floor=self.free_floor, free_temper=temper,
+                         free_floor=self.free_floor, free_temper=self.free_temper,
                          free_temper_power=self.free_temper_power, mirror_weight_nohit=nohit,
                          free_temper_occupied=self.free_temper_occupied)  # fmt: skip
 
@@ -277,14 +277,14 @@ def rule_from_config(cfg) -> Rule:
                      free_temper_occupied=occ)  # fmt: skip
     w_out = None if spatial else getattr(cfg, "mirror_weight_unseen_unexplained", None)
     nohit = None if spatial else getattr(cfg, "mirror_weight_unseen_nohit_unexplained", None)
-    t_out = getattr(cfg, "free_pass_temper_unexplained", None) if tally else None
-    other = cfg.count_floor_unexplained != cfg.count_floor or nohit is not None or t_out is not None
+    zero = getattr(cfg, "count_floor_prior_out", None)  # the floor at weight 0 only
+    other = cfg.count_floor_unexplained != cfg.count_floor or nohit is not None or zero is not None
     if get_rule(cfg.rule) is counts_x_fused and (other or w_out not in (None, w_rule)):
         rule = PriorWeightedFloor(with_prior=cfg.count_floor,
                                   without_prior=cfg.count_floor_unexplained, mirror_weight=w_rule,
                                   free_floor=free, free_temper=temper, free_temper_power=power,
                                   free_temper_occupied=occ, mirror_without=w_out,
-                                  nohit_without=nohit, temper_without=t_out)  # fmt: skip
+                                  nohit_without=nohit, floor_zero=zero)  # fmt: skip
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     sheet = bool(getattr(cfg, "mirror_nohit_sheet", False)) and isinstance(rule, PriorWeightedFloor)

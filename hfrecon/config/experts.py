@@ -392,8 +392,8 @@ class FusionConfig(Section):
         default=True,
         description="free_pass_temper only where the other experts call a cell occupied.",
     )
-    free_pass_temper_unexplained: Float | None = Field(  # issue 17, floor-21
-        default=None, ge=0, le=1, description="free_pass_temper at gate weight 0; None: the same."
+    count_floor_prior_out: Float | None = Field(  # issue 17, floor-21
+        default=None, ge=0, le=0.5, description="count_floor_unexplained at weight 0; None: same."
     )
     free_pass_unseen_unexplained: Bool = Field(  # issue 17, floor-21
         default=True, description="At gate weight 0, false: no (mirrored) passes where P_h = 0.5."

@@ -1,6 +1,7 @@
-"""fusion.free_pass_temper_unexplained (issue 17, floor-21): the pass tally's temper of the other
-experts' log-odds where the gate leaves the prior out (prior weight 0 only); elsewhere, and
-unset, the rule is `fusion.free_pass_temper`'s, bit for bit."""
+"""Issue 17, floor-21: two rules where the gate leaves the prior out entirely (prior weight 0
+only): `fusion.count_floor_prior_out` (the count floor there) and
+`fusion.free_pass_unseen_unexplained` (false: no mirrored passes on the never-seen side).
+Elsewhere, and unset, the rule keeps its bits."""
 
 from __future__ import annotations
 
@@ -38,32 +39,34 @@ def _floor(rule) -> PriorWeightedFloor:
     return r
 
 
-def test_off_by_default_and_the_temper_is_the_one_setting_everywhere():
+def test_off_by_default_and_the_floor_follows_the_weight_as_before():
     rule, cfg = _rule()
-    assert cfg.free_pass_temper_unexplained is None
+    assert cfg.count_floor_prior_out is None
     floor = _floor(rule)
-    assert floor.temper_without is None
-    for w in (0.0, 0.5, 1.0):
-        assert floor.for_prior_weight(w).keywords["free_temper"] == 0.25  # pyright: ignore
+    assert floor.floor_zero is None
+    for w, want in ((0.0, 0.35), (0.5, 0.425), (1.0, 0.5)):
+        got = floor.for_prior_weight(w).keywords["count_floor"]  # pyright: ignore
+        assert abs(got - want) < 1e-12
 
 
-@pytest.mark.parametrize("t", [1.0, 0.75])
-def test_the_setting_moves_the_temper_at_prior_weight_zero_only(t):
-    floor = _floor(_rule(f"fusion.free_pass_temper_unexplained={t}")[0])
-    assert floor.for_prior_weight(0.0).keywords["free_temper"] == t  # pyright: ignore
-    for w in (1e-6, 0.61, 1.0):  # the prior in, even in part: the temper as it was
-        assert floor.for_prior_weight(w).keywords["free_temper"] == 0.25  # pyright: ignore
-    # no pass tally (free_pass_cells 0): no temper, with or without the setting
-    off = _rule(f"fusion.free_pass_temper_unexplained={t}", "fusion.free_pass_cells=0")[0]
-    assert _floor(off).temper_without is None
+@pytest.mark.parametrize("f", [0.4, 0.5])
+def test_the_setting_moves_the_floor_at_prior_weight_zero_only(f):
+    floor = _floor(_rule(f"fusion.count_floor_prior_out={f}")[0])
+    assert floor.for_prior_weight(0.0).keywords["count_floor"] == f  # pyright: ignore
+    base = _floor(_rule()[0])
+    for w in (1e-6, 0.61, 1.0):  # the prior in, even in part: the floor as it was
+        assert (
+            floor.for_prior_weight(w).keywords["count_floor"]  # pyright: ignore
+            == base.for_prior_weight(w).keywords["count_floor"]  # pyright: ignore
+        )
 
 
-@pytest.mark.parametrize("t", [1.0, 0.75])
-def test_fused_at_weight_zero_is_the_temper_set_and_elsewhere_the_same_bits(t):
+@pytest.mark.parametrize("f", [0.4, 0.5])
+def test_fused_at_weight_zero_is_the_floor_set_and_elsewhere_the_same_bits(f):
     g, mask, free = _grids()
     base, _ = _rule()
-    new, _ = _rule(f"fusion.free_pass_temper_unexplained={t}")
-    plain, _ = _rule(f"fusion.free_pass_temper={t}")
+    new, _ = _rule(f"fusion.count_floor_prior_out={f}")
+    plain, _ = _rule(f"fusion.count_floor_unexplained={f}")
     out0 = fuse(g, mask, new, NAMES, prior_weight=0.0, free=free)
     np.testing.assert_array_equal(out0, fuse(g, mask, plain, NAMES, prior_weight=0.0, free=free))
     assert not np.array_equal(out0, fuse(g, mask, base, NAMES, prior_weight=0.0, free=free))
