@@ -13,7 +13,7 @@ import numpy as np
 from hfrecon import expert_calibration, fusion_memo, tie_order
 from hfrecon.errors import ConfigError
 from hfrecon.fusion_mirror import local_unseen_mirror as local_unseen_mirror  # re-exported
-from hfrecon.fusion_mirror import sheet_mirror
+from hfrecon.fusion_mirror import sheet_mirror, unseen_unpassed
 from hfrecon.fusion_mirror import unseen_mirror as unseen_mirror
 from hfrecon.tie_order import TIE_EPS as TIE_EPS  # re-exported: the tie order's constants
 from hfrecon.tie_order import TIE_KEEP as TIE_KEEP
@@ -196,13 +196,16 @@ class PriorWeightedFloor:
     """`counts_x_fused` whose count floor (and unseen mirror weights: `mirror_without`,
     `nohit_without`) follows the prior's fusion weight w (issue 17's gate): floor = without_prior
     + w (with_prior - without_prior): where the gate leaves the prior out (a ship, a box) only
-    the counts trim the Hilbert map's noisy shell (docs/fusion.md: non-aircraft dives F +0.04)."""
+    the counts trim the Hilbert map's noisy shell (docs/fusion.md: non-aircraft dives F +0.04).
+    `floor_zero`: the count floor at w = 0 only (None: `without_prior`; issue 17, floor-21)."""
 
     def __init__(self, *, with_prior: float, without_prior: float, mirror_weight: float = 1.0,
                  free_floor: float = 0.0, free_temper: float = 1.0, free_temper_power: float = 1.0,
                  free_temper_occupied: bool = False, mirror_without: float | None = None,
-                 nohit_without: float | None = None):  # fmt: skip
+                 nohit_without: float | None = None, floor_zero: float | None = None,
+                 ):  # fmt: skip
         self.with_prior, self.without_prior = float(with_prior), float(without_prior)
+        self.floor_zero = floor_zero
         self.mirror_weight, self.free_floor = float(mirror_weight), float(free_floor)
         self.mirror_without = self.mirror_weight if mirror_without is None else mirror_without
         self.free_temper, self.free_temper_power = float(free_temper), float(free_temper_power)
@@ -213,6 +216,8 @@ class PriorWeightedFloor:
         mirror = self.mirror_without + weight * (self.mirror_weight - self.mirror_without)
         n = self.nohit_without  # None: as the hit cells' weight
         nohit = None if n is None else n + weight * (self.mirror_weight - n)
+        if self.floor_zero is not None and weight == 0.0:
+            floor = float(self.floor_zero)
         return make_rule("counts_x_fused", count_floor=floor, mirror_weight=mirror,
                          free_floor=self.free_floor, free_temper=self.free_temper,
                          free_temper_power=self.free_temper_power, mirror_weight_nohit=nohit,
@@ -241,11 +246,12 @@ class SpatialRule:
     side only where the mirror knows more (`fusion.mirror_weight_reach`, `local_unseen_mirror`;
     the inner rule then has weight 1), and, after the ridge, the `tie_break` of the grid
     (`fusion.tie_break_cells`, `order_ties`); `sheet`: the hit-less cells on the mirrored
-    hits' sheet take the hit cells' unseen weight (`fusion.mirror_nohit_sheet`, `_sheet_factor`)."""
+    hits' sheet take the hit cells' unseen weight (`fusion.mirror_nohit_sheet`, `_sheet_factor`);
+    `unpassed`: at weight 0 no passes on the never-seen side (`free_pass_unseen_unexplained`)."""
 
     def __init__(self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0,
-                 mirror_reach: int = 0, sheet: bool = False):  # fmt: skip
-        self.rule, self.tie, self.sheet = rule, float(tie), bool(sheet)
+                 mirror_reach: int = 0, sheet: bool = False, unpassed: bool = False):  # fmt: skip
+        self.rule, self.tie, self.sheet, self.unpassed = rule, float(tie), bool(sheet), unpassed
         self.mirror_weight, self.mirror_reach = float(mirror_weight), int(mirror_reach)
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
@@ -271,19 +277,22 @@ def rule_from_config(cfg) -> Rule:
                      free_temper_occupied=occ)  # fmt: skip
     w_out = None if spatial else getattr(cfg, "mirror_weight_unseen_unexplained", None)
     nohit = None if spatial else getattr(cfg, "mirror_weight_unseen_nohit_unexplained", None)
-    other = cfg.count_floor_unexplained != cfg.count_floor or nohit is not None
+    zero = getattr(cfg, "count_floor_prior_out", None)  # the floor at weight 0 only
+    other = cfg.count_floor_unexplained != cfg.count_floor or nohit is not None or zero is not None
     if get_rule(cfg.rule) is counts_x_fused and (other or w_out not in (None, w_rule)):
         rule = PriorWeightedFloor(with_prior=cfg.count_floor,
                                   without_prior=cfg.count_floor_unexplained, mirror_weight=w_rule,
                                   free_floor=free, free_temper=temper, free_temper_power=power,
                                   free_temper_occupied=occ, mirror_without=w_out,
-                                  nohit_without=nohit)  # fmt: skip
+                                  nohit_without=nohit, floor_zero=zero)  # fmt: skip
     if get_rule(cfg.rule) is not counts_x_fused:
         tie = 0.0  # the other rules (the seed's, poe_x_prior, ...) stay as they were
     sheet = bool(getattr(cfg, "mirror_nohit_sheet", False)) and isinstance(rule, PriorWeightedFloor)
-    if spatial or tie > 0 or sheet:
+    unpassed = tally and isinstance(rule, PriorWeightedFloor)  # free_pass_unseen_unexplained:
+    unpassed = bool(unpassed and not getattr(cfg, "free_pass_unseen_unexplained", True))
+    if spatial or tie > 0 or sheet or unpassed:
         rule = SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach,
-                           sheet=sheet)  # fmt: skip
+                           sheet=sheet, unpassed=unpassed)  # fmt: skip
     return expert_calibration.wrap(rule, cfg)  # fusion.hilbert_weight, mirror_weight, blur
 
 
@@ -354,6 +363,9 @@ def fuse(
     from hfrecon.fuse_kernels import fuse as one_pass  # the counts rules (issue 18): same bits
 
     grids = sheeted(grids, target_mask, rule, experts, prior_weight)
+    unpassed = getattr(expert_calibration.inner(rule), "unpassed", False)  # at weight 0 only
+    if unpassed and free is not None and prior_weight == 0.0:
+        free = unseen_unpassed(free, grids["hilbert"])  # fusion.free_pass_unseen_unexplained
     if (out := one_pass(grids, target_mask, rule, experts, prior_weight, free)) is not None:
         return out  # else (other rules, a blur, a mirror reach): numpy's code below
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m

@@ -8,13 +8,7 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
-from hfrecon.config.fields import (
-    Bool,
-    Experts,
-    Float,
-    Int,
-    removed_enabled,
-)
+from hfrecon.config.fields import Bool, Experts, Float, Int, removed_enabled
 from hfrecon.config.sections import Section
 from hfrecon.fusion import RuleName
 
@@ -397,4 +391,10 @@ class FusionConfig(Section):
     free_pass_temper_occupied: Bool = Field(
         default=True,
         description="free_pass_temper only where the other experts call a cell occupied.",
+    )
+    count_floor_prior_out: Float | None = Field(  # issue 17, floor-21
+        default=None, ge=0, le=0.5, description="count_floor_unexplained at weight 0; None: same."
+    )
+    free_pass_unseen_unexplained: Bool = Field(  # issue 17, floor-21
+        default=True, description="At gate weight 0, false: no (mirrored) passes where P_h = 0.5."
     )
