@@ -5,28 +5,13 @@ from typing import Any
 import numpy as np
 import pytest
 from prior_fakes import DATA, TIGHT, save_small_prior
+from test_pg_adaptive import OPTS, SHAPE, _cells, _sigmoid, _slope
 
 from hfrecon.config import PriorConfig
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import ShapePrior, pg_adaptive, pg_band
 from hfrecon.prior.shape_prior import settings
 from hfrecon.types import GridSpec
-
-SHAPE = (41, 30, 19)
-OPTS: dict[str, Any] = dict(screen=0.0005, spread=3.0, order=2.0)
-
-
-def _cells(shape):
-    return np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1).reshape(-1, 3)
-
-
-def _sigmoid(v):
-    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(v, np.float64)))
-
-
-def _slope(v):
-    q = _sigmoid(v)
-    return q * (1.0 - q)
 
 
 def _field(ijk):
