@@ -1,6 +1,6 @@
 """The one configuration tree of a reconstruction run. Every default lives in this package
-(`sections.py`, `hilbert.py`, `experts.py`, `outputs.py`), with a description; `pipelines/*.toml`
-files and `--set section.key=value` overrides change it, in that order."""
+(`sections.py`, `hilbert.py`, `experts.py`, `fusion.py`, `outputs.py`), with a description;
+`pipelines/*.toml` files and `--set section.key=value` overrides change it, in that order."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ from typing import Any
 
 from pydantic import Field, ValidationError
 
-from hfrecon.config.experts import FusionConfig, MirrorConfig, PriorConfig
+from hfrecon.config.experts import MirrorConfig, PriorConfig
 from hfrecon.config.fields import Int
 from hfrecon.config.files import _deep_merge, _parse_override, read_toml
 from hfrecon.config.files import describe_fields as describe_fields
 from hfrecon.config.files import to_toml as to_toml
+from hfrecon.config.fusion import FusionConfig
 from hfrecon.config.hilbert import HilbertConfig
 from hfrecon.config.outputs import MeshConfig, OutputConfig
 from hfrecon.config.sections import (
