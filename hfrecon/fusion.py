@@ -12,8 +12,9 @@ import numpy as np
 
 from hfrecon import expert_calibration, fusion_memo, tie_order
 from hfrecon.errors import ConfigError
+from hfrecon.fusion_floor import prior_out_inputs
 from hfrecon.fusion_mirror import local_unseen_mirror as local_unseen_mirror  # re-exported
-from hfrecon.fusion_mirror import sheet_mirror, unseen_unpassed
+from hfrecon.fusion_mirror import sheet_mirror
 from hfrecon.fusion_mirror import unseen_mirror as unseen_mirror
 from hfrecon.tie_order import TIE_EPS as TIE_EPS  # re-exported: the tie order's constants
 from hfrecon.tie_order import TIE_KEEP as TIE_KEEP
@@ -24,7 +25,6 @@ ExpertName = Literal["hilbert", "prior", "mirror", "counts"]
 EXPERTS: tuple[str, ...] = get_args(ExpertName)
 _EPS = 1e-12
 _LOGIT_EPS = 1e-3  # the count expert's log-odds are clipped at +-6.9 (no hit: P_c = 0)
-_UNKNOWN_TOL = 1e-6  # the Hilbert map is exactly 0.5 (UNKNOWN) where no ray came near
 
 Rule = Callable[[dict[str, np.ndarray]], np.ndarray]
 
@@ -247,12 +247,14 @@ class SpatialRule:
     the inner rule then has weight 1), and, after the ridge, the `tie_break` of the grid
     (`fusion.tie_break_cells`, `order_ties`); `sheet`: the hit-less cells on the mirrored
     hits' sheet take the hit cells' unseen weight (`fusion.mirror_nohit_sheet`, `_sheet_factor`);
-    `unpassed`: at weight 0 no passes on the never-seen side (`free_pass_unseen_unexplained`)."""
+    at weight 0 (`fusion_floor.prior_out_inputs`) `unpassed` and `sheet_floor` (fusion.*)."""
 
     def __init__(self, rule: Rule, *, tie: float = 0.0, mirror_weight: float = 1.0,
-                 mirror_reach: int = 0, sheet: bool = False, unpassed: bool = False):  # fmt: skip
+                 mirror_reach: int = 0, sheet: bool = False, unpassed: bool = False,
+                 sheet_floor: float | None = None):  # fmt: skip
         self.rule, self.tie, self.sheet, self.unpassed = rule, float(tie), bool(sheet), unpassed
         self.mirror_weight, self.mirror_reach = float(mirror_weight), int(mirror_reach)
+        self.sheet_floor = sheet_floor
 
     def __call__(self, experts: dict[str, np.ndarray]) -> np.ndarray:
         return self.rule(experts)
@@ -290,9 +292,10 @@ def rule_from_config(cfg) -> Rule:
     sheet = bool(getattr(cfg, "mirror_nohit_sheet", False)) and isinstance(rule, PriorWeightedFloor)
     unpassed = tally and isinstance(rule, PriorWeightedFloor)  # free_pass_unseen_unexplained:
     unpassed = bool(unpassed and not getattr(cfg, "free_pass_unseen_unexplained", True))
-    if spatial or tie > 0 or sheet or unpassed:
+    sf = getattr(cfg, "count_floor_sheet", None) if isinstance(rule, PriorWeightedFloor) else None
+    if spatial or tie > 0 or sheet or unpassed or sf is not None:
         rule = SpatialRule(rule, tie=tie, mirror_weight=w if spatial else 1.0, mirror_reach=reach,
-                           sheet=sheet, unpassed=unpassed)  # fmt: skip
+                           sheet=sheet, unpassed=unpassed, sheet_floor=sf)  # fmt: skip
     return expert_calibration.wrap(rule, cfg)  # fusion.hilbert_weight, mirror_weight, blur
 
 
@@ -363,9 +366,7 @@ def fuse(
     from hfrecon.fuse_kernels import fuse as one_pass  # the counts rules (issue 18): same bits
 
     grids = sheeted(grids, target_mask, rule, experts, prior_weight)
-    unpassed = getattr(expert_calibration.inner(rule), "unpassed", False)  # at weight 0 only
-    if unpassed and free is not None and prior_weight == 0.0:
-        free = unseen_unpassed(free, grids["hilbert"])  # fusion.free_pass_unseen_unexplained
+    grids, free = prior_out_inputs(grids, target_mask, rule, experts, prior_weight, free)
     if (out := one_pass(grids, target_mask, rule, experts, prior_weight, free)) is not None:
         return out  # else (other rules, a blur, a mirror reach): numpy's code below
     grids, rule = expert_calibration.unwrap(grids, target_mask, rule)  # the fusion's P_h, P_m

@@ -108,11 +108,13 @@ def hit_sheet(
     sigma: float = SHEET_SIGMA,
     offset: float = SHEET_OFFSET,
     thick: float = SHEET_THICK,
+    unseen_only: bool = True,
 ) -> np.ndarray:
     """Bool grid: the never-seen side's cells (`unseen_cells`) inside `mask` without a (mirrored)
     hit that lie on the mirrored hits' sheet (see the module docstring): a 26-neighbour of a hit
     cell, within `offset` cells of the plane of the hits' moments in a `sigma`-cell window, whose
-    spread across it is below `thick` cells. No counts, mirror or Hilbert map: none."""
+    spread across it is below `thick` cells (`unseen_only` false: every side's cells without a
+    hit, `fusion.count_floor_sheet`). No counts, mirror or Hilbert map: none."""
     from scipy.ndimage import binary_dilation
 
     out = np.zeros(np.shape(grids["hilbert"]), bool)
@@ -125,7 +127,9 @@ def hit_sheet(
     if box is None:
         return out
     hb = hit[box]
-    cand = mask[box] & ~hb & unseen_cells({k: grids[k][box] for k in ("hilbert", "mirror")})
+    cand = mask[box] & ~hb
+    if unseen_only:
+        cand &= unseen_cells({k: grids[k][box] for k in ("hilbert", "mirror")})
     cand &= np.asarray(binary_dilation(hb, np.ones((3, 3, 3), bool)), bool)
     if not cand.any():
         return out

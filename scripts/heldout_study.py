@@ -188,14 +188,14 @@ def refuse(args) -> None:
         w = float(run.summary["prior_gate"]["final"]["weight"])
         free = c["free"] if bool(c.get("has_free", False)) else None
         mesher = Mesher.from_config(cfg.meshing)
-        base = refused(cfg, run, free, w, mesher)
-        same = int(np.count_nonzero(base != run.grids["fused"]))
+        base = None if args.no_check else refused(cfg, run, free, w, mesher)
+        same = -1 if base is None else int(np.count_nonzero(base != run.grids["fused"]))
         if args.set:  # the overrides' mesher too (a preset without the ridge)
             cfg = with_overrides(cfg, args.set)
             mesher = Mesher.from_config(cfg.meshing)
         new = (
             refused(cfg, run, free, w, mesher, args.reach, args.crossed)
-            if args.set or args.reach >= 0
+            if args.set or args.reach >= 0 or base is None
             else base
         )
         ci = cellm.CellIndex.build(TruthIndex.build(truth), run.spec, run.target_mask)
@@ -237,6 +237,7 @@ def main(argv=None) -> int:
         b.add_argument("--curve", action="store_true")
         b.add_argument("--reach", type=int, default=-1, help="prototype: unsupported_weight_one")
         b.add_argument("--crossed", action="store_true", help="prototype: and free < 1 only")
+        b.add_argument("--no-check", action="store_true", help="no re-fusion check")
     args = ap.parse_args(argv)
     if args.cmd == "capture":
         args.out.mkdir(parents=True, exist_ok=True)

@@ -121,3 +121,10 @@ class FusionConfig(Section):
     free_pass_unseen_unexplained: Bool = Field(  # issue 17, floor-21
         default=True, description="At gate weight 0, false: no (mirrored) passes where P_h = 0.5."
     )
+    count_floor_sheet: Float | None = Field(  # issue 17, floor-22
+        default=None,
+        ge=0,
+        le=0.5,
+        description="At gate weight 0, the count floor of the cells without a hit on the hits' "
+        "thin sheet (hfrecon/fusion_floor.py); None: none.",
+    )
