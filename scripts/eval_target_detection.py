@@ -24,7 +24,9 @@ is not run again: its stored F is reused.
 --swap Q,Q,... (with --fused): which detected quantity costs the F: the detected box (after the
 nose/tail step) with ONE quantity replaced by the true one, run and scored like the detected
 run (under OUT/swap-<Q>/), per Q of: centre (xyz), plane (the centre's offset across the true
-heading only), z (its height only), heading (the true roll/pitch/yaw, nose included), size."""
+heading only), z (its height only), heading (the true roll/pitch/yaw, nose included), roll (the
+true roll and pitch, the detected yaw and nose), yaw (the true yaw, the detected roll, pitch and
+nose), size."""
 
 from __future__ import annotations
 
@@ -158,7 +160,7 @@ def fused_f(log: Path, out: Path, true_runs: Path | None, sets: list[str], det, 
     return result | {"f_true": float(f_true), "reused": False}
 
 
-SWAPS = ("centre", "plane", "z", "heading", "size")
+SWAPS = ("centre", "plane", "z", "heading", "roll", "yaw", "size")
 
 
 def swapped(det, true: dict, q: str):
@@ -175,6 +177,8 @@ def swapped(det, true: dict, q: str):
         c = c - float(dc @ axis) * axis
     elif q == "heading":
         rpy = tuple(float(v) for v in true.get("rpy_deg", (0.0, 0.0, 0.0)))
+    elif q in ("roll", "yaw"):
+        rpy = _split_rpy(rpy, tuple(true.get("rpy_deg", (0.0, 0.0, 0.0))), q)
     elif q == "size":
         size = tuple(float(v) for v in true["size"])
     else:
@@ -183,6 +187,18 @@ def swapped(det, true: dict, q: str):
         center=tuple(float(v) for v in c), rpy_deg=rpy, size=size,
         nose_tail=det.nose_tail, nose_tail_note=f"true {q}",
     )  # fmt: skip
+
+
+def _split_rpy(det_rpy: tuple, true_rpy: tuple, q: str) -> tuple:
+    """The detected rpy with only its roll and pitch ("roll") or its yaw ("yaw") true; the
+    detected nose is kept (a yaw 180 deg off the true one keeps its 180, and then the true
+    roll and pitch change sign: the same tilt of the box in the world)."""
+    d_yaw, t_yaw = float(det_rpy[2]), float(true_rpy[2])
+    flip = abs((d_yaw - t_yaw + 180.0) % 360.0 - 180.0) > 90.0
+    if q == "roll":
+        s = -1.0 if flip else 1.0
+        return (s * float(true_rpy[0]), s * float(true_rpy[1]), d_yaw)
+    return (float(det_rpy[0]), float(det_rpy[1]), t_yaw + (180.0 if flip else 0.0))
 
 
 def _take(argv: list[str], flag: str) -> tuple[str | None, list[str]]:

@@ -1,4 +1,4 @@
-"""A flat-topped one-sided view's heading along its seen flank (`detect.flank_yaw`)."""
+"""A flat-topped one-sided view's heading along its flank (`detect.flank_yaw`, `flank_outer`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from test_target_more import _scene
 
 from hfrecon.config import DetectConfig, load_config
 from hfrecon.target_detect.detector import Detector
-from hfrecon.target_detect.flank import flank_slope
+from hfrecon.target_detect.flank import flank_slope, outer_flank_slope
 from hfrecon.target_detect.unseen import along_ridge
 
 
@@ -54,3 +54,39 @@ def test_flank_yaw_reaches_the_detector():
     cfg = load_config(overrides=["detect.flank_yaw=0.4"])
     assert Detector.from_config(cfg.detect).flank_yaw == 0.4
     assert Detector.from_config(DetectConfig()).flank_yaw == 0.0
+
+
+def _bow_hull(slope: float, n: int = 8000, seed: int = 1) -> np.ndarray:
+    """As `_hull`, facing +y, but straight from the stern (x = -10) to x = 2 and tapering
+    inward by 0.12 m a metre from there to the bow (x = 10): the parallel body is not the
+    middle of the length (ship-port's)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-10, 10, n)
+    wall = 1.5 + slope * x - 0.12 * np.maximum(x - 2.0, 0.0)
+    y = wall - rng.exponential(0.6, n)
+    return np.c_[x, y + rng.normal(0, 0.02, n), rng.uniform(0, 3, n)]
+
+
+def test_outer_flank_slope_reads_the_parallel_body_not_the_taper():
+    for slope in (-0.035, 0.0, 0.05):
+        pts = _bow_hull(slope)
+        got = outer_flank_slope(pts, 1.0, 0.08)
+        assert got == pytest.approx(slope, abs=0.004), (slope, got)
+        # the middle share reads part of the bow's taper
+        assert abs(flank_slope(pts, 1.0, 0.4) - slope) > 2 * abs(got - slope) + 0.004
+        flip = pts * np.array([1.0, -1.0, 1.0])  # seen from -y
+        assert outer_flank_slope(flip, -1.0, 0.08) == pytest.approx(-slope, abs=0.004)
+    assert outer_flank_slope(_bow_hull(0.0), 1.0, 0.0) is None  # off
+    assert outer_flank_slope(_bow_hull(0.0)[:100], 1.0, 0.08) is None  # too few strips
+
+
+def test_the_outer_flank_turns_a_flat_top_and_reaches_the_detector():
+    pts, org = _scene([((0, 0, 1.0), (12, 3, 2))])
+    top = pts[pts[:, 2] > 0.3]
+    c0 = top.mean(axis=0)
+    for off in (-3.0, 3.0):
+        yaw = along_ridge(top, c0, math.radians(off), 0.0, org, outer=0.08)
+        assert abs(math.degrees(yaw)) < 0.5, (off, math.degrees(yaw))
+    cfg = load_config(overrides=["detect.flank_outer=0.08"])
+    assert Detector.from_config(cfg.detect).flank_outer == 0.08
+    assert Detector.from_config(DetectConfig()).flank_outer == 0.0

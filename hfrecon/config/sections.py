@@ -282,6 +282,13 @@ class DetectConfig(Section):
         description="A flat-topped one-sided view (no ridge; with ridge_yaw): the heading along "
         "the seen flank over this middle share of the length (0: off).",
     )
+    flank_outer: Float = Field(
+        default=0.0,
+        ge=0,
+        description="A flat-topped one-sided view (no ridge; with ridge_yaw): the heading along "
+        "the outermost straight run of the seen flank, strips this far (m) inside the line "
+        "left out (a hull's tapering ends; 0: off; replaces flank_yaw).",
+    )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
     )

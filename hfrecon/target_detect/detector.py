@@ -53,6 +53,7 @@ class Detector:
     wing_droop_deg: float = 0.0
     wing_dihedral_deg: float = 0.0
     flank_yaw: float = 0.0
+    flank_outer: float = 0.0
     censored_flat_ratio: float = 0.0
 
     @classmethod
@@ -91,6 +92,7 @@ class Detector:
             wing_droop_deg=cfg.wing_droop_deg,
             wing_dihedral_deg=cfg.wing_dihedral_deg,
             flank_yaw=cfg.flank_yaw,
+            flank_outer=cfg.flank_outer,
             censored_flat_ratio=cfg.censored_flat_ratio,
         )
 

@@ -237,6 +237,7 @@ def detect_target(
     plane_fin_heading=False,
     ridge_yaw=False,
     flank_yaw=0.0,
+    flank_outer=0.0,
     censored_flat_ratio=0.0,
     span_cell=0.0,
     length_cell=0.0,
@@ -299,7 +300,8 @@ def detect_target(
             from hfrecon.target_detect.unseen import along_ridge
 
             graze = plane_fin_elevation if plane_fin_heading else 0.0  # the body's line
-            yaw = along_ridge(cl, c0, yaw, roll, np.asarray(origins, float), graze, flank_yaw)
+            org_w = np.asarray(origins, float)
+            yaw = along_ridge(cl, c0, yaw, roll, org_w, graze, flank_yaw, flank_outer)
         offset = float(_normal(yaw, roll) @ c0)
     R = _rot(yaw, roll)
     local = (cl - c0) @ R  # target-frame coordinates about c0

@@ -8,6 +8,13 @@ is a wall along the heading: in strips along the heading, the wall's edge toward
 (the strip's `EDGE` percentile of the cross position, toward the sensor) lies on a line
 parallel to the heading. Only the middle of the length is used (`detect.flank_yaw`: the share
 of the seen length), where a hull's sides are parallel (its bow and stern taper).
+
+The middle of the seen length is not where a hull's parallel body is: ship-port's wall runs
+straight from its stern to 2 m before the middle, then tapers to the bow, so the middle share
+reads part of the taper (0.3 deg off at 0.4). `outer_flank_slope` (`detect.flank_outer`): the
+strips over the whole seen length; the line through their edges (Theil-Sen) is refitted on the
+strips whose edge lies no more than `tol` m inside it, until they stay the same: a taper only
+ever falls AWAY from the sensor, so the strips it holds leave the fit and the wall's stay.
 """
 
 from __future__ import annotations
@@ -44,3 +51,42 @@ def flank_slope(local, near: float, middle: float) -> float | None:
     xa, ya = np.asarray(xs), np.asarray(ys)
     i, j = np.triu_indices(len(xa), 1)
     return float(np.median((ya[j] - ya[i]) / (xa[j] - xa[i])))
+
+
+OUTER_STRIPS = 24  # strips along the whole seen length (`outer_flank_slope`)
+OUTER_ROUNDS = 6
+
+
+def outer_flank_slope(local, near: float, tol: float) -> float | None:
+    """dy/dx of the outermost straight run of the seen flank (the wall's edge toward the
+    sensor, `near` as in `flank_slope`): the strips' edges over the 2-98 % seen length, the
+    Theil-Sen line refitted on the strips whose edge lies at most `tol` m inside it (away
+    from the sensor: a hull's tapering bow and stern). None with fewer than `MIN_STRIPS`
+    strips (or kept strips), or `tol` <= 0."""
+    if tol <= 0:
+        return None
+    x = np.asarray(local, float)[:, 0]
+    y = np.asarray(local, float)[:, 1]
+    lo, hi = (float(v) for v in np.percentile(x, [2.0, 98.0]))
+    edges = np.linspace(lo, hi, OUTER_STRIPS + 1)
+    xs, ys = [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        m = (x >= a) & (x < b)
+        if m.sum() >= STRIP_MIN:
+            xs.append(0.5 * float(a + b))
+            ys.append(near * float(np.percentile(near * y[m], EDGE)))
+    if len(xs) < MIN_STRIPS:
+        return None
+    xa, ya = np.asarray(xs), np.asarray(ys)
+    keep = np.ones(len(xa), bool)
+    slope = 0.0
+    for _ in range(OUTER_ROUNDS):
+        xk, yk = xa[keep], ya[keep]
+        i, j = np.triu_indices(len(xk), 1)
+        slope = float(np.median((yk[j] - yk[i]) / (xk[j] - xk[i])))
+        inside = near * (ya - (slope * xa + float(np.median(yk - slope * xk))))
+        kept = inside >= -tol
+        if kept.sum() < MIN_STRIPS or bool((kept == keep).all()):
+            break
+        keep = kept
+    return slope

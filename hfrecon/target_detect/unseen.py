@@ -177,7 +177,14 @@ def grazing(local, origins_local, toward: float, fin_elevation: float, up=None) 
 
 
 def along_ridge(
-    cl, c0, yaw: float, roll: float, origins, fin_elevation: float = 0.0, flank: float = 0.0
+    cl,
+    c0,
+    yaw: float,
+    roll: float,
+    origins,
+    fin_elevation: float = 0.0,
+    flank: float = 0.0,
+    outer: float = 0.0,
 ) -> float:
     """The one-sided view's heading `yaw` (rad) turned onto the line of the ridge (the
     fuselage's top, `ridge_slope`): the footprint's arms are found
@@ -188,7 +195,9 @@ def along_ridge(
     without the fin's strips (`ridge_slope(body_only=True)`: b737-port-far-yaw's fin lies on
     the plane, its seen fuselage top 0.35 m toward the sensor, and the line through both
     turned the heading 1.1 deg off). `flank` > 0: a flat top's heading along its seen flank
-    (`flank.flank_slope` over that middle share of the length; `detect.flank_yaw`)."""
+    (`flank.flank_slope` over that middle share of the length; `detect.flank_yaw`); `outer`
+    > 0: along the outermost straight run of the flank instead (`flank.outer_flank_slope`,
+    that tolerance, m; `detect.flank_outer`)."""
     for _ in range(RIDGE_YAW_ROUNDS):
         R = rot_yaw_roll(yaw, roll)
         local = (cl - c0) @ R
@@ -196,10 +205,14 @@ def along_ridge(
         toward = far_side(local, org)
         body = grazing(local, org, toward, fin_elevation, R[2])
         slope = ridge_slope(local, toward, body_only=body)
-        if slope is None and flank > 0 and ridge_strips(local, toward) is None:
-            from hfrecon.target_detect.flank import flank_slope
+        if slope is None and (flank > 0 or outer > 0) and ridge_strips(local, toward) is None:
+            from hfrecon.target_detect.flank import flank_slope, outer_flank_slope
 
-            slope = flank_slope(local, -toward, flank)  # a flat top: the wall facing the sensor
+            # a flat top: the wall facing the sensor
+            if outer > 0:
+                slope = outer_flank_slope(local, -toward, outer)
+            else:
+                slope = flank_slope(local, -toward, flank)
         if slope is None:
             break
         turn = float(np.clip(math.atan(slope), *np.radians([-1, 1]) * RIDGE_YAW_MAX_DEG))
