@@ -71,9 +71,11 @@ def test_outer_flank_slope_reads_the_parallel_body_not_the_taper():
     for slope in (-0.035, 0.0, 0.05):
         pts = _bow_hull(slope)
         got = outer_flank_slope(pts, 1.0, 0.08)
+        middle = flank_slope(pts, 1.0, 0.4)
+        assert got is not None and middle is not None
         assert got == pytest.approx(slope, abs=0.004), (slope, got)
         # the middle share reads part of the bow's taper
-        assert abs(flank_slope(pts, 1.0, 0.4) - slope) > 2 * abs(got - slope) + 0.004
+        assert abs(middle - slope) > 2 * abs(got - slope) + 0.004
         flip = pts * np.array([1.0, -1.0, 1.0])  # seen from -y
         assert outer_flank_slope(flip, -1.0, 0.08) == pytest.approx(-slope, abs=0.004)
     assert outer_flank_slope(_bow_hull(0.0), 1.0, 0.0) is None  # off
