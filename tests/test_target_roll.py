@@ -126,3 +126,49 @@ def test_a_drooping_wing_rolls_the_box_only_with_the_droop_on():
     rolled = dataclasses.replace(base, points=_wing(rng, 12.0, 1.0, n=8000) + c)
     got = wing_roll(rolled, port, 8.0, droop_deg=5.0, dihedral_deg=2.5)  # not a droop: as read
     assert got is not None and abs(math.degrees(got) - 12.0) < 1.5
+
+
+def _fin(rng, roll_deg: float, n: int = 3000) -> np.ndarray:
+    """A fin over x in [-7.5, -5.5] standing from the body's top (1.2 m) to 2.6 m, in the
+    plane of symmetry rolled by `roll_deg` about x (y = -z sin(roll)), thin (2 cm)."""
+    z = rng.uniform(1.2, 2.6, n)
+    y = -z * math.sin(math.radians(roll_deg)) + rng.normal(0, 0.02, n)
+    return np.column_stack([rng.uniform(-7.5, -5.5, n), y, z])
+
+
+def test_the_fin_leans_by_the_roll_and_gives_it_where_the_wing_rolls_the_box():
+    import dataclasses
+
+    from pipeline_fakes import fake_detection
+
+    from hfrecon.target_detect.wing_roll import fin_lean, wing_roll
+
+    rng = np.random.default_rng(7)
+    for roll in (-10.0, 0.0, 12.0):
+        pts = np.concatenate([_wing(rng, roll, 1.0, n=8000), _fin(rng, roll)])
+        got = fin_lean(pts)
+        assert got is not None and abs(got - roll) < 1.0, (roll, got)
+    assert fin_lean(_wing(rng, 0.0, 1.0, n=8000)) is None  # no fin
+    base = fake_detection(0.0)
+    c = np.asarray(base.center)
+    port = np.tile([0.0, 12.0, 5.0], (10, 1))
+    # the wing reads roll + dihedral (-10 + 3: a droop of 7), the fin the roll (-10)
+    pts = np.concatenate([_wing(rng, -10.0, 1.0, 3.0, n=8000), _fin(rng, -10.0)])
+    down = dataclasses.replace(base, points=pts + c)
+    got = wing_roll(down, port, 8.0, droop_deg=5.0)
+    assert got is not None and abs(math.degrees(got) + 7.0) < 1.5
+    got = wing_roll(down, port, 8.0, droop_deg=5.0, fin=True)
+    assert got is not None and abs(math.degrees(got) + 10.0) < 1.0
+    # the fin gives the roll's size only where the wing rolls the box
+    pts = np.concatenate([_wing(rng, 0.0, 1.0, n=8000), _fin(rng, -6.0)])
+    level = dataclasses.replace(base, points=pts + c)
+    assert wing_roll(level, port, 8.0, droop_deg=5.0, fin=True) is None
+
+
+def test_wing_roll_fin_reaches_the_detector():
+    from hfrecon.config import DetectConfig, load_config
+    from hfrecon.target_detect.detector import Detector
+
+    cfg = load_config(overrides=["detect.wing_roll_fin=true"])
+    assert Detector.from_config(cfg.detect).wing_roll_fin is True
+    assert Detector.from_config(DetectConfig()).wing_roll_fin is False

@@ -275,6 +275,11 @@ class DetectConfig(Section):
         description="Where the wing's droop rolls the box (wing_droop_deg): the roll is the "
         "slope less this, the near wing's dihedral assumed, deg (one suite dive only: 0).",
     )
+    wing_roll_fin: Bool = Field(
+        default=False,
+        description="Where the near wing rolls a one-sided box (wing_roll_deg, wing_droop_deg): "
+        "the roll is the tail fin's lean when a fin is found (it has no dihedral).",
+    )
     flank_yaw: Float = Field(
         default=0.0,
         ge=0,

@@ -52,6 +52,7 @@ class Detector:
     plane_fin_heading: bool = False
     wing_droop_deg: float = 0.0
     wing_dihedral_deg: float = 0.0
+    wing_roll_fin: bool = False
     flank_yaw: float = 0.0
     flank_outer: float = 0.0
     censored_flat_ratio: float = 0.0
@@ -91,6 +92,7 @@ class Detector:
             plane_fin_heading=cfg.plane_fin_heading,
             wing_droop_deg=cfg.wing_droop_deg,
             wing_dihedral_deg=cfg.wing_dihedral_deg,
+            wing_roll_fin=cfg.wing_roll_fin,
             flank_yaw=cfg.flank_yaw,
             flank_outer=cfg.flank_outer,
             censored_flat_ratio=cfg.censored_flat_ratio,
@@ -104,6 +106,7 @@ class Detector:
         kw = asdict(self)
         min_roll = kw.pop("wing_roll_deg")
         droop, dihedral = kw.pop("wing_droop_deg"), kw.pop("wing_dihedral_deg")
+        fin = kw.pop("wing_roll_fin")
         det = detect_target(
             points, origins=origins, near=near, radius=radius, heading=heading, roll=roll, **kw
         )
@@ -132,7 +135,7 @@ class Detector:
 
             # a one-sided view fitted at roll 0: refitted at its near wing's roll
             min_deg = min_roll if min_roll > 0 else float("inf")
-            est = wing_roll(det, origins, min_deg, droop, dihedral)
+            est = wing_roll(det, origins, min_deg, droop, dihedral, fin)
             if est is not None:
                 yaw = math.radians(det.rpy_deg[2]) if heading is None else heading
                 det = detect_target(

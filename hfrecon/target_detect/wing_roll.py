@@ -14,6 +14,14 @@ Measured on the suite's 12 one-sided aircraft views (work/det/diag_wing8.py, the
 axis nearest the true one; docs/dev-notes/issue-17-detect-8.md): f16-port-roll-buried +11.2
 (true +12), citation-port-roll -5.5 (true -10), the unrolled ten -2.9 .. +6.3 (b737 +6.3,
 a320-port +5.4).
+
+The wing reads the roll PLUS its dihedral; the fin has none: a plate in the plane of symmetry,
+standing above the fuselage, it leans by the roll itself (`fin_lean`, `detect.wing_roll_fin`:
+where the wing rolls the box, the roll is the fin's lean when a fin is found). Its seen face
+leans a little toward the plane as the fin thins to its tip (toward the sensor's side: the
+suite's unrolled views read -2.9 .. +6.2 deg, one twin-finned f18 -2.9), so it gives the roll's
+size where the wing says there is one, not whether there is one: citation-port-roll -8.5 (true
+-10, the wing -5.5), f16-port-roll-buried +11.3 (true +12, the wing +11.2).
 """
 
 from __future__ import annotations
@@ -48,15 +56,51 @@ def near_wing_slope(local, half_span: float, near: float) -> float | None:
     return math.degrees(math.atan(float(np.median((z[j] - z[i]) / (y[j] - y[i])))))
 
 
+FIN_BIN = 0.15  # m of height per bin of the fin's points (`fin_lean`)
+FIN_BIN_MIN = 5  # points a bin needs
+FIN_MIN_BINS = 4  # bins the lean needs
+
+
+def fin_lean(local) -> float | None:
+    """The roll (deg) the fin's lean says: the fin's points (`fin.fin_points`; `local` (M, 3)
+    as `near_wing_slope`'s) in `FIN_BIN` height bins, each bin's median y, the Theil-Sen slope
+    of y against the height; a roll r about x moves a point h above the axis by -h sin r
+    across, so the roll is -atan(slope). None without a fin or with under `FIN_MIN_BINS` bins."""
+    from hfrecon.target_detect.fin import fin_points
+
+    local = np.asarray(local, float)
+    m = fin_points(local)
+    if m is None:
+        return None
+    fin = local[m]
+    zs, ys = [], []
+    for a in np.arange(float(fin[:, 2].min()), float(fin[:, 2].max()), FIN_BIN):
+        b = (fin[:, 2] >= a) & (fin[:, 2] < a + FIN_BIN)
+        if b.sum() >= FIN_BIN_MIN:
+            zs.append(a + 0.5 * FIN_BIN)
+            ys.append(float(np.median(fin[b, 1])))
+    if len(zs) < FIN_MIN_BINS:
+        return None
+    z, y = np.asarray(zs), np.asarray(ys)
+    i, j = np.triu_indices(len(z), 1)
+    return -math.degrees(math.atan(float(np.median((y[j] - y[i]) / (z[j] - z[i])))))
+
+
 def wing_roll(
-    det, origins, min_deg: float, droop_deg: float = 0.0, dihedral_deg: float = 0.0
+    det,
+    origins,
+    min_deg: float,
+    droop_deg: float = 0.0,
+    dihedral_deg: float = 0.0,
+    fin: bool = False,
 ) -> float | None:
     """The roll (rad) of the one-sided detection `det` (fitted at roll 0) from its near wing's
     slope, or None when the slope is under `min_deg` in size (or not measured); with
     `droop_deg` > 0, also taken when the wing falls away from the fuselage by at least
     `droop_deg` (a slope of -`droop_deg` or less: a dihedral only ever lifts the tip), then
     as the slope less `dihedral_deg` (the wing's dihedral assumed: the roll lowered it by that
-    much more than it reads)."""
+    much more than it reads). `fin`: a roll taken is the fin's lean instead where there is a
+    fin (`fin_lean`; the wing's reading, dihedral included, where there is none)."""
     from hfrecon.geometry import rpy_matrix
 
     R = rpy_matrix(det.rpy_deg)
@@ -68,6 +112,8 @@ def wing_roll(
     slope = near_wing_slope(local, 0.5 * float(det.size[1]), near)
     if slope is None or (abs(slope) < min_deg and not (0.0 < droop_deg <= -slope)):
         return None
+    if fin and (lean := fin_lean(local)) is not None:
+        return math.radians(lean)
     if abs(slope) < min_deg:  # taken for the droop
         slope -= dihedral_deg
     return math.radians(near * slope)
