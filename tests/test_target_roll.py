@@ -163,6 +163,12 @@ def test_the_fin_leans_by_the_roll_and_gives_it_where_the_wing_rolls_the_box():
     pts = np.concatenate([_wing(rng, 0.0, 1.0, n=8000), _fin(rng, -6.0)])
     level = dataclasses.replace(base, points=pts + c)
     assert wing_roll(level, port, 8.0, droop_deg=5.0, fin=True) is None
+    # a "fin" leaning the other way, or far from the wing's roll, is not taken (a deckhouse)
+    for lean in (6.0, -16.0):
+        pts = np.concatenate([_wing(rng, -7.0, 1.0, n=8000), _fin(rng, lean)])
+        other = dataclasses.replace(base, points=pts + c)
+        got = wing_roll(other, port, 8.0, droop_deg=5.0, fin=True)
+        assert got is not None and abs(math.degrees(got) + 7.0) < 1.5, (lean, got)
 
 
 def test_wing_roll_fin_reaches_the_detector():

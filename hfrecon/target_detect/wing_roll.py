@@ -17,7 +17,8 @@ a320-port +5.4).
 
 The wing reads the roll PLUS its dihedral; the fin has none: a plate in the plane of symmetry,
 standing above the fuselage, it leans by the roll itself (`fin_lean`, `detect.wing_roll_fin`:
-where the wing rolls the box, the roll is the fin's lean when a fin is found). Its seen face
+where the wing rolls the box, the roll is the fin's lean when a fin is found, of the wing's
+sign and within `FIN_AGREE_DEG` of the wing's roll). Its seen face
 leans a little toward the plane as the fin thins to its tip (toward the sensor's side: the
 suite's unrolled views read -2.9 .. +6.2 deg, one twin-finned f18 -2.9), so it gives the roll's
 size where the wing says there is one, not whether there is one: citation-port-roll -8.5 (true
@@ -59,6 +60,7 @@ def near_wing_slope(local, half_span: float, near: float) -> float | None:
 FIN_BIN = 0.15  # m of height per bin of the fin's points (`fin_lean`)
 FIN_BIN_MIN = 5  # points a bin needs
 FIN_MIN_BINS = 4  # bins the lean needs
+FIN_AGREE_DEG = 5.0  # the fin's lean replaces the wing's roll only this near it, same sign
 
 
 def fin_lean(local) -> float | None:
@@ -100,7 +102,9 @@ def wing_roll(
     `droop_deg` (a slope of -`droop_deg` or less: a dihedral only ever lifts the tip), then
     as the slope less `dihedral_deg` (the wing's dihedral assumed: the roll lowered it by that
     much more than it reads). `fin`: a roll taken is the fin's lean instead where there is a
-    fin (`fin_lean`; the wing's reading, dihedral included, where there is none)."""
+    fin (`fin_lean`) whose lean has the wing's sign and lies within `FIN_AGREE_DEG` of the
+    wing's roll (a dihedral's worth: barge-port-yaw's deckhouse "leans" +14.3 where its deck
+    reads -6.3); else the wing's."""
     from hfrecon.geometry import rpy_matrix
 
     R = rpy_matrix(det.rpy_deg)
@@ -112,8 +116,10 @@ def wing_roll(
     slope = near_wing_slope(local, 0.5 * float(det.size[1]), near)
     if slope is None or (abs(slope) < min_deg and not (0.0 < droop_deg <= -slope)):
         return None
-    if fin and (lean := fin_lean(local)) is not None:
-        return math.radians(lean)
     if abs(slope) < min_deg:  # taken for the droop
         slope -= dihedral_deg
-    return math.radians(near * slope)
+    roll = near * slope
+    if fin and (lean := fin_lean(local)) is not None:
+        if lean * roll > 0 and abs(lean - roll) <= FIN_AGREE_DEG:
+            return math.radians(lean)
+    return math.radians(roll)
