@@ -275,12 +275,24 @@ class DetectConfig(Section):
         description="Where the wing's droop rolls the box (wing_droop_deg): the roll is the "
         "slope less this, the near wing's dihedral assumed, deg (one suite dive only: 0).",
     )
+    wing_roll_fin: Bool = Field(
+        default=False,
+        description="Where the near wing rolls a one-sided box (wing_roll_deg, wing_droop_deg): "
+        "the roll is the tail fin's lean when a fin is found (it has no dihedral).",
+    )
     flank_yaw: Float = Field(
         default=0.0,
         ge=0,
         le=1,
         description="A flat-topped one-sided view (no ridge; with ridge_yaw): the heading along "
         "the seen flank over this middle share of the length (0: off).",
+    )
+    flank_outer: Float = Field(
+        default=0.0,
+        ge=0,
+        description="A flat-topped one-sided view (no ridge; with ridge_yaw): the heading along "
+        "the outermost straight run of the seen flank, strips this far (m) inside the line "
+        "left out (a hull's tapering ends; 0: off; replaces flank_yaw).",
     )
     refine_radius: Float = Field(
         default=5.0, gt=0, description="--refine-target looks this far around the given box, m."
