@@ -175,6 +175,6 @@ def test_wing_roll_fin_reaches_the_detector():
     from hfrecon.config import DetectConfig, load_config
     from hfrecon.target_detect.detector import Detector
 
-    cfg = load_config(overrides=["detect.wing_roll_fin=true"])
-    assert Detector.from_config(cfg.detect).wing_roll_fin is True
-    assert Detector.from_config(DetectConfig()).wing_roll_fin is False
+    cfg = load_config(overrides=["detect.wing_roll_fin=false"])
+    assert Detector.from_config(cfg.detect).wing_roll_fin is False
+    assert Detector.from_config(DetectConfig()).wing_roll_fin is True

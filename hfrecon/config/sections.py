@@ -276,7 +276,7 @@ class DetectConfig(Section):
         "slope less this, the near wing's dihedral assumed, deg (one suite dive only: 0).",
     )
     wing_roll_fin: Bool = Field(
-        default=False,
+        default=True,
         description="Where the near wing rolls a one-sided box (wing_roll_deg, wing_droop_deg): "
         "the roll is the tail fin's lean when a fin is found (it has no dihedral).",
     )
