@@ -43,7 +43,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import ndimage
 
-from hfrecon.prior.pg_band import band_lattice, gather
+from hfrecon.prior.pg_band import band_lattice, gather, verify
 
 
 class _Nodes:
@@ -202,13 +202,15 @@ def refine(
     fine_tol: float | None = None,
     focus: np.ndarray | None = None,
     band: np.ndarray | None = None,
+    check: tuple[list, float] | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(P_g (shape) float64, stats), the module's scheme. `evaluate(ijk (M, 3) int) ->
     log-density (M,)` at integer cell coordinates (possibly past the last cell), `to_p(logp) ->
     P_g`, `slope(logp) -> dP_g / dlogp`; `stride` one int or one an axis; `tol` (P_g) the
     probes' and the finer lattices' threshold, `screen` the 4th-difference screen's (P_g, 1/16
     of the differences times the slope), `spread` and `order` as in the module's text; `band`
-    (shape) bool: only its cells need P_g at cell resolution (`band_lattice`)."""
+    (shape) bool: only its cells need P_g at cell resolution (`band_lattice`); `check` (block
+    strides a level, tol in P_g) with a `band`: the a-posteriori check after (`pg_band.verify`)."""
     levels = level_strides(stride)
     shape = tuple(int(v) for v in shape)
     n = np.asarray(shape)
@@ -260,6 +262,9 @@ def refine(
         band=band,
     )
     probes = len(c)
+    checked = {}
+    if check is not None and band is not None:  # the a-posteriori check (pg_band.verify)
+        checked = verify(nodes, cur, np.asarray(band, bool), to_p, levels=check[0], tol=check[1])
     stats = dict(
         cells=int(np.prod(shape)),
         evaluated=nodes.count,
@@ -269,6 +274,7 @@ def refine(
         refined_blocks=counts,
         exact_cells=exact,
         band_blocks=int(np.prod(nb)) if inb is None else int(inb.sum()),
+        **checked,
     )
     return to_p(cur[box].reshape(-1)).reshape(shape), stats
 

@@ -63,3 +63,43 @@ def band_lattice(get: Callable[[np.ndarray], np.ndarray], m, st, inb: np.ndarray
     idx = np.argwhere(need)
     lat[tuple(idx.T)] = get(idx * np.asarray(st))
     return lat
+
+
+def verify(nodes, cur: np.ndarray, band: np.ndarray, to_p, *, levels, tol: float) -> dict:
+    """The a-posteriori check (docs/dev-notes/issue-18-pg-22.md), after the hierarchy: the flow
+    at one band cell not yet evaluated of every block of `levels[0]` cells that meets `band`,
+    the one where a cubic on the block's corners misses most (the largest sum over the axes of
+    u (1 - u) (1 + u) (2 - u), u the cell's place in the block), against `cur` (the padded
+    log-density, updated in place); in a block whose miss there exceeds `tol` (P_g) the same
+    check of its sub-blocks of `levels[1]` cells, and so on; a block of the last level that
+    misses gets the flow at every one of its band cells. Each stride must divide the one
+    before. `nodes` holds and counts the evaluations (`pg_adaptive._Nodes`)."""
+    shape = band.shape
+    box = tuple(slice(k) for k in shape)
+    blocks, prev = None, None
+    checks, failed = 0, []
+    for st in (np.asarray(v) for v in levels):
+        if blocks is None:
+            nb = tuple(-(-k // s) for k, s in zip(shape, st, strict=True))
+            blocks = np.argwhere(np.ones(nb, bool))
+        else:
+            r = prev // st
+            sub = np.stack(np.meshgrid(*[np.arange(v) for v in r], indexing="ij"), -1)
+            blocks = (blocks[:, None, :] * r + sub.reshape(1, -1, 3)).reshape(-1, 3)
+        live = gather(band & np.isnan(nodes.val[box]), blocks, st).reshape(len(blocks), -1)
+        blocks, live = blocks[live.any(axis=1)], live[live.any(axis=1)]
+        offs = np.stack(np.meshgrid(*[np.arange(s) for s in st], indexing="ij"), -1).reshape(-1, 3)
+        u = offs / st
+        score = (u * (1.0 - u) * (1.0 + u) * (2.0 - u)).sum(axis=1) - 1e-6 * np.arange(len(offs))
+        c = blocks * st + offs[np.argmax(np.where(live, score[None, :], -np.inf), axis=1)]
+        before = to_p(cur[tuple(c.T)])
+        cur[tuple(c.T)] = nodes.get(c)
+        blocks = blocks[np.abs(before - to_p(cur[tuple(c.T)])) > tol]
+        checks += len(c)
+        failed.append(len(blocks))
+        prev = st
+    assert blocks is not None and prev is not None
+    fix = np.argwhere(gather(band, blocks, prev))
+    c = blocks[fix[:, 0]] * prev + fix[:, 1:]
+    cur[tuple(c.T)] = nodes.get(c)
+    return dict(checks=checks, check_failed=failed)
