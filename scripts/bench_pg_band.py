@@ -31,7 +31,7 @@ import torch
 from hfrecon.config import load_config
 from hfrecon.geometry import TargetFrame
 from hfrecon.prior import density as D
-from hfrecon.prior import pg_grid
+from hfrecon.prior import pg_adaptive, pg_grid
 from hfrecon.prior.shape_prior import ShapePrior
 from hfrecon.types import GridSpec
 from hfrecon.workspace import coarse_spec
@@ -40,6 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # --adaptive --band-only: the screen and the finer lattices' tolerance chosen for the band on
 # five dives (issue-18-pg-21.md; only the band's cells need 0.01, so fewer blocks are probed)
 BAND_SCREEN, BAND_FINE_TOL = 0.015, 0.005
+# --check: the a-posteriori check's blocks and tolerance chosen on three dives (issue-18-pg-22.md)
+BAND_CHECK_STRIDES, BAND_CHECK_TOL = "6,6,2", 0.003
 CFG = load_config([ROOT / "pipelines/default.toml"])
 
 
@@ -275,7 +277,7 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
         _, tb = timed(lambda: flow(block))
         ref, tr = timed(lambda: flow(rand))
         rates.append(min(tb, tr) / a.k)
-        grid, t = timed(lambda: prior.occupancy_adaptive(z, spec, target, **opts))
+        grid, t = timed(lambda: checked_grid(prior, z, spec, target, opts, a))
         t_ad.append(t)
     assert grid is not None and ref is not None
     stats = dict(prior.last_grid_stats)
@@ -290,6 +292,8 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
         lattice=stats["lattice"],
         probes=stats["probes"],
         exact_cells=stats["exact_cells"],
+        checks=stats.get("checks", 0),
+        check_failed=sum(stats.get("check_failed", [0])),
         by_cells=n / stats["evaluated"],
         ms_per_cell=1e3 * min(rates),
         dense_cpu_s=min(rates) * n,
@@ -328,6 +332,27 @@ def adaptive(path: Path, prior: ShapePrior, a: argparse.Namespace, dense: Path |
             err_box_max=out.get("err_all_max", out["err_rand_max"]),
         )
     return out
+
+
+def checked_grid(prior: ShapePrior, z, spec: GridSpec, target: TargetFrame, opts, a):
+    """`prior.occupancy_adaptive(**opts)`, or with --check the same `pg_adaptive.refine` (the
+    same log-density, calibration and slope) with the a-posteriori check after."""
+    if not a.check:
+        return prior.occupancy_adaptive(z, spec, target, **opts)
+    cal, _ = prior.calibration(z)
+    origin, res = np.asarray(spec.origin, np.float64), float(spec.resolution)
+
+    def logp(ijk: np.ndarray) -> np.ndarray:
+        return prior._model_logp(z, prior.to_model(origin + ijk * res, target), prior.occupancy_tol)
+
+    def slope(lp: np.ndarray) -> np.ndarray:
+        q = cal(lp)
+        return q * (1.0 - q) / cal.width
+
+    levels = [[int(v) for v in lv.split(",")] for lv in a.check_strides.split(";")]
+    p, stats = pg_adaptive.refine(logp, cal, slope, spec.shape, **opts, check=(levels, a.check))
+    prior.last_grid_stats = stats
+    return p.astype(np.float32)
 
 
 def band_ref(path: Path | None, z: np.ndarray, idx: np.ndarray, logp) -> np.ndarray:
@@ -394,6 +419,17 @@ def main() -> None:
     )
     ap.add_argument(
         "--band-ref", type=Path, nargs="*", default=None, help="--adaptive: band logp cache a run"
+    )
+    ap.add_argument(
+        "--check",
+        type=float,
+        nargs="?",
+        const=BAND_CHECK_TOL,
+        default=0.0,
+        help="--band-only: the a-posteriori check at this tol (P_g; bare: the chosen 0.003)",
+    )
+    ap.add_argument(
+        "--check-strides", default=BAND_CHECK_STRIDES, help="--check: blocks a level, ';' between"
     )
     a = ap.parse_args()
     a.band_refs = a.band_ref
