@@ -11,7 +11,9 @@ meet it.
   for the whole box: a cubic misses most there; a probe at the band's cell the nearest the
   centre measured less and let a band error of 0.015 through on the pf_small flow).
 - On the finer lattices only the sub-blocks that meet the band, their nodes from their own
-  corners, and a sub-block's estimate over its band cells only (`gather`)."""
+  corners, and a sub-block's estimate over its band cells only (`gather`).
+- Optionally after all that (`refine(check=...)`, issue-18-pg-22.md), the a-posteriori check
+  `verify`: the flow at one band cell a block, the block's band cells evaluated where it misses."""
 
 from __future__ import annotations
 
