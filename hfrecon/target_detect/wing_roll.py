@@ -83,9 +83,9 @@ def fin_lean(local) -> float | None:
             ys.append(float(np.median(fin[b, 1])))
     if len(zs) < FIN_MIN_BINS:
         return None
-    z, y = np.asarray(zs), np.asarray(ys)
-    i, j = np.triu_indices(len(z), 1)
-    return -math.degrees(math.atan(float(np.median((y[j] - y[i]) / (z[j] - z[i])))))
+    from scipy.stats import theilslopes
+
+    return -math.degrees(math.atan(float(np.asarray(theilslopes(ys, zs))[0])))
 
 
 def wing_roll(
