@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hfrecon.target_detect.theil_sen import theil_sen
+
 STRIPS = 16  # strips along the middle of the length
 STRIP_MIN = 30  # points a strip needs
 EDGE = 95.0  # the wall's edge: this percentile of the cross position toward the sensor
@@ -48,9 +50,7 @@ def flank_slope(local, near: float, middle: float) -> float | None:
         ys.append(near * float(np.percentile(near * y[m], EDGE)))
     if len(xs) < MIN_STRIPS:
         return None
-    xa, ya = np.asarray(xs), np.asarray(ys)
-    i, j = np.triu_indices(len(xa), 1)
-    return float(np.median((ya[j] - ya[i]) / (xa[j] - xa[i])))
+    return theil_sen(xs, ys)[0]
 
 
 OUTER_STRIPS = 24  # strips along the whole seen length (`outer_flank_slope`)
@@ -81,10 +81,8 @@ def outer_flank_slope(local, near: float, tol: float) -> float | None:
     keep = np.ones(len(xa), bool)
     slope = 0.0
     for _ in range(OUTER_ROUNDS):
-        xk, yk = xa[keep], ya[keep]
-        i, j = np.triu_indices(len(xk), 1)
-        slope = float(np.median((yk[j] - yk[i]) / (xk[j] - xk[i])))
-        inside = near * (ya - (slope * xa + float(np.median(yk - slope * xk))))
+        slope, intercept = theil_sen(xa[keep], ya[keep])
+        inside = near * (ya - (slope * xa + intercept))
         kept = inside >= -tol
         if kept.sum() < MIN_STRIPS or bool((kept == keep).all()):
             break

@@ -140,9 +140,9 @@ def ridge_slope(local, toward: float = 1.0, body_only: bool = False) -> float | 
     r = ridge_strips(local, toward, body_only)
     if r is None or len(r[0]) < RIDGE_MIN_STRIPS:
         return None
-    x, y = r
-    i, j = np.triu_indices(len(x), 1)
-    return float(np.median((y[j] - y[i]) / (x[j] - x[i])))
+    from hfrecon.target_detect.theil_sen import theil_sen
+
+    return theil_sen(*r)[0]
 
 
 def far_side(local, origins_local) -> float:

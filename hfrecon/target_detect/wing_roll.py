@@ -52,9 +52,9 @@ def near_wing_slope(local, half_span: float, near: float) -> float | None:
             hs.append(float(np.percentile(h[m], QUANTILE)))
     if len(ys) < MIN_BINS:
         return None
-    y, z = np.asarray(ys), np.asarray(hs)
-    i, j = np.triu_indices(len(y), 1)
-    return math.degrees(math.atan(float(np.median((z[j] - z[i]) / (y[j] - y[i])))))
+    from hfrecon.target_detect.theil_sen import theil_sen
+
+    return math.degrees(math.atan(theil_sen(ys, hs)[0]))
 
 
 FIN_BIN = 0.15  # m of height per bin of the fin's points (`fin_lean`)
@@ -83,9 +83,9 @@ def fin_lean(local) -> float | None:
             ys.append(float(np.median(fin[b, 1])))
     if len(zs) < FIN_MIN_BINS:
         return None
-    from scipy.stats import theilslopes
+    from hfrecon.target_detect.theil_sen import theil_sen
 
-    return -math.degrees(math.atan(float(np.asarray(theilslopes(ys, zs))[0])))
+    return -math.degrees(math.atan(theil_sen(zs, ys)[0]))
 
 
 def wing_roll(
